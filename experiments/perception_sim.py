@@ -1,0 +1,276 @@
+"""The source's three over-segmentation simulator experiments, end to end (SPEC 9.2, 9.3).
+
+Render a drive over grass, gravel and road (the per-terrain pieces of the drive are the
+demonstrations), simulate an over-segmentation of every frame with each experiment's
+settings, project the labels onto the map, count traversal evidence, refine with
+``epsilon = 0.8`` and write, per experiment, into the output folder:
+
+* ``expN_evidence.{md,csv}``: traversal evidence (4.1) per label and terrain;
+* ``expN_entropy.{md,csv}``: per-label entropy (4.3), decision and assignment;
+* ``expN_counts.{md,csv}``: label counts per ground-truth class (initial, discarded,
+  mapped, unmapped, final);
+* ``expN_frame.png``: ground truth | over-segmented | refined for one frame;
+
+plus ``summary.md``. Run as ``python experiments/perception_sim.py --out DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script: make the repository root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception.camera import ground_rays, label_shares, project_stream
+from perception.classes import CLASS_NAMES, TERRAIN_CLASSES
+from perception.evidence import poses_to_cells, traversal_evidence
+from perception.metrics import segmentation_metrics
+from perception.refine import Refinement, refine_label_image, refine_labels
+from perception.render import (
+    default_camera,
+    default_drive,
+    default_scene,
+    render_drive,
+    terrain_demonstrations,
+)
+from perception.simulate import experiment_config, label_space, simulate_stream
+
+EPSILON = 0.8
+MAX_RANGE = 12.0  # metres; far ground is too coarse in the image to project reliably
+TERRAIN_NAMES = tuple(CLASS_NAMES[c] for c in TERRAIN_CLASSES)
+
+
+def refined_classes(label_image: np.ndarray, refinement: Refinement) -> np.ndarray:
+    """Refined label image as terrain class ids; -1 elsewhere (discarded or unmapped)."""
+    ch = refine_label_image(label_image, refinement)
+    terr = np.asarray(TERRAIN_CLASSES)[refinement.terrain_channels]
+    out = np.full(ch.shape, -1, dtype=np.int64)
+    is_t = (ch >= 0) & (ch < len(terr))
+    out[is_t] = terr[ch[is_t]]
+    return out
+
+
+def prepare_drive(frames: int, size: tuple[int, int], step: float = 0.25) -> dict[str, Any]:
+    """Render the default drive: ``frames`` frames evenly spaced along it, and the demos."""
+    scene = default_scene()
+    camera = default_camera(*size)
+    poses = default_drive(step)
+    idx = np.unique(np.linspace(0, len(poses) - 1, int(frames)).round().astype(int))
+    rgb, gt = render_drive(scene, camera, poses[idx])
+    demos = terrain_demonstrations(scene, poses, trim=4, min_length=4)
+    return {
+        "scene": scene,
+        "camera": camera,
+        "poses": poses,
+        "frame_poses": poses[idx],
+        "rgb": rgb,
+        "gt": gt,
+        "demo_cells": [poses_to_cells(d.poses, scene.grid) for d in demos],
+        "demo_terrains": [TERRAIN_CLASSES.index(d.terrain) for d in demos],
+    }
+
+
+def run_experiment(
+    experiment: int, drive: dict[str, Any], seed: int, n_segments: int
+) -> dict[str, Any]:
+    """One simulator experiment on a prepared drive; returns its tables and arrays."""
+    config = experiment_config(experiment, n_segments=n_segments)
+    space = label_space(config)
+    sim = simulate_stream(drive["gt"], config, seed=seed)
+    labels = np.stack([f.labels for f in sim])
+    rays = ground_rays(drive["camera"], max_range=MAX_RANGE)
+    counts = project_stream(labels, drive["frame_poses"], rays, drive["scene"].grid,
+                            space.n_labels)
+    shares = label_shares(counts)
+    evidence = traversal_evidence(shares, drive["demo_cells"], drive["demo_terrains"],
+                                  len(TERRAIN_CLASSES))
+    ref = refine_labels(evidence, EPSILON, label_classes=space.label_class,
+                        class_names=CLASS_NAMES)
+    refined = np.stack([refined_classes(lab, ref) for lab in labels])
+    gt = drive["gt"]
+    majority = np.stack([f.majority for f in sim])
+    terrain_px = np.isin(gt, TERRAIN_CLASSES)
+    before = segmentation_metrics(gt, labels, len(CLASS_NAMES), space.n_labels)
+
+    evidence_rows = []
+    entropy_rows = []
+    for m, name in enumerate(space.names):
+        row = {"label": name}
+        row |= {t: round(float(evidence[m, j]), 3) for j, t in enumerate(TERRAIN_NAMES)}
+        evidence_rows.append(row)
+        if not ref.has_evidence[m]:
+            decision, target = "unmapped", ""
+        elif ref.discarded[m]:
+            decision, target = "discarded", ""
+        else:
+            decision, target = "mapped", TERRAIN_NAMES[ref.assignment[m]]
+        h = ref.entropy[m]
+        entropy_rows.append({
+            "label": name,
+            "entropy": "undefined" if np.isnan(h) else round(float(h), 4),
+            "decision": decision,
+            "terrain": target,
+        })
+    assert ref.counts is not None
+    return {
+        "experiment": experiment,
+        "config": config,
+        "space": space,
+        "refinement": ref,
+        "labels": labels,
+        "refined": refined,
+        "evidence": evidence_rows,
+        "entropy": entropy_rows,
+        "counts": ref.counts.rows(),
+        "terrain_pixel_accuracy_vs_gt": float((refined[terrain_px] == gt[terrain_px]).mean()),
+        "terrain_pixel_accuracy_vs_majority": float(
+            (refined[terrain_px] == majority[terrain_px]).mean()
+        ),
+        "over_entropy": before.over_entropy,
+        "under_entropy": before.under_entropy,
+        "accuracy": {CLASS_NAMES[c]: float(a) for c, a in enumerate(before.accuracy)},
+    }
+
+
+def _write_table(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    cols = list(rows[0].keys())
+    with open(path.with_suffix(".csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"## {title}", "", "| " + " | ".join(cols) + " |",
+             "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
+    path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+_GT_COLOURS = np.array([[60, 160, 50], [170, 160, 140], [70, 70, 80], [130, 180, 250],
+                        [170, 70, 50], [0, 0, 0]], dtype=np.uint8)
+
+
+def _label_colours(n: int, seed: int = 7) -> np.ndarray:
+    return np.random.default_rng(seed).integers(30, 256, size=(n, 3)).astype(np.uint8)
+
+
+def _write_figure(result: dict[str, Any], drive: dict[str, Any], frame: int, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gt = drive["gt"][frame]
+    lab = result["labels"][frame]
+    ref = result["refined"][frame]
+    ref_img = np.zeros((*ref.shape, 3), dtype=np.uint8)
+    ref_img[ref >= 0] = _GT_COLOURS[ref[ref >= 0]]
+    ref_img[ref < 0] = (255, 0, 255)
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
+    panels = [
+        (drive["rgb"][frame], "rendered frame"),
+        (_GT_COLOURS[gt], "ground truth"),
+        (_label_colours(result["space"].n_labels)[lab], "over-segmented labels"),
+        (ref_img, "refined (magenta: discarded/unmapped)"),
+    ]
+    for ax, (img, title) in zip(axes, panels, strict=True):
+        ax.imshow(img)
+        ax.set_title(title)
+        ax.axis("off")
+    fig.suptitle(f"Experiment {result['experiment']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def run(
+    out_dir: str | Path,
+    seed: int = 0,
+    frames: int = 60,
+    size: tuple[int, int] = (320, 240),
+    n_segments: int = 300,
+    experiments: tuple[int, ...] = (1, 2, 3),
+    figures: bool = True,
+) -> dict[int, dict[str, Any]]:
+    """Run the simulator experiments and write their tables and figures.
+
+    Args:
+        out_dir: Output folder (created).
+        seed: Seed of the simulator (experiment ``e`` uses ``seed + e``).
+        frames: Number of rendered frames along the drive.
+        size: Image ``(width, height)``.
+        n_segments: SLIC superpixels per frame.
+        experiments: Which experiments to run.
+        figures: Write the PNG figures.
+
+    Returns:
+        Per experiment: ``evidence``, ``entropy`` and ``counts`` tables (lists of row
+        dicts), the refinement and summary figures.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    drive = prepare_drive(frames, size)
+    results = {}
+    summary = ["# Perception simulator experiments", "",
+               f"seed {seed}, {len(drive['gt'])} frames at {size[0]}x{size[1]}, "
+               f"{n_segments} superpixels, epsilon {EPSILON}, range {MAX_RANGE} m", ""]
+    for e in experiments:
+        res = run_experiment(e, drive, seed + e, n_segments)
+        results[e] = res
+        _write_table(res["evidence"], out / f"exp{e}_evidence", f"Experiment {e}: evidence")
+        _write_table(res["entropy"], out / f"exp{e}_entropy", f"Experiment {e}: entropy")
+        _write_table(res["counts"], out / f"exp{e}_counts", f"Experiment {e}: label counts")
+        if figures:
+            _write_figure(res, drive, len(drive["gt"]) // 3, out / f"exp{e}_frame.png")
+        summary += [
+            f"## Experiment {e}", "",
+            f"- refined terrain pixels equal to ground truth: "
+            f"{res['terrain_pixel_accuracy_vs_gt']:.4f} (to the superpixel majority class: "
+            f"{res['terrain_pixel_accuracy_vs_majority']:.4f})",
+            f"- simulated labels: H(S|T) = {res['over_entropy']:.3f} bits, "
+            f"H(T|S) = {res['under_entropy']:.3f} bits",
+            "",
+        ]
+        summary += (out / f"exp{e}_counts.md").read_text().splitlines()[2:] + [""]
+    (out / "summary.md").write_text("\n".join(summary) + "\n")
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="results/perception_sim", help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=60, help="rendered frames along the drive")
+    p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT")
+    p.add_argument("--segments", type=int, default=300, help="SLIC superpixels per frame")
+    args = p.parse_args(argv)
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        p.error(f"--size must be WIDTHxHEIGHT, got {args.size!r}")
+    if args.frames < 2:
+        p.error("--frames must be at least 2")
+    t0 = time.perf_counter()
+    results = run(args.out, seed=args.seed, frames=args.frames, size=(w, h),
+                  n_segments=args.segments)
+    for e, res in results.items():
+        print(f"Experiment {e}:")
+        for row in res["counts"]:
+            print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
+        noisy = [r for r in res["entropy"] if str(r["label"]).startswith("noise")]
+        for r in noisy:
+            print(f"  {r['label']}: entropy {r['entropy']} -> {r['decision']}")
+        print(f"  refined terrain pixels == ground truth: "
+              f"{res['terrain_pixel_accuracy_vs_gt']:.4f}")
+    print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""Traversal evidence from demonstrations (SPEC 9.1, 9.2 step 1, equation (4.1)).
+
+A demonstration is a trajectory of map cells (or of robot poses, converted to cells) that
+traverses one known terrain. The traversal evidence of label ``m`` for terrain ``j`` is the
+number of trajectory states of terrain ``j``'s demonstrations whose cell holds label ``m``
+(4.1). With a binary occupancy grid (:func:`perception.camera.label_occupancy`) this is
+exactly that count; with fractional occupancy (:func:`perception.camera.label_shares`) each
+state counts by the share of its cell that the label holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from perception.camera import MapGrid
+
+__all__ = ["poses_to_cells", "traversal_evidence"]
+
+
+def poses_to_cells(poses: np.ndarray, grid: MapGrid, dedupe: bool = True) -> np.ndarray:
+    """Convert a pose track in metres to grid cells.
+
+    Args:
+        poses: ``[T, 2]`` positions or ``[T, 3]`` poses ``(x, y, yaw)`` in the map frame.
+        grid: The map grid.
+        dedupe: Drop consecutive repeats of the same cell.
+
+    Returns:
+        ``[T', 2]`` int64 ``(row, col)`` cells.
+
+    Raises:
+        ValueError: On a malformed or non-finite track, or a pose off the map.
+    """
+    p = np.asarray(poses, dtype=float)
+    if p.ndim != 2 or p.shape[1] not in (2, 3):
+        raise ValueError(f"poses must be [T, 2] or [T, 3], got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses must be finite")
+    row, col, inside = grid.world_to_cell(p[:, :2])
+    if not np.all(inside):
+        bad = int(np.flatnonzero(~inside)[0])
+        raise ValueError(f"pose {bad} at {tuple(p[bad, :2])} is off the map")
+    cells = np.stack([row, col], axis=-1)
+    if dedupe and len(cells) > 1:
+        keep = np.ones(len(cells), dtype=bool)
+        keep[1:] = np.any(cells[1:] != cells[:-1], axis=1)
+        cells = cells[keep]
+    return cells
+
+
+def _check_cells(cells: np.ndarray, shape: tuple[int, int], i: int) -> np.ndarray:
+    c = np.asarray(cells)
+    if c.ndim != 2 or c.shape[1] != 2:
+        raise ValueError(f"demonstration {i} must be [T, 2] (row, col) cells, got {c.shape}")
+    if not np.issubdtype(c.dtype, np.integer):
+        raise ValueError(f"demonstration {i} cells must be integers, got dtype {c.dtype}")
+    if c.size and (c.min() < 0 or np.any(c.max(axis=0) >= np.asarray(shape))):
+        raise ValueError(f"demonstration {i} has cells outside the {shape} grid")
+    return c.astype(np.int64, copy=False)
+
+
+def traversal_evidence(
+    label_grids: np.ndarray,
+    demonstrations: Sequence[np.ndarray],
+    terrains: Sequence[int],
+    n_terrains: int | None = None,
+) -> np.ndarray:
+    """Traversal evidence ``evidence_j(m)`` of every label for every terrain (4.1).
+
+    Args:
+        label_grids: ``[M, rows, cols]`` per-label occupancy (bool, or non-negative float
+            shares) on the map grid.
+        demonstrations: Sequence of ``[T_i, 2]`` int ``(row, col)`` cell trajectories.
+        terrains: Terrain index of each demonstration, in ``[0, K)``.
+        n_terrains: Number of terrains ``K`` (default: ``max(terrains) + 1``). Every terrain
+            needs at least one demonstration.
+
+    Returns:
+        ``[M, K]`` float evidence: for label ``m`` and terrain ``j``, the sum over all
+        states of terrain ``j``'s demonstrations of ``label_grids[m, row, col]``.
+    """
+    grids = np.asarray(label_grids)
+    if grids.ndim != 3:
+        raise ValueError(f"label_grids must be [M, rows, cols], got shape {grids.shape}")
+    grids = grids.astype(float)
+    if not np.all(np.isfinite(grids)) or np.any(grids < 0):
+        raise ValueError("label_grids must be finite and non-negative")
+    terrains = np.asarray(terrains)
+    if len(demonstrations) != len(terrains):
+        raise ValueError(f"{len(demonstrations)} demonstrations but {len(terrains)} terrains")
+    if len(terrains) == 0:
+        raise ValueError("at least one demonstration is needed")
+    if not np.issubdtype(terrains.dtype, np.integer) or terrains.min() < 0:
+        raise ValueError("terrain indices must be non-negative integers")
+    k = int(terrains.max()) + 1 if n_terrains is None else int(n_terrains)
+    if terrains.max() >= k:
+        raise ValueError(f"terrain index {terrains.max()} out of range for n_terrains={k}")
+    missing = sorted(set(range(k)) - set(terrains.tolist()))
+    if missing:
+        raise ValueError(f"terrains {missing} have no demonstration (SPEC 9.2 needs one each)")
+    out = np.zeros((grids.shape[0], k))
+    for i, (cells, j) in enumerate(zip(demonstrations, terrains, strict=True)):
+        c = _check_cells(cells, grids.shape[1:], i)
+        out[:, int(j)] += grids[:, c[:, 0], c[:, 1]].sum(axis=1)
+    return out

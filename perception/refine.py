@@ -1,0 +1,390 @@
+"""Label refinement from demonstrations (SPEC 9.2, equations (4.1)-(4.5)).
+
+Abstract labels from an (over-)segmentation are mapped onto the terrains that per-terrain
+demonstrations traverse. Noisy labels (high entropy over terrains) are discarded, labels
+assigned to the same terrain are merged, and labels without evidence stay unmapped. The
+result is a hybrid label set (one channel per terrain that received labels, then one per
+unmapped label) whose occupancy maps are the terrain features ``phi`` of the reward model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "ClassCounts",
+    "Refinement",
+    "class_counts",
+    "refine_label_image",
+    "refine_labels",
+    "refined_channel_names",
+    "refined_one_hot",
+    "terrain_feature_map",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class ClassCounts:
+    """Label counts per ground-truth class (SPEC 9.2 step 6).
+
+    Attributes:
+        names: ``C'`` row names (the classes, then ``"noise"`` for labels of no class).
+        initial: ``[C']`` labels of the class before refinement.
+        discarded: ``[C']`` labels discarded as noisy (``H(m) > epsilon``).
+        mapped: ``[C']`` labels assigned to a terrain.
+        unmapped: ``[C']`` labels without evidence, kept as they are.
+        final: ``[C']`` labels of the class after refinement (distinct terrains its mapped
+            labels merged into, plus its unmapped labels).
+    """
+
+    names: tuple[str, ...]
+    initial: np.ndarray
+    discarded: np.ndarray
+    mapped: np.ndarray
+    unmapped: np.ndarray
+    final: np.ndarray
+
+    COLUMNS = ("initial", "discarded", "mapped", "unmapped", "final")
+
+    def rows(self) -> list[dict[str, object]]:
+        """The table as a list of ``{"class": name, "initial": n, ...}`` rows."""
+        out = []
+        for i, name in enumerate(self.names):
+            row: dict[str, object] = {"class": name}
+            for col in self.COLUMNS:
+                row[col] = int(getattr(self, col)[i])
+            out.append(row)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """Result of :func:`refine_labels` for ``M`` labels and ``K`` terrains.
+
+    Attributes:
+        evidence: ``[M, K]`` traversal evidence (4.1), as given.
+        sigma: ``[M, K]`` per-terrain normalised evidence (4.2).
+        rho: ``[M, K]`` label noise distribution over terrains (4.3); NaN rows for labels
+            without evidence.
+        entropy: ``[M]`` normalised entropy ``H(m)`` in ``[0, 1]`` (4.3); NaN without
+            evidence.
+        has_evidence: ``[M]`` bool, the label has non-zero evidence.
+        discarded: ``[M]`` bool, ``H(m) > epsilon``.
+        assignment: ``[M]`` int terrain index (4.4), -1 for unmapped or discarded labels.
+        epsilon: The acceptable overlap used.
+        terrain_channels: ``[Kc]`` terrain indices that received at least one label, in
+            increasing order; they are the first ``Kc`` output channels.
+        unmapped_labels: ``[U]`` label indices kept unmapped (no evidence), in increasing
+            order; they are the next ``U`` output channels.
+        channel_of_label: ``[M]`` int output channel of each label, -1 if discarded.
+        features: ``[Kc + U, F]`` merged feature vectors (4.5) of the output channels, or
+            None when no features were given.
+        counts: :class:`ClassCounts` when ``label_classes`` were given, else None.
+    """
+
+    evidence: np.ndarray
+    sigma: np.ndarray
+    rho: np.ndarray
+    entropy: np.ndarray
+    has_evidence: np.ndarray
+    discarded: np.ndarray
+    assignment: np.ndarray
+    epsilon: float
+    terrain_channels: np.ndarray
+    unmapped_labels: np.ndarray
+    channel_of_label: np.ndarray
+    features: np.ndarray | None
+    counts: ClassCounts | None
+
+    @property
+    def n_labels(self) -> int:
+        """Number of input labels ``M``."""
+        return int(self.evidence.shape[0])
+
+    @property
+    def n_terrains(self) -> int:
+        """Number of terrains ``K``."""
+        return int(self.evidence.shape[1])
+
+    @property
+    def n_channels(self) -> int:
+        """Number of output channels ``D = Kc + U``."""
+        return int(len(self.terrain_channels) + len(self.unmapped_labels))
+
+    @property
+    def mapped(self) -> np.ndarray:
+        """``[M]`` bool, the label was assigned to a terrain."""
+        return self.assignment >= 0
+
+    @property
+    def unmapped(self) -> np.ndarray:
+        """``[M]`` bool, the label has no evidence and is kept as it is."""
+        return ~self.has_evidence
+
+
+def _check_evidence(evidence: np.ndarray) -> np.ndarray:
+    e = np.asarray(evidence)
+    if e.ndim != 2:
+        raise ValueError(f"evidence must be [M labels, K terrains], got shape {e.shape}")
+    if e.shape[0] < 1 or e.shape[1] < 1:
+        raise ValueError(f"evidence must have at least one label and terrain, got {e.shape}")
+    if not (np.issubdtype(e.dtype, np.number) or e.dtype == bool):
+        raise ValueError(f"evidence must be numeric, got dtype {e.dtype}")
+    e = e.astype(float)
+    if not np.all(np.isfinite(e)):
+        raise ValueError("evidence must be finite (no NaN or inf)")
+    if np.any(e < 0):
+        raise ValueError("evidence must be non-negative")
+    empty = np.flatnonzero(e.sum(axis=0) == 0)
+    if empty.size:
+        raise ValueError(
+            f"terrains {empty.tolist()} have no evidence for any label; every terrain needs "
+            "a demonstration through labelled cells (SPEC 9.2)"
+        )
+    return e
+
+
+def _entropy(rho: np.ndarray, k: int) -> np.ndarray:
+    """Normalised Shannon entropy (4.3) of each row of ``rho`` ``[M, K]``."""
+    if k == 1:
+        return np.where(np.isnan(rho[:, 0]), np.nan, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(rho > 0, rho * np.log2(np.where(rho > 0, rho, 1.0)), 0.0)
+    h = -terms.sum(axis=1) / np.log2(k)
+    h = np.clip(h, 0.0, 1.0) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return np.where(np.isnan(rho[:, 0]), np.nan, h)
+
+
+def refine_labels(
+    evidence: np.ndarray,
+    epsilon: float,
+    features: np.ndarray | None = None,
+    label_classes: Sequence[int] | np.ndarray | None = None,
+    class_names: Sequence[str] | None = None,
+) -> Refinement:
+    """Refine abstract labels with per-terrain traversal evidence (SPEC 9.2).
+
+    Steps, for label ``m`` and terrain ``j``:
+
+    1. ``evidence_j(m)`` as given (4.1).
+    2. ``sigma_j(m) = evidence_j(m) / sum_m' evidence_j(m')`` (4.2).
+    3. ``rho(m) = sigma(m) / sum_j sigma_j(m)`` and ``H(m) = -sum_j rho_j log2 rho_j /
+       log2 K`` (4.3); undefined (NaN) for a label with no evidence. With ``K = 1`` every
+       label with evidence has ``H = 0``.
+    4. Discard labels with ``H(m) > epsilon``.
+    5. Assign each remaining label with evidence to ``argmax_j sigma_j(m)`` (4.4); ties go
+       to the lowest terrain index. Labels of the same terrain merge; their feature vector
+       is the mean of theirs weighted by their evidence for that terrain,
+       ``evidence_j(m)`` (4.5). Labels with no evidence stay unmapped.
+
+    Args:
+        evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
+            some evidence.
+        epsilon: Acceptable overlap in ``[0, 1]``.
+        features: Optional ``[M, F]`` finite label feature vectors.
+        label_classes: Optional ``[M]`` ground-truth class of each label (-1 for labels of
+            no class, e.g. noise), for the count table.
+        class_names: Names of the classes ``0..C-1`` (default ``"class i"``).
+
+    Returns:
+        The :class:`Refinement`.
+    """
+    e = _check_evidence(evidence)
+    eps = float(epsilon)
+    if not (np.isfinite(eps) and 0.0 <= eps <= 1.0):
+        raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
+    m, k = e.shape
+    sigma = e / e.sum(axis=0, keepdims=True)  # (4.2)
+    total = sigma.sum(axis=1, keepdims=True)
+    has_ev = total[:, 0] > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(has_ev[:, None], sigma / np.where(has_ev[:, None], total, 1.0), np.nan)
+    entropy = _entropy(rho, k)  # (4.3)
+    discarded = has_ev & (entropy > eps)
+    keep = has_ev & ~discarded
+    assignment = np.where(keep, np.argmax(sigma, axis=1), -1)  # (4.4)
+
+    terrain_channels = np.unique(assignment[keep]).astype(np.int64)
+    unmapped_labels = np.flatnonzero(~has_ev).astype(np.int64)
+    channel_of_label = np.full(m, -1, dtype=np.int64)
+    channel_of_label[keep] = np.searchsorted(terrain_channels, assignment[keep])
+    channel_of_label[unmapped_labels] = len(terrain_channels) + np.arange(len(unmapped_labels))
+
+    merged = None
+    if features is not None:
+        f = np.asarray(features, dtype=float)
+        if f.ndim != 2 or f.shape[0] != m:
+            raise ValueError(f"features must be [M={m}, F], got shape {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError("features must be finite")
+        merged = np.zeros((len(terrain_channels) + len(unmapped_labels), f.shape[1]))
+        for c, j in enumerate(terrain_channels):  # (4.5)
+            members = np.flatnonzero(assignment == j)
+            w = e[members, j]
+            merged[c] = (w[:, None] * f[members]).sum(axis=0) / w.sum()
+        merged[len(terrain_channels) :] = f[unmapped_labels]
+
+    counts = None
+    if label_classes is not None:
+        counts = class_counts(assignment, discarded, has_ev, label_classes, class_names)
+
+    return Refinement(
+        evidence=e,
+        sigma=sigma,
+        rho=rho,
+        entropy=entropy,
+        has_evidence=has_ev,
+        discarded=discarded,
+        assignment=assignment.astype(np.int64),
+        epsilon=eps,
+        terrain_channels=terrain_channels,
+        unmapped_labels=unmapped_labels,
+        channel_of_label=channel_of_label,
+        features=merged,
+        counts=counts,
+    )
+
+
+def class_counts(
+    assignment: np.ndarray,
+    discarded: np.ndarray,
+    has_evidence: np.ndarray,
+    label_classes: Sequence[int] | np.ndarray,
+    class_names: Sequence[str] | None = None,
+) -> ClassCounts:
+    """Per-class label counts: initial, discarded, mapped, unmapped, final (SPEC 9.2 step 6).
+
+    Args:
+        assignment: ``[M]`` terrain index per label, -1 if not mapped.
+        discarded: ``[M]`` bool.
+        has_evidence: ``[M]`` bool.
+        label_classes: ``[M]`` ground-truth class per label, -1 for labels of no class
+            (reported in a final ``"noise"`` row).
+        class_names: Names of classes ``0..C-1``.
+
+    Returns:
+        The :class:`ClassCounts`.
+    """
+    assignment = np.asarray(assignment)
+    lc = np.asarray(label_classes)
+    if lc.shape != assignment.shape:
+        raise ValueError(f"label_classes shape {lc.shape} != {assignment.shape}")
+    if lc.size and not np.issubdtype(lc.dtype, np.integer):
+        raise ValueError("label_classes must be integers")
+    if lc.size and lc.min() < -1:
+        raise ValueError("label_classes must be >= -1")
+    n_cls = int(lc.max()) + 1 if lc.size else 0
+    if class_names is not None:
+        if len(class_names) < n_cls:
+            raise ValueError(f"{len(class_names)} class names for classes up to {n_cls - 1}")
+        n_cls = len(class_names)
+        names = list(class_names)
+    else:
+        names = [f"class {i}" for i in range(n_cls)]
+    row_ids = list(range(n_cls))
+    if np.any(lc == -1):
+        row_ids.append(-1)
+        names.append("noise")
+    discarded = np.asarray(discarded, dtype=bool)
+    has_evidence = np.asarray(has_evidence, dtype=bool)
+    cols = {c: np.zeros(len(row_ids), dtype=np.int64) for c in ClassCounts.COLUMNS}
+    for r, cid in enumerate(row_ids):
+        sel = lc == cid
+        cols["initial"][r] = sel.sum()
+        cols["discarded"][r] = (sel & discarded).sum()
+        cols["mapped"][r] = (sel & (assignment >= 0)).sum()
+        cols["unmapped"][r] = (sel & ~has_evidence).sum()
+        cols["final"][r] = len(np.unique(assignment[sel & (assignment >= 0)]))
+        cols["final"][r] += cols["unmapped"][r]
+    return ClassCounts(names=tuple(names), **cols)
+
+
+def refined_channel_names(
+    refinement: Refinement,
+    terrain_names: Sequence[str] | None = None,
+    label_names: Sequence[str] | None = None,
+) -> list[str]:
+    """Names of the ``D`` output channels: terrains, then unmapped labels."""
+    if terrain_names is None:
+        terrain_names = [f"terrain {j}" for j in range(refinement.n_terrains)]
+    if label_names is None:
+        label_names = [f"label {m}" for m in range(refinement.n_labels)]
+    if len(terrain_names) != refinement.n_terrains or len(label_names) != refinement.n_labels:
+        raise ValueError("terrain_names / label_names do not match the refinement")
+    return [str(terrain_names[j]) for j in refinement.terrain_channels] + [
+        f"unmapped {label_names[m]}" for m in refinement.unmapped_labels
+    ]
+
+
+def refine_label_image(label_image: np.ndarray, refinement: Refinement) -> np.ndarray:
+    """Apply the refinement to a label image.
+
+    Args:
+        label_image: ``[h, w]`` (or any shape) int labels in ``[0, M)``; negative values are
+            unlabelled.
+        refinement: The :class:`Refinement`.
+
+    Returns:
+        Same-shape int64 image of output channel indices (terrain channels first, then the
+        unmapped labels); -1 for discarded or unlabelled pixels.
+    """
+    lab = np.asarray(label_image)
+    if not np.issubdtype(lab.dtype, np.integer):
+        raise ValueError(f"label image must be integer, got dtype {lab.dtype}")
+    if lab.size and lab.max() >= refinement.n_labels:
+        raise ValueError(f"label {lab.max()} out of range for {refinement.n_labels} labels")
+    out = np.full(lab.shape, -1, dtype=np.int64)
+    ok = lab >= 0
+    out[ok] = refinement.channel_of_label[lab[ok]]
+    return out
+
+
+def refined_one_hot(label_image: np.ndarray, refinement: Refinement) -> np.ndarray:
+    """One-hot refined label image ``[h, w, D]`` float (all zero where discarded)."""
+    ch = refine_label_image(label_image, refinement)
+    out = np.zeros((*ch.shape, refinement.n_channels))
+    ok = ch >= 0
+    out[ok, ch[ok]] = 1.0
+    return out
+
+
+def terrain_feature_map(
+    label_grids: np.ndarray, refinement: Refinement, reduce: str = "sum"
+) -> np.ndarray:
+    """Apply the refinement to projected per-label grids: terrain feature maps ``[H, W, D]``.
+
+    Channel ``c`` combines the grids of the labels merged into it (discarded labels are
+    dropped), so with :func:`perception.camera.label_shares` input a terrain channel is the
+    share of the cell's hits from labels of that terrain, and with boolean
+    :func:`perception.camera.label_occupancy` input (``reduce="max"``) it says whether the
+    cell holds any of them. This is the ``phi`` of SPEC section 1.
+
+    Args:
+        label_grids: ``[M, H, W]`` per-label occupancy (bool or float).
+        refinement: The :class:`Refinement`.
+        reduce: ``"sum"`` or ``"max"`` over the labels of a channel.
+
+    Returns:
+        ``[H, W, D]`` float, channels last.
+    """
+    g = np.asarray(label_grids)
+    if g.ndim != 3 or g.shape[0] != refinement.n_labels:
+        raise ValueError(f"label_grids must be [M={refinement.n_labels}, H, W], got {g.shape}")
+    if reduce not in ("sum", "max"):
+        raise ValueError(f"reduce must be 'sum' or 'max', got {reduce!r}")
+    g = g.astype(float)
+    if not np.all(np.isfinite(g)):
+        raise ValueError("label_grids must be finite")
+    out = np.zeros((*g.shape[1:], refinement.n_channels))
+    for m in range(refinement.n_labels):
+        c = refinement.channel_of_label[m]
+        if c < 0:
+            continue
+        if reduce == "sum":
+            out[..., c] += g[m]
+        else:
+            np.maximum(out[..., c], g[m], out=out[..., c])
+    return out

@@ -1,0 +1,53 @@
+"""The ``rabrl`` command line.
+
+Each subcommand lives in its own module under :mod:`rabrl_jax.commands` with
+``add_parser(subparsers)`` (registering its arguments, and ``set_defaults(run=...)``) and a
+``run(args) -> int``. Errors a user can fix (bad files, bad parameters) print one line and exit
+with status 2; they never show a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = ("demo", "fit", "plan", "sweep", "perception_sim")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rabrl",
+        description="Risk-averse Bayesian reward learning for terrain-aware navigation.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"rabrl_jax.commands.{name}")
+        except ModuleNotFoundError as e:  # a command whose module is not there yet
+            if e.name != f"rabrl_jax.commands.{name}":
+                raise
+            continue
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.run(args) or 0)
+    except KeyboardInterrupt:
+        print("rabrl: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, TypeError, FileNotFoundError, KeyError, OSError) as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"rabrl {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ``rabrl`` CLI, one module each (see :mod:`rabrl_jax.cli`)."""

@@ -1,0 +1,82 @@
+"""Devices: use every CPU core (host devices) or accelerator for the batched reward axis.
+
+XLA on CPU runs one batched computation on one core. Splitting the batch (reward) axis across
+several host devices uses all cores; on GPUs the same code shards across GPUs. Call
+:func:`use_host_devices` before JAX starts its backend (before the first computation)::
+
+    import rabrl_jax
+    rabrl_jax.use_host_devices()  # one CPU device per core
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+
+def use_host_devices(n: int | None = None) -> int:
+    """Ask JAX for ``n`` CPU devices (default: the number of cores), before backend start.
+
+    Returns the number requested. Has no effect (and does not fail) when the backend has
+    already started; then the devices JAX already has are used.
+    """
+    n = int(n or os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except Exception:  # noqa: BLE001 - backend already initialised: keep what is there
+        pass
+    return n
+
+
+def resolve_devices(devices=None) -> list:
+    """``None`` means all local devices of the default backend; an int means the first ``n``."""
+    local = jax.local_devices()
+    if devices is None:
+        return list(local)
+    if isinstance(devices, int):
+        if not 1 <= devices <= len(local):
+            raise ValueError(f"devices={devices}, but {len(local)} local devices are available")
+        return list(local[:devices])
+    out = list(devices)
+    if not out:
+        raise ValueError("devices is empty")
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _sharded(fn, devices: tuple, n_replicated: int):
+    mesh = Mesh(np.array(devices), ("batch",))
+    in_specs = (PartitionSpec("batch"),) + (PartitionSpec(),) * n_replicated
+    return jax.jit(
+        jax.shard_map(
+            fn, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False
+        )
+    )
+
+
+def batch_map(fn, devices) -> callable:
+    """``fn(batch, *replicated)`` split along the leading axis of ``batch`` over ``devices``.
+
+    Each device runs ``fn`` on its own slice (its own while-loops, no cross-device sync), so the
+    leading axis must be a multiple of ``len(devices)``. ``fn`` must be hashable (a module-level
+    function or a ``functools.partial`` of one with hashable arguments).
+    """
+    devices = tuple(devices)
+
+    def call(batch, *replicated):
+        if len(devices) == 1:
+            return _single(fn)(batch, *replicated)
+        return _sharded(fn, devices, len(replicated))(batch, *replicated)
+
+    return call
+
+
+@functools.lru_cache(maxsize=64)
+def _single(fn):
+    return jax.jit(fn)

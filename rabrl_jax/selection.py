@@ -1,0 +1,121 @@
+"""Uncertainty and risk-averse weight selection (SPEC 5).
+
+All functions work on marginals ``[..., D, K]`` over a value set ``W`` of ``K`` values, so
+the same selection serves the exact discrete posterior and histograms of MCMC samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _check_marginals(marginals) -> np.ndarray:
+    p = np.asarray(marginals, dtype=np.float64)
+    if p.ndim < 2:
+        raise ValueError(f"marginals must have shape [..., D, K], got {p.shape}")
+    if p.shape[-1] < 2:
+        raise ValueError("marginals need at least 2 values per feature (K >= 2)")
+    if not np.all(np.isfinite(p)) or np.any(p < 0):
+        raise ValueError("marginals must be finite and non-negative")
+    s = p.sum(-1)
+    if not np.allclose(s, 1.0, atol=1e-6):
+        raise ValueError(f"each marginal must sum to 1 (sums range {s.min():.6g}..{s.max():.6g})")
+    return p
+
+
+def marginals_from_log_prob(log_prob, num_values: int, num_features: int) -> np.ndarray:
+    """Marginal of each feature (3.13) from a normalised log-posterior over the product space.
+
+    Args:
+      log_prob: ``[..., K**D]`` in ``itertools.product(values, repeat=D)`` order.
+      num_values: ``K``.
+      num_features: ``D``.
+
+    Returns:
+      ``[..., D, K]``: ``P(w_i = W_k | D)``, summed over all other features' values.
+    """
+    lp = np.asarray(log_prob, dtype=np.float64)
+    lead = lp.shape[:-1]
+    p = np.exp(lp).reshape(lead + (num_values,) * num_features)
+    nl = len(lead)
+    out = []
+    for i in range(num_features):
+        axes = tuple(nl + j for j in range(num_features) if j != i)
+        out.append(p.sum(axis=axes))
+    return np.stack(out, axis=-2)
+
+
+def normalized_entropy(marginals) -> np.ndarray:
+    """Normalised Shannon entropy (3.14) of each marginal, in ``[0, 1]``.
+
+    .. math:: H(w_i) = -\\sum_k p_k \\log_2 p_k / \\log_2 |W|
+
+    (denominator ``log2 |W|``, not ``log2 |R|``: see SPEC 5).
+
+    Args:
+      marginals: ``[..., D, K]``.
+
+    Returns:
+      ``[..., D]``.
+    """
+    p = _check_marginals(marginals)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, -p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
+    h = terms.sum(-1) / math.log2(p.shape[-1])
+    return np.clip(h, 0.0, 1.0)
+
+
+def _check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
+    eps = np.asarray(epsilon, dtype=np.float64)
+    if eps.ndim > 1:
+        raise ValueError(f"epsilon must be a scalar or a 1-D array, got shape {eps.shape}")
+    if eps.size == 0:
+        raise ValueError("epsilon is empty")
+    if not np.all(np.isfinite(eps)) or np.any((eps < 0) | (eps > 1)):
+        raise ValueError(f"epsilon must be in [0, 1], got {np.atleast_1d(eps).tolist()}")
+    return np.atleast_1d(eps), eps.ndim == 0
+
+
+def select_weights(marginals, values, epsilon) -> np.ndarray:
+    """Risk-averse weights from marginals (SPEC 5).
+
+    For each feature ``i``: if ``H(w_i) >= 1 - epsilon`` choose ``min(W)``, else the marginal
+    mean ``E[w_i] = sum_k p_k W_k``. ``epsilon = 0`` only replaces exactly uniform marginals;
+    ``epsilon = 1`` replaces every feature.
+
+    Args:
+      marginals: ``[..., D, K]``.
+      values: ``[K]`` the value set ``W`` (or bin centres).
+      epsilon: scalar or ``[E]`` acceptable risk in ``[0, 1]``.
+
+    Returns:
+      ``[..., D]`` for a scalar ``epsilon``, ``[..., E, D]`` for an array.
+    """
+    p = _check_marginals(marginals)
+    vals = np.asarray(values, dtype=np.float64)
+    if vals.shape != (p.shape[-1],):
+        raise ValueError(f"values must have shape [K] = [{p.shape[-1]}], got {vals.shape}")
+    eps, scalar = _check_epsilon(epsilon)
+    h = normalized_entropy(p)  # [..., D]
+    mean = p @ vals  # [..., D]
+    # a tiny slack so that "H == 1 - epsilon" survives float rounding of the entropy
+    uncertain = h[..., None, :] >= (1.0 - eps)[:, None] - 1e-12  # [..., E, D]
+    out = np.where(uncertain, vals.min(), mean[..., None, :])
+    return out[..., 0, :] if scalar else out
+
+
+def risk_averse_weights(posterior, epsilon) -> np.ndarray:
+    """Risk-averse weight vector(s) of a posterior (SPEC 5); no value iteration is rerun.
+
+    Args:
+      posterior: anything with ``marginals() -> [..., D, K]`` and ``values [K]``: a
+        :class:`rabrl_jax.Posterior` (``[D, K]``, or ``[B, D, K]`` for several ``beta``) or an
+        MCMC result.
+      epsilon: scalar or ``[E]`` in ``[0, 1]``.
+
+    Returns:
+      ``[D]``, ``[E, D]``, ``[B, D]`` or ``[B, E, D]``.
+    """
+    return select_weights(posterior.marginals(), posterior.values, epsilon)
