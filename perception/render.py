@@ -94,7 +94,9 @@ class Scene:
         fp = np.zeros(self.grid.shape, dtype=bool)
         for b in self.buildings:
             fp |= (
-                (c[..., 0] >= b.x0) & (c[..., 0] <= b.x1) & (c[..., 1] >= b.y0)
+                (c[..., 0] >= b.x0)
+                & (c[..., 0] <= b.x1)
+                & (c[..., 1] >= b.y0)
                 & (c[..., 1] <= b.y1)
             )
         return fp
@@ -147,9 +149,7 @@ def _sample(tex: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> np.n
     return tex[i, j]
 
 
-def _box_hits(
-    origin: np.ndarray, d: np.ndarray, b: Building
-) -> tuple[np.ndarray, np.ndarray]:
+def _box_hits(origin: np.ndarray, d: np.ndarray, b: Building) -> tuple[np.ndarray, np.ndarray]:
     """Slab test of rays ``origin + t d`` (``d`` ``[N, 3]``) against a box.
 
     Returns ``(t_enter [N], axis [N])``; ``t_enter`` is inf where the ray misses.
@@ -275,10 +275,16 @@ def render_drive(
         raise ValueError(f"poses must be [N, 3], got shape {poses.shape}")
     rays = ground_rays(camera)
     frames = [render_frame(scene, rays, p) for p in poses]
-    rgb = np.stack([f.rgb for f in frames]) if frames else np.zeros((0, camera.height,
-                                                                     camera.width, 3), np.uint8)
-    cls = np.stack([f.classes for f in frames]) if frames else np.zeros((0, camera.height,
-                                                                         camera.width), int)
+    rgb = (
+        np.stack([f.rgb for f in frames])
+        if frames
+        else np.zeros((0, camera.height, camera.width, 3), np.uint8)
+    )
+    cls = (
+        np.stack([f.classes for f in frames])
+        if frames
+        else np.zeros((0, camera.height, camera.width), int)
+    )
     return rgb, cls
 
 
@@ -377,8 +383,7 @@ def default_scene(resolution: float = 0.25) -> Scene:
 
 def default_drive(step: float = 0.25) -> np.ndarray:
     """A serpentine drive over the default scene: grass east, gravel west, road east."""
-    wp = np.array([[3.0, 6.0], [40.0, 6.0], [40.0, 18.0], [6.0, 18.0], [6.0, 30.0],
-                   [40.0, 30.0]])
+    wp = np.array([[3.0, 6.0], [40.0, 6.0], [40.0, 18.0], [6.0, 18.0], [6.0, 30.0], [40.0, 30.0]])
     return drive_poses(wp, step)
 
 

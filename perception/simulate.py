@@ -190,8 +190,9 @@ def _check_gt(gt: np.ndarray, n_classes: int) -> np.ndarray:
     if not np.issubdtype(g.dtype, np.integer):
         raise ValueError(f"ground truth must be integer classes, got dtype {g.dtype}")
     if g.min() < 0 or g.max() >= n_classes:
-        raise ValueError(f"ground-truth classes must be in [0, {n_classes}), got "
-                         f"[{g.min()}, {g.max()}]")
+        raise ValueError(
+            f"ground-truth classes must be in [0, {n_classes}), got [{g.min()}, {g.max()}]"
+        )
     return g.astype(np.int64, copy=False)
 
 
@@ -223,8 +224,12 @@ def superpixels(
             raise ValueError(f"image must be {(*g.shape, 3)}, got {img.shape}")
         img = img.astype(float) / (255.0 if img.dtype == np.uint8 else 1.0)
     seg = slic(
-        img, n_segments=int(n_segments), compactness=float(compactness), start_label=0,
-        channel_axis=-1, convert2lab=True,
+        img,
+        n_segments=int(n_segments),
+        compactness=float(compactness),
+        start_label=0,
+        channel_axis=-1,
+        convert2lab=True,
     )
     # Relabel to consecutive ids.
     _, seg = np.unique(seg, return_inverse=True)
@@ -255,9 +260,7 @@ def _categorical(rng: np.random.Generator, probs: np.ndarray) -> np.ndarray:
     return np.minimum((u >= cdf).sum(axis=1), probs.shape[1] - 1)
 
 
-def draw_labels(
-    classes: np.ndarray, config: OversegConfig, rng: np.random.Generator
-) -> np.ndarray:
+def draw_labels(classes: np.ndarray, config: OversegConfig, rng: np.random.Generator) -> np.ndarray:
     """Draw one abstract label per superpixel given its (majority) class (SPEC 9.3).
 
     Args:
