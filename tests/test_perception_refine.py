@@ -1,0 +1,235 @@
+"""Label refinement (SPEC 9.2, (4.1)-(4.5)) on hand-made evidence tables."""
+
+import math
+
+import numpy as np
+import pytest
+
+from perception.camera import MapGrid
+from perception.evidence import poses_to_cells, traversal_evidence
+from perception.refine import (
+    class_counts,
+    refine_label_image,
+    refine_labels,
+    refined_channel_names,
+    refined_one_hot,
+    terrain_feature_map,
+)
+
+
+def h2(*p):
+    """Normalised entropy by hand."""
+    return -sum(x * math.log2(x) for x in p if x > 0) / math.log2(len(p))
+
+
+def test_hand_table_two_terrains():
+    # Columns sum to 6 and 8.
+    e = np.array([[4, 0], [0, 6], [2, 2], [0, 0]])
+    r = refine_labels(e, 0.8)
+    np.testing.assert_allclose(r.sigma, [[4 / 6, 0], [0, 6 / 8], [2 / 6, 2 / 8], [0, 0]])
+    # rho(2) = (1/3, 1/4) / (7/12) = (4/7, 3/7)
+    np.testing.assert_allclose(r.rho[2], (4 / 7, 3 / 7))
+    np.testing.assert_allclose(r.entropy[:3], [0.0, 0.0, h2(4 / 7, 3 / 7)])
+    assert math.isnan(r.entropy[3]) and np.isnan(r.rho[3]).all()
+    np.testing.assert_array_equal(r.discarded, [False, False, True, False])
+    np.testing.assert_array_equal(r.assignment, [0, 1, -1, -1])
+    np.testing.assert_array_equal(r.has_evidence, [True, True, True, False])
+    np.testing.assert_array_equal(r.terrain_channels, [0, 1])
+    np.testing.assert_array_equal(r.unmapped_labels, [3])
+    np.testing.assert_array_equal(r.channel_of_label, [0, 1, -1, 2])
+    assert r.n_channels == 3 and r.features is None and r.counts is None
+
+
+def test_normalisation_per_terrain_before_argmax_and_entropy():
+    # Raw counts favour terrain 0 for label 0 (10 > 3), but terrain 1's demonstration is
+    # short: sigma = (10/100, 3/4) -> terrain 1 (4.2), (4.4).
+    e = np.array([[10, 3], [90, 1]])
+    r = refine_labels(e, 1.0)
+    np.testing.assert_allclose(r.sigma[0], (0.1, 0.75))
+    assert r.assignment[0] == 1 and r.assignment[1] == 0
+    np.testing.assert_allclose(r.entropy[0], h2(0.1 / 0.85, 0.75 / 0.85))
+    # Evidence (5, 50) with column totals (10, 100): sigma (0.5, 0.5) -> H = 1 exactly.
+    e2 = np.array([[5, 50], [5, 50]])
+    r2 = refine_labels(e2, 0.8)
+    np.testing.assert_allclose(r2.entropy, [1.0, 1.0])
+    assert r2.discarded.all()
+    # Scaling a terrain's column (more demonstrations) changes nothing.
+    e3 = np.array([[4, 1, 0], [1, 3, 1], [0, 1, 5], [0, 0, 0]], dtype=float)
+    a, b = refine_labels(e3, 0.8), refine_labels(e3 * [1, 7, 0.5], 0.8)
+    np.testing.assert_allclose(a.entropy, b.entropy, equal_nan=True)
+    np.testing.assert_array_equal(a.assignment, b.assignment)
+
+
+def test_three_terrains_hand_entropy():
+    e = np.array([[8, 1, 1], [0, 9, 0], [1, 0, 9], [1, 0, 0]])  # totals 10, 10, 10
+    r = refine_labels(e, 0.5)
+    np.testing.assert_allclose(r.entropy[0], h2(0.8, 0.1, 0.1))
+    np.testing.assert_allclose(r.entropy[2], h2(0.1, 0.0, 0.9))
+    assert r.entropy[0] > 0.5 and r.discarded[0]
+    np.testing.assert_array_equal(r.assignment, [-1, 1, 2, 0])
+
+
+def test_ties_and_epsilon_boundary():
+    e = np.array([[3, 3], [3, 0], [0, 3]])
+    # H(label 0) = 1: kept at epsilon = 1 (discard only H > epsilon), tie -> lowest index.
+    r = refine_labels(e, 1.0)
+    assert not r.discarded[0] and r.assignment[0] == 0
+    assert refine_labels(e, 0.999).discarded[0]
+    # H exactly equal to epsilon is kept.
+    e2 = np.array([[1, 3], [3, 1]])  # totals 4, 4: rho = (1/4, 3/4)
+    h = h2(0.25, 0.75)
+    r2 = refine_labels(e2, h)
+    assert not r2.discarded.any()
+    np.testing.assert_array_equal(r2.assignment, [1, 0])
+    # epsilon = 0 keeps only labels seen by a single terrain.
+    r3 = refine_labels(np.array([[2, 0], [1, 1], [0, 5]]), 0.0)
+    np.testing.assert_array_equal(r3.discarded, [False, True, False])
+
+
+def test_single_terrain_entropy_zero():
+    r = refine_labels(np.array([[2], [0], [5]]), 0.8)
+    np.testing.assert_array_equal(r.entropy[[0, 2]], [0.0, 0.0])
+    assert math.isnan(r.entropy[1])
+    np.testing.assert_array_equal(r.assignment, [0, -1, 0])
+
+
+def test_merged_features_and_unmapped_features():
+    e = np.array([[2, 0], [6, 0], [0, 4], [0, 0], [1, 1]])
+    f = np.array([[0.0, 10.0], [4.0, 2.0], [1.0, 1.0], [9.0, 9.0], [100.0, 100.0]])
+    r = refine_labels(e, 0.8, features=f)
+    # Terrain 0: labels 0, 1 weighted by evidence 2, 6 (4.5).
+    np.testing.assert_allclose(r.features[0], (2 * f[0] + 6 * f[1]) / 8)
+    np.testing.assert_allclose(r.features[1], f[2])
+    np.testing.assert_allclose(r.features[2], f[3])  # unmapped label kept as it is
+    assert r.features.shape == (3, 2) and r.discarded[4]
+
+
+def test_count_table_per_class():
+    # Classes: 0 grass (labels 0, 1), 1 gravel (2, 3), 2 sky (4), noise (5).
+    e = np.array([[5, 0], [3, 0], [0, 4], [0, 0], [0, 0], [2, 2]])
+    r = refine_labels(
+        e, 0.8, label_classes=[0, 0, 1, 1, 2, -1], class_names=["grass", "gravel", "sky"]
+    )
+    rows = {row["class"]: row for row in r.counts.rows()}
+    assert rows["grass"] == {
+        "class": "grass",
+        "initial": 2,
+        "discarded": 0,
+        "mapped": 2,
+        "unmapped": 0,
+        "final": 1,
+    }
+    assert rows["gravel"] == {
+        "class": "gravel",
+        "initial": 2,
+        "discarded": 0,
+        "mapped": 1,
+        "unmapped": 1,
+        "final": 2,
+    }
+    assert rows["sky"] == {
+        "class": "sky",
+        "initial": 1,
+        "discarded": 0,
+        "mapped": 0,
+        "unmapped": 1,
+        "final": 1,
+    }
+    assert rows["noise"] == {
+        "class": "noise",
+        "initial": 1,
+        "discarded": 1,
+        "mapped": 0,
+        "unmapped": 0,
+        "final": 0,
+    }
+    direct = class_counts(r.assignment, r.discarded, r.has_evidence, [0, 0, 1, 1, 2, -1])
+    assert direct.names == ("class 0", "class 1", "class 2", "noise")
+    np.testing.assert_array_equal(direct.final, r.counts.final)
+
+
+def test_refined_images_and_feature_maps():
+    e = np.array([[5, 0], [3, 0], [0, 4], [0, 0], [2, 2]])
+    r = refine_labels(e, 0.8)  # channels: terrain 0, terrain 1, unmapped label 3
+    img = np.array([[0, 1, 2], [3, 4, -1]])
+    np.testing.assert_array_equal(refine_label_image(img, r), [[0, 0, 1], [2, -1, -1]])
+    oh = refined_one_hot(img, r)
+    assert oh.shape == (2, 3, 3)
+    np.testing.assert_array_equal(oh.sum(axis=-1), [[1, 1, 1], [1, 0, 0]])
+    assert refined_channel_names(r, ["grass", "road"], list("abcde")) == [
+        "grass",
+        "road",
+        "unmapped d",
+    ]
+    grids = np.zeros((5, 2, 2))
+    grids[0, 0, 0], grids[1, 0, 0], grids[4, 0, 0] = 0.25, 0.5, 0.25
+    grids[2, 1, 1], grids[3, 0, 1] = 1.0, 1.0
+    fm = terrain_feature_map(grids, r)
+    assert fm.shape == (2, 2, 3)
+    np.testing.assert_allclose(fm[0, 0], (0.75, 0.0, 0.0))  # discarded label 4 dropped
+    np.testing.assert_allclose(fm[1, 1], (0.0, 1.0, 0.0))
+    np.testing.assert_allclose(fm[0, 1], (0.0, 0.0, 1.0))
+    fmax = terrain_feature_map(grids > 0, r, reduce="max")
+    np.testing.assert_allclose(fmax[0, 0], (1.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    "evidence, epsilon, match",
+    [
+        (np.array([1.0, 2.0]), 0.5, "shape"),
+        (np.array([[1.0, np.nan]]), 0.5, "finite"),
+        (np.array([[1.0, -1.0], [1.0, 2.0]]), 0.5, "non-negative"),
+        (np.array([[1.0, 0.0], [2.0, 0.0]]), 0.5, "no evidence"),
+        (np.array([[1.0, 1.0]]), 1.5, "epsilon"),
+        (np.array([[1.0, 1.0]]), -0.1, "epsilon"),
+        (np.array([[1.0, 1.0]]), float("nan"), "epsilon"),
+    ],
+)
+def test_refine_rejects_bad_input(evidence, epsilon, match):
+    with pytest.raises(ValueError, match=match):
+        refine_labels(evidence, epsilon)
+
+
+def test_refine_rejects_bad_features_and_images():
+    e = np.array([[1, 0], [0, 1]])
+    with pytest.raises(ValueError, match="features"):
+        refine_labels(e, 0.5, features=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        refine_labels(e, 0.5, features=np.array([[np.nan], [0.0]]))
+    r = refine_labels(e, 0.5)
+    with pytest.raises(ValueError, match="out of range"):
+        refine_label_image(np.array([[2]]), r)
+    with pytest.raises(ValueError):
+        terrain_feature_map(np.zeros((3, 2, 2)), r)
+
+
+def test_traversal_evidence_hand_counts():
+    occ = np.zeros((3, 2, 3), dtype=bool)
+    occ[0, 0, :] = True  # label 0 on row 0
+    occ[1, 1, :] = True  # label 1 on row 1
+    occ[2, :, 2] = True  # label 2 on column 2
+    demos = [np.array([[0, 0], [0, 1], [0, 2]]), np.array([[1, 2], [1, 1]]), np.array([[1, 0]])]
+    e = traversal_evidence(occ, demos, [0, 1, 1])
+    # Terrain 0: 3 states on row 0 (one in column 2). Terrain 1: 3 states on row 1.
+    np.testing.assert_array_equal(e, [[3, 0], [0, 3], [1, 1]])
+    shares = occ / np.maximum(occ.sum(axis=0), 1)
+    np.testing.assert_allclose(
+        traversal_evidence(shares, demos, [0, 1, 1]), [[2.5, 0], [0, 2.5], [0.5, 0.5]]
+    )
+    with pytest.raises(ValueError, match="no demonstration"):
+        traversal_evidence(occ, demos, [0, 2, 2])
+    with pytest.raises(ValueError, match="outside"):
+        traversal_evidence(occ, [np.array([[2, 0]])], [0])
+    with pytest.raises(ValueError, match="terrains"):
+        traversal_evidence(occ, demos, [0, 1])
+
+
+def test_poses_to_cells():
+    g = MapGrid(4, 4, 1.0)
+    cells = poses_to_cells(
+        np.array([[0.1, 0.1, 0.0], [0.5, 0.9, 0.0], [1.2, 0.1, 0.0], [1.5, 2.5, 0.3]]), g
+    )
+    np.testing.assert_array_equal(cells, [[0, 0], [0, 1], [2, 1]])
+    assert len(poses_to_cells(np.array([[0.1, 0.1], [0.2, 0.2]]), g, dedupe=False)) == 2
+    with pytest.raises(ValueError, match="off the map"):
+        poses_to_cells(np.array([[0.1, 0.1], [5.0, 0.0]]), g)
