@@ -1,0 +1,216 @@
+"""A resumable, atomic chunk store for long sweeps (used by :func:`rabrl_jax.sweep`).
+
+A store is a directory::
+
+    manifest.json                      what the chunks were computed from (and its hash)
+    chunk-000000000-000000512.npz      one finished chunk: rows [start, stop) of the solve
+    chunk-000000512-000001024.npz
+    ...
+
+Every file is written to a temporary name in the same directory, flushed to disk and then
+renamed over its final name (``os.replace``, atomic on POSIX and Windows), so a sweep that is
+killed at any moment leaves only complete chunks (and perhaps a stray ``.tmp`` file, which is
+ignored and removed later). A store whose manifest hash differs from the current inputs is
+refused with the names of the inputs that differ, so results of different problems are never
+mixed.
+
+Rows are addressed by their flat index into the ``[B * N]`` (beta, weight vector) axis, not by
+chunk number, so a sweep resumed with another chunk size (another memory budget or device
+count) still reuses every finished row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import uuid
+import warnings
+
+import numpy as np
+
+FORMAT = "rabrl-sweep-store"
+VERSION = 1
+MANIFEST = "manifest.json"
+_CHUNK_RE = re.compile(r"^chunk-(\d{9,})-(\d{9,})\.npz$")
+
+
+def digest(*parts) -> str:
+    """SHA-256 hex digest of arrays, numbers and strings (exact bytes of arrays, with dtypes
+    and shapes, so that ``1.0`` and ``1.0 + 1e-16`` differ)."""
+    h = hashlib.sha256()
+    for p in parts:
+        if isinstance(p, np.ndarray | np.generic):
+            a = np.ascontiguousarray(p)
+            h.update(f"array:{a.dtype.str}:{a.shape}:".encode())
+            h.update(a.tobytes())
+        elif isinstance(p, bytes):
+            h.update(b"bytes:" + p)
+        else:
+            h.update(f"{type(p).__name__}:{p!r};".encode())
+    return h.hexdigest()
+
+
+def _fsync_dir(path: str) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: str, write) -> None:
+    """Write a file atomically: ``write(fileobj)`` into a temporary file next to ``path``,
+    ``fsync`` it, then ``os.replace`` it onto ``path``. The temporary file is removed on any
+    error (including ``KeyboardInterrupt``)."""
+    directory, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(directory, f".{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.remove(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    _fsync_dir(directory)
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """Rows ``[start, stop)`` of a solve.
+
+    Attributes:
+      start, stop: flat row range.
+      log_likelihood: ``[stop - start, M]`` float64 per-demonstration log-likelihoods.
+      converged: ``[stop - start, G]`` bool.
+      iters: ``[stop - start, G]`` int64 value-iteration sweeps.
+    """
+
+    start: int
+    stop: int
+    log_likelihood: np.ndarray
+    converged: np.ndarray
+    iters: np.ndarray
+
+
+class ChunkStore:
+    """A directory of finished chunks for one set of inputs.
+
+    Args:
+      path: the directory (created if missing).
+      key: ``{input name: hex digest}`` of everything the chunks depend on.
+      info: JSON-serialisable description recorded in the manifest (not compared).
+
+    Raises:
+      ValueError: when ``path`` holds a store made with other inputs (naming the inputs that
+        differ), or is a non-empty directory that is not a store, or is a file.
+    """
+
+    def __init__(self, path, key: dict[str, str], info: dict | None = None):
+        self.path = os.fspath(path)
+        self.key = dict(sorted(key.items()))
+        self.hash = digest(json.dumps(self.key, sort_keys=True))
+        if os.path.exists(self.path) and not os.path.isdir(self.path):
+            raise ValueError(f"sweep store {self.path!r} is a file, not a directory")
+        os.makedirs(self.path, exist_ok=True)
+        manifest = os.path.join(self.path, MANIFEST)
+        if os.path.exists(manifest):
+            self._check(manifest)
+        else:
+            stray = [n for n in os.listdir(self.path) if not n.endswith(".tmp")]
+            if stray:
+                raise ValueError(
+                    f"sweep store {self.path!r} is not empty and has no {MANIFEST} "
+                    f"(found {stray[0]!r}): use an empty or new directory"
+                )
+            body = {"format": FORMAT, "version": VERSION, "hash": self.hash, "inputs": self.key}
+            body["info"] = info or {}
+            data = json.dumps(body, indent=2, sort_keys=True).encode()
+            atomic_write(manifest, lambda f: f.write(data))
+        self._clean_tmp()
+
+    def _check(self, manifest: str) -> None:
+        try:
+            with open(manifest) as f:
+                body = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"sweep store {self.path!r}: unreadable {MANIFEST} ({e})") from e
+        if body.get("format") != FORMAT:
+            raise ValueError(f"{self.path!r} is not a rabrl sweep store (bad {MANIFEST})")
+        if body.get("version") != VERSION:
+            raise ValueError(
+                f"sweep store {self.path!r} has format version {body.get('version')}, this "
+                f"rabrl_jax writes version {VERSION}: use a new directory"
+            )
+        if body.get("hash") != self.hash:
+            old = body.get("inputs", {})
+            diff = sorted(k for k in set(old) | set(self.key) if old.get(k) != self.key.get(k))
+            raise ValueError(
+                f"sweep store {self.path!r} was made with other inputs (different: "
+                f"{', '.join(diff) or 'unknown'}; store hash {str(body.get('hash'))[:12]}, "
+                f"these inputs {self.hash[:12]}): use another --store directory, or delete this "
+                f"one to start over"
+            )
+
+    def _clean_tmp(self) -> None:
+        for name in os.listdir(self.path):
+            if name.endswith(".tmp"):
+                try:
+                    os.remove(os.path.join(self.path, name))
+                except OSError:  # another process's file in flight, or already gone
+                    pass
+
+    @staticmethod
+    def chunk_name(start: int, stop: int) -> str:
+        return f"chunk-{start:09d}-{stop:09d}.npz"
+
+    def ranges(self) -> list[tuple[int, int]]:
+        """``(start, stop)`` of every finished chunk on disk, sorted."""
+        out = []
+        for name in os.listdir(self.path):
+            m = _CHUNK_RE.match(name)
+            if m:
+                out.append((int(m.group(1)), int(m.group(2))))
+        return sorted(out)
+
+    def save(self, chunk: Chunk) -> None:
+        """Write one finished chunk atomically."""
+        path = os.path.join(self.path, self.chunk_name(chunk.start, chunk.stop))
+
+        def write(f):
+            np.savez(
+                f,
+                log_likelihood=np.asarray(chunk.log_likelihood, np.float64),
+                converged=np.asarray(chunk.converged, bool),
+                iters=np.asarray(chunk.iters, np.int64),
+            )
+
+        atomic_write(path, write)
+
+    def load(self, start: int, stop: int, num_demos: int, num_goals: int) -> Chunk | None:
+        """Read a finished chunk; ``None`` (with a warning) if it is unreadable or malformed,
+        so that it is recomputed."""
+        path = os.path.join(self.path, self.chunk_name(start, stop))
+        n = stop - start
+        try:
+            with np.load(path) as z:
+                ll, conv, it = z["log_likelihood"], z["converged"], z["iters"]
+        except Exception as e:  # noqa: BLE001 - any damage means: recompute it
+            warnings.warn(f"sweep store: ignoring unreadable {path} ({e})", stacklevel=2)
+            return None
+        if ll.shape != (n, num_demos) or conv.shape != (n, num_goals) or it.shape != conv.shape:
+            warnings.warn(f"sweep store: ignoring malformed {path}", stacklevel=2)
+            return None
+        return Chunk(start, stop, ll, conv, it)
