@@ -1,0 +1,258 @@
+"""Engine vs the plain numpy reference, hand-solved MDPs, gradients (SPEC 1-2)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+
+import rabrl_jax as rj
+from rabrl_jax.mdp import SolverOptions
+
+DTYPES = [(jnp.float32, 1e-4), (jnp.float64, 1e-9)]
+
+
+def _setup(seed, connectivity=8, H=6, W=7, D=3, length=6):
+    phi, pas, rng = ref.random_map(seed, H, W, D)
+    cells = ref.random_walk_demo(pas, rng, length, connectivity)
+    w = rng.choice([-2.0, -1.0, 0.0, 1.0], D)
+    return phi, pas, cells, w
+
+
+@pytest.mark.parametrize("dtype,rtol", DTYPES)
+@pytest.mark.parametrize("connectivity", [8, 4])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_values_and_likelihood_match_reference(dtype, rtol, connectivity, seed):
+    phi, pas, cells, w = _setup(seed, connectivity)
+    beta, c = 0.7, 3.0
+    goal = tuple(cells[-1])
+    mdp = rj.GridMDP(phi, pas, connectivity, dtype=dtype)
+    res = rj.soft_values(mdp, goal, w, beta=beta, step_cost=c)
+    assert bool(res.converged)
+    v = np.asarray(res.values, np.float64)
+    v_ref = ref.values(phi, pas, w, beta, c, goal, connectivity=connectivity)
+    np.testing.assert_array_equal(np.isfinite(v), np.isfinite(v_ref))
+    fin = np.isfinite(v_ref)
+    np.testing.assert_allclose(v[fin], v_ref[fin], rtol=rtol, atol=rtol)
+    ll = float(rj.log_likelihood(mdp, rj.Demonstration(cells), w, beta=beta, step_cost=c))
+    ll_ref = ref.demo_log_likelihood(phi, pas, w, beta, c, cells, connectivity=connectivity)
+    np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
+
+
+@pytest.mark.parametrize("dtype,rtol", DTYPES)
+@pytest.mark.parametrize(
+    "kw", [dict(slip=0.2), dict(gamma=0.9), dict(slip=0.1, gamma=0.95)], ids=str
+)
+def test_slip_and_discount_match_reference(dtype, rtol, kw):
+    phi, pas, cells, w = _setup(3)
+    beta, c = 0.5, 3.0
+    slip, gamma = kw.get("slip", 0.0), kw.get("gamma", 1.0)
+    mdp = rj.GridMDP(phi, pas, slip=slip, dtype=dtype)
+    opts = SolverOptions(discount=gamma)
+    goal = tuple(cells[-1])
+    v = np.asarray(rj.soft_values(mdp, goal, w, beta=beta, step_cost=c, options=opts).values)
+    v_ref = ref.values(phi, pas, w, beta, c, goal, slip=slip, gamma=gamma)
+    fin = np.isfinite(v_ref)
+    np.testing.assert_allclose(v[fin], v_ref[fin], rtol=rtol, atol=rtol)
+    ll = float(rj.log_likelihood(mdp, [cells], w, beta=beta, step_cost=c, options=opts))
+    ll_ref = ref.demo_log_likelihood(phi, pas, w, beta, c, cells, slip=slip, gamma=gamma)
+    np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
+
+
+def test_finite_horizon_matches_reference():
+    phi, pas, cells, w = _setup(4)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64)
+    T = 9
+    opts = SolverOptions(horizon=T)
+    goal = tuple(cells[-1])
+    v = np.asarray(rj.soft_values(mdp, goal, w, beta=0.5, step_cost=1.0, options=opts).values)
+    v_ref = ref.values(phi, pas, w, 0.5, 1.0, goal, horizon=T)
+    np.testing.assert_array_equal(np.isfinite(v), np.isfinite(v_ref))
+    fin = np.isfinite(v_ref)
+    np.testing.assert_allclose(v[fin], v_ref[fin], rtol=1e-10)
+    ll = float(rj.log_likelihood(mdp, [cells], w, beta=0.5, step_cost=1.0, options=opts))
+    ll_ref = ref.demo_log_likelihood(phi, pas, w, 0.5, 1.0, cells, horizon=T)
+    np.testing.assert_allclose(ll, ll_ref, rtol=1e-10)
+
+
+def test_corridor_by_hand():
+    """1x3 corridor [s0, s1, g], zero features, step cost 1: r = -1.
+
+    V(1) = r - log(1 - e^{2r}), V(0) = 2r - log(1 - e^{2r}); the demonstration s0 -> s1 -> g
+    has log-likelihood log pi(right | s1) = r - V(1) = log(1 - e^{2r})."""
+    mdp = rj.GridMDP(np.zeros((1, 3, 1)), dtype=jnp.float64)
+    res = rj.soft_values(mdp, (0, 2), [0.0], beta=1.0, step_cost=1.0)
+    r = -1.0
+    expect = [2 * r - math.log(1 - math.exp(2 * r)), r - math.log(1 - math.exp(2 * r)), 0.0]
+    np.testing.assert_allclose(np.asarray(res.values)[0], expect, rtol=1e-10)
+    ll = rj.log_likelihood(mdp, [[(0, 0), (0, 1), (0, 2)]], [0.0], beta=1.0, step_cost=1.0)
+    np.testing.assert_allclose(float(ll), math.log(1 - math.exp(-2.0)), rtol=1e-10)
+
+
+def test_two_by_two_by_hand():
+    """2x2, 8-connected, goal (0, 0), r = -2 everywhere: with q = e^r, every other cell has
+    e^V = q / (1 - 2q) (from x = q(1 + x + y), y = q(1 + 2x))."""
+    mdp = rj.GridMDP(np.zeros((2, 2, 1)), dtype=jnp.float64)
+    v = np.asarray(rj.soft_values(mdp, (0, 0), [0.0], beta=1.0, step_cost=2.0).values)
+    q = math.exp(-2.0)
+    a = math.log(q / (1 - 2 * q))
+    np.testing.assert_allclose(v, [[0.0, a], [a, a]], rtol=1e-10)
+
+
+def test_unreachable_cells_are_minus_inf():
+    pas = np.ones((3, 5), bool)
+    pas[:, 2] = False  # a wall cuts the map in two
+    mdp = rj.GridMDP(np.zeros((3, 5, 1)), pas)
+    v = np.asarray(rj.soft_values(mdp, (0, 0), [0.0], beta=1.0, step_cost=3.0).values)
+    assert np.all(np.isneginf(v[:, 2:])) and np.all(np.isfinite(v[:, :2]))
+    assert not np.any(np.isnan(v))
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.2])
+def test_visitation_matches_linear_solve(slip):
+    phi, pas, cells, w = _setup(5)
+    mdp = rj.GridMDP(phi, pas, slip=slip, dtype=jnp.float64)
+    demo = rj.Demonstration(cells)
+    d = np.asarray(rj.state_visitation(mdp, demo, w, beta=0.6, step_cost=3.0))
+    d_ref = ref.visitation(phi, pas, w, 0.6, 3.0, cells[0], tuple(cells[-1]), slip=slip)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-8, atol=1e-10)
+    efc = np.asarray(rj.expected_feature_counts(mdp, demo, w, beta=0.6, step_cost=3.0))
+    np.testing.assert_allclose(efc, np.einsum("hw,hwd->d", d_ref, phi), rtol=1e-8)
+    assert d[tuple(cells[-1])] == 0.0  # the goal is not counted
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_gradient_is_feature_matching_and_matches_finite_differences(jit):
+    phi, pas, cells, w = _setup(6, length=7)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64)
+    beta, c = 0.8, 3.0
+    demo = rj.Demonstration(cells)
+
+    def f(theta):  # the log-likelihood as a function of theta = beta * w
+        return rj.log_likelihood(mdp, demo, theta / beta, beta=beta, step_cost=c)
+
+    g = jax.jit(jax.grad(f)) if jit else jax.grad(f)
+    grad = np.asarray(g(jnp.asarray(beta * w)))
+    emp = phi[cells[:-1, 0], cells[:-1, 1]].sum(0)  # goal excluded
+    efc = np.asarray(rj.expected_feature_counts(mdp, demo, w, beta=beta, step_cost=c))
+    np.testing.assert_allclose(grad, emp - efc, rtol=1e-7, atol=1e-9)
+    h = 1e-5
+    fd = [(float(f(beta * w + h * e)) - float(f(beta * w - h * e))) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("kw", [dict(slip=0.15), dict(gamma=0.9)], ids=str)
+def test_gradient_with_slip_or_discount_matches_finite_differences(kw):
+    phi, pas, cells, w = _setup(7)
+    mdp = rj.GridMDP(phi, pas, slip=kw.get("slip", 0.0), dtype=jnp.float64)
+    opts = SolverOptions(discount=kw.get("gamma", 1.0))
+    demos = [rj.Demonstration(cells), rj.Demonstration(cells[1:])]
+
+    def f(wv):
+        return rj.log_likelihood(mdp, demos, wv, beta=0.5, step_cost=3.0, options=opts)
+
+    grad = np.asarray(jax.grad(f)(jnp.asarray(w)))
+    h = 1e-5
+    fd = [(float(f(w + h * e)) - float(f(w - h * e))) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7)
+
+
+def test_batched_weights_and_jit_agree():
+    phi, pas, cells, _ = _setup(8)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64)
+    ws = np.array([[-1.0, 0.0, 1.0], [0.5, -2.0, 0.0], [0.0, 0.0, 0.0]])
+    batch = np.asarray(rj.log_likelihood(mdp, [cells], ws, beta=0.5, step_cost=3.0))
+    each = [float(rj.log_likelihood(mdp, [cells], w, beta=0.5, step_cost=3.0)) for w in ws]
+    jitted = jax.jit(lambda w: rj.log_likelihood(mdp, [cells], w, beta=0.5, step_cost=3.0))
+    np.testing.assert_allclose(batch, each, rtol=1e-12)
+    np.testing.assert_allclose(float(jitted(jnp.asarray(ws[1]))), each[1], rtol=1e-12)
+
+
+def test_large_rewards_do_not_overflow():
+    """Rewards far from 0 (large beta * w) stay finite in the scaled solver."""
+    phi, pas, cells, _ = _setup(9)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float32)
+    w = np.array([-60.0, 0.0, 10.0])
+    v = np.asarray(rj.soft_values(mdp, tuple(cells[-1]), w, beta=1.0, step_cost=13.0).values)
+    v_ref = ref.values(phi, pas, w, 1.0, 13.0, tuple(cells[-1]))
+    fin = np.isfinite(v_ref)
+    assert not np.any(np.isnan(v))
+    np.testing.assert_allclose(v[fin], v_ref[fin], rtol=1e-4)
+
+
+def test_nonconvergence_is_reported():
+    mdp = rj.GridMDP(np.ones((8, 8, 1)))
+    # step cost below the bound: positive soft value per step, value iteration diverges
+    res = rj.soft_values(
+        mdp, (0, 0), [1.0], beta=1.0, step_cost=0.0, options=SolverOptions(max_iters=200)
+    )
+    assert not bool(res.converged)
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input
+
+
+def test_feature_errors():
+    with pytest.raises(ValueError, match="rank 3"):
+        rj.GridMDP(np.zeros((4, 4)))
+    bad = np.zeros((4, 4, 2))
+    bad[1, 2, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf.*row 1, col 2"):
+        rj.GridMDP(bad)
+    bad[1, 2, 0] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        rj.GridMDP(bad)
+    with pytest.raises(ValueError, match="passable must have shape"):
+        rj.GridMDP(np.zeros((4, 4, 2)), np.ones((4, 5), bool))
+    with pytest.raises(ValueError, match="connectivity"):
+        rj.GridMDP(np.zeros((4, 4, 2)), connectivity=6)
+    with pytest.raises(ValueError, match="slip"):
+        rj.GridMDP(np.zeros((4, 4, 2)), slip=1.0)
+    with pytest.raises(ValueError, match="no passable cell"):
+        rj.GridMDP(np.zeros((4, 4, 2)), np.zeros((4, 4), bool))
+
+
+def test_demonstration_errors():
+    pas = np.ones((5, 5), bool)
+    pas[2, 2] = False
+    mdp = rj.GridMDP(np.zeros((5, 5, 1)), pas)
+    kw = dict(beta=1.0, step_cost=3.0)
+    with pytest.raises(ValueError, match="at least 2 cells"):
+        rj.Demonstration([(0, 0)])
+    with pytest.raises(ValueError, match="at least 2 cells"):
+        rj.Demonstration(np.zeros((0, 2), int))
+    with pytest.raises(ValueError, match=r"shape \[T, 2\]"):
+        rj.Demonstration([1, 2, 3])
+    with pytest.raises(ValueError, match="goal .* visited before the end"):
+        rj.Demonstration([(0, 0), (0, 1), (0, 0), (0, 1)])
+    with pytest.raises(ValueError, match="demonstration 1: cell 1 .* off the 5x5 map"):
+        rj.log_likelihood(mdp, [[(0, 0), (0, 1)], [(0, 0), (-1, 0)]], [0.0], **kw)
+    with pytest.raises(ValueError, match="demonstration 0: cell 2 .* impassable"):
+        rj.log_likelihood(mdp, [[(0, 0), (1, 1), (2, 2), (3, 3)]], [0.0], **kw)
+    with pytest.raises(ValueError, match="step 0 .* not a move to a neighbour"):
+        rj.log_likelihood(mdp, [[(0, 0), (0, 2)]], [0.0], **kw)
+    mdp4 = rj.GridMDP(np.zeros((5, 5, 1)), connectivity=4)
+    with pytest.raises(ValueError, match="4-connectivity"):
+        rj.log_likelihood(mdp4, [[(0, 0), (1, 1)]], [0.0], **kw)
+    with pytest.raises(ValueError, match="step 0 .* not a move"):
+        rj.log_likelihood(mdp, [[(0, 0), (0, 0), (0, 1)]], [0.0], **kw)
+
+
+def test_parameter_errors():
+    mdp = rj.GridMDP(np.zeros((3, 3, 2)))
+    demo = [(0, 0), (1, 1)]
+    with pytest.raises(ValueError, match="beta"):
+        rj.log_likelihood(mdp, [demo], [0.0, 0.0], beta=-0.1, step_cost=3.0)
+    with pytest.raises(ValueError, match="step_cost is required"):
+        rj.log_likelihood(mdp, [demo], [0.0, 0.0], beta=0.1, step_cost=None)
+    with pytest.raises(ValueError, match=r"weights must have shape \[D\]"):
+        rj.log_likelihood(mdp, [demo], [0.0, 0.0, 0.0], beta=0.1, step_cost=3.0)
+    with pytest.raises(ValueError, match="NaN"):
+        rj.log_likelihood(mdp, [demo], [np.nan, 0.0], beta=0.1, step_cost=3.0)
+    with pytest.raises(ValueError, match="discount"):
+        SolverOptions(discount=0.0)
+    with pytest.raises(ValueError, match="horizon"):
+        SolverOptions(horizon=0)
