@@ -28,7 +28,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the repository root importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from perception.camera import ground_rays, label_shares, project_stream
+from perception.camera import MapGrid, ground_rays, label_shares, project_stream
 from perception.classes import CLASS_NAMES, TERRAIN_CLASSES
 from perception.evidence import poses_to_cells, traversal_evidence
 from perception.metrics import segmentation_metrics
@@ -57,9 +57,25 @@ def refined_classes(label_image: np.ndarray, refinement: Refinement) -> np.ndarr
     return out
 
 
-def prepare_drive(frames: int, size: tuple[int, int], step: float = 0.25) -> dict[str, Any]:
-    """Render the default drive: ``frames`` frames evenly spaced along it, and the demos."""
+def prepare_drive(
+    frames: int, size: tuple[int, int], step: float = 0.25, map_resolution: float = 0.5
+) -> dict[str, Any]:
+    """Render the default drive: ``frames`` frames evenly spaced along it, and the demos.
+
+    The labels are projected onto a map grid of ``map_resolution`` metres covering the
+    scene (coarser than the scene's 0.25 m terrain grid, so each traversed cell collects
+    hits from more superpixels); the demonstrations are cells of that grid.
+    """
     scene = default_scene()
+    sg = scene.grid
+    factor = map_resolution / sg.resolution
+    grid = MapGrid(
+        int(np.ceil(sg.rows / factor)),
+        int(np.ceil(sg.cols / factor)),
+        map_resolution,
+        sg.origin_x,
+        sg.origin_y,
+    )
     camera = default_camera(*size)
     poses = default_drive(step)
     idx = np.unique(np.linspace(0, len(poses) - 1, int(frames)).round().astype(int))
@@ -67,12 +83,13 @@ def prepare_drive(frames: int, size: tuple[int, int], step: float = 0.25) -> dic
     demos = terrain_demonstrations(scene, poses, trim=4, min_length=4)
     return {
         "scene": scene,
+        "grid": grid,
         "camera": camera,
         "poses": poses,
         "frame_poses": poses[idx],
         "rgb": rgb,
         "gt": gt,
-        "demo_cells": [poses_to_cells(d.poses, scene.grid) for d in demos],
+        "demo_cells": [poses_to_cells(d.poses, grid) for d in demos],
         "demo_terrains": [TERRAIN_CLASSES.index(d.terrain) for d in demos],
     }
 
@@ -86,13 +103,12 @@ def run_experiment(
     sim = simulate_stream(drive["gt"], config, seed=seed)
     labels = np.stack([f.labels for f in sim])
     rays = ground_rays(drive["camera"], max_range=MAX_RANGE)
-    counts = project_stream(labels, drive["frame_poses"], rays, drive["scene"].grid,
-                            space.n_labels)
+    counts = project_stream(labels, drive["frame_poses"], rays, drive["grid"], space.n_labels)
     shares = label_shares(counts)
-    evidence = traversal_evidence(shares, drive["demo_cells"], drive["demo_terrains"],
-                                  len(TERRAIN_CLASSES))
-    ref = refine_labels(evidence, EPSILON, label_classes=space.label_class,
-                        class_names=CLASS_NAMES)
+    evidence = traversal_evidence(
+        shares, drive["demo_cells"], drive["demo_terrains"], len(TERRAIN_CLASSES)
+    )
+    ref = refine_labels(evidence, EPSILON, label_classes=space.label_class, class_names=CLASS_NAMES)
     refined = np.stack([refined_classes(lab, ref) for lab in labels])
     gt = drive["gt"]
     majority = np.stack([f.majority for f in sim])
@@ -112,12 +128,14 @@ def run_experiment(
         else:
             decision, target = "mapped", TERRAIN_NAMES[ref.assignment[m]]
         h = ref.entropy[m]
-        entropy_rows.append({
-            "label": name,
-            "entropy": "undefined" if np.isnan(h) else round(float(h), 4),
-            "decision": decision,
-            "terrain": target,
-        })
+        entropy_rows.append(
+            {
+                "label": name,
+                "entropy": "undefined" if np.isnan(h) else round(float(h), 4),
+                "decision": decision,
+                "terrain": target,
+            }
+        )
     assert ref.counts is not None
     return {
         "experiment": experiment,
@@ -126,6 +144,7 @@ def run_experiment(
         "refinement": ref,
         "labels": labels,
         "refined": refined,
+        "majority": majority,
         "evidence": evidence_rows,
         "entropy": entropy_rows,
         "counts": ref.counts.rows(),
@@ -145,14 +164,20 @@ def _write_table(rows: list[dict[str, Any]], path: Path, title: str) -> None:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()
         w.writerows(rows)
-    lines = [f"## {title}", "", "| " + " | ".join(cols) + " |",
-             "|" + "|".join("---" for _ in cols) + "|"]
+    lines = [
+        f"## {title}",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "|".join("---" for _ in cols) + "|",
+    ]
     lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
-_GT_COLOURS = np.array([[60, 160, 50], [170, 160, 140], [70, 70, 80], [130, 180, 250],
-                        [170, 70, 50], [0, 0, 0]], dtype=np.uint8)
+_GT_COLOURS = np.array(
+    [[60, 160, 50], [170, 160, 140], [70, 70, 80], [130, 180, 250], [170, 70, 50], [0, 0, 0]],
+    dtype=np.uint8,
+)
 
 
 def _label_colours(n: int, seed: int = 7) -> np.ndarray:
@@ -216,9 +241,13 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     drive = prepare_drive(frames, size)
     results = {}
-    summary = ["# Perception simulator experiments", "",
-               f"seed {seed}, {len(drive['gt'])} frames at {size[0]}x{size[1]}, "
-               f"{n_segments} superpixels, epsilon {EPSILON}, range {MAX_RANGE} m", ""]
+    summary = [
+        "# Perception simulator experiments",
+        "",
+        f"seed {seed}, {len(drive['gt'])} frames at {size[0]}x{size[1]}, "
+        f"{n_segments} superpixels, epsilon {EPSILON}, range {MAX_RANGE} m",
+        "",
+    ]
     for e in experiments:
         res = run_experiment(e, drive, seed + e, n_segments)
         results[e] = res
@@ -228,7 +257,8 @@ def run(
         if figures:
             _write_figure(res, drive, len(drive["gt"]) // 3, out / f"exp{e}_frame.png")
         summary += [
-            f"## Experiment {e}", "",
+            f"## Experiment {e}",
+            "",
             f"- refined terrain pixels equal to ground truth: "
             f"{res['terrain_pixel_accuracy_vs_gt']:.4f} (to the superpixel majority class: "
             f"{res['terrain_pixel_accuracy_vs_majority']:.4f})",
@@ -257,8 +287,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.frames < 2:
         p.error("--frames must be at least 2")
     t0 = time.perf_counter()
-    results = run(args.out, seed=args.seed, frames=args.frames, size=(w, h),
-                  n_segments=args.segments)
+    results = run(
+        args.out, seed=args.seed, frames=args.frames, size=(w, h), n_segments=args.segments
+    )
     for e, res in results.items():
         print(f"Experiment {e}:")
         for row in res["counts"]:
@@ -266,8 +297,9 @@ def main(argv: list[str] | None = None) -> int:
         noisy = [r for r in res["entropy"] if str(r["label"]).startswith("noise")]
         for r in noisy:
             print(f"  {r['label']}: entropy {r['entropy']} -> {r['decision']}")
-        print(f"  refined terrain pixels == ground truth: "
-              f"{res['terrain_pixel_accuracy_vs_gt']:.4f}")
+        print(
+            f"  refined terrain pixels == ground truth: {res['terrain_pixel_accuracy_vs_gt']:.4f}"
+        )
     print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

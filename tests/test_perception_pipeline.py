@@ -1,0 +1,106 @@
+"""The issue's "what must come out" checks on a short rendered drive (SPEC 9.2, 9.3).
+
+Render -> simulate over-segmentation -> project -> traversal evidence -> refine with
+epsilon = 0.8, for the source's three simulator experiments, at 160x120.
+
+The simulator is random: in experiment 3 a rare label (index 0 of a terrain, drawn for
+0.8 * 0.8 * 0.008 = 0.5 % of a terrain's superpixels) collects only a handful of
+traversal hits on such a short drive and is sometimes discarded or mis-assigned. The full
+claim is checked at fixed seeds; the claims that hold for every seed are checked for labels
+drawn at least 7 % of the time (indices 1-3).
+"""
+
+import numpy as np
+import pytest
+
+from experiments.perception_sim import EPSILON, prepare_drive, run, run_experiment
+from perception.classes import TERRAIN_CLASSES
+from perception.simulate import label_space
+
+N_TERRAIN_LABELS = 12
+
+
+@pytest.fixture(scope="module")
+def drive():
+    return prepare_drive(frames=60, size=(160, 120))
+
+
+@pytest.fixture(scope="module")
+def results(drive):
+    return {e: run_experiment(e, drive, seed=e, n_segments=400) for e in (1, 2, 3)}
+
+
+def test_demonstrations_cover_each_terrain(drive):
+    assert sorted(set(drive["demo_terrains"])) == [0, 1, 2]
+    assert all(len(c) > 20 for c in drive["demo_cells"])
+
+
+def test_experiment1_one_label_per_terrain_and_exact_refined_frames(results, drive):
+    res = results[1]
+    ref = res["refinement"]
+    assert ref.epsilon == EPSILON
+    sp = res["space"]
+    terr = sp.label_class[:N_TERRAIN_LABELS]
+    # All twelve terrain labels have evidence and merge into exactly one per terrain.
+    assert ref.has_evidence[:N_TERRAIN_LABELS].all()
+    np.testing.assert_array_equal(ref.assignment[:N_TERRAIN_LABELS], terr)
+    np.testing.assert_array_equal(ref.terrain_channels, [0, 1, 2])
+    assert not ref.discarded.any()
+    for row in res["counts"][:3]:
+        assert (row["initial"], row["mapped"], row["final"]) == (4, 4, 1)
+    # Refined frames equal the ground truth on terrain pixels: exactly where the
+    # superpixel's majority class is the pixel's class, and on > 99 % of all of them.
+    gt = drive["gt"]
+    sim_majority = res["majority"]
+    terr_px = np.isin(gt, TERRAIN_CLASSES)
+    agree = terr_px & (sim_majority == gt)
+    np.testing.assert_array_equal(res["refined"][agree], gt[agree])
+    assert res["terrain_pixel_accuracy_vs_gt"] > 0.99
+
+
+def test_experiment2_noisy_labels_found_and_discarded(results):
+    res = results[2]
+    ref = res["refinement"]
+    noisy = res["space"].noisy
+    assert len(noisy) == 2
+    assert (ref.entropy[noisy] > 0.95).all()
+    assert ref.discarded[noisy].all()
+    # Nothing else is discarded; the terrain labels map to their terrains.
+    assert not ref.discarded[:N_TERRAIN_LABELS].any()
+    terr = res["space"].label_class[:N_TERRAIN_LABELS]
+    ok = ref.has_evidence[:N_TERRAIN_LABELS]
+    np.testing.assert_array_equal(ref.assignment[:N_TERRAIN_LABELS][ok], terr[ok])
+    assert [r["final"] for r in res["counts"] if r["class"] == "noise"] == [0]
+
+
+def test_experiment3_noise_discarded_terrain_labels_mapped_to_true_terrain(results):
+    res = results[3]
+    ref = res["refinement"]
+    sp = res["space"]
+    assert ref.discarded[sp.noisy].all()
+    terr = sp.label_class[:N_TERRAIN_LABELS]
+    ev = ref.has_evidence[:N_TERRAIN_LABELS]
+    np.testing.assert_array_equal(ref.assignment[:N_TERRAIN_LABELS][ev], terr[ev])
+    np.testing.assert_array_equal(ref.terrain_channels, [0, 1, 2])
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_experiment3_common_labels_for_other_seeds(drive, seed):
+    res = run_experiment(3, drive, seed=seed, n_segments=400)
+    ref = res["refinement"]
+    sp = label_space(res["config"])
+    assert ref.discarded[sp.noisy].all() and (ref.entropy[sp.noisy] > 0.9).all()
+    common = np.flatnonzero((sp.label_class >= 0) & (sp.label_class < 3) & (sp.label_index > 0))
+    np.testing.assert_array_equal(ref.assignment[common], sp.label_class[common])
+
+
+def test_run_writes_tables_and_figures(tmp_path):
+    out = run(tmp_path / "o", seed=0, frames=8, size=(64, 48), n_segments=100, experiments=(2,))
+    assert set(out) == {2}
+    for name in ("exp2_evidence", "exp2_entropy", "exp2_counts"):
+        assert (tmp_path / "o" / f"{name}.md").read_text().startswith("## Experiment 2")
+        assert (tmp_path / "o" / f"{name}.csv").read_text().splitlines()[0]
+    assert (tmp_path / "o" / "exp2_frame.png").stat().st_size > 1000
+    assert (tmp_path / "o" / "summary.md").exists()
+    rows = out[2]["entropy"]
+    assert len(rows) == 17 and {"label", "entropy", "decision", "terrain"} <= set(rows[0])
