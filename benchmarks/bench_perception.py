@@ -1,0 +1,93 @@
+"""Perception throughput at 640x480: frames per second of simulation, projection, rendering.
+
+Run: ``python benchmarks/bench_perception.py [--frames N] [--size 640x480]``.
+
+Measures, on frames of the synthetic renderer's default drive:
+
+* simulation: :func:`perception.simulate.simulate_frame` (SLIC + majority + label draw),
+  experiment-3 settings, 400 superpixels;
+* projection: :func:`perception.camera.project_labels` of one label image onto the map
+  (with the camera's ground rays precomputed once, as in a stream), and the same with the
+  ground rays recomputed per frame;
+* rendering: :func:`perception.render.render_frame`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception.camera import ground_rays, project_labels
+from perception.render import default_camera, default_drive, default_scene, render_frame
+from perception.simulate import experiment_config, label_space, simulate_frame
+
+
+def _fps(fn, items, repeat: int = 1) -> float:
+    fn(items[0])  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        for it in items:
+            fn(it)
+    return repeat * len(items) / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the machine and the figures."""
+    p = argparse.ArgumentParser(description="perception frames per second")
+    p.add_argument("--frames", type=int, default=10)
+    p.add_argument("--size", default="640x480")
+    p.add_argument("--segments", type=int, default=400)
+    args = p.parse_args(argv)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+
+    print(
+        f"machine: {platform.platform()}, python {platform.python_version()}, "
+        f"{platform.processor() or platform.machine()}, cpu_count={os.cpu_count()}"
+    )
+    import cv2
+    import skimage
+
+    print(f"numpy {np.__version__}, scikit-image {skimage.__version__}, opencv {cv2.__version__}")
+    scene = default_scene()
+    cam = default_camera(w, h)
+    rays = ground_rays(cam)
+    poses = default_drive()
+    idx = np.linspace(0, len(poses) - 1, args.frames).round().astype(int)
+    sel = poses[idx]
+
+    t0 = time.perf_counter()
+    frames = [render_frame(scene, rays, q) for q in sel]
+    render_fps = len(frames) / (time.perf_counter() - t0)
+
+    cfg = experiment_config(3, n_segments=args.segments)
+    rng = np.random.default_rng(0)
+    sim_fps = _fps(lambda f: simulate_frame(f.classes, cfg, rng), frames)
+    sims = [simulate_frame(f.classes, cfg, rng) for f in frames]
+    n_labels = label_space(cfg).n_labels
+    grid = scene.grid
+    pairs = list(zip([s.labels for s in sims], sel, strict=True))
+    proj_fps = _fps(lambda a: project_labels(a[0], rays, a[1], grid, n_labels), pairs, repeat=3)
+    proj_cold = _fps(lambda a: project_labels(a[0], cam, a[1], grid, n_labels), pairs)
+
+    print(
+        f"image {w}x{h}, {len(frames)} frames, {args.segments} superpixels, "
+        f"map {grid.rows}x{grid.cols} cells, {n_labels} labels"
+    )
+    print(f"render:                 {render_fps:8.1f} frames/s")
+    print(f"simulate (SLIC+draw):   {sim_fps:8.1f} frames/s")
+    print(f"project (rays cached):  {proj_fps:8.1f} frames/s")
+    print(f"project (rays per frame): {proj_cold:6.1f} frames/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
