@@ -26,6 +26,7 @@ import hashlib
 import json
 import os
 import re
+import time
 import uuid
 import warnings
 
@@ -34,6 +35,8 @@ import numpy as np
 FORMAT = "rabrl-sweep-store"
 VERSION = 1
 MANIFEST = "manifest.json"
+STALE_SECONDS = 600.0
+"""Age after which a temporary file in a store is taken as left by a killed writer."""
 _CHUNK_RE = re.compile(r"^chunk-(\d{9,})-(\d{9,})\.npz$")
 
 
@@ -128,8 +131,9 @@ class ChunkStore:
         manifest = os.path.join(self.path, MANIFEST)
         if os.path.exists(manifest):
             self._check(manifest)
-        else:
-            stray = [n for n in os.listdir(self.path) if not n.endswith(".tmp")]
+        else:  # a new store (another process may be creating the same one: same content)
+            names = os.listdir(self.path)
+            stray = [n for n in names if not n.endswith(".tmp") and n != MANIFEST]
             if stray:
                 raise ValueError(
                     f"sweep store {self.path!r} is not empty and has no {MANIFEST} "
@@ -164,12 +168,17 @@ class ChunkStore:
                 f"one to start over"
             )
 
-    def _clean_tmp(self) -> None:
+    def _clean_tmp(self, min_age: float = STALE_SECONDS) -> None:
+        """Remove temporary files left by killed writers (older than ``min_age`` seconds, so
+        that the files other processes are writing right now are left alone)."""
+        now = time.time()
         for name in os.listdir(self.path):
             if name.endswith(".tmp"):
+                path = os.path.join(self.path, name)
                 try:
-                    os.remove(os.path.join(self.path, name))
-                except OSError:  # another process's file in flight, or already gone
+                    if now - os.path.getmtime(path) > min_age:
+                        os.remove(path)
+                except OSError:  # already gone
                     pass
 
     @staticmethod

@@ -147,7 +147,11 @@ class SweepEstimate:
 
 
 def _mib(n: float) -> str:
-    return f"{n / 2**30:.2f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
+    if n >= 2**30:
+        return f"{n / 2**30:.2f} GiB"
+    if n >= 2**20:
+        return f"{n / 2**20:.1f} MiB"
+    return f"{n / 2**10:.1f} KiB"
 
 
 def _duration(s: float) -> str:
@@ -259,11 +263,15 @@ def _guard(
     if host is not None and est.host_bytes > host:
         per_row = est.host_bytes / est.num_rows
         fit = int(host // per_row)
+        hint = (
+            f"e.g. {fit // est.space_size} betas at a time"
+            if fit >= est.space_size
+            else "fewer values or features, or MCMC (rabrl_jax.mcmc_posterior)"
+        )
         raise ValueError(
             f"sweep too large: {est.num_betas} betas x {est.space_size} weight vectors need about "
             f"{_mib(est.host_bytes)} of host memory for the results but {_mib(host)} is "
-            f"available; about {fit} (beta, weight vector) pairs would fit (e.g. "
-            f"{max(fit // est.space_size, 0)} betas, or fewer values or features, or MCMC)"
+            f"available; about {fit} (beta, weight vector) pairs would fit ({hint})"
         )
     cap = _device_capacity(devs[0])
     if cap is not None and est.device_bytes > cap:
@@ -562,8 +570,22 @@ def sweep(
     c = float(c)
     if not math.isfinite(c):
         raise ValueError(f"step_cost must be finite, got {step_cost!r}")
-    if tests is not None and dangerous is None:
-        raise ValueError("tests need the dangerous feature (dangerous=index) for the risk")
+    if tests is not None:
+        tests = list(tests)
+        if not tests:
+            raise ValueError("tests is empty")
+        if dangerous is None:
+            raise ValueError("tests need the dangerous feature (dangerous=index) for the risk")
+        if int(dangerous) != dangerous or not 0 <= dangerous < mdp.num_features:
+            raise ValueError(
+                f"dangerous={dangerous!r} is not a feature index (D={mdp.num_features})"
+            )
+        for k, t in enumerate(tests):
+            for what in ("start", "goal"):
+                r_, c_ = (int(v) for v in getattr(t, what))
+                H_, W_ = mdp.shape
+                if not (0 <= r_ < H_ and 0 <= c_ < W_) or not mdp.passable_np[r_, c_]:
+                    raise ValueError(f"test {k}: {what} {(r_, c_)} is off the map or an obstacle")
     G, M = int(arrays.goals.shape[0]), int(arrays.cells.shape[0])
 
     est = _plan(
@@ -670,7 +692,7 @@ def sweep(
     risk = length = None
     names: tuple[str, ...] = ()
     if tests is not None:
-        risk, length, names = _plan_tests(mdp, weights, tests, int(dangerous))
+        risk, length, names = _plan_tests(mdp, weights, tests, dangerous, float(space.values.max()))
 
     stats = SweepStats(
         num_chunks=len(grid),
@@ -690,14 +712,9 @@ def sweep(
 # planning on the selected weights (SPEC 7)
 
 
-def _plan_tests(mdp: GridMDP, weights: np.ndarray, tests, dangerous: int):
+def _plan_tests(mdp: GridMDP, weights: np.ndarray, tests, dangerous: int, reference: float):
     """Risk and path length ``[B, E, T]`` of the planned path for every cell's weights; each
     distinct weight vector is planned once."""
-    tests = list(tests)
-    if not tests:
-        raise ValueError("tests is empty")
-    if not 0 <= dangerous < mdp.num_features:
-        raise ValueError(f"dangerous={dangerous} is not a feature index (D={mdp.num_features})")
     names = tuple(str(getattr(t, "name", f"test{k}")) for k, t in enumerate(tests))
     B, E, _ = weights.shape
     risk = np.empty((B, E, len(tests)))
@@ -708,48 +725,27 @@ def _plan_tests(mdp: GridMDP, weights: np.ndarray, tests, dangerous: int):
             w = weights[b, e]
             key = w.tobytes()
             if key not in cache:
-                cache[key] = _evaluate(mdp, w, tests, dangerous)
+                cache[key] = _evaluate(mdp, w, tests, int(dangerous), reference)
             risk[b, e], length[b, e] = cache[key]
     return risk, length, names
 
 
-def _evaluate(mdp: GridMDP, w: np.ndarray, tests, dangerous: int):
-    """``(risk [T], path length [T])`` of the least-cost paths under weights ``w``.
+def _evaluate(mdp: GridMDP, w: np.ndarray, tests, dangerous: int, reference: float):
+    """``(risk [T], path length [T])`` of the least-cost paths under weights ``w`` on the
+    costmap ``cost = max(W) - w . phi + 1`` (SPEC 7): :func:`rabrl_jax.costmap.costmap`,
+    :func:`rabrl_jax.planning.plan` and :mod:`rabrl_jax.metrics`."""
+    from rabrl_jax import metrics
+    from rabrl_jax.costmap import costmap
+    from rabrl_jax.planning import plan
 
-    Uses :mod:`rabrl_jax.costmap`, :mod:`rabrl_jax.planning` and :mod:`rabrl_jax.metrics` when
-    they are installed, else :func:`_fallback_plan` (the same SPEC 7 recipe)."""
+    cost = costmap(mdp, w, reference=reference)
     risk = np.empty(len(tests))
     length = np.empty(len(tests))
     for k, t in enumerate(tests):
-        start, goal = tuple(int(v) for v in t.start), tuple(int(v) for v in t.goal)
-        cells = np.asarray(_path(mdp, w, start, goal), np.int64).reshape(-1, 2)
-        on = mdp.features_np[cells[:, 0], cells[:, 1], dangerous] > 0
-        risk[k] = float(on.mean())
-        steps = np.diff(cells, axis=0)
-        length[k] = float(np.sqrt((steps**2).sum(-1)).sum() * mdp.resolution)
+        cells = plan(cost, tuple(t.start), tuple(t.goal))
+        risk[k] = metrics.risk(cells, mdp.features_np, dangerous)
+        length[k] = metrics.path_length(cells, mdp.resolution)
     return risk, length
-
-
-def _path(mdp: GridMDP, w: np.ndarray, start, goal):
-    try:
-        from rabrl_jax.costmap import costmap
-        from rabrl_jax.planning import plan
-    except ImportError:
-        return _fallback_plan(mdp, w, start, goal)
-    return plan(costmap(mdp, w), start, goal)
-
-
-def _fallback_plan(mdp: GridMDP, w: np.ndarray, start, goal):
-    """Least-cost path with ``cost = max R_w - R_w + 1`` on passable cells, diagonals costing
-    ``sqrt(2)`` times the cell cost (scikit-image)."""
-    from skimage.graph import route_through_array
-
-    r = mdp.features_np @ np.asarray(w, np.float64)
-    cost = np.where(mdp.passable_np, r[mdp.passable_np].max() - r + 1.0, np.inf)
-    cells, _ = route_through_array(
-        cost, start, goal, fully_connected=mdp.connectivity == 8, geometric=True
-    )
-    return cells
 
 
 # ----------------------------------------------------------------------------------------------
