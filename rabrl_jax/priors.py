@@ -141,7 +141,10 @@ def modified_uniform() -> ModifiedUniform:
 
 def dirichlet(alpha, zero_equal: bool = True) -> Dirichlet:
     """Dirichlet-on-softmax prior (3.11)-(3.12)."""
-    return Dirichlet(tuple(np.asarray(alpha, dtype=np.float64).ravel()), zero_equal)
+    a = np.asarray(alpha, dtype=np.float64)
+    if a.ndim != 1:
+        raise ValueError(f"dirichlet alpha must be a 1-D sequence, got shape {a.shape}")
+    return Dirichlet(tuple(a), zero_equal)
 
 
 def from_log_prob(values) -> LogProb:

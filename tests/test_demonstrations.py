@@ -1,0 +1,58 @@
+"""Pose tracks to cells (SPEC 1)."""
+
+import numpy as np
+import pytest
+
+import rabrl_jax as rj
+from rabrl_jax.demonstrations import line_cells
+
+
+def test_from_poses_drops_repeats_and_maps_cells():
+    xy = [(0.1, 0.1), (0.2, 0.3), (0.6, 0.1), (1.1, 0.6), (1.2, 0.7)]
+    d = rj.Demonstration.from_poses(xy, resolution=0.5, shape=(4, 4))
+    # x -> column, y -> row; repeats (0.1,0.1)/(0.2,0.3) and (1.1,0.6)/(1.2,0.7) dropped
+    np.testing.assert_array_equal(d.cells, [(0, 0), (0, 1), (1, 2)])
+
+
+def test_from_poses_origin_and_gap_filling_8():
+    xy = np.array([(10.0, 20.0), (13.2, 21.1)])  # cells (0,0) -> (1,3): a gap
+    d = rj.Demonstration.from_poses(xy, resolution=1.0, origin=(10.0, 20.0))
+    cells = d.cells
+    assert tuple(cells[0]) == (0, 0) and tuple(cells[-1]) == (1, 3)
+    steps = np.abs(np.diff(cells, axis=0))
+    assert np.all(steps.max(1) == 1)  # every step to an 8-neighbour
+    assert len(cells) == 4  # the Chebyshev distance plus one
+
+
+@pytest.mark.parametrize("a,b", [((0, 0), (3, 5)), ((4, 1), (0, 0)), ((2, 2), (2, -3))])
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_line_cells_are_neighbour_steps(a, b, connectivity):
+    cells = np.array(line_cells(a, b, connectivity))
+    assert tuple(cells[0]) == a and tuple(cells[-1]) == b
+    steps = np.abs(np.diff(cells, axis=0))
+    if connectivity == 8:
+        assert np.all(steps.max(1) == 1)
+        assert len(cells) == max(abs(b[0] - a[0]), abs(b[1] - a[1])) + 1
+    else:
+        assert np.all(steps.sum(1) == 1)
+        assert len(cells) == abs(b[0] - a[0]) + abs(b[1] - a[1]) + 1
+
+
+def test_from_poses_errors():
+    with pytest.raises(ValueError, match=r"pose 1 at \(x=5.000, y=0.000\) m is off the 4x4 map"):
+        rj.Demonstration.from_poses([(0, 0), (5, 0)], resolution=1.0, shape=(4, 4))
+    with pytest.raises(ValueError, match="NaN"):
+        rj.Demonstration.from_poses([(0, 0), (np.nan, 0)], resolution=1.0)
+    with pytest.raises(ValueError, match="stays in one cell"):
+        rj.Demonstration.from_poses([(0.1, 0.1), (0.2, 0.2)], resolution=1.0)
+    with pytest.raises(ValueError, match="resolution"):
+        rj.Demonstration.from_poses([(0, 0), (1, 1)], resolution=0.0)
+
+
+def test_pose_track_through_an_obstacle_is_an_error_not_a_detour():
+    pas = np.ones((3, 3), bool)
+    pas[1, 1] = False
+    mdp = rj.GridMDP(np.zeros((3, 3, 1)), pas)
+    d = rj.Demonstration.from_poses([(0.5, 0.5), (2.5, 2.5)], resolution=1.0, shape=(3, 3))
+    with pytest.raises(ValueError, match="impassable"):
+        mdp.validate(d)

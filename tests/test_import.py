@@ -1,0 +1,29 @@
+"""Import smoke test: the public API is there, one name per line in __all__."""
+
+import rabrl_jax
+
+
+def test_public_api():
+    for name in rabrl_jax.__all__:
+        assert hasattr(rabrl_jax, name), name
+    for name in [
+        "GridMDP",
+        "Demonstration",
+        "log_likelihood",
+        "expected_feature_counts",
+        "RewardSpace",
+        "priors",
+        "discrete_posterior",
+        "risk_averse_weights",
+    ]:
+        assert name in rabrl_jax.__all__
+
+
+def test_perception_does_not_import_rabrl_jax():
+    import subprocess
+    import sys
+
+    code = "import sys, perception; print('rabrl_jax' in sys.modules or 'jax' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
