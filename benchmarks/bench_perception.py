@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     idx = np.linspace(0, len(poses) - 1, args.frames).round().astype(int)
     sel = poses[idx]
 
+    render_frame(scene, rays, sel[0])  # warm-up (loads the texture photographs)
     t0 = time.perf_counter()
     frames = [render_frame(scene, rays, q) for q in sel]
     render_fps = len(frames) / (time.perf_counter() - t0)

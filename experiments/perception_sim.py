@@ -192,16 +192,20 @@ def _write_figure(result: dict[str, Any], drive: dict[str, Any], frame: int, pat
 
     gt = drive["gt"][frame]
     lab = result["labels"][frame]
-    ref = result["refined"][frame]
-    ref_img = np.zeros((*ref.shape, 3), dtype=np.uint8)
-    ref_img[ref >= 0] = _GT_COLOURS[ref[ref >= 0]]
-    ref_img[ref < 0] = (255, 0, 255)
+    refinement = result["refinement"]
+    ch = refine_label_image(lab, refinement)
+    n_t = len(refinement.terrain_channels)
+    palette = np.zeros((refinement.n_channels, 3), dtype=np.uint8)
+    palette[:n_t] = _GT_COLOURS[np.asarray(TERRAIN_CLASSES)[refinement.terrain_channels]]
+    palette[n_t:] = _label_colours(result["space"].n_labels)[refinement.unmapped_labels]
+    ref_img = np.full((*ch.shape, 3), (255, 0, 255), dtype=np.uint8)
+    ref_img[ch >= 0] = palette[ch[ch >= 0]]
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
     panels = [
         (drive["rgb"][frame], "rendered frame"),
         (_GT_COLOURS[gt], "ground truth"),
         (_label_colours(result["space"].n_labels)[lab], "over-segmented labels"),
-        (ref_img, "refined (magenta: discarded/unmapped)"),
+        (ref_img, "refined (magenta: discarded)"),
     ]
     for ax, (img, title) in zip(axes, panels, strict=True):
         ax.imshow(img)
@@ -216,9 +220,9 @@ def _write_figure(result: dict[str, Any], drive: dict[str, Any], frame: int, pat
 def run(
     out_dir: str | Path,
     seed: int = 0,
-    frames: int = 60,
+    frames: int = 80,
     size: tuple[int, int] = (320, 240),
-    n_segments: int = 300,
+    n_segments: int = 500,
     experiments: tuple[int, ...] = (1, 2, 3),
     figures: bool = True,
 ) -> dict[int, dict[str, Any]]:
@@ -276,9 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="results/perception_sim", help="output folder")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames", type=int, default=60, help="rendered frames along the drive")
+    p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive")
     p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT")
-    p.add_argument("--segments", type=int, default=300, help="SLIC superpixels per frame")
+    p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame")
     args = p.parse_args(argv)
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))

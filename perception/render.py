@@ -23,7 +23,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from perception.camera import GroundRays, MapGrid, PinholeCamera, ground_rays, robot_to_map
+from perception.camera import (
+    GroundRays,
+    MapGrid,
+    PinholeCamera,
+    ground_rays,
+    project_points,
+    robot_to_map,
+)
 from perception.classes import BUILDING, GRASS, GRAVEL, ROAD, SKY, TERRAIN_CLASSES, UNLABELED
 
 __all__ = [
@@ -174,6 +181,27 @@ def _box_hits(origin: np.ndarray, d: np.ndarray, b: Building) -> tuple[np.ndarra
     return np.where(hit, t_enter, np.inf), axis
 
 
+def _box_pixels(cam: PinholeCamera, pose: np.ndarray, b: Building) -> np.ndarray | None:
+    """Flat indices of the pixels a box can cover (its corners' bounding rectangle).
+
+    Returns all pixels when a corner is behind the camera, None when the box is out of view.
+    """
+    xs, ys, zs = (b.x0, b.x1), (b.y0, b.y1), (0.0, b.height)
+    corners = np.array([[x, y, z] for x in xs for y in ys for z in zs])
+    uv, front = project_points(cam, pose, corners)
+    n = cam.width * cam.height
+    if not front.all():
+        return np.arange(n)
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
+    u0, v0 = max(u0, 0), max(v0, 0)
+    u1, v1 = min(u1, cam.width - 1), min(v1, cam.height - 1)
+    if u0 > u1 or v0 > v1:
+        return None
+    vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+    return (vv * cam.width + uu).ravel()
+
+
 def render_frame(
     scene: Scene,
     camera: PinholeCamera | GroundRays,
@@ -210,10 +238,13 @@ def render_frame(
     t_bld = np.full(h * w, np.inf)
     axis_bld = np.zeros(h * w, dtype=np.int64)
     for b in scene.buildings:
-        t_b, ax = _box_hits(origin, d, b)
-        closer = t_b < t_bld
-        t_bld = np.where(closer, t_b, t_bld)
-        axis_bld = np.where(closer, ax, axis_bld)
+        sel = _box_pixels(cam, pose, b)
+        if sel is None:
+            continue
+        t_b, ax = _box_hits(origin, d[sel], b)
+        closer = t_b < t_bld[sel]
+        t_bld[sel] = np.where(closer, t_b, t_bld[sel])
+        axis_bld[sel] = np.where(closer, ax, axis_bld[sel])
     is_bld = t_bld < t_ground
     is_ground = ground & ~is_bld
     is_sky = ~is_bld & ~is_ground
