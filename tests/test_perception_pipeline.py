@@ -104,3 +104,35 @@ def test_run_writes_tables_and_figures(tmp_path):
     assert (tmp_path / "o" / "summary.md").exists()
     rows = out[2]["entropy"]
     assert len(rows) == 17 and {"label", "entropy", "decision", "terrain"} <= set(rows[0])
+
+
+def test_refined_feature_map_for_the_engine(drive, results):
+    from perception.camera import ground_rays, label_shares, project_stream
+    from perception.refine import terrain_feature_map
+
+    res = results[2]
+    ref = res["refinement"]
+    rays = ground_rays(drive["camera"], max_range=12.0)
+    counts = project_stream(
+        res["labels"], drive["frame_poses"], rays, drive["grid"], res["space"].n_labels
+    )
+    phi = terrain_feature_map(label_shares(counts), ref)
+    assert phi.shape == (*drive["grid"].shape, ref.n_channels)
+    assert ref.n_channels == 3 + len(ref.unmapped_labels)
+    assert np.isfinite(phi).all() and phi.min() >= 0 and phi.sum(axis=-1).max() <= 1 + 1e-9
+    # On each demonstration's cells its own terrain channel dominates.
+    for cells, j in zip(drive["demo_cells"], drive["demo_terrains"], strict=True):
+        seen = phi[cells[:, 0], cells[:, 1]].sum(axis=-1) > 0
+        f = phi[cells[seen, 0], cells[seen, 1]]
+        assert (f.argmax(axis=-1) == j).mean() > 0.9
+
+
+@pytest.mark.slow
+def test_default_experiments_end_to_end(tmp_path):
+    out = run(tmp_path, seed=0)
+    ref1, ref2, ref3 = (out[e]["refinement"] for e in (1, 2, 3))
+    np.testing.assert_array_equal(ref1.assignment[:12], np.repeat([0, 1, 2], 4))
+    for ref, res in ((ref2, out[2]), (ref3, out[3])):
+        noisy = res["space"].noisy
+        assert ref.discarded[noisy].all() and (ref.entropy[noisy] > 0.95).all()
+    assert out[1]["terrain_pixel_accuracy_vs_gt"] > 0.99
