@@ -778,4 +778,4 @@ def parse_range(text: str, name: str = "range") -> np.ndarray:
         ) from None
     if not np.all(np.isfinite(out)):
         raise ValueError(f"bad {name} {text!r}: values must be finite")
-    return out
+    return np.round(out, 12)  # 0.30000000000000004 -> 0.3

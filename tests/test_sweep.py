@@ -92,8 +92,15 @@ def test_shapes_and_posterior(problem, reference):
     assert r.risk is None and r.path_length is None
     np.testing.assert_allclose(r.marginals.sum(-1), 1.0)
     # the same posterior as discrete_posterior with the betas batched
+    budget = (CHUNK // 2) * _posterior.bytes_per_vector(mdp, 2)  # the same chunks: no compile
     p = rabrl_jax.discrete_posterior(
-        mdp, demos, space, beta=BETAS, prior=priors.modified_uniform(), devices=2
+        mdp,
+        demos,
+        space,
+        beta=BETAS,
+        prior=priors.modified_uniform(),
+        devices=2,
+        memory_budget=budget,
     )
     np.testing.assert_allclose(r.posterior.log_prob, p.log_prob, rtol=0, atol=1e-12)
     np.testing.assert_allclose(r.weights, p.risk_averse_weights(EPS), atol=1e-12)
