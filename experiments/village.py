@@ -1,0 +1,387 @@
+"""The reward-learning experiment of SPEC 8 on the built-in village.
+
+Trains three models on the village's demonstrations (training area, no mud):
+
+- ``rabrl-uniform``: RABRL, exact posterior with the modified uniform prior (3.10), risk-averse
+  weights (SPEC 5);
+- ``rabrl-dirichlet``: RABRL with a Dirichlet prior (3.11)-(3.12) preferring asphalt;
+- ``maxent``: the maximum-entropy IRL baseline (SPEC 6), projected onto the range of ``W``,
+
+with ``beta = 0.3``, ``epsilon = 0.01``, ``W = {-2, -1, 0, 1}`` and one shared step cost
+(:func:`rabrl_jax.default_step_cost`). Each model's weights become a costmap (SPEC 7,
+``cost = max(W) - R_w + 1``) on each run's noisy map; every (scenario, model, run) is planned
+and judged on the true map: risk (3.15) on mud and path length in metres, with two-sided Welch
+tests between models.
+
+Writes into the output folder: ``results.md`` (all tables), ``entropy.csv``, ``weights.csv``,
+``risk.csv``, ``length.csv``, ``pvalues.csv``, ``runs.csv``, and the figures
+``marginals.png``, ``costmaps.png`` and ``risk_vs_length.png``.
+
+Run: ``python experiments/village.py --out results/village`` or ``rabrl demo``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script: make the repository root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+BETA = 0.3
+EPSILON = 0.01
+VALUES = (-2.0, -1.0, 0.0, 1.0)
+DIRICHLET_ALPHA = (1.5, 4.0, 1.5)  # grass, asphalt, mud: prefers asphalt
+NUM_RUNS = 5
+MODELS = ("rabrl-uniform", "rabrl-dirichlet", "maxent")
+COMPARISONS = (("rabrl-dirichlet", "maxent"), ("rabrl-uniform", "maxent"))
+
+
+def fit_models(vil, *, beta=BETA, epsilon=EPSILON, values=VALUES, alpha=DIRICHLET_ALPHA):
+    """Fit the three models on the village's training area.
+
+    Returns:
+      ``dict`` model -> ``{"weights": [D], "marginals": [D, K] or None, "entropy": [D] or
+      None}``, plus ``"step_cost"``.
+    """
+    import rabrl_jax as rj
+    from rabrl_jax.baseline import maxent_irl
+
+    mdp = vil.training_mdp()
+    demos = list(vil.scenario.demos)
+    space = rj.RewardSpace(values, mdp.num_features)
+    c = rj.default_step_cost(mdp, space, beta)
+    out = {"step_cost": c}
+    for name, prior in (
+        ("rabrl-uniform", rj.priors.modified_uniform()),
+        ("rabrl-dirichlet", rj.priors.dirichlet(alpha)),
+    ):
+        post = rj.discrete_posterior(mdp, demos, space, beta=beta, prior=prior, step_cost=c)
+        out[name] = {
+            "weights": np.asarray(rj.risk_averse_weights(post, epsilon), np.float64),
+            "marginals": post.marginals(),
+            "entropy": post.entropy(),
+        }
+    w = maxent_irl(mdp, demos, beta=beta, step_cost=c, bounds=(min(values), max(values)))
+    out["maxent"] = {"weights": w, "marginals": None, "entropy": None}
+    return out
+
+
+def evaluate(vil, fits, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress=True):
+    """Plan every (scenario, model, run) on noisy maps; judge risk and length on the true map.
+
+    The same noisy map is used for every model within a (scenario, run), so the comparison is
+    paired in the map noise.
+
+    Returns:
+      A list of run records (dicts) and the per-(scenario, model) paths.
+    """
+    from tqdm.auto import tqdm
+
+    from rabrl_jax.costmap import costmap
+    from rabrl_jax.metrics import path_length, risk
+    from rabrl_jax.planning import plan
+    from rabrl_jax.village import noisy_mdp
+
+    scen = vil.scenario
+    true = scen.mdp
+    danger = scen.dangerous_index
+    ss = np.random.SeedSequence([seed, 8])
+    rngs = [np.random.default_rng(s) for s in ss.spawn(len(scen.tests) * num_runs)]
+    runs, paths = [], {}
+    total = len(scen.tests) * num_runs * len(MODELS)
+    bar = tqdm(total=total, desc="planning", unit="run", disable=not progress)
+    try:
+        for ti, test in enumerate(scen.tests):
+            for k in range(num_runs):
+                noisy = noisy_mdp(vil, rngs[ti * num_runs + k])
+                for model in MODELS:
+                    cost = costmap(noisy, fits[model]["weights"], c_min=1.0, reference=max(values))
+                    cells = plan(cost, test.start, test.goal)
+                    runs.append(
+                        {
+                            "scenario": test.name,
+                            "model": model,
+                            "run": k,
+                            "risk": risk(cells, true.features_np, danger),
+                            "length_m": path_length(cells, true.resolution),
+                        }
+                    )
+                    paths.setdefault((test.name, model), []).append(cells)
+                    bar.update(1)
+    finally:
+        bar.close()
+    return runs, paths
+
+
+def _fmt(v, nd=3):
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "n/a"
+    return f"{v:.{nd}f}"
+
+
+def _table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, header, rows):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def summarise(vil, fits, runs):
+    """Tables (as row lists) from the fits and run records."""
+    from rabrl_jax.metrics import welch_test
+
+    terrains = list(vil.scenario.terrains)
+    tests = [t.name for t in vil.scenario.tests]
+    ent = [[m] + [_fmt(float(x)) for x in fits[m]["entropy"]] for m in MODELS[:2]]
+    ent.append(["maxent"] + ["n/a"] * len(terrains))
+    wts = [[m] + [_fmt(float(x)) for x in fits[m]["weights"]] for m in MODELS]
+
+    def sample(t, m, key):
+        return np.array([r[key] for r in runs if r["scenario"] == t and r["model"] == m])
+
+    risk_rows, len_rows, p_rows = [], [], []
+    mean_risk, mean_len, pvals = {}, {}, {}
+    for t in tests:
+        rr, lr = [t], [t]
+        for m in MODELS:
+            a, b = sample(t, m, "risk"), sample(t, m, "length_m")
+            mean_risk[t, m], mean_len[t, m] = float(a.mean()), float(b.mean())
+            rr.append(f"{a.mean():.3f} ± {a.std(ddof=1) if a.size > 1 else 0.0:.3f}")
+            lr.append(f"{b.mean():.2f} ± {b.std(ddof=1) if b.size > 1 else 0.0:.2f}")
+        risk_rows.append(rr)
+        len_rows.append(lr)
+        for m1, m2 in COMPARISONS:
+            if sample(t, m1, "risk").size < 2:
+                pr = pl = float("nan")
+            else:
+                pr = welch_test(sample(t, m1, "risk"), sample(t, m2, "risk")).pvalue
+                pl = welch_test(sample(t, m1, "length_m"), sample(t, m2, "length_m")).pvalue
+            pvals[t, m1, m2] = (pr, pl)
+            p_rows.append([t, f"{m1} vs {m2}", _fmt(pr, 4), _fmt(pl, 4)])
+    return {
+        "terrains": terrains,
+        "entropy_rows": ent,
+        "weight_rows": wts,
+        "risk_rows": risk_rows,
+        "length_rows": len_rows,
+        "p_rows": p_rows,
+        "mean_risk": mean_risk,
+        "mean_length": mean_len,
+        "pvalues": pvals,
+    }
+
+
+def markdown(summary, *, step_cost, seconds, num_runs, small) -> str:
+    terr = summary["terrains"]
+    parts = [
+        f"# Village experiment ({'small' if small else 'full'} village, {num_runs} noisy-map "
+        f"runs per scenario)",
+        "",
+        f"beta = {BETA}, epsilon = {EPSILON}, W = {list(VALUES)}, step cost c = {step_cost:.3f}, "
+        f"Dirichlet alpha = {list(DIRICHLET_ALPHA)} ({', '.join(terr)}). Runtime {seconds:.1f} s.",
+        "",
+        "## Marginal entropies (3.14)",
+        "",
+        _table(["model"] + terr, summary["entropy_rows"]),
+        "",
+        "## Weight vectors (risk-averse for RABRL)",
+        "",
+        _table(["model"] + terr, summary["weight_rows"]),
+        "",
+        "## Mean risk (fraction of path states on mud, true map; mean ± sd over runs)",
+        "",
+        _table(["scenario"] + list(MODELS), summary["risk_rows"]),
+        "",
+        "## Mean path length (m)",
+        "",
+        _table(["scenario"] + list(MODELS), summary["length_rows"]),
+        "",
+        "## Welch two-sided p-values",
+        "",
+        _table(["scenario", "comparison", "p (risk)", "p (length)"], summary["p_rows"]),
+        "",
+    ]
+    return "\n".join(parts)
+
+
+def figures(out: Path, vil, fits, paths, runs):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rabrl_jax.costmap import costmap
+
+    terr = list(vil.scenario.terrains)
+    # marginals
+    fig, axes = plt.subplots(1, len(terr), figsize=(3.2 * len(terr), 2.8), sharey=True)
+    x = np.arange(len(VALUES))
+    for i, ax in enumerate(np.atleast_1d(axes)):
+        for k, m in enumerate(MODELS[:2]):
+            ax.bar(x + (k - 0.5) * 0.38, fits[m]["marginals"][i], 0.38, label=m)
+        ax.set_xticks(x, [f"{v:g}" for v in VALUES])
+        ax.set_title(
+            f"{terr[i]} (H: " + ", ".join(f"{fits[m]['entropy'][i]:.2f}" for m in MODELS[:2]) + ")",
+            fontsize=9,
+        )
+        ax.set_xlabel("weight")
+    np.atleast_1d(axes)[0].set_ylabel("posterior marginal")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "marginals.png", dpi=110)
+    plt.close(fig)
+
+    # costmaps with paths, rows = models, columns = scenarios (true map)
+    tests = vil.scenario.tests
+    fig, axes = plt.subplots(
+        len(MODELS), len(tests), figsize=(3.4 * len(tests), 3.0 * len(MODELS)), squeeze=False
+    )
+    true = vil.scenario.mdp
+    H, W = true.shape
+    for i, m in enumerate(MODELS):
+        cost = costmap(true, fits[m]["weights"], c_min=1.0, reference=max(VALUES))
+        shown = np.where(np.isfinite(cost), cost, np.nan)
+        for j, t in enumerate(tests):
+            ax = axes[i, j]
+            r0 = max(min(t.start[0], t.goal[0]) - 18, 0)
+            r1 = min(max(t.start[0], t.goal[0]) + 18, H)
+            c0 = max(min(t.start[1], t.goal[1]) - 6, 0)
+            c1 = min(max(t.start[1], t.goal[1]) + 6, W)
+            ax.imshow(shown, origin="lower", cmap="viridis", vmin=1, vmax=4)
+            mud = true.features_np[..., vil.scenario.dangerous_index] > 0.5
+            ax.contour(mud, levels=[0.5], colors="saddlebrown", linewidths=1.0)
+            for p in paths[t.name, m]:
+                ax.plot(p[:, 1], p[:, 0], "-", color="red", lw=1.0, alpha=0.7)
+            ax.plot(*t.start[::-1], "wo", ms=4)
+            ax.plot(*t.goal[::-1], "w^", ms=4)
+            ax.set_xlim(c0 - 0.5, c1 - 0.5)
+            ax.set_ylim(r0 - 0.5, r1 - 0.5)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(t.name)
+            if j == 0:
+                ax.set_ylabel(m)
+    fig.suptitle("costmaps (1 = best, 4 = worst; brown: true mud) and planned paths", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "costmaps.png", dpi=110)
+    plt.close(fig)
+
+    # risk vs length
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    markers = {t.name: mk for t, mk in zip(tests, "os^Dv", strict=False)}
+    for k, m in enumerate(MODELS):
+        for t in tests:
+            rs = [
+                (r["length_m"], r["risk"])
+                for r in runs
+                if r["model"] == m and r["scenario"] == t.name
+            ]
+            if rs:
+                a = np.array(rs)
+                ax.scatter(
+                    a[:, 0],
+                    a[:, 1],
+                    c=f"C{k}",
+                    marker=markers[t.name],
+                    s=22,
+                    alpha=0.7,
+                    label=f"{m} {t.name}",
+                )
+    ax.set_xlabel("path length (m)")
+    ax.set_ylabel("risk (fraction on mud)")
+    ax.legend(fontsize=6, ncol=3)
+    fig.tight_layout()
+    fig.savefig(out / "risk_vs_length.png", dpi=110)
+    plt.close(fig)
+
+
+def run(out_dir, small: bool = False, seed: int = 0, progress: bool = True) -> dict:
+    """Run the village experiment and write its tables and figures into ``out_dir``.
+
+    Args:
+      out_dir: output folder (created).
+      small: the reduced village with 1 run per scenario (for tests).
+      seed: seed of the village generator and of the map noise.
+      progress: show a progress bar over the planning runs.
+
+    Returns:
+      A dict with ``fits`` (per model: weights, marginals, entropy), ``runs`` (one record per
+      (scenario, model, run)), ``summary`` (tables and ``mean_risk`` / ``mean_length`` /
+      ``pvalues`` keyed by scenario and model), ``markdown`` and ``seconds``.
+    """
+    from rabrl_jax import village
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    vil = village.generate(seed, small=small)
+    num_runs = 1 if small else NUM_RUNS
+    fits = fit_models(vil)
+    runs, paths = evaluate(vil, fits, num_runs=num_runs, seed=seed, progress=progress)
+    summary = summarise(vil, fits, runs)
+    terr = summary["terrains"]
+    _write_csv(out / "entropy.csv", ["model"] + terr, summary["entropy_rows"])
+    _write_csv(out / "weights.csv", ["model"] + terr, summary["weight_rows"])
+    _write_csv(
+        out / "risk.csv",
+        ["scenario", "model", "mean_risk"],
+        [[t, m, f"{v:.6f}"] for (t, m), v in summary["mean_risk"].items()],
+    )
+    _write_csv(
+        out / "length.csv",
+        ["scenario", "model", "mean_length_m"],
+        [[t, m, f"{v:.4f}"] for (t, m), v in summary["mean_length"].items()],
+    )
+    _write_csv(
+        out / "pvalues.csv",
+        ["scenario", "model_a", "model_b", "p_risk", "p_length"],
+        [[t, a, b, pr, pl] for (t, a, b), (pr, pl) in summary["pvalues"].items()],
+    )
+    _write_csv(
+        out / "runs.csv",
+        ["scenario", "model", "run", "risk", "length_m"],
+        [[r["scenario"], r["model"], r["run"], r["risk"], r["length_m"]] for r in runs],
+    )
+    figures(out, vil, fits, paths, runs)
+    seconds = time.perf_counter() - t0
+    md = markdown(
+        summary, step_cost=fits["step_cost"], seconds=seconds, num_runs=num_runs, small=small
+    )
+    (out / "results.md").write_text(md)
+    return {
+        "fits": fits,
+        "runs": runs,
+        "summary": summary,
+        "markdown": md,
+        "seconds": seconds,
+        "out_dir": out,
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description="The village reward-learning experiment (SPEC 8).")
+    p.add_argument("--out", default="results/village", help="output folder")
+    p.add_argument("--small", action="store_true", help="the reduced village, 1 run")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    res = run(a.out, small=a.small, seed=a.seed, progress=not a.no_progress)
+    print(res["markdown"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""The maximum-entropy IRL baseline (SPEC 6).
+
+Gradient ascent (optax) on the log-likelihood of the demonstrations under the same
+demonstrator model as RABRL (SPEC 2, (3.6)-(3.9)), starting from zeros. The gradient is the
+feature-matching expression ``beta * sum_i (phi(xi_i) - E[phi | s_1^i])`` (3.8), computed by
+``jax.grad`` of :func:`rabrl_jax.log_likelihood` (a custom VJP). A feature never seen in
+training has zero gradient and keeps its initial value: this is why the baseline drives through
+terrain it has never seen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rabrl_jax.mdp import GridMDP, as_demo_list, log_likelihood
+
+__all__ = ["maxent_irl", "DEFAULT_LEARNING_RATE"]
+
+DEFAULT_LEARNING_RATE = 0.05
+"""Adam step size of the default optimizer."""
+
+
+def maxent_irl(
+    mdp: GridMDP,
+    demos,
+    *,
+    beta: float,
+    step_cost: float,
+    optimizer=None,
+    num_steps: int = 200,
+    init=None,
+    bounds: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Maximum-entropy IRL weights by gradient ascent (SPEC 6).
+
+    Args:
+      mdp: the grid.
+      demos: a :class:`rabrl_jax.Demonstration` or a sequence of them.
+      beta: demonstrator confidence (as for RABRL).
+      step_cost: the step cost ``c`` (use the same as RABRL's, e.g.
+        :func:`rabrl_jax.default_step_cost`). The weights must stay below the convergence
+        bound ``beta * w . phi < c - log |A|``; see ``bounds``.
+      optimizer: an ``optax.GradientTransformation``; ``None`` is Adam with step size
+        :data:`DEFAULT_LEARNING_RATE`. Ascent: the optimizer minimises ``-log P(D | w)``.
+      num_steps: number of gradient steps (``>= 0``).
+      init: ``[D]`` initial weights; ``None`` is zeros (SPEC 6).
+      bounds: optional ``(low, high)``: weights are clipped into this box after each step
+        (projected gradient ascent), e.g. ``(min(W), max(W))`` to learn in the same range as
+        the discrete reward space and to keep value iteration convergent.
+
+    Returns:
+      ``[D]`` float64 weights.
+
+    Raises:
+      ValueError: on bad arguments, or a non-finite log-likelihood during the ascent (the soft
+        values diverged: raise ``step_cost`` or set ``bounds``).
+    """
+    import optax
+
+    demos = as_demo_list(demos)
+    for i, d in enumerate(demos):
+        mdp.validate(d, i)
+    if int(num_steps) != num_steps or num_steps < 0:
+        raise ValueError(f"num_steps must be a non-negative integer, got {num_steps!r}")
+    if not (math.isfinite(float(beta)) and float(beta) >= 0):
+        raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
+    if step_cost is None or not math.isfinite(float(step_cost)):
+        raise ValueError(f"step_cost must be a finite number, got {step_cost!r}")
+    D = mdp.num_features
+    w0 = np.zeros(D) if init is None else np.asarray(init, dtype=np.float64)
+    if w0.shape != (D,):
+        raise ValueError(f"init must have shape [D] = [{D}], got {w0.shape}")
+    if not np.all(np.isfinite(w0)):
+        raise ValueError("init contains NaN or inf")
+    if bounds is not None:
+        lo, hi = (float(v) for v in bounds)
+        if not (lo < hi):
+            raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
+        w0 = np.clip(w0, lo, hi)
+    opt = optax.adam(DEFAULT_LEARNING_RATE) if optimizer is None else optimizer
+    beta = float(beta)
+    c = float(step_cost)
+
+    def loss(w):
+        return -log_likelihood(mdp, demos, w, beta=beta, step_cost=c)
+
+    @jax.jit
+    def step(w, state):
+        value, grad = jax.value_and_grad(loss)(w)
+        updates, state = opt.update(grad, state, w)
+        w = optax.apply_updates(w, updates)
+        if bounds is not None:
+            w = jnp.clip(w, lo, hi)
+        return w, state, value
+
+    w = jnp.asarray(w0, mdp.dtype)
+    state = opt.init(w)
+    for t in range(int(num_steps)):
+        w_new, state, value = step(w, state)
+        if not bool(jnp.isfinite(value)):
+            raise ValueError(
+                f"maxent IRL: the log-likelihood became non-finite at step {t} (weights "
+                f"{np.asarray(w).round(3).tolist()}): the soft values diverged; raise step_cost "
+                f"or set bounds"
+            )
+        w = w_new
+    return np.asarray(w, dtype=np.float64)

@@ -1,0 +1,59 @@
+"""``rabrl demo``: the village reward-learning experiment (SPEC 8), tables printed.
+
+    rabrl demo [--out results/village] [--small] [--seed 0]
+
+Runs ``experiments/village.py`` (three models, three test scenarios, five noisy-map runs each)
+and writes its Markdown/CSV tables and PNG figures into ``--out``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="run the village experiment (RABRL vs maxent IRL) and print its tables",
+        description=(
+            "Train RABRL (modified uniform and Dirichlet priors) and the maxent IRL baseline on "
+            "the built-in village, plan every test scenario on noisy maps, and write tables "
+            "(Markdown + CSV) and figures (PNG) into the output folder."
+        ),
+    )
+    p.add_argument("--out", default="results/village", help="output folder (results/village)")
+    p.add_argument("--small", action="store_true", help="the reduced village with 1 run")
+    p.add_argument("--seed", type=int, default=0, help="village and map-noise seed (0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def load_experiment():
+    """The ``experiments/village.py`` module of this repository checkout.
+
+    Raises:
+      FileNotFoundError: when the package is not run from a repository checkout.
+    """
+    path = Path(__file__).resolve().parents[2] / "experiments" / "village.py"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"the village experiment script is not at {path} (run from a repository checkout)"
+        )
+    name = "rabrl_experiments_village"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def run(args) -> int:
+    exp = load_experiment()
+    res = exp.run(args.out, small=args.small, seed=args.seed, progress=not args.no_progress)
+    print(res["markdown"])
+    print(f"wrote tables and figures to {res['out_dir']} in {res['seconds']:.1f} s")
+    return 0

@@ -1,0 +1,142 @@
+"""``rabrl fit``: learn risk-averse weights on a scenario and write its costmap (SPEC 4-7).
+
+    rabrl fit SCENARIO [--beta 0.3] [--epsilon 0.01] [--values -2,-1,0,1] [--out DIR] [--mcmc]
+
+Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-averse weights
+(SPEC 5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, SPEC 7) and
+``DIR/weights.yaml``. ``DIR`` defaults to ``fit-<scenario name>``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "fit",
+        help="posterior, entropies and risk-averse weights on a scenario; writes a costmap",
+        description=(
+            "Exact posterior over W^D (or MCMC with --mcmc), marginal entropies, risk-averse "
+            "weights, and the costmap in the ROS map-server format."
+        ),
+    )
+    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name (village)")
+    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
+    p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
+    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
+    p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
+    p.add_argument("--out", default=None, help="output folder (default fit-<scenario>)")
+    p.add_argument("--mcmc", action="store_true", help="sample the continuous posterior")
+    p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
+    p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
+    p.add_argument("--seed", type=int, default=0, help="MCMC seed")
+    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    p.set_defaults(run=run)
+
+
+def parse_values(text: str) -> np.ndarray:
+    """``"-2,-1,0,1"`` -> ``[-2, -1, 0, 1]``.
+
+    Raises:
+      ValueError: on a malformed list.
+    """
+    try:
+        v = np.array([float(x) for x in str(text).split(",") if x.strip()], np.float64)
+    except ValueError:
+        raise ValueError(f"bad --values {text!r}: use a comma list such as -2,-1,0,1") from None
+    if v.size < 2 or not np.all(np.isfinite(v)):
+        raise ValueError(f"bad --values {text!r}: need at least 2 finite values")
+    return v
+
+
+def _check(args) -> None:
+    if not (math.isfinite(args.beta) and args.beta >= 0):
+        raise ValueError(f"--beta must be >= 0, got {args.beta}")
+    if not (0.0 <= args.epsilon <= 1.0):
+        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+
+
+def _print_table(names, values, marg, ent, weights) -> None:
+    head = f"{'feature':<12}" + "".join(f"{'P(' + format(v, 'g') + ')':>9}" for v in values)
+    print(head + f"{'entropy':>9}{'weight':>9}")
+    for i, n in enumerate(names):
+        row = f"{n:<12}" + "".join(f"{p:9.3f}" for p in marg[i])
+        print(row + f"{ent[i]:9.3f}{weights[i]:9.3f}")
+
+
+def run(args) -> int:
+    import yaml
+
+    import rabrl_jax as rj
+    from rabrl_jax.costmap import costmap, save_costmap
+    from rabrl_jax.scenario import load_scenario
+
+    _check(args)
+    values = parse_values(args.values)
+    scen = load_scenario(args.scenario)
+    mdp = scen.mdp
+    space = rj.RewardSpace(values, mdp.num_features)
+    c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost
+    if args.mcmc:
+        try:
+            from rabrl_jax import mcmc
+        except ModuleNotFoundError as e:
+            if e.name != "rabrl_jax.mcmc":
+                raise
+            raise ValueError("--mcmc needs rabrl_jax.mcmc, which is not installed") from None
+        import jax
+
+        result = mcmc.mcmc_posterior(
+            mdp,
+            list(scen.demos),
+            beta=args.beta,
+            prior=None,
+            step_cost=c,
+            num_chains=4,
+            num_samples=args.num_samples,
+            num_warmup=args.num_warmup,
+            key=jax.random.PRNGKey(args.seed),
+            bins=np.sort(values),
+        )
+        print(result.summary(feature_names=list(scen.terrains)))
+        post = result
+    else:
+        post = rj.discrete_posterior(
+            mdp,
+            list(scen.demos),
+            space,
+            beta=args.beta,
+            prior=rj.priors.modified_uniform(),
+            step_cost=c,
+        )
+    marg = np.asarray(post.marginals())
+    ent = rj.normalized_entropy(marg)
+    weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)
+    kind = "MCMC" if args.mcmc else "exact posterior"
+    print(
+        f"rabrl fit {scen.name}: {kind}, beta={args.beta:g}, epsilon={args.epsilon:g}, "
+        f"W={values.tolist()}, step cost {c:.3f}, {len(scen.demos)} demonstrations"
+    )
+    _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
+    out = Path(args.out or f"fit-{scen.name}")
+    cost = costmap(mdp, weights, c_min=1.0, reference=float(values.max()))
+    ypath = save_costmap(out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin)
+    meta = {
+        "scenario": scen.name,
+        "terrains": list(scen.terrains),
+        "weights": [float(w) for w in weights],
+        "entropy": [float(h) for h in ent],
+        "beta": float(args.beta),
+        "epsilon": float(args.epsilon),
+        "values": [float(v) for v in values],
+        "step_cost": float(c),
+        "method": "mcmc" if args.mcmc else "discrete",
+    }
+    (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    print(f"wrote {ypath} and {out / 'weights.yaml'}")
+    return 0

@@ -1,0 +1,91 @@
+"""Least-cost path planning on a costmap (SPEC 7).
+
+The planner is scikit-image's minimum-cost-path search (:class:`skimage.graph.MCP_Geometric`)
+on the 8-connected grid. A move between neighbouring cells ``a`` and ``b`` costs
+``d(a, b) * (cost(a) + cost(b)) / 2`` with ``d = 1`` for straight and ``d = sqrt(2)`` for
+diagonal moves, so that on a uniform costmap a diagonal move costs ``sqrt(2)`` times the cell
+cost. Cells with an infinite (or NaN) cost are lethal and never entered.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from skimage.graph import MCP_Geometric
+
+__all__ = ["plan", "path_cost"]
+
+
+def _as_cost(costmap) -> np.ndarray:
+    cost = getattr(costmap, "cost", costmap)
+    c = np.asarray(cost, dtype=np.float64)
+    if c.ndim != 2 or min(c.shape) < 1:
+        raise ValueError(f"the costmap must be a non-empty [H, W] array, got shape {c.shape}")
+    finite = np.isfinite(c)
+    if np.any(c[finite] <= 0):
+        raise ValueError("costmap costs must be positive (use inf for lethal cells)")
+    return np.where(finite, c, np.inf)
+
+
+def _check_cell(name: str, cell, cost: np.ndarray) -> tuple[int, int]:
+    try:
+        r, c = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
+    H, W = cost.shape
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
+    if not np.isfinite(cost[r, c]):
+        raise ValueError(f"{name} {(r, c)} is on an obstacle (lethal cell)")
+    return r, c
+
+
+def plan(costmap, start, goal) -> np.ndarray:
+    """Least-cost 8-connected path from ``start`` to ``goal`` (SPEC 7).
+
+    Args:
+      costmap: ``[H, W]`` positive costs with ``inf`` (or NaN) for lethal cells, e.g. from
+        :func:`rabrl_jax.costmap`, or an object with a ``cost`` attribute (a loaded costmap
+        file).
+      start: ``(row, col)``.
+      goal: ``(row, col)``.
+
+    Returns:
+      ``[T, 2]`` int64 cells ``(row, col)``, start first and goal last, each step to one of
+      the 8 neighbours.
+
+    Raises:
+      ValueError: when the start or goal is off the map or on a lethal cell, or the goal cannot
+        be reached from the start.
+    """
+    cost = _as_cost(costmap)
+    s = _check_cell("start", start, cost)
+    g = _check_cell("goal", goal, cost)
+    if s == g:
+        return np.array([s], dtype=np.int64)
+    mcp = MCP_Geometric(cost, fully_connected=True)
+    cum, _ = mcp.find_costs([s], [g])
+    if not np.isfinite(cum[g]):
+        raise ValueError(f"the goal {g} cannot be reached from the start {s}")
+    return np.asarray(mcp.traceback(g), dtype=np.int64).reshape(-1, 2)
+
+
+def path_cost(costmap, cells) -> float:
+    """The planner's cost of a path: ``sum_t d_t (cost(s_t) + cost(s_{t+1})) / 2``.
+
+    Args:
+      costmap: ``[H, W]`` costs.
+      cells: ``[T, 2]`` cells, each step to a neighbour.
+
+    Returns:
+      The total cost (``inf`` if the path enters a lethal cell).
+    """
+    cost = _as_cost(costmap)
+    p = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    c = cost[p[:, 0], p[:, 1]]
+    steps = np.abs(np.diff(p, axis=0))
+    if np.any(steps.max(axis=1, initial=0) > 1):
+        raise ValueError("path steps must go to one of the 8 neighbours")
+    d = np.where(steps.sum(axis=1) == 2, math.sqrt(2.0), 1.0)
+    return float(np.sum(d * (c[:-1] + c[1:]) / 2.0))

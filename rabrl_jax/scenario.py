@@ -1,0 +1,425 @@
+"""Scenarios on disk: terrain maps, obstacles, demonstrations and test start/goal pairs.
+
+A scenario is one YAML file (``scenario.yaml``) next to its data files. Every path in it is
+relative to the YAML's folder::
+
+    name: my-yard                 # optional, default: the folder name
+    resolution: 0.5               # metres per cell (required)
+    origin: [0.0, 0.0]            # x, y in metres of the lower-left corner of cell (0, 0)
+    connectivity: 8               # 8 (default) or 4
+    terrains: [grass, asphalt, mud]   # feature names, in this order (required)
+    features: features.npz        # an NPZ with one [H, W] array per terrain name ...
+    # features: {grass: grass.png, asphalt: asphalt.png, mud: mud.png}   # ... or one PNG each
+    passable: passable.png        # optional: a PNG, an NPZ (key "passable", or its only
+                                  # array) or {file: x.npz, key: name}; default: the
+                                  # "passable" array of the features NPZ, else all passable
+    demonstrations:               # CSV files (required, at least one)
+      - demo_0.csv                # header "row,col" (grid cells) ...
+      - drive_1.csv               # ... or "x,y" (metres; extra columns such as yaw ignored)
+    tests:                        # optional start/goal pairs, as [row, col]
+      - {name: T1, start: [10, 4], goal: [10, 60]}
+    dangerous: mud                # optional: the terrain whose risk (3.15) is reported
+
+Conventions. Grid rows grow with ``y`` and columns with ``x`` (SPEC 1). NPZ arrays are in grid
+order (row 0 at the origin). PNG images are in the ROS map convention: image row 0 is the top
+of the map, so image rows are flipped relative to the grid. A terrain PNG's grey value ``v``
+is the feature ``v / 255`` (``v / 65535`` for 16-bit); in a passable PNG, grey ``>= 128``
+(white) is passable and darker is an obstacle. Feature values must be finite; fractional and
+multi-hot values are allowed. Pose tracks in metres are converted to cells with the map's
+resolution and origin (repeats dropped, gaps filled along a straight line,
+:meth:`rabrl_jax.Demonstration.from_poses`).
+
+Loading validates everything and names the file and field that is wrong: a missing file, a
+shape mismatch, an NPZ array that is not a listed terrain, a demonstration off the map or
+through an obstacle, a test start or goal on an obstacle. Files are read with
+``yaml.safe_load`` and ``np.load(allow_pickle=False)`` only.
+
+``load_scenario("village")`` and ``load_scenario("village-small")`` return the built-in
+village of :mod:`rabrl_jax.village` (SPEC 8) instead of reading files.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import yaml
+
+from rabrl_jax.demonstrations import Demonstration
+from rabrl_jax.mdp import GridMDP
+
+__all__ = ["Scenario", "TestCase", "load_scenario", "save_scenario", "BUILTIN_SCENARIOS"]
+
+BUILTIN_SCENARIOS = ("village", "village-small")
+
+
+@dataclasses.dataclass(frozen=True)
+class TestCase:
+    """A test start/goal pair.
+
+    Attributes:
+      name: e.g. ``"T1"``.
+      start: ``(row, col)``.
+      goal: ``(row, col)``.
+    """
+
+    __test__ = False  # not a pytest class
+
+    name: str
+    start: tuple[int, int]
+    goal: tuple[int, int]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scenario:
+    """A map with terrain features, demonstrations and test cases.
+
+    Attributes:
+      name: scenario name.
+      terrains: ``D`` feature names, in the order of the feature channels.
+      mdp: the :class:`rabrl_jax.GridMDP` (features ``[H, W, D]``, passable, resolution,
+        origin, connectivity).
+      demos: the demonstrations, validated on ``mdp``.
+      tests: the test start/goal pairs.
+      dangerous: the name of the dangerous terrain, or ``None``.
+    """
+
+    name: str
+    terrains: tuple[str, ...]
+    mdp: GridMDP
+    demos: tuple[Demonstration, ...]
+    tests: tuple[TestCase, ...]
+    dangerous: str | None
+
+    @property
+    def dangerous_index(self) -> int | None:
+        """Feature index of :attr:`dangerous`, or ``None``."""
+        return None if self.dangerous is None else self.terrains.index(self.dangerous)
+
+
+# ----------------------------------------------------------------------------------------------
+# loading
+
+
+def _req(meta: dict, key: str, where: Path):
+    if key not in meta:
+        raise ValueError(f"{where}: missing required field '{key}'")
+    return meta[key]
+
+
+def _file(base: Path, name, field: str, where: Path) -> Path:
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{where}: field '{field}' must be a file name, got {name!r}")
+    p = base / name
+    if not p.is_file():
+        raise FileNotFoundError(f"{where}: {field}: file not found: {p}")
+    return p
+
+
+def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: np.asarray(z[k]) for k in z.files}
+    except ValueError as e:
+        raise ValueError(f"{path}: cannot read NPZ without pickles ({e})") from None
+    except (OSError, EOFError) as e:
+        raise ValueError(f"{path}: not a valid NPZ file ({e})") from None
+
+
+def _load_png(path: Path) -> np.ndarray:
+    """A greyscale PNG in map convention as a grid-order float array in [0, 1]."""
+    from PIL import Image
+
+    try:
+        im = Image.open(path)
+        im.load()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read image ({e})") from None
+    if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+        a = np.asarray(im, dtype=np.float64) / 65535.0
+    else:
+        a = np.asarray(im.convert("L"), dtype=np.float64) / 255.0
+    return a[::-1].copy()
+
+
+def _check_array(a: np.ndarray, label: str, shape=None) -> np.ndarray:
+    if a.ndim != 2:
+        raise ValueError(f"{label}: expected a 2-D [H, W] array, got shape {a.shape}")
+    if shape is not None and a.shape != tuple(shape):
+        raise ValueError(f"{label}: shape {a.shape} does not match the map's {tuple(shape)}")
+    if not (np.issubdtype(a.dtype, np.number) or a.dtype == np.bool_):
+        raise ValueError(f"{label}: expected numbers, got dtype {a.dtype}")
+    a = a.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{label}: contains NaN or inf")
+    return a
+
+
+def _features(meta, terrains, base: Path, where: Path):
+    spec = _req(meta, "features", where)
+    extra = {}
+    if isinstance(spec, str):
+        path = _file(base, spec, "features", where)
+        arrays = _load_npz(path)
+        unknown = [k for k in arrays if k not in terrains and k != "passable"]
+        if unknown:
+            raise ValueError(
+                f"{path}: array '{unknown[0]}' is not a terrain listed in 'terrains' "
+                f"{list(terrains)}"
+            )
+        missing = [t for t in terrains if t not in arrays]
+        if missing:
+            raise ValueError(f"{path}: no array for terrain '{missing[0]}'")
+        shape = None
+        chans = []
+        for t in terrains:
+            a = _check_array(arrays[t], f"{path}: terrain '{t}'", shape)
+            shape = a.shape
+            chans.append(a)
+        if "passable" in arrays:
+            extra["passable"] = (arrays["passable"], f"{path}: array 'passable'")
+    elif isinstance(spec, dict):
+        unknown = [k for k in spec if k not in terrains]
+        if unknown:
+            raise ValueError(
+                f"{where}: features: '{unknown[0]}' is not a terrain listed in 'terrains' "
+                f"{list(terrains)}"
+            )
+        missing = [t for t in terrains if t not in spec]
+        if missing:
+            raise ValueError(f"{where}: features: no file for terrain '{missing[0]}'")
+        shape = None
+        chans = []
+        for t in terrains:
+            path = _file(base, spec[t], f"features.{t}", where)
+            a = _check_array(_load_png(path), f"{path}", shape)
+            shape = a.shape
+            chans.append(a)
+    else:
+        raise ValueError(
+            f"{where}: field 'features' must be an NPZ file name or a mapping terrain -> PNG"
+        )
+    return np.stack(chans, axis=-1), extra
+
+
+def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
+    spec = meta.get("passable")
+    if spec is None:
+        if "passable" not in extra:
+            return np.ones(shape, bool)
+        a, label = extra["passable"]
+        return _check_array(a, label, shape) > 0.5
+    if isinstance(spec, dict):
+        path = _file(base, spec.get("file"), "passable.file", where)
+        key = spec.get("key", "passable")
+        arrays = _load_npz(path)
+        if key not in arrays:
+            raise ValueError(f"{path}: no array '{key}' (passable.key)")
+        return _check_array(arrays[key], f"{path}: array '{key}'", shape) > 0.5
+    path = _file(base, spec, "passable", where)
+    if path.suffix.lower() == ".npz":
+        arrays = _load_npz(path)
+        if "passable" in arrays:
+            key = "passable"
+        elif len(arrays) == 1:
+            (key,) = arrays
+        else:
+            raise ValueError(f"{path}: expected an array 'passable' (or a single array)")
+        return _check_array(arrays[key], f"{path}: array '{key}'", shape) > 0.5
+    return _check_array(_load_png(path), str(path), shape) >= 128 / 255 - 1e-9
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
+    if not rows:
+        raise ValueError(f"{path}: empty demonstration file")
+    header = [h.strip().lower() for h in rows[0]]
+    try:
+        data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=np.float64)
+    except ValueError:
+        raise ValueError(f"{path}: non-numeric value in the demonstration") from None
+    if data.size == 0:
+        raise ValueError(f"{path}: no rows after the header")
+    if data.ndim != 2 or data.shape[1] != len(header):
+        raise ValueError(f"{path}: every row must have {len(header)} values like the header")
+    return header, data
+
+
+def _demo(path: Path, index: int, mdp: GridMDP) -> Demonstration:
+    header, data = _read_csv(path)
+    label = f"{path}"
+    try:
+        if "row" in header and "col" in header:
+            cells = data[:, [header.index("row"), header.index("col")]]
+            demo = Demonstration(cells)
+        elif "x" in header and "y" in header:
+            xy = data[:, [header.index("x"), header.index("y")]]
+            demo = Demonstration.from_poses(
+                xy,
+                resolution=mdp.resolution,
+                origin=mdp.origin,
+                shape=mdp.shape,
+                connectivity=mdp.connectivity,
+            )
+        else:
+            raise ValueError(f"header must name columns row,col or x,y, got {','.join(header)}")
+        mdp.validate(demo, index)
+    except ValueError as e:
+        raise ValueError(f"{label}: {e}") from None
+    return demo
+
+
+def _cell(value, label: str, mdp: GridMDP) -> tuple[int, int]:
+    try:
+        r, c = value
+        if int(r) != r or int(c) != c:
+            raise TypeError
+        r, c = int(r), int(c)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be [row, col] integers, got {value!r}") from None
+    H, W = mdp.shape
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{label} {(r, c)} is off the {H}x{W} map")
+    if not mdp.passable_np[r, c]:
+        raise ValueError(f"{label} {(r, c)} is on an obstacle")
+    return r, c
+
+
+def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
+    """Load a scenario (see the module docstring for the format).
+
+    Args:
+      path_or_name: a scenario ``.yaml`` file, a folder holding ``scenario.yaml``, or a
+        built-in name (``"village"``, ``"village-small"``).
+      dtype: dtype of the :class:`GridMDP` (float32 default).
+
+    Returns:
+      :class:`Scenario`.
+
+    Raises:
+      FileNotFoundError: a missing scenario or data file.
+      ValueError: anything malformed, with the file and field.
+    """
+    if isinstance(path_or_name, str) and path_or_name in BUILTIN_SCENARIOS:
+        from rabrl_jax import village
+
+        return village.generate(small=path_or_name == "village-small", dtype=dtype).scenario
+    p = Path(path_or_name)
+    if p.is_dir():
+        p = p / "scenario.yaml"
+    if not p.is_file():
+        raise FileNotFoundError(
+            f"scenario not found: {p} (give a scenario .yaml, a folder with scenario.yaml, or "
+            f"one of {', '.join(BUILTIN_SCENARIOS)})"
+        )
+    try:
+        meta = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{p}: expected a mapping of scenario fields")
+    base = p.parent
+    name = str(meta.get("name", base.name))
+    terrains = _req(meta, "terrains", p)
+    if (
+        not isinstance(terrains, list)
+        or not terrains
+        or not all(isinstance(t, str) and t for t in terrains)
+    ):
+        raise ValueError(f"{p}: field 'terrains' must be a non-empty list of names")
+    if len(set(terrains)) != len(terrains):
+        raise ValueError(f"{p}: field 'terrains' has repeated names: {terrains}")
+    if "passable" in terrains:
+        raise ValueError(f"{p}: 'passable' cannot be a terrain name")
+    try:
+        res = float(_req(meta, "resolution", p))
+    except (TypeError, ValueError):
+        raise ValueError(f"{p}: field 'resolution' must be a number") from None
+    if not (res > 0 and math.isfinite(res)):
+        raise ValueError(f"{p}: field 'resolution' must be positive, got {res}")
+    origin = meta.get("origin", [0.0, 0.0])
+    try:
+        origin = tuple(float(v) for v in origin)
+        if len(origin) not in (2, 3):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ValueError(f"{p}: field 'origin' must be [x, y], got {origin!r}") from None
+    conn = meta.get("connectivity", 8)
+    if conn not in (4, 8):
+        raise ValueError(f"{p}: field 'connectivity' must be 4 or 8, got {conn!r}")
+    feats, extra = _features(meta, terrains, base, p)
+    passable = _passable(meta, base, p, feats.shape[:2], extra)
+    try:
+        mdp = GridMDP(feats, passable, conn, dtype=dtype, resolution=res, origin=tuple(origin[:2]))
+    except ValueError as e:
+        raise ValueError(f"{p}: {e}") from None
+    dem = _req(meta, "demonstrations", p)
+    if isinstance(dem, str):
+        dem = [dem]
+    if not isinstance(dem, list) or not dem:
+        raise ValueError(f"{p}: field 'demonstrations' must be a non-empty list of CSV files")
+    demos = tuple(
+        _demo(_file(base, f, f"demonstrations[{i}]", p), i, mdp) for i, f in enumerate(dem)
+    )
+    tests = []
+    for i, t in enumerate(meta.get("tests") or []):
+        if not isinstance(t, dict):
+            raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
+        tname = str(t.get("name", f"T{i + 1}"))
+        start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
+        goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
+        tests.append(TestCase(tname, start, goal))
+    dangerous = meta.get("dangerous")
+    if dangerous is not None and dangerous not in terrains:
+        raise ValueError(f"{p}: field 'dangerous': '{dangerous}' is not one of {terrains}")
+    return Scenario(name, tuple(terrains), mdp, demos, tuple(tests), dangerous)
+
+
+# ----------------------------------------------------------------------------------------------
+# saving
+
+
+def save_scenario(scenario: Scenario, directory) -> Path:
+    """Write a scenario as ``scenario.yaml``, ``features.npz`` (one array per terrain plus
+    ``passable``) and ``demo_<i>.csv`` (``row,col``) into ``directory``.
+
+    Returns:
+      The path of ``scenario.yaml``.
+    """
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    mdp = scenario.mdp
+    arrays = {t: mdp.features_np[..., i] for i, t in enumerate(scenario.terrains)}
+    arrays["passable"] = mdp.passable_np
+    np.savez_compressed(d / "features.npz", **arrays)
+    names = []
+    for i, demo in enumerate(scenario.demos):
+        name = f"demo_{i}.csv"
+        with open(d / name, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["row", "col"])
+            w.writerows(demo.cells.tolist())
+        names.append(name)
+    meta = {
+        "name": scenario.name,
+        "resolution": mdp.resolution,
+        "origin": [float(v) for v in mdp.origin],
+        "connectivity": mdp.connectivity,
+        "terrains": list(scenario.terrains),
+        "features": "features.npz",
+        "demonstrations": names,
+        "tests": [
+            {"name": t.name, "start": [int(v) for v in t.start], "goal": [int(v) for v in t.goal]}
+            for t in scenario.tests
+        ],
+    }
+    if scenario.dangerous is not None:
+        meta["dangerous"] = scenario.dangerous
+    path = d / "scenario.yaml"
+    path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    return path
