@@ -184,12 +184,14 @@ def _box_hits(origin: np.ndarray, d: np.ndarray, b: Building) -> tuple[np.ndarra
 def _box_pixels(cam: PinholeCamera, pose: np.ndarray, b: Building) -> np.ndarray | None:
     """Flat indices of the pixels a box can cover (its corners' bounding rectangle).
 
-    Returns all pixels when a corner is behind the camera, None when the box is out of view.
+    Returns all pixels when some corner is behind the camera, None when the box is out of view.
     """
     xs, ys, zs = (b.x0, b.x1), (b.y0, b.y1), (0.0, b.height)
     corners = np.array([[x, y, z] for x in xs for y in ys for z in zs])
     uv, front = project_points(cam, pose, corners)
     n = cam.width * cam.height
+    if not front.any():  # the whole box is behind the image plane
+        return None
     if not front.all():
         return np.arange(n)
     u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1

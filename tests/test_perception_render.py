@@ -116,3 +116,16 @@ def test_scene_validation():
         Scene(np.full((4, 4), SKY), grid)
     with pytest.raises(ValueError):
         Building(1.0, 1.0, 0.0, 2.0, 1.0)
+
+
+def test_building_culling_matches_brute_force(scene, camera, monkeypatch):
+    import perception.render as render
+
+    poses = default_drive()[::45]
+    culled = [render_frame(scene, camera, p) for p in poses]
+    n = camera.width * camera.height
+    monkeypatch.setattr(render, "_box_pixels", lambda cam, pose, b: np.arange(n))
+    for p, c in zip(poses, culled, strict=True):
+        full = render_frame(scene, camera, p)
+        np.testing.assert_array_equal(full.classes, c.classes)
+        np.testing.assert_array_equal(full.rgb, c.rgb)
