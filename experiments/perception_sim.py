@@ -12,6 +12,17 @@ settings, project the labels onto the map, count traversal evidence, refine with
 * ``expN_frame.png``: ground truth | over-segmented | refined for one frame;
 
 plus ``summary.md``. Run as ``python experiments/perception_sim.py --out DIR``.
+
+Choices this script makes (SPEC 9.2 leaves them open):
+
+* Labels are projected onto a 0.5 m map grid up to 12 m from the camera, and the evidence
+  (4.1) counts each trajectory state by the share of its cell's hits that hold the label
+  (:func:`perception.camera.label_shares`). With binary occupancy (a cell holds every label
+  that hit it even once) the accumulated frames saturate the cells: in experiment 3 the
+  misclassified superpixels then put the common terrain labels on every terrain's cells
+  and refinement discards them along with the noise.
+* The demonstrations are the drive's runs over one terrain, trimmed by 4 poses (1 m) at
+  each end to stay clear of the borders.
 """
 
 from __future__ import annotations
