@@ -218,9 +218,10 @@ def load_costmap(yaml_path) -> Costmap:
     image = path.parent / str(_field(meta, "image", path))
     if not image.is_file():
         raise FileNotFoundError(f"{path}: image file not found: {image}")
+    res_field, origin_field = _field(meta, "resolution", path), _field(meta, "origin", path)
     try:
-        res = float(_field(meta, "resolution", path))
-        origin = [float(v) for v in _field(meta, "origin", path)]
+        res = float(res_field)
+        origin = [float(v) for v in origin_field]
     except (TypeError, ValueError):
         raise ValueError(f"{path}: resolution must be a number and origin [x, y, yaw]") from None
     if not (res > 0 and math.isfinite(res)):

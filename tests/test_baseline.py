@@ -1,0 +1,65 @@
+"""The maximum-entropy IRL baseline (SPEC 6)."""
+
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import rabrl_jax as rj
+from rabrl_jax.baseline import maxent_irl
+
+
+@pytest.fixture(scope="module")
+def road():
+    """Grass with an asphalt road along row 3; no mud anywhere (feature 2 never seen)."""
+    lab = np.zeros((7, 10), int)
+    lab[3] = 1
+    mdp = rj.GridMDP(np.eye(3)[lab], None, 8, dtype=jnp.float64)
+    demos = [
+        rj.Demonstration([(3, c) for c in range(0, 10)]),
+        rj.Demonstration([(3, c) for c in range(8, 0, -1)]),
+    ]
+    c = rj.default_step_cost(mdp, [-2, -1, 0, 1], 0.3)
+    return mdp, demos, c
+
+
+def test_unseen_feature_keeps_initial_weight(road):
+    mdp, demos, c = road
+    init = np.array([0.0, 0.0, 0.37])
+    w = maxent_irl(mdp, demos, beta=0.3, step_cost=c, num_steps=40, init=init)
+    assert w.shape == (3,) and w.dtype == np.float64
+    assert w[2] == 0.37  # zero gradient: exactly unchanged
+    assert w[1] > w[0]  # asphalt above grass
+    ll0 = float(rj.log_likelihood(mdp, demos, init, beta=0.3, step_cost=c))
+    ll1 = float(rj.log_likelihood(mdp, demos, w, beta=0.3, step_cost=c))
+    assert ll1 > ll0
+
+
+def test_bounds_and_custom_optimizer(road):
+    mdp, demos, c = road
+    w = maxent_irl(
+        mdp,
+        demos,
+        beta=0.3,
+        step_cost=c,
+        optimizer=optax.sgd(0.5),
+        num_steps=30,
+        bounds=(-2.0, 1.0),
+    )
+    assert np.all(w >= -2.0) and np.all(w <= 1.0)
+    assert w[2] == 0.0 and w[1] > w[0]
+
+
+def test_zero_steps_and_errors(road):
+    mdp, demos, c = road
+    np.testing.assert_array_equal(maxent_irl(mdp, demos, beta=0.3, step_cost=c, num_steps=0), 0)
+    with pytest.raises(ValueError, match="num_steps"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=c, num_steps=-1)
+    with pytest.raises(ValueError, match="init must have shape"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=c, init=[0.0, 1.0])
+    with pytest.raises(ValueError, match="step_cost"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=None)
+    with pytest.raises(ValueError, match="bounds"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=c, bounds=(1.0, -1.0))
+    with pytest.raises(ValueError, match="demonstration 0"):
+        maxent_irl(mdp, [rj.Demonstration([(3, 0), (3, 12)])], beta=0.3, step_cost=c)

@@ -1,0 +1,165 @@
+"""Scenario files: round trip, the alternative encodings, and loading errors."""
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+import rabrl_jax as rj
+from rabrl_jax.scenario import Scenario, TestCase, load_scenario, save_scenario
+
+TERRAINS = ("grass", "asphalt", "mud")
+
+
+def make_scenario():
+    lab = np.zeros((6, 8), int)
+    lab[2, :] = 1
+    lab[4:, 5:] = 2
+    pas = np.ones((6, 8), bool)
+    pas[0, 0] = False
+    mdp = rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(10.0, 20.0))
+    demos = (rj.Demonstration([(2, c) for c in range(0, 7)]),)
+    tests = (TestCase("T1", (1, 1), (5, 7)),)
+    return Scenario("yard", TERRAINS, mdp, demos, tests, "mud")
+
+
+def write(tmp_path, **overrides):
+    scen = make_scenario()
+    path = save_scenario(scen, tmp_path)
+    meta = yaml.safe_load(path.read_text())
+    for k, v in overrides.items():
+        if v is None:
+            meta.pop(k, None)
+        else:
+            meta[k] = v
+    path.write_text(yaml.safe_dump(meta))
+    return path
+
+
+def test_round_trip(tmp_path):
+    scen = make_scenario()
+    path = save_scenario(scen, tmp_path / "s")
+    assert path.name == "scenario.yaml"
+    for arg in (path, tmp_path / "s", str(tmp_path / "s")):
+        got = load_scenario(arg)
+        assert got.name == "yard" and got.terrains == TERRAINS and got.dangerous == "mud"
+        assert got.dangerous_index == 2
+        np.testing.assert_array_equal(got.mdp.features_np, scen.mdp.features_np)
+        np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)
+        assert got.mdp.resolution == 0.5 and got.mdp.origin == (10.0, 20.0)
+        assert got.demos == scen.demos and got.tests == scen.tests
+
+
+def test_png_features_and_xy_demo(tmp_path):
+    scen = make_scenario()
+    for i, t in enumerate(TERRAINS):
+        img = (scen.mdp.features_np[..., i] * 255).astype(np.uint8)[::-1]  # map convention
+        Image.fromarray(img).save(tmp_path / f"{t}.png")
+    Image.fromarray((scen.mdp.passable_np * 255).astype(np.uint8)[::-1]).save(tmp_path / "p.png")
+    # poses in metres along row 2 (y = 20 + 2.25), x from 10.25 to 13.25
+    xs = 10.25 + 0.5 * np.arange(7)
+    rows = "\n".join(f"{x},{21.25},0.0" for x in xs)
+    (tmp_path / "drive.csv").write_text("x,y,yaw\n" + rows + "\n")
+    meta = {
+        "resolution": 0.5,
+        "origin": [10.0, 20.0],
+        "terrains": list(TERRAINS),
+        "features": {t: f"{t}.png" for t in TERRAINS},
+        "passable": "p.png",
+        "demonstrations": ["drive.csv"],
+    }
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(meta))
+    got = load_scenario(tmp_path)
+    np.testing.assert_allclose(got.mdp.features_np, scen.mdp.features_np)
+    np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)
+    assert got.demos == scen.demos
+    assert got.tests == () and got.dangerous is None and got.name == tmp_path.name
+
+
+def test_missing_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="scenario not found"):
+        load_scenario(tmp_path / "nothing")
+    path = write(tmp_path)
+    (tmp_path / "demo_0.csv").unlink()
+    with pytest.raises(FileNotFoundError, match=r"demonstrations\[0\].*demo_0.csv"):
+        load_scenario(path)
+    path = write(tmp_path, features="nope.npz")
+    with pytest.raises(FileNotFoundError, match="features: file not found"):
+        load_scenario(path)
+
+
+def test_missing_and_bad_fields(tmp_path):
+    with pytest.raises(ValueError, match="missing required field 'terrains'"):
+        load_scenario(write(tmp_path, terrains=None))
+    with pytest.raises(ValueError, match="'resolution' must be positive"):
+        load_scenario(write(tmp_path, resolution=-1))
+    with pytest.raises(ValueError, match="connectivity"):
+        load_scenario(write(tmp_path, connectivity=6))
+    with pytest.raises(ValueError, match="'dangerous': 'lava'"):
+        load_scenario(write(tmp_path, dangerous="lava"))
+    (tmp_path / "scenario.yaml").write_text("name: [unclosed\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_scenario(tmp_path)
+
+
+def test_unknown_terrain_and_shape_mismatch(tmp_path):
+    scen = make_scenario()
+    path = write(tmp_path)
+    arrays = {t: scen.mdp.features_np[..., i] for i, t in enumerate(TERRAINS)}
+    np.savez(tmp_path / "features.npz", water=arrays["mud"], **arrays)
+    with pytest.raises(ValueError, match="'water' is not a terrain"):
+        load_scenario(path)
+    arrays["mud"] = np.zeros((5, 8))
+    np.savez(tmp_path / "features.npz", **arrays)
+    with pytest.raises(ValueError, match="terrain 'mud'.*shape \\(5, 8\\)"):
+        load_scenario(path)
+    del arrays["mud"]
+    np.savez(tmp_path / "features.npz", **arrays)
+    with pytest.raises(ValueError, match="no array for terrain 'mud'"):
+        load_scenario(path)
+    with pytest.raises(ValueError, match="features: 'lava' is not a terrain"):
+        load_scenario(write(tmp_path, features={"lava": "x.png"}))
+
+
+def test_pickled_npz_is_refused(tmp_path):
+    path = write(tmp_path)
+    np.savez(tmp_path / "features.npz", grass=np.array([object()], dtype=object))
+    with pytest.raises(ValueError, match="pickle"):
+        load_scenario(path)
+
+
+def test_bad_demonstrations(tmp_path):
+    path = write(tmp_path)
+    (tmp_path / "demo_0.csv").write_text("row,col\n2,6\n2,7\n2,8\n")
+    with pytest.raises(ValueError, match="demo_0.csv.*off the 6x8 map"):
+        load_scenario(path)
+    (tmp_path / "demo_0.csv").write_text("row,col\n1,1\n0,0\n")
+    with pytest.raises(ValueError, match="demo_0.csv.*impassable"):
+        load_scenario(path)
+    (tmp_path / "demo_0.csv").write_text("row,col\n1,1\n3,3\n")
+    with pytest.raises(ValueError, match="demo_0.csv.*not a move"):
+        load_scenario(path)
+    (tmp_path / "demo_0.csv").write_text("a,b\n1,1\n1,2\n")
+    with pytest.raises(ValueError, match="row,col or x,y"):
+        load_scenario(path)
+    (tmp_path / "demo_0.csv").write_text("x,y\n0,0\n1,1\n")
+    with pytest.raises(ValueError, match="demo_0.csv.*off the 6x8 map"):
+        load_scenario(path)
+    (tmp_path / "demo_0.csv").write_text("row,col\n1,one\n")
+    with pytest.raises(ValueError, match="non-numeric"):
+        load_scenario(path)
+
+
+def test_bad_tests(tmp_path):
+    with pytest.raises(ValueError, match=r"tests\[0\] \(T1\) start \(0, 0\) is on an obstacle"):
+        load_scenario(write(tmp_path, tests=[{"name": "T1", "start": [0, 0], "goal": [1, 1]}]))
+    with pytest.raises(ValueError, match=r"tests\[0\].*goal \(9, 9\) is off"):
+        load_scenario(write(tmp_path, tests=[{"start": [1, 1], "goal": [9, 9]}]))
+    with pytest.raises(ValueError, match="missing required field 'goal'"):
+        load_scenario(write(tmp_path, tests=[{"start": [1, 1]}]))
+
+
+def test_builtin_village_small():
+    scen = load_scenario("village-small")
+    assert scen.terrains == TERRAINS and scen.dangerous == "mud"
+    assert len(scen.tests) == 3 and 3 <= len(scen.demos) <= 5
