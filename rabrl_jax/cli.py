@@ -12,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "fit", "plan", "sweep", "perception_sim")
+COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -465,6 +465,9 @@ def soft_value_iteration(
 SCALED_BLOCK = 16
 """Sweeps between re-centrings of the scaled solver."""
 
+HARD_BLOCK = 4
+"""Max-plus sweeps between convergence checks of the scaled solver's start."""
+
 
 def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResult:
     r"""Soft value iteration for deterministic, undiscounted moves, in a re-centred exp domain.
@@ -493,14 +496,19 @@ def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResul
         _, changed, it = carry
         return changed & (it < st.max_iters)
 
-    def hard_body(carry):
-        lv, _, it = carry
+    def hard_sweep(lv):
         nb = _neighbours(lv, offs, NEG)
         m = nb[0]
         for x in nb[1:]:
             m = jnp.maximum(m, x)
-        new = jnp.where(free, jnp.maximum(reward + m, NEG), fixed)
-        return new, jnp.any(new != lv), it + 1
+        return jnp.where(free, jnp.maximum(reward + m, NEG), fixed)
+
+    def hard_body(carry):  # HARD_BLOCK sweeps per convergence check
+        lv, _, it = carry
+        for _ in range(HARD_BLOCK - 1):
+            lv = hard_sweep(lv)
+        new = hard_sweep(lv)
+        return new, jnp.any(new != lv), it + HARD_BLOCK
 
     lv, changed, it_hard = jax.lax.while_loop(
         hard_cond, hard_body, (fixed, jnp.array(True), jnp.array(0, jnp.int32))
@@ -524,7 +532,7 @@ def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResul
         lc, _, it = carry
         k = [jnp.exp(jnp.clip(reward + n - lc, -85.0, 85.0)) for n in _neighbours(lc, offs, 0.0)]
         z = jnp.where(reach, 1.0, 0.0).astype(dtype)
-        z = jax.lax.fori_loop(0, SCALED_BLOCK - 1, lambda _, z: sweep(z, k), z)
+        z = jax.lax.fori_loop(0, SCALED_BLOCK - 1, lambda _, z: sweep(z, k), z, unroll=5)
         z_last = sweep(z, k)
         safe = jnp.where(active, 1.0, 0.0)
         v_prev = jnp.log(jnp.where(active, z, 1.0))
@@ -568,7 +576,7 @@ def _move_probs(logpi: jax.Array, dyn: Dynamics, st: _Static) -> list[jax.Array]
 
 def forward_visitation(
     logpi: jax.Array, init: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: _Static
-) -> tuple[jax.Array, jax.Array]:
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Expected state visitation ``D(s) = sum_t mu_t(s)`` from an initial measure (SPEC 2, (3.8)).
 
     Pushes ``mu_0 = init`` forward through the policy, ``mu_{t+1}(s') = gamma sum_s mu_t(s)
@@ -583,7 +591,7 @@ def forward_visitation(
       dyn, st: the grid.
 
     Returns:
-      ``(visitation [H, W], converged)``.
+      ``(visitation [H, W], converged, steps)``.
     """
     probs = _move_probs(logpi, dyn, st)
     keep = (~goal_mask).astype(init.dtype)
@@ -602,8 +610,8 @@ def forward_visitation(
             nxt = st.discount * nxt
         return nxt, acc + nxt, it + 1
 
-    mu, acc, _ = jax.lax.while_loop(cond, body, (mu0, mu0, jnp.array(0, jnp.int32)))
-    return acc, jnp.sum(jnp.abs(mu)) <= tol * scale
+    mu, acc, it = jax.lax.while_loop(cond, body, (mu0, mu0, jnp.array(0, jnp.int32)))
+    return acc, jnp.sum(jnp.abs(mu)) <= tol * scale, it
 
 
 # ----------------------------------------------------------------------------------------------

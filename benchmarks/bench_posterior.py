@@ -1,0 +1,251 @@
+"""Benchmark of the exact discrete posterior (issue 2).
+
+Cases: (a) 64x64, 8-connected, D=3, W={-2,-1,0,1} (64 vectors), 3 demonstrations with
+distinct goals; (b) the same map with D=6 (4096 vectors); (c) 128x128 with D=3. For each: wall
+time (after compilation), value-iteration sweeps, cell-action updates per second, peak memory
+(each case runs in its own subprocess), the same posterior by a plain numpy value iteration
+looping over weight vectors (timed on a subset and scaled when the space is large), and the
+ratio; and the batched forward pass (expected feature counts) counted the same way.
+
+A cell-action update is one action of one cell in one sweep for one weight vector and one goal:
+``vectors x goals x cells x actions x sweeps`` (sweeps summed over the solves, as each solve
+reports them; they include the cheap max-plus start sweeps of the scaled solver).
+
+    python benchmarks/bench_posterior.py            # all cases
+    python benchmarks/bench_posterior.py --quick    # smaller numpy subsets
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3)}
+
+
+def make_problem(size: int, D: int, seed: int = 0):
+    from rabrl_jax.demonstrations import line_cells
+
+    rng = np.random.default_rng(seed)
+    lab = rng.integers(0, D, (size, size))
+    phi = np.eye(D)[lab]
+    pas = rng.random((size, size)) > 0.1
+    s = size - 1
+    ends = [((2, 2), (s - 3, s - 10)), ((s - 2, 1), (1, s - 2)), ((s // 2, s // 2), (5, s - 5))]
+    demos = []
+    for a, b in ends:
+        path = line_cells(a, b)
+        pas[tuple(np.array(path).T)] = True
+        demos.append(np.array(path))
+    return phi, pas, demos
+
+
+# ---- the numpy baseline: vectorised over cells, a Python loop over weight vectors -----------
+
+MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def numpy_values(r, pas, goal, tol=1e-6, max_iters=5000):
+    H, W = r.shape
+    V = np.full((H, W), -np.inf)
+    V[goal] = 0.0
+    free = pas.copy()
+    free[goal] = False
+    for _ in range(max_iters):
+        P = np.full((H + 2, W + 2), -np.inf)
+        P[1:-1, 1:-1] = V
+        nb = np.stack([P[1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in MOVES_8])
+        m = nb.max(0)
+        ms = np.where(np.isfinite(m), m, 0.0)
+        with np.errstate(divide="ignore"):
+            new = np.where(free, r + ms + np.log(np.exp(nb - ms).sum(0)), V)
+        fin = np.isfinite(new)
+        same = np.array_equal(fin, np.isfinite(V))
+        if same and np.max(np.abs(new[fin] - V[fin]) / np.maximum(1, np.abs(new[fin]))) < tol:
+            return new
+        V = new
+    return V
+
+
+def numpy_log_likelihood(phi, pas, demos, w, beta, c):
+    r = beta * phi @ w - c
+    total = 0.0
+    for d in demos:
+        V = numpy_values(r, pas, tuple(d[-1]))
+        total += r[d[:-1, 0], d[:-1, 1]].sum() - V[tuple(d[0])]
+    return total
+
+
+# ---- one case, in its own process ----------------------------------------------------------
+
+
+def run_case(name: str, numpy_subset: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    import rabrl_jax as rj
+    from rabrl_jax import mdp as M
+
+    size, D = CASES[name]
+    phi, pas, demo_cells = make_problem(size, D)
+    mdp = rj.GridMDP(phi, pas)
+    demos = [rj.Demonstration(d) for d in demo_cells]
+    space = rj.RewardSpace([-2, -1, 0, 1], D)
+    prior = rj.priors.modified_uniform()
+    kw = dict(beta=0.3, prior=prior)
+    t0 = time.perf_counter()
+    rj.discrete_posterior(mdp, demos, space, **kw)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    post = rj.discrete_posterior(mdp, demos, space, **kw)
+    wall = time.perf_counter() - t0
+    G = len(demos)
+    A = mdp.num_actions
+    cells = size * size
+    # sweeps per (vector, goal): recompute the per-solve counts cheaply from one chunk
+    arrays = M.demo_arrays(mdp, demos)
+    st = mdp.static()
+    thetas = 0.3 * space.weights
+    _, _, iters = (
+        rj.posterior.solve_batch(
+            mdp, arrays, thetas, post.step_cost, st, chunk=thetas.shape[0], devices=jax.devices()
+        )
+        if space.size <= 4096
+        else (None, None, None)
+    )
+    sweeps = int(iters.sum())
+    updates = sweeps * cells * A
+
+    # forward pass: expected feature counts from each demo start, batched over vectors
+    starts = jnp.asarray(np.array([d[0] for d in demo_cells]))
+    goals = jnp.asarray(np.array([d[-1] for d in demo_cells]))
+    dyn = mdp.dynamics
+    c = post.step_cost
+
+    @jax.jit
+    def values(th):  # [G, n, H, W] soft values, solved once outside the timed forward pass
+        def one(theta, goal):
+            r = M.reward_map(dyn.features, theta, c)
+            gm = M.goal_masks(goal[None], r.shape)[0]
+            return M.soft_value_iteration(r, gm, dyn, st).values
+
+        return jax.vmap(lambda g: jax.vmap(lambda t: one(t, g))(th))(goals)
+
+    @jax.jit
+    def fwd(th, vals):
+        def one(theta, v, start, goal):
+            r = M.reward_map(dyn.features, theta, c)
+            gm = M.goal_masks(goal[None], r.shape)[0]
+            lp = M.log_policy(v, r, dyn, st)
+            init = jnp.zeros(r.shape, r.dtype).at[start[0], start[1]].set(1.0)
+            d, _, steps = M.forward_visitation(lp, init, gm, dyn, st)
+            return jnp.einsum("hw,hwd->d", d, dyn.features), steps
+
+        per_goal = jax.vmap(lambda vg, s, g: jax.vmap(lambda t, v: one(t, v, s, g))(th, vg))
+        return per_goal(vals, starts, goals)
+
+    nf = min(space.size, 512)
+    th = jnp.asarray(thetas[:nf], jnp.float32)
+    vals = jax.block_until_ready(values(th))
+    jax.block_until_ready(fwd(th, vals))
+    t0 = time.perf_counter()
+    efc, steps = jax.block_until_ready(fwd(th, vals))
+    fwd_wall = time.perf_counter() - t0
+    fwd_updates = int(np.asarray(steps).sum()) * cells * A
+
+    # numpy baseline on a subset of vectors, scaled to the whole space
+    k = min(space.size, numpy_subset)
+    idx = np.linspace(0, space.size - 1, k).astype(int)
+    t0 = time.perf_counter()
+    ll_np = [numpy_log_likelihood(phi, pas, demo_cells, space.weights[i], 0.3, c) for i in idx]
+    np_wall = (time.perf_counter() - t0) * space.size / k
+    err = float(np.max(np.abs(np.array(ll_np) - post.log_likelihood[idx])))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: KiB)
+    return dict(
+        case=name,
+        map=f"{size}x{size}",
+        D=D,
+        vectors=space.size,
+        goals=G,
+        compile_and_run_s=round(first, 3),
+        wall_s=round(wall, 3),
+        sweeps=sweeps,
+        updates=updates,
+        gups=round(updates / wall / 1e9, 3),
+        forward_vectors=nf,
+        forward_wall_s=round(fwd_wall, 3),
+        forward_gups=round(fwd_updates / fwd_wall / 1e9, 3),
+        numpy_s=round(np_wall, 2),
+        numpy_subset=k,
+        speedup=round(np_wall / wall, 1),
+        max_abs_ll_diff=err,
+        peak_mib=round(peak),
+        devices=len(jax.devices()),
+    )
+
+
+def machine() -> str:
+    import jax
+
+    return (
+        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
+        f"{os.cpu_count()} cpus | python {platform.python_version()} | jax {jax.__version__} "
+        f"| devices {jax.devices()}"
+    )
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--case", choices=sorted(CASES), action="append")
+    p.add_argument("--quick", action="store_true", help="smaller numpy subsets")
+    p.add_argument("--devices", type=int, default=0, help="host devices (0: one per core)")
+    p.add_argument("--child", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.child:
+        import rabrl_jax as rj
+
+        rj.use_host_devices(args.devices or None)
+        subset = 4 if args.quick else 16
+        print(json.dumps(run_case(args.child, subset)))
+        return 0
+    import rabrl_jax as rj
+
+    rj.use_host_devices(args.devices or None)
+    print("machine:", machine())
+    rows = []
+    for name in args.case or sorted(CASES):
+        cmd = [sys.executable, __file__, "--child", name, "--devices", str(args.devices)]
+        if args.quick:
+            cmd.append("--quick")
+        out = subprocess.run(cmd, capture_output=True, text=True)
+        if out.returncode != 0:
+            print(out.stderr, file=sys.stderr)
+            return 1
+        row = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(row)
+        print(json.dumps(row))
+    print()
+    print(
+        "| case | map | D | vectors | wall s | sweeps | G updates/s | fwd G updates/s | "
+        "numpy s | speedup | peak MiB |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['case']} | {r['map']} | {r['D']} | {r['vectors']} | {r['wall_s']} | "
+            f"{r['sweeps']} | {r['gups']} | {r['forward_gups']} | {r['numpy_s']} "
+            f"(from {r['numpy_subset']}) | {r['speedup']}x | {r['peak_mib']} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""``rabrl example``: the built-in small example of the engine core (SPEC 2-5).
+
+Generates a map with three terrains where the demonstrations avoid the third one entirely,
+learns the exact posterior, and prints marginals, normalised entropies and risk-averse weights.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def make_example(seed: int = 0, size: int = 32):
+    """A ``size x size`` map: asphalt road bands over grass, with a mud patch the
+    demonstrations never touch, some obstacles; 3 demonstrations along the roads."""
+    import rabrl_jax as rj
+
+    rng = np.random.default_rng(seed)
+    lab = np.zeros((size, size), int)  # 0 grass
+    lab[size // 4 : size // 4 + 3, :] = 1  # asphalt rows
+    lab[:, size // 2 : size // 2 + 3] = 1  # asphalt column
+    lab[-size // 4 :, : size // 4] = 2  # mud, far from the demonstrations
+    lab = np.where(rng.random(lab.shape) < 0.03, rng.integers(0, 2, lab.shape), lab)
+    lab[-size // 4 :, : size // 4] = 2
+    pas = rng.random((size, size)) > 0.05
+    r0 = size // 4 + 1
+    c0 = size // 2 + 1
+    demos = [
+        [(r0, c) for c in range(1, size - 1)],
+        [(r, c0) for r in range(1, size - 1)],
+        [(r0, c) for c in range(2, c0 + 1)] + [(r, c0) for r in range(r0 + 1, size - 2)],
+    ]
+    for d in demos:
+        for cell in d:
+            pas[cell] = True
+    phi = np.eye(3)[lab]
+    return rj.GridMDP(phi, pas), [rj.Demonstration(d) for d in demos], ("grass", "asphalt", "mud")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("example", help="learn a posterior on a small generated map")
+    p.add_argument("--beta", type=float, default=0.3)
+    p.add_argument("--epsilon", type=float, default=0.01)
+    p.add_argument("--values", default="-2,-1,0,1", help="the value set W, comma separated")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--size", type=int, default=32)
+    p.set_defaults(run=run)
+
+
+def parse_values(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--values must be comma-separated numbers, got {text!r}") from None
+
+
+def run(args) -> int:
+    import rabrl_jax as rj
+
+    if args.size < 12:
+        raise ValueError(f"--size must be at least 12, got {args.size}")
+    mdp, demos, names = make_example(args.seed, args.size)
+    space = rj.RewardSpace(parse_values(args.values), mdp.num_features)
+    t0 = time.perf_counter()
+    post = rj.discrete_posterior(
+        mdp, demos, space, beta=args.beta, prior=rj.priors.modified_uniform()
+    )
+    dt = time.perf_counter() - t0
+    sel = post.risk_averse_weights(args.epsilon)
+    print(
+        f"map {mdp.shape[0]}x{mdp.shape[1]}, {len(demos)} demonstrations, |W|^D = {space.size}, "
+        f"beta = {args.beta}, step cost = {post.step_cost:.3f}, {dt:.2f} s"
+    )
+    head = " ".join(f"P(w={v:g})" for v in space.values)
+    print(f"{'feature':<10} {head}  entropy  E[w]    risk-averse (eps={args.epsilon:g})")
+    for i, name in enumerate(names):
+        probs = " ".join(
+            f"{p:>{len(f'P(w={v:g})')}.3f}"
+            for p, v in zip(post.marginals()[i], space.values, strict=True)
+        )
+        print(f"{name:<10} {probs}  {post.entropy()[i]:7.3f}  {post.mean()[i]:6.3f}  {sel[i]:6.3f}")
+    return 0
