@@ -1,0 +1,44 @@
+"""``rabrl perception-sim``: the over-segmentation simulator experiments (SPEC 9.3).
+
+Runs ``experiments/perception_sim.py``: render a drive, simulate over-segmentation for the
+source's three experiments, project, count traversal evidence, refine, and write the tables
+and the figure into ``--out``.
+"""
+
+from __future__ import annotations
+
+from rabrl_jax.commands._experiments import load_experiment
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "perception-sim",
+        help="run the three over-segmentation simulator experiments (label refinement)",
+        description="Render a drive, simulate over-segmentation (SPEC 9.3), refine labels from "
+        "per-terrain demonstrations, and write tables and figures.",
+    )
+    p.add_argument("--out", default="results/perception_sim", help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive")
+    p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT")
+    p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    argv = [
+        "--out",
+        args.out,
+        "--seed",
+        str(args.seed),
+        "--frames",
+        str(args.frames),
+        "--size",
+        args.size,
+        "--segments",
+        str(args.segments),
+    ]
+    try:
+        return load_experiment("perception_sim").main(argv)
+    except SystemExit as e:  # argparse errors of the script: one line already printed
+        return int(e.code or 2)
