@@ -40,6 +40,14 @@ DIRICHLET_ALPHA = (1.5, 4.0, 1.5)  # grass, asphalt, mud: prefers asphalt
 NUM_RUNS = 5
 MODELS = ("rabrl-uniform", "rabrl-dirichlet", "maxent")
 COMPARISONS = (("rabrl-dirichlet", "maxent"), ("rabrl-uniform", "maxent"))
+SENSITIVITY_ALPHAS = ((1.1, 1.5, 1.1), (1.5, 2.0, 1.5), DIRICHLET_ALPHA, (2.0, 8.0, 2.0))
+SENSITIVITY_HEADER = [
+    "alpha (grass, asphalt, mud)",
+    "H(mud)",
+    "w_mud",
+    "mean risk",
+    "mean length (m)",
+]
 
 
 def fit_models(vil, *, beta=BETA, epsilon=EPSILON, values=VALUES, alpha=DIRICHLET_ALPHA):
@@ -72,8 +80,11 @@ def fit_models(vil, *, beta=BETA, epsilon=EPSILON, values=VALUES, alpha=DIRICHLE
     return out
 
 
-def evaluate(vil, fits, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress=True):
+def evaluate(vil, weights, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress=True):
     """Plan every (scenario, model, run) on noisy maps; judge risk and length on the true map.
+
+    Args:
+      weights: ``dict`` model name -> ``[D]`` weight vector.
 
     The same noisy map is used for every model within a (scenario, run), so the comparison is
     paired in the map noise.
@@ -94,14 +105,14 @@ def evaluate(vil, fits, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress=Tr
     ss = np.random.SeedSequence([seed, 8])
     rngs = [np.random.default_rng(s) for s in ss.spawn(len(scen.tests) * num_runs)]
     runs, paths = [], {}
-    total = len(scen.tests) * num_runs * len(MODELS)
+    total = len(scen.tests) * num_runs * len(weights)
     bar = tqdm(total=total, desc="planning", unit="run", disable=not progress)
     try:
         for ti, test in enumerate(scen.tests):
             for k in range(num_runs):
                 noisy = noisy_mdp(vil, rngs[ti * num_runs + k])
-                for model in MODELS:
-                    cost = costmap(noisy, fits[model]["weights"], c_min=1.0, reference=max(values))
+                for model, w in weights.items():
+                    cost = costmap(noisy, w, c_min=1.0, reference=max(values))
                     cells = plan(cost, test.start, test.goal)
                     runs.append(
                         {
@@ -117,6 +128,69 @@ def evaluate(vil, fits, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress=Tr
     finally:
         bar.close()
     return runs, paths
+
+
+def dirichlet_sensitivity(vil, *, num_runs=NUM_RUNS, seed=0, alphas=SENSITIVITY_ALPHAS):
+    """Refit RABRL-Dirichlet for each ``alpha`` and plan all scenarios and runs.
+
+    Returns:
+      Table rows: alpha, mud's entropy, mud's risk-averse weight, the mean risk and mean path
+      length over all (scenario, run).
+    """
+    import rabrl_jax as rj
+
+    mdp = vil.training_mdp()
+    demos = list(vil.scenario.demos)
+    space = rj.RewardSpace(VALUES, mdp.num_features)
+    c = rj.default_step_cost(mdp, space, BETA)
+    mud = vil.scenario.dangerous_index
+    rows = []
+    for alpha in alphas:
+        post = rj.discrete_posterior(
+            mdp, demos, space, beta=BETA, prior=rj.priors.dirichlet(alpha), step_cost=c
+        )
+        w = np.asarray(rj.risk_averse_weights(post, EPSILON), np.float64)
+        runs, _ = evaluate(vil, {"d": w}, num_runs=num_runs, seed=seed, progress=False)
+        rows.append(
+            [
+                ", ".join(f"{a:g}" for a in alpha),
+                _fmt(float(post.entropy()[mud])),
+                _fmt(float(w[mud])),
+                _fmt(float(np.mean([r["risk"] for r in runs]))),
+                _fmt(float(np.mean([r["length_m"] for r in runs])), 2),
+            ]
+        )
+    return rows
+
+
+def claim_check(summary, fits) -> list[str]:
+    """The experiment's claim (SPEC 8), one line per part, computed from the results."""
+    terr = summary["terrains"]
+    mud = terr.index("mud") if "mud" in terr else len(terr) - 1
+    tests = sorted({t for t, _ in summary["mean_risk"]})
+    lines = []
+    for m in MODELS[:2]:
+        ent, w = fits[m]["entropy"], fits[m]["weights"]
+        lines.append(
+            f"{m}: mud has the highest entropy: {'yes' if np.argmax(ent) == mud else 'no'}; "
+            f"mud has the lowest weight: {'yes' if w[mud] <= w.min() else 'no'} "
+            f"(w_mud = {w[mud]:.3f}, H = {ent[mud]:.3f}, threshold 1 - epsilon = {1 - EPSILON:g})"
+        )
+        below = [t for t in tests if summary["mean_risk"][t, m] < summary["mean_risk"][t, "maxent"]]
+        zero = [t for t in tests if summary["mean_risk"][t, m] == 0.0]
+        ratio = [summary["mean_length"][t, m] / summary["mean_length"][t, "maxent"] for t in tests]
+        lines.append(
+            f"{m}: mean risk below the baseline's in {len(below)}/{len(tests)} scenarios, zero in "
+            f"{len(zero)}/{len(tests)}; path length / baseline's: "
+            + ", ".join(f"{t} {r:.2f}x" for t, r in zip(tests, ratio, strict=True))
+        )
+    wb = fits["maxent"]["weights"]
+    g = terr.index("grass") if "grass" in terr else 0
+    lines.append(
+        f"maxent: w_mud = {wb[mud]:.3f}, w_grass = {wb[g]:.3f}: mud ranked above grass: "
+        f"{'yes' if wb[mud] > wb[g] else 'no'}"
+    )
+    return lines
 
 
 def _fmt(v, nd=3):
@@ -213,6 +287,15 @@ def markdown(summary, *, step_cost, seconds, num_runs, small) -> str:
         _table(["scenario", "comparison", "p (risk)", "p (length)"], summary["p_rows"]),
         "",
     ]
+    if summary.get("sensitivity_rows"):
+        parts += [
+            "## Dirichlet prior: sensitivity to alpha (mean over all scenarios and runs)",
+            "",
+            _table(SENSITIVITY_HEADER, summary["sensitivity_rows"]),
+            "",
+        ]
+    if summary.get("claim"):
+        parts += ["## Claim check (SPEC 8)", ""] + [f"- {x}" for x in summary["claim"]] + [""]
     return "\n".join(parts)
 
 
@@ -308,7 +391,9 @@ def figures(out: Path, vil, fits, paths, runs):
     plt.close(fig)
 
 
-def run(out_dir, small: bool = False, seed: int = 0, progress: bool = True) -> dict:
+def run(
+    out_dir, small: bool = False, seed: int = 0, progress: bool = True, sensitivity: bool = True
+) -> dict:
     """Run the village experiment and write its tables and figures into ``out_dir``.
 
     Args:
@@ -316,6 +401,8 @@ def run(out_dir, small: bool = False, seed: int = 0, progress: bool = True) -> d
       small: the reduced village with 1 run per scenario (for tests).
       seed: seed of the village generator and of the map noise.
       progress: show a progress bar over the planning runs.
+      sensitivity: also refit the Dirichlet model for the alphas of
+        :data:`SENSITIVITY_ALPHAS` and report mud's entropy, weight and the mean risk.
 
     Returns:
       A dict with ``fits`` (per model: weights, marginals, entropy), ``runs`` (one record per
@@ -330,8 +417,12 @@ def run(out_dir, small: bool = False, seed: int = 0, progress: bool = True) -> d
     vil = village.generate(seed, small=small)
     num_runs = 1 if small else NUM_RUNS
     fits = fit_models(vil)
-    runs, paths = evaluate(vil, fits, num_runs=num_runs, seed=seed, progress=progress)
+    weights = {m: fits[m]["weights"] for m in MODELS}
+    runs, paths = evaluate(vil, weights, num_runs=num_runs, seed=seed, progress=progress)
     summary = summarise(vil, fits, runs)
+    sens = dirichlet_sensitivity(vil, num_runs=num_runs, seed=seed) if sensitivity else []
+    summary["sensitivity_rows"] = sens
+    summary["claim"] = claim_check(summary, fits)
     terr = summary["terrains"]
     _write_csv(out / "entropy.csv", ["model"] + terr, summary["entropy_rows"])
     _write_csv(out / "weights.csv", ["model"] + terr, summary["weight_rows"])
@@ -355,6 +446,8 @@ def run(out_dir, small: bool = False, seed: int = 0, progress: bool = True) -> d
         ["scenario", "model", "run", "risk", "length_m"],
         [[r["scenario"], r["model"], r["run"], r["risk"], r["length_m"]] for r in runs],
     )
+    if sens:
+        _write_csv(out / "dirichlet_sensitivity.csv", SENSITIVITY_HEADER, sens)
     figures(out, vil, fits, paths, runs)
     seconds = time.perf_counter() - t0
     md = markdown(

@@ -9,11 +9,12 @@ a road's edge lane).
   mud; its blocks are parks (grass with trees) or buildings with grass yards. A simulated
   demonstrator drives 3-5 demonstrations there: least-cost paths (scikit-image) under a hidden
   cost that strongly prefers asphalt (asphalt 1, grass 8) with small random per-cell deviations
-  (a log-normal factor), between road cells whose straight line crosses a park.
+  (a log-normal factor), between road cells on opposite sides or corners of a training block,
+  so that the straight line crosses the block's grass.
 - Test area: the next three block columns. Test scenario ``T<k>`` has its start and goal on the
-  middle lanes of the two roads left and right of a tall grass block whose middle is a mud
-  band that reaches both roads: the short route crosses the mud, the road around the block is
-  more than twice as long.
+  middle lanes of the two roads left and right of a grass block whose middle is a mud
+  band that reaches both roads: the short route crosses the mud; the road around the block is
+  about 2.4 (T1, T3: the lower block row) or 3 (T2: the taller upper block row) times as long.
 - Imperfect mapping (:func:`noisy_mdp`): a run sees the terrain labels with a few percent of
   the passable cells relabelled to another terrain and boundaries blurred (a Gaussian filter on
   the one-hot channels, renormalised). Obstacles are mapped exactly.
@@ -48,15 +49,15 @@ HIDDEN_COST = {GRASS: 8.0, ASPHALT: 1.0, MUD: 20.0}
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
-    block_h: int
+    block_h: tuple[int, int]  # per block row: T1 and T3 sit in row 0, T2 in row 1
     block_w: int
     jitter: int
     num_demos: int
     resolution: float
 
 
-_FULL = _Layout(block_h=24, block_w=12, jitter=1, num_demos=4, resolution=0.5)
-_SMALL = _Layout(block_h=14, block_w=7, jitter=0, num_demos=3, resolution=0.5)
+_FULL = _Layout(block_h=(16, 24), block_w=12, jitter=1, num_demos=4, resolution=0.5)
+_SMALL = _Layout(block_h=(10, 14), block_w=7, jitter=0, num_demos=3, resolution=0.5)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -134,7 +135,7 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
     lay = _SMALL if small else _FULL
     n_rows, n_train, n_test = 2, 2, 3
     n_cols = n_train + n_test
-    hs = _sizes(rng, n_rows, lay.block_h, lay.jitter)
+    hs = [_sizes(rng, 1, h, lay.jitter)[0] for h in lay.block_h]
     ws = _sizes(rng, n_cols, lay.block_w, lay.jitter)
     r0s, c0s = _offsets(hs), _offsets(ws)
     H = r0s[-1] + hs[-1] + ROAD
