@@ -468,6 +468,9 @@ SCALED_BLOCK = 16
 HARD_BLOCK = 4
 """Max-plus sweeps between convergence checks of the scaled solver's start."""
 
+FORWARD_BLOCK = 8
+"""Forward-pass steps between checks of the remaining mass."""
+
 
 def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResult:
     r"""Soft value iteration for deterministic, undiscounted moves, in a re-centred exp domain.
@@ -603,12 +606,16 @@ def forward_visitation(
         mu, _, it = carry
         return (jnp.sum(jnp.abs(mu)) > tol * scale) & (it < st.max_iters * 4)
 
-    def body(carry):
-        mu, acc, it = carry
+    def step(mu):
         nxt = _push([mu * p for p in probs], st.offsets) * keep
-        if st.discount != 1.0:
-            nxt = st.discount * nxt
-        return nxt, acc + nxt, it + 1
+        return st.discount * nxt if st.discount != 1.0 else nxt
+
+    def body(carry):  # FORWARD_BLOCK steps per convergence check
+        mu, acc, it = carry
+        for _ in range(FORWARD_BLOCK):
+            mu = step(mu)
+            acc = acc + mu
+        return mu, acc, it + FORWARD_BLOCK
 
     mu, acc, it = jax.lax.while_loop(cond, body, (mu0, mu0, jnp.array(0, jnp.int32)))
     return acc, jnp.sum(jnp.abs(mu)) <= tol * scale, it
