@@ -44,7 +44,8 @@ With ``jax.distributed`` the process index and count come from JAX::
                           store="/shared/sweeps/run1")
 
 (on SLURM or Cloud TPU ``jax.distributed.initialize()`` finds these by itself). Without
-``jax.distributed`` pass ``processes=(i, n)`` explicitly, e.g. from a job array index. Chunk
+``jax.distributed`` pass ``processes=(i, n)`` explicitly, e.g. from a job array index (on the
+command line: ``rabrl sweep ... --store /shared/run1 --process i/n``). Chunk
 sizes come from each host's memory budget and device count, so use the same on every host. A
 host that dies loses only its unfinished chunks: start it again (or any process with
 ``processes=(0, 1)``) to finish them.
@@ -87,7 +88,7 @@ __all__ = [
     "DEFAULT_THROUGHPUT",
 ]
 
-DEFAULT_THROUGHPUT = {"cpu": 2.0e8, "gpu": 2.0e10, "tpu": 2.0e10}
+DEFAULT_THROUGHPUT = {"cpu": 5.0e8, "gpu": 2.0e10, "tpu": 2.0e10}
 """Rough cell-action updates per second, used for time estimates only: per machine on CPU (host
 devices share the cores), per device on accelerators. Measure yours with
 ``benchmarks/bench_sweep.py`` and pass ``throughput=``."""
@@ -470,20 +471,28 @@ def input_key(mdp: GridMDP, arrays, space: RewardSpace, betas, step_cost: float,
     }
 
 
-def _wait_for(store: ChunkStore, todo: list[tuple[int, int]], timeout: float, poll: float):
-    deadline = time.monotonic() + timeout
-    while True:
-        have = set(store.ranges())
-        missing = [r for r in todo if r not in have]
-        if not missing:
-            return
-        if time.monotonic() > deadline:
-            raise TimeoutError(
-                f"sweep store {store.path!r}: {len(missing)} chunk(s) of other processes are "
-                f"still missing after {timeout:g} s (first rows {missing[0]}); run the sweep "
-                f"again with processes=(0, 1) to compute them here"
-            )
-        time.sleep(poll)
+def _fill_from_store(store: ChunkStore, arrays: tuple, done: np.ndarray, seen: set) -> int:
+    """Copy every finished chunk of ``store`` not in ``seen`` that covers rows not yet ``done``
+    into ``arrays = (ll, conv, iters)``; returns the number of rows newly filled. Chunks of any
+    layout (another chunk size, another process) are used."""
+    ll, conv, iters = arrays
+    rows, M = ll.shape
+    G = conv.shape[1]
+    filled = 0
+    for s, e in store.ranges():
+        if (s, e) in seen or e > rows or s >= e:
+            continue
+        seen.add((s, e))
+        new = ~done[s:e]
+        if not new.any():
+            continue
+        ch = store.load(s, e, M, G)
+        if ch is None:
+            continue
+        ll[s:e], conv[s:e], iters[s:e] = ch.log_likelihood, ch.converged, ch.iters
+        filled += int(new.sum())
+        done[s:e] = True
+    return filled
 
 
 def sweep(
@@ -605,6 +614,7 @@ def sweep(
     conv = np.empty((rows, G), bool)
     iters = np.zeros((rows, G), np.int64)
     done = np.zeros(rows, bool)
+    seen: set[tuple[int, int]] = set()
 
     chunks = None
     if store is not None:
@@ -621,14 +631,7 @@ def sweep(
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
         chunks = ChunkStore(store, input_key(mdp, arrays, space, betas_arr, c, st), info)
-        for s, e in chunks.ranges():
-            if e > rows or s >= e:
-                continue
-            ch = chunks.load(s, e, M, G)
-            if ch is None:
-                continue
-            ll[s:e], conv[s:e], iters[s:e] = ch.log_likelihood, ch.converged, ch.iters
-            done[s:e] = True
+        _fill_from_store(chunks, (ll, conv, iters), done, seen)
     loaded = int(done.sum())
 
     mine = [r for k, r in enumerate(grid) if k % proc[1] == proc[0]]
@@ -665,17 +668,20 @@ def sweep(
                 chunks.save(Chunk(s, e, a, b, i))
             if bar is not None:
                 bar.update(e - s)
-        if proc[1] > 1:
-            _wait_for(chunks, [r for r in grid if not done[r[0] : r[1]].all()], wait_timeout, 0.5)
-            for s, e in grid:
-                if not done[s:e].all():
-                    ch = chunks.load(s, e, M, G)
-                    if ch is None:
-                        raise ValueError(f"sweep store {store!r}: chunk {s}-{e} is damaged")
-                    ll[s:e], conv[s:e], iters[s:e] = ch.log_likelihood, ch.converged, ch.iters
-                    done[s:e] = True
-                    if bar is not None:
-                        bar.update(e - s)
+        deadline = time.monotonic() + float(wait_timeout)
+        while not done.all():  # the other processes' chunks
+            n = _fill_from_store(chunks, (ll, conv, iters), done, seen)
+            if bar is not None and n:
+                bar.update(n)
+            if done.all():
+                break
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"sweep store {chunks.path!r}: {int((~done).sum())} rows of other processes "
+                    f"are still missing after {wait_timeout:g} s; run the sweep again with "
+                    f"processes=(0, 1) to compute them here"
+                )
+            time.sleep(0.2)
     finally:
         if own_bar:
             bar.close()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import os
 import re
+import sys
 
 import numpy as np
 
@@ -54,6 +55,12 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--max-minutes", type=float, default=None, help="refuse if the estimate is longer"
     )
+    p.add_argument(
+        "--process",
+        default=None,
+        metavar="I/N",
+        help="share the sweep between N processes through --store (this is process I)",
+    )
     p.add_argument("--float64", action="store_true", help="solve in float64")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     # let "--values -2,-1,0,1" and "--betas -1:1:5" read as values, not as options
@@ -71,6 +78,13 @@ def run(args) -> int:
     betas = parse_range(args.betas, "--betas")
     epsilons = parse_range(args.epsilons, "--epsilons")
     values = parse_range(args.values, "--values")
+    processes = None
+    if args.process is not None:
+        try:
+            i, n = (int(v) for v in args.process.split("/"))
+        except ValueError:
+            raise ValueError(f"bad --process {args.process!r}: use I/N, e.g. 0/4") from None
+        processes = (i, n)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
 
@@ -91,25 +105,41 @@ def run(args) -> int:
     tests = list(scen.tests) if scen.tests and scen.dangerous is not None else None
     budget = int(args.memory_budget * 2**20)
     est = estimate(
-        scen.mdp, scen.demos, space, betas=betas, devices=args.devices, memory_budget=budget
-    )
-    print(f"rabrl sweep {scen.name}: {est.summary()}", flush=True)
-    res = sweep(
         scen.mdp,
         scen.demos,
         space,
         betas=betas,
-        epsilons=epsilons,
-        prior=prior,
-        step_cost=args.step_cost,
-        store=args.store,
         devices=args.devices,
         memory_budget=budget,
-        tests=tests,
-        dangerous=scen.dangerous_index if tests else None,
-        max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
-        progress=not args.no_progress,
+        processes=processes,
     )
+    print(f"rabrl sweep {scen.name}: {est.summary()}", flush=True)
+    try:
+        res = sweep(
+            scen.mdp,
+            scen.demos,
+            space,
+            betas=betas,
+            epsilons=epsilons,
+            prior=prior,
+            step_cost=args.step_cost,
+            store=args.store,
+            devices=args.devices,
+            memory_budget=budget,
+            tests=tests,
+            dangerous=scen.dangerous_index if tests else None,
+            max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
+            processes=processes,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        if args.store:
+            print(
+                f"rabrl sweep: the finished chunks are in {args.store}: run the same command "
+                f"again to resume",
+                file=sys.stderr,
+            )
+        raise
     os.makedirs(out, exist_ok=True)
     files = write_outputs(res, scen.terrains, out, title=scen.name)
     s = res.stats
