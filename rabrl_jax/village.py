@@ -11,7 +11,10 @@ a road's edge lane).
   cost that strongly prefers asphalt (asphalt 1, grass 8) with small random per-cell deviations
   (a log-normal factor), between road cells on opposite sides or corners of a training block,
   so that the straight line crosses the block's grass.
-- Test area: the next three block columns. Test scenario ``T<k>`` has its start and goal on the
+- A column of building blocks separates the training area from the test area, so that the
+  demonstrations pass no mud: fitting on the whole map and on the training area alone give the
+  same posterior (a detour into mud would cost dozens of step costs).
+- Test area: the three block columns after it. Test scenario ``T<k>`` has its start and goal on the
   middle lanes of the two roads left and right of a grass block whose middle is a mud
   band that reaches both roads: the short route crosses the mud; the road around the block is
   about 2.4 (T1, T3: the lower block row) or 3 (T2: the taller upper block row) times as long.
@@ -134,7 +137,7 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
     rng = np.random.default_rng(seed)
     lay = _SMALL if small else _FULL
     n_rows, n_train, n_test = 2, 2, 3
-    n_cols = n_train + n_test
+    n_cols = n_train + 1 + n_test  # one column of building blocks between training and tests
     hs = [_sizes(rng, 1, h, lay.jitter)[0] for h in lay.block_h]
     ws = _sizes(rng, n_cols, lay.block_w, lay.jitter)
     r0s, c0s = _offsets(hs), _offsets(ws)
@@ -150,10 +153,11 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
         park = int(rng.integers(0, n_train))
         for j in range(n_train):
             kinds[i, j] = "park" if j == park else "building"
+        kinds[i, n_train] = "building"  # the buffer column
     # test blocks: T_k in column n_train + k, alternating rows; the other row is buildings
     tests = []
     for k in range(n_test):
-        j = n_train + k
+        j = n_train + 1 + k
         i_test = k % n_rows
         for i in range(n_rows):
             kinds[i, j] = "mud" if i == i_test else "building"
