@@ -127,10 +127,10 @@ def child(args) -> None:
     it = res.posterior.diagnostics.max_iters_used
     steady = None
     rows_steady = 0
-    chunk_times = [t for t, n in clock.times if n > 0]
-    if len(chunk_times) >= 2:
-        steady = chunk_times[-1] - chunk_times[0]
-        rows_steady = sum(n for _, n in clock.times[1:])
+    events = [(t, n) for t, n in clock.times if n > 0]  # one per finished chunk
+    if len(events) >= 2:
+        steady = events[-1][0] - events[0][0]
+        rows_steady = sum(n for _, n in events[1:])
     updates = res.stats.cell_action_updates
     out = {
         "devices": len(jax.local_devices()),
@@ -169,6 +169,12 @@ def main(argv=None) -> int:
         help="MiB per device (default 256, --quick 16: several chunks per sweep)",
     )
     ap.add_argument("--json", default=None, help="also write the results here")
+    ap.add_argument(
+        "--xla-flags",
+        default=None,
+        help="XLA_FLAGS for the children, e.g. '--xla_cpu_multi_thread_eigen=false "
+        "intra_op_parallelism_threads=1' (one thread per host device)",
+    )
     ap.add_argument("--child-devices", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.memory_budget is None:
@@ -178,6 +184,8 @@ def main(argv=None) -> int:
         return 0
 
     info = machine_info()
+    if args.xla_flags is not None:
+        info["XLA_FLAGS"] = args.xla_flags
     print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()), flush=True)
     counts = [int(v) for v in args.devices.split(",")]
     results = []
@@ -187,7 +195,10 @@ def main(argv=None) -> int:
         cmd += ["--memory-budget", str(args.memory_budget)] + (["--quick"] if args.quick else [])
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        env = dict(os.environ)
+        if args.xla_flags is not None:
+            env["XLA_FLAGS"] = args.xla_flags
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         elapsed = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:

@@ -59,6 +59,10 @@ def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys):
             png = out / f"{kind}_{t}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "risk.png").is_file() and (out / "path_length.png").is_file()
+    with np.load(out / "sweep.npz") as z:
+        assert z["log_prob"].shape == (3, 27)
+        assert z["weights"].shape == (3, 6, 3) and z["risk"].shape == (3, 6, 2)
+        assert list(z["terrains"]) == ["grass", "asphalt", "mud"]
     first = (out / "sweep.csv").read_text()
     # again with the same store: everything comes from it, and the table is identical
     assert cli.main(argv) == 0

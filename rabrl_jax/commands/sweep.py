@@ -3,11 +3,17 @@
     rabrl sweep village-small --betas 0.1:1.0:10 --epsilons 0.0:0.5:11 --values -2,-1,0,1 \\
         --store runs/store --out runs/sweep
 
-writes ``OUT/sweep.csv`` (one row per ``(beta, epsilon)``: each feature's selected weight and
-entropy, and the mean risk and path length over the scenario's tests), ``OUT/tests.csv`` (risk
-and path length per test), and PNG heatmaps over ``beta x epsilon``: ``weight_<terrain>.png``,
-``entropy_<terrain>.png``, and ``risk.png`` / ``path_length.png`` when the scenario has tests
-and a dangerous terrain. With ``--store`` an interrupted run resumes where it stopped.
+writes into ``OUT``:
+
+- ``sweep.npz``: betas, epsilons, values, the log posterior ``[B, N]``, marginals, entropies,
+  weights ``[B, E, D]``, and risk and path length ``[B, E, T]``;
+- ``sweep.csv``: one row per ``(beta, epsilon)``: each feature's selected weight and entropy,
+  and the mean risk and path length over the scenario's tests;
+- ``tests.csv``: risk and path length per test;
+- PNG heatmaps over ``beta x epsilon``: ``weight_<terrain>.png``, ``entropy_<terrain>.png``,
+  and ``risk.png`` / ``path_length.png`` when the scenario has tests and a dangerous terrain.
+
+With ``--store`` an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -157,6 +163,21 @@ def write_outputs(res, terrains, out: str, title: str = "") -> list[str]:
       The paths written.
     """
     files = []
+    path = os.path.join(out, "sweep.npz")
+    arrays = {
+        "betas": res.betas,
+        "epsilons": res.epsilons,
+        "values": res.values,
+        "log_prob": res.posterior.log_prob,
+        "marginals": res.marginals,
+        "entropy": res.entropy,
+        "weights": res.weights,
+        "step_cost": np.float64(res.posterior.step_cost),
+    }
+    if res.risk is not None:
+        arrays.update(risk=res.risk, path_length=res.path_length)
+    np.savez_compressed(path, terrains=np.array(terrains), **arrays)
+    files.append(path)
     rows = res.rows(terrains)
     path = os.path.join(out, "sweep.csv")
     with open(path, "w", newline="") as f:
