@@ -374,13 +374,14 @@ def figures(out: Path, vil, fits, paths, runs):
             ]
             if rs:
                 a = np.array(rs)
-                ax.scatter(
+                ax.scatter(  # hollow markers of decreasing size, so coinciding runs stay visible
                     a[:, 0],
                     a[:, 1],
-                    c=f"C{k}",
+                    facecolors="none",
+                    edgecolors=f"C{k}",
                     marker=markers[t.name],
-                    s=22,
-                    alpha=0.7,
+                    s=90 - 30 * k,
+                    linewidths=1.2,
                     label=f"{m} {t.name}",
                 )
     ax.set_xlabel("path length (m)")
