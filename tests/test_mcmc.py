@@ -1,0 +1,323 @@
+"""Tests of the MCMC posterior (rabrl_jax/mcmc.py, SPEC 4-5).
+
+The IRL runs share one configuration (map, sampler, warm-up length, sample count) so that the
+compiled sampler is reused; the analytic-target tests use a cheap user log-density.
+"""
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import rabrl_jax as rj
+from rabrl_jax import mcmc
+from rabrl_jax.mcmc import BoxPrior, DirichletSoftmaxPrior, GaussianPrior, MCMCResult
+
+BETA = 1.0
+STEP_COST = 10.5  # keeps the whole grid [-4, 4]^2 inside the convergent region (SPEC 2)
+NUM_CHAINS, NUM_SAMPLES, NUM_WARMUP = 4, 500, 300
+
+
+def _map():
+    rng = np.random.default_rng(3)
+    H = W = 6
+    feats = rng.uniform(0.0, 1.0, (H, W, 2))
+    feats[:, 3, 0] = 1.0  # a column rich in feature 0 that the demonstrations follow
+    mdp = rj.GridMDP(feats, connectivity=8, dtype=jnp.float32)
+    demos = [
+        rj.Demonstration([(0, 2), (0, 3), (1, 3), (2, 3), (3, 3), (4, 3), (5, 3)]),
+        rj.Demonstration([(5, 4), (4, 3), (3, 3), (2, 3), (1, 3), (0, 4)]),
+        rj.Demonstration([(2, 0), (2, 1), (3, 2), (3, 3), (2, 4), (2, 5)]),
+    ]
+    return mdp, demos
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return _map()
+
+
+def _run(problem, key=0, **kw):
+    mdp, demos = problem
+    args = dict(
+        beta=BETA,
+        prior=GaussianPrior(0.0, 1.0),
+        step_cost=STEP_COST,
+        num_chains=NUM_CHAINS,
+        num_samples=NUM_SAMPLES,
+        num_warmup=NUM_WARMUP,
+        key=jax.random.key(key),
+    )
+    args.update(kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return rj.mcmc.mcmc_posterior(mdp, demos, **args)
+
+
+@pytest.fixture(scope="module")
+def nuts_result(problem):
+    return _run(problem)
+
+
+def _grid_moments(problem):
+    """Marginal means and sds of the exact posterior on a fine 61 x 61 grid, same prior."""
+    mdp, demos = problem
+    values = np.linspace(-4.0, 4.0, 61)
+    space = rj.RewardSpace(values, 2)
+    w = space.weights
+    log_prior = np.sum(-0.5 * w**2, axis=1)
+    post = rj.discrete_posterior(
+        mdp,
+        demos,
+        space,
+        beta=BETA,
+        prior=rj.priors.from_log_prob(log_prior),
+        step_cost=STEP_COST,
+    )
+    m = post.marginals()  # [2, 61]
+    mean = m @ values
+    sd = np.sqrt(m @ values**2 - mean**2)
+    return mean, sd
+
+
+def test_nuts_matches_exact_grid_posterior(problem, nuts_result):
+    res = nuts_result
+    mean_g, sd_g = _grid_moments(problem)
+    ess = res.diagnostics.ess_bulk
+    assert res.samples.shape == (NUM_CHAINS, NUM_SAMPLES, 2)
+    assert np.all(res.diagnostics.rhat < 1.02), res.summary()
+    assert np.all(ess > 300), res.summary()
+    # the likelihood must matter, else this compares two priors
+    assert abs(mean_g[0]) > 0.2 or abs(mean_g[1]) > 0.2
+    mean, sd = res.mean(), res.std()
+    # Monte Carlo tolerances from the reported bulk ESS (5 standard errors) plus a small
+    # allowance for the grid's discretisation
+    tol_mean = 5.0 * sd_g / np.sqrt(ess) + 0.01
+    tol_sd = 5.0 * sd_g / np.sqrt(2.0 * ess) + 0.01
+    assert np.all(np.abs(mean - mean_g) < tol_mean), (mean, mean_g, tol_mean)
+    assert np.all(np.abs(sd - sd_g) < tol_sd), (sd, sd_g, tol_sd)
+    assert np.all(res.mcse_mean() > 0)
+
+
+def test_same_key_same_samples(problem, nuts_result):
+    again = _run(problem)
+    np.testing.assert_array_equal(again.samples, nuts_result.samples)
+    other = _run(problem, key=1)
+    assert not np.array_equal(other.samples, nuts_result.samples)
+
+
+def test_result_api(nuts_result):
+    res = nuts_result
+    m = res.marginals()
+    assert m.shape == (2, 4)
+    np.testing.assert_allclose(m.sum(-1), 1.0)
+    np.testing.assert_array_equal(res.values, mcmc.DEFAULT_BIN_VALUES)
+    h = res.entropy()
+    assert h.shape == (2,) and np.all((h >= 0) & (h <= 1))
+    ci = res.credible_interval(0.9)
+    assert ci.shape == (2, 2) and np.all(ci[:, 0] < res.mean()) and np.all(res.mean() < ci[:, 1])
+    # the generic selection API works on the result (histogram mean), and so does the method
+    w_generic = rj.risk_averse_weights(res, 0.0)
+    np.testing.assert_allclose(w_generic, res.marginals() @ res.values)
+    np.testing.assert_allclose(res.risk_averse_weights(0.0), res.mean())
+    np.testing.assert_allclose(res.risk_averse_weights(1.0), [-2.0, -2.0])
+    assert res.risk_averse_weights([0.0, 1.0]).shape == (2, 2)
+    text = res.summary(feature_names=["grass", "gravel"])
+    assert "nuts" in text and "grass" in text and "R-hat" in text and "ESS" in text
+    d = res.diagnostics
+    assert d.divergences.shape == (NUM_CHAINS,) and d.acceptance_rate.shape == (NUM_CHAINS,)
+    assert np.all(d.acceptance_rate > 0.5)
+    assert d.sampling_seconds > 0 and np.all(d.grad_evals >= NUM_SAMPLES)
+
+
+def _gaussian_target():
+    mean = jnp.array([1.0, -0.5])
+    sd = jnp.array([0.5, 1.5])
+    corr = 0.5
+    cov = jnp.array(
+        [[sd[0] ** 2, corr * sd[0] * sd[1]], [corr * sd[0] * sd[1], sd[1] ** 2]], jnp.float32
+    )
+    prec = jnp.linalg.inv(cov)
+
+    def logdensity(w):
+        d = w - mean.astype(w.dtype)
+        return -0.5 * d @ prec.astype(w.dtype) @ d
+
+    return logdensity, np.asarray(mean), np.asarray(sd)
+
+
+_GAUSS = _gaussian_target()
+
+
+@pytest.mark.parametrize("sampler", ["nuts", "mala", "rwm"])
+def test_sampler_on_analytic_gaussian(sampler):
+    logdensity, mean, sd = _GAUSS
+    init = np.array([[0.0, 0.0], [2.0, -2.0], [-1.0, 1.0], [1.0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = mcmc.sample_log_density(
+            logdensity,
+            init,
+            key=jax.random.key(7),
+            sampler=sampler,
+            num_samples=2000,
+            num_warmup=500,
+            dtype=jnp.float32,
+        )
+    ess = res.diagnostics.ess_bulk
+    assert np.all(res.diagnostics.rhat < 1.02), res.summary()
+    assert np.all(ess > 200), res.summary()
+    tol_mean = 5.0 * sd / np.sqrt(ess)
+    tol_sd = 5.0 * sd / np.sqrt(2.0 * ess)
+    assert np.all(np.abs(res.mean() - mean) < tol_mean), (res.mean(), tol_mean)
+    assert np.all(np.abs(res.std() - sd) < tol_sd), (res.std(), tol_sd)
+    # the sample correlation too
+    x = res.flat_samples
+    assert abs(np.corrcoef(x.T)[0, 1] - 0.5) < 0.1
+
+
+def test_histogram_entropy_equals_discrete_entropy_on_grid():
+    rng = np.random.default_rng(0)
+    values = np.array([-2.0, -1.0, 0.0, 1.0])
+    space = rj.RewardSpace(values, 2)
+    p = rng.dirichlet(np.ones(space.size))
+    n = 40_000
+    counts = rng.multinomial(n, p)
+    samples = np.repeat(space.weights, counts, axis=0)
+    rng.shuffle(samples)
+    res = MCMCResult.from_samples(samples.reshape(4, n // 4, 2), bins=values)
+    # the discrete entropy of the exact distribution the samples represent
+    q = counts / n
+    marg = rj.selection.marginals_from_log_prob(np.log(np.maximum(q, 1e-300)), 4, 2)
+    np.testing.assert_allclose(res.marginals(), marg, atol=1e-12)
+    np.testing.assert_allclose(res.entropy(), rj.normalized_entropy(marg), atol=1e-12)
+    # and it is close to the entropy of p itself
+    marg_p = rj.selection.marginals_from_log_prob(np.log(p), 4, 2)
+    np.testing.assert_allclose(res.entropy(), rj.normalized_entropy(marg_p), atol=1e-2)
+
+
+def test_histogram_bins_open_ends_and_edges():
+    s = np.array([[-9.0, 0.0], [-1.5, 0.49], [0.5, 0.51], [7.0, 2.0]])
+    res = MCMCResult.from_samples(s[None], bins=[-1.0, 0.0, 1.0])
+    # edges at -0.5 and 0.5; a sample on an edge counts in the upper bin
+    np.testing.assert_allclose(res.marginals(), [[0.5, 0.0, 0.5], [0.0, 0.5, 0.5]])
+    with pytest.raises(ValueError, match="increasing"):
+        MCMCResult.from_samples(s[None], bins=[1.0, 0.0])
+    with pytest.raises(ValueError, match="at least 2"):
+        MCMCResult.from_samples(s[None], bins=[1.0])
+
+
+def test_warnings_are_loud():
+    rng = np.random.default_rng(1)
+    # two chains stuck in different places: R-hat is large
+    x = np.concatenate([rng.normal(0, 1, (1, 100, 1)), rng.normal(5, 1, (1, 100, 1))])
+    res = MCMCResult.from_samples(x)
+    assert not res.ok
+    assert any("R-hat" in w for w in res.warnings)
+    assert any("ESS" in w for w in res.warnings)
+    assert "WARNING" in res.summary()
+
+
+def test_priors_log_prob():
+    w = jnp.array([[0.3, -0.2], [1.0, 2.0]])
+    g = GaussianPrior([0.0, 1.0], [1.0, 2.0])
+    expect = (
+        -0.5 * ((w[:, 0]) ** 2 + ((w[:, 1] - 1.0) / 2.0) ** 2) - np.log(2.0) - np.log(2 * np.pi)
+    )
+    np.testing.assert_allclose(g.log_prob(w), expect, rtol=1e-6)
+    b = BoxPrior(-1.0, 1.5)
+    lp = np.asarray(b.log_prob(w))
+    np.testing.assert_allclose(lp[0], -2 * np.log(2.5), rtol=1e-6)
+    assert lp[1] == -np.inf
+    d = DirichletSoftmaxPrior([2.0, 3.0])
+    # invariant to shifts up to the Gaussian on the mean weight
+    a0 = d.log_prob(jnp.array([0.0, 1.0])) + 0.5 * 0.5**2
+    a1 = d.log_prob(jnp.array([1.0, 2.0])) + 0.5 * 1.5**2
+    np.testing.assert_allclose(a0, a1, rtol=1e-6)
+    assert mcmc.default_prior() == GaussianPrior(0.0, 1.0)
+    with pytest.raises(ValueError, match="low < high"):
+        BoxPrior(1.0, 0.0)
+    with pytest.raises(ValueError, match="scale"):
+        GaussianPrior(0.0, -1.0)
+    with pytest.raises(ValueError, match="alpha"):
+        DirichletSoftmaxPrior([0.0, 1.0])
+
+
+def test_bad_inputs(problem):
+    mdp, demos = problem
+    base = dict(beta=BETA, step_cost=STEP_COST, key=jax.random.key(0), num_samples=10)
+    with pytest.raises(ValueError, match="num_chains"):
+        mcmc.mcmc_posterior(mdp, demos, num_chains=0, **base)
+    with pytest.raises(ValueError, match="sampler"):
+        mcmc.mcmc_posterior(mdp, demos, sampler="hmc", **base)
+    with pytest.raises(ValueError, match="not finite"):
+        mcmc.mcmc_posterior(mdp, demos, initial_position=[np.nan, 0.0], **base)
+    with pytest.raises(ValueError, match="support"):
+        mcmc.mcmc_posterior(
+            mdp, demos, prior=BoxPrior(-1.0, 1.0), initial_position=[0.0, 2.0], **base
+        )
+    with pytest.raises(ValueError, match="shape"):
+        mcmc.mcmc_posterior(mdp, demos, initial_position=[0.0, 0.0, 0.0], **base)
+    with pytest.raises(ValueError, match="convergent region"):
+        mcmc.mcmc_posterior(mdp, demos, initial_position=[20.0, 20.0], **base)
+    with pytest.raises(ValueError, match="too small"):
+        mcmc.mcmc_posterior(mdp, demos, **{**base, "step_cost": 1.0})
+    with pytest.raises(ValueError, match="key"):
+        mcmc.mcmc_posterior(mdp, demos, **{**base, "key": None})
+    with pytest.raises(TypeError, match="continuous prior"):
+        mcmc.mcmc_posterior(mdp, demos, prior=rj.priors.modified_uniform(), **base)
+    with pytest.raises(ValueError, match="D = 2"):
+        mcmc.mcmc_posterior(mdp, demos, prior=GaussianPrior([0.0, 0.0, 0.0], 1.0), **base)
+    with pytest.raises(ValueError, match="num_samples"):
+        mcmc.mcmc_posterior(mdp, demos, **{**base, "num_samples": 0})
+    with pytest.raises(ValueError, match="beta"):
+        mcmc.mcmc_posterior(mdp, demos, **{**base, "beta": -1.0})
+    logdensity = _GAUSS[0]
+    with pytest.raises(ValueError, match="not finite"):
+        mcmc.sample_log_density(logdensity, [[np.inf, 0.0]], key=jax.random.key(0))
+    with pytest.raises(ValueError, match="num_chains"):
+        mcmc.sample_log_density(logdensity, np.zeros((0, 2)), key=jax.random.key(0))
+    with pytest.raises(ValueError, match="log-density"):
+        mcmc.sample_log_density(
+            lambda w: jnp.where(w[0] > 0, 0.0, -jnp.inf), [[-1.0, 0.0]], key=jax.random.key(0)
+        )
+
+
+def test_initial_position_on_box_boundary(problem):
+    """The box is open: a start on its boundary is outside the support."""
+    mdp, demos = problem
+    with pytest.raises(ValueError, match="support"):
+        mcmc.mcmc_posterior(
+            mdp,
+            demos,
+            beta=BETA,
+            prior=BoxPrior(-1.0, 1.0),
+            step_cost=STEP_COST,
+            key=jax.random.key(0),
+            initial_position=[[0.0, 0.0], [1.0, 0.0]],
+            num_chains=2,
+        )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sampler", ["mala", "rwm"])
+def test_other_samplers_match_grid_posterior(problem, sampler):
+    res = _run(problem, sampler=sampler, num_samples=2000)
+    mean_g, sd_g = _grid_moments(problem)
+    ess = res.diagnostics.ess_bulk
+    assert np.all(res.diagnostics.rhat < 1.02), res.summary()
+    assert np.all(np.abs(res.mean() - mean_g) < 5.0 * sd_g / np.sqrt(ess) + 0.01)
+    assert np.all(np.abs(res.std() - sd_g) < 5.0 * sd_g / np.sqrt(2.0 * ess) + 0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "prior", [BoxPrior(-3.0, 2.0), DirichletSoftmaxPrior([2.0, 3.0], shift_scale=1.0)]
+)
+def test_other_priors_run(problem, prior):
+    res = _run(problem, prior=prior, num_samples=200, num_warmup=200)
+    assert np.all(np.isfinite(res.samples))
+    if isinstance(prior, BoxPrior):
+        assert np.all((res.samples > -3.0) & (res.samples < 2.0))
