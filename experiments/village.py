@@ -186,6 +186,17 @@ def claim_check(summary, fits) -> list[str]:
         )
     wb = fits["maxent"]["weights"]
     g = terr.index("grass") if "grass" in terr else 0
+    a = terr.index("asphalt") if "asphalt" in terr else 1
+    ref = max(VALUES)
+    ratios = {
+        m: (ref - fits[m]["weights"][mud] + 1.0) / (ref - fits[m]["weights"][a] + 1.0)
+        for m in MODELS
+    }
+    lines.append(
+        "costmap cost ratio mud : asphalt (a model prefers crossing a mud band to a mud-free road "
+        "detour when the detour is longer than about this factor): "
+        + ", ".join(f"{m} {r:.2f}" for m, r in ratios.items())
+    )
     lines.append(
         f"maxent: w_mud = {wb[mud]:.3f}, w_grass = {wb[g]:.3f}: mud ranked above grass: "
         f"{'yes' if wb[mud] > wb[g] else 'no'}"
