@@ -585,7 +585,7 @@ def sweep(
             raise ValueError("tests is empty")
         if dangerous is None:
             raise ValueError("tests need the dangerous feature (dangerous=index) for the risk")
-        if int(dangerous) != dangerous or not 0 <= dangerous < mdp.num_features:
+        if not isinstance(dangerous, int | np.integer) or not 0 <= dangerous < mdp.num_features:
             raise ValueError(
                 f"dangerous={dangerous!r} is not a feature index (D={mdp.num_features})"
             )
@@ -655,8 +655,9 @@ def sweep(
     try:
         for s, e in todo:
             idx = np.arange(s, e)
-            block = np.zeros((chunk, D), np.float64)  # pad to one compiled shape
+            block = np.empty((chunk, D), np.float64)  # one compiled shape for every chunk:
             block[: e - s] = betas_arr[idx // N, None] * weights_all[idx % N]
+            block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
             t0 = time.perf_counter()
             a, b, i = _posterior.solve_batch(mdp, arrays, block, c, st, chunk=chunk, devices=devs)
             solve_seconds += time.perf_counter() - t0

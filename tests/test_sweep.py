@@ -281,6 +281,11 @@ def test_bad_inputs(problem):
         _run(problem, betas=[-1.0])
     with pytest.raises(ValueError, match="dangerous"):
         _run(problem, tests=[_Test("t", (0, 0), (5, 6))])
+    for bad in ("mud", 3, -1):
+        with pytest.raises(ValueError, match="not a feature index"):
+            _run(problem, tests=[_Test("t", (0, 0), (5, 6))], dangerous=bad)
+    with pytest.raises(ValueError, match="off the map or an obstacle"):
+        _run(problem, tests=[_Test("t", (0, 0), (9, 6))], dangerous=2)
     with pytest.raises(ValueError, match="processes"):
         _run(problem, processes=(2, 2))
     np.testing.assert_allclose(parse_range("0.1:1.0:10"), np.linspace(0.1, 1.0, 10))

@@ -100,3 +100,15 @@ def test_cli_missing_scenario(tmp_path, capsys):
     argv = ["sweep", str(tmp_path / "nope"), "--betas", "0.5", "--epsilons", "0.1"]
     assert cli.main(argv) == 2
     assert "scenario not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_village_small(tmp_path, capsys):
+    out = tmp_path / "v"
+    argv = ["sweep", "village-small", "--betas", "0.2:1.0:3", "--epsilons", "0.0:0.5:6"]
+    assert cli.main(argv + ["--out", str(out), "--no-progress"]) == 0
+    with open(out / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 18
+    assert all(0.0 <= float(r["risk"]) <= 1.0 and float(r["path_length"]) > 0 for r in rows)
+    assert (out / "risk.png").is_file()
