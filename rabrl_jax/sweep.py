@@ -52,7 +52,7 @@ host that dies loses only its unfinished chunks: start it again (or any process 
 
 Guard rails
 -----------
-Before anything runs, :func:`estimate` gives the memory per device, the host memory of the
+Before anything runs, :func:`estimate_sweep` gives the memory per device, the host memory of the
 results and a rough time (from the map size, the number of goals, an assumed number of sweeps
 and a throughput per platform); :func:`sweep` refuses, with the estimate and what would fit,
 a sweep whose results do not fit in host memory, whose budget exceeds a device's memory, or
@@ -82,7 +82,7 @@ __all__ = [
     "SweepEstimate",
     "SweepResult",
     "SweepStats",
-    "estimate",
+    "estimate_sweep",
     "sweep",
     "parse_range",
     "DEFAULT_THROUGHPUT",
@@ -299,7 +299,7 @@ def _guard(
         )
 
 
-def estimate(
+def estimate_sweep(
     mdp: GridMDP,
     demos,
     space: RewardSpace,

@@ -19,7 +19,7 @@ import rabrl_jax
 from rabrl_jax import posterior as _posterior
 from rabrl_jax import priors
 from rabrl_jax.store import ChunkStore
-from rabrl_jax.sweep import estimate, parse_range, sweep
+from rabrl_jax.sweep import estimate_sweep, parse_range, sweep
 
 
 class _Test(NamedTuple):
@@ -267,7 +267,7 @@ def test_guard_rails(problem):
         _run(problem, max_seconds=1e-7)
     with pytest.raises(ValueError, match="set memory_budget >="):
         _run(problem, memory_budget=100, chunk_size=None)
-    est = estimate(mdp, demos, space, betas=BETAS, chunk_size=CHUNK, devices=2)
+    est = estimate_sweep(mdp, demos, space, betas=BETAS, chunk_size=CHUNK, devices=2)
     assert est.num_rows == len(BETAS) * space.size
     assert est.chunk % 2 == 0 and est.num_chunks * est.chunk >= est.num_rows
     assert est.num_goals == 2

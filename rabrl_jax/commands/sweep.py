@@ -100,7 +100,7 @@ def run(args) -> int:
     from rabrl_jax import priors
     from rabrl_jax.posterior import RewardSpace
     from rabrl_jax.scenario import load_scenario
-    from rabrl_jax.sweep import estimate, sweep
+    from rabrl_jax.sweep import estimate_sweep, sweep
 
     if args.float64:
         jax.config.update("jax_enable_x64", True)
@@ -110,7 +110,7 @@ def run(args) -> int:
     out = args.out or f"sweep-{scen.name}"
     tests = list(scen.tests) if scen.tests and scen.dangerous is not None else None
     budget = int(args.memory_budget * 2**20)
-    est = estimate(
+    est = estimate_sweep(
         scen.mdp,
         scen.demos,
         space,
