@@ -1,0 +1,751 @@
+"""The combined pipeline, from unlabeled images to risk-averse costmaps (SPEC 9.5, 10).
+
+Stages:
+
+1. **Images.** A drive over the renderer's default scene (grass south, gravel in the middle,
+   road north, buildings; :mod:`perception.render`), or a ROS bag (:mod:`perception.io`).
+2. **USSL** (:mod:`perception.ussl`) learns abstract labels from the unlabeled stream and
+   labels every frame.
+3. **Projection** of the label images onto a map grid (``map_resolution`` metres, up to
+   ``MAX_RANGE`` metres from the camera) and per-cell label shares.
+4. **Traversal evidence** from the per-terrain demonstrations (the drive's runs over one
+   terrain, trimmed by 1 m at each end) and **refinement** (SPEC 9.2) at ``epsilon`` 0.8
+   (and 0.4, 0.2 for the segmentation table).
+5. **Reward basis.** The refined channels (terrains, then unmapped labels) on the map,
+   averaged into the coarser MDP grid (``mdp_resolution`` metres): ``phi [H, W, D]``.
+   Unmapped labels that never reach the map are left out (their channel is zero
+   everywhere, they cannot change a costmap), and at most ``max_unmapped`` unmapped
+   channels are kept (the largest; the others are summed into the last one), which keeps
+   ``|W|^D`` small enough for the exact posterior on a laptop.
+6. **Reward learning** from three demonstrations: least-cost paths on the true terrain map
+   under a hidden cost (road 1, grass 4, gravel 40) that stay on road (road to road), use
+   grass when there is no other way (grass to grass across the south) and avoid gravel
+   (along the grass / gravel border). Models: RABRL with the modified uniform prior and
+   risk-averse weights at ``epsilon = 0.8``, and the maximum-entropy baseline (bounded to
+   ``[min W, max W]``), both with ``beta = BETA`` and one step cost.
+7. **Costmaps and planning** (``cost = max(W) - R_w + 1`` on the perceived map, buildings
+   lethal) for 3 runs, each a start on grass and a goal on road drawn from the seed; the
+   expert trajectory of a run is the least-cost path under the hidden cost on the true
+   map. Modified Hausdorff distance (4.13) from the expert to each model's path, in metres:
+   mean, median, best and worst over the runs.
+
+Writes into the output folder: ``weights.{md,csv}``, ``hausdorff.{md,csv}``,
+``segmentation.{md,csv}``, ``label_counts.{md,csv}``, ``summary.md``, ``segmentation.png``
+and ``paths.png``. Run ``python experiments/pipeline.py --out DIR`` or ``rabrl pipeline
+rendered``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if __package__ in (None, ""):  # run as a script: make the repository root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception.camera import MapGrid, ground_rays, label_shares, project_stream
+from perception.classes import CLASS_NAMES, GRASS, GRAVEL, N_CLASSES, ROAD, TERRAIN_CLASSES
+from perception.evidence import poses_to_cells, traversal_evidence
+from perception.metrics import segmentation_metrics
+from perception.refine import Refinement, refine_label_image, refine_labels, terrain_feature_map
+from perception.render import (
+    Building,
+    Scene,
+    default_camera,
+    drive_poses,
+    render_drive,
+    terrain_demonstrations,
+)
+from perception.ussl import USSLConfig, USSLResult, fit_stream
+
+__all__ = [
+    "PipelineConfig",
+    "default_config",
+    "main",
+    "pipeline_drive",
+    "pipeline_scene",
+    "run",
+]
+
+EPSILON = 0.8
+SEG_EPSILONS = (0.8, 0.4, 0.2)
+VALUES = (-2.0, -1.0, 0.0, 1.0)
+BETA = 1.0
+MAX_RANGE = 12.0
+HIDDEN_COST = {ROAD: 1.0, GRASS: 4.0, GRAVEL: 40.0}
+MODELS = ("rabrl", "maxent")
+TERRAIN_NAMES = tuple(CLASS_NAMES[c] for c in TERRAIN_CLASSES)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of one pipeline run.
+
+    Attributes:
+        frames: Rendered frames along the drive.
+        size: Image ``(width, height)``.
+        ussl: USSL settings.
+        map_resolution: Projection grid cell (metres).
+        mdp_factor: MDP cells are ``mdp_factor x mdp_factor`` projection cells.
+        beta: Demonstrator confidence.
+        values: The value set ``W``.
+        epsilon: RABRL's acceptable risk.
+        max_unmapped: Most unmapped channels in the reward basis.
+        runs: Number of planning runs.
+        maxent_steps: Gradient steps of the baseline.
+    """
+
+    frames: int = 80
+    size: tuple[int, int] = (160, 120)
+    ussl: USSLConfig = USSLConfig()
+    map_resolution: float = 0.5
+    mdp_factor: int = 2
+    beta: float = BETA
+    values: tuple[float, ...] = VALUES
+    epsilon: float = EPSILON
+    max_unmapped: int = 2
+    runs: int = 3
+    maxent_steps: int = 150
+
+    def __post_init__(self) -> None:
+        if int(self.frames) < 2:
+            raise ValueError(f"frames must be >= 2, got {self.frames}")
+        if len(self.size) != 2 or min(self.size) < 16:
+            raise ValueError(f"size must be (width, height) >= 16 pixels, got {self.size}")
+        if int(self.mdp_factor) < 1:
+            raise ValueError(f"mdp_factor must be >= 1, got {self.mdp_factor}")
+        if not (0.0 <= self.epsilon <= 1.0):
+            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if int(self.max_unmapped) < 0 or int(self.runs) < 1:
+            raise ValueError("max_unmapped must be >= 0 and runs >= 1")
+
+
+def default_config(small: bool = False) -> PipelineConfig:
+    """The default settings, or the reduced ones for tests (``small``: 24 frames, 96x72)."""
+    if small:
+        return PipelineConfig(
+            frames=24,
+            size=(96, 72),
+            ussl=USSLConfig(n_segments=60, window=4),
+            map_resolution=1.0,
+            mdp_factor=2,
+            max_unmapped=1,
+            maxent_steps=60,
+        )
+    return PipelineConfig()
+
+
+# ----------------------------------------------------------------------------------------------
+# Stages
+
+
+def pipeline_scene(resolution: float = 0.25) -> Scene:
+    """The pipeline's 48 m x 36 m scene: a road network over grass, and two gravel fields.
+
+    A road band across the map (``y`` about 22-26 m) and a road south from it (``x`` 30-34
+    m); a gravel field south-west of the junction (``x`` 3-26 m, ``y`` 8-16 m) and one in
+    the north-east corner; grass elsewhere. Two buildings on the west edge and a building
+    row beyond the east edge. Routes from the south to the north must pass the gravel field
+    (east of it on grass, or on the road).
+    """
+    grid = MapGrid(int(round(36 / resolution)), int(round(48 / resolution)), resolution)
+    c = grid.cell_centers()
+    xx, yy = c[..., 0], c[..., 1]
+    y_road = 22.0 + 0.6 * np.sin(xx / 5.0)
+    road = ((yy >= y_road) & (yy < y_road + 4.0)) | ((xx >= 30.0) & (xx < 34.0) & (yy < y_road))
+    gravel = ((xx >= 3.0) & (xx < 26.0 + 0.8 * np.sin(yy / 2.0)) & (yy >= 8.0) & (yy < 16.0)) | (
+        (xx >= 37.0) & (yy >= 29.0)
+    )
+    terrain = np.where(road, ROAD, np.where(gravel, GRAVEL, GRASS)).astype(np.int64)
+    buildings = (
+        Building(0.5, 28.0, 2.5, 34.0, 4.0),
+        Building(0.5, 0.5, 2.5, 5.0, 3.0),
+        Building(60.0, -20.0, 70.0, 60.0, 12.0),
+    )
+    return Scene(terrain, grid, buildings)
+
+
+def pipeline_drive(step: float = 0.25) -> np.ndarray:
+    """A serpentine drive over :func:`pipeline_scene` that crosses every terrain."""
+    wp = np.array(
+        [
+            [5.0, 4.0],
+            [44.0, 4.0],
+            [44.0, 12.0],
+            [5.0, 12.0],
+            [5.0, 24.0],
+            [44.0, 24.0],
+            [44.0, 32.0],
+            [6.0, 32.0],
+        ]
+    )
+    return drive_poses(wp, step)
+
+
+def render_stream(cfg: PipelineConfig, scene: Scene | None = None) -> dict[str, Any]:
+    """Render the drive and cut its per-terrain demonstrations (stage 1)."""
+    scene = pipeline_scene() if scene is None else scene
+    sg = scene.grid
+    factor = cfg.map_resolution / sg.resolution
+    grid = MapGrid(
+        int(np.ceil(sg.rows / factor)),
+        int(np.ceil(sg.cols / factor)),
+        cfg.map_resolution,
+        sg.origin_x,
+        sg.origin_y,
+    )
+    camera = default_camera(*cfg.size)
+    poses = pipeline_drive(0.25)
+    idx = np.unique(np.linspace(0, len(poses) - 1, int(cfg.frames)).round().astype(int))
+    rgb, gt = render_drive(scene, camera, poses[idx])
+    demos = terrain_demonstrations(scene, poses, trim=4, min_length=4)
+    return {
+        "scene": scene,
+        "grid": grid,
+        "camera": camera,
+        "frame_poses": poses[idx],
+        "rgb": rgb,
+        "gt": gt,
+        "demo_cells": [poses_to_cells(d.poses, grid) for d in demos],
+        "demo_terrains": [TERRAIN_CLASSES.index(d.terrain) for d in demos],
+    }
+
+
+def label_classes(joint: np.ndarray) -> np.ndarray:
+    """Ground-truth class of each label: the class it overlaps most (-1 for empty labels)."""
+    j = np.asarray(joint)
+    return np.where(j.sum(axis=0) > 0, j.argmax(axis=0), -1)
+
+
+def reward_basis(
+    shares: np.ndarray, refinement: Refinement, factor: int, max_unmapped: int
+) -> tuple[np.ndarray, list[int]]:
+    """Refined feature maps on the MDP grid (stage 5).
+
+    Args:
+        shares: ``[M, rows, cols]`` label shares on the projection grid.
+        refinement: The refinement at the pipeline's ``epsilon``.
+        factor: Block size of the MDP cells in projection cells.
+        max_unmapped: Most unmapped channels kept.
+
+    Returns:
+        ``(phi [H, W, D], unmapped)``: the terrain channels of the refinement, then the kept
+        unmapped channels; ``unmapped`` lists the label of each kept unmapped channel (the
+        last one also holds the labels beyond ``max_unmapped``, if any).
+    """
+    fm = terrain_feature_map(shares, refinement)  # [rows, cols, Kc + U]
+    rows, cols, d = fm.shape
+    hh, ww = -(-rows // factor), -(-cols // factor)
+    pad = np.zeros((hh * factor, ww * factor, d))
+    pad[:rows, :cols] = fm
+    coarse = pad.reshape(hh, factor, ww, factor, d).mean(axis=(1, 3))
+    kc = len(refinement.terrain_channels)
+    mass = coarse[..., kc:].sum(axis=(0, 1))
+    order = [int(i) for i in np.argsort(-mass, kind="stable") if mass[i] > 0]
+    keep = order[: int(max_unmapped)]
+    rest = order[int(max_unmapped) :]
+    un = [coarse[..., kc + i] for i in keep]
+    if rest and un:
+        un[-1] = un[-1] + sum(coarse[..., kc + i] for i in rest)
+    phi = np.concatenate([coarse[..., :kc]] + [u[..., None] for u in un], axis=-1)
+    return phi, [int(refinement.unmapped_labels[i]) for i in keep]
+
+
+def true_terrain(scene: Scene, grid_shape: tuple[int, int], factor: float) -> tuple:
+    """Majority terrain class and passable mask of the scene on the MDP grid."""
+    t = np.asarray(scene.terrain)
+    fp = scene.footprint()
+    f = int(round(factor))
+    hh, ww = grid_shape
+    lab = np.full((hh * f, ww * f), -1)
+    lab[: t.shape[0], : t.shape[1]] = t
+    blocked = np.ones((hh * f, ww * f), dtype=bool)
+    blocked[: t.shape[0], : t.shape[1]] = fp
+    lb = lab.reshape(hh, f, ww, f).transpose(0, 2, 1, 3).reshape(hh, ww, f * f)
+    counts = np.stack([(lb == c).sum(-1) for c in range(N_CLASSES)], axis=-1)
+    major = counts.argmax(-1)
+    passable = ~blocked.reshape(hh, f, ww, f).any(axis=(1, 3))
+    return major, passable
+
+
+def hidden_cost(terrain: np.ndarray, passable: np.ndarray) -> np.ndarray:
+    """The demonstrator's hidden cost map (road 1, grass 4, gravel 40; obstacles inf)."""
+    cost = np.full(terrain.shape, 10.0)
+    for c, v in HIDDEN_COST.items():
+        cost[terrain == c] = v
+    return np.where(passable, cost, np.inf)
+
+
+def _cell(x: float, y: float, res: float) -> tuple[int, int]:
+    return int(np.floor(y / res)), int(np.floor(x / res))
+
+
+def reward_demonstrations(cost: np.ndarray, res: float) -> list[np.ndarray]:
+    """Three least-cost demonstrations on the hidden cost (stage 6), in cells.
+
+    Road to road across the junction (the road, not the diagonal over grass and gravel);
+    grass to grass in the north-west (no road nearby: grass is the only way); and from
+    south of the gravel field to north of it (around the field on grass).
+    """
+    from rabrl_jax.planning import plan
+
+    pairs = [
+        ((6.0, 24.0), (32.0, 2.0)),
+        ((5.0, 30.0), (30.0, 33.0)),
+        ((10.0, 5.0), (12.0, 19.0)),
+    ]
+    return [plan(cost, _cell(*a, res), _cell(*b, res)) for a, b in pairs]
+
+
+def planning_runs(
+    terrain: np.ndarray, passable: np.ndarray, n: int, seed: int
+) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """``n`` (start, goal) cell pairs drawn from the seed: a start on the grass south of the
+    gravel field, a goal on the grass in the north-west."""
+    rng = np.random.default_rng([seed, 10])
+    h, w = terrain.shape
+    rows, cols = np.indices((h, w))
+    inner = (rows > 1) & (rows < h - 2) & (cols > 1) & (cols < w - 2) & passable
+    south = np.flatnonzero(
+        (terrain == GRASS) & inner & (rows < 0.18 * h) & (cols > 0.15 * w) & (cols < 0.55 * w)
+    )
+    north = np.flatnonzero((terrain == GRASS) & inner & (rows > 0.78 * h) & (cols < 0.7 * w))
+    if south.size == 0 or north.size == 0:
+        raise ValueError("the scene has no grass start or goal cells for the planning runs")
+    out = []
+    for _ in range(int(n)):
+        a, b = rng.choice(south), rng.choice(north)
+        out.append(((int(a // w), int(a % w)), (int(b // w), int(b % w))))
+    return out
+
+
+def fit_models(mdp, demos, cfg: PipelineConfig) -> dict[str, Any]:
+    """RABRL (modified uniform prior, risk-averse weights) and the maxent baseline."""
+    import rabrl_jax as rj
+    from rabrl_jax.baseline import maxent_irl
+
+    space = rj.RewardSpace(cfg.values, mdp.num_features)
+    c = rj.default_step_cost(mdp, space, cfg.beta)
+    t0 = time.perf_counter()
+    post = rj.discrete_posterior(
+        mdp, demos, space, beta=cfg.beta, prior=rj.priors.modified_uniform(), step_cost=c
+    )
+    t1 = time.perf_counter()
+    w_b = maxent_irl(
+        mdp,
+        demos,
+        beta=cfg.beta,
+        step_cost=c,
+        bounds=(min(cfg.values), max(cfg.values)),
+        num_steps=cfg.maxent_steps,
+    )
+    t2 = time.perf_counter()
+    return {
+        "step_cost": c,
+        "rabrl": np.asarray(rj.risk_averse_weights(post, cfg.epsilon), np.float64),
+        "maxent": np.asarray(w_b, np.float64),
+        "entropy": np.asarray(post.entropy()),
+        "mean": np.asarray(post.mean()),
+        "posterior_seconds": t1 - t0,
+        "maxent_seconds": t2 - t1,
+        "space_size": space.size,
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Tables and figures
+
+
+def _write_table(rows: list[dict[str, Any]], stem: Path, title: str) -> str:
+    cols = list(rows[0].keys())
+    with open(stem.with_suffix(".csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    lines = [
+        f"## {title}",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "|".join("---" for _ in cols) + "|",
+    ]
+    lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
+    text = "\n".join(lines) + "\n"
+    stem.with_suffix(".md").write_text(text)
+    return text
+
+
+_CLASS_COLOURS = np.array(
+    [[60, 160, 50], [170, 160, 140], [70, 70, 80], [130, 180, 250], [170, 70, 50], [0, 0, 0]],
+    dtype=np.uint8,
+)
+
+
+def _palette(n: int, seed: int = 7) -> np.ndarray:
+    return np.random.default_rng(seed).integers(30, 256, size=(max(n, 1), 3)).astype(np.uint8)
+
+
+def _refined_rgb(ch: np.ndarray, refinement: Refinement, n_labels: int) -> np.ndarray:
+    n_t = len(refinement.terrain_channels)
+    pal = np.zeros((max(refinement.n_channels, 1), 3), dtype=np.uint8)
+    pal[:n_t] = _CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[refinement.terrain_channels]]
+    pal[n_t : refinement.n_channels] = _palette(n_labels)[refinement.unmapped_labels]
+    img = np.full((*ch.shape, 3), (255, 0, 255), dtype=np.uint8)
+    img[ch >= 0] = pal[ch[ch >= 0]]
+    return img
+
+
+def _figure_segmentation(path: Path, stream, labels, refinement, n_labels) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(labels)
+    picks = sorted({n // 6, n // 2, (5 * n) // 6})
+    fig, axes = plt.subplots(len(picks), 4, figsize=(12, 2.4 * len(picks)), squeeze=False)
+    for r, k in enumerate(picks):
+        panels = [(stream["rgb"][k], "frame")]
+        if stream.get("gt") is not None:
+            panels.append((_CLASS_COLOURS[stream["gt"][k]], "ground truth"))
+        else:
+            panels.append((np.zeros_like(stream["rgb"][k]), "(no ground truth)"))
+        panels.append((_palette(n_labels)[labels[k]], f"USSL ({n_labels} labels)"))
+        ch = refine_label_image(labels[k], refinement)
+        panels.append((_refined_rgb(ch, refinement, n_labels), "refined (magenta: discarded)"))
+        for ax, (img, title) in zip(axes[r], panels, strict=True):
+            ax.imshow(img)
+            ax.set_title(title, fontsize=9)
+            ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _figure_paths(path: Path, terrain, passable, phi, names, runs, paths, experts, demos) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    true_rgb = _CLASS_COLOURS[np.clip(terrain, 0, N_CLASSES - 1)].copy()
+    true_rgb[~passable] = (0, 0, 0)
+    kc = sum(n in TERRAIN_NAMES for n in names)
+    perc = np.zeros((*phi.shape[:2], 3), dtype=np.uint8)
+    if kc:
+        best = phi[..., :kc].argmax(-1)
+        cls = np.array([TERRAIN_CLASSES[TERRAIN_NAMES.index(n)] for n in names[:kc]])
+        perc = _CLASS_COLOURS[cls[best]].copy()
+        perc[phi[..., :kc].sum(-1) <= 0] = (255, 255, 255)
+    perc[~passable] = (0, 0, 0)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    styles = {"expert": ("w", "-"), "rabrl": ("m", "--"), "maxent": ("y", ":")}
+    for ax, img, title in ((axes[0], true_rgb, "true terrain"), (axes[1], perc, "perceived")):
+        ax.imshow(img, origin="lower")
+        ax.set_title(title)
+        for d in demos:
+            ax.plot(d[:, 1], d[:, 0], color="c", lw=1, alpha=0.7)
+        for k in range(len(runs)):
+            for name, cells in (("expert", experts[k]),) + tuple((m, paths[m][k]) for m in MODELS):
+                col, ls = styles[name]
+                ax.plot(
+                    cells[:, 1],
+                    cells[:, 0],
+                    color=col,
+                    ls=ls,
+                    lw=1.5,
+                    label=name if k == 0 else None,
+                )
+    axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle("demonstrations (cyan), expert and planned paths")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# Driver
+
+
+def _fmt(v: float, nd: int = 3) -> str:
+    return "undefined" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
+
+
+def run(
+    out_dir: str | Path,
+    config: PipelineConfig | None = None,
+    *,
+    small: bool = False,
+    seed: int = 0,
+    figures: bool = True,
+    verbose: bool = False,
+) -> dict[str, Any]:
+    """Run the whole pipeline on the rendered drive and write its tables and figures.
+
+    Args:
+        out_dir: Output folder (created).
+        config: Settings (default: :func:`default_config` of ``small``).
+        small: The reduced settings (ignored when ``config`` is given).
+        seed: Seed of the planning runs' start and goal cells.
+        figures: Write the PNG figures.
+        verbose: Print progress.
+
+    Returns:
+        A dict with ``weights`` (per model ``[D]``), ``channels`` (the names of the ``D``
+        reward channels), ``entropy``, ``hausdorff`` (per model ``[runs]``), the tables
+        (lists of row dicts) ``weights_table``, ``hausdorff_table``, ``segmentation_table``,
+        ``counts_table``, ``n_labels`` (USSL), ``frames_per_second`` and ``seconds``.
+    """
+    import jax.numpy as jnp
+
+    import rabrl_jax as rj
+    from rabrl_jax.costmap import costmap
+    from rabrl_jax.metrics import modified_hausdorff
+    from rabrl_jax.planning import plan
+
+    cfg = default_config(small) if config is None else config
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if verbose:
+            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
+
+    stream = render_stream(cfg)
+    say(f"rendered {len(stream['rgb'])} frames at {cfg.size[0]}x{cfg.size[1]}")
+    seg: USSLResult = fit_stream(stream["rgb"], cfg.ussl)
+    labels = seg.labels
+    n_labels = seg.n_labels
+    say(
+        f"USSL: {n_labels} labels from {len(seg.local.sizes)} local models, "
+        f"{seg.frames_per_second:.1f} frames/s"
+    )
+
+    rays = ground_rays(stream["camera"], max_range=MAX_RANGE)
+    counts = project_stream(labels, stream["frame_poses"], rays, stream["grid"], n_labels)
+    shares = label_shares(counts)
+    evidence = traversal_evidence(
+        shares, stream["demo_cells"], stream["demo_terrains"], len(TERRAIN_CLASSES)
+    )
+    gt = stream["gt"]
+    before = segmentation_metrics(gt, labels, N_CLASSES, n_labels)
+    lab_cls = label_classes(before.joint)
+    refinements = {
+        eps: refine_labels(evidence, eps, label_classes=lab_cls, class_names=CLASS_NAMES)
+        for eps in sorted(set(SEG_EPSILONS) | {cfg.epsilon}, reverse=True)
+    }
+    ref = refinements[cfg.epsilon]
+
+    # segmentation metrics: original vs refined
+    def seg_row(name, m, n_lab, coverage):
+        row = {"model": name, "labels": n_lab}
+        for c in TERRAIN_CLASSES + (3, 4):
+            row[f"acc_{CLASS_NAMES[c]}"] = _fmt(float(m.accuracy[c]))
+        row |= {
+            "mean_acc": _fmt(m.mean_accuracy),
+            "H(S|T)": _fmt(m.over_entropy),
+            "H(T|S)": _fmt(m.under_entropy),
+            "pixels_kept": _fmt(coverage),
+        }
+        return row
+
+    seg_rows = [seg_row("USSL (original)", before, n_labels, 1.0)]
+    for eps in SEG_EPSILONS:
+        r = refinements[eps]
+        ch = np.stack([refine_label_image(lab, r) for lab in labels])
+        m = segmentation_metrics(gt, ch, N_CLASSES, max(r.n_channels, 1))
+        seg_rows.append(seg_row(f"refined eps={eps:g}", m, r.n_channels, float((ch >= 0).mean())))
+    count_rows = []
+    for eps in SEG_EPSILONS:
+        for row in refinements[eps].counts.rows():
+            count_rows.append({"epsilon": eps} | row)
+    say(
+        "refinement: "
+        + ", ".join(f"eps {e:g}: {refinements[e].n_channels} channels" for e in SEG_EPSILONS)
+    )
+
+    # reward basis and MDP
+    phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
+    channels = [TERRAIN_NAMES[j] for j in ref.terrain_channels] + [
+        f"unmapped L{m}" for m in unmapped
+    ]
+    res = cfg.map_resolution * cfg.mdp_factor
+    terrain, passable = true_terrain(
+        stream["scene"], phi.shape[:2], res / stream["scene"].grid.resolution
+    )
+    dtype = jnp.float64 if _x64() else jnp.float32
+    mdp = rj.GridMDP(phi, passable, 8, dtype=dtype, resolution=res)
+    hcost = hidden_cost(terrain, passable)
+    demo_cells = reward_demonstrations(hcost, res)
+    demos = [rj.Demonstration(c) for c in demo_cells]
+    say(
+        f"MDP {mdp.shape[0]}x{mdp.shape[1]}, D = {mdp.num_features} ({', '.join(channels)}), "
+        f"{len(demos)} demonstrations of {[len(d) for d in demos]} cells"
+    )
+    fit = fit_models(mdp, demos, cfg)
+    say(
+        f"posterior over {fit['space_size']} weight vectors in {fit['posterior_seconds']:.1f} s, "
+        f"maxent in {fit['maxent_seconds']:.1f} s"
+    )
+
+    # planning runs
+    runs = planning_runs(terrain, passable, cfg.runs, seed)
+    experts = [plan(hcost, s, g) for s, g in runs]
+    paths = {m: [] for m in MODELS}
+    mhd = {m: [] for m in MODELS}
+    for m in MODELS:
+        cost = costmap(mdp, fit[m], c_min=1.0, reference=max(cfg.values))
+        for (s, g), ex in zip(runs, experts, strict=True):
+            p = plan(cost, s, g)
+            paths[m].append(p)
+            mhd[m].append(modified_hausdorff(ex, p, res))
+
+    weight_rows = []
+    for m in MODELS:
+        row = {"model": m}
+        row |= {ch: _fmt(float(w)) for ch, w in zip(channels, fit[m], strict=True)}
+        weight_rows.append(row)
+    weight_rows.append(
+        {"model": "rabrl entropy"}
+        | {ch: _fmt(float(h)) for ch, h in zip(channels, fit["entropy"], strict=True)}
+    )
+    weight_rows.append(
+        {"model": "rabrl posterior mean"}
+        | {ch: _fmt(float(h)) for ch, h in zip(channels, fit["mean"], strict=True)}
+    )
+    h_rows = []
+    for m in MODELS:
+        v = np.asarray(mhd[m])
+        h_rows.append(
+            {
+                "model": m,
+                "mean_m": _fmt(float(v.mean())),
+                "median_m": _fmt(float(np.median(v))),
+                "best_m": _fmt(float(v.min())),
+                "worst_m": _fmt(float(v.max())),
+                "runs": ", ".join(f"{x:.2f}" for x in v),
+            }
+        )
+
+    texts = [
+        _write_table(weight_rows, out / "weights", "Weights per model (reward channels)"),
+        _write_table(h_rows, out / "hausdorff", "Modified Hausdorff distance to the expert (m)"),
+        _write_table(seg_rows, out / "segmentation", "Segmentation: USSL vs refined"),
+        _write_table(count_rows, out / "label_counts", "Label counts per class"),
+    ]
+    if figures:
+        _figure_segmentation(out / "segmentation.png", stream, labels, ref, n_labels)
+        _figure_paths(
+            out / "paths.png", terrain, passable, phi, channels, runs, paths, experts, demo_cells
+        )
+    seconds = time.perf_counter() - t_start
+    rank = _ranking(channels, fit)
+    summary = (
+        [
+            "# Pipeline: images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
+            "",
+            f"{len(labels)} frames at {cfg.size[0]}x{cfg.size[1]}, USSL {n_labels} labels "
+            f"({seg.frames_per_second:.1f} frames/s), map {mdp.shape[0]}x{mdp.shape[1]} cells of "
+            f"{res:g} m, D = {mdp.num_features}, beta {cfg.beta:g}, epsilon {cfg.epsilon:g}, "
+            f"W = {list(cfg.values)}, step cost {fit['step_cost']:.3f}, seed {seed}, "
+            f"{seconds:.1f} s",
+            "",
+        ]
+        + [f"- {line}" for line in rank]
+        + [""]
+        + texts
+    )
+    (out / "summary.md").write_text("\n".join(summary) + "\n")
+    say(f"done in {seconds:.1f} s")
+    return {
+        "weights": {m: fit[m] for m in MODELS},
+        "channels": channels,
+        "entropy": fit["entropy"],
+        "hausdorff": {m: np.asarray(mhd[m]) for m in MODELS},
+        "weights_table": weight_rows,
+        "hausdorff_table": h_rows,
+        "segmentation_table": seg_rows,
+        "counts_table": count_rows,
+        "ranking": rank,
+        "n_labels": n_labels,
+        "refined_channels": {e: refinements[e].n_channels for e in SEG_EPSILONS},
+        "frames_per_second": seg.frames_per_second,
+        "seconds": seconds,
+        "paths": paths,
+        "experts": experts,
+    }
+
+
+def _x64() -> bool:
+    import jax
+
+    return bool(jax.config.jax_enable_x64)
+
+
+def _ranking(channels: list[str], fit: dict[str, Any]) -> list[str]:
+    """One line per model: the terrain order and whether road > grass > gravel holds."""
+    lines = []
+    for m in MODELS:
+        w = dict(zip(channels, fit[m], strict=True))
+        have = [t for t in ("road", "grass", "gravel") if t in w]
+        order = sorted(have, key=lambda t: -w[t])
+        ok = have == ["road", "grass", "gravel"] and w["road"] > w["grass"] > w["gravel"]
+        un = [c for c in channels if c.startswith("unmapped")]
+        low = min(fit[m]) if len(fit[m]) else np.nan
+        un_low = all(w[c] <= low for c in un) if un else None
+        lines.append(
+            f"{m}: terrains ranked {' > '.join(order)}; road > grass > gravel: "
+            f"{'yes' if ok else 'no'}"
+            + (
+                ""
+                if un_low is None
+                else f"; unmapped labels at the lowest weight: {'yes' if un_low else 'no'}"
+            )
+        )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="results/pipeline", help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--small", action="store_true", help="reduced settings (tests)")
+    p.add_argument("--frames", type=int, default=None, help="rendered frames")
+    p.add_argument("--beta", type=float, default=None, help=f"demonstrator confidence ({BETA})")
+    p.add_argument("--no-figures", action="store_true")
+    args = p.parse_args(argv)
+    cfg = default_config(args.small)
+    if args.frames is not None:
+        cfg = replace(cfg, frames=args.frames)
+    if args.beta is not None:
+        cfg = replace(cfg, beta=args.beta)
+    res = run(args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=True)
+    print_summary(res)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def print_summary(res: dict[str, Any]) -> None:
+    """Print the weight and Hausdorff tables, segmentation metrics and the ranking."""
+    for title, rows in (
+        ("weights", res["weights_table"]),
+        ("modified Hausdorff (m)", res["hausdorff_table"]),
+        ("segmentation", res["segmentation_table"]),
+    ):
+        print(f"{title}:")
+        for r in rows:
+            print("  " + ", ".join(f"{k}={v}" for k, v in r.items()))
+    for line in res["ranking"]:
+        print(line)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""``rabrl pipeline``: unlabeled images to risk-averse costmaps (SPEC 9.5, 10).
+
+    rabrl pipeline rendered [--out results/pipeline] [--small] [--seed 0] [--frames N]
+    rabrl pipeline RUN.bag --camera cam.yaml --terrains terrains.yaml [--out DIR]
+
+``rendered`` runs ``experiments/pipeline.py`` on the renderer's drive: USSL, projection,
+refinement from per-terrain demonstrations, RABRL and the maxent baseline, costmaps, plans
+and the modified Hausdorff distance to an expert; it writes the tables (Markdown + CSV) and
+figures (PNG) into ``--out`` and prints the weight, Hausdorff and segmentation tables.
+
+A ROS bag (a ROS1 ``.bag`` file or a ROS2 bag folder) runs the perception and reward
+stages on the bag's images and poses; see :func:`experiments.pipeline.run_bag` for the
+YAML files it needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from rabrl_jax.commands._experiments import load_experiment
+
+RENDERED = "rendered"
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "pipeline",
+        help="images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
+        description=(
+            "The combined pipeline (SPEC 10): unsupervised scene labeling of an image stream "
+            "(the built-in rendered drive, or a ROS bag), label refinement from per-terrain "
+            "demonstrations, reward learning (RABRL with the modified uniform prior at "
+            "epsilon 0.8, and the maxent baseline), costmaps and planning."
+        ),
+    )
+    p.add_argument("source", help=f"'{RENDERED}' (the built-in rendered drive) or a ROS bag path")
+    p.add_argument("--out", default="results/pipeline", help="output folder")
+    p.add_argument("--small", action="store_true", help="reduced settings (seconds, for tests)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the planning runs (0)")
+    p.add_argument("--frames", type=int, default=None, help="rendered frames along the drive")
+    p.add_argument("--beta", type=float, default=None, help="demonstrator confidence")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--camera", default=None, help="bag: camera intrinsics + mounting YAML")
+    p.add_argument("--terrains", default=None, help="bag: demonstration intervals YAML")
+    p.add_argument("--image-topic", default=None, help="bag: image topic")
+    p.add_argument("--pose-topic", default=None, help="bag: pose / odometry topic")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    exp = load_experiment("pipeline")
+    if args.frames is not None and args.frames < 2:
+        raise ValueError(f"--frames must be at least 2, got {args.frames}")
+    if args.beta is not None and not args.beta > 0:
+        raise ValueError(f"--beta must be positive, got {args.beta}")
+    cfg = exp.default_config(args.small)
+    if args.frames is not None:
+        cfg = replace(cfg, frames=args.frames)
+    if args.beta is not None:
+        cfg = replace(cfg, beta=args.beta)
+    if args.source == RENDERED:
+        res = exp.run(args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=True)
+    else:
+        bag = Path(args.source)
+        if not bag.exists():
+            raise FileNotFoundError(
+                f"no such bag: {bag} (use '{RENDERED}' for the built-in rendered drive)"
+            )
+        if args.camera is None or args.terrains is None:
+            raise ValueError("a bag needs --camera CAMERA.yaml and --terrains TERRAINS.yaml")
+        res = exp.run_bag(
+            args.out,
+            bag,
+            camera_yaml=args.camera,
+            terrains_yaml=args.terrains,
+            config=cfg,
+            image_topic=args.image_topic,
+            pose_topic=args.pose_topic,
+            figures=not args.no_figures,
+            verbose=True,
+        )
+    exp.print_summary(res)
+    print(f"wrote {args.out} in {res['seconds']:.1f} s")
+    return 0
