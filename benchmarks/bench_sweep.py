@@ -150,6 +150,8 @@ def child(args) -> None:
         "steady_rows": rows_steady,
         "cell_action_updates": updates,
         "updates_per_s": updates / wall,
+        "executed_updates": res.stats.executed_updates,
+        "useful_fraction": updates / res.stats.executed_updates,
         "steady_updates_per_s": (
             updates * rows_steady / res.stats.estimate.num_rows / steady if steady else None
         ),
@@ -219,6 +221,7 @@ def main(argv=None) -> int:
             f"wall {r['wall_s']:.1f} s (estimate {r['estimate_s']:.0f} s), "
             f"{r['updates_per_s'] / 1e6:.0f} M cell-action updates/s"
             + (f" ({steady / 1e6:.0f} M/s after the first chunk)" if steady else "")
+            + f", {100 * r['useful_fraction']:.0f}% of executed updates useful"
             + f", cpu/wall {r['cpu_per_wall']:.2f}, load {load:.2f}",
             flush=True,
         )

@@ -355,6 +355,8 @@ class SweepStats:
       solve_seconds: wall time spent in value iteration.
       cell_action_updates: useful updates done by the solves of this call (``sum`` over rows
         and goals of ``sweeps x cells x actions``).
+      executed_updates: updates the devices executed, padding included: a batched solve runs
+        until its slowest row on each device has converged (``executed >= useful``).
       estimate: the :class:`SweepEstimate` made before running.
     """
 
@@ -366,6 +368,7 @@ class SweepStats:
     seconds: float
     solve_seconds: float
     cell_action_updates: float
+    executed_updates: float
     estimate: SweepEstimate
 
 
@@ -649,7 +652,8 @@ def sweep(
 
     weights_all = space.weights
     solve_seconds = 0.0
-    updates = 0.0
+    updates = executed = 0.0
+    per_dev = chunk // len(devs)
     H, W = mdp.shape
     cell_actions = H * W * mdp.num_actions
     try:
@@ -661,6 +665,8 @@ def sweep(
             t0 = time.perf_counter()
             a, b, i = _posterior.solve_batch(mdp, arrays, block, c, st, chunk=chunk, devices=devs)
             solve_seconds += time.perf_counter() - t0
+            slowest = i.reshape(len(devs), per_dev, G).max(axis=1)  # [devices, G]
+            executed += float(slowest.sum()) * per_dev * cell_actions
             a, b, i = a[: e - s], b[: e - s], i[: e - s]
             ll[s:e], conv[s:e], iters[s:e] = a, b, i
             done[s:e] = True
@@ -710,6 +716,7 @@ def sweep(
         seconds=time.perf_counter() - t_start,
         solve_seconds=solve_seconds,
         cell_action_updates=updates,
+        executed_updates=executed,
         estimate=est,
     )
     return SweepResult(post, betas_arr, eps, marg, ent, mean, weights, risk, length, names, stats)

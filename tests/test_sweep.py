@@ -106,7 +106,7 @@ def test_shapes_and_posterior(problem, reference):
     np.testing.assert_allclose(r.weights, p.risk_averse_weights(EPS), atol=1e-12)
     assert r.stats.num_chunks == -(-B * space.size // CHUNK)
     assert r.stats.computed_chunks == r.stats.num_chunks
-    assert r.stats.cell_action_updates > 0
+    assert 0 < r.stats.cell_action_updates <= r.stats.executed_updates
     rows = r.rows(["grass", "road", "mud"])
     assert len(rows) == B * E
     assert set(rows[0]) >= {"beta", "epsilon", "weight_mud", "entropy_grass"}
