@@ -1,0 +1,116 @@
+"""End-to-end test of the combined pipeline (SPEC 10): rendered images to planned paths."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+
+import numpy as np
+import pytest
+
+from rabrl_jax.commands import pipeline as cmd
+from rabrl_jax.commands._experiments import load_experiment
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rabrl")
+    sub = p.add_subparsers(dest="command")
+    cmd.add_parser(sub)
+    return p
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipeline")
+    args = _parser().parse_args(["pipeline", "rendered", "--small", "--out", str(out)])
+    assert args.run is cmd.run
+    assert args.run(args) == 0
+    return out
+
+
+def test_small_pipeline_writes_everything(small_run, capsys):
+    for name in ("weights", "hausdorff", "segmentation", "label_counts"):
+        assert (small_run / f"{name}.md").is_file() and (small_run / f"{name}.csv").is_file()
+    for name in ("summary.md", "segmentation.png", "paths.png"):
+        assert (small_run / name).stat().st_size > 0
+    h = _rows(small_run / "hausdorff.csv")
+    assert [r["model"] for r in h] == ["rabrl", "maxent"]
+    for r in h:
+        vals = [float(r[k]) for k in ("best_m", "median_m", "worst_m")]
+        assert 0 <= vals[0] <= vals[1] <= vals[2] and np.isfinite(float(r["mean_m"]))
+        assert len(r["runs"].split(",")) == 3
+
+
+def test_small_pipeline_road_is_best(small_run):
+    rows = {r["model"]: r for r in _rows(small_run / "weights.csv")}
+    for model in ("rabrl", "maxent"):
+        w = {k: float(v) for k, v in rows[model].items() if k != "model"}
+        assert {"road", "grass", "gravel"} <= set(w)
+        assert w["road"] > w["grass"] and w["road"] > w["gravel"], (model, w)
+        assert w["grass"] >= w["gravel"], (model, w)
+    # RABRL: every unmapped label gets the lowest weight of W
+    w = {k: float(v) for k, v in rows["rabrl"].items() if k != "model"}
+    for k, v in w.items():
+        if k.startswith("unmapped"):
+            assert v == -2.0
+
+
+def test_small_pipeline_segmentation_tables(small_run):
+    seg = _rows(small_run / "segmentation.csv")
+    assert seg[0]["model"].startswith("USSL")
+    n0 = int(seg[0]["labels"])
+    assert n0 >= 3
+    for r in seg[1:]:
+        assert int(r["labels"]) < n0  # refinement merges labels
+        assert 0 < float(r["pixels_kept"]) <= 1
+    counts = _rows(small_run / "label_counts.csv")
+    assert {float(r["epsilon"]) for r in counts} == {0.8, 0.4, 0.2}
+
+
+def test_pipeline_command_errors(tmp_path):
+    p = _parser()
+    args = p.parse_args(["pipeline", str(tmp_path / "missing.bag"), "--out", str(tmp_path)])
+    with pytest.raises(FileNotFoundError, match="no such bag"):
+        cmd.run(args)
+    args = p.parse_args(["pipeline", "rendered", "--frames", "1"])
+    with pytest.raises(ValueError, match="--frames"):
+        cmd.run(args)
+    bag = tmp_path / "x.bag"
+    bag.write_bytes(b"")
+    args = p.parse_args(["pipeline", str(bag)])
+    with pytest.raises(ValueError, match="--camera"):
+        cmd.run(args)
+
+
+def test_reward_basis_and_helpers():
+    exp = load_experiment("pipeline")
+    from perception.refine import refine_labels
+
+    # 4 labels: 0 -> terrain 0, 1 -> terrain 1, 2 and 3 unmapped (3 never on the map)
+    ev = np.array([[5.0, 0.0], [0.0, 5.0], [0.0, 0.0], [0.0, 0.0]])
+    ref = refine_labels(ev, 0.8)
+    shares = np.zeros((4, 4, 4))
+    shares[0, :2] = 1.0
+    shares[1, 2:, :2] = 1.0
+    shares[2, 2:, 2:] = 1.0
+    phi, un = exp.reward_basis(shares, ref, 2, max_unmapped=2)
+    assert phi.shape == (2, 2, 3) and un == [2]
+    np.testing.assert_allclose(phi[..., 0], [[1, 1], [0, 0]])
+    np.testing.assert_allclose(phi[..., 2], [[0, 0], [0, 1]])
+    with pytest.raises(ValueError, match="frames"):
+        exp.PipelineConfig(frames=1)
+
+
+@pytest.mark.slow
+def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
+    exp = load_experiment("pipeline")
+    res = exp.run(tmp_path, figures=False)
+    for model in ("rabrl", "maxent"):
+        w = dict(zip(res["channels"], res["weights"][model], strict=True))
+        assert w["road"] > w["grass"] > w["gravel"], (model, w)
+    assert all(n < res["n_labels"] for n in res["refined_channels"].values())
