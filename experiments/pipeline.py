@@ -71,7 +71,9 @@ __all__ = [
     "main",
     "pipeline_drive",
     "pipeline_scene",
+    "load_bag_plan",
     "run",
+    "run_bag",
 ]
 
 EPSILON = 0.8
@@ -394,7 +396,10 @@ def _palette(n: int, seed: int = 7) -> np.ndarray:
 def _refined_rgb(ch: np.ndarray, refinement: Refinement, n_labels: int) -> np.ndarray:
     n_t = len(refinement.terrain_channels)
     pal = np.zeros((max(refinement.n_channels, 1), 3), dtype=np.uint8)
-    pal[:n_t] = _CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[refinement.terrain_channels]]
+    terrain_rgb = _CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)]
+    if refinement.n_terrains > len(terrain_rgb):  # a bag with other terrains
+        terrain_rgb = _palette(refinement.n_terrains, seed=3)
+    pal[:n_t] = terrain_rgb[refinement.terrain_channels]
     pal[n_t : refinement.n_channels] = _palette(n_labels)[refinement.unmapped_labels]
     img = np.full((*ch.shape, 3), (255, 0, 255), dtype=np.uint8)
     img[ch >= 0] = pal[ch[ch >= 0]]
@@ -690,26 +695,265 @@ def _x64() -> bool:
 
 
 def _ranking(channels: list[str], fit: dict[str, Any]) -> list[str]:
-    """One line per model: the terrain order and whether road > grass > gravel holds."""
+    """One line per model: the terrain order, whether road > grass > gravel holds (when those
+    are the terrains) and whether the unmapped labels get the lowest weight."""
     lines = []
     for m in MODELS:
         w = dict(zip(channels, fit[m], strict=True))
-        have = [t for t in ("road", "grass", "gravel") if t in w]
-        order = sorted(have, key=lambda t: -w[t])
-        ok = have == ["road", "grass", "gravel"] and w["road"] > w["grass"] > w["gravel"]
+        terr = [c for c in channels if not c.startswith("unmapped")]
+        order = sorted(terr, key=lambda t: -w[t])
+        line = f"{m}: terrains ranked {' > '.join(order)}"
+        if {"road", "grass", "gravel"} <= set(terr):
+            ok = w["road"] > w["grass"] > w["gravel"]
+            line += f"; road > grass > gravel: {'yes' if ok else 'no'}"
         un = [c for c in channels if c.startswith("unmapped")]
-        low = min(fit[m]) if len(fit[m]) else np.nan
-        un_low = all(w[c] <= low for c in un) if un else None
-        lines.append(
-            f"{m}: terrains ranked {' > '.join(order)}; road > grass > gravel: "
-            f"{'yes' if ok else 'no'}"
-            + (
-                ""
-                if un_low is None
-                else f"; unmapped labels at the lowest weight: {'yes' if un_low else 'no'}"
+        if un:
+            low = float(np.min(fit[m]))
+            line += (
+                "; unmapped labels at the lowest weight: "
+                f"{'yes' if all(w[c] <= low for c in un) else 'no'}"
             )
-        )
+        lines.append(line)
     return lines
+
+
+# ----------------------------------------------------------------------------------------------
+# ROS bags
+
+
+def _intervals(value: Any, what: str) -> list[tuple[float, float]]:
+    try:
+        out = [(float(a), float(b)) for a, b in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a list of [start_s, end_s] intervals") from None
+    if not out or any(not (b > a) for a, b in out):
+        raise ValueError(f"{what}: every interval needs start < end, got {value!r}")
+    return out
+
+
+def load_bag_plan(path: str | Path) -> dict[str, Any]:
+    """Read the YAML that tells :func:`run_bag` what the bag's drive did.
+
+    Format (times in seconds from the first image of the bag)::
+
+        terrains:               # per-terrain demonstrations (at least one interval each)
+          road: [[0.0, 4.5]]
+          grass: [[5.0, 9.0], [20.0, 22.0]]
+          gravel: [[10.0, 14.0]]
+        reward_demos:           # optional: demonstrations for reward learning
+          - [0.0, 14.0]
+        map:                    # optional; default: the poses' bounding box + max_range
+          resolution: 0.5
+          origin: [-20.0, -20.0]
+          size: [80, 80]        # rows, cols
+        max_range: 12.0         # optional projection range (metres)
+
+    Raises:
+        FileNotFoundError: When the file does not exist.
+        ValueError: Naming the malformed field.
+    """
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"terrains YAML not found: {p}")
+    try:
+        meta = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("terrains"), dict):
+        raise ValueError(f"{p}: needs a 'terrains' mapping of terrain name -> intervals")
+    if not meta["terrains"]:
+        raise ValueError(f"{p}: 'terrains' is empty")
+    terrains = {str(k): _intervals(v, f"{p}: terrains.{k}") for k, v in meta["terrains"].items()}
+    demos = [_intervals([d], f"{p}: reward_demos")[0] for d in meta.get("reward_demos", []) or []]
+    grid = None
+    if meta.get("map") is not None:
+        m = meta["map"]
+        try:
+            rows, cols = (int(v) for v in m["size"])
+            x0, y0 = (float(v) for v in m["origin"])
+            grid = MapGrid(rows, cols, float(m["resolution"]), x0, y0)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(
+                f"{p}: map needs resolution, origin [x, y], size [rows, cols] ({e})"
+            ) from None
+    max_range = float(meta.get("max_range", MAX_RANGE))
+    if not max_range > 0:
+        raise ValueError(f"{p}: max_range must be positive")
+    return {"terrains": terrains, "reward_demos": demos, "grid": grid, "max_range": max_range}
+
+
+def _bag_grid(poses: np.ndarray, resolution: float, margin: float) -> MapGrid:
+    lo = np.floor((poses[:, :2].min(axis=0) - margin) / resolution) * resolution
+    hi = poses[:, :2].max(axis=0) + margin
+    cols, rows = (int(v) for v in np.ceil((hi - lo) / resolution))
+    return MapGrid(rows, cols, resolution, float(lo[0]), float(lo[1]))
+
+
+def _poses_in(times: np.ndarray, poses: np.ndarray, intervals) -> list[np.ndarray]:
+    return [poses[(times >= a) & (times <= b)] for a, b in intervals]
+
+
+def run_bag(
+    out_dir: str | Path,
+    bag: str | Path,
+    *,
+    camera_yaml: str | Path,
+    terrains_yaml: str | Path,
+    config: PipelineConfig | None = None,
+    image_topic: str | None = None,
+    pose_topic: str | None = None,
+    figures: bool = True,
+    verbose: bool = False,
+) -> dict[str, Any]:
+    """The pipeline on a ROS bag: images and poses -> USSL -> refinement -> weights, costmaps.
+
+    The bag's images are paired with its poses (:func:`perception.io.read_bag`); the camera
+    (intrinsics and mounting) comes from ``camera_yaml``
+    (:func:`perception.io.load_camera_yaml`), and ``terrains_yaml`` says when the drive was
+    on which terrain (:func:`load_bag_plan`). The map has no obstacle layer (every cell is
+    passable) and there is no ground truth, so there are no segmentation metrics and no
+    expert: the outputs are the label counts per ``epsilon``, the reward channels on the map
+    (``features.npz``), and with ``reward_demos`` the weights of both models and their
+    costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention).
+
+    Returns:
+        A dict like :func:`run`'s, without the Hausdorff and segmentation-metric tables.
+    """
+    import jax.numpy as jnp
+
+    import rabrl_jax as rj
+    from perception.io import load_camera_yaml, read_bag
+    from rabrl_jax.costmap import costmap, save_costmap
+
+    cfg = default_config(False) if config is None else config
+    out = Path(out_dir)
+    t_start = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if verbose:
+            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
+
+    plan_ = load_bag_plan(terrains_yaml)
+    camera = load_camera_yaml(camera_yaml)
+    stream = read_bag(bag, image_topic=image_topic, pose_topic=pose_topic)
+    out.mkdir(parents=True, exist_ok=True)
+    h, w = stream.images.shape[1:3]
+    if (camera.width, camera.height) != (w, h):
+        raise ValueError(f"the camera YAML is {camera.width}x{camera.height}, the images {w}x{h}")
+    times = (stream.stamps - stream.stamps[0]) / 1e9
+    say(f"read {len(stream)} frames ({stream.dropped} without a pose) from {stream.image_topic}")
+    seg = fit_stream(stream.images, cfg.ussl)
+    labels, n_labels = seg.labels, seg.n_labels
+    say(f"USSL: {n_labels} labels, {seg.frames_per_second:.1f} frames/s")
+    grid = plan_["grid"] or _bag_grid(stream.poses, cfg.map_resolution, plan_["max_range"])
+    rays = ground_rays(camera, max_range=plan_["max_range"])
+    counts = project_stream(labels, stream.poses, rays, grid, n_labels)
+    shares = label_shares(counts)
+    names = list(plan_["terrains"])
+    demo_cells, demo_terrains = [], []
+    for j, name in enumerate(names):
+        for poses in _poses_in(times, stream.poses, plan_["terrains"][name]):
+            if len(poses) == 0:
+                raise ValueError(f"terrain {name!r}: an interval holds no frame of the bag")
+            demo_cells.append(poses_to_cells(poses, grid))
+            demo_terrains.append(j)
+    evidence = traversal_evidence(shares, demo_cells, demo_terrains, len(names))
+    refinements = {
+        eps: refine_labels(evidence, eps) for eps in sorted(set(SEG_EPSILONS) | {cfg.epsilon})
+    }
+    ref = refinements[cfg.epsilon]
+    count_rows = []
+    for eps in SEG_EPSILONS:
+        r = refinements[eps]
+        count_rows.append(
+            {
+                "epsilon": eps,
+                "initial": r.n_labels,
+                "discarded": int(r.discarded.sum()),
+                "mapped": int(r.mapped.sum()),
+                "unmapped": int(r.unmapped.sum()),
+                "final": r.n_channels,
+            }
+        )
+    phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
+    channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
+    res = grid.resolution * cfg.mdp_factor
+    np.savez_compressed(
+        out / "features.npz",
+        phi=phi,
+        channels=np.asarray(channels),
+        resolution=res,
+        origin=np.array([grid.origin_x, grid.origin_y]),
+    )
+    texts = [_write_table(count_rows, out / "label_counts", "Label counts per epsilon")]
+    result: dict[str, Any] = {
+        "channels": channels,
+        "n_labels": n_labels,
+        "refined_channels": {e: refinements[e].n_channels for e in SEG_EPSILONS},
+        "counts_table": count_rows,
+        "frames_per_second": seg.frames_per_second,
+        "phi": phi,
+    }
+    if figures:
+        _figure_segmentation(
+            out / "segmentation.png", {"rgb": stream.images, "gt": None}, labels, ref, n_labels
+        )
+    if plan_["reward_demos"]:
+        dtype = jnp.float64 if _x64() else jnp.float32
+        mdp = rj.GridMDP(
+            phi, None, 8, dtype=dtype, resolution=res, origin=(grid.origin_x, grid.origin_y)
+        )
+        demos = []
+        for k, poses in enumerate(_poses_in(times, stream.poses, plan_["reward_demos"])):
+            if len(poses) < 2:
+                raise ValueError(f"reward demonstration {k}: fewer than 2 frames in its interval")
+            demos.append(
+                rj.Demonstration.from_poses(
+                    poses, resolution=res, origin=(grid.origin_x, grid.origin_y), shape=mdp.shape
+                )
+            )
+        fit = fit_models(mdp, demos, cfg)
+        weight_rows = [
+            {"model": m} | {ch: _fmt(float(v)) for ch, v in zip(channels, fit[m], strict=True)}
+            for m in MODELS
+        ]
+        weight_rows.append(
+            {"model": "rabrl entropy"}
+            | {ch: _fmt(float(v)) for ch, v in zip(channels, fit["entropy"], strict=True)}
+        )
+        texts.insert(0, _write_table(weight_rows, out / "weights", "Weights per model"))
+        for m in MODELS:
+            cost = costmap(mdp, fit[m], c_min=1.0, reference=max(cfg.values))
+            save_costmap(
+                out / f"costmap_{m}", cost, resolution=res, origin=(grid.origin_x, grid.origin_y)
+            )
+        result |= {
+            "weights": {m: fit[m] for m in MODELS},
+            "entropy": fit["entropy"],
+            "weights_table": weight_rows,
+            "ranking": _ranking(channels, fit),
+        }
+    seconds = time.perf_counter() - t_start
+    (out / "summary.md").write_text(
+        "\n".join(
+            [
+                f"# Pipeline on {Path(bag).name}",
+                "",
+                f"{len(stream)} frames, USSL {n_labels} labels, map {phi.shape[0]}x{phi.shape[1]} "
+                f"cells of {res:g} m, D = {phi.shape[-1]} ({', '.join(channels)}), {seconds:.1f} s",
+                "",
+            ]
+            + [f"- {line}" for line in result.get("ranking", [])]
+            + [""]
+            + texts
+        )
+        + "\n"
+    )
+    result["seconds"] = seconds
+    say(f"done in {seconds:.1f} s")
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -736,14 +980,16 @@ def main(argv: list[str] | None = None) -> int:
 def print_summary(res: dict[str, Any]) -> None:
     """Print the weight and Hausdorff tables, segmentation metrics and the ranking."""
     for title, rows in (
-        ("weights", res["weights_table"]),
-        ("modified Hausdorff (m)", res["hausdorff_table"]),
-        ("segmentation", res["segmentation_table"]),
+        ("weights", res.get("weights_table")),
+        ("modified Hausdorff (m)", res.get("hausdorff_table")),
+        ("segmentation", res.get("segmentation_table")),
     ):
+        if not rows:
+            continue
         print(f"{title}:")
         for r in rows:
             print("  " + ", ".join(f"{k}={v}" for k, v in r.items()))
-    for line in res["ranking"]:
+    for line in res.get("ranking", []):
         print(line)
 
 

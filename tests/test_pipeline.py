@@ -114,3 +114,113 @@ def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
         w = dict(zip(res["channels"], res["weights"][model], strict=True))
         assert w["road"] > w["grass"] > w["gravel"], (model, w)
     assert all(n < res["n_labels"] for n in res["refined_channels"].values())
+
+
+def _write_drive_bag(path, rgb, poses, dt):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t = store.types
+    base = 1_700_000_000 * 10**9
+    with Writer(path, version=9) as w:
+        ci = w.add_connection("/cam/image", "sensor_msgs/msg/Image", typestore=store)
+        cp = w.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=store)
+        for k, (img, (x, y, yaw)) in enumerate(zip(rgb, poses, strict=True)):
+            ns = base + int(round(k * dt * 1e9))
+            hdr = t["std_msgs/msg/Header"](
+                stamp=t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                frame_id="map",
+            )
+            pose = t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                orientation=t["geometry_msgs/msg/Quaternion"](
+                    x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))
+                ),
+            )
+            msg = t["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose)
+            w.write(cp, ns, store.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
+            h, wd = img.shape[:2]
+            im = t["sensor_msgs/msg/Image"](
+                header=hdr,
+                height=h,
+                width=wd,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=wd * 3,
+                data=np.ascontiguousarray(img).reshape(-1),
+            )
+            w.write(ci, ns, store.serialize_cdr(im, "sensor_msgs/msg/Image"))
+
+
+def test_bag_pipeline_round_trip(tmp_path):
+    import yaml
+
+    pytest.importorskip("rosbags")
+    exp = load_experiment("pipeline")
+    cfg = exp.default_config(small=True)
+    stream = exp.render_stream(cfg)
+    poses, rgb, dt = stream["frame_poses"], stream["rgb"], 0.5
+    bag = tmp_path / "drive"
+    _write_drive_bag(bag, rgb, poses, dt)
+    cam = stream["camera"]
+    cam_yaml = tmp_path / "camera.yaml"
+    cam_yaml.write_text(
+        yaml.safe_dump(
+            {
+                "width": cam.width,
+                "height": cam.height,
+                "fx": float(cam.fx),
+                "fy": float(cam.fy),
+                "cx": float(cam.cx),
+                "cy": float(cam.cy),
+                "mount_height": float(cam.mount_height),
+                "mount_x": float(cam.mount_x),
+                "pitch": float(cam.pitch),
+            }
+        )
+    )
+    # terrain under each frame's pose -> intervals of the drive on one terrain
+    scene = stream["scene"]
+    r, c, _ = scene.grid.world_to_cell(poses[:, :2])
+    ter = np.asarray(scene.terrain)[r, c]
+    names = {0: "grass", 1: "gravel", 2: "road"}
+    terrains: dict[str, list] = {n: [] for n in names.values()}
+    start = 0
+    for k in range(1, len(ter) + 1):
+        if k == len(ter) or ter[k] != ter[start]:
+            terrains[names[int(ter[start])]].append(
+                [float(start * dt - 0.01), float((k - 1) * dt + 0.01)]
+            )
+            start = k
+    road = max(terrains["road"], key=lambda iv: iv[1] - iv[0])
+    plan_yaml = tmp_path / "terrains.yaml"
+    plan_yaml.write_text(
+        yaml.safe_dump(
+            {
+                "terrains": terrains,
+                "reward_demos": [road],
+                "map": {"resolution": 1.0, "origin": [0.0, 0.0], "size": [36, 48]},
+            }
+        )
+    )
+    out = tmp_path / "out"
+    args = _parser().parse_args(
+        ["pipeline", str(bag), "--small", "--out", str(out), "--camera", str(cam_yaml)]
+        + ["--terrains", str(plan_yaml), "--no-figures"]
+    )
+    assert cmd.run(args) == 0
+    data = np.load(out / "features.npz")
+    assert data["phi"].shape[:2] == (18, 24)
+    assert set(data["channels"][:3]) <= {"grass", "gravel", "road"}
+    for m in ("rabrl", "maxent"):
+        assert (out / f"costmap_{m}.yaml").is_file() and (out / f"costmap_{m}.pgm").is_file()
+    rows = {r["model"]: r for r in _rows(out / "weights.csv")}
+    assert all(np.isfinite(float(v)) for k, v in rows["maxent"].items() if k != "model")
+    counts = _rows(out / "label_counts.csv")
+    assert [float(r["epsilon"]) for r in counts] == [0.8, 0.4, 0.2]
+    assert all(int(r["final"]) <= int(r["initial"]) for r in counts)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("terrains: {road: [[2.0, 1.0]]}\n")
+    with pytest.raises(ValueError, match="start < end"):
+        exp.load_bag_plan(bad)
