@@ -2,10 +2,10 @@
 
 A store is a directory::
 
-    manifest.json                      what the chunks were computed from (and its hash)
-    chunk-000000000-000000512.npz      one finished chunk: rows [start, stop) of the solve
-    chunk-000000512-000001024.npz
-    ...
+    manifest.json      what the chunks were computed from (and its hash)
+    chunk-3fd3333333333333-000000000-5be0c2a1f3d49e77.npz
+    ...                one finished chunk: its first row's beta and weight vector, and a
+                       digest of all its rows
 
 Every file is written to a temporary name in the same directory, flushed to disk and then
 renamed over its final name (``os.replace``, atomic on POSIX and Windows), so a sweep that is
@@ -14,9 +14,11 @@ ignored and removed later). A store whose manifest hash differs from the current
 refused with the names of the inputs that differ, so results of different problems are never
 mixed.
 
-Rows are addressed by their flat index into the ``[B * N]`` (beta, weight vector) axis, not by
-chunk number, so a sweep resumed with another chunk size (another memory budget or device
-count) still reuses every finished row.
+Each chunk records, for every row, its ``beta`` and the index of its weight vector in the
+reward space, so a sweep resumed with another chunk size (another memory budget or device
+count), or with other betas (more betas, a finer grid), reuses every finished row. The betas
+are therefore not part of the hash, but the step cost is (and by default it follows the
+largest beta).
 """
 
 from __future__ import annotations
@@ -33,11 +35,11 @@ import warnings
 import numpy as np
 
 FORMAT = "rabrl-sweep-store"
-VERSION = 1
+VERSION = 2
 MANIFEST = "manifest.json"
 STALE_SECONDS = 600.0
 """Age after which a temporary file in a store is taken as left by a killed writer."""
-_CHUNK_RE = re.compile(r"^chunk-(\d{9,})-(\d{9,})\.npz$")
+_CHUNK_RE = re.compile(r"^chunk-[0-9a-f]{16}-\d{9,}-[0-9a-f]{16}\.npz$")
 
 
 def digest(*parts) -> str:
@@ -90,22 +92,42 @@ def atomic_write(path: str, write) -> None:
     _fsync_dir(directory)
 
 
-@dataclasses.dataclass(frozen=True)
-class Chunk:
-    """Rows ``[start, stop)`` of a solve.
+class StoreMismatch(ValueError):
+    """A store made with other inputs.
 
     Attributes:
-      start, stop: flat row range.
-      log_likelihood: ``[stop - start, M]`` float64 per-demonstration log-likelihoods.
-      converged: ``[stop - start, G]`` bool.
-      iters: ``[stop - start, G]`` int64 value-iteration sweeps.
+      different: names of the inputs that differ.
+      info: the ``info`` recorded in the store's manifest.
     """
 
-    start: int
-    stop: int
+    def __init__(self, message: str, different: list[str], info: dict):
+        super().__init__(message)
+        self.different = different
+        self.info = info
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """Finished rows of a solve (``n`` rows).
+
+    Attributes:
+      betas: ``[n]`` float64 beta of each row.
+      vectors: ``[n]`` int64 index of each row's weight vector in the reward space.
+      log_likelihood: ``[n, M]`` float64 per-demonstration log-likelihoods.
+      converged: ``[n, G]`` bool.
+      iters: ``[n, G]`` int64 value-iteration sweeps.
+    """
+
+    betas: np.ndarray
+    vectors: np.ndarray
     log_likelihood: np.ndarray
     converged: np.ndarray
     iters: np.ndarray
+
+
+def beta_bits(betas) -> np.ndarray:
+    """The exact float64 bits of betas as ``uint64`` (``-0.0`` taken as ``0.0``)."""
+    return (np.asarray(betas, np.float64) + 0.0).view(np.uint64)
 
 
 class ChunkStore:
@@ -161,11 +183,13 @@ class ChunkStore:
         if body.get("hash") != self.hash:
             old = body.get("inputs", {})
             diff = sorted(k for k in set(old) | set(self.key) if old.get(k) != self.key.get(k))
-            raise ValueError(
+            raise StoreMismatch(
                 f"sweep store {self.path!r} was made with other inputs (different: "
                 f"{', '.join(diff) or 'unknown'}; store hash {str(body.get('hash'))[:12]}, "
                 f"these inputs {self.hash[:12]}): use another --store directory, or delete this "
-                f"one to start over"
+                f"one to start over",
+                diff,
+                body.get("info", {}) if isinstance(body.get("info"), dict) else {},
             )
 
     def _clean_tmp(self, min_age: float = STALE_SECONDS) -> None:
@@ -182,44 +206,56 @@ class ChunkStore:
                     pass
 
     @staticmethod
-    def chunk_name(start: int, stop: int) -> str:
-        return f"chunk-{start:09d}-{stop:09d}.npz"
+    def chunk_name(chunk: Chunk) -> str:
+        """``chunk-<first row's beta bits>-<first row's vector>-<digest of all rows>.npz``: the
+        same rows always get the same name, other rows another one."""
+        b = beta_bits(chunk.betas)
+        v = np.asarray(chunk.vectors, np.int64)
+        rows = digest(b, v)[:16]
+        return f"chunk-{int(b[0]):016x}-{int(v[0]):09d}-{rows}.npz"
 
-    def ranges(self) -> list[tuple[int, int]]:
-        """``(start, stop)`` of every finished chunk on disk, sorted."""
-        out = []
-        for name in os.listdir(self.path):
-            m = _CHUNK_RE.match(name)
-            if m:
-                out.append((int(m.group(1)), int(m.group(2))))
-        return sorted(out)
+    def names(self) -> list[str]:
+        """File names of every finished chunk on disk, sorted."""
+        return sorted(n for n in os.listdir(self.path) if _CHUNK_RE.match(n))
 
-    def save(self, chunk: Chunk) -> None:
-        """Write one finished chunk atomically."""
-        path = os.path.join(self.path, self.chunk_name(chunk.start, chunk.stop))
+    def save(self, chunk: Chunk) -> str:
+        """Write one finished chunk atomically; returns its file name."""
+        n = len(chunk.betas)
+        if n < 1 or chunk.vectors.shape != (n,) or chunk.log_likelihood.shape[0] != n:
+            raise ValueError("a chunk needs n >= 1 rows with a beta and a vector index each")
+        name = self.chunk_name(chunk)
 
         def write(f):
             np.savez(
                 f,
+                betas=np.asarray(chunk.betas, np.float64),
+                vectors=np.asarray(chunk.vectors, np.int64),
                 log_likelihood=np.asarray(chunk.log_likelihood, np.float64),
                 converged=np.asarray(chunk.converged, bool),
                 iters=np.asarray(chunk.iters, np.int64),
             )
 
-        atomic_write(path, write)
+        atomic_write(os.path.join(self.path, name), write)
+        return name
 
-    def load(self, start: int, stop: int, num_demos: int, num_goals: int) -> Chunk | None:
+    def load(self, name: str, num_demos: int, num_goals: int) -> Chunk | None:
         """Read a finished chunk; ``None`` (with a warning) if it is unreadable or malformed,
-        so that it is recomputed."""
-        path = os.path.join(self.path, self.chunk_name(start, stop))
-        n = stop - start
+        so that its rows are recomputed."""
+        path = os.path.join(self.path, name)
         try:
-            with np.load(path) as z:
-                ll, conv, it = z["log_likelihood"], z["converged"], z["iters"]
+            with np.load(path, allow_pickle=False) as z:
+                parts = [z[k] for k in ("betas", "vectors", "log_likelihood", "converged", "iters")]
         except Exception as e:  # noqa: BLE001 - any damage means: recompute it
             warnings.warn(f"sweep store: ignoring unreadable {path} ({e})", stacklevel=2)
             return None
-        if ll.shape != (n, num_demos) or conv.shape != (n, num_goals) or it.shape != conv.shape:
+        betas, vectors, ll, conv, it = parts
+        n = betas.shape[0] if betas.ndim == 1 else -1
+        if (
+            vectors.shape != (n,)
+            or ll.shape != (n, num_demos)
+            or conv.shape != (n, num_goals)
+            or it.shape != conv.shape
+        ):
             warnings.warn(f"sweep store: ignoring malformed {path}", stacklevel=2)
             return None
-        return Chunk(start, stop, ll, conv, it)
+        return Chunk(betas, vectors.astype(np.int64), ll, conv.astype(bool), it)

@@ -23,12 +23,14 @@ Nothing lost
 ------------
 With ``store=DIR`` every finished chunk is written atomically (temporary file, ``fsync``,
 ``os.replace``) beside a manifest holding a hash of everything the chunks depend on (map,
-demonstrations, reward space, betas, step cost, solver options, dtype). A sweep that is
-interrupted (Ctrl-C, ``kill -9``, a crash, a lost node) and started again with the same inputs
-loads the finished chunks and computes only the rest; the result is exactly equal to an
-uninterrupted run. A store made with other inputs is refused, naming what differs. The prior,
-the epsilons and the test cases are applied after the likelihoods and are not part of the
-hash: the same store serves sweeps that differ only in those.
+demonstrations, reward space, step cost, solver options, dtype; see :mod:`rabrl_jax.store`). A
+sweep that is interrupted (Ctrl-C, ``kill -9``, a crash, a lost node) and started again with
+the same inputs loads the finished chunks and computes only the rest; the result is exactly
+equal to an uninterrupted run. A store made with other inputs is refused, naming what differs.
+Every stored row records its beta, so a later sweep with more or other betas (and the same step
+cost: pass ``step_cost=`` explicitly, since by default it follows the largest beta) solves only
+the new betas. The prior, the epsilons and the test cases are applied after the likelihoods and
+are not part of the hash: the same store serves sweeps that differ only in those.
 
 Several hosts
 -------------
@@ -76,7 +78,7 @@ from rabrl_jax import selection
 from rabrl_jax.devices import resolve_devices
 from rabrl_jax.mdp import GridMDP, SolverOptions, as_demo_list, demo_arrays
 from rabrl_jax.posterior import DEFAULT_MEMORY_BUDGET, Posterior, RewardSpace
-from rabrl_jax.store import Chunk, ChunkStore, digest
+from rabrl_jax.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
 
 __all__ = [
     "SweepEstimate",
@@ -456,8 +458,10 @@ def _check_processes(processes) -> tuple[int, int]:
     return index, count
 
 
-def input_key(mdp: GridMDP, arrays, space: RewardSpace, betas, step_cost: float, st) -> dict:
-    """``{name: digest}`` of every input the likelihood chunks depend on (the store's key)."""
+def input_key(mdp: GridMDP, arrays, space: RewardSpace, step_cost: float, st) -> dict:
+    """``{name: digest}`` of every input the likelihood chunks depend on (the store's key).
+
+    The betas are not in it: every stored row records its beta."""
     return {
         "map": digest(
             mdp.features_np,
@@ -468,33 +472,46 @@ def input_key(mdp: GridMDP, arrays, space: RewardSpace, betas, step_cost: float,
         ),
         "demonstrations": digest(*(np.asarray(a) for a in arrays)),
         "reward space": digest(space.values, space.num_features),
-        "betas": digest(np.asarray(betas, np.float64)),
         "step cost": digest(float(step_cost)),
         "solver": digest(tuple(st)),
     }
 
 
-def _fill_from_store(store: ChunkStore, arrays: tuple, done: np.ndarray, seen: set) -> int:
-    """Copy every finished chunk of ``store`` not in ``seen`` that covers rows not yet ``done``
-    into ``arrays = (ll, conv, iters)``; returns the number of rows newly filled. Chunks of any
-    layout (another chunk size, another process) are used."""
+def _fill_from_store(
+    store: ChunkStore, arrays: tuple, done: np.ndarray, seen: set, betas: np.ndarray
+) -> int:
+    """Copy the rows of every finished chunk of ``store`` not in ``seen`` into ``arrays = (ll,
+    conv, iters)`` (flat rows ``beta_index * N + vector``) where not yet ``done``; returns the
+    number of rows newly filled. Chunks of any layout (another chunk size, other betas, another
+    process) are used; rows of betas not in ``betas`` are ignored."""
     ll, conv, iters = arrays
     rows, M = ll.shape
     G = conv.shape[1]
+    N = rows // betas.size
+    position = {int(k): i for i, k in enumerate(beta_bits(betas))}
     filled = 0
-    for s, e in store.ranges():
-        if (s, e) in seen or e > rows or s >= e:
+    for name in store.names():
+        if name in seen:
             continue
-        seen.add((s, e))
-        new = ~done[s:e]
-        if not new.any():
-            continue
-        ch = store.load(s, e, M, G)
+        seen.add(name)
+        ch = store.load(name, M, G)
         if ch is None:
             continue
-        ll[s:e], conv[s:e], iters[s:e] = ch.log_likelihood, ch.converged, ch.iters
-        filled += int(new.sum())
-        done[s:e] = True
+        pos = np.array([position.get(int(k), -1) for k in beta_bits(ch.betas)], np.int64)
+        ok = (pos >= 0) & (ch.vectors >= 0) & (ch.vectors < N)
+        flat = pos[ok] * N + ch.vectors[ok]
+        new = ~done[flat]
+        if not new.any():
+            continue
+        take = np.flatnonzero(ok)[new]
+        flat = flat[new]
+        ll[flat], conv[flat], iters[flat] = (
+            ch.log_likelihood[take],
+            ch.converged[take],
+            ch.iters[take],
+        )
+        done[flat] = True
+        filled += int(flat.size)
     return filled
 
 
@@ -617,7 +634,7 @@ def sweep(
     conv = np.empty((rows, G), bool)
     iters = np.zeros((rows, G), np.int64)
     done = np.zeros(rows, bool)
-    seen: set[tuple[int, int]] = set()
+    seen: set[str] = set()
 
     chunks = None
     if store is not None:
@@ -633,8 +650,17 @@ def sweep(
             "jax": jax.__version__,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
-        chunks = ChunkStore(store, input_key(mdp, arrays, space, betas_arr, c, st), info)
-        _fill_from_store(chunks, (ll, conv, iters), done, seen)
+        try:
+            chunks = ChunkStore(store, input_key(mdp, arrays, space, c, st), info)
+        except StoreMismatch as e:
+            old_c = e.info.get("step_cost")
+            if step_cost is None and e.different == ["step cost"] and old_c is not None:
+                raise ValueError(
+                    f"{e} (the default step cost follows the largest beta: pass "
+                    f"step_cost={old_c!r} to reuse this store with these betas)"
+                ) from None
+            raise
+        _fill_from_store(chunks, (ll, conv, iters), done, seen, betas_arr)
     loaded = int(done.sum())
 
     mine = [r for k, r in enumerate(grid) if k % proc[1] == proc[0]]
@@ -672,12 +698,12 @@ def sweep(
             done[s:e] = True
             updates += float(i.sum()) * cell_actions
             if chunks is not None:
-                chunks.save(Chunk(s, e, a, b, i))
+                seen.add(chunks.save(Chunk(betas_arr[idx // N], idx % N, a, b, i)))
             if bar is not None:
                 bar.update(e - s)
         deadline = time.monotonic() + float(wait_timeout)
         while not done.all():  # the other processes' chunks
-            n = _fill_from_store(chunks, (ll, conv, iters), done, seen)
+            n = _fill_from_store(chunks, (ll, conv, iters), done, seen, betas_arr)
             if bar is not None and n:
                 bar.update(n)
             if done.all():

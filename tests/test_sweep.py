@@ -168,10 +168,8 @@ def test_store_resume_is_exact(problem, reference, tmp_path):
 def test_store_refuses_other_inputs(problem, tmp_path):
     mdp, demos, space = problem
     store = tmp_path / "s"
-    _run(problem, store=store, betas=[0.3])
-    with pytest.raises(ValueError, match=r"other inputs \(different: betas"):
-        _run(problem, store=store, betas=[0.5])
-    with pytest.raises(ValueError, match="different: demonstrations"):
+    _run(problem, store=store, betas=[0.3], step_cost=4.0)
+    with pytest.raises(ValueError, match=r"other inputs \(different: demonstrations"):
         sweep(
             mdp,
             demos[:2],
@@ -180,12 +178,25 @@ def test_store_refuses_other_inputs(problem, tmp_path):
             epsilons=EPS,
             prior=priors.uniform(),
             chunk_size=CHUNK,
+            step_cost=4.0,
             store=store,
         )
-    with pytest.raises(ValueError, match="step cost"):
-        _run(problem, store=store, betas=[0.3], step_cost=5.0)
+    with pytest.raises(ValueError, match="different: reward space"):
+        sweep(
+            mdp,
+            demos,
+            rabrl_jax.RewardSpace([-1.0, 0.0, 2.0], 3),
+            betas=[0.3],
+            epsilons=EPS,
+            prior=priors.uniform(),
+            chunk_size=CHUNK,
+            step_cost=4.0,
+            store=store,
+        )
+    with pytest.raises(ValueError, match=r"different: step cost.*pass step_cost=4.0 to reuse"):
+        _run(problem, store=store, betas=[0.3])  # the default c follows the largest beta
     # the prior and the epsilons are applied after the likelihoods: the store is reused
-    other = _run(problem, store=store, betas=[0.3], prior=priors.uniform(), epsilons=[0.2])
+    other = _run(problem, store=store, betas=[0.3], step_cost=4.0, prior=priors.uniform())
     assert other.stats.computed_chunks == 0
     # a directory that is not a store
     junk = tmp_path / "junk"
@@ -193,6 +204,17 @@ def test_store_refuses_other_inputs(problem, tmp_path):
     (junk / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="not empty and has no manifest.json"):
         _run(problem, store=junk)
+
+
+def test_store_reuses_rows_of_other_betas(problem, tmp_path):
+    _, _, space = problem
+    store = tmp_path / "s"
+    first = _run(problem, store=store, betas=[1.0, 0.3], step_cost=4.0)
+    more = _run(problem, store=store, betas=[0.3, 0.6, 1.0], step_cost=4.0)
+    assert more.stats.loaded_rows == 2 * space.size  # 0.3 and 1.0 come from the store
+    fresh = _run(problem, betas=[0.3, 0.6, 1.0], step_cost=4.0)
+    _same(more, fresh)
+    np.testing.assert_array_equal(more.posterior.log_prob[[2, 0]], first.posterior.log_prob)
 
 
 def test_store_damage_and_stale_tmp(problem, reference, tmp_path):
@@ -227,11 +249,20 @@ def test_chunk_store_atomic_write_leaves_no_partial_file(tmp_path):
         atomic_write(str(target), boom)
     assert list(tmp_path.iterdir()) == []
     s = ChunkStore(tmp_path / "st", {"a": "1"})
-    c = Chunk(0, 2, np.zeros((2, 1)), np.ones((2, 1), bool), np.full((2, 1), 3))
-    s.save(c)
-    assert s.ranges() == [(0, 2)]
-    back = s.load(0, 2, 1, 1)
+    c = Chunk(
+        np.array([0.5, 0.5]),
+        np.array([3, 4]),
+        np.zeros((2, 1)),
+        np.ones((2, 1), bool),
+        np.full((2, 1), 3),
+    )
+    name = s.save(c)
+    assert s.names() == [name]
+    back = s.load(name, 1, 1)
     np.testing.assert_array_equal(back.iters, c.iters)
+    np.testing.assert_array_equal(back.vectors, c.vectors)
+    with pytest.warns(UserWarning, match="malformed"):
+        assert s.load(name, 2, 1) is None  # another number of demonstrations: ignored
 
 
 def test_two_processes_share_a_store(problem, reference, tmp_path):

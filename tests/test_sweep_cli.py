@@ -87,13 +87,14 @@ def test_cli_errors_are_one_line(scenario_dir, capsys, extra, message):
 
 def test_cli_store_of_other_inputs_is_refused(scenario_dir, tmp_path, capsys):
     store = str(tmp_path / "st")
-    base = ["sweep", str(scenario_dir), "--epsilons", "0.1", "--values", "-1,0,1"]
-    # the same shapes as above (3 betas): the kernel is compiled once
+    base = ["sweep", str(scenario_dir), "--epsilons", "0.1", "--betas", "0.2:1.0:3"]
+    # the same shapes as above (3 betas, 3 values): the kernel is compiled once
     base += ["--store", store, "--out", str(tmp_path / "o"), "--no-progress", "--float64"]
-    assert cli.main(base + ["--betas", "0.2:1.0:3"]) == 0
+    assert cli.main(base + ["--values", "-1,0,1"]) == 0
     capsys.readouterr()
-    assert cli.main(base + ["--betas", "0.3:1.0:3"]) == 2
-    assert "other inputs" in capsys.readouterr().err
+    assert cli.main(base + ["--values", "-1,0,2"]) == 2
+    err = capsys.readouterr().err
+    assert "other inputs (different: reward space" in err and len(err.strip().splitlines()) == 1
 
 
 def test_cli_missing_scenario(tmp_path, capsys):
