@@ -16,8 +16,10 @@ A stream-based segmenter that learns the number of labels itself:
    The merge threshold is learned: every cluster keeps a history of nearest-neighbour
    similarities, starting with each superpixel's ``s_nn(i) = max_{j ~ i} s(i, j)`` (4.15);
    its mean is the cluster's threshold (4.16). Adjacent pairs are visited best first and
-   merge while their similarity is at least the (looser of the two) history means (4.17);
-   the merged cluster's history is both histories plus the merge similarity (4.18). Pairs
+   merge while their similarity is at least the looser of the two history means, less a
+   small ``slack`` (4.17); the merged cluster's history is both histories plus the merge
+   similarity (4.18). (Without the slack a superpixel whose nearest neighbour merged
+   elsewhere first can never reach its own threshold again and stays a singleton.) Pairs
    across regions that differ fall below both histories and never merge; the clusters of a
    window are its local models. See :func:`agglomerate`.
 3. **Global labels.** A graph whose vertices are all local models; two local models of
@@ -283,7 +285,8 @@ def frame_superpixels(
 
 def similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``s = 1 / (1 + ||a - b||)`` (4.14) along the last axis (broadcasting)."""
-    return 1.0 / (1.0 + np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1))
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    return 1.0 / (1.0 + np.sqrt((d * d).sum(axis=-1)))
 
 
 def agglomerate(
