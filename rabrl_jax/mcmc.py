@@ -10,7 +10,7 @@ samplers, several chains in one ``vmap``, and selects risk-averse weights from h
 the samples on user bins (SPEC 5)::
 
     res = rabrl_jax.mcmc_posterior(mdp, demos, beta=1.0, prior=GaussianPrior(0.0, 1.0),
-                                   step_cost=3.0, key=jax.random.key(0))
+                                   step_cost=5.0, key=jax.random.key(0))
     print(res.summary())
     w = res.risk_averse_weights(0.1)
 
@@ -18,8 +18,10 @@ Samplers (``sampler=``):
 
 - ``"nuts"`` (default): ``blackjax.nuts`` with ``blackjax.window_adaptation`` (step size and
   diagonal mass matrix, target acceptance 0.8), one adaptation per chain.
-- ``"mala"``: ``blackjax.mala``; its scalar step size is tuned during warm-up with blackjax's
-  dual averaging (``blackjax.adaptation.step_size.dual_averaging_adaptation``, target 0.574).
+- ``"mala"``: ``blackjax.mala`` with a diagonal preconditioner: warm-up tunes the step size with
+  blackjax's dual averaging (``blackjax.adaptation.step_size.dual_averaging_adaptation``,
+  target 0.574) and per-coordinate scales with blackjax's Welford estimator over Stan-like
+  doubling windows; MALA then runs in the rescaled coordinates ``u = z / scale``.
 - ``"rwm"``: random-walk Metropolis moving one coordinate at a time (the PolicyWalk proposal),
   built on ``blackjax.additive_step_random_walk``; one sample is a systematic sweep over the
   ``D`` coordinates, each with its own Gaussian scale tuned by dual averaging (target 0.44).
@@ -35,22 +37,25 @@ this region holds the posterior mass you care about (``step_cost=None`` uses
 ``max(W) + 0.45 / beta`` for one-hot features).
 
 Gradients (SPEC 2, issue 5). The log-likelihood gradient is feature matching. Two ways to get it
-were compared (``benchmarks/bench_mcmc.py --grad``; CPU, 2 cores shared with other jobs, float32,
-D=3, 2 demonstrations, one ``value_and_grad`` of the log-likelihood after compilation, median of
-repeats; "unrolled" is ``jax.grad`` through a fixed ``K``-sweep ``fori_loop``,
-``SolverOptions(horizon=K)`` with ``K`` = the sweeps the converged solve needs, rounded up):
+were compared with ``python benchmarks/bench_mcmc.py --grad-only`` (one ``value_and_grad`` of the
+log-likelihood after compilation, median of 5; D=3 one-hot terrain, 4 demonstrations, 2 goals,
+float32; CPU: 2 cores shared with other jobs, load average about 7, so the times are noisy). The
+"unrolled" variant is ``jax.grad`` through a fixed ``K``-sweep ``fori_loop``
+(``SolverOptions(horizon=K)``, ``K`` = the sweeps the converged solve needs, rounded up to 10);
+"temp" is XLA's temporary buffer size of the compiled gradient:
 
-========  ====================  ======================  ==================
-map       custom_vjp (adjoint)  unrolled jax.grad, K    peak temp memory
-========  ====================  ======================  ==================
-64x64     see GRADIENT_FIGURES  see GRADIENT_FIGURES    see below
-128x128   see GRADIENT_FIGURES  see GRADIENT_FIGURES
-========  ====================  ======================  ==================
+=======  ===  ==============  ===============  ===========  =============  ===============
+map      K    adjoint (ms)    unrolled (ms)    adjoint      unrolled       max |grad diff|
+                                               temp (MiB)   temp (MiB)
+=======  ===  ==============  ===============  ===========  =============  ===============
+64x64    150  23              276              2.5          113            3.6e-4
+128x128  290  654             2301             9.6          872            2.4e-3
+=======  ===  ==============  ===============  ===========  =============  ===============
 
-:data:`GRADIENT_FIGURES` holds the measured numbers. The ``custom_vjp`` (the engine's default,
-``rabrl_jax.mdp.demo_log_likelihood``) is kept: it stores only the converged values instead of
-all ``K`` sweeps (memory ``O(HW)`` instead of ``O(K HW)``), needs no choice of ``K``, and its
-backward pass is one forward visitation per goal.
+The ``custom_vjp`` (the engine's default, ``rabrl_jax.mdp.demo_log_likelihood``, whose backward
+pass is one forward visitation per goal) is kept: it was 3.5-12x faster and used 45-90x less
+memory (it stores only the converged values, not all ``K`` sweeps), and it needs no choice of
+``K``. :data:`GRADIENT_FIGURES` holds the same numbers.
 """
 
 from __future__ import annotations
@@ -104,8 +109,28 @@ DEFAULT_BIN_VALUES = (-2.0, -1.0, 0.0, 1.0)
 BOUND_MARGIN = 0.05
 """Margin below the step-cost convergence bound that limits the sampler's support (SPEC 2)."""
 
-GRADIENT_FIGURES: dict[str, Any] = {}
-"""Gradient comparison figures (filled in from ``benchmarks/bench_mcmc.py --grad``)."""
+GRADIENT_FIGURES: dict[str, Any] = {
+    "command": "python benchmarks/bench_mcmc.py --grad-only",
+    "machine": "CPU, 2 cores shared (load average ~7), jax 0.10.2, float32, D=3",
+    "64x64": dict(
+        K=150,
+        adjoint_ms=23.4,
+        unrolled_ms=275.5,
+        adjoint_temp_mib=2.47,
+        unrolled_temp_mib=113.0,
+        max_grad_diff=3.6e-4,
+    ),
+    "128x128": dict(
+        K=290,
+        adjoint_ms=653.6,
+        unrolled_ms=2300.7,
+        adjoint_temp_mib=9.63,
+        unrolled_temp_mib=872.1,
+        max_grad_diff=2.4e-3,
+    ),
+    "kept": "custom_vjp (adjoint)",
+}
+"""Gradient comparison (module docstring): adjoint ``custom_vjp`` vs ``jax.grad`` unrolled."""
 
 _TARGET_ACCEPT = {"nuts": 0.8, "mala": 0.574, "rwm": 0.44}
 
@@ -372,6 +397,7 @@ def _nuts_warmup(logdensity, key, z0, num_warmup: int):
         initial_step_size=jnp.asarray(1.0, z0.dtype),
         initial_inverse_mass_matrix=jnp.ones_like(z0),
         target_acceptance_rate=_TARGET_ACCEPT["nuts"],
+        adaptation_info_fn=blackjax.adaptation.base.get_filter_adapt_info_fn(),
     )
     (state, params), _ = warmup.run(key, z0, num_steps=num_warmup)
     params = {
@@ -383,34 +409,99 @@ def _nuts_warmup(logdensity, key, z0, num_warmup: int):
 
 def _nuts_step(logdensity, key, state, params):
     state, info = blackjax.nuts(logdensity, **params).step(key, state)
-    return state, (info.acceptance_rate, info.is_divergent, info.num_integration_steps)
+    return (
+        state,
+        state.position,
+        (info.acceptance_rate, info.is_divergent, info.num_integration_steps),
+    )
+
+
+def _metric_schedule(num_warmup: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stan-like warm-up schedule: ``(collect [N], window_end [N])`` bool. A 15% initial buffer
+    (step size only), then doubling windows (1:2:4:8) over the next 75% that estimate the
+    metric, then a 10% final buffer (step size only). Fewer than 20 steps: step size only."""
+    collect = np.zeros(num_warmup, bool)
+    end = np.zeros(num_warmup, bool)
+    if num_warmup < 20:
+        return collect, end
+    start = int(0.15 * num_warmup)
+    stop = num_warmup - int(0.1 * num_warmup)
+    sizes = np.array([1, 2, 4, 8]) * (stop - start) // 15
+    sizes[-1] = stop - start - sizes[:-1].sum()
+    pos = start
+    for n in sizes:
+        collect[pos : pos + n] = True
+        end[pos + n - 1] = True
+        pos += n
+    return collect, end
+
+
+def _mala_scaled_step(kernel, logdensity, key, state, scale, step_size):
+    """One MALA step in the rescaled coordinates ``u = z / scale``; ``state`` is in ``z``."""
+
+    def ld_u(u):
+        return logdensity(u * scale)
+
+    MALAState = blackjax.mcmc.mala.MALAState
+    u_state = MALAState(state.position / scale, state.logdensity, state.logdensity_grad * scale)
+    u_state, info = kernel(key, u_state, ld_u, step_size)
+    new = MALAState(u_state.position * scale, u_state.logdensity, u_state.logdensity_grad / scale)
+    return new, info
 
 
 def _mala_warmup(logdensity, key, z0, num_warmup: int):
+    """MALA warm-up: the step size by blackjax's dual averaging throughout, and a diagonal
+    preconditioner (per-coordinate scales) from blackjax's Welford estimator over doubling
+    windows (:func:`_metric_schedule`); both restart after each window."""
+    D = z0.shape[-1]
     da_init, da_update, da_final = blackjax.adaptation.step_size.dual_averaging_adaptation(
         _TARGET_ACCEPT["mala"]
     )
-    state = blackjax.mala.init(z0, logdensity)
+    w_init, w_update, w_final = blackjax.adaptation.mass_matrix.welford_algorithm(True)
     kernel = blackjax.mala.build_kernel()
+    ones = jnp.ones_like(z0)
     init_step = jnp.asarray(0.1, z0.dtype)
+    state = blackjax.mala.init(z0, logdensity)
     if num_warmup == 0:
-        return state, {"step_size": init_step}
+        return state, {"step_size": init_step, "scale": ones}
+    collect, end = _metric_schedule(num_warmup)
 
-    def body(carry, k):
-        st, da = carry
-        st, info = kernel(k, st, logdensity, jnp.exp(da.log_step_size).astype(z0.dtype))
-        return (st, da_update(da, info.acceptance_rate)), None
+    def wf_zero():
+        wf = w_init(D)
+        return type(wf)(wf.mean.astype(z0.dtype), wf.m2.astype(z0.dtype), jnp.asarray(0))
 
-    (state, da), _ = jax.lax.scan(
-        body, (state, da_init(init_step)), jax.random.split(key, num_warmup)
+    def body(carry, xs):
+        st, da, wf, scale = carry
+        k, col, fin = xs
+        step = jnp.exp(da.log_step_size).astype(z0.dtype)
+        st, info = _mala_scaled_step(kernel, logdensity, k, st, scale, step)
+        da = da_update(da, info.acceptance_rate)
+        wf = jax.lax.cond(col, lambda: w_update(wf, st.position), lambda: wf)
+
+        def new_window():
+            var, n, _ = w_final(wf)
+            # shrink towards a small multiple of the identity, as Stan does for its metric
+            var = (n / (n + 5.0)) * var + 1e-3 * (5.0 / (n + 5.0))
+            return da_init(jnp.asarray(1.0, z0.dtype)), wf_zero(), jnp.sqrt(var).astype(z0.dtype)
+
+        da, wf, scale = jax.lax.cond(fin, new_window, lambda: (da, wf, scale))
+        return (st, da, wf, scale), None
+
+    (state, da, _, scale), _ = jax.lax.scan(
+        body,
+        (state, da_init(init_step), wf_zero(), ones),
+        (jax.random.split(key, num_warmup), jnp.asarray(collect), jnp.asarray(end)),
     )
-    return state, {"step_size": jnp.asarray(da_final(da), z0.dtype)}
+    return state, {"step_size": jnp.asarray(da_final(da), z0.dtype), "scale": scale}
 
 
 def _mala_step(logdensity, key, state, params):
-    state, info = blackjax.mala(logdensity, params["step_size"]).step(key, state)
+    kernel = blackjax.mala.build_kernel()
+    state, info = _mala_scaled_step(
+        kernel, logdensity, key, state, params["scale"], params["step_size"]
+    )
     one = jnp.ones((), jnp.int32)
-    return state, (info.acceptance_rate, jnp.zeros((), bool), one)
+    return state, state.position, (info.acceptance_rate, jnp.zeros((), bool), one)
 
 
 def _coordinate_step(scale, i):
@@ -459,7 +550,7 @@ def _rwm_warmup(logdensity, key, z0, num_warmup: int):
 def _rwm_step(logdensity, key, state, params):
     state, acc = _rwm_sweep(logdensity, key, state, params["step_size"])
     D = state.position.shape[-1]
-    return state, (jnp.mean(acc), jnp.zeros((), bool), jnp.asarray(D, jnp.int32))
+    return state, state.position, (jnp.mean(acc), jnp.zeros((), bool), jnp.asarray(D, jnp.int32))
 
 
 _KERNELS = {
@@ -487,8 +578,8 @@ def _compiled(density, sampler: str, num_warmup: int):
         ld = functools.partial(density, data)
 
         def body(st, k):
-            st, (acc, div, nsteps) = step(ld, k, st, params)
-            return st, (density.output(data, st.position), st.logdensity, acc, div, nsteps)
+            st, z, (acc, div, nsteps) = step(ld, k, st, params)
+            return st, (density.output(data, z), st.logdensity, acc, div, nsteps)
 
         return jax.lax.scan(body, state, keys)
 
@@ -1123,7 +1214,7 @@ def mcmc_posterior(
     z_centre = _to_unconstrained(prior.kind, a, b, prior.default_position(D))
     x0, jittered = _initial_positions(initial_position, C, D, z_centre, k_init, 0.1)
     if jittered:
-        w0 = np.asarray(_to_weights(prior.kind, a, b, x0)[0], np.float64)
+        w0 = a + (b - a) / (1.0 + np.exp(-x0)) if prior.kind == "box" else x0.copy()
     else:
         w0 = x0
         outside = ~prior.in_support(w0)

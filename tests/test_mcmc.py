@@ -149,12 +149,13 @@ def _gaussian_target():
 
 
 _GAUSS = _gaussian_target()
+_INIT = np.array([[0.0, 0.0], [2.0, -2.0], [-1.0, 1.0], [1.0, 1.0]])
 
 
 @pytest.mark.parametrize("sampler", ["nuts", "mala", "rwm"])
 def test_sampler_on_analytic_gaussian(sampler):
     logdensity, mean, sd = _GAUSS
-    init = np.array([[0.0, 0.0], [2.0, -2.0], [-1.0, 1.0], [1.0, 1.0]])
+    init = _INIT
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         res = mcmc.sample_log_density(
@@ -176,6 +177,19 @@ def test_sampler_on_analytic_gaussian(sampler):
     # the sample correlation too
     x = res.flat_samples
     assert abs(np.corrcoef(x.T)[0, 1] - 0.5) < 0.1
+
+
+def test_progress_bar_gives_the_same_samples(capsys):
+    """Sampling in chunks for the progress bar does not change the samples (same key). Same
+    configuration as the MALA Gaussian test, so only the chunked loop is compiled anew."""
+    logdensity = _GAUSS[0]
+    kw = dict(key=jax.random.key(7), sampler="mala", num_samples=2000, num_warmup=500)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        a = mcmc.sample_log_density(logdensity, _INIT, progress=True, **kw)
+        b = mcmc.sample_log_density(logdensity, _INIT, progress=False, **kw)
+    np.testing.assert_array_equal(a.samples, b.samples)
+    assert "mcmc" in capsys.readouterr().err
 
 
 def test_histogram_entropy_equals_discrete_entropy_on_grid():
