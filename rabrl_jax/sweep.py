@@ -167,10 +167,11 @@ def _duration(s: float) -> str:
 
 def _assumed_sweeps(mdp: GridMDP, st) -> int:
     """Soft value iteration spreads one cell per sweep from the goal, then converges
-    geometrically: about twice the longer side, capped by ``max_iters``."""
+    geometrically: about three times the longer side (measured: 116 sweeps on 32x32, 240 on
+    64x64 maps), capped by ``max_iters``."""
     if st.horizon is not None:
         return int(st.horizon)
-    return int(min(st.max_iters, 2 * max(mdp.shape) + 32))
+    return int(min(st.max_iters, 3 * max(mdp.shape) + 32))
 
 
 def _host_available() -> int | None:
