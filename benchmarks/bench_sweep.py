@@ -121,6 +121,10 @@ def child(args) -> None:
         devices=args.child_devices,
         memory_budget=int(args.memory_budget * 2**20),
         progress=clock,
+        store=args.child_store,
+        processes=tuple(int(v) for v in args.child_process.split("/"))
+        if args.child_process
+        else None,
     )
     wall = time.perf_counter() - t0
     H, W = mdp.shape
@@ -160,6 +164,52 @@ def child(args) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
+def run_processes(args, env_flags=None) -> dict | None:
+    """``args.processes`` concurrent 1-device children sharing one chunk store."""
+    import tempfile
+
+    n = args.processes
+    env = dict(os.environ)
+    if env_flags is not None:
+        env["XLA_FLAGS"] = env_flags
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_store_") as store:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        procs = []
+        for i in range(n):
+            cmd = [sys.executable, os.path.abspath(__file__), "--child-devices", "1"]
+            cmd += ["--child-process", f"{i}/{n}", "--child-store", store]
+            cmd += ["--memory-budget", str(args.memory_budget)]
+            cmd += ["--quick"] if args.quick else []
+            procs.append(
+                subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+                )
+            )
+        outs = [p.communicate() for p in procs]
+        elapsed = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if any(p.returncode != 0 for p in procs):
+        for (_, err), p in zip(outs, procs, strict=True):
+            if p.returncode != 0:
+                print(err[-3000:], file=sys.stderr)
+        return None
+    rs = [
+        json.loads([ln for ln in o.splitlines() if ln.startswith("RESULT ")][-1][7:])
+        for o, _ in outs
+    ]
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {
+        "processes": n,
+        "devices": 1,
+        "process_s": elapsed,
+        "cpu_per_wall": cpu / elapsed,
+        "wall_s": max(r["wall_s"] for r in rs),
+        "cell_action_updates": sum(r["cell_action_updates"] for r in rs),
+        "children": rs,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="32x32, D=4, 4 betas")
@@ -177,7 +227,15 @@ def main(argv=None) -> int:
         help="XLA_FLAGS for the children, e.g. '--xla_cpu_multi_thread_eigen=false "
         "intra_op_parallelism_threads=1' (one thread per host device)",
     )
+    ap.add_argument(
+        "--processes",
+        type=int,
+        default=0,
+        help="also run N concurrent 1-device processes sharing a chunk store (0: off)",
+    )
     ap.add_argument("--child-devices", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--child-process", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--child-store", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.memory_budget is None:
         args.memory_budget = 16.0 if args.quick else 256.0
@@ -235,6 +293,20 @@ def main(argv=None) -> int:
             line += f", {b / a:.2f}x (after the first chunk)"
         r["speedup_wall"] = s
         print(line, flush=True)
+    if args.processes > 0:
+        r = run_processes(args, env_flags=args.xla_flags)
+        if r is None:
+            return 1
+        results.append(r)
+        one = next((x for x in results if x["devices"] == 1 and "processes" not in x), None)
+        print(
+            f"{args.processes} processes x 1 device sharing a store: wall {r['process_s']:.1f} s "
+            f"(imports and compilation included), cpu/wall {r['cpu_per_wall']:.2f}"
+            + (
+                f"; speedup over 1 process: {one['process_s'] / r['process_s']:.2f}x" if one else ""
+            ),
+            flush=True,
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"machine": info, "quick": args.quick, "results": results}, f, indent=2)
