@@ -217,6 +217,27 @@ def test_store_reuses_rows_of_other_betas(problem, tmp_path):
     np.testing.assert_array_equal(more.posterior.log_prob[[2, 0]], first.posterior.log_prob)
 
 
+def test_ctrl_c_keeps_finished_chunks(problem, reference, tmp_path, monkeypatch):
+    real = _posterior.solve_batch
+    calls = []
+
+    def interrupted(*a, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(_posterior, "solve_batch", interrupted)
+    store = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        _run(problem, store=store)
+    assert len([p for p in store.iterdir() if p.name.startswith("chunk-")]) == 2
+    monkeypatch.setattr(_posterior, "solve_batch", real)
+    resumed = _run(problem, store=store)
+    assert resumed.stats.computed_chunks == reference.stats.num_chunks - 2
+    _same(resumed, reference)
+
+
 def test_store_damage_and_stale_tmp(problem, reference, tmp_path):
     store = tmp_path / "s"
     _run(problem, store=store)
