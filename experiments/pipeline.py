@@ -702,7 +702,10 @@ def _ranking(channels: list[str], fit: dict[str, Any]) -> list[str]:
         w = dict(zip(channels, fit[m], strict=True))
         terr = [c for c in channels if not c.startswith("unmapped")]
         order = sorted(terr, key=lambda t: -w[t])
-        line = f"{m}: terrains ranked {' > '.join(order)}"
+        text = order[0] if order else ""
+        for a, b in zip(order[:-1], order[1:], strict=True):
+            text += f" {'=' if np.isclose(w[a], w[b]) else '>'} {b}"
+        line = f"{m}: terrains ranked {text}"
         if {"road", "grass", "gravel"} <= set(terr):
             ok = w["road"] > w["grass"] > w["gravel"]
             line += f"; road > grass > gravel: {'yes' if ok else 'no'}"
