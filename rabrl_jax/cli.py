@@ -12,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim")
+COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
 
 
 def build_parser() -> argparse.ArgumentParser:
