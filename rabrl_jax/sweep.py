@@ -193,10 +193,13 @@ def _device_capacity(dev) -> int | None:
     return int(limit) if limit else None
 
 
-def _balanced_chunk(total: int, max_chunk: int, ndev: int) -> int:
+def _balanced_chunk(total: int, max_chunk: int, ndev: int, nproc: int = 1) -> int:
     """Rows per chunk: at most ``max_chunk``, a multiple of ``ndev``, with chunks of about
-    equal size so that the padding of the last one is small."""
+    equal size so that the padding of the last one is small, and (when there are enough rows)
+    a number of chunks that is a multiple of ``nproc`` so that processes get equal shares."""
     num = max(1, -(-total // max_chunk))
+    if nproc > 1 and total >= nproc * ndev:
+        num = -(-num // nproc) * nproc
     per = -(-total // num)
     return min(max_chunk, -(-per // ndev) * ndev)
 
@@ -221,7 +224,7 @@ def _plan(
             raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
         max_chunk = -(-int(chunk_size) // ndev) * ndev
     rows = num_betas * space.size
-    chunk = _balanced_chunk(rows, max_chunk, ndev)
+    chunk = _balanced_chunk(rows, max_chunk, ndev, processes[1])
     num_chunks = -(-rows // chunk)
     per_vec = _posterior.bytes_per_vector(mdp, num_goals)
     device_bytes = per_vec * (chunk // ndev)
