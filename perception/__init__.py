@@ -7,6 +7,7 @@ reward learner takes. Pure numpy / OpenCV / scikit-image / scipy; this package n
 
 from __future__ import annotations
 
+from perception import io, ussl
 from perception.camera import (
     GroundRays,
     MapGrid,
@@ -36,6 +37,13 @@ from perception.classes import (
 from perception.evidence import (
     poses_to_cells,
     traversal_evidence,
+)
+from perception.io import (
+    align_poses,
+    camera_from_info,
+    iter_bag,
+    load_camera_yaml,
+    read_bag,
 )
 from perception.metrics import (
     SegmentationMetrics,
@@ -79,6 +87,11 @@ from perception.simulate import (
     simulate_stream,
     superpixels,
 )
+from perception.ussl import (
+    USSLConfig,
+    USSLModel,
+    fit_stream,
+)
 
 __all__ = [
     "BUILDING",
@@ -103,6 +116,16 @@ __all__ = [
     "SimulatedFrame",
     "TERRAIN_CLASSES",
     "UNLABELED",
+    "USSLConfig",
+    "USSLModel",
+    "align_poses",
+    "camera_from_info",
+    "fit_stream",
+    "io",
+    "iter_bag",
+    "load_camera_yaml",
+    "read_bag",
+    "ussl",
     "class_counts",
     "conditional_entropies",
     "default_camera",
