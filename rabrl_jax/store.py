@@ -139,8 +139,9 @@ class ChunkStore:
       info: JSON-serialisable description recorded in the manifest (not compared).
 
     Raises:
-      ValueError: when ``path`` holds a store made with other inputs (naming the inputs that
-        differ), or is a non-empty directory that is not a store, or is a file.
+      StoreMismatch: when ``path`` holds a store made with other inputs (naming the inputs
+        that differ).
+      ValueError: when ``path`` is a non-empty directory that is not a store, or a file.
     """
 
     def __init__(self, path, key: dict[str, str], info: dict | None = None):
@@ -186,7 +187,7 @@ class ChunkStore:
             raise StoreMismatch(
                 f"sweep store {self.path!r} was made with other inputs (different: "
                 f"{', '.join(diff) or 'unknown'}; store hash {str(body.get('hash'))[:12]}, "
-                f"these inputs {self.hash[:12]}): use another --store directory, or delete this "
+                f"these inputs {self.hash[:12]}): use another store directory, or delete this "
                 f"one to start over",
                 diff,
                 body.get("info", {}) if isinstance(body.get("info"), dict) else {},
