@@ -90,7 +90,7 @@ __all__ = [
     "DEFAULT_THROUGHPUT",
 ]
 
-DEFAULT_THROUGHPUT = {"cpu": 5.0e8, "gpu": 2.0e10, "tpu": 2.0e10}
+DEFAULT_THROUGHPUT = {"cpu": 1.0e9, "gpu": 2.0e10, "tpu": 2.0e10}
 """Rough cell-action updates per second, used for time estimates only: per machine on CPU (host
 devices share the cores), per device on accelerators. Measure yours with
 ``benchmarks/bench_sweep.py`` and pass ``throughput=``."""
