@@ -19,6 +19,12 @@ collectives). On CPU, ask for one host device per core before JAX starts::
     rabrl_jax.use_host_devices(2)          # before the first JAX computation
     res = rabrl_jax.sweep(mdp, demos, space, betas=..., epsilons=..., prior=...)
 
+Measured on a 2-core machine with jax 0.10.2 (``benchmarks/bench_sweep.py``): XLA already runs
+one device's batched solve on both cores (CPU time / wall time 1.96 when the cores were free),
+and the CPU time of a sweep is the same on 1 and 2 host devices (about 163 CPU-seconds for the
+benchmark sweep), so two host devices are no faster there; they help where XLA leaves cores
+idle, and the same code shards over several GPUs.
+
 Nothing lost
 ------------
 With ``store=DIR`` every finished chunk is written atomically (temporary file, ``fsync``,
