@@ -14,7 +14,9 @@ Usage::
     python benchmarks/bench_mcmc.py --grad-only
 
 Timings are wall times on whatever machine runs this (printed first); on a shared machine
-they are noisy.
+they are noisy. On a 2-core CPU one NUTS iteration of 4 chains on 64x64 takes about 1.5 s
+(every gradient is a cold-started value iteration), so ``--quick`` takes about 15 minutes and
+the full run several hours there.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from rabrl_jax import mcmc
 from rabrl_jax.mcmc import BoxPrior, DirichletSoftmaxPrior, GaussianPrior, MCMCResult
 
 BETA = 1.0
-STEP_COST = 10.5  # keeps the whole grid [-4, 4]^2 inside the convergent region (SPEC 2)
+STEP_COST = 16.5  # keeps the whole grid [-3.5, 7]^2 inside the convergent region (SPEC 2)
 NUM_CHAINS, NUM_SAMPLES, NUM_WARMUP = 4, 500, 300
 
 
@@ -62,9 +62,10 @@ def nuts_result(problem):
 
 
 def _grid_moments(problem):
-    """Marginal means and sds of the exact posterior on a fine 61 x 61 grid, same prior."""
+    """Marginal means and sds of the exact posterior on a fine 85 x 85 grid (spacing 0.125) with
+    the same prior; the grid spans more than 4.5 posterior sds on each side of the mean."""
     mdp, demos = problem
-    values = np.linspace(-4.0, 4.0, 61)
+    values = np.linspace(-3.5, 7.0, 85)
     space = rj.RewardSpace(values, 2)
     w = space.weights
     log_prior = np.sum(-0.5 * w**2, axis=1)
@@ -76,7 +77,7 @@ def _grid_moments(problem):
         prior=rj.priors.from_log_prob(log_prior),
         step_cost=STEP_COST,
     )
-    m = post.marginals()  # [2, 61]
+    m = post.marginals()  # [2, 85]
     mean = m @ values
     sd = np.sqrt(m @ values**2 - mean**2)
     return mean, sd
