@@ -8,6 +8,7 @@ The public API is re-exported here, one name per line.
 """
 
 from rabrl_jax import priors
+from rabrl_jax import mcmc
 from rabrl_jax import village
 from rabrl_jax.baseline import maxent_irl
 from rabrl_jax.costmap import Costmap
@@ -22,6 +23,12 @@ from rabrl_jax.mdp import expected_feature_counts
 from rabrl_jax.mdp import log_likelihood
 from rabrl_jax.mdp import soft_values
 from rabrl_jax.mdp import state_visitation
+from rabrl_jax.mcmc import BoxPrior
+from rabrl_jax.mcmc import DirichletSoftmaxPrior
+from rabrl_jax.mcmc import GaussianPrior
+from rabrl_jax.mcmc import MCMCDiagnostics
+from rabrl_jax.mcmc import MCMCResult
+from rabrl_jax.mcmc import mcmc_posterior
 from rabrl_jax.metrics import WelchResult
 from rabrl_jax.metrics import modified_hausdorff
 from rabrl_jax.metrics import path_length
@@ -44,9 +51,14 @@ from rabrl_jax.selection import select_weights
 __version__ = "0.1.0"
 
 __all__ = [
+    "BoxPrior",
     "Costmap",
     "Demonstration",
+    "DirichletSoftmaxPrior",
+    "GaussianPrior",
     "GridMDP",
+    "MCMCDiagnostics",
+    "MCMCResult",
     "Posterior",
     "RewardSpace",
     "Scenario",
@@ -61,6 +73,8 @@ __all__ = [
     "load_scenario",
     "log_likelihood",
     "maxent_irl",
+    "mcmc",
+    "mcmc_posterior",
     "modified_hausdorff",
     "normalized_entropy",
     "path_cost",

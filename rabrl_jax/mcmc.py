@@ -809,22 +809,12 @@ class MCMCResult:
         """Risk-averse weights (SPEC 5) from the samples: per feature, the lowest bin centre if
         the histogram entropy is ``>= 1 - epsilon``, else the *sample* mean.
 
-        (:func:`rabrl_jax.risk_averse_weights` on this object uses the histogram mean
-        ``sum_k p_k values_k`` instead, which differs from the sample mean by the binning.)
+        Same as :func:`rabrl_jax.risk_averse_weights` on this object.
 
         Returns:
           ``[D]`` for a scalar ``epsilon``, ``[E, D]`` for an array.
         """
-        eps = np.asarray(epsilon, np.float64)
-        if eps.ndim > 1 or eps.size == 0:
-            raise ValueError(f"epsilon must be a scalar or a non-empty 1-D array, got {eps!r}")
-        if not np.all(np.isfinite(eps)) or np.any((eps < 0) | (eps > 1)):
-            raise ValueError(f"epsilon must be in [0, 1], got {np.atleast_1d(eps).tolist()}")
-        h = self.entropy()
-        e = np.atleast_1d(eps)
-        uncertain = h[None, :] >= (1.0 - e)[:, None] - 1e-12
-        out = np.where(uncertain, self.values.min(), self.mean()[None, :])
-        return out[0] if eps.ndim == 0 else out
+        return selection.risk_averse_weights(self, epsilon)
 
     def ess_per_second(self) -> float:
         """Minimum bulk ESS over features divided by the sampling wall time (after

@@ -78,7 +78,7 @@ def _check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
     return np.atleast_1d(eps), eps.ndim == 0
 
 
-def select_weights(marginals, values, epsilon) -> np.ndarray:
+def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     """Risk-averse weights from marginals (SPEC 5).
 
     For each feature ``i``: if ``H(w_i) >= 1 - epsilon`` choose ``min(W)``, else the marginal
@@ -89,6 +89,8 @@ def select_weights(marginals, values, epsilon) -> np.ndarray:
       marginals: ``[..., D, K]``.
       values: ``[K]`` the value set ``W`` (or bin centres).
       epsilon: scalar or ``[E]`` acceptable risk in ``[0, 1]``.
+      mean: optional ``[..., D]`` posterior means to use for the certain features (e.g. the
+        sample mean of MCMC samples); default the marginal mean ``sum_k p_k W_k``.
 
     Returns:
       ``[..., D]`` for a scalar ``epsilon``, ``[..., E, D]`` for an array.
@@ -99,7 +101,9 @@ def select_weights(marginals, values, epsilon) -> np.ndarray:
         raise ValueError(f"values must have shape [K] = [{p.shape[-1]}], got {vals.shape}")
     eps, scalar = _check_epsilon(epsilon)
     h = normalized_entropy(p)  # [..., D]
-    mean = p @ vals  # [..., D]
+    mean = p @ vals if mean is None else np.asarray(mean, dtype=np.float64)  # [..., D]
+    if mean.shape != h.shape:
+        raise ValueError(f"mean must have shape {h.shape}, got {mean.shape}")
     # a tiny slack so that "H == 1 - epsilon" survives float rounding of the entropy
     uncertain = h[..., None, :] >= (1.0 - eps)[:, None] - 1e-12  # [..., E, D]
     out = np.where(uncertain, vals.min(), mean[..., None, :])
@@ -110,12 +114,13 @@ def risk_averse_weights(posterior, epsilon) -> np.ndarray:
     """Risk-averse weight vector(s) of a posterior (SPEC 5); no value iteration is rerun.
 
     Args:
-      posterior: anything with ``marginals() -> [..., D, K]`` and ``values [K]``: a
-        :class:`rabrl_jax.Posterior` (``[D, K]``, or ``[B, D, K]`` for several ``beta``) or an
-        MCMC result.
+      posterior: anything with ``marginals() -> [..., D, K]``, ``mean() -> [..., D]`` and
+        ``values [K]``: a :class:`rabrl_jax.Posterior` (``[D, K]``, or ``[B, D, K]`` for several
+        ``beta``; its mean is the marginal mean) or an MCMC result (histogram marginals on its
+        bins, sample mean).
       epsilon: scalar or ``[E]`` in ``[0, 1]``.
 
     Returns:
       ``[D]``, ``[E, D]``, ``[B, D]`` or ``[B, E, D]``.
     """
-    return select_weights(posterior.marginals(), posterior.values, epsilon)
+    return select_weights(posterior.marginals(), posterior.values, epsilon, posterior.mean())

@@ -119,9 +119,8 @@ def test_result_api(nuts_result):
     assert h.shape == (2,) and np.all((h >= 0) & (h <= 1))
     ci = res.credible_interval(0.9)
     assert ci.shape == (2, 2) and np.all(ci[:, 0] < res.mean()) and np.all(res.mean() < ci[:, 1])
-    # the generic selection API works on the result (histogram mean), and so does the method
-    w_generic = rj.risk_averse_weights(res, 0.0)
-    np.testing.assert_allclose(w_generic, res.marginals() @ res.values)
+    # the generic selection API and the method agree: the sample mean for certain features
+    np.testing.assert_allclose(rj.risk_averse_weights(res, 0.0), res.mean())
     np.testing.assert_allclose(res.risk_averse_weights(0.0), res.mean())
     np.testing.assert_allclose(res.risk_averse_weights(1.0), [-2.0, -2.0])
     assert res.risk_averse_weights([0.0, 1.0]).shape == (2, 2)

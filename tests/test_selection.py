@@ -81,3 +81,11 @@ def test_risk_averse_weights_of_a_posterior_needs_no_new_solve():
     expect = np.where(h >= 0.7, -1.0, post.mean())
     np.testing.assert_allclose(sel[1], expect)
     assert math.isclose(post.risk_averse_weights(1.0)[0], -1.0)
+
+
+def test_explicit_means_replace_the_marginal_mean_for_certain_features():
+    m = np.array([[0, 0, 0.5, 0.5], [0.25] * 4])
+    out = select_weights(m, W, 0.1, mean=[0.4, 0.0])
+    np.testing.assert_allclose(out, [0.4, -2.0])
+    with pytest.raises(ValueError, match="mean must have shape"):
+        select_weights(m, W, 0.1, mean=[0.4])
