@@ -98,14 +98,15 @@ class _Clock:
 
 
 def child(args) -> None:
-    import rabrl_jax
-
-    rabrl_jax.use_host_devices(args.child_devices)
     import jax
 
+    # before importing rabrl_jax: importing it may start the backend (blackjax does)
+    jax.config.update("jax_num_cpu_devices", args.child_devices)
     from rabrl_jax import priors
     from rabrl_jax.sweep import sweep
 
+    if len(jax.local_devices()) < args.child_devices:
+        raise SystemExit(f"asked for {args.child_devices} host devices, got {jax.local_devices()}")
     t_build = time.perf_counter()
     mdp, demos, space, betas = problem(args.quick)
     build = time.perf_counter() - t_build
@@ -169,7 +170,7 @@ def run_processes(args, env_flags=None) -> dict | None:
     import tempfile
 
     n = args.processes
-    env = dict(os.environ)
+    env = dict(os.environ, JAX_NUM_CPU_DEVICES="1")
     if env_flags is not None:
         env["XLA_FLAGS"] = env_flags
     with tempfile.TemporaryDirectory(prefix="bench_sweep_store_") as store:
@@ -255,7 +256,7 @@ def main(argv=None) -> int:
         cmd += ["--memory-budget", str(args.memory_budget)] + (["--quick"] if args.quick else [])
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        env = dict(os.environ)
+        env = dict(os.environ, JAX_NUM_CPU_DEVICES=str(n))
         if args.xla_flags is not None:
             env["XLA_FLAGS"] = args.xla_flags
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)

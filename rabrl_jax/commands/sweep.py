@@ -80,7 +80,17 @@ def run(args) -> int:
             raise ValueError(f"--host-devices must be >= 1, got {args.host_devices}")
         from rabrl_jax.devices import use_host_devices
 
-        use_host_devices(args.host_devices)  # before the backend starts
+        use_host_devices(args.host_devices)  # a no-op once the backend has started
+        import jax
+
+        got = len(jax.devices("cpu"))
+        if got != args.host_devices:
+            print(
+                f"rabrl sweep: warning: --host-devices {args.host_devices} had no effect (the JAX "
+                f"backend had already started, with {got}); set JAX_NUM_CPU_DEVICES="
+                f"{args.host_devices} in the environment instead",
+                file=sys.stderr,
+            )
     betas = parse_range(args.betas, "--betas")
     epsilons = parse_range(args.epsilons, "--epsilons")
     values = parse_range(args.values, "--values")
