@@ -8,7 +8,6 @@ The public API is re-exported here, one name per line.
 """
 
 from rabrl_jax import priors
-from rabrl_jax import mcmc
 from rabrl_jax import village
 from rabrl_jax.baseline import maxent_irl
 from rabrl_jax.costmap import Costmap
@@ -23,12 +22,6 @@ from rabrl_jax.mdp import expected_feature_counts
 from rabrl_jax.mdp import log_likelihood
 from rabrl_jax.mdp import soft_values
 from rabrl_jax.mdp import state_visitation
-from rabrl_jax.mcmc import BoxPrior
-from rabrl_jax.mcmc import DirichletSoftmaxPrior
-from rabrl_jax.mcmc import GaussianPrior
-from rabrl_jax.mcmc import MCMCDiagnostics
-from rabrl_jax.mcmc import MCMCResult
-from rabrl_jax.mcmc import mcmc_posterior
 from rabrl_jax.metrics import WelchResult
 from rabrl_jax.metrics import modified_hausdorff
 from rabrl_jax.metrics import path_length
@@ -47,6 +40,28 @@ from rabrl_jax.scenario import save_scenario
 from rabrl_jax.selection import normalized_entropy
 from rabrl_jax.selection import risk_averse_weights
 from rabrl_jax.selection import select_weights
+
+# blackjax starts the JAX backend when it is imported, which would make use_host_devices()
+# ineffective: the MCMC API is loaded on first use (PEP 562).
+_LAZY = {
+    "mcmc": None,
+    "BoxPrior": "rabrl_jax.mcmc",
+    "DirichletSoftmaxPrior": "rabrl_jax.mcmc",
+    "GaussianPrior": "rabrl_jax.mcmc",
+    "MCMCDiagnostics": "rabrl_jax.mcmc",
+    "MCMCResult": "rabrl_jax.mcmc",
+    "mcmc_posterior": "rabrl_jax.mcmc",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module = importlib.import_module("rabrl_jax.mcmc")
+        return module if _LAZY[name] is None else getattr(module, name)
+    raise AttributeError(f"module 'rabrl_jax' has no attribute {name!r}")
+
 
 __version__ = "0.1.0"
 

@@ -27,3 +27,17 @@ def test_perception_does_not_import_rabrl_jax():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_import_does_not_start_the_jax_backend():
+    """So that rabrl_jax.use_host_devices() still works after ``import rabrl_jax``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import rabrl_jax, jax; rabrl_jax.use_host_devices(3); import rabrl_jax.cli; "
+        "rabrl_jax.cli.build_parser(); print(len(jax.devices()))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "3"

@@ -8,9 +8,7 @@ and writes its Markdown/CSV tables and PNG figures into ``--out``.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
+from rabrl_jax.commands._experiments import load_experiment
 
 
 def add_parser(subparsers) -> None:
@@ -30,29 +28,8 @@ def add_parser(subparsers) -> None:
     p.set_defaults(run=run)
 
 
-def load_experiment():
-    """The ``experiments/village.py`` module of this repository checkout.
-
-    Raises:
-      FileNotFoundError: when the package is not run from a repository checkout.
-    """
-    path = Path(__file__).resolve().parents[2] / "experiments" / "village.py"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"the village experiment script is not at {path} (run from a repository checkout)"
-        )
-    name = "rabrl_experiments_village"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def run(args) -> int:
-    exp = load_experiment()
+    exp = load_experiment("village")
     res = exp.run(args.out, small=args.small, seed=args.seed, progress=not args.no_progress)
     print(res["markdown"])
     print(f"wrote tables and figures to {res['out_dir']} in {res['seconds']:.1f} s")
