@@ -19,11 +19,11 @@ collectives). On CPU, ask for one host device per core before JAX starts::
     rabrl_jax.use_host_devices(2)          # before the first JAX computation
     res = rabrl_jax.sweep(mdp, demos, space, betas=..., epsilons=..., prior=...)
 
-Measured on a 2-core machine with jax 0.10.2 (``benchmarks/bench_sweep.py``): XLA already runs
-one device's batched solve on both cores (CPU time / wall time 1.96 when the cores were free),
-and the CPU time of a sweep is the same on 1 and 2 host devices (about 163 CPU-seconds for the
-benchmark sweep), so two host devices are no faster there; they help where XLA leaves cores
-idle, and the same code shards over several GPUs.
+Measured on a 2-core machine with jax 0.10.2 (``benchmarks/bench_sweep.py``, 64x64 map, 32768
+solves): XLA already runs one device's batched solve on both cores (CPU time / wall time 1.92),
+and the sweep took 80.5 s on 1 and 80.5 s on 2 host devices (about 2.3e9 cell-action updates
+per second either way), so two host devices are no faster there; they help where XLA leaves
+cores idle, and the same code shards over several GPUs.
 
 Nothing lost
 ------------
@@ -96,7 +96,7 @@ __all__ = [
     "DEFAULT_THROUGHPUT",
 ]
 
-DEFAULT_THROUGHPUT = {"cpu": 1.0e9, "gpu": 2.0e10, "tpu": 2.0e10}
+DEFAULT_THROUGHPUT = {"cpu": 2.0e9, "gpu": 2.0e10, "tpu": 2.0e10}
 """Rough cell-action updates per second, used for time estimates only: per machine on CPU (host
 devices share the cores), per device on accelerators. Measure yours with
 ``benchmarks/bench_sweep.py`` and pass ``throughput=``."""
