@@ -606,8 +606,16 @@ def forward_visitation(
         mu, _, it = carry
         return (jnp.sum(jnp.abs(mu)) > tol * scale) & (it < st.max_iters * 4)
 
+    # pull form: mu'(s) = sum_a P(a at s - o_a) mu(s - o_a), with the incoming move
+    # probabilities shifted once, outside the loop (one pad per step instead of one per move)
+    incoming = [_push([p], [o]) * keep for p, o in zip(probs, st.offsets, strict=True)]
+    back = tuple((-dr, -dc) for dr, dc in st.offsets)
+
     def step(mu):
-        nxt = _push([mu * p for p in probs], st.offsets) * keep
+        nb = _neighbours(mu, back, 0.0)
+        nxt = incoming[0] * nb[0]
+        for p_in, m in zip(incoming[1:], nb[1:], strict=True):
+            nxt = nxt + p_in * m
         return st.discount * nxt if st.discount != 1.0 else nxt
 
     def body(carry):  # FORWARD_BLOCK steps per convergence check
