@@ -40,6 +40,13 @@ from rabrl_jax.scenario import save_scenario
 from rabrl_jax.selection import normalized_entropy
 from rabrl_jax.selection import risk_averse_weights
 from rabrl_jax.selection import select_weights
+from rabrl_jax.store import ChunkStore
+from rabrl_jax.store import StoreMismatch
+from rabrl_jax.sweep import SweepEstimate
+from rabrl_jax.sweep import SweepResult
+from rabrl_jax.sweep import SweepStats
+from rabrl_jax.sweep import estimate_sweep
+from rabrl_jax.sweep import sweep
 
 # blackjax starts the JAX backend when it is imported, which would make use_host_devices()
 # ineffective: the MCMC API is loaded on first use (PEP 562).
@@ -67,6 +74,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BoxPrior",
+    "ChunkStore",
     "Costmap",
     "Demonstration",
     "DirichletSoftmaxPrior",
@@ -78,11 +86,16 @@ __all__ = [
     "RewardSpace",
     "Scenario",
     "SolverOptions",
+    "StoreMismatch",
+    "SweepEstimate",
+    "SweepResult",
+    "SweepStats",
     "TestCase",
     "WelchResult",
     "costmap",
     "default_step_cost",
     "discrete_posterior",
+    "estimate_sweep",
     "expected_feature_counts",
     "load_costmap",
     "load_scenario",
@@ -103,6 +116,7 @@ __all__ = [
     "select_weights",
     "soft_values",
     "state_visitation",
+    "sweep",
     "use_host_devices",
     "village",
     "welch_test",
