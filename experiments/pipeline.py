@@ -755,16 +755,13 @@ def load_bag_plan(path: str | Path) -> dict[str, Any]:
         FileNotFoundError: When the file does not exist.
         ValueError: Naming the malformed field.
     """
-    import yaml
+    from perception.io import read_yaml_mapping
 
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"terrains YAML not found: {p}")
-    try:
-        meta = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(meta, dict) or not isinstance(meta.get("terrains"), dict):
+    meta = read_yaml_mapping(p, "a mapping with a 'terrains' entry")
+    if not isinstance(meta.get("terrains"), dict):
         raise ValueError(f"{p}: needs a 'terrains' mapping of terrain name -> intervals")
     if not meta["terrains"]:
         raise ValueError(f"{p}: 'terrains' is empty")

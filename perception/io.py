@@ -147,6 +147,22 @@ def camera_from_info(msg: Any, **mount: float) -> PinholeCamera:
     return PinholeCamera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5], **mount)
 
 
+def read_yaml_mapping(path: str | Path, expected: str) -> dict:
+    """``yaml.safe_load`` of an existing file that must hold a mapping.
+
+    Raises:
+        ValueError: Naming the file when it is not valid YAML or not a mapping (``expected``
+            says what the mapping is).
+    """
+    try:
+        meta = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: expected {expected}")
+    return meta
+
+
 def load_camera_yaml(path: str | Path, **mount: float) -> PinholeCamera:
     """Camera intrinsics (and optionally its mounting) from a YAML file.
 
@@ -163,12 +179,7 @@ def load_camera_yaml(path: str | Path, **mount: float) -> PinholeCamera:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"camera YAML not found: {p}")
-    try:
-        meta = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{p}: expected a mapping")
+    meta = read_yaml_mapping(p, "a mapping")
     try:
         if "camera_matrix" in meta:
             k = np.asarray(meta["camera_matrix"]["data"], dtype=float).ravel()

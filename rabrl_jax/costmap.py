@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rabrl_jax.files import read_yaml_mapping
+
 __all__ = [
     "Costmap",
     "costmap",
@@ -209,12 +211,7 @@ def load_costmap(yaml_path) -> Costmap:
     path = Path(yaml_path)
     if not path.is_file():
         raise FileNotFoundError(f"costmap YAML not found: {path}")
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{path}: expected a mapping of map-server fields")
+    meta = read_yaml_mapping(path, "a mapping of map-server fields")
     image = path.parent / str(_field(meta, "image", path))
     if not image.is_file():
         raise FileNotFoundError(f"{path}: image file not found: {image}")

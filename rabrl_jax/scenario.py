@@ -50,6 +50,7 @@ import numpy as np
 import yaml
 
 from rabrl_jax.demonstrations import Demonstration
+from rabrl_jax.files import read_yaml_mapping
 from rabrl_jax.mdp import GridMDP
 
 __all__ = ["Scenario", "TestCase", "load_scenario", "save_scenario", "BUILTIN_SCENARIOS"]
@@ -317,12 +318,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
             f"scenario not found: {p} (give a scenario .yaml, a folder with scenario.yaml, or "
             f"one of {', '.join(BUILTIN_SCENARIOS)})"
         )
-    try:
-        meta = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{p}: expected a mapping of scenario fields")
+    meta = read_yaml_mapping(p, "a mapping of scenario fields")
     base = p.parent
     name = str(meta.get("name", base.name))
     terrains = _req(meta, "terrains", p)
