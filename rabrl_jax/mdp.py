@@ -200,7 +200,6 @@ class GridMDP:
         self.resolution = float(resolution)
         self.origin = origin
         avail = available_moves(pas, self._offsets)
-        self.available_np = avail
         self.dynamics = Dynamics(
             features=jnp.asarray(feats, dtype=dtype),
             passable=jnp.asarray(pas),
@@ -442,6 +441,9 @@ def soft_value_iteration(
         )
         return ValueResult(v, jnp.array(True), jnp.array(st.horizon, jnp.int32))
 
+    if st.slip == 0.0 and st.discount == 1.0:
+        return _soft_vi_scaled(reward, goal_mask, dyn, st)
+
     def cond(carry):
         _, delta, it = carry
         return (delta >= st.tol) & (it < st.max_iters)
@@ -453,9 +455,6 @@ def soft_value_iteration(
         rel = jnp.abs(new - v) / jnp.maximum(1.0, jnp.abs(new))
         delta = jnp.max(jnp.where(reach, rel, 0.0))
         return new, delta, it + 1
-
-    if st.slip == 0.0 and st.discount == 1.0:
-        return _soft_vi_scaled(reward, goal_mask, dyn, st)
 
     init = (v0, jnp.array(jnp.inf, reward.dtype), jnp.array(0, jnp.int32))
     v, delta, it = jax.lax.while_loop(cond, body, init)
