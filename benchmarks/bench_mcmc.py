@@ -33,8 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import rabrl_jax as rj
-from rabrl_jax import mcmc
-from rabrl_jax.mdp import demo_arrays, demo_log_likelihood, reward_map
+from rabrl_jax.engine import mcmc
+from rabrl_jax.engine.mdp import demo_arrays, demo_log_likelihood, reward_map
 
 W_VALUES = (-2.0, -1.0, 0.0, 1.0)
 BETA = 1.0

@@ -32,7 +32,7 @@ CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3)}
 
 
 def make_problem(size: int, D: int, seed: int = 0):
-    from rabrl_jax.demonstrations import line_cells
+    from rabrl_jax.engine.demonstrations import line_cells
 
     rng = np.random.default_rng(seed)
     lab = rng.integers(0, D, (size, size))
@@ -92,7 +92,7 @@ def run_case(name: str, numpy_subset: int) -> dict:
     import jax.numpy as jnp
 
     import rabrl_jax as rj
-    from rabrl_jax import mdp as M
+    from rabrl_jax.engine import mdp as M
 
     size, D = CASES[name]
     phi, pas, demo_cells = make_problem(size, D)
@@ -115,7 +115,7 @@ def run_case(name: str, numpy_subset: int) -> dict:
     st = mdp.static()
     thetas = 0.3 * space.weights
     _, _, iters = (
-        rj.posterior.solve_batch(
+        rj.engine.posterior.solve_batch(
             mdp, arrays, thetas, post.step_cost, st, chunk=thetas.shape[0], devices=jax.devices()
         )
         if space.size <= 4096

@@ -74,7 +74,7 @@ def problem(quick: bool, seed: int = 0):
     starts = [(2, 2), (2, W // 2), (H // 2, 2)]
     passable[goal] = True
     demos = []
-    from rabrl_jax.demonstrations import line_cells
+    from rabrl_jax.engine.demonstrations import line_cells
 
     for s in starts:
         cells = line_cells(s, goal, 8)
@@ -102,8 +102,8 @@ def child(args) -> None:
 
     # before importing rabrl_jax: importing it may start the backend (blackjax does)
     jax.config.update("jax_num_cpu_devices", args.child_devices)
-    from rabrl_jax import priors
-    from rabrl_jax.sweep import sweep
+    from rabrl_jax.engine import priors
+    from rabrl_jax.engine.sweep import sweep
 
     if len(jax.local_devices()) < args.child_devices:
         raise SystemExit(f"asked for {args.child_devices} host devices, got {jax.local_devices()}")

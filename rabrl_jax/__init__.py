@@ -2,62 +2,67 @@
 
 Risk-averse Bayesian reward learning (RABRL): a linear reward over terrain features learned
 from demonstrations under a maximum-entropy demonstrator model, the exact posterior over a
-discrete reward space, and risk-averse weights for costmaps. See ``SPEC.md``.
+discrete reward space, and risk-averse weights for costmaps. The method is in
+``docs/method.md``.
+
+Layers, each importing only those below it: :mod:`rabrl_jax.engine` (MDP, solver, priors,
+posterior, selection, MCMC, sweeps), :mod:`rabrl_jax.nav` (costmaps, planning, metrics),
+:mod:`rabrl_jax.scenarios`, :mod:`rabrl_jax.experiments`, and the CLI :mod:`rabrl_jax.cli`.
 
 The public API is re-exported here, one name per line.
 """
 
-from rabrl_jax import priors
-from rabrl_jax import village
-from rabrl_jax.baseline import maxent_irl
-from rabrl_jax.costmap import Costmap
-from rabrl_jax.costmap import costmap
-from rabrl_jax.costmap import load_costmap
-from rabrl_jax.costmap import save_costmap
-from rabrl_jax.demonstrations import Demonstration
-from rabrl_jax.devices import use_host_devices
-from rabrl_jax.mdp import GridMDP
-from rabrl_jax.mdp import SolverOptions
-from rabrl_jax.mdp import expected_feature_counts
-from rabrl_jax.mdp import log_likelihood
-from rabrl_jax.mdp import soft_values
-from rabrl_jax.mdp import state_visitation
-from rabrl_jax.metrics import WelchResult
-from rabrl_jax.metrics import modified_hausdorff
-from rabrl_jax.metrics import path_length
-from rabrl_jax.metrics import risk
-from rabrl_jax.metrics import welch_test
-from rabrl_jax.planning import path_cost
-from rabrl_jax.planning import plan
-from rabrl_jax.posterior import Posterior
-from rabrl_jax.posterior import RewardSpace
-from rabrl_jax.posterior import default_step_cost
-from rabrl_jax.posterior import discrete_posterior
-from rabrl_jax.scenario import Scenario
-from rabrl_jax.scenario import TestCase
-from rabrl_jax.scenario import load_scenario
-from rabrl_jax.scenario import save_scenario
-from rabrl_jax.selection import normalized_entropy
-from rabrl_jax.selection import risk_averse_weights
-from rabrl_jax.selection import select_weights
-from rabrl_jax.store import ChunkStore
-from rabrl_jax.store import StoreMismatch
-from rabrl_jax.sweep import SweepEstimate
-from rabrl_jax.sweep import SweepResult
-from rabrl_jax.sweep import SweepStats
-from rabrl_jax.sweep import estimate_sweep
-from rabrl_jax.sweep import sweep
+from rabrl_jax.engine import priors
+from rabrl_jax.scenarios import village
+from rabrl_jax.engine.baseline import maxent_irl
+from rabrl_jax.nav.costmap import Costmap
+from rabrl_jax.nav.costmap import costmap
+from rabrl_jax.nav.costmap import load_costmap
+from rabrl_jax.nav.costmap import save_costmap
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.devices import use_host_devices
+from rabrl_jax.engine.mdp import GridMDP
+from rabrl_jax.engine.mdp import SolverOptions
+from rabrl_jax.engine.mdp import expected_feature_counts
+from rabrl_jax.engine.mdp import log_likelihood
+from rabrl_jax.engine.mdp import soft_values
+from rabrl_jax.engine.mdp import state_visitation
+from rabrl_jax.nav.metrics import WelchResult
+from rabrl_jax.nav.metrics import modified_hausdorff
+from rabrl_jax.nav.metrics import path_length
+from rabrl_jax.nav.metrics import risk
+from rabrl_jax.nav.metrics import welch_test
+from rabrl_jax.nav.planning import path_cost
+from rabrl_jax.nav.planning import plan
+from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.posterior import RewardSpace
+from rabrl_jax.engine.posterior import default_step_cost
+from rabrl_jax.engine.posterior import discrete_posterior
+from rabrl_jax.scenarios import Scenario
+from rabrl_jax.scenarios import TestCase
+from rabrl_jax.scenarios import load_scenario
+from rabrl_jax.scenarios import save_scenario
+from rabrl_jax.engine.selection import normalized_entropy
+from rabrl_jax.engine.selection import risk_averse_weights
+from rabrl_jax.engine.selection import select_weights
+from rabrl_jax.engine.store import ChunkStore
+from rabrl_jax.engine.store import StoreMismatch
+from rabrl_jax.engine.sweep import SweepEstimate
+from rabrl_jax.engine.sweep import SweepResult
+from rabrl_jax.engine.sweep import SweepStats
+from rabrl_jax.engine.sweep import estimate_sweep
+from rabrl_jax.engine.sweep import sweep
 
 # blackjax starts the JAX backend when it is imported, which would make use_host_devices()
 # ineffective: the MCMC API is loaded on first use (PEP 562).
 _LAZY = {
     "mcmc": None,
-    "BoxPrior": "rabrl_jax.mcmc",
-    "DirichletSoftmaxPrior": "rabrl_jax.mcmc",
-    "GaussianPrior": "rabrl_jax.mcmc",
-    "MCMCDiagnostics": "rabrl_jax.mcmc",
-    "MCMCResult": "rabrl_jax.mcmc",
-    "mcmc_posterior": "rabrl_jax.mcmc",
+    "BoxPrior": "rabrl_jax.engine.mcmc",
+    "DirichletSoftmaxPrior": "rabrl_jax.engine.mcmc",
+    "GaussianPrior": "rabrl_jax.engine.mcmc",
+    "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
+    "MCMCResult": "rabrl_jax.engine.mcmc",
+    "mcmc_posterior": "rabrl_jax.engine.mcmc",
 }
 
 
@@ -65,7 +70,7 @@ def __getattr__(name):
     if name in _LAZY:
         import importlib
 
-        module = importlib.import_module("rabrl_jax.mcmc")
+        module = importlib.import_module("rabrl_jax.engine.mcmc")
         return module if _LAZY[name] is None else getattr(module, name)
     raise AttributeError(f"module 'rabrl_jax' has no attribute {name!r}")
 

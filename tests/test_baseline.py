@@ -6,7 +6,7 @@ import optax
 import pytest
 
 import rabrl_jax as rj
-from rabrl_jax.baseline import maxent_irl
+from rabrl_jax.engine.baseline import maxent_irl
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import yaml
 
 import rabrl_jax as rj
 from rabrl_jax import cli
-from rabrl_jax.scenario import Scenario, TestCase, save_scenario
+from rabrl_jax.scenarios import Scenario, TestCase, save_scenario
 
 
 @pytest.fixture(scope="module")

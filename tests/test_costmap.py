@@ -6,7 +6,7 @@ import yaml
 from PIL import Image
 
 import rabrl_jax as rj
-from rabrl_jax.costmap import LETHAL, UNKNOWN, costmap, load_costmap, save_costmap
+from rabrl_jax.nav.costmap import LETHAL, UNKNOWN, costmap, load_costmap, save_costmap
 
 
 def small_mdp():
@@ -99,7 +99,7 @@ def test_load_errors(tmp_path):
 
 
 def test_planning_on_loaded_costmap(tmp_path):
-    from rabrl_jax.planning import plan
+    from rabrl_jax.nav.planning import plan
 
     mdp = small_mdp()
     cost = costmap(mdp, [-1.0, 1.0, -2.0], reference=1.0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import rabrl_jax as rj
-from rabrl_jax.demonstrations import line_cells
+from rabrl_jax.engine.demonstrations import line_cells
 
 
 def test_from_poses_drops_repeats_and_maps_cells():

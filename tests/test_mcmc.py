@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import rabrl_jax as rj
-from rabrl_jax import mcmc
-from rabrl_jax.mcmc import BoxPrior, DirichletSoftmaxPrior, GaussianPrior, MCMCResult
+from rabrl_jax.engine import mcmc
+from rabrl_jax.engine.mcmc import BoxPrior, DirichletSoftmaxPrior, GaussianPrior, MCMCResult
 
 BETA = 1.0
 STEP_COST = 16.5  # keeps the whole grid [-3.5, 7]^2 inside the convergent region (SPEC 2)
@@ -204,11 +204,11 @@ def test_histogram_entropy_equals_discrete_entropy_on_grid():
     res = MCMCResult.from_samples(samples.reshape(4, n // 4, 2), bins=values)
     # the discrete entropy of the exact distribution the samples represent
     q = counts / n
-    marg = rj.selection.marginals_from_log_prob(np.log(np.maximum(q, 1e-300)), 4, 2)
+    marg = rj.engine.selection.marginals_from_log_prob(np.log(np.maximum(q, 1e-300)), 4, 2)
     np.testing.assert_allclose(res.marginals(), marg, atol=1e-12)
     np.testing.assert_allclose(res.entropy(), rj.normalized_entropy(marg), atol=1e-12)
     # and it is close to the entropy of p itself
-    marg_p = rj.selection.marginals_from_log_prob(np.log(p), 4, 2)
+    marg_p = rj.engine.selection.marginals_from_log_prob(np.log(p), 4, 2)
     np.testing.assert_allclose(res.entropy(), rj.normalized_entropy(marg_p), atol=1e-2)
 
 

@@ -9,7 +9,7 @@ import pytest
 import reference as ref
 
 import rabrl_jax as rj
-from rabrl_jax.mdp import SolverOptions
+from rabrl_jax.engine.mdp import SolverOptions
 
 DTYPES = [(jnp.float32, 1e-4), (jnp.float64, 1e-9)]
 

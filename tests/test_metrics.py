@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rabrl_jax.metrics import modified_hausdorff, path_length, risk, welch_test
+from rabrl_jax.nav.metrics import modified_hausdorff, path_length, risk, welch_test
 
 
 def test_risk_fraction_of_states():

@@ -13,9 +13,9 @@ drawn at least 7 % of the time (indices 1-3).
 import numpy as np
 import pytest
 
-from experiments.perception_sim import EPSILON, prepare_drive, run, run_experiment
 from perception.classes import TERRAIN_CLASSES
 from perception.simulate import label_space
+from rabrl_jax.experiments.perception_sim import EPSILON, prepare_drive, run, run_experiment
 
 N_TERRAIN_LABELS = 12
 

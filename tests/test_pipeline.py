@@ -8,8 +8,8 @@ import csv
 import numpy as np
 import pytest
 
-from rabrl_jax.commands import pipeline as cmd
-from rabrl_jax.commands._experiments import load_experiment
+from rabrl_jax import experiments
+from rabrl_jax.cli.commands import pipeline as cmd
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -88,7 +88,7 @@ def test_pipeline_command_errors(tmp_path):
 
 
 def test_reward_basis_and_helpers():
-    exp = load_experiment("pipeline")
+    exp = experiments.pipeline
     from perception.refine import refine_labels
 
     # 4 labels: 0 -> terrain 0, 1 -> terrain 1, 2 and 3 unmapped (3 never on the map)
@@ -108,7 +108,7 @@ def test_reward_basis_and_helpers():
 
 @pytest.mark.slow
 def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
-    exp = load_experiment("pipeline")
+    exp = experiments.pipeline
     res = exp.run(tmp_path, figures=False)
     for model in ("rabrl", "maxent"):
         w = dict(zip(res["channels"], res["weights"][model], strict=True))
@@ -157,7 +157,7 @@ def test_bag_pipeline_round_trip(tmp_path):
     import yaml
 
     pytest.importorskip("rosbags")
-    exp = load_experiment("pipeline")
+    exp = experiments.pipeline
     cfg = exp.default_config(small=True)
     stream = exp.render_stream(cfg)
     poses, rgb, dt = stream["frame_poses"], stream["rgb"], 0.5

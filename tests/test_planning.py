@@ -7,7 +7,7 @@ import pytest
 from scipy.sparse import lil_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from rabrl_jax.planning import path_cost, plan
+from rabrl_jax.nav.planning import path_cost, plan
 
 
 def brute_force(cost, start, goal):

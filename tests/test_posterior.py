@@ -10,8 +10,8 @@ import reference as ref
 from scipy.special import logsumexp, softmax
 
 import rabrl_jax as rj
-from rabrl_jax import priors
-from rabrl_jax.posterior import chunk_size_for
+from rabrl_jax.engine import priors
+from rabrl_jax.engine.posterior import chunk_size_for
 
 
 def _problem(seed=0, D=2, H=6, W=6, n_demos=2, dtype=jnp.float64):
@@ -202,7 +202,7 @@ def test_chunking_and_devices_do_not_change_the_result():
     space = rj.RewardSpace([-2, -1, 0, 1], 3)
     kw = dict(beta=0.4, prior=priors.modified_uniform())
     whole = rj.discrete_posterior(mdp, demos, space, devices=1, **kw)
-    per = rj.posterior.bytes_per_vector(mdp, 2)
+    per = rj.engine.posterior.bytes_per_vector(mdp, 2)
     chunked = rj.discrete_posterior(mdp, demos, space, devices=2, memory_budget=5 * per, **kw)
     np.testing.assert_allclose(chunked.log_prob, whole.log_prob, rtol=1e-12, atol=1e-12)
 

@@ -6,7 +6,7 @@ import yaml
 from PIL import Image
 
 import rabrl_jax as rj
-from rabrl_jax.scenario import Scenario, TestCase, load_scenario, save_scenario
+from rabrl_jax.scenarios import Scenario, TestCase, load_scenario, save_scenario
 
 TERRAINS = ("grass", "asphalt", "mud")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rabrl_jax as rj
-from rabrl_jax.selection import marginals_from_log_prob, normalized_entropy, select_weights
+from rabrl_jax.engine.selection import marginals_from_log_prob, normalized_entropy, select_weights
 
 W = np.array([-2.0, -1.0, 0.0, 1.0])
 

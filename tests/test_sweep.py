@@ -1,4 +1,4 @@
-"""Tests of rabrl_jax.sweep: sharding, the epsilon reuse, the chunk store, resume after a kill,
+"""Tests of the sweep: sharding, the epsilon reuse, the chunk store, resume after a kill,
 the guard rails. Tiny maps in float64; every sweep uses the same chunk shape so that JAX
 compiles the kernel once per device count."""
 
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import rabrl_jax
-from rabrl_jax import posterior as _posterior
-from rabrl_jax import priors
-from rabrl_jax.store import ChunkStore
-from rabrl_jax.sweep import estimate_sweep, parse_range, sweep
+from rabrl_jax.engine import posterior as _posterior
+from rabrl_jax.engine import priors
+from rabrl_jax.engine.store import ChunkStore
+from rabrl_jax.engine.sweep import estimate_sweep, parse_range, sweep
 
 
 class _Test(NamedTuple):
@@ -258,7 +258,7 @@ def test_store_damage_and_stale_tmp(problem, reference, tmp_path):
 
 
 def test_chunk_store_atomic_write_leaves_no_partial_file(tmp_path):
-    from rabrl_jax.store import Chunk, atomic_write
+    from rabrl_jax.engine.store import Chunk, atomic_write
 
     target = tmp_path / "x.bin"
 
@@ -348,8 +348,6 @@ def test_bad_inputs(problem):
 
 
 def test_tests_risk_and_length(problem):
-    for mod in ("costmap", "planning", "metrics"):
-        pytest.importorskip(f"rabrl_jax.{mod}")
     tests = [_Test("T1", (0, 0), (5, 6)), _Test("T2", (5, 0), (0, 6))]
     r = _run(problem, tests=tests, dangerous=2)
     assert r.risk.shape == (len(BETAS), EPS.size, 2)
@@ -368,7 +366,7 @@ _KILL_SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     sys.path.insert(0, {tests!r})
     import test_sweep as t
-    from rabrl_jax import posterior as P
+    from rabrl_jax.engine import posterior as P
     real = P.solve_batch
     def slow(*a, **k):
         out = real(*a, **k)

@@ -9,7 +9,7 @@ import pytest
 import rabrl_jax
 from rabrl_jax import cli
 
-scenario = pytest.importorskip("rabrl_jax.scenario")
+scenario = pytest.importorskip("rabrl_jax.scenarios")
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,12 @@
 """The built-in village (SPEC 8) and the experiment's claim on the reduced village."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rabrl_jax import village
-from rabrl_jax.demonstrations import line_cells
+from rabrl_jax.engine.demonstrations import line_cells
+from rabrl_jax.scenarios import village
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -58,10 +57,9 @@ def test_noisy_maps():
 
 
 def _experiment():
-    spec = importlib.util.spec_from_file_location("_village_exp", ROOT / "experiments/village.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from rabrl_jax.experiments import village as village_experiment
+
+    return village_experiment
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,13 @@ and path length (SPEC 7).
 Devices
 -------
 The ``[B * N]`` axis is cut into chunks sized from a memory budget per device, and each chunk
-is split across all local devices by :func:`rabrl_jax.devices.batch_map` (``jax.shard_map``
+is split across all local devices by :func:`rabrl_jax.engine.devices.batch_map` (``jax.shard_map``
 over a 1-D ``Mesh`` with axis ``"batch"``; each device runs its own while-loops, no
 collectives). On CPU, ask for one host device per core before JAX starts::
 
     import rabrl_jax
     rabrl_jax.use_host_devices(2)          # before the first JAX computation
-    res = rabrl_jax.sweep(mdp, demos, space, betas=..., epsilons=..., prior=...)
+    res = rabrl_jax.engine.sweep(mdp, demos, space, betas=..., epsilons=..., prior=...)
 
 Measured on a 2-core machine with jax 0.10.2 (``benchmarks/bench_sweep.py``, 64x64 map, 32768
 solves): XLA already runs one device's batched solve on both cores (CPU time / wall time 1.92),
@@ -29,10 +29,11 @@ Nothing lost
 ------------
 With ``store=DIR`` every finished chunk is written atomically (temporary file, ``fsync``,
 ``os.replace``) beside a manifest holding a hash of everything the chunks depend on (map,
-demonstrations, reward space, step cost, solver options, dtype; see :mod:`rabrl_jax.store`). A
-sweep that is interrupted (Ctrl-C, ``kill -9``, a crash, a lost node) and started again with
-the same inputs loads the finished chunks and computes only the rest; the result is exactly
-equal to an uninterrupted run. A store made with other inputs is refused, naming what differs.
+demonstrations, reward space, step cost, solver options, dtype; see
+:mod:`rabrl_jax.engine.store`). A sweep that is interrupted (Ctrl-C, ``kill -9``, a crash, a
+lost node) and started again with the same inputs loads the finished chunks and computes only
+the rest; the result is exactly equal to an uninterrupted run.
+A store made with other inputs is refused, naming what differs.
 Every stored row records its beta, so a later sweep with more or other betas (and the same step
 cost: pass ``step_cost=`` explicitly, since by default it follows the largest beta) solves only
 the new betas. The prior, the epsilons and the test cases are applied after the likelihoods and
@@ -48,7 +49,7 @@ With ``jax.distributed`` the process index and count come from JAX::
     # on every host (here host i of 4), with the store on a shared file system:
     import jax, rabrl_jax
     jax.distributed.initialize(coordinator_address="host0:1234", num_processes=4, process_id=i)
-    res = rabrl_jax.sweep(mdp, demos, space, betas=betas, epsilons=eps, prior=prior,
+    res = rabrl_jax.engine.sweep(mdp, demos, space, betas=betas, epsilons=eps, prior=prior,
                           store="/shared/sweeps/run1")
 
 (on SLURM or Cloud TPU ``jax.distributed.initialize()`` finds these by itself). Without
@@ -78,13 +79,14 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
-from rabrl_jax import posterior as _posterior
-from rabrl_jax import priors as _priors
-from rabrl_jax import selection
-from rabrl_jax.devices import resolve_devices
-from rabrl_jax.mdp import GridMDP, SolverOptions, as_demo_list, demo_arrays
-from rabrl_jax.posterior import DEFAULT_MEMORY_BUDGET, Posterior, RewardSpace
-from rabrl_jax.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
+from rabrl_jax.engine import posterior as _posterior
+from rabrl_jax.engine import priors as _priors
+from rabrl_jax.engine import selection
+from rabrl_jax.engine.devices import resolve_devices
+from rabrl_jax.engine.mdp import GridMDP, SolverOptions, as_demo_list, demo_arrays
+from rabrl_jax.engine.posterior import DEFAULT_MEMORY_BUDGET, Posterior, RewardSpace
+from rabrl_jax.engine.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
+from rabrl_jax.engine.validation import check_betas, check_epsilon
 
 __all__ = [
     "SweepEstimate",
@@ -452,7 +454,7 @@ class SweepResult:
 
 
 def _check_betas(betas) -> np.ndarray:
-    b, _ = _posterior._check_betas(betas)
+    b, _ = check_betas(betas)
     return b
 
 
@@ -559,7 +561,7 @@ def sweep(
       space: the :class:`RewardSpace` (``N = |W|^D`` vectors).
       betas: ``[B]`` demonstrator confidences ``>= 0`` (a scalar is one beta).
       epsilons: ``[E]`` acceptable risks in ``[0, 1]``.
-      prior: a prior from :mod:`rabrl_jax.priors` or a log-prior array ``[N]``.
+      prior: a prior from :mod:`rabrl_jax.engine.priors` or a log-prior array ``[N]``.
       step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost` for the largest beta.
       store: a directory for the resumable chunk store, or ``None``.
       devices: ``None`` (all local devices), a count, or a list of devices.
@@ -596,7 +598,7 @@ def sweep(
             f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
         )
     betas_arr = _check_betas(betas)
-    eps, _ = selection._check_epsilon(epsilons)
+    eps, _ = check_epsilon(epsilons)
     proc = _check_processes(processes)
     if proc[1] > 1 and store is None:
         raise ValueError("a sweep shared by several processes needs a store on a shared disk")
@@ -730,7 +732,7 @@ def sweep(
             bar.close()
     assert done.all()
 
-    post = _posterior._assemble(
+    post = _posterior.assemble_posterior(
         space, betas_arr, False, c, arrays, ll, conv, iters, log_prior, solve_seconds
     )
     marg = post.marginals()  # [B, D, K]
@@ -782,11 +784,11 @@ def _plan_tests(mdp: GridMDP, weights: np.ndarray, tests, dangerous: int, refere
 
 def _evaluate(mdp: GridMDP, w: np.ndarray, tests, dangerous: int, reference: float):
     """``(risk [T], path length [T])`` of the least-cost paths under weights ``w`` on the
-    costmap ``cost = max(W) - w . phi + 1`` (SPEC 7): :func:`rabrl_jax.costmap.costmap`,
-    :func:`rabrl_jax.planning.plan` and :mod:`rabrl_jax.metrics`."""
-    from rabrl_jax import metrics
-    from rabrl_jax.costmap import costmap
-    from rabrl_jax.planning import plan
+    costmap ``cost = max(W) - w . phi + 1`` (SPEC 7): :func:`rabrl_jax.nav.costmap.costmap`,
+    :func:`rabrl_jax.nav.planning.plan` and :mod:`rabrl_jax.nav.metrics`."""
+    from rabrl_jax.nav import metrics
+    from rabrl_jax.nav.costmap import costmap
+    from rabrl_jax.nav.planning import plan
 
     cost = costmap(mdp, w, reference=reference)
     risk = np.empty(len(tests))

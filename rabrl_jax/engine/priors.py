@@ -3,9 +3,9 @@
 Each prior is a small frozen object with ``log_prob(space) -> [|W|^D]`` (float64 numpy,
 normalised over the space, ``-inf`` where the prior is zero)::
 
-    prior = rabrl_jax.priors.modified_uniform()
-    prior = rabrl_jax.priors.dirichlet([1.5, 4.0, 1.5])  # prefers feature 1
-    prior = rabrl_jax.priors.from_log_prob(my_array)
+    prior = rabrl_jax.engine.priors.modified_uniform()
+    prior = rabrl_jax.engine.priors.dirichlet([1.5, 4.0, 1.5])  # prefers feature 1
+    prior = rabrl_jax.engine.priors.from_log_prob(my_array)
 """
 
 from __future__ import annotations
@@ -157,5 +157,5 @@ def resolve(prior) -> Prior:
     if isinstance(prior, Prior):
         return prior
     if prior is None:
-        raise ValueError("a prior is required (e.g. rabrl_jax.priors.modified_uniform())")
+        raise ValueError("a prior is required (e.g. rabrl_jax.engine.priors.modified_uniform())")
     return from_log_prob(prior)

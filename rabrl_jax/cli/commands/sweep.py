@@ -25,7 +25,7 @@ import sys
 
 import numpy as np
 
-from rabrl_jax.sweep import parse_range
+from rabrl_jax.engine.sweep import parse_range
 
 PRIORS = ("modified-uniform", "uniform")
 
@@ -78,7 +78,7 @@ def run(args) -> int:
     if args.host_devices is not None:
         if args.host_devices < 1:
             raise ValueError(f"--host-devices must be >= 1, got {args.host_devices}")
-        from rabrl_jax.devices import use_host_devices
+        from rabrl_jax.engine.devices import use_host_devices
 
         use_host_devices(args.host_devices)  # a no-op once the backend has started
         import jax
@@ -107,10 +107,10 @@ def run(args) -> int:
     import jax
     import jax.numpy as jnp
 
-    from rabrl_jax import priors
-    from rabrl_jax.posterior import RewardSpace
-    from rabrl_jax.scenario import load_scenario
-    from rabrl_jax.sweep import estimate_sweep, sweep
+    from rabrl_jax.engine import priors
+    from rabrl_jax.engine.posterior import RewardSpace
+    from rabrl_jax.engine.sweep import estimate_sweep, sweep
+    from rabrl_jax.scenarios import load_scenario
 
     if args.float64:
         jax.config.update("jax_enable_x64", True)
@@ -167,7 +167,7 @@ def run(args) -> int:
 
 
 def write_outputs(res, terrains, out: str, title: str = "") -> list[str]:
-    """Write the CSV tables and heatmaps of a :class:`rabrl_jax.sweep.SweepResult`.
+    """Write the CSV tables and heatmaps of a :class:`rabrl_jax.engine.sweep.SweepResult`.
 
     Returns:
       The paths written.

@@ -1,13 +1,13 @@
 """``rabrl perception-sim``: the over-segmentation simulator experiments (SPEC 9.3).
 
-Runs ``experiments/perception_sim.py``: render a drive, simulate over-segmentation for the
+Runs :mod:`rabrl_jax.experiments.perception_sim`: render a drive, simulate over-segmentation for the
 source's three experiments, project, count traversal evidence, refine, and write the tables
 and the figure into ``--out``.
 """
 
 from __future__ import annotations
 
-from rabrl_jax.commands._experiments import load_experiment
+from rabrl_jax import experiments
 
 
 def add_parser(subparsers) -> None:
@@ -39,6 +39,6 @@ def run(args) -> int:
         str(args.segments),
     ]
     try:
-        return load_experiment("perception_sim").main(argv)
+        return experiments.perception_sim.main(argv)
     except SystemExit as e:  # argparse errors of the script: one line already printed
         return int(e.code or 2)

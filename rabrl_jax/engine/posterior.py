@@ -20,19 +20,20 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp
 
-from rabrl_jax import priors as _priors
-from rabrl_jax import selection
-from rabrl_jax.devices import batch_map, resolve_devices
-from rabrl_jax.mdp import (
+from rabrl_jax.engine import priors as _priors
+from rabrl_jax.engine import selection
+from rabrl_jax.engine.devices import batch_map, resolve_devices
+from rabrl_jax.engine.mdp import (
     DemoArrays,
     Dynamics,
     GridMDP,
     SolverOptions,
-    _Static,
+    SolveSpec,
     demo_arrays,
     demo_log_likelihood_plain,
     reward_map,
 )
+from rabrl_jax.engine.validation import check_betas
 
 DEFAULT_MEMORY_BUDGET = 1 << 30
 """Default memory budget per device for one chunk of the batched solve (1 GiB)."""
@@ -212,7 +213,7 @@ class Posterior:
 
 
 @functools.lru_cache(maxsize=32)
-def _chunk_fn(st: _Static):
+def _chunk_fn(st: SolveSpec):
     """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters)."""
 
     def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics):
@@ -249,23 +250,12 @@ def chunk_size_for(mdp: GridMDP, num_goals: int, memory_budget: int, num_devices
     return per_dev * num_devices
 
 
-def _check_betas(beta) -> tuple[np.ndarray, bool]:
-    b = np.asarray(beta, dtype=np.float64)
-    if b.ndim > 1:
-        raise ValueError(f"beta must be a scalar or a 1-D array, got shape {b.shape}")
-    if b.size == 0:
-        raise ValueError("beta is empty")
-    if not np.all(np.isfinite(b)) or np.any(b < 0):
-        raise ValueError(f"beta must be finite and >= 0, got {np.atleast_1d(b).tolist()}")
-    return np.atleast_1d(b), b.ndim == 0
-
-
 def solve_batch(
     mdp: GridMDP,
     arrays: DemoArrays,
     thetas: np.ndarray,
     step_cost: float,
-    st: _Static,
+    st: SolveSpec,
     *,
     chunk: int,
     devices,
@@ -331,7 +321,7 @@ def discrete_posterior(
       space: the :class:`RewardSpace`; its ``num_features`` must equal the map's ``D``.
       beta: demonstrator confidence ``>= 0``, or a 1-D array of them (then every array of the
         result has a leading ``[B]`` axis; all betas run in the same batched pass).
-      prior: a prior from :mod:`rabrl_jax.priors`, or a log-prior array ``[|W|^D]``.
+      prior: a prior from :mod:`rabrl_jax.engine.priors`, or a log-prior array ``[|W|^D]``.
       step_cost: ``c``; ``None`` uses :func:`default_step_cost` (recorded on the result).
       options: :class:`SolverOptions`.
       memory_budget: bytes per device for one chunk of the batched solve.
@@ -351,7 +341,7 @@ def discrete_posterior(
         raise ValueError(
             f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
         )
-    betas, scalar = _check_betas(beta)
+    betas, scalar = check_betas(beta)
     prior = _priors.resolve(prior)
     c = default_step_cost(mdp, space, betas) if step_cost is None else float(step_cost)
     if not math.isfinite(c):
@@ -389,10 +379,12 @@ def discrete_posterior(
         if bar is not None:
             bar.close()
     seconds = time.perf_counter() - t0
-    return _assemble(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds)
+    return assemble_posterior(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds)
 
 
-def _assemble(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds) -> Posterior:
+def assemble_posterior(
+    space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds
+) -> Posterior:
     B, N = betas.size, space.size
     M = ll.shape[1]
     demo_ll = ll.reshape(B, N, M)

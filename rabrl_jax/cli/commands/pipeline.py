@@ -3,13 +3,13 @@
     rabrl pipeline rendered [--out results/pipeline] [--small] [--seed 0] [--frames N]
     rabrl pipeline RUN.bag --camera cam.yaml --terrains terrains.yaml [--out DIR]
 
-``rendered`` runs ``experiments/pipeline.py`` on the renderer's drive: USSL, projection,
+``rendered`` runs :mod:`rabrl_jax.experiments.pipeline` on the renderer's drive: USSL, projection,
 refinement from per-terrain demonstrations, RABRL and the maxent baseline, costmaps, plans
 and the modified Hausdorff distance to an expert; it writes the tables (Markdown + CSV) and
 figures (PNG) into ``--out`` and prints the weight, Hausdorff and segmentation tables.
 
 A ROS bag (a ROS1 ``.bag`` file or a ROS2 bag folder) runs the perception and reward
-stages on the bag's images and poses; see :func:`experiments.pipeline.run_bag` for the
+stages on the bag's images and poses; see :func:`rabrl_jax.experiments.pipeline.run_bag` for the
 YAML files it needs.
 """
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from rabrl_jax.commands._experiments import load_experiment
+from rabrl_jax import experiments
 
 RENDERED = "rendered"
 
@@ -49,7 +49,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    exp = load_experiment("pipeline")
+    exp = experiments.pipeline
     if args.frames is not None and args.frames < 2:
         raise ValueError(f"--frames must be at least 2, got {args.frames}")
     if args.beta is not None and not args.beta > 0:

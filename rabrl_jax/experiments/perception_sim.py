@@ -36,9 +36,6 @@ from typing import Any
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script: make the repository root importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from perception.camera import MapGrid, ground_rays, label_shares, project_stream
 from perception.classes import CLASS_NAMES, TERRAIN_CLASSES
 from perception.evidence import poses_to_cells, traversal_evidence

@@ -32,10 +32,10 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.demonstrations import Demonstration
-from rabrl_jax.mdp import GridMDP
-from rabrl_jax.planning import plan
-from rabrl_jax.scenario import Scenario, TestCase
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.mdp import GridMDP
+from rabrl_jax.nav.planning import plan
+from rabrl_jax.scenarios.types import Scenario, TestCase
 
 __all__ = ["TERRAINS", "Village", "generate", "noisy_mdp", "GRASS", "ASPHALT", "MUD"]
 

@@ -44,10 +44,10 @@ def parse_cell(text: str, name: str) -> tuple[int, int]:
 
 
 def run(args) -> int:
-    from rabrl_jax import metrics
-    from rabrl_jax.costmap import load_costmap
-    from rabrl_jax.planning import path_cost, plan
-    from rabrl_jax.scenario import load_scenario
+    from rabrl_jax.nav import metrics
+    from rabrl_jax.nav.costmap import load_costmap
+    from rabrl_jax.nav.planning import path_cost, plan
+    from rabrl_jax.scenarios import load_scenario
 
     start = parse_cell(args.start, "start")
     goal = parse_cell(args.goal, "goal")

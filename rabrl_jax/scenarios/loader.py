@@ -35,13 +35,13 @@ through an obstacle, a test start or goal on an obstacle. Files are read with
 ``yaml.safe_load`` and ``np.load(allow_pickle=False)`` only.
 
 ``load_scenario("village")`` and ``load_scenario("village-small")`` return the built-in
-village of :mod:`rabrl_jax.village` (SPEC 8) instead of reading files.
+village of :mod:`rabrl_jax.scenarios.village` (SPEC 8) instead of reading files
+(:mod:`rabrl_jax.scenarios.builtins`).
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 from pathlib import Path
 
@@ -49,57 +49,13 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
-from rabrl_jax.demonstrations import Demonstration
-from rabrl_jax.files import read_yaml_mapping
-from rabrl_jax.mdp import GridMDP
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.mdp import GridMDP
+from rabrl_jax.nav.files import read_yaml_mapping
+from rabrl_jax.scenarios import builtins
+from rabrl_jax.scenarios.types import Scenario, TestCase
 
-__all__ = ["Scenario", "TestCase", "load_scenario", "save_scenario", "BUILTIN_SCENARIOS"]
-
-BUILTIN_SCENARIOS = ("village", "village-small")
-
-
-@dataclasses.dataclass(frozen=True)
-class TestCase:
-    """A test start/goal pair.
-
-    Attributes:
-      name: e.g. ``"T1"``.
-      start: ``(row, col)``.
-      goal: ``(row, col)``.
-    """
-
-    __test__ = False  # not a pytest class
-
-    name: str
-    start: tuple[int, int]
-    goal: tuple[int, int]
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Scenario:
-    """A map with terrain features, demonstrations and test cases.
-
-    Attributes:
-      name: scenario name.
-      terrains: ``D`` feature names, in the order of the feature channels.
-      mdp: the :class:`rabrl_jax.GridMDP` (features ``[H, W, D]``, passable, resolution,
-        origin, connectivity).
-      demos: the demonstrations, validated on ``mdp``.
-      tests: the test start/goal pairs.
-      dangerous: the name of the dangerous terrain, or ``None``.
-    """
-
-    name: str
-    terrains: tuple[str, ...]
-    mdp: GridMDP
-    demos: tuple[Demonstration, ...]
-    tests: tuple[TestCase, ...]
-    dangerous: str | None
-
-    @property
-    def dangerous_index(self) -> int | None:
-        """Feature index of :attr:`dangerous`, or ``None``."""
-        return None if self.dangerous is None else self.terrains.index(self.dangerous)
+__all__ = ["load_scenario", "save_scenario"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -306,17 +262,15 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
       FileNotFoundError: a missing scenario or data file.
       ValueError: anything malformed, with the file and field.
     """
-    if isinstance(path_or_name, str) and path_or_name in BUILTIN_SCENARIOS:
-        from rabrl_jax import village
-
-        return village.generate(small=path_or_name == "village-small", dtype=dtype).scenario
+    if isinstance(path_or_name, str) and path_or_name in builtins.BUILTIN_SCENARIOS:
+        return builtins.builtin_scenario(path_or_name, dtype=dtype)
     p = Path(path_or_name)
     if p.is_dir():
         p = p / "scenario.yaml"
     if not p.is_file():
         raise FileNotFoundError(
             f"scenario not found: {p} (give a scenario .yaml, a folder with scenario.yaml, or "
-            f"one of {', '.join(BUILTIN_SCENARIOS)})"
+            f"one of {', '.join(builtins.BUILTIN_SCENARIOS)})"
         )
     meta = read_yaml_mapping(p, "a mapping of scenario fields")
     base = p.parent

@@ -16,7 +16,7 @@ with ``r(s) = beta * w . phi(s) - c`` and ``gamma = 1`` by default.
 Everything runs in log space. Unreachable cells carry a large negative finite
 stand-in (:data:`NEG`) inside the solver, so that no ``-inf - -inf`` NaN can
 arise, and are reported as ``-inf`` to users. The kernels are written for one
-reward map and batched with ``vmap`` by :mod:`rabrl_jax.posterior`.
+reward map and batched with ``vmap`` by :mod:`rabrl_jax.engine.posterior`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.demonstrations import Demonstration
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weights
 
 NEG = -1e30
 """Finite stand-in for ``-inf`` inside the solver (unreachable cells, unavailable moves)."""
@@ -103,8 +104,11 @@ class Dynamics(NamedTuple):
     num_available: jax.Array
 
 
-class _Static(NamedTuple):
-    """Static (hashable) part of a solve."""
+class SolveSpec(NamedTuple):
+    """The static (hashable) description of a solve: moves, slip, discount, horizon, tolerance, cap.
+
+    It is a static argument of the jitted kernels, and the sweep store digests its fields.
+    """
 
     offsets: tuple[tuple[int, int], ...]
     slip: float
@@ -234,7 +238,7 @@ class GridMDP:
             f"slip={self.slip}, dtype={self.dtype.name})"
         )
 
-    def static(self, options: SolverOptions | None = None) -> _Static:
+    def static(self, options: SolverOptions | None = None) -> SolveSpec:
         """The hashable solver description for ``options`` (``None``: the defaults)."""
         options = SolverOptions() if options is None else options
         if not isinstance(options, SolverOptions):
@@ -244,7 +248,7 @@ class GridMDP:
         if tol is None:
             tol = 1e-6 if self.dtype == jnp.float32 else 1e-11
         max_iters = options.max_iters or (10 * (H + W) + 500)
-        return _Static(
+        return SolveSpec(
             self._offsets,
             self.slip,
             float(options.discount),
@@ -363,7 +367,7 @@ def _logsumexp_list(xs: list[jax.Array]) -> jax.Array:
     return m + jnp.log(s)
 
 
-def _action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: _Static) -> list[jax.Array]:
+def _action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: SolveSpec) -> list[jax.Array]:
     """``Q(s, a)`` for every move from the neighbour values ``v_next[a] = V(s + o_a)``.
 
     Deterministic: ``Q_a = r + gamma V(s + o_a)``. With slip ``p`` and ``n`` available moves:
@@ -391,7 +395,7 @@ def _action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: _Static) -> li
     return out
 
 
-def _bellman(v, r, goal_mask, dyn: Dynamics, st: _Static):
+def _bellman(v, r, goal_mask, dyn: Dynamics, st: SolveSpec):
     """One synchronous soft Bellman sweep (SPEC 2); ``V(g) = 0``, impassable cells ``NEG``."""
     q = _action_values(_neighbours(v, st.offsets, NEG), r, dyn, st)
     new = _logsumexp_list(q)
@@ -414,7 +418,7 @@ class ValueResult(NamedTuple):
 
 
 def soft_value_iteration(
-    reward: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: _Static
+    reward: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec
 ) -> ValueResult:
     """Soft value iteration for one reward map and one goal (SPEC 2).
 
@@ -471,7 +475,7 @@ FORWARD_BLOCK = 8
 """Forward-pass steps between checks of the remaining mass."""
 
 
-def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResult:
+def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResult:
     r"""Soft value iteration for deterministic, undiscounted moves, in a re-centred exp domain.
 
     The same iterates as the log-domain sweep ``V <- r + logsumexp_a V(s + o_a)``, computed
@@ -551,7 +555,7 @@ def _soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: _Static) -> ValueResul
     return ValueResult(v, (delta < st.tol) & ~changed, it)
 
 
-def log_policy(values: jax.Array, reward: jax.Array, dyn: Dynamics, st: _Static) -> jax.Array:
+def log_policy(values: jax.Array, reward: jax.Array, dyn: Dynamics, st: SolveSpec) -> jax.Array:
     """``log pi(a | s) = Q(s, a) - logsumexp_b Q(s, b)`` as ``[A, H, W]`` (SPEC 2).
 
     Unavailable moves and unreachable cells get :data:`NEG`-like values.
@@ -561,7 +565,7 @@ def log_policy(values: jax.Array, reward: jax.Array, dyn: Dynamics, st: _Static)
     return jnp.stack([qa - lse for qa in q])
 
 
-def _move_probs(logpi: jax.Array, dyn: Dynamics, st: _Static) -> list[jax.Array]:
+def _move_probs(logpi: jax.Array, dyn: Dynamics, st: SolveSpec) -> list[jax.Array]:
     """Probability of actually moving along each direction under the policy (with slip)."""
     pi = jnp.exp(logpi)
     if st.slip == 0.0:
@@ -577,7 +581,7 @@ def _move_probs(logpi: jax.Array, dyn: Dynamics, st: _Static) -> list[jax.Array]
 
 
 def forward_visitation(
-    logpi: jax.Array, init: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: _Static
+    logpi: jax.Array, init: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Expected state visitation ``D(s) = sum_t mu_t(s)`` from an initial measure (SPEC 2, (3.8)).
 
@@ -700,7 +704,7 @@ def goal_masks(goals: jax.Array, shape) -> jax.Array:
     return (rows == goals[:, 0, None, None]) & (cols == goals[:, 1, None, None])
 
 
-def _demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: _Static):
+def _demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
     """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (SPEC 2).
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
@@ -739,7 +743,7 @@ class LikelihoodResult(NamedTuple):
     num_iters: jax.Array
 
 
-def _solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: _Static):
+def _solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
     masks = goal_masks(demos.goals, reward.shape)
     return jax.vmap(lambda m: soft_value_iteration(reward, m, dyn, st))(masks), masks
 
@@ -751,13 +755,13 @@ def _ll_from_values(vals: ValueResult, reward, demos: DemoArrays, dyn, st):
     return LikelihoodResult(per_demo, vals.converged, vals.num_iters)
 
 
-def demo_log_likelihood_plain(reward, demos: DemoArrays, dyn: Dynamics, st: _Static):
+def demo_log_likelihood_plain(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
     """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path)."""
     vals, _ = _solve_all_goals(reward, demos, dyn, st)
     return _ll_from_values(vals, reward, demos, dyn, st)
 
 
-def _adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: _Static):
+def _adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
     """Per goal: direct counts ``sum_t e_{s_t}`` and the signed measure
     ``mu = sum_t (gamma T(. | s_t, a_t) - e_{s_t})`` weighted by each demo's cotangent."""
     H, W = shape
@@ -828,10 +832,10 @@ _ll_custom.defvjp(_ll_fwd, _ll_bwd)
 @jax.tree_util.register_static
 @dataclasses.dataclass(frozen=True)
 class _StaticHolder:
-    st: _Static
+    st: SolveSpec
 
 
-def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: _Static) -> jax.Array:
+def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec) -> jax.Array:
     """``[M]`` per-demonstration log-likelihood ``sum_t log pi(a_t | s_t)`` (SPEC 2).
 
     Differentiable in ``reward``. For the infinite-horizon model the gradient is computed by
@@ -852,36 +856,6 @@ def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: _Static) -
 
 # ----------------------------------------------------------------------------------------------
 # user-facing functions
-
-
-def _check_beta(beta) -> float:
-    b = float(beta)
-    if not math.isfinite(b) or b < 0:
-        raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
-    return b
-
-
-def _check_step_cost(step_cost) -> float:
-    if step_cost is None:
-        raise ValueError(
-            "step_cost is required when no reward space is given (so that two weight vectors "
-            "are never compared under different step costs); see rabrl_jax.default_step_cost"
-        )
-    c = float(step_cost)
-    if not math.isfinite(c):
-        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
-    return c
-
-
-def _check_weights(mdp: GridMDP, weights) -> np.ndarray:
-    w = np.asarray(weights, dtype=np.float64)
-    if w.ndim not in (1, 2) or w.shape[-1] != mdp.num_features:
-        raise ValueError(
-            f"weights must have shape [D] or [B, D] with D = {mdp.num_features}, got {w.shape}"
-        )
-    if not np.all(np.isfinite(w)):
-        raise ValueError("weights contain NaN or inf")
-    return w
 
 
 def log_likelihood(
@@ -910,14 +884,14 @@ def log_likelihood(
     Returns:
       A scalar for ``[D]`` weights, ``[B]`` for ``[B, D]``.
     """
-    beta = _check_beta(beta)
-    c = _check_step_cost(step_cost)
+    beta = check_beta(beta)
+    c = check_step_cost(step_cost)
     arrays = demo_arrays(mdp, demos)
     st = mdp.static(options)
     if isinstance(weights, jax.core.Tracer):
         w = weights
     else:
-        w = jnp.asarray(_check_weights(mdp, weights), mdp.dtype)
+        w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
     return _log_likelihood_jit(w, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.dynamics, st)
 
 
@@ -955,11 +929,11 @@ def expected_feature_counts(
     Returns:
       ``[D]``.
     """
-    beta = _check_beta(beta)
-    c = _check_step_cost(step_cost)
+    beta = check_beta(beta)
+    c = check_step_cost(step_cost)
     (demo,) = as_demo_list(demo)
     mdp.validate(demo)
-    w = _check_weights(mdp, weights)
+    w = check_weights(mdp, weights)
     if w.ndim != 1:
         raise ValueError(f"weights must have shape [D], got {w.shape}")
     st = mdp.static(options)
@@ -985,11 +959,11 @@ def state_visitation(
 ) -> jax.Array:
     """Expected state visitation ``D(s)`` ``[H, W]`` from the demonstration's start (goal
     excluded), as in :func:`expected_feature_counts`."""
-    beta = _check_beta(beta)
-    c = _check_step_cost(step_cost)
+    beta = check_beta(beta)
+    c = check_step_cost(step_cost)
     (demo,) = as_demo_list(demo)
     mdp.validate(demo)
-    w = jnp.asarray(_check_weights(mdp, weights), mdp.dtype)
+    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
     st = mdp.static(options)
     return _visitation_jit(
         w,
@@ -1029,13 +1003,13 @@ def soft_values(
 ) -> ValueResult:
     """Soft values ``V [H, W]`` towards ``goal`` ``(row, col)``, ``-inf`` where unreachable
     (SPEC 2), with the convergence flag and the number of sweeps."""
-    beta = _check_beta(beta)
-    c = _check_step_cost(step_cost)
+    beta = check_beta(beta)
+    c = check_step_cost(step_cost)
     H, W = mdp.shape
     g = tuple(int(v) for v in goal)
     if not (0 <= g[0] < H and 0 <= g[1] < W) or not mdp.passable_np[g]:
         raise ValueError(f"goal {g} is off the map or impassable")
-    w = jnp.asarray(_check_weights(mdp, weights), mdp.dtype)
+    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
     st = mdp.static(options)
     res = _values_jit(w, jnp.asarray(beta, mdp.dtype), c, jnp.asarray(g), mdp.dynamics, st)
     return ValueResult(

@@ -52,10 +52,10 @@ map      K    adjoint (ms)    unrolled (ms)    adjoint      unrolled       max |
 128x128  290  654             2301             9.6          872            2.4e-3
 =======  ===  ==============  ===============  ===========  =============  ===============
 
-The ``custom_vjp`` (the engine's default, ``rabrl_jax.mdp.demo_log_likelihood``, whose backward
-pass is one forward visitation per goal) is kept: it was 3.5-12x faster and used 45-90x less
-memory (it stores only the converged values, not all ``K`` sweeps), and it needs no choice of
-``K``. :data:`GRADIENT_FIGURES` holds the same numbers.
+The ``custom_vjp`` (the engine's default, ``rabrl_jax.engine.mdp.demo_log_likelihood``,
+whose backward pass is one forward visitation per goal) is kept: it was 3.5-12x faster and
+used 45-90x less memory (it stores only the converged values, not all ``K`` sweeps), and it
+needs no choice of ``K``. :data:`GRADIENT_FIGURES` holds the same numbers.
 """
 
 from __future__ import annotations
@@ -73,13 +73,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import gammaln
 
-from rabrl_jax import selection
-from rabrl_jax.mdp import (
+from rabrl_jax.engine import selection
+from rabrl_jax.engine.mdp import (
     DemoArrays,
     Dynamics,
     GridMDP,
     SolverOptions,
-    _Static,
+    SolveSpec,
     demo_arrays,
     demo_log_likelihood,
     reward_map,
@@ -330,7 +330,8 @@ def _resolve_prior(prior) -> _ContinuousPrior:
     if not isinstance(prior, _ContinuousPrior):
         raise TypeError(
             "prior must be a continuous prior (GaussianPrior, BoxPrior, DirichletSoftmaxPrior) "
-            f"or None, got {type(prior).__name__}; the priors of rabrl_jax.priors are for the "
+            f"or None, got {type(prior).__name__}; the priors of rabrl_jax.engine.priors are for "
+            "the "
             "discrete posterior"
         )
     return prior
@@ -359,7 +360,7 @@ class _IRLDensity:
     log-Jacobian, ``-inf`` outside the convergent region. Hashable (a jit cache key)."""
 
     kind: str
-    st: _Static
+    st: SolveSpec
     bounded: bool
 
     def __call__(self, data: _IRLData, z_chain):
@@ -1142,7 +1143,7 @@ def mcmc_posterior(
 
     ``log p(w | D) = sum_i log P(xi_i | w) + log p(w)``, the log-likelihood of SPEC 2 (its
     gradient is feature matching, computed by the adjoint ``custom_vjp`` of
-    :func:`rabrl_jax.mdp.demo_log_likelihood`). All chains run in one ``vmap``; warm-up and
+    :func:`rabrl_jax.engine.mdp.demo_log_likelihood`). All chains run in one ``vmap``; warm-up and
     sampling are jit-compiled once per configuration and reused by later calls.
 
     Args:
@@ -1174,15 +1175,15 @@ def mcmc_posterior(
       ValueError: zero chains, a bad sampler name or counts, non-finite initial positions, an
         initial position outside the prior's support or outside the convergent region of the
         step cost, a prior of the wrong size, a step cost that lets no weight converge.
-      TypeError: a discrete prior from :mod:`rabrl_jax.priors`.
+      TypeError: a discrete prior from :mod:`rabrl_jax.engine.priors`.
     """
-    from rabrl_jax.mdp import _check_beta
-    from rabrl_jax.posterior import default_step_cost
+    from rabrl_jax.engine.posterior import default_step_cost
+    from rabrl_jax.engine.validation import check_beta
 
     sampler = _check_sampler(sampler)
     C, num_samples, num_warmup = _check_counts(num_chains, num_samples, num_warmup)
     key = _check_key(key)
-    beta = _check_beta(beta)
+    beta = check_beta(beta)
     prior = _resolve_prior(prior)
     values = _check_bins(bins)
     D = mdp.num_features

@@ -30,9 +30,6 @@ from pathlib import Path
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script: make the repository root importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 BETA = 0.3
 EPSILON = 0.01
 VALUES = (-2.0, -1.0, 0.0, 1.0)
@@ -58,7 +55,7 @@ def fit_models(vil, *, beta=BETA, epsilon=EPSILON, values=VALUES, alpha=DIRICHLE
       None}``, plus ``"step_cost"``.
     """
     import rabrl_jax as rj
-    from rabrl_jax.baseline import maxent_irl
+    from rabrl_jax.engine.baseline import maxent_irl
 
     mdp = vil.training_mdp()
     demos = list(vil.scenario.demos)
@@ -94,10 +91,10 @@ def evaluate(vil, weights, *, num_runs=NUM_RUNS, seed=0, values=VALUES, progress
     """
     from tqdm.auto import tqdm
 
-    from rabrl_jax.costmap import costmap
-    from rabrl_jax.metrics import path_length, risk
-    from rabrl_jax.planning import plan
-    from rabrl_jax.village import noisy_mdp
+    from rabrl_jax.nav.costmap import costmap
+    from rabrl_jax.nav.metrics import path_length, risk
+    from rabrl_jax.nav.planning import plan
+    from rabrl_jax.scenarios.village import noisy_mdp
 
     scen = vil.scenario
     true = scen.mdp
@@ -225,7 +222,7 @@ def _write_csv(path: Path, header, rows):
 
 def summarise(vil, fits, runs):
     """Tables (as row lists) from the fits and run records."""
-    from rabrl_jax.metrics import welch_test
+    from rabrl_jax.nav.metrics import welch_test
 
     terrains = list(vil.scenario.terrains)
     tests = [t.name for t in vil.scenario.tests]
@@ -316,7 +313,7 @@ def figures(out: Path, vil, fits, paths, runs):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rabrl_jax.costmap import costmap
+    from rabrl_jax.nav.costmap import costmap
 
     terr = list(vil.scenario.terrains)
     # marginals
@@ -421,7 +418,7 @@ def run(
       (scenario, model, run)), ``summary`` (tables and ``mean_risk`` / ``mean_length`` /
       ``pvalues`` keyed by scenario and model), ``markdown`` and ``seconds``.
     """
-    from rabrl_jax import village
+    from rabrl_jax.scenarios import village
 
     t0 = time.perf_counter()
     out = Path(out_dir)

@@ -73,8 +73,8 @@ def run(args) -> int:
     import yaml
 
     import rabrl_jax as rj
-    from rabrl_jax.costmap import costmap, save_costmap
-    from rabrl_jax.scenario import load_scenario
+    from rabrl_jax.nav.costmap import costmap, save_costmap
+    from rabrl_jax.scenarios import load_scenario
 
     _check(args)
     values = parse_values(args.values)
@@ -84,11 +84,11 @@ def run(args) -> int:
     c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost
     if args.mcmc:
         try:
-            from rabrl_jax import mcmc
+            from rabrl_jax.engine import mcmc
         except ModuleNotFoundError as e:
-            if e.name != "rabrl_jax.mcmc":
+            if e.name != "rabrl_jax.engine.mcmc":
                 raise
-            raise ValueError("--mcmc needs rabrl_jax.mcmc, which is not installed") from None
+            raise ValueError("--mcmc needs rabrl_jax.engine.mcmc, which is not installed") from None
         import jax
 
         result = mcmc.mcmc_posterior(

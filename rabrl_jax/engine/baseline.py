@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.mdp import GridMDP, as_demo_list, log_likelihood
+from rabrl_jax.engine.mdp import GridMDP, as_demo_list, log_likelihood
 
 __all__ = ["maxent_irl", "DEFAULT_LEARNING_RATE"]
 

@@ -47,9 +47,6 @@ from typing import Any
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script: make the repository root importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from perception.camera import MapGrid, ground_rays, label_shares, project_stream
 from perception.classes import CLASS_NAMES, GRASS, GRAVEL, N_CLASSES, ROAD, TERRAIN_CLASSES
 from perception.evidence import poses_to_cells, traversal_evidence
@@ -296,7 +293,7 @@ def reward_demonstrations(cost: np.ndarray, res: float) -> list[np.ndarray]:
     grass to grass in the north-west (no road nearby: grass is the only way); and from
     south of the gravel field to north of it (around the field on grass).
     """
-    from rabrl_jax.planning import plan
+    from rabrl_jax.nav.planning import plan
 
     pairs = [
         ((6.0, 24.0), (32.0, 2.0)),
@@ -331,7 +328,7 @@ def planning_runs(
 def fit_models(mdp, demos, cfg: PipelineConfig) -> dict[str, Any]:
     """RABRL (modified uniform prior, risk-averse weights) and the maxent baseline."""
     import rabrl_jax as rj
-    from rabrl_jax.baseline import maxent_irl
+    from rabrl_jax.engine.baseline import maxent_irl
 
     space = rj.RewardSpace(cfg.values, mdp.num_features)
     c = rj.default_step_cost(mdp, space, cfg.beta)
@@ -510,9 +507,9 @@ def run(
     import jax.numpy as jnp
 
     import rabrl_jax as rj
-    from rabrl_jax.costmap import costmap
-    from rabrl_jax.metrics import modified_hausdorff
-    from rabrl_jax.planning import plan
+    from rabrl_jax.nav.costmap import costmap
+    from rabrl_jax.nav.metrics import modified_hausdorff
+    from rabrl_jax.nav.planning import plan
 
     cfg = default_config(small) if config is None else config
     out = Path(out_dir)
@@ -825,7 +822,7 @@ def run_bag(
 
     import rabrl_jax as rj
     from perception.io import load_camera_yaml, read_bag
-    from rabrl_jax.costmap import costmap, save_costmap
+    from rabrl_jax.nav.costmap import costmap, save_costmap
 
     cfg = default_config(False) if config is None else config
     out = Path(out_dir)

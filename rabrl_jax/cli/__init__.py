@@ -1,6 +1,6 @@
 """The ``rabrl`` command line.
 
-Each subcommand lives in its own module under :mod:`rabrl_jax.commands` with
+Each subcommand lives in its own module under :mod:`rabrl_jax.cli.commands` with
 ``add_parser(subparsers)`` (registering its arguments, and ``set_defaults(run=...)``) and a
 ``run(args) -> int``. Errors a user can fix (bad files, bad parameters) print one line and exit
 with status 2; they never show a traceback.
@@ -23,9 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
-            mod = importlib.import_module(f"rabrl_jax.commands.{name}")
+            mod = importlib.import_module(f"rabrl_jax.cli.commands.{name}")
         except ModuleNotFoundError as e:  # a command whose module is not there yet
-            if e.name != f"rabrl_jax.commands.{name}":
+            if e.name != f"rabrl_jax.cli.commands.{name}":
                 raise
             continue
         mod.add_parser(sub)

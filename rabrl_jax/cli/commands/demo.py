@@ -2,13 +2,13 @@
 
     rabrl demo [--out results/village] [--small] [--seed 0]
 
-Runs ``experiments/village.py`` (three models, three test scenarios, five noisy-map runs each)
-and writes its Markdown/CSV tables and PNG figures into ``--out``.
+Runs :mod:`rabrl_jax.experiments.village` (three models, three test scenarios, five
+noisy-map runs each) and writes its Markdown/CSV tables and PNG figures into ``--out``.
 """
 
 from __future__ import annotations
 
-from rabrl_jax.commands._experiments import load_experiment
+from rabrl_jax import experiments
 
 
 def add_parser(subparsers) -> None:
@@ -29,7 +29,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    exp = load_experiment("village")
+    exp = experiments.village
     res = exp.run(args.out, small=args.small, seed=args.seed, progress=not args.no_progress)
     print(res["markdown"])
     print(f"wrote tables and figures to {res['out_dir']} in {res['seconds']:.1f} s")

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from rabrl_jax.engine.validation import check_epsilon
+
 
 def _check_marginals(marginals) -> np.ndarray:
     p = np.asarray(marginals, dtype=np.float64)
@@ -67,17 +69,6 @@ def normalized_entropy(marginals) -> np.ndarray:
     return np.clip(h, 0.0, 1.0)
 
 
-def _check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
-    eps = np.asarray(epsilon, dtype=np.float64)
-    if eps.ndim > 1:
-        raise ValueError(f"epsilon must be a scalar or a 1-D array, got shape {eps.shape}")
-    if eps.size == 0:
-        raise ValueError("epsilon is empty")
-    if not np.all(np.isfinite(eps)) or np.any((eps < 0) | (eps > 1)):
-        raise ValueError(f"epsilon must be in [0, 1], got {np.atleast_1d(eps).tolist()}")
-    return np.atleast_1d(eps), eps.ndim == 0
-
-
 def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     """Risk-averse weights from marginals (SPEC 5).
 
@@ -99,7 +90,7 @@ def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     vals = np.asarray(values, dtype=np.float64)
     if vals.shape != (p.shape[-1],):
         raise ValueError(f"values must have shape [K] = [{p.shape[-1]}], got {vals.shape}")
-    eps, scalar = _check_epsilon(epsilon)
+    eps, scalar = check_epsilon(epsilon)
     h = normalized_entropy(p)  # [..., D]
     mean = p @ vals if mean is None else np.asarray(mean, dtype=np.float64)  # [..., D]
     if mean.shape != h.shape:

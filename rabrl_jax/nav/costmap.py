@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from rabrl_jax.files import read_yaml_mapping
+from rabrl_jax.nav.files import read_yaml_mapping
 
 __all__ = [
     "Costmap",

@@ -46,7 +46,7 @@ def plan(costmap, start, goal) -> np.ndarray:
 
     Args:
       costmap: ``[H, W]`` positive costs with ``inf`` (or NaN) for lethal cells, e.g. from
-        :func:`rabrl_jax.costmap`, or an object with a ``cost`` attribute (a loaded costmap
+        :func:`rabrl_jax.nav.costmap`, or an object with a ``cost`` attribute (a loaded costmap
         file).
       start: ``(row, col)``.
       goal: ``(row, col)``.
