@@ -35,6 +35,9 @@ from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
 from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.priors import BoxPrior
+from rabrl_jax.engine.priors import DirichletSoftmaxPrior
+from rabrl_jax.engine.priors import GaussianPrior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
@@ -57,9 +60,6 @@ from rabrl_jax.engine.sweep import sweep
 # ineffective: the MCMC API is loaded on first use (PEP 562).
 _LAZY = {
     "mcmc": None,
-    "BoxPrior": "rabrl_jax.engine.mcmc",
-    "DirichletSoftmaxPrior": "rabrl_jax.engine.mcmc",
-    "GaussianPrior": "rabrl_jax.engine.mcmc",
     "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
     "MCMCResult": "rabrl_jax.engine.mcmc",
     "mcmc_posterior": "rabrl_jax.engine.mcmc",

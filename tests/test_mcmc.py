@@ -1,4 +1,4 @@
-"""Tests of the MCMC posterior (rabrl_jax/mcmc.py, SPEC 4-5).
+"""Tests of the MCMC posterior (rabrl_jax/engine/mcmc/, SPEC 4-5).
 
 The IRL runs share one configuration (map, sampler, warm-up length, sample count) so that the
 compiled sampler is reused; the analytic-target tests use a cheap user log-density.

@@ -1,0 +1,150 @@
+"""Running several chains of one sampler in a ``vmap``: compilation and the sampling loop.
+
+:func:`compiled` builds, once per (density, sampler, warm-up length), the jitted chain-vmapped
+log-density, warm-up and sampling chunk; :func:`run_chains` warms up and samples ``C`` chains,
+in 10 chunks when a progress bar is shown.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rabrl_jax.engine.mcmc import mala, nuts, rwm
+
+__all__ = ["KERNELS", "SAMPLERS", "chain_dtype", "compiled", "run_chains"]
+
+KERNELS = {
+    "nuts": (nuts.warmup, nuts.step),
+    "mala": (mala.warmup, mala.step),
+    "rwm": (rwm.warmup, rwm.step),
+}
+"""``sampler name -> (warmup(logdensity, key, z0, num_warmup), step(logdensity, key, state,
+params))``, both for one chain."""
+
+SAMPLERS = tuple(KERNELS)
+"""Sampler names accepted by :func:`rabrl_jax.mcmc_posterior`."""
+
+
+def chain_dtype():
+    """Dtype of the chains' state: float64 when ``jax_enable_x64`` is on (blackjax's adaptation
+    mixes in float64 constants then), else float32. The log-density itself runs in the map's
+    (or the given) dtype."""
+    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+
+
+@functools.lru_cache(maxsize=64)
+def compiled(density, sampler: str, num_warmup: int):
+    """jitted, chain-vmapped ``(logdensity, warmup, sample_chunk)`` for a hashable density
+    ``density(data, z)`` with a method ``density.output(data, z)`` giving what is recorded per
+    sample (the jit cache is shared by calls with equal densities: bound methods compare their
+    ``self`` by identity, so the density object itself is the key)."""
+    warm, step = KERNELS[sampler]
+
+    def logdensity_many(z, data):
+        return jax.vmap(lambda zz: density(data, zz))(z)
+
+    def warmup_one(key, z0, data):
+        return warm(functools.partial(density, data), key, z0, num_warmup)
+
+    def chunk_one(keys, state, params, data):
+        ld = functools.partial(density, data)
+
+        def body(st, k):
+            st, z, (acc, div, nsteps) = step(ld, k, st, params)
+            return st, (density.output(data, z), st.logdensity, acc, div, nsteps)
+
+        return jax.lax.scan(body, state, keys)
+
+    return (
+        jax.jit(logdensity_many),
+        jax.jit(jax.vmap(warmup_one, in_axes=(0, 0, None))),
+        jax.jit(jax.vmap(chunk_one, in_axes=(0, 0, 0, None))),
+    )
+
+
+_AOT_CACHE: dict = {}
+
+
+def _aot(fn, *args):
+    """Ahead-of-time compiled ``fn`` for the shapes of ``args`` (cached), so that sampling is
+    timed without compilation."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    sig = (fn, tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
+    if sig not in _AOT_CACHE:
+        if len(_AOT_CACHE) > 64:
+            _AOT_CACHE.clear()
+        _AOT_CACHE[sig] = fn.lower(*args).compile()
+    return _AOT_CACHE[sig]
+
+
+def run_chains(
+    density,
+    data,
+    z0: np.ndarray,
+    key,
+    *,
+    sampler: str,
+    num_samples: int,
+    num_warmup: int,
+    dtype,
+    progress: bool,
+):
+    """Warm up and sample ``C`` chains from ``z0 [C, D]``.
+
+    Returns:
+      ``(outputs [C, S, D] float64, logdensity [C, S] float64, info)`` with ``info`` a dict of
+      ``acceptance_rate [C]``, ``divergences [C]``, ``grad_evals [C]``, ``step_size``, and the
+      warm-up, compile and sampling seconds.
+    """
+    C = z0.shape[0]
+    _, warm, chunk = compiled(density, sampler, num_warmup)
+    k_warm, k_sample = jax.random.split(key)
+    z0j = jnp.asarray(z0, dtype)
+    t0 = time.perf_counter()
+    states, params = warm(jax.random.split(k_warm, C), z0j, data)
+    jax.block_until_ready(states)
+    warmup_seconds = time.perf_counter() - t0
+    keys = jax.vmap(lambda k: jax.random.split(k, num_samples))(jax.random.split(k_sample, C))
+    n_chunks = 10 if (progress and num_samples >= 10) else 1
+    size = -(-num_samples // n_chunks)
+    bounds = [(s, min(s + size, num_samples)) for s in range(0, num_samples, size)]
+    t0 = time.perf_counter()
+    programs = {}
+    for a, b in bounds:
+        if b - a not in programs:
+            programs[b - a] = _aot(chunk, keys[:, a:b], states, params, data)
+    compile_seconds = time.perf_counter() - t0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=num_samples, unit="sample", desc=f"mcmc ({sampler}, {C} chains)")
+    outs = []
+    t0 = time.perf_counter()
+    try:
+        for a, b in bounds:
+            states, out = programs[b - a](keys[:, a:b], states, params, data)
+            jax.block_until_ready(out)
+            outs.append(jax.device_get(out))
+            if bar is not None:
+                bar.update(b - a)
+    finally:
+        if bar is not None:
+            bar.close()
+    sampling_seconds = time.perf_counter() - t0
+    w, ld, acc, div, nsteps = (np.concatenate([o[j] for o in outs], axis=1) for j in range(5))
+    info = dict(
+        acceptance_rate=acc.mean(1),
+        divergences=div.sum(1).astype(int),
+        grad_evals=nsteps.sum(1).astype(int),
+        step_size=np.asarray(params["step_size"], np.float64),
+        warmup_seconds=warmup_seconds,
+        compile_seconds=compile_seconds,
+        sampling_seconds=sampling_seconds,
+    )
+    return np.asarray(w, np.float64), np.asarray(ld, np.float64), info

@@ -1,0 +1,102 @@
+"""Log-densities sampled by the MCMC drivers (SPEC 2, 4).
+
+Each density is a hashable object ``density(data, z) -> scalar`` (the jit cache key; its array
+inputs travel in ``data``, a pytree) with ``density.output(data, z)``, what is recorded per
+sample. The gradient comes from ``jax.grad`` of the call, which for the IRL likelihood is the
+adjoint ``custom_vjp`` of :func:`rabrl_jax.engine.mdp.demo_log_likelihood` (feature matching).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from rabrl_jax.engine.mdp import DemoArrays, Dynamics, SolveSpec, demo_log_likelihood, reward_map
+
+__all__ = ["BOUND_MARGIN", "IRLData", "IRLDensity", "UserDensity"]
+
+BOUND_MARGIN = 0.05
+"""Margin below the step-cost convergence bound that limits the sampler's support (SPEC 2)."""
+
+
+class IRLData(NamedTuple):
+    """Array inputs of the IRL log-density (a pytree).
+
+    Attributes:
+      arrays: the demonstrations as arrays (:func:`rabrl_jax.engine.mdp.demo_arrays`).
+      dyn: the grid's dynamics.
+      beta: demonstrator confidence (scalar).
+      step_cost: ``c`` (scalar).
+      prior_a, prior_b: ``[D]`` the prior's parameter vectors
+        (:meth:`rabrl_jax.priors.ContinuousPrior.params`).
+      phi_passable: ``[N, D]`` features of the passable cells (for the bound).
+      bound: scalar; ``beta * max_s w . phi(s)`` must stay ``<= bound``.
+    """
+
+    arrays: DemoArrays
+    dyn: Dynamics
+    beta: jax.Array
+    step_cost: jax.Array
+    prior_a: jax.Array
+    prior_b: jax.Array
+    phi_passable: jax.Array
+    bound: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class IRLDensity:
+    """``log p(z | demos)`` in the unconstrained space ``z``:
+
+    .. math:: \\sum_i \\log P(\\xi_i | w(z)) + \\log p(w(z)) + \\log |dw/dz|
+
+    (SPEC 2 likelihood, SPEC 4 prior), ``-inf`` outside the convergent region
+    ``beta * max_s w . phi(s) <= bound`` when ``bounded``. Hashable (a jit cache key).
+
+    Attributes:
+      prior_type: the :class:`rabrl_jax.priors.ContinuousPrior` subclass (its static
+        ``log_density``/``forward`` are used with ``data.prior_a, data.prior_b``).
+      st: the solver's static configuration.
+      bounded: restrict to the convergent region (undiscounted model).
+    """
+
+    prior_type: Any
+    st: SolveSpec
+    bounded: bool
+
+    def __call__(self, data: IRLData, z_chain):
+        z = z_chain.astype(data.beta.dtype)
+        w, logdet = self.prior_type.forward(data.prior_a, data.prior_b, z)
+        lp = self.prior_type.log_density(data.prior_a, data.prior_b, w) + logdet
+        ok = jnp.isfinite(lp)
+        if self.bounded:
+            ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
+        # never run the solver outside the convergent region: evaluate at w = 0 there (safe
+        # because c > log|A| is checked) and discard the value
+        w_eval = jnp.where(ok, w, jnp.zeros_like(w))
+        r = reward_map(data.dyn.features, data.beta * w_eval, data.step_cost)
+        ll = jnp.sum(demo_log_likelihood(r, data.arrays, data.dyn, self.st))
+        ok = ok & jnp.isfinite(ll)
+        out = jnp.where(ok, ll + jnp.where(ok, lp, 0.0), -jnp.inf)
+        return out.astype(z_chain.dtype)
+
+    def output(self, data: IRLData, z):
+        """Weights ``w [D]`` of the unconstrained ``z``."""
+        z = z.astype(data.beta.dtype)
+        return self.prior_type.forward(data.prior_a, data.prior_b, z)[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class UserDensity:
+    """A user log-density ``fn(w)`` evaluated in ``dtype``; hashable by ``fn`` identity."""
+
+    fn: Any
+    dtype: Any
+
+    def __call__(self, data, z):
+        return jnp.asarray(self.fn(z.astype(self.dtype))).astype(z.dtype)
+
+    def output(self, data, z):
+        return z

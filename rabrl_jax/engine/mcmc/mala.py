@@ -1,0 +1,111 @@
+"""MALA with a diagonal preconditioner (``blackjax.mala``).
+
+Warm-up tunes the step size with blackjax's dual averaging
+(``blackjax.adaptation.step_size.dual_averaging_adaptation``, target :data:`TARGET_ACCEPT`) and
+per-coordinate scales with blackjax's Welford estimator over Stan-like doubling windows
+(:func:`metric_schedule`); MALA then runs in the rescaled coordinates ``u = z / scale``.
+One chain; :mod:`rabrl_jax.engine.mcmc.chains` vmaps over chains.
+"""
+
+from __future__ import annotations
+
+import blackjax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["TARGET_ACCEPT", "metric_schedule", "scaled_step", "step", "warmup"]
+
+TARGET_ACCEPT = 0.574
+"""Target mean acceptance probability of the step-size adaptation."""
+
+
+def metric_schedule(num_warmup: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stan-like warm-up schedule: ``(collect [N], window_end [N])`` bool. A 15% initial buffer
+    (step size only), then doubling windows (1:2:4:8) over the next 75% that estimate the
+    metric, then a 10% final buffer (step size only). Fewer than 20 steps: step size only."""
+    collect = np.zeros(num_warmup, bool)
+    end = np.zeros(num_warmup, bool)
+    if num_warmup < 20:
+        return collect, end
+    start = int(0.15 * num_warmup)
+    stop = num_warmup - int(0.1 * num_warmup)
+    sizes = np.array([1, 2, 4, 8]) * (stop - start) // 15
+    sizes[-1] = stop - start - sizes[:-1].sum()
+    pos = start
+    for n in sizes:
+        collect[pos : pos + n] = True
+        end[pos + n - 1] = True
+        pos += n
+    return collect, end
+
+
+def scaled_step(kernel, logdensity, key, state, scale, step_size):
+    """One MALA step in the rescaled coordinates ``u = z / scale``; ``state`` is in ``z``."""
+
+    def ld_u(u):
+        return logdensity(u * scale)
+
+    MALAState = blackjax.mcmc.mala.MALAState
+    u_state = MALAState(state.position / scale, state.logdensity, state.logdensity_grad * scale)
+    u_state, info = kernel(key, u_state, ld_u, step_size)
+    new = MALAState(u_state.position * scale, u_state.logdensity, u_state.logdensity_grad / scale)
+    return new, info
+
+
+def warmup(logdensity, key, z0, num_warmup: int):
+    """MALA warm-up: the step size by blackjax's dual averaging throughout, and a diagonal
+    preconditioner (per-coordinate scales) from blackjax's Welford estimator over doubling
+    windows (:func:`metric_schedule`); both restart after each window.
+
+    Returns:
+      ``(state, params)`` with ``params = {"step_size": scalar, "scale": [D]}``.
+    """
+    D = z0.shape[-1]
+    da_init, da_update, da_final = blackjax.adaptation.step_size.dual_averaging_adaptation(
+        TARGET_ACCEPT
+    )
+    w_init, w_update, w_final = blackjax.adaptation.mass_matrix.welford_algorithm(True)
+    kernel = blackjax.mala.build_kernel()
+    ones = jnp.ones_like(z0)
+    init_step = jnp.asarray(0.1, z0.dtype)
+    state = blackjax.mala.init(z0, logdensity)
+    if num_warmup == 0:
+        return state, {"step_size": init_step, "scale": ones}
+    collect, end = metric_schedule(num_warmup)
+
+    def wf_zero():
+        wf = w_init(D)
+        return type(wf)(wf.mean.astype(z0.dtype), wf.m2.astype(z0.dtype), jnp.asarray(0))
+
+    def body(carry, xs):
+        st, da, wf, scale = carry
+        k, col, fin = xs
+        step_size = jnp.exp(da.log_step_size).astype(z0.dtype)
+        st, info = scaled_step(kernel, logdensity, k, st, scale, step_size)
+        da = da_update(da, info.acceptance_rate)
+        wf = jax.lax.cond(col, lambda: w_update(wf, st.position), lambda: wf)
+
+        def new_window():
+            var, n, _ = w_final(wf)
+            # shrink towards a small multiple of the identity, as Stan does for its metric
+            var = (n / (n + 5.0)) * var + 1e-3 * (5.0 / (n + 5.0))
+            return da_init(jnp.asarray(1.0, z0.dtype)), wf_zero(), jnp.sqrt(var).astype(z0.dtype)
+
+        da, wf, scale = jax.lax.cond(fin, new_window, lambda: (da, wf, scale))
+        return (st, da, wf, scale), None
+
+    (state, da, _, scale), _ = jax.lax.scan(
+        body,
+        (state, da_init(init_step), wf_zero(), ones),
+        (jax.random.split(key, num_warmup), jnp.asarray(collect), jnp.asarray(end)),
+    )
+    return state, {"step_size": jnp.asarray(da_final(da), z0.dtype), "scale": scale}
+
+
+def step(logdensity, key, state, params):
+    """One preconditioned MALA transition: ``(state, position [D], (acceptance, False, 1))``."""
+    kernel = blackjax.mala.build_kernel()
+    state, info = scaled_step(kernel, logdensity, key, state, params["scale"], params["step_size"])
+    one = jnp.ones((), jnp.int32)
+    return state, state.position, (info.acceptance_rate, jnp.zeros((), bool), one)
