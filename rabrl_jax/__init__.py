@@ -19,6 +19,7 @@ from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
 from rabrl_jax.nav.costmap import load_costmap
 from rabrl_jax.nav.costmap import save_costmap
+from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -121,6 +122,7 @@ __all__ = [
     "select_weights",
     "soft_values",
     "state_visitation",
+    "unobserved",
     "sweep",
     "use_host_devices",
     "village",

@@ -4,25 +4,44 @@ A costmap turns the reward map ``R_w(s) = w . phi(s)`` (3.4) into a positive tra
 
 .. math:: \\mathrm{cost}(s) = \\max(R_{ref} - R_w(s), 0) + c_{min},
 
-a second layer beside the obstacle layer: impassable cells are lethal (``inf``).
+a second layer beside the obstacle layer: impassable cells are lethal (``inf``). Cells that
+perception never observed (:func:`unobserved`) carry no terrain evidence: they are unknown, and
+their cost is the risk-averse one, that of the reward ``min(W)`` (SPEC 7).
 
-Files: an 8-bit image (PGM or PNG) plus a YAML file as read by the ROS ``map_server`` / nav2
-``map_server``::
+Files: an 8-bit image (PGM or PNG) plus a YAML file as read by nav2's ``map_server`` (and the
+ROS 1 ``map_server``)::
 
-    image: village_costmap.pgm
-    mode: raw              # pixel values are cost values, as below
+    image: costmap.pgm
+    mode: raw              # pixel values are occupancy values, as below
     resolution: 0.5        # metres per cell
     origin: [0.0, 0.0, 0.0]  # x, y, yaw of the LOWER-LEFT pixel
     negate: 0
     occupied_thresh: 0.65
     free_thresh: 0.196
     cost_min: 1.0          # extra keys (ignored by ROS): the float cost of pixel value 0
-    cost_max: 4.0          # ... and of pixel value 252
+    cost_max: 4.0          # ... and of pixel value 99
+    traversal_max: 99      # ... the pixel value of cost_max
+    unknown_cost: 4.0      # ... the (risk-averse) cost of the unknown cells (pixel 255)
 
-Pixel values follow ``costmap_2d``: ``0 .. 252`` traversal cost (linear between ``cost_min``
-and ``cost_max``), ``253`` inscribed, ``254`` lethal, ``255`` unknown. Image row 0 is the top
-of the map (highest ``y``), so image rows are flipped relative to the grid, whose row 0 is at
-the origin.
+Pixel values: ``0 .. 99`` traversal cost (linear between ``cost_min`` and ``cost_max``, 0 the
+cheapest), ``100`` obstacle, ``255`` unknown. With ``mode: raw`` nav2's map_server keeps a pixel
+value in ``0..100`` as the occupancy value and turns anything above 100 into unknown (-1); its
+costmap's static layer then reads these as meant with these parameters of the costmap node
+(they are costmap-wide, not under the layer's name; shown for nav2's global costmap)::
+
+    global_costmap:
+      global_costmap:
+        ros__parameters:
+          plugins: ["static_layer", ...]
+          static_layer:
+            plugin: "nav2_costmap_2d::StaticLayer"
+          trinary_costmap: false      # keep 0..99 as costs (scaled to 0..251), not free/lethal
+          track_unknown_space: true   # unknown (255 in the file, -1 on /map) stays unknown
+          lethal_cost_threshold: 100  # 100 (an obstacle) is lethal
+          unknown_cost_value: -1      # the default: what map_server makes of 255
+
+Image row 0 is the top of the map (highest ``y``), so image rows are flipped relative to the
+grid, whose row 0 is at the origin.
 """
 
 from __future__ import annotations
@@ -39,25 +58,55 @@ from rabrl_jax.nav.files import read_yaml_mapping
 __all__ = [
     "Costmap",
     "costmap",
+    "unobserved",
     "save_costmap",
     "load_costmap",
     "LETHAL",
-    "INSCRIBED",
     "UNKNOWN",
     "MAX_TRAVERSAL",
 ]
 
-MAX_TRAVERSAL = 252
-"""Largest pixel value of a traversable cell."""
-INSCRIBED = 253
-LETHAL = 254
+MAX_TRAVERSAL = 99
+"""Largest pixel value of a traversable cell (nav2 raw mode keeps ``0..100``)."""
+LETHAL = 100
+"""Pixel value of an obstacle: nav2's occupied value, lethal at ``lethal_cost_threshold: 100``."""
 UNKNOWN = 255
+"""Pixel value of an unknown cell: above 100, nav2's raw mode reads it as unknown (-1)."""
 
 
-def costmap(mdp, weights, *, c_min: float = 1.0, reference: float | None = None) -> np.ndarray:
+def unobserved(mdp) -> np.ndarray:
+    """``[H, W]`` bool: passable cells whose feature vector is all zeros (never observed).
+
+    In the perception pipeline a cell no camera saw keeps zero features; its reward ``w . 0 = 0``
+    would otherwise make it look like neutral (often the cheapest) terrain (SPEC 7).
+    """
+    return np.asarray(mdp.passable_np, bool) & ~np.any(mdp.features_np != 0, axis=-1)
+
+
+def _check_mask(mask, shape, name: str) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.shape != tuple(shape):
+        raise ValueError(
+            f"{name} must be an [H, W] = {list(shape)} mask, got shape {list(m.shape)}"
+        )
+    if m.dtype != bool:
+        raise ValueError(f"{name} must be a bool mask, got dtype {m.dtype}")
+    return m
+
+
+def costmap(
+    mdp,
+    weights,
+    *,
+    c_min: float = 1.0,
+    reference: float | None = None,
+    unknown=None,
+    unknown_reward: float | None = None,
+) -> np.ndarray:
     """Positive traversal cost of every cell from a weight vector (SPEC 7, (3.4)).
 
-    .. math:: \\mathrm{cost}(s) = \\max(R_{ref} - w \\cdot \\phi(s), 0) + c_{min}
+    .. math:: \\mathrm{cost}(s) = \\max(R_{ref} - r(s), 0) + c_{min},
+              \\quad r(s) = w \\cdot \\phi(s) \\text{ (known) or } r_u \\text{ (unknown)}
 
     Args:
       mdp: a :class:`rabrl_jax.GridMDP` (its features ``[H, W, D]`` and passable mask are used).
@@ -65,22 +114,34 @@ def costmap(mdp, weights, *, c_min: float = 1.0, reference: float | None = None)
       c_min: the cost of the best cell, ``> 0``.
       reference: ``R_ref``; ``None`` uses the largest reward on a passable cell of this map.
         Pass ``max(W)`` to make costmaps of different maps and weight vectors comparable.
+      unknown: ``[H, W]`` bool mask of cells perception never observed (e.g.
+        :func:`unobserved`), or ``None`` (none). Their reward is ``unknown_reward`` instead of
+        their features' reward.
+      unknown_reward: ``r_u``; ``None`` is ``min(weights)``. Pass ``min(W)``, the risk-averse
+        value of a feature without evidence (SPEC 5).
 
     Returns:
       ``[H, W]`` float64 costs, ``>= c_min`` on passable cells and ``inf`` on obstacles.
 
     Raises:
-      ValueError: on a weight vector of the wrong shape or non-finite values, or ``c_min <= 0``.
+      ValueError: on a weight vector of the wrong shape or non-finite values, ``c_min <= 0``, a
+        mask of the wrong shape or dtype, or a non-finite ``unknown_reward`` or ``reference``.
     """
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (mdp.num_features,):
-        raise ValueError(f"weights must have shape [D] = [{mdp.num_features}], got {w.shape}")
+        raise ValueError(f"weights must have shape [D] = [{mdp.num_features}], got {list(w.shape)}")
     if not np.all(np.isfinite(w)):
         raise ValueError("weights contain NaN or inf")
     if not (float(c_min) > 0 and math.isfinite(float(c_min))):
         raise ValueError(f"c_min must be positive, got {c_min!r}")
     r = mdp.features_np @ w
     pas = mdp.passable_np
+    if unknown is not None:
+        mask = _check_mask(unknown, pas.shape, "unknown")
+        ru = float(w.min()) if unknown_reward is None else float(unknown_reward)
+        if not math.isfinite(ru):
+            raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
+        r = np.where(mask, ru, r)
     ref = float(r[pas].max()) if reference is None else float(reference)
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
@@ -93,18 +154,25 @@ class Costmap:
     """A costmap read from disk.
 
     Attributes:
-      cost: ``[H, W]`` float64: traversal cost, ``inf`` lethal (and inscribed), NaN unknown.
+      cost: ``[H, W]`` float64: traversal cost, ``inf`` lethal; unknown cells hold the
+        file's ``unknown_cost`` (the risk-averse cost; ``cost_max`` when the file has none).
       resolution: metres per cell.
       origin: ``(x, y)`` of the lower-left corner of cell ``(0, 0)``.
+      unknown: ``[H, W]`` bool: cells marked unknown in the file.
     """
 
     cost: np.ndarray
     resolution: float
     origin: tuple[float, float]
+    unknown: np.ndarray = None
+
+    def __post_init__(self):
+        if self.unknown is None:
+            object.__setattr__(self, "unknown", np.zeros(np.shape(self.cost), bool))
 
     @property
     def passable(self) -> np.ndarray:
-        """``[H, W]`` bool: finite cost."""
+        """``[H, W]`` bool: finite cost (unknown cells included)."""
         return np.isfinite(self.cost)
 
     @property
@@ -112,19 +180,22 @@ class Costmap:
         return self.cost.shape
 
 
-def _encode(cost: np.ndarray, passable: np.ndarray):
-    trav = passable & np.isfinite(cost)
-    unknown = passable & np.isnan(cost)
+def _encode(cost: np.ndarray, passable: np.ndarray, unknown: np.ndarray):
+    """``(image [H, W] uint8, lo, hi, unknown_cost)``: traversal ``0..99``, obstacle 100,
+    unknown 255 (grid orientation; the caller flips rows)."""
+    trav = passable & np.isfinite(cost) & ~unknown
     vals = cost[trav]
-    lo = float(vals.min()) if vals.size else 0.0
-    hi = float(vals.max()) if vals.size else 1.0
+    lo = float(vals.min()) if vals.size else 1.0
+    hi = float(vals.max()) if vals.size else lo + 1.0
     if hi <= lo:
         hi = lo + 1.0
     img = np.full(cost.shape, LETHAL, np.uint8)
     scaled = np.rint((cost[trav] - lo) / (hi - lo) * MAX_TRAVERSAL)
     img[trav] = np.clip(scaled, 0, MAX_TRAVERSAL).astype(np.uint8)
     img[unknown] = UNKNOWN
-    return img, lo, hi
+    given = cost[unknown & np.isfinite(cost)]
+    unknown_cost = float(given.max()) if given.size else hi
+    return img, lo, hi, unknown_cost
 
 
 def save_costmap(
@@ -135,8 +206,13 @@ def save_costmap(
     origin=(0.0, 0.0),
     *,
     image_format: str = "pgm",
+    unknown=None,
 ) -> Path:
     """Write a costmap as ``<path_stem>.pgm`` (or ``.png``) plus ``<path_stem>.yaml`` (SPEC 7).
+
+    Pixel values as nav2 reads them in ``mode: raw`` (module docstring): traversal costs
+    ``0..99`` (linear between the smallest and largest known traversal cost), obstacles
+    ``100``, unknown cells ``255``.
 
     Args:
       path_stem: file path without extension; folders are created.
@@ -145,6 +221,9 @@ def save_costmap(
       resolution: metres per cell.
       origin: ``(x, y)`` of the lower-left corner of cell ``(0, 0)`` (the lower-left pixel).
       image_format: ``"pgm"`` or ``"png"``.
+      unknown: optional ``[H, W]`` bool mask of unknown (never observed) passable cells,
+        written as 255; the largest of their costs is recorded as ``unknown_cost`` (the cost
+        :func:`load_costmap` gives them; ``cost_max`` when they have none).
 
     Returns:
       The YAML path.
@@ -156,11 +235,15 @@ def save_costmap(
 
     c = np.asarray(cost, dtype=np.float64)
     if c.ndim != 2:
-        raise ValueError(f"cost must have shape [H, W], got {c.shape}")
+        raise ValueError(f"cost must have shape [H, W], got {list(c.shape)}")
     pas = np.ones(c.shape, bool) if passable is None else np.asarray(passable, bool)
     if pas.shape != c.shape:
-        raise ValueError(f"passable must have shape {c.shape} like cost, got {pas.shape}")
+        raise ValueError(
+            f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
+        )
     pas = pas & ~np.isposinf(c)
+    unk = np.zeros(c.shape, bool) if unknown is None else _check_mask(unknown, c.shape, "unknown")
+    unk = pas & (unk | np.isnan(c))
     if not (float(resolution) > 0 and math.isfinite(float(resolution))):
         raise ValueError(f"resolution must be positive, got {resolution!r}")
     fmt = image_format.lower().lstrip(".")
@@ -168,7 +251,7 @@ def save_costmap(
         raise ValueError(f"image_format must be 'pgm' or 'png', got {image_format!r}")
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
-    img, lo, hi = _encode(c, pas)
+    img, lo, hi, unknown_cost = _encode(c, pas, unk)
     image_path = stem.with_name(stem.name + "." + fmt)
     Image.fromarray(img[::-1].copy(), mode="L").save(image_path)
     x0, y0 = (float(v) for v in origin)
@@ -182,6 +265,8 @@ def save_costmap(
         "free_thresh": 0.196,
         "cost_min": lo,
         "cost_max": hi,
+        "traversal_max": MAX_TRAVERSAL,
+        "unknown_cost": unknown_cost,
     }
     yaml_path = stem.with_name(stem.name + ".yaml")
     yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
@@ -194,20 +279,102 @@ def _field(meta: dict, key: str, path: Path):
     return meta[key]
 
 
+_TRUE = ("1", "true", "yes", "on", "y")
+_FALSE = ("0", "false", "no", "off", "n")
+
+
+def _negate(meta: dict, path: Path) -> bool:
+    """``negate`` as nav2 reads it: an integer, else a YAML boolean (``yes``/``no``, ...)."""
+    v = meta.get("negate", 0)
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        return v != 0
+    text = str(v).strip().lower()
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    raise ValueError(f"{path}: field 'negate' must be 0, 1, true or false, got {v!r}")
+
+
+def _origin(meta: dict, path: Path) -> tuple[float, float]:
+    field = _field(meta, "origin", path)
+    try:
+        origin = [float(v) for v in field]
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw], got {field!r}") from None
+    if len(origin) not in (2, 3) or not all(math.isfinite(v) for v in origin):
+        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw] (finite), got {field}")
+    if len(origin) == 3 and origin[2] != 0.0:
+        raise ValueError(
+            f"{path}: origin yaw {origin[2]:g} is not supported: the grid is axis-aligned; "
+            "rotate the map image instead and write yaw 0"
+        )
+    return origin[0], origin[1]
+
+
+def _read_grey(image: Path) -> np.ndarray:
+    """``[H, W]`` uint8 pixel values (row 0 at the top), as nav2 reads them: the mean of the
+    colour channels; a colour image whose channels differ is refused."""
+    from PIL import Image
+
+    try:
+        with Image.open(image) as im:
+            mode = im.mode
+            arr = np.asarray(im.convert("RGB") if mode not in ("L", "1") else im.convert("L"))
+    except OSError as e:
+        raise ValueError(f"{image}: cannot read image ({e})") from None
+    if arr.ndim == 2:
+        return arr.astype(np.uint8)
+    if np.any(arr[..., 0] != arr[..., 1]) or np.any(arr[..., 0] != arr[..., 2]):
+        raise ValueError(
+            f"{image}: a colour image (mode {mode}) with differing channels; a costmap image "
+            "must be greyscale (one value per cell)"
+        )
+    return arr[..., 0].astype(np.uint8)
+
+
+def _decode_raw(pix: np.ndarray, meta: dict, path: Path):
+    """``(cost, unknown)`` of a raw-mode image in grid orientation (nav2's raw rule: ``0..99``
+    traversal, ``100`` obstacle, above 100 unknown)."""
+    if "cost_min" in meta and "traversal_max" not in meta:
+        raise ValueError(
+            f"{path}: written by an older rabrl_jax with costmap_2d values (0..252, 254 lethal) "
+            "that nav2 reads as unknown; write it again (rabrl fit) to get 0..99, 100, 255"
+        )
+    try:
+        top = int(meta.get("traversal_max", MAX_TRAVERSAL))
+        lo = float(meta.get("cost_min", 1.0))
+        hi = float(meta.get("cost_max", lo + MAX_TRAVERSAL))
+        unknown_cost = float(meta.get("unknown_cost", hi))
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{path}: fields cost_min, cost_max, unknown_cost must be numbers and traversal_max "
+            "an integer"
+        ) from None
+    if not (0 < top < LETHAL) or not all(math.isfinite(v) for v in (lo, hi, unknown_cost)):
+        raise ValueError(f"{path}: need 0 < traversal_max < 100 and finite costs")
+    cost = lo + pix.astype(np.float64) / top * (hi - lo)
+    unknown = pix > LETHAL
+    cost[pix == LETHAL] = np.inf
+    cost[unknown] = unknown_cost
+    return cost, unknown
+
+
 def load_costmap(yaml_path) -> Costmap:
     """Read a costmap written by :func:`save_costmap` (or any ROS map-server map).
 
-    ``mode: raw`` images are decoded as cost values (``0 .. 252`` traversal, linear between the
-    YAML's ``cost_min`` and ``cost_max``, defaults 1 and 253; ``253``/``254`` lethal; ``255``
-    unknown). ``trinary`` and ``scale`` maps are decoded with the thresholds: occupied cells
-    are lethal, free cells cost 1, the rest unknown.
+    ``mode: raw`` images are decoded as nav2 reads them: ``0 .. traversal_max`` (99) traversal
+    cost, linear between the YAML's ``cost_min`` and ``cost_max`` (defaults 1 and 100);
+    ``100`` lethal; above 100 unknown, with the cost ``unknown_cost`` (default ``cost_max``,
+    the most expensive traversal: the risk-averse choice). ``trinary`` and ``scale`` maps are
+    decoded with the thresholds: occupied cells are lethal, free cells cost 1, the rest are
+    unknown and lethal (such a map gives them no cost to plan through them at).
 
     Raises:
-      ValueError: naming the file and field on a missing or malformed field or image.
+      ValueError: naming the file and field on a missing or malformed field or image (a
+        non-zero origin yaw, a colour image, a ``negate`` that is not a boolean).
       FileNotFoundError: when the YAML or the image does not exist.
     """
-    from PIL import Image
-
     path = Path(yaml_path)
     if not path.is_file():
         raise FileNotFoundError(f"costmap YAML not found: {path}")
@@ -215,37 +382,28 @@ def load_costmap(yaml_path) -> Costmap:
     image = path.parent / str(_field(meta, "image", path))
     if not image.is_file():
         raise FileNotFoundError(f"{path}: image file not found: {image}")
-    res_field, origin_field = _field(meta, "resolution", path), _field(meta, "origin", path)
+    res_field = _field(meta, "resolution", path)
     try:
         res = float(res_field)
-        origin = [float(v) for v in origin_field]
     except (TypeError, ValueError):
-        raise ValueError(f"{path}: resolution must be a number and origin [x, y, yaw]") from None
+        raise ValueError(f"{path}: field 'resolution' must be a number: {res_field!r}") from None
     if not (res > 0 and math.isfinite(res)):
         raise ValueError(f"{path}: resolution must be positive, got {res}")
-    if len(origin) not in (2, 3):
-        raise ValueError(f"{path}: origin must be [x, y, yaw], got {origin}")
+    origin = _origin(meta, path)
     mode = str(meta.get("mode", "trinary"))
-    negate = int(meta.get("negate", 0))
-    try:
-        pix = np.asarray(Image.open(image).convert("L"), dtype=np.uint8)[::-1]
-    except OSError as e:
-        raise ValueError(f"{image}: cannot read image ({e})") from None
+    negate = _negate(meta, path)
+    pix = _read_grey(image)[::-1]
     if mode == "raw":
-        lo = float(meta.get("cost_min", 1.0))
-        hi = float(meta.get("cost_max", lo + MAX_TRAVERSAL))
-        cost = lo + pix.astype(np.float64) / MAX_TRAVERSAL * (hi - lo)
-        cost[pix >= INSCRIBED] = np.inf
-        cost[pix == UNKNOWN] = np.nan
+        cost, unknown = _decode_raw(pix, meta, path)
     elif mode in ("trinary", "scale"):
         occ = float(_field(meta, "occupied_thresh", path))
         free = float(_field(meta, "free_thresh", path))
         p = pix.astype(np.float64) / 255.0
         if not negate:
             p = 1.0 - p
-        cost = np.full(pix.shape, np.nan)
+        cost = np.full(pix.shape, np.inf)
         cost[p < free] = 1.0
-        cost[p > occ] = np.inf
+        unknown = (p >= free) & ~(p > occ)
     else:
         raise ValueError(f"{path}: field 'mode' must be raw, trinary or scale, got {mode!r}")
-    return Costmap(cost, res, (origin[0], origin[1]))
+    return Costmap(cost, res, origin, unknown)

@@ -4,7 +4,10 @@ The planner is scikit-image's minimum-cost-path search (:class:`skimage.graph.MC
 on the 8-connected grid. A move between neighbouring cells ``a`` and ``b`` costs
 ``d(a, b) * (cost(a) + cost(b)) / 2`` with ``d = 1`` for straight and ``d = sqrt(2)`` for
 diagonal moves, so that on a uniform costmap a diagonal move costs ``sqrt(2)`` times the cell
-cost. Cells with an infinite (or NaN) cost are lethal and never entered.
+cost. Cells with an infinite (or NaN) cost are lethal and never entered. Unknown cells (never
+observed, SPEC 7) are planned through at the cost they carry: :func:`rabrl_jax.costmap` with
+``unknown=`` gives them the risk-averse cost, and :func:`rabrl_jax.load_costmap` the file's
+``unknown_cost``.
 """
 
 from __future__ import annotations
@@ -46,8 +49,8 @@ def plan(costmap, start, goal) -> np.ndarray:
 
     Args:
       costmap: ``[H, W]`` positive costs with ``inf`` (or NaN) for lethal cells, e.g. from
-        :func:`rabrl_jax.nav.costmap`, or an object with a ``cost`` attribute (a loaded costmap
-        file).
+        :func:`rabrl_jax.costmap`, or an object with a ``cost`` attribute (a loaded costmap
+        file, whose unknown cells hold their risk-averse cost).
       start: ``(row, col)``.
       goal: ``(row, col)``.
 

@@ -73,7 +73,7 @@ def run(args) -> int:
     import yaml
 
     import rabrl_jax as rj
-    from rabrl_jax.nav.costmap import costmap, save_costmap
+    from rabrl_jax.nav.costmap import costmap, save_costmap, unobserved
     from rabrl_jax.scenarios import load_scenario
 
     _check(args)
@@ -124,8 +124,18 @@ def run(args) -> int:
     )
     _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
     out = Path(args.out or f"fit-{scen.name}")
-    cost = costmap(mdp, weights, c_min=1.0, reference=float(values.max()))
-    ypath = save_costmap(out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin)
+    unknown = unobserved(mdp)
+    cost = costmap(
+        mdp,
+        weights,
+        c_min=1.0,
+        reference=float(values.max()),
+        unknown=unknown,
+        unknown_reward=float(values.min()),
+    )
+    ypath = save_costmap(
+        out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown
+    )
     meta = {
         "scenario": scen.name,
         "terrains": list(scen.terrains),
@@ -136,6 +146,7 @@ def run(args) -> int:
         "values": [float(v) for v in values],
         "step_cost": float(c),
         "method": "mcmc" if args.mcmc else "discrete",
+        "unknown_cells": int(unknown.sum()),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     print(f"wrote {ypath} and {out / 'weights.yaml'}")
