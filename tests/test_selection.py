@@ -89,3 +89,55 @@ def test_explicit_means_replace_the_marginal_mean_for_certain_features():
     np.testing.assert_allclose(out, [0.4, -2.0])
     with pytest.raises(ValueError, match="mean must have shape"):
         select_weights(m, W, 0.1, mean=[0.4])
+
+
+def test_threshold_tolerates_rounding_of_a_uniform_marginal():
+    # a marginal uniform up to float32-solver rounding: 1 - H ~ 1e-11, beyond a 1e-12 slack
+    m = np.array([[0.25 + 3e-6, 0.25 - 3e-6, 0.25, 0.25], [0, 0, 0.5, 0.5]])
+    h = normalized_entropy(m)
+    assert 1e-12 < 1.0 - h[0] < 1e-9
+    np.testing.assert_allclose(select_weights(m, W, 0.0), [-2.0, 0.5])
+    # but a marginal 1e-3 away from uniform is not "uniform"
+    far = np.array([[0.25 + 2e-3, 0.25 - 2e-3, 0.25, 0.25]])
+    np.testing.assert_allclose(select_weights(far, W, 0.0), far @ W)
+
+
+@pytest.fixture(scope="module")
+def village_small():
+    return rj.load_scenario("village-small")
+
+
+def test_chunking_and_device_count_never_change_the_selected_weights(village_small):
+    """The same posterior computed in chunks of 1..all weight vectors on 1 or 2 devices
+    selects the same risk-averse weights at every epsilon, including epsilon = 0."""
+    import jax
+
+    from rabrl_jax.engine.posterior import bytes_per_vector
+
+    mdp, demos = village_small.mdp, list(village_small.demos)
+    space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], mdp.num_features)
+    G = len({tuple(d.cells[-1]) for d in demos})
+    per = bytes_per_vector(mdp, G)
+    eps = [0.0, 0.01, 0.1]
+    picks, ents = [], []
+    for budget, devices in [(per, 1), (7 * per, 2), (1 << 30, 1), (1 << 30, 2)]:
+        if devices > len(jax.devices()):
+            continue
+        post = rj.discrete_posterior(
+            mdp,
+            demos,
+            space,
+            beta=1.0,
+            prior=rj.priors.modified_uniform(),
+            memory_budget=budget,
+            devices=devices,
+        )
+        picks.append(rj.risk_averse_weights(post, eps))
+        ents.append(post.entropy())
+    assert len(picks) >= 3
+    for p in picks[1:]:
+        np.testing.assert_array_equal(p, picks[0])
+    mud = list(village_small.terrains).index("mud")
+    # mud is never driven on: no evidence, so it gets min(W) even at epsilon = 0
+    assert picks[0][0, mud] == -2.0
+    np.testing.assert_allclose(np.array(ents)[:, mud], 1.0, atol=1e-6)

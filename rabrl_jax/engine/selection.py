@@ -12,6 +12,17 @@ import numpy as np
 
 from rabrl_jax.engine.validation import check_epsilon
 
+ENTROPY_RTOL = 1e-6
+"""Relative tolerance of the threshold ``H >= 1 - epsilon`` (SPEC 5): a feature counts as
+uncertain when ``H >= (1 - epsilon) (1 - ENTROPY_RTOL)``.
+
+The exact posterior is computed in the map's dtype (float32 by default), batched in chunks and
+split across devices; the entropy of a marginal that is uniform up to that rounding comes out
+as ``1 - 1e-11`` or so, and which side of an exact threshold it lands on would depend on the
+chunk size and the device count. ``1 - H`` is quadratic in the deviation from uniform (for
+``K = 4``, ``1 - H ~= 1.44 sum_k (p_k - 1/4)^2``), so ``1e-6`` still tells apart any marginal
+whose probabilities differ from uniform by more than about ``1e-3``, far above rounding."""
+
 
 def _check_marginals(marginals) -> np.ndarray:
     p = np.asarray(marginals, dtype=np.float64)
@@ -72,9 +83,11 @@ def normalized_entropy(marginals) -> np.ndarray:
 def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     """Risk-averse weights from marginals (SPEC 5).
 
-    For each feature ``i``: if ``H(w_i) >= 1 - epsilon`` choose ``min(W)``, else the marginal
-    mean ``E[w_i] = sum_k p_k W_k``. ``epsilon = 0`` only replaces exactly uniform marginals;
-    ``epsilon = 1`` replaces every feature.
+    For each feature ``i``: if ``H(w_i) >= (1 - epsilon)(1 - rtol)`` choose ``min(W)``, else
+    the marginal mean ``E[w_i] = sum_k p_k W_k``, with ``rtol = ENTROPY_RTOL = 1e-6`` so that
+    the choice does not depend on float rounding (see :data:`ENTROPY_RTOL`). ``epsilon = 0``
+    replaces the marginals that are uniform up to rounding; ``epsilon = 1`` replaces every
+    feature.
 
     Args:
       marginals: ``[..., D, K]``.
@@ -95,8 +108,8 @@ def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     mean = p @ vals if mean is None else np.asarray(mean, dtype=np.float64)  # [..., D]
     if mean.shape != h.shape:
         raise ValueError(f"mean must have shape {h.shape}, got {mean.shape}")
-    # a tiny slack so that "H == 1 - epsilon" survives float rounding of the entropy
-    uncertain = h[..., None, :] >= (1.0 - eps)[:, None] - 1e-12  # [..., E, D]
+    threshold = (1.0 - eps) * (1.0 - ENTROPY_RTOL)  # [E]
+    uncertain = h[..., None, :] >= threshold[:, None]  # [..., E, D]
     out = np.where(uncertain, vals.min(), mean[..., None, :])
     return out[..., 0, :] if scalar else out
 
