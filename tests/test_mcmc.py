@@ -250,7 +250,8 @@ def test_priors_log_prob():
     a0 = d.log_prob(jnp.array([0.0, 1.0])) + 0.5 * 0.5**2
     a1 = d.log_prob(jnp.array([1.0, 2.0])) + 0.5 * 1.5**2
     np.testing.assert_allclose(a0, a1, rtol=1e-6)
-    assert mcmc.default_prior() == GaussianPrior(0.0, 1.0)
+    assert mcmc.default_prior() == BoxPrior(-2.5, 1.5)
+    assert mcmc.default_prior([0.0, 1.0, 3.0]) == BoxPrior(-0.5, 4.0)
     with pytest.raises(ValueError, match="low < high"):
         BoxPrior(1.0, 0.0)
     with pytest.raises(ValueError, match="scale"):
@@ -275,7 +276,9 @@ def test_bad_inputs(problem):
     with pytest.raises(ValueError, match="shape"):
         mcmc.mcmc_posterior(mdp, demos, initial_position=[0.0, 0.0, 0.0], **base)
     with pytest.raises(ValueError, match="convergent region"):
-        mcmc.mcmc_posterior(mdp, demos, initial_position=[20.0, 20.0], **base)
+        mcmc.mcmc_posterior(
+            mdp, demos, prior=GaussianPrior(0.0, 1.0), initial_position=[20.0, 20.0], **base
+        )
     with pytest.raises(ValueError, match="too small"):
         mcmc.mcmc_posterior(mdp, demos, **{**base, "step_cost": 1.0})
     with pytest.raises(ValueError, match="key"):
@@ -335,3 +338,38 @@ def test_other_priors_run(problem, prior):
     assert np.all(np.isfinite(res.samples))
     if isinstance(prior, BoxPrior):
         assert np.all((res.samples > -3.0) & (res.samples < 2.0))
+
+
+def test_default_prior_is_the_box_of_the_bins(problem):
+    """prior=None is uniform on the union of the bins (checked before anything compiles: a
+    start outside the box is refused naming the prior), and the histogram of such a prior, what
+    a feature without evidence keeps, is flagged; GaussianPrior(0, 1), the old default, is not
+    (its exact histogram on W has entropy 0.904)."""
+    from scipy.stats import norm
+
+    mdp, demos = problem
+    base = dict(beta=BETA, step_cost=STEP_COST, key=jax.random.key(0), num_samples=10)
+    with pytest.raises(ValueError, match=r"support of the prior BoxPrior\(low=\(-2.5,\)"):
+        mcmc.mcmc_posterior(mdp, demos, initial_position=[0.0, 1.6], **base)
+    with pytest.raises(ValueError, match=r"BoxPrior\(low=\(-0.5,\), high=\(4.0,\)\)"):
+        mcmc.mcmc_posterior(mdp, demos, bins=[0.0, 1.0, 3.0], initial_position=[0.0, 4.5], **base)
+    x = np.random.default_rng(0).uniform(-2.5, 1.5, (2000, 1))
+    res = MCMCResult.from_samples(x[None])
+    assert res.entropy()[0] >= 0.99 and res.risk_averse_weights(0.01)[0] == -2.0
+    edges = np.array([-np.inf, -1.5, -0.5, 0.5, np.inf])
+    h = rj.normalized_entropy(np.diff(norm.cdf(edges))[None])[0]
+    assert h == pytest.approx(0.904, abs=1e-3) and h < 0.99
+
+
+@pytest.mark.slow
+def test_default_prior_keeps_an_unseen_feature_flagged(problem):
+    """End to end: a feature with no evidence (zero everywhere) keeps the default box prior,
+    its histogram is uniform and risk-averse selection gives it min(W) (SPEC 5)."""
+    mdp, demos = problem
+    feats = mdp.features_np.copy()
+    feats[..., 1] = 0.0
+    unseen = rj.GridMDP(feats, connectivity=8, dtype=jnp.float32)
+    res = _run((unseen, demos), prior=None)
+    assert res.prior == BoxPrior(-2.5, 1.5)
+    assert res.entropy()[1] >= 0.99
+    assert res.risk_averse_weights(0.01)[1] == -2.0

@@ -20,8 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp
 
+from rabrl_jax.engine import guards, selection
 from rabrl_jax.engine import priors as _priors
-from rabrl_jax.engine import selection
 from rabrl_jax.engine.devices import batch_map, resolve_devices
 from rabrl_jax.engine.mdp import (
     DemoArrays,
@@ -310,6 +310,7 @@ def discrete_posterior(
     memory_budget: int = DEFAULT_MEMORY_BUDGET,
     devices=None,
     progress: bool = False,
+    max_seconds: float | None = guards.DEFAULT_MAX_SECONDS,
 ) -> Posterior:
     """The exact posterior at every weight vector of ``space`` (SPEC 4, (3.3)).
 
@@ -327,13 +328,18 @@ def discrete_posterior(
       memory_budget: bytes per device for one chunk of the batched solve.
       devices: ``None`` for all local devices, an int for the first ``n``, or a list.
       progress: show a progress bar over weight vectors.
+      max_seconds: refuse a space whose estimated solve time (:func:`rabrl_jax.estimate_sweep`)
+        is longer (default 1 hour, :data:`rabrl_jax.engine.guards.DEFAULT_MAX_SECONDS`);
+        ``None`` for no limit.
 
     Returns:
       :class:`Posterior`.
 
     Raises:
-      ValueError: on bad input, a space too large for the memory budget, or a demonstration
-        that is impossible under every weight vector (with its index).
+      ValueError: on bad input, a space too large for the memory budget or ``max_seconds``, a
+        step cost below the convergence bound, rewards too large to resolve, a likelihood that
+        cannot be normalised, or a demonstration that is impossible under every weight vector
+        (with its index) (:mod:`rabrl_jax.engine.guards`).
     """
     if not isinstance(space, RewardSpace):
         raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
@@ -343,11 +349,14 @@ def discrete_posterior(
         )
     betas, scalar = check_betas(beta)
     prior = _priors.resolve(prior)
-    c = default_step_cost(mdp, space, betas) if step_cost is None else float(step_cost)
+    default_c = default_step_cost(mdp, space, betas)
+    c = default_c if step_cost is None else float(step_cost)
     if not math.isfinite(c):
         raise ValueError(f"step_cost must be finite, got {step_cost!r}")
     arrays = demo_arrays(mdp, demos)
     st = mdp.static(options)
+    guards.check_reward_scale(mdp, space, betas)
+    guards.check_step_cost(mdp, space, betas, c, st, default_c)
     devs = resolve_devices(devices)
     G = int(arrays.goals.shape[0])
     M = int(arrays.cells.shape[0])
@@ -361,6 +370,16 @@ def discrete_posterior(
             f"{total_bytes / 2**30:.1f} GiB of host memory; use fewer values or features, or "
             f"MCMC (rabrl_jax.mcmc_posterior)"
         )
+    guards.check_duration(
+        mdp,
+        demos,
+        space,
+        betas,
+        options=options,
+        devices=devs,
+        memory_budget=memory_budget,
+        max_seconds=max_seconds,
+    )
     log_prior = prior.log_prob(space)
     if not np.any(np.isfinite(log_prior)):
         raise ValueError("the prior gives probability 0 to every weight vector")
@@ -418,6 +437,7 @@ def assemble_posterior(
             "every weight vector with non-zero prior has likelihood 0 for these demonstrations"
         )
     log_prob = joint - z
+    guards.check_normalised(log_prob, total, betas)
     diag = Diagnostics(goals, nonconv, int(iters.max()), impossible, seconds)
     if scalar:
         return Posterior(

@@ -35,6 +35,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
     p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
     p.add_argument("--seed", type=int, default=0, help="MCMC seed")
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        default=60.0,
+        help="refuse an exact posterior estimated to take longer (60)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
     p.set_defaults(run=run)
 
@@ -59,6 +66,8 @@ def _check(args) -> None:
         raise ValueError(f"--beta must be >= 0, got {args.beta}")
     if not (0.0 <= args.epsilon <= 1.0):
         raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if not (args.max_minutes > 0):
+        raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
 
 
 def _print_table(names, values, marg, ent, weights) -> None:
@@ -67,6 +76,27 @@ def _print_table(names, values, marg, ent, weights) -> None:
     for i, n in enumerate(names):
         row = f"{n:<12}" + "".join(f"{p:9.3f}" for p in marg[i])
         print(row + f"{ent[i]:9.3f}{weights[i]:9.3f}")
+
+
+PROGRESS_SECONDS = 10.0
+"""Show a progress bar (and the estimate) for exact posteriors estimated to take longer."""
+
+
+def _exact(rj, scen, space, c, args):
+    est = rj.estimate_sweep(scen.mdp, list(scen.demos), space, betas=[args.beta])
+    long = est.seconds > PROGRESS_SECONDS
+    if long and est.seconds <= 60.0 * args.max_minutes:
+        print(f"rabrl fit {scen.name}: {est.summary()}", flush=True)
+    return rj.discrete_posterior(
+        scen.mdp,
+        list(scen.demos),
+        space,
+        beta=args.beta,
+        prior=rj.priors.modified_uniform(),
+        step_cost=c,
+        progress=long and not args.no_progress,
+        max_seconds=60.0 * args.max_minutes,
+    )
 
 
 def run(args) -> int:
@@ -89,31 +119,36 @@ def run(args) -> int:
             if e.name != "rabrl_jax.engine.mcmc":
                 raise
             raise ValueError("--mcmc needs rabrl_jax.engine.mcmc, which is not installed") from None
+        import warnings
+
         import jax
 
-        result = mcmc.mcmc_posterior(
-            mdp,
-            list(scen.demos),
-            beta=args.beta,
-            prior=None,
-            step_cost=c,
-            num_chains=4,
-            num_samples=args.num_samples,
-            num_warmup=args.num_warmup,
-            key=jax.random.PRNGKey(args.seed),
-            bins=np.sort(values),
+        print(
+            f"rabrl fit {scen.name}: MCMC (nuts, 4 chains x {args.num_samples} samples after "
+            f"{args.num_warmup} warm-up steps; prior uniform on the bins' box); compiling and "
+            "warming up ...",
+            flush=True,
         )
+        with warnings.catch_warnings():
+            # the summary below prints each convergence warning once, as a WARNING line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            result = mcmc.mcmc_posterior(
+                mdp,
+                list(scen.demos),
+                beta=args.beta,
+                prior=None,
+                step_cost=c,
+                num_chains=4,
+                num_samples=args.num_samples,
+                num_warmup=args.num_warmup,
+                key=jax.random.PRNGKey(args.seed),
+                bins=np.sort(values),
+                progress=not args.no_progress,
+            )
         print(result.summary(feature_names=list(scen.terrains)))
         post = result
     else:
-        post = rj.discrete_posterior(
-            mdp,
-            list(scen.demos),
-            space,
-            beta=args.beta,
-            prior=rj.priors.modified_uniform(),
-            step_cost=c,
-        )
+        post = _exact(rj, scen, space, c, args)
     marg = np.asarray(post.marginals())
     ent = rj.normalized_entropy(marg)
     weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine import selection
+from rabrl_jax.engine.priors.continuous import DEFAULT_BINS
 
 __all__ = [
     "DEFAULT_BIN_VALUES",
@@ -24,7 +25,7 @@ __all__ = [
     "warning_list",
 ]
 
-DEFAULT_BIN_VALUES = (-2.0, -1.0, 0.0, 1.0)
+DEFAULT_BIN_VALUES = DEFAULT_BINS
 """Default bin centres: the source's value set ``W`` (SPEC 3)."""
 
 

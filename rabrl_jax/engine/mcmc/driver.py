@@ -230,7 +230,9 @@ def mcmc_posterior(
       beta: demonstrator confidence ``>= 0``.
       prior: a :class:`rabrl_jax.priors.ContinuousPrior` (:class:`GaussianPrior`,
         :class:`BoxPrior` or :class:`DirichletSoftmaxPrior`); ``None`` is
-        :func:`rabrl_jax.priors.default_prior`.
+        :func:`rabrl_jax.priors.default_prior` on the bins: uniform on the box they span, so
+        that a feature without evidence keeps a uniform histogram and is flagged by the
+        risk-averse selection (SPEC 5).
       step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost` for the bin values
         (recorded on the result). With ``discount = 1`` it must exceed ``log |A|``.
       num_chains: ``C >= 1``.
@@ -263,8 +265,8 @@ def mcmc_posterior(
     C, num_samples, num_warmup = _check_counts(num_chains, num_samples, num_warmup)
     key = _check_key(key)
     beta = check_beta(beta)
-    prior = resolve_continuous(prior)
     values = check_bins(bins)
+    prior = resolve_continuous(prior, values)
     D = mdp.num_features
     a, b = prior.params(D)
     st = mdp.static(options)

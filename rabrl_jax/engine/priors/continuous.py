@@ -28,6 +28,7 @@ __all__ = [
     "GaussianPrior",
     "BoxPrior",
     "DirichletSoftmaxPrior",
+    "DEFAULT_BINS",
     "default_prior",
     "resolve_continuous",
 ]
@@ -248,20 +249,45 @@ class DirichletSoftmaxPrior(ContinuousPrior):
         return dirichlet - 0.5 * m * m - jnp.log(s) - 0.5 * math.log(2 * math.pi)
 
 
-def default_prior() -> GaussianPrior:
-    """The prior used when ``prior=None``: ``GaussianPrior(mean=0, scale=1)`` on every feature,
-    weakly informative on the scale of the default value set ``W = (-2, -1, 0, 1)``."""
-    return GaussianPrior(0.0, 1.0)
+DEFAULT_BINS = (-2.0, -1.0, 0.0, 1.0)
+"""The source's value set ``W`` (SPEC 3), the default bin centres."""
 
 
-def resolve_continuous(prior) -> ContinuousPrior:
-    """Accept a :class:`ContinuousPrior`; ``None`` is :func:`default_prior`.
+def default_prior(bins=None) -> BoxPrior:
+    """The prior used when ``prior=None``: uniform on the box spanned by the histogram bins.
+
+    For bin centres ``v_1 < ... < v_K`` (default ``W = (-2, -1, 0, 1)``) the box is
+    ``(v_1 - (v_2 - v_1) / 2, v_K + (v_K - v_{K-1}) / 2)`` on every feature, i.e. exactly the
+    union of the bins (``(-2.5, 1.5)`` by default). Why a box and not a Gaussian: risk-averse
+    selection (SPEC 5) flags a feature whose marginal entropy is ``>= 1 - epsilon``. A feature
+    with no evidence keeps its prior, and the histogram of a box over equal-width bins is
+    uniform (entropy 1 up to Monte Carlo noise, about ``1 - 0.0005`` with 2000 effective
+    samples), so the feature is flagged as under the modified uniform prior of the discrete
+    posterior. ``GaussianPrior(0, 1)`` gives the bell-shaped histogram ``(0.07, 0.24, 0.38,
+    0.31)`` (entropy 0.904 on ``W``): an unseen feature would be taken at the prior mean.
+    With unequal bin widths the histogram of an unseen feature is proportional to the widths;
+    pass your own prior then.
+
+    Args:
+      bins: ``[K]`` increasing bin centres, or ``None`` for ``W``.
+
+    Returns:
+      :class:`BoxPrior` with scalar bounds (broadcast over the features).
+    """
+    v = np.asarray(DEFAULT_BINS if bins is None else bins, np.float64).ravel()
+    if v.size < 2 or not np.all(np.isfinite(v)) or np.any(np.diff(v) <= 0):
+        raise ValueError(f"bins must be >= 2 increasing finite centres, got {v.tolist()}")
+    return BoxPrior(v[0] - 0.5 * (v[1] - v[0]), v[-1] + 0.5 * (v[-1] - v[-2]))
+
+
+def resolve_continuous(prior, bins=None) -> ContinuousPrior:
+    """Accept a :class:`ContinuousPrior`; ``None`` is :func:`default_prior` on ``bins``.
 
     Raises:
       TypeError: on anything else (e.g. a discrete prior of :mod:`rabrl_jax.engine.priors`).
     """
     if prior is None:
-        return default_prior()
+        return default_prior(bins)
     if not isinstance(prior, ContinuousPrior):
         raise TypeError(
             "prior must be a continuous prior (GaussianPrior, BoxPrior, DirichletSoftmaxPrior) "

@@ -1,0 +1,106 @@
+"""No confident wrong answers: the guards of the exact posterior and the CLI (issue 11).
+
+Each test feeds an input that used to give a plausible-looking but wrong result and checks the
+``ValueError`` (API) or the one-line error with exit status 2 (``rabrl``)."""
+
+import numpy as np
+import pytest
+
+import rabrl_jax as rj
+from rabrl_jax import cli
+from rabrl_jax.engine import guards
+
+
+@pytest.fixture(scope="module")
+def small():
+    return rj.load_scenario("village-small")
+
+
+def _post(scen, **kw):
+    args = dict(beta=0.3, prior=rj.priors.modified_uniform())
+    args.update(kw)
+    mdp = kw.pop("mdp", scen.mdp)
+    args.pop("mdp", None)
+    return rj.discrete_posterior(
+        mdp, list(scen.demos), rj.RewardSpace([-2, -1, 0, 1], mdp.num_features), **args
+    )
+
+
+def _cli(argv, capsys):
+    rc = cli.main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_step_cost_below_the_bound_is_refused(small):
+    # beta * max(W) + log 8 = 0.3 + 2.079 = 2.379; the default adds 0.5
+    with pytest.raises(ValueError) as e:
+        _post(small, step_cost=0.0)
+    msg = str(e.value)
+    assert "below the convergence bound" in msg and "2.379" in msg
+    assert "64 of the 64 weight vectors" in msg and "w = [1, 1, 1]" in msg
+    assert "default step cost is 2.879" in msg
+    with pytest.raises(ValueError, match="37 of the 64 weight vectors break it"):
+        _post(small, step_cost=2.3)  # the 64 - 27 vectors with a weight 1: 0.3 + log 8 > 2.3
+    _post(small, step_cost=2.879)  # the default passes
+    # a discounted model converges for any step cost: no refusal
+    _post(small, step_cost=0.5, options=rj.SolverOptions(discount=0.9))
+
+
+def test_cli_step_cost_zero_exits_2_with_one_line(small, tmp_path, capsys):
+    rc, out, err = _cli(
+        ["fit", "village-small", "--step-cost", "0", "--out", str(tmp_path)], capsys
+    )
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("rabrl fit: error: step_cost 0 is below")
+    assert not (tmp_path / "costmap.yaml").exists()
+
+
+@pytest.mark.filterwarnings("ignore:soft value iteration did not converge")
+def test_huge_features_are_refused(small, monkeypatch):
+    labels = np.argmax(small.mdp.features_np, -1)
+    huge = rj.GridMDP(np.eye(3)[labels] * 1e30, small.mdp.passable_np)
+    with pytest.raises(ValueError, match=r"features up to 1e\+30.*scale the features"):
+        _post(small, mdp=huge)
+    # without the up-front checks (scale; the step cost equals its bound after rounding), the
+    # normalisation check names the cause after the solve: 15 weight vectors tie at probability 1
+    monkeypatch.setattr(guards, "MAX_REWARD_SCALE", np.inf)
+    monkeypatch.setattr(guards, "check_step_cost", lambda *a: None)
+    with pytest.raises(ValueError, match=r"cannot be normalised \(posterior sums to 15"):
+        _post(small, mdp=huge)
+
+
+def test_check_normalised_by_hand():
+    ok = np.log(np.full((1, 4), 0.25))
+    guards.check_normalised(ok, np.full((1, 4), -3.0), np.array([1.0]))
+    tie = np.zeros((1, 4))  # four entries of probability 1
+    with pytest.raises(ValueError, match="sums to 4"):
+        guards.check_normalised(tie, np.full((1, 4), -1e25), np.array([1.0]))
+    with pytest.raises(ValueError, match="cannot be normalised"):
+        guards.check_normalised(ok, np.array([[-1.0, 2.0, -1.0, -1.0]]), np.array([1.0]))
+
+
+def test_reward_space_that_takes_days_is_refused():
+    rng = np.random.default_rng(0)
+    mdp = rj.GridMDP(np.eye(8)[rng.integers(0, 8, (128, 128))])
+    demo = rj.Demonstration([(0, i) for i in range(20)])
+    space = rj.RewardSpace(np.linspace(-2, 1, 9), 8)
+    with pytest.raises(ValueError) as e:
+        rj.discrete_posterior(mdp, [demo], space, beta=0.3, prior=rj.priors.uniform())
+    msg = str(e.value)
+    assert "reward space too large" in msg and "43046721 weight vectors" in msg
+    assert "days" in msg and "would fit (9 values ^ 5 features)" in msg
+    assert "raise max_seconds" in msg
+    # raising the limit lets it through the guard (not run here)
+    est = guards.check_duration(
+        mdp, [demo], space, [0.3], options=None, devices=None, memory_budget=1 << 30,
+        max_seconds=None,
+    )  # fmt: skip
+    assert est.seconds > 86400
+
+
+def test_format_duration():
+    assert guards.format_duration(30) == "30 s"
+    assert guards.format_duration(600) == "10 min"
+    assert guards.format_duration(5 * 3600) == "5.0 h"
+    assert guards.format_duration(13.6 * 86400) == "13.6 days"
