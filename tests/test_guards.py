@@ -104,3 +104,35 @@ def test_format_duration():
     assert guards.format_duration(600) == "10 min"
     assert guards.format_duration(5 * 3600) == "5.0 h"
     assert guards.format_duration(13.6 * 86400) == "13.6 days"
+
+
+def test_every_third_party_import_is_declared():
+    """Each top-level module imported by the packages is a declared dependency (Pillow was
+    imported as PIL but not declared)."""
+    import ast
+    import sys
+    from pathlib import Path
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    root = Path(__file__).resolve().parents[1]
+    deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
+    declared = {d.split(">")[0].split("=")[0].split("<")[0].strip().lower() for d in deps}
+    dist = {"PIL": "pillow", "cv2": "opencv-python-headless", "skimage": "scikit-image"}
+    dist.update({"yaml": "pyyaml"})
+    ours = {"rabrl_jax", "perception"}
+    found = {}
+    for pkg in ours:
+        for f in (root / pkg).rglob("*.py"):
+            for node in ast.walk(ast.parse(f.read_text())):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                for n in names:
+                    top = n.split(".")[0]
+                    if top not in ours and top not in sys.stdlib_module_names:
+                        found.setdefault(top, f.relative_to(root))
+    missing = {m: str(f) for m, f in found.items() if dist.get(m, m).lower() not in declared}
+    assert not missing, f"imported but not declared in pyproject.toml: {missing}"

@@ -111,7 +111,9 @@ def test_unknown_terrain_and_shape_mismatch(tmp_path):
         load_scenario(path)
     arrays["mud"] = np.zeros((5, 8))
     np.savez(tmp_path / "features.npz", **arrays)
-    with pytest.raises(ValueError, match="terrain 'mud'.*shape \\(5, 8\\)"):
+    with pytest.raises(
+        ValueError, match=r"terrain 'mud'.*shape \[5, 8\] does not match .*\[6, 8\]"
+    ):
         load_scenario(path)
     del arrays["mud"]
     np.savez(tmp_path / "features.npz", **arrays)
@@ -148,6 +150,119 @@ def test_bad_demonstrations(tmp_path):
     (tmp_path / "demo_0.csv").write_text("row,col\n1,one\n")
     with pytest.raises(ValueError, match="non-numeric"):
         load_scenario(path)
+
+
+def test_unknown_and_misspelt_fields_are_refused(tmp_path):
+    path = write(tmp_path, dangerous=None)
+    meta = yaml.safe_load(path.read_text())
+    meta["dangerus"] = "mud"
+    path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(ValueError, match=r"unknown field 'dangerus' \(did you mean 'dangerous'\?"):
+        load_scenario(path)
+    meta.pop("dangerus")
+    meta["tets"] = meta.pop("tests")
+    path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(ValueError, match=r"unknown field 'tets' \(did you mean 'tests'\?"):
+        load_scenario(path)
+    with pytest.raises(ValueError, match=r"tests\[0\]: unknown field 'gaol' \(did you mean 'goal'"):
+        load_scenario(write(tmp_path, tests=[{"start": [1, 1], "gaol": [2, 2]}]))
+    with pytest.raises(ValueError, match=r"passable: unknown field 'kye'"):
+        load_scenario(write(tmp_path, passable={"file": "features.npz", "kye": "passable"}))
+    with pytest.raises(ValueError, match=r"unknown field 'colour' \(the fields are name, "):
+        load_scenario(write(tmp_path, colour="red"))
+
+
+def test_truncated_and_non_npz_files(tmp_path):
+    path = write(tmp_path)
+    data = (tmp_path / "features.npz").read_bytes()
+    (tmp_path / "features.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(
+        ValueError, match=r"features.npz: not a valid NPZ file, truncated or corrupt"
+    ):
+        load_scenario(path)
+    (tmp_path / "features.npz").write_bytes(b"hello, this is text\n")
+    with pytest.raises(ValueError, match=r"features.npz: not an NPZ \(zip\) archive"):
+        load_scenario(path)
+    np.save(tmp_path / "single.npy", np.zeros((6, 8)))
+    (tmp_path / "features.npz").write_bytes((tmp_path / "single.npy").read_bytes())
+    with pytest.raises(ValueError, match=r"a single .npy array, not an NPZ archive"):
+        load_scenario(path)
+    (tmp_path / "features.npz").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"features.npz: empty"):
+        load_scenario(path)
+
+
+def test_complex_arrays_are_refused(tmp_path):
+    scen = make_scenario()
+    path = write(tmp_path)
+    arrays = {t: scen.mdp.features_np[..., i] for i, t in enumerate(TERRAINS)}
+    arrays["mud"] = arrays["mud"] + 1j * 0.5
+    np.savez(tmp_path / "features.npz", **arrays)
+    with pytest.raises(ValueError, match=r"terrain 'mud': complex values"):
+        load_scenario(path)
+
+
+def _png_scenario(tmp_path, grass_image):
+    scen = make_scenario()
+    for i, t in enumerate(TERRAINS):
+        img = (scen.mdp.features_np[..., i] * 255).astype(np.uint8)[::-1]
+        Image.fromarray(img).save(tmp_path / f"{t}.png")
+    Image.fromarray(grass_image).save(tmp_path / "grass.png")
+    (tmp_path / "d.csv").write_text("row,col\n2,0\n2,1\n")
+    meta = {
+        "resolution": 0.5,
+        "terrains": list(TERRAINS),
+        "features": {t: f"{t}.png" for t in TERRAINS},
+        "demonstrations": ["d.csv"],
+    }
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(meta))
+    return scen
+
+
+def test_colour_png_is_refused_grey_rgb_is_read(tmp_path):
+    grass = (make_scenario().mdp.features_np[..., 0] * 255).astype(np.uint8)[::-1]
+    rgb = np.repeat(grass[..., None], 3, axis=-1)
+    scen = _png_scenario(tmp_path, rgb)  # grey stored as RGB: the same values
+    got = load_scenario(tmp_path)
+    np.testing.assert_allclose(got.mdp.features_np, scen.mdp.features_np)
+    rgb[0, 0] = (255, 0, 0)
+    _png_scenario(tmp_path, rgb)
+    with pytest.raises(ValueError, match=r"grass.png: a colour image \(mode RGB, 1 pixels"):
+        load_scenario(tmp_path)
+    rgba = np.concatenate([np.repeat(grass[..., None], 3, -1), np.full(grass.shape + (1,), 9)], -1)
+    _png_scenario(tmp_path, rgba.astype(np.uint8))
+    with pytest.raises(ValueError, match=r"grass.png: the image \(mode RGBA\) has transparent"):
+        load_scenario(tmp_path)
+
+
+def test_utf8_bom_csv_from_excel_is_read(tmp_path):
+    scen = make_scenario()
+    path = write(tmp_path)
+    rows = "\r\n".join(f"{r},{c}" for r, c in scen.demos[0].cells.tolist())
+    (tmp_path / "demo_0.csv").write_bytes(("\ufeffrow,col\r\n" + rows + "\r\n").encode("utf-8"))
+    assert load_scenario(path).demos == scen.demos
+    (tmp_path / "demo_0.csv").write_bytes(b"row,col\n2,\xff\n")
+    with pytest.raises(ValueError, match="demo_0.csv: not UTF-8 text"):
+        load_scenario(path)
+
+
+def test_messages_print_plain_numbers(tmp_path):
+    path = write(tmp_path)
+    (tmp_path / "demo_0.csv").write_text("row,col\n1,1\n0,0\n")
+    with pytest.raises(ValueError) as e:
+        load_scenario(path)
+    assert "(0, 0)" in str(e.value) and "np." not in str(e.value)
+    (tmp_path / "demo_0.csv").write_text("row,col\n1,1\n3,3\n")
+    with pytest.raises(ValueError) as e:
+        load_scenario(path)
+    assert "from (1, 1) to (3, 3)" in str(e.value) and "np." not in str(e.value)
+    with pytest.raises(ValueError) as e:
+        rj.Demonstration(np.array([[1, 1], [2, 2], [1, 1]]))
+    assert "the goal (1, 1) is visited" in str(e.value)
+    (tmp_path / "demo_0.csv").write_text("x,y\n0,0\n1,1\n")
+    with pytest.raises(ValueError) as e:
+        load_scenario(path)
+    assert "origin (10, 20)" in str(e.value) and "np." not in str(e.value)
 
 
 def test_bad_tests(tmp_path):

@@ -41,7 +41,7 @@ class Demonstration:
         if early.any():
             t = int(np.argmax(early))
             raise ValueError(
-                f"the goal {tuple(goal)} is visited before the end of the demonstration "
+                f"the goal {tuple(goal.tolist())} is visited before the end of the demonstration "
                 f"(at step {t})"
             )
         arr.setflags(write=False)
@@ -117,7 +117,7 @@ class Demonstration:
                 t = int(np.argmax(off))
                 raise ValueError(
                     f"pose {t} at (x={p[t, 0]:.3f}, y={p[t, 1]:.3f}) m is off the {H}x{W} map "
-                    f"(resolution {res} m, origin {tuple(origin)})"
+                    f"(resolution {res} m, origin ({x0:g}, {y0:g}))"
                 )
         cells = np.stack([rows, cols], axis=1)
         keep = np.ones(len(cells), bool)

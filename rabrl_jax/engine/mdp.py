@@ -274,19 +274,20 @@ class GridMDP:
         cells = demo.cells
         H, W = self.shape
         name = f"demonstration {index}"
+        at = [tuple(c) for c in cells.tolist()]  # plain ints for the messages
         off = (cells[:, 0] < 0) | (cells[:, 0] >= H) | (cells[:, 1] < 0) | (cells[:, 1] >= W)
         if off.any():
             t = int(np.argmax(off))
-            raise ValueError(f"{name}: cell {t} {tuple(cells[t])} is off the {H}x{W} map")
+            raise ValueError(f"{name}: cell {t} {at[t]} is off the {H}x{W} map")
         blocked = ~self.passable_np[cells[:, 0], cells[:, 1]]
         if blocked.any():
             t = int(np.argmax(blocked))
-            raise ValueError(f"{name}: cell {t} {tuple(cells[t])} is impassable (an obstacle)")
+            raise ValueError(f"{name}: cell {t} {at[t]} is impassable (an obstacle)")
         steps = np.diff(cells, axis=0)
         for t, st in enumerate(steps):
             if self.action_index(st) < 0:
                 raise ValueError(
-                    f"{name}: step {t} from {tuple(cells[t])} to {tuple(cells[t + 1])} is not a "
+                    f"{name}: step {t} from {at[t]} to {at[t + 1]} is not a "
                     f"move to a neighbour under {self.connectivity}-connectivity"
                 )
 

@@ -29,9 +29,11 @@ multi-hot values are allowed. Pose tracks in metres are converted to cells with 
 resolution and origin (repeats dropped, gaps filled along a straight line,
 :meth:`rabrl_jax.Demonstration.from_poses`).
 
-Loading validates everything and names the file and field that is wrong: a missing file, a
-shape mismatch, an NPZ array that is not a listed terrain, a demonstration off the map or
-through an obstacle, a test start or goal on an obstacle. Files are read with
+Loading validates everything and names the file and field that is wrong: an unknown (e.g.
+misspelt) field, with the closest known one; a missing file, a shape mismatch, an NPZ array that
+is not a listed terrain, a truncated or non-zip NPZ, complex values, a colour PNG whose channels
+differ, a demonstration off the map or through an obstacle, a test start or goal on an obstacle.
+CSV files may start with a UTF-8 byte-order mark (Excel). Files are read with
 ``yaml.safe_load`` and ``np.load(allow_pickle=False)`` only.
 
 ``load_scenario("village")`` and ``load_scenario("village-small")`` return the built-in
@@ -42,7 +44,9 @@ village of :mod:`rabrl_jax.scenarios.village` (SPEC 8) instead of reading files
 from __future__ import annotations
 
 import csv
+import difflib
 import math
+import zipfile
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -61,6 +65,36 @@ __all__ = ["load_scenario", "save_scenario"]
 # ----------------------------------------------------------------------------------------------
 # loading
 
+FIELDS = (
+    "name",
+    "resolution",
+    "origin",
+    "connectivity",
+    "terrains",
+    "features",
+    "passable",
+    "demonstrations",
+    "tests",
+    "dangerous",
+)
+"""The fields of ``scenario.yaml``; any other key is refused (a misspelt ``dangerous:`` would
+otherwise silently drop the risk metric)."""
+
+TEST_FIELDS = ("name", "start", "goal")
+"""The fields of one entry of ``tests``."""
+
+
+def _check_keys(mapping: dict, allowed, where: str) -> None:
+    """Refuse keys not in ``allowed``, suggesting the closest one."""
+    for key in mapping:
+        if key in allowed:
+            continue
+        close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise ValueError(
+            f"{where}: unknown field '{key}' ({hint}the fields are {', '.join(allowed)})"
+        )
+
 
 def _req(meta: dict, key: str, where: Path):
     if key not in meta:
@@ -77,14 +111,41 @@ def _file(base: Path, name, field: str, where: Path) -> Path:
     return p
 
 
+def _check_npz_bytes(path: Path) -> None:
+    """Name what a file that is not a zip archive is, before ``np.load`` guesses "pickle"."""
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    if head[:4] in (b"PK\x03\x04", b"PK\x05\x06"):
+        return
+    if head[:6] == b"\x93NUMPY":
+        what = "a single .npy array, not an NPZ archive (save with np.savez(path, name=array))"
+    elif not head:
+        what = "empty"
+    elif head[:1] == b"\x80":
+        what = "pickled data, which is never loaded (save arrays with np.savez)"
+    else:
+        what = f"not an NPZ (zip) archive: it starts with {head[:4]!r}"
+    raise ValueError(f"{path}: {what}")
+
+
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    _check_npz_bytes(path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: np.asarray(z[k]) for k in z.files}
-    except ValueError as e:
-        raise ValueError(f"{path}: cannot read NPZ without pickles ({e})") from None
+            out = {}
+            for k in z.files:
+                try:
+                    out[k] = np.asarray(z[k])
+                except ValueError:
+                    raise ValueError(
+                        f"{path}: array '{k}' holds Python objects (pickled), which are never "
+                        "loaded: store numbers"
+                    ) from None
+            return out
+    except zipfile.BadZipFile as e:
+        raise ValueError(f"{path}: not a valid NPZ file, truncated or corrupt ({e})") from None
     except (OSError, EOFError) as e:
-        raise ValueError(f"{path}: not a valid NPZ file ({e})") from None
+        raise ValueError(f"{path}: not a valid NPZ file, truncated or corrupt ({e})") from None
 
 
 def _load_png(path: Path) -> np.ndarray:
@@ -98,16 +159,42 @@ def _load_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: cannot read image ({e})") from None
     if im.mode in ("I;16", "I;16B", "I;16L", "I"):
         a = np.asarray(im, dtype=np.float64) / 65535.0
-    else:
+    elif im.mode in ("L", "1"):
         a = np.asarray(im.convert("L"), dtype=np.float64) / 255.0
+    else:
+        a = _grey_of_colour(im, path) / 255.0
     return a[::-1].copy()
+
+
+def _grey_of_colour(im, path: Path) -> np.ndarray:
+    """The grey values of a colour (RGB, RGBA, palette, ...) image whose channels are equal and
+    that is opaque; anything else is refused instead of being silently turned grey."""
+    rgba = np.asarray(im.convert("RGBA"))
+    if np.any(rgba[..., 3] != 255):
+        raise ValueError(
+            f"{path}: the image (mode {im.mode}) has transparent pixels; save it as an opaque "
+            "greyscale PNG (mode L)"
+        )
+    r, g, b = rgba[..., 0], rgba[..., 1], rgba[..., 2]
+    if np.any(r != g) or np.any(r != b):
+        n = int(np.sum((r != g) | (r != b)))
+        raise ValueError(
+            f"{path}: a colour image (mode {im.mode}, {n} pixels with unequal red, green and "
+            "blue): the feature of a cell is its grey value, so save it as a greyscale PNG "
+            "(mode L or 16-bit I;16)"
+        )
+    return r.astype(np.float64)
 
 
 def _check_array(a: np.ndarray, label: str, shape=None) -> np.ndarray:
     if a.ndim != 2:
-        raise ValueError(f"{label}: expected a 2-D [H, W] array, got shape {a.shape}")
+        raise ValueError(f"{label}: expected a 2-D [H, W] array, got shape {list(a.shape)}")
     if shape is not None and a.shape != tuple(shape):
-        raise ValueError(f"{label}: shape {a.shape} does not match the map's {tuple(shape)}")
+        raise ValueError(
+            f"{label}: shape {list(a.shape)} does not match the map's {[int(v) for v in shape]}"
+        )
+    if np.iscomplexobj(a):
+        raise ValueError(f"{label}: complex values (dtype {a.dtype}); features must be real")
     if not (np.issubdtype(a.dtype, np.number) or a.dtype == np.bool_):
         raise ValueError(f"{label}: expected numbers, got dtype {a.dtype}")
     a = a.astype(np.float64)
@@ -171,6 +258,7 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
         a, label = extra["passable"]
         return _check_array(a, label, shape) > 0.5
     if isinstance(spec, dict):
+        _check_keys(spec, ("file", "key"), f"{where}: passable")
         path = _file(base, spec.get("file"), "passable.file", where)
         key = spec.get("key", "passable")
         arrays = _load_npz(path)
@@ -191,8 +279,11 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
 
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
+    try:  # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is skipped
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     if not rows:
         raise ValueError(f"{path}: empty demonstration file")
     header = [h.strip().lower() for h in rows[0]]
@@ -273,6 +364,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
             f"one of {', '.join(builtins.BUILTIN_SCENARIOS)})"
         )
     meta = read_yaml_mapping(p, "a mapping of scenario fields")
+    _check_keys(meta, FIELDS, str(p))
     base = p.parent
     name = str(meta.get("name", base.name))
     terrains = _req(meta, "terrains", p)
@@ -320,6 +412,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
     for i, t in enumerate(meta.get("tests") or []):
         if not isinstance(t, dict):
             raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
+        _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
         tname = str(t.get("name", f"T{i + 1}"))
         start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
         goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
