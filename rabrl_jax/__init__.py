@@ -34,6 +34,7 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
+from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
@@ -45,10 +46,11 @@ from rabrl_jax.scenarios import save_scenario
 from rabrl_jax.engine.selection import normalized_entropy
 from rabrl_jax.engine.selection import risk_averse_weights
 from rabrl_jax.engine.selection import select_weights
-from rabrl_jax.engine.store import ChunkStore
-from rabrl_jax.engine.store import StoreMismatch
+from rabrl_jax.engine.sweep import ChunkStore
+from rabrl_jax.engine.sweep import StoreMismatch
 from rabrl_jax.engine.sweep import SweepEstimate
 from rabrl_jax.engine.sweep import SweepResult
+from rabrl_jax.engine.sweep import SweepSettings
 from rabrl_jax.engine.sweep import SweepStats
 from rabrl_jax.engine.sweep import estimate_sweep
 from rabrl_jax.engine.sweep import sweep
@@ -87,6 +89,7 @@ __all__ = [
     "GridMDP",
     "MCMCDiagnostics",
     "MCMCResult",
+    "PathEvaluator",
     "Posterior",
     "RewardSpace",
     "Scenario",
@@ -94,6 +97,7 @@ __all__ = [
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
+    "SweepSettings",
     "SweepStats",
     "TestCase",
     "WelchResult",

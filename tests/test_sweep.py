@@ -2,6 +2,7 @@
 the guard rails. Tiny maps in float64; every sweep uses the same chunk shape so that JAX
 compiles the kernel once per device count."""
 
+import json
 import os
 import signal
 import subprocess
@@ -18,8 +19,9 @@ import pytest
 import rabrl_jax
 from rabrl_jax.engine import posterior as _posterior
 from rabrl_jax.engine import priors
-from rabrl_jax.engine.store import ChunkStore
-from rabrl_jax.engine.sweep import estimate_sweep, parse_range, sweep
+from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
+from rabrl_jax.engine.sweep.store import ChunkStore, digest
+from rabrl_jax.nav.evaluation import PathEvaluator
 
 
 class _Test(NamedTuple):
@@ -258,7 +260,7 @@ def test_store_damage_and_stale_tmp(problem, reference, tmp_path):
 
 
 def test_chunk_store_atomic_write_leaves_no_partial_file(tmp_path):
-    from rabrl_jax.engine.store import Chunk, atomic_write
+    from rabrl_jax.engine.sweep.store import Chunk, atomic_write
 
     target = tmp_path / "x.bin"
 
@@ -331,31 +333,59 @@ def test_bad_inputs(problem):
         _run(problem, epsilons=[1.5])
     with pytest.raises(ValueError, match="beta"):
         _run(problem, betas=[-1.0])
+    mdp = problem[0]
     with pytest.raises(ValueError, match="dangerous"):
-        _run(problem, tests=[_Test("t", (0, 0), (5, 6))])
+        PathEvaluator(mdp, [_Test("t", (0, 0), (5, 6))], None)
     for bad in ("mud", 3, -1):
         with pytest.raises(ValueError, match="not a feature index"):
-            _run(problem, tests=[_Test("t", (0, 0), (5, 6))], dangerous=bad)
+            PathEvaluator(mdp, [_Test("t", (0, 0), (5, 6))], bad)
     with pytest.raises(ValueError, match="off the map or an obstacle"):
-        _run(problem, tests=[_Test("t", (0, 0), (9, 6))], dangerous=2)
+        PathEvaluator(mdp, [_Test("t", (0, 0), (9, 6))], 2)
+    with pytest.raises(ValueError, match="tests is empty"):
+        PathEvaluator(mdp, [], 2)
     with pytest.raises(ValueError, match="processes"):
         _run(problem, processes=(2, 2))
-    np.testing.assert_allclose(parse_range("0.1:1.0:10"), np.linspace(0.1, 1.0, 10))
-    np.testing.assert_allclose(parse_range("-2,-1,0,1"), [-2, -1, 0, 1])
-    for bad in ("1:2", "a:b:3", "1:2:0", "", "nan"):
-        with pytest.raises(ValueError, match="bad"):
-            parse_range(bad)
+    with pytest.raises(TypeError, match="unknown sweep setting"):
+        _run(problem, chunk=3)
+
+
+def test_settings_object_equals_keywords(problem, reference):
+    """``settings=SweepSettings(...)`` and the same fields as keywords give the same sweep."""
+    mdp, demos, space = problem
+    settings = SweepSettings(devices=2, chunk_size=CHUNK)
+    r = sweep(
+        mdp,
+        demos,
+        space,
+        betas=BETAS,
+        epsilons=EPS,
+        prior=priors.modified_uniform(),
+        settings=settings,
+    )
+    _same(r, reference)
+    assert r.stats.chunk == reference.stats.chunk
 
 
 def test_tests_risk_and_length(problem):
     tests = [_Test("T1", (0, 0), (5, 6)), _Test("T2", (5, 0), (0, 6))]
-    r = _run(problem, tests=tests, dangerous=2)
+    mdp = problem[0]
+    r = _run(problem, evaluate=PathEvaluator(mdp, tests, 2, reference=1.0))
     assert r.risk.shape == (len(BETAS), EPS.size, 2)
     assert r.path_length.shape == r.risk.shape
     assert np.all((r.risk >= 0) & (r.risk <= 1))
     assert np.all(r.path_length >= 5.0)
     assert r.test_names == ("T1", "T2")
     assert "risk" in r.rows()[0]
+    # every cell against an independent plan on its own costmap: cost = 1 - w . phi + 1
+    for b in range(len(BETAS)):
+        for e in range(EPS.size):
+            cost = 2.0 - mdp.features_np @ r.weights[b, e]
+            for t, case in enumerate(tests):
+                cells = rabrl_jax.plan(cost, case.start, case.goal)
+                on = mdp.features_np[cells[:, 0], cells[:, 1], 2] > 0.5
+                assert r.risk[b, e, t] == pytest.approx(on.mean())
+                steps = np.hypot(*np.diff(cells, axis=0).T).sum()
+                assert r.path_length[b, e, t] == pytest.approx(steps * mdp.resolution)
 
 
 _KILL_SCRIPT = textwrap.dedent(
@@ -411,3 +441,17 @@ def test_resume_after_kill(problem, reference, tmp_path):
     assert resumed.stats.loaded_rows >= CHUNK
     assert resumed.stats.computed_chunks == reference.stats.num_chunks - len(done)
     _same(resumed, reference)
+
+
+def test_store_hash_is_stable(problem):
+    """The store's key (and so its hash) is the one of format version 2: a store written before
+    the sweep became a package is still accepted."""
+    from rabrl_jax.engine.mdp import demo_arrays
+    from rabrl_jax.engine.sweep import input_key
+
+    mdp, demos, space = problem
+    key = input_key(mdp, demo_arrays(mdp, demos), space, 1.5, mdp.static(None))
+    # the hash main computed before the split (ChunkStore(path, key).hash)
+    assert digest(json.dumps(dict(sorted(key.items())), sort_keys=True)) == (
+        "51c759da6bbff5508946dda5b89af5abf95f4ce4bf589c5af90949d20c7e4521"
+    )

@@ -8,17 +8,26 @@ with status 2; they never show a traceback.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
+
+from rabrl_jax.cli.args import Parser
 
 COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> Parser:
+    """The ``rabrl`` parser with every command's sub-parser (a :class:`~rabrl_jax.cli.args.Parser`,
+    so that commands can accept negative number lists)."""
+    from rabrl_jax import __version__
+
+    parser = Parser(
         prog="rabrl",
         description="Risk-averse Bayesian reward learning for terrain-aware navigation.",
+        epilog="Run 'rabrl COMMAND --help' for the options of a command.",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"rabrl {__version__}", help="print the version"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
@@ -33,8 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``rabrl`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
     if not getattr(args, "run", None):
         parser.print_help()
         return 2

@@ -10,6 +10,8 @@ import time
 
 import numpy as np
 
+from rabrl_jax.cli.args import allow_number_lists, parse_numbers
+
 
 def make_example(seed: int = 0, size: int = 32):
     """A ``size x size`` map: asphalt road bands over grass, with a mud patch the
@@ -39,20 +41,28 @@ def make_example(seed: int = 0, size: int = 32):
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("example", help="learn a posterior on a small generated map")
-    p.add_argument("--beta", type=float, default=0.3)
-    p.add_argument("--epsilon", type=float, default=0.01)
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W, comma separated")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--size", type=int, default=32)
+    p = sub.add_parser(
+        "example",
+        help="learn a posterior on a small generated map",
+        description=(
+            "Generate a map of grass, asphalt roads and a mud patch that the three "
+            "demonstrations never touch, compute the exact posterior over W^3, and print each "
+            "terrain's marginals, normalised entropy, mean and risk-averse weight."
+        ),
+    )
+    p.add_argument(
+        "--beta", type=float, default=0.3, help="demonstrator confidence beta >= 0 (0.3)"
+    )
+    p.add_argument(
+        "--epsilon", type=float, default=0.01, help="acceptable risk epsilon in [0, 1] (0.01)"
+    )
+    p.add_argument(
+        "--values", default="-2,-1,0,1", help="the value set W, a comma list (-2,-1,0,1)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the generated map (0)")
+    p.add_argument("--size", type=int, default=32, help="map side in cells, >= 12 (32)")
+    allow_number_lists(p)
     p.set_defaults(run=run)
-
-
-def parse_values(text: str) -> list[float]:
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"--values must be comma-separated numbers, got {text!r}") from None
 
 
 def run(args) -> int:
@@ -61,7 +71,8 @@ def run(args) -> int:
     if args.size < 12:
         raise ValueError(f"--size must be at least 12, got {args.size}")
     mdp, demos, names = make_example(args.seed, args.size)
-    space = rj.RewardSpace(parse_values(args.values), mdp.num_features)
+    values = parse_numbers(args.values, "--values", min_count=2, ranges=False)
+    space = rj.RewardSpace(values, mdp.num_features)
     t0 = time.perf_counter()
     post = rj.discrete_posterior(
         mdp, demos, space, beta=args.beta, prior=rj.priors.modified_uniform()

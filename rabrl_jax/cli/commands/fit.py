@@ -10,10 +10,11 @@ Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -35,7 +36,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
     p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
     p.add_argument("--seed", type=int, default=0, help="MCMC seed")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 

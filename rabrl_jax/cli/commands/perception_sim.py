@@ -18,7 +18,7 @@ def add_parser(subparsers) -> None:
         "per-terrain demonstrations, and write tables and figures.",
     )
     p.add_argument("--out", default="results/perception_sim", help="output folder")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the drive and the noise (0)")
     p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive")
     p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT")
     p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame")

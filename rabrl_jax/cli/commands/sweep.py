@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import csv
 import os
-import re
 import sys
 
 import numpy as np
 
-from rabrl_jax.engine.sweep import parse_range
+from rabrl_jax.cli.args import allow_number_lists, parse_numbers
 
 PRIORS = ("modified-uniform", "uniform")
 
@@ -44,7 +43,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--betas", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--epsilons", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (default -2,-1,0,1)")
-    p.add_argument("--prior", choices=PRIORS, default="modified-uniform")
+    p.add_argument(
+        "--prior",
+        choices=PRIORS,
+        default="modified-uniform",
+        help="prior over the weight vectors (modified-uniform)",
+    )
     p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
     p.add_argument("--store", default=None, help="directory of the resumable chunk store")
     p.add_argument("--out", default=None, help="output directory (default sweep-<scenario>)")
@@ -69,8 +73,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--float64", action="store_true", help="solve in float64")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    # let "--values -2,-1,0,1" and "--betas -1:1:5" read as values, not as options
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,:eE+-]*$")
+    allow_number_lists(p)  # "--values -2,-1,0,1" and "--betas -1:1:5" are values
     p.set_defaults(run=run)
 
 
@@ -91,9 +94,9 @@ def run(args) -> int:
                 f"{args.host_devices} in the environment instead",
                 file=sys.stderr,
             )
-    betas = parse_range(args.betas, "--betas")
-    epsilons = parse_range(args.epsilons, "--epsilons")
-    values = parse_range(args.values, "--values")
+    betas = parse_numbers(args.betas, "--betas")
+    epsilons = parse_numbers(args.epsilons, "--epsilons")
+    values = parse_numbers(args.values, "--values", min_count=2)
     processes = None
     if args.process is not None:
         try:
@@ -110,6 +113,7 @@ def run(args) -> int:
     from rabrl_jax.engine import priors
     from rabrl_jax.engine.posterior import RewardSpace
     from rabrl_jax.engine.sweep import estimate_sweep, sweep
+    from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
 
     if args.float64:
@@ -118,7 +122,11 @@ def run(args) -> int:
     space = RewardSpace(values, scen.mdp.num_features)
     prior = priors.modified_uniform() if args.prior == "modified-uniform" else priors.uniform()
     out = args.out or f"sweep-{scen.name}"
-    tests = list(scen.tests) if scen.tests and scen.dangerous is not None else None
+    evaluate = None
+    if scen.tests and scen.dangerous is not None:
+        evaluate = PathEvaluator(
+            scen.mdp, scen.tests, scen.dangerous_index, reference=float(space.values.max())
+        )
     budget = int(args.memory_budget * 2**20)
     est = estimate_sweep(
         scen.mdp,
@@ -142,8 +150,7 @@ def run(args) -> int:
             store=args.store,
             devices=args.devices,
             memory_budget=budget,
-            tests=tests,
-            dangerous=scen.dangerous_index if tests else None,
+            evaluate=evaluate,
             max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
             processes=processes,
             progress=not args.no_progress,

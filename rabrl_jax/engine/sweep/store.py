@@ -1,4 +1,4 @@
-"""A resumable, atomic chunk store for long sweeps (used by :func:`rabrl_jax.engine.sweep`).
+"""A resumable, atomic chunk store for long sweeps (used by :func:`rabrl_jax.sweep`).
 
 A store is a directory::
 

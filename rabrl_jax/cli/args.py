@@ -1,0 +1,101 @@
+"""Argument parsing shared by the ``rabrl`` commands: one parser for number lists and ranges.
+
+``--values -2,-1,0,1`` or ``--betas -1:1:5`` start with ``-``, so plain :mod:`argparse` takes
+them for options. :class:`Parser` (the parser of ``rabrl`` and, through ``add_subparsers``, of
+every command) reads a value that looks like a number list as the value of the option before
+it, for the commands that call :func:`allow_number_lists`; :func:`parse_numbers` turns the text
+into an array.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+import numpy as np
+
+__all__ = ["NUMBER_LIST", "Parser", "allow_number_lists", "parse_numbers"]
+
+NUMBER_LIST = re.compile(r"^-\.?\d[\d.,:eE+-]*$")
+"""A negative number, a comma list or a ``START:STOP:COUNT`` range that starts with ``-``."""
+
+
+class Parser(argparse.ArgumentParser):
+    """:class:`argparse.ArgumentParser` that, once :func:`allow_number_lists` was called on it,
+    reads ``--opt -2,-1,0`` as ``--opt=-2,-1,0`` (the commands have no negative-number
+    options or positionals for it to shadow)."""
+
+    number_lists = False
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self.number_lists and args is not None:
+            args = join_number_lists(list(args))
+        return super().parse_known_args(args, namespace)
+
+
+def join_number_lists(argv: list[str]) -> list[str]:
+    """``["--values", "-2,-1"]`` -> ``["--values=-2,-1"]``; other arguments unchanged."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if a.startswith("--") and "=" not in a and nxt is not None and NUMBER_LIST.match(nxt):
+            out.append(f"{a}={nxt}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def allow_number_lists(parser: argparse.ArgumentParser) -> None:
+    """Let ``--opt -2,-1,0,1`` and ``--opt -1:1:5`` read as values of ``parser``'s options.
+
+    Raises:
+      TypeError: if ``parser`` was not made by :class:`Parser` (``rabrl``'s sub-parsers are).
+    """
+    if not isinstance(parser, Parser):
+        raise TypeError(f"allow_number_lists needs a rabrl_jax.cli.args.Parser, got {parser!r}")
+    parser.number_lists = True
+
+
+def parse_numbers(
+    text, name: str = "value", *, min_count: int = 1, ranges: bool = True
+) -> np.ndarray:
+    """``"a:b:n"`` (``n`` evenly spaced values from ``a`` to ``b``), ``"a,b,c"`` or ``"a"``.
+
+    Args:
+      text: the text of the option.
+      name: the option's name for the error message, e.g. ``"--values"``.
+      min_count: the fewest values accepted.
+      ranges: accept ``START:STOP:COUNT`` as well as comma lists.
+
+    Returns:
+      ``[n]`` float64 values, rounded to 12 decimals (``0.30000000000000004`` -> ``0.3``).
+
+    Raises:
+      ValueError: on malformed text, non-finite values, or fewer than ``min_count`` values.
+    """
+    s = str(text).strip()
+    usage = "START:STOP:COUNT (e.g. 0.1:1.0:10) or a comma list" if ranges else "a comma list"
+    try:
+        if ":" in s and ranges:
+            parts = s.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n < 1:
+                raise ValueError
+            out = np.linspace(a, b, n)
+        else:
+            out = np.array([float(v) for v in s.split(",") if v.strip()], np.float64)
+            if out.size == 0:
+                raise ValueError
+    except ValueError:
+        raise ValueError(f"bad {name} {text!r}: use {usage}") from None
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"bad {name} {text!r}: values must be finite")
+    if out.size < min_count:
+        raise ValueError(f"bad {name} {text!r}: need at least {min_count} values")
+    return np.round(out, 12)

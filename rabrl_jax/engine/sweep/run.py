@@ -1,0 +1,452 @@
+"""Running a sweep: solve every (beta, weight vector) row in chunks, resume from a store,
+share the rows between processes, and assemble the posterior, marginals and weights.
+
+The stages of :func:`sweep`: :func:`prepare` checks the inputs and makes the plan,
+:func:`open_store` opens (or creates) the chunk store and loads its rows, :func:`solve_rows`
+solves this process's missing chunks, :func:`wait_for_rows` collects the other processes'
+chunks, and :func:`summarise` computes the posterior (SPEC 4), the marginals, entropies and
+risk-averse weights (SPEC 5), and the planned risk of the test cases (SPEC 7).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import NamedTuple, Protocol
+
+import jax
+import numpy as np
+
+from rabrl_jax.engine import posterior as posterior_
+from rabrl_jax.engine import priors as priors_
+from rabrl_jax.engine import selection
+from rabrl_jax.engine.devices import resolve_devices
+from rabrl_jax.engine.mdp import (
+    DemoArrays,
+    GridMDP,
+    SolverOptions,
+    SolveSpec,
+    as_demo_list,
+    demo_arrays,
+)
+from rabrl_jax.engine.posterior import RewardSpace
+from rabrl_jax.engine.sweep.plan import (
+    SweepEstimate,
+    SweepSettings,
+    check_processes,
+    guard,
+    make_plan,
+)
+from rabrl_jax.engine.sweep.result import SweepResult, SweepStats
+from rabrl_jax.engine.sweep.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
+from rabrl_jax.engine.validation import check_betas, check_epsilon
+
+__all__ = [
+    "Evaluator",
+    "fill_from_store",
+    "input_key",
+    "sweep",
+]
+
+
+class Evaluator(Protocol):
+    """What plans the test cases of a sweep on each cell's weights (SPEC 7), e.g.
+    :class:`rabrl_jax.nav.evaluation.PathEvaluator`.
+
+    Attributes:
+      names: ``T`` names of the test cases.
+    """
+
+    names: tuple[str, ...]
+
+    def __call__(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(risk [T], path length [T])`` of the paths planned with weights ``[D]``."""
+
+
+# ----------------------------------------------------------------------------------------------
+# the store
+
+
+def input_key(mdp: GridMDP, arrays, space: RewardSpace, step_cost: float, st: SolveSpec) -> dict:
+    """``{name: digest}`` of every input the likelihood chunks depend on (the store's key).
+
+    The betas are not in it: every stored row records its beta."""
+    return {
+        "map": digest(
+            mdp.features_np,
+            mdp.passable_np,
+            mdp.connectivity,
+            mdp.slip,
+            str(mdp.dtype),
+        ),
+        "demonstrations": digest(*(np.asarray(a) for a in arrays)),
+        "reward space": digest(space.values, space.num_features),
+        "step cost": digest(float(step_cost)),
+        "solver": digest(tuple(st)),
+    }
+
+
+class Rows(NamedTuple):
+    """The solved rows of a sweep, flat over ``beta_index * N + vector`` (``R = B * N``).
+
+    Attributes:
+      ll: ``[R, M]`` per-demonstration log-likelihoods.
+      conv: ``[R, G]`` converged.
+      iters: ``[R, G]`` value-iteration sweeps.
+      done: ``[R]`` which rows are filled.
+      seen: names of the store's chunks already read.
+    """
+
+    ll: np.ndarray
+    conv: np.ndarray
+    iters: np.ndarray
+    done: np.ndarray
+    seen: set
+
+    @classmethod
+    def empty(cls, rows: int, num_demos: int, num_goals: int) -> Rows:
+        return cls(
+            np.empty((rows, num_demos), np.float64),
+            np.empty((rows, num_goals), bool),
+            np.zeros((rows, num_goals), np.int64),
+            np.zeros(rows, bool),
+            set(),
+        )
+
+
+def fill_from_store(store: ChunkStore, rows: Rows, betas: np.ndarray) -> int:
+    """Copy the rows of every finished chunk of ``store`` not yet in ``rows.seen`` into
+    ``rows`` where not yet ``done``; returns the number of rows newly filled. Chunks of any
+    layout (another chunk size, other betas, another process) are used; rows of betas not in
+    ``betas`` are ignored."""
+    ll, conv, iters, done, seen = rows
+    R, M = ll.shape
+    G = conv.shape[1]
+    N = R // betas.size
+    position = {int(k): i for i, k in enumerate(beta_bits(betas))}
+    filled = 0
+    for name in store.names():
+        if name in seen:
+            continue
+        seen.add(name)
+        ch = store.load(name, M, G)
+        if ch is None:
+            continue
+        pos = np.array([position.get(int(k), -1) for k in beta_bits(ch.betas)], np.int64)
+        ok = (pos >= 0) & (ch.vectors >= 0) & (ch.vectors < N)
+        flat = pos[ok] * N + ch.vectors[ok]
+        new = ~done[flat]
+        if not new.any():
+            continue
+        take = np.flatnonzero(ok)[new]
+        flat = flat[new]
+        ll[flat], conv[flat], iters[flat] = (
+            ch.log_likelihood[take],
+            ch.converged[take],
+            ch.iters[take],
+        )
+        done[flat] = True
+        filled += int(flat.size)
+    return filled
+
+
+# ----------------------------------------------------------------------------------------------
+# the stages
+
+
+class Problem(NamedTuple):
+    """A checked sweep problem and its plan (what :func:`prepare` returns)."""
+
+    mdp: GridMDP
+    space: RewardSpace
+    arrays: DemoArrays
+    betas: np.ndarray
+    epsilons: np.ndarray
+    log_prior: np.ndarray
+    step_cost: float
+    st: SolveSpec
+    devices: list
+    processes: tuple[int, int]
+    estimate: SweepEstimate
+
+
+def prepare(
+    mdp, demos, space, betas, epsilons, prior, step_cost, store, options, settings
+) -> Problem:
+    """Check the inputs, plan the chunks and apply the guard rails (before any solve).
+
+    Raises:
+      TypeError, ValueError: on bad input or a sweep that does not fit.
+    """
+    if not isinstance(mdp, GridMDP):
+        raise TypeError(f"mdp must be a GridMDP, got {type(mdp).__name__}")
+    if not isinstance(space, RewardSpace):
+        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
+    if space.num_features != mdp.num_features:
+        raise ValueError(
+            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
+        )
+    betas_arr, _ = check_betas(betas)
+    eps, _ = check_epsilon(epsilons)
+    proc = check_processes(settings.processes)
+    if proc[1] > 1 and store is None:
+        raise ValueError("a sweep shared by several processes needs a store on a shared disk")
+    prior = priors_.resolve(prior)
+    arrays = demo_arrays(mdp, as_demo_list(demos))
+    st = mdp.static(options)
+    devs = resolve_devices(settings.devices)
+    c = posterior_.default_step_cost(mdp, space, betas_arr) if step_cost is None else step_cost
+    c = float(c)
+    if not math.isfinite(c):
+        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
+    G, M = int(arrays.goals.shape[0]), int(arrays.cells.shape[0])
+    est = make_plan(mdp, G, M, space, betas_arr.size, devs, settings, proc, st)
+    guard(est, devs, settings)
+    log_prior = prior.log_prob(space)
+    if not np.any(np.isfinite(log_prior)):
+        raise ValueError("the prior gives probability 0 to every weight vector")
+    return Problem(mdp, space, arrays, betas_arr, eps, log_prior, c, st, devs, proc, est)
+
+
+def open_store(path, p: Problem, rows: Rows, step_cost_given: bool) -> ChunkStore:
+    """Open (or create) the chunk store for ``p`` at ``path`` and load its finished rows.
+
+    Raises:
+      ValueError: when ``path`` holds a store made with other inputs (naming them).
+    """
+    H, W = p.mdp.shape
+    info = {
+        "map": f"{H}x{W}, D={p.space.num_features}, {p.mdp.connectivity}-connected, "
+        f"{p.mdp.dtype.name}",
+        "betas": p.betas.tolist(),
+        "values": p.space.values.tolist(),
+        "num_demonstrations": int(p.arrays.cells.shape[0]),
+        "num_goals": int(p.arrays.goals.shape[0]),
+        "step_cost": p.step_cost,
+        "rows": int(rows.done.size),
+        "jax": jax.__version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    try:
+        store = ChunkStore(path, input_key(p.mdp, p.arrays, p.space, p.step_cost, p.st), info)
+    except StoreMismatch as e:
+        old_c = e.info.get("step_cost")
+        if not step_cost_given and e.different == ["step cost"] and old_c is not None:
+            raise ValueError(
+                f"{e} (the default step cost follows the largest beta: pass "
+                f"step_cost={old_c!r} to reuse this store with these betas)"
+            ) from None
+        raise
+    fill_from_store(store, rows, p.betas)
+    return store
+
+
+class Work(NamedTuple):
+    """What :func:`solve_rows` did: chunks solved, seconds in value iteration, and useful and
+    executed cell-action updates (see :class:`SweepStats`)."""
+
+    chunks: int
+    seconds: float
+    updates: float
+    executed: float
+
+
+def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
+    """Solve this process's chunks (``k % count == index``) that are not yet done, saving each
+    to ``store``; every chunk is padded to one shape so that JAX compiles once."""
+    N, D = p.space.size, p.space.num_features
+    chunk, ndev = p.estimate.chunk, len(p.devices)
+    G = int(p.arrays.goals.shape[0])
+    total = rows.done.size
+    grid = [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
+    index, count = p.processes
+    todo = [(s, e) for k, (s, e) in enumerate(grid) if k % count == index]
+    todo = [(s, e) for s, e in todo if not rows.done[s:e].all()]
+    weights_all = p.space.weights
+    H, W = p.mdp.shape
+    cell_actions = H * W * p.mdp.num_actions
+    seconds = updates = executed = 0.0
+    for s, e in todo:
+        idx = np.arange(s, e)
+        block = np.empty((chunk, D), np.float64)  # one compiled shape for every chunk:
+        block[: e - s] = p.betas[idx // N, None] * weights_all[idx % N]
+        block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
+        t0 = time.perf_counter()
+        a, b, i = posterior_.solve_batch(
+            p.mdp, p.arrays, block, p.step_cost, p.st, chunk=chunk, devices=p.devices
+        )
+        seconds += time.perf_counter() - t0
+        slowest = i.reshape(ndev, chunk // ndev, G).max(axis=1)  # [devices, G]
+        executed += float(slowest.sum()) * (chunk // ndev) * cell_actions
+        a, b, i = a[: e - s], b[: e - s], i[: e - s]
+        rows.ll[s:e], rows.conv[s:e], rows.iters[s:e] = a, b, i
+        rows.done[s:e] = True
+        updates += float(i.sum()) * cell_actions
+        if store is not None:
+            rows.seen.add(store.save(Chunk(p.betas[idx // N], idx % N, a, b, i)))
+        if bar is not None:
+            bar.update(e - s)
+    return Work(len(todo), seconds, updates, executed)
+
+
+def wait_for_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar, timeout: float) -> None:
+    """Poll ``store`` until the other processes' chunks fill every row.
+
+    Raises:
+      TimeoutError: after ``timeout`` seconds with rows still missing.
+    """
+    deadline = time.monotonic() + float(timeout)
+    while not rows.done.all():
+        n = fill_from_store(store, rows, p.betas)
+        if bar is not None and n:
+            bar.update(n)
+        if rows.done.all():
+            break
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"sweep store {store.path!r}: {int((~rows.done).sum())} rows of other processes "
+                f"are still missing after {timeout:g} s; run the sweep again with "
+                f"processes=(0, 1) to compute them here"
+            )
+        time.sleep(0.2)
+
+
+def evaluate_cells(weights: np.ndarray, evaluate: Evaluator):
+    """Risk and path length ``[B, E, T]`` of the planned paths for every cell's weights
+    ``[B, E, D]``; each distinct weight vector is planned once."""
+    B, E, _ = weights.shape
+    T = len(evaluate.names)
+    risk = np.empty((B, E, T))
+    length = np.empty((B, E, T))
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    for b in range(B):
+        for e in range(E):
+            w = weights[b, e]
+            key = w.tobytes()
+            if key not in cache:
+                cache[key] = evaluate(w)
+            risk[b, e], length[b, e] = cache[key]
+    return risk, length
+
+
+def summarise(p: Problem, rows: Rows, solve_seconds: float, evaluate: Evaluator | None):
+    """The posterior ``[B, N]`` (SPEC 4), marginals, entropies, means and risk-averse weights
+    (SPEC 5), and the planned risk and length of the tests (SPEC 7), as a :class:`SweepResult`
+    without its stats."""
+    post = posterior_.assemble_posterior(
+        p.space,
+        p.betas,
+        False,
+        p.step_cost,
+        p.arrays,
+        rows.ll,
+        rows.conv,
+        rows.iters,
+        p.log_prior,
+        solve_seconds,
+    )
+    marg = post.marginals()  # [B, D, K]
+    ent = selection.normalized_entropy(marg)
+    mean = marg @ p.space.values
+    weights = selection.select_weights(marg, p.space.values, p.epsilons)  # [B, E, D]
+    risk = length = None
+    names: tuple[str, ...] = ()
+    if evaluate is not None:
+        risk, length = evaluate_cells(weights, evaluate)
+        names = tuple(evaluate.names)
+    return SweepResult(
+        post, p.betas, p.epsilons, marg, ent, mean, weights, risk, length, names, None
+    )
+
+
+def _progress_bar(progress, total: int, loaded: int):
+    """``(bar, owned)``: a tqdm bar for ``progress=True``, the caller's object otherwise."""
+    if progress is True:
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, initial=loaded, unit="w", desc="sweep", smoothing=0.1), True
+    if progress:
+        progress.update(loaded)
+        return progress, False
+    return None, False
+
+
+# ----------------------------------------------------------------------------------------------
+# the sweep
+
+
+def sweep(
+    mdp: GridMDP,
+    demos,
+    space: RewardSpace,
+    *,
+    betas,
+    epsilons,
+    prior,
+    step_cost: float | None = None,
+    store=None,
+    evaluate: Evaluator | None = None,
+    options: SolverOptions | None = None,
+    settings: SweepSettings | None = None,
+    **overrides,
+) -> SweepResult:
+    """A ``beta x epsilon`` sweep over the whole discrete reward space (SPEC 4-5, 7).
+
+    Every beta is solved in one batched pass over the ``[B * N]`` axis (chunked, split over
+    devices, optionally stored); the epsilons reuse the posterior.
+
+    Args:
+      mdp: the grid.
+      demos: a :class:`Demonstration` or a sequence of them.
+      space: the :class:`RewardSpace` (``N = |W|^D`` vectors).
+      betas: ``[B]`` demonstrator confidences ``>= 0`` (a scalar is one beta).
+      epsilons: ``[E]`` acceptable risks in ``[0, 1]``.
+      prior: a prior from :mod:`rabrl_jax.engine.priors` or a log-prior array ``[N]``.
+      step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost` for the largest beta.
+      store: a directory for the resumable chunk store, or ``None``.
+      evaluate: plans the test cases on each cell's weights and gives ``(risk [T], path length
+        [T])``, e.g. ``rabrl_jax.nav.evaluation.PathEvaluator(mdp, scenario.tests, dangerous,
+        reference=max(W))``; ``None`` for no tests.
+      options: :class:`SolverOptions`.
+      settings: :class:`SweepSettings`: devices, memory budget, chunk size, guard rails,
+        processes, progress (none of them changes the result).
+      **overrides: fields of :class:`SweepSettings` to replace, e.g. ``devices=2,
+        memory_budget=2**30, max_seconds=600, processes=(i, n), progress=True``.
+
+    Returns:
+      :class:`SweepResult`.
+
+    Raises:
+      ValueError: on bad input, a sweep that does not fit (with the estimate and what would fit),
+        a store made with other inputs, or the errors of :func:`rabrl_jax.discrete_posterior`.
+      TypeError: on an unknown setting.
+    """
+    t_start = time.perf_counter()
+    cfg = SweepSettings.make(settings, **overrides)
+    p = prepare(mdp, demos, space, betas, epsilons, prior, step_cost, store, options, cfg)
+    M, G = int(p.arrays.cells.shape[0]), int(p.arrays.goals.shape[0])
+    rows = Rows.empty(p.betas.size * p.space.size, M, G)
+    chunks = None if store is None else open_store(store, p, rows, step_cost is not None)
+    loaded = int(rows.done.sum())
+    bar, own_bar = _progress_bar(cfg.progress, rows.done.size, loaded)
+    try:
+        work = solve_rows(p, rows, chunks, bar)
+        wait_for_rows(p, rows, chunks, bar, cfg.wait_timeout)
+    finally:
+        if own_bar:
+            bar.close()
+    result = summarise(p, rows, work.seconds, evaluate)
+    stats = SweepStats(
+        num_chunks=p.estimate.num_chunks,
+        chunk=p.estimate.chunk,
+        computed_chunks=work.chunks,
+        loaded_rows=loaded,
+        num_devices=len(p.devices),
+        seconds=time.perf_counter() - t_start,
+        solve_seconds=work.seconds,
+        cell_action_updates=work.updates,
+        executed_updates=work.executed,
+        estimate=p.estimate,
+    )
+    return dataclasses.replace(result, stats=stats)
