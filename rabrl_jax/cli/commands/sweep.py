@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import os
 import sys
+import textwrap
 
 import numpy as np
 
@@ -212,37 +213,73 @@ def write_outputs(res, terrains, out: str, title: str = "") -> list[str]:
                     for t, name in enumerate(res.test_names):
                         w.writerow([beta, eps, name, res.risk[b, e, t], res.path_length[b, e, t]])
         files.append(path)
-    E = res.epsilons.size
-    lo, hi = float(res.values.min()), float(res.values.max())
-    maps = {}
-    for i, n in enumerate(terrains):
-        maps[f"weight_{n}"] = (res.weights[..., i], f"selected weight of {n}", "coolwarm", lo, hi)
-        ent = np.repeat(res.entropy[:, None, i], E, axis=1)
-        maps[f"entropy_{n}"] = (ent, f"normalised entropy of {n}", "viridis", 0.0, 1.0)
-    if res.risk is not None:
-        maps["risk"] = (res.risk.mean(-1), "risk (mean over tests)", "magma", 0.0, 1.0)
-        length = res.path_length.mean(-1)
-        maps["path_length"] = (length, "path length m (mean)", "cividis", None, None)
-    for name, (grid, label, cmap, vmin, vmax) in maps.items():
+    for name, spec in heatmap_specs(res, terrains).items():
         path = os.path.join(out, f"{name}.png")
+        grid, label, unit, cmap, vmin, vmax = spec
         heatmap(
-            grid, res.betas, res.epsilons, label, path, cmap=cmap, vmin=vmin, vmax=vmax, title=title
+            grid,
+            res.betas,
+            res.epsilons,
+            label,
+            path,
+            cmap=cmap,
+            vmin=vmin,
+            vmax=vmax,
+            title=title,
+            unit=unit,
         )
         files.append(path)
     return files
 
 
+def heatmap_specs(res, terrains) -> dict:
+    """``{file stem: (grid [B, E], title, colour-bar label, colour map, vmin, vmax)}`` of every
+    heatmap of a sweep."""
+    E = res.epsilons.size
+    lo, hi = float(res.values.min()), float(res.values.max())
+    maps = {}
+    for i, n in enumerate(terrains):
+        label = f"risk-averse weight of {n}"
+        maps[f"weight_{n}"] = (res.weights[..., i], label, "weight", "coolwarm", lo, hi)
+        ent = np.repeat(res.entropy[:, None, i], E, axis=1)
+        label = f"normalised entropy of {n} (0 certain, 1 uniform)"
+        unit = "normalised entropy"
+        maps[f"entropy_{n}"] = (ent, label, unit, "viridis", 0.0, 1.0)
+    if res.risk is not None:
+        label = "risk: fraction of the planned path on the dangerous terrain (mean over tests)"
+        maps["risk"] = (res.risk.mean(-1), label, "risk (fraction)", "magma", 0.0, 1.0)
+        length = res.path_length.mean(-1)
+        label = "planned path length (mean over tests)"
+        maps["path_length"] = (length, label, "path length (m)", "cividis", None, None)
+    return maps
+
+
 def heatmap(
-    grid, betas, epsilons, label: str, path: str, *, cmap="viridis", vmin=None, vmax=None, title=""
+    grid,
+    betas,
+    epsilons,
+    label: str,
+    path: str,
+    *,
+    cmap="viridis",
+    vmin=None,
+    vmax=None,
+    title="",
+    unit: str | None = None,
 ):
-    """A ``[B, E]`` heatmap (beta up, epsilon across) written as a PNG."""
+    """A ``[B, E]`` heatmap (beta up, epsilon across) written as a PNG, with a colour bar and,
+    when the grid is small enough to read, each cell's value; ``unit`` labels the colour bar
+    (default ``label``)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     grid = np.asarray(grid, np.float64)
-    fig, ax = plt.subplots(figsize=(1.2 + 0.45 * len(epsilons), 1.2 + 0.35 * len(betas)))
+    B, E = grid.shape
+    width = min(max(6.0, 2.5 + 0.55 * E), 16.0)
+    height = min(max(4.2, 1.8 + 0.4 * B), 12.0)
+    fig, ax = plt.subplots(figsize=(width, height))
     try:
         im = ax.imshow(
             grid,
@@ -253,13 +290,33 @@ def heatmap(
             vmin=vmin,
             vmax=vmax,
         )
-        ax.set_xticks(range(len(epsilons)), [f"{v:g}" for v in epsilons], rotation=90)
-        ax.set_yticks(range(len(betas)), [f"{v:.3g}" for v in betas])
-        ax.set_xlabel("epsilon")
-        ax.set_ylabel("beta")
-        ax.set_title(f"{title}: {label}" if title else label, fontsize=9)
-        fig.colorbar(im, ax=ax, label=label)
+        xs = _tick_positions(E)
+        ys = _tick_positions(B)
+        ax.set_xticks(xs, [f"{epsilons[k]:g}" for k in xs], rotation=90 if E > 12 else 0)
+        ax.set_yticks(ys, [f"{betas[k]:.3g}" for k in ys])
+        ax.set_xlabel("epsilon (acceptable risk)")
+        ax.set_ylabel("beta (demonstrator confidence)")
+        text = textwrap.fill(label, width=int(8 * width))
+        ax.set_title(f"{title}\n{text}" if title else text, fontsize=10)
+        if B * E <= 150:
+            _annotate(ax, grid, im)
+        fig.colorbar(im, ax=ax).set_label(unit or label)
         fig.tight_layout()
-        fig.savefig(path, dpi=100)
+        fig.savefig(path, dpi=120)
     finally:
         plt.close(fig)
+
+
+def _tick_positions(n: int, most: int = 12) -> list[int]:
+    step = max(1, -(-n // most))
+    return list(range(0, n, step))
+
+
+def _annotate(ax, grid, im) -> None:
+    """Each cell's value, in black or white by the cell's brightness."""
+    for (b, e), v in np.ndenumerate(grid):
+        if not np.isfinite(v):
+            continue
+        r, g, bl, _ = im.cmap(im.norm(v))
+        ink = "black" if 0.299 * r + 0.587 * g + 0.114 * bl > 0.5 else "white"
+        ax.text(e, b, f"{v:.2g}", ha="center", va="center", fontsize=7, color=ink)
