@@ -11,7 +11,7 @@ settings, project the labels onto the map, count traversal evidence, refine with
   mapped, unmapped, final);
 * ``expN_frame.png``: ground truth | over-segmented | refined for one frame;
 
-plus ``summary.md``. Run as ``python experiments/perception_sim.py --out DIR``.
+plus ``summary.md``. Run as ``rabrl perception-sim --out DIR``.
 
 Choices this script makes (SPEC 9.2 leaves them open):
 
@@ -40,7 +40,12 @@ from perception.camera import MapGrid, ground_rays, label_shares, project_stream
 from perception.classes import CLASS_NAMES, TERRAIN_CLASSES
 from perception.evidence import poses_to_cells, traversal_evidence
 from perception.metrics import segmentation_metrics
-from perception.refine import Refinement, refine_label_image, refine_labels
+from perception.refine import (
+    Refinement,
+    refine_label_image,
+    refine_labels,
+    refined_channel_names,
+)
 from perception.render import (
     default_camera,
     default_drive,
@@ -188,11 +193,53 @@ _GT_COLOURS = np.array(
 )
 
 
-def _label_colours(n: int, seed: int = 7) -> np.ndarray:
-    return np.random.default_rng(seed).integers(30, 256, size=(n, 3)).astype(np.uint8)
+_NOISE_COLOURS = np.array(
+    [[255, 140, 0], [230, 0, 200], [0, 200, 200], [200, 200, 0], [120, 0, 200], [255, 90, 90]],
+    dtype=np.uint8,
+)
+_DISCARDED = np.array([255, 255, 255], dtype=np.uint8)  # white: no label colour is white
+
+
+def _label_colours(space) -> np.ndarray:
+    """``[M, 3]`` a colour per abstract label: its class's ground-truth colour in shades (dark
+    to light over the class's labels), noisy labels in saturated hues that no class uses."""
+    out = np.zeros((space.n_labels, 3), dtype=np.uint8)
+    for m in range(space.n_labels):
+        c, k = int(space.label_class[m]), int(space.label_index[m])
+        if c < 0:
+            out[m] = _NOISE_COLOURS[k % len(_NOISE_COLOURS)]
+            continue
+        n = int(np.sum(space.label_class == c))
+        t = -0.2 + 0.7 * k / max(n - 1, 1) if n > 1 else 0.0  # darker .. lighter shades
+        base = _GT_COLOURS[c].astype(float)
+        shade = base + t * (255.0 - base) if t > 0 else base * (1.0 + t)
+        out[m] = np.clip(np.rint(shade), 0, 235).astype(np.uint8)
+    return out
+
+
+def _legend(ax, colours, names, title: str, ncol: int = 2) -> None:
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(facecolor=np.asarray(c) / 255.0, edgecolor="0.4", label=n)
+        for c, n in zip(colours, names, strict=True)
+    ]
+    ax.legend(
+        handles=handles,
+        title=title,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.02),
+        ncol=ncol,
+        fontsize=7,
+        title_fontsize=8,
+        frameon=False,
+    )
 
 
 def _write_figure(result: dict[str, Any], drive: dict[str, Any], frame: int, path: Path) -> None:
+    """Rendered frame | ground truth | simulated labels | refined labels, each with a legend;
+    refined: merged terrains in their ground-truth colours, unmapped labels in their label
+    colours, discarded pixels white."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,27 +248,44 @@ def _write_figure(result: dict[str, Any], drive: dict[str, Any], frame: int, pat
     gt = drive["gt"][frame]
     lab = result["labels"][frame]
     refinement = result["refinement"]
+    space = result["space"]
+    colours = _label_colours(space)
     ch = refine_label_image(lab, refinement)
     n_t = len(refinement.terrain_channels)
     palette = np.zeros((refinement.n_channels, 3), dtype=np.uint8)
     palette[:n_t] = _GT_COLOURS[np.asarray(TERRAIN_CLASSES)[refinement.terrain_channels]]
-    palette[n_t:] = _label_colours(result["space"].n_labels)[refinement.unmapped_labels]
-    ref_img = np.full((*ch.shape, 3), (255, 0, 255), dtype=np.uint8)
+    palette[n_t:] = colours[refinement.unmapped_labels]
+    ref_img = np.empty((*ch.shape, 3), dtype=np.uint8)
+    ref_img[:] = _DISCARDED
     ref_img[ch >= 0] = palette[ch[ch >= 0]]
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
+    names = refined_channel_names(refinement, TERRAIN_NAMES, space.names)
+    names = [f"{n} (merged)" if k < n_t else n for k, n in enumerate(names)]
+    fig, axes = plt.subplots(1, 4, figsize=(18, 5.6))
     panels = [
-        (drive["rgb"][frame], "rendered frame"),
-        (_GT_COLOURS[gt], "ground truth"),
-        (_label_colours(result["space"].n_labels)[lab], "over-segmented labels"),
-        (ref_img, "refined (magenta: discarded)"),
+        (drive["rgb"][frame], "rendered camera frame"),
+        (_GT_COLOURS[gt], "ground-truth classes"),
+        (colours[lab], f"simulated over-segmentation ({space.n_labels} labels)"),
+        (ref_img, "refined labels (epsilon = 0.8)"),
     ]
     for ax, (img, title) in zip(axes, panels, strict=True):
-        ax.imshow(img)
-        ax.set_title(title)
+        ax.imshow(img, interpolation="nearest")
+        ax.set_title(title, fontsize=10)
         ax.axis("off")
-    fig.suptitle(f"Experiment {result['experiment']}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    _legend(axes[1], _GT_COLOURS, CLASS_NAMES, "class")
+    _legend(axes[2], colours, space.names, "label (shades of its class; noise: bright)", 3)
+    _legend(
+        axes[3],
+        list(palette) + [_DISCARDED],
+        names + ["discarded (entropy > epsilon)"],
+        "refined label",
+    )
+    fig.suptitle(
+        f"Experiment {result['experiment']}: frame {frame}, over-segmentation and its "
+        f"refinement from per-terrain demonstrations",
+        fontsize=11,
+    )
+    fig.subplots_adjust(left=0.01, right=0.99, top=0.88, bottom=0.27, wspace=0.05)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -302,6 +366,13 @@ def main(argv: list[str] | None = None) -> int:
     results = run(
         args.out, seed=args.seed, frames=args.frames, size=(w, h), n_segments=args.segments
     )
+    print_summary(results)
+    print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def print_summary(results: dict[int, dict[str, Any]]) -> None:
+    """Print each experiment's label counts, noisy-label decisions and pixel accuracy."""
     for e, res in results.items():
         print(f"Experiment {e}:")
         for row in res["counts"]:
@@ -312,8 +383,6 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  refined terrain pixels == ground truth: {res['terrain_pixel_accuracy_vs_gt']:.4f}"
         )
-    print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
-    return 0
 
 
 if __name__ == "__main__":

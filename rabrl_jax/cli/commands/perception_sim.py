@@ -7,6 +7,8 @@ and the figure into ``--out``.
 
 from __future__ import annotations
 
+import time
+
 from rabrl_jax import experiments
 
 
@@ -17,28 +19,32 @@ def add_parser(subparsers) -> None:
         description="Render a drive, simulate over-segmentation (SPEC 9.3), refine labels from "
         "per-terrain demonstrations, and write tables and figures.",
     )
-    p.add_argument("--out", default="results/perception_sim", help="output folder")
+    p.add_argument(
+        "--out", default="results/perception_sim", help="output folder (results/perception_sim)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the drive and the noise (0)")
-    p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive")
-    p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT")
-    p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame")
+    p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive (80)")
+    p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT (320x240)")
+    p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame (500)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    argv = [
-        "--out",
-        args.out,
-        "--seed",
-        str(args.seed),
-        "--frames",
-        str(args.frames),
-        "--size",
-        args.size,
-        "--segments",
-        str(args.segments),
-    ]
     try:
-        return experiments.perception_sim.main(argv)
-    except SystemExit as e:  # argparse errors of the script: one line already printed
-        return int(e.code or 2)
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size must be WIDTHxHEIGHT, e.g. 320x240, got {args.size!r}") from None
+    if w < 16 or h < 16:
+        raise ValueError(f"--size must be at least 16x16, got {args.size!r}")
+    if args.frames < 2:
+        raise ValueError(f"--frames must be at least 2, got {args.frames}")
+    if args.segments < 1:
+        raise ValueError(f"--segments must be positive, got {args.segments}")
+    exp = experiments.perception_sim
+    t0 = time.perf_counter()
+    results = exp.run(
+        args.out, seed=args.seed, frames=args.frames, size=(w, h), n_segments=args.segments
+    )
+    exp.print_summary(results)
+    print(f"wrote tables and figures to {args.out} in {time.perf_counter() - t0:.1f} s")
+    return 0
