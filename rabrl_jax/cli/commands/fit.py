@@ -10,10 +10,11 @@ Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -42,7 +43,7 @@ def add_parser(subparsers) -> None:
         help="refuse an exact posterior estimated to take longer (60)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 
