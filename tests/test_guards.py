@@ -136,3 +136,40 @@ def test_every_third_party_import_is_declared():
                         found.setdefault(top, f.relative_to(root))
     missing = {m: str(f) for m, f in found.items() if dist.get(m, m).lower() not in declared}
     assert not missing, f"imported but not declared in pyproject.toml: {missing}"
+
+
+def test_cli_epsilon_zero_flags_the_uniform_marginal(tmp_path, capsys):
+    import yaml
+
+    rc, out, _ = _cli(
+        ["fit", "village-small", "--beta", "1.0", "--epsilon", "0", "--out", str(tmp_path)], capsys
+    )
+    assert rc == 0
+    meta = yaml.safe_load((tmp_path / "weights.yaml").read_text())
+    mud = meta["terrains"].index("mud")
+    assert meta["weights"][mud] == -2.0 and meta["entropy"][mud] == pytest.approx(1.0)
+
+
+def test_cli_bad_files_exit_2_with_one_line(tmp_path, capsys):
+    from rabrl_jax.scenarios import save_scenario
+
+    scen = rj.load_scenario("village-small")
+    path = save_scenario(scen, tmp_path / "s")
+    path.write_text(path.read_text().replace("dangerous:", "dangerus:"))
+    rc, _, err = _cli(["fit", str(tmp_path / "s"), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and err.count("\n") == 1
+    assert "unknown field 'dangerus' (did you mean 'dangerous'?" in err
+    path.write_text(path.read_text().replace("dangerus:", "dangerous:"))
+    cm = tmp_path / "fit"
+    assert _cli(["fit", str(tmp_path / "s"), "--out", str(cm)], capsys)[0] == 0
+    import yaml
+
+    ypath = cm / "costmap.yaml"
+    meta = yaml.safe_load(ypath.read_text())
+    meta["origin"] = [0.0, 0.0, 0.3]
+    ypath.write_text(yaml.safe_dump(meta))
+    rc, _, err = _cli(
+        ["plan", str(tmp_path / "s"), "--costmap", str(ypath), "--start", "3,3", "--goal", "4,4"],
+        capsys,
+    )
+    assert rc == 2 and err.count("\n") == 1 and "origin yaw 0.3 is not supported" in err
