@@ -270,11 +270,13 @@ def test_origin_yaw_negate_and_colour(tmp_path):
     assert np.isinf(load_costmap(y).cost[0, 2])
 
 
-def test_old_costmap_files_are_refused(tmp_path):
+def test_old_costmap_files_are_read_with_a_warning(tmp_path):
     y = _write_map(
         tmp_path,
         "mode: raw\nresolution: 0.1\norigin: [0, 0, 0]\ncost_min: 1.0\ncost_max: 4.0\n",
-        np.array([[0, 252, 254]], np.uint8),
+        np.array([[0, 252, 254, 255]], np.uint8),
     )
-    with pytest.raises(ValueError, match="older rabrl_jax"):
-        load_costmap(y)
+    with pytest.warns(UserWarning, match="old costmap encoding"):
+        cm = load_costmap(y)
+    assert cm.cost[0, :2].tolist() == [1.0, 4.0] and np.isinf(cm.cost[0, 2])
+    assert cm.unknown.tolist() == [[False, False, False, True]] and cm.cost[0, 3] == 4.0

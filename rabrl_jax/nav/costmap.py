@@ -333,14 +333,37 @@ def _read_grey(image: Path) -> np.ndarray:
     return arr[..., 0].astype(np.uint8)
 
 
+LEGACY_TRAVERSAL_MAX = 252
+"""Largest traversal pixel of the files written before the nav2 encoding (0..252 traversal,
+253 inscribed, 254 lethal, 255 unknown: ``costmap_2d``'s internal values)."""
+
+
+def _decode_legacy(pix: np.ndarray, meta: dict, path: Path):
+    """``(cost, unknown)`` of a file in the old encoding (``cost_min`` without
+    ``traversal_max``), with a warning: nav2 reads such a file wrongly (every value above 100,
+    obstacles included, becomes unknown)."""
+    import warnings
+
+    warnings.warn(
+        f"{path}: old costmap encoding (0..252, 254 lethal) that nav2 misreads as unknown; "
+        "read as written, but write it again (rabrl fit) for nav2",
+        UserWarning,
+        stacklevel=4,
+    )
+    lo = float(meta["cost_min"])
+    hi = float(meta.get("cost_max", lo + LEGACY_TRAVERSAL_MAX))
+    cost = lo + pix.astype(np.float64) / LEGACY_TRAVERSAL_MAX * (hi - lo)
+    unknown = pix == 255
+    cost[pix > LEGACY_TRAVERSAL_MAX] = np.inf
+    cost[unknown] = hi
+    return cost, unknown
+
+
 def _decode_raw(pix: np.ndarray, meta: dict, path: Path):
     """``(cost, unknown)`` of a raw-mode image in grid orientation (nav2's raw rule: ``0..99``
     traversal, ``100`` obstacle, above 100 unknown)."""
     if "cost_min" in meta and "traversal_max" not in meta:
-        raise ValueError(
-            f"{path}: written by an older rabrl_jax with costmap_2d values (0..252, 254 lethal) "
-            "that nav2 reads as unknown; write it again (rabrl fit) to get 0..99, 100, 255"
-        )
+        return _decode_legacy(pix, meta, path)
     try:
         top = int(meta.get("traversal_max", MAX_TRAVERSAL))
         lo = float(meta.get("cost_min", 1.0))
@@ -366,9 +389,11 @@ def load_costmap(yaml_path) -> Costmap:
     ``mode: raw`` images are decoded as nav2 reads them: ``0 .. traversal_max`` (99) traversal
     cost, linear between the YAML's ``cost_min`` and ``cost_max`` (defaults 1 and 100);
     ``100`` lethal; above 100 unknown, with the cost ``unknown_cost`` (default ``cost_max``,
-    the most expensive traversal: the risk-averse choice). ``trinary`` and ``scale`` maps are
-    decoded with the thresholds: occupied cells are lethal, free cells cost 1, the rest are
-    unknown and lethal (such a map gives them no cost to plan through them at).
+    the most expensive traversal: the risk-averse choice). Files of the old encoding
+    (``cost_min`` but no ``traversal_max``: ``0..252`` traversal, ``254`` lethal, ``255``
+    unknown) are read as written, with a warning that nav2 misreads them. ``trinary`` and
+    ``scale`` maps are decoded with the thresholds: occupied cells are lethal, free cells cost
+    1, the rest are unknown and lethal (such a map gives them no cost to plan through at).
 
     Raises:
       ValueError: naming the file and field on a missing or malformed field or image (a
