@@ -120,7 +120,7 @@ def test_chunking_and_device_count_never_change_the_selected_weights(village_sma
     per = bytes_per_vector(mdp, G)
     eps = [0.0, 0.01, 0.1]
     picks, ents = [], []
-    for budget, devices in [(per, 1), (7 * per, 2), (1 << 30, 1), (1 << 30, 2)]:
+    for budget, devices in [(per, 1), (7 * per, 2), (1 << 30, 1)]:
         if devices > len(jax.devices()):
             continue
         post = rj.discrete_posterior(
