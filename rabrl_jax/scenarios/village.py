@@ -147,21 +147,47 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
     obstacle = np.zeros((H, W), bool)
     train_cols = c0s[n_train]  # up to and including the road after the training blocks
 
-    # training blocks: at least one park per row of blocks, the others buildings
+    kinds = _block_kinds(rng, n_rows, n_train, n_test)
+    tests = _fill_blocks(rng, kinds, labels, obstacle, r0s, c0s, hs, ws)
+    _park_vehicles(rng, obstacle, tests, r0s, c0s, hs, ws, small)
+
+    passable = ~obstacle
+    feats = np.zeros((H, W, len(TERRAINS)))
+    for t in range(len(TERRAINS)):
+        feats[..., t] = (labels == t) & passable
+    labels = np.where(passable, labels, OBSTACLE)
+
+    demos = _demonstrations(rng, labels, passable, train_cols, r0s, c0s, hs, ws, lay)
+    mdp = GridMDP(feats, passable, 8, dtype=dtype, resolution=lay.resolution)
+    name = "village-small" if small else "village"
+    scen = Scenario(name, TERRAINS, mdp, tuple(demos), tuple(tests), "mud")
+    for i, d in enumerate(scen.demos):
+        mdp.validate(d, i)
+    return Village(scen, labels, train_cols, int(seed), bool(small))
+
+
+def _block_kinds(rng, n_rows: int, n_train: int, n_test: int) -> dict:
+    """``{(block row, block column): "park" | "building" | "mud"}``: in the training columns
+    one park per row and buildings, then a column of buildings, then the test columns with
+    test ``T_k``'s mud block in column ``n_train + 1 + k`` on alternating rows."""
     kinds = {}
     for i in range(n_rows):
         park = int(rng.integers(0, n_train))
         for j in range(n_train):
             kinds[i, j] = "park" if j == park else "building"
         kinds[i, n_train] = "building"  # the buffer column
-    # test blocks: T_k in column n_train + k, alternating rows; the other row is buildings
-    tests = []
     for k in range(n_test):
         j = n_train + 1 + k
         i_test = k % n_rows
         for i in range(n_rows):
             kinds[i, j] = "mud" if i == i_test else "building"
+    return kinds
 
+
+def _fill_blocks(rng, kinds, labels, obstacle, r0s, c0s, hs, ws) -> list[TestCase]:
+    """Draw every block into ``labels`` and ``obstacle`` (in place): grass with a building,
+    trees (parks) or a mud patch; returns the test cases, one across each mud block."""
+    tests = []
     for (i, j), kind in kinds.items():
         r0, c0, h, w = r0s[i], c0s[j], hs[i], ws[j]
         labels[r0 : r0 + h, c0 : c0 + w] = GRASS
@@ -182,8 +208,13 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
             start = (row, c0 - ROAD + 1)  # middle lane of the road on the left
             goal = (row, c0 + w + 1)  # middle lane of the road on the right
             tests.append(TestCase(f"T{len(tests) + 1}", start, goal))
+    return tests
 
-    # parked vehicles: 1 x 3 on an edge lane of a road segment, away from test cells
+
+def _park_vehicles(rng, obstacle, tests, r0s, c0s, hs, ws, small: bool) -> None:
+    """Parked vehicles (in place): 1 x 3 cells on an edge lane of a road segment, away from
+    the test cells."""
+    n_rows, n_cols = len(hs), len(ws)
     keep_clear = [t.start for t in tests] + [t.goal for t in tests]
     n_vehicles = 2 + int(rng.integers(0, 3)) if small else 5 + int(rng.integers(0, 4))
     for _ in range(n_vehicles * 10):
@@ -204,20 +235,6 @@ def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Villag
         for a, b in cells:
             obstacle[a, b] = True
         n_vehicles -= 1
-
-    passable = ~obstacle
-    feats = np.zeros((H, W, len(TERRAINS)))
-    for t in range(len(TERRAINS)):
-        feats[..., t] = (labels == t) & passable
-    labels = np.where(passable, labels, OBSTACLE)
-
-    demos = _demonstrations(rng, labels, passable, train_cols, r0s, c0s, hs, ws, lay)
-    mdp = GridMDP(feats, passable, 8, dtype=dtype, resolution=lay.resolution)
-    name = "village-small" if small else "village"
-    scen = Scenario(name, TERRAINS, mdp, tuple(demos), tuple(tests), "mud")
-    for i, d in enumerate(scen.demos):
-        mdp.validate(d, i)
-    return Village(scen, labels, train_cols, int(seed), bool(small))
 
 
 def _demonstrations(rng, labels, passable, train_cols, r0s, c0s, hs, ws, lay):

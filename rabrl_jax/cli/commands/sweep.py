@@ -78,33 +78,43 @@ def add_parser(subparsers) -> None:
     p.set_defaults(run=run)
 
 
+def _host_devices(n: int | None) -> None:
+    """Ask JAX for ``n`` CPU devices (warn when the backend had already started)."""
+    if n is None:
+        return
+    if n < 1:
+        raise ValueError(f"--host-devices must be >= 1, got {n}")
+    from rabrl_jax.engine.devices import use_host_devices
+
+    use_host_devices(n)  # a no-op once the backend has started
+    import jax
+
+    got = len(jax.devices("cpu"))
+    if got != n:
+        print(
+            f"rabrl sweep: warning: --host-devices {n} had no effect (the JAX backend had "
+            f"already started, with {got}); set JAX_NUM_CPU_DEVICES={n} in the environment "
+            f"instead",
+            file=sys.stderr,
+        )
+
+
+def _processes(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ValueError(f"bad --process {text!r}: use I/N, e.g. 0/4") from None
+    return i, n
+
+
 def run(args) -> int:
-    if args.host_devices is not None:
-        if args.host_devices < 1:
-            raise ValueError(f"--host-devices must be >= 1, got {args.host_devices}")
-        from rabrl_jax.engine.devices import use_host_devices
-
-        use_host_devices(args.host_devices)  # a no-op once the backend has started
-        import jax
-
-        got = len(jax.devices("cpu"))
-        if got != args.host_devices:
-            print(
-                f"rabrl sweep: warning: --host-devices {args.host_devices} had no effect (the JAX "
-                f"backend had already started, with {got}); set JAX_NUM_CPU_DEVICES="
-                f"{args.host_devices} in the environment instead",
-                file=sys.stderr,
-            )
+    _host_devices(args.host_devices)
     betas = parse_numbers(args.betas, "--betas")
     epsilons = parse_numbers(args.epsilons, "--epsilons")
     values = parse_numbers(args.values, "--values", min_count=2)
-    processes = None
-    if args.process is not None:
-        try:
-            i, n = (int(v) for v in args.process.split("/"))
-        except ValueError:
-            raise ValueError(f"bad --process {args.process!r}: use I/N, e.g. 0/4") from None
-        processes = (i, n)
+    processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
 
@@ -113,7 +123,7 @@ def run(args) -> int:
 
     from rabrl_jax.engine import priors
     from rabrl_jax.engine.posterior import RewardSpace
-    from rabrl_jax.engine.sweep import estimate_sweep, sweep
+    from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
     from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
 
@@ -122,22 +132,18 @@ def run(args) -> int:
     scen = load_scenario(args.scenario, dtype=jnp.float64 if args.float64 else jnp.float32)
     space = RewardSpace(values, scen.mdp.num_features)
     prior = priors.modified_uniform() if args.prior == "modified-uniform" else priors.uniform()
-    out = args.out or f"sweep-{scen.name}"
     evaluate = None
     if scen.tests and scen.dangerous is not None:
-        evaluate = PathEvaluator(
-            scen.mdp, scen.tests, scen.dangerous_index, reference=float(space.values.max())
-        )
-    budget = int(args.memory_budget * 2**20)
-    est = estimate_sweep(
-        scen.mdp,
-        scen.demos,
-        space,
-        betas=betas,
+        reference = float(space.values.max())
+        evaluate = PathEvaluator(scen.mdp, scen.tests, scen.dangerous_index, reference)
+    settings = SweepSettings(
         devices=args.devices,
-        memory_budget=budget,
+        memory_budget=int(args.memory_budget * 2**20),
+        max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
         processes=processes,
+        progress=not args.no_progress,
     )
+    est = estimate_sweep(scen.mdp, scen.demos, space, betas=betas, settings=settings)
     print(f"rabrl sweep {scen.name}: {est.summary()}", flush=True)
     try:
         res = sweep(
@@ -149,12 +155,8 @@ def run(args) -> int:
             prior=prior,
             step_cost=args.step_cost,
             store=args.store,
-            devices=args.devices,
-            memory_budget=budget,
             evaluate=evaluate,
-            max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
-            processes=processes,
-            progress=not args.no_progress,
+            settings=settings,
         )
     except KeyboardInterrupt:
         if args.store:
@@ -164,6 +166,7 @@ def run(args) -> int:
                 file=sys.stderr,
             )
         raise
+    out = args.out or f"sweep-{scen.name}"
     os.makedirs(out, exist_ok=True)
     files = write_outputs(res, scen.terrains, out, title=scen.name)
     s = res.stats
