@@ -19,6 +19,7 @@ from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
 from rabrl_jax.nav.costmap import load_costmap
 from rabrl_jax.nav.costmap import save_costmap
+from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -36,6 +37,9 @@ from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
 from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.priors import BoxPrior
+from rabrl_jax.engine.priors import DirichletSoftmaxPrior
+from rabrl_jax.engine.priors import GaussianPrior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
@@ -59,9 +63,6 @@ from rabrl_jax.engine.sweep import sweep
 # ineffective: the MCMC API is loaded on first use (PEP 562).
 _LAZY = {
     "mcmc": None,
-    "BoxPrior": "rabrl_jax.engine.mcmc",
-    "DirichletSoftmaxPrior": "rabrl_jax.engine.mcmc",
-    "GaussianPrior": "rabrl_jax.engine.mcmc",
     "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
     "MCMCResult": "rabrl_jax.engine.mcmc",
     "mcmc_posterior": "rabrl_jax.engine.mcmc",
@@ -125,6 +126,7 @@ __all__ = [
     "select_weights",
     "soft_values",
     "state_visitation",
+    "unobserved",
     "sweep",
     "use_host_devices",
     "village",
