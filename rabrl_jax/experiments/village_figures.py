@@ -77,8 +77,7 @@ def _costmaps_figure(plt, vil, fits, paths, runs, models, values):
     res = float(true.resolution)
     ox, oy = (float(v) for v in true.origin)
     extent = (ox, ox + W * res, oy, oy + H * res)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.3")  # obstacles: dark grey, not a cost colour
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.3")  # obstacles: dark grey
     mud = true.features_np[..., vil.scenario.dangerous_index] > 0.5
     cx = ox + (np.arange(W) + 0.5) * res
     cy = oy + (np.arange(H) + 0.5) * res
