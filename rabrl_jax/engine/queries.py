@@ -1,0 +1,501 @@
+"""Posterior support, and active demonstration queries (SPEC 11.2).
+
+Where should the next demonstration be? For a candidate query ``q = (start, goal)`` the
+expected information gain about feature ``i`` is
+
+.. math:: G_i(q) = H(w_i) - \\mathbb{E}_{\\xi \\sim p(\\xi | q)} H(w_i | \\xi), \\qquad
+    p(\\xi | q) = \\sum_w p(w)\\, \\pi_w(\\xi | q),
+
+with ``H`` the normalised marginal entropy (3.14) and ``pi_w`` the Boltzmann demonstrator of
+SPEC 2 for that goal. :func:`suggest_demonstrations` estimates it by Monte Carlo: draw weight
+vectors from the posterior, for each a trajectory from its policy from ``start`` towards
+``goal``, and update the exact posterior with that trajectory's likelihood under every weight
+vector of the posterior's support. One batched solve (every support vector, ``vmap``) per
+distinct candidate goal serves all candidates with that goal and all their draws.
+
+:func:`posterior_support` is shared with the planners of :mod:`rabrl_jax.nav`: the weight
+vectors that carry posterior mass, with their probabilities.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.special import logsumexp
+
+from rabrl_jax.engine.mdp import (
+    NEG,
+    Dynamics,
+    GridMDP,
+    SolveSpec,
+    goal_masks,
+    log_policy,
+    reward_map,
+    soft_value_iteration,
+)
+from rabrl_jax.engine.selection import normalized_entropy
+from rabrl_jax.engine.validation import check_beta, check_epsilon
+
+__all__ = [
+    "DEFAULT_MASS_TOL",
+    "Support",
+    "posterior_support",
+    "Query",
+    "suggest_demonstrations",
+    "candidate_grid",
+]
+
+DEFAULT_MASS_TOL = 1e-9
+"""Total posterior mass that :func:`posterior_support` may drop (the least probable vectors)."""
+
+_UNREACHABLE = NEG / 2
+
+
+class Support(NamedTuple):
+    """The weight vectors that carry posterior mass.
+
+    Attributes:
+      weights: ``[K, D]`` support vectors, most probable first.
+      prob: ``[K]`` their probabilities, renormalised to sum to 1.
+      dropped_mass: posterior mass of the vectors that were left out (``<= mass_tol``).
+      index: ``[K]`` flat indices into the reward space (discrete posteriors), or ``None``.
+    """
+
+    weights: np.ndarray
+    prob: np.ndarray
+    dropped_mass: float
+    index: np.ndarray | None
+
+
+def posterior_support(posterior, *, mass_tol: float = DEFAULT_MASS_TOL) -> Support:
+    """The support of a posterior as a discrete distribution over weight vectors.
+
+    - A :class:`rabrl_jax.Posterior` (one ``beta``): its weight vectors, dropping the least
+      probable ones whose total mass is at most ``mass_tol`` (reported as ``dropped_mass``).
+    - An MCMC result (anything with ``flat_samples [S, D]``): the samples as equally weighted
+      support; repeated samples (rejections) are merged and their weights added. Nothing is
+      dropped.
+    - A pair ``(weights [K, D], prob [K])``: used as given (``prob`` is normalised; vectors of
+      probability 0 are dropped).
+
+    Args:
+      posterior: one of the above.
+      mass_tol: the largest total mass that may be dropped, in ``[0, 1)``.
+
+    Returns:
+      :class:`Support`.
+
+    Raises:
+      ValueError: on a posterior with several betas, bad shapes, or non-finite values.
+    """
+    tol = float(mass_tol)
+    if not (0.0 <= tol < 1.0):
+        raise ValueError(f"mass_tol must be in [0, 1), got {mass_tol!r}")
+    if isinstance(posterior, tuple) and len(posterior) == 2:
+        w = np.asarray(posterior[0], np.float64)
+        p = np.asarray(posterior[1], np.float64)
+        if w.ndim != 2 or p.shape != (w.shape[0],) or w.shape[0] < 1:
+            raise ValueError(
+                f"a (weights, prob) support needs weights [K, D] and prob [K], got "
+                f"{w.shape} and {p.shape}"
+            )
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(p))) or np.any(p < 0):
+            raise ValueError("support weights and probabilities must be finite, prob >= 0")
+        if p.sum() <= 0:
+            raise ValueError("support probabilities sum to 0")
+        keep = p > 0
+        order = np.argsort(-p[keep], kind="stable")
+        return Support(w[keep][order], (p[keep] / p.sum())[order], 0.0, None)
+    if hasattr(posterior, "flat_samples"):
+        x = np.asarray(posterior.flat_samples, np.float64)
+        uniq, counts = np.unique(x, axis=0, return_counts=True)
+        order = np.argsort(-counts, kind="stable")
+        return Support(uniq[order], counts[order] / x.shape[0], 0.0, None)
+    if not hasattr(posterior, "log_prob") or not hasattr(posterior, "weights"):
+        raise TypeError(
+            "posterior must be a rabrl_jax.Posterior, an MCMC result or a (weights, prob) "
+            f"pair, got {type(posterior).__name__}"
+        )
+    lp = np.asarray(posterior.log_prob, np.float64)
+    if lp.ndim != 1:
+        raise ValueError(
+            f"the posterior has several betas (log_prob shape {lp.shape}): fit it with one beta"
+        )
+    p = np.exp(lp - logsumexp(lp))
+    order = np.argsort(-p, kind="stable")
+    tail = np.cumsum(p[order][::-1])[::-1]  # tail[j]: mass of order[j:]
+    drop = tail <= tol
+    drop[0] = False  # always keep the most probable vector
+    k = int(np.argmax(drop)) if drop.any() else p.size
+    idx = order[:k]
+    dropped = float(tail[k]) if k < p.size else 0.0
+    kept = p[idx]
+    return Support(np.asarray(posterior.weights)[idx], kept / kept.sum(), dropped, idx)
+
+
+# ----------------------------------------------------------------------------------------------
+# active demonstration queries
+
+
+class Query(NamedTuple):
+    """One candidate demonstration query, with its expected information gain.
+
+    Attributes:
+      start: ``(row, col)``.
+      goal: ``(row, col)``.
+      gain: ``[D]`` expected drop in normalised marginal entropy (3.14) per feature.
+      score: ``gain`` summed over the features of interest.
+      entropy_after: ``[D]`` the Monte Carlo mean of the entropies after the demonstration.
+      gain_se: ``[D]`` Monte Carlo standard error of ``gain``.
+      mean_length: mean number of moves of the simulated demonstrations.
+      truncated: fraction of simulated demonstrations that did not reach the goal within the
+        step bound (their prefix is used as the observation).
+      paths: a few simulated demonstrations, ``[T, 2]`` cells each (for drawing).
+    """
+
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    gain: np.ndarray
+    score: float
+    entropy_after: np.ndarray
+    gain_se: np.ndarray
+    mean_length: float
+    truncated: float
+    paths: tuple[np.ndarray, ...]
+
+
+def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None = None):
+    """A grid of ``(start, goal)`` candidate pairs on passable cells.
+
+    ``points x points`` evenly spaced cells, each moved to the nearest passable cell (distinct
+    cells kept); every unordered pair at least ``min_distance`` cells apart (default a quarter
+    of the map's diagonal) whose cells are connected by passable cells becomes a candidate,
+    ordered from the cell of lower index.
+
+    Returns:
+      A list of ``((r0, c0), (r1, c1))`` pairs.
+    """
+    from scipy import ndimage
+
+    if int(points) < 2:
+        raise ValueError(f"points must be >= 2, got {points!r}")
+    H, W = mdp.shape
+    pas = mdp.passable_np
+    rr, cc = np.nonzero(pas)
+    cells = []
+    for r in np.linspace(0, H - 1, int(points)):
+        for c in np.linspace(0, W - 1, int(points)):
+            j = int(np.argmin((rr - r) ** 2 + (cc - c) ** 2))
+            cell = (int(rr[j]), int(cc[j]))
+            if cell not in cells:
+                cells.append(cell)
+    structure = np.ones((3, 3)) if mdp.connectivity == 8 else None
+    comp, _ = ndimage.label(pas, structure=structure)
+    dmin = 0.25 * math.hypot(H, W) if min_distance is None else float(min_distance)
+    out = []
+    for i, a in enumerate(cells):
+        for b in cells[i + 1 :]:
+            if comp[a] == comp[b] and math.hypot(a[0] - b[0], a[1] - b[1]) >= dmin:
+                out.append((a, b))
+    return out
+
+
+def _check_cell(mdp: GridMDP, cell, name: str) -> tuple[int, int]:
+    try:
+        r, c = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
+    H, W = mdp.shape
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
+    if not mdp.passable_np[r, c]:
+        raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
+    return r, c
+
+
+@functools.partial(jax.jit, static_argnums=(4,))
+def _goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
+    """``[K, A, H, W]`` log policies towards ``goal`` and ``[K]`` convergence flags."""
+    mask = goal_masks(goal[None], dyn.passable.shape)[0]
+
+    def one(theta):
+        r = reward_map(dyn.features, theta, c)
+        vals = soft_value_iteration(r, mask, dyn, st)
+        lp = log_policy(vals.values, r, dyn, st)
+        return lp, vals.converged, vals.values
+
+    return jax.vmap(one)(thetas)
+
+
+@functools.partial(jax.jit, static_argnums=(6, 7))
+def _sample_paths(logpi, draw, start, goal, keys, offsets, max_steps: int, slip: float):
+    """Simulated demonstrations from ``pi_{draw[j]}`` (SPEC 2), ``lax.scan`` over steps.
+
+    Args:
+      logpi: ``[K, A, H, W]``.
+      draw: ``[S]`` support index of each draw.
+      start, goal: ``[2]``.
+      keys: ``[S]`` PRNG keys.
+      offsets: ``[A, 2]`` move offsets.
+
+    Returns:
+      ``cells [S, T+1, 2]``, ``actions [S, T]`` (the executed move), ``mask [S, T]`` (a real
+      step), ``reached [S]``.
+    """
+    A = logpi.shape[1]
+
+    def one(n, key):
+        def step(carry, k):
+            cell, done = carry
+            logits = logpi[n, :, cell[0], cell[1]]
+            k1, k2, k3 = jax.random.split(k, 3)
+            a = jax.random.categorical(k1, logits)
+            if slip > 0.0:  # the move slips to a uniformly chosen other available move
+                avail = logits > _UNREACHABLE
+                other = jnp.where(avail & (jnp.arange(A) != a), 0.0, -jnp.inf)
+                b = jax.random.categorical(k3, other)
+                slips = (jax.random.uniform(k2) < slip) & jnp.any(jnp.isfinite(other))
+                a = jnp.where(slips, b, a)
+            nxt = jnp.where(done, cell, cell + offsets[a])
+            real = ~done
+            done = done | jnp.all(nxt == goal)
+            return (nxt, done), (nxt, a, real)
+
+        ks = jax.random.split(key, max_steps)
+        (_, done), (cells, acts, real) = jax.lax.scan(step, (start, jnp.all(start == goal)), ks)
+        return jnp.concatenate([start[None], cells]), acts, real, done
+
+    return jax.vmap(one)(draw, keys)
+
+
+@jax.jit
+def _path_log_lik(logpi, cells, actions, mask):
+    """``[K, S]``: ``sum_t log pi_k(a_t | s_t)`` of every simulated path under every vector."""
+    rows, cols = cells[:, :-1, 0], cells[:, :-1, 1]  # [S, T]
+    terms = logpi[:, actions, rows, cols]  # [K, S, T]
+    return jnp.sum(jnp.where(mask[None], terms, 0.0), axis=-1)
+
+
+def _marginal_entropy(log_prob, digits, K: int):
+    """``[..., D]`` normalised marginal entropies from ``log_prob [..., N]`` on the support."""
+    p = np.exp(log_prob - logsumexp(log_prob, axis=-1, keepdims=True))
+    D = digits.shape[1]
+    marg = np.zeros(p.shape[:-1] + (D, K))
+    for d in range(D):
+        for k in range(K):
+            marg[..., d, k] = p[..., digits[:, d] == k].sum(-1)
+    marg = marg / marg.sum(-1, keepdims=True)
+    return normalized_entropy(marg)
+
+
+def suggest_demonstrations(
+    mdp: GridMDP,
+    demos,
+    space,
+    candidates=None,
+    *,
+    beta,
+    prior,
+    step_cost: float | None = None,
+    num_samples: int = 64,
+    key,
+    features=None,
+    epsilon: float | None = None,
+    posterior=None,
+    max_steps: int | None = None,
+    mass_tol: float = DEFAULT_MASS_TOL,
+    keep_paths: int = 8,
+) -> list[Query]:
+    """Rank candidate demonstration queries by expected information gain (SPEC 11.2).
+
+    For each candidate ``q = (start, goal)`` and each of ``num_samples`` draws ``j``: a weight
+    vector ``w_j ~ p(w | D)``, a trajectory ``xi_j ~ pi_{w_j}(. | q)`` (SPEC 2, at most
+    ``max_steps`` moves) and the updated posterior ``p(w | D, xi_j) ∝ p(w | D) pi_w(xi_j)``
+    on the posterior's support. Then
+
+    .. math:: G_i(q) \\approx H(w_i | D) - \\frac{1}{S} \\sum_j H(w_i | D, \\xi_j).
+
+    The ``score`` is ``sum_{i in features} G_i``. Everything is seeded by ``key``: the same key
+    gives the same draws and the same ranking (candidate ``c`` uses ``fold_in(key, c)``).
+
+    Args:
+      mdp: the grid.
+      demos: the demonstrations the posterior is conditioned on (may be empty: the prior).
+      space: the :class:`rabrl_jax.RewardSpace`.
+      candidates: a sequence of ``(start, goal)`` cell pairs, or ``None`` for
+        :func:`candidate_grid`.
+      beta: demonstrator confidence (one value).
+      prior: the prior of :func:`rabrl_jax.discrete_posterior`.
+      step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost`.
+      num_samples: Monte Carlo draws per candidate.
+      key: a ``jax.random`` key.
+      features: feature indices to score; ``None``: those the entropy rule flags at
+        ``epsilon`` (``H >= 1 - epsilon``), or all features if ``epsilon`` is ``None`` or none
+        is flagged.
+      epsilon: acceptable risk of the entropy rule (SPEC 5), used when ``features`` is None.
+      posterior: an already computed :class:`rabrl_jax.Posterior` for ``demos`` (skips the
+        solve; its beta and step cost must match).
+      max_steps: bound on a simulated demonstration's moves; ``None`` is
+        ``4 * (H + W)``.
+      mass_tol: posterior mass that may be left out of the support
+        (:func:`posterior_support`).
+      keep_paths: simulated demonstrations kept per candidate for drawing.
+
+    Returns:
+      The candidates as :class:`Query` objects, highest ``score`` first (ties: input order).
+
+    Raises:
+      ValueError: on bad parameters, a candidate cell off the map or on an obstacle, or a
+        goal that cannot be reached from its start.
+    """
+    from rabrl_jax.engine.posterior import RewardSpace, default_step_cost, discrete_posterior
+
+    if not isinstance(space, RewardSpace):
+        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
+    if space.num_features != mdp.num_features:
+        raise ValueError(
+            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
+        )
+    b = check_beta(beta)
+    S = int(num_samples)
+    if S != num_samples or S < 1:
+        raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
+    H, W = mdp.shape
+    T = 4 * (H + W) if max_steps is None else int(max_steps)
+    if T < 1:
+        raise ValueError(f"max_steps must be positive, got {max_steps!r}")
+    try:
+        key = jnp.asarray(key)
+        jax.random.fold_in(key, 0)
+    except (TypeError, ValueError):
+        raise ValueError("key must be a jax.random key, e.g. jax.random.key(0)") from None
+    if epsilon is not None:
+        check_epsilon(epsilon)
+    if candidates is None:
+        candidates = candidate_grid(mdp)
+        if not candidates:
+            raise ValueError("the map has no pair of connected candidate cells")
+    cand = []
+    for i, q in enumerate(candidates):
+        try:
+            s, g = q
+        except (TypeError, ValueError):
+            raise ValueError(f"candidate {i} must be a (start, goal) pair, got {q!r}") from None
+        s = _check_cell(mdp, s, f"candidate {i} start")
+        g = _check_cell(mdp, g, f"candidate {i} goal")
+        if s == g:
+            raise ValueError(f"candidate {i}: start and goal are the same cell {s}")
+        cand.append((s, g))
+    if not cand:
+        raise ValueError("no candidates given")
+
+    demo_list = [] if demos is None else list(demos)
+    c = default_step_cost(mdp, space, b) if step_cost is None else float(step_cost)
+    if not math.isfinite(c):
+        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
+    if posterior is None:
+        if demo_list:
+            posterior = discrete_posterior(mdp, demo_list, space, beta=b, prior=prior, step_cost=c)
+            log_prob = np.asarray(posterior.log_prob, np.float64)
+        else:
+            from rabrl_jax.engine import priors as _priors
+
+            log_prob = _priors.resolve(prior).log_prob(space)
+    else:
+        if np.ndim(posterior.beta) != 0 or not math.isclose(float(posterior.beta), b):
+            raise ValueError(f"posterior was fitted with beta {posterior.beta}, not {b}")
+        if not math.isclose(float(posterior.step_cost), c):
+            raise ValueError(f"posterior was fitted with step cost {posterior.step_cost}, not {c}")
+        log_prob = np.asarray(posterior.log_prob, np.float64)
+    sup = posterior_support(_LogProbView(log_prob, space.weights), mass_tol=mass_tol)
+    idx = sup.index
+    weights_k = space.weights[idx]
+    log_p = np.log(sup.prob)
+    digits = np.stack(
+        np.unravel_index(idx, (space.num_values,) * space.num_features), axis=-1
+    )  # [K, D] value index per feature
+    h_now = _marginal_entropy(log_p, digits, space.num_values)
+
+    D = mdp.num_features
+    if features is None:
+        if epsilon is not None:
+            flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
+            feats = flagged if flagged.size else np.arange(D)
+        else:
+            feats = np.arange(D)
+    else:
+        feats = np.atleast_1d(np.asarray(features, np.int64))
+        if feats.size == 0 or np.any((feats < 0) | (feats >= D)):
+            raise ValueError(f"features must be indices in 0..{D - 1}, got {features!r}")
+
+    st = mdp.static()
+    thetas = jnp.asarray(b * weights_k, mdp.dtype)
+    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
+    results: list[Query | None] = [None] * len(cand)
+    goals = []
+    for _, g in cand:
+        if g not in goals:
+            goals.append(g)
+    for g in goals:
+        logpi, conv, values = _goal_log_policies(
+            thetas, jnp.asarray(c, mdp.dtype), jnp.asarray(g, jnp.int32), mdp.dynamics, st
+        )
+        values = np.asarray(values)
+        if not bool(np.all(np.asarray(conv))):
+            import warnings
+
+            warnings.warn(
+                f"soft value iteration did not converge for some weight vectors (goal {g})",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        for ci, (s, gg) in enumerate(cand):
+            if gg != g:
+                continue
+            if values[0, s[0], s[1]] <= _UNREACHABLE:
+                raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
+            kq = jax.random.fold_in(key, ci)
+            k_draw, k_path = jax.random.split(kq)
+            draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
+            cells, acts, mask, reached = _sample_paths(
+                logpi,
+                draw,
+                jnp.asarray(s, jnp.int32),
+                jnp.asarray(g, jnp.int32),
+                jax.random.split(k_path, S),
+                offsets,
+                T,
+                float(mdp.slip),
+            )
+            ll = np.asarray(_path_log_lik(logpi, cells, acts, mask), np.float64)  # [K, S]
+            post = log_p[None, :] + ll.T  # [S, K]
+            h_after = _marginal_entropy(post, digits, space.num_values)  # [S, D]
+            gain = h_now - h_after.mean(0)
+            se = h_after.std(0, ddof=1) / math.sqrt(S) if S > 1 else np.zeros(D)
+            mask_np = np.asarray(mask)
+            cells_np = np.asarray(cells)
+            lengths = mask_np.sum(1)
+            paths = tuple(cells_np[j, : lengths[j] + 1].copy() for j in range(min(keep_paths, S)))
+            results[ci] = Query(
+                s,
+                g,
+                gain,
+                float(gain[feats].sum()),
+                h_after.mean(0),
+                se,
+                float(lengths.mean()),
+                float(1.0 - np.asarray(reached).mean()),
+                paths,
+            )
+    order = sorted(range(len(cand)), key=lambda i: -results[i].score)
+    return [results[i] for i in order]
+
+
+class _LogProbView(NamedTuple):
+    log_prob: np.ndarray
+    weights: np.ndarray

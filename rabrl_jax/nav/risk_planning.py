@@ -1,0 +1,539 @@
+"""Risk-aware planning over the posterior: CVaR of a path's cost (SPEC 11.1).
+
+For a path ``xi`` and a weight vector ``w`` the path's cost is
+
+.. math:: C_w(\\xi) = \\sum_{\\text{moves } (s \\to s')} \\ell(s \\to s')\\, \\mathrm{cost}_w(s'),
+
+with ``l = 1`` for straight and ``sqrt(2)`` for diagonal moves and ``cost_w`` the costmap of
+``w`` (SPEC 7, :func:`rabrl_jax.costmap`, one shared reference ``R_ref``). Under the posterior
+``p(w)`` (restricted to its support ``w_1 .. w_K``) ``C`` is a discrete random variable, and the
+risk-aware plan minimises
+
+.. math:: \\lambda\\, \\mathbb{E}[C] + (1 - \\lambda)\\, \\mathrm{CVaR}_\\alpha[C],
+    \\qquad \\mathrm{CVaR}_\\alpha[C] = \\min_\\sigma\\ \\sigma + \\frac{1}{\\alpha}
+    \\sum_k p_k \\max(C_k - \\sigma, 0)
+
+(Rockafellar-Uryasev). With flows ``x_e >= 0`` on the directed moves between passable cells
+(one unit out of the start, into the goal) every ``C_k`` is linear in ``x``, so the problem
+is one linear program (scipy's HiGHS), solved over sparse matrices. The costs are written
+through ``m`` auxiliary sums ``y = B^T x`` of a cell basis (``[1, phi(s)]`` when the costmaps
+are linear in ``w``, else one indicator per distinct feature vector), so the LP has
+``E + m + 1 + K`` variables and about ``S + m + K`` rows whatever ``K``.
+
+The LP may split the unit of flow between paths (a lower bound on what any single path
+achieves); :func:`cvar_plan` decomposes the flow into paths, returns the one with the best
+exact objective and reports it beside the LP bound (``integer=True`` solves the mixed-integer
+program instead, which is exact but slower).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
+
+__all__ = [
+    "CVaRPlan",
+    "cvar",
+    "cvar_plan",
+    "path_costs",
+    "support_reference",
+    "MOVE_COSTS",
+]
+
+MOVE_COSTS = ("entered", "mean")
+"""``"entered"``: a move costs ``l * cost(cell entered)`` (SPEC 11.1); ``"mean"``:
+``l * (cost(from) + cost(to)) / 2``, the convention of :func:`rabrl_jax.plan` and
+:func:`rabrl_jax.path_cost`."""
+
+_MAX_DENSE = 50_000_000  # largest K * m the cost rows may have
+
+
+class CVaRPlan(NamedTuple):
+    """A risk-aware plan (SPEC 11.1).
+
+    Attributes:
+      path: ``[T, 2]`` int64 cells, start first, goal last.
+      expected_cost: ``E[C]`` of the path under the (support of the) posterior.
+      cvar: ``CVaR_alpha[C]`` of the path, exact.
+      objective: ``lam * E[C] + (1 - lam) * CVaR_alpha[C]`` of the path.
+      lp_bound: the LP optimum, a lower bound on ``objective`` over all paths.
+      costs: ``[K, 2]``: per support vector, the path's cost under it and its probability.
+      weights: ``[K, D]`` the support vectors.
+      alpha: the CVaR level.
+      lam: the weight of the mean.
+      reference: the costmaps' ``R_ref``.
+      dropped_mass: posterior mass left out of the support.
+      flow_share: the share of the LP's unit flow that follows the returned path (1: the LP
+        solution is this path).
+      num_paths: paths in the LP flow's decomposition.
+      lp_shape: ``(rows, columns, non-zeros)`` of the LP.
+      seconds: wall time (build + solve + extraction).
+    """
+
+    path: np.ndarray
+    expected_cost: float
+    cvar: float
+    objective: float
+    lp_bound: float
+    costs: np.ndarray
+    weights: np.ndarray
+    alpha: float
+    lam: float
+    reference: float
+    dropped_mass: float
+    flow_share: float
+    num_paths: int
+    lp_shape: tuple[int, int, int]
+    seconds: float
+
+
+def cvar(values, prob, alpha: float) -> float:
+    """Exact ``CVaR_alpha`` of a discrete distribution: the mean of its worst ``alpha`` mass.
+
+    .. math:: \\mathrm{CVaR}_\\alpha = \\frac{1}{\\alpha} \\sum_k p'_k c_k, \\qquad
+        p'_k = \\min(p_k, \\max(\\alpha - \\textstyle\\sum_{c_j > c_k \\text{ first}} p_j, 0))
+
+    with the values sorted from worst (largest) to best. ``alpha = 1`` is the mean,
+    ``alpha -> 0`` the largest value with positive probability.
+
+    Args:
+      values: ``[K]`` costs.
+      prob: ``[K]`` probabilities (normalised here).
+      alpha: in ``(0, 1]``.
+    """
+    a = _check_alpha(alpha)
+    c = np.asarray(values, np.float64).ravel()
+    p = np.asarray(prob, np.float64).ravel()
+    if c.shape != p.shape or c.size == 0:
+        raise ValueError(f"values and prob must have the same shape [K], got {c.shape}, {p.shape}")
+    if np.any(p < 0) or not np.isfinite(p.sum()) or p.sum() <= 0:
+        raise ValueError("prob must be non-negative with a positive sum")
+    p = p / p.sum()
+    order = np.argsort(-c, kind="stable")
+    c, p = c[order], p[order]
+    before = np.concatenate([[0.0], np.cumsum(p)[:-1]])
+    take = np.clip(np.minimum(p, a - before), 0.0, None)
+    return float(np.sum(take * c) / a)
+
+
+def _check_alpha(alpha) -> float:
+    a = float(alpha)
+    if not (0.0 < a <= 1.0):
+        raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
+    return a
+
+
+def _check_cell(name, cell, passable) -> tuple[int, int]:
+    try:
+        r, c = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
+    H, W = passable.shape
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
+    if not passable[r, c]:
+        raise ValueError(f"{name} {(r, c)} is on an obstacle")
+    return r, c
+
+
+def support_reference(mdp, weights) -> float:
+    """``max_k max_s w_k . phi(s)`` over passable cells: the smallest ``R_ref`` for which every
+    support vector's costmap is linear in ``w`` (no clipping in SPEC 7's ``max(., 0)``)."""
+    phi = np.unique(mdp.features_np[mdp.passable_np], axis=0)  # [U, D]
+    w = np.asarray(weights, np.float64)
+    best = -np.inf
+    for i in range(0, w.shape[0], 512):
+        best = max(best, float((phi @ w[i : i + 512].T).max()))
+    return best
+
+
+def _edges(mdp):
+    """Directed moves between passable cells: ``tail [E]``, ``head [E]`` (flat cell ids),
+    ``length [E]``."""
+    H, W = mdp.shape
+    pas = mdp.passable_np
+    ids = np.arange(H * W).reshape(H, W)
+    tails, heads, lens = [], [], []
+    for dr, dc in mdp.offsets:
+        r0, r1 = max(0, -dr), min(H, H - dr)
+        c0, c1 = max(0, -dc), min(W, W - dc)
+        src = ids[r0:r1, c0:c1]
+        dst = ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        ok = pas[r0:r1, c0:c1] & pas[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        tails.append(src[ok])
+        heads.append(dst[ok])
+        lens.append(np.full(int(ok.sum()), math.hypot(dr, dc)))
+    return np.concatenate(tails), np.concatenate(heads), np.concatenate(lens)
+
+
+class _CostModel(NamedTuple):
+    linear: bool  # basis [1, phi(s)] (else one indicator per distinct feature vector)
+    features: np.ndarray  # [H*W, D]
+    types: np.ndarray | None  # [H*W] distinct-feature-vector index (types basis), -1 off
+    coef: np.ndarray  # [K, m]: cost_k(s) = coef[k] . basis(s)
+
+    @property
+    def m(self) -> int:
+        return self.coef.shape[1]
+
+
+def _cost_model(mdp, weights, c_min: float, reference: float) -> _CostModel:
+    phi = mdp.features_np.reshape(-1, mdp.num_features)
+    pas = mdp.passable_np.ravel()
+    w = np.asarray(weights, np.float64)
+    K, D = w.shape
+    linear = support_reference(mdp, w) <= reference + 1e-12
+    uniq, inv = np.unique(phi[pas], axis=0, return_inverse=True)
+    U = uniq.shape[0]
+    if linear and D + 1 <= U:
+        coef = np.concatenate([np.full((K, 1), reference + c_min), -w], axis=1)
+        return _CostModel(True, phi, None, coef)
+    if K * U > _MAX_DENSE:
+        raise ValueError(
+            f"the costmaps clip at reference {reference:g} and the map has {U} distinct feature "
+            f"vectors: {K} x {U} cost coefficients is too many; pass reference >= "
+            f"{support_reference(mdp, w):g} (costs linear in w) or use fewer support vectors"
+        )
+    types = np.full(phi.shape[0], -1, np.int64)
+    types[np.nonzero(pas)[0]] = inv.ravel()
+    coef = np.maximum(reference - w @ uniq.T, 0.0) + c_min  # [K, U]
+    return _CostModel(False, phi, types, coef)
+
+
+def _cell_basis(model: _CostModel, cells, scale):
+    """Sparse ``[n, m]``: ``scale[i] * basis(cells[i])``."""
+    import scipy.sparse as sp
+
+    n = cells.size
+    if model.linear:
+        dense = np.concatenate([np.ones((n, 1)), model.features[cells]], axis=1)
+        return sp.csr_matrix(scale[:, None] * dense)
+    return sp.csr_matrix((scale, (np.arange(n), model.types[cells])), shape=(n, model.m))
+
+
+def _move_basis(model: _CostModel, tail, head, length, move_cost: str):
+    """Sparse ``[E, m]``: each move's cost basis, ``C_k = coef[k] . sum_e x_e row_e``."""
+    if move_cost == "entered":
+        return _cell_basis(model, head, length)
+    return _cell_basis(model, tail, 0.5 * length) + _cell_basis(model, head, 0.5 * length)
+
+
+def _basis_sum(model, tail, head, length, move_cost) -> np.ndarray:
+    return np.asarray(_move_basis(model, tail, head, length, move_cost).sum(0)).ravel()
+
+
+def path_costs(
+    mdp,
+    weights,
+    path,
+    *,
+    c_min: float = 1.0,
+    reference: float | None = None,
+    move_cost: str = "entered",
+) -> np.ndarray:
+    """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (SPEC 11.1).
+
+    Args:
+      mdp: the grid (features, passable, connectivity).
+      weights: ``[K, D]`` (or ``[D]``).
+      path: ``[T, 2]`` cells, each step a move of the grid.
+      c_min, reference: the costmap of SPEC 7 (``reference=None``:
+        :func:`support_reference` of ``weights``).
+      move_cost: one of :data:`MOVE_COSTS`.
+
+    Raises:
+      ValueError: on a path that leaves the map, enters an obstacle or jumps.
+    """
+    w = np.atleast_2d(np.asarray(weights, np.float64))
+    if w.shape[1] != mdp.num_features or not np.all(np.isfinite(w)):
+        raise ValueError(f"weights must be finite with shape [K, {mdp.num_features}]")
+    if move_cost not in MOVE_COSTS:
+        raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
+    ref = support_reference(mdp, w) if reference is None else float(reference)
+    p = _check_path(mdp, path)
+    H, W = mdp.shape
+    ids = p[:, 0] * W + p[:, 1]
+    steps = np.diff(p, axis=0)
+    length = np.hypot(steps[:, 0], steps[:, 1])
+    model = _cost_model(mdp, w, _check_c_min(c_min), ref)
+    return model.coef @ _basis_sum(model, ids[:-1], ids[1:], length, move_cost)
+
+
+def _check_c_min(c_min) -> float:
+    c = float(c_min)
+    if not (c > 0 and math.isfinite(c)):
+        raise ValueError(f"c_min must be positive, got {c_min!r}")
+    return c
+
+
+def _check_path(mdp, path) -> np.ndarray:
+    p = np.asarray(path)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
+        raise ValueError(f"path must have shape [T, 2], got {p.shape}")
+    if not np.issubdtype(p.dtype, np.integer):
+        if not np.all(np.isfinite(p)) or not np.all(p == np.round(p)):
+            raise ValueError("path cells must be integer (row, col) indices")
+    p = p.astype(np.int64)
+    H, W = mdp.shape
+    off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
+    if off.any():
+        t = int(np.argmax(off))
+        raise ValueError(f"path cell {t} {tuple(p[t])} is off the {H}x{W} map")
+    blocked = ~mdp.passable_np[p[:, 0], p[:, 1]]
+    if blocked.any():
+        t = int(np.argmax(blocked))
+        raise ValueError(f"path cell {t} {tuple(p[t])} is on an obstacle")
+    offs = set(mdp.offsets)
+    for t, st in enumerate(np.diff(p, axis=0)):
+        if (int(st[0]), int(st[1])) not in offs:
+            raise ValueError(
+                f"path step {t} from {tuple(p[t])} to {tuple(p[t + 1])} is not a move of this "
+                f"{mdp.connectivity}-connected grid"
+            )
+    return p
+
+
+def _decompose(flow, tail, head, start: int, goal: int, max_paths: int = 64, tol: float = 1e-7):
+    """Split a unit start-goal flow into paths: ``[(cell ids, share)]``, widest first.
+
+    Walks from the start along the out-move of largest remaining flow; a cycle met on the way
+    (numerical noise) is cancelled; at the goal the path's bottleneck is subtracted.
+    """
+    x = np.where(flow > tol, flow, 0.0).astype(np.float64)
+    order = np.argsort(tail, kind="stable")
+    t_sorted = tail[order]
+    out = []
+    for _ in range(max_paths):
+        lo, hi = np.searchsorted(t_sorted, [start, start + 1])
+        if lo == hi or x[order[lo:hi]].max() <= tol:
+            break
+        cells, moves = [start], []
+        on_walk = {start: 0}
+        while cells[-1] != goal:
+            v = cells[-1]
+            lo, hi = np.searchsorted(t_sorted, [v, v + 1])
+            cand = order[lo:hi]
+            if cand.size == 0 or x[cand].max() <= tol:
+                break  # flow leaks (numerical): give up on this walk
+            e = int(cand[np.argmax(x[cand])])
+            u = int(head[e])
+            if u in on_walk:  # a cycle: cancel it and continue from u
+                j = on_walk[u]
+                cyc = moves[j:] + [e]
+                x[cyc] -= x[cyc].min()
+                for c in cells[j + 1 :]:
+                    on_walk.pop(c, None)
+                cells, moves = cells[: j + 1], moves[:j]
+                continue
+            on_walk[u] = len(cells)
+            cells.append(u)
+            moves.append(e)
+        if cells[-1] != goal:
+            break
+        share = float(x[moves].min())
+        x[moves] -= share
+        out.append((np.array(cells), share))
+    return out
+
+
+def cvar_plan(
+    mdp,
+    posterior,
+    start,
+    goal,
+    *,
+    alpha: float = 0.1,
+    lam: float = 0.0,
+    c_min: float = 1.0,
+    reference: float | None = None,
+    mass_tol: float = DEFAULT_MASS_TOL,
+    move_cost: str = "entered",
+    integer: bool = False,
+    time_limit: float | None = None,
+) -> CVaRPlan:
+    """The path minimising ``lam E[C] + (1 - lam) CVaR_alpha[C]`` over the posterior
+    (SPEC 11.1).
+
+    One linear program over move flows (scipy ``linprog(method="highs")``), with variables
+    ``x [E] >= 0`` (directed moves between passable cells), ``y [m]`` (the path's basis
+    sums, ``y = B^T x``), ``sigma`` (free) and ``z [K] >= 0``:
+
+    .. math:: \\min\\ \\lambda \\sum_k p_k C_k + (1-\\lambda) (\\sigma + \\tfrac{1}{\\alpha}
+        \\textstyle\\sum_k p_k z_k) \\quad \\text{s.t.}\\ N x = e_s - e_g,\\ z_k \\ge C_k -
+        \\sigma,\\ C_k = a_k \\cdot y.
+
+    Args:
+      mdp: the grid (:class:`rabrl_jax.GridMDP`): features, passable, connectivity.
+      posterior: a :class:`rabrl_jax.Posterior` (one beta), an MCMC result (samples as equally
+        weighted support) or a ``(weights [K, D], prob [K])`` pair
+        (:func:`rabrl_jax.engine.queries.posterior_support`).
+      start: ``(row, col)``.
+      goal: ``(row, col)``.
+      alpha: CVaR level in ``(0, 1]``: ``1`` is the posterior mean cost, smaller is more
+        risk-averse.
+      lam: weight of the mean in ``[0, 1]``.
+      c_min: the costmap's ``c_min`` (SPEC 7).
+      reference: the costmaps' common ``R_ref``; ``None`` is :func:`support_reference`, the
+        largest reward any support vector gives a passable cell (``max(W)`` for one-hot
+        features), so that every costmap is linear in ``w``.
+      mass_tol: posterior mass that may be left out of the support (reported).
+      move_cost: one of :data:`MOVE_COSTS` (``"entered"``, SPEC 11.1, by default).
+      integer: solve the mixed-integer program (flows in ``{0, 1}``): the exact best path,
+        slower. The ``lp_bound`` is still the relaxation's.
+      time_limit: optional HiGHS time limit in seconds.
+
+    Returns:
+      :class:`CVaRPlan`.
+
+    Raises:
+      ValueError: on bad parameters, a start or goal off the map or on an obstacle, or a goal
+        that cannot be reached from the start.
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    t0 = time.perf_counter()
+    a = _check_alpha(alpha)
+    lam = float(lam)
+    if not (0.0 <= lam <= 1.0):
+        raise ValueError(f"lam must be in [0, 1], got {lam!r}")
+    cm = _check_c_min(c_min)
+    if move_cost not in MOVE_COSTS:
+        raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
+    sup = posterior_support(posterior, mass_tol=mass_tol)
+    if sup.weights.shape[1] != mdp.num_features:
+        raise ValueError(
+            f"the posterior has {sup.weights.shape[1]} features but the map has {mdp.num_features}"
+        )
+    pas = mdp.passable_np
+    s = _check_cell("start", start, pas)
+    g = _check_cell("goal", goal, pas)
+    ref = support_reference(mdp, sup.weights) if reference is None else float(reference)
+    if not math.isfinite(ref):
+        raise ValueError(f"reference must be finite, got {reference!r}")
+    H, W = mdp.shape
+    if s == g:
+        path = np.array([s], np.int64)
+        zeros = np.zeros(sup.prob.size)
+        return CVaRPlan(
+            path, 0.0, 0.0, 0.0, 0.0, np.stack([zeros, sup.prob], 1), sup.weights, a, lam,
+            ref, sup.dropped_mass, 1.0, 1, (0, 0, 0), time.perf_counter() - t0,
+        )  # fmt: skip
+    from scipy.sparse.csgraph import connected_components
+
+    tail, head, length = _edges(mdp)
+    E = tail.size
+    n_cells = H * W
+    graph = sp.csr_matrix((np.ones(E), (tail, head)), shape=(n_cells, n_cells))
+    _, comp = connected_components(graph, directed=True, connection="strong")
+    sid, gid = s[0] * W + s[1], g[0] * W + g[1]
+    if comp[sid] != comp[gid]:
+        raise ValueError(f"the goal {g} cannot be reached from the start {s}")
+
+    model = _cost_model(mdp, sup.weights, cm, ref)
+    P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+    A = model.coef  # [K, m]
+    K, m = A.shape
+    p = sup.prob
+
+    # variables: x [E], y [m], sigma, z [K]
+    nx, ny = E, m
+    i_sigma = nx + ny
+    nvar = nx + ny + 1 + K
+    cost = np.zeros(nvar)
+    cost[nx : nx + ny] = lam * (p @ A)
+    use_cvar = lam < 1.0
+    if use_cvar:
+        cost[i_sigma] = 1.0 - lam
+        cost[i_sigma + 1 :] = (1.0 - lam) * p / a
+
+    # conservation on passable cells: out - in = e_s - e_g
+    cell_ids = np.nonzero(pas.ravel())[0]
+    row_of = np.full(n_cells, -1)
+    row_of[cell_ids] = np.arange(cell_ids.size)
+    S = cell_ids.size
+    eidx = np.arange(E)
+    N = sp.csr_matrix(
+        (
+            np.concatenate([np.ones(E), -np.ones(E)]),
+            (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
+        ),
+        shape=(S, nvar),
+    )
+    b_flow = np.zeros(S)
+    b_flow[row_of[sid]] += 1.0
+    b_flow[row_of[gid]] -= 1.0
+    # y - P^T x = 0
+    Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
+    A_eq = sp.vstack([N, Y], format="csr")
+    b_eq = np.concatenate([b_flow, np.zeros(m)])
+    A_ub = b_ub = None
+    if use_cvar:  # a_k . y - sigma - z_k <= 0
+        A_ub = sp.hstack(
+            [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
+            format="csr",
+        )
+        b_ub = np.zeros(K)
+    x_hi = 1.0 if integer else None
+    bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
+    options = {} if time_limit is None else {"time_limit": float(time_limit)}
+    res = linprog(
+        cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
+        options=options,
+    )  # fmt: skip
+    if res.status != 0:
+        raise ValueError(f"the CVaR linear program failed: {res.message}")
+    lp_bound = float(res.fun)
+    flow = res.x[:nx]
+    if integer:
+        from scipy.optimize import LinearConstraint, milp
+
+        cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+        if use_cvar:
+            cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
+        lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
+        hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
+        from scipy.optimize import Bounds
+
+        integrality = np.zeros(nvar)
+        integrality[:nx] = 1
+        mres = milp(
+            cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+            options=options,
+        )  # fmt: skip
+        if mres.x is None:
+            raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
+        flow = np.round(mres.x[:nx])
+    paths = _decompose(flow, tail, head, sid, gid)
+    if not paths:
+        raise ValueError("could not extract a path from the LP flow (numerical failure)")
+    best = None
+    for ids, share in paths:
+        steps = np.column_stack([ids[:-1], ids[1:]])
+        r0, c0 = np.divmod(steps[:, 0], W)
+        r1, c1 = np.divmod(steps[:, 1], W)
+        ln = np.hypot(r1 - r0, c1 - c0)
+        Ck = A @ _basis_sum(model, steps[:, 0], steps[:, 1], ln, move_cost)
+        mean = float(p @ Ck)
+        cv = cvar(Ck, p, a)
+        obj = lam * mean + (1.0 - lam) * cv
+        key = (round(obj, 9), -share)
+        if best is None or key < best[0]:
+            best = (key, ids, share, Ck, mean, cv, obj)
+    _, ids, share, Ck, mean, cv, obj = best
+    r, c = np.divmod(ids, W)
+    path = np.stack([r, c], axis=1).astype(np.int64)
+    shape = (
+        A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
+        nvar,
+        A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
+    )
+    return CVaRPlan(
+        path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
+        sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
+    )  # fmt: skip

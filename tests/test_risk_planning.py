@@ -1,0 +1,266 @@
+"""CVaR planning over the posterior (SPEC 11.1): hand-solved maps, brute force, alpha = 1."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+import rabrl_jax as rj
+from rabrl_jax.engine.queries import posterior_support
+from rabrl_jax.nav.risk_planning import cvar, cvar_plan, path_costs
+
+
+def ru_cvar(c, p, alpha):
+    """Rockafellar-Uryasev: min over sigma (attained at a support value)."""
+    c, p = np.asarray(c, float), np.asarray(p, float) / np.sum(p)
+    return min(s + np.sum(p * np.maximum(c - s, 0.0)) / alpha for s in c)
+
+
+def test_cvar_matches_rockafellar_uryasev():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        K = int(rng.integers(1, 9))
+        c = rng.normal(size=K) * 5
+        p = rng.dirichlet(np.ones(K))
+        for a in (0.01, 0.1, 0.37, 0.5, 0.99, 1.0):
+            assert cvar(c, p, a) == pytest.approx(ru_cvar(c, p, a), abs=1e-9)
+        assert cvar(c, p, 1.0) == pytest.approx(float(p @ c))
+        assert cvar(c, p, 1e-9) == pytest.approx(float(c.max()))
+    with pytest.raises(ValueError, match="alpha"):
+        cvar([1.0], [1.0], 0.0)
+
+
+def two_route_map():
+    """Start (2, 0), goal (2, 6), 4-connected. Short route: row 2 through five mud cells
+    (6 moves); long route: up column 0, along row 0, down column 6 (10 moves), all asphalt."""
+    H, W = 5, 7
+    feat = np.zeros((H, W, 2))
+    feat[..., 0] = 1.0  # asphalt
+    pas = np.zeros((H, W), bool)
+    pas[2, :] = pas[0, :] = True
+    pas[:3, 0] = pas[:3, 6] = True
+    feat[2, 1:6] = (0.0, 1.0)  # mud
+    return rj.GridMDP(feat, pas, connectivity=4)
+
+
+# Two weight vectors: mud is as good as asphalt (p = 0.9) or much worse (w_mud = -4, p = 0.1).
+# With reference 0 and c_min 1: asphalt costs 1, mud 1 or 5. Short route: 5 mud + 1 asphalt
+# cell entered = 6 or 26; long route: 10 under both. CVaR_a(short) = (2.6 + 6 (a - 0.1)) / a
+# for a >= 0.1 (26 below), = 10 at a = 0.5: the long route wins below 0.5, the short above.
+SUPPORT = (np.array([[0.0, 0.0], [0.0, -4.0]]), np.array([0.9, 0.1]))
+
+
+def short_cvar(a):
+    return 26.0 if a <= 0.1 else (2.6 + 6.0 * (a - 0.1)) / a
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.1, 0.2, 0.4, 0.6, 0.9, 1.0])
+def test_two_routes_known_answer(alpha):
+    mdp = two_route_map()
+    r = cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=alpha, reference=0.0)
+    short = alpha > 0.5
+    assert len(r.path) == (7 if short else 11)
+    assert tuple(r.path[0]) == (2, 0) and tuple(r.path[-1]) == (2, 6)
+    if short:
+        assert np.all(r.path[:, 0] == 2)
+        np.testing.assert_allclose(r.costs[:, 0], [6.0, 26.0])
+        assert r.cvar == pytest.approx(short_cvar(alpha))
+        assert r.expected_cost == pytest.approx(8.0)
+    else:
+        assert not np.any(mdp.features_np[r.path[:, 0], r.path[:, 1], 1] > 0)  # no mud
+        np.testing.assert_allclose(r.costs[:, 0], [10.0, 10.0])
+        assert r.cvar == pytest.approx(10.0)
+    np.testing.assert_allclose(r.costs[:, 1], [0.9, 0.1])
+    assert r.lp_bound == pytest.approx(r.objective, abs=1e-7)
+    assert r.flow_share == pytest.approx(1.0)
+
+
+def test_two_routes_lambda_and_reference():
+    mdp = two_route_map()
+    # the mean alone prefers the short route (8 < 10) even at a risk-averse alpha
+    r = cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.05, lam=1.0, reference=0.0)
+    assert len(r.path) == 7 and r.objective == pytest.approx(8.0)
+    # lam = 0.5 at alpha = 0.05: short 0.5 * 8 + 0.5 * 26 = 17 > 10
+    r = cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.05, lam=0.5, reference=0.0)
+    assert len(r.path) == 11 and r.objective == pytest.approx(10.0)
+    # the default reference is the largest reward of any support vector: 0 here
+    d = cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.2)
+    assert d.reference == 0.0 and len(d.path) == 11
+
+
+def simple_paths(pas, start, goal, offsets):
+    H, W = pas.shape
+    out, path, seen = [], [start], {start}
+
+    def dfs(v):
+        if v == goal:
+            out.append(np.array(path))
+            return
+        for dr, dc in offsets:
+            u = (v[0] + dr, v[1] + dc)
+            if 0 <= u[0] < H and 0 <= u[1] < W and pas[u] and u not in seen:
+                seen.add(u)
+                path.append(u)
+                dfs(u)
+                path.pop()
+                seen.remove(u)
+
+    dfs(start)
+    return out
+
+
+def brute_cost(feat, w, path, ref, move_cost="entered"):
+    """Plain loop: sum over moves of length * cost(cell entered) (or the endpoint mean)."""
+    total = 0.0
+    for (r0, c0), (r1, c1) in zip(path[:-1], path[1:], strict=True):
+        ln = math.hypot(r1 - r0, c1 - c0)
+        c_in = max(ref - float(feat[r1, c1] @ w), 0.0) + 1.0
+        c_out = max(ref - float(feat[r0, c0] @ w), 0.0) + 1.0
+        total += ln * (c_in if move_cost == "entered" else 0.5 * (c_in + c_out))
+    return total
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_brute_force_over_all_simple_paths(seed):
+    rng = np.random.default_rng(seed)
+    H, W = 3, 4
+    feat = (
+        rng.dirichlet(np.ones(3), size=(H, W))
+        if seed % 2
+        else np.eye(3)[rng.integers(0, 3, (H, W))]
+    )
+    mdp = rj.GridMDP(feat)
+    K = 5
+    w = rng.choice([-3.0, -1.0, 0.0, 1.0], size=(K, 3))
+    p = rng.dirichlet(np.ones(K))
+    ref = 0.5 if seed == 3 else None  # seed 3: clipped costmaps (the indicator basis)
+    paths = simple_paths(mdp.passable_np, (0, 0), (H - 1, W - 1), mdp.offsets)
+    assert len(paths) == 2922
+    r_ref = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), reference=ref).reference
+    C = np.array([[brute_cost(feat, wk, q, r_ref) for wk in w] for q in paths])  # [P, K]
+    for alpha in (0.1, 0.5, 1.0):
+        for lam in (0.0, 0.5):
+            best = min(lam * (c @ p) + (1 - lam) * cvar(c, p, alpha) for c in C)
+            exact = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=alpha, lam=lam,
+                              reference=ref, integer=True)  # fmt: skip
+            assert exact.objective == pytest.approx(best, rel=1e-9)
+            lp = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=alpha, lam=lam, reference=ref)
+            assert lp.lp_bound <= best + 1e-7
+            assert lp.objective >= best - 1e-7
+            # the reported costs are the path's exact costs under every support vector
+            i = [k for k, q in enumerate(paths) if np.array_equal(q, lp.path)]
+            assert len(i) == 1
+            mine = [brute_cost(feat, wk, lp.path, r_ref) for wk in lp.weights]  # support order
+            np.testing.assert_allclose(lp.costs[:, 0], mine, rtol=1e-9)
+            if lp.flow_share > 1 - 1e-6:
+                assert lp.objective == pytest.approx(best, rel=1e-7)
+
+
+def entered_dijkstra(cost, start, goal, offsets):
+    """Reference planner for the SPEC 11.1 cost: each move costs length * cost(entered)."""
+    H, W = cost.shape
+    rows, cols, vals = [], [], []
+    for r in range(H):
+        for c in range(W):
+            for dr, dc in offsets:
+                u, v = r + dr, c + dc
+                if (
+                    0 <= u < H
+                    and 0 <= v < W
+                    and np.isfinite(cost[u, v])
+                    and np.isfinite(cost[r, c])
+                ):
+                    rows.append(r * W + c)
+                    cols.append(u * W + v)
+                    vals.append(math.hypot(dr, dc) * cost[u, v])
+    g = csr_matrix((vals, (rows, cols)), shape=(H * W, H * W))
+    d = dijkstra(g, indices=start[0] * W + start[1])
+    return d[goal[0] * W + goal[1]]
+
+
+def test_alpha_one_is_the_mean_weight_costmap_plan():
+    rng = np.random.default_rng(3)
+    H, W = 14, 17
+    feat = np.eye(3)[rng.integers(0, 3, (H, W))]
+    pas = rng.random((H, W)) > 0.15
+    pas[0, 0] = pas[H - 1, W - 1] = True
+    mdp = rj.GridMDP(feat, pas)
+    w = rng.choice([-2.0, -1.0, 0.0, 1.0], size=(12, 3))
+    p = rng.dirichlet(np.ones(12))
+    ref = 1.0
+    mean_cost = rj.costmap(mdp, p @ w, c_min=1.0, reference=ref)  # linear: mean of costmaps
+    # the project's planner (endpoint-mean move cost) and the same convention here
+    planned = rj.plan(mean_cost, (0, 0), (H - 1, W - 1))
+    r = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=1.0, reference=ref, move_cost="mean")
+    assert r.expected_cost == pytest.approx(rj.path_cost(mean_cost, planned), rel=1e-9)
+    assert r.expected_cost == pytest.approx(rj.path_cost(mean_cost, r.path), rel=1e-9)
+    # the SPEC 11.1 convention against a Dijkstra on the entered-cell graph
+    r = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=1.0, reference=ref)
+    best = entered_dijkstra(mean_cost, (0, 0), (H - 1, W - 1), mdp.offsets)
+    assert r.expected_cost == pytest.approx(best, rel=1e-9)
+    assert r.cvar == pytest.approx(r.expected_cost)
+
+
+def test_posterior_and_mcmc_inputs():
+    labels = np.zeros((8, 10), int)
+    labels[3, :] = 1
+    labels[5:, 4:7] = 2
+    mdp = rj.GridMDP(np.eye(3)[labels])
+    demo = rj.Demonstration([(3, c) for c in range(10)])
+    space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], 3)
+    post = rj.discrete_posterior(mdp, [demo], space, beta=0.5, prior=rj.priors.modified_uniform())
+    sup = posterior_support(post)
+    assert sup.dropped_mass <= 1e-9
+    assert sup.prob.sum() == pytest.approx(1.0)
+    r = cvar_plan(mdp, post, (7, 0), (7, 9), alpha=0.2)
+    assert r.reference == pytest.approx(1.0)
+    assert r.costs.shape == (sup.prob.size, 2)
+    assert r.dropped_mass == sup.dropped_mass
+    # each plan is optimal for its own criterion (both LP solutions are single paths here)
+    m = cvar_plan(mdp, post, (7, 0), (7, 9), alpha=1.0)
+    assert r.flow_share == pytest.approx(1.0) and m.flow_share == pytest.approx(1.0)
+    assert r.cvar <= cvar(m.costs[:, 0], m.costs[:, 1], 0.2) + 1e-9
+    assert m.expected_cost <= r.expected_cost + 1e-9
+    np.testing.assert_allclose(r.costs[:, 0], path_costs(mdp, sup.weights, r.path))
+
+    from rabrl_jax.engine.mcmc import MCMCResult
+
+    samples = np.array([[0.0, 1.0, -2.0], [0.0, 1.0, -2.0], [-1.0, 1.0, 0.5]])
+    res = MCMCResult.from_samples(samples)
+    s = posterior_support(res)
+    np.testing.assert_allclose(s.prob, [2 / 3, 1 / 3])
+    m = cvar_plan(mdp, res, (7, 0), (7, 9), alpha=0.5)
+    np.testing.assert_allclose(m.costs[:, 1], [2 / 3, 1 / 3])
+
+
+def test_path_costs_by_hand_and_errors():
+    mdp = two_route_map()
+    short = [(2, c) for c in range(7)]
+    np.testing.assert_allclose(path_costs(mdp, SUPPORT[0], short, reference=0.0), [6.0, 26.0])
+    np.testing.assert_allclose(
+        path_costs(mdp, SUPPORT[0], short, reference=0.0, move_cost="mean"), [6.0, 26.0]
+    )
+    with pytest.raises(ValueError, match="obstacle"):
+        path_costs(mdp, SUPPORT[0], [(2, 0), (1, 0), (1, 1)])
+    with pytest.raises(ValueError, match="not a move"):
+        path_costs(mdp, SUPPORT[0], [(2, 0), (2, 2)])
+    with pytest.raises(ValueError, match="alpha"):
+        cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.0)
+    with pytest.raises(ValueError, match="lam"):
+        cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), lam=1.5)
+    with pytest.raises(ValueError, match="obstacle"):
+        cvar_plan(mdp, SUPPORT, (1, 1), (2, 6))
+    with pytest.raises(ValueError, match="off the"):
+        cvar_plan(mdp, SUPPORT, (2, 0), (9, 6))
+    cut = rj.GridMDP(mdp.features_np, mdp.passable_np & (np.arange(7)[None] != 3), connectivity=4)
+    with pytest.raises(ValueError, match="cannot be reached"):
+        cvar_plan(cut, SUPPORT, (2, 0), (2, 6))
+    with pytest.raises(ValueError, match="features"):
+        cvar_plan(mdp, (np.zeros((2, 3)), np.ones(2)), (2, 0), (2, 6))
+    with pytest.raises(ValueError, match="several betas"):
+        space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
+        demo = rj.Demonstration([(2, c) for c in range(7)])
+        post = rj.discrete_posterior(mdp, [demo], space, beta=[0.3, 0.5], prior=rj.priors.uniform())
+        cvar_plan(mdp, post, (2, 0), (2, 6))
