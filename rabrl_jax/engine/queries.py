@@ -496,6 +496,9 @@ def suggest_demonstrations(
     return [results[i] for i in order]
 
 
-class _LogProbView(NamedTuple):
-    log_prob: np.ndarray
-    weights: np.ndarray
+class _LogProbView:
+    """A log-probability over the space's weight vectors, read by :func:`posterior_support`."""
+
+    def __init__(self, log_prob, weights):
+        self.log_prob = log_prob
+        self.weights = weights

@@ -1,0 +1,166 @@
+"""Active demonstration queries (SPEC 11.2): exact enumeration, unseen terrain, determinism."""
+
+import math
+
+import jax
+import numpy as np
+import pytest
+import reference as ref
+from scipy.special import logsumexp
+
+import rabrl_jax as rj
+from rabrl_jax.engine.queries import candidate_grid, posterior_support, suggest_demonstrations
+
+
+def norm_entropy(p):
+    p = np.asarray(p, float)
+    nz = p[p > 0]
+    return float(-(nz * np.log2(nz)).sum() / math.log2(p.size))
+
+
+def test_gain_matches_exact_enumeration_on_a_corridor():
+    """1x3 corridor, start (0, 0), goal (0, 2): every trajectory is 0 1 (0 1)^k 2, so the
+    expected information gain is a sum over k, computed here with the float64 reference."""
+    feat = np.array([[[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]]])  # asphalt, mud, asphalt
+    pas = np.ones((1, 3), bool)
+    mdp = rj.GridMDP(feat, pas, connectivity=4, dtype=np.float64)
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
+    beta = 1.0
+    c = 1.5  # below the 4-move default: the corridor has at most 2 moves, r(0) + r(1) < 0
+    prior = rj.priors.uniform()
+    log_p0 = prior.log_prob(space)
+    # exact: p(k | w) from the reference demonstrator; log p(k | w) is affine in k
+    ks = np.arange(121)
+
+    def demo(k):
+        return [(0, 0), (0, 1)] + [(0, 0), (0, 1)] * k + [(0, 2)]
+
+    ll0, ll1 = (
+        np.array([ref.demo_log_likelihood(feat, pas, w, beta, c, demo(k), connectivity=4)
+                  for w in space.weights])
+        for k in (0, 1)
+    )  # fmt: skip
+    ll = ll0[:, None] + ks[None] * (ll1 - ll0)[:, None]  # [N, k]
+    assert np.all(logsumexp(ll, axis=1) > -1e-9)  # the enumeration holds all the mass
+    p_k = np.exp(logsumexp(log_p0[:, None] + ll, axis=0))  # p(xi | q)
+    post_k = log_p0[:, None] + ll
+    post_k = np.exp(post_k - logsumexp(post_k, axis=0))  # [N, k]
+    digits = np.array(np.unravel_index(np.arange(space.size), (3, 3))).T
+    p0 = np.exp(log_p0)
+
+    def marg_h(p, d):
+        return norm_entropy([p[digits[:, d] == v].sum() for v in range(3)])
+
+    exact = np.array(
+        [marg_h(p0, d) - sum(p_k[k] * marg_h(post_k[:, k], d) for k in ks) for d in (0, 1)]
+    )
+    (q,) = suggest_demonstrations(
+        mdp, [], space, [((0, 0), (0, 2))], beta=beta, prior=prior, step_cost=c, num_samples=4000,
+        key=jax.random.key(3), max_steps=200,
+    )  # fmt: skip
+    assert q.truncated == 0.0
+    assert np.all(exact > 0.01)
+    np.testing.assert_array_less(np.abs(q.gain - exact), 4 * q.gain_se + 1e-3)
+
+
+def rooms():
+    """Room L (rows 0-6, cols 0-7) and room R (cols 12-19) joined by a 3-wide mud corridor
+    (rows 2-4, cols 8-11) and a longer asphalt lane (row 0); an isolated grass room B
+    (rows 8-12, cols 0-9) and an isolated 1-wide asphalt corridor C (row 10, cols 11-19).
+    Terrains: grass 0, asphalt 1, mud 2 (only in the corridor)."""
+    H, W = 13, 20
+    lab = np.zeros((H, W), int)
+    pas = np.ones((H, W), bool)
+    lab[0, :] = lab[3, :] = lab[10, :] = 1
+    lab[2:5, 8:12] = 2
+    pas[1:2, 8:12] = pas[5:7, 8:12] = False
+    pas[7, :] = False
+    pas[8:13, 10] = False
+    pas[8:10, 11:] = pas[11:13, 11:] = False
+    return rj.GridMDP(np.eye(3)[lab], pas), lab
+
+
+CANDIDATES = [((8, 0), (12, 9)), ((10, 11), (10, 19)), ((3, 1), (3, 18)), ((0, 0), (6, 7))]
+
+
+def test_unseen_terrain_candidate_ranks_first():
+    mdp, lab = rooms()
+    demo = rj.Demonstration([(3, c) for c in range(8)])  # room L, on asphalt: no mud
+    space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], 3)
+    kw = dict(beta=1.0, prior=rj.priors.modified_uniform(), num_samples=64)
+    ranked = suggest_demonstrations(
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, **kw
+    )
+    first = ranked[0]
+    assert (first.start, first.goal) == ((3, 1), (3, 18))
+    assert first.gain[2] > 0.1 and first.gain[2] > 4 * first.gain_se[2]
+    assert first.score == pytest.approx(first.gain[2])  # epsilon 0.01 flags mud only
+    for q in ranked[1:]:
+        assert abs(q.gain[2]) < 0.01  # mud is out of reach (rooms B, C) or hardly reached (L)
+    corridor = next(q for q in ranked if q.start == (10, 11))
+    assert abs(corridor.gain[0]) < 0.01 and corridor.gain[2] == pytest.approx(0.0, abs=1e-6)
+    for q in ranked:
+        for p in q.paths:
+            assert tuple(p[0]) == q.start and tuple(p[-1]) == q.goal
+            assert np.all(mdp.passable_np[p[:, 0], p[:, 1]])
+    # determinism: the same key gives the same draws, a different key other draws
+    again = suggest_demonstrations(
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, **kw
+    )
+    assert [(q.start, q.goal) for q in again] == [(q.start, q.goal) for q in ranked]
+    for a, b in zip(again, ranked, strict=True):
+        np.testing.assert_array_equal(a.gain, b.gain)
+    other = suggest_demonstrations(
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(1), epsilon=0.01, **kw
+    )
+    assert (other[0].start, other[0].goal) == ((3, 1), (3, 18))
+    assert not np.array_equal(other[0].gain, first.gain)
+    # a precomputed posterior gives the same answer
+    post = rj.discrete_posterior(mdp, [demo], space, beta=1.0, prior=rj.priors.modified_uniform())
+    pre = suggest_demonstrations(
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, posterior=post, **kw
+    )
+    np.testing.assert_allclose(pre[0].gain, first.gain, atol=1e-9)
+
+
+def test_candidate_grid_and_errors():
+    mdp, _ = rooms()
+    cands = candidate_grid(mdp)
+    assert cands
+    for s, g in cands:
+        assert mdp.passable_np[s] and mdp.passable_np[g] and s != g
+    space = rj.RewardSpace([-1.0, 1.0], 3)
+    kw = dict(beta=0.5, prior=rj.priors.uniform(), key=jax.random.key(0), num_samples=4)
+    with pytest.raises(ValueError, match="cannot be reached"):
+        suggest_demonstrations(mdp, [], space, [((0, 0), (12, 0))], **kw)
+    with pytest.raises(ValueError, match="impassable"):
+        suggest_demonstrations(mdp, [], space, [((7, 0), (0, 0))], **kw)
+    with pytest.raises(ValueError, match="off the"):
+        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 40))], **kw)
+    with pytest.raises(ValueError, match="same cell"):
+        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 0))], **kw)
+    with pytest.raises(ValueError, match="key"):
+        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], **{**kw, "key": "seven"})
+    with pytest.raises(ValueError, match="features"):
+        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], features=[5], **kw)
+
+
+def test_posterior_support_drops_at_most_the_tolerance():
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
+    rng = np.random.default_rng(0)
+    lp = rng.normal(size=space.size) * 8
+    lp -= logsumexp(lp)
+
+    class Fake:
+        log_prob = lp
+        weights = space.weights
+
+    for tol in (0.0, 1e-9, 1e-3, 0.2):
+        s = posterior_support(Fake(), mass_tol=tol)
+        p = np.exp(lp)
+        assert s.dropped_mass <= tol + 1e-15
+        assert s.dropped_mass == pytest.approx(1.0 - p[s.index].sum(), abs=1e-12)
+        assert np.all(np.diff(s.prob) <= 0)  # most probable first
+        # nothing more could have been dropped: the next vector would exceed the tolerance
+        if s.index.size < space.size:
+            assert s.dropped_mass + p[s.index[-1]] > tol
