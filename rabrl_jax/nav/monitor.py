@@ -1,0 +1,238 @@
+"""A planner-agnostic plan monitor (SPEC 11.3).
+
+Given any path (cells, or poses in metres) and a posterior (exact or MCMC), report for every
+pose its terrain, whether perception observed it, and the marginal entropy (3.14) of its
+features; flag the poses on features the entropy rule (SPEC 5) calls uncertain
+(``H(w_i) >= 1 - epsilon``); and give the posterior distribution of the path's cost
+``C_w(xi)`` of SPEC 11.1: mean, an equal-tailed credible interval and ``CVaR_alpha``. A path
+that enters flagged terrain is reported before it is executed.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
+from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
+
+__all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
+
+
+class PlanReport(NamedTuple):
+    """What :func:`monitor_plan` found.
+
+    Attributes:
+      cells: ``[T, 2]`` the path's cells.
+      terrain: ``[T]`` index of each pose's dominant feature (``-1``: no terrain).
+      entropy: ``[T]`` largest marginal entropy among the features present at each pose.
+      flagged: indices of the poses on an uncertain feature.
+      unobserved: indices of the poses on cells perception never saw (empty without
+        ``observed``).
+      uncertain_features: indices of the features the entropy rule calls uncertain.
+      feature_entropy: ``[D]`` the posterior's marginal entropies.
+      cost_mean: ``E[C]``.
+      cost_cvar: ``CVaR_alpha[C]``.
+      cost_interval: ``(lo, hi)``, the equal-tailed ``interval`` credible interval of ``C``.
+      costs: ``[K, 2]`` per support vector: the path's cost and its probability.
+      alpha: the CVaR level.
+      epsilon: the entropy rule's acceptable risk.
+      length_m: the path length in metres.
+      summary: a plain-text report.
+    """
+
+    cells: np.ndarray
+    terrain: np.ndarray
+    entropy: np.ndarray
+    flagged: np.ndarray
+    unobserved: np.ndarray
+    uncertain_features: np.ndarray
+    feature_entropy: np.ndarray
+    cost_mean: float
+    cost_cvar: float
+    cost_interval: tuple[float, float]
+    costs: np.ndarray
+    alpha: float
+    epsilon: float
+    length_m: float
+    summary: str
+
+    @property
+    def ok(self) -> bool:
+        """No pose on uncertain terrain and none unobserved."""
+        return self.flagged.size == 0 and self.unobserved.size == 0
+
+
+def discrete_quantile(values, prob, q: float) -> float:
+    """The ``q``-quantile of a discrete distribution: the smallest value ``c`` with
+    ``P(C <= c) >= q``."""
+    c = np.asarray(values, np.float64).ravel()
+    p = np.asarray(prob, np.float64).ravel()
+    order = np.argsort(c, kind="stable")
+    cdf = np.cumsum(p[order]) / p.sum()
+    i = int(np.searchsorted(cdf, float(q) - 1e-12, side="left"))
+    return float(c[order][min(i, c.size - 1)])
+
+
+def _runs(idx: np.ndarray) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
+    if idx.size == 0:
+        return "none"
+    parts, start, prev = [], int(idx[0]), int(idx[0])
+    for i in idx[1:]:
+        i = int(i)
+        if i != prev + 1:
+            parts.append(f"{start}-{prev}" if prev > start else f"{start}")
+            start = i
+        prev = i
+    parts.append(f"{start}-{prev}" if prev > start else f"{start}")
+    return ", ".join(parts)
+
+
+def monitor_plan(
+    mdp,
+    posterior,
+    path,
+    *,
+    epsilon: float,
+    alpha: float = 0.1,
+    observed=None,
+    units: str = "cells",
+    threshold: float = 0.5,
+    interval: float = 0.9,
+    c_min: float = 1.0,
+    reference: float | None = None,
+    feature_names=None,
+    mass_tol: float = DEFAULT_MASS_TOL,
+) -> PlanReport:
+    """Check a path against the posterior before it is executed (SPEC 11.3).
+
+    Args:
+      mdp: the grid (features ``[H, W, D]``, passable, resolution, origin).
+      posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result: anything with
+        ``entropy() [D]`` that :func:`rabrl_jax.engine.queries.posterior_support` accepts.
+      path: ``[T, 2]`` cells ``(row, col)``, or with ``units="metres"`` poses ``[T, 2+]``
+        ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
+        gaps filled along a straight line, SPEC 1).
+      epsilon: the entropy rule's acceptable risk (SPEC 5): feature ``i`` is uncertain when
+        ``H(w_i) >= 1 - epsilon``.
+      alpha: the CVaR level of the cost report, in ``(0, 1]``.
+      observed: optional ``[H, W]`` bool, true where perception saw the cell.
+      units: ``"cells"`` or ``"metres"``.
+      threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
+      interval: credible mass of ``cost_interval``, in ``(0, 1)``.
+      c_min, reference: the costmaps of SPEC 7 (``reference=None``: the largest reward any
+        support vector gives a passable cell).
+      feature_names: optional ``D`` names for the summary.
+      mass_tol: posterior mass that may be left out of the cost distribution.
+
+    Returns:
+      :class:`PlanReport`.
+
+    Raises:
+      ValueError: on a path off the map, on an obstacle or with jumps, bad parameters, or an
+        ``observed`` mask of the wrong shape.
+    """
+    from rabrl_jax.engine.demonstrations import Demonstration
+    from rabrl_jax.engine.validation import check_epsilon
+
+    eps = float(check_epsilon(epsilon)[0][0])
+    a = float(alpha)
+    if not (0.0 < a <= 1.0):
+        raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
+    ci = float(interval)
+    if not (0.0 < ci < 1.0):
+        raise ValueError(f"interval must be in (0, 1), got {interval!r}")
+    D = mdp.num_features
+    names = [f"feature {i}" for i in range(D)] if feature_names is None else list(feature_names)
+    if len(names) != D:
+        raise ValueError(f"feature_names must have {D} names, got {len(names)}")
+    if units == "metres":
+        xy = np.asarray(path, np.float64)
+        cells = Demonstration.from_poses(
+            xy,
+            resolution=mdp.resolution,
+            origin=mdp.origin,
+            shape=mdp.shape,
+            connectivity=mdp.connectivity,
+        ).cells
+    elif units == "cells":
+        cells = np.asarray(path)
+    else:
+        raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
+    sup = posterior_support(posterior, mass_tol=mass_tol)
+    if sup.weights.shape[1] != D:
+        raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
+    ref = support_reference(mdp, sup.weights) if reference is None else float(reference)
+    costs = path_costs(mdp, sup.weights, cells, c_min=c_min, reference=ref)  # validates
+    cells = np.asarray(cells).astype(np.int64)
+    if not hasattr(posterior, "entropy"):
+        raise TypeError("posterior must have entropy() (a Posterior or an MCMC result)")
+    h = np.asarray(posterior.entropy(), np.float64)
+    if h.shape != (D,):
+        raise ValueError(f"the posterior's entropy has shape {h.shape}, expected [{D}]")
+    uncertain = np.nonzero(h >= 1.0 - eps - 1e-12)[0]
+    phi = mdp.features_np[cells[:, 0], cells[:, 1]]  # [T, D]
+    on = phi >= float(threshold)
+    terrain = np.where(phi.max(1) > 0, np.argmax(phi, axis=1), -1)
+    ent = np.where(on, h[None], 0.0).max(1, initial=0.0)
+    flagged = np.nonzero(on[:, uncertain].any(1))[0] if uncertain.size else np.array([], int)
+    unobserved = np.array([], int)
+    if observed is not None:
+        obs = np.asarray(observed, bool)
+        if obs.shape != mdp.shape:
+            raise ValueError(f"observed must have shape {mdp.shape}, got {obs.shape}")
+        unobserved = np.nonzero(~obs[cells[:, 0], cells[:, 1]])[0]
+    p = sup.prob
+    mean = float(p @ costs)
+    cv = cvar(costs, p, a)
+    lo = discrete_quantile(costs, p, 0.5 - ci / 2)
+    hi = discrete_quantile(costs, p, 0.5 + ci / 2)
+    steps = np.diff(cells, axis=0)
+    length = float(np.hypot(steps[:, 0], steps[:, 1]).sum() * mdp.resolution)
+
+    lines = [
+        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0])} to {tuple(cells[-1])}",
+        f"cost under the posterior ({p.size} weight vectors): mean {mean:.2f}, "
+        f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
+        "uncertain features (H >= 1 - epsilon = "
+        f"{1 - eps:g}): "
+        + (
+            ", ".join(f"{names[i]} (H {h[i]:.3f})" for i in uncertain) if uncertain.size else "none"
+        ),
+    ]
+    if flagged.size:
+        feats = sorted({names[i] for i in uncertain if on[flagged][:, i].any()})
+        lines.append(f"flagged: {flagged.size} poses on {', '.join(feats)}: {_runs(flagged)}")
+    else:
+        lines.append("flagged: none")
+    if observed is not None:
+        lines.append(
+            f"unobserved: {unobserved.size} poses"
+            + (f": {_runs(unobserved)}" if unobserved.size else "")
+        )
+    verdict = "OK" if flagged.size == 0 and unobserved.size == 0 else "WARNING"
+    reasons = []
+    if flagged.size:
+        reasons.append("enters terrain the posterior is uncertain about")
+    if unobserved.size:
+        reasons.append("crosses cells perception never observed")
+    lines.append(f"verdict: {verdict}" + (f": the path {' and '.join(reasons)}" if reasons else ""))
+    return PlanReport(
+        cells,
+        terrain,
+        ent,
+        flagged,
+        unobserved,
+        uncertain,
+        h,
+        mean,
+        cv,
+        (lo, hi),
+        np.stack([costs, p], axis=1),
+        a,
+        eps,
+        length,
+        "\n".join(lines),
+    )
