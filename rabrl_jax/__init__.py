@@ -34,6 +34,14 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
+from rabrl_jax.nav.risk_planning import CVaRPlan
+from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.monitor import PlanReport
+from rabrl_jax.nav.monitor import monitor_plan
+from rabrl_jax.engine.queries import Query
+from rabrl_jax.engine.queries import posterior_support
+from rabrl_jax.engine.queries import simulate_demonstration
+from rabrl_jax.engine.queries import suggest_demonstrations
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
@@ -79,6 +87,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BoxPrior",
+    "CVaRPlan",
     "ChunkStore",
     "Costmap",
     "Demonstration",
@@ -87,7 +96,9 @@ __all__ = [
     "GridMDP",
     "MCMCDiagnostics",
     "MCMCResult",
+    "PlanReport",
     "Posterior",
+    "Query",
     "RewardSpace",
     "Scenario",
     "SolverOptions",
@@ -98,6 +109,7 @@ __all__ = [
     "TestCase",
     "WelchResult",
     "costmap",
+    "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
     "estimate_sweep",
@@ -109,18 +121,22 @@ __all__ = [
     "mcmc",
     "mcmc_posterior",
     "modified_hausdorff",
+    "monitor_plan",
     "normalized_entropy",
     "path_cost",
     "path_length",
     "plan",
+    "posterior_support",
     "priors",
     "risk",
     "risk_averse_weights",
     "save_costmap",
     "save_scenario",
     "select_weights",
+    "simulate_demonstration",
     "soft_values",
     "state_visitation",
+    "suggest_demonstrations",
     "sweep",
     "use_host_devices",
     "village",

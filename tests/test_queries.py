@@ -164,3 +164,23 @@ def test_posterior_support_drops_at_most_the_tolerance():
         # nothing more could have been dropped: the next vector would exceed the tolerance
         if s.index.size < space.size:
             assert s.dropped_mass + p[s.index[-1]] > tol
+
+
+def test_simulated_demonstrations_follow_the_demonstrator():
+    """On the 1x3 corridor the number of back-steps k has P(k) = (1 - q) q^k with q the
+    reference policy's probability of stepping back from the middle cell."""
+    feat = np.array([[[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]]])
+    pas = np.ones((1, 3), bool)
+    mdp = rj.GridMDP(feat, pas, connectivity=4, dtype=np.float64)
+    w, beta, c = np.array([1.0, 0.0]), 1.0, 1.5
+    ll0 = ref.demo_log_likelihood(feat, pas, w, beta, c, [(0, 0), (0, 1), (0, 2)], connectivity=4)
+    q = 1.0 - math.exp(ll0)
+    keys = jax.random.split(jax.random.key(7), 120)
+    ks = []
+    for k in keys:
+        d = rj.simulate_demonstration(mdp, w, (0, 0), (0, 2), beta=beta, step_cost=c, key=k)
+        assert d.start == (0, 0) and d.goal == (0, 2)
+        ks.append((len(d) - 3) // 2)
+    n0 = np.mean(np.array(ks) == 0)
+    assert abs(n0 - (1 - q)) < 4 * math.sqrt(q * (1 - q) / len(ks))
+    assert np.mean(ks) == pytest.approx(q / (1 - q), rel=0.4)

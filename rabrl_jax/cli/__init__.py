@@ -12,7 +12,17 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
+COMMANDS = (
+    "demo",
+    "example",
+    "fit",
+    "plan",
+    "sweep",
+    "perception_sim",
+    "pipeline",
+    "query",
+    "check",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -48,6 +48,7 @@ __all__ = [
     "Query",
     "suggest_demonstrations",
     "candidate_grid",
+    "simulate_demonstration",
 ]
 
 DEFAULT_MASS_TOL = 1e-9
@@ -279,6 +280,83 @@ def _path_log_lik(logpi, cells, actions, mask):
     rows, cols = cells[:, :-1, 0], cells[:, :-1, 1]  # [S, T]
     terms = logpi[:, actions, rows, cols]  # [K, S, T]
     return jnp.sum(jnp.where(mask[None], terms, 0.0), axis=-1)
+
+
+def simulate_demonstration(
+    mdp: GridMDP,
+    weights,
+    start,
+    goal,
+    *,
+    beta: float,
+    step_cost: float,
+    key,
+    max_steps: int | None = None,
+    max_tries: int = 16,
+):
+    """A demonstration drawn from the Boltzmann demonstrator of SPEC 2 for ``weights``.
+
+    Moves are sampled from ``pi_w(a | s) = exp(Q(s, a) - V(s))`` (with slip as the grid says)
+    from ``start`` until ``goal``; a draw that has not reached the goal after ``max_steps``
+    moves (default ``4 * (H + W)``) is discarded and redrawn with the next key, up to
+    ``max_tries`` times.
+
+    Args:
+      mdp: the grid.
+      weights: ``[D]`` the demonstrator's weights.
+      start, goal: ``(row, col)``.
+      beta: the demonstrator's confidence.
+      step_cost: ``c``.
+      key: a ``jax.random`` key.
+
+    Returns:
+      A :class:`rabrl_jax.Demonstration`.
+
+    Raises:
+      ValueError: on bad cells, an unreachable goal, or no draw reaching the goal.
+    """
+    from rabrl_jax.engine.demonstrations import Demonstration
+    from rabrl_jax.engine.validation import check_step_cost, check_weights
+
+    b = check_beta(beta)
+    c = check_step_cost(step_cost)
+    w = check_weights(mdp, weights)
+    if w.ndim != 1:
+        raise ValueError(f"weights must have shape [D], got {w.shape}")
+    s = _check_cell(mdp, start, "start")
+    g = _check_cell(mdp, goal, "goal")
+    if s == g:
+        raise ValueError(f"start and goal are the same cell {s}")
+    H, W = mdp.shape
+    T = 4 * (H + W) if max_steps is None else int(max_steps)
+    st = mdp.static()
+    logpi, _, values = _goal_log_policies(
+        jnp.asarray(b * w[None], mdp.dtype),
+        jnp.asarray(c, mdp.dtype),
+        jnp.asarray(g, jnp.int32),
+        mdp.dynamics,
+        st,
+    )
+    if float(values[0, s[0], s[1]]) <= _UNREACHABLE:
+        raise ValueError(f"the goal {g} cannot be reached from {s}")
+    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
+    for k in jax.random.split(key, int(max_tries)):
+        cells, _, mask, reached = _sample_paths(
+            logpi,
+            jnp.zeros(1, jnp.int32),
+            jnp.asarray(s, jnp.int32),
+            jnp.asarray(g, jnp.int32),
+            k[None],
+            offsets,
+            T,
+            float(mdp.slip),
+        )
+        if bool(reached[0]):
+            n = int(np.asarray(mask[0]).sum())
+            return Demonstration(np.asarray(cells[0, : n + 1]))
+    raise ValueError(
+        f"no simulated demonstration reached the goal {g} within {T} moves in {max_tries} tries"
+    )
 
 
 def _marginal_entropy(log_prob, digits, K: int):

@@ -193,7 +193,8 @@ def monitor_plan(
     length = float(np.hypot(steps[:, 0], steps[:, 1]).sum() * mdp.resolution)
 
     lines = [
-        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0])} to {tuple(cells[-1])}",
+        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0].tolist())} to "
+        f"{tuple(cells[-1].tolist())}",
         f"cost under the posterior ({p.size} weight vectors): mean {mean:.2f}, "
         f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
         "uncertain features (H >= 1 - epsilon = "

@@ -1,0 +1,161 @@
+"""``rabrl query``: where should the next demonstration be? (SPEC 11.2)
+
+    rabrl query SCENARIO [--top 5] [--samples 64] [--seed 0] [--epsilon 0.01] [--figure F.png]
+
+Fits the exact posterior on the scenario's demonstrations, proposes a grid of start/goal pairs
+on passable cells (``--points`` per side), ranks them by the expected drop in normalised
+marginal entropy of the features the entropy rule flags (all features if none is flagged), prints
+the ranking and draws the top queries, with a few simulated demonstrations each, on the
+terrain map (default ``query-<scenario>.png``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "query",
+        help="rank candidate demonstrations by expected information gain (SPEC 11.2)",
+        description=(
+            "Rank a grid of start/goal pairs by the expected information gain of a "
+            "demonstration there, print the ranking and draw the top queries."
+        ),
+    )
+    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name")
+    p.add_argument("--top", type=int, default=5, help="queries to print and draw (5)")
+    p.add_argument("--samples", type=int, default=64, help="Monte Carlo draws per query (64)")
+    p.add_argument("--points", type=int, default=3, help="candidate cells per side (3)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (0)")
+    p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
+    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
+    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
+    p.add_argument("--figure", default=None, help="PNG (default query-<scenario>.png)")
+    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    p.set_defaults(run=run)
+
+
+def draw_queries(path, scen, queries, feature_names, scored) -> Path:
+    """The terrain map (dominant terrain per cell, obstacles black) with the queries as
+    numbered start -> goal arrows and their simulated demonstrations, axes in metres."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from .plan import cell_centres
+
+    mdp = scen.mdp
+    H, W = mdp.shape
+    x0, y0 = mdp.origin
+    res = mdp.resolution
+    phi = mdp.features_np
+    lab = np.where(phi.max(-1) > 0, np.argmax(phi, -1), -1)
+    lab = np.where(mdp.passable_np, lab, -2)
+    D = mdp.num_features
+    base = ["#8fcf6a", "#9a9a9a", "#8b5a2b", "#6fa8dc", "#e6c35c", "#c27ba0", "#76a5af"]
+    colours = ["black", "white"] + [base[i % len(base)] for i in range(D)]
+    fig, ax = plt.subplots(figsize=(min(2.2 + 4.0 * W / max(H, 1), 14.0), 5.2))
+    ax.imshow(
+        lab + 2,
+        origin="lower",
+        extent=(x0, x0 + W * res, y0, y0 + H * res),
+        cmap=ListedColormap(colours),
+        vmin=0,
+        vmax=len(colours) - 1,
+        interpolation="nearest",
+    )
+    handles = [Patch(facecolor="black", label="obstacle")]
+    handles += [Patch(facecolor=colours[i + 2], label=feature_names[i]) for i in range(D)]
+    for rank, q in enumerate(queries, start=1):
+        colour = f"C{(rank - 1) % 10}"
+        for p in q.paths:
+            xy = cell_centres(mdp, p)
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, lw=0.8, alpha=0.6)
+        s, g = cell_centres(mdp, [q.start])[0], cell_centres(mdp, [q.goal])[0]
+        ax.annotate("", xy=g, xytext=s, arrowprops=dict(arrowstyle="->", color=colour, lw=2.0))
+        ax.text(*s, f" {rank}", color=colour, fontsize=10, fontweight="bold", va="bottom")
+        handles.append(
+            plt.Line2D([], [], color=colour, lw=2, label=f"#{rank}: score {q.score:.3f}")
+        )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(
+        f"rabrl query {scen.name}: top {len(queries)} demonstration queries "
+        f"(score: expected entropy drop of {', '.join(scored)}; thin: simulated demos)",
+        fontsize=9,
+    )
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=4)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def run(args) -> int:
+    import jax
+
+    import rabrl_jax as rj
+    from rabrl_jax.engine.queries import candidate_grid, suggest_demonstrations
+    from rabrl_jax.scenarios import load_scenario
+
+    from .fit import parse_values
+    from .plan import fit_posterior
+
+    if args.top < 1:
+        raise ValueError(f"--top must be >= 1, got {args.top}")
+    if args.samples < 2:
+        raise ValueError(f"--samples must be >= 2, got {args.samples}")
+    if args.points < 2:
+        raise ValueError(f"--points must be >= 2, got {args.points}")
+    if not (0.0 <= args.epsilon <= 1.0):
+        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    scen = load_scenario(args.scenario)
+    mdp = scen.mdp
+    values = parse_values(args.values)
+    post = fit_posterior(scen, beta=args.beta, values=values)
+    cands = candidate_grid(mdp, points=args.points)
+    if not cands:
+        raise ValueError("no pair of connected candidate cells on this map; raise --points")
+    ranked = suggest_demonstrations(
+        mdp,
+        list(scen.demos),
+        post.space,
+        cands,
+        beta=args.beta,
+        prior=rj.priors.modified_uniform(),
+        step_cost=post.step_cost,
+        num_samples=args.samples,
+        key=jax.random.key(args.seed),
+        epsilon=args.epsilon,
+        posterior=post,
+    )
+    names = list(scen.terrains)
+    h = post.entropy()
+    flagged = [names[i] for i in np.nonzero(h >= 1.0 - args.epsilon - 1e-12)[0]] or names
+    print(
+        f"rabrl query {scen.name}: {len(cands)} candidates, {args.samples} draws each, "
+        f"entropy now "
+        + ", ".join(f"{n} {v:.3f}" for n, v in zip(names, h, strict=True))
+        + f"; score = expected entropy drop of {', '.join(flagged)}"
+    )
+    head = f"{'rank':>4}  {'start':>9} {'goal':>9} {'score':>7}  " + " ".join(
+        f"{'gain ' + n:>12}" for n in names
+    )
+    print(head + f" {'moves':>6}")
+    top = ranked[: args.top]
+    for i, q in enumerate(top, start=1):
+        gains = " ".join(f"{g:12.3f}" for g in q.gain)
+        s, g = f"{q.start[0]},{q.start[1]}", f"{q.goal[0]},{q.goal[1]}"
+        print(f"{i:>4}  {s:>9} {g:>9} {q.score:7.3f}  {gains} {q.mean_length:6.1f}")
+    fig = draw_queries(args.figure or f"query-{scen.name}.png", scen, top, names, flagged)
+    print(f"wrote {fig}")
+    return 0
