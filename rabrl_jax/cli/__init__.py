@@ -12,17 +12,8 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = (
-    "demo",
-    "example",
-    "fit",
-    "plan",
-    "sweep",
-    "perception_sim",
-    "pipeline",
-    "query",
-    "check",
-)
+COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
+COMMANDS += ("query", "check", "beyond")  # SPEC 11 (issue 14)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,121 @@
+"""rabrl plan --risk cvar / --figure, rabrl check, rabrl query: outputs, files, one-line errors."""
+
+import csv
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import rabrl_jax as rj
+from rabrl_jax import cli
+from rabrl_jax.scenarios import Scenario, TestCase, save_scenario
+
+
+@pytest.fixture(scope="module")
+def scen_dir(tmp_path_factory):
+    """7 x 10: asphalt rows 1-2, a mud block rows 3-6 cols 3-6, grass elsewhere; one
+    demonstration along row 1, one from (3, 0) to (3, 9) that takes the road around the mud."""
+    d = tmp_path_factory.mktemp("scen")
+    lab = np.zeros((7, 10), int)
+    lab[1:3, :] = 1
+    lab[3:7, 3:7] = 2
+    pas = np.ones(lab.shape, bool)
+    pas[0, 0] = False
+    mdp = rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(2.0, 1.0))
+    demos = (
+        rj.Demonstration([(1, c) for c in range(10)]),
+        rj.Demonstration([(3, 0), (2, 1)] + [(2, c) for c in range(2, 9)] + [(3, 9)]),
+    )
+    scen = Scenario(
+        "tiny", ("grass", "asphalt", "mud"), mdp, demos, (TestCase("T1", (3, 0), (3, 9)),), "mud"
+    )
+    save_scenario(scen, d)
+    return d
+
+
+def one_error_line(capsys, command):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"rabrl {command}: error: ")
+    return err[0]
+
+
+def read_cells(path):
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["row", "col"]
+    return np.array(rows[1:], int)
+
+
+def test_plan_cvar_with_figure_then_check(scen_dir, tmp_path, capsys):
+    out, fig = tmp_path / "p.csv", tmp_path / "p.png"
+    argv = ["plan", str(scen_dir), "--start", "3,0", "--goal", "3,9", "--risk", "cvar"]
+    rc = cli.main(argv + ["--alpha", "0.1", "--out", str(out), "--figure", str(fig)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "cvar, alpha=0.1" in text and "CVaR" in text and "LP bound" in text
+    cells = read_cells(out)
+    assert tuple(cells[0]) == (3, 0) and tuple(cells[-1]) == (3, 9)
+    with Image.open(fig) as im:
+        assert im.size[0] > 400 and im.size[1] > 300
+    # risk-averse: the plan goes around the unseen mud, and the monitor agrees
+    lab = np.argmax(rj.load_scenario(str(scen_dir)).mdp.features_np, -1)
+    assert not np.any(lab[cells[:, 0], cells[:, 1]] == 2)
+    check = ["check", str(scen_dir), "--epsilon", "0.2"]  # mud's H is about 0.83, the rest less
+    assert cli.main(check + ["--path", str(out), "--strict"]) == 0
+    text = capsys.readouterr().out
+    assert "verdict: OK" in text and "mud (H" in text
+    # a straight path through the mud, as poses in metres: flagged, --strict exits 1
+    xy = tmp_path / "xy.csv"
+    with open(xy, "w") as fh:
+        fh.write("x,y,yaw\n")
+        for c in range(10):
+            fh.write(f"{2.0 + (c + 0.5) * 0.5},{1.0 + 5.5 * 0.5},0.0\n")
+    assert cli.main(check + ["--path", str(xy), "--strict"]) == 1
+    text = capsys.readouterr().out
+    assert "(metres)" in text and "flagged: 4 poses on mud: 3-6" in text and "WARNING" in text
+
+
+def test_plan_entropy_figure(scen_dir, tmp_path, capsys):
+    fit = tmp_path / "fit"
+    assert cli.main(["fit", str(scen_dir), "--out", str(fit)]) == 0
+    fig = tmp_path / "e.png"
+    argv = ["plan", str(scen_dir), "--start", "5,0", "--goal", "5,9"]
+    rc = cli.main(argv + ["--costmap", str(fit / "costmap.yaml"), "--figure", str(fig)])
+    assert rc == 0
+    assert "wrote" in capsys.readouterr().out
+    with Image.open(fig) as im:
+        assert im.size[0] > 400
+
+
+def test_query_prints_a_ranking_and_draws_it(scen_dir, tmp_path, capsys):
+    fig = tmp_path / "q.png"
+    argv = ["query", str(scen_dir), "--top", "2", "--samples", "4", "--points", "2"]
+    argv += ["--epsilon", "0.2"]
+    assert cli.main(argv + ["--figure", str(fig)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "score = expected entropy drop of mud" in lines[0]
+    assert lines[1].split()[:3] == ["rank", "start", "goal"]
+    assert lines[2].split()[0] == "1" and lines[3].split()[0] == "2"
+    assert float(lines[2].split()[3]) >= float(lines[3].split()[3])
+    assert fig.is_file()
+
+
+def test_user_errors_are_one_line(scen_dir, tmp_path, capsys):
+    base = ["plan", str(scen_dir), "--start", "5,0", "--goal", "5,9", "--risk", "cvar"]
+    assert cli.main(base + ["--alpha", "0"]) == 2
+    assert "alpha" in one_error_line(capsys, "plan")
+    assert cli.main(base[:3] + ["0,0"] + base[4:]) == 2
+    assert "obstacle" in one_error_line(capsys, "plan")
+    assert cli.main(["check", str(scen_dir), "--path", str(tmp_path / "none.csv")]) == 2
+    assert "not found" in one_error_line(capsys, "check")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    assert cli.main(["check", str(scen_dir), "--path", str(bad)]) == 2
+    assert "header" in one_error_line(capsys, "check")
+    jump = tmp_path / "jump.csv"
+    jump.write_text("row,col\n5,0\n5,4\n")
+    assert cli.main(["check", str(scen_dir), "--path", str(jump)]) == 2
+    assert "not a move" in one_error_line(capsys, "check")
+    assert cli.main(["query", str(scen_dir), "--top", "0"]) == 2
+    assert "--top" in one_error_line(capsys, "query")
