@@ -19,6 +19,7 @@ from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
 from rabrl_jax.nav.costmap import load_costmap
 from rabrl_jax.nav.costmap import save_costmap
+from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -42,7 +43,11 @@ from rabrl_jax.engine.queries import Query
 from rabrl_jax.engine.queries import posterior_support
 from rabrl_jax.engine.queries import simulate_demonstration
 from rabrl_jax.engine.queries import suggest_demonstrations
+from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.priors import BoxPrior
+from rabrl_jax.engine.priors import DirichletSoftmaxPrior
+from rabrl_jax.engine.priors import GaussianPrior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
@@ -53,10 +58,11 @@ from rabrl_jax.scenarios import save_scenario
 from rabrl_jax.engine.selection import normalized_entropy
 from rabrl_jax.engine.selection import risk_averse_weights
 from rabrl_jax.engine.selection import select_weights
-from rabrl_jax.engine.store import ChunkStore
-from rabrl_jax.engine.store import StoreMismatch
+from rabrl_jax.engine.sweep import ChunkStore
+from rabrl_jax.engine.sweep import StoreMismatch
 from rabrl_jax.engine.sweep import SweepEstimate
 from rabrl_jax.engine.sweep import SweepResult
+from rabrl_jax.engine.sweep import SweepSettings
 from rabrl_jax.engine.sweep import SweepStats
 from rabrl_jax.engine.sweep import estimate_sweep
 from rabrl_jax.engine.sweep import sweep
@@ -65,9 +71,6 @@ from rabrl_jax.engine.sweep import sweep
 # ineffective: the MCMC API is loaded on first use (PEP 562).
 _LAZY = {
     "mcmc": None,
-    "BoxPrior": "rabrl_jax.engine.mcmc",
-    "DirichletSoftmaxPrior": "rabrl_jax.engine.mcmc",
-    "GaussianPrior": "rabrl_jax.engine.mcmc",
     "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
     "MCMCResult": "rabrl_jax.engine.mcmc",
     "mcmc_posterior": "rabrl_jax.engine.mcmc",
@@ -96,6 +99,7 @@ __all__ = [
     "GridMDP",
     "MCMCDiagnostics",
     "MCMCResult",
+    "PathEvaluator",
     "PlanReport",
     "Posterior",
     "Query",
@@ -105,6 +109,7 @@ __all__ = [
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
+    "SweepSettings",
     "SweepStats",
     "TestCase",
     "WelchResult",
@@ -137,6 +142,7 @@ __all__ = [
     "soft_values",
     "state_visitation",
     "suggest_demonstrations",
+    "unobserved",
     "sweep",
     "use_host_devices",
     "village",

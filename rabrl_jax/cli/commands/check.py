@@ -12,10 +12,11 @@ calls uncertain, the path's cost distribution (mean, 90 % interval, CVaR) and a 
 from __future__ import annotations
 
 import csv
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -34,7 +35,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
     p.add_argument("--strict", action="store_true", help="exit 1 when the verdict is a warning")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -50,7 +51,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--out", default=None, help="write the path cells to this CSV")
     p.add_argument("--figure", default=None, help="draw the path over the costmap (PNG)")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 

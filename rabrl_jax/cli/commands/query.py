@@ -11,10 +11,11 @@ terrain map (default ``query-<scenario>.png``).
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -35,7 +36,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
     p.add_argument("--figure", default=None, help="PNG (default query-<scenario>.png)")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 
