@@ -367,12 +367,27 @@ def run(
     seed: int = 0,
     num_seeds: int | None = None,
     num_rounds: int | None = None,
+    alphas=ALPHAS,
+    num_draws: int | None = None,
+    points: int = CANDIDATE_POINTS,
     progress: bool = True,
 ) -> dict:
     """Run both parts and write tables and figures into ``out_dir``.
 
     Args:
-      small: the reduced village, 1 noisy run per scenario, 1 seed and 2 rounds (for tests).
+      out_dir: output folder (created).
+      small: the reduced village, 1 noisy run per scenario, 1 seed, 2 rounds, 8 draws.
+      seed: the village generator's and the map noise's seed.
+      num_seeds: active-learning seeds (default 5, small 1).
+      num_rounds: active-learning rounds (default 5, small 2).
+      alphas: the CVaR levels of part (a).
+      num_draws: Monte Carlo draws per candidate (default 32, small 8).
+      points: candidate cells per side of the query grid.
+      progress: progress bars.
+
+    Returns:
+      A dict with ``plans`` and ``active`` (the records), ``models``, ``markdown``, ``seconds``
+      and ``out_dir``.
     """
     from rabrl_jax.scenarios import village
 
@@ -388,16 +403,13 @@ def run(
     tests = [t.name for t in vil.scenario.tests]
     t1 = time.perf_counter()
     plan_records, _, models, post = risk_vs_length(
-        vil, num_runs=num_runs, seed=seed, progress=progress
+        vil, num_runs=num_runs, seed=seed, alphas=alphas, progress=progress
     )
     t_plans = time.perf_counter() - t1
     t1 = time.perf_counter()
+    draws = (8 if small else NUM_DRAWS) if num_draws is None else int(num_draws)
     act_records, cands = active_learning(
-        vil,
-        num_seeds=seeds,
-        num_rounds=rounds,
-        num_draws=8 if small else NUM_DRAWS,
-        progress=progress,
+        vil, num_seeds=seeds, num_rounds=rounds, num_draws=draws, points=points, progress=progress
     )
     t_active = time.perf_counter() - t1
     _write_csv(out / "plans.csv", plan_records)
@@ -421,10 +433,9 @@ def run(
             "",
             "## (b) Mud's entropy per round: active vs random queries",
             "",
-            f"{len(cands)} candidate start/goal pairs "
-            f"({CANDIDATE_POINTS}x{CANDIDATE_POINTS} grid), "
+            f"{len(cands)} candidate start/goal pairs ({points}x{points} grid), "
             f"hidden demonstrator weights (grass, asphalt, mud) = {list(HIDDEN_WEIGHTS)}, "
-            f"{seeds} seeds, {8 if small else NUM_DRAWS} Monte Carlo draws per candidate. "
+            f"{seeds} seeds, {draws} Monte Carlo draws per candidate. "
             f"First active query per seed: {', '.join(first)}.",
             "",
             _table(ACTIVE_HEADER, active_rows(act_records, rounds)),
