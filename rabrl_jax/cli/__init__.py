@@ -14,6 +14,7 @@ import sys
 from rabrl_jax.cli.args import Parser
 
 COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
+COMMANDS += ("query", "check", "beyond")  # SPEC 11 (issue 14)
 
 
 def build_parser() -> Parser:
