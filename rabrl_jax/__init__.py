@@ -35,6 +35,14 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
+from rabrl_jax.nav.risk_planning import CVaRPlan
+from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.monitor import PlanReport
+from rabrl_jax.nav.monitor import monitor_plan
+from rabrl_jax.engine.queries import Query
+from rabrl_jax.engine.queries import posterior_support
+from rabrl_jax.engine.queries import simulate_demonstration
+from rabrl_jax.engine.queries import suggest_demonstrations
 from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.priors import BoxPrior
@@ -82,6 +90,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BoxPrior",
+    "CVaRPlan",
     "ChunkStore",
     "Costmap",
     "Demonstration",
@@ -91,7 +100,9 @@ __all__ = [
     "MCMCDiagnostics",
     "MCMCResult",
     "PathEvaluator",
+    "PlanReport",
     "Posterior",
+    "Query",
     "RewardSpace",
     "Scenario",
     "SolverOptions",
@@ -103,6 +114,7 @@ __all__ = [
     "TestCase",
     "WelchResult",
     "costmap",
+    "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
     "estimate_sweep",
@@ -114,18 +126,22 @@ __all__ = [
     "mcmc",
     "mcmc_posterior",
     "modified_hausdorff",
+    "monitor_plan",
     "normalized_entropy",
     "path_cost",
     "path_length",
     "plan",
+    "posterior_support",
     "priors",
     "risk",
     "risk_averse_weights",
     "save_costmap",
     "save_scenario",
     "select_weights",
+    "simulate_demonstration",
     "soft_values",
     "state_visitation",
+    "suggest_demonstrations",
     "unobserved",
     "sweep",
     "use_host_devices",
