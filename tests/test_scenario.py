@@ -227,7 +227,7 @@ def test_colour_png_is_refused_grey_rgb_is_read(tmp_path):
     np.testing.assert_allclose(got.mdp.features_np, scen.mdp.features_np)
     rgb[0, 0] = (255, 0, 0)
     _png_scenario(tmp_path, rgb)
-    with pytest.raises(ValueError, match=r"grass.png: a colour image \(mode RGB, 1 pixels"):
+    with pytest.raises(ValueError, match=r"grass.png: a colour image \(mode RGB, 1 pixel with"):
         load_scenario(tmp_path)
     rgba = np.concatenate([np.repeat(grass[..., None], 3, -1), np.full(grass.shape + (1,), 9)], -1)
     _png_scenario(tmp_path, rgba.astype(np.uint8))

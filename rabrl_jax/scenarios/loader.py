@@ -178,8 +178,9 @@ def _grey_of_colour(im, path: Path) -> np.ndarray:
     r, g, b = rgba[..., 0], rgba[..., 1], rgba[..., 2]
     if np.any(r != g) or np.any(r != b):
         n = int(np.sum((r != g) | (r != b)))
+        pixels = f"{n} pixel{'s' if n != 1 else ''}"
         raise ValueError(
-            f"{path}: a colour image (mode {im.mode}, {n} pixels with unequal red, green and "
+            f"{path}: a colour image (mode {im.mode}, {pixels} with unequal red, green and "
             "blue): the feature of a cell is its grey value, so save it as a greyscale PNG "
             "(mode L or 16-bit I;16)"
         )
