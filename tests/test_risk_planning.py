@@ -148,6 +148,11 @@ def test_brute_force_over_all_simple_paths(seed):
             assert exact.objective == pytest.approx(best, rel=1e-9)
             lp = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=alpha, lam=lam, reference=ref)
             assert lp.lp_bound <= best + 1e-7
+            # column generation (the default) and the full flow LP agree on the LP optimum
+            flows = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=alpha, lam=lam,
+                              reference=ref, method="flows")  # fmt: skip
+            assert flows.lp_bound == pytest.approx(lp.lp_bound, rel=1e-7, abs=1e-9)
+            assert flows.lp_bound <= best + 1e-7 and flows.objective >= best - 1e-7
             assert lp.objective >= best - 1e-7
             # the reported costs are the path's exact costs under every support vector
             i = [k for k, q in enumerate(paths) if np.array_equal(q, lp.path)]
@@ -248,6 +253,8 @@ def test_path_costs_by_hand_and_errors():
         path_costs(mdp, SUPPORT[0], [(2, 0), (2, 2)])
     with pytest.raises(ValueError, match="alpha"):
         cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.0)
+    with pytest.raises(ValueError, match="method"):
+        cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), method="simplex")
     with pytest.raises(ValueError, match="lam"):
         cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), lam=1.5)
     with pytest.raises(ValueError, match="obstacle"):

@@ -341,6 +341,100 @@ def _decompose(flow, tail, head, start: int, goal: int, max_paths: int = 64, tol
     return out
 
 
+def _column_generation(
+    model, tail, head, length, move_cost, p, alpha, lam, sid, gid, n_cells, time_limit,
+    max_iters: int = 500, rtol: float = 1e-9,
+):  # fmt: skip
+    """The flow LP by column generation over paths (Dantzig-Wolfe on the path polytope).
+
+    Master: ``min_{lam in simplex} lam_obj E_p[C] + (1 - lam_obj) CVaR_alpha[C]`` with
+    ``C = sum_j lam_j C(P_j)`` over the generated paths (the Rockafellar-Uryasev LP, ``K``
+    rows). Pricing: with the master's duals ``mu_k`` on the CVaR rows and ``pi`` on the
+    convexity row, a path ``P`` has reduced cost ``sum_k q_k C_k(P) - pi``,
+    ``q = lam_obj p + mu`` (a probability vector), so the best new column is the shortest path
+    on the mixture costmap ``sum_k q_k cost_k`` (Dijkstra). ``min_P q . C(P)`` is a lower bound
+    on the optimum for every ``q`` of the risk envelope; the loop stops when it meets the
+    master's objective.
+
+    Returns:
+      ``(paths [(cell ids, lam_j)], lp_bound, (rows, cols, nnz) of the last master)``.
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+    from scipy.sparse.csgraph import dijkstra
+
+    A = model.coef
+    K = A.shape[0]
+    Pm = _move_basis(model, tail, head, length, move_cost).tocsr()  # [E, m]
+    order = sp.csr_matrix(
+        (np.arange(1, tail.size + 1, dtype=np.float64), (tail, head)), shape=(n_cells, n_cells)
+    )
+    perm = order.data.astype(np.int64) - 1
+    graph = order.copy()
+    deadline = None if time_limit is None else time.perf_counter() + float(time_limit)
+
+    def shortest(q):
+        graph.data = (Pm @ (q @ A))[perm]
+        dist, pred = dijkstra(graph, indices=sid, return_predecessors=True)
+        ids = [gid]
+        while ids[-1] != sid:
+            ids.append(int(pred[ids[-1]]))
+        return np.array(ids[::-1]), float(dist[gid])
+
+    def column(ids):
+        t, h = ids[:-1], ids[1:]
+        e = np.asarray(order[t, h]).ravel().astype(np.int64) - 1  # the moves' edge ids
+        return A @ np.asarray(Pm[e].sum(0)).ravel()
+
+    cols, paths = [], []
+    ids, _ = shortest(p)
+    best_lb = -np.inf
+    lam_w = np.ones(1)
+    master_obj = np.inf
+    shape = (0, 0, 0)
+    for _ in range(max_iters):
+        key = ids.tobytes()
+        if any(key == q.tobytes() for q in paths):
+            break
+        paths.append(ids)
+        cols.append(column(ids))
+        C = np.stack(cols, axis=1)  # [K, n]
+        n = C.shape[1]
+        if lam >= 1.0:
+            master_obj = float(np.min(p @ C))
+            lam_w = np.zeros(n)
+            lam_w[int(np.argmin(p @ C))] = 1.0
+            q = p
+        else:
+            # variables: lam [n], sigma, z [K]
+            c = np.concatenate([lam * (p @ C), [1.0 - lam], (1.0 - lam) * p / alpha])
+            A_ub = sp.hstack([sp.csr_matrix(C), -np.ones((K, 1)), -sp.identity(K)], format="csr")
+            A_eq = np.concatenate([np.ones(n), [0.0], np.zeros(K)])[None]
+            bounds = [(0.0, None)] * n + [(None, None)] + [(0.0, None)] * K
+            res = linprog(
+                c, A_ub=A_ub, b_ub=np.zeros(K), A_eq=A_eq, b_eq=[1.0], bounds=bounds,
+                method="highs-ds",
+            )  # fmt: skip
+            if res.status != 0:
+                raise ValueError(f"the CVaR master program failed: {res.message}")
+            master_obj = float(res.fun)
+            lam_w = np.clip(res.x[:n], 0.0, None)
+            mu = np.clip(-res.ineqlin.marginals, 0.0, None)
+            q = lam * p + mu
+            q = q / q.sum()
+            shape = (K + 1, n + 1 + K, A_ub.nnz + n)
+        ids, value = shortest(q)
+        best_lb = max(best_lb, value)
+        if value >= master_obj - rtol * max(1.0, abs(master_obj)):
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+    share = lam_w / max(lam_w.sum(), 1e-300)
+    out = [(pth, float(sh)) for pth, sh in zip(paths, share, strict=False)]
+    out.sort(key=lambda t: -t[1])
+    return out, min(best_lb, master_obj) if np.isfinite(best_lb) else master_obj, shape
+
+
 def cvar_plan(
     mdp,
     posterior,
@@ -353,6 +447,7 @@ def cvar_plan(
     reference: float | None = None,
     mass_tol: float = DEFAULT_MASS_TOL,
     move_cost: str = "entered",
+    method: str = "columns",
     integer: bool = False,
     time_limit: float | None = None,
 ) -> CVaRPlan:
@@ -383,8 +478,13 @@ def cvar_plan(
         features), so that every costmap is linear in ``w``.
       mass_tol: posterior mass that may be left out of the support (reported).
       move_cost: one of :data:`MOVE_COSTS` (``"entered"``, SPEC 11.1, by default).
-      integer: solve the mixed-integer program (flows in ``{0, 1}``): the exact best path,
-        slower. The ``lp_bound`` is still the relaxation's.
+      method: ``"columns"`` (default) solves the LP by column generation over paths: a small
+        master LP over a convex combination of paths (HiGHS) and, for pricing, one Dijkstra
+        on the mixture costmap ``sum_k q_k cost_k`` of the master's duals ``q``, until no path
+        has a negative reduced cost; ``"flows"`` solves the full flow LP at once (HiGHS
+        interior point). Both give the same LP optimum.
+      integer: solve the mixed-integer flow program (flows in ``{0, 1}``): the exact best
+        path, slower. The ``lp_bound`` is still the relaxation's.
       time_limit: optional HiGHS time limit in seconds.
 
     Returns:
@@ -398,6 +498,8 @@ def cvar_plan(
     from scipy.optimize import linprog
 
     t0 = time.perf_counter()
+    if method not in ("columns", "flows"):
+        raise ValueError(f"method must be 'columns' or 'flows', got {method!r}")
     a = _check_alpha(alpha)
     lam = float(lam)
     if not (0.0 <= lam <= 1.0):
@@ -436,80 +538,90 @@ def cvar_plan(
         raise ValueError(f"the goal {g} cannot be reached from the start {s}")
 
     model = _cost_model(mdp, sup.weights, cm, ref)
-    P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
     A = model.coef  # [K, m]
     K, m = A.shape
     p = sup.prob
 
-    # variables: x [E], y [m], sigma, z [K]
-    nx, ny = E, m
-    i_sigma = nx + ny
-    nvar = nx + ny + 1 + K
-    cost = np.zeros(nvar)
-    cost[nx : nx + ny] = lam * (p @ A)
-    use_cvar = lam < 1.0
-    if use_cvar:
-        cost[i_sigma] = 1.0 - lam
-        cost[i_sigma + 1 :] = (1.0 - lam) * p / a
-
-    # conservation on passable cells: out - in = e_s - e_g
-    cell_ids = np.nonzero(pas.ravel())[0]
-    row_of = np.full(n_cells, -1)
-    row_of[cell_ids] = np.arange(cell_ids.size)
-    S = cell_ids.size
-    eidx = np.arange(E)
-    N = sp.csr_matrix(
-        (
-            np.concatenate([np.ones(E), -np.ones(E)]),
-            (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
-        ),
-        shape=(S, nvar),
-    )
-    b_flow = np.zeros(S)
-    b_flow[row_of[sid]] += 1.0
-    b_flow[row_of[gid]] -= 1.0
-    # y - P^T x = 0
-    Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
-    A_eq = sp.vstack([N, Y], format="csr")
-    b_eq = np.concatenate([b_flow, np.zeros(m)])
-    A_ub = b_ub = None
-    if use_cvar:  # a_k . y - sigma - z_k <= 0
-        A_ub = sp.hstack(
-            [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
-            format="csr",
+    if method == "columns" and not integer:
+        paths, lp_bound, shape = _column_generation(
+            model, tail, head, length, move_cost, p, a, lam, sid, gid, n_cells, time_limit
         )
-        b_ub = np.zeros(K)
-    x_hi = 1.0 if integer else None
-    bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
-    options = {} if time_limit is None else {"time_limit": float(time_limit)}
-    res = linprog(
-        cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
-        options=options,
-    )  # fmt: skip
-    if res.status != 0:
-        raise ValueError(f"the CVaR linear program failed: {res.message}")
-    lp_bound = float(res.fun)
-    flow = res.x[:nx]
-    if integer:
-        from scipy.optimize import LinearConstraint, milp
-
-        cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+    else:
+        # variables: x [E], y [m], sigma, z [K]
+        P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+        nx, ny = E, m
+        i_sigma = nx + ny
+        nvar = nx + ny + 1 + K
+        cost = np.zeros(nvar)
+        cost[nx : nx + ny] = lam * (p @ A)
+        use_cvar = lam < 1.0
         if use_cvar:
-            cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
-        lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
-        hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
-        from scipy.optimize import Bounds
+            cost[i_sigma] = 1.0 - lam
+            cost[i_sigma + 1 :] = (1.0 - lam) * p / a
 
-        integrality = np.zeros(nvar)
-        integrality[:nx] = 1
-        mres = milp(
-            cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+        # conservation on passable cells: out - in = e_s - e_g
+        cell_ids = np.nonzero(pas.ravel())[0]
+        row_of = np.full(n_cells, -1)
+        row_of[cell_ids] = np.arange(cell_ids.size)
+        S = cell_ids.size
+        eidx = np.arange(E)
+        N = sp.csr_matrix(
+            (
+                np.concatenate([np.ones(E), -np.ones(E)]),
+                (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
+            ),
+            shape=(S, nvar),
+        )
+        b_flow = np.zeros(S)
+        b_flow[row_of[sid]] += 1.0
+        b_flow[row_of[gid]] -= 1.0
+        # y - P^T x = 0
+        Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
+        A_eq = sp.vstack([N, Y], format="csr")
+        b_eq = np.concatenate([b_flow, np.zeros(m)])
+        A_ub = b_ub = None
+        if use_cvar:  # a_k . y - sigma - z_k <= 0
+            A_ub = sp.hstack(
+                [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
+                format="csr",
+            )
+            b_ub = np.zeros(K)
+        x_hi = 1.0 if integer else None
+        bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
+        options = {} if time_limit is None else {"time_limit": float(time_limit)}
+        res = linprog(
+            cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
             options=options,
         )  # fmt: skip
-        if mres.x is None:
-            raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
-        flow = np.round(mres.x[:nx])
-    paths = _decompose(flow, tail, head, sid, gid)
+        if res.status != 0:
+            raise ValueError(f"the CVaR linear program failed: {res.message}")
+        lp_bound = float(res.fun)
+        flow = res.x[:nx]
+        if integer:
+            from scipy.optimize import LinearConstraint, milp
+
+            cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+            if use_cvar:
+                cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
+            lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
+            hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
+            from scipy.optimize import Bounds
+
+            integrality = np.zeros(nvar)
+            integrality[:nx] = 1
+            mres = milp(
+                cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+                options=options,
+            )  # fmt: skip
+            if mres.x is None:
+                raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
+            flow = np.round(mres.x[:nx])
+        paths = _decompose(flow, tail, head, sid, gid)
+        shape = (
+            A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
+            nvar,
+            A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
+        )
     if not paths:
         raise ValueError("could not extract a path from the LP flow (numerical failure)")
     best = None
@@ -528,11 +640,6 @@ def cvar_plan(
     _, ids, share, Ck, mean, cv, obj = best
     r, c = np.divmod(ids, W)
     path = np.stack([r, c], axis=1).astype(np.int64)
-    shape = (
-        A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
-        nvar,
-        A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
-    )
     return CVaRPlan(
         path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
         sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
