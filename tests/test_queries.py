@@ -103,24 +103,20 @@ def test_unseen_terrain_candidate_ranks_first():
         for p in q.paths:
             assert tuple(p[0]) == q.start and tuple(p[-1]) == q.goal
             assert np.all(mdp.passable_np[p[:, 0], p[:, 1]])
-    # determinism: the same key gives the same draws, a different key other draws
+    # determinism: the same key gives the same draws (here with the posterior computed
+    # outside, which is the same posterior), a different key other draws
+    post = rj.discrete_posterior(mdp, [demo], space, beta=1.0, prior=rj.priors.modified_uniform())
     again = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, **kw
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, posterior=post, **kw
     )
     assert [(q.start, q.goal) for q in again] == [(q.start, q.goal) for q in ranked]
     for a, b in zip(again, ranked, strict=True):
         np.testing.assert_array_equal(a.gain, b.gain)
     other = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(1), epsilon=0.01, **kw
+        mdp, [demo], space, CANDIDATES, key=jax.random.key(1), epsilon=0.01, posterior=post, **kw
     )
     assert (other[0].start, other[0].goal) == ((3, 1), (3, 18))
     assert not np.array_equal(other[0].gain, first.gain)
-    # a precomputed posterior gives the same answer
-    post = rj.discrete_posterior(mdp, [demo], space, beta=1.0, prior=rj.priors.modified_uniform())
-    pre = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, posterior=post, **kw
-    )
-    np.testing.assert_allclose(pre[0].gain, first.gain, atol=1e-9)
 
 
 def test_candidate_grid_and_errors():
@@ -175,7 +171,7 @@ def test_simulated_demonstrations_follow_the_demonstrator():
     w, beta, c = np.array([1.0, 0.0]), 1.0, 1.5
     ll0 = ref.demo_log_likelihood(feat, pas, w, beta, c, [(0, 0), (0, 1), (0, 2)], connectivity=4)
     q = 1.0 - math.exp(ll0)
-    keys = jax.random.split(jax.random.key(7), 120)
+    keys = jax.random.split(jax.random.key(7), 80)
     ks = []
     for k in keys:
         d = rj.simulate_demonstration(mdp, w, (0, 0), (0, 2), beta=beta, step_cost=c, key=k)

@@ -170,6 +170,14 @@ class Query(NamedTuple):
     paths: tuple[np.ndarray, ...]
 
 
+def _components(mdp: GridMDP) -> np.ndarray:
+    """``[H, W]`` connected-component labels of the passable cells under the grid's moves."""
+    from scipy import ndimage
+
+    structure = np.ones((3, 3)) if mdp.connectivity == 8 else None
+    return ndimage.label(mdp.passable_np, structure=structure)[0]
+
+
 def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None = None):
     """A grid of ``(start, goal)`` candidate pairs on passable cells.
 
@@ -181,8 +189,6 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
     Returns:
       A list of ``((r0, c0), (r1, c1))`` pairs.
     """
-    from scipy import ndimage
-
     if int(points) < 2:
         raise ValueError(f"points must be >= 2, got {points!r}")
     H, W = mdp.shape
@@ -195,8 +201,7 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
             cell = (int(rr[j]), int(cc[j]))
             if cell not in cells:
                 cells.append(cell)
-    structure = np.ones((3, 3)) if mdp.connectivity == 8 else None
-    comp, _ = ndimage.label(pas, structure=structure)
+    comp = _components(mdp)
     dmin = 0.25 * math.hypot(H, W) if min_distance is None else float(min_distance)
     out = []
     for i, a in enumerate(cells):
@@ -471,6 +476,10 @@ def suggest_demonstrations(
         cand.append((s, g))
     if not cand:
         raise ValueError("no candidates given")
+    comp = _components(mdp)
+    for i, (s, g) in enumerate(cand):
+        if comp[s] != comp[g]:
+            raise ValueError(f"candidate {i}: the goal {g} cannot be reached from {s}")
 
     demo_list = [] if demos is None else list(demos)
     c = default_step_cost(mdp, space, b) if step_cost is None else float(step_cost)

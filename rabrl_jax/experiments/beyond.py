@@ -307,9 +307,9 @@ def figures(out: Path, plan_records, models, tests, act_records, num_rounds):
             rs = [r for r in plan_records if r["model"] == m and r["scenario"] == t]
             x = np.array([r["length_m"] for r in rs])
             y = np.array([r["risk"] for r in rs])
-            ax.scatter(
-                x + 0.08 * (k - len(models) / 2),  # a small offset keeps coinciding runs visible
-                y,
+            ax.scatter(  # small offsets per planner keep coinciding paths visible
+                x + 0.08 * (k - len(models) / 2),
+                y + 0.008 * (k - len(models) / 2),
                 facecolors="none",
                 edgecolors=f"C{k}",
                 marker=markers[t],
