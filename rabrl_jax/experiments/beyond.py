@@ -307,9 +307,9 @@ def figures(out: Path, plan_records, models, tests, act_records, num_rounds):
             rs = [r for r in plan_records if r["model"] == m and r["scenario"] == t]
             x = np.array([r["length_m"] for r in rs])
             y = np.array([r["risk"] for r in rs])
-            ax.scatter(  # small offsets per planner keep coinciding paths visible
+            ax.scatter(  # a small length offset per planner keeps coinciding paths visible
                 x + 0.08 * (k - len(models) / 2),
-                y + 0.008 * (k - len(models) / 2),
+                y,
                 facecolors="none",
                 edgecolors=f"C{k}",
                 marker=markers[t],
@@ -323,9 +323,26 @@ def figures(out: Path, plan_records, models, tests, act_records, num_rounds):
     ax.set_xlabel("path length on the true map (m)")
     ax.set_ylabel("risk: fraction of path states on mud")
     ax.set_title(
-        "risk vs path length, noisy-map runs (marker: scenario, colour: planner)", fontsize=9
+        "risk vs path length, every noisy-map run (marker: scenario, colour: planner)\n"
+        "planners are shifted by 0.08 m each: coinciding points are the same path",
+        fontsize=8,
     )
-    ax.legend(fontsize=7, ncol=2)
+    for crossing in (False, True):  # name the planners of each cluster
+        group = [
+            m
+            for m in models
+            if (np.mean([r["risk"] for r in plan_records if r["model"] == m]) > 0) == crossing
+        ]
+        rs = [r for r in plan_records if r["model"] in group]
+        if rs:
+            x = (min if crossing else max)(r["length_m"] for r in rs)
+            y = np.mean([r["risk"] for r in rs])
+            text = ("through mud: " if crossing else "mud-free: ") + ", ".join(group)
+            ax.annotate(text, (x, y), xytext=(0, 14 if not crossing else -18),
+                        textcoords="offset points", ha="right" if not crossing else "left",
+                        fontsize=7)  # fmt: skip
+    ax.set_ylim(-0.08, 1.0)
+    ax.legend(fontsize=7, ncol=2, loc="upper right")
     fig.tight_layout()
     fig.savefig(out / "risk_vs_length.png", dpi=120)
     plt.close(fig)
