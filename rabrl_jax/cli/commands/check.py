@@ -5,7 +5,8 @@
 ``PATH.csv`` has a header: ``row,col`` (cells) or ``x,y`` (poses in metres, any further columns
 such as ``yaw`` ignored), one pose per line. Fits the exact posterior on the scenario's
 demonstrations and prints, before the path is executed, the poses on terrain the entropy rule
-calls uncertain, the path's cost distribution (mean, 90 % interval, CVaR) and a verdict.
+calls uncertain, the poses on cells perception never observed (all-zero features, when the map
+has any), the path's cost distribution (mean, 90 % interval, CVaR) and a verdict.
 ``--strict`` exits with status 1 when the verdict is a warning.
 """
 
@@ -74,6 +75,7 @@ def read_path_csv(path) -> tuple[np.ndarray, str]:
 
 
 def run(args) -> int:
+    from rabrl_jax.nav.costmap import unobserved
     from rabrl_jax.nav.monitor import monitor_plan
     from rabrl_jax.scenarios import load_scenario
 
@@ -87,12 +89,14 @@ def run(args) -> int:
     scen = load_scenario(args.scenario)
     path, units = read_path_csv(args.path)
     post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
+    unseen = unobserved(scen.mdp)  # passable cells with no terrain evidence (all-zero features)
     rep = monitor_plan(
         scen.mdp,
         post,
         path,
         epsilon=args.epsilon,
         alpha=args.alpha,
+        observed=~unseen if unseen.any() else None,
         units=units,
         feature_names=scen.terrains,
     )
