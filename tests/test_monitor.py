@@ -102,6 +102,13 @@ def test_poses_in_metres_and_unobserved(posterior):
     d = monitor_plan(mdp, posterior, cells, epsilon=0.01, observed=observed)
     np.testing.assert_array_equal(d.unobserved, [9, 10, 11])
     assert "never observed" in d.summary
+    # unobserved cells cost as rabrl_jax.costmap(unknown=) says: min(w_k) for each vector
+    ref = d.costs[:, 0]
+    w = rj.engine.queries.posterior_support(posterior).weights
+    maps = [rj.costmap(mdp, wk, reference=1.0, unknown=~observed) for wk in w]
+    loop = [sum(m[r, c] * math.hypot(*s) for (r, c), s in zip(cells[1:], np.diff(cells, axis=0)))
+            for m in maps]  # fmt: skip
+    np.testing.assert_allclose(ref, loop, rtol=1e-12)
 
 
 def test_errors(posterior):

@@ -271,3 +271,35 @@ def test_path_costs_by_hand_and_errors():
         demo = rj.Demonstration([(2, c) for c in range(7)])
         post = rj.discrete_posterior(mdp, [demo], space, beta=[0.3, 0.5], prior=rj.priors.uniform())
         cvar_plan(mdp, post, (2, 0), (2, 6))
+
+
+def test_unknown_cells_cost_as_the_costmap_says():
+    """Cells perception never observed cost max(R_ref - min(w_k), 0) + c_min under each support
+    vector (rabrl_jax.costmap with unknown=); alpha = 1 is the shortest path on the mean of
+    those costmaps (not linear in w: min(w_k) differs between vectors)."""
+    rng = np.random.default_rng(5)
+    H, W = 9, 11
+    feat = np.eye(3)[rng.integers(0, 3, (H, W))]
+    unknown = np.zeros((H, W), bool)
+    unknown[2:7, 4:7] = True
+    feat[unknown] = 0.0
+    mdp = rj.GridMDP(feat)
+    w = rng.choice([-2.0, -1.0, 0.0, 1.0], size=(6, 3))
+    p = rng.dirichlet(np.ones(6))
+    ref = 1.0
+    maps = np.stack([rj.costmap(mdp, wk, reference=ref, unknown=unknown) for wk in w])
+    path = np.array([(4, c) for c in range(W)])
+    mine = path_costs(mdp, w, path, reference=ref, unknown=unknown)
+    loop = [sum(maps[k][r, c] for r, c in path[1:]) for k in range(len(w))]
+    np.testing.assert_allclose(mine, loop, rtol=1e-12)
+    res = cvar_plan(mdp, (w, p), (4, 0), (4, W - 1), alpha=1.0, reference=ref, unknown=unknown)
+    best = entered_dijkstra(np.tensordot(p, maps, 1), (4, 0), (4, W - 1), mdp.offsets)
+    assert res.expected_cost == pytest.approx(best, rel=1e-9)
+    for meth in ("columns", "flows"):  # and the risk-averse plan: the same optimum both ways
+        r = cvar_plan(mdp, (w, p), (4, 0), (4, W - 1), alpha=0.2, reference=ref, unknown=unknown,
+                      method=meth)  # fmt: skip
+        np.testing.assert_allclose(
+            r.costs[:, 0], path_costs(mdp, r.weights, r.path, reference=ref, unknown=unknown)
+        )
+    with pytest.raises(ValueError, match="unknown"):
+        cvar_plan(mdp, (w, p), (4, 0), (4, 10), unknown=np.ones((2, 2), bool))

@@ -105,6 +105,7 @@ def monitor_plan(
     reference: float | None = None,
     feature_names=None,
     mass_tol: float = DEFAULT_MASS_TOL,
+    unknown_reward: float | None = None,
 ) -> PlanReport:
     """Check a path against the posterior before it is executed (SPEC 11.3).
 
@@ -118,7 +119,9 @@ def monitor_plan(
       epsilon: the entropy rule's acceptable risk (SPEC 5): feature ``i`` is uncertain when
         ``H(w_i) >= 1 - epsilon``.
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
-      observed: optional ``[H, W]`` bool, true where perception saw the cell.
+      observed: optional ``[H, W]`` bool, true where perception saw the cell. The other cells
+        are reported, and their cost uses ``unknown_reward`` (default ``min(w_k)`` per support
+        vector, as :func:`rabrl_jax.costmap` with ``unknown=``; SPEC 7).
       units: ``"cells"`` or ``"metres"``.
       threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
       interval: credible mass of ``cost_interval``, in ``(0, 1)``.
@@ -126,6 +129,7 @@ def monitor_plan(
         support vector gives a passable cell).
       feature_names: optional ``D`` names for the summary.
       mass_tol: posterior mass that may be left out of the cost distribution.
+      unknown_reward: the reward of unobserved cells (see ``observed``).
 
     Returns:
       :class:`PlanReport`.
@@ -164,8 +168,22 @@ def monitor_plan(
     sup = posterior_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
-    ref = support_reference(mdp, sup.weights) if reference is None else float(reference)
-    costs = path_costs(mdp, sup.weights, cells, c_min=c_min, reference=ref)  # validates
+    unknown = None
+    if observed is not None:
+        obs = np.asarray(observed)
+        if obs.shape != mdp.shape or obs.dtype != np.bool_:
+            raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
+        unknown = ~obs
+    ref = support_reference(mdp, sup.weights, unknown) if reference is None else float(reference)
+    costs = path_costs(
+        mdp,
+        sup.weights,
+        cells,
+        c_min=c_min,
+        reference=ref,
+        unknown=unknown,
+        unknown_reward=unknown_reward,
+    )  # validates the path
     cells = np.asarray(cells).astype(np.int64)
     if not hasattr(posterior, "entropy"):
         raise TypeError("posterior must have entropy() (a Posterior or an MCMC result)")
@@ -179,11 +197,8 @@ def monitor_plan(
     ent = np.where(on, h[None], 0.0).max(1, initial=0.0)
     flagged = np.nonzero(on[:, uncertain].any(1))[0] if uncertain.size else np.array([], int)
     unobserved = np.array([], int)
-    if observed is not None:
-        obs = np.asarray(observed, bool)
-        if obs.shape != mdp.shape:
-            raise ValueError(f"observed must have shape {mdp.shape}, got {obs.shape}")
-        unobserved = np.nonzero(~obs[cells[:, 0], cells[:, 1]])[0]
+    if unknown is not None:
+        unobserved = np.nonzero(unknown[cells[:, 0], cells[:, 1]])[0]
     p = sup.prob
     mean = float(p @ costs)
     cv = cvar(costs, p, a)

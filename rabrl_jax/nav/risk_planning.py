@@ -141,10 +141,14 @@ def _check_cell(name, cell, passable) -> tuple[int, int]:
     return r, c
 
 
-def support_reference(mdp, weights) -> float:
-    """``max_k max_s w_k . phi(s)`` over passable cells: the smallest ``R_ref`` for which every
-    support vector's costmap is linear in ``w`` (no clipping in SPEC 7's ``max(., 0)``)."""
-    phi = np.unique(mdp.features_np[mdp.passable_np], axis=0)  # [U, D]
+def support_reference(mdp, weights, unknown=None) -> float:
+    """``max_k max_s w_k . phi(s)`` over passable cells (not ``unknown`` ones): the smallest
+    ``R_ref`` for which every support vector's costmap is linear in ``w`` (no clipping in
+    SPEC 7's ``max(., 0)``)."""
+    known = mdp.passable_np if unknown is None else mdp.passable_np & ~unknown
+    if not known.any():
+        known = mdp.passable_np
+    phi = np.unique(mdp.features_np[known], axis=0)  # [U, D]
     w = np.asarray(weights, np.float64)
     best = -np.inf
     for i in range(0, w.shape[0], 512):
@@ -176,33 +180,67 @@ class _CostModel(NamedTuple):
     features: np.ndarray  # [H*W, D]
     types: np.ndarray | None  # [H*W] distinct-feature-vector index (types basis), -1 off
     coef: np.ndarray  # [K, m]: cost_k(s) = coef[k] . basis(s)
+    unknown: np.ndarray | None = None  # [H*W] bool: cells priced by the last basis column
 
     @property
     def m(self) -> int:
         return self.coef.shape[1]
 
 
-def _cost_model(mdp, weights, c_min: float, reference: float) -> _CostModel:
+def _check_unknown(mdp, unknown):
+    if unknown is None:
+        return None
+    u = np.asarray(unknown)
+    if u.shape != mdp.shape or u.dtype != np.bool_:
+        raise ValueError(
+            f"unknown must be a bool mask of shape {mdp.shape}, got {u.dtype} {u.shape}"
+        )
+    u = u & mdp.passable_np
+    return u if u.any() else None
+
+
+def _cost_model(
+    mdp, weights, c_min: float, reference: float, unknown=None, unknown_reward=None
+) -> _CostModel:
+    """Per-cell costs of every support vector as ``coef [K, m] . basis(s)`` (SPEC 7).
+
+    Known cells: ``basis = [1, phi(s)]`` (``coef = [R_ref + c_min, -w_k]``) when no costmap
+    clips, else an indicator of the cell's distinct feature vector. Unknown cells (SPEC 7: no
+    terrain evidence) get one more indicator column with ``coef = max(R_ref - r_u, 0) + c_min``,
+    ``r_u = unknown_reward`` or, by default, ``min(w_k)`` as :func:`rabrl_jax.costmap`.
+    """
     phi = mdp.features_np.reshape(-1, mdp.num_features)
     pas = mdp.passable_np.ravel()
     w = np.asarray(weights, np.float64)
     K, D = w.shape
-    linear = support_reference(mdp, w) <= reference + 1e-12
-    uniq, inv = np.unique(phi[pas], axis=0, return_inverse=True)
+    unk = None if unknown is None else unknown.ravel()
+    known = pas if unk is None else pas & ~unk
+    if unk is not None:
+        ru = w.min(1) if unknown_reward is None else np.full(K, float(unknown_reward))
+        if not np.all(np.isfinite(ru)):
+            raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
+        extra = (np.maximum(reference - ru, 0.0) + c_min)[:, None]  # [K, 1]
+    else:
+        extra = np.zeros((K, 0))
+    linear = support_reference(mdp, w, unknown) <= reference + 1e-12
+    uniq, inv = np.unique(phi[known], axis=0, return_inverse=True)
     U = uniq.shape[0]
     if linear and D + 1 <= U:
-        coef = np.concatenate([np.full((K, 1), reference + c_min), -w], axis=1)
-        return _CostModel(True, phi, None, coef)
+        coef = np.concatenate([np.full((K, 1), reference + c_min), -w, extra], axis=1)
+        return _CostModel(True, phi, None, coef, unk)
     if K * U > _MAX_DENSE:
         raise ValueError(
             f"the costmaps clip at reference {reference:g} and the map has {U} distinct feature "
             f"vectors: {K} x {U} cost coefficients is too many; pass reference >= "
-            f"{support_reference(mdp, w):g} (costs linear in w) or use fewer support vectors"
+            f"{support_reference(mdp, w, unknown):g} (costs linear in w) or use fewer support "
+            "vectors"
         )
     types = np.full(phi.shape[0], -1, np.int64)
-    types[np.nonzero(pas)[0]] = inv.ravel()
-    coef = np.maximum(reference - w @ uniq.T, 0.0) + c_min  # [K, U]
-    return _CostModel(False, phi, types, coef)
+    types[np.nonzero(known)[0]] = inv.ravel()
+    if unk is not None:
+        types[unk] = U
+    coef = np.concatenate([np.maximum(reference - w @ uniq.T, 0.0) + c_min, extra], axis=1)
+    return _CostModel(False, phi, types, coef, None)
 
 
 def _cell_basis(model: _CostModel, cells, scale):
@@ -212,6 +250,9 @@ def _cell_basis(model: _CostModel, cells, scale):
     n = cells.size
     if model.linear:
         dense = np.concatenate([np.ones((n, 1)), model.features[cells]], axis=1)
+        if model.unknown is not None:
+            u = model.unknown[cells]
+            dense = np.concatenate([np.where(u[:, None], 0.0, dense), u[:, None] * 1.0], axis=1)
         return sp.csr_matrix(scale[:, None] * dense)
     return sp.csr_matrix((scale, (np.arange(n), model.types[cells])), shape=(n, model.m))
 
@@ -235,6 +276,8 @@ def path_costs(
     c_min: float = 1.0,
     reference: float | None = None,
     move_cost: str = "entered",
+    unknown=None,
+    unknown_reward: float | None = None,
 ) -> np.ndarray:
     """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (SPEC 11.1).
 
@@ -245,6 +288,8 @@ def path_costs(
       c_min, reference: the costmap of SPEC 7 (``reference=None``:
         :func:`support_reference` of ``weights``).
       move_cost: one of :data:`MOVE_COSTS`.
+      unknown, unknown_reward: cells perception never observed and their reward, as in
+        :func:`rabrl_jax.costmap` (SPEC 7).
 
     Raises:
       ValueError: on a path that leaves the map, enters an obstacle or jumps.
@@ -254,13 +299,14 @@ def path_costs(
         raise ValueError(f"weights must be finite with shape [K, {mdp.num_features}]")
     if move_cost not in MOVE_COSTS:
         raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
-    ref = support_reference(mdp, w) if reference is None else float(reference)
+    unk = _check_unknown(mdp, unknown)
+    ref = support_reference(mdp, w, unk) if reference is None else float(reference)
     p = _check_path(mdp, path)
     H, W = mdp.shape
     ids = p[:, 0] * W + p[:, 1]
     steps = np.diff(p, axis=0)
     length = np.hypot(steps[:, 0], steps[:, 1])
-    model = _cost_model(mdp, w, _check_c_min(c_min), ref)
+    model = _cost_model(mdp, w, _check_c_min(c_min), ref, unk, unknown_reward)
     return model.coef @ _basis_sum(model, ids[:-1], ids[1:], length, move_cost)
 
 
@@ -450,6 +496,8 @@ def cvar_plan(
     method: str = "columns",
     integer: bool = False,
     time_limit: float | None = None,
+    unknown=None,
+    unknown_reward: float | None = None,
 ) -> CVaRPlan:
     """The path minimising ``lam E[C] + (1 - lam) CVaR_alpha[C]`` over the posterior
     (SPEC 11.1).
@@ -486,6 +534,10 @@ def cvar_plan(
       integer: solve the mixed-integer flow program (flows in ``{0, 1}``): the exact best
         path, slower. The ``lp_bound`` is still the relaxation's.
       time_limit: optional HiGHS time limit in seconds.
+      unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
+        :func:`rabrl_jax.unobserved`): their reward is ``unknown_reward`` (default ``min(w_k)``
+        for each support vector, as :func:`rabrl_jax.costmap`), not their features' (SPEC 7).
+      unknown_reward: see ``unknown``.
 
     Returns:
       :class:`CVaRPlan`.
@@ -515,7 +567,8 @@ def cvar_plan(
     pas = mdp.passable_np
     s = _check_cell("start", start, pas)
     g = _check_cell("goal", goal, pas)
-    ref = support_reference(mdp, sup.weights) if reference is None else float(reference)
+    unk = _check_unknown(mdp, unknown)
+    ref = support_reference(mdp, sup.weights, unk) if reference is None else float(reference)
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
     H, W = mdp.shape
@@ -537,7 +590,7 @@ def cvar_plan(
     if comp[sid] != comp[gid]:
         raise ValueError(f"the goal {g} cannot be reached from the start {s}")
 
-    model = _cost_model(mdp, sup.weights, cm, ref)
+    model = _cost_model(mdp, sup.weights, cm, ref, unk, unknown_reward)
     A = model.coef  # [K, m]
     K, m = A.shape
     p = sup.prob

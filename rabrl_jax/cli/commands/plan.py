@@ -190,7 +190,7 @@ def _danger_mask(scen):
 
 def run(args) -> int:
     from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap import costmap, load_costmap
+    from rabrl_jax.nav.costmap import costmap, load_costmap, unobserved
     from rabrl_jax.nav.planning import path_cost, plan
     from rabrl_jax.scenarios import load_scenario
 
@@ -208,7 +208,9 @@ def run(args) -> int:
         if not (0.0 <= args.lam <= 1.0):
             raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
         post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
-        res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam)
+        unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (SPEC 7)
+        unseen = unseen if unseen.any() else None
+        res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam, unknown=unseen)
         cells = res.path
         line = (
             f"rabrl plan {scen.name} (cvar, alpha={args.alpha:g}, lam={args.lam:g}): "
@@ -218,7 +220,8 @@ def run(args) -> int:
             f"{len(res.costs)} weight vectors, dropped mass {res.dropped_mass:.1e})"
         )
         w, p = res.weights, res.costs[:, 1]
-        cost = np.tensordot(p, np.stack([costmap(mdp, wk, reference=res.reference) for wk in w]), 1)
+        maps = [costmap(mdp, wk, reference=res.reference, unknown=unseen) for wk in w]
+        cost = np.tensordot(p, np.stack(maps), 1)
         cbar = "posterior-mean traversal cost per straight move (c_min = 1)"
         label = f"CVaR plan, alpha = {args.alpha:g}"
     else:
