@@ -141,10 +141,14 @@ def _check_cell(name, cell, passable) -> tuple[int, int]:
     return r, c
 
 
-def support_reference(mdp, weights) -> float:
-    """``max_k max_s w_k . phi(s)`` over passable cells: the smallest ``R_ref`` for which every
-    support vector's costmap is linear in ``w`` (no clipping in SPEC 7's ``max(., 0)``)."""
-    phi = np.unique(mdp.features_np[mdp.passable_np], axis=0)  # [U, D]
+def support_reference(mdp, weights, unknown=None) -> float:
+    """``max_k max_s w_k . phi(s)`` over passable cells (not ``unknown`` ones): the smallest
+    ``R_ref`` for which every support vector's costmap is linear in ``w`` (no clipping in
+    SPEC 7's ``max(., 0)``)."""
+    known = mdp.passable_np if unknown is None else mdp.passable_np & ~unknown
+    if not known.any():
+        known = mdp.passable_np
+    phi = np.unique(mdp.features_np[known], axis=0)  # [U, D]
     w = np.asarray(weights, np.float64)
     best = -np.inf
     for i in range(0, w.shape[0], 512):
@@ -176,33 +180,67 @@ class _CostModel(NamedTuple):
     features: np.ndarray  # [H*W, D]
     types: np.ndarray | None  # [H*W] distinct-feature-vector index (types basis), -1 off
     coef: np.ndarray  # [K, m]: cost_k(s) = coef[k] . basis(s)
+    unknown: np.ndarray | None = None  # [H*W] bool: cells priced by the last basis column
 
     @property
     def m(self) -> int:
         return self.coef.shape[1]
 
 
-def _cost_model(mdp, weights, c_min: float, reference: float) -> _CostModel:
+def _check_unknown(mdp, unknown):
+    if unknown is None:
+        return None
+    u = np.asarray(unknown)
+    if u.shape != mdp.shape or u.dtype != np.bool_:
+        raise ValueError(
+            f"unknown must be a bool mask of shape {mdp.shape}, got {u.dtype} {u.shape}"
+        )
+    u = u & mdp.passable_np
+    return u if u.any() else None
+
+
+def _cost_model(
+    mdp, weights, c_min: float, reference: float, unknown=None, unknown_reward=None
+) -> _CostModel:
+    """Per-cell costs of every support vector as ``coef [K, m] . basis(s)`` (SPEC 7).
+
+    Known cells: ``basis = [1, phi(s)]`` (``coef = [R_ref + c_min, -w_k]``) when no costmap
+    clips, else an indicator of the cell's distinct feature vector. Unknown cells (SPEC 7: no
+    terrain evidence) get one more indicator column with ``coef = max(R_ref - r_u, 0) + c_min``,
+    ``r_u = unknown_reward`` or, by default, ``min(w_k)`` as :func:`rabrl_jax.costmap`.
+    """
     phi = mdp.features_np.reshape(-1, mdp.num_features)
     pas = mdp.passable_np.ravel()
     w = np.asarray(weights, np.float64)
     K, D = w.shape
-    linear = support_reference(mdp, w) <= reference + 1e-12
-    uniq, inv = np.unique(phi[pas], axis=0, return_inverse=True)
+    unk = None if unknown is None else unknown.ravel()
+    known = pas if unk is None else pas & ~unk
+    if unk is not None:
+        ru = w.min(1) if unknown_reward is None else np.full(K, float(unknown_reward))
+        if not np.all(np.isfinite(ru)):
+            raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
+        extra = (np.maximum(reference - ru, 0.0) + c_min)[:, None]  # [K, 1]
+    else:
+        extra = np.zeros((K, 0))
+    linear = support_reference(mdp, w, unknown) <= reference + 1e-12
+    uniq, inv = np.unique(phi[known], axis=0, return_inverse=True)
     U = uniq.shape[0]
     if linear and D + 1 <= U:
-        coef = np.concatenate([np.full((K, 1), reference + c_min), -w], axis=1)
-        return _CostModel(True, phi, None, coef)
+        coef = np.concatenate([np.full((K, 1), reference + c_min), -w, extra], axis=1)
+        return _CostModel(True, phi, None, coef, unk)
     if K * U > _MAX_DENSE:
         raise ValueError(
             f"the costmaps clip at reference {reference:g} and the map has {U} distinct feature "
             f"vectors: {K} x {U} cost coefficients is too many; pass reference >= "
-            f"{support_reference(mdp, w):g} (costs linear in w) or use fewer support vectors"
+            f"{support_reference(mdp, w, unknown):g} (costs linear in w) or use fewer support "
+            "vectors"
         )
     types = np.full(phi.shape[0], -1, np.int64)
-    types[np.nonzero(pas)[0]] = inv.ravel()
-    coef = np.maximum(reference - w @ uniq.T, 0.0) + c_min  # [K, U]
-    return _CostModel(False, phi, types, coef)
+    types[np.nonzero(known)[0]] = inv.ravel()
+    if unk is not None:
+        types[unk] = U
+    coef = np.concatenate([np.maximum(reference - w @ uniq.T, 0.0) + c_min, extra], axis=1)
+    return _CostModel(False, phi, types, coef, None)
 
 
 def _cell_basis(model: _CostModel, cells, scale):
@@ -212,6 +250,9 @@ def _cell_basis(model: _CostModel, cells, scale):
     n = cells.size
     if model.linear:
         dense = np.concatenate([np.ones((n, 1)), model.features[cells]], axis=1)
+        if model.unknown is not None:
+            u = model.unknown[cells]
+            dense = np.concatenate([np.where(u[:, None], 0.0, dense), u[:, None] * 1.0], axis=1)
         return sp.csr_matrix(scale[:, None] * dense)
     return sp.csr_matrix((scale, (np.arange(n), model.types[cells])), shape=(n, model.m))
 
@@ -235,6 +276,8 @@ def path_costs(
     c_min: float = 1.0,
     reference: float | None = None,
     move_cost: str = "entered",
+    unknown=None,
+    unknown_reward: float | None = None,
 ) -> np.ndarray:
     """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (SPEC 11.1).
 
@@ -245,6 +288,8 @@ def path_costs(
       c_min, reference: the costmap of SPEC 7 (``reference=None``:
         :func:`support_reference` of ``weights``).
       move_cost: one of :data:`MOVE_COSTS`.
+      unknown, unknown_reward: cells perception never observed and their reward, as in
+        :func:`rabrl_jax.costmap` (SPEC 7).
 
     Raises:
       ValueError: on a path that leaves the map, enters an obstacle or jumps.
@@ -254,13 +299,14 @@ def path_costs(
         raise ValueError(f"weights must be finite with shape [K, {mdp.num_features}]")
     if move_cost not in MOVE_COSTS:
         raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
-    ref = support_reference(mdp, w) if reference is None else float(reference)
+    unk = _check_unknown(mdp, unknown)
+    ref = support_reference(mdp, w, unk) if reference is None else float(reference)
     p = _check_path(mdp, path)
     H, W = mdp.shape
     ids = p[:, 0] * W + p[:, 1]
     steps = np.diff(p, axis=0)
     length = np.hypot(steps[:, 0], steps[:, 1])
-    model = _cost_model(mdp, w, _check_c_min(c_min), ref)
+    model = _cost_model(mdp, w, _check_c_min(c_min), ref, unk, unknown_reward)
     return model.coef @ _basis_sum(model, ids[:-1], ids[1:], length, move_cost)
 
 
@@ -341,6 +387,100 @@ def _decompose(flow, tail, head, start: int, goal: int, max_paths: int = 64, tol
     return out
 
 
+def _column_generation(
+    model, tail, head, length, move_cost, p, alpha, lam, sid, gid, n_cells, time_limit,
+    max_iters: int = 500, rtol: float = 1e-9,
+):  # fmt: skip
+    """The flow LP by column generation over paths (Dantzig-Wolfe on the path polytope).
+
+    Master: ``min_{lam in simplex} lam_obj E_p[C] + (1 - lam_obj) CVaR_alpha[C]`` with
+    ``C = sum_j lam_j C(P_j)`` over the generated paths (the Rockafellar-Uryasev LP, ``K``
+    rows). Pricing: with the master's duals ``mu_k`` on the CVaR rows and ``pi`` on the
+    convexity row, a path ``P`` has reduced cost ``sum_k q_k C_k(P) - pi``,
+    ``q = lam_obj p + mu`` (a probability vector), so the best new column is the shortest path
+    on the mixture costmap ``sum_k q_k cost_k`` (Dijkstra). ``min_P q . C(P)`` is a lower bound
+    on the optimum for every ``q`` of the risk envelope; the loop stops when it meets the
+    master's objective.
+
+    Returns:
+      ``(paths [(cell ids, lam_j)], lp_bound, (rows, cols, nnz) of the last master)``.
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+    from scipy.sparse.csgraph import dijkstra
+
+    A = model.coef
+    K = A.shape[0]
+    Pm = _move_basis(model, tail, head, length, move_cost).tocsr()  # [E, m]
+    order = sp.csr_matrix(
+        (np.arange(1, tail.size + 1, dtype=np.float64), (tail, head)), shape=(n_cells, n_cells)
+    )
+    perm = order.data.astype(np.int64) - 1
+    graph = order.copy()
+    deadline = None if time_limit is None else time.perf_counter() + float(time_limit)
+
+    def shortest(q):
+        graph.data = (Pm @ (q @ A))[perm]
+        dist, pred = dijkstra(graph, indices=sid, return_predecessors=True)
+        ids = [gid]
+        while ids[-1] != sid:
+            ids.append(int(pred[ids[-1]]))
+        return np.array(ids[::-1]), float(dist[gid])
+
+    def column(ids):
+        t, h = ids[:-1], ids[1:]
+        e = np.asarray(order[t, h]).ravel().astype(np.int64) - 1  # the moves' edge ids
+        return A @ np.asarray(Pm[e].sum(0)).ravel()
+
+    cols, paths = [], []
+    ids, _ = shortest(p)
+    best_lb = -np.inf
+    lam_w = np.ones(1)
+    master_obj = np.inf
+    shape = (0, 0, 0)
+    for _ in range(max_iters):
+        key = ids.tobytes()
+        if any(key == q.tobytes() for q in paths):
+            break
+        paths.append(ids)
+        cols.append(column(ids))
+        C = np.stack(cols, axis=1)  # [K, n]
+        n = C.shape[1]
+        if lam >= 1.0:
+            master_obj = float(np.min(p @ C))
+            lam_w = np.zeros(n)
+            lam_w[int(np.argmin(p @ C))] = 1.0
+            q = p
+        else:
+            # variables: lam [n], sigma, z [K]
+            c = np.concatenate([lam * (p @ C), [1.0 - lam], (1.0 - lam) * p / alpha])
+            A_ub = sp.hstack([sp.csr_matrix(C), -np.ones((K, 1)), -sp.identity(K)], format="csr")
+            A_eq = np.concatenate([np.ones(n), [0.0], np.zeros(K)])[None]
+            bounds = [(0.0, None)] * n + [(None, None)] + [(0.0, None)] * K
+            res = linprog(
+                c, A_ub=A_ub, b_ub=np.zeros(K), A_eq=A_eq, b_eq=[1.0], bounds=bounds,
+                method="highs-ds",
+            )  # fmt: skip
+            if res.status != 0:
+                raise ValueError(f"the CVaR master program failed: {res.message}")
+            master_obj = float(res.fun)
+            lam_w = np.clip(res.x[:n], 0.0, None)
+            mu = np.clip(-res.ineqlin.marginals, 0.0, None)
+            q = lam * p + mu
+            q = q / q.sum()
+            shape = (K + 1, n + 1 + K, A_ub.nnz + n)
+        ids, value = shortest(q)
+        best_lb = max(best_lb, value)
+        if value >= master_obj - rtol * max(1.0, abs(master_obj)):
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+    share = lam_w / max(lam_w.sum(), 1e-300)
+    out = [(pth, float(sh)) for pth, sh in zip(paths, share, strict=False)]
+    out.sort(key=lambda t: -t[1])
+    return out, min(best_lb, master_obj) if np.isfinite(best_lb) else master_obj, shape
+
+
 def cvar_plan(
     mdp,
     posterior,
@@ -353,8 +493,11 @@ def cvar_plan(
     reference: float | None = None,
     mass_tol: float = DEFAULT_MASS_TOL,
     move_cost: str = "entered",
+    method: str = "columns",
     integer: bool = False,
     time_limit: float | None = None,
+    unknown=None,
+    unknown_reward: float | None = None,
 ) -> CVaRPlan:
     """The path minimising ``lam E[C] + (1 - lam) CVaR_alpha[C]`` over the posterior
     (SPEC 11.1).
@@ -383,9 +526,18 @@ def cvar_plan(
         features), so that every costmap is linear in ``w``.
       mass_tol: posterior mass that may be left out of the support (reported).
       move_cost: one of :data:`MOVE_COSTS` (``"entered"``, SPEC 11.1, by default).
-      integer: solve the mixed-integer program (flows in ``{0, 1}``): the exact best path,
-        slower. The ``lp_bound`` is still the relaxation's.
+      method: ``"columns"`` (default) solves the LP by column generation over paths: a small
+        master LP over a convex combination of paths (HiGHS) and, for pricing, one Dijkstra
+        on the mixture costmap ``sum_k q_k cost_k`` of the master's duals ``q``, until no path
+        has a negative reduced cost; ``"flows"`` solves the full flow LP at once (HiGHS
+        interior point). Both give the same LP optimum.
+      integer: solve the mixed-integer flow program (flows in ``{0, 1}``): the exact best
+        path, slower. The ``lp_bound`` is still the relaxation's.
       time_limit: optional HiGHS time limit in seconds.
+      unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
+        :func:`rabrl_jax.unobserved`): their reward is ``unknown_reward`` (default ``min(w_k)``
+        for each support vector, as :func:`rabrl_jax.costmap`), not their features' (SPEC 7).
+      unknown_reward: see ``unknown``.
 
     Returns:
       :class:`CVaRPlan`.
@@ -398,6 +550,8 @@ def cvar_plan(
     from scipy.optimize import linprog
 
     t0 = time.perf_counter()
+    if method not in ("columns", "flows"):
+        raise ValueError(f"method must be 'columns' or 'flows', got {method!r}")
     a = _check_alpha(alpha)
     lam = float(lam)
     if not (0.0 <= lam <= 1.0):
@@ -413,7 +567,8 @@ def cvar_plan(
     pas = mdp.passable_np
     s = _check_cell("start", start, pas)
     g = _check_cell("goal", goal, pas)
-    ref = support_reference(mdp, sup.weights) if reference is None else float(reference)
+    unk = _check_unknown(mdp, unknown)
+    ref = support_reference(mdp, sup.weights, unk) if reference is None else float(reference)
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
     H, W = mdp.shape
@@ -435,81 +590,91 @@ def cvar_plan(
     if comp[sid] != comp[gid]:
         raise ValueError(f"the goal {g} cannot be reached from the start {s}")
 
-    model = _cost_model(mdp, sup.weights, cm, ref)
-    P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+    model = _cost_model(mdp, sup.weights, cm, ref, unk, unknown_reward)
     A = model.coef  # [K, m]
     K, m = A.shape
     p = sup.prob
 
-    # variables: x [E], y [m], sigma, z [K]
-    nx, ny = E, m
-    i_sigma = nx + ny
-    nvar = nx + ny + 1 + K
-    cost = np.zeros(nvar)
-    cost[nx : nx + ny] = lam * (p @ A)
-    use_cvar = lam < 1.0
-    if use_cvar:
-        cost[i_sigma] = 1.0 - lam
-        cost[i_sigma + 1 :] = (1.0 - lam) * p / a
-
-    # conservation on passable cells: out - in = e_s - e_g
-    cell_ids = np.nonzero(pas.ravel())[0]
-    row_of = np.full(n_cells, -1)
-    row_of[cell_ids] = np.arange(cell_ids.size)
-    S = cell_ids.size
-    eidx = np.arange(E)
-    N = sp.csr_matrix(
-        (
-            np.concatenate([np.ones(E), -np.ones(E)]),
-            (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
-        ),
-        shape=(S, nvar),
-    )
-    b_flow = np.zeros(S)
-    b_flow[row_of[sid]] += 1.0
-    b_flow[row_of[gid]] -= 1.0
-    # y - P^T x = 0
-    Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
-    A_eq = sp.vstack([N, Y], format="csr")
-    b_eq = np.concatenate([b_flow, np.zeros(m)])
-    A_ub = b_ub = None
-    if use_cvar:  # a_k . y - sigma - z_k <= 0
-        A_ub = sp.hstack(
-            [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
-            format="csr",
+    if method == "columns" and not integer:
+        paths, lp_bound, shape = _column_generation(
+            model, tail, head, length, move_cost, p, a, lam, sid, gid, n_cells, time_limit
         )
-        b_ub = np.zeros(K)
-    x_hi = 1.0 if integer else None
-    bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
-    options = {} if time_limit is None else {"time_limit": float(time_limit)}
-    res = linprog(
-        cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
-        options=options,
-    )  # fmt: skip
-    if res.status != 0:
-        raise ValueError(f"the CVaR linear program failed: {res.message}")
-    lp_bound = float(res.fun)
-    flow = res.x[:nx]
-    if integer:
-        from scipy.optimize import LinearConstraint, milp
-
-        cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+    else:
+        # variables: x [E], y [m], sigma, z [K]
+        P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+        nx, ny = E, m
+        i_sigma = nx + ny
+        nvar = nx + ny + 1 + K
+        cost = np.zeros(nvar)
+        cost[nx : nx + ny] = lam * (p @ A)
+        use_cvar = lam < 1.0
         if use_cvar:
-            cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
-        lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
-        hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
-        from scipy.optimize import Bounds
+            cost[i_sigma] = 1.0 - lam
+            cost[i_sigma + 1 :] = (1.0 - lam) * p / a
 
-        integrality = np.zeros(nvar)
-        integrality[:nx] = 1
-        mres = milp(
-            cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+        # conservation on passable cells: out - in = e_s - e_g
+        cell_ids = np.nonzero(pas.ravel())[0]
+        row_of = np.full(n_cells, -1)
+        row_of[cell_ids] = np.arange(cell_ids.size)
+        S = cell_ids.size
+        eidx = np.arange(E)
+        N = sp.csr_matrix(
+            (
+                np.concatenate([np.ones(E), -np.ones(E)]),
+                (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
+            ),
+            shape=(S, nvar),
+        )
+        b_flow = np.zeros(S)
+        b_flow[row_of[sid]] += 1.0
+        b_flow[row_of[gid]] -= 1.0
+        # y - P^T x = 0
+        Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
+        A_eq = sp.vstack([N, Y], format="csr")
+        b_eq = np.concatenate([b_flow, np.zeros(m)])
+        A_ub = b_ub = None
+        if use_cvar:  # a_k . y - sigma - z_k <= 0
+            A_ub = sp.hstack(
+                [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
+                format="csr",
+            )
+            b_ub = np.zeros(K)
+        x_hi = 1.0 if integer else None
+        bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
+        options = {} if time_limit is None else {"time_limit": float(time_limit)}
+        res = linprog(
+            cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
             options=options,
         )  # fmt: skip
-        if mres.x is None:
-            raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
-        flow = np.round(mres.x[:nx])
-    paths = _decompose(flow, tail, head, sid, gid)
+        if res.status != 0:
+            raise ValueError(f"the CVaR linear program failed: {res.message}")
+        lp_bound = float(res.fun)
+        flow = res.x[:nx]
+        if integer:
+            from scipy.optimize import LinearConstraint, milp
+
+            cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+            if use_cvar:
+                cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
+            lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
+            hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
+            from scipy.optimize import Bounds
+
+            integrality = np.zeros(nvar)
+            integrality[:nx] = 1
+            mres = milp(
+                cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+                options=options,
+            )  # fmt: skip
+            if mres.x is None:
+                raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
+            flow = np.round(mres.x[:nx])
+        paths = _decompose(flow, tail, head, sid, gid)
+        shape = (
+            A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
+            nvar,
+            A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
+        )
     if not paths:
         raise ValueError("could not extract a path from the LP flow (numerical failure)")
     best = None
@@ -528,11 +693,6 @@ def cvar_plan(
     _, ids, share, Ck, mean, cv, obj = best
     r, c = np.divmod(ids, W)
     path = np.stack([r, c], axis=1).astype(np.int64)
-    shape = (
-        A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
-        nvar,
-        A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
-    )
     return CVaRPlan(
         path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
         sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
