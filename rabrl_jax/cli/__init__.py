@@ -13,8 +13,18 @@ import sys
 
 from rabrl_jax.cli.args import Parser
 
-COMMANDS = ("demo", "example", "fit", "plan", "sweep", "perception_sim", "pipeline")
-COMMANDS += ("query", "check", "beyond")  # SPEC 11 (issue 14)
+COMMANDS = (
+    "demo",
+    "example",
+    "fit",
+    "plan",
+    "query",
+    "check",
+    "sweep",
+    "perception_sim",
+    "pipeline",
+    "beyond",
+)
 
 
 def build_parser() -> Parser:

@@ -1,6 +1,7 @@
 """The experiments of the navigation layer, runnable from the ``rabrl`` command.
 
-``village`` (SPEC 8), ``perception_sim`` (SPEC 9.3) and ``pipeline`` (SPEC 10). Each module has
+``village`` (SPEC 8), ``perception_sim`` (SPEC 9.3), ``pipeline`` (SPEC 10) and ``beyond``
+(SPEC 11). Each module has
 a ``run(...)`` (or ``main(argv)``) that writes its tables and figures into an output folder;
 each is also runnable as ``python -m rabrl_jax.experiments.NAME``. The modules are imported on
 first use (PEP 562), so that ``rabrl --help`` does not load the perception stack.
@@ -8,7 +9,7 @@ first use (PEP 562), so that ``rabrl --help`` does not load the perception stack
 
 import importlib
 
-__all__ = ["perception_sim", "pipeline", "village"]
+__all__ = ["beyond", "perception_sim", "pipeline", "village"]
 
 
 def __getattr__(name):
