@@ -111,9 +111,9 @@ def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
     exp = experiments.pipeline
     res = exp.run(tmp_path, figures=False)
     for model in ("rabrl", "maxent"):
-        w = dict(zip(res["channels"], res["weights"][model], strict=True))
+        w = dict(zip(res.channels, res.weights[model], strict=True))
         assert w["road"] > w["grass"] > w["gravel"], (model, w)
-    assert all(n < res["n_labels"] for n in res["refined_channels"].values())
+    assert all(n < res.n_labels for n in res.refined_channels.values())
 
 
 def _write_drive_bag(path, rgb, poses, dt):
@@ -160,10 +160,10 @@ def test_bag_pipeline_round_trip(tmp_path):
     exp = experiments.pipeline
     cfg = exp.default_config(small=True)
     stream = exp.render_stream(cfg)
-    poses, rgb, dt = stream["frame_poses"], stream["rgb"], 0.5
+    poses, rgb, dt = stream.frame_poses, stream.rgb, 0.5
     bag = tmp_path / "drive"
     _write_drive_bag(bag, rgb, poses, dt)
-    cam = stream["camera"]
+    cam = stream.camera
     cam_yaml = tmp_path / "camera.yaml"
     cam_yaml.write_text(
         yaml.safe_dump(
@@ -181,7 +181,7 @@ def test_bag_pipeline_round_trip(tmp_path):
         )
     )
     # terrain under each frame's pose -> intervals of the drive on one terrain
-    scene = stream["scene"]
+    scene = stream.scene
     r, c, _ = scene.grid.world_to_cell(poses[:, :2])
     ter = np.asarray(scene.terrain)[r, c]
     names = {0: "grass", 1: "gravel", 2: "road"}

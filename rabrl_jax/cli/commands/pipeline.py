@@ -81,5 +81,5 @@ def run(args) -> int:
             verbose=True,
         )
     exp.print_summary(res)
-    print(f"wrote {args.out} in {res['seconds']:.1f} s")
+    print(f"wrote {args.out} in {res.seconds:.1f} s")
     return 0

@@ -1,0 +1,88 @@
+"""Settings and constants of the combined pipeline (SPEC 10)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from perception.classes import CLASS_NAMES, GRASS, GRAVEL, ROAD, TERRAIN_CLASSES
+from perception.ussl import USSLConfig
+
+__all__ = [
+    "BETA",
+    "EPSILON",
+    "HIDDEN_COST",
+    "MAX_RANGE",
+    "MODELS",
+    "SEG_EPSILONS",
+    "TERRAIN_NAMES",
+    "VALUES",
+    "PipelineConfig",
+    "default_config",
+]
+
+EPSILON = 0.8
+SEG_EPSILONS = (0.8, 0.4, 0.2)
+VALUES = (-2.0, -1.0, 0.0, 1.0)
+BETA = 1.0
+MAX_RANGE = 12.0
+HIDDEN_COST = {ROAD: 1.0, GRASS: 4.0, GRAVEL: 40.0}
+MODELS = ("rabrl", "maxent")
+TERRAIN_NAMES = tuple(CLASS_NAMES[c] for c in TERRAIN_CLASSES)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of one pipeline run.
+
+    Attributes:
+        frames: Rendered frames along the drive.
+        size: Image ``(width, height)``.
+        ussl: USSL settings.
+        map_resolution: Projection grid cell (metres).
+        mdp_factor: MDP cells are ``mdp_factor x mdp_factor`` projection cells.
+        beta: Demonstrator confidence.
+        values: The value set ``W``.
+        epsilon: RABRL's acceptable risk.
+        max_unmapped: Most unmapped channels in the reward basis.
+        runs: Number of planning runs.
+        maxent_steps: Gradient steps of the baseline.
+    """
+
+    frames: int = 80
+    size: tuple[int, int] = (160, 120)
+    ussl: USSLConfig = USSLConfig()
+    map_resolution: float = 0.5
+    mdp_factor: int = 2
+    beta: float = BETA
+    values: tuple[float, ...] = VALUES
+    epsilon: float = EPSILON
+    max_unmapped: int = 2
+    runs: int = 3
+    maxent_steps: int = 150
+
+    def __post_init__(self) -> None:
+        if int(self.frames) < 2:
+            raise ValueError(f"frames must be >= 2, got {self.frames}")
+        if len(self.size) != 2 or min(self.size) < 16:
+            raise ValueError(f"size must be (width, height) >= 16 pixels, got {self.size}")
+        if int(self.mdp_factor) < 1:
+            raise ValueError(f"mdp_factor must be >= 1, got {self.mdp_factor}")
+        if not (0.0 <= self.epsilon <= 1.0):
+            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if int(self.max_unmapped) < 0 or int(self.runs) < 1:
+            raise ValueError("max_unmapped must be >= 0 and runs >= 1")
+
+
+def default_config(small: bool = False) -> PipelineConfig:
+    """The default settings, or the reduced ones for tests (``small``: 24 frames, 96x72)."""
+    if small:
+        return PipelineConfig(
+            frames=24,
+            size=(96, 72),
+            ussl=USSLConfig(n_segments=60, window=4),
+            map_resolution=1.0,
+            mdp_factor=2,
+            max_unmapped=1,
+            maxent_steps=60,
+        )
+    return PipelineConfig()

@@ -1,0 +1,171 @@
+"""Figures of the pipeline: perception frames (with legends) and planned paths."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from perception.classes import CLASS_NAMES, N_CLASSES, TERRAIN_CLASSES
+from perception.refine import Refinement, refine_label_image
+from rabrl_jax.experiments.pipeline.config import MODELS, TERRAIN_NAMES
+
+__all__ = ["CLASS_COLOURS", "DISCARDED", "figure_paths", "figure_segmentation", "palette"]
+
+CLASS_COLOURS = np.array(
+    [[60, 160, 50], [170, 160, 140], [70, 70, 80], [130, 180, 250], [170, 70, 50], [0, 0, 0]],
+    dtype=np.uint8,
+)
+"""RGB of the ground-truth classes (grass, gravel, road, sky, building, unlabeled)."""
+
+DISCARDED = np.array([255, 255, 255], dtype=np.uint8)
+"""Pixels of discarded (noisy) labels in the refined panel: white, no label's colour."""
+
+
+def palette(n: int, seed: int = 7) -> np.ndarray:
+    """``[n, 3]`` uint8 label colours, mid-range so that none is white (discarded) or black."""
+    return np.random.default_rng(seed).integers(30, 215, size=(max(n, 1), 3)).astype(np.uint8)
+
+
+def _refined_colours(refinement: Refinement, n_labels: int, names: Sequence[str]) -> np.ndarray:
+    n_t = len(refinement.terrain_channels)
+    pal = np.zeros((max(refinement.n_channels, 1), 3), dtype=np.uint8)
+    known = [TERRAIN_NAMES.index(n) if n in TERRAIN_NAMES else -1 for n in names]
+    if all(k >= 0 for k in known) and len(known) == refinement.n_terrains:
+        terrain_rgb = CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[known]]
+    else:  # a bag with other terrains
+        terrain_rgb = palette(refinement.n_terrains, seed=3)
+    pal[:n_t] = terrain_rgb[refinement.terrain_channels]
+    pal[n_t : refinement.n_channels] = palette(n_labels)[refinement.unmapped_labels]
+    return pal
+
+
+def _legend(ax, colours: Sequence[np.ndarray], labels: Sequence[str], title: str) -> None:
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(facecolor=np.asarray(c) / 255.0, edgecolor="k", lw=0.5, label=lab)
+        for c, lab in zip(colours, labels, strict=True)
+    ]
+    ax.legend(
+        handles=handles,
+        title=title,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.02),
+        ncol=2,
+        fontsize=7,
+        title_fontsize=8,
+        frameon=False,
+    )
+
+
+def figure_segmentation(
+    path: Path,
+    rgb: Sequence[np.ndarray],
+    gt: Sequence[np.ndarray] | None,
+    labels: Sequence[np.ndarray],
+    refinement: Refinement,
+    n_labels: int,
+    terrain_names: Sequence[str] = TERRAIN_NAMES,
+) -> None:
+    """Frames, ground truth, USSL labels and refined labels of (up to) three frames.
+
+    Args:
+        path: The PNG to write.
+        rgb: ``[n, h, w, 3]`` frames to show (1 to 3).
+        gt: ``[n, h, w]`` ground-truth classes, or None.
+        labels: ``[n, h, w]`` USSL labels of the same frames.
+        refinement: The refinement at the pipeline's ``epsilon``.
+        n_labels: USSL labels.
+        terrain_names: Names of the refinement's terrains.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(terrain_names)
+    pal = palette(n_labels)
+    ref_pal = _refined_colours(refinement, n_labels, names)
+    n = len(labels)
+    fig, axes = plt.subplots(n, 4, figsize=(12, 2.4 * n + 1.6), squeeze=False)
+    for r in range(n):
+        panels = [(rgb[r], "frame")]
+        if gt is not None:
+            panels.append((CLASS_COLOURS[gt[r]], "ground truth"))
+        else:
+            panels.append((np.zeros_like(rgb[r]), "(no ground truth)"))
+        panels.append((pal[labels[r]], f"USSL ({n_labels} labels)"))
+        ch = refine_label_image(labels[r], refinement)
+        img = np.empty((*ch.shape, 3), dtype=np.uint8)
+        img[:] = DISCARDED
+        img[ch >= 0] = ref_pal[ch[ch >= 0]]
+        panels.append((img, f"refined ({refinement.n_channels} channels)"))
+        for ax, (im, title) in zip(axes[r], panels, strict=True):
+            ax.imshow(im)
+            ax.set_title(title, fontsize=9)
+            ax.axis("off")
+    last = axes[-1]
+    if gt is not None:
+        _legend(last[1], CLASS_COLOURS, CLASS_NAMES, "classes")
+    shown = sorted({int(v) for lab in labels for v in np.unique(lab)})[:6]
+    _legend(last[2], pal[shown], [f"L{m}" for m in shown], "USSL labels (some)")
+    n_t = len(refinement.terrain_channels)
+    ref_names = [names[j] for j in refinement.terrain_channels] + [
+        f"unmapped L{m}" for m in refinement.unmapped_labels
+    ]
+    _legend(
+        last[3],
+        list(ref_pal[: refinement.n_channels][: n_t + 3]) + [DISCARDED],
+        ref_names[: n_t + 3] + ["discarded"],
+        "refined channels",
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def figure_paths(path: Path, terrain, passable, phi, names, runs, paths, experts, demos) -> None:
+    """True and perceived terrain with the demonstrations, expert and planned paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    true_rgb = CLASS_COLOURS[np.clip(terrain, 0, N_CLASSES - 1)].copy()
+    true_rgb[~passable] = (0, 0, 0)
+    kc = sum(n in TERRAIN_NAMES for n in names)
+    perc = np.zeros((*phi.shape[:2], 3), dtype=np.uint8)
+    if kc:
+        best = phi[..., :kc].argmax(-1)
+        cls = np.array([TERRAIN_CLASSES[TERRAIN_NAMES.index(n)] for n in names[:kc]])
+        perc = CLASS_COLOURS[cls[best]].copy()
+        perc[phi[..., :kc].sum(-1) <= 0] = (255, 255, 255)
+    perc[~passable] = (0, 0, 0)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    styles = {"expert": ("w", "-"), "rabrl": ("m", "--"), "maxent": ("y", ":")}
+    for ax, img, title in (
+        (axes[0], true_rgb, "true terrain"),
+        (axes[1], perc, "perceived (white: no terrain seen)"),
+    ):
+        ax.imshow(img, origin="lower")
+        ax.set_title(title)
+        for d in demos:
+            ax.plot(d[:, 1], d[:, 0], color="c", lw=1, alpha=0.7)
+        for k in range(len(runs)):
+            for name, cells in (("expert", experts[k]),) + tuple((m, paths[m][k]) for m in MODELS):
+                col, ls = styles[name]
+                ax.plot(
+                    cells[:, 1],
+                    cells[:, 0],
+                    color=col,
+                    ls=ls,
+                    lw=1.5,
+                    label=name if k == 0 else None,
+                )
+    axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle("demonstrations (cyan), expert and planned paths")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

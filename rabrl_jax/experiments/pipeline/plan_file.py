@@ -1,0 +1,89 @@
+"""The terrains YAML of a bag run: when the drive was on which terrain (SPEC 9.6, 10)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from perception.camera import MapGrid
+from rabrl_jax.experiments.pipeline.config import MAX_RANGE
+
+__all__ = ["BagPlan", "load_bag_plan"]
+
+
+@dataclass(frozen=True)
+class BagPlan:
+    """What the bag's drive did.
+
+    Attributes:
+        terrains: Terrain name -> ``[(start_s, end_s), ...]`` intervals of the drive on it.
+        reward_demos: ``[(start_s, end_s), ...]`` demonstrations for reward learning.
+        grid: The map grid, or None (then the poses' bounding box plus ``max_range``).
+        max_range: Projection range (metres).
+    """
+
+    terrains: dict[str, list[tuple[float, float]]]
+    reward_demos: list[tuple[float, float]]
+    grid: MapGrid | None
+    max_range: float
+
+
+def _intervals(value: Any, what: str) -> list[tuple[float, float]]:
+    try:
+        out = [(float(a), float(b)) for a, b in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a list of [start_s, end_s] intervals") from None
+    if not out or any(not (b > a) for a, b in out):
+        raise ValueError(f"{what}: every interval needs start < end, got {value!r}")
+    return out
+
+
+def load_bag_plan(path: str | Path) -> BagPlan:
+    """Read the YAML that tells the bag pipeline what the bag's drive did.
+
+    Format (times in seconds from the first image of the bag)::
+
+        terrains:               # per-terrain demonstrations (at least one interval each)
+          road: [[0.0, 4.5]]
+          grass: [[5.0, 9.0], [20.0, 22.0]]
+          gravel: [[10.0, 14.0]]
+        reward_demos:           # optional: demonstrations for reward learning
+          - [0.0, 14.0]
+        map:                    # optional; default: the poses' bounding box + max_range
+          resolution: 0.5
+          origin: [-20.0, -20.0]
+          size: [80, 80]        # rows, cols
+        max_range: 12.0         # optional projection range (metres)
+
+    Raises:
+        FileNotFoundError: When the file does not exist.
+        ValueError: Naming the malformed field.
+    """
+    from perception.io import read_yaml_mapping
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"terrains YAML not found: {p}")
+    meta = read_yaml_mapping(p, "a mapping with a 'terrains' entry")
+    if not isinstance(meta.get("terrains"), dict):
+        raise ValueError(f"{p}: needs a 'terrains' mapping of terrain name -> intervals")
+    if not meta["terrains"]:
+        raise ValueError(f"{p}: 'terrains' is empty")
+    terrains = {str(k): _intervals(v, f"{p}: terrains.{k}") for k, v in meta["terrains"].items()}
+    demos = [_intervals([d], f"{p}: reward_demos")[0] for d in meta.get("reward_demos", []) or []]
+    grid = None
+    if meta.get("map") is not None:
+        m = meta["map"]
+        try:
+            rows, cols = (int(v) for v in m["size"])
+            x0, y0 = (float(v) for v in m["origin"])
+            grid = MapGrid(rows, cols, float(m["resolution"]), x0, y0)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(
+                f"{p}: map needs resolution, origin [x, y], size [rows, cols] ({e})"
+            ) from None
+    max_range = float(meta.get("max_range", MAX_RANGE))
+    if not max_range > 0:
+        raise ValueError(f"{p}: max_range must be positive")
+    return BagPlan(terrains, demos, grid, max_range)
