@@ -55,12 +55,15 @@ __all__ = [
     "ColourTextureFeatures",
     "FeatureExtractor",
     "FrameSuperpixels",
+    "GreyTextureFeatures",
     "GlobalGraph",
     "LocalModels",
     "USSLConfig",
     "USSLModel",
     "USSLResult",
+    "StreamFitter",
     "agglomerate",
+    "fit_model",
     "fit_stream",
     "frame_superpixels",
     "global_labels",
@@ -169,6 +172,74 @@ class ColourTextureFeatures:
             [self.mean_weight * mean / 100.0]
             + [self.hist_weight * h for h in hists]
             + [self.lbp_weight * lbp_h],
+            axis=1,
+        )
+
+
+@dataclass(frozen=True)
+class GreyTextureFeatures:
+    """Brightness and texture features for grey (``mono8``) images (SPEC 9.5).
+
+    Without colour, terrains differ in brightness and texture: the feature vector is
+
+    * ``mean_weight *`` the mean intensity over ``[0, 1]``, ``[1]``;
+    * ``hist_weight *`` the normalised intensity histogram, ``hist_bins`` bins, ``[hist_bins]``;
+    * ``lbp_weight *`` uniform LBP histograms at radius 1 (8 points) and 3 (16 points),
+      ``[10 + 18]``;
+    * ``contrast_weight *`` the mean absolute deviation of the intensity from its 5x5 local
+      mean (fine texture energy), scaled by 4, ``[1]``.
+
+    Attributes:
+        hist_bins: Intensity histogram bins (>= 2).
+        mean_weight, hist_weight, lbp_weight, contrast_weight: Block weights (>= 0).
+    """
+
+    hist_bins: int = 16
+    mean_weight: float = 2.0
+    hist_weight: float = 0.7
+    lbp_weight: float = 1.0
+    contrast_weight: float = 2.0
+
+    def __post_init__(self) -> None:
+        if int(self.hist_bins) < 2:
+            raise ValueError(f"hist_bins must be >= 2, got {self.hist_bins}")
+        for name in ("mean_weight", "hist_weight", "lbp_weight", "contrast_weight"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+
+    @property
+    def dim(self) -> int:
+        """Feature length ``F = 1 + hist_bins + 28 + 1``."""
+        return int(self.hist_bins) + 30
+
+    def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
+        """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
+        from scipy.ndimage import uniform_filter
+
+        g = np.asarray(image, dtype=float).mean(axis=2) / 255.0
+        seg = segments.ravel()
+        n = int(n_segments)
+        size = np.maximum(np.bincount(seg, minlength=n), 1)
+        mean = np.bincount(seg, g.ravel(), minlength=n)[:, None] / size[:, None]
+        nb = int(self.hist_bins)
+        hist = _segment_hist(segments, np.clip((g * nb).astype(np.int64), 0, nb - 1), n, nb)
+        g8 = (g * 255).astype(np.uint8)
+        lbps = [
+            _segment_hist(
+                segments,
+                local_binary_pattern(g8, p, r, method="uniform").astype(np.int64),
+                n,
+                p + 2,
+            )
+            for p, r in ((8, 1.0), (16, 3.0))
+        ]
+        dev = np.abs(g - uniform_filter(g, 5))
+        contrast = np.bincount(seg, dev.ravel(), minlength=n)[:, None] / size[:, None]
+        return np.concatenate(
+            [self.mean_weight * mean, self.hist_weight * hist]
+            + [self.lbp_weight * h for h in lbps]
+            + [self.contrast_weight * 4.0 * contrast],
             axis=1,
         )
 
@@ -659,81 +730,135 @@ def _window_graph(frames: Sequence[FrameSuperpixels], temporal: bool):
     return feats, sizes, np.concatenate(edges).reshape(-1, 2), offs
 
 
-def _local_models(frames: Sequence[FrameSuperpixels], config: USSLConfig) -> LocalModels:
-    starts = window_starts(len(frames), config.window)
-    p = min(int(config.window), len(frames))
-    feats_all, sizes_all, win_all, node_model = [], [], [], []
-    q0 = 0
-    for k, s in enumerate(starts):
-        win = frames[s : s + p]
-        f, w, e, _ = _window_graph(win, config.temporal)
-        lab, _ = agglomerate(f, w, e, config.slack)
+def _weighted_means(group: np.ndarray, sizes: np.ndarray, feats: np.ndarray, n: int):
+    size = np.bincount(group, weights=sizes, minlength=n)
+    mf = np.stack(
+        [
+            np.bincount(group, weights=sizes * feats[:, j], minlength=n)
+            for j in range(feats.shape[1])
+        ],
+        axis=1,
+    )
+    return size, mf / size[:, None]
+
+
+class StreamFitter:
+    """USSL fitted frame by frame with bounded memory (SPEC 9.5).
+
+    Keeps only the superpixels of the last ``p`` frames (one window) and the local-model
+    images of the last window; every completed window adds its local models (4.14)-(4.18)
+    and its edges to the previous window's models (shared pixels of the shared frames).
+    :meth:`finish` adds the last window (ending at the final frame, as
+    :func:`window_starts`), prunes the global graph (4.19) and returns the model. The
+    result is the same as clustering the whole stream at once.
+
+    Args:
+        config: :class:`USSLConfig`.
+        extractor: The :class:`FeatureExtractor`.
+        keep_nodes: Keep every window's node-to-model map (``LocalModels.node_model``);
+            off for long streams.
+    """
+
+    def __init__(self, config: USSLConfig, extractor: FeatureExtractor, keep_nodes: bool = False):
+        self.config, self.extractor, self.keep_nodes = config, extractor, keep_nodes
+        self.p = int(config.window)
+        self.buffer: list[tuple[int, FrameSuperpixels]] = []
+        self.n_frames = 0
+        self.shape: tuple[int, int] | None = None
+        self._next = 0
+        self._starts: list[int] = []
+        self._feats: list[np.ndarray] = []
+        self._sizes: list[np.ndarray] = []
+        self._win: list[np.ndarray] = []
+        self._nodes: list[np.ndarray] = []
+        self._edges: list[np.ndarray] = []
+        self._weights: list[np.ndarray] = []
+        self._prev_images: dict[int, np.ndarray] = {}
+        self._q = 0
+
+    def add_image(self, image: np.ndarray) -> FrameSuperpixels:
+        """Cut a frame into superpixels and add it; returns its :class:`FrameSuperpixels`."""
+        cfg = self.config
+        sp = frame_superpixels(image, self.extractor, cfg.n_segments, cfg.compactness)
+        self.add(sp)
+        return sp
+
+    def add(self, sp: FrameSuperpixels) -> None:
+        """Add the next frame's superpixels."""
+        if self.shape is None:
+            self.shape = sp.segments.shape
+        elif sp.segments.shape != self.shape:
+            raise ValueError(
+                f"frame {self.n_frames} has size {sp.segments.shape}, not {self.shape}"
+            )
+        self.buffer.append((self.n_frames, sp))
+        self.n_frames += 1
+        if len(self.buffer) > self.p:
+            self.buffer.pop(0)
+        while self._next + self.p <= self.n_frames:
+            self._window(self._next, self.p)
+            self._next += self.p // 2
+
+    def _window(self, s: int, p: int) -> None:
+        frames = [sp for t, sp in self.buffer if s <= t < s + p]
+        f, w, e, offs = _window_graph(frames, self.config.temporal)
+        lab, _ = agglomerate(f, w, e, self.config.slack)
         m = int(lab.max()) + 1
-        size = np.bincount(lab, weights=w, minlength=m)
-        mf = np.stack(
-            [np.bincount(lab, weights=w * f[:, j], minlength=m) for j in range(f.shape[1])], 1
+        size, mf = _weighted_means(lab, w, f, m)
+        k = len(self._starts)
+        self._starts.append(s)
+        self._feats.append(mf)
+        self._sizes.append(size)
+        self._win.append(np.full(m, k))
+        if self.keep_nodes:
+            self._nodes.append(lab + self._q)
+        images = {
+            s + i: (lab + self._q)[offs[i] : offs[i + 1]][fr.segments]
+            for i, fr in enumerate(frames)
+        }
+        self._q += m
+        shared = sorted(set(self._prev_images) & set(images))
+        if shared:
+            a = np.concatenate([self._prev_images[t].ravel() for t in shared])
+            b = np.concatenate([images[t].ravel() for t in shared])
+            codes, cnt = np.unique(a * self._q + b, return_counts=True)
+            self._edges.append(np.stack([codes // self._q, codes % self._q], axis=1))
+            self._weights.append(cnt.astype(float))
+        self._prev_images = images
+
+    def finish(self) -> tuple[USSLModel, LocalModels, GlobalGraph]:
+        """The last window, the global labels and the model."""
+        n, p = self.n_frames, self.p
+        if n == 0:
+            raise ValueError("empty image stream")
+        if n < p:
+            self._window(0, n)
+        elif self._starts[-1] + p < n:
+            self._window(n - p, p)
+        local = LocalModels(
+            np.concatenate(self._feats),
+            np.concatenate(self._sizes),
+            np.concatenate(self._win).astype(np.int64),
+            np.asarray(self._starts, dtype=np.int64),
+            tuple(self._nodes),
         )
-        feats_all.append(mf / size[:, None])
-        sizes_all.append(size)
-        win_all.append(np.full(m, k))
-        node_model.append(lab + q0)
-        q0 += m
-    return LocalModels(
-        np.concatenate(feats_all),
-        np.concatenate(sizes_all),
-        np.concatenate(win_all).astype(np.int64),
-        starts,
-        tuple(node_model),
-    )
+        if self._edges:
+            edges = np.concatenate(self._edges).astype(np.int64)
+            weights = np.concatenate(self._weights)
+        else:
+            edges, weights = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+        graph = _global_graph(local, edges, weights, self.config)
+        n_l = int(graph.label_of_model.max()) + 1
+        size, feat = _weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
+        self.buffer, self._prev_images = [], {}
+        return USSLModel(feat, size, self.config, self.extractor), local, graph
 
 
-def _model_images(frames, local: LocalModels, k: int, p: int) -> dict[int, np.ndarray]:
-    """Per-pixel local-model id of every frame of window ``k``."""
-    s = int(local.starts[k])
-    out = {}
-    off = 0
-    for t in range(s, s + p):
-        fr = frames[t]
-        out[t] = local.node_model[k][off : off + fr.n][fr.segments]
-        off += fr.n
-    return out
-
-
-def _global_graph(frames, local: LocalModels, config: USSLConfig) -> GlobalGraph:
-    p = min(int(config.window), len(frames))
+def _global_graph(local: LocalModels, edges, weights, config: USSLConfig) -> GlobalGraph:
     q = local.features.shape[0]
-    pair_codes, pair_w = [], []
-    images = [_model_images(frames, local, k, p) for k in range(len(local.starts))]
-    for k in range(len(local.starts) - 1):
-        shared = sorted(set(images[k]) & set(images[k + 1]))
-        if not shared:
-            continue
-        a = np.concatenate([images[k][t].ravel() for t in shared])
-        b = np.concatenate([images[k + 1][t].ravel() for t in shared])
-        codes, cnt = np.unique(a * q + b, return_counts=True)
-        pair_codes.append(codes)
-        pair_w.append(cnt)
-    if pair_codes:
-        codes = np.concatenate(pair_codes)
-        weights = np.concatenate(pair_w).astype(float)
-        edges = np.stack([codes // q, codes % q], axis=1)
-    else:
-        edges = np.zeros((0, 2), dtype=np.int64)
-        weights = np.zeros(0)
     comp, kept = global_labels(edges, weights, q, config.delta, local.window)
-    # component features and sizes
     n_c = int(comp.max()) + 1
-    size = np.bincount(comp, weights=local.sizes, minlength=n_c)
-    feat = (
-        np.stack(
-            [
-                np.bincount(comp, weights=local.sizes * local.features[:, j], minlength=n_c)
-                for j in range(local.features.shape[1])
-            ],
-            axis=1,
-        )
-        / size[:, None]
-    )
+    size, feat = _weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
     if not big.any():
         big[np.argmax(size)] = True
@@ -745,6 +870,34 @@ def _global_graph(frames, local: LocalModels, config: USSLConfig) -> GlobalGraph
     _, final = np.unique(target, return_inverse=True)
     label_of_model = final[comp].astype(np.int64)
     return GlobalGraph(edges.astype(np.int64), weights, kept, comp, label_of_model)
+
+
+def fit_model(
+    images: Iterable[np.ndarray],
+    config: USSLConfig | None = None,
+    extractor: FeatureExtractor | None = None,
+) -> tuple[USSLModel, int, float]:
+    """Learn the USSL model from a stream without keeping it (bounded memory, SPEC 9.5).
+
+    Args:
+        images: RGB frames ``[h, w, 3]`` uint8 of one size, any number ``N >= 1`` (a
+            generator: only one window of superpixels is held at a time).
+        config: :class:`USSLConfig` (default settings when None).
+        extractor: The :class:`FeatureExtractor` (default :class:`ColourTextureFeatures`).
+
+    Returns:
+        ``(model, N, seconds)``; label frames with :meth:`USSLModel.classify`.
+    """
+    cfg = USSLConfig() if config is None else config
+    ext = ColourTextureFeatures() if extractor is None else extractor
+    if not isinstance(ext, FeatureExtractor):
+        raise TypeError("extractor must have a dim and be callable(image, segments, n)")
+    t0 = time.perf_counter()
+    fitter = StreamFitter(cfg, ext)
+    for img in images:
+        fitter.add_image(img)
+    model, _, _ = fitter.finish()
+    return model, fitter.n_frames, time.perf_counter() - t0
 
 
 def fit_stream(
@@ -769,33 +922,9 @@ def fit_stream(
     if not isinstance(ext, FeatureExtractor):
         raise TypeError("extractor must have a dim and be callable(image, segments, n)")
     t0 = time.perf_counter()
-    frames: list[FrameSuperpixels] = []
-    for i, img in enumerate(images):
-        sp = frame_superpixels(img, ext, cfg.n_segments, cfg.compactness)
-        if frames and sp.segments.shape != frames[0].segments.shape:
-            raise ValueError(
-                f"frame {i} has size {sp.segments.shape}, not {frames[0].segments.shape}"
-            )
-        frames.append(sp)
-    if not frames:
-        raise ValueError("empty image stream")
-    local = _local_models(frames, cfg)
-    graph = _global_graph(frames, local, cfg)
-    n_l = int(graph.label_of_model.max()) + 1
-    size = np.bincount(graph.label_of_model, weights=local.sizes, minlength=n_l)
-    feat = (
-        np.stack(
-            [
-                np.bincount(
-                    graph.label_of_model, weights=local.sizes * local.features[:, j], minlength=n_l
-                )
-                for j in range(local.features.shape[1])
-            ],
-            axis=1,
-        )
-        / size[:, None]
-    )
-    model = USSLModel(feat, size, cfg, ext)
+    fitter = StreamFitter(cfg, ext, keep_nodes=True)
+    frames = [fitter.add_image(img) for img in images]
+    model, local, graph = fitter.finish()
     labels = np.stack([model.classify_superpixels(fr) for fr in frames])
     seconds = time.perf_counter() - t0
     return USSLResult(model, labels, local, graph, seconds, len(frames) / max(seconds, 1e-9))

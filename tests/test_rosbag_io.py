@@ -216,6 +216,6 @@ def test_align_poses_and_helpers(tmp_path):
 
     img = image_from_msg(Msg(), "sensor_msgs/Image")
     assert img.shape == (2, 3, 3) and img[1, 2, 0] == 5
-    Msg.encoding = "yuv422"
-    with pytest.raises(ValueError, match="unsupported"):
+    Msg.encoding = "32FC1"
+    with pytest.raises(ValueError, match="unsupported image encoding '32FC1'"):
         image_from_msg(Msg(), "sensor_msgs/msg/Image")

@@ -1,16 +1,19 @@
-"""``rabrl pipeline``: unlabeled images to risk-averse costmaps (SPEC 9.5, 10).
+"""``rabrl pipeline``: unlabeled images to risk-averse costmaps (SPEC 9.5, 9.6, 10).
 
     rabrl pipeline rendered [--out results/pipeline] [--small] [--seed 0] [--frames N]
-    rabrl pipeline RUN.bag --camera cam.yaml --terrains terrains.yaml [--out DIR]
+    rabrl pipeline BAG --camera cam.yaml --terrains terrains.yaml [--out DIR]
+        [--image-topic T] [--camera-info-topic T] [--pose-topic T | --tf WORLD:ROBOT]
+        [--every N] [--max-frames N] [--start SEC] [--end SEC] [--salvage]
 
-``rendered`` runs :mod:`rabrl_jax.experiments.pipeline` on the renderer's drive: USSL, projection,
-refinement from per-terrain demonstrations, RABRL and the maxent baseline, costmaps, plans
-and the modified Hausdorff distance to an expert; it writes the tables (Markdown + CSV) and
-figures (PNG) into ``--out`` and prints the weight, Hausdorff and segmentation tables.
+``rendered`` runs :mod:`rabrl_jax.experiments.pipeline` on the renderer's drive: USSL,
+projection, refinement from per-terrain demonstrations, RABRL and the maxent baseline,
+costmaps, plans and the modified Hausdorff distance to an expert; it writes the tables
+(Markdown + CSV) and figures (PNG) into ``--out`` and prints the weight, Hausdorff and
+segmentation tables.
 
-A ROS bag (a ROS1 ``.bag`` file or a ROS2 bag folder) runs the perception and reward
-stages on the bag's images and poses; see :func:`rabrl_jax.experiments.pipeline.run_bag` for the
-YAML files it needs.
+A ROS bag (a ROS1 ``.bag``, a ROS2 bag folder, a bare ``.mcap`` or ``.db3``) runs the
+perception and reward stages on the bag's images and poses, streamed (bounded memory); see
+``docs/rosbags.md`` for the YAML files and the options. Times count from the bag's start.
 """
 
 from __future__ import annotations
@@ -38,14 +41,47 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default="results/pipeline", help="output folder")
     p.add_argument("--small", action="store_true", help="reduced settings (seconds, for tests)")
     p.add_argument("--seed", type=int, default=0, help="seed of the planning runs (0)")
-    p.add_argument("--frames", type=int, default=None, help="rendered frames along the drive")
+    p.add_argument("--frames", type=int, default=None, help="rendered: frames along the drive")
     p.add_argument("--beta", type=float, default=None, help="demonstrator confidence")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--camera", default=None, help="bag: camera intrinsics + mounting YAML")
-    p.add_argument("--terrains", default=None, help="bag: demonstration intervals YAML")
-    p.add_argument("--image-topic", default=None, help="bag: image topic")
-    p.add_argument("--pose-topic", default=None, help="bag: pose / odometry topic")
+    b = p.add_argument_group("ROS bags (see docs/rosbags.md)")
+    b.add_argument("--camera", default=None, help="camera YAML: mounting (+ intrinsics)")
+    b.add_argument("--terrains", default=None, help="demonstration intervals YAML")
+    b.add_argument("--image-topic", default=None, help="image topic (default: the only one)")
+    b.add_argument(
+        "--camera-info-topic",
+        default=None,
+        help="CameraInfo topic (default: the one in the image topic's namespace)",
+    )
+    b.add_argument("--pose-topic", default=None, help="PoseStamped / Odometry / ...WithCovariance")
+    b.add_argument(
+        "--tf",
+        default=None,
+        metavar="WORLD:ROBOT",
+        help="poses from the TF tree (default without a pose topic: map or odom : base_link)",
+    )
+    b.add_argument("--every", type=int, default=1, metavar="N", help="use every N-th image")
+    b.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N")
+    b.add_argument("--start", type=float, default=None, metavar="SEC", help="from the bag start")
+    b.add_argument("--end", type=float, default=None, metavar="SEC", help="from the bag start")
+    b.add_argument(
+        "--salvage", action="store_true", help="read the readable part of a damaged recording"
+    )
     p.set_defaults(run=run)
+
+
+def _bag_options(args):
+    return experiments.pipeline.BagOptions(
+        image_topic=args.image_topic,
+        pose_topic=args.pose_topic,
+        camera_info_topic=args.camera_info_topic,
+        tf=args.tf,
+        every=args.every,
+        max_frames=args.max_frames,
+        start=args.start,
+        end=args.end,
+        salvage=args.salvage,
+    )
 
 
 def run(args) -> int:
@@ -55,11 +91,11 @@ def run(args) -> int:
     if args.beta is not None and not args.beta > 0:
         raise ValueError(f"--beta must be positive, got {args.beta}")
     cfg = exp.default_config(args.small)
-    if args.frames is not None:
-        cfg = replace(cfg, frames=args.frames)
     if args.beta is not None:
         cfg = replace(cfg, beta=args.beta)
     if args.source == RENDERED:
+        if args.frames is not None:
+            cfg = replace(cfg, frames=args.frames)
         res = exp.run(args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=True)
     else:
         bag = Path(args.source)
@@ -67,6 +103,8 @@ def run(args) -> int:
             raise FileNotFoundError(
                 f"no such bag: {bag} (use '{RENDERED}' for the built-in rendered drive)"
             )
+        if args.frames is not None:
+            raise ValueError("--frames is for the rendered drive; for a bag use --max-frames")
         if args.camera is None or args.terrains is None:
             raise ValueError("a bag needs --camera CAMERA.yaml and --terrains TERRAINS.yaml")
         res = exp.run_bag(
@@ -75,8 +113,7 @@ def run(args) -> int:
             camera_yaml=args.camera,
             terrains_yaml=args.terrains,
             config=cfg,
-            image_topic=args.image_topic,
-            pose_topic=args.pose_topic,
+            options=_bag_options(args),
             figures=not args.no_figures,
             verbose=True,
         )

@@ -41,7 +41,7 @@ Modules: :mod:`.config` (settings), :mod:`.scene` (the rendered drive), :mod:`.s
 
 from __future__ import annotations
 
-from rabrl_jax.experiments.pipeline.bag import BagResult, bag_grid, run_bag
+from rabrl_jax.experiments.pipeline.bag import BagOptions, BagResult, bag_grid, run_bag
 from rabrl_jax.experiments.pipeline.config import (
     BETA,
     EPSILON,
@@ -67,6 +67,7 @@ from rabrl_jax.experiments.pipeline.stages import ModelFit, evidence_notes, fit_
 
 __all__ = [
     "BETA",
+    "BagOptions",
     "BagPlan",
     "BagResult",
     "EPSILON",

@@ -1,20 +1,28 @@
-"""The pipeline on a ROS bag: images and poses -> USSL -> refinement -> weights, costmaps."""
+"""The pipeline on a ROS bag, streamed: frames -> USSL -> projection -> refinement -> weights.
+
+Two passes over the bag keep memory bounded by one USSL window whatever the bag's length:
+the first learns the USSL model (:class:`perception.ussl.StreamFitter`) and collects the
+frames' poses and times; the second labels each frame with the model and adds its
+projection to the map's label counts. Times (the terrains YAML, ``--start`` / ``--end``)
+count from the bag's start time (SPEC 9.6).
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from perception.camera import MapGrid, ground_rays, label_shares, project_stream
+from perception.camera import MapGrid, PinholeCamera, ground_rays, label_shares, project_labels
 from perception.evidence import poses_to_cells, traversal_evidence
 from rabrl_jax.experiments.pipeline.config import MODELS, SEG_EPSILONS, PipelineConfig
 from rabrl_jax.experiments.pipeline.figures import figure_segmentation
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
 from rabrl_jax.experiments.pipeline.report import ranking, weight_rows, write_table
 from rabrl_jax.experiments.pipeline.stages import (
+    ModelFit,
     evidence_notes,
     fit_models,
     refine_all,
@@ -22,7 +30,84 @@ from rabrl_jax.experiments.pipeline.stages import (
     solver_dtype,
 )
 
-__all__ = ["BagResult", "bag_grid", "run_bag"]
+__all__ = [
+    "BagOptions",
+    "BagResult",
+    "FirstPass",
+    "bag_camera",
+    "bag_grid",
+    "first_pass",
+    "interval_rows",
+    "run_bag",
+    "second_pass",
+]
+
+
+@dataclass(frozen=True)
+class BagOptions:
+    """How to read the bag.
+
+    Attributes:
+        image_topic, pose_topic, camera_info_topic: Topics (None: chosen as
+            :func:`perception.bags.open_bag` does).
+        tf: ``"WORLD:ROBOT"`` TF frames for the poses (None: TF only without a pose topic).
+        every: Keep every ``every``-th image.
+        max_frames: Stop after this many frames.
+        start, end: Read only ``[start, end]`` seconds from the bag's start.
+        salvage: Read the readable part of a damaged recording.
+        max_gap: Largest time (s) between a frame and the nearest pose sample.
+    """
+
+    image_topic: str | None = None
+    pose_topic: str | None = None
+    camera_info_topic: str | None = None
+    tf: str | None = None
+    every: int = 1
+    max_frames: int | None = None
+    start: float | None = None
+    end: float | None = None
+    salvage: bool = False
+    max_gap: float = 0.2
+
+    def __post_init__(self) -> None:
+        if int(self.every) < 1:
+            raise ValueError(f"--every must be at least 1, got {self.every}")
+        if self.max_frames is not None and int(self.max_frames) < 2:
+            raise ValueError(f"--max-frames must be at least 2, got {self.max_frames}")
+        if self.start is not None and self.end is not None and not self.end > self.start:
+            raise ValueError(f"--end ({self.end}) must be after --start ({self.start})")
+        if self.start is not None and self.start < 0:
+            raise ValueError(f"--start must be >= 0 s, got {self.start}")
+
+    def frame_args(self) -> dict:
+        """Keyword arguments of :meth:`perception.bags.BagSource.frames`."""
+        return {
+            "every": self.every,
+            "max_frames": self.max_frames,
+            "start": self.start,
+            "end": self.end,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class FirstPass:
+    """What the first pass over the bag learned.
+
+    Attributes:
+        model: The USSL model.
+        times: ``[N]`` frame times (s from the bag's start).
+        poses: ``[N, 3]`` frame poses.
+        size: Image ``(width, height)``.
+        counts: The reader's tally (messages in the window, skipped, without a pose).
+        seconds: Time of the pass.
+    """
+
+    model: object
+    times: np.ndarray
+    poses: np.ndarray
+    size: tuple[int, int]
+    counts: object
+    seconds: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,28 +119,40 @@ class BagResult:
         n_labels: USSL labels.
         refined_channels: Channels per ``epsilon``.
         counts_table: Label counts per ``epsilon``.
-        frames_per_second: USSL speed.
+        intervals_table: Frames of every terrain and reward interval.
+        frames: Frames used; ``frames_without_pose`` dropped for want of a pose.
+        pose_source: Where the poses came from (a topic or a TF chain).
+        image_topic: The image topic; ``camera_info_topic`` its ``CameraInfo`` (or None).
+        frames_per_second: Frames per second of both passes together.
         phi: ``[H, W, D]`` reward basis.
+        unknown: ``[H, W]`` cells the camera never saw (all-zero features).
         seconds: Wall time.
         weights: Per model ``[D]`` weights (None without ``reward_demos``).
         entropy: ``[D]`` RABRL entropies (or None).
-        weights_table: Rows of the weight table (empty without ``reward_demos``).
+        weights_table: Rows of the weight table (None without ``reward_demos``).
         ranking: One line per model.
-        notes: Warnings about what the demonstrations could not decide.
+        notes: Plain-language warnings (frames dropped, too little evidence).
     """
 
     channels: list[str]
     n_labels: int
     refined_channels: dict[float, int]
     counts_table: list[dict]
+    intervals_table: list[dict]
+    frames: int
+    frames_without_pose: int
+    pose_source: str
+    image_topic: str
+    camera_info_topic: str | None
     frames_per_second: float
     phi: np.ndarray
+    unknown: np.ndarray
     seconds: float
     weights: dict[str, np.ndarray] | None = None
     entropy: np.ndarray | None = None
     weights_table: list[dict] | None = None
-    ranking: list[str] | None = None
-    notes: list[str] | None = None
+    ranking: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
 
 def bag_grid(poses: np.ndarray, resolution: float, margin: float) -> MapGrid:
@@ -66,20 +163,109 @@ def bag_grid(poses: np.ndarray, resolution: float, margin: float) -> MapGrid:
     return MapGrid(rows, cols, resolution, float(lo[0]), float(lo[1]))
 
 
-def _poses_in(times: np.ndarray, poses: np.ndarray, intervals) -> list[np.ndarray]:
-    return [poses[(times >= a) & (times <= b)] for a, b in intervals]
+def bag_camera(camera_yaml: str | Path | None, source) -> PinholeCamera:
+    """The camera: the YAML's intrinsics and mounting, or the bag's ``CameraInfo``
+    intrinsics with the YAML's mounting; the image size must match the bag's."""
+    from perception.io import load_camera_yaml
+
+    if camera_yaml is None:
+        raise ValueError("a bag needs --camera CAMERA.yaml (at least the camera's mounting)")
+    return load_camera_yaml(camera_yaml, intrinsics=source.camera)
+
+
+def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
+    """Pass 1: the USSL model from the stream, and every frame's time and pose."""
+    from perception.bags import FrameCounts
+    from perception.ussl import ColourTextureFeatures, GreyTextureFeatures, StreamFitter
+
+    t0 = time.perf_counter()
+    ext = GreyTextureFeatures() if source.grey else ColourTextureFeatures()
+    fitter = StreamFitter(cfg.ussl, ext)
+    counts = FrameCounts()
+    times, poses, size = [], [], None
+    for fr in source.frames(counts=counts, **opts.frame_args()):
+        fitter.add_image(fr.image)
+        times.append(fr.time)
+        poses.append(fr.pose)
+        size = (fr.image.shape[1], fr.image.shape[0])
+        if len(times) % 200 == 0:
+            say(f"pass 1: {len(times)} frames")
+    if len(times) < 2:
+        span = f"{source.pose_span[0]:.1f}-{source.pose_span[1]:.1f} s"
+        raise ValueError(
+            f"{source.path}: {len(times)} frame(s) with a pose on {source.image_topic} "
+            f"({counts.in_window} images in the time window, {counts.no_pose} without a pose "
+            f"within {opts.max_gap} s; poses from {source.pose_source} cover {span} from "
+            "the bag's start)"
+        )
+    model, _, _ = fitter.finish()
+    return FirstPass(
+        model, np.asarray(times), np.stack(poses), size, counts, time.perf_counter() - t0
+    )
+
+
+def second_pass(source, opts: BagOptions, model, rays, grid: MapGrid, picks, n_expected: int):
+    """Pass 2: label every frame and accumulate the label counts on the map.
+
+    Returns:
+        ``(counts [M, rows, cols], picked frames [k, h, w, 3], their labels [k, h, w])``.
+    """
+    n_l = model.n_labels
+    counts = np.zeros((n_l, grid.rows, grid.cols), dtype=np.int64)
+    shown, shown_labels = [], []
+    n = 0
+    for k, fr in enumerate(source.frames(**opts.frame_args())):
+        lab = model.classify(fr.image)
+        counts += project_labels(lab, rays, fr.pose, grid, n_l)
+        if k in picks:
+            shown.append(fr.image)
+            shown_labels.append(lab)
+        n += 1
+    if n != n_expected:
+        raise ValueError(f"{source.path}: the second read gave {n} frames, the first {n_expected}")
+    return counts, np.stack(shown), np.stack(shown_labels)
+
+
+def _mask(times: np.ndarray, a: float, b: float) -> np.ndarray:
+    return (times >= a) & (times <= b)
+
+
+def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
+    """Frames of every terrain and reward-demonstration interval (times from the bag's start).
+
+    Raises:
+        ValueError: Naming an interval that holds no frame (or fewer than 2 for a reward
+            demonstration), with the time span the frames cover.
+    """
+    rows = []
+    span = f"the frames with a pose cover {times.min():.1f}-{times.max():.1f} s"
+    for name, ivs in plan.terrains.items():
+        for a, b in ivs:
+            n = int(_mask(times, a, b).sum())
+            if n == 0:
+                raise ValueError(
+                    f"terrain {name!r}: interval [{a:g}, {b:g}] s holds no frame ({span} from "
+                    "the bag's start)"
+                )
+            rows.append({"interval": f"terrain {name}", "start_s": a, "end_s": b, "frames": n})
+    for k, (a, b) in enumerate(plan.reward_demos):
+        n = int(_mask(times, a, b).sum())
+        if n < 2:
+            raise ValueError(
+                f"reward demonstration {k}: interval [{a:g}, {b:g}] s holds {n} frame(s), "
+                f"needs 2 ({span} from the bag's start)"
+            )
+        rows.append({"interval": f"reward demo {k}", "start_s": a, "end_s": b, "frames": n})
+    return rows
 
 
 def _demo_evidence(plan: BagPlan, times, poses, grid, shares):
-    names = list(plan.terrains)
     demo_cells, demo_terrains = [], []
-    for j, name in enumerate(names):
-        for ps in _poses_in(times, poses, plan.terrains[name]):
-            if len(ps) == 0:
-                raise ValueError(f"terrain {name!r}: an interval holds no frame of the bag")
-            demo_cells.append(poses_to_cells(ps, grid))
+    for j, name in enumerate(plan.terrains):
+        for a, b in plan.terrains[name]:
+            demo_cells.append(poses_to_cells(poses[_mask(times, a, b)], grid))
             demo_terrains.append(j)
-    return traversal_evidence(shares, demo_cells, demo_terrains, len(names))
+    return traversal_evidence(shares, demo_cells, demo_terrains, len(plan.terrains))
 
 
 def _count_rows(refinements) -> list[dict]:
@@ -99,56 +285,102 @@ def _count_rows(refinements) -> list[dict]:
     return rows
 
 
-def _learn(out, plan, times, poses, phi, grid, channels, cfg):
+def unknown_cells(mdp) -> np.ndarray:
+    """``[H, W]`` passable cells the camera never saw (all reward features zero)."""
+    try:
+        from rabrl_jax import unobserved
+    except ImportError:  # TODO(issue 12): drop once rabrl_jax.unobserved is on main
+        phi = np.asarray(mdp.features_np)
+        return np.asarray(mdp.passable_np, bool) & ~np.any(phi != 0, axis=-1)
+    return np.asarray(unobserved(mdp), bool)
+
+
+def save_costmaps(out: Path, mdp, fit: ModelFit, cfg: PipelineConfig, unknown, origin) -> None:
+    """Both models' costmaps, unknown cells as unknown (255) at the cost of ``min(W)``."""
+    from rabrl_jax.nav.costmap import costmap, save_costmap
+
+    res = float(mdp.resolution)
+    for m in MODELS:
+        w = fit.weights(m)
+        try:
+            cost = costmap(
+                mdp,
+                w,
+                c_min=1.0,
+                reference=max(cfg.values),
+                unknown=unknown,
+                unknown_reward=min(cfg.values),
+            )
+            save_costmap(out / f"costmap_{m}", cost, resolution=res, origin=origin, unknown=unknown)
+        except TypeError:  # TODO(issue 12): the costmap API without unknown cells
+            cost = costmap(mdp, w, c_min=1.0, reference=max(cfg.values))
+            cost = np.where(unknown, np.nan, cost)  # NaN is written as unknown (255)
+            save_costmap(out / f"costmap_{m}", cost, resolution=res, origin=origin)
+
+
+def _learn(out, plan, fp: FirstPass, phi, grid, cfg):
     """Reward learning from the ``reward_demos`` intervals, and both models' costmaps."""
     import rabrl_jax as rj
-    from rabrl_jax.nav.costmap import costmap, save_costmap
 
     res = grid.resolution * cfg.mdp_factor
     origin = (grid.origin_x, grid.origin_y)
     mdp = rj.GridMDP(phi, None, 8, dtype=solver_dtype(), resolution=res, origin=origin)
-    demos = []
-    for k, ps in enumerate(_poses_in(times, poses, plan.reward_demos)):
-        if len(ps) < 2:
-            raise ValueError(f"reward demonstration {k}: fewer than 2 frames in its interval")
-        demos.append(
-            rj.Demonstration.from_poses(ps, resolution=res, origin=origin, shape=mdp.shape)
+    demos = [
+        rj.Demonstration.from_poses(
+            fp.poses[_mask(fp.times, a, b)], resolution=res, origin=origin, shape=mdp.shape
         )
+        for a, b in plan.reward_demos
+    ]
     fit = fit_models(mdp, demos, cfg)
-    for m in MODELS:
-        cost = costmap(mdp, fit.weights(m), c_min=1.0, reference=max(cfg.values))
-        save_costmap(out / f"costmap_{m}", cost, resolution=res, origin=origin)
+    unknown = unknown_cells(mdp)
+    save_costmaps(out, mdp, fit, cfg, unknown, origin)
     return fit
+
+
+def _check_terrains(ref, names: list[str], grey: bool) -> None:
+    got = [names[j] for j in ref.terrain_channels]
+    if len(got) >= 2 or len(names) < 2:
+        return
+    why = (
+        " The images are grey (mono): USSL has no colour to tell terrains apart, only "
+        "brightness and texture."
+        if grey
+        else ""
+    )
+    raise ValueError(
+        f"the labels USSL learned do not separate the terrains: only {got or 'none'} of "
+        f"{names} got labels of their own, so there is nothing to rank.{why} Give longer "
+        "terrain intervals (more frames on each terrain) or use a colour camera"
+    )
 
 
 def run_bag(
     out_dir: str | Path,
     bag: str | Path,
     *,
-    camera_yaml: str | Path,
+    camera_yaml: str | Path | None,
     terrains_yaml: str | Path,
     config: PipelineConfig | None = None,
-    image_topic: str | None = None,
-    pose_topic: str | None = None,
+    options: BagOptions | None = None,
     figures: bool = True,
     verbose: bool = False,
 ) -> BagResult:
-    """The pipeline on a ROS bag: images and poses -> USSL -> refinement -> weights, costmaps.
+    """The pipeline on a ROS bag: frames -> USSL -> refinement -> weights, costmaps.
 
-    The bag's images are paired with its poses (:func:`perception.io.read_bag`); the camera
-    (intrinsics and mounting) comes from ``camera_yaml``
-    (:func:`perception.io.load_camera_yaml`), and ``terrains_yaml`` says when the drive was
-    on which terrain (:func:`load_bag_plan`). The map has no obstacle layer (every cell is
-    passable) and there is no ground truth, so there are no segmentation metrics and no
-    expert: the outputs are the label counts per ``epsilon``, the reward channels on the map
-    (``features.npz``), and with ``reward_demos`` the weights of both models and their
-    costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention).
+    The camera (mounting, and intrinsics unless the bag's ``CameraInfo`` gives them) comes
+    from ``camera_yaml`` (:func:`perception.io.load_camera_yaml`), and ``terrains_yaml``
+    says when the drive was on which terrain (:func:`load_bag_plan`; seconds from the
+    bag's start). The map has no obstacle layer and there is no ground truth: the outputs
+    are the frames per interval, the label counts per ``epsilon``, the reward channels on
+    the map (``features.npz``), and with ``reward_demos`` the weights of both models and
+    their costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention; cells the camera never
+    saw are unknown, 255).
     """
-    from perception.io import load_camera_yaml, read_bag
-    from perception.ussl import fit_stream
+    from perception.bags import open_bag
     from rabrl_jax.experiments.pipeline.config import default_config
 
     cfg = default_config(False) if config is None else config
+    opts = BagOptions() if options is None else options
     out = Path(out_dir)
     t_start = time.perf_counter()
 
@@ -157,81 +389,103 @@ def run_bag(
             print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
 
     plan = load_bag_plan(terrains_yaml)
-    camera = load_camera_yaml(camera_yaml)
-    stream = read_bag(bag, image_topic=image_topic, pose_topic=pose_topic)
-    out.mkdir(parents=True, exist_ok=True)
-    h, w = stream.images.shape[1:3]
-    if (camera.width, camera.height) != (w, h):
-        raise ValueError(f"the camera YAML is {camera.width}x{camera.height}, the images {w}x{h}")
-    times = (stream.stamps - stream.stamps[0]) / 1e9
-    say(f"read {len(stream)} frames ({stream.dropped} without a pose) from {stream.image_topic}")
-    seg = fit_stream(stream.images, cfg.ussl)
-    labels, n_labels = seg.labels, seg.n_labels
-    say(f"USSL: {n_labels} labels, {seg.frames_per_second:.1f} frames/s")
-    grid = plan.grid or bag_grid(stream.poses, cfg.map_resolution, plan.max_range)
+    src = open_bag(
+        bag,
+        opts.image_topic,
+        opts.pose_topic,
+        opts.camera_info_topic,
+        opts.tf,
+        opts.max_gap,
+        opts.salvage,
+    )
+    camera = bag_camera(camera_yaml, src)
+    say(
+        f"{src.image_topic} ({src.image_count} images, {src.encoding}), camera info "
+        f"{src.camera_info_topic or '(none; intrinsics from the YAML)'}, poses from "
+        f"{src.pose_source}" + (" [salvaged from a damaged recording]" if src.salvaged else "")
+    )
+    fp = first_pass(src, opts, cfg, say)
+    if (camera.width, camera.height) != fp.size:
+        raise ValueError(
+            f"the camera is {camera.width}x{camera.height}, the images {fp.size[0]}x{fp.size[1]}"
+        )
+    n, c = len(fp.times), fp.counts
+    say(
+        f"pass 1: {n} frames ({c.no_pose} without a pose, {c.skipped} skipped by --every), "
+        f"USSL {fp.model.n_labels} labels, {n / max(fp.seconds, 1e-9):.1f} frames/s"
+    )
+    iv_rows = interval_rows(plan, fp.times)
+    grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
     rays = ground_rays(camera, max_range=plan.max_range)
-    shares = label_shares(project_stream(labels, stream.poses, rays, grid, n_labels))
-    evidence = _demo_evidence(plan, times, stream.poses, grid, shares)
+    picks = sorted({n // 6, n // 2, (5 * n) // 6})
+    counts, shown, shown_labels = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
+    say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
+    shares = label_shares(counts)
+    evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
     refinements = refine_all(evidence, cfg.epsilon)
     ref = refinements[cfg.epsilon]
+    names = list(plan.terrains)
+    _check_terrains(ref, names, src.grey)
     count_rows = _count_rows(refinements)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
-    names = list(plan.terrains)
     channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
     res = grid.resolution * cfg.mdp_factor
+    unknown = ~np.any(phi != 0, axis=-1)
+    out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         out / "features.npz",
         phi=phi,
         channels=np.asarray(channels),
         resolution=res,
         origin=np.array([grid.origin_x, grid.origin_y]),
+        unknown=unknown,
     )
-    texts = [write_table(count_rows, out / "label_counts", "Label counts per epsilon")]
+    texts = [
+        write_table(iv_rows, out / "intervals", "Frames per interval (s from the bag's start)"),
+        write_table(count_rows, out / "label_counts", "Label counts per epsilon"),
+    ]
     if figures:
-        n = len(labels)
-        picks = sorted({n // 6, n // 2, (5 * n) // 6})
         figure_segmentation(
-            out / "segmentation.png",
-            stream.images[picks],
-            None,
-            labels[picks],
-            ref,
-            n_labels,
-            names,
+            out / "segmentation.png", shown, None, shown_labels, ref, fp.model.n_labels, names
         )
-    fit = None
-    if plan.reward_demos:
-        fit = _learn(out, plan, times, stream.poses, phi, grid, channels, cfg)
-        texts.insert(
-            0, write_table(weight_rows(channels, fit, mean=False), out / "weights", "Weights")
+    fit = _learn(out, plan, fp, phi, grid, cfg) if plan.reward_demos else None
+    if fit is not None:
+        w_rows = weight_rows(channels, fit, mean=False)
+        texts.insert(0, write_table(w_rows, out / "weights", "Weights per model"))
+    notes = []
+    if c.no_pose:
+        notes.append(
+            f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
+            f"(poses from {src.pose_source} cover {src.pose_span[0]:.1f}-"
+            f"{src.pose_span[1]:.1f} s from the bag's start)"
         )
+    notes += evidence_notes(channels, fit) if fit is not None else []
     seconds = time.perf_counter() - t_start
     rank = ranking(channels, fit) if fit is not None else []
-    notes = evidence_notes(channels, fit) if fit is not None else []
-    (out / "summary.md").write_text(
-        "\n".join(
-            [
-                f"# Pipeline on {Path(bag).name}",
-                "",
-                f"{len(stream)} frames, USSL {n_labels} labels, map {phi.shape[0]}x{phi.shape[1]} "
-                f"cells of {res:g} m, D = {phi.shape[-1]} ({', '.join(channels)}), {seconds:.1f} s",
-                "",
-            ]
-            + [f"- {line}" for line in rank]
-            + [f"- note: {line}" for line in notes]
-            + [""]
-            + texts
-        )
-        + "\n"
+    head = (
+        f"{n} frames of {src.image_topic} ({fp.size[0]}x{fp.size[1]}, {src.encoding}), poses "
+        f"from {src.pose_source}, USSL {fp.model.n_labels} labels, map "
+        f"{phi.shape[0]}x{phi.shape[1]} cells of {res:g} m ({int(unknown.sum())} never seen), "
+        f"D = {phi.shape[-1]} ({', '.join(channels)}), {seconds:.1f} s"
     )
+    lines = [f"# Pipeline on {Path(bag).name}", "", head, ""]
+    lines += [f"- {line}" for line in rank] + [f"- note: {line}" for line in notes] + [""]
+    (out / "summary.md").write_text("\n".join(lines + texts) + "\n")
     say(f"done in {seconds:.1f} s")
     return BagResult(
         channels=channels,
-        n_labels=n_labels,
+        n_labels=fp.model.n_labels,
         refined_channels={e: refinements[e].n_channels for e in SEG_EPSILONS},
         counts_table=count_rows,
-        frames_per_second=seg.frames_per_second,
+        intervals_table=iv_rows,
+        frames=n,
+        frames_without_pose=c.no_pose,
+        pose_source=src.pose_source,
+        image_topic=src.image_topic,
+        camera_info_topic=src.camera_info_topic,
+        frames_per_second=2 * n / max(seconds, 1e-9),
         phi=phi,
+        unknown=unknown,
         seconds=seconds,
         weights=None if fit is None else {m: fit.weights(m) for m in MODELS},
         entropy=None if fit is None else fit.entropy,

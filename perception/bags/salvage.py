@@ -1,0 +1,288 @@
+"""Damaged recordings: what is wrong, the repair to name, and reading the readable part.
+
+A ``rosbag record`` that was killed leaves a ``.bag.active`` file without its index; a
+truncated ``.bag`` has a header pointing at an index past the end; a truncated ``.mcap``
+has no footer. ``rosbag reindex`` and ``mcap recover`` repair them. Without those tools,
+:class:`SalvageReader` reads the records one after the other from the start of the file
+(ROS1: connection and message records, inside chunks compressed with bz2 or lz4 or not;
+MCAP: schema, channel and message records, inside chunks compressed with zstd or lz4 or
+not) up to the first record that is cut off, and offers the same interface as
+``rosbags.highlevel.AnyReader`` for the pipeline's use.
+"""
+
+from __future__ import annotations
+
+import bz2
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from perception.bags.poses import norm_type
+
+__all__ = ["SalvageReader", "damage_kind", "repair_message"]
+
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _bag_file(path: Path) -> Path:
+    if path.is_dir():
+        files = sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
+        return files[0] if files else path
+    return path
+
+
+def _format(path: Path) -> str:
+    f = _bag_file(path)
+    if not f.is_file():
+        return "unknown"
+    with open(f, "rb") as fh:
+        head = fh.read(16)
+    if head.startswith(_ROS1_MAGIC):
+        return "ros1"
+    if head.startswith(_MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(b"SQLite format 3"):
+        return "sqlite"
+    return "unknown"
+
+
+def damage_kind(path: Path, error: str | None = None) -> str | None:
+    """``"active"`` for an unclosed recording, ``"ros1"`` / ``"mcap"`` / ``"sqlite"`` for a
+    damaged file of that format after ``error``; None when nothing looks wrong (yet)."""
+    if path.name.endswith(".active"):
+        return "active"
+    if error is None:
+        return None
+    return _format(path)
+
+
+def repair_message(path: Path, kind: str, detail: str) -> str:
+    """One line: what is wrong with the bag, the tool that repairs it, and ``--salvage``."""
+    try:
+        n = sum(c.msgcount for c in SalvageReader(path).connections)
+        offer = f"or rerun with --salvage to read its readable part ({n} messages)"
+    except Exception:  # nothing readable
+        n, offer = 0, "nothing in it is readable as it is"
+    f = _bag_file(path)
+    if kind == "active" or (kind == "ros1" and _format(path) == "ros1"):
+        what = (
+            "is a recording that was not closed (rosbag record was killed)"
+            if kind == "active"
+            else f"has a damaged or missing index ({detail})"
+        )
+        fixed = str(f)[: -len(".active")] if str(f).endswith(".active") else str(f)
+        return f"{path} {what}: repair it with `rosbag reindex {f}` (-> {fixed}), {offer}"
+    if kind == "mcap":
+        return (
+            f"{path} is a truncated or damaged MCAP file ({detail}): repair it with "
+            f"`mcap recover {f} -o recovered.mcap`, {offer}"
+        )
+    if kind == "sqlite":
+        return (
+            f"{path}: the sqlite3 bag cannot be read ({detail}); {offer}"
+            if n
+            else (f"{path}: the sqlite3 bag cannot be read ({detail})")
+        )
+    return f"{path}: cannot read the bag ({detail})"
+
+
+@dataclass
+class _Conn:
+    id: int
+    topic: str
+    msgtype: str
+    msgdef: str
+    encoding: str  # "ros1", "cdr"
+    msgcount: int = 0
+
+
+def _fields(buf: bytes) -> dict[str, bytes]:
+    out, i = {}, 0
+    while i + 4 <= len(buf):
+        (n,) = struct.unpack_from("<I", buf, i)
+        item = buf[i + 4 : i + 4 + n]
+        i += 4 + n
+        k, _, v = item.partition(b"=")
+        out[k.decode("latin-1")] = v
+    return out
+
+
+def _ros1_records(data: bytes) -> Iterator[tuple[int, dict, bytes]]:
+    i = 0
+    while i + 4 <= len(data):
+        (hl,) = struct.unpack_from("<I", data, i)
+        if i + 8 + hl > len(data):
+            return
+        hdr = _fields(data[i + 4 : i + 4 + hl])
+        (dl,) = struct.unpack_from("<I", data, i + 4 + hl)
+        start = i + 8 + hl
+        if start + dl > len(data) or "op" not in hdr:
+            return
+        yield hdr["op"][0], hdr, data[start : start + dl]
+        i = start + dl
+
+
+def _ros1_walk(path: Path) -> Iterator[tuple[str, object]]:
+    data = path.read_bytes()
+    if not data.startswith(_ROS1_MAGIC):
+        raise ValueError(f"{path}: not a ROS1 bag")
+
+    def inner(records):
+        for op, hdr, body in records:
+            if op == 0x07:
+                ch = _fields(body)
+                (cid,) = struct.unpack("<I", hdr["conn"])
+                yield "conn", (cid, hdr["topic"].decode(), ch)
+            elif op == 0x02:
+                (cid,) = struct.unpack("<I", hdr["conn"])
+                sec, nsec = struct.unpack("<II", hdr["time"])
+                yield "msg", (cid, sec * 1_000_000_000 + nsec, body)
+            elif op == 0x05:
+                comp = hdr.get("compression", b"none").decode()
+                try:
+                    if comp == "bz2":
+                        body = bz2.decompress(body)
+                    elif comp == "lz4":
+                        from lz4.frame import decompress
+
+                        body = decompress(body)
+                except Exception:  # a chunk cut off at the end of the file
+                    return
+                yield from inner(_ros1_records(body))
+
+    yield from inner(_ros1_records(data[len(_ROS1_MAGIC) :]))
+
+
+def _mcap_str(buf: bytes, i: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, i)
+    return buf[i + 4 : i + 4 + n].decode(), i + 4 + n
+
+
+def _mcap_records(data: bytes, i: int) -> Iterator[tuple[int, bytes]]:
+    while i + 9 <= len(data):
+        op, n = struct.unpack_from("<BQ", data, i)
+        if i + 9 + n > len(data):
+            return
+        yield op, data[i + 9 : i + 9 + n]
+        i += 9 + n
+
+
+def _mcap_walk(path: Path) -> Iterator[tuple[str, object]]:
+    data = path.read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        raise ValueError(f"{path}: not an MCAP file")
+    schemas: dict[int, tuple[str, str, str]] = {}
+
+    def inner(records):
+        for op, body in records:
+            if op == 0x03:
+                (sid,) = struct.unpack_from("<H", body, 0)
+                name, j = _mcap_str(body, 2)
+                enc, j = _mcap_str(body, j)
+                (n,) = struct.unpack_from("<I", body, j)
+                schemas[sid] = (name, enc, body[j + 4 : j + 4 + n].decode())
+            elif op == 0x04:
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, j = _mcap_str(body, 4)
+                menc, j = _mcap_str(body, j)
+                name, enc, text = schemas.get(sid, ("", "", ""))
+                yield "conn", (cid, topic, {"type": name, "def": text, "menc": menc})
+            elif op == 0x05:
+                cid, _, log_time = struct.unpack_from("<HIQ", body, 0)
+                yield "msg", (cid, log_time, body[22:])
+            elif op == 0x06:
+                j = 28
+                comp, j = _mcap_str(body, j)
+                (n,) = struct.unpack_from("<Q", body, j)
+                raw = body[j + 8 : j + 8 + n]
+                try:
+                    if comp == "zstd":
+                        try:
+                            from compression import zstd
+                        except ImportError:
+                            from backports import zstd
+                        raw = zstd.decompress(raw)
+                    elif comp == "lz4":
+                        from lz4.frame import decompress
+
+                        raw = decompress(raw)
+                except Exception:
+                    return
+                yield from inner(_mcap_records(raw, 0))
+
+    yield from inner(_mcap_records(data, len(_MCAP_MAGIC)))
+
+
+class SalvageReader:
+    """Read the readable records of a damaged ROS1 bag or MCAP file, in file order.
+
+    The subset of ``rosbags.highlevel.AnyReader`` the pipeline uses: ``connections``
+    (with ``topic``, ``msgtype``, ``msgcount``), ``messages(connections, start, stop)``,
+    ``deserialize(raw, msgtype)``, ``start_time`` / ``end_time`` (ns), ``open`` / ``close``.
+    The whole file is scanned once on construction (to count the messages).
+    """
+
+    def __init__(self, path: str | Path):
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+        self.path = Path(path)
+        self.file = _bag_file(self.path)
+        fmt = _format(self.path)
+        if fmt not in ("ros1", "mcap"):
+            raise ValueError(f"{self.path}: only ROS1 bags and MCAP files can be salvaged")
+        self._walk = _ros1_walk if fmt == "ros1" else _mcap_walk
+        self.typestore = get_typestore(Stores.ROS1_NOETIC if fmt == "ros1" else Stores.ROS2_HUMBLE)
+        self._cdr = fmt == "mcap"
+        conns: dict[int, _Conn] = {}
+        times = []
+        for kind, item in self._walk(self.file):
+            if kind == "conn":
+                cid, topic, meta = item
+                if cid in conns:
+                    continue
+                if fmt == "ros1":
+                    mt, mdef = meta.get("type", b"").decode(), meta.get("message_definition", b"")
+                    mdef = mdef.decode()
+                else:
+                    mt, mdef = meta["type"], meta["def"]
+                mt = norm_type(mt)
+                if mdef:
+                    try:
+                        self.typestore.register(get_types_from_msg(mdef, mt))
+                    except Exception:  # a definition rosbags cannot parse: use its own
+                        pass
+                conns[cid] = _Conn(cid, topic, mt, mdef, "cdr" if self._cdr else "ros1")
+            elif item[0] in conns:
+                conns[item[0]].msgcount += 1
+                times.append(item[1])
+        if not times:
+            raise ValueError(f"{self.path}: no readable message")
+        self._conns = conns
+        self.start_time, self.end_time = min(times), max(times) + 1
+        self.connections = list(conns.values())
+
+    def open(self) -> None:
+        """Nothing to do (the file is read per :meth:`messages` call)."""
+
+    def close(self) -> None:
+        """Nothing to do."""
+
+    def messages(self, connections=(), start: int | None = None, stop: int | None = None):
+        """``(connection, time_ns, raw)`` of the readable messages, in file order."""
+        ids = {c.id for c in connections} if connections else set(self._conns)
+        for kind, item in self._walk(self.file):
+            if kind != "msg" or item[0] not in ids:
+                continue
+            cid, t, raw = item
+            if (start is not None and t < start) or (stop is not None and t >= stop):
+                continue
+            yield self._conns[cid], t, raw
+
+    def deserialize(self, raw: bytes, msgtype: str):
+        """Decode one message (ROS1 serialisation or CDR)."""
+        t = norm_type(msgtype)
+        if self._cdr:
+            return self.typestore.deserialize_cdr(raw, t)
+        return self.typestore.deserialize_ros1(raw, t)
