@@ -118,7 +118,11 @@ def _ros1_records(data: bytes) -> Iterator[tuple[int, dict, bytes]]:
         hdr = _fields(data[i + 4 : i + 4 + hl])
         (dl,) = struct.unpack_from("<I", data, i + 4 + hl)
         start = i + 8 + hl
-        if start + dl > len(data) or "op" not in hdr:
+        if "op" not in hdr:
+            return
+        if start + dl > len(data):  # cut off: an uncompressed chunk is still readable in part
+            if hdr["op"][0] == 0x05 and hdr.get("compression", b"none") == b"none":
+                yield 0x05, hdr, data[start:]
             return
         yield hdr["op"][0], hdr, data[start : start + dl]
         i = start + dl
@@ -152,7 +156,10 @@ def _ros1_walk(path: Path) -> Iterator[tuple[str, object]]:
                     return
                 yield from inner(_ros1_records(body))
 
-    yield from inner(_ros1_records(data[len(_ROS1_MAGIC) :]))
+    try:
+        yield from inner(_ros1_records(data[len(_ROS1_MAGIC) :]))
+    except struct.error:  # a record header cut off
+        return
 
 
 def _mcap_str(buf: bytes, i: int) -> tuple[str, int]:
@@ -163,7 +170,9 @@ def _mcap_str(buf: bytes, i: int) -> tuple[str, int]:
 def _mcap_records(data: bytes, i: int) -> Iterator[tuple[int, bytes]]:
     while i + 9 <= len(data):
         op, n = struct.unpack_from("<BQ", data, i)
-        if i + 9 + n > len(data):
+        if i + 9 + n > len(data):  # cut off: an uncompressed chunk is still readable in part
+            if op == 0x06:
+                yield op, data[i + 9 :]
             return
         yield op, data[i + 9 : i + 9 + n]
         i += 9 + n
@@ -197,6 +206,8 @@ def _mcap_walk(path: Path) -> Iterator[tuple[str, object]]:
                 comp, j = _mcap_str(body, j)
                 (n,) = struct.unpack_from("<Q", body, j)
                 raw = body[j + 8 : j + 8 + n]
+                if len(raw) < n and comp:
+                    return  # a compressed chunk cut off
                 try:
                     if comp == "zstd":
                         try:
@@ -212,7 +223,10 @@ def _mcap_walk(path: Path) -> Iterator[tuple[str, object]]:
                     return
                 yield from inner(_mcap_records(raw, 0))
 
-    yield from inner(_mcap_records(data, len(_MCAP_MAGIC)))
+    try:
+        yield from inner(_mcap_records(data, len(_MCAP_MAGIC)))
+    except (struct.error, UnicodeDecodeError):  # a record cut off inside its fields
+        return
 
 
 class SalvageReader:

@@ -1,0 +1,244 @@
+"""Bags as a ROS user meets them (SPEC 9.6): several cameras, poses only in TF, late odometry,
+several pose topics, killed and truncated recordings. Each case checks what the user sees."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.bags import DamagedBagError, camera_info_for, open_bag
+from rabrl_jax.cli import main as cli_main
+
+pytest.importorskip("rosbags")
+
+from bag_writers import BASE, Bag, make_active, mcap_file  # noqa: E402
+
+W, H = 16, 12
+IMG, INFO = "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"
+ODOM, TF = "nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage"
+
+
+def _rgb(k: int) -> np.ndarray:
+    return np.random.default_rng(k).integers(0, 256, (H, W, 3), dtype=np.uint8)
+
+
+def _rgbd_bag(path, kind="mcap", n=5):
+    with Bag(path, kind) as b:
+        for k in range(n):
+            ns = BASE + k * 10**8
+            b.write("/camera/color/camera_info", INFO, ns, b.camera_info(ns, W, H, 20.0, 7.5))
+            b.write("/camera/depth/camera_info", INFO, ns, b.camera_info(ns, W, H, 11.0, 7.5))
+            b.write("/camera/color/image_raw", IMG, ns, b.rgb_image(ns, _rgb(k)))
+            depth = np.full((H, 2 * W), 7, dtype=np.uint8)
+            b.write(
+                "/camera/depth/image_rect_raw", IMG, ns, b.image(ns, depth, "16UC1", W, H, 2 * W)
+            )
+            b.write("/odom", ODOM, ns, b.odometry(ns, 0.1 * k, 0.0, 0.0))
+    return path
+
+
+def _yamls(tmp_path) -> list:
+    (tmp_path / "cam.yaml").write_text("mount_height: 1.0\npitch_deg: 15\n")
+    (tmp_path / "t.yaml").write_text("terrains: {road: [[0.0, 0.3]]}\n")
+    return ["--camera", tmp_path / "cam.yaml", "--terrains", tmp_path / "t.yaml"]
+
+
+def _cli(capsys, *argv):
+    code = cli_main(["pipeline", *map(str, argv)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_several_cameras_pick_the_image_namespace(tmp_path):
+    bag = _rgbd_bag(tmp_path / "rgbd")
+    with pytest.raises(ValueError, match=r"several image topics .*choose one with --image-topic"):
+        open_bag(bag)
+    src = open_bag(bag, image_topic="/camera/color/image_raw")
+    assert src.camera_info_topic == "/camera/color/camera_info" and src.camera.fx == 20.0
+    assert len(list(src.frames())) == 5
+    src = open_bag(bag, image_topic="/camera/depth/image_rect_raw")
+    assert src.camera_info_topic == "/camera/depth/camera_info" and src.camera.fx == 11.0
+    src = open_bag(
+        bag, image_topic="/camera/color/image_raw", camera_info_topic="/camera/depth/camera_info"
+    )
+    assert src.camera.fx == 11.0
+    infos = ["/zed/left/camera_info", "/zed/right/camera_info"]
+    assert camera_info_for("/zed/left/image_rect_color/compressed", infos) == infos[0]
+    assert camera_info_for("/zed/right/image_raw", infos) == infos[1]
+    assert camera_info_for("/other/image", infos) is None
+    assert camera_info_for("/other/image", infos[:1]) == infos[0]
+
+
+def test_several_cameras_cli_says_which_flag(tmp_path, capsys):
+    bag = _rgbd_bag(tmp_path / "rgbd")
+    (tmp_path / "cam.yaml").write_text("mount_height: 1.0\npitch_deg: 15\n")
+    (tmp_path / "t.yaml").write_text("terrains: {road: [[0.0, 0.3]]}\n")
+    code, _, err = _cli(
+        capsys, bag, "--camera", tmp_path / "cam.yaml", "--terrains", tmp_path / "t.yaml"
+    )
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("rabrl pipeline: error: the bag has several image topics")
+    assert "--image-topic" in err
+
+
+def _tf_bag(path, kind="ros1", with_map=True, odom_from=0.0):
+    """map -> odom (a fixed offset, 1 Hz), odom -> base_link (moving, 10 Hz), a static camera."""
+    mo = (1.0, 2.0, 0.3)
+    with Bag(path, kind) as b:
+        static = [("base_link", "camera_link", 0.2, 0.0, 1.0, 0.0)]
+        b.write("/tf_static", TF, BASE, b.tf(BASE, static))
+        for k in range(31):
+            ns = BASE + k * 10**8
+            t = k / 10
+            if t >= odom_from:
+                b.write("/tf", TF, ns, b.tf(ns, [("odom", "base_link", t, 0.0, 0.0, 0.1 * t)]))
+            if with_map and k % 10 == 0:
+                b.write("/tf", TF, ns, b.tf(ns, [("map", "odom", *mo[:2], 0.0, mo[2])]))
+        for k in range(6):
+            ns = BASE + 50_000_000 + k * 5 * 10**8 // 2
+            b.write("/cam/image", IMG, ns, b.rgb_image(ns, _rgb(k)))
+    return path, mo
+
+
+def test_poses_only_in_tf(tmp_path):
+    bag, (dx, dy, th) = _tf_bag(tmp_path / "tf_only.bag")
+    src = open_bag(bag)
+    assert src.pose_source == "TF map -> odom -> base_link"
+    frames = list(src.frames())
+    assert len(frames) == 6
+    for f in frames:
+        t = f.time
+        want = [dx + np.cos(th) * t, dy + np.sin(th) * t, th + 0.1 * t]
+        np.testing.assert_allclose(f.pose, want, atol=1e-9)
+    # another chain on request; an unknown frame names the transforms there are
+    src = open_bag(bag, tf="odom:base_link")
+    f = next(src.frames())
+    np.testing.assert_allclose(f.pose, [f.time, 0.0, 0.1 * f.time], atol=1e-9)
+    with pytest.raises(
+        ValueError, match=r"no chain map -> \.\.\. -> base_footprint.*odom -> base_link"
+    ):
+        open_bag(bag, tf="map:base_footprint")
+    with pytest.raises(ValueError, match="--tf must be WORLD:ROBOT"):
+        open_bag(bag, tf="map")
+    bag2, _ = _tf_bag(tmp_path / "odom_only.bag", with_map=False)
+    assert open_bag(bag2).pose_source == "TF odom -> base_link"
+
+
+def test_pose_with_covariance_and_several_pose_topics(tmp_path):
+    path = tmp_path / "amcl"
+    with Bag(path, "sqlite3") as b:
+        for k in range(4):
+            ns = BASE + k * 10**8
+            b.write("/cam/image", IMG, ns, b.rgb_image(ns, _rgb(k)))
+            b.write(
+                "/amcl_pose",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                ns,
+                b.pose_cov(ns, k, 2 * k, 0.1),
+            )
+            b.write("/odom", ODOM, ns, b.odometry(ns, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match=r"several pose topics \['/amcl_pose', '/odom'\].*--tf"):
+        open_bag(path)
+    src = open_bag(path, pose_topic="/amcl_pose")
+    poses = np.stack([f.pose for f in src.frames()])
+    np.testing.assert_allclose(poses, [[k, 2 * k, 0.1] for k in range(4)], atol=1e-9)
+
+
+def _drive_bag(path, n=8, odom_from=1.0):
+    """Images at 5 Hz from the bag's start; odometry only from ``odom_from`` seconds."""
+    from perception.render import default_camera
+
+    cam = default_camera(32, 24)
+    with Bag(path, "sqlite3") as b:
+        b.write("/cam/camera_info", INFO, BASE, b.camera_info(BASE, 32, 24, cam.fx, cam.cx))
+        for k in range(n):
+            ns = BASE + k * 2 * 10**8
+            img = np.zeros((24, 32, 3), dtype=np.uint8)
+            img[12:] = (90, 140, 60) if k % 2 else (120, 120, 120)
+            img[:12] = (150, 190, 240)
+            b.write("/cam/image", IMG, ns, b.rgb_image(ns, img))
+            if k * 0.2 >= odom_from - 1e-9:
+                b.write("/odom", ODOM, ns, b.odometry(ns, 0.5 * k, 0.0, 0.0))
+    return path
+
+
+def test_late_odometry_intervals_count_from_the_bag_start(tmp_path, capsys):
+    bag = _drive_bag(tmp_path / "late")
+    (tmp_path / "cam.yaml").write_text("mount_height: 1.0\npitch_deg: 20\n")
+    (tmp_path / "t.yaml").write_text("terrains: {road: [[0.0, 0.5]], grass: [[1.0, 1.5]]}\n")
+    code, out, err = _cli(
+        capsys,
+        bag,
+        "--camera",
+        tmp_path / "cam.yaml",
+        "--terrains",
+        tmp_path / "t.yaml",
+        "--small",
+        "--out",
+        tmp_path / "out",
+    )
+    assert code == 2 and err.count("\n") == 1
+    assert (
+        "error: terrain 'road': interval [0, 0.5] s holds no frame (the frames with a pose cover "
+        "0.8-1.4 s from the bag's start)" in err
+    )
+    assert "camera info /cam/camera_info" in out and "poses from topic /odom" in out
+    assert "pass 1: 4 frames (4 without a pose, 0 skipped by --every)" in out
+
+
+def test_frame_window_options(tmp_path):
+    src = open_bag(_drive_bag(tmp_path / "w", n=10, odom_from=0.0))
+    assert [round(f.time, 3) for f in src.frames(every=3)] == [0.0, 0.6, 1.2, 1.8]
+    assert [round(f.time, 3) for f in src.frames(start=0.5, end=1.1)] == [0.6, 0.8, 1.0]
+    assert len(list(src.frames(max_frames=4))) == 4
+    assert src.duration == pytest.approx(1.8)
+
+
+def _plain_bag(path, n=40):
+    with Bag(path, "ros1", compression="lz4", chunk=4000) as b:
+        for k in range(n):
+            ns = BASE + k * 10**8
+            b.write("/cam/image", IMG, ns, b.rgb_image(ns, _rgb(k)))
+            b.write("/odom", ODOM, ns, b.odometry(ns, 0.1 * k, 0.0, 0.0))
+    return path
+
+
+def test_killed_recording_bag_active(tmp_path, capsys):
+    full = _plain_bag(tmp_path / "run.bag")
+    active = make_active(full, tmp_path / "run.bag.active")
+    code, _, err = _cli(capsys, active, *_yamls(tmp_path))
+    assert code == 2 and err.count("\n") == 1
+    assert "is a recording that was not closed (rosbag record was killed)" in err
+    assert f"`rosbag reindex {active}`" in err and "--salvage" in err and "(80 messages)" in err
+    src = open_bag(active, salvage=True)
+    assert src.salvaged and src.pose_source == "topic /odom (nav_msgs/msg/Odometry)"
+    frames = list(src.frames())
+    assert len(frames) == 40
+    np.testing.assert_array_equal(frames[7].image, _rgb(7))
+
+
+def test_truncated_bag_and_mcap(tmp_path, capsys):
+    full = _plain_bag(tmp_path / "run.bag")
+    cut = tmp_path / "cut.bag"
+    data = full.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    with pytest.raises(DamagedBagError, match=r"damaged or missing index.*rosbag reindex"):
+        open_bag(cut)
+    n = len(list(open_bag(cut, salvage=True).frames()))
+    assert 10 < n < 40
+
+    folder = _rgbd_bag(tmp_path / "rgbd", "mcap", n=30)
+    mc = mcap_file(folder)
+    data = mc.read_bytes()
+    bare = tmp_path / "cut.mcap"
+    bare.write_bytes(data[: int(len(data) * 0.6)])
+    mc.write_bytes(data[: int(len(data) * 0.6)])
+    for path in (bare, folder):
+        code, _, err = _cli(capsys, path, *_yamls(tmp_path))
+        assert code == 2 and err.count("\n") == 1, err
+        assert "truncated or damaged MCAP file" in err and "mcap recover" in err
+        assert "--salvage" in err
+    src = open_bag(bare, image_topic="/camera/color/image_raw", salvage=True)
+    frames = list(src.frames())
+    assert 5 < len(frames) < 30
+    np.testing.assert_array_equal(frames[3].image, _rgb(3))
