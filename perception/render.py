@@ -34,7 +34,10 @@ from perception.camera import (
 from perception.classes import BUILDING, GRASS, GRAVEL, ROAD, SKY, TERRAIN_CLASSES, UNLABELED
 
 __all__ = [
+    "DEFAULT_LOOK",
+    "EVENING_LOOK",
     "Building",
+    "Look",
     "Demonstration",
     "RenderedFrame",
     "Scene",
@@ -44,6 +47,9 @@ __all__ = [
     "drive_poses",
     "render_drive",
     "render_frame",
+    "second_camera",
+    "second_drive",
+    "second_scene",
     "terrain_demonstrations",
 ]
 
@@ -128,25 +134,79 @@ class RenderedFrame(NamedTuple):
 
 @lru_cache(maxsize=1)
 def _textures() -> dict[str, np.ndarray]:
+    from scipy.ndimage import gaussian_filter
     from skimage import data
 
     out = {}
     for name in ("grass", "gravel", "brick"):
-        t = getattr(data, name)().astype(np.float32) / 255.0
+        out[name] = getattr(data, name)().astype(np.float32) / 255.0
+    # Procedural textures for the second drive (not photographs of the first one):
+    rng = np.random.default_rng(20)
+    noise = rng.standard_normal((3, 512, 512)).astype(np.float32)
+    # long thin blades, leaning one way
+    out["blades"] = gaussian_filter(noise[0], (6.0, 0.7), mode="wrap")
+    # pebbles: blobs of a few pixels with dark gaps
+    blobs = gaussian_filter(noise[1], 3.0, mode="wrap")
+    out["pebbles"] = np.tanh(4.0 * blobs / blobs.std()) + 0.3 * noise[1]
+    # asphalt: fine grain with sparse bright chips
+    out["asphalt"] = gaussian_filter(noise[2], 0.6, mode="wrap") + 2.5 * (noise[2] > 2.6)
+    for name, t in out.items():
         t = (t - t.mean()) / (t.std() + 1e-6)  # zero mean, unit contrast
         out[name] = np.clip(t, -3.0, 3.0)
     return out
 
 
-# (texture, tint RGB in [0, 1], contrast) per ground class.
-_GROUND_LOOK = {
-    GRASS: ("grass", (0.30, 0.55, 0.18), 0.30),
-    GRAVEL: ("gravel", (0.62, 0.58, 0.50), 0.30),
-    ROAD: ("gravel", (0.30, 0.30, 0.32), 0.15),
-    UNLABELED: ("grass", (0.42, 0.33, 0.22), 0.25),
-}
-_BRICK_TINT = np.array([0.62, 0.30, 0.22])
-_HAZE = np.array([0.75, 0.80, 0.86])
+@dataclass(frozen=True)
+class Look:
+    """How the renderer paints a scene: textures, tints, sky, light and sensor.
+
+    Attributes:
+        ground: Per ground class ``(texture, tint RGB in [0, 1], contrast)``; textures are
+            ``grass``, ``gravel``, ``brick`` (scikit-image photographs) or the procedural
+            ``blades``, ``pebbles``, ``asphalt``.
+        brick_tint: Tint of the building walls.
+        sky: ``(horizon RGB, zenith RGB)``.
+        haze: Haze colour.
+        light: Per-channel gain of the light (colour cast and exposure).
+        vignette: Darkening toward the image corners (0: none).
+        noise: Standard deviation of the sensor noise (fraction of full scale).
+    """
+
+    ground: dict = field(
+        default_factory=lambda: {
+            GRASS: ("grass", (0.30, 0.55, 0.18), 0.30),
+            GRAVEL: ("gravel", (0.62, 0.58, 0.50), 0.30),
+            ROAD: ("gravel", (0.30, 0.30, 0.32), 0.15),
+            UNLABELED: ("grass", (0.42, 0.33, 0.22), 0.25),
+        }
+    )
+    brick_tint: tuple[float, float, float] = (0.62, 0.30, 0.22)
+    sky: tuple = ((0.80, 0.86, 0.95), (0.35, 0.55, 0.90))
+    haze: tuple[float, float, float] = (0.75, 0.80, 0.86)
+    light: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    vignette: float = 0.0
+    noise: float = 0.0
+
+
+DEFAULT_LOOK = Look()
+"""The look of the first drive (and of the pipeline's rendered scene)."""
+
+EVENING_LOOK = Look(
+    ground={
+        GRASS: ("blades", (0.42, 0.47, 0.20), 0.40),
+        GRAVEL: ("pebbles", (0.50, 0.47, 0.44), 0.35),
+        ROAD: ("asphalt", (0.36, 0.35, 0.36), 0.12),
+        UNLABELED: ("blades", (0.38, 0.30, 0.20), 0.30),
+    },
+    brick_tint=(0.55, 0.52, 0.48),
+    sky=((0.95, 0.78, 0.60), (0.45, 0.50, 0.70)),
+    haze=(0.85, 0.72, 0.60),
+    light=(1.05, 0.90, 0.72),
+    vignette=0.35,
+    noise=0.025,
+)
+"""The second drive's look: other textures (procedural, not the photographs), dry grass,
+evening light with a warm cast, vignetting and sensor noise."""
 
 
 def _sample(tex: np.ndarray, a: np.ndarray, b: np.ndarray, scale: float) -> np.ndarray:
@@ -209,6 +269,7 @@ def render_frame(
     camera: PinholeCamera | GroundRays,
     pose: np.ndarray | Sequence[float],
     haze_distance: float = 80.0,
+    look: Look = DEFAULT_LOOK,
 ) -> RenderedFrame:
     """Render one frame of the scene from a robot pose.
 
@@ -218,6 +279,7 @@ def render_frame(
             (without ``max_range``).
         pose: Robot pose ``(x, y, yaw)``.
         haze_distance: Distance (metres) of the exponential haze toward the horizon.
+        look: Textures, tints, sky, light and sensor (:class:`Look`).
 
     Returns:
         The :class:`RenderedFrame`.
@@ -262,7 +324,7 @@ def render_frame(
 
     rgb = np.zeros((h * w, 3))
     tex = _textures()
-    for cls, (tname, tint, contrast) in _GROUND_LOOK.items():
+    for cls, (tname, tint, contrast) in look.ground.items():
         sel = is_ground & (classes == cls)
         if not sel.any():
             continue
@@ -275,23 +337,30 @@ def render_frame(
         along = np.where(ax == 0, p[:, 1], p[:, 0])  # wall coordinate
         v = _sample(tex["brick"], -p[:, 2], along, 3.0)
         shade = np.select([ax == 0, ax == 1], [0.85, 0.65], 1.0)  # roofs brightest
-        rgb[is_bld] = _BRICK_TINT * (shade * (1.0 + 0.25 * v))[:, None]
+        rgb[is_bld] = np.asarray(look.brick_tint) * (shade * (1.0 + 0.25 * v))[:, None]
     if is_sky.any():
         ds = d[is_sky]
         elev = np.arctan2(ds[:, 2], np.hypot(ds[:, 0], ds[:, 1]))
         k = np.clip(elev / 0.6, 0.0, 1.0)[:, None]
-        rgb[is_sky] = (1 - k) * np.array([0.80, 0.86, 0.95]) + k * np.array([0.35, 0.55, 0.90])
+        rgb[is_sky] = (1 - k) * np.asarray(look.sky[0]) + k * np.asarray(look.sky[1])
     # Distance haze on ground and buildings.
     dist = np.where(is_bld, t_bld, np.where(is_ground, t_ground, 0.0)) * np.linalg.norm(d, axis=1)
     fog = (1.0 - np.exp(-dist / float(haze_distance)))[:, None]
     solid = (is_bld | is_ground)[:, None]
-    rgb = np.where(solid, (1 - fog) * rgb + fog * _HAZE, rgb)
+    rgb = np.where(solid, (1 - fog) * rgb + fog * np.asarray(look.haze), rgb)
+    if look.light != (1.0, 1.0, 1.0) or look.vignette or look.noise:
+        rgb = rgb * np.asarray(look.light)
+        vv, uu = np.mgrid[0:h, 0:w]
+        r2 = ((uu - w / 2) / (w / 2)) ** 2 + ((vv - h / 2) / (h / 2)) ** 2
+        rgb = rgb * (1.0 - look.vignette * r2.reshape(-1, 1) / 2.0)
+        seed = [int(abs(v) * 1000) % (2**31) for v in pose]
+        rgb = rgb + look.noise * np.random.default_rng(seed).standard_normal(rgb.shape)
     rgb8 = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(h, w, 3)
     return RenderedFrame(rgb8, classes.reshape(h, w), pose.copy(), cells.reshape(h, w))
 
 
 def render_drive(
-    scene: Scene, camera: PinholeCamera, poses: np.ndarray
+    scene: Scene, camera: PinholeCamera, poses: np.ndarray, look: Look = DEFAULT_LOOK
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render a drive.
 
@@ -299,6 +368,7 @@ def render_drive(
         scene: The scene.
         camera: The camera.
         poses: ``[N, 3]`` robot poses.
+        look: Textures, tints, sky, light and sensor.
 
     Returns:
         ``(rgb [N, h, w, 3] uint8, classes [N, h, w] int64)``.
@@ -307,7 +377,7 @@ def render_drive(
     if poses.ndim != 2 or poses.shape[1] != 3:
         raise ValueError(f"poses must be [N, 3], got shape {poses.shape}")
     rays = ground_rays(camera)
-    frames = [render_frame(scene, rays, p) for p in poses]
+    frames = [render_frame(scene, rays, p, look=look) for p in poses]
     rgb = (
         np.stack([f.rgb for f in frames])
         if frames
@@ -424,4 +494,39 @@ def default_camera(width: int = 640, height: int = 480) -> PinholeCamera:
     """The renderer's robot camera: 75 degree horizontal FOV, 1.2 m high, pitched 12 deg."""
     return PinholeCamera.from_fov(
         width, height, 75.0, mount_height=1.2, mount_x=0.3, pitch=np.deg2rad(12.0)
+    )
+
+
+def second_scene(resolution: float = 0.25) -> Scene:
+    """A second test drive's ground: 64 m x 16 m, road, then grass, then gravel ahead.
+
+    A road band (``y`` 6-10 m) for ``x < 22`` with grass north of it and gravel south; grass
+    across for ``22 <= x < 42``; gravel beyond, with wavy borders, and two pale buildings.
+    Meant to be seen with :data:`EVENING_LOOK` and :func:`second_camera`.
+    """
+    grid = MapGrid(int(round(16 / resolution)), int(round(64 / resolution)), resolution)
+    c = grid.cell_centers()
+    xx, yy = c[..., 0], c[..., 1]
+    x1 = 22.0 + 1.5 * np.sin(yy / 2.5)
+    x2 = 42.0 + 1.5 * np.sin(yy / 3.0 + 1.0)
+    road = (xx < x1) & (yy >= 6.0 + 0.4 * np.sin(xx / 3.0)) & (yy < 10.0)
+    terrain = np.where(xx < x1, np.where(yy >= 8.0, GRASS, GRAVEL), GRASS)
+    terrain = np.where(road, ROAD, np.where(xx >= x2, GRAVEL, terrain)).astype(np.int64)
+    buildings = (Building(10.0, 14.5, 16.0, 16.0, 3.0), Building(50.0, 0.0, 56.0, 1.2, 4.0))
+    return Scene(terrain, grid, buildings)
+
+
+def second_drive(frames: int = 120) -> np.ndarray:
+    """``[frames, 3]`` poses of a forward drive along :func:`second_scene`: road, grass,
+    gravel, with a gentle weave."""
+    x = np.linspace(2.0, 61.0, int(frames))
+    y = 8.0 + 0.8 * np.sin(x / 6.0)
+    yaw = np.arctan2(0.8 / 6.0 * np.cos(x / 6.0), 1.0)
+    return np.stack([x, y, yaw], axis=1)
+
+
+def second_camera(width: int = 160, height: int = 120) -> PinholeCamera:
+    """The second drive's camera: lower (0.6 m), wider (90 degrees), pitched 20 degrees."""
+    return PinholeCamera.from_fov(
+        width, height, 90.0, mount_height=0.6, mount_x=0.2, pitch=np.deg2rad(20.0)
     )

@@ -326,51 +326,10 @@ def open_bag(
     try:
         conns = reader.connections
         topics = {c.topic: norm_type(c.msgtype) for c in conns}
-        img = _choose(conns, IMAGE_TYPES, image_topic, "image", "--image-topic")
-        if img is None:
-            raise ValueError(
-                f"{p}: no sensor_msgs/Image or CompressedImage topic (topics: {topics})"
-            )
-        infos = _topics(conns, CAMERA_INFO_TYPES)
-        if camera_info_topic is not None:
-            info = _choose(conns, CAMERA_INFO_TYPES, camera_info_topic, "camera info", "")
-        else:
-            info = camera_info_for(img, infos)
-            if info is None and infos:
-                raise ValueError(
-                    f"the bag has several camera info topics {infos} and none is in the "
-                    f"namespace of {img}: choose one with --camera-info-topic"
-                )
+        img, info = _camera_topics(p, conns, topics, image_topic, camera_info_topic)
         t0 = int(reader.start_time)
         duration = (int(reader.end_time) - t0) / _NS
-        tf_conns = [c for c in conns if norm_type(c.msgtype) in TF_TYPES]
-        pose_t = None
-        if tf is None:
-            pose_t = _choose(
-                conns, POSE_TYPES, pose_topic, "pose", "--pose-topic (or --tf WORLD:ROBOT)"
-            )
-        if pose_t is not None:
-            pc = [c for c in conns if c.topic == pose_t]
-            times, poses = [], []
-            for conn, t, raw in reader.messages(connections=pc):
-                msg = reader.deserialize(raw, conn.msgtype)
-                times.append((stamp_ns(msg, t) - t0) / _NS)
-                poses.append(pose_from_msg(msg, conn.msgtype))
-            if not times:
-                raise ValueError(f"{p}: the pose topic {pose_t} has no messages")
-            track = PoseTrack.from_samples(times, poses, max_gap)
-            source = f"topic {pose_t} ({topics[pose_t]})"
-        elif tf_conns:
-            tree = _read_tf(reader, tf_conns, t0, max_gap)
-            world, robot = _tf_frames(tf, tree)
-            chain = tree.chain(world, robot)
-            track = _TFTrack(tree, world, robot)
-            source = f"TF {' -> '.join(chain)}"
-        else:
-            raise ValueError(
-                f"{p}: no pose: no geometry_msgs/PoseStamped, PoseWithCovarianceStamped or "
-                "nav_msgs/Odometry topic, and no /tf"
-            )
+        track, source = _pose_source(p, reader, conns, topics, pose_topic, tf, t0, max_gap)
         camera = None
         if info is not None:
             first = _first(reader, [c for c in conns if c.topic == info])
@@ -399,6 +358,50 @@ def open_bag(
         salvaged=isinstance(reader, _salvage_type()),
         topics=topics,
     )
+
+
+def _camera_topics(p, conns, topics, image_topic, camera_info_topic):
+    """The image topic and its ``CameraInfo`` topic (or None)."""
+    img = _choose(conns, IMAGE_TYPES, image_topic, "image", "--image-topic")
+    if img is None:
+        raise ValueError(f"{p}: no sensor_msgs/Image or CompressedImage topic (topics: {topics})")
+    infos = _topics(conns, CAMERA_INFO_TYPES)
+    if camera_info_topic is not None:
+        return img, _choose(conns, CAMERA_INFO_TYPES, camera_info_topic, "camera info", "")
+    info = camera_info_for(img, infos)
+    if info is None and infos:
+        raise ValueError(
+            f"the bag has several camera info topics {infos} and none is in the namespace of "
+            f"{img}: choose one with --camera-info-topic"
+        )
+    return img, info
+
+
+def _pose_source(p, reader, conns, topics, pose_topic, tf, t0: int, max_gap: float):
+    """The pose track (a pose topic, else the TF tree) and its description."""
+    pose_t = None
+    if tf is None:
+        pose_t = _choose(
+            conns, POSE_TYPES, pose_topic, "pose", "--pose-topic (or --tf WORLD:ROBOT)"
+        )
+    if pose_t is not None:
+        times, poses = [], []
+        for conn, t, raw in reader.messages(connections=[c for c in conns if c.topic == pose_t]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            times.append((stamp_ns(msg, t) - t0) / _NS)
+            poses.append(pose_from_msg(msg, conn.msgtype))
+        if not times:
+            raise ValueError(f"{p}: the pose topic {pose_t} has no messages")
+        return PoseTrack.from_samples(times, poses, max_gap), f"topic {pose_t} ({topics[pose_t]})"
+    tf_conns = [c for c in conns if norm_type(c.msgtype) in TF_TYPES]
+    if not tf_conns:
+        raise ValueError(
+            f"{p}: no pose: no geometry_msgs/PoseStamped, PoseWithCovarianceStamped or "
+            "nav_msgs/Odometry topic, and no /tf"
+        )
+    tree = _read_tf(reader, tf_conns, t0, max_gap)
+    world, robot = _tf_frames(tf, tree)
+    return _TFTrack(tree, world, robot), f"TF {' -> '.join(tree.chain(world, robot))}"
 
 
 def _salvage_type():

@@ -17,7 +17,12 @@ import numpy as np
 
 from perception.camera import MapGrid, PinholeCamera, ground_rays, label_shares, project_labels
 from perception.evidence import poses_to_cells, traversal_evidence
-from rabrl_jax.experiments.pipeline.config import MODELS, SEG_EPSILONS, PipelineConfig
+from rabrl_jax.experiments.pipeline.config import (
+    MODELS,
+    SEG_EPSILONS,
+    PipelineConfig,
+    default_config,
+)
 from rabrl_jax.experiments.pipeline.figures import figure_segmentation
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
 from rabrl_jax.experiments.pipeline.report import ranking, weight_rows, write_table
@@ -38,6 +43,7 @@ __all__ = [
     "bag_grid",
     "first_pass",
     "interval_rows",
+    "read_stream",
     "run_bag",
     "second_pass",
 ]
@@ -376,9 +382,6 @@ def run_bag(
     their costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention; cells the camera never
     saw are unknown, 255).
     """
-    from perception.bags import open_bag
-    from rabrl_jax.experiments.pipeline.config import default_config
-
     cfg = default_config(False) if config is None else config
     opts = BagOptions() if options is None else options
     out = Path(out_dir)
@@ -389,6 +392,65 @@ def run_bag(
             print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
 
     plan = load_bag_plan(terrains_yaml)
+    src, camera, fp = read_stream(bag, camera_yaml, opts, cfg, say)
+    iv_rows = interval_rows(plan, fp.times)
+    grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
+    n = len(fp.times)
+    picks = sorted({n // 6, n // 2, (5 * n) // 6})
+    rays = ground_rays(camera, max_range=plan.max_range)
+    counts, shown, shown_labels = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
+    say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
+    shares = label_shares(counts)
+    refinements = refine_all(_demo_evidence(plan, fp.times, fp.poses, grid, shares), cfg.epsilon)
+    ref, names = refinements[cfg.epsilon], list(plan.terrains)
+    _check_terrains(ref, names, src.grey)
+    phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
+    channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
+    out.mkdir(parents=True, exist_ok=True)
+    unknown = _save_features(out, phi, channels, grid, cfg)
+    if figures:
+        figure_segmentation(
+            out / "segmentation.png", shown, None, shown_labels, ref, fp.model.n_labels, names
+        )
+    fit = _learn(out, plan, fp, phi, grid, cfg) if plan.reward_demos else None
+    c = fp.counts
+    notes = []
+    if c.no_pose:
+        notes.append(
+            f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
+            f"(poses from {src.pose_source} cover {src.pose_span[0]:.1f}-"
+            f"{src.pose_span[1]:.1f} s from the bag's start)"
+        )
+    res = BagResult(
+        channels=channels,
+        n_labels=fp.model.n_labels,
+        refined_channels={e: refinements[e].n_channels for e in SEG_EPSILONS},
+        counts_table=_count_rows(refinements),
+        intervals_table=iv_rows,
+        frames=n,
+        frames_without_pose=c.no_pose,
+        pose_source=src.pose_source,
+        image_topic=src.image_topic,
+        camera_info_topic=src.camera_info_topic,
+        frames_per_second=2 * n / max(time.perf_counter() - t_start, 1e-9),
+        phi=phi,
+        unknown=unknown,
+        seconds=time.perf_counter() - t_start,
+        weights=None if fit is None else {m: fit.weights(m) for m in MODELS},
+        entropy=None if fit is None else fit.entropy,
+        weights_table=None if fit is None else weight_rows(channels, fit, mean=False),
+        ranking=ranking(channels, fit) if fit is not None else [],
+        notes=notes + (evidence_notes(channels, fit) if fit is not None else []),
+    )
+    _write_bag_tables(out, res, Path(bag).name, src, fp, cfg)
+    say(f"done in {res.seconds:.1f} s")
+    return res
+
+
+def read_stream(bag, camera_yaml, opts: BagOptions, cfg: PipelineConfig, say):
+    """Open the bag, the camera, and run the first pass; returns ``(source, camera, pass)``."""
+    from perception.bags import open_bag
+
     src = open_bag(
         bag,
         opts.image_topic,
@@ -409,87 +471,45 @@ def run_bag(
         raise ValueError(
             f"the camera is {camera.width}x{camera.height}, the images {fp.size[0]}x{fp.size[1]}"
         )
-    n, c = len(fp.times), fp.counts
+    c = fp.counts
     say(
-        f"pass 1: {n} frames ({c.no_pose} without a pose, {c.skipped} skipped by --every), "
-        f"USSL {fp.model.n_labels} labels, {n / max(fp.seconds, 1e-9):.1f} frames/s"
+        f"pass 1: {len(fp.times)} frames ({c.no_pose} without a pose, {c.skipped} skipped by "
+        f"--every), USSL {fp.model.n_labels} labels, {len(fp.times) / max(fp.seconds, 1e-9):.1f}"
+        " frames/s"
     )
-    iv_rows = interval_rows(plan, fp.times)
-    grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
-    rays = ground_rays(camera, max_range=plan.max_range)
-    picks = sorted({n // 6, n // 2, (5 * n) // 6})
-    counts, shown, shown_labels = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
-    say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
-    shares = label_shares(counts)
-    evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    refinements = refine_all(evidence, cfg.epsilon)
-    ref = refinements[cfg.epsilon]
-    names = list(plan.terrains)
-    _check_terrains(ref, names, src.grey)
-    count_rows = _count_rows(refinements)
-    phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
-    channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
-    res = grid.resolution * cfg.mdp_factor
+    return src, camera, fp
+
+
+def _save_features(out: Path, phi, channels, grid: MapGrid, cfg: PipelineConfig) -> np.ndarray:
     unknown = ~np.any(phi != 0, axis=-1)
-    out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         out / "features.npz",
         phi=phi,
         channels=np.asarray(channels),
-        resolution=res,
+        resolution=grid.resolution * cfg.mdp_factor,
         origin=np.array([grid.origin_x, grid.origin_y]),
         unknown=unknown,
     )
+    return unknown
+
+
+def _write_bag_tables(out: Path, res: BagResult, name: str, src, fp, cfg) -> None:
     texts = [
-        write_table(iv_rows, out / "intervals", "Frames per interval (s from the bag's start)"),
-        write_table(count_rows, out / "label_counts", "Label counts per epsilon"),
+        write_table(
+            res.intervals_table, out / "intervals", "Frames per interval (s from the bag's start)"
+        ),
+        write_table(res.counts_table, out / "label_counts", "Label counts per epsilon"),
     ]
-    if figures:
-        figure_segmentation(
-            out / "segmentation.png", shown, None, shown_labels, ref, fp.model.n_labels, names
-        )
-    fit = _learn(out, plan, fp, phi, grid, cfg) if plan.reward_demos else None
-    if fit is not None:
-        w_rows = weight_rows(channels, fit, mean=False)
-        texts.insert(0, write_table(w_rows, out / "weights", "Weights per model"))
-    notes = []
-    if c.no_pose:
-        notes.append(
-            f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
-            f"(poses from {src.pose_source} cover {src.pose_span[0]:.1f}-"
-            f"{src.pose_span[1]:.1f} s from the bag's start)"
-        )
-    notes += evidence_notes(channels, fit) if fit is not None else []
-    seconds = time.perf_counter() - t_start
-    rank = ranking(channels, fit) if fit is not None else []
+    if res.weights_table:
+        texts.insert(0, write_table(res.weights_table, out / "weights", "Weights per model"))
+    phi = res.phi
     head = (
-        f"{n} frames of {src.image_topic} ({fp.size[0]}x{fp.size[1]}, {src.encoding}), poses "
-        f"from {src.pose_source}, USSL {fp.model.n_labels} labels, map "
-        f"{phi.shape[0]}x{phi.shape[1]} cells of {res:g} m ({int(unknown.sum())} never seen), "
-        f"D = {phi.shape[-1]} ({', '.join(channels)}), {seconds:.1f} s"
+        f"{res.frames} frames of {src.image_topic} ({fp.size[0]}x{fp.size[1]}, {src.encoding}), "
+        f"poses from {src.pose_source}, USSL {res.n_labels} labels, map "
+        f"{phi.shape[0]}x{phi.shape[1]} cells of {cfg.map_resolution * cfg.mdp_factor:g} m "
+        f"({int(res.unknown.sum())} never seen), D = {phi.shape[-1]} "
+        f"({', '.join(res.channels)}), {res.seconds:.1f} s"
     )
-    lines = [f"# Pipeline on {Path(bag).name}", "", head, ""]
-    lines += [f"- {line}" for line in rank] + [f"- note: {line}" for line in notes] + [""]
-    (out / "summary.md").write_text("\n".join(lines + texts) + "\n")
-    say(f"done in {seconds:.1f} s")
-    return BagResult(
-        channels=channels,
-        n_labels=fp.model.n_labels,
-        refined_channels={e: refinements[e].n_channels for e in SEG_EPSILONS},
-        counts_table=count_rows,
-        intervals_table=iv_rows,
-        frames=n,
-        frames_without_pose=c.no_pose,
-        pose_source=src.pose_source,
-        image_topic=src.image_topic,
-        camera_info_topic=src.camera_info_topic,
-        frames_per_second=2 * n / max(seconds, 1e-9),
-        phi=phi,
-        unknown=unknown,
-        seconds=seconds,
-        weights=None if fit is None else {m: fit.weights(m) for m in MODELS},
-        entropy=None if fit is None else fit.entropy,
-        weights_table=None if fit is None else weight_rows(channels, fit, mean=False),
-        ranking=rank,
-        notes=notes,
-    )
+    lines = [f"# Pipeline on {name}", "", head, ""]
+    lines += [f"- {line}" for line in res.ranking] + [f"- note: {line}" for line in res.notes]
+    (out / "summary.md").write_text("\n".join(lines + [""] + texts) + "\n")

@@ -51,6 +51,8 @@ from rabrl_jax.experiments.pipeline.stages import (
 
 __all__ = [
     "Perception",
+    "write_figures",
+    "write_tables",
     "PipelineResult",
     "Plans",
     "build_mdp",
@@ -279,20 +281,12 @@ def run(
     seg = per.ussl
     say(
         f"USSL: {seg.n_labels} labels from {len(seg.local.sizes)} local models, "
-        f"{seg.frames_per_second:.1f} frames/s"
-    )
-    seg_rows = segmentation_rows(stream.gt, per)
-    count_rows = [
-        {"epsilon": eps} | row for eps in SEG_EPSILONS for row in per.refinements[eps].counts.rows()
-    ]
-    say(
-        "refinement: "
+        f"{seg.frames_per_second:.1f} frames/s; refinement: "
         + ", ".join(f"eps {e:g}: {per.refinements[e].n_channels} channels" for e in SEG_EPSILONS)
     )
     mdp, phi, channels, terrain, passable = build_mdp(stream, per, cfg)
-    res = cfg.map_resolution * cfg.mdp_factor
     hcost = hidden_cost(terrain, passable)
-    demo_cells = reward_demonstrations(hcost, res)
+    demo_cells = reward_demonstrations(hcost, cfg.map_resolution * cfg.mdp_factor)
     demos = [rj.Demonstration(c) for c in demo_cells]
     say(
         f"MDP {mdp.shape[0]}x{mdp.shape[1]}, D = {mdp.num_features} ({', '.join(channels)}), "
@@ -304,67 +298,81 @@ def run(
         f"maxent in {fit.maxent_seconds:.1f} s"
     )
     plans = plan_runs(mdp, fit, hcost, terrain, passable, cfg, seed)
-    w_rows, h_rows = weight_rows(channels, fit), hausdorff_rows(plans)
-    texts = [
-        write_table(w_rows, out / "weights", "Weights per model (reward channels)"),
-        write_table(h_rows, out / "hausdorff", "Modified Hausdorff distance to the expert (m)"),
-        write_table(seg_rows, out / "segmentation", "Segmentation: USSL vs refined"),
-        write_table(count_rows, out / "label_counts", "Label counts per class"),
-    ]
     if figures:
-        n = len(seg.labels)
-        picks = sorted({n // 6, n // 2, (5 * n) // 6})
-        ref = per.refinements[cfg.epsilon]
-        figure_segmentation(
-            out / "segmentation.png",
-            stream.rgb[picks],
-            stream.gt[picks],
-            seg.labels[picks],
-            ref,
-            seg.n_labels,
-        )
-        figure_paths(
-            out / "paths.png",
-            terrain,
-            passable,
-            phi,
-            channels,
-            plans.runs,
-            plans.paths,
-            plans.experts,
-            demo_cells,
-        )
-    seconds = time.perf_counter() - t_start
-    rank, notes = ranking(channels, fit), evidence_notes(channels, fit)
-    summary = (
-        [
-            "# Pipeline: images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
-            "",
-            _summary_head(cfg, per, mdp, fit, seed, seconds),
-            "",
-        ]
-        + [f"- {line}" for line in rank]
-        + [f"- note: {line}" for line in notes]
-        + [""]
-        + texts
-    )
-    (out / "summary.md").write_text("\n".join(summary) + "\n")
-    say(f"done in {seconds:.1f} s")
-    return PipelineResult(
+        write_figures(out, stream, per, cfg, (terrain, passable, phi, channels), plans, demo_cells)
+    res = PipelineResult(
         weights={m: fit.weights(m) for m in MODELS},
         channels=channels,
         entropy=fit.entropy,
         hausdorff=plans.hausdorff,
-        weights_table=w_rows,
-        hausdorff_table=h_rows,
-        segmentation_table=seg_rows,
-        counts_table=count_rows,
-        ranking=rank,
-        notes=notes,
+        weights_table=weight_rows(channels, fit),
+        hausdorff_table=hausdorff_rows(plans),
+        segmentation_table=segmentation_rows(stream.gt, per),
+        counts_table=[
+            {"epsilon": e} | row for e in SEG_EPSILONS for row in per.refinements[e].counts.rows()
+        ],
+        ranking=ranking(channels, fit),
+        notes=evidence_notes(channels, fit),
         n_labels=seg.n_labels,
         refined_channels={e: per.refinements[e].n_channels for e in SEG_EPSILONS},
         frames_per_second=seg.frames_per_second,
-        seconds=seconds,
+        seconds=time.perf_counter() - t_start,
         paths=plans.paths,
         experts=plans.experts,
     )
+    write_tables(out, res, _summary_head(cfg, per, mdp, fit, seed, res.seconds))
+    say(f"done in {res.seconds:.1f} s")
+    return res
+
+
+def write_figures(out: Path, stream, per: Perception, cfg, maps, plans: Plans, demo_cells):
+    """``segmentation.png`` (three frames) and ``paths.png``; ``maps`` is ``(terrain,
+    passable, phi, channels)``."""
+    seg = per.ussl
+    n = len(seg.labels)
+    picks = sorted({n // 6, n // 2, (5 * n) // 6})
+    figure_segmentation(
+        out / "segmentation.png",
+        stream.rgb[picks],
+        stream.gt[picks],
+        seg.labels[picks],
+        per.refinements[cfg.epsilon],
+        seg.n_labels,
+    )
+    terrain, passable, phi, channels = maps
+    figure_paths(
+        out / "paths.png",
+        terrain,
+        passable,
+        phi,
+        channels,
+        plans.runs,
+        plans.paths,
+        plans.experts,
+        demo_cells,
+    )
+
+
+def write_tables(out: Path, res: PipelineResult, head: str) -> None:
+    """The four tables (Markdown + CSV) and ``summary.md``."""
+    texts = [
+        write_table(res.weights_table, out / "weights", "Weights per model (reward channels)"),
+        write_table(
+            res.hausdorff_table, out / "hausdorff", "Modified Hausdorff distance to the expert (m)"
+        ),
+        write_table(res.segmentation_table, out / "segmentation", "Segmentation: USSL vs refined"),
+        write_table(res.counts_table, out / "label_counts", "Label counts per class"),
+    ]
+    summary = (
+        [
+            "# Pipeline: images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
+            "",
+            head,
+            "",
+        ]
+        + [f"- {line}" for line in res.ranking]
+        + [f"- note: {line}" for line in res.notes]
+        + [""]
+        + texts
+    )
+    (out / "summary.md").write_text("\n".join(summary) + "\n")

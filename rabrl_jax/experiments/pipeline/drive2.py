@@ -1,0 +1,191 @@
+"""A second test drive for the bag path: footage that is not the first renderer's (SPEC 9.6).
+
+:func:`perception.render.second_scene` seen with :data:`perception.render.EVENING_LOOK`
+(procedural textures, dry grass, warm evening light, vignetting, sensor noise) from
+:func:`perception.render.second_camera` (0.6 m high, 90 degrees): a forward drive road ->
+grass -> gravel, written as a ROS2 MCAP bag with ``CameraInfo`` and odometry, plus the
+camera (mounting only) and terrains YAML a user would write. :func:`terrain_accuracy`
+scores the perceived map against the true terrain on the cells the camera saw.
+
+    python -m rabrl_jax.experiments.pipeline.drive2 --out results/drive2 [--small]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from perception.classes import CLASS_NAMES
+
+__all__ = ["main", "terrain_accuracy", "write_second_drive"]
+
+_NS = 1_000_000_000
+BASE = 1_700_000_000 * _NS
+
+
+def _intervals(ter: np.ndarray, times: np.ndarray, trim: int = 2) -> dict[str, list]:
+    out: dict[str, list] = {}
+    start = 0
+    for k in range(1, len(ter) + 1):
+        if k == len(ter) or ter[k] != ter[start]:
+            a, b = start + trim, k - 1 - trim
+            if b - a >= 2:
+                name = CLASS_NAMES[int(ter[start])]
+                out.setdefault(name, []).append([float(times[a]), float(times[b])])
+            start = k
+    return out
+
+
+def write_second_drive(
+    folder: str | Path, frames: int = 120, size: tuple[int, int] = (160, 120), dt: float = 0.5
+) -> tuple[Path, Path, Path]:
+    """Render the second drive and write ``drive2.mcap``, ``camera.yaml``, ``terrains.yaml``.
+
+    Returns:
+        ``(bag, camera_yaml, terrains_yaml)``.
+    """
+    import yaml
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from perception.render import EVENING_LOOK, render_drive, second_camera, second_drive
+    from perception.render import second_scene as scene_of
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    scene, cam, poses = scene_of(), second_camera(*size), second_drive(frames)
+    rgb, _ = render_drive(scene, cam, poses, EVENING_LOOK)
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t = store.types
+    bag = out / "drive2"
+    if bag.exists():
+        import shutil
+
+        shutil.rmtree(bag)
+
+    def header(ns, frame):
+        stamp = t["builtin_interfaces/msg/Time"](sec=ns // _NS, nanosec=ns % _NS)
+        return t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        ci = w.add_connection("/front/image_raw", "sensor_msgs/msg/Image", typestore=store)
+        cc = w.add_connection("/front/camera_info", "sensor_msgs/msg/CameraInfo", typestore=store)
+        co = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
+        k = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=float)
+        roi = t["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        )
+        info = t["sensor_msgs/msg/CameraInfo"](
+            header=header(BASE, "front"), height=cam.height, width=cam.width,
+            distortion_model="plumb_bob", d=np.zeros(5), k=k, r=np.eye(3).ravel(),
+            p=np.zeros(12), binning_x=0, binning_y=0, roi=roi,
+        )  # fmt: skip
+        w.write(cc, BASE, store.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
+        vec = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        for i, (img, (x, y, yaw)) in enumerate(zip(rgb, poses, strict=True)):
+            ns = BASE + int(round(i * dt * _NS))
+            pose = t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                orientation=t["geometry_msgs/msg/Quaternion"](
+                    x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))
+                ),
+            )
+            odom = t["nav_msgs/msg/Odometry"](
+                header=header(ns, "odom"), child_frame_id="base_link",
+                pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                twist=t["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=t["geometry_msgs/msg/Twist"](linear=vec, angular=vec),
+                    covariance=np.zeros(36),
+                ),
+            )  # fmt: skip
+            w.write(co, ns, store.serialize_cdr(odom, "nav_msgs/msg/Odometry"))
+            im = t["sensor_msgs/msg/Image"](
+                header=header(ns, "front"), height=cam.height, width=cam.width, encoding="rgb8",
+                is_bigendian=0, step=3 * cam.width, data=np.ascontiguousarray(img).reshape(-1),
+            )  # fmt: skip
+            w.write(ci, ns, store.serialize_cdr(im, "sensor_msgs/msg/Image"))
+    cam_yaml = out / "camera.yaml"
+    cam_yaml.write_text(
+        yaml.safe_dump(
+            {"mount_height": 0.6, "mount_x": 0.2, "pitch_deg": 20.0},
+            sort_keys=False,
+        )
+    )
+    r, c, _ = scene.grid.world_to_cell(poses[:, :2])
+    ter = np.asarray(scene.terrain)[r, c]
+    times = np.arange(len(poses)) * dt
+    terr_yaml = out / "terrains.yaml"
+    plan = {
+        "terrains": _intervals(ter, times),
+        "reward_demos": [[0.0, float(times[-1])]],
+        "map": {"resolution": 0.5, "origin": [0.0, 0.0], "size": [32, 128]},
+    }
+    terr_yaml.write_text(yaml.safe_dump(plan, sort_keys=False))
+    return bag, cam_yaml, terr_yaml
+
+
+def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float) -> dict:
+    """Share of the seen cells whose most likely perceived terrain is the true one.
+
+    Args:
+        phi: ``[H, W, D]`` reward basis of the bag run (origin ``(0, 0)``).
+        channels: Its channel names (terrain names, then ``unmapped ...``).
+        resolution: MDP cell size (m).
+
+    Returns:
+        ``{"seen": n cells with terrain evidence, "right": share right, "per_terrain": ...}``.
+    """
+    from perception.render import second_scene
+    from rabrl_jax.experiments.pipeline.scene import true_terrain
+
+    scene = second_scene()
+    terr = [i for i, c in enumerate(channels) if c in CLASS_NAMES]
+    truth, _ = true_terrain(scene, phi.shape[:2], resolution / scene.grid.resolution)
+    if not terr:
+        return {"seen": 0, "right": float("nan"), "per_terrain": {}}
+    mass = phi[..., terr]
+    seen = mass.sum(-1) > 0
+    guess = np.asarray([CLASS_NAMES.index(channels[i]) for i in terr])[mass.argmax(-1)]
+    ok = (guess == truth) & seen
+    per = {
+        CLASS_NAMES[c]: float(ok[seen & (truth == c)].mean())
+        if (seen & (truth == c)).any()
+        else None
+        for c in np.unique(truth[seen])
+    }
+    return {
+        "seen": int(seen.sum()),
+        "right": float(ok.sum() / max(seen.sum(), 1)),
+        "per_terrain": per,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the second drive, run the bag pipeline on it, print the terrain accuracy."""
+    from rabrl_jax.experiments.pipeline.bag import run_bag
+    from rabrl_jax.experiments.pipeline.config import default_config
+    from rabrl_jax.experiments.pipeline.report import print_summary
+
+    p = argparse.ArgumentParser(description="The bag pipeline on the second test drive.")
+    p.add_argument("--out", default="results/drive2")
+    p.add_argument("--small", action="store_true")
+    p.add_argument("--frames", type=int, default=120)
+    args = p.parse_args(argv)
+    bag, cam, terr = write_second_drive(args.out, args.frames)
+    cfg = default_config(args.small)
+    res = run_bag(
+        Path(args.out) / "run", bag, camera_yaml=cam, terrains_yaml=terr, config=cfg,
+        verbose=True,
+    )  # fmt: skip
+    print_summary(res)
+    acc = terrain_accuracy(res.phi, res.channels, cfg.map_resolution * cfg.mdp_factor)
+    print(f"terrain right on {100 * acc['right']:.1f} % of {acc['seen']} seen cells {acc}")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
