@@ -89,8 +89,11 @@ class Bag:
         roi = self.t["sensor_msgs/msg/RegionOfInterest"](
             x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
         )
-        kw = dict(height=height, width=width, distortion_model="plumb_bob", d=np.zeros(5))
-        kw |= dict(k=k, r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0, roi=roi)
+        mats = dict(d=np.zeros(5), k=k, r=np.eye(3).ravel(), p=np.zeros(12))
+        if self.kind == "ros1":  # ROS1 spells the matrices D, K, R, P
+            mats = {key.upper(): v for key, v in mats.items()}
+        kw = dict(height=height, width=width, distortion_model="plumb_bob")
+        kw |= mats | dict(binning_x=0, binning_y=0, roi=roi)
         return self.t["sensor_msgs/msg/CameraInfo"](header=self.header(ns, "camera"), **kw)
 
     def _pose(self, x, y, yaw):

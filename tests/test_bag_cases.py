@@ -242,3 +242,29 @@ def test_truncated_bag_and_mcap(tmp_path, capsys):
     frames = list(src.frames())
     assert 5 < len(frames) < 30
     np.testing.assert_array_equal(frames[3].image, _rgb(3))
+
+
+def test_grey_images_that_cannot_separate_terrains_stop_early(tmp_path, capsys):
+    """mono8 footage where the terrains look alike: a message that says why, exit 2."""
+    from perception.render import default_camera
+
+    cam = default_camera(32, 24)
+    path = tmp_path / "mono.bag"
+    rng = np.random.default_rng(0)
+    with Bag(path, "ros1") as b:
+        b.write("/cam/camera_info", INFO, BASE, b.camera_info(BASE, 32, 24, cam.fx, cam.cx))
+        for k in range(8):
+            ns = BASE + k * 2 * 10**8
+            grey = (120 + rng.integers(-3, 4, (24, 32))).astype(np.uint8)
+            b.write("/cam/image_mono", IMG, ns, b.image(ns, grey, "mono8", 32, 24, 32))
+            b.write("/odom", ODOM, ns, b.odometry(ns, 0.5 * k, 0.0, 0.0))
+    assert open_bag(path).grey
+    (tmp_path / "cam.yaml").write_text("mount_height: 1.0\npitch_deg: 20\n")
+    (tmp_path / "t.yaml").write_text("terrains: {road: [[0.0, 0.7]], grass: [[0.8, 1.4]]}\n")
+    code, out, err = _cli(
+        capsys, path, "--camera", tmp_path / "cam.yaml", "--terrains", tmp_path / "t.yaml",
+        "--small", "--out", tmp_path / "out",
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1, err
+    assert "the labels USSL learned do not separate the terrains" in err
+    assert "The images are grey (mono)" in err and "pass 1: 8 frames" in out

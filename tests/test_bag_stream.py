@@ -91,16 +91,17 @@ def test_long_bag_streams_with_bounded_memory(tmp_path):
 
 
 @pytest.mark.slow
-def test_long_bag_pipeline_peak_memory(tmp_path):
-    """The whole bag pipeline on 2000 frames (41 MB decoded): peak traced memory stays small."""
-    import yaml
-
+def test_long_bag_two_passes_peak_memory(tmp_path):
+    """Both passes of the bag pipeline (USSL fit, then label + project) on 1000 frames of
+    96x72 (20.7 MB decoded): the peak traced memory is a fraction of that."""
+    from perception.camera import MapGrid, ground_rays
     from rabrl_jax import experiments
+    from rabrl_jax.experiments.pipeline.bag import BagOptions, read_stream, second_pass
 
     exp = experiments.pipeline
     cfg = exp.default_config(small=True)
     stream = exp.render_stream(cfg)
-    n, dt = 2000, 0.05
+    n, dt = 1000, 0.05
     path = tmp_path / "long.bag"
     with Bag(path, "ros1") as b:
         for k in range(n):
@@ -111,30 +112,21 @@ def test_long_bag_pipeline_peak_memory(tmp_path):
             b.write("/pose", "geometry_msgs/msg/PoseStamped", ns, b.pose_stamped(ns, x, y, yaw))
     cam = stream.camera
     (tmp_path / "cam.yaml").write_text(
-        yaml.safe_dump(
-            {"width": cam.width, "height": cam.height, "fx": float(cam.fx), "fy": float(cam.fy)}
-            | {"cx": float(cam.cx), "cy": float(cam.cy), "mount_height": float(cam.mount_height)}
-            | {"mount_x": float(cam.mount_x), "pitch": float(cam.pitch)}
-        )
+        f"width: {cam.width}\nheight: {cam.height}\nfx: {cam.fx}\nfy: {cam.fy}\n"
+        f"cx: {cam.cx}\ncy: {cam.cy}\nmount_height: {cam.mount_height}\npitch: {cam.pitch}\n"
     )
-    (tmp_path / "t.yaml").write_text(
-        "terrains: {grass: [[0.0, 0.2]], road: [[0.5, 0.6]]}\n"
-        "map: {resolution: 1.0, origin: [0.0, 0.0], size: [36, 48]}\n"
-    )
+    opts = BagOptions()
     tracemalloc.start()
-    res = exp.run_bag(
-        tmp_path / "out",
-        path,
-        camera_yaml=tmp_path / "cam.yaml",
-        terrains_yaml=tmp_path / "t.yaml",
-        config=cfg,
-        figures=False,
-    )
+    t0 = time.perf_counter()
+    src, camera, fp = read_stream(path, tmp_path / "cam.yaml", opts, cfg, lambda m: None)
+    grid = MapGrid(36, 48, 1.0)
+    counts, shown, _ = second_pass(src, opts, fp.model, ground_rays(camera, 12.0), grid, {0}, n)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     total = n * stream.rgb[0].nbytes
     print(
-        f"{res.frames} frames ({total / 1e6:.1f} MB decoded), peak {peak / 1e6:.1f} MB, "
-        f"{res.seconds:.1f} s"
+        f"{len(fp.times)} frames ({total / 1e6:.1f} MB decoded), both passes in "
+        f"{time.perf_counter() - t0:.1f} s, peak traced memory {peak / 1e6:.1f} MB"
     )
-    assert res.frames == n and peak < total / 2
+    assert len(fp.times) == n and counts.sum() > 0 and shown.shape[0] == 1
+    assert peak < total / 2

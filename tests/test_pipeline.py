@@ -215,6 +215,17 @@ def test_bag_pipeline_round_trip(tmp_path):
     assert set(data["channels"][:3]) <= {"grass", "gravel", "road"}
     for m in ("rabrl", "maxent"):
         assert (out / f"costmap_{m}.yaml").is_file() and (out / f"costmap_{m}.pgm").is_file()
+    # cells the camera never saw are unknown (255) in the costmap, not the cheapest
+    from PIL import Image
+
+    unknown = data["unknown"]
+    assert unknown.shape == (18, 24) and 0 < unknown.sum() < unknown.size
+    np.testing.assert_array_equal(unknown, ~np.any(data["phi"] != 0, axis=-1))
+    img = np.asarray(Image.open(out / "costmap_rabrl.pgm"))[::-1]
+    assert (img[unknown] == 255).all() and (img[~unknown] < 255).all()
+    intervals = _rows(out / "intervals.csv")
+    assert sum(int(r["frames"]) for r in intervals if r["interval"] == "reward demo 0") >= 2
+    assert all(int(r["frames"]) > 0 for r in intervals)
     rows = {r["model"]: r for r in _rows(out / "weights.csv")}
     assert all(np.isfinite(float(v)) for k, v in rows["maxent"].items() if k != "model")
     counts = _rows(out / "label_counts.csv")

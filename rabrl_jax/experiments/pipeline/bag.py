@@ -353,9 +353,10 @@ def _check_terrains(ref, names: list[str], grey: bool) -> None:
         if grey
         else ""
     )
+    which = f"only {got[0]}" if got else "none"
     raise ValueError(
-        f"the labels USSL learned do not separate the terrains: only {got or 'none'} of "
-        f"{names} got labels of their own, so there is nothing to rank.{why} Give longer "
+        f"the labels USSL learned do not separate the terrains: {which} of {names} got "
+        f"labels of its own, so there is nothing to rank.{why} Give longer "
         "terrain intervals (more frames on each terrain) or use a colour camera"
     )
 
