@@ -55,7 +55,6 @@ __all__ = [
     "ColourTextureFeatures",
     "FeatureExtractor",
     "FrameSuperpixels",
-    "GreyTextureFeatures",
     "GlobalGraph",
     "LocalModels",
     "USSLConfig",
@@ -172,74 +171,6 @@ class ColourTextureFeatures:
             [self.mean_weight * mean / 100.0]
             + [self.hist_weight * h for h in hists]
             + [self.lbp_weight * lbp_h],
-            axis=1,
-        )
-
-
-@dataclass(frozen=True)
-class GreyTextureFeatures:
-    """Brightness and texture features for grey (``mono8``) images (SPEC 9.5).
-
-    Without colour, terrains differ in brightness and texture: the feature vector is
-
-    * ``mean_weight *`` the mean intensity over ``[0, 1]``, ``[1]``;
-    * ``hist_weight *`` the normalised intensity histogram, ``hist_bins`` bins, ``[hist_bins]``;
-    * ``lbp_weight *`` uniform LBP histograms at radius 1 (8 points) and 3 (16 points),
-      ``[10 + 18]``;
-    * ``contrast_weight *`` the mean absolute deviation of the intensity from its 5x5 local
-      mean (fine texture energy), scaled by 4, ``[1]``.
-
-    Attributes:
-        hist_bins: Intensity histogram bins (>= 2).
-        mean_weight, hist_weight, lbp_weight, contrast_weight: Block weights (>= 0).
-    """
-
-    hist_bins: int = 16
-    mean_weight: float = 2.0
-    hist_weight: float = 0.7
-    lbp_weight: float = 1.0
-    contrast_weight: float = 2.0
-
-    def __post_init__(self) -> None:
-        if int(self.hist_bins) < 2:
-            raise ValueError(f"hist_bins must be >= 2, got {self.hist_bins}")
-        for name in ("mean_weight", "hist_weight", "lbp_weight", "contrast_weight"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
-
-    @property
-    def dim(self) -> int:
-        """Feature length ``F = 1 + hist_bins + 28 + 1``."""
-        return int(self.hist_bins) + 30
-
-    def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
-        """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
-        from scipy.ndimage import uniform_filter
-
-        g = np.asarray(image, dtype=float).mean(axis=2) / 255.0
-        seg = segments.ravel()
-        n = int(n_segments)
-        size = np.maximum(np.bincount(seg, minlength=n), 1)
-        mean = np.bincount(seg, g.ravel(), minlength=n)[:, None] / size[:, None]
-        nb = int(self.hist_bins)
-        hist = _segment_hist(segments, np.clip((g * nb).astype(np.int64), 0, nb - 1), n, nb)
-        g8 = (g * 255).astype(np.uint8)
-        lbps = [
-            _segment_hist(
-                segments,
-                local_binary_pattern(g8, p, r, method="uniform").astype(np.int64),
-                n,
-                p + 2,
-            )
-            for p, r in ((8, 1.0), (16, 3.0))
-        ]
-        dev = np.abs(g - uniform_filter(g, 5))
-        contrast = np.bincount(seg, dev.ravel(), minlength=n)[:, None] / size[:, None]
-        return np.concatenate(
-            [self.mean_weight * mean, self.hist_weight * hist]
-            + [self.lbp_weight * h for h in lbps]
-            + [self.contrast_weight * 4.0 * contrast],
             axis=1,
         )
 

@@ -90,7 +90,8 @@ def run(args) -> int:
         raise ValueError(f"--frames must be at least 2, got {args.frames}")
     if args.beta is not None and not args.beta > 0:
         raise ValueError(f"--beta must be positive, got {args.beta}")
-    cfg = exp.default_config(args.small)
+    bag = args.source != RENDERED
+    cfg = exp.bag_config(args.small) if bag else exp.default_config(args.small)
     if args.beta is not None:
         cfg = replace(cfg, beta=args.beta)
     if args.source == RENDERED:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 from rabrl_jax.experiments.pipeline.bag import BagOptions, BagResult, bag_grid, run_bag
 from rabrl_jax.experiments.pipeline.config import (
+    BAG_USSL,
     BETA,
     EPSILON,
     MAX_RANGE,
@@ -51,6 +52,7 @@ from rabrl_jax.experiments.pipeline.config import (
     TERRAIN_NAMES,
     VALUES,
     PipelineConfig,
+    bag_config,
     default_config,
 )
 from rabrl_jax.experiments.pipeline.main import main
@@ -66,6 +68,7 @@ from rabrl_jax.experiments.pipeline.scene import (
 from rabrl_jax.experiments.pipeline.stages import ModelFit, evidence_notes, fit_models, reward_basis
 
 __all__ = [
+    "BAG_USSL",
     "BETA",
     "BagOptions",
     "BagPlan",
@@ -80,6 +83,7 @@ __all__ = [
     "SEG_EPSILONS",
     "TERRAIN_NAMES",
     "VALUES",
+    "bag_config",
     "bag_grid",
     "default_config",
     "evidence_notes",

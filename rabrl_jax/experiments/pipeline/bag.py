@@ -21,7 +21,7 @@ from rabrl_jax.experiments.pipeline.config import (
     MODELS,
     SEG_EPSILONS,
     PipelineConfig,
-    default_config,
+    bag_config,
 )
 from rabrl_jax.experiments.pipeline.figures import figure_segmentation
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
@@ -182,11 +182,10 @@ def bag_camera(camera_yaml: str | Path | None, source) -> PinholeCamera:
 def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
     """Pass 1: the USSL model from the stream, and every frame's time and pose."""
     from perception.bags import FrameCounts
-    from perception.ussl import ColourTextureFeatures, GreyTextureFeatures, StreamFitter
+    from perception.ussl import ColourTextureFeatures, StreamFitter
 
     t0 = time.perf_counter()
-    ext = GreyTextureFeatures() if source.grey else ColourTextureFeatures()
-    fitter = StreamFitter(cfg.ussl, ext)
+    fitter = StreamFitter(cfg.ussl, ColourTextureFeatures())
     counts = FrameCounts()
     times, poses, size = [], [], None
     for fr in source.frames(counts=counts, **opts.frame_args()):
@@ -349,7 +348,7 @@ def _check_terrains(ref, names: list[str], grey: bool) -> None:
         return
     why = (
         " The images are grey (mono): USSL has no colour to tell terrains apart, only "
-        "brightness and texture."
+        "brightness and texture, and here they were not enough."
         if grey
         else ""
     )
@@ -383,7 +382,7 @@ def run_bag(
     their costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention; cells the camera never
     saw are unknown, 255).
     """
-    cfg = default_config(False) if config is None else config
+    cfg = bag_config(False) if config is None else config
     opts = BagOptions() if options is None else options
     out = Path(out_dir)
     t_start = time.perf_counter()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from perception.classes import CLASS_NAMES, GRASS, GRAVEL, ROAD, TERRAIN_CLASSES
 from perception.ussl import USSLConfig
@@ -16,7 +16,9 @@ __all__ = [
     "SEG_EPSILONS",
     "TERRAIN_NAMES",
     "VALUES",
+    "BAG_USSL",
     "PipelineConfig",
+    "bag_config",
     "default_config",
 ]
 
@@ -86,3 +88,20 @@ def default_config(small: bool = False) -> PipelineConfig:
             maxent_steps=60,
         )
     return PipelineConfig()
+
+
+BAG_USSL = USSLConfig(slack=0.05)
+"""USSL settings of the bag path: a tighter merge slack than the rendered experiment's.
+
+Measured on the second test drive (:mod:`rabrl_jax.experiments.pipeline.drive2`: other
+textures, light and camera height than the renderer the defaults were tuned on), the
+default slack 0.1 merges gravel with the sky (terrain right on 65.9 % of the seen cells);
+0.05 keeps grass, gravel and road apart (93.9 %). The rendered experiment keeps 0.1, the
+setting its published ranking comes from."""
+
+
+def bag_config(small: bool = False) -> PipelineConfig:
+    """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL` (the
+    ``small`` settings are left as they are)."""
+    cfg = default_config(small)
+    return cfg if small else replace(cfg, ussl=BAG_USSL)

@@ -41,7 +41,21 @@ def _intervals(ter: np.ndarray, times: np.ndarray, trim: int = 2) -> dict[str, l
 def write_second_drive(
     folder: str | Path, frames: int = 120, size: tuple[int, int] = (160, 120), dt: float = 0.5
 ) -> tuple[Path, Path, Path]:
-    """Render the second drive and write ``drive2.mcap``, ``camera.yaml``, ``terrains.yaml``.
+    """Render the second drive and write the bag ``drive2``, ``camera.yaml``, ``terrains.yaml``.
+
+    Returns:
+        ``(bag, camera_yaml, terrains_yaml)``.
+    """
+    from perception.render import EVENING_LOOK, second_camera, second_drive, second_scene
+
+    scene, cam, poses = second_scene(), second_camera(*size), second_drive(frames)
+    return write_drive_bag(folder, scene, cam, poses, EVENING_LOOK, dt, [32, 128])
+
+
+def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tuple:
+    """Render ``poses`` of ``scene`` and write a ROS2 MCAP bag (image, CameraInfo, odometry),
+    a mounting-only camera YAML and the terrains YAML (terrain intervals from the true
+    terrain under the robot, the whole drive as one reward demonstration).
 
     Returns:
         ``(bag, camera_yaml, terrains_yaml)``.
@@ -50,13 +64,11 @@ def write_second_drive(
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from perception.render import EVENING_LOOK, render_drive, second_camera, second_drive
-    from perception.render import second_scene as scene_of
+    from perception.render import render_drive
 
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    scene, cam, poses = scene_of(), second_camera(*size), second_drive(frames)
-    rgb, _ = render_drive(scene, cam, poses, EVENING_LOOK)
+    rgb, _ = render_drive(scene, cam, poses, look)
     store = get_typestore(Stores.ROS2_HUMBLE)
     t = store.types
     bag = out / "drive2"
@@ -109,7 +121,11 @@ def write_second_drive(
     cam_yaml = out / "camera.yaml"
     cam_yaml.write_text(
         yaml.safe_dump(
-            {"mount_height": 0.6, "mount_x": 0.2, "pitch_deg": 20.0},
+            {
+                "mount_height": float(cam.mount_height),
+                "mount_x": float(cam.mount_x),
+                "pitch_deg": float(np.rad2deg(cam.pitch)),
+            },
             sort_keys=False,
         )
     )
@@ -120,19 +136,20 @@ def write_second_drive(
     plan = {
         "terrains": _intervals(ter, times),
         "reward_demos": [[0.0, float(times[-1])]],
-        "map": {"resolution": 0.5, "origin": [0.0, 0.0], "size": [32, 128]},
+        "map": {"resolution": 0.5, "origin": [0.0, 0.0], "size": list(map_size)},
     }
     terr_yaml.write_text(yaml.safe_dump(plan, sort_keys=False))
     return bag, cam_yaml, terr_yaml
 
 
-def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float) -> dict:
+def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float, scene=None) -> dict:
     """Share of the seen cells whose most likely perceived terrain is the true one.
 
     Args:
         phi: ``[H, W, D]`` reward basis of the bag run (origin ``(0, 0)``).
         channels: Its channel names (terrain names, then ``unmapped ...``).
         resolution: MDP cell size (m).
+        scene: The true scene (default: :func:`perception.render.second_scene`).
 
     Returns:
         ``{"seen": n cells with terrain evidence, "right": share right, "per_terrain": ...}``.
@@ -140,7 +157,7 @@ def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float) ->
     from perception.render import second_scene
     from rabrl_jax.experiments.pipeline.scene import true_terrain
 
-    scene = second_scene()
+    scene = second_scene() if scene is None else scene
     terr = [i for i, c in enumerate(channels) if c in CLASS_NAMES]
     truth, _ = true_terrain(scene, phi.shape[:2], resolution / scene.grid.resolution)
     if not terr:
@@ -165,22 +182,39 @@ def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float) ->
 def main(argv: list[str] | None = None) -> int:
     """Write the second drive, run the bag pipeline on it, print the terrain accuracy."""
     from rabrl_jax.experiments.pipeline.bag import run_bag
-    from rabrl_jax.experiments.pipeline.config import default_config
+    from rabrl_jax.experiments.pipeline.config import bag_config, default_config
     from rabrl_jax.experiments.pipeline.report import print_summary
 
     p = argparse.ArgumentParser(description="The bag pipeline on the second test drive.")
     p.add_argument("--out", default="results/drive2")
     p.add_argument("--small", action="store_true")
     p.add_argument("--frames", type=int, default=120)
+    p.add_argument("--first", action="store_true", help="the first renderer's drive instead")
+    p.add_argument("--slack", type=float, default=None, help="USSL slack (default: the bag's)")
     args = p.parse_args(argv)
-    bag, cam, terr = write_second_drive(args.out, args.frames)
-    cfg = default_config(args.small)
+    scene = None
+    if args.first:
+        from perception.render import DEFAULT_LOOK, default_camera
+        from rabrl_jax.experiments.pipeline.scene import pipeline_drive, pipeline_scene
+
+        scene, p = pipeline_scene(), pipeline_drive(0.25)
+        poses = p[np.linspace(0, len(p) - 1, args.frames).round().astype(int)]
+        bag, cam, terr = write_drive_bag(
+            args.out, scene, default_camera(160, 120), poses, DEFAULT_LOOK, 0.5, [72, 96]
+        )
+    else:
+        bag, cam, terr = write_second_drive(args.out, args.frames)
+    cfg = bag_config(args.small) if args.slack is None else default_config(args.small)
+    if args.slack is not None:
+        from dataclasses import replace
+
+        cfg = replace(cfg, ussl=replace(cfg.ussl, slack=args.slack))
     res = run_bag(
         Path(args.out) / "run", bag, camera_yaml=cam, terrains_yaml=terr, config=cfg,
         verbose=True,
     )  # fmt: skip
     print_summary(res)
-    acc = terrain_accuracy(res.phi, res.channels, cfg.map_resolution * cfg.mdp_factor)
+    acc = terrain_accuracy(res.phi, res.channels, cfg.map_resolution * cfg.mdp_factor, scene)
     print(f"terrain right on {100 * acc['right']:.1f} % of {acc['seen']} seen cells {acc}")
     return 0
 
