@@ -795,8 +795,11 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig) -> Glo
         big[np.argmax(size)] = True
     # fold small components into the nearest big one (by feature)
     bf = feat[big]
-    d = ((feat[:, None, :] - bf[None]) ** 2).sum(-1)
-    target = np.flatnonzero(big)[np.argmin(d, axis=1)]
+    nearest = np.empty(feat.shape[0], dtype=np.int64)
+    for i in range(0, feat.shape[0], 512):  # in blocks: [512, n_big, F] at a time
+        d = ((feat[i : i + 512, None, :] - bf[None]) ** 2).sum(-1)
+        nearest[i : i + 512] = np.argmin(d, axis=1)
+    target = np.flatnonzero(big)[nearest]
     target[big] = np.flatnonzero(big)
     _, final = np.unique(target, return_inverse=True)
     label_of_model = final[comp].astype(np.int64)

@@ -268,3 +268,23 @@ def test_grey_images_that_cannot_separate_terrains_stop_early(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1, err
     assert "the labels USSL learned do not separate the terrains" in err
     assert "The images are grey (mono)" in err and "pass 1: 8 frames" in out
+
+
+def test_second_drive_bag_and_accuracy_score(tmp_path):
+    from perception.render import second_scene
+    from rabrl_jax.experiments.pipeline.drive2 import terrain_accuracy, write_second_drive
+    from rabrl_jax.experiments.pipeline.scene import true_terrain
+
+    bag, cam_yaml, _ = write_second_drive(tmp_path, frames=4, size=(32, 24))
+    src = open_bag(bag)
+    assert src.camera_info_topic == "/front/camera_info" and src.camera.width == 32
+    assert len(list(src.frames())) == 4
+    # the score of the true terrain map is 1, of a map with road and grass swapped 0 there
+    truth, _ = true_terrain(second_scene(), (16, 64), 4.0)
+    names = ["grass", "gravel", "road"]
+    phi = np.stack([(truth == c).astype(float) for c in range(3)], axis=-1)
+    phi[:, :4] = 0.0  # unseen cells do not count
+    acc = terrain_accuracy(phi, names, 1.0)
+    assert acc["right"] == 1.0 and acc["seen"] == 16 * 60
+    swapped = terrain_accuracy(phi, ["road", "gravel", "grass"], 1.0)
+    assert swapped["per_terrain"]["gravel"] == 1.0 and swapped["per_terrain"]["road"] == 0.0

@@ -85,6 +85,13 @@ def test_pipeline_command_errors(tmp_path):
     args = p.parse_args(["pipeline", str(bag)])
     with pytest.raises(ValueError, match="--camera"):
         cmd.run(args)
+    args = p.parse_args(["pipeline", str(bag), "--frames", "10"])
+    with pytest.raises(ValueError, match="--frames is for the rendered drive; for a bag use"):
+        cmd.run(args)
+    for flag, value, what in (("--every", "0", "--every"), ("--max-frames", "1", "--max-frames")):
+        args = p.parse_args(["pipeline", str(bag), flag, value, "--camera", "c", "--terrains", "t"])
+        with pytest.raises(ValueError, match=what):
+            cmd.run(args)
 
 
 def test_reward_basis_and_helpers():

@@ -60,7 +60,6 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
     Returns:
         ``(bag, camera_yaml, terrains_yaml)``.
     """
-    import yaml
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -118,6 +117,13 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
                 is_bigendian=0, step=3 * cam.width, data=np.ascontiguousarray(img).reshape(-1),
             )  # fmt: skip
             w.write(ci, ns, store.serialize_cdr(im, "sensor_msgs/msg/Image"))
+    return (bag, *_write_yamls(out, scene, cam, poses, dt, map_size))
+
+
+def _write_yamls(out: Path, scene, cam, poses, dt: float, map_size) -> tuple[Path, Path]:
+    """The mounting-only camera YAML and the terrains YAML a user would write."""
+    import yaml
+
     cam_yaml = out / "camera.yaml"
     cam_yaml.write_text(
         yaml.safe_dump(
@@ -139,7 +145,7 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
         "map": {"resolution": 0.5, "origin": [0.0, 0.0], "size": list(map_size)},
     }
     terr_yaml.write_text(yaml.safe_dump(plan, sort_keys=False))
-    return bag, cam_yaml, terr_yaml
+    return cam_yaml, terr_yaml
 
 
 def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float, scene=None) -> dict:
