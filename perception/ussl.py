@@ -483,15 +483,16 @@ def prune_edges(
     if g.shape != (int(n_vertices),):
         raise ValueError(f"group must be [n_vertices={n_vertices}], got shape {g.shape}")
     ng = int(g.max()) + 1
-    # total weight per (vertex, group of the other end)
-    tot = np.zeros(int(n_vertices) * ng)
+    # total weight per (vertex, group of the other end), over the pairs that occur only
+    # (a dense [n_vertices * groups] table grows with the square of the stream's length)
     key_a = e[:, 0] * ng + g[e[:, 1]]
     key_b = e[:, 1] * ng + g[e[:, 0]]
-    np.add.at(tot, key_a, wt)
-    np.add.at(tot, key_b, wt)
+    keys, inv = np.unique(np.concatenate([key_a, key_b]), return_inverse=True)
+    tot = np.bincount(inv, weights=np.concatenate([wt, wt]), minlength=keys.size)
+    tot_a, tot_b = tot[inv[: e.shape[0]]], tot[inv[e.shape[0] :]]
     with np.errstate(invalid="ignore", divide="ignore"):
-        share_a = np.where(tot[key_a] > 0, wt / np.where(tot[key_a] > 0, tot[key_a], 1), 0.0)
-        share_b = np.where(tot[key_b] > 0, wt / np.where(tot[key_b] > 0, tot[key_b], 1), 0.0)
+        share_a = np.where(tot_a > 0, wt / np.where(tot_a > 0, tot_a, 1), 0.0)
+        share_b = np.where(tot_b > 0, wt / np.where(tot_b > 0, tot_b, 1), 0.0)
     return (np.minimum(share_a, share_b) >= float(delta)) & (wt > 0)
 
 
