@@ -19,6 +19,7 @@ from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
 from rabrl_jax.nav.costmap import load_costmap
 from rabrl_jax.nav.costmap import save_costmap
+from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -34,7 +35,19 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
+from rabrl_jax.nav.risk_planning import CVaRPlan
+from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.monitor import PlanReport
+from rabrl_jax.nav.monitor import monitor_plan
+from rabrl_jax.engine.queries import Query
+from rabrl_jax.engine.queries import posterior_support
+from rabrl_jax.engine.queries import simulate_demonstration
+from rabrl_jax.engine.queries import suggest_demonstrations
+from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.priors import BoxPrior
+from rabrl_jax.engine.priors import DirichletSoftmaxPrior
+from rabrl_jax.engine.priors import GaussianPrior
 from rabrl_jax.engine.posterior import RewardSpace
 from rabrl_jax.engine.posterior import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
@@ -45,10 +58,11 @@ from rabrl_jax.scenarios import save_scenario
 from rabrl_jax.engine.selection import normalized_entropy
 from rabrl_jax.engine.selection import risk_averse_weights
 from rabrl_jax.engine.selection import select_weights
-from rabrl_jax.engine.store import ChunkStore
-from rabrl_jax.engine.store import StoreMismatch
+from rabrl_jax.engine.sweep import ChunkStore
+from rabrl_jax.engine.sweep import StoreMismatch
 from rabrl_jax.engine.sweep import SweepEstimate
 from rabrl_jax.engine.sweep import SweepResult
+from rabrl_jax.engine.sweep import SweepSettings
 from rabrl_jax.engine.sweep import SweepStats
 from rabrl_jax.engine.sweep import estimate_sweep
 from rabrl_jax.engine.sweep import sweep
@@ -57,9 +71,6 @@ from rabrl_jax.engine.sweep import sweep
 # ineffective: the MCMC API is loaded on first use (PEP 562).
 _LAZY = {
     "mcmc": None,
-    "BoxPrior": "rabrl_jax.engine.mcmc",
-    "DirichletSoftmaxPrior": "rabrl_jax.engine.mcmc",
-    "GaussianPrior": "rabrl_jax.engine.mcmc",
     "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
     "MCMCResult": "rabrl_jax.engine.mcmc",
     "mcmc_posterior": "rabrl_jax.engine.mcmc",
@@ -79,6 +90,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BoxPrior",
+    "CVaRPlan",
     "ChunkStore",
     "Costmap",
     "Demonstration",
@@ -87,17 +99,22 @@ __all__ = [
     "GridMDP",
     "MCMCDiagnostics",
     "MCMCResult",
+    "PathEvaluator",
+    "PlanReport",
     "Posterior",
+    "Query",
     "RewardSpace",
     "Scenario",
     "SolverOptions",
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
+    "SweepSettings",
     "SweepStats",
     "TestCase",
     "WelchResult",
     "costmap",
+    "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
     "estimate_sweep",
@@ -109,18 +126,23 @@ __all__ = [
     "mcmc",
     "mcmc_posterior",
     "modified_hausdorff",
+    "monitor_plan",
     "normalized_entropy",
     "path_cost",
     "path_length",
     "plan",
+    "posterior_support",
     "priors",
     "risk",
     "risk_averse_weights",
     "save_costmap",
     "save_scenario",
     "select_weights",
+    "simulate_demonstration",
     "soft_values",
     "state_visitation",
+    "suggest_demonstrations",
+    "unobserved",
     "sweep",
     "use_host_devices",
     "village",

@@ -17,7 +17,8 @@ Writes into the output folder: ``results.md`` (all tables), ``entropy.csv``, ``w
 ``risk.csv``, ``length.csv``, ``pvalues.csv``, ``runs.csv``, and the figures
 ``marginals.png``, ``costmaps.png`` and ``risk_vs_length.png``.
 
-Run: ``python experiments/village.py --out results/village`` or ``rabrl demo``.
+Run: ``rabrl demo --out results/village``. The figures are drawn by
+:mod:`rabrl_jax.experiments.village_figures`.
 """
 
 from __future__ import annotations
@@ -307,99 +308,6 @@ def markdown(summary, *, step_cost, seconds, num_runs, small) -> str:
     return "\n".join(parts)
 
 
-def figures(out: Path, vil, fits, paths, runs):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rabrl_jax.nav.costmap import costmap
-
-    terr = list(vil.scenario.terrains)
-    # marginals
-    fig, axes = plt.subplots(1, len(terr), figsize=(3.2 * len(terr), 2.8), sharey=True)
-    x = np.arange(len(VALUES))
-    for i, ax in enumerate(np.atleast_1d(axes)):
-        for k, m in enumerate(MODELS[:2]):
-            ax.bar(x + (k - 0.5) * 0.38, fits[m]["marginals"][i], 0.38, label=m)
-        ax.set_xticks(x, [f"{v:g}" for v in VALUES])
-        ax.set_title(
-            f"{terr[i]} (H: " + ", ".join(f"{fits[m]['entropy'][i]:.2f}" for m in MODELS[:2]) + ")",
-            fontsize=9,
-        )
-        ax.set_xlabel("weight")
-    np.atleast_1d(axes)[0].set_ylabel("posterior marginal")
-    np.atleast_1d(axes)[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "marginals.png", dpi=110)
-    plt.close(fig)
-
-    # costmaps with paths, rows = models, columns = scenarios (true map)
-    tests = vil.scenario.tests
-    fig, axes = plt.subplots(
-        len(MODELS), len(tests), figsize=(3.4 * len(tests), 3.0 * len(MODELS)), squeeze=False
-    )
-    true = vil.scenario.mdp
-    H, W = true.shape
-    for i, m in enumerate(MODELS):
-        cost = costmap(true, fits[m]["weights"], c_min=1.0, reference=max(VALUES))
-        shown = np.where(np.isfinite(cost), cost, np.nan)
-        for j, t in enumerate(tests):
-            ax = axes[i, j]
-            r0 = max(min(t.start[0], t.goal[0]) - 18, 0)
-            r1 = min(max(t.start[0], t.goal[0]) + 18, H)
-            c0 = max(min(t.start[1], t.goal[1]) - 6, 0)
-            c1 = min(max(t.start[1], t.goal[1]) + 6, W)
-            ax.imshow(shown, origin="lower", cmap="viridis", vmin=1, vmax=4)
-            mud = true.features_np[..., vil.scenario.dangerous_index] > 0.5
-            ax.contour(mud, levels=[0.5], colors="saddlebrown", linewidths=1.0)
-            for p in paths[t.name, m]:
-                ax.plot(p[:, 1], p[:, 0], "-", color="red", lw=1.0, alpha=0.7)
-            ax.plot(*t.start[::-1], "wo", ms=4)
-            ax.plot(*t.goal[::-1], "w^", ms=4)
-            ax.set_xlim(c0 - 0.5, c1 - 0.5)
-            ax.set_ylim(r0 - 0.5, r1 - 0.5)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if i == 0:
-                ax.set_title(t.name)
-            if j == 0:
-                ax.set_ylabel(m)
-    fig.suptitle("costmaps (1 = best, 4 = worst; brown: true mud) and planned paths", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "costmaps.png", dpi=110)
-    plt.close(fig)
-
-    # risk vs length
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    markers = {t.name: mk for t, mk in zip(tests, "os^Dv", strict=False)}
-    for k, m in enumerate(MODELS):
-        for t in tests:
-            rs = [
-                (r["length_m"], r["risk"])
-                for r in runs
-                if r["model"] == m and r["scenario"] == t.name
-            ]
-            if rs:
-                a = np.array(rs)
-                ax.scatter(  # hollow markers of decreasing size, so coinciding runs stay visible
-                    a[:, 0],
-                    a[:, 1],
-                    facecolors="none",
-                    edgecolors=f"C{k}",
-                    marker=markers[t.name],
-                    s=90 - 30 * k,
-                    linewidths=1.2,
-                    label=f"{m} {t.name}",
-                )
-    ax.set_xlabel("path length (m)")
-    ax.set_ylabel("risk (fraction on mud)")
-    ax.legend(fontsize=6, ncol=3)
-    fig.tight_layout()
-    fig.savefig(out / "risk_vs_length.png", dpi=110)
-    plt.close(fig)
-
-
 def run(
     out_dir, small: bool = False, seed: int = 0, progress: bool = True, sensitivity: bool = True
 ) -> dict:
@@ -457,7 +365,9 @@ def run(
     )
     if sens:
         _write_csv(out / "dirichlet_sensitivity.csv", SENSITIVITY_HEADER, sens)
-    figures(out, vil, fits, paths, runs)
+    from rabrl_jax.experiments.village_figures import figures
+
+    figures(out, vil, fits, paths, runs, models=MODELS, values=VALUES)
     seconds = time.perf_counter() - t0
     md = markdown(
         summary, step_cost=fits["step_cost"], seconds=seconds, num_runs=num_runs, small=small

@@ -10,10 +10,11 @@ Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
+
+from rabrl_jax.cli.args import allow_number_lists
 
 
 def add_parser(subparsers) -> None:
@@ -35,7 +36,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
     p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
     p.add_argument("--seed", type=int, default=0, help="MCMC seed")
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        default=60.0,
+        help="refuse an exact posterior estimated to take longer (60)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    allow_number_lists(p)
     p.set_defaults(run=run)
 
 
@@ -59,6 +67,8 @@ def _check(args) -> None:
         raise ValueError(f"--beta must be >= 0, got {args.beta}")
     if not (0.0 <= args.epsilon <= 1.0):
         raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if not (args.max_minutes > 0):
+        raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
 
 
 def _print_table(names, values, marg, ent, weights) -> None:
@@ -69,11 +79,32 @@ def _print_table(names, values, marg, ent, weights) -> None:
         print(row + f"{ent[i]:9.3f}{weights[i]:9.3f}")
 
 
+PROGRESS_SECONDS = 10.0
+"""Show a progress bar (and the estimate) for exact posteriors estimated to take longer."""
+
+
+def _exact(rj, scen, space, c, args):
+    est = rj.estimate_sweep(scen.mdp, list(scen.demos), space, betas=[args.beta])
+    long = est.seconds > PROGRESS_SECONDS
+    if long and est.seconds <= 60.0 * args.max_minutes:
+        print(f"rabrl fit {scen.name}: {est.summary()}", flush=True)
+    return rj.discrete_posterior(
+        scen.mdp,
+        list(scen.demos),
+        space,
+        beta=args.beta,
+        prior=rj.priors.modified_uniform(),
+        step_cost=c,
+        progress=long and not args.no_progress,
+        max_seconds=60.0 * args.max_minutes,
+    )
+
+
 def run(args) -> int:
     import yaml
 
     import rabrl_jax as rj
-    from rabrl_jax.nav.costmap import costmap, save_costmap
+    from rabrl_jax.nav.costmap import costmap, save_costmap, unobserved
     from rabrl_jax.scenarios import load_scenario
 
     _check(args)
@@ -89,31 +120,36 @@ def run(args) -> int:
             if e.name != "rabrl_jax.engine.mcmc":
                 raise
             raise ValueError("--mcmc needs rabrl_jax.engine.mcmc, which is not installed") from None
+        import warnings
+
         import jax
 
-        result = mcmc.mcmc_posterior(
-            mdp,
-            list(scen.demos),
-            beta=args.beta,
-            prior=None,
-            step_cost=c,
-            num_chains=4,
-            num_samples=args.num_samples,
-            num_warmup=args.num_warmup,
-            key=jax.random.PRNGKey(args.seed),
-            bins=np.sort(values),
+        print(
+            f"rabrl fit {scen.name}: MCMC (nuts, 4 chains x {args.num_samples} samples after "
+            f"{args.num_warmup} warm-up steps; prior uniform on the bins' box); compiling and "
+            "warming up ...",
+            flush=True,
         )
+        with warnings.catch_warnings():
+            # the summary below prints each convergence warning once, as a WARNING line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            result = mcmc.mcmc_posterior(
+                mdp,
+                list(scen.demos),
+                beta=args.beta,
+                prior=None,
+                step_cost=c,
+                num_chains=4,
+                num_samples=args.num_samples,
+                num_warmup=args.num_warmup,
+                key=jax.random.PRNGKey(args.seed),
+                bins=np.sort(values),
+                progress=not args.no_progress,
+            )
         print(result.summary(feature_names=list(scen.terrains)))
         post = result
     else:
-        post = rj.discrete_posterior(
-            mdp,
-            list(scen.demos),
-            space,
-            beta=args.beta,
-            prior=rj.priors.modified_uniform(),
-            step_cost=c,
-        )
+        post = _exact(rj, scen, space, c, args)
     marg = np.asarray(post.marginals())
     ent = rj.normalized_entropy(marg)
     weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)
@@ -124,8 +160,18 @@ def run(args) -> int:
     )
     _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
     out = Path(args.out or f"fit-{scen.name}")
-    cost = costmap(mdp, weights, c_min=1.0, reference=float(values.max()))
-    ypath = save_costmap(out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin)
+    unknown = unobserved(mdp)
+    cost = costmap(
+        mdp,
+        weights,
+        c_min=1.0,
+        reference=float(values.max()),
+        unknown=unknown,
+        unknown_reward=float(values.min()),
+    )
+    ypath = save_costmap(
+        out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown
+    )
     meta = {
         "scenario": scen.name,
         "terrains": list(scen.terrains),
@@ -136,6 +182,7 @@ def run(args) -> int:
         "values": [float(v) for v in values],
         "step_cost": float(c),
         "method": "mcmc" if args.mcmc else "discrete",
+        "unknown_cells": int(unknown.sum()),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     print(f"wrote {ypath} and {out / 'weights.yaml'}")

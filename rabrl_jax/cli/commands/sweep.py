@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import csv
 import os
-import re
 import sys
+import textwrap
 
 import numpy as np
 
-from rabrl_jax.engine.sweep import parse_range
+from rabrl_jax.cli.args import allow_number_lists, parse_numbers
 
 PRIORS = ("modified-uniform", "uniform")
 
@@ -44,7 +44,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--betas", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--epsilons", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (default -2,-1,0,1)")
-    p.add_argument("--prior", choices=PRIORS, default="modified-uniform")
+    p.add_argument(
+        "--prior",
+        choices=PRIORS,
+        default="modified-uniform",
+        help="prior over the weight vectors (modified-uniform)",
+    )
     p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
     p.add_argument("--store", default=None, help="directory of the resumable chunk store")
     p.add_argument("--out", default=None, help="output directory (default sweep-<scenario>)")
@@ -69,38 +74,47 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--float64", action="store_true", help="solve in float64")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    # let "--values -2,-1,0,1" and "--betas -1:1:5" read as values, not as options
-    p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,:eE+-]*$")
+    allow_number_lists(p)  # "--values -2,-1,0,1" and "--betas -1:1:5" are values
     p.set_defaults(run=run)
 
 
+def _host_devices(n: int | None) -> None:
+    """Ask JAX for ``n`` CPU devices (warn when the backend had already started)."""
+    if n is None:
+        return
+    if n < 1:
+        raise ValueError(f"--host-devices must be >= 1, got {n}")
+    from rabrl_jax.engine.devices import use_host_devices
+
+    use_host_devices(n)  # a no-op once the backend has started
+    import jax
+
+    got = len(jax.devices("cpu"))
+    if got != n:
+        print(
+            f"rabrl sweep: warning: --host-devices {n} had no effect (the JAX backend had "
+            f"already started, with {got}); set JAX_NUM_CPU_DEVICES={n} in the environment "
+            f"instead",
+            file=sys.stderr,
+        )
+
+
+def _processes(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ValueError(f"bad --process {text!r}: use I/N, e.g. 0/4") from None
+    return i, n
+
+
 def run(args) -> int:
-    if args.host_devices is not None:
-        if args.host_devices < 1:
-            raise ValueError(f"--host-devices must be >= 1, got {args.host_devices}")
-        from rabrl_jax.engine.devices import use_host_devices
-
-        use_host_devices(args.host_devices)  # a no-op once the backend has started
-        import jax
-
-        got = len(jax.devices("cpu"))
-        if got != args.host_devices:
-            print(
-                f"rabrl sweep: warning: --host-devices {args.host_devices} had no effect (the JAX "
-                f"backend had already started, with {got}); set JAX_NUM_CPU_DEVICES="
-                f"{args.host_devices} in the environment instead",
-                file=sys.stderr,
-            )
-    betas = parse_range(args.betas, "--betas")
-    epsilons = parse_range(args.epsilons, "--epsilons")
-    values = parse_range(args.values, "--values")
-    processes = None
-    if args.process is not None:
-        try:
-            i, n = (int(v) for v in args.process.split("/"))
-        except ValueError:
-            raise ValueError(f"bad --process {args.process!r}: use I/N, e.g. 0/4") from None
-        processes = (i, n)
+    _host_devices(args.host_devices)
+    betas = parse_numbers(args.betas, "--betas")
+    epsilons = parse_numbers(args.epsilons, "--epsilons")
+    values = parse_numbers(args.values, "--values", min_count=2)
+    processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
 
@@ -109,7 +123,8 @@ def run(args) -> int:
 
     from rabrl_jax.engine import priors
     from rabrl_jax.engine.posterior import RewardSpace
-    from rabrl_jax.engine.sweep import estimate_sweep, sweep
+    from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
+    from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
 
     if args.float64:
@@ -117,18 +132,18 @@ def run(args) -> int:
     scen = load_scenario(args.scenario, dtype=jnp.float64 if args.float64 else jnp.float32)
     space = RewardSpace(values, scen.mdp.num_features)
     prior = priors.modified_uniform() if args.prior == "modified-uniform" else priors.uniform()
-    out = args.out or f"sweep-{scen.name}"
-    tests = list(scen.tests) if scen.tests and scen.dangerous is not None else None
-    budget = int(args.memory_budget * 2**20)
-    est = estimate_sweep(
-        scen.mdp,
-        scen.demos,
-        space,
-        betas=betas,
+    evaluate = None
+    if scen.tests and scen.dangerous is not None:
+        reference = float(space.values.max())
+        evaluate = PathEvaluator(scen.mdp, scen.tests, scen.dangerous_index, reference)
+    settings = SweepSettings(
         devices=args.devices,
-        memory_budget=budget,
+        memory_budget=int(args.memory_budget * 2**20),
+        max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
         processes=processes,
+        progress=not args.no_progress,
     )
+    est = estimate_sweep(scen.mdp, scen.demos, space, betas=betas, settings=settings)
     print(f"rabrl sweep {scen.name}: {est.summary()}", flush=True)
     try:
         res = sweep(
@@ -140,13 +155,8 @@ def run(args) -> int:
             prior=prior,
             step_cost=args.step_cost,
             store=args.store,
-            devices=args.devices,
-            memory_budget=budget,
-            tests=tests,
-            dangerous=scen.dangerous_index if tests else None,
-            max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
-            processes=processes,
-            progress=not args.no_progress,
+            evaluate=evaluate,
+            settings=settings,
         )
     except KeyboardInterrupt:
         if args.store:
@@ -156,6 +166,7 @@ def run(args) -> int:
                 file=sys.stderr,
             )
         raise
+    out = args.out or f"sweep-{scen.name}"
     os.makedirs(out, exist_ok=True)
     files = write_outputs(res, scen.terrains, out, title=scen.name)
     s = res.stats
@@ -205,37 +216,73 @@ def write_outputs(res, terrains, out: str, title: str = "") -> list[str]:
                     for t, name in enumerate(res.test_names):
                         w.writerow([beta, eps, name, res.risk[b, e, t], res.path_length[b, e, t]])
         files.append(path)
-    E = res.epsilons.size
-    lo, hi = float(res.values.min()), float(res.values.max())
-    maps = {}
-    for i, n in enumerate(terrains):
-        maps[f"weight_{n}"] = (res.weights[..., i], f"selected weight of {n}", "coolwarm", lo, hi)
-        ent = np.repeat(res.entropy[:, None, i], E, axis=1)
-        maps[f"entropy_{n}"] = (ent, f"normalised entropy of {n}", "viridis", 0.0, 1.0)
-    if res.risk is not None:
-        maps["risk"] = (res.risk.mean(-1), "risk (mean over tests)", "magma", 0.0, 1.0)
-        length = res.path_length.mean(-1)
-        maps["path_length"] = (length, "path length m (mean)", "cividis", None, None)
-    for name, (grid, label, cmap, vmin, vmax) in maps.items():
+    for name, spec in heatmap_specs(res, terrains).items():
         path = os.path.join(out, f"{name}.png")
+        grid, label, unit, cmap, vmin, vmax = spec
         heatmap(
-            grid, res.betas, res.epsilons, label, path, cmap=cmap, vmin=vmin, vmax=vmax, title=title
+            grid,
+            res.betas,
+            res.epsilons,
+            label,
+            path,
+            cmap=cmap,
+            vmin=vmin,
+            vmax=vmax,
+            title=title,
+            unit=unit,
         )
         files.append(path)
     return files
 
 
+def heatmap_specs(res, terrains) -> dict:
+    """``{file stem: (grid [B, E], title, colour-bar label, colour map, vmin, vmax)}`` of every
+    heatmap of a sweep."""
+    E = res.epsilons.size
+    lo, hi = float(res.values.min()), float(res.values.max())
+    maps = {}
+    for i, n in enumerate(terrains):
+        label = f"risk-averse weight of {n}"
+        maps[f"weight_{n}"] = (res.weights[..., i], label, "weight", "coolwarm", lo, hi)
+        ent = np.repeat(res.entropy[:, None, i], E, axis=1)
+        label = f"normalised entropy of {n} (0 certain, 1 uniform)"
+        unit = "normalised entropy"
+        maps[f"entropy_{n}"] = (ent, label, unit, "viridis", 0.0, 1.0)
+    if res.risk is not None:
+        label = "risk: fraction of the planned path on the dangerous terrain (mean over tests)"
+        maps["risk"] = (res.risk.mean(-1), label, "risk (fraction)", "magma", 0.0, 1.0)
+        length = res.path_length.mean(-1)
+        label = "planned path length (mean over tests)"
+        maps["path_length"] = (length, label, "path length (m)", "cividis", None, None)
+    return maps
+
+
 def heatmap(
-    grid, betas, epsilons, label: str, path: str, *, cmap="viridis", vmin=None, vmax=None, title=""
+    grid,
+    betas,
+    epsilons,
+    label: str,
+    path: str,
+    *,
+    cmap="viridis",
+    vmin=None,
+    vmax=None,
+    title="",
+    unit: str | None = None,
 ):
-    """A ``[B, E]`` heatmap (beta up, epsilon across) written as a PNG."""
+    """A ``[B, E]`` heatmap (beta up, epsilon across) written as a PNG, with a colour bar and,
+    when the grid is small enough to read, each cell's value; ``unit`` labels the colour bar
+    (default ``label``)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     grid = np.asarray(grid, np.float64)
-    fig, ax = plt.subplots(figsize=(1.2 + 0.45 * len(epsilons), 1.2 + 0.35 * len(betas)))
+    B, E = grid.shape
+    width = min(max(6.0, 2.5 + 0.55 * E), 16.0)
+    height = min(max(4.2, 1.8 + 0.4 * B), 12.0)
+    fig, ax = plt.subplots(figsize=(width, height))
     try:
         im = ax.imshow(
             grid,
@@ -246,13 +293,33 @@ def heatmap(
             vmin=vmin,
             vmax=vmax,
         )
-        ax.set_xticks(range(len(epsilons)), [f"{v:g}" for v in epsilons], rotation=90)
-        ax.set_yticks(range(len(betas)), [f"{v:.3g}" for v in betas])
-        ax.set_xlabel("epsilon")
-        ax.set_ylabel("beta")
-        ax.set_title(f"{title}: {label}" if title else label, fontsize=9)
-        fig.colorbar(im, ax=ax, label=label)
+        xs = _tick_positions(E)
+        ys = _tick_positions(B)
+        ax.set_xticks(xs, [f"{epsilons[k]:g}" for k in xs], rotation=90 if E > 12 else 0)
+        ax.set_yticks(ys, [f"{betas[k]:.3g}" for k in ys])
+        ax.set_xlabel("epsilon (acceptable risk)")
+        ax.set_ylabel("beta (demonstrator confidence)")
+        text = textwrap.fill(label, width=int(8 * width))
+        ax.set_title(f"{title}\n{text}" if title else text, fontsize=10)
+        if B * E <= 150:
+            _annotate(ax, grid, im)
+        fig.colorbar(im, ax=ax).set_label(unit or label)
         fig.tight_layout()
-        fig.savefig(path, dpi=100)
+        fig.savefig(path, dpi=120)
     finally:
         plt.close(fig)
+
+
+def _tick_positions(n: int, most: int = 12) -> list[int]:
+    step = max(1, -(-n // most))
+    return list(range(0, n, step))
+
+
+def _annotate(ax, grid, im) -> None:
+    """Each cell's value, in black or white by the cell's brightness."""
+    for (b, e), v in np.ndenumerate(grid):
+        if not np.isfinite(v):
+            continue
+        r, g, bl, _ = im.cmap(im.norm(v))
+        ink = "black" if 0.299 * r + 0.587 * g + 0.114 * bl > 0.5 else "white"
+        ax.text(e, b, f"{v:.2g}", ha="center", va="center", fontsize=7, color=ink)
