@@ -178,6 +178,19 @@ def _mcap_records(data: bytes, i: int) -> Iterator[tuple[int, bytes]]:
         i += 9 + n
 
 
+def _zstd():
+    """The zstd module rosbags itself uses: ``compression.zstd`` (Python 3.14+) or the
+    ``backports.zstd`` package it depends on before that."""
+    import importlib
+
+    for name in ("compression.zstd", "backports.zstd"):
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    raise ImportError("no zstd module (rosbags depends on backports.zstd before Python 3.14)")
+
+
 def _mcap_walk(path: Path) -> Iterator[tuple[str, object]]:
     data = path.read_bytes()
     if not data.startswith(_MCAP_MAGIC):
@@ -210,11 +223,7 @@ def _mcap_walk(path: Path) -> Iterator[tuple[str, object]]:
                     return  # a compressed chunk cut off
                 try:
                     if comp == "zstd":
-                        try:
-                            from compression import zstd
-                        except ImportError:
-                            from backports import zstd
-                        raw = zstd.decompress(raw)
+                        raw = _zstd().decompress(raw)
                     elif comp == "lz4":
                         from lz4.frame import decompress
 
