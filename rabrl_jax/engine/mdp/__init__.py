@@ -1,0 +1,80 @@
+"""Grid MDP and the maximum-entropy demonstrator model (SPEC.md sections 1-2).
+
+The package is split by concept:
+
+- :mod:`~rabrl_jax.engine.mdp.grid`: moves, :class:`SolverOptions`, :class:`Dynamics`,
+  :class:`SolveSpec`, :class:`GridMDP`, the reward map;
+- :mod:`~rabrl_jax.engine.mdp.solver`: soft value iteration kernels;
+- :mod:`~rabrl_jax.engine.mdp.forward`: the policy and the forward visitation pass;
+- :mod:`~rabrl_jax.engine.mdp.likelihood`: demonstrations as arrays, the log-likelihood and
+  its adjoint ``custom_vjp``;
+- :mod:`~rabrl_jax.engine.mdp.api`: the user functions.
+"""
+
+from rabrl_jax.engine.mdp.api import (
+    expected_feature_counts,
+    log_likelihood,
+    soft_values,
+    state_visitation,
+)
+from rabrl_jax.engine.mdp.forward import FORWARD_BLOCK, forward_visitation, log_policy
+from rabrl_jax.engine.mdp.grid import (
+    MOVES_4,
+    MOVES_8,
+    NEG,
+    REACH,
+    Dynamics,
+    GridMDP,
+    SolverOptions,
+    SolveSpec,
+    available_moves,
+    goal_masks,
+    moves,
+    reward_map,
+)
+from rabrl_jax.engine.mdp.likelihood import (
+    DemoArrays,
+    LikelihoodResult,
+    as_demo_list,
+    demo_arrays,
+    demo_log_likelihood,
+    demo_log_likelihood_plain,
+)
+from rabrl_jax.engine.mdp.solver import (
+    HARD_BLOCK,
+    SCALED_BLOCK,
+    ValueResult,
+    soft_value_iteration,
+)
+
+__all__ = [
+    "FORWARD_BLOCK",
+    "HARD_BLOCK",
+    "MOVES_4",
+    "MOVES_8",
+    "NEG",
+    "REACH",
+    "SCALED_BLOCK",
+    "DemoArrays",
+    "Dynamics",
+    "GridMDP",
+    "LikelihoodResult",
+    "SolveSpec",
+    "SolverOptions",
+    "ValueResult",
+    "as_demo_list",
+    "available_moves",
+    "demo_arrays",
+    "demo_log_likelihood",
+    "demo_log_likelihood_plain",
+    "expected_feature_counts",
+    "forward_visitation",
+    "goal_masks",
+    "log_likelihood",
+    "log_policy",
+    "moves",
+    "reward_map",
+    "soft_value_iteration",
+    "soft_values",
+    "state_visitation",
+]

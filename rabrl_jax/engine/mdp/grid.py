@@ -1,0 +1,338 @@
+"""Grid MDP and the maximum-entropy demonstrator model (SPEC.md sections 1-2).
+
+The world is an ``[H, W]`` grid of cells with terrain features ``phi [H, W, D]``
+(channels last) and a ``passable [H, W]`` mask. Moves go to the 4 or 8
+neighbouring cells; a move that leaves the grid or enters an impassable cell is
+unavailable (masked out). The demonstrator is Boltzmann-rational under maximum
+causal entropy IRL (3.6)-(3.9); for a goal ``g`` the soft values solve (SPEC 2)
+
+.. math::
+
+    Q(s, a) = r(s) + \\gamma\\, \\mathbb{E}[V(s')], \\qquad
+    V(s) = \\log\\sum_a \\exp Q(s, a) \\ (s \\ne g), \\qquad V(g) = 0,
+
+with ``r(s) = beta * w . phi(s) - c`` and ``gamma = 1`` by default.
+
+Everything runs in log space. Unreachable cells carry a large negative finite
+stand-in (:data:`NEG`) inside the solver, so that no ``-inf - -inf`` NaN can
+arise, and are reported as ``-inf`` to users. The kernels are written for one
+reward map and batched with ``vmap`` by :mod:`rabrl_jax.engine.posterior`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rabrl_jax.engine.demonstrations import Demonstration
+
+NEG = -1e30
+"""Finite stand-in for ``-inf`` inside the solver (unreachable cells, unavailable moves)."""
+
+REACH = NEG / 2
+"""A solver value below this is unreachable."""
+
+MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+MOVES_4 = ((-1, 0), (0, -1), (0, 1), (1, 0))
+
+
+def moves(connectivity: int) -> tuple[tuple[int, int], ...]:
+    """The action set: ``(d_row, d_col)`` offsets for 4- or 8-connected grids (SPEC 1)."""
+    if connectivity == 8:
+        return MOVES_8
+    if connectivity == 4:
+        return MOVES_4
+    raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static options of soft value iteration (SPEC 2). Hashable: used as a jit static argument.
+
+    Attributes:
+      discount: ``gamma`` in ``(0, 1]``. ``1`` (default) is the goal-conditioned undiscounted
+        model of SPEC 2. With ``gamma < 1`` value iteration converges for any step cost, but
+        with positive rewards the demonstrator prefers wandering to reaching the goal, which
+        makes demonstrations that do reach it look unlikely.
+      horizon: ``None`` (default) iterates to ``tol``. An integer ``T`` runs exactly ``T``
+        backward sweeps from ``V = -inf`` except ``V(g) = 0`` (Ziebart's original finite
+        backward pass) and uses the resulting stationary policy; cells more than ``T`` steps
+        from the goal are unreachable, so long demonstrations can become impossible.
+      tol: convergence tolerance on ``max |V_new - V| / max(1, |V|)`` over reachable cells.
+        ``None`` picks ``1e-6`` for float32 and ``1e-11`` for float64.
+      max_iters: iteration cap; ``None`` picks ``10 * (H + W) + 500``. Hitting it is reported.
+    """
+
+    discount: float = 1.0
+    horizon: int | None = None
+    tol: float | None = None
+    max_iters: int | None = None
+
+    def __post_init__(self):
+        if not (0.0 < float(self.discount) <= 1.0):
+            raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
+        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
+            raise ValueError(f"horizon must be a positive integer or None, got {self.horizon!r}")
+        if self.tol is not None and not (float(self.tol) > 0.0):
+            raise ValueError(f"tol must be positive, got {self.tol!r}")
+        if self.max_iters is not None and (
+            int(self.max_iters) != self.max_iters or self.max_iters < 1
+        ):
+            raise ValueError(f"max_iters must be a positive integer, got {self.max_iters!r}")
+
+
+class Dynamics(NamedTuple):
+    """Array part of a grid MDP, as it crosses ``jit`` (a pytree).
+
+    Attributes:
+      features: ``[H, W, D]`` terrain features.
+      passable: ``[H, W]`` bool.
+      available: ``[A, H, W]`` bool, move ``a`` is available in cell ``s``.
+      num_available: ``[H, W]`` number of available moves.
+    """
+
+    features: jax.Array
+    passable: jax.Array
+    available: jax.Array
+    num_available: jax.Array
+
+
+class SolveSpec(NamedTuple):
+    """The static (hashable) description of a solve: moves, slip, discount, horizon, tolerance, cap.
+
+    It is a static argument of the jitted kernels, and the sweep store digests its fields.
+    """
+
+    offsets: tuple[tuple[int, int], ...]
+    slip: float
+    discount: float
+    horizon: int | None
+    tol: float
+    max_iters: int
+
+
+class GridMDP:
+    """An ``H x W`` grid world with terrain features (SPEC 1).
+
+    Args:
+      features: ``[H, W, D]`` array of terrain features (channels last, as images). Fractional
+        and multi-hot values are allowed; an all-zero cell has no known terrain. Must be finite.
+      passable: ``[H, W]`` bool mask; ``None`` means every cell is passable.
+      connectivity: 8 (default) or 4 neighbouring moves.
+      slip: probability that a move slips to a uniformly chosen *other* available move
+        (SPEC 1), in ``[0, 1)``; 0 (default) is deterministic.
+      dtype: ``float32`` (default) or ``float64`` (needs ``jax.config.update("jax_enable_x64",
+        True)``).
+      resolution: metres per cell (used for pose conversion and path lengths).
+      origin: ``(x, y)`` in metres of the lower-left corner of cell ``(0, 0)``. Grid rows grow
+        with ``y`` and columns with ``x``.
+
+    Raises:
+      ValueError: on a wrong rank or shape, non-finite features, a bad connectivity or slip.
+    """
+
+    def __init__(
+        self,
+        features,
+        passable=None,
+        connectivity: int = 8,
+        *,
+        slip: float = 0.0,
+        dtype=jnp.float32,
+        resolution: float = 1.0,
+        origin=(0.0, 0.0),
+    ):
+        feats = np.asarray(features)
+        if feats.ndim != 3:
+            raise ValueError(
+                f"features must have shape [H, W, D] (rank 3), got shape {feats.shape}"
+            )
+        if not np.issubdtype(feats.dtype, np.number) and feats.dtype != np.bool_:
+            raise TypeError(f"features must be numeric, got dtype {feats.dtype}")
+        if min(feats.shape) < 1:
+            raise ValueError(f"features must be non-empty, got shape {feats.shape}")
+        feats = feats.astype(np.float64)
+        if not np.all(np.isfinite(feats)):
+            bad = np.argwhere(~np.isfinite(feats))[0]
+            raise ValueError(
+                f"features contain NaN or inf (first at row {bad[0]}, col {bad[1]}, "
+                f"feature {bad[2]})"
+            )
+        H, W, _ = feats.shape
+        if passable is None:
+            pas = np.ones((H, W), dtype=bool)
+        else:
+            pas = np.asarray(passable)
+            if pas.shape != (H, W):
+                raise ValueError(
+                    f"passable must have shape [H, W] = {(H, W)} like features, got {pas.shape}"
+                )
+            if pas.dtype != np.bool_:
+                if not np.all(np.isin(pas, (0, 1))):
+                    raise ValueError("passable must be boolean (or 0/1)")
+                pas = pas.astype(bool)
+        if not pas.any():
+            raise ValueError("passable has no passable cell")
+        self._offsets = moves(connectivity)
+        if not (0.0 <= float(slip) < 1.0) or not math.isfinite(float(slip)):
+            raise ValueError(f"slip must be in [0, 1), got {slip!r}")
+        dtype = jnp.dtype(dtype)
+        if dtype not in (jnp.dtype(jnp.float32), jnp.dtype(jnp.float64)):
+            raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+        if dtype == jnp.float64 and not jax.config.jax_enable_x64:
+            raise ValueError(
+                "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) "
+                "before building the GridMDP"
+            )
+        if not (float(resolution) > 0 and math.isfinite(float(resolution))):
+            raise ValueError(f"resolution must be a positive number of metres, got {resolution!r}")
+        origin = tuple(float(v) for v in origin)
+        if len(origin) != 2 or not all(math.isfinite(v) for v in origin):
+            raise ValueError(f"origin must be a finite (x, y) pair, got {origin!r}")
+        self.features_np = feats
+        self.passable_np = pas
+        self.connectivity = int(connectivity)
+        self.slip = float(slip)
+        self.dtype = dtype
+        self.resolution = float(resolution)
+        self.origin = origin
+        avail = available_moves(pas, self._offsets)
+        self.dynamics = Dynamics(
+            features=jnp.asarray(feats, dtype=dtype),
+            passable=jnp.asarray(pas),
+            available=jnp.asarray(avail),
+            num_available=jnp.asarray(avail.sum(0).astype(np.int32)),
+        )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)``."""
+        return self.passable_np.shape
+
+    @property
+    def num_features(self) -> int:
+        """``D``."""
+        return self.features_np.shape[-1]
+
+    @property
+    def offsets(self) -> tuple[tuple[int, int], ...]:
+        """The action offsets ``(d_row, d_col)``, ``A`` of them."""
+        return self._offsets
+
+    @property
+    def num_actions(self) -> int:
+        """``A``: 4 or 8."""
+        return len(self._offsets)
+
+    def __repr__(self) -> str:
+        H, W = self.shape
+        return (
+            f"GridMDP(H={H}, W={W}, D={self.num_features}, connectivity={self.connectivity}, "
+            f"slip={self.slip}, dtype={self.dtype.name})"
+        )
+
+    def static(self, options: SolverOptions | None = None) -> SolveSpec:
+        """The hashable solver description for ``options`` (``None``: the defaults)."""
+        options = SolverOptions() if options is None else options
+        if not isinstance(options, SolverOptions):
+            raise TypeError(f"options must be SolverOptions, got {type(options).__name__}")
+        H, W = self.shape
+        tol = options.tol
+        if tol is None:
+            tol = 1e-6 if self.dtype == jnp.float32 else 1e-11
+        max_iters = options.max_iters or (10 * (H + W) + 500)
+        return SolveSpec(
+            self._offsets,
+            self.slip,
+            float(options.discount),
+            options.horizon,
+            float(tol),
+            int(max_iters),
+        )
+
+    def action_index(self, step) -> int:
+        """Index of the move ``(d_row, d_col)``, or ``-1`` if it is not a move of this grid."""
+        try:
+            return self._offsets.index(tuple(int(v) for v in step))
+        except ValueError:
+            return -1
+
+    def validate(self, demo: Demonstration, index: int = 0) -> None:
+        """Check that ``demo`` is a valid path on this grid (SPEC 1).
+
+        Raises:
+          ValueError: naming demonstration ``index`` and the offending step when a cell is off
+            the grid, impassable, or a step is not a move under this connectivity.
+        """
+        cells = demo.cells
+        H, W = self.shape
+        name = f"demonstration {index}"
+        off = (cells[:, 0] < 0) | (cells[:, 0] >= H) | (cells[:, 1] < 0) | (cells[:, 1] >= W)
+        if off.any():
+            t = int(np.argmax(off))
+            raise ValueError(f"{name}: cell {t} {tuple(cells[t])} is off the {H}x{W} map")
+        blocked = ~self.passable_np[cells[:, 0], cells[:, 1]]
+        if blocked.any():
+            t = int(np.argmax(blocked))
+            raise ValueError(f"{name}: cell {t} {tuple(cells[t])} is impassable (an obstacle)")
+        steps = np.diff(cells, axis=0)
+        for t, st in enumerate(steps):
+            if self.action_index(st) < 0:
+                raise ValueError(
+                    f"{name}: step {t} from {tuple(cells[t])} to {tuple(cells[t + 1])} is not a "
+                    f"move to a neighbour under {self.connectivity}-connectivity"
+                )
+
+    def demo_actions(self, demo: Demonstration) -> np.ndarray:
+        """``[T-1]`` action indices of a validated demonstration."""
+        return np.array([self.action_index(s) for s in np.diff(demo.cells, axis=0)], np.int32)
+
+    def reward_map(self, weights, *, beta, step_cost) -> jax.Array:
+        """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (SPEC 2, (3.4))."""
+        w = jnp.asarray(weights, self.dtype)
+        chex.assert_shape(w, (self.num_features,))
+        return reward_map(self.dynamics.features, beta * w, step_cost)
+
+
+def available_moves(passable: np.ndarray, offsets) -> np.ndarray:
+    """``[A, H, W]`` bool: move ``a`` from cell ``s`` stays on the grid and enters a passable
+    cell, and ``s`` itself is passable (SPEC 1)."""
+    H, W = passable.shape
+    padded = np.zeros((H + 2, W + 2), bool)
+    padded[1:-1, 1:-1] = passable
+    out = np.stack([padded[1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] for dr, dc in offsets])
+    return out & passable[None]
+
+
+def reward_map(features: jax.Array, theta: jax.Array, step_cost) -> jax.Array:
+    """``r(s) = theta . phi(s) - c`` with ``theta = beta * w``.
+
+    Args:
+      features: ``[H, W, D]``.
+      theta: ``[D]`` scaled weights ``beta * w``.
+      step_cost: scalar ``c``.
+
+    Returns:
+      ``[H, W]`` reward map.
+    """
+    chex.assert_rank(features, 3)
+    chex.assert_shape(theta, (features.shape[-1],))
+    # an explicit multiply-add over D (D is small) beats a dot on CPU for [H, W, D] @ [D]
+    r = features[..., 0] * theta[0]
+    for i in range(1, features.shape[-1]):
+        r = r + features[..., i] * theta[i]
+    return r - jnp.asarray(step_cost, features.dtype)
+
+
+def goal_masks(goals: jax.Array, shape) -> jax.Array:
+    """``[G, H, W]`` one-hot goal masks."""
+    H, W = shape
+    rows = jnp.arange(H)[None, :, None]
+    cols = jnp.arange(W)[None, None, :]
+    return (rows == goals[:, 0, None, None]) & (cols == goals[:, 1, None, None])

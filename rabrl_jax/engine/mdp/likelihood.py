@@ -1,0 +1,237 @@
+"""Demonstrations as arrays, the log-likelihood and its adjoint gradient (SPEC 2)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
+from rabrl_jax.engine.mdp.grid import (
+    NEG,
+    REACH,
+    Dynamics,
+    GridMDP,
+    SolveSpec,
+    goal_masks,
+)
+from rabrl_jax.engine.mdp.solver import (
+    ValueResult,
+    action_values,
+    logsumexp_list,
+    soft_value_iteration,
+)
+
+
+class DemoArrays(NamedTuple):
+    """Demonstrations padded to a common length (a pytree).
+
+    Attributes:
+      cells: ``[M, T, 2]`` int32 cells (padded with the goal).
+      actions: ``[M, T-1]`` int32 move indices (padded with 0).
+      step_mask: ``[M, T-1]`` bool, true on real steps.
+      goal_index: ``[M]`` int32 index into ``goals``.
+      goals: ``[G, 2]`` int32 distinct goals.
+    """
+
+    cells: jax.Array
+    actions: jax.Array
+    step_mask: jax.Array
+    goal_index: jax.Array
+    goals: jax.Array
+
+
+def as_demo_list(demos) -> list[Demonstration]:
+    """Accept one :class:`Demonstration`, a sequence of them, or ``[T, 2]`` cell arrays."""
+    if isinstance(demos, Demonstration):
+        return [demos]
+    if isinstance(demos, np.ndarray) and demos.ndim == 2:
+        return [Demonstration(demos)]
+    out = [d if isinstance(d, Demonstration) else Demonstration(d) for d in demos]
+    if not out:
+        raise ValueError("no demonstrations given")
+    return out
+
+
+def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
+    """Validate demonstrations against ``mdp`` and pack them (one goal slot per distinct goal)."""
+    demos = as_demo_list(demos)
+    for i, d in enumerate(demos):
+        mdp.validate(d, i)
+    goals: list[tuple[int, int]] = []
+    for d in demos:
+        if d.goal not in goals:
+            goals.append(d.goal)
+    T = max(len(d) for d in demos)
+    M = len(demos)
+    cells = np.zeros((M, T, 2), np.int32)
+    actions = np.zeros((M, T - 1), np.int32)
+    mask = np.zeros((M, T - 1), bool)
+    for i, d in enumerate(demos):
+        n = len(d)
+        cells[i, :n] = d.cells
+        cells[i, n:] = d.cells[-1]
+        actions[i, : n - 1] = mdp.demo_actions(d)
+        mask[i, : n - 1] = True
+    gi = np.array([goals.index(d.goal) for d in demos], np.int32)
+    return DemoArrays(
+        jnp.asarray(cells),
+        jnp.asarray(actions),
+        jnp.asarray(mask),
+        jnp.asarray(gi),
+        jnp.asarray(np.array(goals, np.int32).reshape(-1, 2)),
+    )
+
+
+def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
+    """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (SPEC 2).
+
+    Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
+    so the cost is ``O(T A)`` on top of value iteration. Returns ``-inf`` when a visited cell
+    cannot reach the goal.
+    """
+    H, W = reward.shape
+    vp = jnp.pad(values, 1, constant_values=NEG)
+    rows, cols = cells[:-1, 0], cells[:-1, 1]
+    vn = [vp[rows + 1 + dr, cols + 1 + dc] for dr, dc in st.offsets]  # A x [T-1]
+    sub = Dynamics(
+        features=None,
+        passable=None,
+        available=dyn.available[:, rows, cols],
+        num_available=dyn.num_available[rows, cols],
+    )
+    q = action_values(vn, reward[rows, cols], sub, st)
+    lse = logsumexp_list(q)
+    qa = jnp.take_along_axis(jnp.stack(q), actions[None], axis=0)[0]
+    terms = jnp.where(mask, qa - lse, 0.0)
+    reach = jnp.all(values[cells[:, 0], cells[:, 1]] > REACH)
+    return jnp.where(reach, jnp.sum(terms), -jnp.inf)
+
+
+class LikelihoodResult(NamedTuple):
+    """Per-demonstration log-likelihood and solver diagnostics for one reward map.
+
+    Attributes:
+      log_likelihood: ``[M]`` per demonstration.
+      converged: ``[G]`` bool per distinct goal.
+      num_iters: ``[G]`` sweeps per goal.
+    """
+
+    log_likelihood: jax.Array
+    converged: jax.Array
+    num_iters: jax.Array
+
+
+def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
+    masks = goal_masks(demos.goals, reward.shape)
+    return jax.vmap(lambda m: soft_value_iteration(reward, m, dyn, st))(masks), masks
+
+
+def ll_from_values(vals: ValueResult, reward, demos: DemoArrays, dyn, st):
+    per_demo = jax.vmap(
+        lambda c, a, m, g: demo_step_terms(vals.values[g], reward, c, a, m, dyn, st)
+    )(demos.cells, demos.actions, demos.step_mask, demos.goal_index)
+    return LikelihoodResult(per_demo, vals.converged, vals.num_iters)
+
+
+def demo_log_likelihood_plain(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
+    """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path)."""
+    vals, _ = solve_all_goals(reward, demos, dyn, st)
+    return ll_from_values(vals, reward, demos, dyn, st)
+
+
+def adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
+    """Per goal: direct counts ``sum_t e_{s_t}`` and the signed measure
+    ``mu = sum_t (gamma T(. | s_t, a_t) - e_{s_t})`` weighted by each demo's cotangent."""
+    H, W = shape
+    G = demos.goals.shape[0]
+    dtype = cot.dtype
+    M, T1 = demos.actions.shape
+    rows = demos.cells[:, :-1, 0]
+    cols = demos.cells[:, :-1, 1]
+    w = jnp.where(demos.step_mask, cot[:, None], 0.0).astype(dtype)  # [M, T-1]
+    gidx = jnp.broadcast_to(demos.goal_index[:, None], (M, T1))
+    counts = jnp.zeros((H, W), dtype).at[rows, cols].add(w)
+    mu = jnp.zeros((G, H, W), dtype).at[gidx, rows, cols].add(-w)
+    offs = jnp.asarray(st.offsets, jnp.int32)
+    if st.slip == 0.0:
+        nxt = demos.cells[:, 1:]
+        mu = mu.at[gidx, nxt[..., 0], nxt[..., 1]].add(st.discount * w)
+    else:
+        n = dyn.num_available[rows, cols].astype(dtype)
+        many = n > 1.5
+        p_other = jnp.where(many, st.slip / jnp.maximum(n - 1.0, 1.0), 0.0)
+        p_self = jnp.where(many, 1.0 - st.slip, 1.0)
+        for b in range(len(st.offsets)):
+            avail = dyn.available[b, rows, cols]
+            pb = jnp.where(demos.actions == b, p_self, p_other) * avail
+            tr = jnp.clip(rows + offs[b, 0], 0, H - 1)
+            tc = jnp.clip(cols + offs[b, 1], 0, W - 1)
+            mu = mu.at[gidx, tr, tc].add(st.discount * w * pb)
+    return counts, mu
+
+
+@jax.custom_vjp
+def _ll_custom(reward, demos, dyn, st_holder):
+    return demo_log_likelihood_plain(reward, demos, dyn, st_holder.st).log_likelihood
+
+
+def _ll_fwd(reward, demos, dyn, st_holder):
+    st = st_holder.st
+    vals, masks = solve_all_goals(reward, demos, dyn, st)
+    out = ll_from_values(vals, reward, demos, dyn, st).log_likelihood
+    return out, (reward, vals.values, masks, demos, dyn, st_holder)
+
+
+def _ll_bwd(res, cot):
+    reward, values, masks, demos, dyn, st_holder = res
+    st = st_holder.st
+    counts, mu = adjoint_init(demos, cot, reward.shape, dyn, st)
+
+    def one_goal(v, m, init):
+        lp = log_policy(v, reward, dyn, st)
+        return forward_visitation(lp, init, m, dyn, st)[0]
+
+    visit = jax.vmap(one_goal)(values, masks, mu)
+    grad = counts + jnp.sum(visit, axis=0)
+    zeros = jax.tree_util.tree_map(
+        lambda x: (
+            np.zeros(x.shape, jax.dtypes.float0)
+            if not jnp.issubdtype(x.dtype, jnp.floating)
+            else jnp.zeros_like(x)
+        ),
+        (demos, dyn),
+    )
+    return (grad, zeros[0], zeros[1], None)
+
+
+_ll_custom.defvjp(_ll_fwd, _ll_bwd)
+
+
+@jax.tree_util.register_static
+@dataclasses.dataclass(frozen=True)
+class _StaticHolder:
+    st: SolveSpec
+
+
+def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec) -> jax.Array:
+    """``[M]`` per-demonstration log-likelihood ``sum_t log pi(a_t | s_t)`` (SPEC 2).
+
+    Differentiable in ``reward``. For the infinite-horizon model the gradient is computed by
+    the adjoint of the soft Bellman fixed point, one forward pass per goal:
+
+    .. math::
+
+        \\frac{\\partial \\ell}{\\partial r} = \\sum_t e_{s_t} + \\sum_k (\\gamma P_\\pi^\\top)^k
+        \\mu, \\qquad \\mu = \\sum_t (\\gamma T(\\cdot | s_t, a_t) - e_{s_t}),
+
+    which for deterministic undiscounted moves is feature matching, ``counts(xi) - D_{s_1}``
+    (SPEC 2, (3.8)). The finite-horizon variant is differentiated through its sweeps.
+    """
+    if st.horizon is not None:
+        return demo_log_likelihood_plain(reward, demos, dyn, st).log_likelihood
+    return _ll_custom(reward, demos, dyn, _StaticHolder(st))
