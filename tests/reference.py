@@ -211,3 +211,131 @@ def random_walk_demo(pas, rng, length, connectivity=8):
         if len(path) == length and path[-1] not in path[:-1]:
             return np.array(path)
     raise RuntimeError("no random walk found")
+
+
+# ---------------------------------------------------------------------------------------------
+# long paths: a direct sparse solve for deterministic, undiscounted moves
+
+
+def _move_graph(pas, offs):
+    """Edges ``(s, s', a)`` of the move graph as flat-index arrays."""
+    H, W = pas.shape
+    src, dst, act = [], [], []
+    for a, (dr, dc) in enumerate(offs):
+        for i in range(H):
+            for j in range(W):
+                r, c = i + dr, j + dc
+                if pas[i, j] and 0 <= r < H and 0 <= c < W and pas[r, c]:
+                    src.append(i * W + j)
+                    dst.append(r * W + c)
+                    act.append(a)
+    return np.array(src), np.array(dst), np.array(act)
+
+
+def direct_values(phi, pas, w, beta, c, goal, *, connectivity=8, refine=3):
+    """Soft values for deterministic, undiscounted moves by a direct sparse solve (float64).
+
+    Independent of any value iteration: the hard (max-plus) values ``L`` come from Dijkstra
+    (edge ``s -> s'`` costs ``-r(s) > 0``), then ``Y = exp(V - L)`` solves the linear system
+    ``Y(s) = sum_a exp(r(s) + L(s + o_a) - L(s)) Y(s + o_a)``, ``Y(g) = 1`` (sparse LU with a
+    few steps of iterative refinement), and ``V = L + log Y``. Returns ``(V, K)`` with ``V``
+    ``-inf`` where unreachable and ``K`` the sparse ``[N, N]`` matrix of the system.
+    """
+    from scipy.sparse import csr_matrix, identity
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.sparse.linalg import spsolve
+
+    offs = offsets(connectivity)
+    H, W = pas.shape
+    N = H * W
+    r = (beta * phi @ np.asarray(w, float) - c).ravel()
+    src, dst, _ = _move_graph(pas, offs)
+    g = goal[0] * W + goal[1]
+    keep = src != g
+    src, dst = src[keep], dst[keep]
+    if np.any(r[src] >= 0):
+        raise ValueError("direct_values needs r < 0 on every cell with a move")
+    # distances to the goal: run Dijkstra on the reversed graph from the goal
+    rev = csr_matrix((-r[src], (dst, src)), shape=(N, N))
+    dist = dijkstra(rev, directed=True, indices=g)
+    L = -dist
+    reach = np.isfinite(L)
+    ok = reach[src] & reach[dst]
+    src, dst = src[ok], dst[ok]
+    K = csr_matrix((np.exp(r[src] + L[dst] - L[src]), (src, dst)), shape=(N, N))
+    idx = np.flatnonzero(reach & (np.arange(N) != g))
+    A = (identity(N, format="csr") - K)[idx][:, idx].tocsc()
+    b = np.asarray(K[idx][:, [g]].todense()).ravel()
+    y = spsolve(A, b)
+    for _ in range(refine):
+        y = y + spsolve(A, b - A @ y)
+    V = np.full(N, -np.inf)
+    V[g] = 0.0
+    V[idx] = L[idx] + np.log(y)
+    return V.reshape(H, W), K
+
+
+def direct_log_likelihood(phi, pas, w, beta, c, cells, *, connectivity=8):
+    """``sum_t log pi(a_t | s_t)`` with the values of :func:`direct_values`."""
+    offs = offsets(connectivity)
+    V, _ = direct_values(phi, pas, w, beta, c, tuple(cells[-1]), connectivity=connectivity)
+    r = beta * phi @ np.asarray(w, float) - c
+    total = 0.0
+    for s, s1 in zip(cells[:-1], cells[1:]):
+        i, j = s
+        q = [r[i, j] + V[i + dr, j + dc] for _, (dr, dc) in _avail(pas, i, j, offs)]
+        total += r[i, j] + V[tuple(s1)] - lse([x for x in q if x > -np.inf])
+    return total
+
+
+def _avail(pas, i, j, offs):
+    return [
+        (a, o)
+        for a, o in enumerate(offs)
+        if (a, (i + o[0], j + o[1])) in available(pas, i, j, offs)
+    ]
+
+
+def direct_visitation(phi, pas, w, beta, c, start, goal, *, connectivity=8):
+    """Expected state visitation ``D = mu0 (I - P)^{-1}`` (goal excluded) by a sparse solve,
+    with the policy of :func:`direct_values`."""
+    from scipy.sparse import csr_matrix, identity
+    from scipy.sparse.linalg import spsolve
+
+    offs = offsets(connectivity)
+    H, W = pas.shape
+    N = H * W
+    V, _ = direct_values(phi, pas, w, beta, c, goal, connectivity=connectivity)
+    r = (beta * phi @ np.asarray(w, float) - c).ravel()
+    v = V.ravel()
+    src, dst, _ = _move_graph(pas, offs)
+    g = goal[0] * W + goal[1]
+    ok = (src != g) & np.isfinite(v[src]) & np.isfinite(v[dst])
+    src, dst = src[ok], dst[ok]
+    P = csr_matrix((np.exp(r[src] + v[dst] - v[src]), (src, dst)), shape=(N, N))
+    idx = np.flatnonzero(np.isfinite(v) & (np.arange(N) != g))
+    A = (identity(N, format="csr") - P)[idx][:, idx].T.tocsc()
+    mu0 = np.zeros(idx.size)
+    mu0[np.searchsorted(idx, start[0] * W + start[1])] = 1.0
+    d = spsolve(A, mu0)
+    d = d + spsolve(A, mu0 - A @ d)
+    D = np.zeros(N)
+    D[idx] = d
+    return D.reshape(H, W)
+
+
+def serpentine(H, W):
+    """A serpentine maze: walls on every odd row with one gap, alternating sides, and the
+    demonstration that walks the whole serpentine from ``(0, 0)``. Returns ``(passable,
+    cells)``."""
+    pas = np.ones((H, W), bool)
+    cells = []
+    for i in range(0, H, 2):
+        cols = range(W) if (i // 2) % 2 == 0 else range(W - 1, -1, -1)
+        cells.extend((i, j) for j in cols)
+        if i + 1 < H:
+            gap = W - 1 if (i // 2) % 2 == 0 else 0
+            pas[i + 1] = False
+            pas[i + 1, gap] = True
+            cells.append((i + 1, gap))
+    return pas, np.array(cells)

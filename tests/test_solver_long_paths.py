@@ -1,0 +1,171 @@
+"""The solver on long paths (issue 10, SPEC 2 "Convergence"): a serpentine maze, long corridors,
+a 3-wide corridor and a random map with obstacles and a long demonstration, against the direct
+sparse solve of ``tests/reference.py`` (float64; no value iteration in the reference).
+
+float64 must match to 1e-9 relative (log-likelihood, values, expected visitation); float32
+must match to 1e-4 or warn that float32 cannot hold the digits (naming precision)."""
+
+import warnings
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+
+import rabrl_jax as rj
+from rabrl_jax.engine.mdp import SolverOptions
+
+
+def _corridor(n, width=1):
+    pas = np.ones((width, n), bool)
+    cells = np.array([(width // 2, j) for j in range(n)])
+    return pas, cells
+
+
+def _random_long(seed=3, H=24, W=24, D=3):
+    """A random map with obstacles and a long demonstration (a random walk of 120 cells)."""
+    phi, pas, rng = ref.random_map(seed, H, W, D, obstacle_frac=0.2)
+    cells = ref.random_walk_demo(pas, rng, 120)
+    w = np.array([-1.0, 0.0, 0.5])
+    return phi, pas, cells, w
+
+
+def _run(phi, pas, cells, w, c, dtype, beta=1.0, options=None):
+    """Engine results and every warning they raised."""
+    mdp = rj.GridMDP(phi, pas, dtype=dtype)
+    demo = rj.Demonstration(cells)
+    kw = dict(beta=beta, step_cost=c, options=options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = rj.soft_values(mdp, tuple(cells[-1]), w, **kw)
+        ll = float(rj.log_likelihood(mdp, demo, w, **kw))
+        d = np.asarray(rj.state_visitation(mdp, demo, w, **kw), np.float64)
+    return res, ll, d, [str(x.message) for x in caught]
+
+
+def _reference(phi, pas, cells, w, c, beta=1.0):
+    v, _ = ref.direct_values(phi, pas, w, beta, c, tuple(cells[-1]))
+    ll = ref.direct_log_likelihood(phi, pas, w, beta, c, cells)
+    d = ref.direct_visitation(phi, pas, w, beta, c, cells[0], tuple(cells[-1]))
+    return v, ll, d
+
+
+def _check64(phi, pas, cells, w, c, beta=1.0):
+    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float64, beta)
+    v_ref, ll_ref, d_ref = _reference(phi, pas, cells, w, c, beta)
+    assert not msgs, msgs
+    assert bool(res.converged)
+    v = np.asarray(res.values, np.float64)
+    np.testing.assert_array_equal(np.isfinite(v), np.isfinite(v_ref))
+    fin = np.isfinite(v_ref)
+    np.testing.assert_allclose(v[fin], v_ref[fin], rtol=1e-9)
+    np.testing.assert_allclose(ll, ll_ref, rtol=1e-9)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-9, atol=1e-9 * d_ref.max())
+    np.testing.assert_allclose(
+        np.einsum("hw,hwd->d", d, phi), np.einsum("hw,hwd->d", d_ref, phi), rtol=1e-9, atol=1e-9
+    )
+
+
+def _check32(phi, pas, cells, w, c, beta=1.0):
+    """float32: within 1e-4 of the reference, or a warning that names precision."""
+    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float32, beta)
+    _, ll_ref, d_ref = _reference(phi, pas, cells, w, c, beta)
+    if any("precision" in m and "float64" in m for m in msgs):
+        return "warned"
+    assert not msgs, msgs
+    np.testing.assert_allclose(ll, ll_ref, rtol=1e-4)
+    np.testing.assert_allclose(d.sum(), d_ref.sum(), rtol=1e-4)
+    return "accurate"
+
+
+# ---------------------------------------------------------------------------------------------
+# the two bugs of the issue, each failed by the solver before issue 10
+
+
+def test_serpentine_maze_float64_is_exact():
+    """41x41 serpentine (802-step demonstration): the old fixed cap ``10 (H + W) + 500`` stopped
+    the old solver early (log-likelihood 1e-3 off) and log_likelihood said nothing."""
+    pas, cells = ref.serpentine(41, 41)
+    _check64(np.zeros((41, 41, 1)), pas, cells, np.zeros(1), 3.0)
+
+
+def test_long_corridor_float32_is_accurate_or_warns():
+    """1x500 corridor, step cost 3.5: the old solver declared convergence after one block (the
+    per-sweep change e^{-2c} is below tol |V|) with the log-likelihood 2.5 % off, silently."""
+    pas, cells = _corridor(500)
+    _check32(np.zeros((1, 500, 1)), pas, cells, np.zeros(1), 3.5)
+
+
+def test_long_corridor_float32_values_are_not_falsely_converged():
+    """soft_values must not report convergence with V(start) off by far more than tol |V|."""
+    pas, cells = _corridor(500)
+    mdp = rj.GridMDP(np.zeros((1, 500, 1)), pas, dtype=jnp.float32)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = rj.soft_values(mdp, (0, 499), [0.0], beta=1.0, step_cost=3.5)
+    v_ref, _ = ref.direct_values(np.zeros((1, 500, 1)), pas, [0.0], 1.0, 3.5, (0, 499))
+    err = abs(float(res.values[0, 0]) - v_ref[0, 0]) / abs(v_ref[0, 0])
+    named = any("precision" in str(x.message) for x in caught)
+    assert named or (bool(res.converged) and err < 1e-5), (err, bool(res.converged))
+
+
+# ---------------------------------------------------------------------------------------------
+# more long paths, both dtypes
+
+
+@pytest.mark.parametrize("n", [300, 1000])
+def test_corridor_float64(n):
+    pas, cells = _corridor(n)
+    _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5)
+
+
+def test_three_wide_corridor():
+    pas, cells = _corridor(400, width=3)
+    phi = np.zeros((3, 400, 1))
+    _check64(phi, pas, cells, np.zeros(1), 3.0)
+    _check32(phi, pas, cells, np.zeros(1), 3.0)
+
+
+def test_random_map_with_obstacles_and_a_long_demonstration():
+    phi, pas, cells, w = _random_long()
+    _check64(phi, pas, cells, w, 3.0, beta=0.8)
+    _check32(phi, pas, cells, w, 3.0, beta=0.8)
+
+
+def test_serpentine_maze_float32_is_accurate_or_warns():
+    pas, cells = ref.serpentine(21, 21)
+    assert _check32(np.zeros((21, 21, 1)), pas, cells, np.zeros(1), 3.0) in ("warned", "accurate")
+
+
+def test_long_corridor_float32_names_precision():
+    """1x2000 in float32: |V| ~ 7000 over 2000 steps leaves no digits for the log-likelihood."""
+    pas, cells = _corridor(2000)
+    mdp = rj.GridMDP(np.zeros((1, 2000, 1)), pas, dtype=jnp.float32)
+    with pytest.warns(RuntimeWarning, match="precision.*float64"):
+        rj.log_likelihood(mdp, rj.Demonstration(cells), [0.0], beta=1.0, step_cost=3.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# honest reporting
+
+
+def test_cap_is_reported_by_the_likelihood():
+    pas, cells = ref.serpentine(21, 21)
+    mdp = rj.GridMDP(np.zeros((21, 21, 1)), pas, dtype=jnp.float64)
+    opts = SolverOptions(max_iters=100)
+    with pytest.warns(RuntimeWarning, match="did not converge.*max_iters"):
+        rj.log_likelihood(
+            mdp, rj.Demonstration(cells), [0.0], beta=1.0, step_cost=3.0, options=opts
+        )
+    res = rj.soft_values(mdp, (20, 20), [0.0], beta=1.0, step_cost=3.0, options=opts)
+    assert not bool(res.converged)
+
+
+def test_legacy_solver_stays_selectable():
+    pas, cells = ref.serpentine(11, 11)
+    mdp = rj.GridMDP(np.zeros((11, 11, 1)), pas, dtype=jnp.float64)
+    kw = dict(beta=1.0, step_cost=3.0)
+    new = rj.soft_values(mdp, (10, 10), [0.0], **kw)
+    old = rj.soft_values(mdp, (10, 10), [0.0], **kw, options=SolverOptions(method="legacy"))
+    np.testing.assert_allclose(np.asarray(new.values), np.asarray(old.values), rtol=1e-9)
+    assert int(new.num_iters) < int(old.num_iters)
