@@ -168,4 +168,7 @@ def test_legacy_solver_stays_selectable():
     new = rj.soft_values(mdp, (10, 10), [0.0], **kw)
     old = rj.soft_values(mdp, (10, 10), [0.0], **kw, options=SolverOptions(method="legacy"))
     np.testing.assert_allclose(np.asarray(new.values), np.asarray(old.values), rtol=1e-9)
-    assert int(new.num_iters) < int(old.num_iters)
+    assert int(new.num_iters) + int(new.max_plus_iters) < int(old.num_iters) + int(
+        old.max_plus_iters
+    )
+    assert int(old.max_plus_iters) > 0 and int(new.max_plus_iters) == 0

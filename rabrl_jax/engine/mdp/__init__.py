@@ -19,6 +19,8 @@ from rabrl_jax.engine.mdp.api import (
 )
 from rabrl_jax.engine.mdp.forward import FORWARD_BLOCK, forward_visitation, log_policy
 from rabrl_jax.engine.mdp.grid import (
+    CAP_MARGIN,
+    METHODS,
     MOVES_4,
     MOVES_8,
     NEG,
@@ -32,6 +34,7 @@ from rabrl_jax.engine.mdp.grid import (
     moves,
     reward_map,
 )
+from rabrl_jax.engine.mdp.legacy import HARD_BLOCK
 from rabrl_jax.engine.mdp.likelihood import (
     DemoArrays,
     LikelihoodResult,
@@ -40,16 +43,20 @@ from rabrl_jax.engine.mdp.likelihood import (
     demo_log_likelihood,
     demo_log_likelihood_plain,
 )
+from rabrl_jax.engine.mdp.ops import ValueResult
 from rabrl_jax.engine.mdp.solver import (
-    HARD_BLOCK,
+    LOG_BLOCK,
     SCALED_BLOCK,
-    ValueResult,
+    goal_reach,
     soft_value_iteration,
 )
 
 __all__ = [
     "FORWARD_BLOCK",
+    "CAP_MARGIN",
     "HARD_BLOCK",
+    "LOG_BLOCK",
+    "METHODS",
     "MOVES_4",
     "MOVES_8",
     "NEG",
@@ -70,6 +77,7 @@ __all__ = [
     "expected_feature_counts",
     "forward_visitation",
     "goal_masks",
+    "goal_reach",
     "log_likelihood",
     "log_policy",
     "moves",

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import functools
+import math
+import warnings
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
@@ -16,9 +19,54 @@ from rabrl_jax.engine.mdp.grid import (
     goal_masks,
     reward_map,
 )
-from rabrl_jax.engine.mdp.likelihood import as_demo_list, demo_arrays, demo_log_likelihood
-from rabrl_jax.engine.mdp.solver import ValueResult, soft_value_iteration
+from rabrl_jax.engine.mdp.likelihood import (
+    as_demo_list,
+    demo_arrays,
+    demo_log_likelihood,
+    demo_log_likelihood_plain,
+)
+from rabrl_jax.engine.mdp.ops import ValueResult
+from rabrl_jax.engine.mdp.solver import soft_value_iteration
 from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weights
+
+PRECISION_RTOL = 1e-4
+"""Relative rounding error of a log-likelihood (or visitation) above which a precision warning
+says "use float64" (SPEC 2, "Precision")."""
+
+
+def warn_unconverged(converged, error, tol: float, what: str, stacklevel: int = 3) -> bool:
+    """Warn (``RuntimeWarning``) when any solve did not converge; returns whether all did."""
+    conv = np.asarray(converged, bool)
+    if conv.all():
+        return True
+    err = np.asarray(error, np.float64)[~conv]
+    worst = float(np.max(err)) if err.size else float("nan")
+    warnings.warn(
+        f"{what}: soft value iteration did not converge for {int((~conv).sum())} of {conv.size} "
+        f"solve(s) (estimated remaining error {worst:.3g}, tol {tol:g}): the values are not "
+        f"the fixed point; raise SolverOptions.max_iters or cap_factor, or raise step_cost",
+        RuntimeWarning,
+        stacklevel=stacklevel,
+    )
+    return False
+
+
+def warn_precision(rounding, scale, dtype, what: str, stacklevel: int = 3) -> bool:
+    """Warn when the estimated rounding error ``rounding`` exceeds ``PRECISION_RTOL * scale``
+    (both arrays, elementwise); returns whether the precision is sufficient."""
+    rel = np.asarray(rounding, np.float64) / np.maximum(1.0, np.abs(np.asarray(scale, float)))
+    rel = rel[np.isfinite(rel)]
+    if rel.size == 0 or rel.max() <= PRECISION_RTOL:
+        return True
+    warnings.warn(
+        f"{what}: {jnp.dtype(dtype).name} precision is not enough here: values of magnitude |V| "
+        f"over long paths leave an estimated relative rounding error of {rel.max():.2g} "
+        f"(> {PRECISION_RTOL:g}); use float64 (GridMDP(..., dtype=jnp.float64) with "
+        f"jax_enable_x64)",
+        RuntimeWarning,
+        stacklevel=stacklevel,
+    )
+    return False
 
 
 def log_likelihood(
@@ -51,11 +99,30 @@ def log_likelihood(
     c = check_step_cost(step_cost)
     arrays = demo_arrays(mdp, demos)
     st = mdp.static(options)
-    if isinstance(weights, jax.core.Tracer):
-        w = weights
-    else:
-        w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
-    return _log_likelihood_jit(w, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.dynamics, st)
+    if isinstance(weights, jax.core.Tracer):  # inside a trace: no host-side checks
+        return _log_likelihood_jit(
+            weights, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.dynamics, st
+        )
+    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
+    b = jnp.asarray(beta, mdp.dtype)
+    total, res = _log_likelihood_checked(w, b, c, arrays, mdp.dynamics, st)
+    res = jax.device_get(res)
+    warn_unconverged(res.converged, res.error, st.tol, "log_likelihood")
+    warn_precision(res.rounding, res.log_likelihood, mdp.dtype, "log_likelihood")
+    return total
+
+
+@functools.partial(jax.jit, static_argnums=(5,))
+def _log_likelihood_checked(w, beta, c, arrays, dyn, st):
+    """``(total, LikelihoodResult without values)`` for ``[D]`` or ``[B, D]`` weights."""
+
+    def one(wv):
+        res = demo_log_likelihood_plain(reward_map(dyn.features, beta * wv, c), arrays, dyn, st)
+        return jnp.sum(res.log_likelihood), res._replace(values=jnp.zeros(()))
+
+    if w.ndim == 1:
+        return one(w)
+    return jax.vmap(one)(w)
 
 
 @functools.partial(jax.jit, static_argnums=(5,))
@@ -100,15 +167,10 @@ def expected_feature_counts(
     if w.ndim != 1:
         raise ValueError(f"weights must have shape [D], got {w.shape}")
     st = mdp.static(options)
-    return _efc_jit(
-        jnp.asarray(w, mdp.dtype),
-        jnp.asarray(beta, mdp.dtype),
-        c,
-        jnp.asarray(demo.cells[0]),
-        jnp.asarray(demo.cells[-1]),
-        mdp.dynamics,
-        st,
+    d = _checked_visitation(
+        mdp, demo, jnp.asarray(w, mdp.dtype), beta, c, st, "expected_feature_counts"
     )
+    return jnp.einsum("hw,hwd->d", d, mdp.dynamics.features)
 
 
 def state_visitation(
@@ -128,31 +190,48 @@ def state_visitation(
     mdp.validate(demo)
     w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
     st = mdp.static(options)
-    return _visitation_jit(
-        w,
-        jnp.asarray(beta, mdp.dtype),
-        c,
-        jnp.asarray(demo.cells[0]),
-        jnp.asarray(demo.cells[-1]),
-        mdp.dynamics,
-        st,
-    )
+    return _checked_visitation(mdp, demo, w, beta, c, st, "state_visitation")
 
 
 @functools.partial(jax.jit, static_argnums=(6,))
 def _visitation_jit(w, beta, c, start, goal, dyn, st):
+    """``(D [H, W], solver converged, forward converged, error, max |V| along a shortest
+    path's worth of steps)``."""
     r = reward_map(dyn.features, beta * w, c)
     gm = goal_masks(goal[None], r.shape)[0]
     vals = soft_value_iteration(r, gm, dyn, st)
     lp = log_policy(vals.values, r, dyn, st)
     init = jnp.zeros(r.shape, r.dtype).at[start[0], start[1]].set(1.0)
-    return forward_visitation(lp, init, gm, dyn, st)[0]
+    d, fwd_ok, _ = forward_visitation(lp, init, gm, dyn, st)
+    return d, vals.converged, fwd_ok, vals.error, jnp.abs(vals.values[start[0], start[1]])
 
 
-@functools.partial(jax.jit, static_argnums=(6,))
-def _efc_jit(w, beta, c, start, goal, dyn, st):
-    d = _visitation_jit(w, beta, c, start, goal, dyn, st)
-    return jnp.einsum("hw,hwd->d", d, dyn.features)
+def _checked_visitation(mdp, demo, w, beta, c, st, what):
+    d, ok, fwd_ok, err, v_start = jax.device_get(
+        _visitation_jit(
+            w,
+            jnp.asarray(beta, mdp.dtype),
+            c,
+            jnp.asarray(demo.cells[0]),
+            jnp.asarray(demo.cells[-1]),
+            mdp.dynamics,
+            st,
+        )
+    )
+    warn_unconverged(ok, err, st.tol, what, stacklevel=4)
+    if not bool(fwd_ok):
+        warnings.warn(
+            f"{what}: the forward pass did not absorb the start's mass within its cap "
+            f"(4 * max_iters steps); raise SolverOptions.max_iters",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+    # each step's policy carries a relative rounding error of about eps |V|, accumulated over
+    # the path (measured: about sqrt(T) eps |V| relative in the expected path length)
+    eps = float(jnp.finfo(mdp.dtype).eps)
+    rounding = eps * float(v_start) * math.sqrt(len(demo))
+    warn_precision(rounding, 1.0, mdp.dtype, what, stacklevel=4)
+    return jnp.asarray(d)
 
 
 def soft_values(
@@ -165,7 +244,8 @@ def soft_values(
     options: SolverOptions | None = None,
 ) -> ValueResult:
     """Soft values ``V [H, W]`` towards ``goal`` ``(row, col)``, ``-inf`` where unreachable
-    (SPEC 2), with the convergence flag and the number of sweeps."""
+    (SPEC 2), with the convergence flag, the sweeps and the estimated error (a warning when it
+    did not converge)."""
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
     H, W = mdp.shape
@@ -175,9 +255,8 @@ def soft_values(
     w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
     st = mdp.static(options)
     res = _values_jit(w, jnp.asarray(beta, mdp.dtype), c, jnp.asarray(g), mdp.dynamics, st)
-    return ValueResult(
-        jnp.where(res.values > REACH, res.values, -jnp.inf), res.converged, res.num_iters
-    )
+    warn_unconverged(res.converged, res.error, st.tol, "soft_values")
+    return res._replace(values=jnp.where(res.values > REACH, res.values, -jnp.inf))
 
 
 @functools.partial(jax.jit, static_argnums=(5,))

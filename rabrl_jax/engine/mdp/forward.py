@@ -10,7 +10,7 @@ from rabrl_jax.engine.mdp.grid import (
     Dynamics,
     SolveSpec,
 )
-from rabrl_jax.engine.mdp.solver import action_values, logsumexp_list, neighbours, push
+from rabrl_jax.engine.mdp.ops import action_values, logsumexp_list, neighbours, push
 
 FORWARD_BLOCK = 8
 """Forward-pass steps between checks of the remaining mass."""

@@ -38,6 +38,12 @@ NEG = -1e30
 REACH = NEG / 2
 """A solver value below this is unreachable."""
 
+METHODS = ("auto", "log", "legacy")
+"""Values of :attr:`SolverOptions.method`."""
+
+CAP_MARGIN = 500
+"""Sweeps added to ``cap_factor * longest shortest path`` in the derived iteration cap."""
+
 MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 MOVES_4 = ((-1, 0), (0, -1), (0, 1), (1, 0))
 
@@ -64,17 +70,35 @@ class SolverOptions:
         backward sweeps from ``V = -inf`` except ``V(g) = 0`` (Ziebart's original finite
         backward pass) and uses the resulting stationary policy; cells more than ``T`` steps
         from the goal are unreachable, so long demonstrations can become impossible.
-      tol: convergence tolerance on ``max |V_new - V| / max(1, |V|)`` over reachable cells.
-        ``None`` picks ``1e-6`` for float32 and ``1e-11`` for float64.
-      max_iters: iteration cap; ``None`` picks ``10 * (H + W) + 500``. Hitting it is reported.
+      tol: convergence tolerance on the *estimated remaining error* of the values,
+        ``|V - V*| / max(1, |V|)`` on every reachable cell (SPEC 2, "Convergence"): the change
+        over the last two sweeps times ``rho / (1 - rho)``, ``rho`` the contraction observed
+        between blocks of sweeps. ``None`` picks ``1e-6`` for float32 and ``1e-13`` for float64
+        (``1e-11`` for ``method="legacy"``, whose test is the per-sweep change).
+      max_iters: a fixed iteration cap. ``None`` (default) derives it from the map: ``cap_factor``
+        times the longest shortest path to the goal in moves, plus :data:`CAP_MARGIN`. Hitting
+        the cap is reported (a flag and a warning wherever the values are used).
+      method: ``"auto"`` (default): the linear-domain solver for deterministic undiscounted
+        moves, the log-space solver otherwise, both started from ``V = -inf`` (or a warm start)
+        with the convergence test above. ``"log"``: always the log-space solver. ``"legacy"``:
+        the solver before issue 10 (a max-plus pass, then linear sweeps from the max-plus fixed
+        point, stopped on the per-sweep change, fixed cap ``10 (H + W) + 500``), kept so that
+        benchmarks compare old and new in one run.
+      cap_factor: multiple of the longest shortest path (in moves) in the derived cap.
     """
 
     discount: float = 1.0
     horizon: int | None = None
     tol: float | None = None
     max_iters: int | None = None
+    method: str = "auto"
+    cap_factor: float = 10.0
 
     def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if not (math.isfinite(float(self.cap_factor)) and float(self.cap_factor) >= 1.0):
+            raise ValueError(f"cap_factor must be a number >= 1, got {self.cap_factor!r}")
         if not (0.0 < float(self.discount) <= 1.0):
             raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
         if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
@@ -107,6 +131,9 @@ class SolveSpec(NamedTuple):
     """The static (hashable) description of a solve: moves, slip, discount, horizon, tolerance, cap.
 
     It is a static argument of the jitted kernels, and the sweep store digests its fields.
+    ``max_iters`` is the fixed cap (also used by the forward pass); ``cap_factor > 0`` asks the
+    solver for the cap derived from the map instead (``cap_factor * longest shortest path +
+    CAP_MARGIN``). ``method`` is :attr:`SolverOptions.method`.
     """
 
     offsets: tuple[tuple[int, int], ...]
@@ -115,6 +142,8 @@ class SolveSpec(NamedTuple):
     horizon: int | None
     tol: float
     max_iters: int
+    method: str = "auto"
+    cap_factor: float = 0.0
 
 
 class GridMDP:
@@ -244,8 +273,10 @@ class GridMDP:
             raise TypeError(f"options must be SolverOptions, got {type(options).__name__}")
         H, W = self.shape
         tol = options.tol
+        legacy = options.method == "legacy"
         if tol is None:
-            tol = 1e-6 if self.dtype == jnp.float32 else 1e-11
+            tol = 1e-6 if self.dtype == jnp.float32 else (1e-11 if legacy else 1e-13)
+        fixed = options.max_iters is not None or legacy
         max_iters = options.max_iters or (10 * (H + W) + 500)
         return SolveSpec(
             self._offsets,
@@ -254,6 +285,8 @@ class GridMDP:
             options.horizon,
             float(tol),
             int(max_iters),
+            options.method,
+            0.0 if fixed else float(options.cap_factor),
         )
 
     def action_index(self, step) -> int:

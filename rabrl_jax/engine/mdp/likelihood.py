@@ -19,10 +19,8 @@ from rabrl_jax.engine.mdp.grid import (
     SolveSpec,
     goal_masks,
 )
+from rabrl_jax.engine.mdp.ops import ValueResult, action_values, logsumexp_list
 from rabrl_jax.engine.mdp.solver import (
-    ValueResult,
-    action_values,
-    logsumexp_list,
     soft_value_iteration,
 )
 
@@ -88,13 +86,14 @@ def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
 
 
 def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
-    """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (SPEC 2).
+    """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (SPEC 2), and its
+    rounding error estimate ``eps * (T - 1) * max_t |V(s_t)|`` (SPEC 2, "Precision": each
+    step's term is a small difference of values of magnitude ``|V|``).
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
     so the cost is ``O(T A)`` on top of value iteration. Returns ``-inf`` when a visited cell
     cannot reach the goal.
     """
-    H, W = reward.shape
     vp = jnp.pad(values, 1, constant_values=NEG)
     rows, cols = cells[:-1, 0], cells[:-1, 1]
     vn = [vp[rows + 1 + dr, cols + 1 + dc] for dr, dc in st.offsets]  # A x [T-1]
@@ -108,8 +107,12 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
     lse = logsumexp_list(q)
     qa = jnp.take_along_axis(jnp.stack(q), actions[None], axis=0)[0]
     terms = jnp.where(mask, qa - lse, 0.0)
-    reach = jnp.all(values[cells[:, 0], cells[:, 1]] > REACH)
-    return jnp.where(reach, jnp.sum(terms), -jnp.inf)
+    on_path = values[cells[:, 0], cells[:, 1]]
+    reach = jnp.all(on_path > REACH)
+    steps = jnp.sum(mask).astype(values.dtype)
+    big = jnp.max(jnp.where(on_path > REACH, jnp.abs(on_path), 0.0))
+    rounding = jnp.finfo(values.dtype).eps * steps * big
+    return jnp.where(reach, jnp.sum(terms), -jnp.inf), rounding
 
 
 class LikelihoodResult(NamedTuple):
@@ -118,29 +121,45 @@ class LikelihoodResult(NamedTuple):
     Attributes:
       log_likelihood: ``[M]`` per demonstration.
       converged: ``[G]`` bool per distinct goal.
-      num_iters: ``[G]`` sweeps per goal.
+      num_iters: ``[G]`` soft sweeps per goal.
+      rounding: ``[M]`` estimated rounding error of each log-likelihood (absolute).
+      values: ``[G, H, W]`` the soft values per goal (a warm start for a nearby reward).
+      error: ``[G]`` estimated remaining relative error of the values.
     """
 
     log_likelihood: jax.Array
     converged: jax.Array
     num_iters: jax.Array
+    rounding: jax.Array
+    values: jax.Array
+    error: jax.Array
 
 
-def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
+def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None):
+    """Soft values for every distinct goal; ``init`` ``[G, H, W]`` is an optional warm start."""
     masks = goal_masks(demos.goals, reward.shape)
-    return jax.vmap(lambda m: soft_value_iteration(reward, m, dyn, st))(masks), masks
+    if init is None:
+        vals = jax.vmap(lambda m: soft_value_iteration(reward, m, dyn, st))(masks)
+    else:
+        vals = jax.vmap(lambda m, v: soft_value_iteration(reward, m, dyn, st, v))(masks, init)
+    return vals, masks
 
 
 def ll_from_values(vals: ValueResult, reward, demos: DemoArrays, dyn, st):
-    per_demo = jax.vmap(
+    per_demo, rounding = jax.vmap(
         lambda c, a, m, g: demo_step_terms(vals.values[g], reward, c, a, m, dyn, st)
     )(demos.cells, demos.actions, demos.step_mask, demos.goal_index)
-    return LikelihoodResult(per_demo, vals.converged, vals.num_iters)
+    return LikelihoodResult(
+        per_demo, vals.converged, vals.num_iters, rounding, vals.values, vals.error
+    )
 
 
-def demo_log_likelihood_plain(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec):
-    """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path)."""
-    vals, _ = solve_all_goals(reward, demos, dyn, st)
+def demo_log_likelihood_plain(
+    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None
+) -> LikelihoodResult:
+    """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path).
+    ``init`` ``[G, H, W]``: optional warm start (SPEC 11.4)."""
+    vals, _ = solve_all_goals(reward, demos, dyn, st, init)
     return ll_from_values(vals, reward, demos, dyn, st)
 
 
@@ -176,37 +195,43 @@ def adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
 
 
 @jax.custom_vjp
-def _ll_custom(reward, demos, dyn, st_holder):
-    return demo_log_likelihood_plain(reward, demos, dyn, st_holder.st).log_likelihood
+def _ll_custom(reward, init, demos, dyn, st_holder):
+    res = demo_log_likelihood_plain(reward, demos, dyn, st_holder.st, init)
+    return res.log_likelihood, res.values
 
 
-def _ll_fwd(reward, demos, dyn, st_holder):
+def _ll_fwd(reward, init, demos, dyn, st_holder):
     st = st_holder.st
-    vals, masks = solve_all_goals(reward, demos, dyn, st)
+    vals, masks = solve_all_goals(reward, demos, dyn, st, init)
     out = ll_from_values(vals, reward, demos, dyn, st).log_likelihood
-    return out, (reward, vals.values, masks, demos, dyn, st_holder)
+    return (out, vals.values), (reward, init, vals.values, masks, demos, dyn, st_holder)
 
 
-def _ll_bwd(res, cot):
-    reward, values, masks, demos, dyn, st_holder = res
-    st = st_holder.st
-    counts, mu = adjoint_init(demos, cot, reward.shape, dyn, st)
-
-    def one_goal(v, m, init):
-        lp = log_policy(v, reward, dyn, st)
-        return forward_visitation(lp, init, m, dyn, st)[0]
-
-    visit = jax.vmap(one_goal)(values, masks, mu)
-    grad = counts + jnp.sum(visit, axis=0)
-    zeros = jax.tree_util.tree_map(
+def _zeros_like_tree(tree):
+    return jax.tree_util.tree_map(
         lambda x: (
             np.zeros(x.shape, jax.dtypes.float0)
             if not jnp.issubdtype(x.dtype, jnp.floating)
             else jnp.zeros_like(x)
         ),
-        (demos, dyn),
+        tree,
     )
-    return (grad, zeros[0], zeros[1], None)
+
+
+def _ll_bwd(res, cots):
+    reward, init, values, masks, demos, dyn, st_holder = res
+    cot = cots[0]  # the values output is a warm start, not differentiated
+    st = st_holder.st
+    counts, mu = adjoint_init(demos, cot, reward.shape, dyn, st)
+
+    def one_goal(v, m, mu0):
+        lp = log_policy(v, reward, dyn, st)
+        return forward_visitation(lp, mu0, m, dyn, st)[0]
+
+    visit = jax.vmap(one_goal)(values, masks, mu)
+    grad = counts + jnp.sum(visit, axis=0)
+    zeros = _zeros_like_tree((init, demos, dyn))
+    return (grad, zeros[0], zeros[1], zeros[2], None)
 
 
 _ll_custom.defvjp(_ll_fwd, _ll_bwd)
@@ -232,6 +257,21 @@ def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec)
     which for deterministic undiscounted moves is feature matching, ``counts(xi) - D_{s_1}``
     (SPEC 2, (3.8)). The finite-horizon variant is differentiated through its sweeps.
     """
+    return demo_log_likelihood_warm(reward, demos, dyn, st, None)[0]
+
+
+def demo_log_likelihood_warm(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init):
+    """``([M] log-likelihood, [G, H, W] values)``, the solve warm-started from ``init``
+    (``[G, H, W]`` values of a nearby reward for the same goals, or ``None``; SPEC 11.4).
+
+    The fixed point, hence the log-likelihood and its gradient (as :func:`demo_log_likelihood`),
+    do not depend on ``init``; only the number of sweeps does. The returned values are the
+    warm start for the next call and are not differentiated.
+    """
     if st.horizon is not None:
-        return demo_log_likelihood_plain(reward, demos, dyn, st).log_likelihood
-    return _ll_custom(reward, demos, dyn, _StaticHolder(st))
+        res = demo_log_likelihood_plain(reward, demos, dyn, st)
+        return res.log_likelihood, jax.lax.stop_gradient(res.values)
+    if init is None:
+        G = demos.goals.shape[0]
+        init = jnp.full((G,) + reward.shape, NEG, reward.dtype)
+    return _ll_custom(reward, jax.lax.stop_gradient(init), demos, dyn, _StaticHolder(st))

@@ -1,205 +1,212 @@
-"""Soft value iteration kernels for one reward map (SPEC 2)."""
+r"""Soft value iteration for one reward map and one goal (SPEC 2, "Convergence").
+
+Both solvers iterate the soft Bellman operator from ``V = -inf`` except ``V(g) = 0`` (or from a
+warm start, SPEC 11.4), in blocks of sweeps, and stop only when
+
+1. every cell that can reach the goal (a breadth-first search on the move graph, which does not
+   depend on the reward) has been reached by the soft iteration, and
+2. the *estimated remaining error* is below ``tol`` on every reachable cell:
+
+   .. math:: \widehat{|V - V^*|}(s) = \delta(s) \frac{\rho}{1 - \rho},
+      \qquad \delta(s) = |V_k(s) - V_{k-2}(s)|,
+
+   with ``rho`` the contraction per two sweeps observed between blocks (the larger of the last
+   two ratios of ``max delta``). Changes over two sweeps, not one, because on bipartite move
+   graphs (4-connected grids, corridors) a cell's value changes only every other sweep. Changes
+   at the rounding level (``8 eps`` per two sweeps) count as converged.
+
+The cap follows the map: ``cap_factor`` times the longest shortest path in moves (from the
+breadth-first search) plus :data:`~rabrl_jax.engine.mdp.grid.CAP_MARGIN`, unless
+``max_iters`` fixes it.
+
+Deterministic undiscounted moves use a linear domain: with ``Z = exp(V - L)`` for a reference
+``L``, a sweep is ``Z'(s) = sum_a K_a(s) Z(s + o_a)``, ``K_a(s) = exp(r(s) + L(s + o_a) -
+L(s))``: multiply-adds only, one ``exp`` per cell and move per block of :data:`SCALED_BLOCK`
+sweeps, when ``L <- L + log Z`` is re-centred on the reached cells. The mass starts at the goal
+only, so the iterates are those of the log-space Jacobi sweep from ``-inf`` (no second pass
+from a max-plus fixed point). Cells not reached yet carry a reference guessed from their
+reached neighbours (``r(s) + max_a L(s + o_a)``) or, further out, from their distance to the
+goal; the exponent of ``K`` is clipped so that ``Z`` cannot overflow within a block (the clip
+is never active at the fixed point, where ``K_a(s) = pi(a | s) <= 1``).
+"""
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
 
 import chex
 import jax
 import jax.numpy as jnp
 
-from rabrl_jax.engine.mdp.grid import (
-    NEG,
-    REACH,
-    Dynamics,
-    SolveSpec,
-)
+from rabrl_jax.engine.mdp.grid import CAP_MARGIN, NEG, REACH, Dynamics, SolveSpec
+from rabrl_jax.engine.mdp.legacy import legacy_soft_vi
+from rabrl_jax.engine.mdp.ops import ValueResult, bellman, neighbours
+
+SCALED_BLOCK = 16
+"""Sweeps per block (between re-centrings and convergence checks) of the linear solver."""
+
+LOG_BLOCK = 8
+"""Sweeps per block of the log-space solver."""
+
+RECENTRE_AT = 1.0
+"""Re-centre the linear solver's reference when some ``|log Z|`` exceeds this."""
+
+ROUNDING_FLOOR = 8.0
+"""Changes over two sweeps below this many ``eps`` are rounding, not progress."""
 
 
-def neighbours(x: jax.Array, offsets, fill) -> list[jax.Array]:
-    """``[x(s + o) for o in offsets]``, ``fill`` outside the grid. ``x`` is ``[H, W]``."""
-    H, W = x.shape
-    xp = jnp.pad(x, 1, constant_values=fill)
-    return [jax.lax.slice(xp, (1 + dr, 1 + dc), (1 + dr + H, 1 + dc + W)) for dr, dc in offsets]
+def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
+    """Breadth-first search from the goal on the move graph: ``(reachable [H, W] bool,
+    distance [H, W] int32 in moves, longest shortest path int32)``. Independent of the reward,
+    so under ``vmap`` over weight vectors it runs once."""
+    offs = st.offsets
+
+    def cond(c):
+        return c[3]
+
+    def body(c):
+        reached, dist, k, _ = c
+        nb = neighbours(reached, offs, False)
+        hit = nb[0] & dyn.available[0]
+        for a in range(1, len(offs)):
+            hit = hit | (nb[a] & dyn.available[a])
+        new = reached | (hit & dyn.passable)
+        fresh = new & ~reached
+        return new, jnp.where(fresh, k + 1, dist), k + 1, jnp.any(fresh)
+
+    init = (goal_mask, jnp.zeros(goal_mask.shape, jnp.int32), jnp.array(0, jnp.int32), True)
+    reached, dist, k, _ = jax.lax.while_loop(cond, body, init)
+    return reached, dist, k - 1
 
 
-def push(x_list: list[jax.Array], offsets) -> jax.Array:
-    """``y(s) = sum_a x_a(s - o_a)``: move the mass ``x_a`` one step along move ``a``."""
-    H, W = x_list[0].shape
-    out = None
-    for x, (dr, dc) in zip(x_list, offsets, strict=True):
-        xp = jnp.pad(x, 1)
-        y = jax.lax.slice(xp, (1 - dr, 1 - dc), (1 - dr + H, 1 - dc + W))
-        out = y if out is None else out + y
-    return out
+def _cap(st: SolveSpec, d_max):
+    if st.cap_factor > 0.0:
+        return (st.cap_factor * d_max.astype(jnp.float32)).astype(jnp.int32) + CAP_MARGIN
+    return jnp.array(st.max_iters, jnp.int32)
 
 
-def logsumexp_list(xs: list[jax.Array]) -> jax.Array:
-    """Unrolled ``logsumexp`` over a list of equally shaped arrays (finite inputs).
-
-    XLA on CPU runs this about 30x faster than ``logsumexp(stack(xs), axis=0)``.
-    """
-    m = xs[0]
-    for x in xs[1:]:
-        m = jnp.maximum(m, x)
-    s = jnp.exp(xs[0] - m)
-    for x in xs[1:]:
-        s = s + jnp.exp(x - m)
-    return m + jnp.log(s)
-
-
-def action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: SolveSpec) -> list[jax.Array]:
-    """``Q(s, a)`` for every move from the neighbour values ``v_next[a] = V(s + o_a)``.
-
-    Deterministic: ``Q_a = r + gamma V(s + o_a)``. With slip ``p`` and ``n`` available moves:
-    ``Q_a = r + gamma [(1 - p) V(s + o_a) + p / (n - 1) sum_{b != a} V(s + o_b)]`` (SPEC 1-2).
-    Unavailable moves get :data:`NEG`.
-    """
-    g = st.discount
-    if st.slip == 0.0:
-        if g == 1.0:
-            return [r + vn for vn in v_next]
-        return [r + g * vn for vn in v_next]
-    avail = dyn.available
-    vm = [jnp.where(avail[a], vn, 0.0) for a, vn in enumerate(v_next)]
-    total = vm[0]
-    for x in vm[1:]:
-        total = total + x
-    n = dyn.num_available.astype(r.dtype)
-    many = n > 1.5
-    p_other = jnp.where(many, st.slip / jnp.maximum(n - 1.0, 1.0), 0.0)
-    p_self = jnp.where(many, 1.0 - st.slip, 1.0)
-    out = []
-    for a in range(len(v_next)):
-        ev = p_self * vm[a] + p_other * (total - vm[a])
-        out.append(jnp.where(avail[a], r + g * ev, NEG))
-    return out
-
-
-def bellman(v, r, goal_mask, dyn: Dynamics, st: SolveSpec):
-    """One synchronous soft Bellman sweep (SPEC 2); ``V(g) = 0``, impassable cells ``NEG``."""
-    q = action_values(neighbours(v, st.offsets, NEG), r, dyn, st)
-    new = logsumexp_list(q)
-    fixed = jnp.where(goal_mask, 0.0, NEG).astype(v.dtype)
-    return jnp.where(dyn.passable & ~goal_mask, jnp.maximum(new, NEG), fixed)
-
-
-class ValueResult(NamedTuple):
-    """Soft value iteration output for one goal.
-
-    Attributes:
-      values: ``[H, W]`` soft values (``NEG`` where the goal cannot be reached).
-      converged: bool scalar.
-      num_iters: int scalar, sweeps done.
-    """
-
-    values: jax.Array
-    converged: jax.Array
-    num_iters: jax.Array
+def _estimate(delta, m_prev, rho_prev, block: int, values, cells, dtype):
+    """Error estimate after a block: ``(relative error, max delta, rho)`` (module docstring)."""
+    eps = float(jnp.finfo(dtype).eps)
+    m = jnp.max(jnp.where(cells, delta, 0.0))
+    known = jnp.isfinite(m_prev) & (m_prev > 0)
+    ratio = jnp.where(known, m / jnp.where(known, m_prev, 1.0), 1.0)
+    rho_now = jnp.minimum(ratio, 1.0) ** (2.0 / block)
+    rho = jnp.maximum(rho_now, rho_prev)
+    amp = jnp.where(rho < 1.0, rho / jnp.maximum(1.0 - rho, 1e-30), jnp.inf)
+    noise = delta <= ROUNDING_FLOOR * eps
+    err = jnp.where(noise, delta, delta * amp) / jnp.maximum(1.0, jnp.abs(values))
+    err = jnp.where(m <= ROUNDING_FLOOR * eps, 0.0, err)
+    return jnp.max(jnp.where(cells, err, 0.0)), m, rho_now
 
 
 def soft_value_iteration(
-    reward: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec
+    reward: jax.Array,
+    goal_mask: jax.Array,
+    dyn: Dynamics,
+    st: SolveSpec,
+    init: jax.Array | None = None,
 ) -> ValueResult:
     """Soft value iteration for one reward map and one goal (SPEC 2).
 
-    Iterates ``V <- r + log sum_a exp(gamma E[V(s')])`` from ``V = NEG`` (``V(g) = 0``) until
-    ``max |V_new - V| / max(1, |V|) < tol`` over reachable cells or ``max_iters`` sweeps; with
-    a finite ``horizon`` exactly ``horizon`` sweeps (a differentiable ``fori_loop``).
+    Iterates ``V <- r + log sum_a exp(gamma E[V(s')])`` from ``V = NEG`` (``V(g) = 0``), or from
+    ``init``, until the estimated error is below ``tol`` on every reachable cell and every
+    reachable cell has been reached (module docstring), or the cap; with a finite ``horizon``
+    exactly ``horizon`` sweeps from ``NEG`` (a differentiable ``fori_loop``).
 
     Args:
       reward: ``[H, W]`` reward ``r(s) = beta w . phi(s) - c``.
       goal_mask: ``[H, W]`` bool, true at the goal cell only.
       dyn: the grid's :class:`Dynamics`.
       st: static solver description (:meth:`GridMDP.static`).
+      init: optional ``[H, W]`` warm start (SPEC 11.4), e.g. the values of a nearby reward for
+        the same goal; cells at or below ``REACH`` start unreached. Same fixed point, usually
+        fewer sweeps. Ignored by ``method="legacy"`` and finite horizons.
 
     Returns:
       :class:`ValueResult`.
     """
     chex.assert_rank(reward, 2)
     chex.assert_equal_shape([reward, goal_mask])
-    v0 = jnp.where(goal_mask, 0.0, NEG).astype(reward.dtype)
-
     if st.horizon is not None:
+        v0 = jnp.where(goal_mask, 0.0, NEG).astype(reward.dtype)
         v = jax.lax.fori_loop(
             0, st.horizon, lambda _, v: bellman(v, reward, goal_mask, dyn, st), v0
         )
-        return ValueResult(v, jnp.array(True), jnp.array(st.horizon, jnp.int32))
-
-    if st.slip == 0.0 and st.discount == 1.0:
-        return soft_vi_scaled(reward, goal_mask, dyn, st)
-
-    def cond(carry):
-        _, delta, it = carry
-        return (delta >= st.tol) & (it < st.max_iters)
-
-    def body(carry):
-        v, _, it = carry
-        new = bellman(v, reward, goal_mask, dyn, st)
-        reach = new > REACH
-        rel = jnp.abs(new - v) / jnp.maximum(1.0, jnp.abs(new))
-        delta = jnp.max(jnp.where(reach, rel, 0.0))
-        return new, delta, it + 1
-
-    init = (v0, jnp.array(jnp.inf, reward.dtype), jnp.array(0, jnp.int32))
-    v, delta, it = jax.lax.while_loop(cond, body, init)
-    return ValueResult(v, delta < st.tol, it)
+        zero = jnp.array(0, jnp.int32)
+        return ValueResult(
+            v, jnp.array(True), jnp.array(st.horizon, jnp.int32), zero, jnp.zeros((), v.dtype)
+        )
+    if st.method == "legacy":
+        return legacy_soft_vi(reward, goal_mask, dyn, st)
+    reach_all, dist, d_max = goal_reach(goal_mask, dyn, st)
+    cap = _cap(st, d_max)
+    if st.slip == 0.0 and st.discount == 1.0 and st.method == "auto":
+        return _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
+    return _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap)
 
 
-SCALED_BLOCK = 16
-"""Sweeps between re-centrings of the scaled solver."""
+def _start(init, reward, goal_mask, reach_all):
+    """``(values, reached)`` at the start: ``NEG`` except the goal, or the warm start."""
+    v0 = jnp.where(goal_mask, 0.0, NEG).astype(reward.dtype)
+    if init is None:
+        return v0, goal_mask
+    warm = reach_all & (init > REACH) & ~goal_mask
+    return jnp.where(warm, init.astype(reward.dtype), v0), warm | goal_mask
 
-HARD_BLOCK = 4
-"""Max-plus sweeps between convergence checks of the scaled solver's start."""
+
+def _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap) -> ValueResult:
+    """Log-space Jacobi sweeps (any slip and discount), :data:`LOG_BLOCK` per check."""
+    dtype = reward.dtype
+    free = dyn.passable & ~goal_mask
+    v0, _ = _start(init, reward, goal_mask, reach_all)
+
+    def cond(c):
+        return (c[2] >= st.tol) & (c[1] < cap)
+
+    def body(c):
+        v, it, _, m_prev, rho_prev = c
+        for _ in range(LOG_BLOCK - 2):
+            v = bellman(v, reward, goal_mask, dyn, st)
+        va = v
+        v = bellman(bellman(v, reward, goal_mask, dyn, st), reward, goal_mask, dyn, st)
+        cells = free & (va > REACH)
+        delta = jnp.where(cells, jnp.abs(v - va), 0.0)
+        err, m, rho = _estimate(delta, m_prev, rho_prev, LOG_BLOCK, v, cells, dtype)
+        all_in = jnp.all((va > REACH) == reach_all)  # reached two sweeps ago: delta is known
+        return v, it + LOG_BLOCK, jnp.where(all_in, err, jnp.inf), m, rho
+
+    inf = jnp.array(jnp.inf, dtype)
+    c0 = (v0, jnp.array(0, jnp.int32), inf, inf, jnp.array(0.0, dtype))
+    v, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
+    return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
 
 
-def soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResult:
-    r"""Soft value iteration for deterministic, undiscounted moves, in a re-centred exp domain.
+def _references(L, reached, reward, reach_all, dist, kappa, dyn, st):
+    """Reference ``L`` for every reachable cell: the re-centred values on reached cells,
+    ``r(s) + max_a L(s + o_a)`` next to them, ``-kappa d(s) + drift`` further out."""
+    nb = neighbours(jnp.where(reached, L, NEG), st.offsets, NEG)
+    m = jnp.where(dyn.available[0], nb[0], NEG)
+    for a in range(1, len(st.offsets)):
+        m = jnp.maximum(m, jnp.where(dyn.available[a], nb[a], NEG))
+    far = -kappa * dist.astype(L.dtype)
+    drift = jnp.max(jnp.where(reached, L - far, NEG))
+    guess = jnp.where(m > REACH, reward + m, far + drift)
+    return jnp.where(reached, L, jnp.where(reach_all, guess, NEG))
 
-    The same iterates as the log-domain sweep ``V <- r + logsumexp_a V(s + o_a)``, computed
-    without an ``exp`` per cell and move. With ``Z = exp(V - L)`` for a reference ``L`` the
-    sweep is linear (a Jacobi step of the soft Bellman system):
 
-    .. math:: Z'(s) = \sum_a K_a(s) Z(s + o_a), \qquad K_a(s) = \exp(r(s) + L(s + o_a) - L(s)).
-
-    1. ``L`` starts as the hard (max-plus) fixed point ``L(s) = r(s) + max_a L(s + o_a)``,
-       found with max/add sweeps only (it also decides reachability).
-    2. Blocks of :data:`SCALED_BLOCK` linear sweeps follow; after each block ``L <- L + log Z``
-       (re-centring) and ``K`` is recomputed: one ``exp`` per cell and move per block.
-
-    Starting from the hard fixed point, the soft iterates increase monotonically and each sweep
-    changes ``V`` by at most ``log A``, so ``K <= A`` and ``Z <= A^block``: nothing overflows
-    whatever the reward scale (very negative ``K`` exponents only underflow, harmlessly).
-    """
+def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueResult:
+    """Linear-domain Jacobi sweeps for deterministic undiscounted moves (module docstring)."""
     offs = st.offsets
     dtype = reward.dtype
     free = dyn.passable & ~goal_mask
-    fixed = jnp.where(goal_mask, 0.0, NEG).astype(dtype)
-
-    def hard_cond(carry):
-        _, changed, it = carry
-        return changed & (it < st.max_iters)
-
-    def hard_sweep(lv):
-        nb = neighbours(lv, offs, NEG)
-        m = nb[0]
-        for x in nb[1:]:
-            m = jnp.maximum(m, x)
-        return jnp.where(free, jnp.maximum(reward + m, NEG), fixed)
-
-    def hard_body(carry):  # HARD_BLOCK sweeps per convergence check
-        lv, _, it = carry
-        for _ in range(HARD_BLOCK - 1):
-            lv = hard_sweep(lv)
-        new = hard_sweep(lv)
-        return new, jnp.any(new != lv), it + HARD_BLOCK
-
-    lv, changed, it_hard = jax.lax.while_loop(
-        hard_cond, hard_body, (fixed, jnp.array(True), jnp.array(0, jnp.int32))
-    )
-    reach = lv > REACH
-    active = free & reach
+    active = free & reach_all
     goal_z = goal_mask.astype(dtype)
+    big = math.log(float(jnp.finfo(dtype).max))
+    kmax = 0.9 * big / SCALED_BLOCK - math.log(len(offs))  # Z <= (A e^kmax)^B < max
+    n_free = jnp.maximum(jnp.sum(active), 1)
+    kappa = jnp.maximum(-jnp.sum(jnp.where(active, reward, 0.0)) / n_free, 0.0)
+    v0, reached0 = _start(init, reward, goal_mask, reach_all)
 
     def sweep(z, k):
         nz = neighbours(z, offs, 0.0)
@@ -208,26 +215,44 @@ def soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResu
             s = s + ka * za
         return jnp.where(active, s, goal_z)
 
-    def cond(carry):
-        _, delta, it = carry
-        return (delta >= st.tol) & (it < st.max_iters)
+    def cond(c):
+        return (c[4] >= st.tol) & (c[3] < cap)
 
-    def body(carry):
-        lc, _, it = carry
-        k = [jnp.exp(jnp.clip(reward + n - lc, -85.0, 85.0)) for n in neighbours(lc, offs, 0.0)]
-        z = jnp.where(reach, 1.0, 0.0).astype(dtype)
-        z = jax.lax.fori_loop(0, SCALED_BLOCK - 1, lambda _, z: sweep(z, k), z, unroll=5)
-        z_last = sweep(z, k)
-        safe = jnp.where(active, 1.0, 0.0)
-        v_prev = jnp.log(jnp.where(active, z, 1.0))
-        v_new = jnp.log(jnp.where(active, z_last, 1.0))
-        new_lc = lc + v_new * safe
-        rel = jnp.abs(v_new - v_prev) / jnp.maximum(1.0, jnp.abs(new_lc))
-        delta = jnp.max(jnp.where(active, rel, 0.0))
-        return new_lc, delta, it + SCALED_BLOCK
+    def body(c):
+        L, z, reached, it, _, m_prev, rho_prev = c
+        ref = _references(L, reached, reward, reach_all, dist, kappa, dyn, st)
+        expo = [reward + n - ref for n in neighbours(ref, offs, NEG)]
+        k = [jnp.exp(jnp.minimum(x, kmax)) for x in expo]
+        # a clipped exponent makes this block's operator differ from the soft Bellman operator:
+        # no convergence is declared while one is active (at the fixed point all are <= 0)
+        over = expo[0] > kmax
+        for x in expo[1:]:
+            over = over | (x > kmax)
+        clipped = jnp.any(over & active)
+        z = jax.lax.fori_loop(0, SCALED_BLOCK - 2, lambda _, z: sweep(z, k), z, unroll=7)
+        za = z
+        z = sweep(sweep(z, k), k)
+        got = z > 0
+        new_reached = reached | (got & reach_all)
+        log_z = jnp.log(jnp.where(got, z, 1.0))
+        value = ref + log_z
+        cells = free & (za > 0) & got
+        delta = jnp.where(cells, jnp.abs(log_z - jnp.log(jnp.where(cells, za, 1.0))), 0.0)
+        err, m, rho = _estimate(delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype)
+        all_in = jnp.all(((za > 0) | goal_mask) == reach_all) & ~clipped  # reached 2 sweeps ago
+        # re-centre (L <- L + log Z, Z <- 1) while the frontier moves or Z drifts from 1; near
+        # the fixed point L stays put, so that its rounding does not feed noise into K
+        drift = jnp.max(jnp.where(got & free, jnp.abs(log_z), 0.0))
+        recentre = jnp.any(got & ~reached) | clipped | (drift > RECENTRE_AT)
+        keep = got & free
+        new_L = jnp.where(keep, jnp.where(recentre, value, ref), jnp.where(goal_mask, 0.0, L))
+        new_z = jnp.where(keep, jnp.where(recentre, 1.0, z), goal_z).astype(dtype)
+        err = jnp.where(all_in, err, jnp.inf)
+        return new_L, new_z, new_reached, it + SCALED_BLOCK, err, m, rho
 
-    lc0 = jnp.where(reach, lv, 0.0)
-    init = (lc0, jnp.array(jnp.inf, dtype), it_hard)
-    lc, delta, it = jax.lax.while_loop(cond, body, init)
-    v = jnp.where(reach, lc, NEG)
-    return ValueResult(v, (delta < st.tol) & ~changed, it)
+    inf = jnp.array(jnp.inf, dtype)
+    z0 = jnp.where(reached0 & free, 1.0, goal_z).astype(dtype)
+    c0 = (v0, z0, reached0, jnp.array(0, jnp.int32), inf, inf, jnp.array(0.0, dtype))
+    L, z, reached, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
+    v = jnp.where(reached, L + jnp.log(jnp.where(z > 0, z, 1.0)), NEG)
+    return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
