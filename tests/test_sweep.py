@@ -451,7 +451,9 @@ def test_store_hash_is_stable(problem):
 
     mdp, demos, space = problem
     key = input_key(mdp, demo_arrays(mdp, demos), space, 1.5, mdp.static(None))
-    # the hash main computed before the split (ChunkStore(path, key).hash)
+    # the hash main computed before the split (ChunkStore(path, key).hash), updated once by
+    # issue 10: the solver's stopping rule changed (SolveSpec gained method and cap_factor), so
+    # a store written by the old solver is recomputed, not trusted
     assert digest(json.dumps(dict(sorted(key.items())), sort_keys=True)) == (
-        "51c759da6bbff5508946dda5b89af5abf95f4ce4bf589c5af90949d20c7e4521"
+        "0a84fc67811b3ec493393a883e8f31b0c4f92fb72722114be897262449fc0cbb"
     )

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.engine.mdp import GridMDP, as_demo_list, log_likelihood
+from rabrl_jax.engine.mdp import GridMDP, as_demo_list, check_solves, log_likelihood
 
 __all__ = ["maxent_irl", "DEFAULT_LEARNING_RATE"]
 
@@ -108,4 +108,7 @@ def maxent_irl(
                 f"or set bounds"
             )
         w = w_new
-    return np.asarray(w, dtype=np.float64)
+    out = np.asarray(w, dtype=np.float64)
+    # the solves ran inside the jitted ascent: check convergence and precision at the end
+    check_solves(mdp, demos, out, beta=beta, step_cost=c, what="maxent_irl (final weights)")
+    return out

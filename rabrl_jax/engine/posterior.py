@@ -29,6 +29,7 @@ from rabrl_jax.engine.mdp import (
     GridMDP,
     SolverOptions,
     SolveSpec,
+    check_solves,
     demo_arrays,
     demo_log_likelihood_plain,
     reward_map,
@@ -379,7 +380,21 @@ def discrete_posterior(
         if bar is not None:
             bar.close()
     seconds = time.perf_counter() - t0
-    return assemble_posterior(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds)
+    post = assemble_posterior(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds)
+    # float32 precision on long paths (SPEC 2): checked at the MAP weights of each beta
+    maps = np.reshape(post.map_weights(), (-1, space.num_features))
+    for b, w_map in zip(betas, maps, strict=True):
+        check_solves(
+            mdp,
+            demos,
+            w_map,
+            beta=float(b),
+            step_cost=c,
+            options=options,
+            what="discrete_posterior (at the MAP weights)",
+            convergence=False,
+        )
+    return post
 
 
 def assemble_posterior(

@@ -52,6 +52,8 @@ def compiled(density, sampler: str, num_warmup: int):
         return warm(functools.partial(density, data), key, z0, num_warmup)
 
     def chunk_one(keys, state, params, data):
+        if getattr(density, "warm_start", False):
+            return _warm_chunk(density, step, keys, state, params, data)
         ld = functools.partial(density, data)
 
         def body(st, k):
@@ -65,6 +67,22 @@ def compiled(density, sampler: str, num_warmup: int):
         jax.jit(jax.vmap(warmup_one, in_axes=(0, 0, None))),
         jax.jit(jax.vmap(chunk_one, in_axes=(0, 0, 0, None))),
     )
+
+
+def _warm_chunk(density, step, keys, state, params, data):
+    """Sampling steps that carry the soft values of the chain's last position and start every
+    solve of the next step from them (SPEC 11.4): one extra warm solve per step."""
+    warm0 = density.values(data, state.position)
+
+    def body(carry, k):
+        st, warm = carry
+        dw = data._replace(warm=warm)
+        st, z, (acc, div, nsteps) = step(functools.partial(density, dw), k, st, params)
+        warm = density.values(dw, st.position)
+        return (st, warm), (density.output(data, z), st.logdensity, acc, div, nsteps)
+
+    (state, _), out = jax.lax.scan(body, (state, warm0), keys)
+    return state, out
 
 
 _AOT_CACHE: dict = {}

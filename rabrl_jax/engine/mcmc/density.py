@@ -14,7 +14,14 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rabrl_jax.engine.mdp import DemoArrays, Dynamics, SolveSpec, demo_log_likelihood, reward_map
+from rabrl_jax.engine.mdp import (
+    DemoArrays,
+    Dynamics,
+    SolveSpec,
+    demo_log_likelihood,
+    demo_log_likelihood_warm,
+    reward_map,
+)
 
 __all__ = ["BOUND_MARGIN", "IRLData", "IRLDensity", "UserDensity"]
 
@@ -34,6 +41,9 @@ class IRLData(NamedTuple):
         (:meth:`rabrl_jax.priors.ContinuousPrior.params`).
       phi_passable: ``[N, D]`` features of the passable cells (for the bound).
       bound: scalar; ``beta * max_s w . phi(s)`` must stay ``<= bound``.
+      warm: ``None``, or ``[G, H, W]`` soft values to warm-start every solve from (SPEC 11.4;
+        same fixed point, fewer sweeps), set per step by the sampler when
+        :attr:`IRLDensity.warm_start` is on.
     """
 
     arrays: DemoArrays
@@ -44,6 +54,7 @@ class IRLData(NamedTuple):
     prior_b: jax.Array
     phi_passable: jax.Array
     bound: jax.Array
+    warm: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,11 +71,14 @@ class IRLDensity:
         ``log_density``/``forward`` are used with ``data.prior_a, data.prior_b``).
       st: the solver's static configuration.
       bounded: restrict to the convergent region (undiscounted model).
+      warm_start: the sampler carries the soft values of the last position per chain and
+        starts each step's solves from them (:meth:`values`, ``data.warm``).
     """
 
     prior_type: Any
     st: SolveSpec
     bounded: bool
+    warm_start: bool = False
 
     def __call__(self, data: IRLData, z_chain):
         z = z_chain.astype(data.beta.dtype)
@@ -73,14 +87,31 @@ class IRLDensity:
         ok = jnp.isfinite(lp)
         if self.bounded:
             ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
-        # never run the solver outside the convergent region: evaluate at w = 0 there (safe
-        # because c > log|A| is checked) and discard the value
-        w_eval = jnp.where(ok, w, jnp.zeros_like(w))
-        r = reward_map(data.dyn.features, data.beta * w_eval, data.step_cost)
-        ll = jnp.sum(demo_log_likelihood(r, data.arrays, data.dyn, self.st))
+        r = self._reward(data, w, ok)
+        if data.warm is None:
+            ll = jnp.sum(demo_log_likelihood(r, data.arrays, data.dyn, self.st))
+        else:
+            ll = jnp.sum(demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, data.warm)[0])
         ok = ok & jnp.isfinite(ll)
         out = jnp.where(ok, ll + jnp.where(ok, lp, 0.0), -jnp.inf)
         return out.astype(z_chain.dtype)
+
+    def _reward(self, data: IRLData, w, ok):
+        # never run the solver outside the convergent region: evaluate at w = 0 there (safe
+        # because c > log|A| is checked) and discard the value
+        w_eval = jnp.where(ok, w, jnp.zeros_like(w))
+        return reward_map(data.dyn.features, data.beta * w_eval, data.step_cost)
+
+    def values(self, data: IRLData, z_chain):
+        """``[G, H, W]`` soft values at ``z`` (warm-started from ``data.warm``): the warm start
+        of the next step."""
+        z = jax.lax.stop_gradient(z_chain).astype(data.beta.dtype)
+        w, _ = self.prior_type.forward(data.prior_a, data.prior_b, z)
+        ok = jnp.all(jnp.isfinite(w))
+        if self.bounded:
+            ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
+        r = self._reward(data, w, ok)
+        return demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, data.warm)[1]
 
     def output(self, data: IRLData, z):
         """Weights ``w [D]`` of the unconstrained ``z``."""

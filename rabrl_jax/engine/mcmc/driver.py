@@ -14,7 +14,7 @@ from rabrl_jax.engine.mcmc.chains import SAMPLERS, chain_dtype, compiled, run_ch
 from rabrl_jax.engine.mcmc.density import BOUND_MARGIN, IRLData, IRLDensity, UserDensity
 from rabrl_jax.engine.mcmc.diagnostics import check_bins, diagnose, warning_list
 from rabrl_jax.engine.mcmc.result import MCMCDiagnostics, MCMCResult
-from rabrl_jax.engine.mdp import GridMDP, SolverOptions, demo_arrays
+from rabrl_jax.engine.mdp import GridMDP, SolverOptions, check_solves, demo_arrays
 from rabrl_jax.engine.priors.continuous import resolve_continuous
 
 __all__ = ["mcmc_posterior", "sample_log_density"]
@@ -216,6 +216,7 @@ def mcmc_posterior(
     initial_position=None,
     min_ess: float | None = None,
     max_rhat: float = 1.01,
+    warm_start: bool = False,
 ) -> MCMCResult:
     """Sample the continuous posterior ``p(w | demos)`` over ``w in R^D`` (SPEC 4).
 
@@ -246,6 +247,9 @@ def mcmc_posterior(
         chain at the prior's centre plus ``N(0, 0.1^2)`` jitter in the sampler's space.
       min_ess: warn when a feature's bulk ESS is below this; ``None`` is ``100 * num_chains``.
       max_rhat: warn when a feature's R-hat exceeds this (default 1.01).
+      warm_start: start every sampling step's value iterations from the soft values of the
+        chain's last position (SPEC 11.4; same fixed point, so the same posterior; one extra
+        warm solve per step). Warm-up always starts cold.
 
     Returns:
       :class:`MCMCResult` with ``samples [C, S, D]``.
@@ -281,7 +285,7 @@ def mcmc_posterior(
         mdp.dynamics,
         *(jnp.asarray(v, dt) for v in (beta, c, a, b, phi, bound)),
     )
-    density = IRLDensity(type(prior), st, bounded)
+    density = IRLDensity(type(prior), st, bounded, bool(warm_start))
     ld_many = compiled(density, sampler, num_warmup)[0]
     ld0 = np.asarray(ld_many(jnp.asarray(x0, chain_dtype()), data))
     if not np.all(np.isfinite(ld0)):
@@ -302,6 +306,16 @@ def mcmc_posterior(
         progress=progress,
     )
     min_ess = 100.0 * C if min_ess is None else float(min_ess)
+    # the solves ran inside the sampler: check convergence and precision at each chain's end
+    check_solves(
+        mdp,
+        demos,
+        w[:, -1],
+        beta=beta,
+        step_cost=c,
+        options=options,
+        what="mcmc_posterior (last sample of each chain)",
+    )
     return _make_result(
         w, ld, info, values, sampler, min_ess, max_rhat, beta=beta, step_cost=c, prior=prior
     )

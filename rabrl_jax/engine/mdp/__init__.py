@@ -12,6 +12,8 @@ The package is split by concept:
 """
 
 from rabrl_jax.engine.mdp.api import (
+    PRECISION_RTOL,
+    check_solves,
     expected_feature_counts,
     log_likelihood,
     soft_values,
@@ -42,6 +44,7 @@ from rabrl_jax.engine.mdp.likelihood import (
     demo_arrays,
     demo_log_likelihood,
     demo_log_likelihood_plain,
+    demo_log_likelihood_warm,
 )
 from rabrl_jax.engine.mdp.ops import ValueResult
 from rabrl_jax.engine.mdp.solver import (
@@ -54,6 +57,7 @@ from rabrl_jax.engine.mdp.solver import (
 __all__ = [
     "FORWARD_BLOCK",
     "CAP_MARGIN",
+    "PRECISION_RTOL",
     "HARD_BLOCK",
     "LOG_BLOCK",
     "METHODS",
@@ -71,9 +75,11 @@ __all__ = [
     "ValueResult",
     "as_demo_list",
     "available_moves",
+    "check_solves",
     "demo_arrays",
     "demo_log_likelihood",
     "demo_log_likelihood_plain",
+    "demo_log_likelihood_warm",
     "expected_feature_counts",
     "forward_visitation",
     "goal_masks",

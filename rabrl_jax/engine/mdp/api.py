@@ -69,6 +69,41 @@ def warn_precision(rounding, scale, dtype, what: str, stacklevel: int = 3) -> bo
     return False
 
 
+def check_solves(
+    mdp: GridMDP,
+    demos,
+    weights,
+    *,
+    beta: float,
+    step_cost: float,
+    options: SolverOptions | None = None,
+    what: str = "check_solves",
+    convergence: bool = True,
+) -> tuple[bool, bool]:
+    """Solve at ``weights`` ``[D]`` or ``[B, D]`` and warn (naming ``what``) when a solve did not
+    converge or float32 cannot hold the log-likelihood's digits (SPEC 2). For results computed
+    inside a trace (MCMC, gradient ascent), checked at their final weights.
+
+    Args:
+      convergence: also warn on non-convergence (``False`` where the caller already does).
+
+    Returns:
+      ``(converged, precise)``.
+    """
+    arrays = demo_arrays(mdp, demos)
+    st = mdp.static(options)
+    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
+    b = jnp.asarray(check_beta(beta), mdp.dtype)
+    _, res = jax.device_get(
+        _log_likelihood_checked(w, b, check_step_cost(step_cost), arrays, mdp.dynamics, st)
+    )
+    ok = bool(np.all(res.converged))
+    if convergence:
+        ok = warn_unconverged(res.converged, res.error, st.tol, what, stacklevel=3)
+    fine = warn_precision(res.rounding, res.log_likelihood, mdp.dtype, what, stacklevel=3)
+    return ok, fine
+
+
 def log_likelihood(
     mdp: GridMDP,
     demos,

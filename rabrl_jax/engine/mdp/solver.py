@@ -97,7 +97,8 @@ def _estimate(delta, m_prev, rho_prev, block: int, values, cells, dtype):
     noise = delta <= ROUNDING_FLOOR * eps
     err = jnp.where(noise, delta, delta * amp) / jnp.maximum(1.0, jnp.abs(values))
     err = jnp.where(m <= ROUNDING_FLOOR * eps, 0.0, err)
-    return jnp.max(jnp.where(cells, err, 0.0)), m, rho_now
+    # an unknown ratio (first block) blocks this block only, not the next one's estimate
+    return jnp.max(jnp.where(cells, err, 0.0)), m, jnp.where(known, rho_now, 0.0)
 
 
 def soft_value_iteration(
