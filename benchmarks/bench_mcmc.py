@@ -9,7 +9,12 @@ through a fixed ``K``-sweep value-iteration loop, at 64x64 and 128x128.
 Usage::
 
     python benchmarks/bench_mcmc.py            # full: 4 chains x 1000 samples, 500 warm-up
-    python benchmarks/bench_mcmc.py --quick    # 4 chains x 100 samples, 100 warm-up
+    python benchmarks/bench_mcmc.py --quick    # 4 chains x 100 samples, 100 warm-up, D=3
+    python benchmarks/bench_mcmc.py --quick --sampler mala   # one sampler only
+
+Every configuration runs twice, with cold-started solves and with warm starts
+(``mcmc_posterior(warm_start=True)``: each sampling step's value iterations start from the
+values of the chain's last position, SPEC 11.4), and prints the ESS/s ratio.
     python benchmarks/bench_mcmc.py --grad     # also the gradient comparison
     python benchmarks/bench_mcmc.py --grad-only
 
@@ -86,39 +91,46 @@ def problem(H: int, D: int):
     return mdp, demos
 
 
-def bench_mcmc(quick: bool) -> None:
+def bench_mcmc(quick: bool, samplers=("nuts", "mala")) -> None:
     S, Wm = (100, 100) if quick else (1000, 500)
     print(f"\nMCMC on 64x64, 4 demonstrations, 2 goals, beta={BETA}, step cost {STEP_COST}, ")
     print(f"prior GaussianPrior(0, 1), 4 chains x {S} samples, {Wm} warm-up, float32")
     print(
-        f"{'D':>3} {'sampler':>8} {'ESS/s':>9} {'min ESS':>8} {'max R-hat':>9} {'sample s':>9} "
-        f"{'warm-up s':>9} {'compile s':>9} {'grads/sample':>12} {'accept':>7} {'div':>4}"
+        f"{'D':>3} {'sampler':>8} {'warm':>5} {'ESS/s':>9} {'min ESS':>8} {'max R-hat':>9} "
+        f"{'sample s':>9} {'warm-up s':>9} {'compile s':>9} {'grads/sample':>12} "
+        f"{'accept':>7} {'div':>4}"
     )
-    for D in (3, 6):
+    for D in (3,) if quick else (3, 6):
         mdp, demos = problem(64, D)
-        for sampler in ("nuts", "mala"):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                res = mcmc.mcmc_posterior(
-                    mdp,
-                    demos,
-                    beta=BETA,
-                    prior=mcmc.GaussianPrior(0.0, 1.0),
-                    step_cost=STEP_COST,
-                    num_chains=4,
-                    num_samples=S,
-                    num_warmup=Wm,
-                    key=jax.random.key(0),
-                    sampler=sampler,
+        for sampler in samplers:
+            ess = {}
+            for warm in (False, True):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    res = mcmc.mcmc_posterior(
+                        mdp,
+                        demos,
+                        beta=BETA,
+                        prior=mcmc.GaussianPrior(0.0, 1.0),
+                        step_cost=STEP_COST,
+                        num_chains=4,
+                        num_samples=S,
+                        num_warmup=Wm,
+                        key=jax.random.key(0),
+                        sampler=sampler,
+                        warm_start=warm,
+                    )
+                d = res.diagnostics
+                ess[warm] = res.ess_per_second()
+                print(
+                    f"{D:>3} {sampler:>8} {str(warm):>5} {res.ess_per_second():>9.1f} "
+                    f"{d.ess_bulk.min():>8.0f} {d.rhat.max():>9.3f} {d.sampling_seconds:>9.2f} "
+                    f"{d.warmup_seconds:>9.2f} {d.compile_seconds:>9.2f} "
+                    f"{d.grad_evals.mean() / S:>12.1f} {d.acceptance_rate.mean():>7.2f} "
+                    f"{int(d.divergences.sum()):>4}",
+                    flush=True,
                 )
-            d = res.diagnostics
-            print(
-                f"{D:>3} {sampler:>8} {res.ess_per_second():>9.1f} {d.ess_bulk.min():>8.0f} "
-                f"{d.rhat.max():>9.3f} {d.sampling_seconds:>9.2f} {d.warmup_seconds:>9.2f} "
-                f"{d.compile_seconds:>9.2f} {d.grad_evals.mean() / S:>12.1f} "
-                f"{d.acceptance_rate.mean():>7.2f} {int(d.divergences.sum()):>4}",
-                flush=True,
-            )
+            print(f"    warm / cold ESS/s: {ess[True] / ess[False]:.2f}x", flush=True)
 
 
 def bench_discrete() -> None:
@@ -210,10 +222,11 @@ def main(argv=None) -> None:
     p.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     p.add_argument("--grad", action="store_true", help="also the gradient comparison")
     p.add_argument("--grad-only", action="store_true", help="only the gradient comparison")
+    p.add_argument("--sampler", choices=("nuts", "mala"), action="append", help="samplers")
     args = p.parse_args(argv)
     print(machine())
     if not args.grad_only:
-        bench_mcmc(args.quick)
+        bench_mcmc(args.quick, tuple(args.sampler or ("nuts", "mala")))
         bench_discrete()
     if args.grad or args.grad_only:
         bench_grad()

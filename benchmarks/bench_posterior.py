@@ -1,7 +1,11 @@
-"""Benchmark of the exact discrete posterior (issue 2).
+"""Benchmark of the exact discrete posterior (issues 2 and 10).
 
 Cases: (a) 64x64, 8-connected, D=3, W={-2,-1,0,1} (64 vectors), 3 demonstrations with
-distinct goals; (b) the same map with D=6 (4096 vectors); (c) 128x128 with D=3. For each: wall
+distinct goals; (b) the same map with D=6 (4096 vectors); (c) 128x128 with D=3; (maze) a 41x41
+serpentine maze (walls on every odd row with one gap, alternating sides) with D=3 random
+terrain and the full serpentine as the demonstration (802 steps). Every case runs the old
+solver (``SolverOptions(method="legacy")``, before issue 10) and the new one in the same
+process: wall time of the posterior, sweeps (max-plus and soft apart) and the ratio. For each: wall
 time (after compilation), value-iteration sweeps, cell-action updates per second, peak memory
 (each case runs in its own subprocess), the same posterior by a plain numpy value iteration
 looping over weight vectors (timed on a subset and scaled when the space is large), and the
@@ -28,11 +32,31 @@ import time
 
 import numpy as np
 
-CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3)}
+CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3), "maze": (41, 3)}
 
 
-def make_problem(size: int, D: int, seed: int = 0):
+def serpentine(H: int, W: int):
+    """Walls on every odd row with one gap (alternating sides) and the serpentine path."""
+    pas = np.ones((H, W), bool)
+    cells = []
+    for i in range(0, H, 2):
+        cols = range(W) if (i // 2) % 2 == 0 else range(W - 1, -1, -1)
+        cells.extend((i, j) for j in cols)
+        if i + 1 < H:
+            gap = W - 1 if (i // 2) % 2 == 0 else 0
+            pas[i + 1] = False
+            pas[i + 1, gap] = True
+            cells.append((i + 1, gap))
+    return pas, np.array(cells)
+
+
+def make_problem(size: int, D: int, seed: int = 0, maze: bool = False):
     from rabrl_jax.engine.demonstrations import line_cells
+
+    if maze:
+        rng = np.random.default_rng(seed)
+        pas, cells = serpentine(size, size)
+        return np.eye(D)[rng.integers(0, D, (size, size))], pas, [cells]
 
     rng = np.random.default_rng(seed)
     lab = rng.integers(0, D, (size, size))
@@ -87,6 +111,46 @@ def numpy_log_likelihood(phi, pas, demos, w, beta, c):
 # ---- one case, in its own process ----------------------------------------------------------
 
 
+def solver_sweeps(mdp, arrays, thetas, c, st):
+    """``(max-plus sweeps, soft sweeps)`` summed over the (vector, goal) solves."""
+    import jax
+    import jax.numpy as jnp
+
+    from rabrl_jax.engine import mdp as M
+
+    dyn = mdp.dynamics
+
+    @jax.jit
+    def count(th):
+        def one(t):
+            r = M.reward_map(dyn.features, t, c)
+            masks = M.goal_masks(arrays.goals, r.shape)
+            res = jax.vmap(lambda m: M.soft_value_iteration(r, m, dyn, st))(masks)
+            return res.max_plus_iters, res.num_iters
+
+        return jax.vmap(one)(th)
+
+    hard, soft = jax.device_get(count(jnp.asarray(thetas, mdp.dtype)))
+    return int(hard.sum()), int(soft.sum())
+
+
+def time_posterior(mdp, demos, space, kw, repeats=3):
+    """``(first call s, best wall s, best CPU s of this process, posterior)`` over ``repeats``
+    calls after the first (CPU time is steadier than wall time on a shared machine)."""
+    import rabrl_jax as rj
+
+    t0 = time.perf_counter()
+    post = rj.discrete_posterior(mdp, demos, space, **kw)
+    first = time.perf_counter() - t0
+    best, cpu = float("inf"), float("inf")
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        post = rj.discrete_posterior(mdp, demos, space, **kw)
+        best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return first, best, cpu, post
+
+
 def run_case(name: str, numpy_subset: int) -> dict:
     import jax
     import jax.numpy as jnp
@@ -95,34 +159,44 @@ def run_case(name: str, numpy_subset: int) -> dict:
     from rabrl_jax.engine import mdp as M
 
     size, D = CASES[name]
-    phi, pas, demo_cells = make_problem(size, D)
+    phi, pas, demo_cells = make_problem(size, D, maze=name == "maze")
     mdp = rj.GridMDP(phi, pas)
     demos = [rj.Demonstration(d) for d in demo_cells]
     space = rj.RewardSpace([-2, -1, 0, 1], D)
     prior = rj.priors.modified_uniform()
-    kw = dict(beta=0.3, prior=prior)
-    t0 = time.perf_counter()
-    rj.discrete_posterior(mdp, demos, space, **kw)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    post = rj.discrete_posterior(mdp, demos, space, **kw)
-    wall = time.perf_counter() - t0
     G = len(demos)
     A = mdp.num_actions
     cells = size * size
-    # sweeps per (vector, goal): recompute the per-solve counts cheaply from one chunk
     arrays = M.demo_arrays(mdp, demos)
-    st = mdp.static()
     thetas = 0.3 * space.weights
-    _, _, iters = (
-        rj.engine.posterior.solve_batch(
-            mdp, arrays, thetas, post.step_cost, st, chunk=thetas.shape[0], devices=jax.devices()
+    old_opts = rj.SolverOptions(method="legacy")
+    # old and new alternate (old, new, old, new) so that load changes hit both alike
+    runs = {}
+    repeats = 2 if space.size <= 1024 else 1
+    for label, opts in (("old", old_opts), ("new", None)) * 2:
+        kw = dict(beta=0.3, prior=prior, options=opts)
+        first, wall, cpu, post = time_posterior(mdp, demos, space, kw, repeats)
+        if label in runs:
+            wall, cpu = min(wall, runs[label][1]), min(cpu, runs[label][2])
+            first = runs[label][0]
+        runs[label] = (first, wall, cpu, post)
+    (_, old_wall, old_cpu, old_post), (first, wall, cpu, post) = runs["old"], runs["new"]
+    counts = {}
+    for label, opts in (("old", old_opts), ("new", None)):
+        st = mdp.static(opts)
+        counts[label] = (
+            solver_sweeps(mdp, arrays, thetas, post.step_cost, st) if space.size <= 4096 else (0, 0)
         )
-        if space.size <= 4096
-        else (None, None, None)
-    )
-    sweeps = int(iters.sum())
+    st = mdp.static()
+    old_hard, old_soft = counts["old"]
+    _, sweeps = counts["new"]
     updates = sweeps * cells * A
+    max_rel_old_new = float(
+        np.max(
+            np.abs(post.log_likelihood - old_post.log_likelihood)
+            / np.maximum(1.0, np.abs(post.log_likelihood))
+        )
+    )
 
     # forward pass: expected feature counts from each demo start, batched over vectors
     starts = jnp.asarray(np.array([d[0] for d in demo_cells]))
@@ -176,8 +250,18 @@ def run_case(name: str, numpy_subset: int) -> dict:
         vectors=space.size,
         goals=G,
         compile_and_run_s=round(first, 3),
+        old_wall_s=round(old_wall, 3),
         wall_s=round(wall, 3),
+        old_over_new=round(old_wall / wall, 2),
+        old_cpu_s=round(old_cpu, 3),
+        cpu_s=round(cpu, 3),
+        old_over_new_cpu=round(old_cpu / cpu, 2),
+        old_max_plus_sweeps=old_hard,
+        old_soft_sweeps=old_soft,
         sweeps=sweeps,
+        old_nonconverged=int(old_post.diagnostics.nonconverged.sum()),
+        nonconverged=int(post.diagnostics.nonconverged.sum()),
+        max_rel_ll_old_vs_new=max_rel_old_new,
         updates=updates,
         gups=round(updates / wall / 1e9, 3),
         forward_vectors=nf,
@@ -221,6 +305,7 @@ def main(argv=None) -> int:
     rj.use_host_devices(args.devices or None)
     print("machine:", machine())
     rows = []
+    print("load average:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     for name in args.case or sorted(CASES):
         cmd = [sys.executable, __file__, "--child", name, "--devices", str(args.devices)]
         if args.quick:
@@ -232,6 +317,22 @@ def main(argv=None) -> int:
         row = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(row)
         print(json.dumps(row))
+    print()
+    print("old solver (method='legacy', before issue 10) vs new, same process, best of runs:")
+    print(
+        "| case | map | D | vectors | old s | new s | old/new | old CPU s | new CPU s | "
+        "old/new CPU | old sweeps (max-plus + soft) | new sweeps | unconverged old/new | "
+        "max rel LL diff |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['case']} | {r['map']} | {r['D']} | {r['vectors']} | {r['old_wall_s']} | "
+            f"{r['wall_s']} | {r['old_over_new']}x | {r['old_cpu_s']} | {r['cpu_s']} | "
+            f"{r['old_over_new_cpu']}x | {r['old_max_plus_sweeps']} + "
+            f"{r['old_soft_sweeps']} | {r['sweeps']} | {r['old_nonconverged']}/"
+            f"{r['nonconverged']} | {r['max_rel_ll_old_vs_new']:.1e} |"
+        )
     print()
     print(
         "| case | map | D | vectors | wall s | sweeps | G updates/s | fwd G updates/s | "
