@@ -185,10 +185,42 @@ def test_large_rewards_do_not_overflow():
 def test_nonconvergence_is_reported():
     mdp = rj.GridMDP(np.ones((8, 8, 1)))
     # step cost below the bound: positive soft value per step, value iteration diverges
-    res = rj.soft_values(
-        mdp, (0, 0), [1.0], beta=1.0, step_cost=0.0, options=SolverOptions(max_iters=200)
+    for method in ("auto", "legacy"):
+        with pytest.warns(RuntimeWarning, match="did not converge"):
+            res = rj.soft_values(
+                mdp,
+                (0, 0),
+                [1.0],
+                beta=1.0,
+                step_cost=0.0,
+                options=SolverOptions(max_iters=200, method=method),
+            )
+        assert not bool(res.converged)
+
+
+def test_cap_follows_the_map():
+    """The derived cap is cap_factor x the longest shortest path + CAP_MARGIN; bad options
+    are rejected."""
+    from rabrl_jax.engine import mdp as M
+
+    pas = np.ones((1, 40), bool)
+    mdp = rj.GridMDP(np.zeros((1, 40, 1)), pas)
+    reach, dist, d_max = M.goal_reach(
+        M.goal_masks(jnp.asarray([[0, 39]]), (1, 40))[0], mdp.dynamics, mdp.static()
     )
-    assert not bool(res.converged)
+    assert int(d_max) == 39 and int(dist[0, 0]) == 39 and bool(reach.all())
+    st = mdp.static(SolverOptions(cap_factor=2.0))
+    assert st.cap_factor == 2.0 and mdp.static(SolverOptions(max_iters=7)).cap_factor == 0.0
+    # step cost below the bound: never converges, stops at 2 * 39 + CAP_MARGIN (block-rounded)
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        res = rj.soft_values(
+            mdp, (0, 39), [0.0], beta=1.0, step_cost=0.1, options=SolverOptions(cap_factor=2.0)
+        )
+    assert 2 * 39 + M.CAP_MARGIN <= int(res.num_iters) < 2 * 39 + M.CAP_MARGIN + M.SCALED_BLOCK
+    with pytest.raises(ValueError, match="method"):
+        SolverOptions(method="fast")
+    with pytest.raises(ValueError, match="cap_factor"):
+        SolverOptions(cap_factor=0.5)
 
 
 # ---------------------------------------------------------------------------------------------

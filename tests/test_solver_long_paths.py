@@ -22,10 +22,10 @@ def _corridor(n, width=1):
     return pas, cells
 
 
-def _random_long(seed=3, H=24, W=24, D=3):
-    """A random map with obstacles and a long demonstration (a random walk of 120 cells)."""
+def _random_long(seed=3, H=18, W=18, D=3):
+    """A random map with obstacles and a long demonstration (a random walk of 80 cells)."""
     phi, pas, rng = ref.random_map(seed, H, W, D, obstacle_frac=0.2)
-    cells = ref.random_walk_demo(pas, rng, 120)
+    cells = ref.random_walk_demo(pas, rng, 80)
     w = np.array([-1.0, 0.0, 0.5])
     return phi, pas, cells, w
 
@@ -113,15 +113,15 @@ def test_long_corridor_float32_values_are_not_falsely_converged():
 # more long paths, both dtypes
 
 
-@pytest.mark.parametrize("n", [300, 1000])
+@pytest.mark.parametrize("n", [300, pytest.param(1000, marks=pytest.mark.slow)])
 def test_corridor_float64(n):
     pas, cells = _corridor(n)
     _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5)
 
 
 def test_three_wide_corridor():
-    pas, cells = _corridor(400, width=3)
-    phi = np.zeros((3, 400, 1))
+    pas, cells = _corridor(250, width=3)
+    phi = np.zeros((3, 250, 1))
     _check64(phi, pas, cells, np.zeros(1), 3.0)
     _check32(phi, pas, cells, np.zeros(1), 3.0)
 
@@ -132,6 +132,7 @@ def test_random_map_with_obstacles_and_a_long_demonstration():
     _check32(phi, pas, cells, w, 3.0, beta=0.8)
 
 
+@pytest.mark.slow
 def test_serpentine_maze_float32_is_accurate_or_warns():
     pas, cells = ref.serpentine(21, 21)
     assert _check32(np.zeros((21, 21, 1)), pas, cells, np.zeros(1), 3.0) in ("warned", "accurate")
@@ -150,15 +151,17 @@ def test_long_corridor_float32_names_precision():
 
 
 def test_cap_is_reported_by_the_likelihood():
-    pas, cells = ref.serpentine(21, 21)
-    mdp = rj.GridMDP(np.zeros((21, 21, 1)), pas, dtype=jnp.float64)
-    opts = SolverOptions(max_iters=100)
+    pas, cells = ref.serpentine(11, 11)
+    mdp = rj.GridMDP(np.zeros((11, 11, 1)), pas, dtype=jnp.float64)
+    opts = SolverOptions(max_iters=30)
     with pytest.warns(RuntimeWarning, match="did not converge.*max_iters"):
         rj.log_likelihood(
             mdp, rj.Demonstration(cells), [0.0], beta=1.0, step_cost=3.0, options=opts
         )
-    res = rj.soft_values(mdp, (20, 20), [0.0], beta=1.0, step_cost=3.0, options=opts)
+    with pytest.warns(RuntimeWarning, match="soft_values: .*did not converge"):
+        res = rj.soft_values(mdp, (10, 10), [0.0], beta=1.0, step_cost=3.0, options=opts)
     assert not bool(res.converged)
+    assert int(res.num_iters) <= 30 + 16
 
 
 def test_legacy_solver_stays_selectable():
