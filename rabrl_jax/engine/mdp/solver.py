@@ -22,12 +22,17 @@ breadth-first search) plus :data:`~rabrl_jax.engine.mdp.grid.CAP_MARGIN`, unless
 Deterministic undiscounted moves use a linear domain: with ``Z = exp(V - L)`` for a reference
 ``L``, a sweep is ``Z'(s) = sum_a K_a(s) Z(s + o_a)``, ``K_a(s) = exp(r(s) + L(s + o_a) -
 L(s))``: multiply-adds only, one ``exp`` per cell and move per block of :data:`SCALED_BLOCK`
-sweeps, when ``L <- L + log Z`` is re-centred on the reached cells. The mass starts at the goal
-only, so the iterates are those of the log-space Jacobi sweep from ``-inf`` (no second pass
-from a max-plus fixed point). Cells not reached yet carry a reference guessed from their
-reached neighbours (``r(s) + max_a L(s + o_a)``) or, further out, from their distance to the
-goal; the exponent of ``K`` is clipped so that ``Z`` cannot overflow within a block (the clip
-is never active at the fixed point, where ``K_a(s) = pi(a | s) <= 1``).
+sweeps, when ``L <- L + log Z`` is re-centred on the reached cells (only while the frontier
+moves or ``Z`` drifts from 1, so that near the fixed point the rounding of ``L`` does not feed
+noise into ``K``). The mass starts at the goal only (``Z = 0`` elsewhere), so the update and
+the start are those of the log-space Jacobi sweep from ``-inf``: no max-plus pass, no second
+journey of the soft correction from the goal. Cells not reached yet carry a reference guessed
+from their reached neighbours (``r(s) + max_a L(s + o_a)``) or, further out, from their
+distance to the goal; the exponent of ``K`` is clipped so that ``Z`` cannot overflow within a
+block. Where the clip is active, or a guess makes a newly reached cell underflow, the iterates
+fall behind the log-space ones for a block (they stay below them and catch up); no convergence
+is declared while a clip is active, and at the fixed point none is (``K_a(s) = pi(a | s) <=
+1``).
 """
 
 from __future__ import annotations
