@@ -3,6 +3,8 @@
 Each test feeds an input that used to give a plausible-looking but wrong result and checks the
 ``ValueError`` (API) or the one-line error with exit status 2 (``rabrl``)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -62,12 +64,20 @@ def test_huge_features_are_refused(small, monkeypatch):
     huge = rj.GridMDP(np.eye(3)[labels] * 1e30, small.mdp.passable_np)
     with pytest.raises(ValueError, match=r"features up to 1e\+30.*scale the features"):
         _post(small, mdp=huge)
-    # without the up-front checks (scale; the step cost equals its bound after rounding), the
-    # normalisation check names the cause after the solve: 15 weight vectors tie at probability 1
+    # without the up-front checks (scale; the step cost equals its bound after rounding) the
+    # answer is never silent: the solves that cannot converge are reported (the old solver's
+    # ties at probability 1, which the normalisation check caught, no longer arise; that check
+    # is tested by hand below)
     monkeypatch.setattr(guards, "MAX_REWARD_SCALE", np.inf)
     monkeypatch.setattr(guards, "check_step_cost", lambda *a: None)
-    with pytest.raises(ValueError, match=r"cannot be normalised \(posterior sums to 15"):
-        _post(small, mdp=huge)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        try:
+            _post(small, mdp=huge)
+            raised = False
+        except ValueError as e:
+            raised = "normalised" in str(e)
+    assert raised or any("did not converge" in str(r.message) for r in rec)
 
 
 def test_check_normalised_by_hand():
