@@ -210,8 +210,11 @@ def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> V
     goal_z = goal_mask.astype(dtype)
     big = math.log(float(jnp.finfo(dtype).max))
     kmax = 0.9 * big / SCALED_BLOCK - math.log(len(offs))  # Z <= (A e^kmax)^B < max
-    n_free = jnp.maximum(jnp.sum(active), 1)
-    kappa = jnp.maximum(-jnp.sum(jnp.where(active, reward, 0.0)) / n_free, 0.0)
+    # cost per move of the far guess: the mid-range of -r (max/min only, no float sum, so that
+    # the result does not depend on how XLA tiles a reduction for a given batch size)
+    hi = jnp.max(jnp.where(active, reward, -jnp.inf))
+    lo = jnp.min(jnp.where(active, reward, jnp.inf))
+    kappa = jnp.where(jnp.isfinite(hi) & jnp.isfinite(lo), jnp.maximum(-(hi + lo) / 2, 0.0), 0.0)
     v0, reached0 = _start(init, reward, goal_mask, reach_all)
 
     def sweep(z, k):
