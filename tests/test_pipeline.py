@@ -85,6 +85,13 @@ def test_pipeline_command_errors(tmp_path):
     args = p.parse_args(["pipeline", str(bag)])
     with pytest.raises(ValueError, match="--camera"):
         cmd.run(args)
+    args = p.parse_args(["pipeline", str(bag), "--frames", "10"])
+    with pytest.raises(ValueError, match="--frames is for the rendered drive; for a bag use"):
+        cmd.run(args)
+    for flag, value, what in (("--every", "0", "--every"), ("--max-frames", "1", "--max-frames")):
+        args = p.parse_args(["pipeline", str(bag), flag, value, "--camera", "c", "--terrains", "t"])
+        with pytest.raises(ValueError, match=what):
+            cmd.run(args)
 
 
 def test_reward_basis_and_helpers():
@@ -111,9 +118,9 @@ def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
     exp = experiments.pipeline
     res = exp.run(tmp_path, figures=False)
     for model in ("rabrl", "maxent"):
-        w = dict(zip(res["channels"], res["weights"][model], strict=True))
+        w = dict(zip(res.channels, res.weights[model], strict=True))
         assert w["road"] > w["grass"] > w["gravel"], (model, w)
-    assert all(n < res["n_labels"] for n in res["refined_channels"].values())
+    assert all(n < res.n_labels for n in res.refined_channels.values())
 
 
 def _write_drive_bag(path, rgb, poses, dt):
@@ -160,10 +167,10 @@ def test_bag_pipeline_round_trip(tmp_path):
     exp = experiments.pipeline
     cfg = exp.default_config(small=True)
     stream = exp.render_stream(cfg)
-    poses, rgb, dt = stream["frame_poses"], stream["rgb"], 0.5
+    poses, rgb, dt = stream.frame_poses, stream.rgb, 0.5
     bag = tmp_path / "drive"
     _write_drive_bag(bag, rgb, poses, dt)
-    cam = stream["camera"]
+    cam = stream.camera
     cam_yaml = tmp_path / "camera.yaml"
     cam_yaml.write_text(
         yaml.safe_dump(
@@ -181,7 +188,7 @@ def test_bag_pipeline_round_trip(tmp_path):
         )
     )
     # terrain under each frame's pose -> intervals of the drive on one terrain
-    scene = stream["scene"]
+    scene = stream.scene
     r, c, _ = scene.grid.world_to_cell(poses[:, :2])
     ter = np.asarray(scene.terrain)[r, c]
     names = {0: "grass", 1: "gravel", 2: "road"}
@@ -215,6 +222,17 @@ def test_bag_pipeline_round_trip(tmp_path):
     assert set(data["channels"][:3]) <= {"grass", "gravel", "road"}
     for m in ("rabrl", "maxent"):
         assert (out / f"costmap_{m}.yaml").is_file() and (out / f"costmap_{m}.pgm").is_file()
+    # cells the camera never saw are unknown (255) in the costmap, not the cheapest
+    from PIL import Image
+
+    unknown = data["unknown"]
+    assert unknown.shape == (18, 24) and 0 < unknown.sum() < unknown.size
+    np.testing.assert_array_equal(unknown, ~np.any(data["phi"] != 0, axis=-1))
+    img = np.asarray(Image.open(out / "costmap_rabrl.pgm"))[::-1]
+    assert (img[unknown] == 255).all() and (img[~unknown] < 255).all()
+    intervals = _rows(out / "intervals.csv")
+    assert sum(int(r["frames"]) for r in intervals if r["interval"] == "reward demo 0") >= 2
+    assert all(int(r["frames"]) > 0 for r in intervals)
     rows = {r["model"]: r for r in _rows(out / "weights.csv")}
     assert all(np.isfinite(float(v)) for k, v in rows["maxent"].items() if k != "model")
     counts = _rows(out / "label_counts.csv")
