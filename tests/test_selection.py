@@ -135,13 +135,8 @@ def test_chunking_and_device_count_never_change_the_selected_weights(village_sma
         picks.append(rj.risk_averse_weights(post, eps))
         ents.append(post.entropy())
     assert len(picks) >= 3
-    low = np.asarray(space.values).min()
     for p in picks[1:]:
-        # the same features are flagged (exactly min(W)) at every epsilon ...
-        np.testing.assert_array_equal(p == low, picks[0] == low)
-        # ... and the marginal means of the others agree to float32 solver rounding (a chunk's
-        # solves stop together, so chunks of other sizes may run a few more sweeps)
-        np.testing.assert_allclose(p, picks[0], rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(p, picks[0])
     mud = list(village_small.terrains).index("mud")
     # mud is never driven on: no evidence, so it gets min(W) even at epsilon = 0
     assert picks[0][0, mud] == -2.0
