@@ -122,7 +122,8 @@ def test_result_api(nuts_result):
     # the generic selection API and the method agree: the sample mean for certain features
     np.testing.assert_allclose(rj.risk_averse_weights(res, 0.0), res.mean())
     np.testing.assert_allclose(res.risk_averse_weights(0.0), res.mean())
-    np.testing.assert_allclose(res.risk_averse_weights(1.0), [-2.0, -2.0])
+    low = min(-2.5, res.mean().min())  # the lowest bin edge, or a lower mean
+    np.testing.assert_allclose(res.risk_averse_weights(1.0), [low, low])
     assert res.risk_averse_weights([0.0, 1.0]).shape == (2, 2)
     text = res.summary(feature_names=["grass", "gravel"])
     assert "nuts" in text and "grass" in text and "R-hat" in text and "ESS" in text
@@ -355,16 +356,39 @@ def test_default_prior_is_the_box_of_the_bins(problem):
         mcmc.mcmc_posterior(mdp, demos, bins=[0.0, 1.0, 3.0], initial_position=[0.0, 4.5], **base)
     x = np.random.default_rng(0).uniform(-2.5, 1.5, (2000, 1))
     res = MCMCResult.from_samples(x[None])
-    assert res.entropy()[0] >= 0.99 and res.risk_averse_weights(0.01)[0] == -2.0
+    assert res.entropy()[0] >= 0.99 and res.risk_averse_weights(0.01)[0] == -2.5
     edges = np.array([-np.inf, -1.5, -0.5, 0.5, np.inf])
     h = rj.normalized_entropy(np.diff(norm.cdf(edges))[None])[0]
     assert h == pytest.approx(0.904, abs=1e-3) and h < 0.99
 
 
+def test_flagged_feature_never_cheaper_than_a_certain_one():
+    """QA: a certain feature whose samples sit in the lowest bin has a sample mean below the
+    lowest bin centre (-2.3 < -2); the flagged feature must get no more than that, i.e. the
+    lowest bin edge -2.5 (the box prior's lower bound), or a certain mean below even that."""
+    rng = np.random.default_rng(0)
+    certain = rng.uniform(-2.45, -2.15, 4000)  # all in the bin centred on -2: entropy 0
+    unseen = rng.uniform(-2.5, 1.5, 4000)  # the box prior: entropy ~1
+    res = MCMCResult.from_samples(np.stack([certain, unseen], -1)[None])
+    assert res.entropy()[0] == 0.0 and res.entropy()[1] > 0.99
+    assert res.risk_floor() == -2.5
+    w = res.risk_averse_weights(0.01)
+    assert w[0] == pytest.approx(certain.mean()) and w[0] < -2.0
+    assert w[1] == -2.5 and w[1] <= w[0]
+    np.testing.assert_array_equal(rj.risk_averse_weights(res, 0.01), w)
+    # a certain mean below the lowest edge (possible under a Gaussian prior) lowers it further
+    deep = MCMCResult.from_samples(np.stack([certain - 1.0, unseen], -1)[None])
+    w = deep.risk_averse_weights(0.01)
+    assert w[1] == pytest.approx((certain - 1.0).mean()) and w[1] == w[0]
+    # uneven bins: the edge is half the first gap below the first centre
+    other = MCMCResult.from_samples(unseen[:, None], bins=[0.0, 1.0, 3.0])
+    assert other.risk_floor() == -0.5
+
+
 @pytest.mark.slow
 def test_default_prior_keeps_an_unseen_feature_flagged(problem):
     """End to end: a feature with no evidence (zero everywhere) keeps the default box prior,
-    its histogram is uniform and risk-averse selection gives it min(W) (SPEC 5)."""
+    its histogram is uniform and risk-averse selection gives it the lowest bin edge (SPEC 5)."""
     mdp, demos = problem
     feats = mdp.features_np.copy()
     feats[..., 1] = 0.0
@@ -372,4 +396,4 @@ def test_default_prior_keeps_an_unseen_feature_flagged(problem):
     res = _run((unseen, demos), prior=None)
     assert res.prior == BoxPrior(-2.5, 1.5)
     assert res.entropy()[1] >= 0.99
-    assert res.risk_averse_weights(0.01)[1] == -2.0
+    assert res.risk_averse_weights(0.01)[1] == min(-2.5, res.mean().min())

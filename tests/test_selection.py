@@ -141,3 +141,16 @@ def test_chunking_and_device_count_never_change_the_selected_weights(village_sma
     # mud is never driven on: no evidence, so it gets min(W) even at epsilon = 0
     assert picks[0][0, mud] == -2.0
     np.testing.assert_allclose(np.array(ents)[:, mud], 1.0, atol=1e-6)
+
+
+def test_floor_and_means_bound_the_flagged_weight():
+    """A flagged feature gets min(floor, min_j mean_j): never above any feature's mean."""
+    m = np.array([[1.0, 0, 0, 0], [0.25] * 4])  # certain in the lowest value, uniform
+    mean = np.array([-2.3, -0.5])  # a sample mean below min(W) (MCMC)
+    np.testing.assert_allclose(select_weights(m, W, 0.01, mean), [-2.3, -2.3])
+    np.testing.assert_allclose(select_weights(m, W, 0.01, mean, floor=-2.5), [-2.3, -2.5])
+    np.testing.assert_allclose(select_weights(m, W, 0.01), [-2.0, -2.0])  # exact: min(W)
+    batched = select_weights(np.stack([m, m]), W, [0.01], np.array([mean, [-3.0, 0.0]]), -2.5)
+    np.testing.assert_allclose(batched, [[[-2.3, -2.5]], [[-3.0, -3.0]]])
+    with pytest.raises(ValueError, match="floor"):
+        select_weights(m, W, 0.01, floor=np.inf)

@@ -80,14 +80,22 @@ def normalized_entropy(marginals) -> np.ndarray:
     return np.clip(h, 0.0, 1.0)
 
 
-def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
+def select_weights(marginals, values, epsilon, mean=None, floor=None) -> np.ndarray:
     """Risk-averse weights from marginals (SPEC 5).
 
-    For each feature ``i``: if ``H(w_i) >= (1 - epsilon)(1 - rtol)`` choose ``min(W)``, else
-    the marginal mean ``E[w_i] = sum_k p_k W_k``, with ``rtol = ENTROPY_RTOL = 1e-6`` so that
-    the choice does not depend on float rounding (see :data:`ENTROPY_RTOL`). ``epsilon = 0``
-    replaces the marginals that are uniform up to rounding; ``epsilon = 1`` replaces every
-    feature.
+    For each feature ``i``: if ``H(w_i) >= (1 - epsilon)(1 - rtol)`` (flagged, unknown) choose
+
+    ``w_low = min(floor, min_j E[w_j])``,
+
+    else the posterior mean ``E[w_i]`` (default the marginal mean ``sum_k p_k W_k``), with
+    ``rtol = ENTROPY_RTOL = 1e-6`` so that the choice does not depend on float rounding (see
+    :data:`ENTROPY_RTOL`). ``floor`` defaults to ``min(W)``; taking the minimum with every
+    feature's mean guarantees that a flagged feature is never given a higher weight (a lower
+    cost) than any certain one. For the exact posterior the means are convex combinations of
+    ``W``, so ``w_low = min(W)``; for MCMC samples, whose means can lie below the lowest bin
+    *centre*, the floor is the lowest bin *edge* (see :meth:`MCMCResult.risk_floor`).
+    ``epsilon = 0`` replaces the marginals that are uniform up to rounding; ``epsilon = 1``
+    replaces every feature.
 
     Args:
       marginals: ``[..., D, K]``.
@@ -95,6 +103,7 @@ def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
       epsilon: scalar or ``[E]`` acceptable risk in ``[0, 1]``.
       mean: optional ``[..., D]`` posterior means to use for the certain features (e.g. the
         sample mean of MCMC samples); default the marginal mean ``sum_k p_k W_k``.
+      floor: optional scalar upper bound on the flagged weight; default ``min(W)``.
 
     Returns:
       ``[..., D]`` for a scalar ``epsilon``, ``[..., E, D]`` for an array.
@@ -108,23 +117,34 @@ def select_weights(marginals, values, epsilon, mean=None) -> np.ndarray:
     mean = p @ vals if mean is None else np.asarray(mean, dtype=np.float64)  # [..., D]
     if mean.shape != h.shape:
         raise ValueError(f"mean must have shape {h.shape}, got {mean.shape}")
+    floor = vals.min() if floor is None else float(floor)
+    if not math.isfinite(floor):
+        raise ValueError(f"floor must be finite, got {floor}")
+    low = np.minimum(floor, mean.min(-1))  # [...]
     threshold = (1.0 - eps) * (1.0 - ENTROPY_RTOL)  # [E]
     uncertain = h[..., None, :] >= threshold[:, None]  # [..., E, D]
-    out = np.where(uncertain, vals.min(), mean[..., None, :])
+    out = np.where(uncertain, low[..., None, None], mean[..., None, :])
     return out[..., 0, :] if scalar else out
 
 
 def risk_averse_weights(posterior, epsilon) -> np.ndarray:
     """Risk-averse weight vector(s) of a posterior (SPEC 5); no value iteration is rerun.
 
+    A flagged feature gets ``min(floor, min_j E[w_j])`` (see :func:`select_weights`), so it is
+    never cheaper than a certain one.
+
     Args:
       posterior: anything with ``marginals() -> [..., D, K]``, ``mean() -> [..., D]`` and
         ``values [K]``: a :class:`rabrl_jax.Posterior` (``[D, K]``, or ``[B, D, K]`` for several
-        ``beta``; its mean is the marginal mean) or an MCMC result (histogram marginals on its
-        bins, sample mean).
+        ``beta``; its mean is the marginal mean; floor ``min(W)``) or an MCMC result (histogram
+        marginals on its bins, sample mean, floor its :meth:`risk_floor`, the lowest bin edge).
       epsilon: scalar or ``[E]`` in ``[0, 1]``.
 
     Returns:
       ``[D]``, ``[E, D]``, ``[B, D]`` or ``[B, E, D]``.
     """
-    return select_weights(posterior.marginals(), posterior.values, epsilon, posterior.mean())
+    floor_fn = getattr(posterior, "risk_floor", None)
+    floor = floor_fn() if callable(floor_fn) else None
+    return select_weights(
+        posterior.marginals(), posterior.values, epsilon, posterior.mean(), floor=floor
+    )

@@ -167,7 +167,7 @@ def run(args) -> int:
         c_min=1.0,
         reference=float(values.max()),
         unknown=unknown,
-        unknown_reward=float(values.min()),
+        unknown_reward=float(min(values.min(), weights.min())),  # as a flagged feature
     )
     ypath = save_costmap(
         out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown

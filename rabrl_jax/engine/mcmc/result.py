@@ -159,9 +159,22 @@ class MCMCResult:
         """``[D]`` Monte Carlo standard error of :meth:`mean`: ``std / sqrt(bulk ESS)``."""
         return self.std() / np.sqrt(np.maximum(self.diagnostics.ess_bulk, 1.0))
 
+    def risk_floor(self) -> float:
+        """Upper bound on the weight of a flagged feature: the lower edge of the lowest bin,
+        ``values[0] - (values[1] - values[0]) / 2``.
+
+        For the default bins ``(-2, -1, 0, 1)`` this is ``-2.5``, the lower bound of the
+        default box prior, so no sample (and no posterior mean) lies below it; the lowest bin
+        *centre* would not do, since a certain feature's sample mean can lie below it (e.g.
+        ``-2.2``) and the unknown feature would then be cheaper than a known-bad one.
+        """
+        v = self.values
+        return float(v[0] - 0.5 * (v[1] - v[0]))
+
     def risk_averse_weights(self, epsilon) -> np.ndarray:
-        """Risk-averse weights (SPEC 5) from the samples: per feature, the lowest bin centre if
-        the histogram entropy is ``>= 1 - epsilon``, else the *sample* mean.
+        """Risk-averse weights (SPEC 5) from the samples: per feature, if the histogram entropy
+        is ``>= 1 - epsilon``, ``min(risk_floor(), min_j mean_j)`` (never above any feature's
+        sample mean), else the *sample* mean.
 
         Same as :func:`rabrl_jax.risk_averse_weights` on this object.
 
