@@ -119,3 +119,35 @@ def test_user_errors_are_one_line(scen_dir, tmp_path, capsys):
     assert "not a move" in one_error_line(capsys, "check")
     assert cli.main(["query", str(scen_dir), "--top", "0"]) == 2
     assert "--top" in one_error_line(capsys, "query")
+
+
+def test_plan_refuses_foreign_costmaps_and_cvar_options(scen_dir, tmp_path, capsys):
+    """QA 2, 3, 7: a costmap of another resolution or origin is refused; cvar-only options
+    without --risk cvar are refused naming them; negate in a raw map warns in one line."""
+    import yaml
+
+    fit = tmp_path / "fit"
+    assert cli.main(["fit", str(scen_dir), "--out", str(fit), "--no-progress"]) == 0
+    capsys.readouterr()
+    meta = yaml.safe_load((fit / "costmap.yaml").read_text())
+    argv = ["plan", str(scen_dir), "--start", "5,0", "--goal", "5,9", "--costmap"]
+    for field, value, words in [
+        ("resolution", 0.25, "resolution 0.25 m but the scenario map 0.5 m"),
+        ("origin", [0.0, 1.0, 0.0], "origin (0, 1) but the scenario map (2, 1)"),
+    ]:
+        other = dict(meta, **{field: value})
+        y = fit / f"other_{field}.yaml"
+        y.write_text(yaml.safe_dump(other))
+        assert cli.main(argv + [str(y)]) == 2
+        assert words in one_error_line(capsys, "plan")
+    good = argv + [str(fit / "costmap.yaml")]
+    assert cli.main(good + ["--beta", "9", "--alpha", "0.5"]) == 2
+    assert "--alpha, --beta only apply with --risk cvar" in one_error_line(capsys, "plan")
+    assert cli.main(good + ["--values", "-1,0"]) == 2
+    assert "--values only apply" in one_error_line(capsys, "plan")
+    negated = fit / "negated.yaml"
+    negated.write_text(yaml.safe_dump(dict(meta, negate=1)))
+    assert cli.main(argv + [str(negated)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rabrl plan: warning: ")
+    assert "'negate' is ignored in raw mode" in err[0]

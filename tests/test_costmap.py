@@ -250,9 +250,15 @@ def test_origin_yaw_negate_and_colour(tmp_path):
     with pytest.raises(ValueError, match=r"m.yaml: origin yaw 0.5 is not supported"):
         load_costmap(y)
     y = _write_map(tmp_path, base + "origin: [1, 2, 0]\nnegate: 'yes'\n", grey)
-    assert load_costmap(y).origin == (1.0, 2.0)
+    with pytest.warns(UserWarning, match=r"m.yaml: 'negate' is ignored in raw mode"):
+        negated = load_costmap(y)
+    assert negated.origin == (1.0, 2.0)
     y = _write_map(tmp_path, base + "origin: [0, 0]\nnegate: yes\n", grey)
-    assert load_costmap(y).cost.shape == (1, 3)
+    with pytest.warns(UserWarning, match="ignored in raw mode"):
+        assert load_costmap(y).cost.shape == (1, 3)
+    # read as nav2 reads it: the same costs as without negate
+    y = _write_map(tmp_path, base + "origin: [1, 2, 0]\n", grey, name="plain")
+    np.testing.assert_array_equal(negated.cost, load_costmap(y).cost)
     y = _write_map(tmp_path, base + "origin: [0, 0, 0]\nnegate: maybe\n", grey)
     with pytest.raises(ValueError, match=r"m.yaml: field 'negate' must be 0, 1, true or false"):
         load_costmap(y)

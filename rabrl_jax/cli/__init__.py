@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 
 from rabrl_jax.cli.args import Parser
 
@@ -59,8 +60,15 @@ def main(argv=None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        # a warning for the user is one line naming the command, not a source location
+        print(f"rabrl {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        return int(args.run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = one_line
+            return int(args.run(args) or 0)
     except KeyboardInterrupt:
         print("rabrl: interrupted", file=sys.stderr)
         return 130

@@ -11,10 +11,19 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NUMBER_LIST", "Parser", "allow_number_lists", "parse_numbers"]
+__all__ = [
+    "NUMBER_LIST",
+    "Parser",
+    "allow_number_lists",
+    "check_count",
+    "check_out_dir",
+    "check_out_file",
+    "parse_numbers",
+]
 
 NUMBER_LIST = re.compile(r"^-\.?\d[\d.,:eE+-]*$")
 """A negative number, a comma list or a ``START:STOP:COUNT`` range that starts with ``-``."""
@@ -99,3 +108,52 @@ def parse_numbers(
     if out.size < min_count:
         raise ValueError(f"bad {name} {text!r}: need at least {min_count} values")
     return np.round(out, 12)
+
+
+def _file_above(path: Path) -> Path | None:
+    """The first existing non-folder among ``path``'s parents (``None`` if there is none)."""
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
+def check_out_dir(path, name: str = "--out") -> Path:
+    """Check, before any work, that ``path`` can be (or already is) an output folder.
+
+    Raises:
+      ValueError: if ``path`` or one of its parents exists and is not a folder.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{name} {out} exists and is not a folder")
+    above = _file_above(out)
+    if above is not None:
+        raise ValueError(f"{name} {out}: {above} exists and is not a folder")
+    return out
+
+
+def check_out_file(path, name: str = "--out") -> Path:
+    """Check, before any work, that ``path`` can be written as a file.
+
+    Raises:
+      ValueError: if ``path`` is a folder or one of its parents exists and is not a folder.
+    """
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"{name} {out} is a folder; give a file name")
+    above = _file_above(out)
+    if above is not None:
+        raise ValueError(f"{name} {out}: {above} exists and is not a folder")
+    return out
+
+
+def check_count(value: int, name: str, minimum: int = 0) -> int:
+    """``value`` if it is an integer ``>= minimum``.
+
+    Raises:
+      ValueError: naming the option otherwise.
+    """
+    if not (isinstance(value, int) and value >= minimum):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
+    return value

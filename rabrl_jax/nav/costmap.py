@@ -394,6 +394,8 @@ def load_costmap(yaml_path) -> Costmap:
     unknown) are read as written, with a warning that nav2 misreads them. ``trinary`` and
     ``scale`` maps are decoded with the thresholds: occupied cells are lethal, free cells cost
     1, the rest are unknown and lethal (such a map gives them no cost to plan through at).
+    ``negate`` applies to ``trinary`` and ``scale`` only; in ``raw`` mode it is ignored, as
+    nav2's map_server ignores it, with a warning.
 
     Raises:
       ValueError: naming the file and field on a missing or malformed field or image (a
@@ -419,6 +421,15 @@ def load_costmap(yaml_path) -> Costmap:
     negate = _negate(meta, path)
     pix = _read_grey(image)[::-1]
     if mode == "raw":
+        if negate:
+            import warnings
+
+            warnings.warn(
+                f"{path}: 'negate' is ignored in raw mode (as nav2's map_server ignores it); "
+                "read without it",
+                UserWarning,
+                stacklevel=2,
+            )
         cost, unknown = _decode_raw(pix, meta, path)
     elif mode in ("trinary", "scale"):
         occ = float(_field(meta, "occupied_thresh", path))

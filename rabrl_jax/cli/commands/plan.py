@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists
+from rabrl_jax.cli.args import allow_number_lists, check_out_file
 
 
 def add_parser(subparsers) -> None:
@@ -42,10 +42,17 @@ def add_parser(subparsers) -> None:
         default="entropy",
         help="entropy: plan on the fitted costmap (default); cvar: CVaR over the posterior",
     )
-    p.add_argument("--alpha", type=float, default=0.1, help="CVaR level in (0, 1] (0.1)")
-    p.add_argument("--lam", type=float, default=0.0, help="weight of the mean cost (0)")
-    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
+    cvar_only = " (--risk cvar only)"
+    p.add_argument(
+        "--alpha", type=float, default=None, help="CVaR level in (0, 1] (0.1)" + cvar_only
+    )
+    p.add_argument(
+        "--lam", type=float, default=None, help="weight of the mean cost (0)" + cvar_only
+    )
+    p.add_argument(
+        "--beta", type=float, default=None, help="demonstrator confidence (0.3)" + cvar_only
+    )
+    p.add_argument("--values", default=None, help="the value set W (-2,-1,0,1)" + cvar_only)
     p.add_argument(
         "--costmap", default=None, help="costmap YAML (default fit-<scenario>/costmap.yaml)"
     )
@@ -188,6 +195,11 @@ def _danger_mask(scen):
     return scen.mdp.features_np[..., scen.dangerous_index] >= 0.5
 
 
+CVAR_DEFAULTS = {"alpha": 0.1, "lam": 0.0, "beta": 0.3, "values": "-2,-1,0,1"}
+"""The options of ``--risk cvar`` and their defaults (``None`` on the parser, so that giving one
+without ``--risk cvar`` is refused rather than silently ignored)."""
+
+
 def run(args) -> int:
     from rabrl_jax.nav import metrics
     from rabrl_jax.nav.costmap import costmap, load_costmap, unobserved
@@ -198,6 +210,19 @@ def run(args) -> int:
 
     start = parse_cell(args.start, "start")
     goal = parse_cell(args.goal, "goal")
+    cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
+    if args.risk != "cvar" and cvar_options:
+        raise ValueError(
+            f"{', '.join(cvar_options)} only apply with --risk cvar (the default plan uses the "
+            "costmap of 'rabrl fit'; set beta and the values there)"
+        )
+    for k, v in CVAR_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if args.out:
+        check_out_file(args.out)
+    if args.figure:
+        check_out_file(args.figure, "--figure")
     scen = load_scenario(args.scenario)
     mdp = scen.mdp
     if args.risk == "cvar":
@@ -235,6 +260,18 @@ def run(args) -> int:
             raise ValueError(
                 f"the costmap {ypath} is {cm.shape[0]}x{cm.shape[1]} but the scenario map is "
                 f"{mdp.shape[0]}x{mdp.shape[1]}"
+            )
+        if not math.isclose(cm.resolution, mdp.resolution, rel_tol=1e-6):
+            raise ValueError(
+                f"the costmap {ypath} has resolution {cm.resolution:g} m but the scenario map "
+                f"{mdp.resolution:g} m"
+            )
+        if not np.allclose(cm.origin, mdp.origin, rtol=0.0, atol=1e-6 * mdp.resolution):
+            o1 = ", ".join(f"{v:g}" for v in cm.origin)
+            o2 = ", ".join(f"{v:g}" for v in mdp.origin)
+            raise ValueError(
+                f"the costmap {ypath} has origin ({o1}) but the scenario map ({o2}): "
+                "a costmap of another map?"
             )
         cells = plan(cm, start, goal)
         length = metrics.path_length(cells, mdp.resolution)
