@@ -56,3 +56,26 @@ def test_pose_track_through_an_obstacle_is_an_error_not_a_detour():
     d = rj.Demonstration.from_poses([(0.5, 0.5), (2.5, 2.5)], resolution=1.0, shape=(3, 3))
     with pytest.raises(ValueError, match="impassable"):
         mdp.validate(d)
+
+
+def test_pose_track_with_passable_names_the_pose_in_metres():
+    """QA 9: with the map's passable mask, a pose on an obstacle or a straight fill through one
+    is refused naming the pose(s) in metres, not only the cell."""
+    pas = np.ones((3, 3), bool)
+    pas[1, 1] = False
+    kw = dict(resolution=1.0, origin=(10.0, 20.0), passable=pas)
+    with pytest.raises(ValueError, match=r"pose 1 at \(x=11.500, y=21.500\) m, cell \(1, 1\)"):
+        rj.Demonstration.from_poses([(10.5, 20.5), (11.5, 21.5), (12.5, 22.5)], **kw)
+    with pytest.raises(
+        ValueError,
+        match=r"from pose 0 at \(x=10.500, y=20.500\) m, cell \(0, 0\), to pose 2 at "
+        r"\(x=12.500, y=22.500\) m, cell \(2, 2\) crosses the obstacle cell \(1, 1\)",
+    ):
+        rj.Demonstration.from_poses([(10.5, 20.5), (10.6, 20.6), (12.5, 22.5)], **kw)
+    # around it: the same cells as without the mask
+    around = [(10.5, 20.5), (11.5, 20.5), (12.5, 20.5), (12.5, 21.5), (12.5, 22.5)]
+    d = rj.Demonstration.from_poses(around, **kw)
+    e = rj.Demonstration.from_poses(around, resolution=1.0, origin=(10.0, 20.0), shape=(3, 3))
+    assert d == e and d.cells.tolist() == [[0, 0], [0, 1], [0, 2], [1, 2], [2, 2]]
+    with pytest.raises(ValueError, match="differs from passable"):
+        rj.Demonstration.from_poses(around, resolution=1.0, shape=(4, 3), passable=pas)

@@ -1,5 +1,7 @@
 """Scenario files: round trip, the alternative encodings, and loading errors."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
@@ -278,3 +280,19 @@ def test_builtin_village_small():
     scen = load_scenario("village-small")
     assert scen.terrains == TERRAINS and scen.dangerous == "mud"
     assert len(scen.tests) == 3 and 3 <= len(scen.demos) <= 5
+
+
+def test_pose_track_on_an_obstacle_names_the_pose(tmp_path):
+    """QA 9 (examples/README.md): a pose of a track on an obstacle is an error naming the file,
+    the pose and its position in metres."""
+    import shutil
+
+    d = tmp_path / "yard"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "examples" / "yard", d)
+    rows = (d / "drive_west.csv").read_text().splitlines()
+    rows[3] = "7.250,2.750,3.1416"  # cell (5, 14): the shed
+    (d / "drive_west.csv").write_text("\n".join(rows) + "\n")
+    with pytest.raises(
+        ValueError, match=r"drive_west.csv: pose 2 at \(x=7.250, y=2.750\) m, cell \(5, 14\)"
+    ):
+        load_scenario(d)

@@ -76,6 +76,7 @@ class Demonstration:
         origin=(0.0, 0.0),
         shape=None,
         connectivity: int = 8,
+        passable=None,
     ) -> Demonstration:
         """Convert a pose track in metres to a demonstration (SPEC 1).
 
@@ -83,8 +84,9 @@ class Demonstration:
         gaps between non-adjacent consecutive cells are filled along a straight line (a
         Bresenham line for 8-connectivity, a 4-connected staircase for 4-connectivity). Only
         the first two columns (x, y) are used, so ``(x, y, yaw)`` tracks work too. The fill
-        follows the straight line only: cells it adds are checked against the map later by
-        :meth:`GridMDP.validate` (an obstacle on the line is an error, not a silent detour).
+        follows the straight line only: an obstacle on it is an error, not a silent detour
+        (checked here when ``passable`` is given, naming the pose in metres; otherwise later by
+        :meth:`GridMDP.validate`, naming the cell).
 
         Args:
           xy: ``[T, 2+]`` positions in metres.
@@ -92,10 +94,12 @@ class Demonstration:
           origin: ``(x, y)`` of the lower-left corner of cell ``(0, 0)``.
           shape: optional ``(H, W)`` of the map, to reject poses off the map.
           connectivity: 8 or 4.
+          passable: optional ``[H, W]`` bool map (implies ``shape``), to reject a pose on an
+            obstacle, or a straight fill between two poses through one, naming the pose(s).
 
         Raises:
-          ValueError: on bad shapes, NaN poses, a pose off the map (with its index), or a track
-            that stays in one cell.
+          ValueError: on bad shapes, NaN poses, a pose off the map or on an obstacle (with its
+            index and position), or a track that stays in one cell.
         """
         p = np.asarray(xy, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] < 2:
@@ -108,6 +112,13 @@ class Demonstration:
         if connectivity not in (4, 8):
             raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
         x0, y0 = (float(v) for v in origin)
+        if passable is not None:
+            passable = np.asarray(passable, bool)
+            if passable.ndim != 2:
+                raise ValueError(f"passable must have shape [H, W], got {passable.shape}")
+            if shape is not None and tuple(shape) != passable.shape:
+                raise ValueError(f"shape {tuple(shape)} differs from passable {passable.shape}")
+            shape = passable.shape
         cols = np.floor((p[:, 0] - x0) / res).astype(np.int64)
         rows = np.floor((p[:, 1] - y0) / res).astype(np.int64)
         if shape is not None:
@@ -120,14 +131,29 @@ class Demonstration:
                     f"(resolution {res} m, origin ({x0:g}, {y0:g}))"
                 )
         cells = np.stack([rows, cols], axis=1)
-        keep = np.ones(len(cells), bool)
-        keep[1:] = np.any(cells[1:] != cells[:-1], axis=1)
-        cells = cells[keep]
-        if len(cells) < 2:
+
+        def where(t: int) -> str:
+            r, c = (int(v) for v in cells[t])
+            return f"pose {t} at (x={p[t, 0]:.3f}, y={p[t, 1]:.3f}) m, cell ({r}, {c}),"
+
+        if passable is not None:
+            blocked = ~passable[rows, cols]
+            if blocked.any():
+                raise ValueError(f"{where(int(np.argmax(blocked)))} is on an obstacle")
+        pose = np.flatnonzero(np.r_[True, np.any(cells[1:] != cells[:-1], axis=1)])
+        if len(pose) < 2:
             raise ValueError("the pose track stays in one cell: no demonstration")
-        path = [tuple(cells[0])]
-        for a, b in zip(cells[:-1], cells[1:], strict=True):
-            path.extend(line_cells(tuple(a), tuple(b), connectivity)[1:])
+        path = [tuple(int(v) for v in cells[0])]
+        for i, j in zip(pose[:-1], pose[1:], strict=True):
+            seg = line_cells(tuple(cells[i].tolist()), tuple(cells[j].tolist()), connectivity)
+            if passable is not None:
+                hit = [rc for rc in seg if not passable[rc]]
+                if hit:
+                    raise ValueError(
+                        f"the straight line from {where(i)} to {where(j)[:-1]} crosses the "
+                        f"obstacle cell {hit[0]}"
+                    )
+            path.extend(seg[1:])
         return cls(np.array(path, dtype=np.int64))
 
 

@@ -329,17 +329,17 @@ def _check_path(mdp, path) -> np.ndarray:
     off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
     if off.any():
         t = int(np.argmax(off))
-        raise ValueError(f"path cell {t} {tuple(p[t])} is off the {H}x{W} map")
+        raise ValueError(f"path cell {t} {tuple(p[t].tolist())} is off the {H}x{W} map")
     blocked = ~mdp.passable_np[p[:, 0], p[:, 1]]
     if blocked.any():
         t = int(np.argmax(blocked))
-        raise ValueError(f"path cell {t} {tuple(p[t])} is on an obstacle")
+        raise ValueError(f"path cell {t} {tuple(p[t].tolist())} is on an obstacle")
     offs = set(mdp.offsets)
     for t, st in enumerate(np.diff(p, axis=0)):
         if (int(st[0]), int(st[1])) not in offs:
             raise ValueError(
-                f"path step {t} from {tuple(p[t])} to {tuple(p[t + 1])} is not a move of this "
-                f"{mdp.connectivity}-connected grid"
+                f"path step {t} from {tuple(p[t].tolist())} to {tuple(p[t + 1].tolist())} "
+                f"is not a move of this {mdp.connectivity}-connected grid"
             )
     return p
 

@@ -312,8 +312,8 @@ def _demo(path: Path, index: int, mdp: GridMDP) -> Demonstration:
                 xy,
                 resolution=mdp.resolution,
                 origin=mdp.origin,
-                shape=mdp.shape,
                 connectivity=mdp.connectivity,
+                passable=mdp.passable_np,
             )
         else:
             raise ValueError(f"header must name columns row,col or x,y, got {','.join(header)}")

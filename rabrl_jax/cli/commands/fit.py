@@ -10,11 +10,10 @@ Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists
+from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
 
 
 def add_parser(subparsers) -> None:
@@ -69,6 +68,14 @@ def _check(args) -> None:
         raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
+    if args.mcmc:
+        check_count(args.num_samples, "--num-samples", 1)
+        check_count(args.num_warmup, "--num-warmup", 0)
+        check_count(args.seed, "--seed", 0)
+    if args.step_cost is not None and not math.isfinite(args.step_cost):
+        raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
+    if args.out is not None:
+        check_out_dir(args.out)
 
 
 def _print_table(names, values, marg, ent, weights) -> None:
@@ -110,9 +117,11 @@ def run(args) -> int:
     _check(args)
     values = parse_values(args.values)
     scen = load_scenario(args.scenario)
+    out = check_out_dir(args.out or f"fit-{scen.name}")
     mdp = scen.mdp
     space = rj.RewardSpace(values, mdp.num_features)
     c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost
+    c_source = "given" if args.step_cost is not None else f"default for beta={args.beta:g}"
     if args.mcmc:
         try:
             from rabrl_jax.engine import mcmc
@@ -156,10 +165,9 @@ def run(args) -> int:
     kind = "MCMC" if args.mcmc else "exact posterior"
     print(
         f"rabrl fit {scen.name}: {kind}, beta={args.beta:g}, epsilon={args.epsilon:g}, "
-        f"W={values.tolist()}, step cost {c:.3f}, {len(scen.demos)} demonstrations"
+        f"W={values.tolist()}, step cost {c:.3f} ({c_source}), {len(scen.demos)} demonstrations"
     )
     _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
-    out = Path(args.out or f"fit-{scen.name}")
     unknown = unobserved(mdp)
     cost = costmap(
         mdp,
@@ -185,5 +193,5 @@ def run(args) -> int:
         "unknown_cells": int(unknown.sum()),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    print(f"wrote {ypath} and {out / 'weights.yaml'}")
+    print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
     return 0

@@ -25,7 +25,7 @@ import textwrap
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, parse_numbers
+from rabrl_jax.cli.args import allow_number_lists, check_out_dir, parse_numbers
 
 PRIORS = ("modified-uniform", "uniform")
 
@@ -37,10 +37,15 @@ def add_parser(subparsers) -> None:
         description=(
             "Exact posterior for every beta (one batched pass over all devices), risk-averse "
             "weights for every (beta, epsilon), and planned risk on the scenario's tests. "
-            "Writes a CSV table and PNG heatmaps."
+            "Writes a CSV table and PNG heatmaps. Unless --step-cost is given, the whole grid "
+            "uses one step cost, the default for the largest beta (the convergence bound "
+            "beta_max max(W) + log|A| + margin, SPEC 2), so that every weight vector and every "
+            "beta is scored under the same c and they compare fairly; 'rabrl fit' uses the "
+            "default for its own beta, so its c (and weights) can differ from the sweep's row "
+            "of that beta: pass the same --step-cost to both to compare."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name (village-small)")
+    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name, e.g. village-small")
     p.add_argument("--betas", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--epsilons", required=True, help="START:STOP:COUNT or a comma list")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (default -2,-1,0,1)")
@@ -50,7 +55,12 @@ def add_parser(subparsers) -> None:
         default="modified-uniform",
         help="prior over the weight vectors (modified-uniform)",
     )
-    p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
+    p.add_argument(
+        "--step-cost",
+        type=float,
+        default=None,
+        help="c (default: from the bound for the largest beta, one c for the whole grid)",
+    )
     p.add_argument("--store", default=None, help="directory of the resumable chunk store")
     p.add_argument("--out", default=None, help="output directory (default sweep-<scenario>)")
     p.add_argument(
@@ -117,12 +127,23 @@ def run(args) -> int:
     processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
+    if np.any(betas < 0):
+        raise ValueError(f"--betas must be >= 0, got {betas.min():g}")
+    if np.any((epsilons < 0) | (epsilons > 1)):
+        bad = epsilons[(epsilons < 0) | (epsilons > 1)][0]
+        raise ValueError(f"--epsilons must be in [0, 1], got {bad:g}")
+    if args.step_cost is not None and not np.isfinite(args.step_cost):
+        raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
+    if args.max_minutes is not None and not (args.max_minutes > 0):
+        raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
+    if args.out is not None:
+        check_out_dir(args.out)
 
     import jax
     import jax.numpy as jnp
 
     from rabrl_jax.engine import priors
-    from rabrl_jax.engine.posterior import RewardSpace
+    from rabrl_jax.engine.posterior import RewardSpace, default_step_cost
     from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
     from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
@@ -130,7 +151,13 @@ def run(args) -> int:
     if args.float64:
         jax.config.update("jax_enable_x64", True)
     scen = load_scenario(args.scenario, dtype=jnp.float64 if args.float64 else jnp.float32)
+    out = str(check_out_dir(args.out or f"sweep-{scen.name}"))
     space = RewardSpace(values, scen.mdp.num_features)
+    if args.step_cost is None:
+        step_cost = default_step_cost(scen.mdp, space, betas)
+        c_source = f"the default for the largest beta, {betas.max():g}, for every beta"
+    else:
+        step_cost, c_source = float(args.step_cost), "given"
     prior = priors.modified_uniform() if args.prior == "modified-uniform" else priors.uniform()
     evaluate = None
     if scen.tests and scen.dangerous is not None:
@@ -145,6 +172,7 @@ def run(args) -> int:
     )
     est = estimate_sweep(scen.mdp, scen.demos, space, betas=betas, settings=settings)
     print(f"rabrl sweep {scen.name}: {est.summary()}", flush=True)
+    print(f"rabrl sweep {scen.name}: step cost {step_cost:.3f} ({c_source})", flush=True)
     try:
         res = sweep(
             scen.mdp,
@@ -153,7 +181,7 @@ def run(args) -> int:
             betas=betas,
             epsilons=epsilons,
             prior=prior,
-            step_cost=args.step_cost,
+            step_cost=args.step_cost,  # None: sweep takes the same default itself
             store=args.store,
             evaluate=evaluate,
             settings=settings,
@@ -166,7 +194,6 @@ def run(args) -> int:
                 file=sys.stderr,
             )
         raise
-    out = args.out or f"sweep-{scen.name}"
     os.makedirs(out, exist_ok=True)
     files = write_outputs(res, scen.terrains, out, title=scen.name)
     s = res.stats
@@ -245,8 +272,8 @@ def heatmap_specs(res, terrains) -> dict:
         label = f"risk-averse weight of {n}"
         maps[f"weight_{n}"] = (res.weights[..., i], label, "weight", "coolwarm", lo, hi)
         ent = np.repeat(res.entropy[:, None, i], E, axis=1)
-        label = f"normalised entropy of {n} (0 certain, 1 uniform)"
-        unit = "normalised entropy"
+        label = f"normalised entropy of {n}"
+        unit = "normalised entropy (0 certain, 1 uniform)"
         maps[f"entropy_{n}"] = (ent, label, unit, "viridis", 0.0, 1.0)
     if res.risk is not None:
         label = "risk: fraction of the planned path on the dangerous terrain (mean over tests)"

@@ -102,7 +102,8 @@ class SweepEstimate:
       sweeps: assumed value-iteration sweeps per solve.
       cell_action_updates: ``rows x goals x cells x actions x sweeps``.
       throughput: assumed cell-action updates per second for this process.
-      seconds: estimated wall time (rough).
+      seconds: estimated wall time of the value iterations (rough), without the
+        compilation (seconds to a minute, once per chunk shape and goal count).
     """
 
     num_rows: int
@@ -127,7 +128,8 @@ class SweepEstimate:
             f"x {self.num_goals} goal(s) in {self.num_chunks} chunk(s) of {self.chunk} on "
             f"{self.num_devices} device(s) x {self.num_processes} process(es); about "
             f"{mib(self.device_bytes)} per device, {mib(self.host_bytes)} of results, "
-            f"~{duration(self.seconds)} (rough)"
+            f"~{duration(self.seconds)} of solving (rough), plus compilation (seconds to a "
+            "minute, once per chunk shape)"
         )
 
 
