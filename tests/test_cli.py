@@ -68,3 +68,62 @@ def test_every_option_has_help():
         if not a.help
     ]
     assert not missing, f"options without help: {missing}"
+
+
+def _one_error(capsys, command):
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"rabrl {command}: error: "), err[0]
+    return captured.out, err[0]
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["fit", "examples/yard", "--out", "FILE"], "--out FILE exists and is not a folder"),
+        (["fit", "examples/yard", "--out", "FILE/sub"], "FILE exists and is not a folder"),
+        (["demo", "--small", "--out", "FILE"], "--out FILE exists and is not a folder"),
+        (["beyond", "--small", "--out", "FILE"], "--out FILE exists and is not a folder"),
+        (["perception-sim", "--out", "FILE"], "--out FILE exists and is not a folder"),
+        (["sweep", "examples/yard", "--betas", "0.3", "--epsilons", "0", "--out", "FILE"], "FILE"),
+        (["plan", "examples/yard", "--start", "9,19", "--goal", "9,0", "--out", "DIR"], "folder"),
+        (["demo", "--seed", "-1", "--small"], "--seed must be an integer >= 0, got -1"),
+        (["example", "--beta", "-1"], "--beta must be >= 0, got -1.0"),
+        (["example", "--epsilon", "2"], "--epsilon must be in [0, 1], got 2.0"),
+        (["sweep", "examples/yard", "--betas", "0.3", "--epsilons", "2"], "--epsilons must be in"),
+        (["sweep", "examples/yard", "--betas", "-1,1", "--epsilons", "0"], "--betas must be >= 0"),
+        (["fit", "examples/yard", "--mcmc", "--num-samples", "0"], "--num-samples must be an"),
+        (["fit", "examples/yard", "--mcmc", "--num-warmup", "-1"], "--num-warmup must be an"),
+    ],
+)
+def test_user_errors_come_first_and_name_the_option(argv, words, tmp_path, monkeypatch, capsys):
+    """QA 5: bad options and unusable output paths are refused in one line before any work
+    (nothing printed on stdout: no estimate, no 'compiling' line)."""
+    import shutil
+    from pathlib import Path
+
+    shutil.copytree(Path(__file__).resolve().parents[1] / "examples", tmp_path / "examples")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "FILE").write_text("x")
+    (tmp_path / "DIR").mkdir()
+    assert cli.main(argv) == 2
+    out, err = _one_error(capsys, argv[0])
+    assert words in err
+    assert out == ""
+
+
+def test_check_prints_plain_cell_numbers(tmp_path, capsys):
+    """QA 5: a path cell on an obstacle or off the map prints as (5, 14), not np.int64."""
+    from pathlib import Path
+
+    yard = Path(__file__).resolve().parents[1] / "examples" / "yard"
+    for rows, words in [
+        ("5,14\n5,13\n", "path cell 0 (5, 14) is on an obstacle"),
+        ("0,0\n0,-1\n", "path cell 1 (0, -1) is off the 16x24 map"),
+    ]:
+        p = tmp_path / "p.csv"
+        p.write_text("row,col\n" + rows)
+        assert cli.main(["check", str(yard), "--path", str(p)]) == 2
+        _, err = _one_error(capsys, "check")
+        assert words in err and "np." not in err

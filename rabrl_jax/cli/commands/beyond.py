@@ -29,8 +29,13 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from rabrl_jax.cli.args import check_count, check_out_dir
     from rabrl_jax.experiments import beyond
 
+    for name, v in (("--seeds", args.seeds), ("--rounds", args.rounds)):
+        if v is not None:
+            check_count(v, name, 1)
+    check_out_dir(args.out)
     res = beyond.run(
         args.out,
         small=args.small,

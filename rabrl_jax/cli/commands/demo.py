@@ -9,6 +9,7 @@ noisy-map runs each) and writes its Markdown/CSV tables and PNG figures into ``-
 from __future__ import annotations
 
 from rabrl_jax import experiments
+from rabrl_jax.cli.args import check_count, check_out_dir
 
 
 def add_parser(subparsers) -> None:
@@ -29,6 +30,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    check_count(args.seed, "--seed", 0)
+    check_out_dir(args.out)
     exp = experiments.village
     res = exp.run(args.out, small=args.small, seed=args.seed, progress=not args.no_progress)
     print(res["markdown"])

@@ -6,11 +6,12 @@ learns the exact posterior, and prints marginals, normalised entropies and risk-
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, parse_numbers
+from rabrl_jax.cli.args import allow_number_lists, check_count, parse_numbers
 
 
 def make_example(seed: int = 0, size: int = 32):
@@ -68,6 +69,11 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import rabrl_jax as rj
 
+    if not (math.isfinite(args.beta) and args.beta >= 0):
+        raise ValueError(f"--beta must be >= 0, got {args.beta}")
+    if not (0.0 <= args.epsilon <= 1.0):
+        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    check_count(args.seed, "--seed", 0)
     if args.size < 12:
         raise ValueError(f"--size must be at least 12, got {args.size}")
     mdp, demos, names = make_example(args.seed, args.size)

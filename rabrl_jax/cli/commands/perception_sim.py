@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 from rabrl_jax import experiments
+from rabrl_jax.cli.args import check_count, check_out_dir
 
 
 def add_parser(subparsers) -> None:
@@ -40,6 +41,8 @@ def run(args) -> int:
         raise ValueError(f"--frames must be at least 2, got {args.frames}")
     if args.segments < 1:
         raise ValueError(f"--segments must be positive, got {args.segments}")
+    check_count(args.seed, "--seed", 0)
+    check_out_dir(args.out)
     exp = experiments.perception_sim
     t0 = time.perf_counter()
     results = exp.run(
