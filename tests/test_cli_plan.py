@@ -128,7 +128,9 @@ def test_plan_refuses_foreign_costmaps_and_cvar_options(scen_dir, tmp_path, caps
 
     fit = tmp_path / "fit"
     assert cli.main(["fit", str(scen_dir), "--out", str(fit), "--no-progress"]) == 0
-    capsys.readouterr()
+    text = capsys.readouterr().out
+    assert "(default for beta=0.3)" in text  # QA 4: the step cost and where it comes from
+    assert f"{fit / 'costmap.pgm'}" in text and (fit / "costmap.pgm").is_file()  # QA 8
     meta = yaml.safe_load((fit / "costmap.yaml").read_text())
     argv = ["plan", str(scen_dir), "--start", "5,0", "--goal", "5,9", "--costmap"]
     for field, value, words in [

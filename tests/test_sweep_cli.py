@@ -43,6 +43,10 @@ def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys):
     assert cli.main(argv + ["--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "3 betas x 27 weight vectors" in text
+    assert "of solving (rough), plus compilation" in text
+    with np.load(out / "sweep.npz") as z:  # the step cost printed is the one used
+        c = float(z["step_cost"])
+    assert f"step cost {c:.3f} (the default for the largest beta, 1, for every beta)" in text
     with open(out / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 * 6

@@ -25,7 +25,7 @@ def add_parser(subparsers) -> None:
             "weights, and the costmap in the ROS map-server format."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name (village)")
+    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name, e.g. village")
     p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
     p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
     p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")

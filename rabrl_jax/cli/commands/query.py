@@ -81,7 +81,21 @@ def draw_queries(path, scen, queries, feature_names, scored) -> Path:
             ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, lw=0.8, alpha=0.6)
         s, g = cell_centres(mdp, [q.start])[0], cell_centres(mdp, [q.goal])[0]
         ax.annotate("", xy=g, xytext=s, arrowprops=dict(arrowstyle="->", color=colour, lw=2.0))
-        ax.text(*s, f" {rank}", color=colour, fontsize=10, fontweight="bold", va="bottom")
+        ax.plot(*s, "o", color=colour, ms=6, mec="black", zorder=4)
+        # the rank in a badge a little way along the arrow: inside the map (both ends are),
+        # clear of the arrowhead, and apart for queries that share a start
+        at = s + 0.12 * (g - s)
+        ax.text(
+            *at,
+            f"{rank}",
+            color=colour,
+            fontsize=9,
+            fontweight="bold",
+            ha="center",
+            va="center",
+            zorder=5,
+            bbox=dict(boxstyle="circle,pad=0.25", fc="white", ec=colour, lw=1.5),
+        )
         handles.append(
             plt.Line2D([], [], color=colour, lw=2, label=f"#{rank}: score {q.score:.3f}")
         )
@@ -89,7 +103,8 @@ def draw_queries(path, scen, queries, feature_names, scored) -> Path:
     ax.set_ylabel("y (m)")
     ax.set_title(
         f"rabrl query {scen.name}: top {len(queries)} demonstration queries "
-        f"(score: expected entropy drop of {', '.join(scored)}; thin: simulated demos)",
+        f"(score: expected entropy drop of {', '.join(scored)})\n"
+        "dot: start, arrow: to the goal, numbered badge: rank; thin lines: simulated demos",
         fontsize=9,
     )
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=4)
