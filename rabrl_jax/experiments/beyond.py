@@ -324,8 +324,7 @@ def figures(out: Path, plan_records, models, tests, act_records, num_rounds):
     ax.set_ylabel("risk: fraction of path states on mud")
     ax.set_title(
         "risk vs path length, every noisy-map run (marker: scenario, colour: planner)\n"
-        "x offset by 0.08 m per planner (legend order) so that equal paths do not hide each "
-        "other: they form a row of markers 0.08 m apart",
+        "x offset 0.08 m per planner (legend order): equal paths form a row of markers",
         fontsize=8,
     )
     for crossing in (False, True):  # name the planners of each cluster
