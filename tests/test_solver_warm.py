@@ -10,6 +10,7 @@ import reference as ref
 
 import rabrl_jax as rj
 from rabrl_jax.engine import mdp as M
+from rabrl_jax.engine.mcmc import GaussianPrior
 
 
 def _problem(seed=2, H=12, W=14, D=3, length=30):
@@ -86,7 +87,7 @@ def test_mcmc_with_warm_starts_samples_the_same_density():
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # too few samples for ESS / R-hat
-        res = rj.mcmc_posterior(mdp, [cells], warm_start=True, **kw)
+        res = rj.mcmc_posterior(mdp, [cells], warm_start=True, prior=GaussianPrior(0.0, 1.0), **kw)
     w = res.samples.reshape(-1, 2)
     assert np.all(np.isfinite(w))
     ll = np.asarray(rj.log_likelihood(mdp, [cells], w, beta=1.0, step_cost=5.0), np.float64)
