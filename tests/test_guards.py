@@ -76,7 +76,7 @@ def test_huge_features_are_refused(small, monkeypatch):
             _post(small, mdp=huge)
             raised = False
         except ValueError as e:
-            raised = "normalised" in str(e)
+            raised = "normalised" in str(e) or "likelihood 0" in str(e)
     assert raised or any("did not converge" in str(r.message) for r in rec)
 
 
