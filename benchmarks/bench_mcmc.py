@@ -1,4 +1,4 @@
-"""Benchmark of the MCMC posterior (issue 5, SPEC 4).
+"""Benchmark of the MCMC posterior (issue 5, §4).
 
 Effective samples per second (minimum bulk ESS over features / sampling wall time after
 compilation) of NUTS and MALA on a 64x64 map with D=3 and D=6, the time of the exact discrete
@@ -14,7 +14,7 @@ Usage::
 
 Every configuration runs twice, with cold-started solves and with warm starts
 (``mcmc_posterior(warm_start=True)``: each sampling step's value iterations start from the
-values of the chain's last position, SPEC 11.4), and prints the ESS/s ratio.
+values of the chain's last position, §11.4), and prints the ESS/s ratio.
     python benchmarks/bench_mcmc.py --grad     # also the gradient comparison
     python benchmarks/bench_mcmc.py --grad-only
 

@@ -1,8 +1,8 @@
-"""Perception: terrain projection, traversal evidence, label refinement (SPEC section 9).
+"""Perception: terrain projection, traversal evidence, label refinement (§9).
 
 Camera images and per-terrain demonstrations become the terrain feature maps ``phi`` that the
-reward learner takes. Pure numpy / OpenCV / scikit-image / scipy; this package never imports
-``rabrl_jax`` or ``jax``.
+reward learner takes. Citations ``§N`` are sections of ``docs/method.md``. Pure numpy /
+OpenCV / scikit-image / scipy; this package never imports ``rabrl_jax`` or ``jax``.
 """
 
 from __future__ import annotations

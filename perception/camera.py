@@ -1,4 +1,4 @@
-"""Pinhole camera, robot poses and ground-plane terrain projection (SPEC 9.1, 9.6).
+"""Pinhole camera, robot poses and ground-plane terrain projection (§9.1, 9.6).
 
 Frames and conventions:
 
@@ -240,7 +240,7 @@ class GroundRays(NamedTuple):
 def ground_rays(camera: PinholeCamera, max_range: float | None = None) -> GroundRays:
     """Intersect every pixel's ray with the ground plane ``z = 0`` (robot frame).
 
-    The ray of pixel ``(u, v)`` is ``c + t R K^-1 [u, v, 1]``, ``t > 0`` (SPEC 9.6); it hits
+    The ray of pixel ``(u, v)`` is ``c + t R K^-1 [u, v, 1]``, ``t > 0`` (§9.6); it hits
     the ground at ``t = -c_z / d_z`` when ``d_z < 0``. Pixels on or above the horizon
     (``d_z >= 0``) do not project.
 
@@ -368,7 +368,7 @@ def project_labels(
     counts: np.ndarray | None = None,
     max_range: float | None = None,
 ) -> np.ndarray:
-    """Project one label image onto the ground: per-label hit counts on the map (SPEC 9.1).
+    """Project one label image onto the ground: per-label hit counts on the map (§9.1).
 
     Every pixel below the horizon whose ground point falls inside the map adds one hit to
     its label's grid at that cell. A cell can hold several labels; successive frames
@@ -411,7 +411,7 @@ def project_stream(
     n_labels: int,
     max_range: float | None = None,
 ) -> np.ndarray:
-    """Project a stream of label images and accumulate the hit counts (SPEC 9.1).
+    """Project a stream of label images and accumulate the hit counts (§9.1).
 
     Args:
         label_images: ``[N, h, w]`` int labels.

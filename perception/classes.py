@@ -1,6 +1,6 @@
 """Ground-truth class set shared by the renderer, the simulator and the experiments.
 
-The six classes of the source's simulator experiments (SPEC 9.3). The first three are
+The six classes of the source's simulator experiments (§9.3). The first three are
 terrains that a robot can drive on and that demonstrations traverse.
 """
 

@@ -1,4 +1,4 @@
-"""Traversal evidence from demonstrations (SPEC 9.1, 9.2 step 1, equation (4.1)).
+"""Traversal evidence from demonstrations (§9.1, 9.2 step 1, equation (4.1)).
 
 A demonstration is a trajectory of map cells (or of robot poses, converted to cells) that
 traverses one known terrain. The traversal evidence of label ``m`` for terrain ``j`` is the
@@ -99,7 +99,7 @@ def traversal_evidence(
         raise ValueError(f"terrain index {terrains.max()} out of range for n_terrains={k}")
     missing = sorted(set(range(k)) - set(terrains.tolist()))
     if missing:
-        raise ValueError(f"terrains {missing} have no demonstration (SPEC 9.2 needs one each)")
+        raise ValueError(f"terrains {missing} have no demonstration (§9.2 needs one each)")
     out = np.zeros((grids.shape[0], k))
     for i, (cells, j) in enumerate(zip(demonstrations, terrains, strict=True)):
         c = _check_cells(cells, grids.shape[1:], i)

@@ -1,4 +1,4 @@
-"""Robot logs: camera images and poses from ROS bags, camera intrinsics (SPEC 9.6).
+"""Robot logs: camera images and poses from ROS bags, camera intrinsics (§9.6).
 
 The bag reading lives in :mod:`perception.bags` (streaming frames, poses from pose topics
 or the TF tree, several cameras, damaged recordings); this module keeps the camera YAML
@@ -178,7 +178,7 @@ def read_bag(
     tf: str | None = None,
     **mount: float,
 ) -> BagStream:
-    """Read a bag into time-aligned ``(image, pose)`` pairs, all in memory (SPEC 9.6).
+    """Read a bag into time-aligned ``(image, pose)`` pairs, all in memory (§9.6).
 
     For long bags stream with :func:`perception.bags.open_bag` instead.
 

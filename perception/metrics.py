@@ -1,4 +1,4 @@
-"""Segmentation metrics over image streams (SPEC 9.4, equations (4.6)-(4.12)).
+"""Segmentation metrics over image streams (§9.4, equations (4.6)-(4.12)).
 
 Over a stream, each ground-truth class ``T_i`` and each label ``S_j`` is a supervoxel (its
 pixels over all frames). Everything follows from the joint pixel count ``n[i, j]`` of

@@ -1,4 +1,4 @@
-"""Label refinement from demonstrations (SPEC 9.2, equations (4.1)-(4.5)).
+"""Label refinement from demonstrations (§9.2, equations (4.1)-(4.5)).
 
 Abstract labels from an (over-)segmentation are mapped onto the terrains that per-terrain
 demonstrations traverse. Noisy labels (high entropy over terrains) are discarded, labels
@@ -28,7 +28,7 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class ClassCounts:
-    """Label counts per ground-truth class (SPEC 9.2 step 6).
+    """Label counts per ground-truth class (§9.2 step 6).
 
     Attributes:
         names: ``C'`` row names (the classes, then ``"noise"`` for labels of no class).
@@ -142,7 +142,7 @@ def _check_evidence(evidence: np.ndarray) -> np.ndarray:
     if empty.size:
         raise ValueError(
             f"terrains {empty.tolist()} have no evidence for any label; every terrain needs "
-            "a demonstration through labelled cells (SPEC 9.2)"
+            "a demonstration through labelled cells (§9.2)"
         )
     return e
 
@@ -165,7 +165,7 @@ def refine_labels(
     label_classes: Sequence[int] | np.ndarray | None = None,
     class_names: Sequence[str] | None = None,
 ) -> Refinement:
-    """Refine abstract labels with per-terrain traversal evidence (SPEC 9.2).
+    """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
     Steps, for label ``m`` and terrain ``j``:
 
@@ -255,7 +255,7 @@ def class_counts(
     label_classes: Sequence[int] | np.ndarray,
     class_names: Sequence[str] | None = None,
 ) -> ClassCounts:
-    """Per-class label counts: initial, discarded, mapped, unmapped, final (SPEC 9.2 step 6).
+    """Per-class label counts: initial, discarded, mapped, unmapped, final (§9.2 step 6).
 
     Args:
         assignment: ``[M]`` terrain index per label, -1 if not mapped.
@@ -360,7 +360,7 @@ def terrain_feature_map(
     dropped), so with :func:`perception.camera.label_shares` input a terrain channel is the
     share of the cell's hits from labels of that terrain, and with boolean
     :func:`perception.camera.label_occupancy` input (``reduce="max"``) it says whether the
-    cell holds any of them. This is the ``phi`` of SPEC section 1.
+    cell holds any of them. This is the ``phi`` of §1.
 
     Args:
         label_grids: ``[M, H, W]`` per-label occupancy (bool or float).

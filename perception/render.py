@@ -1,4 +1,4 @@
-"""Synthetic scene renderer standing in for a 3D engine (SPEC 9.6).
+"""Synthetic scene renderer standing in for a 3D engine (§9.6).
 
 A terrain map (grass, gravel, road on a :class:`~perception.camera.MapGrid`) plus
 axis-aligned box buildings, seen by a :class:`~perception.camera.PinholeCamera` on a robot

@@ -1,4 +1,4 @@
-"""Over-segmentation simulator (SPEC 9.3).
+"""Over-segmentation simulator (§9.3).
 
 Stands in for the unsupervised segmenter so that refinement can be tested alone. Each
 ground-truth class image is cut into SLIC superpixels (``skimage.segmentation.slic``); each
@@ -57,7 +57,7 @@ _PALETTE = np.array(
 
 @dataclass(frozen=True)
 class OversegConfig:
-    """Settings of the over-segmentation simulator (SPEC 9.3).
+    """Settings of the over-segmentation simulator (§9.3).
 
     Attributes:
         labels_per_class: ``n_c`` over-segmentation labels for each class ``c`` (>= 1).
@@ -159,7 +159,7 @@ def label_space(config: OversegConfig, class_names: Sequence[str] | None = None)
 def experiment_config(
     experiment: int, n_segments: int = 400, compactness: float = 10.0
 ) -> OversegConfig:
-    """The source's settings for simulator experiment 1, 2 or 3 (SPEC 9.3).
+    """The source's settings for simulator experiment 1, 2 or 3 (§9.3).
 
     Six classes (grass, gravel, road, sky, building, unlabeled); ``n_c = 4``, ``q = 0.8``
     for the terrains and ``n_c = 1`` otherwise. Experiment 1: over-segmentation only;
@@ -261,7 +261,7 @@ def _categorical(rng: np.random.Generator, probs: np.ndarray) -> np.ndarray:
 
 
 def draw_labels(classes: np.ndarray, config: OversegConfig, rng: np.random.Generator) -> np.ndarray:
-    """Draw one abstract label per superpixel given its (majority) class (SPEC 9.3).
+    """Draw one abstract label per superpixel given its (majority) class (§9.3).
 
     Args:
         classes: ``[S]`` int true class per superpixel.
@@ -309,7 +309,7 @@ def simulate_frame(
     rng: np.random.Generator,
     image: np.ndarray | None = None,
 ) -> SimulatedFrame:
-    """Simulate an over-segmentation of one ground-truth image (SPEC 9.3).
+    """Simulate an over-segmentation of one ground-truth image (§9.3).
 
     Args:
         gt: ``[h, w]`` int classes in ``[0, C)``.

@@ -1,4 +1,4 @@
-"""Unsupervised semantic scene labeling (USSL) of image streams (SPEC 9.5, (4.14)-(4.19)).
+"""Unsupervised semantic scene labeling (USSL) of image streams (§9.5, (4.14)-(4.19)).
 
 A stream-based segmenter that learns the number of labels itself:
 
@@ -103,7 +103,7 @@ def _segment_hist(segments: np.ndarray, bins: np.ndarray, n_seg: int, n_bins: in
 
 @dataclass(frozen=True)
 class ColourTextureFeatures:
-    """Mean Lab colour, Lab colour histograms and a uniform LBP histogram (SPEC 9.5).
+    """Mean Lab colour, Lab colour histograms and a uniform LBP histogram (§9.5).
 
     The feature vector of a superpixel is the concatenation of
 
@@ -503,7 +503,7 @@ def global_labels(
     delta: float,
     group: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Global labels: connected components of the pruned local-model graph (SPEC 9.5).
+    """Global labels: connected components of the pruned local-model graph (§9.5).
 
     Args:
         edges, weights, n_vertices, delta, group: as for :func:`prune_edges`.
@@ -675,7 +675,7 @@ def _weighted_means(group: np.ndarray, sizes: np.ndarray, feats: np.ndarray, n: 
 
 
 class StreamFitter:
-    """USSL fitted frame by frame with bounded memory (SPEC 9.5).
+    """USSL fitted frame by frame with bounded memory (§9.5).
 
     Keeps only the superpixels of the last ``p`` frames (one window) and the local-model
     images of the last window; every completed window adds its local models (4.14)-(4.18)
@@ -812,7 +812,7 @@ def fit_model(
     config: USSLConfig | None = None,
     extractor: FeatureExtractor | None = None,
 ) -> tuple[USSLModel, int, float]:
-    """Learn the USSL model from a stream without keeping it (bounded memory, SPEC 9.5).
+    """Learn the USSL model from a stream without keeping it (bounded memory, §9.5).
 
     Args:
         images: RGB frames ``[h, w, 3]`` uint8 of one size, any number ``N >= 1`` (a
@@ -840,7 +840,7 @@ def fit_stream(
     config: USSLConfig | None = None,
     extractor: FeatureExtractor | None = None,
 ) -> USSLResult:
-    """Learn USSL labels from an image stream and label the stream (SPEC 9.5).
+    """Learn USSL labels from an image stream and label the stream (§9.5).
 
     Args:
         images: ``N >= 1`` RGB frames ``[h, w, 3]`` uint8 of one size (an iterable: frames

@@ -3,7 +3,8 @@
 Risk-averse Bayesian reward learning (RABRL): a linear reward over terrain features learned
 from demonstrations under a maximum-entropy demonstrator model, the exact posterior over a
 discrete reward space, and risk-averse weights for costmaps. The method is in
-``docs/method.md``.
+``docs/method.md``: citations ``§N`` in docstrings and messages are its sections, ``(3.x)``
+and ``(4.x)`` the source's equations it restates.
 
 Layers, each importing only those below it: :mod:`rabrl_jax.engine` (MDP, solver, priors,
 posterior, selection, MCMC, sweeps), :mod:`rabrl_jax.nav` (costmaps, planning, metrics),

@@ -1,4 +1,4 @@
-"""Plain float64 numpy reference of the demonstrator model (SPEC 2), written with Python loops
+"""Plain float64 numpy reference of the demonstrator model (§2), written with Python loops
 over cells, independent of the engine: value iteration from a finite start, the
 log-likelihood of a demonstration, and the expected visitation by a dense linear solve."""
 
@@ -42,7 +42,7 @@ def reachable(pas, goal, offs):
 
 
 def transition(pas, i, j, a, offs, slip):
-    """{next cell: probability} for intended move ``a`` from (i, j) (SPEC 1)."""
+    """{next cell: probability} for intended move ``a`` from (i, j) (§1)."""
     av = available(pas, i, j, offs)
     cells = dict(av)
     if slip == 0 or len(av) == 1:

@@ -1,4 +1,4 @@
-"""Bags as a ROS user meets them (SPEC 9.6): several cameras, poses only in TF, late odometry,
+"""Bags as a ROS user meets them (§9.6): several cameras, poses only in TF, late odometry,
 several pose topics, killed and truncated recordings. Each case checks what the user sees."""
 
 from __future__ import annotations

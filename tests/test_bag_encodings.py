@@ -1,4 +1,4 @@
-"""Image encodings of real cameras: packed YUV 4:2:2 (usb_cam), Bayer mosaics, grey (SPEC 9.6)."""
+"""Image encodings of real cameras: packed YUV 4:2:2 (usb_cam), Bayer mosaics, grey (§9.6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The maximum-entropy IRL baseline (SPEC 6)."""
+"""The maximum-entropy IRL baseline (§6)."""
 
 import jax.numpy as jnp
 import numpy as np

@@ -1,4 +1,4 @@
-"""The beyond experiment (SPEC 11, issue 14 part 4) on the reduced village."""
+"""The beyond experiment (§11, issue 14 part 4) on the reduced village."""
 
 import numpy as np
 import pytest

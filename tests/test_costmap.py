@@ -1,4 +1,4 @@
-"""Costmaps and their ROS map-server / nav2 files (SPEC 7)."""
+"""Costmaps and their ROS map-server / nav2 files (§7)."""
 
 import numpy as np
 import pytest
@@ -118,7 +118,7 @@ def test_planning_on_loaded_costmap(tmp_path):
     assert plan(cm, (0, 1), (2, 3)).tolist() == plan(cost, (0, 1), (2, 3)).tolist()
 
 
-# --- how nav2 reads the files (SPEC 7) -------------------------------------------------------
+# --- how nav2 reads the files (§7) -------------------------------------------------------
 #
 # Both rules are written out from the nav2 sources (documentation of record):
 # nav2_map_server/src/map_io.cpp, loadMapFromFile, MapMode::Raw: the pixel's grey value

@@ -1,4 +1,4 @@
-"""Pose tracks to cells (SPEC 1)."""
+"""Pose tracks to cells (§1)."""
 
 import numpy as np
 import pytest

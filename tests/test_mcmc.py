@@ -1,4 +1,4 @@
-"""Tests of the MCMC posterior (rabrl_jax/engine/mcmc/, SPEC 4-5).
+"""Tests of the MCMC posterior (rabrl_jax/engine/mcmc/, §4-5).
 
 The IRL runs share one configuration (map, sampler, warm-up length, sample count) so that the
 compiled sampler is reused; the analytic-target tests use a cheap user log-density.
@@ -16,7 +16,7 @@ from rabrl_jax.engine import mcmc
 from rabrl_jax.engine.mcmc import BoxPrior, DirichletSoftmaxPrior, GaussianPrior, MCMCResult
 
 BETA = 1.0
-STEP_COST = 16.5  # keeps the whole grid [-3.5, 7]^2 inside the convergent region (SPEC 2)
+STEP_COST = 16.5  # keeps the whole grid [-3.5, 7]^2 inside the convergent region (§2)
 NUM_CHAINS, NUM_SAMPLES, NUM_WARMUP = 4, 500, 300
 
 
@@ -388,7 +388,7 @@ def test_flagged_feature_never_cheaper_than_a_certain_one():
 @pytest.mark.slow
 def test_default_prior_keeps_an_unseen_feature_flagged(problem):
     """End to end: a feature with no evidence (zero everywhere) keeps the default box prior,
-    its histogram is uniform and risk-averse selection gives it the lowest bin edge (SPEC 5)."""
+    its histogram is uniform and risk-averse selection gives it the lowest bin edge (§5)."""
     mdp, demos = problem
     feats = mdp.features_np.copy()
     feats[..., 1] = 0.0

@@ -1,4 +1,4 @@
-"""Engine vs the plain numpy reference, hand-solved MDPs, gradients (SPEC 1-2)."""
+"""Engine vs the plain numpy reference, hand-solved MDPs, gradients (§1-2)."""
 
 import math
 

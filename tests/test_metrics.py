@@ -1,4 +1,4 @@
-"""Metrics on hand-made paths (SPEC 7, (3.15), (4.13))."""
+"""Metrics on hand-made paths (§7, (3.15), (4.13))."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The plan monitor (SPEC 11.3): flagged poses, unobserved cells, the cost distribution."""
+"""The plan monitor (§11.3): flagged poses, unobserved cells, the cost distribution."""
 
 import math
 

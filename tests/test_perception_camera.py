@@ -1,4 +1,4 @@
-"""Camera model and ground-plane projection against hand-computed rays (SPEC 9.1, 9.6)."""
+"""Camera model and ground-plane projection against hand-computed rays (§9.1, 9.6)."""
 
 import math
 import subprocess

@@ -1,4 +1,4 @@
-"""Segmentation metrics (SPEC 9.4, (4.6)-(4.12)) on tiny streams with known answers."""
+"""Segmentation metrics (§9.4, (4.6)-(4.12)) on tiny streams with known answers."""
 
 import math
 

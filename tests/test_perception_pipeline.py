@@ -1,4 +1,4 @@
-"""The issue's "what must come out" checks on a short rendered drive (SPEC 9.2, 9.3).
+"""The issue's "what must come out" checks on a short rendered drive (§9.2, 9.3).
 
 Render -> simulate over-segmentation -> project -> traversal evidence -> refine with
 epsilon = 0.8, for the source's three simulator experiments, at 160x120.

@@ -1,4 +1,4 @@
-"""Label refinement (SPEC 9.2, (4.1)-(4.5)) on hand-made evidence tables."""
+"""Label refinement (§9.2, (4.1)-(4.5)) on hand-made evidence tables."""
 
 import math
 

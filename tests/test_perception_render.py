@@ -1,4 +1,4 @@
-"""Synthetic scene renderer (SPEC 9.6): ground truth against the projection."""
+"""Synthetic scene renderer (§9.6): ground truth against the projection."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Over-segmentation simulator (SPEC 9.3): label frequencies against its distributions."""
+"""Over-segmentation simulator (§9.3): label frequencies against its distributions."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""End-to-end test of the combined pipeline (SPEC 10): rendered images to planned paths."""
+"""End-to-end test of the combined pipeline (§10): rendered images to planned paths."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Planner against a brute-force shortest path (SPEC 7)."""
+"""Planner against a brute-force shortest path (§7)."""
 
 import math
 

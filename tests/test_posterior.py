@@ -1,4 +1,4 @@
-"""Reward space, priors and the exact discrete posterior (SPEC 3-4)."""
+"""Reward space, priors and the exact discrete posterior (§3-4)."""
 
 import itertools
 import math

@@ -1,4 +1,4 @@
-"""Active demonstration queries (SPEC 11.2): exact enumeration, unseen terrain, determinism."""
+"""Active demonstration queries (§11.2): exact enumeration, unseen terrain, determinism."""
 
 import math
 

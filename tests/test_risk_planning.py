@@ -1,4 +1,4 @@
-"""CVaR planning over the posterior (SPEC 11.1): hand-solved maps, brute force, alpha = 1."""
+"""CVaR planning over the posterior (§11.1): hand-solved maps, brute force, alpha = 1."""
 
 import math
 
@@ -164,7 +164,7 @@ def test_brute_force_over_all_simple_paths(seed):
 
 
 def entered_dijkstra(cost, start, goal, offsets):
-    """Reference planner for the SPEC 11.1 cost: each move costs length * cost(entered)."""
+    """Reference planner for the §11.1 cost: each move costs length * cost(entered)."""
     H, W = cost.shape
     rows, cols, vals = [], [], []
     for r in range(H):
@@ -201,7 +201,7 @@ def test_alpha_one_is_the_mean_weight_costmap_plan():
     r = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=1.0, reference=ref, move_cost="mean")
     assert r.expected_cost == pytest.approx(rj.path_cost(mean_cost, planned), rel=1e-9)
     assert r.expected_cost == pytest.approx(rj.path_cost(mean_cost, r.path), rel=1e-9)
-    # the SPEC 11.1 convention against a Dijkstra on the entered-cell graph
+    # the §11.1 convention against a Dijkstra on the entered-cell graph
     r = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=1.0, reference=ref)
     best = entered_dijkstra(mean_cost, (0, 0), (H - 1, W - 1), mdp.offsets)
     assert r.expected_cost == pytest.approx(best, rel=1e-9)

@@ -1,4 +1,4 @@
-"""Marginal entropy and risk-averse selection on hand-made posteriors (SPEC 5)."""
+"""Marginal entropy and risk-averse selection on hand-made posteriors (§5)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The solver on long paths (issue 10, SPEC 2 "Convergence"): a serpentine maze, long corridors,
+"""The solver on long paths (issue 10, §2 "Convergence"): a serpentine maze, long corridors,
 a 3-wide corridor and a random map with obstacles and a long demonstration, against the direct
 sparse solve of ``tests/reference.py`` (float64; no value iteration in the reference).
 

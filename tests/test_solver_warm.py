@@ -1,4 +1,4 @@
-"""Warm starts (SPEC 11.4): a solve started from the values of a nearby reward reaches the same
+"""Warm starts (§11.4): a solve started from the values of a nearby reward reaches the same
 fixed point as a cold one, in no more sweeps; MCMC with warm starts samples the same density."""
 
 import warnings

@@ -1,4 +1,4 @@
-"""Tests of the unsupervised scene labeler (SPEC 9.5, (4.14)-(4.19))."""
+"""Tests of the unsupervised scene labeler (§9.5, (4.14)-(4.19))."""
 
 from __future__ import annotations
 

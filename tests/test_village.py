@@ -1,4 +1,4 @@
-"""The built-in village (SPEC 8) and the experiment's claim on the reduced village."""
+"""The built-in village (§8) and the experiment's claim on the reduced village."""
 
 from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""ROS bags without a ROS install: streaming frames, poses from topics or TF (SPEC 9.6).
+"""ROS bags without a ROS install: streaming frames, poses from topics or TF (§9.6).
 
 Modules: :mod:`.reader` (:func:`open_bag`, :class:`BagSource`), :mod:`.encodings` (image
 messages to RGB), :mod:`.poses` (pose messages, :class:`PoseTrack`), :mod:`.tf` (the TF tree),

@@ -1,4 +1,4 @@
-"""Decoding ``sensor_msgs/Image`` and ``CompressedImage`` into RGB (SPEC 9.6).
+"""Decoding ``sensor_msgs/Image`` and ``CompressedImage`` into RGB (§9.6).
 
 Raw encodings (the names of ``sensor_msgs/image_encodings``, case-insensitive):
 

@@ -1,4 +1,4 @@
-"""Planar robot poses from ROS messages, and pose tracks interpolated in time (SPEC 9.6)."""
+"""Planar robot poses from ROS messages, and pose tracks interpolated in time (§9.6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Streaming ROS bags: topic choice, poses from topics or TF, frames one at a time (SPEC 9.6).
+"""Streaming ROS bags: topic choice, poses from topics or TF, frames one at a time (§9.6).
 
 :func:`open_bag` reads a bag's topics, its poses (small) and its camera intrinsics, and
 returns a :class:`BagSource` whose :meth:`BagSource.frames` decodes the images one at a
@@ -296,7 +296,7 @@ def open_bag(
     salvage: bool = False,
     **mount: float,
 ) -> BagSource:
-    """Open a ROS1 ``.bag``, a ROS2 bag folder, a bare ``.mcap`` or ``.db3`` (SPEC 9.6).
+    """Open a ROS1 ``.bag``, a ROS2 bag folder, a bare ``.mcap`` or ``.db3`` (§9.6).
 
     Args:
         path: The bag.

@@ -1,4 +1,4 @@
-"""The TF tree of a bag (``/tf`` and ``/tf_static``): chains of transforms in time (SPEC 9.6).
+"""The TF tree of a bag (``/tf`` and ``/tf_static``): chains of transforms in time (§9.6).
 
 Each ``geometry_msgs/TransformStamped`` gives the pose of ``child_frame_id`` in
 ``header.frame_id``: ``p_parent = R(q) p_child + t``. A frame has one parent, so the frames

@@ -1,7 +1,7 @@
-"""The maximum-entropy IRL baseline (SPEC 6).
+"""The maximum-entropy IRL baseline (§6).
 
 Gradient ascent (optax) on the log-likelihood of the demonstrations under the same
-demonstrator model as RABRL (SPEC 2, (3.6)-(3.9)), starting from zeros. The gradient is the
+demonstrator model as RABRL (§2, (3.6)-(3.9)), starting from zeros. The gradient is the
 feature-matching expression ``beta * sum_i (phi(xi_i) - E[phi | s_1^i])`` (3.8), computed by
 ``jax.grad`` of :func:`rabrl_jax.log_likelihood` (a custom VJP). A feature never seen in
 training has zero gradient and keeps its initial value: this is why the baseline drives through
@@ -35,7 +35,7 @@ def maxent_irl(
     init=None,
     bounds: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """Maximum-entropy IRL weights by gradient ascent (SPEC 6).
+    """Maximum-entropy IRL weights by gradient ascent (§6).
 
     Args:
       mdp: the grid.
@@ -47,7 +47,7 @@ def maxent_irl(
       optimizer: an ``optax.GradientTransformation``; ``None`` is Adam with step size
         :data:`DEFAULT_LEARNING_RATE`. Ascent: the optimizer minimises ``-log P(D | w)``.
       num_steps: number of gradient steps (``>= 0``).
-      init: ``[D]`` initial weights; ``None`` is zeros (SPEC 6).
+      init: ``[D]`` initial weights; ``None`` is zeros (§6).
       bounds: optional ``(low, high)``: weights are clipped into this box after each step
         (projected gradient ascent), e.g. ``(min(W), max(W))`` to learn in the same range as
         the discrete reward space and to keep value iteration convergent.

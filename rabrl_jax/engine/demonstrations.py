@@ -1,4 +1,4 @@
-"""Demonstrations: cell sequences on the grid, and pose tracks in metres (SPEC 1).
+"""Demonstrations: cell sequences on the grid, and pose tracks in metres (§1).
 
 A demonstration is ``xi = [s_1 ... s_T]``, ``T >= 2`` cells ``(row, col)``, from a start (the
 first cell) to a goal (the last cell), each step to a neighbour. Whether the steps are moves
@@ -78,7 +78,7 @@ class Demonstration:
         connectivity: int = 8,
         passable=None,
     ) -> Demonstration:
-        """Convert a pose track in metres to a demonstration (SPEC 1).
+        """Convert a pose track in metres to a demonstration (§1).
 
         Poses map to cells with the map's resolution and origin; repeated cells are dropped, and
         gaps between non-adjacent consecutive cells are filled along a straight line (a

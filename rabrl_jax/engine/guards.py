@@ -1,8 +1,8 @@
 """Guards of the exact posterior: refuse, before or right after the solve, what would give a
-confident wrong answer (SPEC 2, 4).
+confident wrong answer (§2, 4).
 
 - :func:`check_step_cost`: with ``discount = 1`` soft value iteration converges only when every
-  step has negative soft value, ``c > beta max_s w . phi(s) + log|A|`` (SPEC 2).
+  step has negative soft value, ``c > beta max_s w . phi(s) + log|A|`` (§2).
 - :func:`check_reward_scale`: rewards so large that the solver's rounding swamps the
   likelihood (features of magnitude ``1e30``).
 - :func:`check_normalised`: a posterior that does not sum to one after normalisation.
@@ -34,7 +34,7 @@ MAX_REWARD_SCALE = 1e6
 """Largest ``beta * max_s |w . phi(s)|`` accepted. Soft value iteration accumulates rewards
 along paths of hundreds of steps; at this scale float32 (7 significant digits) already
 resolves the log-likelihood only to a few nats, and far above it the posterior is rounding
-noise. Features are meant to be of order 1 (SPEC 1)."""
+noise. Features are meant to be of order 1 (§1)."""
 
 
 def format_duration(seconds: float) -> str:
@@ -62,7 +62,7 @@ def _worst_vector(phi: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, floa
 
 
 def check_step_cost(mdp, space, betas, step_cost: float, st, default: float) -> None:
-    """Refuse a step cost below the convergence bound (SPEC 2).
+    """Refuse a step cost below the convergence bound (§2).
 
     With ``discount = 1`` and no finite horizon, soft value iteration is only guaranteed to
     converge when
@@ -105,7 +105,7 @@ def check_step_cost(mdp, space, betas, step_cost: float, st, default: float) -> 
         count = f"{n_bad} of the {space.size} weight vectors break it, the worst "
     raise ValueError(
         f"step_cost {step_cost:g} is below the convergence bound: with discount 1 soft value "
-        f"iteration needs c > beta * max_s w.phi(s) + log|A| = {bound:.4g} (SPEC 2); "
+        f"iteration needs c > beta * max_s w.phi(s) + log|A| = {bound:.4g} (§2); "
         f"{count or 'the worst weight vector is '}w = {_fmt(w)} at beta = {b:g}; "
         f"the default step cost is {default:.4g} (step_cost=None), or use fewer/lower values"
     )

@@ -1,4 +1,4 @@
-"""The discrete reward space and the exact posterior over it (SPEC 3-4).
+"""The discrete reward space and the exact posterior over it (§3-4).
 
 ``log P(w | D) = log P(D | w) + log P(w) - log P(D)`` at every one of the ``|W|^D`` weight
 vectors (3.3), normalised with ``logsumexp``. Soft value iteration runs batched (``vmap``)
@@ -40,13 +40,13 @@ DEFAULT_MEMORY_BUDGET = 1 << 30
 """Default memory budget per device for one chunk of the batched solve (1 GiB)."""
 
 DEFAULT_STEP_COST_MARGIN = 0.5
-"""Margin added to the convergence bound of the step cost (SPEC 2)."""
+"""Margin added to the convergence bound of the step cost (§2)."""
 
 _BYTES_PER_CELL_FACTOR = 10  # live [H, W] arrays per (weight vector, goal) during a sweep
 
 
 class RewardSpace:
-    """The discrete reward space ``W^D`` (SPEC 3).
+    """The discrete reward space ``W^D`` (§3).
 
     Args:
       values: the value set ``W`` (e.g. ``(-2, -1, 0, 1)``); may be non-uniformly spaced.
@@ -114,7 +114,7 @@ def max_reward(mdp: GridMDP, values) -> float:
 
 
 def default_step_cost(mdp: GridMDP, space, beta, margin: float = DEFAULT_STEP_COST_MARGIN) -> float:
-    """The default step cost (SPEC 2): the convergence bound plus a margin,
+    """The default step cost (§2): the convergence bound plus a margin,
 
     .. math:: c = \\beta_{max} \\max_{w, s} w \\cdot \\phi(s) + \\log |A| + \\text{margin},
 
@@ -148,7 +148,7 @@ class Diagnostics(NamedTuple):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Posterior:
-    """The exact posterior over a discrete reward space (SPEC 4).
+    """The exact posterior over a discrete reward space (§4).
 
     With a scalar ``beta`` the arrays have no leading axis; with ``B`` betas they have a
     leading ``[B]`` axis.
@@ -313,7 +313,7 @@ def discrete_posterior(
     progress: bool = False,
     max_seconds: float | None = guards.DEFAULT_MAX_SECONDS,
 ) -> Posterior:
-    """The exact posterior at every weight vector of ``space`` (SPEC 4, (3.3)).
+    """The exact posterior at every weight vector of ``space`` (§4, (3.3)).
 
     .. math:: \\log P(w | D) = \\sum_i \\log P(\\xi_i | w) + \\log P(w) - \\log P(D)
 
@@ -400,7 +400,7 @@ def discrete_posterior(
             bar.close()
     seconds = time.perf_counter() - t0
     post = assemble_posterior(space, betas, scalar, c, arrays, ll, conv, iters, log_prior, seconds)
-    # float32 precision on long paths (SPEC 2): checked at the MAP weights of each beta
+    # float32 precision on long paths (§2): checked at the MAP weights of each beta
     maps = np.reshape(post.map_weights(), (-1, space.num_features))
     for b, w_map in zip(betas, maps, strict=True):
         check_solves(

@@ -1,4 +1,4 @@
-"""Posterior support, and active demonstration queries (SPEC 11.2).
+"""Posterior support, and active demonstration queries (§11.2).
 
 Where should the next demonstration be? For a candidate query ``q = (start, goal)`` the
 expected information gain about feature ``i`` is
@@ -7,7 +7,7 @@ expected information gain about feature ``i`` is
     p(\\xi | q) = \\sum_w p(w)\\, \\pi_w(\\xi | q),
 
 with ``H`` the normalised marginal entropy (3.14) and ``pi_w`` the Boltzmann demonstrator of
-SPEC 2 for that goal. :func:`suggest_demonstrations` estimates it by Monte Carlo: draw weight
+§2 for that goal. :func:`suggest_demonstrations` estimates it by Monte Carlo: draw weight
 vectors from the posterior, for each a trajectory from its policy from ``start`` towards
 ``goal``, and update the exact posterior with that trajectory's likelihood under every weight
 vector of the posterior's support. One batched solve (every support vector, ``vmap``) per
@@ -240,7 +240,7 @@ def _goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
 
 @functools.partial(jax.jit, static_argnums=(6, 7))
 def _sample_paths(logpi, draw, start, goal, keys, offsets, max_steps: int, slip: float):
-    """Simulated demonstrations from ``pi_{draw[j]}`` (SPEC 2), ``lax.scan`` over steps.
+    """Simulated demonstrations from ``pi_{draw[j]}`` (§2), ``lax.scan`` over steps.
 
     Args:
       logpi: ``[K, A, H, W]``.
@@ -299,7 +299,7 @@ def simulate_demonstration(
     max_steps: int | None = None,
     max_tries: int = 16,
 ):
-    """A demonstration drawn from the Boltzmann demonstrator of SPEC 2 for ``weights``.
+    """A demonstration drawn from the Boltzmann demonstrator of §2 for ``weights``.
 
     Moves are sampled from ``pi_w(a | s) = exp(Q(s, a) - V(s))`` (with slip as the grid says)
     from ``start`` until ``goal``; a draw that has not reached the goal after ``max_steps``
@@ -394,10 +394,10 @@ def suggest_demonstrations(
     mass_tol: float = DEFAULT_MASS_TOL,
     keep_paths: int = 8,
 ) -> list[Query]:
-    """Rank candidate demonstration queries by expected information gain (SPEC 11.2).
+    """Rank candidate demonstration queries by expected information gain (§11.2).
 
     For each candidate ``q = (start, goal)`` and each of ``num_samples`` draws ``j``: a weight
-    vector ``w_j ~ p(w | D)``, a trajectory ``xi_j ~ pi_{w_j}(. | q)`` (SPEC 2, at most
+    vector ``w_j ~ p(w | D)``, a trajectory ``xi_j ~ pi_{w_j}(. | q)`` (§2, at most
     ``max_steps`` moves) and the updated posterior ``p(w | D, xi_j) ∝ p(w | D) pi_w(xi_j)``
     on the posterior's support. Then
 
@@ -420,7 +420,7 @@ def suggest_demonstrations(
       features: feature indices to score; ``None``: those the entropy rule flags at
         ``epsilon`` (``H >= 1 - epsilon``), or all features if ``epsilon`` is ``None`` or none
         is flagged.
-      epsilon: acceptable risk of the entropy rule (SPEC 5), used when ``features`` is None.
+      epsilon: acceptable risk of the entropy rule (§5), used when ``features`` is None.
       posterior: an already computed :class:`rabrl_jax.Posterior` for ``demos`` (skips the
         solve; its beta and step cost must match).
       max_steps: bound on a simulated demonstration's moves; ``None`` is

@@ -1,4 +1,4 @@
-"""Uncertainty and risk-averse weight selection (SPEC 5).
+"""Uncertainty and risk-averse weight selection (§5).
 
 All functions work on marginals ``[..., D, K]`` over a value set ``W`` of ``K`` values, so
 the same selection serves the exact discrete posterior and histograms of MCMC samples.
@@ -13,7 +13,7 @@ import numpy as np
 from rabrl_jax.engine.validation import check_epsilon
 
 ENTROPY_RTOL = 1e-6
-"""Relative tolerance of the threshold ``H >= 1 - epsilon`` (SPEC 5): a feature counts as
+"""Relative tolerance of the threshold ``H >= 1 - epsilon`` (§5): a feature counts as
 uncertain when ``H >= (1 - epsilon) (1 - ENTROPY_RTOL)``.
 
 The exact posterior is computed in the map's dtype (float32 by default), batched in chunks and
@@ -65,7 +65,7 @@ def normalized_entropy(marginals) -> np.ndarray:
 
     .. math:: H(w_i) = -\\sum_k p_k \\log_2 p_k / \\log_2 |W|
 
-    (denominator ``log2 |W|``, not ``log2 |R|``: see SPEC 5).
+    (denominator ``log2 |W|``, not ``log2 |R|``: see §5).
 
     Args:
       marginals: ``[..., D, K]``.
@@ -81,7 +81,7 @@ def normalized_entropy(marginals) -> np.ndarray:
 
 
 def select_weights(marginals, values, epsilon, mean=None, floor=None) -> np.ndarray:
-    """Risk-averse weights from marginals (SPEC 5).
+    """Risk-averse weights from marginals (§5).
 
     For each feature ``i``: if ``H(w_i) >= (1 - epsilon)(1 - rtol)`` (flagged, unknown) choose
 
@@ -128,7 +128,7 @@ def select_weights(marginals, values, epsilon, mean=None, floor=None) -> np.ndar
 
 
 def risk_averse_weights(posterior, epsilon) -> np.ndarray:
-    """Risk-averse weight vector(s) of a posterior (SPEC 5); no value iteration is rerun.
+    """Risk-averse weight vector(s) of a posterior (§5); no value iteration is rerun.
 
     A flagged feature gets ``min(floor, min_j E[w_j])`` (see :func:`select_weights`), so it is
     never cheaper than a certain one.

@@ -1,7 +1,7 @@
 """The experiments of the navigation layer, runnable from the ``rabrl`` command.
 
-``village`` (SPEC 8), ``perception_sim`` (SPEC 9.3), ``pipeline`` (SPEC 10) and ``beyond``
-(SPEC 11). Each module has
+``village`` (§8), ``perception_sim`` (§9.3), ``pipeline`` (§10) and ``beyond``
+(§11). Each module has
 a ``run(...)`` (or ``main(argv)``) that writes its tables and figures into an output folder;
 each is also runnable as ``python -m rabrl_jax.experiments.NAME``. The modules are imported on
 first use (PEP 562), so that ``rabrl --help`` does not load the perception stack.

@@ -1,17 +1,17 @@
-"""Beyond the entropy rule (SPEC 11): CVaR planning and active demonstration queries on the
-built-in village of SPEC 8.
+"""Beyond the entropy rule (§11): CVaR planning and active demonstration queries on the
+built-in village of §8.
 
 (a) Risk vs path length. The exact posterior of the village's training demonstrations (modified
     uniform prior, ``beta = 0.3``, ``W = {-2, -1, 0, 1}``, as in :mod:`.village`) is used three
     ways on each test scenario's noisy maps (the same maps, paired, as the village experiment):
-    the entropy rule's single weight vector (SPEC 5, ``epsilon = 0.01``), :func:`cvar_plan` at
+    the entropy rule's single weight vector (§5, ``epsilon = 0.01``), :func:`cvar_plan` at
     several ``alpha``, and the maximum-entropy IRL baseline. Each path is judged on the true map:
     risk (3.15) on mud and length in metres.
 
 (b) Active learning. From the training demonstrations, ``k`` rounds of: rank candidate queries
     (a grid of start/goal pairs on the whole village) by the expected drop in mud's entropy
     (:func:`suggest_demonstrations`), let a hidden demonstrator (its own weights, by default
-    grass -2, asphalt 1, mud -2, Boltzmann-rational as in SPEC 2 with a seeded key) drive the top
+    grass -2, asphalt 1, mud -2, Boltzmann-rational as in §2 with a seeded key) drive the top
     query (:func:`simulate_demonstration`), and update the exact posterior with that
     demonstration's likelihood. Against random queries from the same candidates, several seeds.
 
@@ -471,7 +471,7 @@ def run(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description="CVaR planning and active queries (SPEC 11).")
+    p = argparse.ArgumentParser(description="CVaR planning and active queries (§11).")
     p.add_argument("--out", default="results/beyond")
     p.add_argument("--small", action="store_true")
     p.add_argument("--seeds", type=int, default=None)

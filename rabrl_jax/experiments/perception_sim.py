@@ -1,4 +1,4 @@
-"""The source's three over-segmentation simulator experiments, end to end (SPEC 9.2, 9.3).
+"""The source's three over-segmentation simulator experiments, end to end (§9.2, 9.3).
 
 Render a drive over grass, gravel and road (the per-terrain pieces of the drive are the
 demonstrations), simulate an over-segmentation of every frame with each experiment's
@@ -13,7 +13,7 @@ settings, project the labels onto the map, count traversal evidence, refine with
 
 plus ``summary.md``. Run as ``rabrl perception-sim --out DIR``.
 
-Choices this script makes (SPEC 9.2 leaves them open):
+Choices this script makes (§9.2 leaves them open):
 
 * Labels are projected onto a 0.5 m map grid up to 12 m from the camera, and the evidence
   (4.1) counts each trajectory state by the share of its cell's hits that hold the label

@@ -1,14 +1,14 @@
-"""The reward-learning experiment of SPEC 8 on the built-in village.
+"""The reward-learning experiment of §8 on the built-in village.
 
 Trains three models on the village's demonstrations (training area, no mud):
 
 - ``rabrl-uniform``: RABRL, exact posterior with the modified uniform prior (3.10), risk-averse
-  weights (SPEC 5);
+  weights (§5);
 - ``rabrl-dirichlet``: RABRL with a Dirichlet prior (3.11)-(3.12) preferring asphalt;
-- ``maxent``: the maximum-entropy IRL baseline (SPEC 6), projected onto the range of ``W``,
+- ``maxent``: the maximum-entropy IRL baseline (§6), projected onto the range of ``W``,
 
 with ``beta = 0.3``, ``epsilon = 0.01``, ``W = {-2, -1, 0, 1}`` and one shared step cost
-(:func:`rabrl_jax.default_step_cost`). Each model's weights become a costmap (SPEC 7,
+(:func:`rabrl_jax.default_step_cost`). Each model's weights become a costmap (§7,
 ``cost = max(W) - R_w + 1``) on each run's noisy map; every (scenario, model, run) is planned
 and judged on the true map: risk (3.15) on mud and path length in metres, with two-sided Welch
 tests between models.
@@ -162,7 +162,7 @@ def dirichlet_sensitivity(vil, *, num_runs=NUM_RUNS, seed=0, alphas=SENSITIVITY_
 
 
 def claim_check(summary, fits) -> list[str]:
-    """The experiment's claim (SPEC 8), one line per part, computed from the results."""
+    """The experiment's claim (§8), one line per part, computed from the results."""
     terr = summary["terrains"]
     mud = terr.index("mud") if "mud" in terr else len(terr) - 1
     tests = sorted({t for t, _ in summary["mean_risk"]})
@@ -304,7 +304,7 @@ def markdown(summary, *, step_cost, seconds, num_runs, small) -> str:
             "",
         ]
     if summary.get("claim"):
-        parts += ["## Claim check (SPEC 8)", ""] + [f"- {x}" for x in summary["claim"]] + [""]
+        parts += ["## Claim check (§8)", ""] + [f"- {x}" for x in summary["claim"]] + [""]
     return "\n".join(parts)
 
 
@@ -384,7 +384,7 @@ def run(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description="The village reward-learning experiment (SPEC 8).")
+    p = argparse.ArgumentParser(description="The village reward-learning experiment (§8).")
     p.add_argument("--out", default="results/village", help="output folder")
     p.add_argument("--small", action="store_true", help="the reduced village, 1 run")
     p.add_argument("--seed", type=int, default=0)

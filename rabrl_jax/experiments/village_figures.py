@@ -1,4 +1,4 @@
-"""Figures of the village experiment (SPEC 8): posterior marginals, costmaps with planned
+"""Figures of the village experiment (§8): posterior marginals, costmaps with planned
 paths, and risk against path length. Each figure says what it shows: titles, axis units, colour
 bars and legends."""
 

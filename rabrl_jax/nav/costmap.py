@@ -1,4 +1,4 @@
-"""Costmaps from learned weights, and their files in the ROS map-server / nav2 convention (SPEC 7).
+"""Costmaps from learned weights, and their files in the ROS map-server / nav2 convention (§7).
 
 A costmap turns the reward map ``R_w(s) = w . phi(s)`` (3.4) into a positive traversal cost
 
@@ -6,7 +6,7 @@ A costmap turns the reward map ``R_w(s) = w . phi(s)`` (3.4) into a positive tra
 
 a second layer beside the obstacle layer: impassable cells are lethal (``inf``). Cells that
 perception never observed (:func:`unobserved`) carry no terrain evidence: they are unknown, and
-their cost is the risk-averse one, that of the reward ``min(W)`` (SPEC 7).
+their cost is the risk-averse one, that of the reward ``min(W)`` (§7).
 
 Files: an 8-bit image (PGM or PNG) plus a YAML file as read by nav2's ``map_server`` (and the
 ROS 1 ``map_server``)::
@@ -78,7 +78,7 @@ def unobserved(mdp) -> np.ndarray:
     """``[H, W]`` bool: passable cells whose feature vector is all zeros (never observed).
 
     In the perception pipeline a cell no camera saw keeps zero features; its reward ``w . 0 = 0``
-    would otherwise make it look like neutral (often the cheapest) terrain (SPEC 7).
+    would otherwise make it look like neutral (often the cheapest) terrain (§7).
     """
     return np.asarray(mdp.passable_np, bool) & ~np.any(mdp.features_np != 0, axis=-1)
 
@@ -103,7 +103,7 @@ def costmap(
     unknown=None,
     unknown_reward: float | None = None,
 ) -> np.ndarray:
-    """Positive traversal cost of every cell from a weight vector (SPEC 7, (3.4)).
+    """Positive traversal cost of every cell from a weight vector (§7, (3.4)).
 
     .. math:: \\mathrm{cost}(s) = \\max(R_{ref} - r(s), 0) + c_{min},
               \\quad r(s) = w \\cdot \\phi(s) \\text{ (known) or } r_u \\text{ (unknown)}
@@ -118,7 +118,7 @@ def costmap(
         :func:`unobserved`), or ``None`` (none). Their reward is ``unknown_reward`` instead of
         their features' reward.
       unknown_reward: ``r_u``; ``None`` is ``min(weights)``. Pass ``min(W)``, the risk-averse
-        value of a feature without evidence (SPEC 5).
+        value of a feature without evidence (§5).
 
     Returns:
       ``[H, W]`` float64 costs, ``>= c_min`` on passable cells and ``inf`` on obstacles.
@@ -208,7 +208,7 @@ def save_costmap(
     image_format: str = "pgm",
     unknown=None,
 ) -> Path:
-    """Write a costmap as ``<path_stem>.pgm`` (or ``.png``) plus ``<path_stem>.yaml`` (SPEC 7).
+    """Write a costmap as ``<path_stem>.pgm`` (or ``.png``) plus ``<path_stem>.yaml`` (§7).
 
     Pixel values as nav2 reads them in ``mode: raw`` (module docstring): traversal costs
     ``0..99`` (linear between the smallest and largest known traversal cost), obstacles

@@ -1,4 +1,4 @@
-"""Planning test cases on the costmap of a weight vector and judging the paths (SPEC 7).
+"""Planning test cases on the costmap of a weight vector and judging the paths (§7).
 
 :class:`PathEvaluator` is what a sweep (:func:`rabrl_jax.sweep`, ``evaluate=``) calls for
 each ``(beta, epsilon)`` cell's weights: the costmap :func:`rabrl_jax.nav.costmap.costmap`,
@@ -57,7 +57,7 @@ class PathEvaluator:
 
     def __call__(self, weights) -> tuple[np.ndarray, np.ndarray]:
         """``(risk [T], path length [T] in metres)`` of the least-cost paths under ``weights
-        [D]`` on the costmap ``max(R_ref - w . phi, 0) + 1`` (SPEC 7)."""
+        [D]`` on the costmap ``max(R_ref - w . phi, 0) + 1`` (§7)."""
         cost = costmap(self.mdp, weights, reference=self.reference)
         risk = np.empty(len(self.tests))
         length = np.empty(len(self.tests))

@@ -1,4 +1,4 @@
-"""Evaluation metrics for planned paths (SPEC 7): risk (3.15), path length, Welch tests, and the
+"""Evaluation metrics for planned paths (§7): risk (3.15), path length, Welch tests, and the
 modified Hausdorff distance (4.13)."""
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ class WelchResult(NamedTuple):
 
 
 def welch_test(a, b) -> WelchResult:
-    """Two-sided Welch test of equal means (SPEC 7), ``scipy.stats.ttest_ind(equal_var=False)``.
+    """Two-sided Welch test of equal means (§7), ``scipy.stats.ttest_ind(equal_var=False)``.
 
     Zero-variance cases are decided explicitly instead of returning NaN: when both samples are
     constant, identical means give ``p = 1`` and different means ``p = 0`` (no variability

@@ -1,10 +1,10 @@
-"""A planner-agnostic plan monitor (SPEC 11.3).
+"""A planner-agnostic plan monitor (§11.3).
 
 Given any path (cells, or poses in metres) and a posterior (exact or MCMC), report for every
 pose its terrain, whether perception observed it, and the marginal entropy (3.14) of its
-features; flag the poses on features the entropy rule (SPEC 5) calls uncertain
+features; flag the poses on features the entropy rule (§5) calls uncertain
 (``H(w_i) >= 1 - epsilon``); and give the posterior distribution of the path's cost
-``C_w(xi)`` of SPEC 11.1: mean, an equal-tailed credible interval and ``CVaR_alpha``. A path
+``C_w(xi)`` of §11.1: mean, an equal-tailed credible interval and ``CVaR_alpha``. A path
 that enters flagged terrain is reported before it is executed.
 """
 
@@ -107,7 +107,7 @@ def monitor_plan(
     mass_tol: float = DEFAULT_MASS_TOL,
     unknown_reward: float | None = None,
 ) -> PlanReport:
-    """Check a path against the posterior before it is executed (SPEC 11.3).
+    """Check a path against the posterior before it is executed (§11.3).
 
     Args:
       mdp: the grid (features ``[H, W, D]``, passable, resolution, origin).
@@ -115,17 +115,17 @@ def monitor_plan(
         ``entropy() [D]`` that :func:`rabrl_jax.engine.queries.posterior_support` accepts.
       path: ``[T, 2]`` cells ``(row, col)``, or with ``units="metres"`` poses ``[T, 2+]``
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
-        gaps filled along a straight line, SPEC 1).
-      epsilon: the entropy rule's acceptable risk (SPEC 5): feature ``i`` is uncertain when
+        gaps filled along a straight line, §1).
+      epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
         ``H(w_i) >= 1 - epsilon``.
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
       observed: optional ``[H, W]`` bool, true where perception saw the cell. The other cells
         are reported, and their cost uses ``unknown_reward`` (default ``min(w_k)`` per support
-        vector, as :func:`rabrl_jax.costmap` with ``unknown=``; SPEC 7).
+        vector, as :func:`rabrl_jax.costmap` with ``unknown=``; §7).
       units: ``"cells"`` or ``"metres"``.
       threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
       interval: credible mass of ``cost_interval``, in ``(0, 1)``.
-      c_min, reference: the costmaps of SPEC 7 (``reference=None``: the largest reward any
+      c_min, reference: the costmaps of §7 (``reference=None``: the largest reward any
         support vector gives a passable cell).
       feature_names: optional ``D`` names for the summary.
       mass_tol: posterior mass that may be left out of the cost distribution.

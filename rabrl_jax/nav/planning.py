@@ -1,11 +1,11 @@
-"""Least-cost path planning on a costmap (SPEC 7).
+"""Least-cost path planning on a costmap (§7).
 
 The planner is scikit-image's minimum-cost-path search (:class:`skimage.graph.MCP_Geometric`)
 on the 8-connected grid. A move between neighbouring cells ``a`` and ``b`` costs
 ``d(a, b) * (cost(a) + cost(b)) / 2`` with ``d = 1`` for straight and ``d = sqrt(2)`` for
 diagonal moves, so that on a uniform costmap a diagonal move costs ``sqrt(2)`` times the cell
 cost. Cells with an infinite (or NaN) cost are lethal and never entered. Unknown cells (never
-observed, SPEC 7) are planned through at the cost they carry: :func:`rabrl_jax.costmap` with
+observed, §7) are planned through at the cost they carry: :func:`rabrl_jax.costmap` with
 ``unknown=`` gives them the risk-averse cost, and :func:`rabrl_jax.load_costmap` the file's
 ``unknown_cost``.
 """
@@ -45,7 +45,7 @@ def _check_cell(name: str, cell, cost: np.ndarray) -> tuple[int, int]:
 
 
 def plan(costmap, start, goal) -> np.ndarray:
-    """Least-cost 8-connected path from ``start`` to ``goal`` (SPEC 7).
+    """Least-cost 8-connected path from ``start`` to ``goal`` (§7).
 
     Args:
       costmap: ``[H, W]`` positive costs with ``inf`` (or NaN) for lethal cells, e.g. from

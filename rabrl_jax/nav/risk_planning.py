@@ -1,11 +1,11 @@
-"""Risk-aware planning over the posterior: CVaR of a path's cost (SPEC 11.1).
+"""Risk-aware planning over the posterior: CVaR of a path's cost (§11.1).
 
 For a path ``xi`` and a weight vector ``w`` the path's cost is
 
 .. math:: C_w(\\xi) = \\sum_{\\text{moves } (s \\to s')} \\ell(s \\to s')\\, \\mathrm{cost}_w(s'),
 
 with ``l = 1`` for straight and ``sqrt(2)`` for diagonal moves and ``cost_w`` the costmap of
-``w`` (SPEC 7, :func:`rabrl_jax.costmap`, one shared reference ``R_ref``). Under the posterior
+``w`` (§7, :func:`rabrl_jax.costmap`, one shared reference ``R_ref``). Under the posterior
 ``p(w)`` (restricted to its support ``w_1 .. w_K``) ``C`` is a discrete random variable, and the
 risk-aware plan minimises
 
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 MOVE_COSTS = ("entered", "mean")
-"""``"entered"``: a move costs ``l * cost(cell entered)`` (SPEC 11.1); ``"mean"``:
+"""``"entered"``: a move costs ``l * cost(cell entered)`` (§11.1); ``"mean"``:
 ``l * (cost(from) + cost(to)) / 2``, the convention of :func:`rabrl_jax.plan` and
 :func:`rabrl_jax.path_cost`."""
 
@@ -54,7 +54,7 @@ _MAX_DENSE = 50_000_000  # largest K * m the cost rows may have
 
 
 class CVaRPlan(NamedTuple):
-    """A risk-aware plan (SPEC 11.1).
+    """A risk-aware plan (§11.1).
 
     Attributes:
       path: ``[T, 2]`` int64 cells, start first, goal last.
@@ -144,7 +144,7 @@ def _check_cell(name, cell, passable) -> tuple[int, int]:
 def support_reference(mdp, weights, unknown=None) -> float:
     """``max_k max_s w_k . phi(s)`` over passable cells (not ``unknown`` ones): the smallest
     ``R_ref`` for which every support vector's costmap is linear in ``w`` (no clipping in
-    SPEC 7's ``max(., 0)``)."""
+    §7's ``max(., 0)``)."""
     known = mdp.passable_np if unknown is None else mdp.passable_np & ~unknown
     if not known.any():
         known = mdp.passable_np
@@ -202,10 +202,10 @@ def _check_unknown(mdp, unknown):
 def _cost_model(
     mdp, weights, c_min: float, reference: float, unknown=None, unknown_reward=None
 ) -> _CostModel:
-    """Per-cell costs of every support vector as ``coef [K, m] . basis(s)`` (SPEC 7).
+    """Per-cell costs of every support vector as ``coef [K, m] . basis(s)`` (§7).
 
     Known cells: ``basis = [1, phi(s)]`` (``coef = [R_ref + c_min, -w_k]``) when no costmap
-    clips, else an indicator of the cell's distinct feature vector. Unknown cells (SPEC 7: no
+    clips, else an indicator of the cell's distinct feature vector. Unknown cells (§7: no
     terrain evidence) get one more indicator column with ``coef = max(R_ref - r_u, 0) + c_min``,
     ``r_u = unknown_reward`` or, by default, ``min(w_k)`` as :func:`rabrl_jax.costmap`.
     """
@@ -279,17 +279,17 @@ def path_costs(
     unknown=None,
     unknown_reward: float | None = None,
 ) -> np.ndarray:
-    """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (SPEC 11.1).
+    """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (§11.1).
 
     Args:
       mdp: the grid (features, passable, connectivity).
       weights: ``[K, D]`` (or ``[D]``).
       path: ``[T, 2]`` cells, each step a move of the grid.
-      c_min, reference: the costmap of SPEC 7 (``reference=None``:
+      c_min, reference: the costmap of §7 (``reference=None``:
         :func:`support_reference` of ``weights``).
       move_cost: one of :data:`MOVE_COSTS`.
       unknown, unknown_reward: cells perception never observed and their reward, as in
-        :func:`rabrl_jax.costmap` (SPEC 7).
+        :func:`rabrl_jax.costmap` (§7).
 
     Raises:
       ValueError: on a path that leaves the map, enters an obstacle or jumps.
@@ -500,7 +500,7 @@ def cvar_plan(
     unknown_reward: float | None = None,
 ) -> CVaRPlan:
     """The path minimising ``lam E[C] + (1 - lam) CVaR_alpha[C]`` over the posterior
-    (SPEC 11.1).
+    (§11.1).
 
     One linear program over move flows (scipy ``linprog(method="highs")``), with variables
     ``x [E] >= 0`` (directed moves between passable cells), ``y [m]`` (the path's basis
@@ -520,12 +520,12 @@ def cvar_plan(
       alpha: CVaR level in ``(0, 1]``: ``1`` is the posterior mean cost, smaller is more
         risk-averse.
       lam: weight of the mean in ``[0, 1]``.
-      c_min: the costmap's ``c_min`` (SPEC 7).
+      c_min: the costmap's ``c_min`` (§7).
       reference: the costmaps' common ``R_ref``; ``None`` is :func:`support_reference`, the
         largest reward any support vector gives a passable cell (``max(W)`` for one-hot
         features), so that every costmap is linear in ``w``.
       mass_tol: posterior mass that may be left out of the support (reported).
-      move_cost: one of :data:`MOVE_COSTS` (``"entered"``, SPEC 11.1, by default).
+      move_cost: one of :data:`MOVE_COSTS` (``"entered"``, §11.1, by default).
       method: ``"columns"`` (default) solves the LP by column generation over paths: a small
         master LP over a convex combination of paths (HiGHS) and, for pricing, one Dijkstra
         on the mixture costmap ``sum_k q_k cost_k`` of the master's duals ``q``, until no path
@@ -536,7 +536,7 @@ def cvar_plan(
       time_limit: optional HiGHS time limit in seconds.
       unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
         :func:`rabrl_jax.unobserved`): their reward is ``unknown_reward`` (default ``min(w_k)``
-        for each support vector, as :func:`rabrl_jax.costmap`), not their features' (SPEC 7).
+        for each support vector, as :func:`rabrl_jax.costmap`), not their features' (§7).
       unknown_reward: see ``unknown``.
 
     Returns:

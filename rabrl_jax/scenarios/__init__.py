@@ -1,4 +1,4 @@
-"""Scenarios: the containers, the file format and the built-in village (SPEC 8)."""
+"""Scenarios: the containers, the file format and the built-in village (§8)."""
 
 from rabrl_jax.scenarios.builtins import BUILTIN_SCENARIOS
 from rabrl_jax.scenarios.loader import load_scenario, save_scenario

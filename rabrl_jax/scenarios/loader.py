@@ -20,7 +20,7 @@ relative to the YAML's folder::
       - {name: T1, start: [10, 4], goal: [10, 60]}
     dangerous: mud                # optional: the terrain whose risk (3.15) is reported
 
-Conventions. Grid rows grow with ``y`` and columns with ``x`` (SPEC 1). NPZ arrays are in grid
+Conventions. Grid rows grow with ``y`` and columns with ``x`` (§1). NPZ arrays are in grid
 order (row 0 at the origin). PNG images are in the ROS map convention: image row 0 is the top
 of the map, so image rows are flipped relative to the grid. A terrain PNG's grey value ``v``
 is the feature ``v / 255`` (``v / 65535`` for 16-bit); in a passable PNG, grey ``>= 128``
@@ -37,7 +37,7 @@ CSV files may start with a UTF-8 byte-order mark (Excel). Files are read with
 ``yaml.safe_load`` and ``np.load(allow_pickle=False)`` only.
 
 ``load_scenario("village")`` and ``load_scenario("village-small")`` return the built-in
-village of :mod:`rabrl_jax.scenarios.village` (SPEC 8) instead of reading files
+village of :mod:`rabrl_jax.scenarios.village` (§8) instead of reading files
 (:mod:`rabrl_jax.scenarios.builtins`).
 """
 

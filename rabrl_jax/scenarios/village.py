@@ -1,4 +1,4 @@
-"""The built-in village of the reward-learning experiment (SPEC 8), generated from a seed.
+"""The built-in village of the reward-learning experiment (§8), generated from a seed.
 
 A semi-structured village on a grid of blocks separated by 3-cell asphalt roads. Terrains
 (feature channels, in this order): ``grass``, ``asphalt``, ``mud``. Obstacles: buildings
@@ -124,7 +124,7 @@ def _mud_patch(rng, h: int, w: int) -> np.ndarray:
 
 
 def generate(seed: int = 0, *, small: bool = False, dtype=jnp.float32) -> Village:
-    """Generate the village (SPEC 8).
+    """Generate the village (§8).
 
     Args:
       seed: seed of the numpy ``Generator`` that places blocks, obstacles, mud, demonstrations.
@@ -278,7 +278,7 @@ def _demonstrations(rng, labels, passable, train_cols, r0s, c0s, hs, ws, lay):
 
 
 def noisy_mdp(village: Village, rng, *, relabel: float = 0.03, blur: float = 0.7) -> GridMDP:
-    """The village as seen by one run's imperfect mapping (SPEC 8).
+    """The village as seen by one run's imperfect mapping (§8).
 
     Args:
       village: the :class:`Village`.

@@ -1,4 +1,4 @@
-"""``rabrl beyond``: CVaR planning and active demonstration queries on the village (SPEC 11).
+"""``rabrl beyond``: CVaR planning and active demonstration queries on the village (§11).
 
     rabrl beyond [--out results/beyond] [--small] [--seeds 5] [--rounds 5]
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "beyond",
-        help="CVaR planning and active queries on the village (SPEC 11), tables and figures",
+        help="CVaR planning and active queries on the village (§11), tables and figures",
         description=(
             "Risk vs path length of the entropy rule, CVaR plans and the maxent baseline, and "
             "active vs random demonstration queries, on the built-in village."

@@ -1,4 +1,4 @@
-"""``rabrl check``: the plan monitor (SPEC 11.3) on a path from any planner.
+"""``rabrl check``: the plan monitor (§11.3) on a path from any planner.
 
     rabrl check SCENARIO --path PATH.csv [--epsilon 0.01] [--alpha 0.1] [--beta 0.3]
 
@@ -23,7 +23,7 @@ from rabrl_jax.cli.args import allow_number_lists
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "check",
-        help="monitor a planned path: uncertain terrain, cost distribution (SPEC 11.3)",
+        help="monitor a planned path: uncertain terrain, cost distribution (§11.3)",
         description=(
             "Check a path (cells or poses in metres, CSV) against the exact posterior of the "
             "scenario's demonstrations before it is executed."

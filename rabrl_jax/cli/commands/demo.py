@@ -1,4 +1,4 @@
-"""``rabrl demo``: the village reward-learning experiment (SPEC 8), tables printed.
+"""``rabrl demo``: the village reward-learning experiment (§8), tables printed.
 
     rabrl demo [--out results/village] [--small] [--seed 0]
 

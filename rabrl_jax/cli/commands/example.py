@@ -1,4 +1,4 @@
-"""``rabrl example``: the built-in small example of the engine core (SPEC 2-5).
+"""``rabrl example``: the built-in small example of the engine core (§2-5).
 
 Generates a map with three terrains where the demonstrations avoid the third one entirely,
 learns the exact posterior, and prints marginals, normalised entropies and risk-averse weights.

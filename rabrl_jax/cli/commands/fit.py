@@ -1,9 +1,9 @@
-"""``rabrl fit``: learn risk-averse weights on a scenario and write its costmap (SPEC 4-7).
+"""``rabrl fit``: learn risk-averse weights on a scenario and write its costmap (§4-7).
 
     rabrl fit SCENARIO [--beta 0.3] [--epsilon 0.01] [--values -2,-1,0,1] [--out DIR] [--mcmc]
 
 Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-averse weights
-(SPEC 5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, SPEC 7) and
+(§5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, §7) and
 ``DIR/weights.yaml``. ``DIR`` defaults to ``fit-<scenario name>``.
 """
 

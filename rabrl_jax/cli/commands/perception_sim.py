@@ -1,4 +1,4 @@
-"""``rabrl perception-sim``: the over-segmentation simulator experiments (SPEC 9.3).
+"""``rabrl perception-sim``: the over-segmentation simulator experiments (§9.3).
 
 Runs :mod:`rabrl_jax.experiments.perception_sim`: render a drive, simulate over-segmentation for the
 source's three experiments, project, count traversal evidence, refine, and write the tables
@@ -17,7 +17,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "perception-sim",
         help="run the three over-segmentation simulator experiments (label refinement)",
-        description="Render a drive, simulate over-segmentation (SPEC 9.3), refine labels from "
+        description="Render a drive, simulate over-segmentation (§9.3), refine labels from "
         "per-terrain demonstrations, and write tables and figures.",
     )
     p.add_argument(

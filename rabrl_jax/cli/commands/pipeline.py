@@ -1,4 +1,4 @@
-"""``rabrl pipeline``: unlabeled images to risk-averse costmaps (SPEC 9.5, 9.6, 10).
+"""``rabrl pipeline``: unlabeled images to risk-averse costmaps (§9.5, 9.6, 10).
 
     rabrl pipeline rendered [--out results/pipeline] [--small] [--seed 0] [--frames N]
     rabrl pipeline BAG --camera cam.yaml --terrains terrains.yaml [--out DIR]
@@ -31,7 +31,7 @@ def add_parser(subparsers) -> None:
         "pipeline",
         help="images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
         description=(
-            "The combined pipeline (SPEC 10): unsupervised scene labeling of an image stream "
+            "The combined pipeline (§10): unsupervised scene labeling of an image stream "
             "(the built-in rendered drive, or a ROS bag), label refinement from per-terrain "
             "demonstrations, reward learning (RABRL with the modified uniform prior at "
             "epsilon 0.8, and the maxent baseline), costmaps and planning."

@@ -1,5 +1,5 @@
-"""``rabrl plan``: a least-cost path on a fitted costmap (SPEC 7), or a risk-aware plan over the
-posterior (SPEC 11.1).
+"""``rabrl plan``: a least-cost path on a fitted costmap (§7), or a risk-aware plan over the
+posterior (§11.1).
 
     rabrl plan SCENARIO --start R,C --goal R,C [--costmap fit-<name>/costmap.yaml] [--out P.csv]
     rabrl plan SCENARIO --start R,C --goal R,C --risk cvar --alpha 0.1 [--lam 0] [--beta 0.3]
@@ -78,7 +78,7 @@ def parse_cell(text: str, name: str) -> tuple[int, int]:
 
 
 def fit_posterior(scen, *, beta: float, values, step_cost: float | None = None):
-    """The exact posterior of a scenario's demonstrations (modified uniform prior, SPEC 3-4).
+    """The exact posterior of a scenario's demonstrations (modified uniform prior, §3-4).
 
     Raises:
       ValueError: on a bad ``beta`` or a scenario without demonstrations.
@@ -233,7 +233,7 @@ def run(args) -> int:
         if not (0.0 <= args.lam <= 1.0):
             raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
         post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
-        unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (SPEC 7)
+        unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (§7)
         unseen = unseen if unseen.any() else None
         res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam, unknown=unseen)
         cells = res.path

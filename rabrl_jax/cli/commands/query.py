@@ -1,4 +1,4 @@
-"""``rabrl query``: where should the next demonstration be? (SPEC 11.2)
+"""``rabrl query``: where should the next demonstration be? (§11.2)
 
     rabrl query SCENARIO [--top 5] [--samples 64] [--seed 0] [--epsilon 0.01] [--figure F.png]
 
@@ -21,7 +21,7 @@ from rabrl_jax.cli.args import allow_number_lists
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "query",
-        help="rank candidate demonstrations by expected information gain (SPEC 11.2)",
+        help="rank candidate demonstrations by expected information gain (§11.2)",
         description=(
             "Rank a grid of start/goal pairs by the expected information gain of a "
             "demonstration there, print the ranking and draw the top queries."

@@ -39,7 +39,7 @@ def add_parser(subparsers) -> None:
             "weights for every (beta, epsilon), and planned risk on the scenario's tests. "
             "Writes a CSV table and PNG heatmaps. Unless --step-cost is given, the whole grid "
             "uses one step cost, the default for the largest beta (the convergence bound "
-            "beta_max max(W) + log|A| + margin, SPEC 2), so that every weight vector and every "
+            "beta_max max(W) + log|A| + margin, §2), so that every weight vector and every "
             "beta is scored under the same c and they compare fairly; 'rabrl fit' uses the "
             "default for its own beta, so its c (and weights) can differ from the sweep's row "
             "of that beta: pass the same --step-cost to both to compare."

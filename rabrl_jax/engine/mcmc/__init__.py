@@ -1,13 +1,13 @@
-"""Continuous posteriors over reward weights by MCMC (SPEC 4-5).
+"""Continuous posteriors over reward weights by MCMC (§4-5).
 
 The discrete posterior (:func:`rabrl_jax.discrete_posterior`) grows as ``|W|^D``. For more
 features or finer values this package samples the continuous posterior over ``w in R^D``
 
 .. math:: \\log p(w | D) = \\sum_i \\log P(\\xi_i | w) + \\log p(w) + \\text{const}
 
-(SPEC 2 likelihood, SPEC 4 continuous priors) with `blackjax <https://blackjax-devs.github.io>`_
+(§2 likelihood, §4 continuous priors) with `blackjax <https://blackjax-devs.github.io>`_
 samplers, several chains in one ``vmap``, and selects risk-averse weights from histograms of
-the samples on user bins (SPEC 5)::
+the samples on user bins (§5)::
 
     res = rabrl_jax.mcmc_posterior(mdp, demos, beta=1.0, prior=GaussianPrior(0.0, 1.0),
                                    step_cost=5.0, key=jax.random.key(0))
@@ -33,7 +33,7 @@ The rest: :mod:`.density` (the log-densities), :mod:`.chains` (compiling and run
 Support and priors. Priors with bounded support (:class:`BoxPrior`) are sampled in an
 unconstrained space (a logistic transform with its log-Jacobian); samples are reported in weight
 space. With the undiscounted model the soft values only converge when every step has negative
-soft value (SPEC 2). The sampler's support is therefore restricted to the weight vectors with
+soft value (§2). The sampler's support is therefore restricted to the weight vectors with
 ``beta * max_s w . phi(s) + log|A| <= c - margin`` (``margin`` = :data:`BOUND_MARGIN`); outside
 it the log-density is ``-inf`` and the solver never runs there. Choose ``step_cost`` so that
 this region holds the posterior mass you care about (``step_cost=None`` uses

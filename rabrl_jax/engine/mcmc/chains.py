@@ -71,7 +71,7 @@ def compiled(density, sampler: str, num_warmup: int):
 
 def _warm_chunk(density, step, keys, state, params, data):
     """Sampling steps that carry the soft values of the chain's last position and start every
-    solve of the next step from them (SPEC 11.4): one extra warm solve per step."""
+    solve of the next step from them (§11.4): one extra warm solve per step."""
     warm0 = density.values(data, state.position)
 
     def body(carry, k):

@@ -1,4 +1,4 @@
-"""Log-densities sampled by the MCMC drivers (SPEC 2, 4).
+"""Log-densities sampled by the MCMC drivers (§2, 4).
 
 Each density is a hashable object ``density(data, z) -> scalar`` (the jit cache key; its array
 inputs travel in ``data``, a pytree) with ``density.output(data, z)``, what is recorded per
@@ -26,7 +26,7 @@ from rabrl_jax.engine.mdp import (
 __all__ = ["BOUND_MARGIN", "IRLData", "IRLDensity", "UserDensity"]
 
 BOUND_MARGIN = 0.05
-"""Margin below the step-cost convergence bound that limits the sampler's support (SPEC 2)."""
+"""Margin below the step-cost convergence bound that limits the sampler's support (§2)."""
 
 
 class IRLData(NamedTuple):
@@ -41,7 +41,7 @@ class IRLData(NamedTuple):
         (:meth:`rabrl_jax.priors.ContinuousPrior.params`).
       phi_passable: ``[N, D]`` features of the passable cells (for the bound).
       bound: scalar; ``beta * max_s w . phi(s)`` must stay ``<= bound``.
-      warm: ``None``, or ``[G, H, W]`` soft values to warm-start every solve from (SPEC 11.4;
+      warm: ``None``, or ``[G, H, W]`` soft values to warm-start every solve from (§11.4;
         same fixed point, fewer sweeps), set per step by the sampler when
         :attr:`IRLDensity.warm_start` is on.
     """
@@ -63,7 +63,7 @@ class IRLDensity:
 
     .. math:: \\sum_i \\log P(\\xi_i | w(z)) + \\log p(w(z)) + \\log |dw/dz|
 
-    (SPEC 2 likelihood, SPEC 4 prior), ``-inf`` outside the convergent region
+    (§2 likelihood, §4 prior), ``-inf`` outside the convergent region
     ``beta * max_s w . phi(s) <= bound`` when ``bounded``. Hashable (a jit cache key).
 
     Attributes:

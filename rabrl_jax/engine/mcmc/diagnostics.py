@@ -1,8 +1,8 @@
-"""Convergence diagnostics and histogram bins of MCMC samples (SPEC 4-5).
+"""Convergence diagnostics and histogram bins of MCMC samples (§4-5).
 
 R-hat and bulk ESS are blackjax's rank-normalised split R-hat and bulk effective sample size
 (Vehtari et al. 2021); the histogram marginals on user bins and their normalised entropy
-(SPEC 3 (3.14)) feed the risk-averse selection of SPEC 5.
+(§3 (3.14)) feed the risk-averse selection of §5.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ __all__ = [
 ]
 
 DEFAULT_BIN_VALUES = DEFAULT_BINS
-"""Default bin centres: the source's value set ``W`` (SPEC 3)."""
+"""Default bin centres: the source's value set ``W`` (§3)."""
 
 
 def bin_edges(values: np.ndarray) -> np.ndarray:

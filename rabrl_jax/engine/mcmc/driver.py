@@ -1,4 +1,4 @@
-"""The MCMC drivers: :func:`mcmc_posterior` (the IRL posterior, SPEC 4) and
+"""The MCMC drivers: :func:`mcmc_posterior` (the IRL posterior, §4) and
 :func:`sample_log_density` (any log-density on ``R^D``)."""
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ def sample_log_density(
 
 
 def _convergence_bound(mdp: GridMDP, c: float, step_cost, bounded: bool) -> float:
-    """``c - log|A| - BOUND_MARGIN``, the bound on ``beta * max_s w . phi(s)`` (SPEC 2)."""
+    """``c - log|A| - BOUND_MARGIN``, the bound on ``beta * max_s w . phi(s)`` (§2)."""
     if not math.isfinite(c):
         raise ValueError(f"step_cost must be finite, got {step_cost!r}")
     log_a = math.log(mdp.num_actions)
@@ -164,7 +164,7 @@ def _convergence_bound(mdp: GridMDP, c: float, step_cost, bounded: bool) -> floa
     if bounded and bound <= 0:
         raise ValueError(
             f"step_cost {c:.4g} is too small: with discount 1 soft value iteration needs "
-            f"c > log|A| + {BOUND_MARGIN} = {log_a + BOUND_MARGIN:.4g} even at w = 0 (SPEC 2)"
+            f"c > log|A| + {BOUND_MARGIN} = {log_a + BOUND_MARGIN:.4g} even at w = 0 (§2)"
         )
     return bound
 
@@ -193,7 +193,7 @@ def _start(prior, initial_position, C, D, key, phi, beta, bound, bounded):
             raise ValueError(
                 f"initial position of chain {ch}, {w0[ch].tolist()}, is outside the convergent "
                 f"region beta * max_s w.phi(s) <= c - log|A| - {BOUND_MARGIN} = {bound:.4g} "
-                f"(SPEC 2): start lower or raise step_cost"
+                f"(§2): start lower or raise step_cost"
             )
     return x0, w0
 
@@ -218,9 +218,9 @@ def mcmc_posterior(
     max_rhat: float = 1.01,
     warm_start: bool = False,
 ) -> MCMCResult:
-    """Sample the continuous posterior ``p(w | demos)`` over ``w in R^D`` (SPEC 4).
+    """Sample the continuous posterior ``p(w | demos)`` over ``w in R^D`` (§4).
 
-    ``log p(w | D) = sum_i log P(xi_i | w) + log p(w)``, the log-likelihood of SPEC 2 (its
+    ``log p(w | D) = sum_i log P(xi_i | w) + log p(w)``, the log-likelihood of §2 (its
     gradient is feature matching, computed by the adjoint ``custom_vjp`` of
     :func:`rabrl_jax.engine.mdp.demo_log_likelihood`). All chains run in one ``vmap``; warm-up and
     sampling are jit-compiled once per configuration and reused by later calls.
@@ -233,7 +233,7 @@ def mcmc_posterior(
         :class:`BoxPrior` or :class:`DirichletSoftmaxPrior`); ``None`` is
         :func:`rabrl_jax.priors.default_prior` on the bins: uniform on the box they span, so
         that a feature without evidence keeps a uniform histogram and is flagged by the
-        risk-averse selection (SPEC 5).
+        risk-averse selection (§5).
       step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost` for the bin values
         (recorded on the result). With ``discount = 1`` it must exceed ``log |A|``.
       num_chains: ``C >= 1``.
@@ -250,7 +250,7 @@ def mcmc_posterior(
       min_ess: warn when a feature's bulk ESS is below this; ``None`` is ``100 * num_chains``.
       max_rhat: warn when a feature's R-hat exceeds this (default 1.01).
       warm_start: start every sampling step's value iterations from the soft values of the
-        chain's last position (SPEC 11.4; same fixed point, so the same posterior; one extra
+        chain's last position (§11.4; same fixed point, so the same posterior; one extra
         warm solve per step). Warm-up always starts cold.
 
     Returns:

@@ -1,4 +1,4 @@
-"""Results of the MCMC posterior: samples, diagnostics and the SPEC 5 selection."""
+"""Results of the MCMC posterior: samples, diagnostics and the §5 selection."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ class MCMCDiagnostics(NamedTuple):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class MCMCResult:
-    """Samples of a continuous posterior and what SPEC 5 selects from them.
+    """Samples of a continuous posterior and what §5 selects from them.
 
     Provides the same ``marginals()`` / ``values`` interface as :class:`rabrl_jax.Posterior`,
     so :func:`rabrl_jax.risk_averse_weights` and :func:`rabrl_jax.select_weights` work on it.
@@ -126,7 +126,7 @@ class MCMCResult:
         return not self.warnings
 
     def marginals(self) -> np.ndarray:
-        """``[D, K]`` histogram of each feature's samples on the bins (SPEC 4-5).
+        """``[D, K]`` histogram of each feature's samples on the bins (§4-5).
 
         Bin ``k`` is centred on ``values[k]``; edges are the midpoints between centres, and the
         end bins are open (a sample below ``values[0]`` counts in the first bin, one above
@@ -172,7 +172,7 @@ class MCMCResult:
         return float(v[0] - 0.5 * (v[1] - v[0]))
 
     def risk_averse_weights(self, epsilon) -> np.ndarray:
-        """Risk-averse weights (SPEC 5) from the samples: per feature, if the histogram entropy
+        """Risk-averse weights (§5) from the samples: per feature, if the histogram entropy
         is ``>= 1 - epsilon``, ``min(risk_floor(), min_j mean_j)`` (never above any feature's
         sample mean), else the *sample* mean.
 

@@ -1,4 +1,4 @@
-"""Grid MDP and the maximum-entropy demonstrator model (SPEC.md sections 1-2).
+"""Grid MDP and the maximum-entropy demonstrator model (docs/method.md sections 1-2).
 
 The package is split by concept:
 

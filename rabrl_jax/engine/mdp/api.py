@@ -1,4 +1,4 @@
-"""User-facing functions of the demonstrator model (SPEC 2)."""
+"""User-facing functions of the demonstrator model (§2)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weigh
 
 PRECISION_RTOL = 1e-4
 """Relative rounding error of a log-likelihood (or visitation) above which a precision warning
-says "use float64" (SPEC 2, "Precision")."""
+says "use float64" (§2, "Precision")."""
 
 
 def warn_unconverged(converged, error, tol: float, what: str, stacklevel: int = 3) -> bool:
@@ -81,7 +81,7 @@ def check_solves(
     convergence: bool = True,
 ) -> tuple[bool, bool]:
     """Solve at ``weights`` ``[D]`` or ``[B, D]`` and warn (naming ``what``) when a solve did not
-    converge or float32 cannot hold the log-likelihood's digits (SPEC 2). For results computed
+    converge or float32 cannot hold the log-likelihood's digits (§2). For results computed
     inside a trace (MCMC, gradient ascent), checked at their final weights.
 
     Args:
@@ -113,7 +113,7 @@ def log_likelihood(
     step_cost: float,
     options: SolverOptions | None = None,
 ) -> jax.Array:
-    """Log-likelihood of demonstrations, summed over them (SPEC 2, (3.6)-(3.9)).
+    """Log-likelihood of demonstrations, summed over them (§2, (3.6)-(3.9)).
 
     ``log P(D | w) = sum_i sum_t log pi_w(a_t | s_t)``, one soft value iteration per distinct
     goal. Differentiable with respect to ``weights`` (feature matching, see
@@ -181,7 +181,7 @@ def expected_feature_counts(
     options: SolverOptions | None = None,
 ) -> jax.Array:
     """Expected feature counts ``E[phi] = sum_s D(s) phi(s)`` from the demonstration's start to
-    its goal (SPEC 2, (3.8)): the start distribution is pushed forward through the policy, mass
+    its goal (§2, (3.8)): the start distribution is pushed forward through the policy, mass
     is absorbed at the goal, and the goal is not counted.
 
     Args:
@@ -279,7 +279,7 @@ def soft_values(
     options: SolverOptions | None = None,
 ) -> ValueResult:
     """Soft values ``V [H, W]`` towards ``goal`` ``(row, col)``, ``-inf`` where unreachable
-    (SPEC 2), with the convergence flag, the sweeps and the estimated error (a warning when it
+    (§2), with the convergence flag, the sweeps and the estimated error (a warning when it
     did not converge)."""
     beta = check_beta(beta)
     c = check_step_cost(step_cost)

@@ -1,4 +1,4 @@
-"""The demonstrator policy and the forward (visitation) pass (SPEC 2, (3.8))."""
+"""The demonstrator policy and the forward (visitation) pass (§2, (3.8))."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ FORWARD_BLOCK = 8
 
 
 def log_policy(values: jax.Array, reward: jax.Array, dyn: Dynamics, st: SolveSpec) -> jax.Array:
-    """``log pi(a | s) = Q(s, a) - logsumexp_b Q(s, b)`` as ``[A, H, W]`` (SPEC 2).
+    """``log pi(a | s) = Q(s, a) - logsumexp_b Q(s, b)`` as ``[A, H, W]`` (§2).
 
     Unavailable moves and unreachable cells get :data:`NEG`-like values.
     """
@@ -44,7 +44,7 @@ def move_probs(logpi: jax.Array, dyn: Dynamics, st: SolveSpec) -> list[jax.Array
 def forward_visitation(
     logpi: jax.Array, init: jax.Array, goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Expected state visitation ``D(s) = sum_t mu_t(s)`` from an initial measure (SPEC 2, (3.8)).
+    """Expected state visitation ``D(s) = sum_t mu_t(s)`` from an initial measure (§2, (3.8)).
 
     Pushes ``mu_0 = init`` forward through the policy, ``mu_{t+1}(s') = gamma sum_s mu_t(s)
     P(s' | s)``, absorbing mass at the goal (the goal is never counted), until

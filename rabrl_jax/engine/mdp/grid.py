@@ -1,10 +1,10 @@
-"""Grid MDP and the maximum-entropy demonstrator model (SPEC.md sections 1-2).
+"""Grid MDP and the maximum-entropy demonstrator model (docs/method.md sections 1-2).
 
 The world is an ``[H, W]`` grid of cells with terrain features ``phi [H, W, D]``
 (channels last) and a ``passable [H, W]`` mask. Moves go to the 4 or 8
 neighbouring cells; a move that leaves the grid or enters an impassable cell is
 unavailable (masked out). The demonstrator is Boltzmann-rational under maximum
-causal entropy IRL (3.6)-(3.9); for a goal ``g`` the soft values solve (SPEC 2)
+causal entropy IRL (3.6)-(3.9); for a goal ``g`` the soft values solve (§2)
 
 .. math::
 
@@ -49,7 +49,7 @@ MOVES_4 = ((-1, 0), (0, -1), (0, 1), (1, 0))
 
 
 def moves(connectivity: int) -> tuple[tuple[int, int], ...]:
-    """The action set: ``(d_row, d_col)`` offsets for 4- or 8-connected grids (SPEC 1)."""
+    """The action set: ``(d_row, d_col)`` offsets for 4- or 8-connected grids (§1)."""
     if connectivity == 8:
         return MOVES_8
     if connectivity == 4:
@@ -59,11 +59,11 @@ def moves(connectivity: int) -> tuple[tuple[int, int], ...]:
 
 @dataclasses.dataclass(frozen=True)
 class SolverOptions:
-    """Static options of soft value iteration (SPEC 2). Hashable: used as a jit static argument.
+    """Static options of soft value iteration (§2). Hashable: used as a jit static argument.
 
     Attributes:
       discount: ``gamma`` in ``(0, 1]``. ``1`` (default) is the goal-conditioned undiscounted
-        model of SPEC 2. With ``gamma < 1`` value iteration converges for any step cost, but
+        model of §2. With ``gamma < 1`` value iteration converges for any step cost, but
         with positive rewards the demonstrator prefers wandering to reaching the goal, which
         makes demonstrations that do reach it look unlikely.
       horizon: ``None`` (default) iterates to ``tol``. An integer ``T`` runs exactly ``T``
@@ -71,7 +71,7 @@ class SolverOptions:
         backward pass) and uses the resulting stationary policy; cells more than ``T`` steps
         from the goal are unreachable, so long demonstrations can become impossible.
       tol: convergence tolerance on the *estimated remaining error* of the values,
-        ``|V - V*| / max(1, |V|)`` on every reachable cell (SPEC 2, "Convergence"): the change
+        ``|V - V*| / max(1, |V|)`` on every reachable cell (§2, "Convergence"): the change
         over the last two sweeps times ``rho / (1 - rho)``, ``rho`` the contraction observed
         between blocks of sweeps. ``None`` picks ``1e-6`` for float32 and ``1e-13`` for float64
         (``1e-11`` for ``method="legacy"``, whose test is the per-sweep change).
@@ -147,7 +147,7 @@ class SolveSpec(NamedTuple):
 
 
 class GridMDP:
-    """An ``H x W`` grid world with terrain features (SPEC 1).
+    """An ``H x W`` grid world with terrain features (§1).
 
     Args:
       features: ``[H, W, D]`` array of terrain features (channels last, as images). Fractional
@@ -155,7 +155,7 @@ class GridMDP:
       passable: ``[H, W]`` bool mask; ``None`` means every cell is passable.
       connectivity: 8 (default) or 4 neighbouring moves.
       slip: probability that a move slips to a uniformly chosen *other* available move
-        (SPEC 1), in ``[0, 1)``; 0 (default) is deterministic.
+        (§1), in ``[0, 1)``; 0 (default) is deterministic.
       dtype: ``float32`` (default) or ``float64`` (needs ``jax.config.update("jax_enable_x64",
         True)``).
       resolution: metres per cell (used for pose conversion and path lengths).
@@ -297,7 +297,7 @@ class GridMDP:
             return -1
 
     def validate(self, demo: Demonstration, index: int = 0) -> None:
-        """Check that ``demo`` is a valid path on this grid (SPEC 1).
+        """Check that ``demo`` is a valid path on this grid (§1).
 
         Raises:
           ValueError: naming demonstration ``index`` and the offending step when a cell is off
@@ -328,7 +328,7 @@ class GridMDP:
         return np.array([self.action_index(s) for s in np.diff(demo.cells, axis=0)], np.int32)
 
     def reward_map(self, weights, *, beta, step_cost) -> jax.Array:
-        """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (SPEC 2, (3.4))."""
+        """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (§2, (3.4))."""
         w = jnp.asarray(weights, self.dtype)
         chex.assert_shape(w, (self.num_features,))
         return reward_map(self.dynamics.features, beta * w, step_cost)
@@ -336,7 +336,7 @@ class GridMDP:
 
 def available_moves(passable: np.ndarray, offsets) -> np.ndarray:
     """``[A, H, W]`` bool: move ``a`` from cell ``s`` stays on the grid and enters a passable
-    cell, and ``s`` itself is passable (SPEC 1)."""
+    cell, and ``s`` itself is passable (§1)."""
     H, W = passable.shape
     padded = np.zeros((H + 2, W + 2), bool)
     padded[1:-1, 1:-1] = passable

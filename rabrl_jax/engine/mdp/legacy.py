@@ -1,7 +1,7 @@
 """The soft value iteration of the engine before issue 10, kept selectable with
 ``SolverOptions(method="legacy")`` so that benchmarks compare old and new in one run.
 
-It stops when the per-sweep change is below ``tol`` (which on long paths is not the error, SPEC 2
+It stops when the per-sweep change is below ``tol`` (which on long paths is not the error, §2
 "Convergence") and caps at ``max_iters``. Do not use it for new work.
 """
 

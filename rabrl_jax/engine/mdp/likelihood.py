@@ -1,4 +1,4 @@
-"""Demonstrations as arrays, the log-likelihood and its adjoint gradient (SPEC 2)."""
+"""Demonstrations as arrays, the log-likelihood and its adjoint gradient (§2)."""
 
 from __future__ import annotations
 
@@ -86,8 +86,8 @@ def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
 
 
 def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
-    """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (SPEC 2), and its
-    rounding error estimate ``eps * (T - 1) * max_t |V(s_t)|`` (SPEC 2, "Precision": each
+    """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (§2), and its
+    rounding error estimate ``eps * (T - 1) * max_t |V(s_t)|`` (§2, "Precision": each
     step's term is a small difference of values of magnitude ``|V|``).
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
@@ -158,7 +158,7 @@ def demo_log_likelihood_plain(
     reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None
 ) -> LikelihoodResult:
     """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path).
-    ``init`` ``[G, H, W]``: optional warm start (SPEC 11.4)."""
+    ``init`` ``[G, H, W]``: optional warm start (§11.4)."""
     vals, _ = solve_all_goals(reward, demos, dyn, st, init)
     return ll_from_values(vals, reward, demos, dyn, st)
 
@@ -244,7 +244,7 @@ class _StaticHolder:
 
 
 def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec) -> jax.Array:
-    """``[M]`` per-demonstration log-likelihood ``sum_t log pi(a_t | s_t)`` (SPEC 2).
+    """``[M]`` per-demonstration log-likelihood ``sum_t log pi(a_t | s_t)`` (§2).
 
     Differentiable in ``reward``. For the infinite-horizon model the gradient is computed by
     the adjoint of the soft Bellman fixed point, one forward pass per goal:
@@ -255,14 +255,14 @@ def demo_log_likelihood(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec)
         \\mu, \\qquad \\mu = \\sum_t (\\gamma T(\\cdot | s_t, a_t) - e_{s_t}),
 
     which for deterministic undiscounted moves is feature matching, ``counts(xi) - D_{s_1}``
-    (SPEC 2, (3.8)). The finite-horizon variant is differentiated through its sweeps.
+    (§2, (3.8)). The finite-horizon variant is differentiated through its sweeps.
     """
     return demo_log_likelihood_warm(reward, demos, dyn, st, None)[0]
 
 
 def demo_log_likelihood_warm(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init):
     """``([M] log-likelihood, [G, H, W] values)``, the solve warm-started from ``init``
-    (``[G, H, W]`` values of a nearby reward for the same goals, or ``None``; SPEC 11.4).
+    (``[G, H, W]`` values of a nearby reward for the same goals, or ``None``; §11.4).
 
     The fixed point, hence the log-likelihood and its gradient (as :func:`demo_log_likelihood`),
     do not depend on ``init``; only the number of sweeps does. The returned values are the

@@ -1,5 +1,5 @@
 """Array kernels shared by the solvers and the forward pass: neighbour shifts, the unrolled
-``logsumexp``, action values and one soft Bellman sweep (SPEC 1-2)."""
+``logsumexp``, action values and one soft Bellman sweep (§1-2)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: SolveSpec) -> l
     """``Q(s, a)`` for every move from the neighbour values ``v_next[a] = V(s + o_a)``.
 
     Deterministic: ``Q_a = r + gamma V(s + o_a)``. With slip ``p`` and ``n`` available moves:
-    ``Q_a = r + gamma [(1 - p) V(s + o_a) + p / (n - 1) sum_{b != a} V(s + o_b)]`` (SPEC 1-2).
+    ``Q_a = r + gamma [(1 - p) V(s + o_a) + p / (n - 1) sum_{b != a} V(s + o_b)]`` (§1-2).
     Unavailable moves get :data:`NEG`.
     """
     g = st.discount
@@ -76,7 +76,7 @@ def action_values(v_next: list[jax.Array], r, dyn: Dynamics, st: SolveSpec) -> l
 
 
 def bellman(v, r, goal_mask, dyn: Dynamics, st: SolveSpec):
-    """One synchronous soft Bellman sweep (SPEC 2); ``V(g) = 0``, impassable cells ``NEG``."""
+    """One synchronous soft Bellman sweep (§2); ``V(g) = 0``, impassable cells ``NEG``."""
     q = action_values(neighbours(v, st.offsets, NEG), r, dyn, st)
     new = logsumexp_list(q)
     fixed = jnp.where(goal_mask, 0.0, NEG).astype(v.dtype)

@@ -1,7 +1,7 @@
-r"""Soft value iteration for one reward map and one goal (SPEC 2, "Convergence").
+r"""Soft value iteration for one reward map and one goal (§2, "Convergence").
 
 Both solvers iterate the soft Bellman operator from ``V = -inf`` except ``V(g) = 0`` (or from a
-warm start, SPEC 11.4), in blocks of sweeps, and stop only when
+warm start, §11.4), in blocks of sweeps, and stop only when
 
 1. every cell that can reach the goal (a breadth-first search on the move graph, which does not
    depend on the reward) has been reached by the soft iteration, and
@@ -113,7 +113,7 @@ def soft_value_iteration(
     st: SolveSpec,
     init: jax.Array | None = None,
 ) -> ValueResult:
-    """Soft value iteration for one reward map and one goal (SPEC 2).
+    """Soft value iteration for one reward map and one goal (§2).
 
     Iterates ``V <- r + log sum_a exp(gamma E[V(s')])`` from ``V = NEG`` (``V(g) = 0``), or from
     ``init``, until the estimated error is below ``tol`` on every reachable cell and every
@@ -125,7 +125,7 @@ def soft_value_iteration(
       goal_mask: ``[H, W]`` bool, true at the goal cell only.
       dyn: the grid's :class:`Dynamics`.
       st: static solver description (:meth:`GridMDP.static`).
-      init: optional ``[H, W]`` warm start (SPEC 11.4), e.g. the values of a nearby reward for
+      init: optional ``[H, W]`` warm start (§11.4), e.g. the values of a nearby reward for
         the same goal; cells at or below ``REACH`` start unreached. Same fixed point, usually
         fewer sweeps. Ignored by ``method="legacy"`` and finite horizons.
 

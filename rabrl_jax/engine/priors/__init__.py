@@ -1,4 +1,4 @@
-"""Priors over reward weights (SPEC 3-4).
+"""Priors over reward weights (§3-4).
 
 - :mod:`rabrl_jax.engine.priors.discrete`: priors over the discrete reward space ``W^D`` for
   :func:`rabrl_jax.discrete_posterior` (``uniform``, ``modified_uniform``, ``dirichlet``,

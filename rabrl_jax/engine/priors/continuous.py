@@ -1,4 +1,4 @@
-"""Continuous priors over reward weights ``w in R^D`` for the MCMC posterior (SPEC 4).
+"""Continuous priors over reward weights ``w in R^D`` for the MCMC posterior (§4).
 
 Each prior is a frozen dataclass that owns its log-density and the maps between weight space
 and the sampler's unconstrained space. The log-density and the transforms are static methods of
@@ -108,7 +108,7 @@ class ContinuousPrior:
 
 @dataclasses.dataclass(frozen=True)
 class GaussianPrior(ContinuousPrior):
-    """Independent Gaussian prior ``w_i ~ N(mean_i, scale_i^2)`` (SPEC 4).
+    """Independent Gaussian prior ``w_i ~ N(mean_i, scale_i^2)`` (§4).
 
     .. math:: \\log p(w) = \\sum_i -\\tfrac12 ((w_i - \\mu_i) / s_i)^2 - \\log s_i
               - \\tfrac12 \\log 2\\pi
@@ -144,7 +144,7 @@ class GaussianPrior(ContinuousPrior):
 
 @dataclasses.dataclass(frozen=True)
 class BoxPrior(ContinuousPrior):
-    """Uniform prior on the open box ``low_i < w_i < high_i`` (SPEC 4).
+    """Uniform prior on the open box ``low_i < w_i < high_i`` (§4).
 
     Sampled through ``w = low + (high - low) sigmoid(z)`` (with its log-Jacobian), so the
     gradient samplers never step outside the box.
@@ -204,7 +204,7 @@ class BoxPrior(ContinuousPrior):
 
 @dataclasses.dataclass(frozen=True)
 class DirichletSoftmaxPrior(ContinuousPrior):
-    """Dirichlet density at ``softmax(w)`` (SPEC 3 (3.11)-(3.12), continuous form), made proper.
+    """Dirichlet density at ``softmax(w)`` (§3 (3.11)-(3.12), continuous form), made proper.
 
     .. math::
 
@@ -213,7 +213,7 @@ class DirichletSoftmaxPrior(ContinuousPrior):
 
     ``softmax`` is invariant to adding a constant to every weight, so the Dirichlet term alone
     is flat along ``(1, ..., 1)`` (improper); the Gaussian on the mean weight ``bar w`` with
-    scale ``s = shift_scale`` fixes that direction. As in SPEC 3 no Jacobian of ``softmax`` is
+    scale ``s = shift_scale`` fixes that direction. As in §3 no Jacobian of ``softmax`` is
     included: the prior of ``w`` *is* the Dirichlet density evaluated at ``softmax(w)``.
 
     Attributes:
@@ -250,7 +250,7 @@ class DirichletSoftmaxPrior(ContinuousPrior):
 
 
 DEFAULT_BINS = (-2.0, -1.0, 0.0, 1.0)
-"""The source's value set ``W`` (SPEC 3), the default bin centres."""
+"""The source's value set ``W`` (§3), the default bin centres."""
 
 
 def default_prior(bins=None) -> BoxPrior:
@@ -259,7 +259,7 @@ def default_prior(bins=None) -> BoxPrior:
     For bin centres ``v_1 < ... < v_K`` (default ``W = (-2, -1, 0, 1)``) the box is
     ``(v_1 - (v_2 - v_1) / 2, v_K + (v_K - v_{K-1}) / 2)`` on every feature, i.e. exactly the
     union of the bins (``(-2.5, 1.5)`` by default). Why a box and not a Gaussian: risk-averse
-    selection (SPEC 5) flags a feature whose marginal entropy is ``>= 1 - epsilon``. A feature
+    selection (§5) flags a feature whose marginal entropy is ``>= 1 - epsilon``. A feature
     with no evidence keeps its prior, and the histogram of a box over equal-width bins is
     uniform (entropy 1 up to Monte Carlo noise, about ``1 - 0.0005`` with 2000 effective
     samples), so the feature is flagged as under the modified uniform prior of the discrete

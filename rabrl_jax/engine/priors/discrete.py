@@ -1,4 +1,4 @@
-"""Priors over the discrete reward space ``W^D`` (SPEC 3).
+"""Priors over the discrete reward space ``W^D`` (§3).
 
 Each prior is a small frozen object with ``log_prob(space) -> [|W|^D]`` (float64 numpy,
 normalised over the space, ``-inf`` where the prior is zero)::

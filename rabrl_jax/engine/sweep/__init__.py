@@ -1,12 +1,12 @@
 """Sweeps over ``beta`` and ``epsilon`` on large reward spaces, on every device, resumable.
 
-:func:`sweep` computes the exact posterior (SPEC 4) for every ``beta`` in one batched pass
+:func:`sweep` computes the exact posterior (§4) for every ``beta`` in one batched pass
 over the ``[B * N]`` axis of (beta, weight vector) pairs, then the marginals, entropies and
-risk-averse weights (SPEC 5) for every ``(beta, epsilon)`` cell. ``epsilon`` does not change
+risk-averse weights (§5) for every ``(beta, epsilon)`` cell. ``epsilon`` does not change
 the posterior, so the epsilon axis costs no value iteration (:meth:`SweepResult.select` gives
 weights for further epsilons at no cost either). Given an ``evaluate`` callable (e.g.
 :class:`rabrl_jax.nav.evaluation.PathEvaluator` over a scenario's test cases), it also plans
-on the costmap of each cell's weights and reports the risk and path length (SPEC 7).
+on the costmap of each cell's weights and reports the risk and path length (§7).
 
 The package, one concept a module:
 

@@ -58,7 +58,7 @@ class SweepResult:
       marginals: ``[B, D, K]`` (3.13).
       entropy: ``[B, D]`` normalised marginal entropy (3.14).
       mean: ``[B, D]`` posterior mean weights.
-      weights: ``[B, E, D]`` risk-averse weights (SPEC 5).
+      weights: ``[B, E, D]`` risk-averse weights (§5).
       risk: ``[B, E, T]`` fraction of the planned path on the dangerous feature, or ``None``.
       path_length: ``[B, E, T]`` planned path length in metres, or ``None``.
       test_names: ``T`` names of the test cases (empty without tests).

@@ -4,8 +4,8 @@ share the rows between processes, and assemble the posterior, marginals and weig
 The stages of :func:`sweep`: :func:`prepare` checks the inputs and makes the plan,
 :func:`open_store` opens (or creates) the chunk store and loads its rows, :func:`solve_rows`
 solves this process's missing chunks, :func:`wait_for_rows` collects the other processes'
-chunks, and :func:`summarise` computes the posterior (SPEC 4), the marginals, entropies and
-risk-averse weights (SPEC 5), and the planned risk of the test cases (SPEC 7).
+chunks, and :func:`summarise` computes the posterior (§4), the marginals, entropies and
+risk-averse weights (§5), and the planned risk of the test cases (§7).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ __all__ = [
 
 
 class Evaluator(Protocol):
-    """What plans the test cases of a sweep on each cell's weights (SPEC 7), e.g.
+    """What plans the test cases of a sweep on each cell's weights (§7), e.g.
     :class:`rabrl_jax.nav.evaluation.PathEvaluator`.
 
     Attributes:
@@ -331,8 +331,8 @@ def evaluate_cells(weights: np.ndarray, evaluate: Evaluator):
 
 
 def summarise(p: Problem, rows: Rows, solve_seconds: float, evaluate: Evaluator | None):
-    """The posterior ``[B, N]`` (SPEC 4), marginals, entropies, means and risk-averse weights
-    (SPEC 5), and the planned risk and length of the tests (SPEC 7), as a :class:`SweepResult`
+    """The posterior ``[B, N]`` (§4), marginals, entropies, means and risk-averse weights
+    (§5), and the planned risk and length of the tests (§7), as a :class:`SweepResult`
     without its stats."""
     post = posterior_.assemble_posterior(
         p.space,
@@ -391,7 +391,7 @@ def sweep(
     settings: SweepSettings | None = None,
     **overrides,
 ) -> SweepResult:
-    """A ``beta x epsilon`` sweep over the whole discrete reward space (SPEC 4-5, 7).
+    """A ``beta x epsilon`` sweep over the whole discrete reward space (§4-5, 7).
 
     Every beta is solved in one batched pass over the ``[B * N]`` axis (chunked, split over
     devices, optionally stored); the epsilons reuse the posterior.

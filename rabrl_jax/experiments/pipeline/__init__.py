@@ -1,4 +1,4 @@
-"""The combined pipeline, from unlabeled images to risk-averse costmaps (SPEC 9.5, 10).
+"""The combined pipeline, from unlabeled images to risk-averse costmaps (§9.5, 10).
 
 Stages, one function each:
 
@@ -9,7 +9,7 @@ Stages, one function each:
 3. **Projection** of the label images onto a map grid (``map_resolution`` metres, up to
    ``MAX_RANGE`` metres from the camera) and per-cell label shares.
 4. **Traversal evidence** from the per-terrain demonstrations (the drive's runs over one
-   terrain, trimmed by 1 m at each end) and **refinement** (SPEC 9.2) at ``epsilon`` 0.8
+   terrain, trimmed by 1 m at each end) and **refinement** (§9.2) at ``epsilon`` 0.8
    (and 0.4, 0.2 for the segmentation table).
 5. **Reward basis.** The refined channels (terrains, then unmapped labels) on the map,
    averaged into the coarser MDP grid (``mdp_resolution`` metres): ``phi [H, W, D]``.

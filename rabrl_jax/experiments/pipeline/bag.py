@@ -4,7 +4,7 @@ Two passes over the bag keep memory bounded by one USSL window whatever the bag'
 the first learns the USSL model (:class:`perception.ussl.StreamFitter`) and collects the
 frames' poses and times; the second labels each frame with the model and adds its
 projection to the map's label counts. Times (the terrains YAML, ``--start`` / ``--end``)
-count from the bag's start time (SPEC 9.6).
+count from the bag's start time (§9.6).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Settings and constants of the combined pipeline (SPEC 10)."""
+"""Settings and constants of the combined pipeline (§10)."""
 
 from __future__ import annotations
 

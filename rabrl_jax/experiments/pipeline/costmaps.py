@@ -1,4 +1,4 @@
-"""Costmaps of the bag path: cells the camera never saw are unknown, not free (SPEC 7)."""
+"""Costmaps of the bag path: cells the camera never saw are unknown, not free (§7)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""A second test drive for the bag path: footage that is not the first renderer's (SPEC 9.6).
+"""A second test drive for the bag path: footage that is not the first renderer's (§9.6).
 
 :func:`perception.render.second_scene` seen with :data:`perception.render.EVENING_LOOK`
 (procedural textures, dry grass, warm evening light, vignetting, sensor noise) from

@@ -1,4 +1,4 @@
-"""The terrains YAML of a bag run: when the drive was on which terrain (SPEC 9.6, 10)."""
+"""The terrains YAML of a bag run: when the drive was on which terrain (§9.6, 10)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The pipeline on the rendered drive, with ground truth and an expert (SPEC 10).
+"""The pipeline on the rendered drive, with ground truth and an expert (§10).
 
 Stages: frames (:func:`~rabrl_jax.experiments.pipeline.scene.render_stream`) -> USSL ->
 projection -> refinement (:func:`perceive`) -> segmentation metrics

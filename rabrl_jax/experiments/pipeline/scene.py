@@ -1,4 +1,4 @@
-"""The rendered drive of the pipeline: scene, drive, frames, hidden cost, expert (SPEC 10)."""
+"""The rendered drive of the pipeline: scene, drive, frames, hidden cost, expert (§10)."""
 
 from __future__ import annotations
 

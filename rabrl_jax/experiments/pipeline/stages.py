@@ -31,7 +31,7 @@ def label_classes(joint: np.ndarray) -> np.ndarray:
 def refine_all(
     evidence: np.ndarray, epsilon: float, reverse: bool = False, **kwargs
 ) -> dict[float, Refinement]:
-    """Refinements (SPEC 9.2) at the pipeline's ``epsilon`` and the table's ``SEG_EPSILONS``."""
+    """Refinements (§9.2) at the pipeline's ``epsilon`` and the table's ``SEG_EPSILONS``."""
     eps = sorted(set(SEG_EPSILONS) | {epsilon}, reverse=reverse)
     return {e: refine_labels(evidence, e, **kwargs) for e in eps}
 
@@ -146,7 +146,7 @@ def fit_models(mdp, demos, cfg: PipelineConfig) -> ModelFit:
 
 
 def evidence_notes(channels: Sequence[str], fit: ModelFit) -> list[str]:
-    """Plain-language warnings about what the demonstrations could not decide (SPEC 5).
+    """Plain-language warnings about what the demonstrations could not decide (§5).
 
     RABRL keeps a weight only where its marginal's entropy is at most ``1 - epsilon``; above
     that it falls back to ``min(W)``. When that happens to every terrain, the terrains are
