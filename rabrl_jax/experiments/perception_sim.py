@@ -28,7 +28,6 @@ Choices this script makes (§9.2 leaves them open):
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -54,6 +53,7 @@ from perception.render import (
     terrain_demonstrations,
 )
 from perception.simulate import experiment_config, label_space, simulate_stream
+from rabrl_jax.experiments.pipeline.report import write_table
 
 EPSILON = 0.8
 MAX_RANGE = 12.0  # metres; far ground is too coarse in the image to project reliably
@@ -169,22 +169,6 @@ def run_experiment(
         "under_entropy": before.under_entropy,
         "accuracy": {CLASS_NAMES[c]: float(a) for c, a in enumerate(before.accuracy)},
     }
-
-
-def _write_table(rows: list[dict[str, Any]], path: Path, title: str) -> None:
-    cols = list(rows[0].keys())
-    with open(path.with_suffix(".csv"), "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
-    lines = [
-        f"## {title}",
-        "",
-        "| " + " | ".join(cols) + " |",
-        "|" + "|".join("---" for _ in cols) + "|",
-    ]
-    lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
-    path.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
 _GT_COLOURS = np.array(
@@ -327,9 +311,9 @@ def run(
     for e in experiments:
         res = run_experiment(e, drive, seed + e, n_segments)
         results[e] = res
-        _write_table(res["evidence"], out / f"exp{e}_evidence", f"Experiment {e}: evidence")
-        _write_table(res["entropy"], out / f"exp{e}_entropy", f"Experiment {e}: entropy")
-        _write_table(res["counts"], out / f"exp{e}_counts", f"Experiment {e}: label counts")
+        write_table(res["evidence"], out / f"exp{e}_evidence", f"Experiment {e}: evidence")
+        write_table(res["entropy"], out / f"exp{e}_entropy", f"Experiment {e}: entropy")
+        write_table(res["counts"], out / f"exp{e}_counts", f"Experiment {e}: label counts")
         if figures:
             _write_figure(res, drive, len(drive["gt"]) // 3, out / f"exp{e}_frame.png")
         summary += [
