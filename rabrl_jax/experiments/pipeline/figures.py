@@ -126,12 +126,20 @@ def figure_segmentation(
     plt.close(fig)
 
 
-def figure_paths(path: Path, terrain, passable, phi, names, runs, paths, experts, demos) -> None:
-    """True and perceived terrain with the demonstrations, expert and planned paths."""
+def figure_paths(
+    path: Path, terrain, passable, phi, names, runs, paths, experts, demos, resolution=1.0
+) -> None:
+    """True and perceived terrain with the demonstrations, expert and planned paths, in metres.
+
+    ``resolution`` is the cell side in metres (the MDP grid's); the axes show ``x`` (columns)
+    and ``y`` (rows) in metres from the map's origin.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     true_rgb = CLASS_COLOURS[np.clip(terrain, 0, N_CLASSES - 1)].copy()
     true_rgb[~passable] = (0, 0, 0)
@@ -143,29 +151,45 @@ def figure_paths(path: Path, terrain, passable, phi, names, runs, paths, experts
         perc = CLASS_COLOURS[cls[best]].copy()
         perc[phi[..., :kc].sum(-1) <= 0] = (255, 255, 255)
     perc[~passable] = (0, 0, 0)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
+    res = float(resolution)
+    H, W = passable.shape
+    extent = (0.0, W * res, 0.0, H * res)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
     styles = {"expert": ("w", "-"), "rabrl": ("m", "--"), "maxent": ("y", ":")}
+
+    def xy(cells):  # cell centres in metres
+        return (cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res
+
     for ax, img, title in (
         (axes[0], true_rgb, "true terrain"),
-        (axes[1], perc, "perceived (white: no terrain seen)"),
+        (axes[1], perc, "perceived terrain (the reward basis)"),
     ):
-        ax.imshow(img, origin="lower")
+        ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
         ax.set_title(title)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
         for d in demos:
-            ax.plot(d[:, 1], d[:, 0], color="c", lw=1, alpha=0.7)
+            ax.plot(*xy(d), color="c", lw=1, alpha=0.7)
         for k in range(len(runs)):
             for name, cells in (("expert", experts[k]),) + tuple((m, paths[m][k]) for m in MODELS):
                 col, ls = styles[name]
-                ax.plot(
-                    cells[:, 1],
-                    cells[:, 0],
-                    color=col,
-                    ls=ls,
-                    lw=1.5,
-                    label=name if k == 0 else None,
-                )
-    axes[0].legend(loc="upper left", fontsize=8)
-    fig.suptitle("demonstrations (cyan), expert and planned paths")
-    fig.tight_layout()
+                ax.plot(*xy(cells), color=col, ls=ls, lw=1.5)
+    handles = [
+        Patch(color=CLASS_COLOURS[TERRAIN_CLASSES[i]] / 255, label=TERRAIN_NAMES[i])
+        for i in range(len(TERRAIN_NAMES))
+    ]
+    handles += [
+        Patch(color="k", label="obstacle"),
+        Patch(facecolor="w", edgecolor="0.5", label="no terrain seen (perceived panel)"),
+        Line2D([], [], color="c", lw=1, label="demonstrations"),
+    ]
+    handles += [
+        Line2D([], [], color=c, ls=ls, lw=1.5, label=f"{name} path")
+        for name, (c, ls) in styles.items()
+    ]
+    # a grey legend box, so that the white expert path shows
+    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=9, facecolor="0.8")
+    fig.suptitle(f"demonstrations, expert and planned paths ({len(runs)} runs)")
+    fig.tight_layout(rect=(0, 0.13, 1, 1))
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -350,6 +350,7 @@ def write_figures(out: Path, stream, per: Perception, cfg, maps, plans: Plans, d
         plans.paths,
         plans.experts,
         demo_cells,
+        resolution=cfg.map_resolution * cfg.mdp_factor,
     )
 
 
