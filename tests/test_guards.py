@@ -49,6 +49,23 @@ def test_step_cost_below_the_bound_is_refused(small):
     _post(small, step_cost=0.5, options=rj.SolverOptions(discount=0.9))
 
 
+def test_sweep_refuses_a_step_cost_below_the_bound(small):
+    # the sweep takes the same guard as the posterior, before any solve (largest beta 1.0:
+    # bound 1.0 * max(W) + log 8 = 3.079)
+    with pytest.raises(
+        ValueError, match=r"below the convergence bound.* = 3\.079.*default step cost is 3\.579"
+    ):
+        rj.sweep(
+            small.mdp,
+            list(small.demos),
+            rj.RewardSpace([-2, -1, 0, 1], 3),
+            betas=[0.3, 1.0],
+            epsilons=[0.0],
+            prior=rj.priors.modified_uniform(),
+            step_cost=2.9,
+        )
+
+
 def test_cli_step_cost_zero_exits_2_with_one_line(small, tmp_path, capsys):
     rc, out, err = _cli(
         ["fit", "village-small", "--step-cost", "0", "--out", str(tmp_path)], capsys

@@ -18,9 +18,9 @@ from typing import NamedTuple, Protocol
 import jax
 import numpy as np
 
+from rabrl_jax.engine import guards, selection
 from rabrl_jax.engine import posterior as posterior_
 from rabrl_jax.engine import priors as priors_
-from rabrl_jax.engine import selection
 from rabrl_jax.engine.devices import resolve_devices
 from rabrl_jax.engine.mdp import (
     DemoArrays,
@@ -196,10 +196,12 @@ def prepare(
     arrays = demo_arrays(mdp, as_demo_list(demos))
     st = mdp.static(options)
     devs = resolve_devices(settings.devices)
-    c = posterior_.default_step_cost(mdp, space, betas_arr) if step_cost is None else step_cost
-    c = float(c)
+    default_c = posterior_.default_step_cost(mdp, space, betas_arr)
+    c = float(default_c if step_cost is None else step_cost)
     if not math.isfinite(c):
         raise ValueError(f"step_cost must be finite, got {step_cost!r}")
+    guards.check_reward_scale(mdp, space, betas_arr)
+    guards.check_step_cost(mdp, space, betas_arr, c, st, default_c)
     G, M = int(arrays.goals.shape[0]), int(arrays.cells.shape[0])
     est = make_plan(mdp, G, M, space, betas_arr.size, devs, settings, proc, st)
     guard(est, devs, settings)
