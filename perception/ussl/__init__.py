@@ -36,5 +36,42 @@ A stream-based segmenter that learns the number of labels itself:
 Pure numpy / scipy / scikit-image; no ``jax``.
 """
 
-from perception.ussl.model import *  # noqa: F403
-from perception.ussl.model import __all__  # noqa: F401
+from perception.ussl.features import ColourTextureFeatures, FeatureExtractor
+from perception.ussl.labels import GlobalGraph, global_labels, prune_edges
+from perception.ussl.local import LocalModels, agglomerate, similarity, window_starts
+from perception.ussl.model import (
+    StreamFitter,
+    USSLConfig,
+    USSLModel,
+    USSLResult,
+    fit_model,
+    fit_stream,
+)
+from perception.ussl.superpixels import (
+    FrameSuperpixels,
+    frame_superpixels,
+    rag_edges,
+    temporal_edges,
+)
+
+__all__ = [
+    "ColourTextureFeatures",
+    "FeatureExtractor",
+    "FrameSuperpixels",
+    "GlobalGraph",
+    "LocalModels",
+    "USSLConfig",
+    "USSLModel",
+    "USSLResult",
+    "StreamFitter",
+    "agglomerate",
+    "fit_model",
+    "fit_stream",
+    "frame_superpixels",
+    "global_labels",
+    "prune_edges",
+    "rag_edges",
+    "similarity",
+    "temporal_edges",
+    "window_starts",
+]
