@@ -546,10 +546,52 @@ def cvar_plan(
       ValueError: on bad parameters, a start or goal off the map or on an obstacle, or a goal
         that cannot be reached from the start.
     """
-    import scipy.sparse as sp
-    from scipy.optimize import linprog
-
     t0 = time.perf_counter()
+    a, lam, cm, sup, s, g, unk, ref = _check_plan_inputs(
+        mdp, posterior, start, goal, alpha, lam, c_min, reference, mass_tol, move_cost, method,
+        unknown,
+    )  # fmt: skip
+    W = mdp.shape[1]
+    if s == g:
+        path = np.array([s], np.int64)
+        zeros = np.zeros(sup.prob.size)
+        return CVaRPlan(
+            path, 0.0, 0.0, 0.0, 0.0, np.stack([zeros, sup.prob], 1), sup.weights, a, lam,
+            ref, sup.dropped_mass, 1.0, 1, (0, 0, 0), time.perf_counter() - t0,
+        )  # fmt: skip
+    tail, head, length = _edges(mdp)
+    sid, gid = _check_reachable(mdp, s, g, tail, head)
+    model = _cost_model(mdp, sup.weights, cm, ref, unk, unknown_reward)
+    p = sup.prob
+    if method == "columns" and not integer:
+        paths, lp_bound, shape = _column_generation(
+            model, tail, head, length, move_cost, p, a, lam, sid, gid, mdp.shape[0] * W,
+            time_limit,
+        )  # fmt: skip
+    else:
+        paths, lp_bound, shape = _flow_program(
+            mdp, model, tail, head, length, move_cost, p, a, lam, sid, gid, integer, time_limit
+        )
+    if not paths:
+        raise ValueError("could not extract a path from the LP flow (numerical failure)")
+    ids, share, Ck, mean, cv, obj = _best_path(paths, model, move_cost, p, a, lam, W)
+    r, c = np.divmod(ids, W)
+    path = np.stack([r, c], axis=1).astype(np.int64)
+    return CVaRPlan(
+        path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
+        sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
+    )  # fmt: skip
+
+
+def _check_plan_inputs(
+    mdp, posterior, start, goal, alpha, lam, c_min, reference, mass_tol, move_cost, method,
+    unknown,
+):  # fmt: skip
+    """Checks :func:`cvar_plan`'s arguments and builds the posterior support.
+
+    Returns:
+      ``(alpha, lam, c_min, support, start, goal, unknown [H, W] or None, reference)``.
+    """
     if method not in ("columns", "flows"):
         raise ValueError(f"method must be 'columns' or 'flows', got {method!r}")
     a = _check_alpha(alpha)
@@ -571,112 +613,136 @@ def cvar_plan(
     ref = support_reference(mdp, sup.weights, unk) if reference is None else float(reference)
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
-    H, W = mdp.shape
-    if s == g:
-        path = np.array([s], np.int64)
-        zeros = np.zeros(sup.prob.size)
-        return CVaRPlan(
-            path, 0.0, 0.0, 0.0, 0.0, np.stack([zeros, sup.prob], 1), sup.weights, a, lam,
-            ref, sup.dropped_mass, 1.0, 1, (0, 0, 0), time.perf_counter() - t0,
-        )  # fmt: skip
+    return a, lam, cm, sup, s, g, unk, ref
+
+
+def _check_reachable(mdp, s, g, tail, head):
+    """The flat ids ``(start, goal)`` of two cells, after checking the goal can be reached.
+
+    Raises:
+      ValueError: if ``g`` is not in the strongly connected component of ``s``.
+    """
+    import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    tail, head, length = _edges(mdp)
-    E = tail.size
+    H, W = mdp.shape
     n_cells = H * W
-    graph = sp.csr_matrix((np.ones(E), (tail, head)), shape=(n_cells, n_cells))
+    graph = sp.csr_matrix((np.ones(tail.size), (tail, head)), shape=(n_cells, n_cells))
     _, comp = connected_components(graph, directed=True, connection="strong")
     sid, gid = s[0] * W + s[1], g[0] * W + g[1]
     if comp[sid] != comp[gid]:
         raise ValueError(f"the goal {g} cannot be reached from the start {s}")
+    return sid, gid
 
-    model = _cost_model(mdp, sup.weights, cm, ref, unk, unknown_reward)
+
+def _flow_program(
+    mdp, model, tail, head, length, move_cost, p, alpha, lam, sid, gid, integer, time_limit
+):
+    """The full flow LP (HiGHS interior point), or the mixed-integer program if ``integer``.
+
+    Variables ``x [E]`` (flows), ``y [m]`` (basis sums ``y = B^T x``), ``sigma`` and
+    ``z [K]`` (§11.1).
+
+    Returns:
+      ``(paths [(cell ids, share)], lp_bound, (rows, cols, nnz))``.
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
     A = model.coef  # [K, m]
     K, m = A.shape
-    p = sup.prob
+    E = tail.size
+    n_cells = mdp.shape[0] * mdp.shape[1]
+    a = alpha
+    # variables: x [E], y [m], sigma, z [K]
+    P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+    nx, ny = E, m
+    i_sigma = nx + ny
+    nvar = nx + ny + 1 + K
+    cost = np.zeros(nvar)
+    cost[nx : nx + ny] = lam * (p @ A)
+    use_cvar = lam < 1.0
+    if use_cvar:
+        cost[i_sigma] = 1.0 - lam
+        cost[i_sigma + 1 :] = (1.0 - lam) * p / a
 
-    if method == "columns" and not integer:
-        paths, lp_bound, shape = _column_generation(
-            model, tail, head, length, move_cost, p, a, lam, sid, gid, n_cells, time_limit
+    # conservation on passable cells: out - in = e_s - e_g
+    cell_ids = np.nonzero(mdp.passable_np.ravel())[0]
+    row_of = np.full(n_cells, -1)
+    row_of[cell_ids] = np.arange(cell_ids.size)
+    S = cell_ids.size
+    eidx = np.arange(E)
+    N = sp.csr_matrix(
+        (
+            np.concatenate([np.ones(E), -np.ones(E)]),
+            (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
+        ),
+        shape=(S, nvar),
+    )
+    b_flow = np.zeros(S)
+    b_flow[row_of[sid]] += 1.0
+    b_flow[row_of[gid]] -= 1.0
+    # y - P^T x = 0
+    Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
+    A_eq = sp.vstack([N, Y], format="csr")
+    b_eq = np.concatenate([b_flow, np.zeros(m)])
+    A_ub = b_ub = None
+    if use_cvar:  # a_k . y - sigma - z_k <= 0
+        A_ub = sp.hstack(
+            [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
+            format="csr",
         )
-    else:
-        # variables: x [E], y [m], sigma, z [K]
-        P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
-        nx, ny = E, m
-        i_sigma = nx + ny
-        nvar = nx + ny + 1 + K
-        cost = np.zeros(nvar)
-        cost[nx : nx + ny] = lam * (p @ A)
-        use_cvar = lam < 1.0
-        if use_cvar:
-            cost[i_sigma] = 1.0 - lam
-            cost[i_sigma + 1 :] = (1.0 - lam) * p / a
+        b_ub = np.zeros(K)
+    x_hi = 1.0 if integer else None
+    bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
+    options = {} if time_limit is None else {"time_limit": float(time_limit)}
+    res = linprog(
+        cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
+        options=options,
+    )  # fmt: skip
+    if res.status != 0:
+        raise ValueError(f"the CVaR linear program failed: {res.message}")
+    lp_bound = float(res.fun)
+    flow = res.x[:nx]
+    if integer:
+        flow = _integer_flow(cost, A_eq, b_eq, A_ub, b_ub, nx, ny, K, options)
+    paths = _decompose(flow, tail, head, sid, gid)
+    shape = (
+        A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
+        nvar,
+        A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
+    )
+    return paths, lp_bound, shape
 
-        # conservation on passable cells: out - in = e_s - e_g
-        cell_ids = np.nonzero(pas.ravel())[0]
-        row_of = np.full(n_cells, -1)
-        row_of[cell_ids] = np.arange(cell_ids.size)
-        S = cell_ids.size
-        eidx = np.arange(E)
-        N = sp.csr_matrix(
-            (
-                np.concatenate([np.ones(E), -np.ones(E)]),
-                (np.concatenate([row_of[tail], row_of[head]]), np.concatenate([eidx, eidx])),
-            ),
-            shape=(S, nvar),
-        )
-        b_flow = np.zeros(S)
-        b_flow[row_of[sid]] += 1.0
-        b_flow[row_of[gid]] -= 1.0
-        # y - P^T x = 0
-        Y = sp.hstack([-P.T, sp.identity(m), sp.csr_matrix((m, 1 + K))], format="csr")
-        A_eq = sp.vstack([N, Y], format="csr")
-        b_eq = np.concatenate([b_flow, np.zeros(m)])
-        A_ub = b_ub = None
-        if use_cvar:  # a_k . y - sigma - z_k <= 0
-            A_ub = sp.hstack(
-                [sp.csr_matrix((K, nx)), sp.csr_matrix(A), -np.ones((K, 1)), -sp.identity(K)],
-                format="csr",
-            )
-            b_ub = np.zeros(K)
-        x_hi = 1.0 if integer else None
-        bounds = [(0.0, x_hi)] * nx + [(None, None)] * (ny + 1) + [(0.0, None)] * K
-        options = {} if time_limit is None else {"time_limit": float(time_limit)}
-        res = linprog(
-            cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs-ipm",
-            options=options,
-        )  # fmt: skip
-        if res.status != 0:
-            raise ValueError(f"the CVaR linear program failed: {res.message}")
-        lp_bound = float(res.fun)
-        flow = res.x[:nx]
-        if integer:
-            from scipy.optimize import LinearConstraint, milp
 
-            cons = [LinearConstraint(A_eq, b_eq, b_eq)]
-            if use_cvar:
-                cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
-            lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
-            hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
-            from scipy.optimize import Bounds
+def _integer_flow(cost, A_eq, b_eq, A_ub, b_ub, nx, ny, K, options):
+    """The flows ``[nx]`` of the mixed-integer program (flows in ``{0, 1}``, scipy ``milp``)."""
+    from scipy.optimize import Bounds, LinearConstraint, milp
 
-            integrality = np.zeros(nvar)
-            integrality[:nx] = 1
-            mres = milp(
-                cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
-                options=options,
-            )  # fmt: skip
-            if mres.x is None:
-                raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
-            flow = np.round(mres.x[:nx])
-        paths = _decompose(flow, tail, head, sid, gid)
-        shape = (
-            A_eq.shape[0] + (0 if A_ub is None else A_ub.shape[0]),
-            nvar,
-            A_eq.nnz + (0 if A_ub is None else A_ub.nnz),
-        )
-    if not paths:
-        raise ValueError("could not extract a path from the LP flow (numerical failure)")
+    nvar = cost.size
+    cons = [LinearConstraint(A_eq, b_eq, b_eq)]
+    if A_ub is not None:
+        cons.append(LinearConstraint(A_ub, -np.inf, b_ub))
+    lo = np.array([0.0] * nx + [-np.inf] * (ny + 1) + [0.0] * K)
+    hi = np.array([1.0] * nx + [np.inf] * (ny + 1 + K))
+    integrality = np.zeros(nvar)
+    integrality[:nx] = 1
+    mres = milp(
+        cost, constraints=cons, integrality=integrality, bounds=Bounds(lo, hi),
+        options=options,
+    )  # fmt: skip
+    if mres.x is None:
+        raise ValueError(f"the CVaR mixed-integer program failed: {mres.message}")
+    return np.round(mres.x[:nx])
+
+
+def _best_path(paths, model, move_cost, p, alpha, lam, W):
+    """The path with the best exact objective among ``paths`` (ties: the larger share).
+
+    Returns:
+      ``(cell ids, share, C [K], E[C], CVaR, objective)``.
+    """
+    A = model.coef
     best = None
     for ids, share in paths:
         steps = np.column_stack([ids[:-1], ids[1:]])
@@ -685,15 +751,9 @@ def cvar_plan(
         ln = np.hypot(r1 - r0, c1 - c0)
         Ck = A @ _basis_sum(model, steps[:, 0], steps[:, 1], ln, move_cost)
         mean = float(p @ Ck)
-        cv = cvar(Ck, p, a)
+        cv = cvar(Ck, p, alpha)
         obj = lam * mean + (1.0 - lam) * cv
         key = (round(obj, 9), -share)
         if best is None or key < best[0]:
             best = (key, ids, share, Ck, mean, cv, obj)
-    _, ids, share, Ck, mean, cv, obj = best
-    r, c = np.divmod(ids, W)
-    path = np.stack([r, c], axis=1).astype(np.int64)
-    return CVaRPlan(
-        path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
-        sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
-    )  # fmt: skip
+    return best[1:]
