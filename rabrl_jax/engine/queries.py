@@ -436,69 +436,9 @@ def suggest_demonstrations(
       ValueError: on bad parameters, a candidate cell off the map or on an obstacle, or a
         goal that cannot be reached from its start.
     """
-    from rabrl_jax.engine.posterior import RewardSpace, default_step_cost, discrete_posterior
-
-    if not isinstance(space, RewardSpace):
-        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
-    if space.num_features != mdp.num_features:
-        raise ValueError(
-            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
-        )
-    b = check_beta(beta)
-    S = int(num_samples)
-    if S != num_samples or S < 1:
-        raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
-    H, W = mdp.shape
-    T = 4 * (H + W) if max_steps is None else int(max_steps)
-    if T < 1:
-        raise ValueError(f"max_steps must be positive, got {max_steps!r}")
-    try:
-        key = jnp.asarray(key)
-        jax.random.fold_in(key, 0)
-    except (TypeError, ValueError):
-        raise ValueError("key must be a jax.random key, e.g. jax.random.key(0)") from None
-    if epsilon is not None:
-        check_epsilon(epsilon)
-    if candidates is None:
-        candidates = candidate_grid(mdp)
-        if not candidates:
-            raise ValueError("the map has no pair of connected candidate cells")
-    cand = []
-    for i, q in enumerate(candidates):
-        try:
-            s, g = q
-        except (TypeError, ValueError):
-            raise ValueError(f"candidate {i} must be a (start, goal) pair, got {q!r}") from None
-        s = _check_cell(mdp, s, f"candidate {i} start")
-        g = _check_cell(mdp, g, f"candidate {i} goal")
-        if s == g:
-            raise ValueError(f"candidate {i}: start and goal are the same cell {s}")
-        cand.append((s, g))
-    if not cand:
-        raise ValueError("no candidates given")
-    comp = _components(mdp)
-    for i, (s, g) in enumerate(cand):
-        if comp[s] != comp[g]:
-            raise ValueError(f"candidate {i}: the goal {g} cannot be reached from {s}")
-
-    demo_list = [] if demos is None else list(demos)
-    c = default_step_cost(mdp, space, b) if step_cost is None else float(step_cost)
-    if not math.isfinite(c):
-        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
-    if posterior is None:
-        if demo_list:
-            posterior = discrete_posterior(mdp, demo_list, space, beta=b, prior=prior, step_cost=c)
-            log_prob = np.asarray(posterior.log_prob, np.float64)
-        else:
-            from rabrl_jax.engine import priors as _priors
-
-            log_prob = _priors.resolve(prior).log_prob(space)
-    else:
-        if np.ndim(posterior.beta) != 0 or not math.isclose(float(posterior.beta), b):
-            raise ValueError(f"posterior was fitted with beta {posterior.beta}, not {b}")
-        if not math.isclose(float(posterior.step_cost), c):
-            raise ValueError(f"posterior was fitted with step cost {posterior.step_cost}, not {c}")
-        log_prob = np.asarray(posterior.log_prob, np.float64)
+    b, S, T, key = _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon)
+    cand = _check_candidates(mdp, candidates)
+    c, log_prob = _support_log_prob(mdp, demos, space, b, prior, step_cost, posterior)
     sup = posterior_support(_LogProbView(log_prob, space.weights), mass_tol=mass_tol)
     idx = sup.index
     weights_k = space.weights[idx]
@@ -507,22 +447,10 @@ def suggest_demonstrations(
         np.unravel_index(idx, (space.num_values,) * space.num_features), axis=-1
     )  # [K, D] value index per feature
     h_now = _marginal_entropy(log_p, digits, space.num_values)
-
-    D = mdp.num_features
-    if features is None:
-        if epsilon is not None:
-            flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
-            feats = flagged if flagged.size else np.arange(D)
-        else:
-            feats = np.arange(D)
-    else:
-        feats = np.atleast_1d(np.asarray(features, np.int64))
-        if feats.size == 0 or np.any((feats < 0) | (feats >= D)):
-            raise ValueError(f"features must be indices in 0..{D - 1}, got {features!r}")
+    feats = _scored_features(features, epsilon, h_now, mdp.num_features)
 
     st = mdp.static()
     thetas = jnp.asarray(b * weights_k, mdp.dtype)
-    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
     results: list[Query | None] = [None] * len(cand)
     goals = []
     for _, g in cand:
@@ -546,41 +474,164 @@ def suggest_demonstrations(
                 continue
             if values[0, s[0], s[1]] <= _UNREACHABLE:
                 raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
-            kq = jax.random.fold_in(key, ci)
-            k_draw, k_path = jax.random.split(kq)
-            draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
-            cells, acts, mask, reached = _sample_paths(
-                logpi,
-                draw,
-                jnp.asarray(s, jnp.int32),
-                jnp.asarray(g, jnp.int32),
-                jax.random.split(k_path, S),
-                offsets,
-                T,
-                float(mdp.slip),
-            )
-            ll = np.asarray(_path_log_lik(logpi, cells, acts, mask), np.float64)  # [K, S]
-            post = log_p[None, :] + ll.T  # [S, K]
-            h_after = _marginal_entropy(post, digits, space.num_values)  # [S, D]
-            gain = h_now - h_after.mean(0)
-            se = h_after.std(0, ddof=1) / math.sqrt(S) if S > 1 else np.zeros(D)
-            mask_np = np.asarray(mask)
-            cells_np = np.asarray(cells)
-            lengths = mask_np.sum(1)
-            paths = tuple(cells_np[j, : lengths[j] + 1].copy() for j in range(min(keep_paths, S)))
-            results[ci] = Query(
-                s,
-                g,
-                gain,
-                float(gain[feats].sum()),
-                h_after.mean(0),
-                se,
-                float(lengths.mean()),
-                float(1.0 - np.asarray(reached).mean()),
-                paths,
-            )
+            results[ci] = _candidate_query(
+                mdp, logpi, s, g, jax.random.fold_in(key, ci), log_p, digits, space.num_values,
+                h_now, feats, S, T, keep_paths,
+            )  # fmt: skip
     order = sorted(range(len(cand)), key=lambda i: -results[i].score)
     return [results[i] for i in order]
+
+
+def _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon):
+    """Checks :func:`suggest_demonstrations`' scalar arguments.
+
+    Returns:
+      ``(beta, num_samples, max_steps, key)``.
+    """
+    from rabrl_jax.engine.posterior import RewardSpace
+
+    if not isinstance(space, RewardSpace):
+        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
+    if space.num_features != mdp.num_features:
+        raise ValueError(
+            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
+        )
+    b = check_beta(beta)
+    S = int(num_samples)
+    if S != num_samples or S < 1:
+        raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
+    H, W = mdp.shape
+    T = 4 * (H + W) if max_steps is None else int(max_steps)
+    if T < 1:
+        raise ValueError(f"max_steps must be positive, got {max_steps!r}")
+    try:
+        key = jnp.asarray(key)
+        jax.random.fold_in(key, 0)
+    except (TypeError, ValueError):
+        raise ValueError("key must be a jax.random key, e.g. jax.random.key(0)") from None
+    if epsilon is not None:
+        check_epsilon(epsilon)
+    return b, S, T, key
+
+
+def _check_candidates(mdp, candidates):
+    """The candidates as a list of ``((row, col), (row, col))`` pairs, checked.
+
+    Raises:
+      ValueError: on a malformed pair, a cell off the map or on an obstacle, equal start and
+        goal, no candidates, or a goal in another connected component than its start.
+    """
+    if candidates is None:
+        candidates = candidate_grid(mdp)
+        if not candidates:
+            raise ValueError("the map has no pair of connected candidate cells")
+    cand = []
+    for i, q in enumerate(candidates):
+        try:
+            s, g = q
+        except (TypeError, ValueError):
+            raise ValueError(f"candidate {i} must be a (start, goal) pair, got {q!r}") from None
+        s = _check_cell(mdp, s, f"candidate {i} start")
+        g = _check_cell(mdp, g, f"candidate {i} goal")
+        if s == g:
+            raise ValueError(f"candidate {i}: start and goal are the same cell {s}")
+        cand.append((s, g))
+    if not cand:
+        raise ValueError("no candidates given")
+    comp = _components(mdp)
+    for i, (s, g) in enumerate(cand):
+        if comp[s] != comp[g]:
+            raise ValueError(f"candidate {i}: the goal {g} cannot be reached from {s}")
+    return cand
+
+
+def _support_log_prob(mdp, demos, space, b, prior, step_cost, posterior):
+    """The step cost and the log-posterior ``[N]`` over the space given ``demos`` (§11.2).
+
+    Returns:
+      ``(step_cost, log_prob [N] float64)``: from ``posterior`` if given (after checking its
+      beta and step cost), else the solved posterior, else the prior (no demonstrations).
+    """
+    from rabrl_jax.engine.posterior import default_step_cost, discrete_posterior
+
+    demo_list = [] if demos is None else list(demos)
+    c = default_step_cost(mdp, space, b) if step_cost is None else float(step_cost)
+    if not math.isfinite(c):
+        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
+    if posterior is None:
+        if demo_list:
+            posterior = discrete_posterior(mdp, demo_list, space, beta=b, prior=prior, step_cost=c)
+            log_prob = np.asarray(posterior.log_prob, np.float64)
+        else:
+            from rabrl_jax.engine import priors as _priors
+
+            log_prob = _priors.resolve(prior).log_prob(space)
+    else:
+        if np.ndim(posterior.beta) != 0 or not math.isclose(float(posterior.beta), b):
+            raise ValueError(f"posterior was fitted with beta {posterior.beta}, not {b}")
+        if not math.isclose(float(posterior.step_cost), c):
+            raise ValueError(f"posterior was fitted with step cost {posterior.step_cost}, not {c}")
+        log_prob = np.asarray(posterior.log_prob, np.float64)
+    return c, log_prob
+
+
+def _scored_features(features, epsilon, h_now, D):
+    """The feature indices to score: ``features``, else those flagged at ``epsilon``, else all."""
+    if features is None:
+        if epsilon is not None:
+            flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
+            return flagged if flagged.size else np.arange(D)
+        return np.arange(D)
+    feats = np.atleast_1d(np.asarray(features, np.int64))
+    if feats.size == 0 or np.any((feats < 0) | (feats >= D)):
+        raise ValueError(f"features must be indices in 0..{D - 1}, got {features!r}")
+    return feats
+
+
+def _candidate_query(
+    mdp, logpi, s, g, kq, log_p, digits, num_values, h_now, feats, S, T, keep_paths
+):
+    """One candidate's Monte Carlo expected information gain (§11.2).
+
+    Draws ``S`` support indices from ``log_p [K]``, one simulated demonstration from
+    ``s`` to ``g`` under each (``logpi [K, ...]``, at most ``T`` moves), and scores the mean
+    entropy drop of the updated marginals.
+
+    Returns:
+      :class:`Query`.
+    """
+    k_draw, k_path = jax.random.split(kq)
+    draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
+    cells, acts, mask, reached = _sample_paths(
+        logpi,
+        draw,
+        jnp.asarray(s, jnp.int32),
+        jnp.asarray(g, jnp.int32),
+        jax.random.split(k_path, S),
+        jnp.asarray(np.array(mdp.offsets, np.int32)),
+        T,
+        float(mdp.slip),
+    )
+    ll = np.asarray(_path_log_lik(logpi, cells, acts, mask), np.float64)  # [K, S]
+    post = log_p[None, :] + ll.T  # [S, K]
+    h_after = _marginal_entropy(post, digits, num_values)  # [S, D]
+    gain = h_now - h_after.mean(0)
+    se = h_after.std(0, ddof=1) / math.sqrt(S) if S > 1 else np.zeros(h_now.shape[0])
+    mask_np = np.asarray(mask)
+    cells_np = np.asarray(cells)
+    lengths = mask_np.sum(1)
+    paths = tuple(cells_np[j, : lengths[j] + 1].copy() for j in range(min(keep_paths, S)))
+    return Query(
+        s,
+        g,
+        gain,
+        float(gain[feats].sum()),
+        h_after.mean(0),
+        se,
+        float(lengths.mean()),
+        float(1.0 - np.asarray(reached).mean()),
+        paths,
+    )
 
 
 class _LogProbView:
