@@ -138,42 +138,13 @@ def monitor_plan(
       ValueError: on a path off the map, on an obstacle or with jumps, bad parameters, or an
         ``observed`` mask of the wrong shape.
     """
-    from rabrl_jax.engine.demonstrations import Demonstration
-    from rabrl_jax.engine.validation import check_epsilon
-
-    eps = float(check_epsilon(epsilon)[0][0])
-    a = float(alpha)
-    if not (0.0 < a <= 1.0):
-        raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
-    ci = float(interval)
-    if not (0.0 < ci < 1.0):
-        raise ValueError(f"interval must be in (0, 1), got {interval!r}")
+    eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
     D = mdp.num_features
-    names = [f"feature {i}" for i in range(D)] if feature_names is None else list(feature_names)
-    if len(names) != D:
-        raise ValueError(f"feature_names must have {D} names, got {len(names)}")
-    if units == "metres":
-        xy = np.asarray(path, np.float64)
-        cells = Demonstration.from_poses(
-            xy,
-            resolution=mdp.resolution,
-            origin=mdp.origin,
-            shape=mdp.shape,
-            connectivity=mdp.connectivity,
-        ).cells
-    elif units == "cells":
-        cells = np.asarray(path)
-    else:
-        raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
+    cells = _path_cells(mdp, path, units)
     sup = posterior_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
-    unknown = None
-    if observed is not None:
-        obs = np.asarray(observed)
-        if obs.shape != mdp.shape or obs.dtype != np.bool_:
-            raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
-        unknown = ~obs
+    unknown = _unknown_mask(mdp, observed)
     ref = support_reference(mdp, sup.weights, unknown) if reference is None else float(reference)
     costs = path_costs(
         mdp,
@@ -185,11 +156,7 @@ def monitor_plan(
         unknown_reward=unknown_reward,
     )  # validates the path
     cells = np.asarray(cells).astype(np.int64)
-    if not hasattr(posterior, "entropy"):
-        raise TypeError("posterior must have entropy() (a Posterior or an MCMC result)")
-    h = np.asarray(posterior.entropy(), np.float64)
-    if h.shape != (D,):
-        raise ValueError(f"the posterior's entropy has shape {h.shape}, expected [{D}]")
+    h = _posterior_entropy(posterior, D)
     uncertain = np.nonzero(h >= 1.0 - eps - 1e-12)[0]
     phi = mdp.features_np[cells[:, 0], cells[:, 1]]  # [T, D]
     on = phi >= float(threshold)
@@ -206,35 +173,10 @@ def monitor_plan(
     hi = discrete_quantile(costs, p, 0.5 + ci / 2)
     steps = np.diff(cells, axis=0)
     length = float(np.hypot(steps[:, 0], steps[:, 1]).sum() * mdp.resolution)
-
-    lines = [
-        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0].tolist())} to "
-        f"{tuple(cells[-1].tolist())}",
-        f"cost under the posterior ({p.size} weight vectors): mean {mean:.2f}, "
-        f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
-        "uncertain features (H >= 1 - epsilon = "
-        f"{1 - eps:g}): "
-        + (
-            ", ".join(f"{names[i]} (H {h[i]:.3f})" for i in uncertain) if uncertain.size else "none"
-        ),
-    ]
-    if flagged.size:
-        feats = sorted({names[i] for i in uncertain if on[flagged][:, i].any()})
-        lines.append(f"flagged: {flagged.size} poses on {', '.join(feats)}: {_runs(flagged)}")
-    else:
-        lines.append("flagged: none")
-    if observed is not None:
-        lines.append(
-            f"unobserved: {unobserved.size} poses"
-            + (f": {_runs(unobserved)}" if unobserved.size else "")
-        )
-    verdict = "OK" if flagged.size == 0 and unobserved.size == 0 else "WARNING"
-    reasons = []
-    if flagged.size:
-        reasons.append("enters terrain the posterior is uncertain about")
-    if unobserved.size:
-        reasons.append("crosses cells perception never observed")
-    lines.append(f"verdict: {verdict}" + (f": the path {' and '.join(reasons)}" if reasons else ""))
+    text = _summary(
+        cells, length, p.size, mean, (lo, hi), ci, a, cv, eps, names, h, uncertain, on, flagged,
+        unobserved if observed is not None else None,
+    )  # fmt: skip
     return PlanReport(
         cells,
         terrain,
@@ -250,5 +192,106 @@ def monitor_plan(
         a,
         eps,
         length,
-        "\n".join(lines),
+        text,
     )
+
+
+def _check_report_args(mdp, epsilon, alpha, interval, feature_names):
+    """Checks :func:`monitor_plan`'s scalar arguments.
+
+    Returns:
+      ``(epsilon, alpha, interval, names [D])``.
+    """
+    from rabrl_jax.engine.validation import check_epsilon
+
+    eps = float(check_epsilon(epsilon)[0][0])
+    a = float(alpha)
+    if not (0.0 < a <= 1.0):
+        raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
+    ci = float(interval)
+    if not (0.0 < ci < 1.0):
+        raise ValueError(f"interval must be in (0, 1), got {interval!r}")
+    D = mdp.num_features
+    names = [f"feature {i}" for i in range(D)] if feature_names is None else list(feature_names)
+    if len(names) != D:
+        raise ValueError(f"feature_names must have {D} names, got {len(names)}")
+    return eps, a, ci, names
+
+
+def _path_cells(mdp, path, units):
+    """The path as cells ``[T, 2]``: as given (``"cells"``) or from poses (``"metres"``, §1)."""
+    from rabrl_jax.engine.demonstrations import Demonstration
+
+    if units == "metres":
+        xy = np.asarray(path, np.float64)
+        return Demonstration.from_poses(
+            xy,
+            resolution=mdp.resolution,
+            origin=mdp.origin,
+            shape=mdp.shape,
+            connectivity=mdp.connectivity,
+        ).cells
+    if units == "cells":
+        return np.asarray(path)
+    raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
+
+
+def _unknown_mask(mdp, observed):
+    """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
+    if observed is None:
+        return None
+    obs = np.asarray(observed)
+    if obs.shape != mdp.shape or obs.dtype != np.bool_:
+        raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
+    return ~obs
+
+
+def _posterior_entropy(posterior, D):
+    """The posterior's normalised marginal entropies ``[D]`` (§5), checked."""
+    if not hasattr(posterior, "entropy"):
+        raise TypeError("posterior must have entropy() (a Posterior or an MCMC result)")
+    h = np.asarray(posterior.entropy(), np.float64)
+    if h.shape != (D,):
+        raise ValueError(f"the posterior's entropy has shape {h.shape}, expected [{D}]")
+    return h
+
+
+def _summary(
+    cells, length, K, mean, interval, ci, a, cv, eps, names, h, uncertain, on, flagged, unobserved
+):
+    """The report's text: path, cost distribution, uncertain features, flags, verdict.
+
+    ``unobserved`` is ``None`` when no ``observed`` mask was given (no line for it).
+    """
+    lo, hi = interval
+    lines = [
+        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0].tolist())} to "
+        f"{tuple(cells[-1].tolist())}",
+        f"cost under the posterior ({K} weight vectors): mean {mean:.2f}, "
+        f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
+        "uncertain features (H >= 1 - epsilon = "
+        f"{1 - eps:g}): "
+        + (
+            ", ".join(f"{names[i]} (H {h[i]:.3f})" for i in uncertain) if uncertain.size else "none"
+        ),
+    ]
+    if flagged.size:
+        feats = sorted({names[i] for i in uncertain if on[flagged][:, i].any()})
+        lines.append(f"flagged: {flagged.size} poses on {', '.join(feats)}: {_runs(flagged)}")
+    else:
+        lines.append("flagged: none")
+    n_unobserved = 0
+    if unobserved is not None:
+        n_unobserved = unobserved.size
+        lines.append(
+            f"unobserved: {unobserved.size} poses"
+            + (f": {_runs(unobserved)}" if unobserved.size else "")
+        )
+    verdict = "OK" if flagged.size == 0 and n_unobserved == 0 else "WARNING"
+    reasons = []
+    if flagged.size:
+        reasons.append("enters terrain the posterior is uncertain about")
+    if n_unobserved:
+        reasons.append("crosses cells perception never observed")
+    lines.append(f"verdict: {verdict}" + (f": the path {' and '.join(reasons)}" if reasons else ""))
+    return "\n".join(lines)
