@@ -202,86 +202,17 @@ without ``--risk cvar`` is refused rather than silently ignored)."""
 
 def run(args) -> int:
     from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap import costmap, load_costmap, unobserved
-    from rabrl_jax.nav.planning import path_cost, plan
     from rabrl_jax.scenarios import load_scenario
-
-    from .fit import parse_values
 
     start = parse_cell(args.start, "start")
     goal = parse_cell(args.goal, "goal")
-    cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
-    if args.risk != "cvar" and cvar_options:
-        raise ValueError(
-            f"{', '.join(cvar_options)} only apply with --risk cvar (the default plan uses the "
-            "costmap of 'rabrl fit'; set beta and the values there)"
-        )
-    for k, v in CVAR_DEFAULTS.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
-    if args.out:
-        check_out_file(args.out)
-    if args.figure:
-        check_out_file(args.figure, "--figure")
+    _check_options(args)
     scen = load_scenario(args.scenario)
     mdp = scen.mdp
     if args.risk == "cvar":
-        from rabrl_jax.nav.risk_planning import cvar_plan
-
-        if not (0.0 < args.alpha <= 1.0):
-            raise ValueError(f"--alpha must be in (0, 1], got {args.alpha}")
-        if not (0.0 <= args.lam <= 1.0):
-            raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
-        post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
-        unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (§7)
-        unseen = unseen if unseen.any() else None
-        res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam, unknown=unseen)
-        cells = res.path
-        line = (
-            f"rabrl plan {scen.name} (cvar, alpha={args.alpha:g}, lam={args.lam:g}): "
-            f"{len(cells)} cells from {start} to {goal}, "
-            f"{metrics.path_length(cells, mdp.resolution):.2f} m, E[C] {res.expected_cost:.2f}, "
-            f"CVaR {res.cvar:.2f} (LP bound {res.lp_bound:.2f}, flow share {res.flow_share:.2f}, "
-            f"{len(res.costs)} weight vectors, dropped mass {res.dropped_mass:.1e})"
-        )
-        w, p = res.weights, res.costs[:, 1]
-        maps = [costmap(mdp, wk, reference=res.reference, unknown=unseen) for wk in w]
-        cost = np.tensordot(p, np.stack(maps), 1)
-        cbar = "posterior-mean traversal cost per straight move (c_min = 1)"
-        label = f"CVaR plan, alpha = {args.alpha:g}"
+        cells, line, cost, cbar, label = _cvar_mode(args, scen, start, goal)
     else:
-        ypath = Path(args.costmap or f"fit-{scen.name}/costmap.yaml")
-        if not ypath.is_file():
-            raise FileNotFoundError(
-                f"costmap not found: {ypath} (run 'rabrl fit {args.scenario}' or pass --costmap)"
-            )
-        cm = load_costmap(ypath)
-        if cm.shape != mdp.shape:
-            raise ValueError(
-                f"the costmap {ypath} is {cm.shape[0]}x{cm.shape[1]} but the scenario map is "
-                f"{mdp.shape[0]}x{mdp.shape[1]}"
-            )
-        if not math.isclose(cm.resolution, mdp.resolution, rel_tol=1e-6):
-            raise ValueError(
-                f"the costmap {ypath} has resolution {cm.resolution:g} m but the scenario map "
-                f"{mdp.resolution:g} m"
-            )
-        if not np.allclose(cm.origin, mdp.origin, rtol=0.0, atol=1e-6 * mdp.resolution):
-            o1 = ", ".join(f"{v:g}" for v in cm.origin)
-            o2 = ", ".join(f"{v:g}" for v in mdp.origin)
-            raise ValueError(
-                f"the costmap {ypath} has origin ({o1}) but the scenario map ({o2}): "
-                "a costmap of another map?"
-            )
-        cells = plan(cm, start, goal)
-        length = metrics.path_length(cells, mdp.resolution)
-        line = (
-            f"rabrl plan {scen.name}: {len(cells)} cells from {start} to {goal}, "
-            f"{length:.2f} m, cost {path_cost(cm, cells):.2f}"
-        )
-        cost = cm.cost
-        cbar = f"traversal cost per straight move ({ypath.name})"
-        label = "least-cost path"
+        cells, line, cost, cbar, label = _costmap_mode(args, scen, start, goal)
     if scen.dangerous is not None:
         r = metrics.risk(cells, mdp.features_np, scen.dangerous_index)
         line += f", risk ({scen.dangerous}) {r:.3f}"
@@ -302,3 +233,106 @@ def run(args) -> int:
         )
         print(f"wrote {fig}")
     return 0
+
+
+def _check_options(args) -> None:
+    """Refuses CVaR options without ``--risk cvar``, fills their defaults, checks the outputs."""
+    cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
+    if args.risk != "cvar" and cvar_options:
+        raise ValueError(
+            f"{', '.join(cvar_options)} only apply with --risk cvar (the default plan uses the "
+            "costmap of 'rabrl fit'; set beta and the values there)"
+        )
+    for k, v in CVAR_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if args.out:
+        check_out_file(args.out)
+    if args.figure:
+        check_out_file(args.figure, "--figure")
+
+
+def _cvar_mode(args, scen, start, goal):
+    """The CVaR plan over the fitted posterior (§11.1).
+
+    Returns:
+      ``(cells [T, 2], summary line, posterior-mean cost [H, W], colour-bar label, path label)``.
+    """
+    from rabrl_jax.nav import metrics
+    from rabrl_jax.nav.costmap import costmap, unobserved
+    from rabrl_jax.nav.risk_planning import cvar_plan
+
+    from .fit import parse_values
+
+    mdp = scen.mdp
+    if not (0.0 < args.alpha <= 1.0):
+        raise ValueError(f"--alpha must be in (0, 1], got {args.alpha}")
+    if not (0.0 <= args.lam <= 1.0):
+        raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
+    post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
+    unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (§7)
+    unseen = unseen if unseen.any() else None
+    res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam, unknown=unseen)
+    cells = res.path
+    line = (
+        f"rabrl plan {scen.name} (cvar, alpha={args.alpha:g}, lam={args.lam:g}): "
+        f"{len(cells)} cells from {start} to {goal}, "
+        f"{metrics.path_length(cells, mdp.resolution):.2f} m, E[C] {res.expected_cost:.2f}, "
+        f"CVaR {res.cvar:.2f} (LP bound {res.lp_bound:.2f}, flow share {res.flow_share:.2f}, "
+        f"{len(res.costs)} weight vectors, dropped mass {res.dropped_mass:.1e})"
+    )
+    w, p = res.weights, res.costs[:, 1]
+    maps = [costmap(mdp, wk, reference=res.reference, unknown=unseen) for wk in w]
+    cost = np.tensordot(p, np.stack(maps), 1)
+    cbar = "posterior-mean traversal cost per straight move (c_min = 1)"
+    label = f"CVaR plan, alpha = {args.alpha:g}"
+    return cells, line, cost, cbar, label
+
+
+def _costmap_mode(args, scen, start, goal):
+    """The least-cost path on the costmap of ``rabrl fit`` (§7), after checking it fits the map.
+
+    Returns:
+      ``(cells [T, 2], summary line, cost [H, W], colour-bar label, path label)``.
+    """
+    from rabrl_jax.nav import metrics
+    from rabrl_jax.nav.costmap import load_costmap
+    from rabrl_jax.nav.planning import path_cost, plan
+
+    mdp = scen.mdp
+    ypath = Path(args.costmap or f"fit-{scen.name}/costmap.yaml")
+    if not ypath.is_file():
+        raise FileNotFoundError(
+            f"costmap not found: {ypath} (run 'rabrl fit {args.scenario}' or pass --costmap)"
+        )
+    cm = load_costmap(ypath)
+    if cm.shape != mdp.shape:
+        raise ValueError(
+            f"the costmap {ypath} is {cm.shape[0]}x{cm.shape[1]} but the scenario map is "
+            f"{mdp.shape[0]}x{mdp.shape[1]}"
+        )
+    if not math.isclose(cm.resolution, mdp.resolution, rel_tol=1e-6):
+        raise ValueError(
+            f"the costmap {ypath} has resolution {cm.resolution:g} m but the scenario map "
+            f"{mdp.resolution:g} m"
+        )
+    if not np.allclose(cm.origin, mdp.origin, rtol=0.0, atol=1e-6 * mdp.resolution):
+        o1 = ", ".join(f"{v:g}" for v in cm.origin)
+        o2 = ", ".join(f"{v:g}" for v in mdp.origin)
+        raise ValueError(
+            f"the costmap {ypath} has origin ({o1}) but the scenario map ({o2}): "
+            "a costmap of another map?"
+        )
+    cells = plan(cm, start, goal)
+    length = metrics.path_length(cells, mdp.resolution)
+    line = (
+        f"rabrl plan {scen.name}: {len(cells)} cells from {start} to {goal}, "
+        f"{length:.2f} m, cost {path_cost(cm, cells):.2f}"
+    )
+    return (
+        cells,
+        line,
+        cm.cost,
+        f"traversal cost per straight move ({ypath.name})",
+        "least-cost path",
+    )
