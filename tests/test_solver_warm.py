@@ -84,7 +84,6 @@ def test_mcmc_with_warm_starts_samples_the_same_density():
         num_warmup=15,
         key=jax.random.key(0),
         sampler="mala",
-        prior=rj.GaussianPrior(0.0, 1.0),  # the log-density below is this prior's
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # too few samples for ESS / R-hat
