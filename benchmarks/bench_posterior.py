@@ -35,26 +35,13 @@ import numpy as np
 CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3), "maze": (41, 3)}
 
 
-def serpentine(H: int, W: int):
-    """Walls on every odd row with one gap (alternating sides) and the serpentine path."""
-    pas = np.ones((H, W), bool)
-    cells = []
-    for i in range(0, H, 2):
-        cols = range(W) if (i // 2) % 2 == 0 else range(W - 1, -1, -1)
-        cells.extend((i, j) for j in cols)
-        if i + 1 < H:
-            gap = W - 1 if (i // 2) % 2 == 0 else 0
-            pas[i + 1] = False
-            pas[i + 1, gap] = True
-            cells.append((i + 1, gap))
-    return pas, np.array(cells)
-
-
 def make_problem(size: int, D: int, seed: int = 0, maze: bool = False):
     from rabrl_jax.engine.demonstrations import line_cells
 
     if maze:
         rng = np.random.default_rng(seed)
+        from rabrl_jax.scenarios.mazes import serpentine
+
         pas, cells = serpentine(size, size)
         return np.eye(D)[rng.integers(0, D, (size, size))], pas, [cells]
 

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+# the maze layout is data, not part of the oracle: it comes from the package
+from rabrl_jax.scenarios.mazes import serpentine  # noqa: F401
+
 MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 MOVES_4 = ((-1, 0), (0, -1), (0, 1), (1, 0))
 
@@ -322,20 +325,3 @@ def direct_visitation(phi, pas, w, beta, c, start, goal, *, connectivity=8):
     D = np.zeros(N)
     D[idx] = d
     return D.reshape(H, W)
-
-
-def serpentine(H, W):
-    """A serpentine maze: walls on every odd row with one gap, alternating sides, and the
-    demonstration that walks the whole serpentine from ``(0, 0)``. Returns ``(passable,
-    cells)``."""
-    pas = np.ones((H, W), bool)
-    cells = []
-    for i in range(0, H, 2):
-        cols = range(W) if (i // 2) % 2 == 0 else range(W - 1, -1, -1)
-        cells.extend((i, j) for j in cols)
-        if i + 1 < H:
-            gap = W - 1 if (i // 2) % 2 == 0 else 0
-            pas[i + 1] = False
-            pas[i + 1, gap] = True
-            cells.append((i + 1, gap))
-    return pas, np.array(cells)

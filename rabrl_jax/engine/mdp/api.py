@@ -194,17 +194,7 @@ def expected_feature_counts(
     Returns:
       ``[D]``.
     """
-    beta = check_beta(beta)
-    c = check_step_cost(step_cost)
-    (demo,) = as_demo_list(demo)
-    mdp.validate(demo)
-    w = check_weights(mdp, weights)
-    if w.ndim != 1:
-        raise ValueError(f"weights must have shape [D], got {w.shape}")
-    st = mdp.static(options)
-    d = _checked_visitation(
-        mdp, demo, jnp.asarray(w, mdp.dtype), beta, c, st, "expected_feature_counts"
-    )
+    d = _visitation(mdp, demo, weights, beta, step_cost, options, "expected_feature_counts")
     return jnp.einsum("hw,hwd->d", d, mdp.dynamics.features)
 
 
@@ -219,13 +209,20 @@ def state_visitation(
 ) -> jax.Array:
     """Expected state visitation ``D(s)`` ``[H, W]`` from the demonstration's start (goal
     excluded), as in :func:`expected_feature_counts`."""
+    return _visitation(mdp, demo, weights, beta, step_cost, options, "state_visitation")
+
+
+def _visitation(mdp, demo, weights, beta, step_cost, options, name: str) -> jax.Array:
+    """Validate the inputs of one visitation (``weights`` ``[D]``), then compute it."""
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
     (demo,) = as_demo_list(demo)
     mdp.validate(demo)
-    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
+    w = check_weights(mdp, weights)
+    if w.ndim != 1:
+        raise ValueError(f"weights must have shape [D], got {w.shape}")
     st = mdp.static(options)
-    return _checked_visitation(mdp, demo, w, beta, c, st, "state_visitation")
+    return _checked_visitation(mdp, demo, jnp.asarray(w, mdp.dtype), beta, c, st, name)
 
 
 @functools.partial(jax.jit, static_argnums=(6,))
