@@ -4,6 +4,7 @@ import csv
 
 import numpy as np
 import pytest
+from cli_checks import one_error_line
 from PIL import Image
 
 import rabrl_jax as rj
@@ -31,13 +32,6 @@ def scen_dir(tmp_path_factory):
     )
     save_scenario(scen, d)
     return d
-
-
-def one_error_line(capsys, command):
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert err[0].startswith(f"rabrl {command}: error: ")
-    return err[0]
 
 
 def read_cells(path):

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import yaml
+from cli_checks import one_error_line
 
 import rabrl_jax as rj
 from rabrl_jax import cli
@@ -25,13 +26,6 @@ def scen_dir(tmp_path_factory):
     )
     save_scenario(scen, d)
     return d
-
-
-def one_error_line(capsys, command):
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert err[0].startswith(f"rabrl {command}: error: ")
-    return err[0]
 
 
 def test_fit_then_plan(scen_dir, tmp_path, capsys):
