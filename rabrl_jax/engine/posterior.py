@@ -44,6 +44,16 @@ DEFAULT_STEP_COST_MARGIN = 0.5
 
 _BYTES_PER_CELL_FACTOR = 10  # live [H, W] arrays per (weight vector, goal) during a sweep
 
+SUB_BATCH_BYTES = 1 << 20
+"""Working set of one sub-batch of weight vectors solved together (``vmap``) inside a chunk.
+
+A chunk's weight vectors are solved ``lax.map``-ed in sub-batches of about this many bytes of
+live arrays (one per-core cache's worth), each sub-batch with its own while-loops: the sweeps
+then run from cache, and a vector stops when it has converged instead of waiting for the
+slowest of the whole chunk. On a 2-core CPU this made the posterior of
+``benchmarks/bench_posterior.py`` case (a) about 2x faster than one ``vmap`` over the chunk
+(docs/benchmarks.md). ``method="legacy"`` keeps the single ``vmap`` it had before issue 10."""
+
 
 class RewardSpace:
     """The discrete reward space ``W^D`` (§3).
@@ -214,17 +224,27 @@ class Posterior:
 
 
 @functools.lru_cache(maxsize=32)
-def _chunk_fn(st: SolveSpec):
-    """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters)."""
+def _chunk_fn(st: SolveSpec, sub: int):
+    """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters),
+    in sub-batches of ``sub`` vectors (0: one ``vmap`` over all ``n``)."""
 
     def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics):
         def one(theta):
             res = demo_log_likelihood_plain(reward_map(dyn.features, theta, c), arrays, dyn, st)
             return res.log_likelihood, res.converged, res.num_iters
 
+        if sub and sub < thetas.shape[0]:
+            return jax.lax.map(one, thetas, batch_size=sub)
         return jax.vmap(one)(thetas)
 
     return fn
+
+
+def sub_batch_for(mdp: GridMDP, num_goals: int, st: SolveSpec) -> int:
+    """Weight vectors per sub-batch (:data:`SUB_BATCH_BYTES`); 0 for ``method="legacy"``."""
+    if st.method == "legacy":
+        return 0
+    return max(1, SUB_BATCH_BYTES // bytes_per_vector(mdp, num_goals))
 
 
 def bytes_per_vector(mdp: GridMDP, num_goals: int) -> int:
@@ -281,7 +301,7 @@ def solve_batch(
     conv = np.empty((n, G), bool)
     iters = np.empty((n, G), np.int64)
     chunk = min(chunk, -(-n // len(devices)) * len(devices))
-    run = batch_map(_chunk_fn(st), devices)
+    run = batch_map(_chunk_fn(st, sub_batch_for(mdp, G, st)), devices)
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)

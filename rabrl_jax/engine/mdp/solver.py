@@ -47,7 +47,7 @@ from rabrl_jax.engine.mdp.grid import CAP_MARGIN, NEG, REACH, Dynamics, SolveSpe
 from rabrl_jax.engine.mdp.legacy import legacy_soft_vi
 from rabrl_jax.engine.mdp.ops import ValueResult, bellman, neighbours
 
-SCALED_BLOCK = 16
+SCALED_BLOCK = 32
 """Sweeps per block (between re-centrings and convergence checks) of the linear solver."""
 
 LOG_BLOCK = 8
@@ -90,19 +90,35 @@ def _cap(st: SolveSpec, d_max):
     return jnp.array(st.max_iters, jnp.int32)
 
 
-def _estimate(delta, m_prev, rho_prev, block: int, values, cells, dtype):
-    """Error estimate after a block: ``(relative error, max delta, rho)`` (module docstring)."""
+def _estimate(delta, m_prev, rho_prev, block: int, values, cells, dtype, m_mid=None):
+    """Error estimate after a block: ``(relative error, max delta, rho)`` (module docstring).
+
+    ``rho`` (per two sweeps) comes from the ratio of ``max delta`` to that of the previous
+    block (``block`` sweeps apart) and, when ``m_mid`` is given, to that of the middle of this
+    block (``block / 2`` sweeps apart), whichever is larger; the larger of this estimate and the
+    previous block's is used.
+    """
     eps = float(jnp.finfo(dtype).eps)
     m = jnp.max(jnp.where(cells, delta, 0.0))
     known = jnp.isfinite(m_prev) & (m_prev > 0)
     ratio = jnp.where(known, m / jnp.where(known, m_prev, 1.0), 1.0)
     rho_now = jnp.minimum(ratio, 1.0) ** (2.0 / block)
+    if m_mid is not None:
+        mid = jnp.isfinite(m_mid) & (m_mid > 0)
+        rho_in = jnp.minimum(jnp.where(mid, m / jnp.where(mid, m_mid, 1.0), 1.0), 1.0) ** (
+            4.0 / block
+        )
+        rho_now = jnp.where(known & mid, jnp.maximum(rho_now, rho_in), jnp.where(mid, rho_in, 1.0))
+        known = known | mid
     rho = jnp.maximum(rho_now, rho_prev)
     amp = jnp.where(rho < 1.0, rho / jnp.maximum(1.0 - rho, 1e-30), jnp.inf)
-    noise = delta <= ROUNDING_FLOOR * eps
-    err = jnp.where(noise, delta, delta * amp) / jnp.maximum(1.0, jnp.abs(values))
+    scale = jnp.maximum(1.0, jnp.abs(values))
+    # a change within a few ulps of the value itself is rounding, not progress (it does not
+    # contract, so amplifying it would only stall the test on long paths in float32)
+    noise = delta <= ROUNDING_FLOOR * eps * scale
+    err = jnp.where(noise, delta, delta * amp) / scale
     err = jnp.where(m <= ROUNDING_FLOOR * eps, 0.0, err)
-    # an unknown ratio (first block) blocks this block only, not the next one's estimate
+    # an unknown ratio blocks this block only, not the next one's estimate
     return jnp.max(jnp.where(cells, err, 0.0)), m, jnp.where(known, rho_now, 0.0)
 
 
@@ -188,28 +204,64 @@ def _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap) -> ValueResul
     return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
 
 
-def _references(L, reached, reward, reach_all, dist, kappa, dyn, st):
+def _references(L, anchor, reward, reach_all, dist, kappa, dyn, st):
     """Reference ``L`` for every reachable cell: the re-centred values on reached cells,
-    ``r(s) + max_a L(s + o_a)`` next to them, ``-kappa d(s) + drift`` further out."""
+    ``r(s) + max_a L(s + o_a)`` next to them, ``-kappa d(s) + drift`` further out, with the
+    drift taken on the ``anchor`` cells (the band reached last, so that the guess continues the
+    values at the frontier rather than those near the goal)."""
+    reached = anchor[1]
     nb = neighbours(jnp.where(reached, L, NEG), st.offsets, NEG)
     m = jnp.where(dyn.available[0], nb[0], NEG)
     for a in range(1, len(st.offsets)):
         m = jnp.maximum(m, jnp.where(dyn.available[a], nb[a], NEG))
     far = -kappa * dist.astype(L.dtype)
-    drift = jnp.max(jnp.where(reached, L - far, NEG))
+    off = L - far
+    band = anchor[0]
+    hi = jnp.max(jnp.where(band, off, -jnp.inf))
+    lo = jnp.min(jnp.where(band, off, jnp.inf))
+    drift = jnp.where(jnp.isfinite(hi) & jnp.isfinite(lo), (hi + lo) / 2, 0.0)
     guess = jnp.where(m > REACH, reward + m, far + drift)
     return jnp.where(reached, L, jnp.where(reach_all, guess, NEG))
 
 
+def _pad_even(reward, goal_mask, dyn: Dynamics, init, reach_all, dist):
+    """Pad the grid to even sizes with impassable cells (for the four-colour layout)."""
+    H, W = reward.shape
+    pad = ((0, H % 2), (0, W % 2))
+    if pad == ((0, 0), (0, 0)):
+        return reward, goal_mask, dyn, init, reach_all, dist
+    dyn = Dynamics(
+        features=jnp.pad(dyn.features, pad + ((0, 0),)),
+        passable=jnp.pad(dyn.passable, pad),
+        available=jnp.pad(dyn.available, ((0, 0),) + pad),
+        num_available=jnp.pad(dyn.num_available, pad),
+    )
+    init = None if init is None else jnp.pad(init, pad, constant_values=NEG)
+    return (
+        jnp.pad(reward, pad),
+        jnp.pad(goal_mask, pad),
+        dyn,
+        init,
+        jnp.pad(reach_all, pad),
+        jnp.pad(dist, pad),
+    )
+
+
 def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueResult:
-    """Linear-domain Jacobi sweeps for deterministic undiscounted moves (module docstring)."""
+    """Linear-domain Gauss-Seidel sweeps for deterministic undiscounted moves (module
+    docstring), on the four-colour layout of :mod:`~rabrl_jax.engine.mdp.colours`."""
+    H, W = reward.shape
+    reward, goal_mask, dyn, init, reach_all, dist = _pad_even(
+        reward, goal_mask, dyn, init, reach_all, dist
+    )
     offs = st.offsets
     dtype = reward.dtype
     free = dyn.passable & ~goal_mask
     active = free & reach_all
     goal_z = goal_mask.astype(dtype)
     big = math.log(float(jnp.finfo(dtype).max))
-    kmax = 0.9 * big / SCALED_BLOCK - math.log(len(offs))  # Z <= (A e^kmax)^B < max
+    zmax = math.exp(big / 2)  # the iterate is clamped here ...
+    kmax = big / 2 - math.log(len(offs)) - 1.0  # ... so that A e^kmax zmax < max
     # cost per move of the far guess: the mid-range of -r (max/min only, no float sum, so that
     # the result does not depend on how XLA tiles a reduction for a given batch size)
     hi = jnp.max(jnp.where(active, reward, -jnp.inf))
@@ -222,46 +274,56 @@ def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> V
         s = k[0] * nz[0]
         for ka, za in zip(k[1:], nz[1:], strict=True):
             s = s + ka * za
-        return jnp.where(active, s, goal_z)
+        return jnp.where(active, jnp.minimum(s, zmax), goal_z)
 
     def cond(c):
-        return (c[4] >= st.tol) & (c[3] < cap)
+        return (c[5] >= st.tol) & (c[4] < cap)
 
     def body(c):
-        L, z, reached, it, _, m_prev, rho_prev = c
-        ref = _references(L, reached, reward, reach_all, dist, kappa, dyn, st)
+        L, z, reached, band, it, _, m_prev, rho_prev = c
+        ref = _references(L, (band, reached), reward, reach_all, dist, kappa, dyn, st)
         expo = [reward + n - ref for n in neighbours(ref, offs, NEG)]
         k = [jnp.exp(jnp.minimum(x, kmax)) for x in expo]
-        # a clipped exponent makes this block's operator differ from the soft Bellman operator:
-        # no convergence is declared while one is active (at the fixed point all are <= 0)
+        # a clipped exponent or a clamped iterate makes this block's operator differ from the
+        # soft Bellman operator: no convergence is declared then (at the fixed point, K <= 1)
         over = expo[0] > kmax
         for x in expo[1:]:
             over = over | (x > kmax)
-        clipped = jnp.any(over & active)
-        z = jax.lax.fori_loop(0, SCALED_BLOCK - 2, lambda _, z: sweep(z, k), z, unroll=7)
-        za = z
-        z = sweep(sweep(z, k), k)
+        half = SCALED_BLOCK // 2
+        zm = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), z, unroll=7)
+        zb = sweep(sweep(zm, k), k)
+        za = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zb, unroll=7)
+        z = sweep(sweep(za, k), k)
+        mid = free & (zm > 0) & (zb > 0)
+        d_mid = jnp.abs(jnp.log(jnp.where(mid, zb, 1.0)) - jnp.log(jnp.where(mid, zm, 1.0)))
+        m_mid = jnp.max(jnp.where(mid, d_mid, 0.0))
+        clipped = jnp.any(active & (over | (z >= zmax) | (za >= zmax)))
         got = z > 0
         new_reached = reached | (got & reach_all)
         log_z = jnp.log(jnp.where(got, z, 1.0))
         value = ref + log_z
         cells = free & (za > 0) & got
         delta = jnp.where(cells, jnp.abs(log_z - jnp.log(jnp.where(cells, za, 1.0))), 0.0)
-        err, m, rho = _estimate(delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype)
+        err, m, rho = _estimate(
+            delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype, m_mid
+        )
         all_in = jnp.all(((za > 0) | goal_mask) == reach_all) & ~clipped  # reached 2 sweeps ago
         # re-centre (L <- L + log Z, Z <- 1) while the frontier moves or Z drifts from 1; near
         # the fixed point L stays put, so that its rounding does not feed noise into K
         drift = jnp.max(jnp.where(got & free, jnp.abs(log_z), 0.0))
-        recentre = jnp.any(got & ~reached) | clipped | (drift > RECENTRE_AT)
+        fresh = got & ~reached
+        recentre = jnp.any(fresh) | clipped | (drift > RECENTRE_AT)
         keep = got & free
         new_L = jnp.where(keep, jnp.where(recentre, value, ref), jnp.where(goal_mask, 0.0, L))
         new_z = jnp.where(keep, jnp.where(recentre, 1.0, z), goal_z).astype(dtype)
+        new_band = jnp.where(jnp.any(fresh), fresh, band)
         err = jnp.where(all_in, err, jnp.inf)
-        return new_L, new_z, new_reached, it + SCALED_BLOCK, err, m, rho
+        return new_L, new_z, new_reached, new_band, it + SCALED_BLOCK, err, m, rho
 
     inf = jnp.array(jnp.inf, dtype)
     z0 = jnp.where(reached0 & free, 1.0, goal_z).astype(dtype)
-    c0 = (v0, z0, reached0, jnp.array(0, jnp.int32), inf, inf, jnp.array(0.0, dtype))
-    L, z, reached, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
-    v = jnp.where(reached, L + jnp.log(jnp.where(z > 0, z, 1.0)), NEG)
+    zero = jnp.array(0, jnp.int32)
+    c0 = (v0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype))
+    L, z, reached, _, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
+    v = jnp.where(reached, L + jnp.log(jnp.where(z > 0, z, 1.0)), NEG)[:H, :W]
     return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
