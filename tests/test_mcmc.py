@@ -180,6 +180,15 @@ def test_sampler_on_analytic_gaussian(sampler):
     assert abs(np.corrcoef(x.T)[0, 1] - 0.5) < 0.1
 
 
+def test_mala_short_warmup_keeps_finite_scales():
+    """Warm-ups of 20-34 steps have metric windows of one sample (no variance): the scale is
+    kept there instead of becoming NaN."""
+    for n in (20, 34):
+        _, params = mcmc.mala.warmup(_GAUSS[0], jax.random.key(0), jnp.zeros(2), n)
+        assert np.all(np.isfinite(np.asarray(params["scale"]))), n
+        assert np.isfinite(float(params["step_size"])), n
+
+
 def test_progress_bar_gives_the_same_samples(capsys):
     """Sampling in chunks for the progress bar does not change the samples (same key). Same
     configuration as the MALA Gaussian test, so only the chunked loop is compiled anew."""

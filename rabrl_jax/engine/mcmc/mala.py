@@ -90,7 +90,9 @@ def warmup(logdensity, key, z0, num_warmup: int):
             var, n, _ = w_final(wf)
             # shrink towards a small multiple of the identity, as Stan does for its metric
             var = (n / (n + 5.0)) * var + 1e-3 * (5.0 / (n + 5.0))
-            return da_init(jnp.asarray(1.0, z0.dtype)), wf_zero(), jnp.sqrt(var).astype(z0.dtype)
+            # a window of one sample (short warm-ups) has no variance: keep the scale
+            new_scale = jnp.where(n > 1, jnp.sqrt(var).astype(z0.dtype), scale)
+            return da_init(jnp.asarray(1.0, z0.dtype)), wf_zero(), new_scale
 
         da, wf, scale = jax.lax.cond(fin, new_window, lambda: (da, wf, scale))
         return (st, da, wf, scale), None
