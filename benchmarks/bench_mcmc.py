@@ -10,7 +10,7 @@ Usage::
 
     python benchmarks/bench_mcmc.py            # full: 4 chains x 1000 samples, 500 warm-up
     python benchmarks/bench_mcmc.py --quick    # 4 chains x 100 samples, 100 warm-up, D=3
-    python benchmarks/bench_mcmc.py --quick --sampler mala   # one sampler only
+    python benchmarks/bench_mcmc.py --quick --sampler mala   # one sampler only (or rwm)
 
 Every configuration runs twice, with cold-started solves and with warm starts
 (``mcmc_posterior(warm_start=True)``: each sampling step's value iterations start from the
@@ -222,7 +222,7 @@ def main(argv=None) -> None:
     p.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     p.add_argument("--grad", action="store_true", help="also the gradient comparison")
     p.add_argument("--grad-only", action="store_true", help="only the gradient comparison")
-    p.add_argument("--sampler", choices=("nuts", "mala"), action="append", help="samplers")
+    p.add_argument("--sampler", choices=mcmc.SAMPLERS, action="append", help="samplers")
     args = p.parse_args(argv)
     print(machine())
     if not args.grad_only:

@@ -25,6 +25,11 @@ Samplers (``sampler=``), one module each with ``warmup``/``step`` kernels for on
   PolicyWalk proposal), built on ``blackjax.additive_step_random_walk``; one sample is a
   systematic sweep over the ``D`` coordinates, each with its own scale tuned by dual averaging.
 
+Warm starts (``warm_start=True``, §11.4): MALA and RWM sample with kernels of their own
+(``mala.warm_step``, ``rwm.warm_step``: blackjax's transitions, same keys and arithmetic) whose
+state carries each chain's soft values; each proposal is solved from them and returns its own
+values, kept when it is accepted. Warm-up (blackjax's adaptation) is unchanged and cold.
+
 The rest: :mod:`.density` (the log-densities), :mod:`.chains` (compiling and running chains),
 :mod:`.diagnostics` (R-hat, ESS, histograms and their entropy), :mod:`.result`
 (:class:`MCMCResult`, :class:`MCMCDiagnostics`), :mod:`.driver` (:func:`mcmc_posterior`,

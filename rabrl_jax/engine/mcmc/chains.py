@@ -1,8 +1,15 @@
 """Running several chains of one sampler in a ``vmap``: compilation and the sampling loop.
 
 :func:`compiled` builds, once per (density, sampler, warm-up length), the jitted chain-vmapped
-log-density, warm-up and sampling chunk; :func:`run_chains` warms up and samples ``C`` chains,
-in 10 chunks when a progress bar is shown.
+log-density, warm-up, start of sampling and sampling chunk; :func:`run_chains` warms up and
+samples ``C`` chains, in 10 chunks when a progress bar is shown.
+
+Warm starts (§11.4, ``density.warm_start``): MALA and RWM sample with the kernels of
+:data:`WARM_KERNELS`, whose states carry the soft values of each chain's position; the
+proposal's solves start from them and return the proposal's values, which become the chain's
+when it is accepted (one solve per proposal, as cold). NUTS keeps blackjax's kernel and
+:func:`_warm_chunk`: every solve of a transition starts from the values of its start, at the
+cost of one extra solve per transition. Warm-up always runs cold.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import numpy as np
 
 from rabrl_jax.engine.mcmc import mala, nuts, rwm
 
-__all__ = ["KERNELS", "SAMPLERS", "chain_dtype", "compiled", "run_chains"]
+__all__ = ["KERNELS", "SAMPLERS", "WARM_KERNELS", "chain_dtype", "compiled", "run_chains"]
 
 KERNELS = {
     "nuts": (nuts.warmup, nuts.step),
@@ -25,6 +32,13 @@ KERNELS = {
 }
 """``sampler name -> (warmup(logdensity, key, z0, num_warmup), step(logdensity, key, state,
 params))``, both for one chain."""
+
+WARM_KERNELS = {
+    "mala": (mala.warm_init, mala.warm_step),
+    "rwm": (rwm.warm_init, rwm.warm_step),
+}
+"""``sampler name -> (init(state, values), step(evaluate, key, state, params))``: the sampling
+kernels that carry the soft values (``evaluate(z, values) -> (log-density, values)``)."""
 
 SAMPLERS = tuple(KERNELS)
 """Sampler names accepted by :func:`rabrl_jax.mcmc_posterior`."""
@@ -39,11 +53,13 @@ def chain_dtype():
 
 @functools.lru_cache(maxsize=64)
 def compiled(density, sampler: str, num_warmup: int):
-    """jitted, chain-vmapped ``(logdensity, warmup, sample_chunk)`` for a hashable density
-    ``density(data, z)`` with a method ``density.output(data, z)`` giving what is recorded per
-    sample (the jit cache is shared by calls with equal densities: bound methods compare their
-    ``self`` by identity, so the density object itself is the key)."""
+    """jitted, chain-vmapped ``(logdensity, warmup, start, sample_chunk)`` for a hashable
+    density ``density(data, z)`` with a method ``density.output(data, z)`` giving what is
+    recorded per sample (the jit cache is shared by calls with equal densities: bound methods
+    compare their ``self`` by identity, so the density object itself is the key). ``start``
+    turns the warm-up's states into the sampling states (adds the values for warm starts)."""
     warm, step = KERNELS[sampler]
+    carried = getattr(density, "warm_start", False) and sampler in WARM_KERNELS
 
     def logdensity_many(z, data):
         return jax.vmap(lambda zz: density(data, zz))(z)
@@ -51,7 +67,22 @@ def compiled(density, sampler: str, num_warmup: int):
     def warmup_one(key, z0, data):
         return warm(functools.partial(density, data), key, z0, num_warmup)
 
+    def start_one(state, data):
+        if not carried:
+            return state
+        init, _ = WARM_KERNELS[sampler]
+        return init(state, density.evaluate(data, state.position, None)[1])
+
     def chunk_one(keys, state, params, data):
+        if carried:
+            step_warm = WARM_KERNELS[sampler][1]
+            ev = functools.partial(density.evaluate, data)
+
+            def body_warm(st, k):
+                st, z, (acc, div, nsteps) = step_warm(ev, k, st, params)
+                return st, (density.output(data, z), st.logdensity, acc, div, nsteps)
+
+            return jax.lax.scan(body_warm, state, keys)
         if getattr(density, "warm_start", False):
             return _warm_chunk(density, step, keys, state, params, data)
         ld = functools.partial(density, data)
@@ -65,13 +96,15 @@ def compiled(density, sampler: str, num_warmup: int):
     return (
         jax.jit(logdensity_many),
         jax.jit(jax.vmap(warmup_one, in_axes=(0, 0, None))),
+        jax.jit(jax.vmap(start_one, in_axes=(0, None))),
         jax.jit(jax.vmap(chunk_one, in_axes=(0, 0, 0, None))),
     )
 
 
 def _warm_chunk(density, step, keys, state, params, data):
-    """Sampling steps that carry the soft values of the chain's last position and start every
-    solve of the next step from them (§11.4): one extra warm solve per step."""
+    """Sampling steps of a blackjax kernel (NUTS) that carry the soft values of the chain's
+    last position and start every solve of the next step from them (§11.4): one extra warm
+    solve per step, since blackjax's kernels do not return the values they solved."""
     warm0 = density.values(data, state.position)
 
     def body(carry, k):
@@ -120,11 +153,12 @@ def run_chains(
       warm-up, compile and sampling seconds.
     """
     C = z0.shape[0]
-    _, warm, chunk = compiled(density, sampler, num_warmup)
+    _, warm, start, chunk = compiled(density, sampler, num_warmup)
     k_warm, k_sample = jax.random.split(key)
     z0j = jnp.asarray(z0, dtype)
     t0 = time.perf_counter()
     states, params = warm(jax.random.split(k_warm, C), z0j, data)
+    states = start(states, data)
     jax.block_until_ready(states)
     warmup_seconds = time.perf_counter() - t0
     keys = jax.vmap(lambda k: jax.random.split(k, num_samples))(jax.random.split(k_sample, C))

@@ -18,7 +18,6 @@ from rabrl_jax.engine.mdp import (
     DemoArrays,
     Dynamics,
     SolveSpec,
-    demo_log_likelihood,
     demo_log_likelihood_warm,
     reward_map,
 )
@@ -81,6 +80,13 @@ class IRLDensity:
     warm_start: bool = False
 
     def __call__(self, data: IRLData, z_chain):
+        return self.evaluate(data, z_chain, data.warm)[0]
+
+    def evaluate(self, data: IRLData, z_chain, init):
+        """``(log-density, [G, H, W] soft values)`` at ``z``, the solves warm-started from
+        ``init`` (``[G, H, W]`` or ``None``: cold). Differentiable in ``z`` (the adjoint
+        ``custom_vjp``); the values (the next warm start) are not differentiated. The same
+        log-density for any ``init`` (same fixed point, only fewer sweeps, §11.4)."""
         z = z_chain.astype(data.beta.dtype)
         w, logdet = self.prior_type.forward(data.prior_a, data.prior_b, z)
         lp = self.prior_type.log_density(data.prior_a, data.prior_b, w) + logdet
@@ -88,13 +94,11 @@ class IRLDensity:
         if self.bounded:
             ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
         r = self._reward(data, w, ok)
-        if data.warm is None:
-            ll = jnp.sum(demo_log_likelihood(r, data.arrays, data.dyn, self.st))
-        else:
-            ll = jnp.sum(demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, data.warm)[0])
+        ll, values = demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, init)
+        ll = jnp.sum(ll)
         ok = ok & jnp.isfinite(ll)
         out = jnp.where(ok, ll + jnp.where(ok, lp, 0.0), -jnp.inf)
-        return out.astype(z_chain.dtype)
+        return out.astype(z_chain.dtype), values
 
     def _reward(self, data: IRLData, w, ok):
         # never run the solver outside the convergent region: evaluate at w = 0 there (safe
@@ -103,15 +107,8 @@ class IRLDensity:
         return reward_map(data.dyn.features, data.beta * w_eval, data.step_cost)
 
     def values(self, data: IRLData, z_chain):
-        """``[G, H, W]`` soft values at ``z`` (warm-started from ``data.warm``): the warm start
-        of the next step."""
-        z = jax.lax.stop_gradient(z_chain).astype(data.beta.dtype)
-        w, _ = self.prior_type.forward(data.prior_a, data.prior_b, z)
-        ok = jnp.all(jnp.isfinite(w))
-        if self.bounded:
-            ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
-        r = self._reward(data, w, ok)
-        return demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, data.warm)[1]
+        """``[G, H, W]`` soft values at ``z`` (warm-started from ``data.warm``)."""
+        return self.evaluate(data, jax.lax.stop_gradient(z_chain), data.warm)[1]
 
     def output(self, data: IRLData, z):
         """Weights ``w [D]`` of the unconstrained ``z``."""

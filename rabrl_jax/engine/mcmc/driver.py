@@ -250,8 +250,13 @@ def mcmc_posterior(
       min_ess: warn when a feature's bulk ESS is below this; ``None`` is ``100 * num_chains``.
       max_rhat: warn when a feature's R-hat exceeds this (default 1.01).
       warm_start: start every sampling step's value iterations from the soft values of the
-        chain's last position (§11.4; same fixed point, so the same posterior; one extra
-        warm solve per step). Warm-up always starts cold.
+        chain's position (§11.4; same fixed point, so the same posterior and, for the same
+        key, the same samples to the solver's tolerance). MALA and RWM carry the values in
+        their state: one solve per proposal as cold, each from the current values, the
+        proposal's values kept when it is accepted. NUTS needs one extra solve per
+        transition (blackjax's kernel does not return the values). Warm-up always starts
+        cold. The saving is bounded by how far a change travels per sweep (one cell): on the
+        64x64 benchmark a warm solve takes 80 sweeps against 96 cold (``docs/benchmarks.md``).
 
     Returns:
       :class:`MCMCResult` with ``samples [C, S, D]``.
