@@ -304,9 +304,7 @@ def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> V
         value = ref + log_z
         cells = free & (za > 0) & got
         delta = jnp.where(cells, jnp.abs(log_z - jnp.log(jnp.where(cells, za, 1.0))), 0.0)
-        err, m, rho = _estimate(
-            delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype, m_mid
-        )
+        err, m, rho = _estimate(delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype, m_mid)
         all_in = jnp.all(((za > 0) | goal_mask) == reach_all) & ~clipped  # reached 2 sweeps ago
         # re-centre (L <- L + log Z, Z <- 1) while the frontier moves or Z drifts from 1; near
         # the fixed point L stays put, so that its rounding does not feed noise into K
