@@ -138,6 +138,28 @@ def time_posterior(mdp, demos, space, kw, repeats=3):
     return first, best, cpu, post
 
 
+def time_solve_batch(mdp, arrays, thetas, c, opts, repeats, sub_batch):
+    """Best wall time of the batched solve (``posterior.solve_batch``, the posterior's hot
+    path) with ``sub_batch`` vectors per sub-batch (``None``: the new automatic size)."""
+    from rabrl_jax.engine import devices as devices_
+    from rabrl_jax.engine import posterior as posterior_
+
+    st = mdp.static(opts)
+    devs = devices_.resolve_devices(None)
+    G = int(arrays.goals.shape[0])
+    chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
+    if sub_batch is None:
+        sub_batch = max(1, posterior_.SUB_BATCH_BYTES // posterior_.bytes_per_vector(mdp, G))
+    kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
+    posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+    best = float("inf")
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def run_case(name: str, numpy_subset: int) -> dict:
     import jax
     import jax.numpy as jnp
@@ -168,6 +190,15 @@ def run_case(name: str, numpy_subset: int) -> dict:
             first = runs[label][0]
         runs[label] = (first, wall, cpu, post)
     (_, old_wall, old_cpu, old_post), (first, wall, cpu, post) = runs["old"], runs["new"]
+    # attribution: the old solver with the new sub-batched solve of a chunk, and the old
+    # solver with a cap high enough to converge (the maze), timed on the batched solve alone
+    old_sub_wall = time_solve_batch(mdp, arrays, thetas, post.step_cost, old_opts, repeats, None)
+    conv_opts = rj.SolverOptions(method="legacy", max_iters=20000)
+    old_conv_wall = (
+        time_solve_batch(mdp, arrays, thetas, post.step_cost, conv_opts, repeats, 0)
+        if int(old_post.diagnostics.nonconverged.sum())
+        else None
+    )
     counts = {}
     for label, opts in (("old", old_opts), ("new", None)):
         st = mdp.static(opts)
@@ -240,6 +271,8 @@ def run_case(name: str, numpy_subset: int) -> dict:
         old_wall_s=round(old_wall, 3),
         wall_s=round(wall, 3),
         old_over_new=round(old_wall / wall, 2),
+        old_sub_batched_s=round(old_sub_wall, 3),
+        old_converged_s=None if old_conv_wall is None else round(old_conv_wall, 3),
         old_cpu_s=round(old_cpu, 3),
         cpu_s=round(cpu, 3),
         old_over_new_cpu=round(old_cpu / cpu, 2),
@@ -309,16 +342,17 @@ def main(argv=None) -> int:
     print(
         "| case | map | D | vectors | old s | new s | old/new | old CPU s | new CPU s | "
         "old/new CPU | old sweeps (max-plus + soft) | new sweeps | unconverged old/new | "
-        "max rel LL diff |"
+        "max rel LL diff | old solver sub-batched s | old solver, cap 20000 s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['case']} | {r['map']} | {r['D']} | {r['vectors']} | {r['old_wall_s']} | "
             f"{r['wall_s']} | {r['old_over_new']}x | {r['old_cpu_s']} | {r['cpu_s']} | "
             f"{r['old_over_new_cpu']}x | {r['old_max_plus_sweeps']} + "
             f"{r['old_soft_sweeps']} | {r['sweeps']} | {r['old_nonconverged']}/"
-            f"{r['nonconverged']} | {r['max_rel_ll_old_vs_new']:.1e} |"
+            f"{r['nonconverged']} | {r['max_rel_ll_old_vs_new']:.1e} | {r['old_sub_batched_s']} | "
+            f"{r['old_converged_s'] if r['old_converged_s'] is not None else '-'} |"
         )
     print()
     print(

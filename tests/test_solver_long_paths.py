@@ -50,8 +50,12 @@ def _reference(phi, pas, cells, w, c, beta=1.0):
     return v, ll, d
 
 
-def _check64(phi, pas, cells, w, c, beta=1.0):
-    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float64, beta)
+def _opts(method):
+    return None if method is None else SolverOptions(method=method)
+
+
+def _check64(phi, pas, cells, w, c, beta=1.0, method=None):
+    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float64, beta, _opts(method))
     v_ref, ll_ref, d_ref = _reference(phi, pas, cells, w, c, beta)
     assert not msgs, msgs
     assert bool(res.converged)
@@ -66,9 +70,9 @@ def _check64(phi, pas, cells, w, c, beta=1.0):
     )
 
 
-def _check32(phi, pas, cells, w, c, beta=1.0):
+def _check32(phi, pas, cells, w, c, beta=1.0, method=None):
     """float32: within 1e-4 of the reference, or a warning that names precision."""
-    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float32, beta)
+    res, ll, d, msgs = _run(phi, pas, cells, w, c, jnp.float32, beta, _opts(method))
     _, ll_ref, d_ref = _reference(phi, pas, cells, w, c, beta)
     if any("precision" in m and "float64" in m for m in msgs):
         return "warned"
@@ -82,18 +86,33 @@ def _check32(phi, pas, cells, w, c, beta=1.0):
 # the two bugs of the issue, each failed by the solver before issue 10
 
 
-def test_serpentine_maze_float64_is_exact():
+SOLVERS = ["jacobi", "line"]
+"""The two linear-domain solvers ``method="auto"`` chooses between; each must be exact alone."""
+
+
+@pytest.mark.parametrize("method", SOLVERS)
+def test_serpentine_maze_float64_is_exact(method):
     """41x41 serpentine (802-step demonstration): the old fixed cap ``10 (H + W) + 500`` stopped
     the old solver early (log-likelihood 1e-3 off) and log_likelihood said nothing."""
     pas, cells = ref.serpentine(41, 41)
-    _check64(np.zeros((41, 41, 1)), pas, cells, np.zeros(1), 3.0)
+    _check64(np.zeros((41, 41, 1)), pas, cells, np.zeros(1), 3.0, method=method)
 
 
-def test_long_corridor_float32_is_accurate_or_warns():
+def test_auto_picks_the_line_solver_for_mazes_and_corridors_only():
+    assert rj.GridMDP(np.zeros((41, 41, 1)), ref.serpentine(41, 41)[0]).static().method == "line"
+    assert rj.GridMDP(np.zeros((1, 500, 1))).static().method == "line"
+    assert rj.GridMDP(np.zeros((500, 1, 1))).static().method == "line"
+    assert rj.GridMDP(np.zeros((64, 64, 1))).static().method == "jacobi"
+    assert rj.GridMDP(np.zeros((64, 64, 1)), slip=0.1).static().method == "auto"  # log space
+    assert rj.GridMDP(np.zeros((1, 500, 1))).longest_path == 499
+
+
+@pytest.mark.parametrize("method", SOLVERS)
+def test_long_corridor_float32_is_accurate_or_warns(method):
     """1x500 corridor, step cost 3.5: the old solver declared convergence after one block (the
     per-sweep change e^{-2c} is below tol |V|) with the log-likelihood 2.5 % off, silently."""
     pas, cells = _corridor(500)
-    _check32(np.zeros((1, 500, 1)), pas, cells, np.zeros(1), 3.5)
+    _check32(np.zeros((1, 500, 1)), pas, cells, np.zeros(1), 3.5, method=method)
 
 
 def test_long_corridor_float32_values_are_not_falsely_converged():
@@ -113,23 +132,29 @@ def test_long_corridor_float32_values_are_not_falsely_converged():
 # more long paths, both dtypes
 
 
+@pytest.mark.parametrize("method", SOLVERS)
 @pytest.mark.parametrize("n", [300, pytest.param(1000, marks=pytest.mark.slow)])
-def test_corridor_float64(n):
+def test_corridor_float64(n, method):
     pas, cells = _corridor(n)
-    _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5)
+    _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5, method=method)
 
 
-def test_three_wide_corridor():
+@pytest.mark.parametrize("method", SOLVERS)
+@pytest.mark.parametrize("tall", [False, True])
+def test_three_wide_corridor(method, tall):
     pas, cells = _corridor(250, width=3)
     phi = np.zeros((3, 250, 1))
-    _check64(phi, pas, cells, np.zeros(1), 3.0)
-    _check32(phi, pas, cells, np.zeros(1), 3.0)
+    if tall:  # the line solver works on the transposed map
+        pas, phi, cells = pas.T, phi.transpose(1, 0, 2), cells[:, ::-1]
+    _check64(phi, pas, cells, np.zeros(1), 3.0, method=method)
+    _check32(phi, pas, cells, np.zeros(1), 3.0, method=method)
 
 
-def test_random_map_with_obstacles_and_a_long_demonstration():
+@pytest.mark.parametrize("method", SOLVERS)
+def test_random_map_with_obstacles_and_a_long_demonstration(method):
     phi, pas, cells, w = _random_long()
-    _check64(phi, pas, cells, w, 3.0, beta=0.8)
-    _check32(phi, pas, cells, w, 3.0, beta=0.8)
+    _check64(phi, pas, cells, w, 3.0, beta=0.8, method=method)
+    _check32(phi, pas, cells, w, 3.0, beta=0.8, method=method)
 
 
 @pytest.mark.slow

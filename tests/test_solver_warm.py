@@ -28,7 +28,7 @@ def _solve(mdp, theta, goal, st, init=None):
 def test_warm_start_reaches_the_cold_fixed_point_in_fewer_sweeps():
     phi, pas, cells = _problem()
     goal = tuple(cells[-1])
-    for method, slip in (("auto", 0.0), ("log", 0.0), ("auto", 0.2)):
+    for method, slip in (("jacobi", 0.0), ("line", 0.0), ("log", 0.0), ("auto", 0.2)):
         mdp = rj.GridMDP(phi, pas, slip=slip, dtype=jnp.float64)
         st = mdp.static(rj.SolverOptions(method=method))
         theta0, theta1 = np.array([-0.5, 0.2, 0.0]), np.array([-0.5, 0.2, 0.001])

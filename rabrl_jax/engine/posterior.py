@@ -282,6 +282,7 @@ def solve_batch(
     devices,
     on_chunk=None,
     progress=None,
+    sub_batch: int | None = None,
 ):
     """Per-demonstration log-likelihoods for many scaled weight vectors ``theta = beta w``.
 
@@ -290,6 +291,8 @@ def solve_batch(
       chunk: vectors per chunk (a multiple of ``len(devices)``).
       on_chunk: optional ``callback(index, start, stop)`` after each chunk.
       progress: optional tqdm-like object with ``update(n)``.
+      sub_batch: vectors solved together inside a chunk (0: one ``vmap`` over the chunk);
+        ``None`` (default): :func:`sub_batch_for`.
 
     Returns:
       ``(ll [n, M] float64, converged [n, G] bool, iters [n, G] int)``.
@@ -301,7 +304,9 @@ def solve_batch(
     conv = np.empty((n, G), bool)
     iters = np.empty((n, G), np.int64)
     chunk = min(chunk, -(-n // len(devices)) * len(devices))
-    run = batch_map(_chunk_fn(st, sub_batch_for(mdp, G, st)), devices)
+    if sub_batch is None:
+        sub_batch = sub_batch_for(mdp, G, st)
+    run = batch_map(_chunk_fn(st, int(sub_batch)), devices)
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)

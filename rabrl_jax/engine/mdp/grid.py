@@ -38,10 +38,16 @@ NEG = -1e30
 REACH = NEG / 2
 """A solver value below this is unreachable."""
 
-METHODS = ("auto", "log", "legacy")
+METHODS = ("auto", "jacobi", "line", "log", "legacy")
 """Values of :attr:`SolverOptions.method`."""
 
 CAP_MARGIN = 500
+
+LINE_TORTUOSITY = 4.0
+LINE_MIN_PATH = 100
+"""``method="auto"`` picks the line solver (mazes, corridors) for deterministic undiscounted moves
+when the map's longest shortest path (estimated once per map, :attr:`GridMDP.longest_path`) is at
+least ``max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))`` moves, the Jacobi solver otherwise."""
 """Sweeps added to ``cap_factor * longest shortest path`` in the derived iteration cap."""
 
 MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
@@ -78,8 +84,11 @@ class SolverOptions:
       max_iters: a fixed iteration cap. ``None`` (default) derives it from the map: ``cap_factor``
         times the longest shortest path to the goal in moves, plus :data:`CAP_MARGIN`. Hitting
         the cap is reported (a flag and a warning wherever the values are used).
-      method: ``"auto"`` (default): the linear-domain solver for deterministic undiscounted
-        moves, the log-space solver otherwise, both started from ``V = -inf`` (or a warm start)
+      method: ``"auto"`` (default): for deterministic undiscounted moves a linear-domain solver,
+        the line Gauss-Seidel one (``"line"``: scans of exact row solves, for mazes and
+        corridors) when the map's longest shortest path is long for its size
+        (:data:`LINE_TORTUOSITY`), the Jacobi one (``"jacobi"``) otherwise; the log-space solver
+        (``"log"``) for slip or discounting, both started from ``V = -inf`` (or a warm start)
         with the convergence test above. ``"log"``: always the log-space solver. ``"legacy"``:
         the solver before issue 10 (a max-plus pass, then linear sweeps from the max-plus fixed
         point, stopped on the per-sweep change, fixed cap ``10 (H + W) + 500``), kept so that
@@ -232,6 +241,8 @@ class GridMDP:
         self.resolution = float(resolution)
         self.origin = origin
         avail = available_moves(pas, self._offsets)
+        self.dynamics_np_available = avail
+        self._longest = None
         self.dynamics = Dynamics(
             features=jnp.asarray(feats, dtype=dtype),
             passable=jnp.asarray(pas),
@@ -259,6 +270,14 @@ class GridMDP:
         """``A``: 4 or 8."""
         return len(self._offsets)
 
+    @property
+    def longest_path(self) -> int:
+        """Estimated longest shortest path between passable cells, in moves (a double sweep of
+        breadth-first searches, computed once per map; used by ``method="auto"``)."""
+        if self._longest is None:
+            self._longest = _longest_path(self.passable_np, self.dynamics_np_available)
+        return self._longest
+
     def __repr__(self) -> str:
         H, W = self.shape
         return (
@@ -278,6 +297,10 @@ class GridMDP:
             tol = 1e-6 if self.dtype == jnp.float32 else (1e-11 if legacy else 1e-13)
         fixed = options.max_iters is not None or legacy
         max_iters = options.max_iters or (10 * (H + W) + 500)
+        method = options.method
+        if method == "auto" and self.slip == 0.0 and float(options.discount) == 1.0:
+            long = self.longest_path >= max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))
+            method = "line" if long else "jacobi"
         return SolveSpec(
             self._offsets,
             self.slip,
@@ -285,7 +308,7 @@ class GridMDP:
             options.horizon,
             float(tol),
             int(max_iters),
-            options.method,
+            method,
             0.0 if fixed else float(options.cap_factor),
         )
 
@@ -332,6 +355,33 @@ class GridMDP:
         w = jnp.asarray(weights, self.dtype)
         chex.assert_shape(w, (self.num_features,))
         return reward_map(self.dynamics.features, beta * w, step_cost)
+
+
+def _longest_path(passable: np.ndarray, available: np.ndarray) -> int:
+    """Double-sweep estimate of the move graph's diameter: the eccentricity of the cell farthest
+    from the first passable cell (a lower bound, exact on trees such as mazes)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    H, W = passable.shape
+    n = H * W
+    if not passable.any() or n > 1 << 22:
+        return 0
+    idx = np.arange(n).reshape(H, W)
+    rows, cols = [], []
+    offs = MOVES_8 if available.shape[0] == 8 else MOVES_4
+    for a, (dr, dc) in enumerate(offs):
+        r, c = np.nonzero(available[a])
+        rows.append(idx[r, c])
+        cols.append(idx[r + dr, c + dc])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    start = int(np.flatnonzero(passable.ravel())[0])
+    for _ in range(2):
+        d = shortest_path(graph, unweighted=True, indices=start)
+        d[~np.isfinite(d)] = -1
+        start = int(np.argmax(d))
+    return int(d.max())
 
 
 def available_moves(passable: np.ndarray, offsets) -> np.ndarray:

@@ -163,7 +163,9 @@ def soft_value_iteration(
         return legacy_soft_vi(reward, goal_mask, dyn, st)
     reach_all, dist, d_max = goal_reach(goal_mask, dyn, st)
     cap = _cap(st, d_max)
-    if st.slip == 0.0 and st.discount == 1.0 and st.method == "auto":
+    if st.slip == 0.0 and st.discount == 1.0 and st.method == "line":
+        return _soft_vi_line(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
+    if st.slip == 0.0 and st.discount == 1.0 and st.method in ("auto", "jacobi"):
         return _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
     return _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap)
 
@@ -324,4 +326,143 @@ def _soft_vi_linear(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> V
     c0 = (v0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype))
     L, z, reached, _, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
     v = jnp.where(reached, L + jnp.log(jnp.where(z > 0, z, 1.0)), NEG)[:H, :W]
+    return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
+
+
+def _shift_row(x, dc: int):
+    """``y[..., j] = x[..., j + dc]``, zero outside the row; ``dc`` in ``{-1, 0, 1}``."""
+    if dc == 0:
+        return x
+    pad = [(0, 0)] * (x.ndim - 1) + [(1, 1)]
+    xp = jnp.pad(x, pad)
+    w = x.shape[-1]
+    return jax.lax.slice_in_dim(xp, 1 + dc, 1 + dc + w, axis=x.ndim - 1)
+
+
+def _line_scan(z, k, active, goal_z, offs, zmax, reverse: bool):
+    """One line Gauss-Seidel scan: the rows in order (top to bottom, or bottom to top), each row
+    solved exactly (a tridiagonal system along the row) from the new values of the row before
+    it and the old values of the row after it.
+
+    Row ``i``: ``z(i, j) - K_l z(i, j-1) - K_r z(i, j+1) = sum_{a: dr != 0} K_a z(i + dr, j + dc)``.
+    The row matrix is a nonsingular M-matrix whenever the soft values exist (its spectrum does
+    not depend on the reference), so the solve needs no pivoting and its solution is
+    nonnegative; a row whose solve is not (overflow) takes the point Jacobi update instead and
+    is reported, like a clamped one, in the returned flag.
+
+    Returns:
+      ``(z [H, W], flag)``, ``flag`` true when some row was clamped or fell back.
+    """
+    H, W = z.shape
+    left, right = offs.index((0, -1)), offs.index((0, 1))
+    behind = 1 if reverse else -1  # the row already updated in this scan is at i + behind
+    vertical = [(a, dr, dc) for a, (dr, dc) in enumerate(offs) if dr != 0]
+    zero = jnp.zeros((1, W), z.dtype)
+    ahead = jnp.concatenate([zero, z[:-1]]) if reverse else jnp.concatenate([z[1:], zero])
+    ks = jnp.stack(k, axis=1)  # [H, A, W]
+    dl = jnp.where(active, -k[left], 0.0)
+    du = jnp.where(active, -k[right], 0.0)
+    ones = jnp.ones((W,), z.dtype)
+
+    def step(prev, x):
+        ka, old_ahead, old_row, act, gz, lo, up = x
+        b = jnp.zeros((W,), z.dtype)
+        for a, dr, dc in vertical:
+            b = b + ka[a] * _shift_row(prev if dr == behind else old_ahead, dc)
+        rhs = jnp.where(act, b, gz)
+        sol = jax.lax.linalg.tridiagonal_solve(lo, ones, up, rhs[:, None])[:, 0]
+        point = jnp.where(
+            act, ka[left] * _shift_row(old_row, -1) + ka[right] * _shift_row(old_row, 1) + b, gz
+        )
+        ok = jnp.all(jnp.isfinite(sol) & (sol >= 0.0))
+        row = jnp.where(ok, sol, point)
+        flag = ~ok | jnp.any(act & (row >= zmax))
+        row = jnp.where(act, jnp.minimum(row, zmax), gz)
+        return row, (row, flag)
+
+    xs = (ks, ahead, z, active, goal_z, dl, du)
+    _, (rows, flags) = jax.lax.scan(step, jnp.zeros((W,), z.dtype), xs, reverse=reverse)
+    return rows, jnp.any(flags)
+
+
+def _soft_vi_line(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueResult:
+    """Line Gauss-Seidel in the linear domain for deterministic undiscounted moves on maps with
+    long paths (mazes, corridors): blocks of a downward and an upward scan of exact row solves
+    (:func:`_line_scan`), with the references, re-centring and error estimate of the
+    linear Jacobi solver; ``num_iters`` counts scans (each updates every cell once). A map
+    taller than wide is solved transposed, so that the rows are the long lines."""
+    H, W = reward.shape
+    if H > W:
+        t = jnp.transpose
+        dyn_t = Dynamics(
+            features=jnp.swapaxes(dyn.features, 0, 1),
+            passable=t(dyn.passable),
+            available=jnp.swapaxes(dyn.available, 1, 2),
+            num_available=t(dyn.num_available),
+        )
+        st_t = st._replace(offsets=tuple((dc, dr) for dr, dc in st.offsets))
+        res = _soft_vi_line(
+            t(reward),
+            t(goal_mask),
+            dyn_t,
+            st_t,
+            None if init is None else t(init),
+            t(reach_all),
+            t(dist),
+            cap,
+        )
+        return res._replace(values=t(res.values))
+    offs = st.offsets
+    dtype = reward.dtype
+    free = dyn.passable & ~goal_mask
+    active = free & reach_all
+    goal_z = goal_mask.astype(dtype)
+    big = math.log(float(jnp.finfo(dtype).max))
+    zmax = math.exp(big / 2)
+    kmax = big / 2 - math.log(len(offs)) - 1.0
+    hi = jnp.max(jnp.where(active, reward, -jnp.inf))
+    lo = jnp.min(jnp.where(active, reward, jnp.inf))
+    kappa = jnp.where(jnp.isfinite(hi) & jnp.isfinite(lo), jnp.maximum(-(hi + lo) / 2, 0.0), 0.0)
+    v0, reached0 = _start(init, reward, goal_mask, reach_all)
+
+    def cond(c):
+        return (c[5] >= st.tol) & (c[4] < cap)
+
+    def body(c):
+        L, z, reached, band, it, _, m_prev, rho_prev, v_prev = c
+        ref = _references(L, (band, reached), reward, reach_all, dist, kappa, dyn, st)
+        expo = [reward + n - ref for n in neighbours(ref, offs, NEG)]
+        k = [jnp.exp(jnp.minimum(x, kmax)) for x in expo]
+        over = expo[0] > kmax
+        for x in expo[1:]:
+            over = over | (x > kmax)
+        z, f1 = _line_scan(z, k, active, goal_z, offs, zmax, reverse=False)
+        z, f2 = _line_scan(z, k, active, goal_z, offs, zmax, reverse=True)
+        clipped = jnp.any(active & over) | f1 | f2
+        got = z > 0
+        new_reached = reached | (got & reach_all)
+        log_z = jnp.log(jnp.where(got, z, 1.0))
+        value = jnp.where(got, ref + log_z, NEG)
+        # change over one block (two scans), against the values after the previous block
+        cells = free & got & (v_prev > REACH)
+        delta = jnp.where(cells, jnp.abs(value - v_prev), 0.0)
+        err, m, rho = _estimate(delta, m_prev, rho_prev, 2, value, cells, dtype)
+        all_in = jnp.all(((v_prev > REACH) | goal_mask) == reach_all) & ~clipped
+        drift = jnp.max(jnp.where(got & free, jnp.abs(log_z), 0.0))
+        fresh = got & ~reached
+        recentre = jnp.any(fresh) | clipped | (drift > RECENTRE_AT)
+        keep = got & free
+        new_L = jnp.where(keep, jnp.where(recentre, value, ref), jnp.where(goal_mask, 0.0, L))
+        new_z = jnp.where(keep, jnp.where(recentre, 1.0, z), goal_z).astype(dtype)
+        new_band = jnp.where(jnp.any(fresh), fresh, band)
+        err = jnp.where(all_in, err, jnp.inf)
+        return new_L, new_z, new_reached, new_band, it + 2, err, m, rho, value
+
+    inf = jnp.array(jnp.inf, dtype)
+    z0 = jnp.where(reached0 & free, 1.0, goal_z).astype(dtype)
+    zero = jnp.array(0, jnp.int32)
+    v_start = jnp.where(reached0 & free, v0, NEG)
+    c0 = (v0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype), v_start)
+    L, z, reached, _, it, err, _, _, _ = jax.lax.while_loop(cond, body, c0)
+    v = jnp.where(reached, L + jnp.log(jnp.where(z > 0, z, 1.0)), NEG)
     return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
