@@ -453,7 +453,9 @@ def test_store_hash_is_stable(problem):
     key = input_key(mdp, demo_arrays(mdp, demos), space, 1.5, mdp.static(None))
     # the hash main computed before the split (ChunkStore(path, key).hash), updated once by
     # issue 10: the solver's stopping rule changed (SolveSpec gained method and cap_factor), so
-    # a store written by the old solver is recomputed, not trusted
+    # a store written by the old solver is recomputed, not trusted; and once more when
+    # method="auto" began to resolve to the solver it runs ("jacobi" or "line"), so that the
+    # store records which solver computed it
     assert digest(json.dumps(dict(sorted(key.items())), sort_keys=True)) == (
-        "0a84fc67811b3ec493393a883e8f31b0c4f92fb72722114be897262449fc0cbb"
+        "d328793099a544df5a70ec4ee09eb2728bf7ff154ef9b046ee3f9b9ba590d77d"
     )

@@ -90,7 +90,8 @@ class ValueResult(NamedTuple):
       values: ``[H, W]`` soft values (``NEG`` where the goal cannot be reached).
       converged: bool scalar: the estimated remaining error is below ``tol`` on every reachable
         cell, and every reachable cell has been reached.
-      num_iters: int scalar, soft sweeps done (linear-domain or log-space), max-plus excluded.
+      num_iters: int scalar, soft sweeps done (linear-domain or log-space; for the line solver,
+        row scans, each updating every cell once), max-plus excluded.
       max_plus_iters: int scalar, max-plus sweeps done (only ``method="legacy"`` does any).
       error: scalar, the estimated remaining relative error ``max |V - V*| / max(1, |V|)``
         (``inf`` when it could not be estimated, e.g. before every cell was reached).

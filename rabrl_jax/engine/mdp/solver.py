@@ -1,38 +1,45 @@
 r"""Soft value iteration for one reward map and one goal (§2, "Convergence").
 
-Both solvers iterate the soft Bellman operator from ``V = -inf`` except ``V(g) = 0`` (or from a
-warm start, §11.4), in blocks of sweeps, and stop only when
+Every solver iterates the soft Bellman operator from ``V = -inf`` except ``V(g) = 0`` (or from a
+warm start, §11.4), in blocks, and stops only when
 
 1. every cell that can reach the goal (a breadth-first search on the move graph, which does not
    depend on the reward) has been reached by the soft iteration, and
 2. the *estimated remaining error* is below ``tol`` on every reachable cell:
 
    .. math:: \widehat{|V - V^*|}(s) = \delta(s) \frac{\rho}{1 - \rho},
-      \qquad \delta(s) = |V_k(s) - V_{k-2}(s)|,
 
-   with ``rho`` the contraction per two sweeps observed between blocks (the larger of the last
-   two ratios of ``max delta``). Changes over two sweeps, not one, because on bipartite move
-   graphs (4-connected grids, corridors) a cell's value changes only every other sweep. Changes
-   at the rounding level (``8 eps`` per two sweeps) count as converged.
+   with ``delta`` the change over two sweeps (one block for the line solver) and ``rho`` the
+   contraction per two sweeps observed between the middle and the end of a block and between
+   blocks (the larger of this block's and the previous block's estimates). Two sweeps, not one,
+   because on bipartite move graphs (4-connected grids, corridors) a cell's value changes only
+   every other sweep. A change within 8 ulps of the value itself is rounding, not progress, and
+   is not amplified.
 
 The cap follows the map: ``cap_factor`` times the longest shortest path in moves (from the
 breadth-first search) plus :data:`~rabrl_jax.engine.mdp.grid.CAP_MARGIN`, unless
 ``max_iters`` fixes it.
 
 Deterministic undiscounted moves use a linear domain: with ``Z = exp(V - L)`` for a reference
-``L``, a sweep is ``Z'(s) = sum_a K_a(s) Z(s + o_a)``, ``K_a(s) = exp(r(s) + L(s + o_a) -
-L(s))``: multiply-adds only, one ``exp`` per cell and move per block of :data:`SCALED_BLOCK`
-sweeps, when ``L <- L + log Z`` is re-centred on the reached cells (only while the frontier
-moves or ``Z`` drifts from 1, so that near the fixed point the rounding of ``L`` does not feed
-noise into ``K``). The mass starts at the goal only (``Z = 0`` elsewhere), so the update and
-the start are those of the log-space Jacobi sweep from ``-inf``: no max-plus pass, no second
-journey of the soft correction from the goal. Cells not reached yet carry a reference guessed
-from their reached neighbours (``r(s) + max_a L(s + o_a)``) or, further out, from their
-distance to the goal; the exponent of ``K`` is clipped so that ``Z`` cannot overflow within a
-block. Where the clip is active, or a guess makes a newly reached cell underflow, the iterates
-fall behind the log-space ones for a block (they stay below them and catch up); no convergence
-is declared while a clip is active, and at the fixed point none is (``K_a(s) = pi(a | s) <=
-1``).
+``L``, the soft Bellman equation is linear, ``Z(s) = sum_a K_a(s) Z(s + o_a)`` with ``K_a(s) =
+exp(r(s) + L(s + o_a) - L(s))``: multiply-adds only, one ``exp`` per cell and move per block, when
+``L <- L + log Z`` is re-centred on the reached cells (only while the frontier moves or ``Z``
+drifts from 1, so that near the fixed point the rounding of ``L`` does not feed noise into
+``K``). The mass starts at the goal only (``Z = 0`` elsewhere): the iterates are those of the
+log-space iteration from ``-inf``, with no max-plus pass. Two schemes iterate it:
+
+- ``"jacobi"``: blocks of :data:`SCALED_BLOCK` synchronous sweeps (the values travel one cell per
+  sweep; best on open maps, where the error is contraction-limited);
+- ``"line"``: blocks of a downward and an upward Gauss-Seidel scan over the rows, each row solved
+  exactly (a tridiagonal M-matrix system, no pivoting needed): a corridor is solved in one scan
+  and a maze in a few, where Jacobi needs as many sweeps as the path has cells.
+
+Cells not reached yet carry a reference guessed from their reached neighbours (``r(s) + max_a
+L(s + o_a)``) or, further out, from their distance to the goal, anchored on the band of cells
+reached in the last block (so that the guess continues the values at the frontier). ``K``'s
+exponent is clipped and ``Z`` is clamped at ``sqrt(max float)`` so that nothing overflows; while
+either is active the iterates fall behind the exact ones (they stay below them and catch up) and
+no convergence is declared (at the fixed point ``K_a(s) = pi(a | s) <= 1``).
 """
 
 from __future__ import annotations
@@ -48,7 +55,7 @@ from rabrl_jax.engine.mdp.legacy import legacy_soft_vi
 from rabrl_jax.engine.mdp.ops import ValueResult, bellman, neighbours
 
 SCALED_BLOCK = 32
-"""Sweeps per block (between re-centrings and convergence checks) of the linear solver."""
+"""Sweeps per block (between re-centrings and convergence checks) of the Jacobi solver."""
 
 LOG_BLOCK = 8
 """Sweeps per block of the log-space solver."""
@@ -57,7 +64,7 @@ RECENTRE_AT = 1.0
 """Re-centre the linear solver's reference when some ``|log Z|`` exceeds this."""
 
 ROUNDING_FLOOR = 8.0
-"""Changes over two sweeps below this many ``eps`` are rounding, not progress."""
+"""Changes over two sweeps below this many ulps of the value are rounding, not progress."""
 
 
 def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
