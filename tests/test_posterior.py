@@ -207,6 +207,35 @@ def test_chunking_and_devices_do_not_change_the_result():
     np.testing.assert_allclose(chunked.log_prob, whole.log_prob, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("sub_batch", [0, 1, 3, 64])
+def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
+    """A chunk solved in sub-batches (lax.map of vmaps, issue 10) gives the likelihoods of the
+    single vmap (0) and of the float64 reference, and converges everywhere."""
+    from rabrl_jax.engine import posterior as P
+    from rabrl_jax.engine.mdp import demo_arrays
+
+    phi, pas, demos, mdp = _problem(7, D=2, H=7, W=5)
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
+    beta, c = 0.6, 0.6 + math.log(8) + 0.5
+    arrays = demo_arrays(mdp, [rj.Demonstration(d) for d in demos])
+    thetas = beta * space.weights
+    ll, conv, iters = P.solve_batch(
+        mdp,
+        arrays,
+        thetas,
+        c,
+        mdp.static(),
+        chunk=9,
+        devices=rj.engine.devices.resolve_devices(1),
+        sub_batch=sub_batch,
+    )
+    assert conv.all() and (iters > 0).all()
+    ll_ref = np.array(
+        [[ref.demo_log_likelihood(phi, pas, w, beta, c, d) for d in demos] for w in space.weights]
+    )
+    np.testing.assert_allclose(ll, ll_ref, rtol=1e-9)
+
+
 def test_memory_budget_too_small_says_what_fits():
     _, _, demos, mdp = _problem(6)
     with pytest.raises(ValueError, match=r"one weight vector needs .* set memory_budget >= \d+"):
