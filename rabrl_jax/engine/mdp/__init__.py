@@ -4,7 +4,10 @@ The package is split by concept:
 
 - :mod:`~rabrl_jax.engine.mdp.grid`: moves, :class:`SolverOptions`, :class:`Dynamics`,
   :class:`SolveSpec`, :class:`GridMDP`, the reward map;
-- :mod:`~rabrl_jax.engine.mdp.solver`: soft value iteration kernels;
+- :mod:`~rabrl_jax.engine.mdp.solver`: soft value iteration (the dispatcher, the log-space
+  solver, the breadth-first reachability), with :mod:`~rabrl_jax.engine.mdp.convergence` (the
+  stopping rule), :mod:`~rabrl_jax.engine.mdp.linear` (the linear domain and its Jacobi solver)
+  and :mod:`~rabrl_jax.engine.mdp.line` (the line Gauss-Seidel solver);
 - :mod:`~rabrl_jax.engine.mdp.forward`: the policy and the forward visitation pass;
 - :mod:`~rabrl_jax.engine.mdp.likelihood`: demonstrations as arrays, the log-likelihood and
   its adjoint ``custom_vjp``;
