@@ -365,7 +365,7 @@ def _longest_path(passable: np.ndarray, available: np.ndarray) -> int:
 
     H, W = passable.shape
     n = H * W
-    if not passable.any() or n > 1 << 22:
+    if not passable.any() or n > 1 << 20:  # beyond a million cells: not estimated (Jacobi)
         return 0
     idx = np.arange(n).reshape(H, W)
     rows, cols = [], []
