@@ -88,8 +88,10 @@ class SolverOptions:
         the line Gauss-Seidel one (``"line"``: scans of exact row solves, for mazes and
         corridors) when the map's longest shortest path is long for its size
         (:data:`LINE_TORTUOSITY`), the Jacobi one (``"jacobi"``) otherwise; the log-space solver
-        (``"log"``) for slip or discounting, both started from ``V = -inf`` (or a warm start)
-        with the convergence test above. ``"log"``: always the log-space solver. ``"legacy"``:
+        (``"log"``) for slip or discounting, all started from ``V = -inf`` (or a warm start)
+        with the convergence test above. ``"jacobi"`` / ``"line"`` force one of the two (the
+        log-space solver still runs with slip or discounting). ``"log"``: always the log-space
+        solver. ``"legacy"``:
         the solver before issue 10 (a max-plus pass, then linear sweeps from the max-plus fixed
         point, stopped on the per-sweep change, fixed cap ``10 (H + W) + 500``), kept so that
         benchmarks compare old and new in one run.
