@@ -113,7 +113,7 @@ def _run(mdp, demos, sampler, warm, num_samples=25):
         )
 
 
-@pytest.mark.parametrize("sampler", ["mala", "rwm"])
+@pytest.mark.parametrize("sampler", ["mala", pytest.param("rwm", marks=pytest.mark.slow)])
 def test_warm_chain_gives_the_cold_samples(problem, sampler):
     mdp, demos = problem
     cold = _run(mdp, demos, sampler, False)

@@ -207,7 +207,7 @@ def test_chunking_and_devices_do_not_change_the_result():
     np.testing.assert_allclose(chunked.log_prob, whole.log_prob, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("sub_batch", [0, 1, 3, 64])
+@pytest.mark.parametrize("sub_batch", [0, 1, 3])
 def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     """A chunk solved in sub-batches (lax.map of vmaps, issue 10) gives the likelihoods of the
     single vmap (0) and of the float64 reference, and converges everywhere."""

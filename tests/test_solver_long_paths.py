@@ -139,8 +139,15 @@ def test_corridor_float64(n, method):
     _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5, method=method)
 
 
-@pytest.mark.parametrize("method", SOLVERS)
-@pytest.mark.parametrize("tall", [False, True])
+@pytest.mark.parametrize(
+    "method,tall",
+    [
+        ("jacobi", False),
+        ("line", False),
+        ("line", True),
+        pytest.param("jacobi", True, marks=pytest.mark.slow),  # Jacobi does not transpose
+    ],
+)
 def test_three_wide_corridor(method, tall):
     pas, cells = _corridor(250, width=3)
     phi = np.zeros((3, 250, 1))

@@ -6,6 +6,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 import reference as ref
 
 import rabrl_jax as rj
@@ -70,6 +71,7 @@ def test_warm_likelihood_and_gradient_equal_cold():
     np.testing.assert_allclose(float(jnp.sum(plain)), float(cold), rtol=1e-12)
 
 
+@pytest.mark.slow  # the chains of tests/test_mcmc_warm.py cover this in the default run
 def test_mcmc_with_warm_starts_samples_the_same_density():
     """The log-density recorded with warm-started solves equals a cold evaluation."""
     mdp = rj.GridMDP(
