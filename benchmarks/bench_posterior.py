@@ -149,7 +149,7 @@ def time_solve_batch(mdp, arrays, thetas, c, opts, repeats, sub_batch):
     G = int(arrays.goals.shape[0])
     chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
     if sub_batch is None:
-        sub_batch = max(1, posterior_.SUB_BATCH_BYTES // posterior_.bytes_per_vector(mdp, G))
+        sub_batch = posterior_.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
     kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
     posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
     best = float("inf")

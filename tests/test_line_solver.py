@@ -34,6 +34,20 @@ def _reference_scan(z, k, active, goal_z, offs, reverse):
     return z
 
 
+def _scan(z, k, active, goal_z, offs, zmax, reverse):
+    """:func:`line_scan` on numpy inputs: ``(z, flag)`` as numpy."""
+    got, flag = line_scan(
+        jnp.asarray(z),
+        [jnp.asarray(x) for x in k],
+        jnp.asarray(active),
+        jnp.asarray(goal_z),
+        offs,
+        zmax,
+        reverse,
+    )
+    return np.asarray(got), bool(flag)
+
+
 @pytest.mark.parametrize("offs", [MOVES_8, MOVES_4], ids=["8", "4"])
 @pytest.mark.parametrize("reverse", [False, True])
 def test_scan_solves_each_row_exactly(offs, reverse):

@@ -34,6 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rabrl_jax.engine.mdp import move_edges
 from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
 
 __all__ = [
@@ -159,20 +160,9 @@ def support_reference(mdp, weights, unknown=None) -> float:
 def _edges(mdp):
     """Directed moves between passable cells: ``tail [E]``, ``head [E]`` (flat cell ids),
     ``length [E]``."""
-    H, W = mdp.shape
-    pas = mdp.passable_np
-    ids = np.arange(H * W).reshape(H, W)
-    tails, heads, lens = [], [], []
-    for dr, dc in mdp.offsets:
-        r0, r1 = max(0, -dr), min(H, H - dr)
-        c0, c1 = max(0, -dc), min(W, W - dc)
-        src = ids[r0:r1, c0:c1]
-        dst = ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        ok = pas[r0:r1, c0:c1] & pas[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        tails.append(src[ok])
-        heads.append(dst[ok])
-        lens.append(np.full(int(ok.sum()), math.hypot(dr, dc)))
-    return np.concatenate(tails), np.concatenate(heads), np.concatenate(lens)
+    tail, head, move = move_edges(mdp.passable_np, mdp.offsets)
+    lengths = np.array([math.hypot(dr, dc) for dr, dc in mdp.offsets])
+    return tail, head, lengths[move]
 
 
 class _CostModel(NamedTuple):

@@ -36,6 +36,7 @@ from rabrl_jax.engine.mdp.grid import (
     SolveSpec,
     available_moves,
     goal_masks,
+    move_edges,
     moves,
     reward_map,
 )
@@ -86,6 +87,7 @@ __all__ = [
     "expected_feature_counts",
     "forward_visitation",
     "goal_masks",
+    "move_edges",
     "goal_reach",
     "log_likelihood",
     "log_policy",

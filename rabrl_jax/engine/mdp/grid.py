@@ -243,7 +243,6 @@ class GridMDP:
         self.resolution = float(resolution)
         self.origin = origin
         avail = available_moves(pas, self._offsets)
-        self.dynamics_np_available = avail
         self._longest = None
         self.dynamics = Dynamics(
             features=jnp.asarray(feats, dtype=dtype),
@@ -277,7 +276,7 @@ class GridMDP:
         """Estimated longest shortest path between passable cells, in moves (a double sweep of
         breadth-first searches, computed once per map; used by ``method="auto"``)."""
         if self._longest is None:
-            self._longest = _longest_path(self.passable_np, self.dynamics_np_available)
+            self._longest = _longest_path(self.passable_np, self._offsets)
         return self._longest
 
     def __repr__(self) -> str:
@@ -359,25 +358,34 @@ class GridMDP:
         return reward_map(self.dynamics.features, beta * w, step_cost)
 
 
-def _longest_path(passable: np.ndarray, available: np.ndarray) -> int:
+def move_edges(passable: np.ndarray, offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The moves between passable cells as a directed edge list over flat cell ids
+    (``row * W + col``): ``(tail [E], head [E], move [E])``, ``move`` the index in ``offsets``;
+    grouped by move, in row-major order within each."""
+    H, W = passable.shape
+    ids = np.arange(H * W).reshape(H, W)
+    tails, heads, kinds = [], [], []
+    for a, (dr, dc) in enumerate(offsets):
+        r0, r1 = max(0, -dr), min(H, H - dr)
+        c0, c1 = max(0, -dc), min(W, W - dc)
+        ok = passable[r0:r1, c0:c1] & passable[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        tails.append(ids[r0:r1, c0:c1][ok])
+        heads.append(ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok])
+        kinds.append(np.full(int(ok.sum()), a))
+    return np.concatenate(tails), np.concatenate(heads), np.concatenate(kinds)
+
+
+def _longest_path(passable: np.ndarray, offsets) -> int:
     """Double-sweep estimate of the move graph's diameter: the eccentricity of the cell farthest
     from the first passable cell (a lower bound, exact on trees such as mazes)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import shortest_path
 
-    H, W = passable.shape
-    n = H * W
+    n = passable.size
     if not passable.any() or n > 1 << 20:  # beyond a million cells: not estimated (Jacobi)
         return 0
-    idx = np.arange(n).reshape(H, W)
-    rows, cols = [], []
-    offs = MOVES_8 if available.shape[0] == 8 else MOVES_4
-    for a, (dr, dc) in enumerate(offs):
-        r, c = np.nonzero(available[a])
-        rows.append(idx[r, c])
-        cols.append(idx[r + dr, c + dc])
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    graph = csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    tail, head, _ = move_edges(passable, offsets)
+    graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(n, n))
     start = int(np.flatnonzero(passable.ravel())[0])
     for _ in range(2):
         d = shortest_path(graph, unweighted=True, indices=start)
