@@ -36,8 +36,8 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
-from rabrl_jax.nav.risk_planning import CVaRPlan
-from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.cvar_planner import CVaRPlan
+from rabrl_jax.nav.cvar_planner import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
 from rabrl_jax.engine.queries import Query

@@ -7,7 +7,7 @@ import pytest
 
 import rabrl_jax as rj
 from rabrl_jax.engine.mcmc import MCMCResult
-from rabrl_jax.nav.monitor import discrete_quantile, monitor_plan
+from rabrl_jax.nav.monitor import monitor_plan
 
 NAMES = ("grass", "asphalt", "mud")
 
@@ -75,14 +75,6 @@ def test_cost_distribution_against_a_plain_loop():
     assert rep.cost_cvar == pytest.approx(top[:2].mean())  # the worst 20 % of 10 samples
     assert rep.cost_interval == (pytest.approx(top[-1]), pytest.approx(top[0]))  # 5 %, 95 %
     assert rep.length_m == pytest.approx(0.5 * (5 * math.sqrt(2) + 2))
-
-
-def test_discrete_quantile():
-    v, p = [3.0, 1.0, 2.0], [0.2, 0.5, 0.3]
-    assert discrete_quantile(v, p, 0.05) == 1.0
-    assert discrete_quantile(v, p, 0.5) == 1.0
-    assert discrete_quantile(v, p, 0.51) == 2.0
-    assert discrete_quantile(v, p, 0.95) == 3.0
 
 
 def test_poses_in_metres_and_unobserved(posterior):

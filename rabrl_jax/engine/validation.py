@@ -8,10 +8,19 @@ the value and the rule.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
-__all__ = ["check_beta", "check_betas", "check_epsilon", "check_step_cost", "check_weights"]
+__all__ = [
+    "check_beta",
+    "check_betas",
+    "check_cell",
+    "check_epsilon",
+    "check_step_cost",
+    "check_weights",
+    "integral_cells",
+]
 
 
 def check_beta(beta) -> float:
@@ -64,3 +73,66 @@ def check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
     if not np.all(np.isfinite(eps)) or np.any((eps < 0) | (eps > 1)):
         raise ValueError(f"epsilon must be in [0, 1], got {np.atleast_1d(eps).tolist()}")
     return np.atleast_1d(eps), eps.ndim == 0
+
+
+def _is_integral(v) -> bool:
+    """An integer (Python or NumPy) or a finite float with no fractional part; never a bool."""
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    if isinstance(v, numbers.Integral):
+        return True
+    return isinstance(v, numbers.Real) and float(v).is_integer()
+
+
+def check_cell(cell, passable, name: str = "cell") -> tuple[int, int]:
+    """One grid cell ``(row, col)``, checked: two integral numbers, on the map, passable.
+
+    Integers (Python or NumPy) and integral floats (``5.0``, as read from a CSV file) are
+    accepted; a fractional or non-finite coordinate (``5.9``, NaN), a bool or a string is
+    refused, never truncated or rounded.
+
+    Args:
+      cell: ``(row, col)``.
+      passable: ``[H, W]`` bool, true where a cell may be entered.
+      name: what the cell is, for the message (``"start"``, ``"goal"``, ...).
+
+    Returns:
+      ``(row, col)`` as Python ints.
+
+    Raises:
+      ValueError: naming ``name`` and the cell when it is not a pair of integers, is off the
+        ``H x W`` map, or is on an obstacle.
+    """
+    try:
+        vals = tuple(cell)
+    except TypeError:
+        vals = ()
+    if len(vals) != 2 or not all(_is_integral(v) for v in vals):
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
+    r, c = int(vals[0]), int(vals[1])
+    H, W = np.shape(passable)
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
+    if not passable[r, c]:
+        raise ValueError(f"{name} {(r, c)} is on an obstacle (an impassable cell)")
+    return r, c
+
+
+def integral_cells(cells, name: str = "cells") -> np.ndarray:
+    """An array of cell indices as int64, after checking every entry is integral.
+
+    The rule of :func:`check_cell` for arrays: integer arrays, and float arrays whose entries
+    are all finite and integral, are accepted; anything else is refused, never truncated.
+
+    Raises:
+      ValueError: ``"{name} must be integer (row, col) indices"``.
+    """
+    arr = np.asarray(cells)
+    if arr.dtype == np.bool_ or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    ):
+        raise ValueError(f"{name} must be integer (row, col) indices, got dtype {arr.dtype}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+            raise ValueError(f"{name} must be integer (row, col) indices")
+    return arr.astype(np.int64)

@@ -61,9 +61,10 @@ def risk_vs_length(vil, *, num_runs, seed=0, alphas=ALPHAS, progress=False):
 
     from rabrl_jax.experiments import village as vexp
     from rabrl_jax.nav.costmap import costmap
+    from rabrl_jax.nav.cvar_planner import cvar_plan
     from rabrl_jax.nav.metrics import path_length, risk
+    from rabrl_jax.nav.path_risk import cvar, path_costs
     from rabrl_jax.nav.planning import plan
-    from rabrl_jax.nav.risk_planning import cvar, cvar_plan, path_costs
     from rabrl_jax.scenarios.village import noisy_mdp
 
     fits = vexp.fit_models(vil)

@@ -57,7 +57,9 @@ from rabrl_jax.nav.files import read_yaml_mapping
 
 __all__ = [
     "Costmap",
+    "check_mask",
     "costmap",
+    "costmaps",
     "unobserved",
     "save_costmap",
     "load_costmap",
@@ -83,7 +85,12 @@ def unobserved(mdp) -> np.ndarray:
     return np.asarray(mdp.passable_np, bool) & ~np.any(mdp.features_np != 0, axis=-1)
 
 
-def _check_mask(mask, shape, name: str) -> np.ndarray:
+def check_mask(mask, shape, name: str) -> np.ndarray:
+    """A bool ``[H, W]`` mask, checked against the map's ``shape``.
+
+    Raises:
+      ValueError: naming ``name`` on a mask of another shape or of another dtype than bool.
+    """
     m = np.asarray(mask)
     if m.shape != tuple(shape):
         raise ValueError(
@@ -130,23 +137,79 @@ def costmap(
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (mdp.num_features,):
         raise ValueError(f"weights must have shape [D] = [{mdp.num_features}], got {list(w.shape)}")
+    return costmaps(
+        mdp,
+        w[None],
+        c_min=c_min,
+        reference=reference,
+        unknown=unknown,
+        unknown_reward=unknown_reward,
+    )[0]
+
+
+def costmaps(
+    mdp,
+    weights,
+    *,
+    c_min: float = 1.0,
+    reference: float | None = None,
+    unknown=None,
+    unknown_reward: float | None = None,
+    cells=None,
+) -> np.ndarray:
+    """The costmaps of ``K`` weight vectors at once (§7): :func:`costmap` of each row.
+
+    .. math:: \\mathrm{cost}_k(s) = \\max(R_{ref,k} - r_k(s), 0) + c_{min},
+              \\quad r_k(s) = w_k \\cdot \\phi(s) \\text{ (known) or } r_{u,k}
+              \\text{ (unknown)}
+
+    Args:
+      mdp: a :class:`rabrl_jax.GridMDP`.
+      weights: ``[K, D]`` weight vectors.
+      c_min: the cost of the best cell, ``> 0``.
+      reference: one ``R_ref`` shared by all vectors; ``None`` gives each vector its own, the
+        largest reward it gives a passable cell (as :func:`costmap`).
+      unknown: ``[H, W]`` bool mask of cells never observed, or ``None``.
+      unknown_reward: ``r_u`` for every vector; ``None`` is ``min(w_k)`` for vector ``k``.
+      cells: optional ``[N]`` flat cell indices (``row * W + col``): return the costs at these
+        cells only (no ``[K, H, W]`` array is built, except for ``reference=None``).
+
+    Returns:
+      ``[K, H, W]`` float64 costs (``[K, N]`` with ``cells``), ``inf`` on obstacles.
+
+    Raises:
+      ValueError: as :func:`costmap`, for weights of shape other than ``[K, D]``.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    D = mdp.num_features
+    if w.ndim != 2 or w.shape[1] != D or w.shape[0] < 1:
+        raise ValueError(f"weights must have shape [K, D] = [K, {D}], got {list(w.shape)}")
     if not np.all(np.isfinite(w)):
         raise ValueError("weights contain NaN or inf")
     if not (float(c_min) > 0 and math.isfinite(float(c_min))):
         raise ValueError(f"c_min must be positive, got {c_min!r}")
-    r = mdp.features_np @ w
-    pas = mdp.passable_np
+    pas = mdp.passable_np.ravel()
+    mask = None
     if unknown is not None:
-        mask = _check_mask(unknown, pas.shape, "unknown")
-        ru = float(w.min()) if unknown_reward is None else float(unknown_reward)
-        if not math.isfinite(ru):
+        mask = check_mask(unknown, mdp.shape, "unknown").ravel()
+        ru = w.min(axis=1) if unknown_reward is None else np.full(w.shape[0], float(unknown_reward))
+        if not np.all(np.isfinite(ru)):
             raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
-        r = np.where(mask, ru, r)
-    ref = float(r[pas].max()) if reference is None else float(reference)
-    if not math.isfinite(ref):
-        raise ValueError(f"reference must be finite, got {reference!r}")
-    cost = np.maximum(ref - r, 0.0) + float(c_min)
-    return np.where(pas, cost, np.inf)
+    if reference is not None:
+        ref = float(reference)
+        if not math.isfinite(ref):
+            raise ValueError(f"reference must be finite, got {reference!r}")
+    phi = mdp.features_np.reshape(-1, D)
+
+    def rewards(ids):  # [K, N]
+        r = w @ phi[ids].T
+        return r if mask is None else np.where(mask[ids], ru[:, None], r)
+
+    if reference is None:
+        ref = rewards(np.nonzero(pas)[0]).max(axis=1, keepdims=True)  # [K, 1]
+    ids = np.arange(pas.size) if cells is None else np.asarray(cells, np.int64).ravel()
+    cost = np.where(pas[ids], np.maximum(ref - rewards(ids), 0.0) + float(c_min), np.inf)
+    return cost.reshape(w.shape[0], *mdp.shape) if cells is None else cost
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -242,7 +305,7 @@ def save_costmap(
             f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
         )
     pas = pas & ~np.isposinf(c)
-    unk = np.zeros(c.shape, bool) if unknown is None else _check_mask(unknown, c.shape, "unknown")
+    unk = np.zeros(c.shape, bool) if unknown is None else check_mask(unknown, c.shape, "unknown")
     unk = pas & (unk | np.isnan(c))
     if not (float(resolution) > 0 and math.isfinite(float(resolution))):
         raise ValueError(f"resolution must be positive, got {resolution!r}")

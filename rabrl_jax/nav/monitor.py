@@ -15,9 +15,10 @@ from typing import NamedTuple
 import numpy as np
 
 from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
-from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
+from rabrl_jax.nav.costmap import check_mask
+from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
 
-__all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
+__all__ = ["PlanReport", "monitor_plan"]
 
 
 class PlanReport(NamedTuple):
@@ -62,17 +63,6 @@ class PlanReport(NamedTuple):
     def ok(self) -> bool:
         """No pose on uncertain terrain and none unobserved."""
         return self.flagged.size == 0 and self.unobserved.size == 0
-
-
-def discrete_quantile(values, prob, q: float) -> float:
-    """The ``q``-quantile of a discrete distribution: the smallest value ``c`` with
-    ``P(C <= c) >= q``."""
-    c = np.asarray(values, np.float64).ravel()
-    p = np.asarray(prob, np.float64).ravel()
-    order = np.argsort(c, kind="stable")
-    cdf = np.cumsum(p[order]) / p.sum()
-    i = int(np.searchsorted(cdf, float(q) - 1e-12, side="left"))
-    return float(c[order][min(i, c.size - 1)])
 
 
 def _runs(idx: np.ndarray) -> str:
@@ -240,10 +230,7 @@ def _unknown_mask(mdp, observed):
     """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
     if observed is None:
         return None
-    obs = np.asarray(observed)
-    if obs.shape != mdp.shape or obs.dtype != np.bool_:
-        raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
-    return ~obs
+    return ~check_mask(observed, mdp.shape, "observed")
 
 
 def _posterior_entropy(posterior, D):

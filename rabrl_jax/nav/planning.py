@@ -17,6 +17,8 @@ import math
 import numpy as np
 from skimage.graph import MCP_Geometric
 
+from rabrl_jax.engine.validation import check_cell, integral_cells
+
 __all__ = ["plan", "path_cost"]
 
 
@@ -29,19 +31,6 @@ def _as_cost(costmap) -> np.ndarray:
     if np.any(c[finite] <= 0):
         raise ValueError("costmap costs must be positive (use inf for lethal cells)")
     return np.where(finite, c, np.inf)
-
-
-def _check_cell(name: str, cell, cost: np.ndarray) -> tuple[int, int]:
-    try:
-        r, c = (int(v) for v in cell)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
-    H, W = cost.shape
-    if not (0 <= r < H and 0 <= c < W):
-        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
-    if not np.isfinite(cost[r, c]):
-        raise ValueError(f"{name} {(r, c)} is on an obstacle (lethal cell)")
-    return r, c
 
 
 def plan(costmap, start, goal) -> np.ndarray:
@@ -63,8 +52,8 @@ def plan(costmap, start, goal) -> np.ndarray:
         be reached from the start.
     """
     cost = _as_cost(costmap)
-    s = _check_cell("start", start, cost)
-    g = _check_cell("goal", goal, cost)
+    s = check_cell(start, np.isfinite(cost), "start")
+    g = check_cell(goal, np.isfinite(cost), "goal")
     if s == g:
         return np.array([s], dtype=np.int64)
     mcp = MCP_Geometric(cost, fully_connected=True)
@@ -83,9 +72,18 @@ def path_cost(costmap, cells) -> float:
 
     Returns:
       The total cost (``inf`` if the path enters a lethal cell).
+
+    Raises:
+      ValueError: on a non-integral cell (never truncated), a cell off the map or a step
+        that is not to a neighbour.
     """
     cost = _as_cost(costmap)
-    p = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    p = integral_cells(cells, "path cells").reshape(-1, 2)
+    H, W = cost.shape
+    off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
+    if off.any():
+        t = int(np.argmax(off))
+        raise ValueError(f"path cell {t} {tuple(p[t].tolist())} is off the {H}x{W} map")
     c = cost[p[:, 0], p[:, 1]]
     steps = np.abs(np.diff(p, axis=0))
     if np.any(steps.max(axis=1, initial=0) > 1):

@@ -260,7 +260,7 @@ def _cvar_mode(args, scen, start, goal):
     """
     from rabrl_jax.nav import metrics
     from rabrl_jax.nav.costmap import costmap, unobserved
-    from rabrl_jax.nav.risk_planning import cvar_plan
+    from rabrl_jax.nav.cvar_planner import cvar_plan
 
     from .fit import parse_values
 

@@ -1,12 +1,7 @@
-"""Risk-aware planning over the posterior: CVaR of a path's cost (§11.1).
+"""Risk-aware planning over the posterior: the path of least CVaR (§11.1), by linear programming.
 
-For a path ``xi`` and a weight vector ``w`` the path's cost is
-
-.. math:: C_w(\\xi) = \\sum_{\\text{moves } (s \\to s')} \\ell(s \\to s')\\, \\mathrm{cost}_w(s'),
-
-with ``l = 1`` for straight and ``sqrt(2)`` for diagonal moves and ``cost_w`` the costmap of
-``w`` (§7, :func:`rabrl_jax.costmap`, one shared reference ``R_ref``). Under the posterior
-``p(w)`` (restricted to its support ``w_1 .. w_K``) ``C`` is a discrete random variable, and the
+For a path ``xi`` and the support ``w_1 .. w_K`` (probabilities ``p_k``) of a posterior, the
+path's cost ``C_k`` under each vector is that of :mod:`rabrl_jax.nav.path_risk`, and the
 risk-aware plan minimises
 
 .. math:: \\lambda\\, \\mathbb{E}[C] + (1 - \\lambda)\\, \\mathrm{CVaR}_\\alpha[C],
@@ -16,9 +11,10 @@ risk-aware plan minimises
 (Rockafellar-Uryasev). With flows ``x_e >= 0`` on the directed moves between passable cells
 (one unit out of the start, into the goal) every ``C_k`` is linear in ``x``, so the problem
 is one linear program (scipy's HiGHS), solved over sparse matrices. The costs are written
-through ``m`` auxiliary sums ``y = B^T x`` of a cell basis (``[1, phi(s)]`` when the costmaps
-are linear in ``w``, else one indicator per distinct feature vector), so the LP has
-``E + m + 1 + K`` variables and about ``S + m + K`` rows whatever ``K``.
+through ``m`` auxiliary sums ``y = B^T x`` of the cost model's cell basis
+(:func:`rabrl_jax.nav.path_risk.cost_model`: ``[1, phi(s)]`` when the costmaps are linear in
+``w``, else one indicator per distinct feature vector), so the LP has ``E + m + 1 + K``
+variables and about ``S + m + K`` rows whatever ``K``.
 
 The LP may split the unit of flow between paths (a lower bound on what any single path
 achieves); :func:`cvar_plan` decomposes the flow into paths, returns the one with the best
@@ -36,22 +32,20 @@ import numpy as np
 
 from rabrl_jax.engine.mdp import move_edges
 from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
+from rabrl_jax.engine.validation import check_cell
+from rabrl_jax.nav.path_risk import (
+    MOVE_COSTS,
+    basis_sum,
+    check_alpha,
+    check_c_min,
+    cost_model,
+    cvar,
+    move_basis,
+    support_reference,
+    unknown_cells,
+)
 
-__all__ = [
-    "CVaRPlan",
-    "cvar",
-    "cvar_plan",
-    "path_costs",
-    "support_reference",
-    "MOVE_COSTS",
-]
-
-MOVE_COSTS = ("entered", "mean")
-"""``"entered"``: a move costs ``l * cost(cell entered)`` (§11.1); ``"mean"``:
-``l * (cost(from) + cost(to)) / 2``, the convention of :func:`rabrl_jax.plan` and
-:func:`rabrl_jax.path_cost`."""
-
-_MAX_DENSE = 50_000_000  # largest K * m the cost rows may have
+__all__ = ["CVaRPlan", "cvar_plan"]
 
 
 class CVaRPlan(NamedTuple):
@@ -93,245 +87,12 @@ class CVaRPlan(NamedTuple):
     seconds: float
 
 
-def cvar(values, prob, alpha: float) -> float:
-    """Exact ``CVaR_alpha`` of a discrete distribution: the mean of its worst ``alpha`` mass.
-
-    .. math:: \\mathrm{CVaR}_\\alpha = \\frac{1}{\\alpha} \\sum_k p'_k c_k, \\qquad
-        p'_k = \\min(p_k, \\max(\\alpha - \\textstyle\\sum_{c_j > c_k \\text{ first}} p_j, 0))
-
-    with the values sorted from worst (largest) to best. ``alpha = 1`` is the mean,
-    ``alpha -> 0`` the largest value with positive probability.
-
-    Args:
-      values: ``[K]`` costs.
-      prob: ``[K]`` probabilities (normalised here).
-      alpha: in ``(0, 1]``.
-    """
-    a = _check_alpha(alpha)
-    c = np.asarray(values, np.float64).ravel()
-    p = np.asarray(prob, np.float64).ravel()
-    if c.shape != p.shape or c.size == 0:
-        raise ValueError(f"values and prob must have the same shape [K], got {c.shape}, {p.shape}")
-    if np.any(p < 0) or not np.isfinite(p.sum()) or p.sum() <= 0:
-        raise ValueError("prob must be non-negative with a positive sum")
-    p = p / p.sum()
-    order = np.argsort(-c, kind="stable")
-    c, p = c[order], p[order]
-    before = np.concatenate([[0.0], np.cumsum(p)[:-1]])
-    take = np.clip(np.minimum(p, a - before), 0.0, None)
-    return float(np.sum(take * c) / a)
-
-
-def _check_alpha(alpha) -> float:
-    a = float(alpha)
-    if not (0.0 < a <= 1.0):
-        raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
-    return a
-
-
-def _check_cell(name, cell, passable) -> tuple[int, int]:
-    try:
-        r, c = (int(v) for v in cell)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
-    H, W = passable.shape
-    if not (0 <= r < H and 0 <= c < W):
-        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
-    if not passable[r, c]:
-        raise ValueError(f"{name} {(r, c)} is on an obstacle")
-    return r, c
-
-
-def support_reference(mdp, weights, unknown=None) -> float:
-    """``max_k max_s w_k . phi(s)`` over passable cells (not ``unknown`` ones): the smallest
-    ``R_ref`` for which every support vector's costmap is linear in ``w`` (no clipping in
-    §7's ``max(., 0)``)."""
-    known = mdp.passable_np if unknown is None else mdp.passable_np & ~unknown
-    if not known.any():
-        known = mdp.passable_np
-    phi = np.unique(mdp.features_np[known], axis=0)  # [U, D]
-    w = np.asarray(weights, np.float64)
-    best = -np.inf
-    for i in range(0, w.shape[0], 512):
-        best = max(best, float((phi @ w[i : i + 512].T).max()))
-    return best
-
-
 def _edges(mdp):
     """Directed moves between passable cells: ``tail [E]``, ``head [E]`` (flat cell ids),
     ``length [E]``."""
     tail, head, move = move_edges(mdp.passable_np, mdp.offsets)
     lengths = np.array([math.hypot(dr, dc) for dr, dc in mdp.offsets])
     return tail, head, lengths[move]
-
-
-class _CostModel(NamedTuple):
-    linear: bool  # basis [1, phi(s)] (else one indicator per distinct feature vector)
-    features: np.ndarray  # [H*W, D]
-    types: np.ndarray | None  # [H*W] distinct-feature-vector index (types basis), -1 off
-    coef: np.ndarray  # [K, m]: cost_k(s) = coef[k] . basis(s)
-    unknown: np.ndarray | None = None  # [H*W] bool: cells priced by the last basis column
-
-    @property
-    def m(self) -> int:
-        return self.coef.shape[1]
-
-
-def _check_unknown(mdp, unknown):
-    if unknown is None:
-        return None
-    u = np.asarray(unknown)
-    if u.shape != mdp.shape or u.dtype != np.bool_:
-        raise ValueError(
-            f"unknown must be a bool mask of shape {mdp.shape}, got {u.dtype} {u.shape}"
-        )
-    u = u & mdp.passable_np
-    return u if u.any() else None
-
-
-def _cost_model(
-    mdp, weights, c_min: float, reference: float, unknown=None, unknown_reward=None
-) -> _CostModel:
-    """Per-cell costs of every support vector as ``coef [K, m] . basis(s)`` (§7).
-
-    Known cells: ``basis = [1, phi(s)]`` (``coef = [R_ref + c_min, -w_k]``) when no costmap
-    clips, else an indicator of the cell's distinct feature vector. Unknown cells (§7: no
-    terrain evidence) get one more indicator column with ``coef = max(R_ref - r_u, 0) + c_min``,
-    ``r_u = unknown_reward`` or, by default, ``min(w_k)`` as :func:`rabrl_jax.costmap`.
-    """
-    phi = mdp.features_np.reshape(-1, mdp.num_features)
-    pas = mdp.passable_np.ravel()
-    w = np.asarray(weights, np.float64)
-    K, D = w.shape
-    unk = None if unknown is None else unknown.ravel()
-    known = pas if unk is None else pas & ~unk
-    if unk is not None:
-        ru = w.min(1) if unknown_reward is None else np.full(K, float(unknown_reward))
-        if not np.all(np.isfinite(ru)):
-            raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
-        extra = (np.maximum(reference - ru, 0.0) + c_min)[:, None]  # [K, 1]
-    else:
-        extra = np.zeros((K, 0))
-    linear = support_reference(mdp, w, unknown) <= reference + 1e-12
-    uniq, inv = np.unique(phi[known], axis=0, return_inverse=True)
-    U = uniq.shape[0]
-    if linear and D + 1 <= U:
-        coef = np.concatenate([np.full((K, 1), reference + c_min), -w, extra], axis=1)
-        return _CostModel(True, phi, None, coef, unk)
-    if K * U > _MAX_DENSE:
-        raise ValueError(
-            f"the costmaps clip at reference {reference:g} and the map has {U} distinct feature "
-            f"vectors: {K} x {U} cost coefficients is too many; pass reference >= "
-            f"{support_reference(mdp, w, unknown):g} (costs linear in w) or use fewer support "
-            "vectors"
-        )
-    types = np.full(phi.shape[0], -1, np.int64)
-    types[np.nonzero(known)[0]] = inv.ravel()
-    if unk is not None:
-        types[unk] = U
-    coef = np.concatenate([np.maximum(reference - w @ uniq.T, 0.0) + c_min, extra], axis=1)
-    return _CostModel(False, phi, types, coef, None)
-
-
-def _cell_basis(model: _CostModel, cells, scale):
-    """Sparse ``[n, m]``: ``scale[i] * basis(cells[i])``."""
-    import scipy.sparse as sp
-
-    n = cells.size
-    if model.linear:
-        dense = np.concatenate([np.ones((n, 1)), model.features[cells]], axis=1)
-        if model.unknown is not None:
-            u = model.unknown[cells]
-            dense = np.concatenate([np.where(u[:, None], 0.0, dense), u[:, None] * 1.0], axis=1)
-        return sp.csr_matrix(scale[:, None] * dense)
-    return sp.csr_matrix((scale, (np.arange(n), model.types[cells])), shape=(n, model.m))
-
-
-def _move_basis(model: _CostModel, tail, head, length, move_cost: str):
-    """Sparse ``[E, m]``: each move's cost basis, ``C_k = coef[k] . sum_e x_e row_e``."""
-    if move_cost == "entered":
-        return _cell_basis(model, head, length)
-    return _cell_basis(model, tail, 0.5 * length) + _cell_basis(model, head, 0.5 * length)
-
-
-def _basis_sum(model, tail, head, length, move_cost) -> np.ndarray:
-    return np.asarray(_move_basis(model, tail, head, length, move_cost).sum(0)).ravel()
-
-
-def path_costs(
-    mdp,
-    weights,
-    path,
-    *,
-    c_min: float = 1.0,
-    reference: float | None = None,
-    move_cost: str = "entered",
-    unknown=None,
-    unknown_reward: float | None = None,
-) -> np.ndarray:
-    """``[K]`` costs ``C_{w_k}(xi)`` of one path under each weight vector (§11.1).
-
-    Args:
-      mdp: the grid (features, passable, connectivity).
-      weights: ``[K, D]`` (or ``[D]``).
-      path: ``[T, 2]`` cells, each step a move of the grid.
-      c_min, reference: the costmap of §7 (``reference=None``:
-        :func:`support_reference` of ``weights``).
-      move_cost: one of :data:`MOVE_COSTS`.
-      unknown, unknown_reward: cells perception never observed and their reward, as in
-        :func:`rabrl_jax.costmap` (§7).
-
-    Raises:
-      ValueError: on a path that leaves the map, enters an obstacle or jumps.
-    """
-    w = np.atleast_2d(np.asarray(weights, np.float64))
-    if w.shape[1] != mdp.num_features or not np.all(np.isfinite(w)):
-        raise ValueError(f"weights must be finite with shape [K, {mdp.num_features}]")
-    if move_cost not in MOVE_COSTS:
-        raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
-    unk = _check_unknown(mdp, unknown)
-    ref = support_reference(mdp, w, unk) if reference is None else float(reference)
-    p = _check_path(mdp, path)
-    H, W = mdp.shape
-    ids = p[:, 0] * W + p[:, 1]
-    steps = np.diff(p, axis=0)
-    length = np.hypot(steps[:, 0], steps[:, 1])
-    model = _cost_model(mdp, w, _check_c_min(c_min), ref, unk, unknown_reward)
-    return model.coef @ _basis_sum(model, ids[:-1], ids[1:], length, move_cost)
-
-
-def _check_c_min(c_min) -> float:
-    c = float(c_min)
-    if not (c > 0 and math.isfinite(c)):
-        raise ValueError(f"c_min must be positive, got {c_min!r}")
-    return c
-
-
-def _check_path(mdp, path) -> np.ndarray:
-    p = np.asarray(path)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
-        raise ValueError(f"path must have shape [T, 2], got {p.shape}")
-    if not np.issubdtype(p.dtype, np.integer):
-        if not np.all(np.isfinite(p)) or not np.all(p == np.round(p)):
-            raise ValueError("path cells must be integer (row, col) indices")
-    p = p.astype(np.int64)
-    H, W = mdp.shape
-    off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
-    if off.any():
-        t = int(np.argmax(off))
-        raise ValueError(f"path cell {t} {tuple(p[t].tolist())} is off the {H}x{W} map")
-    blocked = ~mdp.passable_np[p[:, 0], p[:, 1]]
-    if blocked.any():
-        t = int(np.argmax(blocked))
-        raise ValueError(f"path cell {t} {tuple(p[t].tolist())} is on an obstacle")
-    offs = set(mdp.offsets)
-    for t, st in enumerate(np.diff(p, axis=0)):
-        if (int(st[0]), int(st[1])) not in offs:
-            raise ValueError(
-                f"path step {t} from {tuple(p[t].tolist())} to {tuple(p[t + 1].tolist())} "
-                f"is not a move of this {mdp.connectivity}-connected grid"
-            )
-    return p
 
 
 def _decompose(flow, tail, head, start: int, goal: int, max_paths: int = 64, tol: float = 1e-7):
@@ -401,7 +162,7 @@ def _column_generation(
 
     A = model.coef
     K = A.shape[0]
-    Pm = _move_basis(model, tail, head, length, move_cost).tocsr()  # [E, m]
+    Pm = move_basis(model, tail, head, length, move_cost).tocsr()  # [E, m]
     order = sp.csr_matrix(
         (np.arange(1, tail.size + 1, dtype=np.float64), (tail, head)), shape=(n_cells, n_cells)
     )
@@ -551,7 +312,9 @@ def cvar_plan(
         )  # fmt: skip
     tail, head, length = _edges(mdp)
     sid, gid = _check_reachable(mdp, s, g, tail, head)
-    model = _cost_model(mdp, sup.weights, cm, ref, unk, unknown_reward)
+    model = cost_model(
+        mdp, sup.weights, c_min=cm, reference=ref, unknown=unk, unknown_reward=unknown_reward
+    )
     p = sup.prob
     if method == "columns" and not integer:
         paths, lp_bound, shape = _column_generation(
@@ -584,11 +347,11 @@ def _check_plan_inputs(
     """
     if method not in ("columns", "flows"):
         raise ValueError(f"method must be 'columns' or 'flows', got {method!r}")
-    a = _check_alpha(alpha)
+    a = check_alpha(alpha)
     lam = float(lam)
     if not (0.0 <= lam <= 1.0):
         raise ValueError(f"lam must be in [0, 1], got {lam!r}")
-    cm = _check_c_min(c_min)
+    cm = check_c_min(c_min)
     if move_cost not in MOVE_COSTS:
         raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
     sup = posterior_support(posterior, mass_tol=mass_tol)
@@ -597,9 +360,9 @@ def _check_plan_inputs(
             f"the posterior has {sup.weights.shape[1]} features but the map has {mdp.num_features}"
         )
     pas = mdp.passable_np
-    s = _check_cell("start", start, pas)
-    g = _check_cell("goal", goal, pas)
-    unk = _check_unknown(mdp, unknown)
+    s = check_cell(start, pas, "start")
+    g = check_cell(goal, pas, "goal")
+    unk = unknown_cells(mdp, unknown)
     ref = support_reference(mdp, sup.weights, unk) if reference is None else float(reference)
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
@@ -645,7 +408,7 @@ def _flow_program(
     n_cells = mdp.shape[0] * mdp.shape[1]
     a = alpha
     # variables: x [E], y [m], sigma, z [K]
-    P = _move_basis(model, tail, head, length, move_cost)  # [E, m]
+    P = move_basis(model, tail, head, length, move_cost)  # [E, m]
     nx, ny = E, m
     i_sigma = nx + ny
     nvar = nx + ny + 1 + K
@@ -739,7 +502,7 @@ def _best_path(paths, model, move_cost, p, alpha, lam, W):
         r0, c0 = np.divmod(steps[:, 0], W)
         r1, c1 = np.divmod(steps[:, 1], W)
         ln = np.hypot(r1 - r0, c1 - c0)
-        Ck = A @ _basis_sum(model, steps[:, 0], steps[:, 1], ln, move_cost)
+        Ck = A @ basis_sum(model, steps[:, 0], steps[:, 1], ln, move_cost)
         mean = float(p @ Ck)
         cv = cvar(Ck, p, alpha)
         obj = lam * mean + (1.0 - lam) * cv

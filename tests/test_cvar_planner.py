@@ -1,55 +1,13 @@
 """CVaR planning over the posterior (§11.1): hand-solved maps, brute force, alpha = 1."""
 
-import math
-
 import numpy as np
 import pytest
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from risk_maps import SUPPORT, brute_cost, entered_dijkstra, two_route_map
 
 import rabrl_jax as rj
 from rabrl_jax.engine.queries import posterior_support
-from rabrl_jax.nav.risk_planning import cvar, cvar_plan, path_costs
-
-
-def ru_cvar(c, p, alpha):
-    """Rockafellar-Uryasev: min over sigma (attained at a support value)."""
-    c, p = np.asarray(c, float), np.asarray(p, float) / np.sum(p)
-    return min(s + np.sum(p * np.maximum(c - s, 0.0)) / alpha for s in c)
-
-
-def test_cvar_matches_rockafellar_uryasev():
-    rng = np.random.default_rng(0)
-    for _ in range(50):
-        K = int(rng.integers(1, 9))
-        c = rng.normal(size=K) * 5
-        p = rng.dirichlet(np.ones(K))
-        for a in (0.01, 0.1, 0.37, 0.5, 0.99, 1.0):
-            assert cvar(c, p, a) == pytest.approx(ru_cvar(c, p, a), abs=1e-9)
-        assert cvar(c, p, 1.0) == pytest.approx(float(p @ c))
-        assert cvar(c, p, 1e-9) == pytest.approx(float(c.max()))
-    with pytest.raises(ValueError, match="alpha"):
-        cvar([1.0], [1.0], 0.0)
-
-
-def two_route_map():
-    """Start (2, 0), goal (2, 6), 4-connected. Short route: row 2 through five mud cells
-    (6 moves); long route: up column 0, along row 0, down column 6 (10 moves), all asphalt."""
-    H, W = 5, 7
-    feat = np.zeros((H, W, 2))
-    feat[..., 0] = 1.0  # asphalt
-    pas = np.zeros((H, W), bool)
-    pas[2, :] = pas[0, :] = True
-    pas[:3, 0] = pas[:3, 6] = True
-    feat[2, 1:6] = (0.0, 1.0)  # mud
-    return rj.GridMDP(feat, pas, connectivity=4)
-
-
-# Two weight vectors: mud is as good as asphalt (p = 0.9) or much worse (w_mud = -4, p = 0.1).
-# With reference 0 and c_min 1: asphalt costs 1, mud 1 or 5. Short route: 5 mud + 1 asphalt
-# cell entered = 6 or 26; long route: 10 under both. CVaR_a(short) = (2.6 + 6 (a - 0.1)) / a
-# for a >= 0.1 (26 below), = 10 at a = 0.5: the long route wins below 0.5, the short above.
-SUPPORT = (np.array([[0.0, 0.0], [0.0, -4.0]]), np.array([0.9, 0.1]))
+from rabrl_jax.nav.cvar_planner import cvar_plan
+from rabrl_jax.nav.path_risk import cvar, path_costs
 
 
 def short_cvar(a):
@@ -111,17 +69,6 @@ def simple_paths(pas, start, goal, offsets):
     return out
 
 
-def brute_cost(feat, w, path, ref, move_cost="entered"):
-    """Plain loop: sum over moves of length * cost(cell entered) (or the endpoint mean)."""
-    total = 0.0
-    for (r0, c0), (r1, c1) in zip(path[:-1], path[1:], strict=True):
-        ln = math.hypot(r1 - r0, c1 - c0)
-        c_in = max(ref - float(feat[r1, c1] @ w), 0.0) + 1.0
-        c_out = max(ref - float(feat[r0, c0] @ w), 0.0) + 1.0
-        total += ln * (c_in if move_cost == "entered" else 0.5 * (c_in + c_out))
-    return total
-
-
 @pytest.mark.parametrize("seed", range(4))
 def test_brute_force_over_all_simple_paths(seed):
     rng = np.random.default_rng(seed)
@@ -161,28 +108,6 @@ def test_brute_force_over_all_simple_paths(seed):
             np.testing.assert_allclose(lp.costs[:, 0], mine, rtol=1e-9)
             if lp.flow_share > 1 - 1e-6:
                 assert lp.objective == pytest.approx(best, rel=1e-7)
-
-
-def entered_dijkstra(cost, start, goal, offsets):
-    """Reference planner for the §11.1 cost: each move costs length * cost(entered)."""
-    H, W = cost.shape
-    rows, cols, vals = [], [], []
-    for r in range(H):
-        for c in range(W):
-            for dr, dc in offsets:
-                u, v = r + dr, c + dc
-                if (
-                    0 <= u < H
-                    and 0 <= v < W
-                    and np.isfinite(cost[u, v])
-                    and np.isfinite(cost[r, c])
-                ):
-                    rows.append(r * W + c)
-                    cols.append(u * W + v)
-                    vals.append(math.hypot(dr, dc) * cost[u, v])
-    g = csr_matrix((vals, (rows, cols)), shape=(H * W, H * W))
-    d = dijkstra(g, indices=start[0] * W + start[1])
-    return d[goal[0] * W + goal[1]]
 
 
 def test_alpha_one_is_the_mean_weight_costmap_plan():
@@ -240,17 +165,8 @@ def test_posterior_and_mcmc_inputs():
     np.testing.assert_allclose(m.costs[:, 1], [2 / 3, 1 / 3])
 
 
-def test_path_costs_by_hand_and_errors():
+def test_plan_errors():
     mdp = two_route_map()
-    short = [(2, c) for c in range(7)]
-    np.testing.assert_allclose(path_costs(mdp, SUPPORT[0], short, reference=0.0), [6.0, 26.0])
-    np.testing.assert_allclose(
-        path_costs(mdp, SUPPORT[0], short, reference=0.0, move_cost="mean"), [6.0, 26.0]
-    )
-    with pytest.raises(ValueError, match="obstacle"):
-        path_costs(mdp, SUPPORT[0], [(2, 0), (1, 0), (1, 1)])
-    with pytest.raises(ValueError, match="not a move"):
-        path_costs(mdp, SUPPORT[0], [(2, 0), (2, 2)])
     with pytest.raises(ValueError, match="alpha"):
         cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.0)
     with pytest.raises(ValueError, match="method"):
