@@ -27,7 +27,8 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from perception.camera import ground_rays, project_labels
-from perception.render import default_camera, default_drive, default_scene, render_frame
+from perception.render import render_frame
+from perception.scenes import default_camera, default_drive, default_scene
 from perception.simulate import experiment_config, label_space, simulate_frame
 
 

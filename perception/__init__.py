@@ -13,8 +13,6 @@ from perception.camera import (
     MapGrid,
     PinholeCamera,
     ground_rays,
-    label_occupancy,
-    label_shares,
     pixel_cells,
     pixel_ground_points,
     pose_matrix,
@@ -35,6 +33,8 @@ from perception.classes import (
     UNLABELED,
 )
 from perception.evidence import (
+    label_occupancy,
+    label_shares,
     poses_to_cells,
     traversal_evidence,
 )
@@ -64,16 +64,18 @@ from perception.refine import (
 )
 from perception.render import (
     Building,
-    Demonstration,
     RenderedFrame,
     Scene,
-    default_camera,
-    default_drive,
-    default_scene,
+    TerrainDrive,
     drive_poses,
     render_drive,
     render_frame,
     terrain_demonstrations,
+)
+from perception.scenes import (
+    default_camera,
+    default_drive,
+    default_scene,
 )
 from perception.simulate import (
     LabelSpace,
@@ -98,7 +100,6 @@ __all__ = [
     "Building",
     "CLASS_NAMES",
     "ClassCounts",
-    "Demonstration",
     "GRASS",
     "GRAVEL",
     "GroundRays",
@@ -115,6 +116,7 @@ __all__ = [
     "SegmentationMetrics",
     "SimulatedFrame",
     "TERRAIN_CLASSES",
+    "TerrainDrive",
     "UNLABELED",
     "USSLConfig",
     "USSLModel",

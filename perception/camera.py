@@ -33,8 +33,6 @@ __all__ = [
     "MapGrid",
     "PinholeCamera",
     "ground_rays",
-    "label_occupancy",
-    "label_shares",
     "pixel_cells",
     "pixel_ground_points",
     "pose_matrix",
@@ -434,43 +432,6 @@ def project_stream(
     for image, pose in zip(label_images, poses, strict=True):
         total += project_labels(image, rays, pose, grid, n_labels)
     return total
-
-
-def label_occupancy(counts: np.ndarray, min_hits: int = 1) -> np.ndarray:
-    """Binary per-label occupancy: a cell holds label ``m`` when it has ``min_hits`` hits.
-
-    Args:
-        counts: ``[M, rows, cols]`` hit counts from :func:`project_labels`.
-        min_hits: Minimum number of hits (>= 1).
-
-    Returns:
-        ``[M, rows, cols]`` bool.
-    """
-    if int(min_hits) < 1:
-        raise ValueError(f"min_hits must be >= 1, got {min_hits}")
-    counts = np.asarray(counts)
-    if counts.ndim != 3:
-        raise ValueError(f"counts must be [M, rows, cols], got shape {counts.shape}")
-    return counts >= int(min_hits)
-
-
-def label_shares(counts: np.ndarray) -> np.ndarray:
-    """Fractional per-label occupancy: each cell's share of hits per label.
-
-    Args:
-        counts: ``[M, rows, cols]`` hit counts.
-
-    Returns:
-        ``[M, rows, cols]`` float; shares sum to 1 over labels in every cell with hits and
-        are 0 in cells without any.
-    """
-    counts = np.asarray(counts, dtype=float)
-    if counts.ndim != 3:
-        raise ValueError(f"counts must be [M, rows, cols], got shape {counts.shape}")
-    if np.any(counts < 0) or not np.all(np.isfinite(counts)):
-        raise ValueError("counts must be finite and non-negative")
-    total = counts.sum(axis=0, keepdims=True)
-    return np.divide(counts, total, out=np.zeros_like(counts), where=total > 0)
 
 
 def project_points(

@@ -3,8 +3,8 @@
 A demonstration is a trajectory of map cells (or of robot poses, converted to cells) that
 traverses one known terrain. The traversal evidence of label ``m`` for terrain ``j`` is the
 number of trajectory states of terrain ``j``'s demonstrations whose cell holds label ``m``
-(4.1). With a binary occupancy grid (:func:`perception.camera.label_occupancy`) this is
-exactly that count; with fractional occupancy (:func:`perception.camera.label_shares`) each
+(4.1). With a binary occupancy grid (:func:`label_occupancy`) this is
+exactly that count; with fractional occupancy (:func:`label_shares`) each
 state counts by the share of its cell that the label holds.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 
 from perception.camera import MapGrid
 
-__all__ = ["poses_to_cells", "traversal_evidence"]
+__all__ = ["label_occupancy", "label_shares", "poses_to_cells", "traversal_evidence"]
 
 
 def poses_to_cells(poses: np.ndarray, grid: MapGrid, dedupe: bool = True) -> np.ndarray:
@@ -105,3 +105,40 @@ def traversal_evidence(
         c = _check_cells(cells, grids.shape[1:], i)
         out[:, int(j)] += grids[:, c[:, 0], c[:, 1]].sum(axis=1)
     return out
+
+
+def label_occupancy(counts: np.ndarray, min_hits: int = 1) -> np.ndarray:
+    """Binary per-label occupancy: a cell holds label ``m`` when it has ``min_hits`` hits.
+
+    Args:
+        counts: ``[M, rows, cols]`` hit counts from :func:`project_labels`.
+        min_hits: Minimum number of hits (>= 1).
+
+    Returns:
+        ``[M, rows, cols]`` bool.
+    """
+    if int(min_hits) < 1:
+        raise ValueError(f"min_hits must be >= 1, got {min_hits}")
+    counts = np.asarray(counts)
+    if counts.ndim != 3:
+        raise ValueError(f"counts must be [M, rows, cols], got shape {counts.shape}")
+    return counts >= int(min_hits)
+
+
+def label_shares(counts: np.ndarray) -> np.ndarray:
+    """Fractional per-label occupancy: each cell's share of hits per label.
+
+    Args:
+        counts: ``[M, rows, cols]`` hit counts.
+
+    Returns:
+        ``[M, rows, cols]`` float; shares sum to 1 over labels in every cell with hits and
+        are 0 in cells without any.
+    """
+    counts = np.asarray(counts, dtype=float)
+    if counts.ndim != 3:
+        raise ValueError(f"counts must be [M, rows, cols], got shape {counts.shape}")
+    if np.any(counts < 0) or not np.all(np.isfinite(counts)):
+        raise ValueError("counts must be finite and non-negative")
+    total = counts.sum(axis=0, keepdims=True)
+    return np.divide(counts, total, out=np.zeros_like(counts), where=total > 0)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from perception.bags.camera_info import camera_from_info
 from perception.bags.encodings import IMAGE_TYPES, image_from_msg
 from perception.bags.poses import POSE_TYPES, align_poses, pose_from_msg, yaw_from_quaternion
 from perception.bags.reader import CAMERA_INFO_TYPES, FrameCounts, open_bag
@@ -45,26 +46,11 @@ __all__ = [
     "load_camera_yaml",
     "pose_from_msg",
     "read_bag",
-    "read_yaml_mapping",
     "yaw_from_quaternion",
 ]
 
 
-def camera_from_info(msg: Any, **mount: float) -> PinholeCamera:
-    """A :class:`~perception.camera.PinholeCamera` from a ``CameraInfo`` message.
-
-    Args:
-        msg: The deserialised ``sensor_msgs/CameraInfo`` (its ``k`` / ``K`` matrix).
-        **mount: ``mount_height``, ``mount_x``, ``mount_y``, ``pitch``, ``yaw`` (the
-            camera's mounting on the robot is not part of ``CameraInfo``).
-    """
-    k = np.asarray(getattr(msg, "k", getattr(msg, "K", None)), dtype=float).ravel()
-    if k.size != 9:
-        raise ValueError("CameraInfo has no 3x3 camera matrix k")
-    return PinholeCamera(int(msg.width), int(msg.height), k[0], k[4], k[2], k[5], **mount)
-
-
-def read_yaml_mapping(path: str | Path, expected: str) -> dict:
+def _read_mapping(path: str | Path, expected: str) -> dict:
     """``yaml.safe_load`` of an existing file that must hold a mapping.
 
     Raises:
@@ -99,12 +85,12 @@ def load_camera_yaml(
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"camera YAML not found: {p}")
-    meta = read_yaml_mapping(p, "a mapping")
+    meta = _read_mapping(p, "a mapping")
     has_k = any(k in meta for k in ("camera_matrix", "width", "fx"))
     if not has_k and intrinsics is not None:
         c = intrinsics
         meta = {"width": c.width, "height": c.height, "fx": c.fx, "fy": c.fy}
-        meta |= {"cx": c.cx, "cy": c.cy} | read_yaml_mapping(p, "a mapping")
+        meta |= {"cx": c.cx, "cy": c.cy} | _read_mapping(p, "a mapping")
     elif not has_k:
         raise ValueError(
             f"{p}: no intrinsics (camera_matrix or width/height/fx/fy/cx/cy) and the bag has "
@@ -192,7 +178,7 @@ def read_bag(
         max_frames: Stop after this many kept frames.
         tf: ``"WORLD:ROBOT"`` TF frames for the poses.
         **mount: Camera mounting for the ``CameraInfo`` camera (see
-            :func:`camera_from_info`).
+            :func:`perception.bags.camera_info.camera_from_info`).
 
     Returns:
         The :class:`BagStream`.

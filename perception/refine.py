@@ -357,9 +357,9 @@ def terrain_feature_map(
     """Apply the refinement to projected per-label grids: terrain feature maps ``[H, W, D]``.
 
     Channel ``c`` combines the grids of the labels merged into it (discarded labels are
-    dropped), so with :func:`perception.camera.label_shares` input a terrain channel is the
+    dropped), so with :func:`perception.evidence.label_shares` input a terrain channel is the
     share of the cell's hits from labels of that terrain, and with boolean
-    :func:`perception.camera.label_occupancy` input (``reduce="max"``) it says whether the
+    :func:`perception.evidence.label_occupancy` input (``reduce="max"``) it says whether the
     cell holds any of them. This is the ``phi`` of §1.
 
     Args:

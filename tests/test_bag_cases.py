@@ -146,7 +146,7 @@ def test_pose_with_covariance_and_several_pose_topics(tmp_path):
 
 def _drive_bag(path, n=8, odom_from=1.0):
     """Images at 5 Hz from the bag's start; odometry only from ``odom_from`` seconds."""
-    from perception.render import default_camera
+    from perception.scenes import default_camera
 
     cam = default_camera(32, 24)
     with Bag(path, "sqlite3") as b:
@@ -246,7 +246,7 @@ def test_truncated_bag_and_mcap(tmp_path, capsys):
 
 def test_grey_images_that_cannot_separate_terrains_stop_early(tmp_path, capsys):
     """mono8 footage where the terrains look alike: a message that says why, exit 2."""
-    from perception.render import default_camera
+    from perception.scenes import default_camera
 
     cam = default_camera(32, 24)
     path = tmp_path / "mono.bag"
@@ -271,8 +271,8 @@ def test_grey_images_that_cannot_separate_terrains_stop_early(tmp_path, capsys):
 
 
 def test_second_drive_bag_and_accuracy_score(tmp_path):
-    from perception.render import second_scene
-    from rabrl_jax.experiments.pipeline.drive2 import terrain_accuracy, write_second_drive
+    from perception.scenes import second_scene
+    from rabrl_jax.experiments.pipeline.rendered_bag import terrain_accuracy, write_second_drive
     from rabrl_jax.experiments.pipeline.scene import true_terrain
 
     bag, cam_yaml, _ = write_second_drive(tmp_path, frames=4, size=(32, 24))

@@ -11,8 +11,6 @@ from perception.camera import (
     MapGrid,
     PinholeCamera,
     ground_rays,
-    label_occupancy,
-    label_shares,
     pixel_cells,
     pixel_ground_points,
     project_labels,
@@ -179,21 +177,6 @@ def test_forward_projection_round_trip():
     uv, in_front = project_points(cam, pose, xyz)
     assert in_front.all()
     np.testing.assert_allclose(uv, np.column_stack([u, v]), atol=1e-7)
-
-
-def test_occupancy_and_shares():
-    counts = np.zeros((3, 2, 2), dtype=np.int64)
-    counts[:, 0, 0] = (1, 3, 0)
-    counts[2, 1, 1] = 2
-    occ = label_occupancy(counts, min_hits=2)
-    assert occ[1, 0, 0] and not occ[0, 0, 0] and occ[2, 1, 1] and occ.sum() == 2
-    sh = label_shares(counts)
-    np.testing.assert_allclose(sh[:, 0, 0], (0.25, 0.75, 0.0))
-    np.testing.assert_allclose(sh.sum(axis=0), [[1.0, 0.0], [0.0, 1.0]])
-    with pytest.raises(ValueError):
-        label_occupancy(counts, min_hits=0)
-    with pytest.raises(ValueError):
-        label_shares(-counts)
 
 
 def test_perception_never_imports_jax_or_engine():

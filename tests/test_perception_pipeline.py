@@ -107,7 +107,8 @@ def test_run_writes_tables_and_figures(tmp_path):
 
 
 def test_refined_feature_map_for_the_engine(drive, results):
-    from perception.camera import ground_rays, label_shares, project_stream
+    from perception.camera import ground_rays, project_stream
+    from perception.evidence import label_shares
     from perception.refine import terrain_feature_map
 
     res = results[2]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from perception.camera import MapGrid
-from perception.evidence import poses_to_cells, traversal_evidence
+from perception.evidence import label_occupancy, label_shares, poses_to_cells, traversal_evidence
 from perception.refine import (
     class_counts,
     refine_label_image,
@@ -233,3 +233,18 @@ def test_poses_to_cells():
     assert len(poses_to_cells(np.array([[0.1, 0.1], [0.2, 0.2]]), g, dedupe=False)) == 2
     with pytest.raises(ValueError, match="off the map"):
         poses_to_cells(np.array([[0.1, 0.1], [5.0, 0.0]]), g)
+
+
+def test_occupancy_and_shares():
+    counts = np.zeros((3, 2, 2), dtype=np.int64)
+    counts[:, 0, 0] = (1, 3, 0)
+    counts[2, 1, 1] = 2
+    occ = label_occupancy(counts, min_hits=2)
+    assert occ[1, 0, 0] and not occ[0, 0, 0] and occ[2, 1, 1] and occ.sum() == 2
+    sh = label_shares(counts)
+    np.testing.assert_allclose(sh[:, 0, 0], (0.25, 0.75, 0.0))
+    np.testing.assert_allclose(sh.sum(axis=0), [[1.0, 0.0], [0.0, 1.0]])
+    with pytest.raises(ValueError):
+        label_occupancy(counts, min_hits=0)
+    with pytest.raises(ValueError):
+        label_shares(-counts)

@@ -10,14 +10,12 @@ from perception.classes import BUILDING, GRASS, GRAVEL, ROAD, SKY, TERRAIN_CLASS
 from perception.render import (
     Building,
     Scene,
-    default_camera,
-    default_drive,
-    default_scene,
     drive_poses,
     render_drive,
     render_frame,
     terrain_demonstrations,
 )
+from perception.scenes import default_camera, default_drive, default_scene
 
 
 @pytest.fixture(scope="module")

@@ -1,12 +1,14 @@
 """ROS bags without a ROS install: streaming frames, poses from topics or TF (§9.6).
 
-Modules: :mod:`.reader` (:func:`open_bag`, :class:`BagSource`), :mod:`.encodings` (image
-messages to RGB), :mod:`.poses` (pose messages, :class:`PoseTrack`), :mod:`.tf` (the TF tree),
-:mod:`.salvage` (damaged recordings). Pure numpy / OpenCV / ``rosbags``; no ``jax``.
+Modules: :mod:`.reader` (:func:`open_bag`, :class:`BagSource`), :mod:`.camera_info`
+(``CameraInfo`` intrinsics), :mod:`.encodings` (image messages to RGB), :mod:`.poses` (pose
+messages, :class:`PoseTrack`), :mod:`.tf` (the TF tree), :mod:`.salvage` (damaged
+recordings). Pure numpy / OpenCV / ``rosbags``; no ``jax``.
 """
 
 from __future__ import annotations
 
+from perception.bags.camera_info import camera_from_info
 from perception.bags.encodings import IMAGE_TYPES, SUPPORTED_ENCODINGS, image_from_msg
 from perception.bags.poses import (
     POSE_TYPES,
@@ -41,6 +43,7 @@ __all__ = [
     "TFTree",
     "TF_TYPES",
     "align_poses",
+    "camera_from_info",
     "camera_info_for",
     "image_from_msg",
     "open_bag",

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from perception.bags.camera_info import camera_from_info
 from perception.bags.encodings import GREY_ENCODINGS, IMAGE_TYPES, image_from_msg
 from perception.bags.poses import POSE_TYPES, PoseTrack, norm_type, pose_from_msg, stamp_ns
 from perception.bags.tf import TF_TYPES, TFTree
@@ -308,15 +309,13 @@ def open_bag(
         max_gap: Largest time (s) between a frame and the nearest pose sample.
         salvage: Read the readable part of a damaged recording instead of refusing it.
         **mount: Camera mounting for the ``CameraInfo`` camera (see
-            :func:`perception.io.camera_from_info`).
+            :func:`perception.bags.camera_info.camera_from_info`).
 
     Raises:
         FileNotFoundError: When the bag does not exist.
         DamagedBagError: On a damaged recording (without ``salvage``).
         ValueError: On missing or ambiguous topics, or no pose source.
     """
-    from perception.io import camera_from_info
-
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"bag not found: {p}")

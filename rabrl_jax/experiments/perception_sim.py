@@ -17,7 +17,7 @@ Choices this script makes (§9.2 leaves them open):
 
 * Labels are projected onto a 0.5 m map grid up to 12 m from the camera, and the evidence
   (4.1) counts each trajectory state by the share of its cell's hits that hold the label
-  (:func:`perception.camera.label_shares`). With binary occupancy (a cell holds every label
+  (:func:`perception.evidence.label_shares`). With binary occupancy (a cell holds every label
   that hit it even once) the accumulated frames saturate the cells: in experiment 3 the
   misclassified superpixels then put the common terrain labels on every terrain's cells
   and refinement discards them along with the noise.
@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from perception.camera import MapGrid, ground_rays, label_shares, project_stream
+from perception.camera import MapGrid, ground_rays, project_stream
 from perception.classes import CLASS_NAMES, TERRAIN_CLASSES
-from perception.evidence import poses_to_cells, traversal_evidence
+from perception.evidence import label_shares, poses_to_cells, traversal_evidence
 from perception.metrics import segmentation_metrics
 from perception.refine import (
     Refinement,
@@ -45,13 +45,8 @@ from perception.refine import (
     refine_labels,
     refined_channel_names,
 )
-from perception.render import (
-    default_camera,
-    default_drive,
-    default_scene,
-    render_drive,
-    terrain_demonstrations,
-)
+from perception.render import render_drive, terrain_demonstrations
+from perception.scenes import default_camera, default_drive, default_scene
 from perception.simulate import experiment_config, label_space, simulate_stream
 from rabrl_jax.experiments.pipeline.report import write_table
 

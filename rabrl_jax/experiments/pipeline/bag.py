@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.camera import MapGrid, PinholeCamera, ground_rays, label_shares, project_labels
-from perception.evidence import poses_to_cells, traversal_evidence
+from perception.camera import MapGrid, PinholeCamera, ground_rays, project_labels
+from perception.evidence import label_shares, poses_to_cells, traversal_evidence
 from rabrl_jax.experiments.pipeline.config import (
     MODELS,
     SEG_EPSILONS,

@@ -93,7 +93,7 @@ def default_config(small: bool = False) -> PipelineConfig:
 BAG_USSL = USSLConfig(slack=0.05)
 """USSL settings of the bag path: a tighter merge slack than the rendered experiment's.
 
-Measured on the second test drive (:mod:`rabrl_jax.experiments.pipeline.drive2`: other
+Measured on the second test drive (:mod:`rabrl_jax.experiments.pipeline.rendered_bag`: other
 textures, light and camera height than the renderer the defaults were tuned on), the
 default slack 0.1 merges gravel with the sky (terrain right on 65.9 % of the seen cells);
 0.05 keeps grass, gravel and road apart (93.9 %). The rendered experiment keeps 0.1, the

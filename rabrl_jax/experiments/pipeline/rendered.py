@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.camera import ground_rays, label_shares, project_stream
+from perception.camera import ground_rays, project_stream
 from perception.classes import CLASS_NAMES, N_CLASSES, TERRAIN_CLASSES
-from perception.evidence import traversal_evidence
+from perception.evidence import label_shares, traversal_evidence
 from perception.metrics import segmentation_metrics
 from perception.refine import Refinement, refine_label_image
 from perception.ussl import USSLResult, fit_stream

@@ -9,14 +9,8 @@ import numpy as np
 from perception.camera import MapGrid, PinholeCamera
 from perception.classes import GRASS, GRAVEL, N_CLASSES, ROAD, TERRAIN_CLASSES
 from perception.evidence import poses_to_cells
-from perception.render import (
-    Building,
-    Scene,
-    default_camera,
-    drive_poses,
-    render_drive,
-    terrain_demonstrations,
-)
+from perception.render import Building, Scene, drive_poses, render_drive, terrain_demonstrations
+from perception.scenes import default_camera
 from rabrl_jax.experiments.pipeline.config import HIDDEN_COST, PipelineConfig
 
 __all__ = [

@@ -1,13 +1,16 @@
-"""A second test drive for the bag path: footage that is not the first renderer's (§9.6).
+"""Rendered drives written as ROS bags, and the perceived map scored against the truth (§9.6).
 
-:func:`perception.render.second_scene` seen with :data:`perception.render.EVENING_LOOK`
+:func:`write_drive_bag` renders a drive and writes it as a bag with the YAML files a user
+would write; :func:`write_second_drive` does so for the second test drive (footage that is
+not the first renderer's): :func:`perception.scenes.second_scene` seen with
+:data:`perception.scenes.EVENING_LOOK`
 (procedural textures, dry grass, warm evening light, vignetting, sensor noise) from
-:func:`perception.render.second_camera` (0.6 m high, 90 degrees): a forward drive road ->
+:func:`perception.scenes.second_camera` (0.6 m high, 90 degrees): a forward drive road ->
 grass -> gravel, written as a ROS2 MCAP bag with ``CameraInfo`` and odometry, plus the
 camera (mounting only) and terrains YAML a user would write. :func:`terrain_accuracy`
 scores the perceived map against the true terrain on the cells the camera saw.
 
-    python -m rabrl_jax.experiments.pipeline.drive2 --out results/drive2 [--small]
+    python -m rabrl_jax.experiments.pipeline.rendered_bag --out results/second_drive [--small]
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ def write_second_drive(
     Returns:
         ``(bag, camera_yaml, terrains_yaml)``.
     """
-    from perception.render import EVENING_LOOK, second_camera, second_drive, second_scene
+    from perception.scenes import EVENING_LOOK, second_camera, second_drive, second_scene
 
     scene, cam, poses = second_scene(), second_camera(*size), second_drive(frames)
     return write_drive_bag(folder, scene, cam, poses, EVENING_LOOK, dt, [32, 128])
@@ -155,12 +158,12 @@ def terrain_accuracy(phi: np.ndarray, channels: list[str], resolution: float, sc
         phi: ``[H, W, D]`` reward basis of the bag run (origin ``(0, 0)``).
         channels: Its channel names (terrain names, then ``unmapped ...``).
         resolution: MDP cell size (m).
-        scene: The true scene (default: :func:`perception.render.second_scene`).
+        scene: The true scene (default: :func:`perception.scenes.second_scene`).
 
     Returns:
         ``{"seen": n cells with terrain evidence, "right": share right, "per_terrain": ...}``.
     """
-    from perception.render import second_scene
+    from perception.scenes import second_scene
     from rabrl_jax.experiments.pipeline.scene import true_terrain
 
     scene = second_scene() if scene is None else scene
@@ -192,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     from rabrl_jax.experiments.pipeline.report import print_summary
 
     p = argparse.ArgumentParser(description="The bag pipeline on the second test drive.")
-    p.add_argument("--out", default="results/drive2")
+    p.add_argument("--out", default="results/second_drive")
     p.add_argument("--small", action="store_true")
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--first", action="store_true", help="the first renderer's drive instead")
@@ -200,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     scene = None
     if args.first:
-        from perception.render import DEFAULT_LOOK, default_camera
+        from perception.render import DEFAULT_LOOK
+        from perception.scenes import default_camera
         from rabrl_jax.experiments.pipeline.scene import pipeline_drive, pipeline_scene
 
         scene, p = pipeline_scene(), pipeline_drive(0.25)
