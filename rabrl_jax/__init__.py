@@ -18,9 +18,9 @@ from rabrl_jax.scenarios import village
 from rabrl_jax.engine.baseline import maxent_irl
 from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
-from rabrl_jax.nav.costmap import load_costmap
-from rabrl_jax.nav.costmap import save_costmap
 from rabrl_jax.nav.costmap import unobserved
+from rabrl_jax.nav.costmap_files import load_costmap
+from rabrl_jax.nav.costmap_files import save_costmap
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP

@@ -1,4 +1,4 @@
-"""Costmaps from learned weights, and their files in the ROS map-server / nav2 convention (§7).
+"""Costmaps from learned weights (§7).
 
 A costmap turns the reward map ``R_w(s) = w . phi(s)`` (3.4) into a positive traversal cost
 
@@ -8,70 +8,22 @@ a second layer beside the obstacle layer: impassable cells are lethal (``inf``).
 perception never observed (:func:`unobserved`) carry no terrain evidence: they are unknown, and
 their cost is the risk-averse one, that of the reward ``min(W)`` (§7).
 
-Files: an 8-bit image (PGM or PNG) plus a YAML file as read by nav2's ``map_server`` (and the
-ROS 1 ``map_server``)::
-
-    image: costmap.pgm
-    mode: raw              # pixel values are occupancy values, as below
-    resolution: 0.5        # metres per cell
-    origin: [0.0, 0.0, 0.0]  # x, y, yaw of the LOWER-LEFT pixel
-    negate: 0
-    occupied_thresh: 0.65
-    free_thresh: 0.196
-    cost_min: 1.0          # extra keys (ignored by ROS): the float cost of pixel value 0
-    cost_max: 4.0          # ... and of pixel value 99
-    traversal_max: 99      # ... the pixel value of cost_max
-    unknown_cost: 4.0      # ... the (risk-averse) cost of the unknown cells (pixel 255)
-
-Pixel values: ``0 .. 99`` traversal cost (linear between ``cost_min`` and ``cost_max``, 0 the
-cheapest), ``100`` obstacle, ``255`` unknown. With ``mode: raw`` nav2's map_server keeps a pixel
-value in ``0..100`` as the occupancy value and turns anything above 100 into unknown (-1); its
-costmap's static layer then reads these as meant with these parameters of the costmap node
-(they are costmap-wide, not under the layer's name; shown for nav2's global costmap)::
-
-    global_costmap:
-      global_costmap:
-        ros__parameters:
-          plugins: ["static_layer", ...]
-          static_layer:
-            plugin: "nav2_costmap_2d::StaticLayer"
-          trinary_costmap: false      # keep 0..99 as costs (scaled to 0..251), not free/lethal
-          track_unknown_space: true   # unknown (255 in the file, -1 on /map) stays unknown
-          lethal_cost_threshold: 100  # 100 (an obstacle) is lethal
-          unknown_cost_value: -1      # the default: what map_server makes of 255
-
-Image row 0 is the top of the map (highest ``y``), so image rows are flipped relative to the
-grid, whose row 0 is at the origin.
+Their files (PGM/PNG + map-server YAML) are read and written by
+:mod:`rabrl_jax.nav.costmap_files`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
-import yaml
-
-from rabrl_jax.nav.files import read_yaml_mapping
 
 __all__ = [
     "Costmap",
     "costmap",
     "unobserved",
-    "save_costmap",
-    "load_costmap",
-    "LETHAL",
-    "UNKNOWN",
-    "MAX_TRAVERSAL",
 ]
-
-MAX_TRAVERSAL = 99
-"""Largest pixel value of a traversable cell (nav2 raw mode keeps ``0..100``)."""
-LETHAL = 100
-"""Pixel value of an obstacle: nav2's occupied value, lethal at ``lethal_cost_threshold: 100``."""
-UNKNOWN = 255
-"""Pixel value of an unknown cell: above 100, nav2's raw mode reads it as unknown (-1)."""
 
 
 def unobserved(mdp) -> np.ndarray:
@@ -83,7 +35,12 @@ def unobserved(mdp) -> np.ndarray:
     return np.asarray(mdp.passable_np, bool) & ~np.any(mdp.features_np != 0, axis=-1)
 
 
-def _check_mask(mask, shape, name: str) -> np.ndarray:
+def check_mask(mask, shape, name: str) -> np.ndarray:
+    """``mask`` as an ``[H, W]`` bool array of ``shape``.
+
+    Raises:
+      ValueError: naming ``name`` when the shape or dtype differ.
+    """
     m = np.asarray(mask)
     if m.shape != tuple(shape):
         raise ValueError(
@@ -137,7 +94,7 @@ def costmap(
     r = mdp.features_np @ w
     pas = mdp.passable_np
     if unknown is not None:
-        mask = _check_mask(unknown, pas.shape, "unknown")
+        mask = check_mask(unknown, pas.shape, "unknown")
         ru = float(w.min()) if unknown_reward is None else float(unknown_reward)
         if not math.isfinite(ru):
             raise ValueError(f"unknown_reward must be finite, got {unknown_reward!r}")
@@ -178,268 +135,3 @@ class Costmap:
     @property
     def shape(self) -> tuple[int, int]:
         return self.cost.shape
-
-
-def _encode(cost: np.ndarray, passable: np.ndarray, unknown: np.ndarray):
-    """``(image [H, W] uint8, lo, hi, unknown_cost)``: traversal ``0..99``, obstacle 100,
-    unknown 255 (grid orientation; the caller flips rows)."""
-    trav = passable & np.isfinite(cost) & ~unknown
-    vals = cost[trav]
-    lo = float(vals.min()) if vals.size else 1.0
-    hi = float(vals.max()) if vals.size else lo + 1.0
-    if hi <= lo:
-        hi = lo + 1.0
-    img = np.full(cost.shape, LETHAL, np.uint8)
-    scaled = np.rint((cost[trav] - lo) / (hi - lo) * MAX_TRAVERSAL)
-    img[trav] = np.clip(scaled, 0, MAX_TRAVERSAL).astype(np.uint8)
-    img[unknown] = UNKNOWN
-    given = cost[unknown & np.isfinite(cost)]
-    unknown_cost = float(given.max()) if given.size else hi
-    return img, lo, hi, unknown_cost
-
-
-def save_costmap(
-    path_stem,
-    cost,
-    passable=None,
-    resolution: float = 1.0,
-    origin=(0.0, 0.0),
-    *,
-    image_format: str = "pgm",
-    unknown=None,
-) -> Path:
-    """Write a costmap as ``<path_stem>.pgm`` (or ``.png``) plus ``<path_stem>.yaml`` (§7).
-
-    Pixel values as nav2 reads them in ``mode: raw`` (module docstring): traversal costs
-    ``0..99`` (linear between the smallest and largest known traversal cost), obstacles
-    ``100``, unknown cells ``255``.
-
-    Args:
-      path_stem: file path without extension; folders are created.
-      cost: ``[H, W]`` costs; ``inf`` is lethal, NaN unknown.
-      passable: optional ``[H, W]`` bool; impassable cells are lethal.
-      resolution: metres per cell.
-      origin: ``(x, y)`` of the lower-left corner of cell ``(0, 0)`` (the lower-left pixel).
-      image_format: ``"pgm"`` or ``"png"``.
-      unknown: optional ``[H, W]`` bool mask of unknown (never observed) passable cells,
-        written as 255; the largest of their costs is recorded as ``unknown_cost`` (the cost
-        :func:`load_costmap` gives them; ``cost_max`` when they have none).
-
-    Returns:
-      The YAML path.
-
-    Raises:
-      ValueError: on bad shapes, a non-positive resolution or an unknown image format.
-    """
-    from PIL import Image
-
-    c = np.asarray(cost, dtype=np.float64)
-    if c.ndim != 2:
-        raise ValueError(f"cost must have shape [H, W], got {list(c.shape)}")
-    pas = np.ones(c.shape, bool) if passable is None else np.asarray(passable, bool)
-    if pas.shape != c.shape:
-        raise ValueError(
-            f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
-        )
-    pas = pas & ~np.isposinf(c)
-    unk = np.zeros(c.shape, bool) if unknown is None else _check_mask(unknown, c.shape, "unknown")
-    unk = pas & (unk | np.isnan(c))
-    if not (float(resolution) > 0 and math.isfinite(float(resolution))):
-        raise ValueError(f"resolution must be positive, got {resolution!r}")
-    fmt = image_format.lower().lstrip(".")
-    if fmt not in ("pgm", "png"):
-        raise ValueError(f"image_format must be 'pgm' or 'png', got {image_format!r}")
-    stem = Path(path_stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    img, lo, hi, unknown_cost = _encode(c, pas, unk)
-    image_path = stem.with_name(stem.name + "." + fmt)
-    Image.fromarray(img[::-1].copy(), mode="L").save(image_path)
-    x0, y0 = (float(v) for v in origin)
-    meta = {
-        "image": image_path.name,
-        "mode": "raw",
-        "resolution": float(resolution),
-        "origin": [x0, y0, 0.0],
-        "negate": 0,
-        "occupied_thresh": 0.65,
-        "free_thresh": 0.196,
-        "cost_min": lo,
-        "cost_max": hi,
-        "traversal_max": MAX_TRAVERSAL,
-        "unknown_cost": unknown_cost,
-    }
-    yaml_path = stem.with_name(stem.name + ".yaml")
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
-    return yaml_path
-
-
-def _field(meta: dict, key: str, path: Path):
-    if key not in meta:
-        raise ValueError(f"{path}: missing field '{key}'")
-    return meta[key]
-
-
-_TRUE = ("1", "true", "yes", "on", "y")
-_FALSE = ("0", "false", "no", "off", "n")
-
-
-def _negate(meta: dict, path: Path) -> bool:
-    """``negate`` as nav2 reads it: an integer, else a YAML boolean (``yes``/``no``, ...)."""
-    v = meta.get("negate", 0)
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, int):
-        return v != 0
-    text = str(v).strip().lower()
-    if text in _TRUE or text in _FALSE:
-        return text in _TRUE
-    raise ValueError(f"{path}: field 'negate' must be 0, 1, true or false, got {v!r}")
-
-
-def _origin(meta: dict, path: Path) -> tuple[float, float]:
-    field = _field(meta, "origin", path)
-    try:
-        origin = [float(v) for v in field]
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw], got {field!r}") from None
-    if len(origin) not in (2, 3) or not all(math.isfinite(v) for v in origin):
-        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw] (finite), got {field}")
-    if len(origin) == 3 and origin[2] != 0.0:
-        raise ValueError(
-            f"{path}: origin yaw {origin[2]:g} is not supported: the grid is axis-aligned; "
-            "rotate the map image instead and write yaw 0"
-        )
-    return origin[0], origin[1]
-
-
-def _read_grey(image: Path) -> np.ndarray:
-    """``[H, W]`` uint8 pixel values (row 0 at the top), as nav2 reads them: the mean of the
-    colour channels; a colour image whose channels differ is refused."""
-    from PIL import Image
-
-    try:
-        with Image.open(image) as im:
-            mode = im.mode
-            arr = np.asarray(im.convert("RGB") if mode not in ("L", "1") else im.convert("L"))
-    except OSError as e:
-        raise ValueError(f"{image}: cannot read image ({e})") from None
-    if arr.ndim == 2:
-        return arr.astype(np.uint8)
-    if np.any(arr[..., 0] != arr[..., 1]) or np.any(arr[..., 0] != arr[..., 2]):
-        raise ValueError(
-            f"{image}: a colour image (mode {mode}) with differing channels; a costmap image "
-            "must be greyscale (one value per cell)"
-        )
-    return arr[..., 0].astype(np.uint8)
-
-
-LEGACY_TRAVERSAL_MAX = 252
-"""Largest traversal pixel of the files written before the nav2 encoding (0..252 traversal,
-253 inscribed, 254 lethal, 255 unknown: ``costmap_2d``'s internal values)."""
-
-
-def _decode_legacy(pix: np.ndarray, meta: dict, path: Path):
-    """``(cost, unknown)`` of a file in the old encoding (``cost_min`` without
-    ``traversal_max``), with a warning: nav2 reads such a file wrongly (every value above 100,
-    obstacles included, becomes unknown)."""
-    import warnings
-
-    warnings.warn(
-        f"{path}: old costmap encoding (0..252, 254 lethal) that nav2 misreads as unknown; "
-        "read as written, but write it again (rabrl fit) for nav2",
-        UserWarning,
-        stacklevel=4,
-    )
-    lo = float(meta["cost_min"])
-    hi = float(meta.get("cost_max", lo + LEGACY_TRAVERSAL_MAX))
-    cost = lo + pix.astype(np.float64) / LEGACY_TRAVERSAL_MAX * (hi - lo)
-    unknown = pix == 255
-    cost[pix > LEGACY_TRAVERSAL_MAX] = np.inf
-    cost[unknown] = hi
-    return cost, unknown
-
-
-def _decode_raw(pix: np.ndarray, meta: dict, path: Path):
-    """``(cost, unknown)`` of a raw-mode image in grid orientation (nav2's raw rule: ``0..99``
-    traversal, ``100`` obstacle, above 100 unknown)."""
-    if "cost_min" in meta and "traversal_max" not in meta:
-        return _decode_legacy(pix, meta, path)
-    try:
-        top = int(meta.get("traversal_max", MAX_TRAVERSAL))
-        lo = float(meta.get("cost_min", 1.0))
-        hi = float(meta.get("cost_max", lo + MAX_TRAVERSAL))
-        unknown_cost = float(meta.get("unknown_cost", hi))
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{path}: fields cost_min, cost_max, unknown_cost must be numbers and traversal_max "
-            "an integer"
-        ) from None
-    if not (0 < top < LETHAL) or not all(math.isfinite(v) for v in (lo, hi, unknown_cost)):
-        raise ValueError(f"{path}: need 0 < traversal_max < 100 and finite costs")
-    cost = lo + pix.astype(np.float64) / top * (hi - lo)
-    unknown = pix > LETHAL
-    cost[pix == LETHAL] = np.inf
-    cost[unknown] = unknown_cost
-    return cost, unknown
-
-
-def load_costmap(yaml_path) -> Costmap:
-    """Read a costmap written by :func:`save_costmap` (or any ROS map-server map).
-
-    ``mode: raw`` images are decoded as nav2 reads them: ``0 .. traversal_max`` (99) traversal
-    cost, linear between the YAML's ``cost_min`` and ``cost_max`` (defaults 1 and 100);
-    ``100`` lethal; above 100 unknown, with the cost ``unknown_cost`` (default ``cost_max``,
-    the most expensive traversal: the risk-averse choice). Files of the old encoding
-    (``cost_min`` but no ``traversal_max``: ``0..252`` traversal, ``254`` lethal, ``255``
-    unknown) are read as written, with a warning that nav2 misreads them. ``trinary`` and
-    ``scale`` maps are decoded with the thresholds: occupied cells are lethal, free cells cost
-    1, the rest are unknown and lethal (such a map gives them no cost to plan through at).
-    ``negate`` applies to ``trinary`` and ``scale`` only; in ``raw`` mode it is ignored, as
-    nav2's map_server ignores it, with a warning.
-
-    Raises:
-      ValueError: naming the file and field on a missing or malformed field or image (a
-        non-zero origin yaw, a colour image, a ``negate`` that is not a boolean).
-      FileNotFoundError: when the YAML or the image does not exist.
-    """
-    path = Path(yaml_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"costmap YAML not found: {path}")
-    meta = read_yaml_mapping(path, "a mapping of map-server fields")
-    image = path.parent / str(_field(meta, "image", path))
-    if not image.is_file():
-        raise FileNotFoundError(f"{path}: image file not found: {image}")
-    res_field = _field(meta, "resolution", path)
-    try:
-        res = float(res_field)
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: field 'resolution' must be a number: {res_field!r}") from None
-    if not (res > 0 and math.isfinite(res)):
-        raise ValueError(f"{path}: resolution must be positive, got {res}")
-    origin = _origin(meta, path)
-    mode = str(meta.get("mode", "trinary"))
-    negate = _negate(meta, path)
-    pix = _read_grey(image)[::-1]
-    if mode == "raw":
-        if negate:
-            import warnings
-
-            warnings.warn(
-                f"{path}: 'negate' is ignored in raw mode (as nav2's map_server ignores it); "
-                "read without it",
-                UserWarning,
-                stacklevel=2,
-            )
-        cost, unknown = _decode_raw(pix, meta, path)
-    elif mode in ("trinary", "scale"):
-        occ = float(_field(meta, "occupied_thresh", path))
-        free = float(_field(meta, "free_thresh", path))
-        p = pix.astype(np.float64) / 255.0
-        if not negate:
-            p = 1.0 - p
-        cost = np.full(pix.shape, np.inf)
-        cost[p < free] = 1.0
-        unknown = (p >= free) & ~(p > occ)
-    else:
-        raise ValueError(f"{path}: field 'mode' must be raw, trinary or scale, got {mode!r}")
-    return Costmap(cost, res, origin, unknown)

@@ -55,7 +55,7 @@ import yaml
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp import GridMDP
-from rabrl_jax.nav.files import read_yaml_mapping
+from rabrl_jax.nav.costmap_files import read_yaml_mapping
 from rabrl_jax.scenarios import builtins
 from rabrl_jax.scenarios.types import Scenario, TestCase
 

@@ -111,7 +111,8 @@ def run(args) -> int:
     import yaml
 
     import rabrl_jax as rj
-    from rabrl_jax.nav.costmap import costmap, save_costmap, unobserved
+    from rabrl_jax.nav.costmap import costmap, unobserved
+    from rabrl_jax.nav.costmap_files import save_costmap
     from rabrl_jax.scenarios import load_scenario
 
     _check(args)

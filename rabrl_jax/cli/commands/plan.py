@@ -296,7 +296,7 @@ def _costmap_mode(args, scen, start, goal):
       ``(cells [T, 2], summary line, cost [H, W], colour-bar label, path label)``.
     """
     from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap import load_costmap
+    from rabrl_jax.nav.costmap_files import load_costmap
     from rabrl_jax.nav.planning import path_cost, plan
 
     mdp = scen.mdp

@@ -22,7 +22,8 @@ def unknown_cells(mdp) -> np.ndarray:
 def save_costmaps(out: Path, mdp, fit: ModelFit, cfg: PipelineConfig, unknown, origin) -> None:
     """Both models' costmaps; unknown cells cost what ``min(W)`` costs and are written as
     unknown (255)."""
-    from rabrl_jax.nav.costmap import costmap, save_costmap
+    from rabrl_jax.nav.costmap import costmap
+    from rabrl_jax.nav.costmap_files import save_costmap
 
     res = float(mdp.resolution)
     for m in MODELS:

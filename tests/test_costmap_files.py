@@ -1,0 +1,265 @@
+"""Costmap files in the ROS map-server / nav2 convention (§7)."""
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+import rabrl_jax as rj
+from rabrl_jax.nav.costmap import costmap, unobserved
+from rabrl_jax.nav.costmap_files import LETHAL, UNKNOWN, load_costmap, save_costmap
+
+
+def small_mdp():
+    lab = np.array([[0, 1, 1, 2], [0, 0, 1, 2], [2, 0, 1, 1]])
+    pas = np.ones(lab.shape, bool)
+    pas[1, 3] = False
+    return rj.GridMDP(np.eye(3)[lab], pas, resolution=0.25, origin=(1.0, -2.0))
+
+
+@pytest.mark.parametrize("fmt", ["pgm", "png"])
+def test_round_trip_and_yaml_fields(tmp_path, fmt):
+    mdp = small_mdp()
+    cost = costmap(mdp, [-1.0, 1.0, -2.0], reference=1.0)
+    cost[2, 0] = np.nan  # unknown
+    ypath = save_costmap(
+        tmp_path / "sub" / "cm",
+        cost,
+        mdp.passable_np,
+        mdp.resolution,
+        mdp.origin,
+        image_format=fmt,
+    )
+    meta = yaml.safe_load(ypath.read_text())
+    assert meta["image"] == f"cm.{fmt}"
+    assert meta["mode"] == "raw"
+    assert meta["resolution"] == 0.25
+    assert meta["origin"] == [1.0, -2.0, 0.0]
+    assert meta["negate"] == 0
+    assert 0 < meta["free_thresh"] < meta["occupied_thresh"] < 1
+    img = np.asarray(Image.open(tmp_path / "sub" / f"cm.{fmt}"))
+    assert img.shape == (3, 4) and img.dtype == np.uint8
+    # rows flipped: the image's top row is the grid's last row
+    assert img[0, 0] == UNKNOWN  # grid (2, 0)
+    assert img[1, 3] == LETHAL  # grid (1, 3)
+    assert img[2, 1] == 0  # grid (0, 1): the cheapest cell
+    assert img.max(initial=0, where=img < LETHAL) == 99
+    assert set(np.unique(img).tolist()) <= set(range(101)) | {255}
+    cm = load_costmap(ypath)
+    assert cm.resolution == 0.25 and cm.origin == (1.0, -2.0)
+    assert cm.unknown.tolist() == np.isnan(cost).tolist()
+    assert np.isinf(cm.cost[1, 3]) and not cm.unknown[1, 3]
+    fin = np.isfinite(cost)
+    assert cm.cost[2, 0] == np.max(cost[fin])  # no cost given: the most expensive traversal
+    step = (np.nanmax(cost[fin]) - np.nanmin(cost[fin])) / 99
+    assert np.allclose(cm.cost[fin], cost[fin], atol=step / 2 + 1e-12)
+    assert not cm.passable[1, 3] and cm.passable[0, 0]
+
+
+def test_load_trinary_map(tmp_path):
+    img = np.array([[254, 0, 205]], np.uint8)  # free, occupied, unknown (top row = grid row 0)
+    Image.fromarray(img).save(tmp_path / "m.pgm")
+    (tmp_path / "m.yaml").write_text(
+        "image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    cm = load_costmap(tmp_path / "m.yaml")
+    assert cm.cost[0, 0] == 1.0 and np.isinf(cm.cost[0, 1]) and np.isinf(cm.cost[0, 2])
+    assert cm.unknown.tolist() == [[False, False, True]]
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_costmap(tmp_path / "nope.yaml")
+    (tmp_path / "a.yaml").write_text("image: missing.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(FileNotFoundError, match="missing.pgm"):
+        load_costmap(tmp_path / "a.yaml")
+    Image.fromarray(np.zeros((2, 2), np.uint8)).save(tmp_path / "b.pgm")
+    (tmp_path / "b.yaml").write_text("image: b.pgm\norigin: [0, 0, 0]\n")
+    with pytest.raises(ValueError, match="missing field 'resolution'"):
+        load_costmap(tmp_path / "b.yaml")
+    (tmp_path / "c.yaml").write_text("image: b.pgm\nresolution: 0.1\norigin: [0,0,0]\nmode: x\n")
+    with pytest.raises(ValueError, match="mode"):
+        load_costmap(tmp_path / "c.yaml")
+    (tmp_path / "d.yaml").write_text("- just a list\n")
+    with pytest.raises(ValueError, match="mapping"):
+        load_costmap(tmp_path / "d.yaml")
+
+
+def test_planning_on_loaded_costmap(tmp_path):
+    from rabrl_jax.nav.planning import plan
+
+    mdp = small_mdp()
+    cost = costmap(mdp, [-1.0, 1.0, -2.0], reference=1.0)
+    cm = load_costmap(save_costmap(tmp_path / "cm", cost, mdp.passable_np, 0.25, (0, 0)))
+    assert plan(cm, (0, 1), (2, 3)).tolist() == plan(cost, (0, 1), (2, 3)).tolist()
+
+
+# --- how nav2 reads the files (§7) -------------------------------------------------------
+#
+# Both rules are written out from the nav2 sources (documentation of record):
+# nav2_map_server/src/map_io.cpp, loadMapFromFile, MapMode::Raw: the pixel's grey value
+# v = round(shade * 255) becomes the OccupancyGrid value v if 0 <= v <= 100, else -1 (unknown);
+# negate is ignored in raw mode.
+# nav2_costmap_2d/plugins/static_layer.cpp, StaticLayer::interpretValue, applied to the
+# OccupancyGrid value as an unsigned char (-1 -> 255): with track_unknown_space and
+# unknown_cost_value = -1 (255) -> NO_INFORMATION (255); value >= lethal_cost_threshold (100)
+# -> LETHAL_OBSTACLE (254); trinary_costmap -> FREE_SPACE (0); else
+# (unsigned char)(value / lethal_cost_threshold * 254).
+# ROS 1 map_server (image_loader.cpp, RAW): the pixel value is stored as the int8 cell value,
+# so 255 -> -1 (unknown) and 0..100 are kept, the same as nav2 for our values.
+
+NO_INFORMATION, LETHAL_OBSTACLE = 255, 254
+
+
+def nav2_map_server_raw(pixels: np.ndarray) -> np.ndarray:
+    """OccupancyGrid values (int) of a raw-mode image: 0..100 kept, the rest -1."""
+    v = pixels.astype(np.int64)
+    return np.where((v >= 0) & (v <= 100), v, -1)
+
+
+def ros1_map_server_raw(pixels: np.ndarray) -> np.ndarray:
+    """ROS 1: the pixel value cast to int8."""
+    return pixels.astype(np.uint8).view(np.int8).astype(np.int64)
+
+
+def nav2_static_layer(occ: np.ndarray, lethal_cost_threshold=100, trinary=False) -> np.ndarray:
+    """costmap_2d costs of OccupancyGrid values with track_unknown_space: true."""
+    value = (occ.astype(np.int64) % 256).astype(np.int64)  # int8 -> unsigned char
+    scaled = np.floor(value / lethal_cost_threshold * LETHAL_OBSTACLE).astype(np.int64)
+    out = np.where(value >= lethal_cost_threshold, LETHAL_OBSTACLE, 0 if trinary else scaled)
+    return np.where(value == 255, NO_INFORMATION, out)
+
+
+@pytest.fixture(scope="module")
+def village_small_costmap(tmp_path_factory):
+    scen = rj.load_scenario("village-small")
+    mdp = scen.mdp
+    w = np.array([-1.0, 0.0, -2.0])[: mdp.num_features]
+    unk = np.zeros(mdp.shape, bool)
+    unk[0, :5] = mdp.passable_np[0, :5]  # a few unobserved cells
+    cost = costmap(mdp, w, reference=1.0, unknown=unk, unknown_reward=-2.0)
+    ypath = save_costmap(
+        tmp_path_factory.mktemp("v") / "cm",
+        cost,
+        mdp.passable_np,
+        mdp.resolution,
+        mdp.origin,
+        unknown=unk,
+    )
+    return mdp, cost, unk, ypath
+
+
+@pytest.mark.parametrize("server", [nav2_map_server_raw, ros1_map_server_raw])
+def test_nav2_reads_the_file_as_meant(village_small_costmap, server):
+    mdp, cost, unk, ypath = village_small_costmap
+    img = np.asarray(Image.open(ypath.with_suffix(".pgm")))[::-1]  # grid orientation
+    nav = nav2_static_layer(server(img))
+    obstacles = ~mdp.passable_np
+    assert obstacles.sum() > 0 and unk.sum() > 0
+    assert np.all(nav[obstacles] == LETHAL_OBSTACLE)
+    assert np.all(nav[unk] == NO_INFORMATION)
+    trav = mdp.passable_np & ~unk
+    assert np.all(nav[trav] < 253)  # every passable, observed cell is a traversal cost
+    # the order of traversal costs is preserved (ties only within one quantisation step)
+    c, n = cost[trav], nav[trav]
+    order = np.argsort(c, kind="stable")
+    assert np.all(np.diff(n[order]) >= 0)
+    assert len(np.unique(n)) == len(np.unique(c))
+    # and the round trip through load_costmap gives the same costs and masks
+    cm = load_costmap(ypath)
+    step = (c.max() - c.min()) / 99
+    np.testing.assert_allclose(cm.cost[trav], c, atol=step / 2 + 1e-12)
+    assert np.all(np.isinf(cm.cost[obstacles]))
+    assert cm.unknown.tolist() == unk.tolist()
+    np.testing.assert_allclose(cm.cost[unk], cost[unk])
+    assert cm.cost[unk][0] == pytest.approx(1.0 - (-2.0) + 1.0)
+
+
+def test_unobserved_cells_are_unknown_and_risk_averse(tmp_path):
+    from rabrl_jax.nav.planning import plan
+
+    lab = np.zeros((3, 5), int)  # grass everywhere ...
+    feats = np.eye(3)[lab]
+    feats[1, 1:4] = 0.0  # ... except a strip that perception never saw
+    mdp = rj.GridMDP(feats)
+    unk = unobserved(mdp)
+    assert unk.tolist() == (np.abs(feats).sum(-1) == 0).tolist()
+    w = np.array([-1.0, 1.0, -2.0])
+    plain = costmap(mdp, w, reference=1.0)
+    assert plain[1, 2] < plain[0, 2]  # the bug: unseen cells look the cheapest
+    cost = costmap(mdp, w, reference=1.0, unknown=unk)
+    assert cost[1, 2] == pytest.approx(1.0 - w.min() + 1.0)  # the cost of reward min(w)
+    assert cost[1, 2] > cost[0, 2]
+    cost_w = costmap(mdp, w, reference=1.0, unknown=unk, unknown_reward=-3.0)
+    assert cost_w[1, 2] == pytest.approx(5.0)
+    # the planner goes around the unknown strip when that is cheaper, and through it otherwise
+    assert not unk[tuple(plan(cost, (1, 0), (1, 4)).T)].any()
+    walled = cost.copy()
+    walled[0, :] = walled[2, :] = np.inf
+    walled[:, 0] = walled[:, 4] = 1.0
+    p = plan(walled, (1, 0), (1, 4))
+    assert unk[tuple(p.T)].sum() == 3
+    # files: 255, and load_costmap gives the cells back as unknown, at the same cost
+    cm = load_costmap(save_costmap(tmp_path / "u", cost, mdp.passable_np, unknown=unk))
+    img = np.asarray(Image.open(tmp_path / "u.pgm"))[::-1]
+    assert np.all(img[unk] == UNKNOWN) and np.all(img[~unk] <= 99)
+    assert cm.unknown.tolist() == unk.tolist()
+    np.testing.assert_allclose(cm.cost[unk], cost[unk])
+    assert plan(cm, (1, 0), (1, 4)).tolist() == plan(cost, (1, 0), (1, 4)).tolist()
+    with pytest.raises(ValueError, match="unknown must be an"):
+        costmap(mdp, w, unknown=np.zeros((2, 2), bool))
+    with pytest.raises(ValueError, match="bool"):
+        costmap(mdp, w, unknown=np.zeros((3, 5)))
+
+
+def _write_map(tmp_path, yaml_text, pixels=None, name="m"):
+    if pixels is not None:
+        Image.fromarray(pixels).save(tmp_path / f"{name}.png")
+    (tmp_path / f"{name}.yaml").write_text(f"image: {name}.png\n" + yaml_text)
+    return tmp_path / f"{name}.yaml"
+
+
+def test_origin_yaw_negate_and_colour(tmp_path):
+    grey = np.array([[0, 50, 100]], np.uint8)
+    base = "mode: raw\nresolution: 0.1\n"
+    y = _write_map(tmp_path, base + "origin: [0, 0, 0.5]\n", grey)
+    with pytest.raises(ValueError, match=r"m.yaml: origin yaw 0.5 is not supported"):
+        load_costmap(y)
+    y = _write_map(tmp_path, base + "origin: [1, 2, 0]\nnegate: 'yes'\n", grey)
+    with pytest.warns(UserWarning, match=r"m.yaml: 'negate' is ignored in raw mode"):
+        negated = load_costmap(y)
+    assert negated.origin == (1.0, 2.0)
+    y = _write_map(tmp_path, base + "origin: [0, 0]\nnegate: yes\n", grey)
+    with pytest.warns(UserWarning, match="ignored in raw mode"):
+        assert load_costmap(y).cost.shape == (1, 3)
+    # read as nav2 reads it: the same costs as without negate
+    y = _write_map(tmp_path, base + "origin: [1, 2, 0]\n", grey, name="plain")
+    np.testing.assert_array_equal(negated.cost, load_costmap(y).cost)
+    y = _write_map(tmp_path, base + "origin: [0, 0, 0]\nnegate: maybe\n", grey)
+    with pytest.raises(ValueError, match=r"m.yaml: field 'negate' must be 0, 1, true or false"):
+        load_costmap(y)
+    # trinary maps honour a string negate too
+    tri = "resolution: 0.1\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    y = _write_map(tmp_path, tri + "negate: 'yes'\n", np.array([[254, 0]], np.uint8))
+    assert np.isinf(load_costmap(y).cost[0, 0]) and load_costmap(y).cost[0, 1] == 1.0
+    rgb = np.zeros((1, 3, 3), np.uint8)
+    rgb[0, 0] = (200, 10, 10)
+    y = _write_map(tmp_path, base + "origin: [0, 0, 0]\n", rgb)
+    with pytest.raises(ValueError, match="colour image"):
+        load_costmap(y)
+    y = _write_map(tmp_path, base + "origin: [0, 0, 0]\n", np.repeat(grey[..., None], 3, -1))
+    np.testing.assert_array_equal(load_costmap(y).cost, load_costmap(y).cost)
+    assert np.isinf(load_costmap(y).cost[0, 2])
+
+
+def test_old_costmap_files_are_read_with_a_warning(tmp_path):
+    y = _write_map(
+        tmp_path,
+        "mode: raw\nresolution: 0.1\norigin: [0, 0, 0]\ncost_min: 1.0\ncost_max: 4.0\n",
+        np.array([[0, 252, 254, 255]], np.uint8),
+    )
+    with pytest.warns(UserWarning, match="old costmap encoding"):
+        cm = load_costmap(y)
+    assert cm.cost[0, :2].tolist() == [1.0, 4.0] and np.isinf(cm.cost[0, 2])
+    assert cm.unknown.tolist() == [[False, False, False, True]] and cm.cost[0, 3] == 4.0
