@@ -60,7 +60,7 @@ def load_bag_plan(path: str | Path) -> BagPlan:
         FileNotFoundError: When the file does not exist.
         ValueError: Naming the malformed field.
     """
-    from rabrl_jax.nav.files import read_yaml_mapping
+    from rabrl_jax.nav.costmap_files import read_yaml_mapping
 
     p = Path(path)
     if not p.is_file():
