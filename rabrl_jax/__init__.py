@@ -40,10 +40,10 @@ from rabrl_jax.nav.risk_planning import CVaRPlan
 from rabrl_jax.nav.risk_planning import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
-from rabrl_jax.engine.queries import Query
-from rabrl_jax.engine.queries import posterior_support
-from rabrl_jax.engine.queries import simulate_demonstration
-from rabrl_jax.engine.queries import suggest_demonstrations
+from rabrl_jax.engine.query_ranking import Query
+from rabrl_jax.engine.mdp.simulate import simulate_demonstration
+from rabrl_jax.engine.query_ranking import suggest_demonstrations
+from rabrl_jax.engine.support import Support
 from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.priors import BoxPrior
@@ -107,6 +107,7 @@ __all__ = [
     "RewardSpace",
     "Scenario",
     "SolverOptions",
+    "Support",
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
@@ -132,7 +133,6 @@ __all__ = [
     "path_cost",
     "path_length",
     "plan",
-    "posterior_support",
     "priors",
     "risk",
     "risk_averse_weights",

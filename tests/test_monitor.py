@@ -104,7 +104,7 @@ def test_poses_in_metres_and_unobserved(posterior):
     assert "never observed" in d.summary
     # unobserved cells cost as rabrl_jax.costmap(unknown=) says: min(w_k) for each vector
     ref = d.costs[:, 0]
-    w = rj.engine.queries.posterior_support(posterior).weights
+    w = posterior.support().weights
     maps = [rj.costmap(mdp, wk, reference=1.0, unknown=~observed) for wk in w]
     loop = [sum(m[r, c] * math.hypot(*s) for (r, c), s in zip(cells[1:], np.diff(cells, axis=0)))
             for m in maps]  # fmt: skip

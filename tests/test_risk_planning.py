@@ -8,7 +8,6 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 import rabrl_jax as rj
-from rabrl_jax.engine.queries import posterior_support
 from rabrl_jax.nav.risk_planning import cvar, cvar_plan, path_costs
 
 
@@ -216,7 +215,7 @@ def test_posterior_and_mcmc_inputs():
     demo = rj.Demonstration([(3, c) for c in range(10)])
     space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], 3)
     post = rj.discrete_posterior(mdp, [demo], space, beta=0.5, prior=rj.priors.modified_uniform())
-    sup = posterior_support(post)
+    sup = post.support()
     assert sup.dropped_mass <= 1e-9
     assert sup.prob.sum() == pytest.approx(1.0)
     r = cvar_plan(mdp, post, (7, 0), (7, 9), alpha=0.2)
@@ -234,7 +233,7 @@ def test_posterior_and_mcmc_inputs():
 
     samples = np.array([[0.0, 1.0, -2.0], [0.0, 1.0, -2.0], [-1.0, 1.0, 0.5]])
     res = MCMCResult.from_samples(samples)
-    s = posterior_support(res)
+    s = res.support()
     np.testing.assert_allclose(s.prob, [2 / 3, 1 / 3])
     m = cvar_plan(mdp, res, (7, 0), (7, 9), alpha=0.5)
     np.testing.assert_allclose(m.costs[:, 1], [2 / 3, 1 / 3])

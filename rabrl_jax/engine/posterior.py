@@ -34,6 +34,7 @@ from rabrl_jax.engine.mdp import (
     demo_log_likelihood_plain,
     reward_map,
 )
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, Support
 from rabrl_jax.engine.validation import check_betas
 
 DEFAULT_MEMORY_BUDGET = 1 << 30
@@ -218,6 +219,15 @@ class Posterior:
     def risk_averse_weights(self, epsilon) -> np.ndarray:
         """See :func:`rabrl_jax.risk_averse_weights`."""
         return selection.risk_averse_weights(self, epsilon)
+
+    def support(self, *, mass_tol: float = DEFAULT_MASS_TOL) -> Support:
+        """The weight vectors that carry the posterior's mass (:meth:`Support.from_log_prob`):
+        the least probable ones whose total mass is at most ``mass_tol`` are left out.
+
+        Raises:
+          ValueError: on a posterior with several betas or a bad ``mass_tol``.
+        """
+        return Support.from_log_prob(self.log_prob, self.space.weights, mass_tol=mass_tol)
 
 
 # ----------------------------------------------------------------------------------------------

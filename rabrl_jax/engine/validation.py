@@ -11,7 +11,14 @@ import math
 
 import numpy as np
 
-__all__ = ["check_beta", "check_betas", "check_epsilon", "check_step_cost", "check_weights"]
+__all__ = [
+    "check_beta",
+    "check_betas",
+    "check_cell",
+    "check_epsilon",
+    "check_step_cost",
+    "check_weights",
+]
 
 
 def check_beta(beta) -> float:
@@ -64,3 +71,17 @@ def check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
     if not np.all(np.isfinite(eps)) or np.any((eps < 0) | (eps > 1)):
         raise ValueError(f"epsilon must be in [0, 1], got {np.atleast_1d(eps).tolist()}")
     return np.atleast_1d(eps), eps.ndim == 0
+
+
+def check_cell(mdp, cell, name: str) -> tuple[int, int]:
+    """``cell`` as a passable ``(row, col)`` of the map, or a ``ValueError`` naming ``name``."""
+    try:
+        r, c = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
+    H, W = mdp.shape
+    if not (0 <= r < H and 0 <= c < W):
+        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
+    if not mdp.passable_np[r, c]:
+        raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
+    return r, c

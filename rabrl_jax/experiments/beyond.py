@@ -136,11 +136,8 @@ def active_learning(
     from tqdm.auto import tqdm
 
     import rabrl_jax as rj
-    from rabrl_jax.engine.queries import (
-        candidate_grid,
-        simulate_demonstration,
-        suggest_demonstrations,
-    )
+    from rabrl_jax.engine.mdp.simulate import simulate_demonstration
+    from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
     from rabrl_jax.experiments import village as vexp
 
     mdp = vil.scenario.mdp

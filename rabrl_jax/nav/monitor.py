@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
 from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
 
 __all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
@@ -111,8 +111,8 @@ def monitor_plan(
 
     Args:
       mdp: the grid (features ``[H, W, D]``, passable, resolution, origin).
-      posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result: anything with
-        ``entropy() [D]`` that :func:`rabrl_jax.engine.queries.posterior_support` accepts.
+      posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result (anything with
+        ``entropy() [D]`` and ``support()``, :class:`rabrl_jax.Support`).
       path: ``[T, 2]`` cells ``(row, col)``, or with ``units="metres"`` poses ``[T, 2+]``
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
         gaps filled along a straight line, §1).
@@ -141,7 +141,7 @@ def monitor_plan(
     eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
     D = mdp.num_features
     cells = _path_cells(mdp, path, units)
-    sup = posterior_support(posterior, mass_tol=mass_tol)
+    sup = as_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
     unknown = _unknown_mask(mdp, observed)

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rabrl_jax.engine.mdp import move_edges
-from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
 
 __all__ = [
     "CVaRPlan",
@@ -503,8 +503,8 @@ def cvar_plan(
     Args:
       mdp: the grid (:class:`rabrl_jax.GridMDP`): features, passable, connectivity.
       posterior: a :class:`rabrl_jax.Posterior` (one beta), an MCMC result (samples as equally
-        weighted support) or a ``(weights [K, D], prob [K])`` pair
-        (:func:`rabrl_jax.engine.queries.posterior_support`).
+        weighted support), a :class:`rabrl_jax.Support` or a ``(weights [K, D], prob [K])``
+        pair (:func:`rabrl_jax.engine.support.as_support`).
       start: ``(row, col)``.
       goal: ``(row, col)``.
       alpha: CVaR level in ``(0, 1]``: ``1`` is the posterior mean cost, smaller is more
@@ -591,7 +591,7 @@ def _check_plan_inputs(
     cm = _check_c_min(c_min)
     if move_cost not in MOVE_COSTS:
         raise ValueError(f"move_cost must be one of {MOVE_COSTS}, got {move_cost!r}")
-    sup = posterior_support(posterior, mass_tol=mass_tol)
+    sup = as_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != mdp.num_features:
         raise ValueError(
             f"the posterior has {sup.weights.shape[1]} features but the map has {mdp.num_features}"

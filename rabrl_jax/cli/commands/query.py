@@ -120,7 +120,7 @@ def run(args) -> int:
     import jax
 
     import rabrl_jax as rj
-    from rabrl_jax.engine.queries import candidate_grid, suggest_demonstrations
+    from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
     from rabrl_jax.scenarios import load_scenario
 
     from .fit import parse_values

@@ -9,6 +9,7 @@ import numpy as np
 
 from rabrl_jax.engine import selection
 from rabrl_jax.engine.mcmc.diagnostics import check_bins, diagnose, histogram, warning_list
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, Support, check_mass_tol
 
 __all__ = ["MCMCDiagnostics", "MCMCResult"]
 
@@ -182,6 +183,13 @@ class MCMCResult:
           ``[D]`` for a scalar ``epsilon``, ``[E, D]`` for an array.
         """
         return selection.risk_averse_weights(self, epsilon)
+
+    def support(self, *, mass_tol: float = DEFAULT_MASS_TOL) -> Support:
+        """The pooled samples as an equally weighted support (:meth:`Support.from_samples`):
+        repeated samples are merged, nothing is dropped (``mass_tol`` is only checked, for the
+        same call as :meth:`rabrl_jax.Posterior.support`)."""
+        check_mass_tol(mass_tol)
+        return Support.from_samples(self.flat_samples)
 
     def ess_per_second(self) -> float:
         """Minimum bulk ESS over features divided by the sampling wall time (after

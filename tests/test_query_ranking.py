@@ -9,7 +9,7 @@ import reference as ref
 from scipy.special import logsumexp
 
 import rabrl_jax as rj
-from rabrl_jax.engine.queries import candidate_grid, posterior_support, suggest_demonstrations
+from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
 
 
 def norm_entropy(p):
@@ -139,27 +139,6 @@ def test_candidate_grid_and_errors():
         suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], **{**kw, "key": "seven"})
     with pytest.raises(ValueError, match="features"):
         suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], features=[5], **kw)
-
-
-def test_posterior_support_drops_at_most_the_tolerance():
-    space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
-    rng = np.random.default_rng(0)
-    lp = rng.normal(size=space.size) * 8
-    lp -= logsumexp(lp)
-
-    class Fake:
-        log_prob = lp
-        weights = space.weights
-
-    for tol in (0.0, 1e-9, 1e-3, 0.2):
-        s = posterior_support(Fake(), mass_tol=tol)
-        p = np.exp(lp)
-        assert s.dropped_mass <= tol + 1e-15
-        assert s.dropped_mass == pytest.approx(1.0 - p[s.index].sum(), abs=1e-12)
-        assert np.all(np.diff(s.prob) <= 0)  # most probable first
-        # nothing more could have been dropped: the next vector would exceed the tolerance
-        if s.index.size < space.size:
-            assert s.dropped_mass + p[s.index[-1]] > tol
 
 
 def test_simulated_demonstrations_follow_the_demonstrator():

@@ -1,4 +1,4 @@
-"""Posterior support, and active demonstration queries (§11.2).
+"""Ranking candidate demonstration queries by expected information gain (§11.2).
 
 Where should the next demonstration be? For a candidate query ``q = (start, goal)`` the
 expected information gain about feature ``i`` is
@@ -10,16 +10,13 @@ with ``H`` the normalised marginal entropy (3.14) and ``pi_w`` the Boltzmann dem
 §2 for that goal. :func:`suggest_demonstrations` estimates it by Monte Carlo: draw weight
 vectors from the posterior, for each a trajectory from its policy from ``start`` towards
 ``goal``, and update the exact posterior with that trajectory's likelihood under every weight
-vector of the posterior's support. One batched solve (every support vector, ``vmap``) per
-distinct candidate goal serves all candidates with that goal and all their draws.
-
-:func:`posterior_support` is shared with the planners of :mod:`rabrl_jax.nav`: the weight
-vectors that carry posterior mass, with their probabilities.
+vector of the posterior's support (:meth:`rabrl_jax.Posterior.support`). One batched solve
+(every support vector, ``vmap``) per distinct candidate goal serves all candidates with that
+goal and all their draws.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import NamedTuple
 
@@ -28,119 +25,22 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp
 
-from rabrl_jax.engine.mdp import (
-    NEG,
-    Dynamics,
-    GridMDP,
-    SolveSpec,
-    goal_masks,
-    log_policy,
-    reward_map,
-    soft_value_iteration,
+from rabrl_jax.engine.mdp import GridMDP
+from rabrl_jax.engine.mdp.simulate import (
+    UNREACHABLE,
+    goal_log_policies,
+    path_log_likelihoods,
+    sample_paths,
 )
 from rabrl_jax.engine.selection import normalized_entropy
-from rabrl_jax.engine.validation import check_beta, check_epsilon
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, Support
+from rabrl_jax.engine.validation import check_beta, check_cell, check_epsilon
 
 __all__ = [
-    "DEFAULT_MASS_TOL",
-    "Support",
-    "posterior_support",
     "Query",
-    "suggest_demonstrations",
     "candidate_grid",
-    "simulate_demonstration",
+    "suggest_demonstrations",
 ]
-
-DEFAULT_MASS_TOL = 1e-9
-"""Total posterior mass that :func:`posterior_support` may drop (the least probable vectors)."""
-
-_UNREACHABLE = NEG / 2
-
-
-class Support(NamedTuple):
-    """The weight vectors that carry posterior mass.
-
-    Attributes:
-      weights: ``[K, D]`` support vectors, most probable first.
-      prob: ``[K]`` their probabilities, renormalised to sum to 1.
-      dropped_mass: posterior mass of the vectors that were left out (``<= mass_tol``).
-      index: ``[K]`` flat indices into the reward space (discrete posteriors), or ``None``.
-    """
-
-    weights: np.ndarray
-    prob: np.ndarray
-    dropped_mass: float
-    index: np.ndarray | None
-
-
-def posterior_support(posterior, *, mass_tol: float = DEFAULT_MASS_TOL) -> Support:
-    """The support of a posterior as a discrete distribution over weight vectors.
-
-    - A :class:`rabrl_jax.Posterior` (one ``beta``): its weight vectors, dropping the least
-      probable ones whose total mass is at most ``mass_tol`` (reported as ``dropped_mass``).
-    - An MCMC result (anything with ``flat_samples [S, D]``): the samples as equally weighted
-      support; repeated samples (rejections) are merged and their weights added. Nothing is
-      dropped.
-    - A pair ``(weights [K, D], prob [K])``: used as given (``prob`` is normalised; vectors of
-      probability 0 are dropped).
-
-    Args:
-      posterior: one of the above.
-      mass_tol: the largest total mass that may be dropped, in ``[0, 1)``.
-
-    Returns:
-      :class:`Support`.
-
-    Raises:
-      ValueError: on a posterior with several betas, bad shapes, or non-finite values.
-    """
-    tol = float(mass_tol)
-    if not (0.0 <= tol < 1.0):
-        raise ValueError(f"mass_tol must be in [0, 1), got {mass_tol!r}")
-    if isinstance(posterior, tuple) and len(posterior) == 2:
-        w = np.asarray(posterior[0], np.float64)
-        p = np.asarray(posterior[1], np.float64)
-        if w.ndim != 2 or p.shape != (w.shape[0],) or w.shape[0] < 1:
-            raise ValueError(
-                f"a (weights, prob) support needs weights [K, D] and prob [K], got "
-                f"{w.shape} and {p.shape}"
-            )
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(p))) or np.any(p < 0):
-            raise ValueError("support weights and probabilities must be finite, prob >= 0")
-        if p.sum() <= 0:
-            raise ValueError("support probabilities sum to 0")
-        keep = p > 0
-        order = np.argsort(-p[keep], kind="stable")
-        return Support(w[keep][order], (p[keep] / p.sum())[order], 0.0, None)
-    if hasattr(posterior, "flat_samples"):
-        x = np.asarray(posterior.flat_samples, np.float64)
-        uniq, counts = np.unique(x, axis=0, return_counts=True)
-        order = np.argsort(-counts, kind="stable")
-        return Support(uniq[order], counts[order] / x.shape[0], 0.0, None)
-    if not hasattr(posterior, "log_prob") or not hasattr(posterior, "weights"):
-        raise TypeError(
-            "posterior must be a rabrl_jax.Posterior, an MCMC result or a (weights, prob) "
-            f"pair, got {type(posterior).__name__}"
-        )
-    lp = np.asarray(posterior.log_prob, np.float64)
-    if lp.ndim != 1:
-        raise ValueError(
-            f"the posterior has several betas (log_prob shape {lp.shape}): fit it with one beta"
-        )
-    p = np.exp(lp - logsumexp(lp))
-    order = np.argsort(-p, kind="stable")
-    tail = np.cumsum(p[order][::-1])[::-1]  # tail[j]: mass of order[j:]
-    drop = tail <= tol
-    drop[0] = False  # always keep the most probable vector
-    k = int(np.argmax(drop)) if drop.any() else p.size
-    idx = order[:k]
-    dropped = float(tail[k]) if k < p.size else 0.0
-    kept = p[idx]
-    return Support(np.asarray(posterior.weights)[idx], kept / kept.sum(), dropped, idx)
-
-
-# ----------------------------------------------------------------------------------------------
-# active demonstration queries
 
 
 class Query(NamedTuple):
@@ -211,159 +111,6 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
     return out
 
 
-def _check_cell(mdp: GridMDP, cell, name: str) -> tuple[int, int]:
-    try:
-        r, c = (int(v) for v in cell)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
-    H, W = mdp.shape
-    if not (0 <= r < H and 0 <= c < W):
-        raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
-    if not mdp.passable_np[r, c]:
-        raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
-    return r, c
-
-
-@functools.partial(jax.jit, static_argnums=(4,))
-def _goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
-    """``[K, A, H, W]`` log policies towards ``goal`` and ``[K]`` convergence flags."""
-    mask = goal_masks(goal[None], dyn.passable.shape)[0]
-
-    def one(theta):
-        r = reward_map(dyn.features, theta, c)
-        vals = soft_value_iteration(r, mask, dyn, st)
-        lp = log_policy(vals.values, r, dyn, st)
-        return lp, vals.converged, vals.values
-
-    return jax.vmap(one)(thetas)
-
-
-@functools.partial(jax.jit, static_argnums=(6, 7))
-def _sample_paths(logpi, draw, start, goal, keys, offsets, max_steps: int, slip: float):
-    """Simulated demonstrations from ``pi_{draw[j]}`` (§2), ``lax.scan`` over steps.
-
-    Args:
-      logpi: ``[K, A, H, W]``.
-      draw: ``[S]`` support index of each draw.
-      start, goal: ``[2]``.
-      keys: ``[S]`` PRNG keys.
-      offsets: ``[A, 2]`` move offsets.
-
-    Returns:
-      ``cells [S, T+1, 2]``, ``actions [S, T]`` (the executed move), ``mask [S, T]`` (a real
-      step), ``reached [S]``.
-    """
-    A = logpi.shape[1]
-
-    def one(n, key):
-        def step(carry, k):
-            cell, done = carry
-            logits = logpi[n, :, cell[0], cell[1]]
-            k1, k2, k3 = jax.random.split(k, 3)
-            a = jax.random.categorical(k1, logits)
-            if slip > 0.0:  # the move slips to a uniformly chosen other available move
-                avail = logits > _UNREACHABLE
-                other = jnp.where(avail & (jnp.arange(A) != a), 0.0, -jnp.inf)
-                b = jax.random.categorical(k3, other)
-                slips = (jax.random.uniform(k2) < slip) & jnp.any(jnp.isfinite(other))
-                a = jnp.where(slips, b, a)
-            nxt = jnp.where(done, cell, cell + offsets[a])
-            real = ~done
-            done = done | jnp.all(nxt == goal)
-            return (nxt, done), (nxt, a, real)
-
-        ks = jax.random.split(key, max_steps)
-        (_, done), (cells, acts, real) = jax.lax.scan(step, (start, jnp.all(start == goal)), ks)
-        return jnp.concatenate([start[None], cells]), acts, real, done
-
-    return jax.vmap(one)(draw, keys)
-
-
-@jax.jit
-def _path_log_lik(logpi, cells, actions, mask):
-    """``[K, S]``: ``sum_t log pi_k(a_t | s_t)`` of every simulated path under every vector."""
-    rows, cols = cells[:, :-1, 0], cells[:, :-1, 1]  # [S, T]
-    terms = logpi[:, actions, rows, cols]  # [K, S, T]
-    return jnp.sum(jnp.where(mask[None], terms, 0.0), axis=-1)
-
-
-def simulate_demonstration(
-    mdp: GridMDP,
-    weights,
-    start,
-    goal,
-    *,
-    beta: float,
-    step_cost: float,
-    key,
-    max_steps: int | None = None,
-    max_tries: int = 16,
-):
-    """A demonstration drawn from the Boltzmann demonstrator of §2 for ``weights``.
-
-    Moves are sampled from ``pi_w(a | s) = exp(Q(s, a) - V(s))`` (with slip as the grid says)
-    from ``start`` until ``goal``; a draw that has not reached the goal after ``max_steps``
-    moves (default ``4 * (H + W)``) is discarded and redrawn with the next key, up to
-    ``max_tries`` times.
-
-    Args:
-      mdp: the grid.
-      weights: ``[D]`` the demonstrator's weights.
-      start, goal: ``(row, col)``.
-      beta: the demonstrator's confidence.
-      step_cost: ``c``.
-      key: a ``jax.random`` key.
-
-    Returns:
-      A :class:`rabrl_jax.Demonstration`.
-
-    Raises:
-      ValueError: on bad cells, an unreachable goal, or no draw reaching the goal.
-    """
-    from rabrl_jax.engine.demonstrations import Demonstration
-    from rabrl_jax.engine.validation import check_step_cost, check_weights
-
-    b = check_beta(beta)
-    c = check_step_cost(step_cost)
-    w = check_weights(mdp, weights)
-    if w.ndim != 1:
-        raise ValueError(f"weights must have shape [D], got {w.shape}")
-    s = _check_cell(mdp, start, "start")
-    g = _check_cell(mdp, goal, "goal")
-    if s == g:
-        raise ValueError(f"start and goal are the same cell {s}")
-    H, W = mdp.shape
-    T = 4 * (H + W) if max_steps is None else int(max_steps)
-    st = mdp.static()
-    logpi, _, values = _goal_log_policies(
-        jnp.asarray(b * w[None], mdp.dtype),
-        jnp.asarray(c, mdp.dtype),
-        jnp.asarray(g, jnp.int32),
-        mdp.dynamics,
-        st,
-    )
-    if float(values[0, s[0], s[1]]) <= _UNREACHABLE:
-        raise ValueError(f"the goal {g} cannot be reached from {s}")
-    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
-    for k in jax.random.split(key, int(max_tries)):
-        cells, _, mask, reached = _sample_paths(
-            logpi,
-            jnp.zeros(1, jnp.int32),
-            jnp.asarray(s, jnp.int32),
-            jnp.asarray(g, jnp.int32),
-            k[None],
-            offsets,
-            T,
-            float(mdp.slip),
-        )
-        if bool(reached[0]):
-            n = int(np.asarray(mask[0]).sum())
-            return Demonstration(np.asarray(cells[0, : n + 1]))
-    raise ValueError(
-        f"no simulated demonstration reached the goal {g} within {T} moves in {max_tries} tries"
-    )
-
-
 def _marginal_entropy(log_prob, digits, K: int):
     """``[..., D]`` normalised marginal entropies from ``log_prob [..., N]`` on the support."""
     p = np.exp(log_prob - logsumexp(log_prob, axis=-1, keepdims=True))
@@ -426,7 +173,7 @@ def suggest_demonstrations(
       max_steps: bound on a simulated demonstration's moves; ``None`` is
         ``4 * (H + W)``.
       mass_tol: posterior mass that may be left out of the support
-        (:func:`posterior_support`).
+        (:meth:`rabrl_jax.Posterior.support`).
       keep_paths: simulated demonstrations kept per candidate for drawing.
 
     Returns:
@@ -439,7 +186,7 @@ def suggest_demonstrations(
     b, S, T, key = _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon)
     cand = _check_candidates(mdp, candidates)
     c, log_prob = _support_log_prob(mdp, demos, space, b, prior, step_cost, posterior)
-    sup = posterior_support(_LogProbView(log_prob, space.weights), mass_tol=mass_tol)
+    sup = Support.from_log_prob(log_prob, space.weights, mass_tol=mass_tol)
     idx = sup.index
     weights_k = space.weights[idx]
     log_p = np.log(sup.prob)
@@ -457,7 +204,7 @@ def suggest_demonstrations(
         if g not in goals:
             goals.append(g)
     for g in goals:
-        logpi, conv, values = _goal_log_policies(
+        logpi, conv, values = goal_log_policies(
             thetas, jnp.asarray(c, mdp.dtype), jnp.asarray(g, jnp.int32), mdp.dynamics, st
         )
         values = np.asarray(values)
@@ -472,7 +219,7 @@ def suggest_demonstrations(
         for ci, (s, gg) in enumerate(cand):
             if gg != g:
                 continue
-            if values[0, s[0], s[1]] <= _UNREACHABLE:
+            if values[0, s[0], s[1]] <= UNREACHABLE:
                 raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
             results[ci] = _candidate_query(
                 mdp, logpi, s, g, jax.random.fold_in(key, ci), log_p, digits, space.num_values,
@@ -531,8 +278,8 @@ def _check_candidates(mdp, candidates):
             s, g = q
         except (TypeError, ValueError):
             raise ValueError(f"candidate {i} must be a (start, goal) pair, got {q!r}") from None
-        s = _check_cell(mdp, s, f"candidate {i} start")
-        g = _check_cell(mdp, g, f"candidate {i} goal")
+        s = check_cell(mdp, s, f"candidate {i} start")
+        g = check_cell(mdp, g, f"candidate {i} goal")
         if s == g:
             raise ValueError(f"candidate {i}: start and goal are the same cell {s}")
         cand.append((s, g))
@@ -602,7 +349,7 @@ def _candidate_query(
     """
     k_draw, k_path = jax.random.split(kq)
     draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
-    cells, acts, mask, reached = _sample_paths(
+    cells, acts, mask, reached = sample_paths(
         logpi,
         draw,
         jnp.asarray(s, jnp.int32),
@@ -612,7 +359,7 @@ def _candidate_query(
         T,
         float(mdp.slip),
     )
-    ll = np.asarray(_path_log_lik(logpi, cells, acts, mask), np.float64)  # [K, S]
+    ll = np.asarray(path_log_likelihoods(logpi, cells, acts, mask), np.float64)  # [K, S]
     post = log_p[None, :] + ll.T  # [S, K]
     h_after = _marginal_entropy(post, digits, num_values)  # [S, D]
     gain = h_now - h_after.mean(0)
@@ -632,11 +379,3 @@ def _candidate_query(
         float(1.0 - np.asarray(reached).mean()),
         paths,
     )
-
-
-class _LogProbView:
-    """A log-probability over the space's weight vectors, read by :func:`posterior_support`."""
-
-    def __init__(self, log_prob, weights):
-        self.log_prob = log_prob
-        self.weights = weights

@@ -1,0 +1,182 @@
+"""Demonstrations drawn from the Boltzmann demonstrator of §2, beside the forward pass.
+
+The forward pass (:mod:`rabrl_jax.engine.mdp.forward`) propagates the state visitation of
+``pi_w(a | s) = exp(Q(s, a) - V(s))``; here single trajectories are sampled from the same
+policy (``lax.scan`` over steps, ``vmap`` over draws), with slip as the grid says.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.mdp.forward import log_policy
+from rabrl_jax.engine.mdp.grid import NEG, Dynamics, GridMDP, SolveSpec, goal_masks, reward_map
+from rabrl_jax.engine.mdp.solver import soft_value_iteration
+from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
+
+__all__ = [
+    "UNREACHABLE",
+    "goal_log_policies",
+    "path_log_likelihoods",
+    "sample_paths",
+    "simulate_demonstration",
+]
+
+UNREACHABLE = NEG / 2
+"""Soft values at or below this mark a cell from which the goal cannot be reached."""
+
+
+@functools.partial(jax.jit, static_argnums=(4,))
+def goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
+    """Log policies towards one goal for many scaled weight vectors ``theta = beta w``.
+
+    Args:
+      thetas: ``[K, D]``.
+      c: the step cost.
+      goal: ``[2]`` the goal cell.
+
+    Returns:
+      ``(log_pi [K, A, H, W], converged [K], values [K, H, W])``.
+    """
+    mask = goal_masks(goal[None], dyn.passable.shape)[0]
+
+    def one(theta):
+        r = reward_map(dyn.features, theta, c)
+        vals = soft_value_iteration(r, mask, dyn, st)
+        lp = log_policy(vals.values, r, dyn, st)
+        return lp, vals.converged, vals.values
+
+    return jax.vmap(one)(thetas)
+
+
+@functools.partial(jax.jit, static_argnums=(6, 7))
+def sample_paths(logpi, draw, start, goal, keys, offsets, max_steps: int, slip: float):
+    """Simulated demonstrations from ``pi_{draw[j]}`` (§2), ``lax.scan`` over steps.
+
+    Args:
+      logpi: ``[K, A, H, W]``.
+      draw: ``[S]`` support index of each draw.
+      start, goal: ``[2]``.
+      keys: ``[S]`` PRNG keys.
+      offsets: ``[A, 2]`` move offsets.
+
+    Returns:
+      ``cells [S, T+1, 2]``, ``actions [S, T]`` (the executed move), ``mask [S, T]`` (a real
+      step), ``reached [S]``.
+    """
+    A = logpi.shape[1]
+
+    def one(n, key):
+        def step(carry, k):
+            cell, done = carry
+            logits = logpi[n, :, cell[0], cell[1]]
+            k1, k2, k3 = jax.random.split(k, 3)
+            a = jax.random.categorical(k1, logits)
+            if slip > 0.0:  # the move slips to a uniformly chosen other available move
+                avail = logits > UNREACHABLE
+                other = jnp.where(avail & (jnp.arange(A) != a), 0.0, -jnp.inf)
+                b = jax.random.categorical(k3, other)
+                slips = (jax.random.uniform(k2) < slip) & jnp.any(jnp.isfinite(other))
+                a = jnp.where(slips, b, a)
+            nxt = jnp.where(done, cell, cell + offsets[a])
+            real = ~done
+            done = done | jnp.all(nxt == goal)
+            return (nxt, done), (nxt, a, real)
+
+        ks = jax.random.split(key, max_steps)
+        (_, done), (cells, acts, real) = jax.lax.scan(step, (start, jnp.all(start == goal)), ks)
+        return jnp.concatenate([start[None], cells]), acts, real, done
+
+    return jax.vmap(one)(draw, keys)
+
+
+@jax.jit
+def path_log_likelihoods(logpi, cells, actions, mask):
+    """``[K, S]``: ``sum_t log pi_k(a_t | s_t)`` of every simulated path under every vector.
+
+    Args:
+      logpi: ``[K, A, H, W]``.
+      cells: ``[S, T+1, 2]``, actions ``[S, T]``, mask ``[S, T]`` (of :func:`sample_paths`).
+    """
+    rows, cols = cells[:, :-1, 0], cells[:, :-1, 1]  # [S, T]
+    terms = logpi[:, actions, rows, cols]  # [K, S, T]
+    return jnp.sum(jnp.where(mask[None], terms, 0.0), axis=-1)
+
+
+def simulate_demonstration(
+    mdp: GridMDP,
+    weights,
+    start,
+    goal,
+    *,
+    beta: float,
+    step_cost: float,
+    key,
+    max_steps: int | None = None,
+    max_tries: int = 16,
+) -> Demonstration:
+    """A demonstration drawn from the Boltzmann demonstrator of §2 for ``weights``.
+
+    Moves are sampled from ``pi_w(a | s) = exp(Q(s, a) - V(s))`` (with slip as the grid says)
+    from ``start`` until ``goal``; a draw that has not reached the goal after ``max_steps``
+    moves (default ``4 * (H + W)``) is discarded and redrawn with the next key, up to
+    ``max_tries`` times.
+
+    Args:
+      mdp: the grid.
+      weights: ``[D]`` the demonstrator's weights.
+      start, goal: ``(row, col)``.
+      beta: the demonstrator's confidence.
+      step_cost: ``c``.
+      key: a ``jax.random`` key.
+
+    Returns:
+      A :class:`rabrl_jax.Demonstration`.
+
+    Raises:
+      ValueError: on bad cells, an unreachable goal, or no draw reaching the goal.
+    """
+    b = check_beta(beta)
+    c = check_step_cost(step_cost)
+    w = check_weights(mdp, weights)
+    if w.ndim != 1:
+        raise ValueError(f"weights must have shape [D], got {w.shape}")
+    s = check_cell(mdp, start, "start")
+    g = check_cell(mdp, goal, "goal")
+    if s == g:
+        raise ValueError(f"start and goal are the same cell {s}")
+    H, W = mdp.shape
+    T = 4 * (H + W) if max_steps is None else int(max_steps)
+    st = mdp.static()
+    logpi, _, values = goal_log_policies(
+        jnp.asarray(b * w[None], mdp.dtype),
+        jnp.asarray(c, mdp.dtype),
+        jnp.asarray(g, jnp.int32),
+        mdp.dynamics,
+        st,
+    )
+    if float(values[0, s[0], s[1]]) <= UNREACHABLE:
+        raise ValueError(f"the goal {g} cannot be reached from {s}")
+    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
+    for k in jax.random.split(key, int(max_tries)):
+        cells, _, mask, reached = sample_paths(
+            logpi,
+            jnp.zeros(1, jnp.int32),
+            jnp.asarray(s, jnp.int32),
+            jnp.asarray(g, jnp.int32),
+            k[None],
+            offsets,
+            T,
+            float(mdp.slip),
+        )
+        if bool(reached[0]):
+            n = int(np.asarray(mask[0]).sum())
+            return Demonstration(np.asarray(cells[0, : n + 1]))
+    raise ValueError(
+        f"no simulated demonstration reached the goal {g} within {T} moves in {max_tries} tries"
+    )
