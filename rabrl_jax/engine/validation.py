@@ -84,7 +84,7 @@ def _is_integral(v) -> bool:
     return isinstance(v, numbers.Real) and float(v).is_integer()
 
 
-def check_cell(cell, passable, name: str = "cell") -> tuple[int, int]:
+def check_cell(grid, cell, name: str = "cell") -> tuple[int, int]:
     """One grid cell ``(row, col)``, checked: two integral numbers, on the map, passable.
 
     Integers (Python or NumPy) and integral floats (``5.0``, as read from a CSV file) are
@@ -92,8 +92,9 @@ def check_cell(cell, passable, name: str = "cell") -> tuple[int, int]:
     refused, never truncated or rounded.
 
     Args:
+      grid: the map: a :class:`rabrl_jax.GridMDP` (its passable mask) or an ``[H, W]`` bool
+        array, true where a cell may be entered.
       cell: ``(row, col)``.
-      passable: ``[H, W]`` bool, true where a cell may be entered.
       name: what the cell is, for the message (``"start"``, ``"goal"``, ...).
 
     Returns:
@@ -110,11 +111,12 @@ def check_cell(cell, passable, name: str = "cell") -> tuple[int, int]:
     if len(vals) != 2 or not all(_is_integral(v) for v in vals):
         raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
     r, c = int(vals[0]), int(vals[1])
+    passable = getattr(grid, "passable_np", grid)
     H, W = np.shape(passable)
     if not (0 <= r < H and 0 <= c < W):
         raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
     if not passable[r, c]:
-        raise ValueError(f"{name} {(r, c)} is on an obstacle (an impassable cell)")
+        raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
     return r, c
 
 

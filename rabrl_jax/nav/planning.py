@@ -52,8 +52,8 @@ def plan(costmap, start, goal) -> np.ndarray:
         be reached from the start.
     """
     cost = _as_cost(costmap)
-    s = check_cell(start, np.isfinite(cost), "start")
-    g = check_cell(goal, np.isfinite(cost), "goal")
+    s = check_cell(np.isfinite(cost), start, "start")
+    g = check_cell(np.isfinite(cost), goal, "goal")
     if s == g:
         return np.array([s], dtype=np.int64)
     mcp = MCP_Geometric(cost, fully_connected=True)
