@@ -166,6 +166,10 @@ def test_posterior_and_mcmc_inputs():
 
 def test_plan_errors():
     mdp = two_route_map()
+    with pytest.raises(ValueError, match="start must be a \\(row, col\\) pair of integers"):
+        cvar_plan(mdp, SUPPORT, (2.9, 0), (2, 6))  # not truncated to (2, 0)
+    with pytest.raises(ValueError, match="goal must be a \\(row, col\\) pair of integers"):
+        cvar_plan(mdp, SUPPORT, (2, 0), (2, np.nan))
     with pytest.raises(ValueError, match="alpha"):
         cvar_plan(mdp, SUPPORT, (2, 0), (2, 6), alpha=0.0)
     with pytest.raises(ValueError, match="method"):

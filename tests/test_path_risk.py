@@ -50,6 +50,11 @@ def test_path_costs_by_hand_and_errors():
         path_costs(mdp, SUPPORT[0], [(2, 0), (1, 0), (1, 1)])
     with pytest.raises(ValueError, match="not a move"):
         path_costs(mdp, SUPPORT[0], [(2, 0), (2, 2)])
+    with pytest.raises(ValueError, match="path cells must be integer"):
+        path_costs(mdp, SUPPORT[0], [(2, 0), (2, 0.5)])
+    np.testing.assert_array_equal(
+        path_costs(mdp, SUPPORT[0], np.array(short, float), reference=0.0), [6.0, 26.0]
+    )
 
 
 @pytest.mark.parametrize(

@@ -87,3 +87,17 @@ def test_nan_is_impassable_and_start_equals_goal():
     cells = plan(cost, (0, 0), (2, 2))
     assert [1, 1] not in cells.tolist()
     assert plan(cost, (0, 0), (0, 0)).tolist() == [[0, 0]]
+
+
+def test_fractional_cells_are_refused_not_truncated():
+    cost = np.ones((4, 4))
+    with pytest.raises(ValueError, match="start must be a \\(row, col\\) pair of integers"):
+        plan(cost, (0.9, 0), (3, 3))
+    with pytest.raises(ValueError, match="goal must be a \\(row, col\\) pair of integers"):
+        plan(cost, (0, 0), (3, 2.5))
+    assert plan(cost, (0.0, 0.0), (3.0, 3.0)).tolist() == plan(cost, (0, 0), (3, 3)).tolist()
+    with pytest.raises(ValueError, match="path cells must be integer"):
+        path_cost(cost, [(0, 0), (0.5, 1)])
+    with pytest.raises(ValueError, match="off the 4x4 map"):
+        path_cost(cost, [(0, 0), (-1, 0)])  # not the last row by negative indexing
+    assert path_cost(cost, [(0.0, 0.0), (0.0, 1.0)]) == path_cost(cost, [(0, 0), (0, 1)])

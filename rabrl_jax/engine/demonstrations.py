@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from rabrl_jax.engine.validation import integral_cells
+
 
 class Demonstration:
     """One demonstration: ``cells [T, 2]`` (row, col) integer cells, start first, goal last.
@@ -32,10 +34,7 @@ class Demonstration:
             raise ValueError(
                 f"a demonstration needs at least 2 cells (start and goal), got {arr.shape[0]}"
             )
-        if not np.issubdtype(arr.dtype, np.integer):
-            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-                raise ValueError("demonstration cells must be integer (row, col) indices")
-        arr = arr.astype(np.int64)
+        arr = integral_cells(arr, "demonstration cells")
         goal = arr[-1]
         early = np.all(arr[:-1] == goal, axis=1)
         if early.any():
