@@ -24,9 +24,9 @@ program instead, which is exact but slower).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from typing import NamedTuple
 
 import numpy as np
 
@@ -48,7 +48,8 @@ from rabrl_jax.nav.path_risk import (
 __all__ = ["CVaRPlan", "cvar_plan"]
 
 
-class CVaRPlan(NamedTuple):
+@dataclasses.dataclass(frozen=True, eq=False)
+class CVaRPlan:
     """A risk-aware plan (§11.1).
 
     Attributes:
@@ -307,9 +308,22 @@ def cvar_plan(
         path = np.array([s], np.int64)
         zeros = np.zeros(sup.prob.size)
         return CVaRPlan(
-            path, 0.0, 0.0, 0.0, 0.0, np.stack([zeros, sup.prob], 1), sup.weights, a, lam,
-            ref, sup.dropped_mass, 1.0, 1, (0, 0, 0), time.perf_counter() - t0,
-        )  # fmt: skip
+            path=path,
+            expected_cost=0.0,
+            cvar=0.0,
+            objective=0.0,
+            lp_bound=0.0,
+            costs=np.stack([zeros, sup.prob], 1),
+            weights=sup.weights,
+            alpha=a,
+            lam=lam,
+            reference=ref,
+            dropped_mass=sup.dropped_mass,
+            flow_share=1.0,
+            num_paths=1,
+            lp_shape=(0, 0, 0),
+            seconds=time.perf_counter() - t0,
+        )
     tail, head, length = _edges(mdp)
     sid, gid = _check_reachable(mdp, s, g, tail, head)
     model = cost_model(
@@ -331,9 +345,22 @@ def cvar_plan(
     r, c = np.divmod(ids, W)
     path = np.stack([r, c], axis=1).astype(np.int64)
     return CVaRPlan(
-        path, mean, cv, obj, lp_bound, np.stack([Ck, p], axis=1), sup.weights, a, lam, ref,
-        sup.dropped_mass, share, len(paths), shape, time.perf_counter() - t0,
-    )  # fmt: skip
+        path=path,
+        expected_cost=mean,
+        cvar=cv,
+        objective=obj,
+        lp_bound=lp_bound,
+        costs=np.stack([Ck, p], axis=1),
+        weights=sup.weights,
+        alpha=a,
+        lam=lam,
+        reference=ref,
+        dropped_mass=sup.dropped_mass,
+        flow_share=share,
+        num_paths=len(paths),
+        lp_shape=shape,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _check_plan_inputs(

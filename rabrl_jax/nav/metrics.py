@@ -3,9 +3,9 @@ modified Hausdorff distance (4.13)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
-from typing import NamedTuple
 
 import numpy as np
 
@@ -69,7 +69,8 @@ def path_length(cells, resolution: float = 1.0) -> float:
     return float(d.sum() * float(resolution))
 
 
-class WelchResult(NamedTuple):
+@dataclasses.dataclass(frozen=True)
+class WelchResult:
     """A two-sided Welch two-means test.
 
     Attributes:

@@ -10,7 +10,7 @@ that enters flagged terrain is reported before it is executed.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
 
 import numpy as np
 
@@ -21,7 +21,8 @@ from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support
 __all__ = ["PlanReport", "monitor_plan"]
 
 
-class PlanReport(NamedTuple):
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanReport:
     """What :func:`monitor_plan` found.
 
     Attributes:
@@ -168,21 +169,21 @@ def monitor_plan(
         unobserved if observed is not None else None,
     )  # fmt: skip
     return PlanReport(
-        cells,
-        terrain,
-        ent,
-        flagged,
-        unobserved,
-        uncertain,
-        h,
-        mean,
-        cv,
-        (lo, hi),
-        np.stack([costs, p], axis=1),
-        a,
-        eps,
-        length,
-        text,
+        cells=cells,
+        terrain=terrain,
+        entropy=ent,
+        flagged=flagged,
+        unobserved=unobserved,
+        uncertain_features=uncertain,
+        feature_entropy=h,
+        cost_mean=mean,
+        cost_cvar=cv,
+        cost_interval=(lo, hi),
+        costs=np.stack([costs, p], axis=1),
+        alpha=a,
+        epsilon=eps,
+        length_m=length,
+        summary=text,
     )
 
 
