@@ -1,15 +1,16 @@
-"""Benchmark of the exact discrete posterior (issues 2 and 10).
+"""Benchmark of the exact discrete posterior.
 
 Cases: (a) 64x64, 8-connected, D=3, W={-2,-1,0,1} (64 vectors), 3 demonstrations with
 distinct goals; (b) the same map with D=6 (4096 vectors); (c) 128x128 with D=3; (maze) a 41x41
 serpentine maze (walls on every odd row with one gap, alternating sides) with D=3 random
-terrain and the full serpentine as the demonstration (802 steps). Every case runs the old
-solver (``SolverOptions(method="legacy")``, before issue 10) and the new one in the same
-process: wall time of the posterior, sweeps (max-plus and soft apart) and the ratio. For each: wall
-time (after compilation), value-iteration sweeps, cell-action updates per second, peak memory
-(each case runs in its own subprocess), the same posterior by a plain numpy value iteration
-looping over weight vectors (timed on a subset and scaled when the space is large), and the
-ratio; and the batched forward pass (expected feature counts) counted the same way.
+terrain and the full serpentine as the demonstration (802 steps). Every case runs the first
+solver of the engine (a copy in ``benchmarks/_legacy_solver.py``, "old") and the library's in
+the same process: wall time of the posterior, sweeps (max-plus and soft apart) and the ratio.
+For each: wall time (after compilation), value-iteration sweeps, cell-action updates per
+second, peak memory (each case runs in its own subprocess), the same posterior by a plain
+numpy value iteration looping over weight vectors (timed on a subset and scaled when the space
+is large), and the ratio; and the batched forward pass (expected feature counts) counted the
+same way.
 
 A cell-action update is one action of one cell in one sweep for one weight vector and one goal:
 ``vectors x goals x cells x actions x sweeps`` (sweeps summed over the solves, as each solve
@@ -99,7 +100,7 @@ def numpy_log_likelihood(phi, pas, demos, w, beta, c):
 
 
 def solver_sweeps(mdp, arrays, thetas, c, st):
-    """``(max-plus sweeps, soft sweeps)`` summed over the (vector, goal) solves."""
+    """Soft sweeps summed over the (vector, goal) solves of the library's solver."""
     import jax
     import jax.numpy as jnp
 
@@ -113,59 +114,60 @@ def solver_sweeps(mdp, arrays, thetas, c, st):
             r = M.reward_map(dyn.features, t, c)
             masks = M.goal_masks(arrays.goals, r.shape)
             res = jax.vmap(lambda m: M.soft_value_iteration(r, m, dyn, st))(masks)
-            return res.max_plus_iters, res.num_iters
+            return res.num_iters
 
         return jax.vmap(one)(th)
 
-    hard, soft = jax.device_get(count(jnp.asarray(thetas, mdp.dtype)))
-    return int(hard.sum()), int(soft.sum())
+    return int(jax.device_get(count(jnp.asarray(thetas, mdp.dtype))).sum())
 
 
-def time_posterior(mdp, demos, space, kw, repeats=3):
+def time_posterior(fn, mdp, demos, space, kw, repeats=3):
     """``(first call s, best wall s, best CPU s of this process, posterior)`` over ``repeats``
-    calls after the first (CPU time is steadier than wall time on a shared machine)."""
-    import rabrl_jax as rj
-
+    calls of ``fn`` after the first (CPU time is steadier than wall time on a shared machine)."""
     t0 = time.perf_counter()
-    post = rj.discrete_posterior(mdp, demos, space, **kw)
+    post = fn(mdp, demos, space, **kw)
     first = time.perf_counter() - t0
     best, cpu = float("inf"), float("inf")
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        post = rj.discrete_posterior(mdp, demos, space, **kw)
+        post = fn(mdp, demos, space, **kw)
         best = min(best, time.perf_counter() - t0)
         cpu = min(cpu, time.process_time() - c0)
     return first, best, cpu, post
 
 
-def time_solve_batch(mdp, arrays, thetas, c, opts, repeats, sub_batch):
-    """Best wall time of the batched solve (``posterior.solve_batch``, the posterior's hot
-    path) with ``sub_batch`` vectors per sub-batch (``None``: the new automatic size)."""
+def time_legacy_batch(mdp, arrays, thetas, c, max_iters, repeats, sub_batch):
+    """Best wall time of the old solver's batched solve with ``sub_batch`` vectors per
+    sub-batch (``None``: the library's automatic size)."""
+    import _legacy_solver as legacy
+
     from rabrl_jax.engine import devices as devices_
     from rabrl_jax.engine import posterior as posterior_
 
-    st = mdp.static(opts)
+    st = legacy.legacy_spec(mdp, max_iters)
     devs = devices_.resolve_devices(None)
     G = int(arrays.goals.shape[0])
     chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
     if sub_batch is None:
         sub_batch = posterior_.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
     kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
-    posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+    legacy.solve_batch(mdp, arrays, thetas, c, st, **kw)
     best = float("inf")
     for _ in range(repeats + 1):
         t0 = time.perf_counter()
-        posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+        legacy.solve_batch(mdp, arrays, thetas, c, st, **kw)
         best = min(best, time.perf_counter() - t0)
     return best
 
 
 def run_case(name: str, numpy_subset: int) -> dict:
+    import _legacy_solver as legacy
     import jax
     import jax.numpy as jnp
 
     import rabrl_jax as rj
     from rabrl_jax.engine import mdp as M
+    from rabrl_jax.engine.devices import resolve_devices
 
     size, D = CASES[name]
     phi, pas, demo_cells = make_problem(size, D, maze=name == "maze")
@@ -178,13 +180,12 @@ def run_case(name: str, numpy_subset: int) -> dict:
     cells = size * size
     arrays = M.demo_arrays(mdp, demos)
     thetas = 0.3 * space.weights
-    old_opts = rj.SolverOptions(method="legacy")
     # old and new alternate (old, new, old, new) so that load changes hit both alike
     runs = {}
     repeats = 2 if space.size <= 1024 else 1
-    for label, opts in (("old", old_opts), ("new", None)) * 2:
-        kw = dict(beta=0.3, prior=prior, options=opts)
-        first, wall, cpu, post = time_posterior(mdp, demos, space, kw, repeats)
+    kw = dict(beta=0.3, prior=prior)
+    for label, fn in (("old", legacy.legacy_posterior), ("new", rj.discrete_posterior)) * 2:
+        first, wall, cpu, post = time_posterior(fn, mdp, demos, space, kw, repeats)
         if label in runs:
             wall, cpu = min(wall, runs[label][1]), min(cpu, runs[label][2])
             first = runs[label][0]
@@ -192,22 +193,22 @@ def run_case(name: str, numpy_subset: int) -> dict:
     (_, old_wall, old_cpu, old_post), (first, wall, cpu, post) = runs["old"], runs["new"]
     # attribution: the old solver with the new sub-batched solve of a chunk, and the old
     # solver with a cap high enough to converge (the maze), timed on the batched solve alone
-    old_sub_wall = time_solve_batch(mdp, arrays, thetas, post.step_cost, old_opts, repeats, None)
-    conv_opts = rj.SolverOptions(method="legacy", max_iters=20000)
+    c = post.step_cost
+    old_sub_wall = time_legacy_batch(mdp, arrays, thetas, c, None, repeats, None)
     old_conv_wall = (
-        time_solve_batch(mdp, arrays, thetas, post.step_cost, conv_opts, repeats, 0)
+        time_legacy_batch(mdp, arrays, thetas, c, 20000, repeats, 0)
         if int(old_post.diagnostics.nonconverged.sum())
         else None
     )
-    counts = {}
-    for label, opts in (("old", old_opts), ("new", None)):
-        st = mdp.static(opts)
-        counts[label] = (
-            solver_sweeps(mdp, arrays, thetas, post.step_cost, st) if space.size <= 4096 else (0, 0)
-        )
     st = mdp.static()
-    old_hard, old_soft = counts["old"]
-    _, sweeps = counts["new"]
+    old_hard = old_soft = sweeps = 0
+    if space.size <= 4096:
+        devs = resolve_devices(None)
+        _, _, soft, hard = legacy.solve_batch(
+            mdp, arrays, thetas, c, legacy.legacy_spec(mdp), chunk=4096, devices=devs
+        )
+        old_hard, old_soft = int(hard.sum()), int(soft.sum())
+        sweeps = solver_sweeps(mdp, arrays, thetas, c, st)
     updates = sweeps * cells * A
     max_rel_old_new = float(
         np.max(
@@ -220,7 +221,6 @@ def run_case(name: str, numpy_subset: int) -> dict:
     starts = jnp.asarray(np.array([d[0] for d in demo_cells]))
     goals = jnp.asarray(np.array([d[-1] for d in demo_cells]))
     dyn = mdp.dynamics
-    c = post.step_cost
 
     @jax.jit
     def values(th):  # [G, n, H, W] soft values, solved once outside the timed forward pass
@@ -338,7 +338,7 @@ def main(argv=None) -> int:
         rows.append(row)
         print(json.dumps(row))
     print()
-    print("old solver (method='legacy', before issue 10) vs new, same process, best of runs:")
+    print("old solver (benchmarks/_legacy_solver.py) vs the library's, same process, best of runs:")
     print(
         "| case | map | D | vectors | old s | new s | old/new | old CPU s | new CPU s | "
         "old/new CPU | old sweeps (max-plus + soft) | new sweeps | unconverged old/new | "

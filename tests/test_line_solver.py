@@ -1,4 +1,4 @@
-"""The line Gauss-Seidel scan of ``rabrl_jax.engine.mdp.line`` (issue 10): one scan against a dense
+"""The line Gauss-Seidel scan of ``rabrl_jax.engine.mdp.line``: one scan against a dense
 numpy solve of the same block Gauss-Seidel step, and the overflow fallback."""
 
 import jax.numpy as jnp

@@ -185,7 +185,7 @@ def test_large_rewards_do_not_overflow():
 def test_nonconvergence_is_reported():
     mdp = rj.GridMDP(np.ones((8, 8, 1)))
     # step cost below the bound: positive soft value per step, value iteration diverges
-    for method in ("auto", "legacy"):
+    for method in ("auto", "log"):
         with pytest.warns(RuntimeWarning, match="did not converge"):
             res = rj.soft_values(
                 mdp,

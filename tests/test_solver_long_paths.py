@@ -1,4 +1,4 @@
-"""The solver on long paths (issue 10, §2 "Convergence"): a serpentine maze, long corridors,
+"""The solver on long paths (§2 "Convergence"): a serpentine maze, long corridors,
 a 3-wide corridor and a random map with obstacles and a long demonstration, against the direct
 sparse solve of ``tests/reference.py`` (float64; no value iteration in the reference).
 
@@ -83,7 +83,7 @@ def _check32(phi, pas, cells, w, c, beta=1.0, method=None):
 
 
 # ---------------------------------------------------------------------------------------------
-# the two bugs of the issue, each failed by the solver before issue 10
+# long paths where a per-sweep change stopping rule or a fixed cap would stop early
 
 
 SOLVERS = ["jacobi", "line"]
@@ -92,8 +92,8 @@ SOLVERS = ["jacobi", "line"]
 
 @pytest.mark.parametrize("method", SOLVERS)
 def test_serpentine_maze_float64_is_exact(method):
-    """41x41 serpentine (802-step demonstration): the old fixed cap ``10 (H + W) + 500`` stopped
-    the old solver early (log-likelihood 1e-3 off) and log_likelihood said nothing."""
+    """41x41 serpentine (802-step demonstration): a fixed cap ``10 (H + W) + 500`` would stop
+    the iteration early (log-likelihood 1e-3 off); the map-derived cap does not."""
     pas, cells = ref.serpentine(41, 41)
     _check64(np.zeros((41, 41, 1)), pas, cells, np.zeros(1), 3.0, method=method)
 
@@ -109,8 +109,8 @@ def test_auto_picks_the_line_solver_for_mazes_and_corridors_only():
 
 @pytest.mark.parametrize("method", SOLVERS)
 def test_long_corridor_float32_is_accurate_or_warns(method):
-    """1x500 corridor, step cost 3.5: the old solver declared convergence after one block (the
-    per-sweep change e^{-2c} is below tol |V|) with the log-likelihood 2.5 % off, silently."""
+    """1x500 corridor, step cost 3.5: a per-sweep change test would declare convergence after
+    one block (the change e^{-2c} is below tol |V|) with the log-likelihood 2.5 % off."""
     pas, cells = _corridor(500)
     _check32(np.zeros((1, 500, 1)), pas, cells, np.zeros(1), 3.5, method=method)
 
@@ -194,16 +194,3 @@ def test_cap_is_reported_by_the_likelihood():
         res = rj.soft_values(mdp, (10, 10), [0.0], beta=1.0, step_cost=3.0, options=opts)
     assert not bool(res.converged)
     assert int(res.num_iters) <= 30 + 16
-
-
-def test_legacy_solver_stays_selectable():
-    pas, cells = ref.serpentine(11, 11)
-    mdp = rj.GridMDP(np.zeros((11, 11, 1)), pas, dtype=jnp.float64)
-    kw = dict(beta=1.0, step_cost=3.0)
-    new = rj.soft_values(mdp, (10, 10), [0.0], **kw)
-    old = rj.soft_values(mdp, (10, 10), [0.0], **kw, options=SolverOptions(method="legacy"))
-    np.testing.assert_allclose(np.asarray(new.values), np.asarray(old.values), rtol=1e-9)
-    assert int(new.num_iters) + int(new.max_plus_iters) < int(old.num_iters) + int(
-        old.max_plus_iters
-    )
-    assert int(old.max_plus_iters) > 0 and int(new.max_plus_iters) == 0

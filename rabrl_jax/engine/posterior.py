@@ -33,6 +33,7 @@ from rabrl_jax.engine.mdp import (
     demo_arrays,
     demo_log_likelihood_plain,
     reward_map,
+    solver_for,
 )
 from rabrl_jax.engine.validation import check_betas
 
@@ -43,16 +44,6 @@ DEFAULT_STEP_COST_MARGIN = 0.5
 """Margin added to the convergence bound of the step cost (§2)."""
 
 _BYTES_PER_CELL_FACTOR = 10  # live [H, W] arrays per (weight vector, goal) during a sweep
-
-SUB_BATCH_BYTES = 1 << 20
-"""Working set of one sub-batch of weight vectors solved together (``vmap``) inside a chunk.
-
-A chunk's weight vectors are solved ``lax.map``-ed in sub-batches of about this many bytes of
-live arrays (one per-core cache's worth), each sub-batch with its own while-loops: the sweeps
-then run from cache, and a vector stops when it has converged instead of waiting for the
-slowest of the whole chunk. On a 2-core CPU this made the posterior of
-``benchmarks/bench_posterior.py`` case (a) about 2x faster than one ``vmap`` over the chunk
-(docs/benchmarks.md). ``method="legacy"`` keeps the single ``vmap`` it had before issue 10."""
 
 
 class RewardSpace:
@@ -241,10 +232,13 @@ def _chunk_fn(st: SolveSpec, sub: int):
 
 
 def sub_batch_for(mdp: GridMDP, num_goals: int, st: SolveSpec) -> int:
-    """Weight vectors per sub-batch (:data:`SUB_BATCH_BYTES`); 0 for ``method="legacy"``."""
-    if st.method == "legacy":
-        return 0
-    return max(1, SUB_BATCH_BYTES // bytes_per_vector(mdp, num_goals))
+    """Weight vectors per sub-batch: the solver's working set
+    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one vector's.
+
+    A chunk's weight vectors are solved ``lax.map``-ed in sub-batches, each with its own
+    while-loops: the sweeps then run from cache, and a vector stops when it has converged
+    instead of waiting for the slowest of the whole chunk."""
+    return max(1, solver_for(st).sub_batch_bytes // bytes_per_vector(mdp, num_goals))
 
 
 def bytes_per_vector(mdp: GridMDP, num_goals: int) -> int:

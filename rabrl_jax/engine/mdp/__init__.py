@@ -2,19 +2,24 @@
 
 The package is split by concept:
 
-- :mod:`~rabrl_jax.engine.mdp.grid`: moves, :class:`SolverOptions`, :class:`Dynamics`,
-  :class:`SolveSpec`, :class:`GridMDP`, the reward map;
-- :mod:`~rabrl_jax.engine.mdp.solver`: soft value iteration (the dispatcher, the log-space
-  solver, the breadth-first reachability), with :mod:`~rabrl_jax.engine.mdp.convergence` (the
-  stopping rule), :mod:`~rabrl_jax.engine.mdp.linear` (the linear domain and its Jacobi solver)
-  and :mod:`~rabrl_jax.engine.mdp.line` (the line Gauss-Seidel solver);
+- :mod:`~rabrl_jax.engine.mdp.spec`: the types that cross ``jit`` (:class:`Dynamics`,
+  :class:`SolveSpec`, :class:`ValueResult`) and the ``-inf`` stand-ins;
+- :mod:`~rabrl_jax.engine.mdp.bellman`: the soft Bellman operator's array kernels;
+- :mod:`~rabrl_jax.engine.mdp.grid`: moves, :class:`GridMDP`, the reward map;
+- :mod:`~rabrl_jax.engine.mdp.solver`: soft value iteration (the registry of solvers
+  :data:`SOLVERS` with their tolerance, cap and sub-batch rules, :class:`SolverOptions`, the
+  dispatcher, the log-space solver, the breadth-first reachability), with
+  :mod:`~rabrl_jax.engine.mdp.convergence` (the stopping rule),
+  :mod:`~rabrl_jax.engine.mdp.linear` (the linear domain and its Jacobi solver) and
+  :mod:`~rabrl_jax.engine.mdp.line` (the line Gauss-Seidel solver);
 - :mod:`~rabrl_jax.engine.mdp.forward`: the policy and the forward visitation pass;
 - :mod:`~rabrl_jax.engine.mdp.likelihood`: demonstrations as arrays, the log-likelihood and
   its adjoint ``custom_vjp``;
-- :mod:`~rabrl_jax.engine.mdp.api`: the user functions.
+- :mod:`~rabrl_jax.engine.mdp.evaluate`: the model evaluated for users (validated inputs,
+  warnings).
 """
 
-from rabrl_jax.engine.mdp.api import (
+from rabrl_jax.engine.mdp.evaluate import (
     PRECISION_RTOL,
     check_solves,
     expected_feature_counts,
@@ -24,23 +29,15 @@ from rabrl_jax.engine.mdp.api import (
 )
 from rabrl_jax.engine.mdp.forward import FORWARD_BLOCK, forward_visitation, log_policy
 from rabrl_jax.engine.mdp.grid import (
-    CAP_MARGIN,
-    METHODS,
     MOVES_4,
     MOVES_8,
-    NEG,
-    REACH,
-    Dynamics,
     GridMDP,
-    SolverOptions,
-    SolveSpec,
     available_moves,
     goal_masks,
     move_edges,
     moves,
     reward_map,
 )
-from rabrl_jax.engine.mdp.legacy import HARD_BLOCK
 from rabrl_jax.engine.mdp.likelihood import (
     DemoArrays,
     LikelihoodResult,
@@ -50,19 +47,24 @@ from rabrl_jax.engine.mdp.likelihood import (
     demo_log_likelihood_plain,
     demo_log_likelihood_warm,
 )
-from rabrl_jax.engine.mdp.ops import ValueResult
 from rabrl_jax.engine.mdp.solver import (
     LOG_BLOCK,
+    METHODS,
     SCALED_BLOCK,
+    SOLVERS,
+    SUB_BATCH_BYTES,
+    Solver,
+    SolverOptions,
     goal_reach,
     soft_value_iteration,
+    solver_for,
 )
+from rabrl_jax.engine.mdp.spec import CAP_MARGIN, NEG, REACH, Dynamics, SolveSpec, ValueResult
 
 __all__ = [
     "FORWARD_BLOCK",
     "CAP_MARGIN",
     "PRECISION_RTOL",
-    "HARD_BLOCK",
     "LOG_BLOCK",
     "METHODS",
     "MOVES_4",
@@ -70,11 +72,14 @@ __all__ = [
     "NEG",
     "REACH",
     "SCALED_BLOCK",
+    "SOLVERS",
+    "SUB_BATCH_BYTES",
     "DemoArrays",
     "Dynamics",
     "GridMDP",
     "LikelihoodResult",
     "SolveSpec",
+    "Solver",
     "SolverOptions",
     "ValueResult",
     "as_demo_list",
@@ -95,5 +100,6 @@ __all__ = [
     "reward_map",
     "soft_value_iteration",
     "soft_values",
+    "solver_for",
     "state_visitation",
 ]

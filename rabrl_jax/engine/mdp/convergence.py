@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from rabrl_jax.engine.mdp.grid import CAP_MARGIN, NEG, REACH, SolveSpec
+from rabrl_jax.engine.mdp.spec import CAP_MARGIN, NEG, REACH, SolveSpec
 
 ROUNDING_FLOOR = 8.0
 """Changes over two sweeps below this many ulps of the value are rounding, not progress."""

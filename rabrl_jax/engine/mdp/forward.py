@@ -5,12 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from rabrl_jax.engine.mdp.grid import (
-    NEG,
-    Dynamics,
-    SolveSpec,
-)
-from rabrl_jax.engine.mdp.ops import action_values, logsumexp_list, neighbours, push
+from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list, neighbours, push
+from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
 
 FORWARD_BLOCK = 8
 """Forward-pass steps between checks of the remaining mass."""

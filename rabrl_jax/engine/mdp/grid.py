@@ -21,9 +21,7 @@ reward map and batched with ``vmap`` by :mod:`rabrl_jax.engine.posterior`.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from typing import NamedTuple
 
 import chex
 import jax
@@ -31,24 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
-
-NEG = -1e30
-"""Finite stand-in for ``-inf`` inside the solver (unreachable cells, unavailable moves)."""
-
-REACH = NEG / 2
-"""A solver value below this is unreachable."""
-
-METHODS = ("auto", "jacobi", "line", "log", "legacy")
-"""Values of :attr:`SolverOptions.method`."""
-
-CAP_MARGIN = 500
+from rabrl_jax.engine.mdp.solver import SolverOptions, entry_for
+from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
 
 LINE_TORTUOSITY = 4.0
 LINE_MIN_PATH = 100
 """``method="auto"`` picks the line solver (mazes, corridors) for deterministic undiscounted moves
 when the map's longest shortest path (estimated once per map, :attr:`GridMDP.longest_path`) is at
 least ``max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))`` moves, the Jacobi solver otherwise."""
-"""Sweeps added to ``cap_factor * longest shortest path`` in the derived iteration cap."""
 
 MOVES_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 MOVES_4 = ((-1, 0), (0, -1), (0, 1), (1, 0))
@@ -61,100 +49,6 @@ def moves(connectivity: int) -> tuple[tuple[int, int], ...]:
     if connectivity == 4:
         return MOVES_4
     raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
-
-
-@dataclasses.dataclass(frozen=True)
-class SolverOptions:
-    """Static options of soft value iteration (§2). Hashable: used as a jit static argument.
-
-    Attributes:
-      discount: ``gamma`` in ``(0, 1]``. ``1`` (default) is the goal-conditioned undiscounted
-        model of §2. With ``gamma < 1`` value iteration converges for any step cost, but
-        with positive rewards the demonstrator prefers wandering to reaching the goal, which
-        makes demonstrations that do reach it look unlikely.
-      horizon: ``None`` (default) iterates to ``tol``. An integer ``T`` runs exactly ``T``
-        backward sweeps from ``V = -inf`` except ``V(g) = 0`` (Ziebart's original finite
-        backward pass) and uses the resulting stationary policy; cells more than ``T`` steps
-        from the goal are unreachable, so long demonstrations can become impossible.
-      tol: convergence tolerance on the *estimated remaining error* of the values,
-        ``|V - V*| / max(1, |V|)`` on every reachable cell (§2, "Convergence"): the change
-        over the last two sweeps times ``rho / (1 - rho)``, ``rho`` the contraction observed
-        between blocks of sweeps. ``None`` picks ``1e-6`` for float32 and ``1e-13`` for float64
-        (``1e-11`` for ``method="legacy"``, whose test is the per-sweep change).
-      max_iters: a fixed iteration cap. ``None`` (default) derives it from the map: ``cap_factor``
-        times the longest shortest path to the goal in moves, plus :data:`CAP_MARGIN`. Hitting
-        the cap is reported (a flag and a warning wherever the values are used).
-      method: ``"auto"`` (default): for deterministic undiscounted moves a linear-domain solver,
-        the line Gauss-Seidel one (``"line"``: scans of exact row solves, for mazes and
-        corridors) when the map's longest shortest path is long for its size
-        (:data:`LINE_TORTUOSITY`), the Jacobi one (``"jacobi"``) otherwise; the log-space solver
-        (``"log"``) for slip or discounting, all started from ``V = -inf`` (or a warm start)
-        with the convergence test above. ``"jacobi"`` / ``"line"`` force one of the two (the
-        log-space solver still runs with slip or discounting). ``"log"``: always the log-space
-        solver. ``"legacy"``:
-        the solver before issue 10 (a max-plus pass, then linear sweeps from the max-plus fixed
-        point, stopped on the per-sweep change, fixed cap ``10 (H + W) + 500``), kept so that
-        benchmarks compare old and new in one run.
-      cap_factor: multiple of the longest shortest path (in moves) in the derived cap.
-    """
-
-    discount: float = 1.0
-    horizon: int | None = None
-    tol: float | None = None
-    max_iters: int | None = None
-    method: str = "auto"
-    cap_factor: float = 10.0
-
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if not (math.isfinite(float(self.cap_factor)) and float(self.cap_factor) >= 1.0):
-            raise ValueError(f"cap_factor must be a number >= 1, got {self.cap_factor!r}")
-        if not (0.0 < float(self.discount) <= 1.0):
-            raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
-        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
-            raise ValueError(f"horizon must be a positive integer or None, got {self.horizon!r}")
-        if self.tol is not None and not (float(self.tol) > 0.0):
-            raise ValueError(f"tol must be positive, got {self.tol!r}")
-        if self.max_iters is not None and (
-            int(self.max_iters) != self.max_iters or self.max_iters < 1
-        ):
-            raise ValueError(f"max_iters must be a positive integer, got {self.max_iters!r}")
-
-
-class Dynamics(NamedTuple):
-    """Array part of a grid MDP, as it crosses ``jit`` (a pytree).
-
-    Attributes:
-      features: ``[H, W, D]`` terrain features.
-      passable: ``[H, W]`` bool.
-      available: ``[A, H, W]`` bool, move ``a`` is available in cell ``s``.
-      num_available: ``[H, W]`` number of available moves.
-    """
-
-    features: jax.Array
-    passable: jax.Array
-    available: jax.Array
-    num_available: jax.Array
-
-
-class SolveSpec(NamedTuple):
-    """The static (hashable) description of a solve: moves, slip, discount, horizon, tolerance, cap.
-
-    It is a static argument of the jitted kernels, and the sweep store digests its fields.
-    ``max_iters`` is the fixed cap (also used by the forward pass); ``cap_factor > 0`` asks the
-    solver for the cap derived from the map instead (``cap_factor * longest shortest path +
-    CAP_MARGIN``). ``method`` is :attr:`SolverOptions.method`.
-    """
-
-    offsets: tuple[tuple[int, int], ...]
-    slip: float
-    discount: float
-    horizon: int | None
-    tol: float
-    max_iters: int
-    method: str = "auto"
-    cap_factor: float = 0.0
 
 
 class GridMDP:
@@ -292,16 +186,17 @@ class GridMDP:
         if not isinstance(options, SolverOptions):
             raise TypeError(f"options must be SolverOptions, got {type(options).__name__}")
         H, W = self.shape
-        tol = options.tol
-        legacy = options.method == "legacy"
-        if tol is None:
-            tol = 1e-6 if self.dtype == jnp.float32 else (1e-11 if legacy else 1e-13)
-        fixed = options.max_iters is not None or legacy
+        fixed = options.max_iters is not None
         max_iters = options.max_iters or (10 * (H + W) + 500)
         method = options.method
         if method == "auto" and self.slip == 0.0 and float(options.discount) == 1.0:
             long = self.longest_path >= max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))
             method = "line" if long else "jacobi"
+        tol = options.tol
+        if tol is None:
+            tol = entry_for(method, self.slip, float(options.discount)).tol[
+                int(self.dtype == jnp.float64)
+            ]
         return SolveSpec(
             self._offsets,
             self.slip,

@@ -10,19 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
+from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import (
-    NEG,
-    REACH,
-    Dynamics,
-    GridMDP,
-    SolveSpec,
-    goal_masks,
-)
-from rabrl_jax.engine.mdp.ops import ValueResult, action_values, logsumexp_list
-from rabrl_jax.engine.mdp.solver import (
-    soft_value_iteration,
-)
+from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks
+from rabrl_jax.engine.mdp.solver import soft_value_iteration
+from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
 
 
 class DemoArrays(NamedTuple):

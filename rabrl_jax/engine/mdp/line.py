@@ -8,8 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp import convergence, linear
-from rabrl_jax.engine.mdp.grid import NEG, REACH, Dynamics
-from rabrl_jax.engine.mdp.ops import ValueResult
+from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, ValueResult
 
 
 def _shift_row(x, dc: int):
@@ -122,4 +121,4 @@ def line_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueR
     v_start = jnp.where(reached0 & lin.free, L0, NEG)
     c0 = (L0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype), v_start)
     L, z, reached, _, it, err, _, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(linear.final_values(L, z, reached), err < st.tol, it, zero, err)
+    return ValueResult(linear.final_values(L, z, reached), err < st.tol, it, err)

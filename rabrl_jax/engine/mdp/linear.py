@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp import convergence
-from rabrl_jax.engine.mdp.grid import NEG, REACH
-from rabrl_jax.engine.mdp.ops import ValueResult, neighbours
+from rabrl_jax.engine.mdp.bellman import neighbours
+from rabrl_jax.engine.mdp.spec import NEG, REACH, ValueResult
 
 SCALED_BLOCK = 32
 """Sweeps per block (between re-centrings and convergence checks) of the Jacobi solver."""
@@ -174,4 +174,4 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
     zero = jnp.array(0, jnp.int32)
     c0 = (L0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype))
     L, z, reached, _, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(final_values(L, z, reached), err < st.tol, it, zero, err)
+    return ValueResult(final_values(L, z, reached), err < st.tol, it, err)

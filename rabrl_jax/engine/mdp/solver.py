@@ -44,14 +44,18 @@ no convergence is declared (at the fixed point ``K_a(s) = pi(a | s) <= 1``).
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
 import chex
 import jax
 import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp import convergence, line, linear
-from rabrl_jax.engine.mdp.grid import NEG, REACH, Dynamics, SolveSpec
-from rabrl_jax.engine.mdp.legacy import legacy_soft_vi
-from rabrl_jax.engine.mdp.ops import ValueResult, bellman, neighbours
+from rabrl_jax.engine.mdp.bellman import bellman, neighbours
+from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
 
 SCALED_BLOCK = linear.SCALED_BLOCK
 """Sweeps per block of the Jacobi solver (:mod:`~rabrl_jax.engine.mdp.linear`)."""
@@ -105,7 +109,7 @@ def soft_value_iteration(
       st: static solver description (:meth:`GridMDP.static`).
       init: optional ``[H, W]`` warm start (§11.4), e.g. the values of a nearby reward for
         the same goal; cells at or below ``REACH`` start unreached. Same fixed point, usually
-        fewer sweeps. Ignored by ``method="legacy"`` and finite horizons.
+        fewer sweeps. Ignored by finite horizons.
 
     Returns:
       :class:`ValueResult`.
@@ -117,22 +121,16 @@ def soft_value_iteration(
         v = jax.lax.fori_loop(
             0, st.horizon, lambda _, v: bellman(v, reward, goal_mask, dyn, st), v0
         )
-        zero = jnp.array(0, jnp.int32)
         return ValueResult(
-            v, jnp.array(True), jnp.array(st.horizon, jnp.int32), zero, jnp.zeros((), v.dtype)
+            v, jnp.array(True), jnp.array(st.horizon, jnp.int32), jnp.zeros((), v.dtype)
         )
-    if st.method == "legacy":
-        return legacy_soft_vi(reward, goal_mask, dyn, st)
+    entry = solver_for(st)
     reach_all, dist, d_max = goal_reach(goal_mask, dyn, st)
-    cap = convergence.cap(st, d_max)
-    if st.slip == 0.0 and st.discount == 1.0 and st.method == "line":
-        return line.line_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
-    if st.slip == 0.0 and st.discount == 1.0 and st.method in ("auto", "jacobi"):
-        return linear.jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
-    return _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap)
+    cap = entry.cap(st, d_max)
+    return entry.solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
 
 
-def _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap) -> ValueResult:
+def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueResult:
     """Log-space Jacobi sweeps (any slip and discount), :data:`LOG_BLOCK` per check."""
     dtype = reward.dtype
     free = dyn.passable & ~goal_mask
@@ -156,4 +154,113 @@ def _soft_vi_log(reward, goal_mask, dyn, st, init, reach_all, cap) -> ValueResul
     inf = jnp.array(jnp.inf, dtype)
     c0 = (v0, jnp.array(0, jnp.int32), inf, inf, jnp.array(0.0, dtype))
     v, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(v, err < st.tol, it, jnp.array(0, jnp.int32), err)
+    return ValueResult(v, err < st.tol, it, err)
+
+
+SUB_BATCH_BYTES = 1 << 20
+"""Default working set of one sub-batch of weight vectors solved together (``vmap``) inside a
+chunk of the batched posterior (:func:`rabrl_jax.engine.posterior.sub_batch_for`): about one
+per-core cache's worth, so that the sweeps run from cache and a vector stops when it has
+converged instead of waiting for the slowest of the whole chunk."""
+
+
+class Solver(NamedTuple):
+    """One soft value iteration scheme and its rules: everything a new solver adds is one entry
+    of :data:`SOLVERS`.
+
+    Attributes:
+      solve: ``(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueResult``.
+      linear: needs deterministic undiscounted moves (the linear domain); with slip or
+        discounting the log-space solver runs instead.
+      tol: default tolerance ``(float32, float64)`` when :attr:`SolverOptions.tol` is ``None``.
+      cap: ``(st, longest shortest path) -> iteration cap`` (traced).
+      sub_batch_bytes: working set of one sub-batch of weight vectors solved together.
+    """
+
+    solve: Callable[..., ValueResult]
+    linear: bool
+    tol: tuple[float, float]
+    cap: Callable
+    sub_batch_bytes: int
+
+
+SOLVERS: dict[str, Solver] = {
+    "jacobi": Solver(linear.jacobi_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
+    "line": Solver(line.line_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
+    "log": Solver(log_solve, False, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
+}
+"""The solvers by :attr:`SolverOptions.method` name."""
+
+METHODS = ("auto", *SOLVERS)
+"""Values of :attr:`SolverOptions.method`."""
+
+
+def entry_for(method: str, slip: float, discount: float) -> Solver:
+    """The :class:`Solver` that runs for ``method`` under these dynamics (``"auto"`` resolved by
+    :meth:`GridMDP.static` is ``"jacobi"`` here; linear-domain solvers fall back to ``"log"``
+    with slip or discounting)."""
+    entry = SOLVERS["jacobi" if method == "auto" else method]
+    if entry.linear and not (slip == 0.0 and discount == 1.0):
+        return SOLVERS["log"]
+    return entry
+
+
+def solver_for(st: SolveSpec) -> Solver:
+    """The :class:`Solver` a :class:`SolveSpec` runs."""
+    return entry_for(st.method, st.slip, st.discount)
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static options of soft value iteration (§2). Hashable: used as a jit static argument.
+
+    Attributes:
+      discount: ``gamma`` in ``(0, 1]``. ``1`` (default) is the goal-conditioned undiscounted
+        model of §2. With ``gamma < 1`` value iteration converges for any step cost, but
+        with positive rewards the demonstrator prefers wandering to reaching the goal, which
+        makes demonstrations that do reach it look unlikely.
+      horizon: ``None`` (default) iterates to ``tol``. An integer ``T`` runs exactly ``T``
+        backward sweeps from ``V = -inf`` except ``V(g) = 0`` (Ziebart's original finite
+        backward pass) and uses the resulting stationary policy; cells more than ``T`` steps
+        from the goal are unreachable, so long demonstrations can become impossible.
+      tol: convergence tolerance on the *estimated remaining error* of the values,
+        ``|V - V*| / max(1, |V|)`` on every reachable cell (§2, "Convergence"): the change
+        over the last two sweeps times ``rho / (1 - rho)``, ``rho`` the contraction observed
+        between blocks of sweeps. ``None`` picks ``1e-6`` for float32 and ``1e-13`` for float64
+        (the entry's :attr:`Solver.tol` in :data:`SOLVERS`).
+      max_iters: a fixed iteration cap. ``None`` (default) derives it from the map: ``cap_factor``
+        times the longest shortest path to the goal in moves, plus :data:`CAP_MARGIN`. Hitting
+        the cap is reported (a flag and a warning wherever the values are used).
+      method: ``"auto"`` (default): for deterministic undiscounted moves a linear-domain solver,
+        the line Gauss-Seidel one (``"line"``: scans of exact row solves, for mazes and
+        corridors) when the map's longest shortest path is long for its size
+        (:data:`LINE_TORTUOSITY`), the Jacobi one (``"jacobi"``) otherwise; the log-space solver
+        (``"log"``) for slip or discounting, all started from ``V = -inf`` (or a warm start)
+        with the convergence test above. ``"jacobi"`` / ``"line"`` force one of the two (the
+        log-space solver still runs with slip or discounting). ``"log"``: always the log-space
+        solver.
+      cap_factor: multiple of the longest shortest path (in moves) in the derived cap.
+    """
+
+    discount: float = 1.0
+    horizon: int | None = None
+    tol: float | None = None
+    max_iters: int | None = None
+    method: str = "auto"
+    cap_factor: float = 10.0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if not (math.isfinite(float(self.cap_factor)) and float(self.cap_factor) >= 1.0):
+            raise ValueError(f"cap_factor must be a number >= 1, got {self.cap_factor!r}")
+        if not (0.0 < float(self.discount) <= 1.0):
+            raise ValueError(f"discount must be in (0, 1], got {self.discount!r}")
+        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
+            raise ValueError(f"horizon must be a positive integer or None, got {self.horizon!r}")
+        if self.tol is not None and not (float(self.tol) > 0.0):
+            raise ValueError(f"tol must be positive, got {self.tol!r}")
+        if self.max_iters is not None and (
+            int(self.max_iters) != self.max_iters or self.max_iters < 1
+        ):
+            raise ValueError(f"max_iters must be a positive integer, got {self.max_iters!r}")

@@ -1,18 +1,12 @@
-"""Array kernels shared by the solvers and the forward pass: neighbour shifts, the unrolled
-``logsumexp``, action values and one soft Bellman sweep (§1-2)."""
+"""The soft Bellman operator's array kernels, shared by the solvers and the forward pass:
+neighbour shifts, the unrolled ``logsumexp``, action values and one soft Bellman sweep (§1-2)."""
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from rabrl_jax.engine.mdp.grid import (
-    NEG,
-    Dynamics,
-    SolveSpec,
-)
+from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
 
 
 def neighbours(x: jax.Array, offsets, fill) -> list[jax.Array]:
@@ -81,24 +75,3 @@ def bellman(v, r, goal_mask, dyn: Dynamics, st: SolveSpec):
     new = logsumexp_list(q)
     fixed = jnp.where(goal_mask, 0.0, NEG).astype(v.dtype)
     return jnp.where(dyn.passable & ~goal_mask, jnp.maximum(new, NEG), fixed)
-
-
-class ValueResult(NamedTuple):
-    """Soft value iteration output for one goal.
-
-    Attributes:
-      values: ``[H, W]`` soft values (``NEG`` where the goal cannot be reached).
-      converged: bool scalar: the estimated remaining error is below ``tol`` on every reachable
-        cell, and every reachable cell has been reached.
-      num_iters: int scalar, soft sweeps done (linear-domain or log-space; for the line solver,
-        row scans, each updating every cell once), max-plus excluded.
-      max_plus_iters: int scalar, max-plus sweeps done (only ``method="legacy"`` does any).
-      error: scalar, the estimated remaining relative error ``max |V - V*| / max(1, |V|)``
-        (``inf`` when it could not be estimated, e.g. before every cell was reached).
-    """
-
-    values: jax.Array
-    converged: jax.Array
-    num_iters: jax.Array
-    max_plus_iters: jax.Array
-    error: jax.Array

@@ -1,17 +1,52 @@
-"""The soft value iteration of the engine before issue 10, kept selectable with
-``SolverOptions(method="legacy")`` so that benchmarks compare old and new in one run.
+"""A copy of the engine's first soft value iteration, kept here (not in the library) so that
+the benchmarks compare the library's solvers against it in one run.
 
-It stops when the per-sweep change is below ``tol`` (which on long paths is not the error, §2
-"Convergence") and caps at ``max_iters``. Do not use it for new work.
+It starts the deterministic undiscounted case from the max-plus fixed point, then runs linear
+sweeps re-centred every :data:`LEGACY_BLOCK`; it stops when the per-sweep change is below ``tol``
+(on long paths that is not the error, docs/method.md §2 "Convergence") and caps at the fixed
+``10 (H + W) + 500`` sweeps. The batched posterior it ran under was one ``vmap`` over a chunk.
 """
 
 from __future__ import annotations
 
+import functools
+import time
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from rabrl_jax.engine.mdp.grid import NEG, REACH, Dynamics, SolveSpec
-from rabrl_jax.engine.mdp.ops import ValueResult, bellman, neighbours
+from rabrl_jax.engine import posterior as posterior_
+from rabrl_jax.engine.devices import batch_map, resolve_devices
+from rabrl_jax.engine.mdp import (
+    NEG,
+    REACH,
+    Dynamics,
+    SolveSpec,
+    demo_arrays,
+    goal_masks,
+    reward_map,
+)
+from rabrl_jax.engine.mdp.bellman import bellman, neighbours
+from rabrl_jax.engine.mdp.likelihood import ll_from_values
+
+
+class LegacyResult(NamedTuple):
+    values: jax.Array
+    converged: jax.Array
+    num_iters: jax.Array
+    max_plus_iters: jax.Array
+    error: jax.Array
+
+
+def legacy_spec(mdp, max_iters: int | None = None) -> SolveSpec:
+    """The spec the old solver ran with: tol 1e-6 (float32) / 1e-11 (float64), fixed cap."""
+    H, W = mdp.shape
+    tol = 1e-6 if mdp.dtype == jnp.float32 else 1e-11
+    cap = max_iters or 10 * (H + W) + 500
+    return SolveSpec(mdp.offsets, mdp.slip, 1.0, None, tol, int(cap), "legacy", 0.0)
+
 
 HARD_BLOCK = 4
 """Max-plus sweeps between convergence checks of the legacy scaled solver's start."""
@@ -20,7 +55,7 @@ LEGACY_BLOCK = 16
 """Sweeps between re-centrings of the legacy scaled solver."""
 
 
-def legacy_soft_vi(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResult:
+def legacy_soft_vi(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> LegacyResult:
     """Log-space sweeps from ``V = NEG`` until ``max |V_new - V| / max(1, |V|) < tol``."""
     if st.slip == 0.0 and st.discount == 1.0:
         return legacy_soft_vi_scaled(reward, goal_mask, dyn, st)
@@ -41,10 +76,10 @@ def legacy_soft_vi(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResu
     init = (v0, jnp.array(jnp.inf, reward.dtype), jnp.array(0, jnp.int32))
     v, delta, it = jax.lax.while_loop(cond, body, init)
     zero = jnp.array(0, jnp.int32)
-    return ValueResult(v, delta < st.tol, it, zero, delta)
+    return LegacyResult(v, delta < st.tol, it, zero, delta)
 
 
-def legacy_soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> ValueResult:
+def legacy_soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> LegacyResult:
     r"""Soft value iteration for deterministic, undiscounted moves, in a re-centred exp domain.
 
     The same iterates as the log-domain sweep ``V <- r + logsumexp_a V(s + o_a)``, computed
@@ -121,4 +156,57 @@ def legacy_soft_vi_scaled(reward, goal_mask, dyn: Dynamics, st: SolveSpec) -> Va
     init = (lc0, jnp.array(jnp.inf, dtype), it_hard)
     lc, delta, it = jax.lax.while_loop(cond, body, init)
     v = jnp.where(reach, lc, NEG)
-    return ValueResult(v, (delta < st.tol) & ~changed, it - it_hard, it_hard, delta)
+    return LegacyResult(v, (delta < st.tol) & ~changed, it - it_hard, it_hard, delta)
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_fn(st: SolveSpec, sub: int):
+    def fn(thetas, c, arrays, dyn: Dynamics):
+        def one(theta):
+            r = reward_map(dyn.features, theta, c)
+            masks = goal_masks(arrays.goals, r.shape)
+            vals = jax.vmap(lambda m: legacy_soft_vi(r, m, dyn, st))(masks)
+            res = ll_from_values(vals, r, arrays, dyn, st)
+            return res.log_likelihood, res.converged, res.num_iters, vals.max_plus_iters
+
+        if sub and sub < thetas.shape[0]:
+            return jax.lax.map(one, thetas, batch_size=sub)
+        return jax.vmap(one)(thetas)
+
+    return fn
+
+
+def solve_batch(mdp, arrays, thetas, c, st, *, chunk, devices, sub_batch=0):
+    """``(ll [n, M], converged [n, G], soft sweeps [n, G], max-plus sweeps [n, G])``."""
+    n = thetas.shape[0]
+    chunk = min(chunk, -(-n // len(devices)) * len(devices))
+    run = batch_map(_chunk_fn(st, int(sub_batch)), devices)
+    outs = []
+    for start in range(0, n, chunk):
+        stop = min(start + chunk, n)
+        block = np.zeros((chunk, thetas.shape[1]), np.float64)
+        block[: stop - start] = thetas[start:stop]
+        out = jax.device_get(
+            run(jnp.asarray(block, mdp.dtype), jnp.asarray(c, mdp.dtype), arrays, mdp.dynamics)
+        )
+        outs.append([np.asarray(x)[: stop - start] for x in out])
+    return tuple(np.concatenate([o[i] for o in outs]) for i in range(4))
+
+
+def legacy_posterior(mdp, demos, space, *, beta, prior, step_cost=None, max_iters=None):
+    """The exact posterior with the old solver and its batching (one ``vmap`` per chunk)."""
+    arrays = demo_arrays(mdp, demos)
+    betas = np.atleast_1d(np.asarray(beta, np.float64))
+    c = posterior_.default_step_cost(mdp, space, betas) if step_cost is None else step_cost
+    st = legacy_spec(mdp, max_iters)
+    devs = resolve_devices(None)
+    G = int(arrays.goals.shape[0])
+    chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
+    thetas = (betas[:, None, None] * space.weights[None]).reshape(-1, space.num_features)
+    t0 = time.perf_counter()
+    ll, conv, iters, _ = solve_batch(mdp, arrays, thetas, c, st, chunk=chunk, devices=devs)
+    seconds = time.perf_counter() - t0
+    log_prior = prior.log_prob(space)
+    return posterior_.assemble_posterior(
+        space, betas, np.ndim(beta) == 0, c, arrays, ll, conv, iters, log_prior, seconds
+    )

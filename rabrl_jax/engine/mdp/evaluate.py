@@ -1,4 +1,6 @@
-"""User-facing functions of the demonstrator model (§2)."""
+"""The demonstrator model evaluated for users (§2): the log-likelihood, expected feature
+counts, state visitation and soft values, with the inputs validated and warnings when a solve
+did not converge or float32 cannot hold the digits."""
 
 from __future__ import annotations
 
@@ -12,21 +14,15 @@ import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import (
-    REACH,
-    GridMDP,
-    SolverOptions,
-    goal_masks,
-    reward_map,
-)
+from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks, reward_map
 from rabrl_jax.engine.mdp.likelihood import (
     as_demo_list,
     demo_arrays,
     demo_log_likelihood,
     demo_log_likelihood_plain,
 )
-from rabrl_jax.engine.mdp.ops import ValueResult
-from rabrl_jax.engine.mdp.solver import soft_value_iteration
+from rabrl_jax.engine.mdp.solver import SolverOptions, soft_value_iteration
+from rabrl_jax.engine.mdp.spec import REACH, ValueResult
 from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weights
 
 PRECISION_RTOL = 1e-4
