@@ -18,9 +18,9 @@ from rabrl_jax.scenarios import village
 from rabrl_jax.engine.baseline import maxent_irl
 from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
-from rabrl_jax.nav.costmap import load_costmap
-from rabrl_jax.nav.costmap import save_costmap
 from rabrl_jax.nav.costmap import unobserved
+from rabrl_jax.nav.costmap_files import load_costmap
+from rabrl_jax.nav.costmap_files import save_costmap
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -36,14 +36,14 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
-from rabrl_jax.nav.risk_planning import CVaRPlan
-from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.cvar_planner import CVaRPlan
+from rabrl_jax.nav.cvar_planner import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
-from rabrl_jax.engine.queries import Query
-from rabrl_jax.engine.queries import posterior_support
-from rabrl_jax.engine.queries import simulate_demonstration
-from rabrl_jax.engine.queries import suggest_demonstrations
+from rabrl_jax.engine.query_ranking import Query
+from rabrl_jax.engine.mdp.simulate import simulate_demonstration
+from rabrl_jax.engine.query_ranking import suggest_demonstrations
+from rabrl_jax.engine.support import Support
 from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.priors import BoxPrior
@@ -107,6 +107,7 @@ __all__ = [
     "RewardSpace",
     "Scenario",
     "SolverOptions",
+    "Support",
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
@@ -132,7 +133,6 @@ __all__ = [
     "path_cost",
     "path_length",
     "plan",
-    "posterior_support",
     "priors",
     "risk",
     "risk_averse_weights",

@@ -7,7 +7,7 @@ import pytest
 
 import rabrl_jax as rj
 from rabrl_jax.engine.mcmc import MCMCResult
-from rabrl_jax.nav.monitor import discrete_quantile, monitor_plan
+from rabrl_jax.nav.monitor import monitor_plan
 
 NAMES = ("grass", "asphalt", "mud")
 
@@ -77,14 +77,6 @@ def test_cost_distribution_against_a_plain_loop():
     assert rep.length_m == pytest.approx(0.5 * (5 * math.sqrt(2) + 2))
 
 
-def test_discrete_quantile():
-    v, p = [3.0, 1.0, 2.0], [0.2, 0.5, 0.3]
-    assert discrete_quantile(v, p, 0.05) == 1.0
-    assert discrete_quantile(v, p, 0.5) == 1.0
-    assert discrete_quantile(v, p, 0.51) == 2.0
-    assert discrete_quantile(v, p, 0.95) == 3.0
-
-
 def test_poses_in_metres_and_unobserved(posterior):
     mdp, _ = village_like()
     cells = np.array([(6, c) for c in range(12)])
@@ -104,7 +96,7 @@ def test_poses_in_metres_and_unobserved(posterior):
     assert "never observed" in d.summary
     # unobserved cells cost as rabrl_jax.costmap(unknown=) says: min(w_k) for each vector
     ref = d.costs[:, 0]
-    w = rj.engine.queries.posterior_support(posterior).weights
+    w = posterior.support().weights
     maps = [rj.costmap(mdp, wk, reference=1.0, unknown=~observed) for wk in w]
     loop = [sum(m[r, c] * math.hypot(*s) for (r, c), s in zip(cells[1:], np.diff(cells, axis=0)))
             for m in maps]  # fmt: skip

@@ -14,10 +14,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rabrl_jax.engine.queries import DEFAULT_MASS_TOL, posterior_support
-from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
+from rabrl_jax.nav.costmap import check_mask
+from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
 
-__all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
+__all__ = ["PlanReport", "monitor_plan"]
 
 
 class PlanReport(NamedTuple):
@@ -64,17 +65,6 @@ class PlanReport(NamedTuple):
         return self.flagged.size == 0 and self.unobserved.size == 0
 
 
-def discrete_quantile(values, prob, q: float) -> float:
-    """The ``q``-quantile of a discrete distribution: the smallest value ``c`` with
-    ``P(C <= c) >= q``."""
-    c = np.asarray(values, np.float64).ravel()
-    p = np.asarray(prob, np.float64).ravel()
-    order = np.argsort(c, kind="stable")
-    cdf = np.cumsum(p[order]) / p.sum()
-    i = int(np.searchsorted(cdf, float(q) - 1e-12, side="left"))
-    return float(c[order][min(i, c.size - 1)])
-
-
 def _runs(idx: np.ndarray) -> str:
     """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
     if idx.size == 0:
@@ -111,8 +101,8 @@ def monitor_plan(
 
     Args:
       mdp: the grid (features ``[H, W, D]``, passable, resolution, origin).
-      posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result: anything with
-        ``entropy() [D]`` that :func:`rabrl_jax.engine.queries.posterior_support` accepts.
+      posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result (anything with
+        ``entropy() [D]`` and ``support()``, :class:`rabrl_jax.Support`).
       path: ``[T, 2]`` cells ``(row, col)``, or with ``units="metres"`` poses ``[T, 2+]``
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
         gaps filled along a straight line, §1).
@@ -141,7 +131,7 @@ def monitor_plan(
     eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
     D = mdp.num_features
     cells = _path_cells(mdp, path, units)
-    sup = posterior_support(posterior, mass_tol=mass_tol)
+    sup = as_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
     unknown = _unknown_mask(mdp, observed)
@@ -240,10 +230,7 @@ def _unknown_mask(mdp, observed):
     """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
     if observed is None:
         return None
-    obs = np.asarray(observed)
-    if obs.shape != mdp.shape or obs.dtype != np.bool_:
-        raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
-    return ~obs
+    return ~check_mask(observed, mdp.shape, "observed")
 
 
 def _posterior_entropy(posterior, D):

@@ -260,7 +260,7 @@ def _cvar_mode(args, scen, start, goal):
     """
     from rabrl_jax.nav import metrics
     from rabrl_jax.nav.costmap import costmap, unobserved
-    from rabrl_jax.nav.risk_planning import cvar_plan
+    from rabrl_jax.nav.cvar_planner import cvar_plan
 
     from .fit import parse_values
 
@@ -296,7 +296,7 @@ def _costmap_mode(args, scen, start, goal):
       ``(cells [T, 2], summary line, cost [H, W], colour-bar label, path label)``.
     """
     from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap import load_costmap
+    from rabrl_jax.nav.costmap_files import load_costmap
     from rabrl_jax.nav.planning import path_cost, plan
 
     mdp = scen.mdp
