@@ -15,8 +15,9 @@ import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import log_policy
-from rabrl_jax.engine.mdp.grid import NEG, Dynamics, GridMDP, SolveSpec, goal_masks, reward_map
+from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks, reward_map
 from rabrl_jax.engine.mdp.solver import soft_value_iteration
+from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
 from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
 
 __all__ = [
