@@ -21,6 +21,7 @@ from rabrl_jax.nav.costmap import costmap
 from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.nav.costmap_files import load_costmap
 from rabrl_jax.nav.costmap_files import save_costmap
+from rabrl_jax.engine.compile_cache import enable_compilation_cache
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -119,6 +120,7 @@ __all__ = [
     "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
+    "enable_compilation_cache",
     "estimate_sweep",
     "expected_feature_counts",
     "load_costmap",

@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
+    from rabrl_jax.engine.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache()  # on by default for commands; RABRL_JAX_CACHE=off turns it off
 
     def one_line(message, category, filename, lineno, file=None, line=None):
         # a warning for the user is one line naming the command, not a source location
