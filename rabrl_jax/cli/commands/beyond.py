@@ -2,9 +2,10 @@
 
     rabrl beyond [--out results/beyond] [--small] [--seeds 5] [--rounds 5]
 
-Runs :mod:`rabrl_jax.experiments.beyond`: (a) risk vs path length for the entropy rule, CVaR
-plans at several alpha and the maxent baseline on the three test scenarios' noisy maps; (b)
-active vs random demonstration queries with a hidden demonstrator, mud's entropy per round.
+Runs :mod:`rabrl_jax.experiments.cvar_and_queries`: (a) risk vs path length for the entropy
+rule, CVaR plans at several alpha and the maxent baseline on the three test scenarios' noisy
+maps; (b) active vs random demonstration queries with a hidden demonstrator, mud's entropy per
+round.
 Writes ``results.md``, CSV tables and PNG figures into ``--out``.
 """
 
@@ -30,13 +31,13 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from rabrl_jax.cli.args import check_count, check_out_dir
-    from rabrl_jax.experiments import beyond
+    from rabrl_jax.experiments import cvar_and_queries
 
     for name, v in (("--seeds", args.seeds), ("--rounds", args.rounds)):
         if v is not None:
             check_count(v, name, 1)
     check_out_dir(args.out)
-    res = beyond.run(
+    res = cvar_and_queries.run(
         args.out,
         small=args.small,
         num_seeds=args.seeds,

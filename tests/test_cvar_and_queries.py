@@ -1,9 +1,10 @@
-"""The beyond experiment (§11, issue 14 part 4) on the reduced village."""
+"""The §11 experiment (CVaR plans against the entropy rule, active queries) on the reduced
+village."""
 
 import numpy as np
 import pytest
 
-from rabrl_jax.experiments import beyond
+from rabrl_jax.experiments import cvar_and_queries
 
 
 def check_outputs(res, out):
@@ -34,7 +35,7 @@ def check_outputs(res, out):
 
 @pytest.mark.slow  # about 30 s of CPU: the whole pipeline, tiny settings
 def test_small_run_tiny_settings(tmp_path):
-    res = beyond.run(
+    res = cvar_and_queries.run(
         tmp_path, small=True, num_rounds=1, alphas=(0.25, 1.0), num_draws=4, points=2,
         progress=False,
     )  # fmt: skip
@@ -50,7 +51,7 @@ def test_small_run_tiny_settings(tmp_path):
 
 @pytest.mark.slow
 def test_small_run_default(tmp_path):
-    res = beyond.run(tmp_path, small=True, progress=False)
+    res = cvar_and_queries.run(tmp_path, small=True, progress=False)
     check_outputs(res, tmp_path)
     act = res["active"]
     last = max(r["round"] for r in act)

@@ -18,7 +18,8 @@ built-in village of §8.
 Writes into the output folder: ``results.md``, ``plans.csv``, ``active.csv``,
 ``risk_vs_length.png`` and ``active_entropy.png``.
 
-Run: ``rabrl beyond --out results/beyond`` (or ``python -m rabrl_jax.experiments.beyond``).
+Run: ``rabrl beyond --out results/beyond`` (or
+``python -m rabrl_jax.experiments.cvar_and_queries``).
 """
 
 from __future__ import annotations
