@@ -4,12 +4,24 @@ Each subcommand lives in its own module under :mod:`rabrl_jax.cli.commands` with
 ``add_parser(subparsers)`` (registering its arguments, and ``set_defaults(run=...)``) and a
 ``run(args) -> int``. Errors a user can fix (bad files, bad parameters) print one line and exit
 with status 2; they never show a traceback.
+
+Ctrl-C (SIGINT) prints ``rabrl: interrupted`` and exits with status 130, whatever the command
+is doing: when ``rabrl`` runs as a process (``main()`` without ``argv``) it ends with
+``os._exit(130)`` once the command has unwound (work already finished, such as a sweep's
+stored chunks, is on disk by then), so that JAX's threads are never torn down by interpreter
+finalisation; and a watchdog thread ends it the same way when the command has not unwound
+:data:`INTERRUPT_GRACE_S` seconds after the signal (a long XLA call in the main thread) or at a
+second Ctrl-C.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import select
+import signal
 import sys
+import threading
 import warnings
 
 from rabrl_jax.cli.args import Parser
@@ -43,20 +55,82 @@ def build_parser() -> Parser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            mod = importlib.import_module(f"rabrl_jax.cli.commands.{name}")
-        except ModuleNotFoundError as e:  # a command whose module is not there yet
-            if e.name != f"rabrl_jax.cli.commands.{name}":
-                raise
-            continue
-        mod.add_parser(sub)
+        importlib.import_module(f"rabrl_jax.cli.commands.{name}").add_parser(sub)
     return parser
 
 
+INTERRUPTED = 130
+"""Exit status after Ctrl-C (128 + SIGINT), as shells report it."""
+
+INTERRUPT_GRACE_S = 5.0
+"""Seconds the command has, after Ctrl-C, to unwind before the watchdog ends the process."""
+
+_interrupt_lock = threading.Lock()
+
+
+def _exit_interrupted() -> None:
+    """Print ``rabrl: interrupted``, flush, and end the process with status 130 at once
+    (``os._exit``: no interpreter finalisation, which can crash with JAX threads running)."""
+    with _interrupt_lock:  # one message, from whichever thread gets here first
+        for stream, text in ((sys.stdout, None), (sys.stderr, "rabrl: interrupted\n")):
+            try:
+                if text:
+                    stream.write(text)
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing more to say
+                pass
+        os._exit(INTERRUPTED)
+
+
+def _watch_interrupts() -> None:
+    """Start the watchdog: SIGINT's C handler writes to a pipe (``signal.set_wakeup_fd``), so
+    the thread hears Ctrl-C even while the main thread is inside a long C call; it gives the
+    command :data:`INTERRUPT_GRACE_S` seconds (or until a second Ctrl-C) to unwind."""
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    try:
+        signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    except ValueError:  # not the main thread: no watchdog
+        os.close(read_end)
+        os.close(write_end)
+        return
+
+    def watch() -> None:
+        while signal.SIGINT not in os.read(read_end, 64):
+            pass
+        while True:
+            ready, _, _ = select.select([read_end], [], [], INTERRUPT_GRACE_S)
+            if not ready or signal.SIGINT in os.read(read_end, 64):
+                _exit_interrupted()
+
+    threading.Thread(target=watch, name="rabrl-interrupt-watchdog", daemon=True).start()
+
+
 def main(argv=None) -> int:
-    """Run ``rabrl`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    """Run ``rabrl`` with ``argv``; returns the exit status.
+
+    Without ``argv`` (``rabrl`` and ``python -m rabrl_jax.cli``: the process is this command)
+    the arguments are ``sys.argv[1:]`` and Ctrl-C ends the process with status 130 (module
+    docstring); with ``argv`` (a call from Python) an interrupt returns 130.
+    """
+    if argv is not None:
+        try:
+            return _run(list(argv))
+        except KeyboardInterrupt:
+            print("rabrl: interrupted", file=sys.stderr)
+            return INTERRUPTED
+    _watch_interrupts()
+    try:
+        status = _run(sys.argv[1:])
+    except KeyboardInterrupt:  # in the command, or while its modules are imported
+        _exit_interrupted()
+    return status
+
+
+def _run(argv: list[str]) -> int:
+    """Parse ``argv`` and run the command (``KeyboardInterrupt`` goes to the caller)."""
     parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
+    args = parser.parse_args(argv)
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
@@ -69,9 +143,6 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.showwarning = one_line
             return int(args.run(args) or 0)
-    except KeyboardInterrupt:
-        print("rabrl: interrupted", file=sys.stderr)
-        return 130
     except (ValueError, TypeError, FileNotFoundError, KeyError, OSError) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"rabrl {args.command}: error: {msg}", file=sys.stderr)
