@@ -119,8 +119,8 @@ def test_check_prints_plain_cell_numbers(tmp_path, capsys):
 
     yard = Path(__file__).resolve().parents[1] / "examples" / "yard"
     for rows, words in [
-        ("5,14\n5,13\n", "path cell 0 (5, 14) is on an obstacle"),
-        ("0,0\n0,-1\n", "path cell 1 (0, -1) is off the 16x24 map"),
+        ("5,14\n5,13\n", "line 2: path cell 0 (5, 14) is impassable"),
+        ("0,0\n0,-1\n", "line 3: path cell 1 (0, -1) is off the 16x24 map"),
     ]:
         p = tmp_path / "p.csv"
         p.write_text("row,col\n" + rows)

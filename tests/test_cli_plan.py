@@ -67,7 +67,8 @@ def test_plan_cvar_with_figure_then_check(scen_dir, tmp_path, capsys):
             fh.write(f"{2.0 + (c + 0.5) * 0.5},{1.0 + 5.5 * 0.5},0.0\n")
     assert cli.main(check + ["--path", str(xy), "--strict"]) == 1
     text = capsys.readouterr().out
-    assert "(metres)" in text and "flagged: 4 poses on mud: 3-6" in text and "WARNING" in text
+    assert "poses (x, y in metres)" in text and "flagged: 4 cells on mud: 3-6" in text
+    assert "WARNING" in text
 
 
 def test_plan_entropy_figure(scen_dir, tmp_path, capsys):

@@ -263,3 +263,25 @@ def test_old_costmap_files_are_read_with_a_warning(tmp_path):
         cm = load_costmap(y)
     assert cm.cost[0, :2].tolist() == [1.0, 4.0] and np.isinf(cm.cost[0, 2])
     assert cm.unknown.tolist() == [[False, False, False, True]] and cm.cost[0, 3] == 4.0
+
+
+def test_trinary_map_in_raw_mode_is_refused_and_mode_is_recorded(tmp_path):
+    """A map_server trinary map (0 occupied, 205 unknown, 254 free) with 'mode: raw' would
+    read its obstacles as the cheapest cells: refused; with 'mode: trinary' it reads right."""
+    pix = np.array([[254, 0, 205], [254, 254, 0]], np.uint8)
+    rest = "resolution: 1.0\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    with pytest.raises(ValueError, match="set 'mode: trinary'"):
+        load_costmap(_write_map(tmp_path, "mode: raw\n" + rest, pix))
+    cm = load_costmap(_write_map(tmp_path, "mode: trinary\n" + rest, pix, name="t"))
+    assert cm.mode == "trinary"
+    assert np.isinf(cm.cost[1, 1]) and cm.cost[1, 0] == 1.0  # image row 0 is the top
+    # a raw file of this project's own encoding is read raw
+    ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
+    assert load_costmap(ypath).mode == "raw"
+
+
+def test_save_refuses_non_positive_costs(tmp_path):
+    for bad in (-1.0, 0.0, -np.inf):
+        with pytest.raises(ValueError, match="cost must"):
+            save_costmap(tmp_path / "c", np.array([[1.0, bad], [2.0, 3.0]]))
+    assert not (tmp_path / "c.yaml").exists()

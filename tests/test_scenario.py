@@ -296,3 +296,48 @@ def test_pose_track_on_an_obstacle_names_the_pose(tmp_path):
         ValueError, match=r"drive_west.csv: pose 2 at \(x=7.250, y=2.750\) m, cell \(5, 14\)"
     ):
         load_scenario(d)
+
+
+def test_origin_yaw_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="yaw 1.5708 is not supported"):
+        load_scenario(write(tmp_path, origin=[0.0, 0.0, 1.5708]))
+    assert load_scenario(write(tmp_path, origin=[1.0, 2.0, 0.0])).mdp.origin == (1.0, 2.0)
+
+
+def test_tests_as_a_mapping_names_the_problem(tmp_path):
+    spec = {"T1": {"start": [1, 1], "goal": [5, 7]}}
+    with pytest.raises(ValueError, match="'tests' must be a list of mappings.*got a dict"):
+        load_scenario(write(tmp_path, tests=spec))
+
+
+def test_npz_features_follow_the_png_rule(tmp_path):
+    """One rule for NPZ and PNG features: [0, 1]; 8-bit 0..255 arrays name the file and range."""
+    path = write(tmp_path)
+    arrays = dict(np.load(tmp_path / "features.npz"))
+    arrays["mud"] = arrays["mud"] * 255.0
+    np.savez(tmp_path / "features.npz", **arrays)
+    with pytest.raises(ValueError, match=r"features.npz: terrain 'mud': values in \[0, 255\]"):
+        load_scenario(path)
+    arrays["mud"] = arrays["mud"] / 255.0 - 0.5
+    np.savez(tmp_path / "features.npz", **arrays)
+    with pytest.raises(ValueError, match=r"must be in \[0, 1\]"):
+        load_scenario(path)
+
+
+def test_unreachable_test_is_refused_naming_it(tmp_path):
+    scen = make_scenario()
+    pas = scen.mdp.passable_np.copy()
+    pas[:, 6] = False  # a wall between columns 0-5 and column 7
+    pas[5, 6] = True  # with a gap
+    mdp = rj.GridMDP(scen.mdp.features_np, pas, resolution=0.5, origin=(10.0, 20.0))
+    demos = (rj.Demonstration([(2, c) for c in range(0, 6)]),)
+    walled = Scenario("w", TERRAINS, mdp, demos, (TestCase("T9", (1, 1), (0, 7)),), "mud")
+    save_scenario(walled, tmp_path)
+    assert load_scenario(tmp_path).tests[0].name == "T9"  # through the gap
+    pas[5, 6] = False
+    walled = Scenario(
+        "w", TERRAINS, rj.GridMDP(scen.mdp.features_np, pas), demos, walled.tests, "mud"
+    )
+    save_scenario(walled, tmp_path)
+    with pytest.raises(ValueError, match=r"tests\[0\] \(T9\): the goal \(0, 7\) cannot be reached"):
+        load_scenario(tmp_path)

@@ -29,6 +29,7 @@ from rabrl_jax.cli.args import Parser
 COMMANDS = (
     "demo",
     "example",
+    "show",
     "fit",
     "plan",
     "query",

@@ -22,6 +22,7 @@ __all__ = [
     "check_count",
     "check_out_dir",
     "check_out_file",
+    "figure_path",
     "parse_numbers",
 ]
 
@@ -110,42 +111,95 @@ def parse_numbers(
     return np.round(out, 12)
 
 
-def _file_above(path: Path) -> Path | None:
-    """The first existing non-folder among ``path``'s parents (``None`` if there is none)."""
-    for parent in path.parents:
-        if parent.exists():
-            return None if parent.is_dir() else parent
-    return None
+def _existing_above(path: Path) -> Path:
+    """``path`` or its nearest existing parent."""
+    for p in (path, *path.parents):
+        if p.exists():
+            return p
+    return Path(".")
+
+
+def _check_writable(path: Path, name: str) -> None:
+    """Refuse ``path`` when its nearest existing folder cannot be written in (tried: a
+    temporary file is made and removed there), or when it is a file that cannot be written."""
+    import tempfile
+
+    here = _existing_above(path)
+    if here.exists() and not here.is_dir():
+        if here != path:
+            raise ValueError(f"{name} {path}: {here} exists and is not a folder")
+        try:
+            with open(path, "ab"):
+                pass
+        except OSError as e:
+            raise ValueError(f"{name} {path}: cannot write it ({e.strerror})") from None
+        return
+    try:
+        with tempfile.TemporaryFile(dir=here):
+            pass
+    except OSError as e:
+        where = "" if here == path else f": cannot create it in {here}"
+        raise ValueError(f"{name} {path}{where or ''}: not writable ({e.strerror})") from None
 
 
 def check_out_dir(path, name: str = "--out") -> Path:
-    """Check, before any work, that ``path`` can be (or already is) an output folder.
+    """Check, before any work, that ``path`` can be (or already is) a writable output folder.
 
     Raises:
-      ValueError: if ``path`` or one of its parents exists and is not a folder.
+      ValueError: if ``path`` or one of its parents exists and is not a folder, or the
+        folder (or the one it would be made in) cannot be written in.
     """
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{name} {out} exists and is not a folder")
-    above = _file_above(out)
-    if above is not None:
-        raise ValueError(f"{name} {out}: {above} exists and is not a folder")
+    _check_writable(out, name)
     return out
 
 
-def check_out_file(path, name: str = "--out") -> Path:
+def check_out_file(path, name: str = "--out", *, suffixes=None) -> Path:
     """Check, before any work, that ``path`` can be written as a file.
 
+    Args:
+      path: the file.
+      name: the option, for messages.
+      suffixes: if given, the accepted file name endings (e.g. ``(".csv",)``).
+
     Raises:
-      ValueError: if ``path`` is a folder or one of its parents exists and is not a folder.
+      ValueError: if ``path`` is a folder, has another ending than ``suffixes``, one of its
+        parents exists and is not a folder, or it cannot be written.
     """
     out = Path(path)
     if out.is_dir():
         raise ValueError(f"{name} {out} is a folder; give a file name")
-    above = _file_above(out)
-    if above is not None:
-        raise ValueError(f"{name} {out}: {above} exists and is not a folder")
+    if suffixes and out.suffix.lower() not in suffixes:
+        raise ValueError(
+            f"{name} {out}: the file must end in {' or '.join(suffixes)}, not "
+            f"'{out.suffix or '(none)'}'"
+        )
+    _check_writable(out, name)
     return out
+
+
+def figure_path(text, default_name: str, name: str = "--figure") -> Path:
+    """The PNG file a ``--figure`` option means, checked before any work.
+
+    An existing folder (or a name ending in ``/``) gets ``default_name`` inside it; a name
+    without an ending gets ``.png``; any other ending than ``.png`` is refused.
+
+    Raises:
+      ValueError: on another ending, or a location that cannot be written.
+    """
+    raw = str(text)
+    out = Path(raw)
+    if out.is_dir() or raw.endswith(("/", "\\")):
+        out = out / default_name
+    elif out.suffix == "":
+        out = out.with_name(out.name + ".png")
+    if out.suffix.lower() != ".png":
+        raise ValueError(
+            f"{name} {raw}: figures are PNG files; give a name ending in .png (or a folder)"
+        )
+    return check_out_file(out, name)
 
 
 def check_count(value: int, name: str, minimum: int = 0) -> int:

@@ -116,12 +116,14 @@ class Costmap:
       resolution: metres per cell.
       origin: ``(x, y)`` of the lower-left corner of cell ``(0, 0)``.
       unknown: ``[H, W]`` bool: cells marked unknown in the file.
+      mode: the map_server mode the file was read in (``raw``, ``trinary`` or ``scale``).
     """
 
     cost: np.ndarray
     resolution: float
     origin: tuple[float, float]
     unknown: np.ndarray = None
+    mode: str = "raw"
 
     def __post_init__(self):
         if self.unknown is None:

@@ -133,7 +133,8 @@ def save_costmap(
       The YAML path.
 
     Raises:
-      ValueError: on bad shapes, a non-positive resolution or an unknown image format.
+      ValueError: on bad shapes, a cost <= 0 (or ``-inf``), a non-positive resolution or an
+        unknown image format.
     """
     from PIL import Image
 
@@ -146,6 +147,16 @@ def save_costmap(
             f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
         )
     pas = pas & ~np.isposinf(c)
+    bad = pas & np.isfinite(c) & (c <= 0)
+    if bad.any():
+        r, col = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(
+            f"cost must be positive where finite (a planner needs positive costs; inf is "
+            f"lethal, NaN unknown): {int(bad.sum())} cell(s) <= 0, e.g. ({r}, {col}) = "
+            f"{c[r, col]:g}"
+        )
+    if np.isneginf(c).any():
+        raise ValueError("cost must not be -inf (inf is lethal, NaN unknown)")
     unk = np.zeros(c.shape, bool) if unknown is None else check_mask(unknown, c.shape, "unknown")
     unk = pas & (unk | np.isnan(c))
     if not (float(resolution) > 0 and math.isfinite(float(resolution))):
@@ -261,9 +272,27 @@ def _decode_legacy(pix: np.ndarray, meta: dict, path: Path):
     return cost, unknown
 
 
+TRINARY_PIXELS = frozenset({0, 205, 254})
+"""The pixel values of a map_server trinary map (occupied, unknown, free)."""
+
+
+def _refuse_trinary_as_raw(pix: np.ndarray, path: Path) -> None:
+    """A ``mode: raw`` file whose pixels are only ``0``, ``205`` and ``254`` (with ``254``) is
+    almost surely a trinary map with the wrong mode: read raw, its occupied cells (0) would be
+    the cheapest terrain and its free cells unknown."""
+    seen = {int(v) for v in np.unique(pix)}
+    if seen <= TRINARY_PIXELS and 254 in seen and len(seen) > 1:
+        raise ValueError(
+            f"{path}: 'mode: raw' but the image holds only the pixel values "
+            f"{sorted(seen)} of a trinary map_server map (0 occupied, 205 unknown, 254 free); "
+            "read raw, its obstacles would cost the least: set 'mode: trinary'"
+        )
+
+
 def _decode_raw(pix: np.ndarray, meta: dict, path: Path):
     """``(cost, unknown)`` of a raw-mode image in grid orientation (nav2's raw rule: ``0..99``
     traversal, ``100`` obstacle, above 100 unknown)."""
+    _refuse_trinary_as_raw(pix, path)
     if "cost_min" in meta and "traversal_max" not in meta:
         return _decode_legacy(pix, meta, path)
     try:
@@ -297,11 +326,14 @@ def load_costmap(yaml_path) -> Costmap:
     ``scale`` maps are decoded with the thresholds: occupied cells are lethal, free cells cost
     1, the rest are unknown and lethal (such a map gives them no cost to plan through at).
     ``negate`` applies to ``trinary`` and ``scale`` only; in ``raw`` mode it is ignored, as
-    nav2's map_server ignores it, with a warning.
+    nav2's map_server ignores it, with a warning. A ``raw`` file whose pixels are only the
+    trinary values ``0``, ``205``, ``254`` is refused (a trinary map with the wrong mode, whose
+    obstacles would read as the cheapest cells). The result records the mode it was read in.
 
     Raises:
       ValueError: naming the file and field on a missing or malformed field or image (a
-        non-zero origin yaw, a colour image, a ``negate`` that is not a boolean).
+        non-zero origin yaw, a colour image, a ``negate`` that is not a boolean, a trinary
+        image in ``mode: raw``).
       FileNotFoundError: when the YAML or the image does not exist.
     """
     path = Path(yaml_path)
@@ -342,4 +374,4 @@ def load_costmap(yaml_path) -> Costmap:
         unknown = (p >= free) & ~(p > occ)
     else:
         raise ValueError(f"{path}: field 'mode' must be raw, trinary or scale, got {mode!r}")
-    return Costmap(cost, res, origin, unknown)
+    return Costmap(cost, res, origin, unknown, mode=mode)

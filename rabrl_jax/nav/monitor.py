@@ -265,7 +265,7 @@ def _summary(
     """
     lo, hi = interval
     lines = [
-        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0].tolist())} to "
+        f"path: {len(cells)} cells, {length:.2f} m, from {tuple(cells[0].tolist())} to "
         f"{tuple(cells[-1].tolist())}",
         f"cost under the posterior ({K} weight vectors): mean {mean:.2f}, "
         f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
@@ -277,14 +277,14 @@ def _summary(
     ]
     if flagged.size:
         feats = sorted({names[i] for i in uncertain if on[flagged][:, i].any()})
-        lines.append(f"flagged: {flagged.size} poses on {', '.join(feats)}: {_runs(flagged)}")
+        lines.append(f"flagged: {flagged.size} cells on {', '.join(feats)}: {_runs(flagged)}")
     else:
         lines.append("flagged: none")
     n_unobserved = 0
     if unobserved is not None:
         n_unobserved = unobserved.size
         lines.append(
-            f"unobserved: {unobserved.size} poses"
+            f"unobserved: {unobserved.size} cells"
             + (f": {_runs(unobserved)}" if unobserved.size else "")
         )
     verdict = "OK" if flagged.size == 0 and n_unobserved == 0 else "WARNING"

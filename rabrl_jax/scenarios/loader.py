@@ -5,7 +5,8 @@ relative to the YAML's folder::
 
     name: my-yard                 # optional, default: the folder name
     resolution: 0.5               # metres per cell (required)
-    origin: [0.0, 0.0]            # x, y in metres of the lower-left corner of cell (0, 0)
+    origin: [0.0, 0.0]            # x, y in metres of the lower-left corner of cell (0, 0);
+                                  # a third value (yaw) must be 0: the grid is axis-aligned
     connectivity: 8               # 8 (default) or 4
     terrains: [grass, asphalt, mud]   # feature names, in this order (required)
     features: features.npz        # an NPZ with one [H, W] array per terrain name ...
@@ -13,10 +14,10 @@ relative to the YAML's folder::
     passable: passable.png        # optional: a PNG, an NPZ (key "passable", or its only
                                   # array) or {file: x.npz, key: name}; default: the
                                   # "passable" array of the features NPZ, else all passable
-    demonstrations:               # CSV files (required, at least one)
-      - demo_0.csv                # header "row,col" (grid cells) ...
+    demonstrations:               # CSV files (required, at least one), format of
+      - demo_0.csv                # rabrl_jax.scenarios.tracks: header "row,col" (cells) ...
       - drive_1.csv               # ... or "x,y" (metres; extra columns such as yaw ignored)
-    tests:                        # optional start/goal pairs, as [row, col]
+    tests:                        # optional: a list of start/goal pairs, as [row, col]
       - {name: T1, start: [10, 4], goal: [10, 60]}
     dangerous: mud                # optional: the terrain whose risk (3.15) is reported
 
@@ -24,9 +25,10 @@ Conventions. Grid rows grow with ``y`` and columns with ``x`` (§1). NPZ arrays 
 order (row 0 at the origin). PNG images are in the ROS map convention: image row 0 is the top
 of the map, so image rows are flipped relative to the grid. A terrain PNG's grey value ``v``
 is the feature ``v / 255`` (``v / 65535`` for 16-bit); in a passable PNG, grey ``>= 128``
-(white) is passable and darker is an obstacle. Feature values must be finite; fractional and
-multi-hot values are allowed. Pose tracks in metres are converted to cells with the map's
-resolution and origin (repeats dropped, gaps filled along a straight line,
+(white) is passable and darker is an obstacle. Feature values, NPZ and PNG alike, are finite
+and in ``[0, 1]`` (an NPZ of 8-bit values 0..255 is refused, naming the file and the range);
+fractional and multi-hot values are allowed. Pose tracks in metres are converted to cells with
+the map's resolution and origin (repeats dropped, gaps filled along a straight line,
 :meth:`rabrl_jax.Demonstration.from_poses`).
 
 Loading validates everything and names the file and field that is wrong: an unknown (e.g.
@@ -57,6 +59,7 @@ from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp import GridMDP
 from rabrl_jax.nav.costmap_files import read_yaml_mapping
 from rabrl_jax.scenarios import builtins
+from rabrl_jax.scenarios.tracks import read_track
 from rabrl_jax.scenarios.types import Scenario, TestCase
 
 __all__ = ["load_scenario", "save_scenario"]
@@ -204,6 +207,23 @@ def _check_array(a: np.ndarray, label: str, shape=None) -> np.ndarray:
     return a
 
 
+FEATURE_RANGE = (0.0, 1.0)
+"""Feature values of a scenario file, NPZ and PNG alike (a PNG's grey ``v`` is ``v / 255``)."""
+
+
+def _check_range(a: np.ndarray, label: str) -> np.ndarray:
+    """Refuse features outside :data:`FEATURE_RANGE` (``1e-6`` slack), e.g. 8-bit 0..255."""
+    lo, hi = FEATURE_RANGE
+    amin, amax = float(a.min(initial=lo)), float(a.max(initial=hi))
+    if amin < lo - 1e-6 or amax > hi + 1e-6:
+        hint = " (8-bit grey values? divide them by 255)" if amax > 2 else ""
+        raise ValueError(
+            f"{label}: values in [{amin:g}, {amax:g}]: features must be in [{lo:g}, {hi:g}], "
+            f"for NPZ arrays as for PNG images (grey v reads as v/255){hint}"
+        )
+    return a
+
+
 def _features(meta, terrains, base: Path, where: Path):
     spec = _req(meta, "features", where)
     extra = {}
@@ -222,7 +242,8 @@ def _features(meta, terrains, base: Path, where: Path):
         shape = None
         chans = []
         for t in terrains:
-            a = _check_array(arrays[t], f"{path}: terrain '{t}'", shape)
+            label = f"{path}: terrain '{t}'"
+            a = _check_range(_check_array(arrays[t], label, shape), label)
             shape = a.shape
             chans.append(a)
         if "passable" in arrays:
@@ -279,47 +300,22 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
     return _check_array(_load_png(path), str(path), shape) >= 128 / 255 - 1e-9
 
 
-def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
-    try:  # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is skipped
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    if not rows:
-        raise ValueError(f"{path}: empty demonstration file")
-    header = [h.strip().lower() for h in rows[0]]
-    try:
-        data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=np.float64)
-    except ValueError:
-        raise ValueError(f"{path}: non-numeric value in the demonstration") from None
-    if data.size == 0:
-        raise ValueError(f"{path}: no rows after the header")
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise ValueError(f"{path}: every row must have {len(header)} values like the header")
-    return header, data
-
-
 def _demo(path: Path, index: int, mdp: GridMDP) -> Demonstration:
-    header, data = _read_csv(path)
-    label = f"{path}"
+    track = read_track(path)  # its errors name the file and line
     try:
-        if "row" in header and "col" in header:
-            cells = data[:, [header.index("row"), header.index("col")]]
-            demo = Demonstration(cells)
-        elif "x" in header and "y" in header:
-            xy = data[:, [header.index("x"), header.index("y")]]
+        if track.units == "cells":
+            demo = Demonstration(track.cells)
+        else:
             demo = Demonstration.from_poses(
-                xy,
+                track.values,
                 resolution=mdp.resolution,
                 origin=mdp.origin,
                 connectivity=mdp.connectivity,
                 passable=mdp.passable_np,
             )
-        else:
-            raise ValueError(f"header must name columns row,col or x,y, got {','.join(header)}")
         mdp.validate(demo, index)
     except ValueError as e:
-        raise ValueError(f"{label}: {e}") from None
+        raise ValueError(f"{path}: {e}") from None
     return demo
 
 
@@ -337,6 +333,22 @@ def _cell(value, label: str, mdp: GridMDP) -> tuple[int, int]:
     if not mdp.passable_np[r, c]:
         raise ValueError(f"{label} {(r, c)} is on an obstacle")
     return r, c
+
+
+def _check_reachable(tests, mdp: GridMDP, where: Path) -> None:
+    """Refuse a test whose goal no path of passable cells (8 neighbours, as the planner
+    moves) reaches from its start, naming it."""
+    if not tests:
+        return
+    from scipy import ndimage
+
+    labels = ndimage.label(mdp.passable_np, structure=np.ones((3, 3)))[0]
+    for i, t in enumerate(tests):
+        if labels[t.start] != labels[t.goal]:
+            raise ValueError(
+                f"{where}: tests[{i}] ({t.name}): the goal {t.goal} cannot be reached from the "
+                f"start {t.start} (obstacles separate them)"
+            )
 
 
 def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
@@ -392,6 +404,11 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
             raise ValueError
     except (TypeError, ValueError):
         raise ValueError(f"{p}: field 'origin' must be [x, y], got {origin!r}") from None
+    if len(origin) == 3 and origin[2] != 0.0:
+        raise ValueError(
+            f"{p}: field 'origin': yaw {origin[2]:g} is not supported: the grid is "
+            "axis-aligned; rotate the maps instead and write [x, y] (or yaw 0)"
+        )
     conn = meta.get("connectivity", 8)
     if conn not in (4, 8):
         raise ValueError(f"{p}: field 'connectivity' must be 4 or 8, got {conn!r}")
@@ -410,7 +427,14 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
         _demo(_file(base, f, f"demonstrations[{i}]", p), i, mdp) for i, f in enumerate(dem)
     )
     tests = []
-    for i, t in enumerate(meta.get("tests") or []):
+    spec = meta.get("tests") or []
+    if not isinstance(spec, list):
+        raise ValueError(
+            f"{p}: field 'tests' must be a list of mappings, one per test "
+            f"('- {{name: T1, start: [row, col], goal: [row, col]}}'), got a "
+            f"{type(spec).__name__}"
+        )
+    for i, t in enumerate(spec):
         if not isinstance(t, dict):
             raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
         _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
@@ -418,6 +442,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
         start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
         goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
         tests.append(TestCase(tname, start, goal))
+    _check_reachable(tests, mdp, p)
     dangerous = meta.get("dangerous")
     if dangerous is not None and dangerous not in terrains:
         raise ValueError(f"{p}: field 'dangerous': '{dangerous}' is not one of {terrains}")

@@ -2,22 +2,29 @@
 
     rabrl check SCENARIO --path PATH.csv [--epsilon 0.01] [--alpha 0.1] [--beta 0.3]
 
-``PATH.csv`` has a header: ``row,col`` (cells) or ``x,y`` (poses in metres, any further columns
-such as ``yaw`` ignored), one pose per line. Fits the exact posterior on the scenario's
-demonstrations and prints, before the path is executed, the poses on terrain the entropy rule
-calls uncertain, the poses on cells perception never observed (all-zero features, when the map
-has any), the path's cost distribution (mean, 90 % interval, CVaR) and a verdict.
-``--strict`` exits with status 1 when the verdict is a warning.
+``PATH.csv`` is a track file (:mod:`rabrl_jax.scenarios.tracks`, the format of a scenario's
+demonstrations): a header naming ``row,col`` (cells) or ``x,y`` (poses in metres, further
+columns such as ``yaw`` ignored), one cell or pose a line. Checks the path on the map, fits the
+exact posterior on the scenario's demonstrations and prints, before the path is executed, the
+cells on terrain the entropy rule calls uncertain, the cells perception never observed
+(all-zero features, when the map has any), the path's cost distribution (mean, 90 % interval,
+CVaR) and a verdict. ``--strict`` exits with status 1 when the verdict is a warning.
 """
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import numpy as np
 
 from rabrl_jax.cli.args import allow_number_lists
+from rabrl_jax.cli.shared import (
+    add_model_options,
+    add_progress_option,
+    check_alpha,
+    check_epsilon,
+    fit_posterior,
+    model_from_args,
+    note,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -29,77 +36,92 @@ def add_parser(subparsers) -> None:
             "scenario's demonstrations before it is executed."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name")
-    p.add_argument("--path", required=True, help="CSV with a row,col or x,y header")
-    p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
-    p.add_argument("--alpha", type=float, default=0.1, help="CVaR level (0.1)")
-    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
+    g = add_model_options(p)
+    g.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.01,
+        help="acceptable risk of the entropy rule: a terrain is uncertain when its "
+        "normalised entropy is >= 1 - epsilon (0.01)",
+    )
+    p.add_argument(
+        "--path", required=True, help="CSV with a row,col or x,y header (any further columns)"
+    )
+    p.add_argument("--alpha", type=float, default=0.1, help="CVaR level in (0, 1] (0.1)")
     p.add_argument("--strict", action="store_true", help="exit 1 when the verdict is a warning")
+    add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
 
 
-def read_path_csv(path) -> tuple[np.ndarray, str]:
-    """``(array [T, 2], units)`` from a CSV with a ``row,col`` or ``x,y`` header.
+def path_cells(track, mdp) -> np.ndarray:
+    """``[T, 2]`` cells of a track on ``mdp`` (poses in metres converted as the monitor does,
+    §1), every one on the map and passable, every step a move of the grid (a repeated cell
+    too: the monitor allows a stay).
 
     Raises:
-      FileNotFoundError: when the file does not exist.
-      ValueError: naming the file and line on a bad header or a non-numeric value.
+      ValueError: naming the file (and the line of a bad cell).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"path file not found: {p}")
-    with open(p, newline="") as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
-        raise ValueError(f"{p}: empty file")
-    head = [h.strip().lower() for h in rows[0]]
-    if head[:2] == ["row", "col"]:
-        units, cast = "cells", int
-    elif head[:2] == ["x", "y"]:
-        units, cast = "metres", float
-    else:
-        raise ValueError(f"{p}: the header must start with row,col (cells) or x,y (metres)")
-    out = []
-    for i, r in enumerate(rows[1:], start=2):
-        if not r or not "".join(r).strip():
-            continue
+    from rabrl_jax.engine.demonstrations import Demonstration
+    from rabrl_jax.engine.validation import check_cell
+
+    if track.units == "metres":
         try:
-            out.append([cast(r[0]), cast(r[1])])
-        except (ValueError, IndexError):
-            raise ValueError(f"{p}: line {i}: expected two numbers, got {r!r}") from None
-    if not out:
-        raise ValueError(f"{p}: no poses")
-    return np.array(out), units
+            return Demonstration.from_poses(
+                track.values,
+                resolution=mdp.resolution,
+                origin=mdp.origin,
+                shape=mdp.shape,
+                connectivity=mdp.connectivity,
+                passable=mdp.passable_np,
+            ).cells
+        except ValueError as e:
+            raise ValueError(f"{track.path}: {e}") from None
+    cells = track.cells
+    for k, (cell, line) in enumerate(zip(cells, track.lines, strict=True)):
+        check_cell(mdp, cell, f"{track.path}: line {line}: path cell {k}")
+    step = np.abs(np.diff(cells, axis=0))
+    most = 1 if mdp.connectivity == 8 else 0
+    bad = np.nonzero((step.max(-1, initial=0) > 1) | (step.min(-1, initial=0) > most))[0]
+    if bad.size:
+        k = int(bad[0])
+        a, b = (tuple(int(v) for v in cells[i]) for i in (k, k + 1))
+        raise ValueError(
+            f"{track.path}: line {track.lines[k + 1]}: path step {k} from {a} to {b} is not a "
+            f"move of this {mdp.connectivity}-connected grid"
+        )
+    return cells
 
 
 def run(args) -> int:
     from rabrl_jax.nav.costmap import unobserved
     from rabrl_jax.nav.monitor import monitor_plan
     from rabrl_jax.scenarios import load_scenario
+    from rabrl_jax.scenarios.tracks import read_track
 
-    from .fit import parse_values
-    from .plan import fit_posterior
-
-    if not (0.0 <= args.epsilon <= 1.0):
-        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
-    if not (0.0 < args.alpha <= 1.0):
-        raise ValueError(f"--alpha must be in (0, 1], got {args.alpha}")
+    model = model_from_args(args)
+    check_epsilon(args.epsilon)
+    check_alpha(args.alpha)
+    track = read_track(args.path)
     scen = load_scenario(args.scenario)
-    path, units = read_path_csv(args.path)
-    post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
+    cells = path_cells(track, scen.mdp)
+    post = fit_posterior(scen, model, args=args)
+    note(args, "the path's cost distribution over the posterior ...")
     unseen = unobserved(scen.mdp)  # passable cells with no terrain evidence (all-zero features)
     rep = monitor_plan(
         scen.mdp,
         post,
-        path,
+        cells,
         epsilon=args.epsilon,
         alpha=args.alpha,
         observed=~unseen if unseen.any() else None,
-        units=units,
+        units="cells",
         feature_names=scen.terrains,
     )
-    print(f"rabrl check {scen.name}: {args.path} ({units}), epsilon={args.epsilon:g}")
+    entries = "cells" if track.units == "cells" else "poses (x, y in metres)"
+    print(
+        f"rabrl check {scen.name}: {args.path}: {len(track.values)} {entries} -> "
+        f"{len(cells)} cells, epsilon={args.epsilon:g}"
+    )
     print(rep.summary)
     return 1 if (args.strict and not rep.ok) else 0

@@ -6,12 +6,18 @@ learns the exact posterior, and prints marginals, normalised entropies and risk-
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, check_count, parse_numbers
+from rabrl_jax.cli.args import allow_number_lists, check_count
+from rabrl_jax.cli.shared import (
+    add_model_options,
+    add_progress_option,
+    check_epsilon,
+    model_from_args,
+    note,
+)
 
 
 def make_example(seed: int = 0, size: int = 32):
@@ -51,17 +57,16 @@ def add_parser(sub) -> None:
             "terrain's marginals, normalised entropy, mean and risk-averse weight."
         ),
     )
-    p.add_argument(
-        "--beta", type=float, default=0.3, help="demonstrator confidence beta >= 0 (0.3)"
-    )
-    p.add_argument(
-        "--epsilon", type=float, default=0.01, help="acceptable risk epsilon in [0, 1] (0.01)"
-    )
-    p.add_argument(
-        "--values", default="-2,-1,0,1", help="the value set W, a comma list (-2,-1,0,1)"
+    g = add_model_options(p, scenario=False)
+    g.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.01,
+        help="acceptable risk of the entropy rule, in [0, 1] (0.01)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the generated map (0)")
     p.add_argument("--size", type=int, default=32, help="map side in cells, >= 12 (32)")
+    add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
 
@@ -69,20 +74,16 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import rabrl_jax as rj
 
-    if not (math.isfinite(args.beta) and args.beta >= 0):
-        raise ValueError(f"--beta must be >= 0, got {args.beta}")
-    if not (0.0 <= args.epsilon <= 1.0):
-        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    model = model_from_args(args)
+    check_epsilon(args.epsilon)
     check_count(args.seed, "--seed", 0)
     if args.size < 12:
         raise ValueError(f"--size must be at least 12, got {args.size}")
     mdp, demos, names = make_example(args.seed, args.size)
-    values = parse_numbers(args.values, "--values", min_count=2, ranges=False)
-    space = rj.RewardSpace(values, mdp.num_features)
+    space = rj.RewardSpace(model.values, mdp.num_features)
+    note(args, f"the exact posterior over {space.size} weight vectors (compiling first) ...")
     t0 = time.perf_counter()
-    post = rj.discrete_posterior(
-        mdp, demos, space, beta=args.beta, prior=rj.priors.modified_uniform()
-    )
+    post = rj.discrete_posterior(mdp, demos, space, beta=model.beta, prior=model.log_prior())
     dt = time.perf_counter() - t0
     sel = post.risk_averse_weights(args.epsilon)
     print(

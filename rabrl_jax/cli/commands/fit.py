@@ -1,6 +1,7 @@
 """``rabrl fit``: learn risk-averse weights on a scenario and write its costmap (§4-7).
 
     rabrl fit SCENARIO [--beta 0.3] [--epsilon 0.01] [--values -2,-1,0,1] [--out DIR] [--mcmc]
+        [--float64]
 
 Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-averse weights
 (§5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, §7) and
@@ -14,6 +15,13 @@ import math
 import numpy as np
 
 from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
+from rabrl_jax.cli.shared import (
+    add_model_options,
+    add_progress_option,
+    check_epsilon,
+    fit_posterior,
+    model_from_args,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -25,10 +33,14 @@ def add_parser(subparsers) -> None:
             "weights, and the costmap in the ROS map-server format."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name, e.g. village")
-    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
-    p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
+    g = add_model_options(p)
+    g.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.01,
+        help="acceptable risk of the entropy rule: flag a terrain whose normalised entropy "
+        "is >= 1 - epsilon (0.01)",
+    )
     p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
     p.add_argument("--out", default=None, help="output folder (default fit-<scenario>)")
     p.add_argument("--mcmc", action="store_true", help="sample the continuous posterior")
@@ -41,70 +53,50 @@ def add_parser(subparsers) -> None:
         default=60.0,
         help="refuse an exact posterior estimated to take longer (60)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--float64",
+        action="store_true",
+        help="compute in float64 (JAX x64): slower, for a check of float32 rounding",
+    )
+    add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
 
 
-def parse_values(text: str) -> np.ndarray:
-    """``"-2,-1,0,1"`` -> ``[-2, -1, 0, 1]``.
-
-    Raises:
-      ValueError: on a malformed list.
-    """
-    try:
-        v = np.array([float(x) for x in str(text).split(",") if x.strip()], np.float64)
-    except ValueError:
-        raise ValueError(f"bad --values {text!r}: use a comma list such as -2,-1,0,1") from None
-    if v.size < 2 or not np.all(np.isfinite(v)):
-        raise ValueError(f"bad --values {text!r}: need at least 2 finite values")
-    return v
-
-
-def _check(args) -> None:
-    if not (math.isfinite(args.beta) and args.beta >= 0):
-        raise ValueError(f"--beta must be >= 0, got {args.beta}")
-    if not (0.0 <= args.epsilon <= 1.0):
-        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+def _check(args):
+    """Check every option before any work; returns the :class:`~rabrl_jax.cli.shared.Model`."""
+    model = model_from_args(args)
+    check_epsilon(args.epsilon)
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
     if args.mcmc:
         check_count(args.num_samples, "--num-samples", 1)
         check_count(args.num_warmup, "--num-warmup", 0)
         check_count(args.seed, "--seed", 0)
+        if args.prior != "modified-uniform":
+            raise ValueError("--prior applies to the exact posterior; --mcmc uses its box prior")
     if args.step_cost is not None and not math.isfinite(args.step_cost):
         raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
     if args.out is not None:
         check_out_dir(args.out)
+    return model
 
 
 def _print_table(names, values, marg, ent, weights) -> None:
-    head = f"{'feature':<12}" + "".join(f"{'P(' + format(v, 'g') + ')':>9}" for v in values)
-    print(head + f"{'entropy':>9}{'weight':>9}")
-    for i, n in enumerate(names):
-        row = f"{n:<12}" + "".join(f"{p:9.3f}" for p in marg[i])
-        print(row + f"{ent[i]:9.3f}{weights[i]:9.3f}")
-
-
-PROGRESS_SECONDS = 10.0
-"""Show a progress bar (and the estimate) for exact posteriors estimated to take longer."""
-
-
-def _exact(rj, scen, space, c, args):
-    est = rj.estimate_sweep(scen.mdp, list(scen.demos), space, betas=[args.beta])
-    long = est.seconds > PROGRESS_SECONDS
-    if long and est.seconds <= 60.0 * args.max_minutes:
-        print(f"rabrl fit {scen.name}: {est.summary()}", flush=True)
-    return rj.discrete_posterior(
-        scen.mdp,
-        list(scen.demos),
-        space,
-        beta=args.beta,
-        prior=rj.priors.modified_uniform(),
-        step_cost=c,
-        progress=long and not args.no_progress,
-        max_seconds=60.0 * args.max_minutes,
+    """The marginals, entropies and weights, one row per terrain; columns as wide as the
+    widest entry (``P(1e+06)``) so that they never run together."""
+    heads = ["P(" + format(v, "g") + ")" for v in values] + ["entropy", "weight"]
+    cells = [
+        [f"{p:.3f}" for p in marg[i]] + [f"{ent[i]:.3f}", f"{weights[i]:.3f}"]
+        for i in range(len(names))
+    ]
+    widths = [max(len(h), *(len(r[j]) for r in cells)) + 2 for j, h in enumerate(heads)]
+    first = max(12, *(len(n) + 2 for n in names))
+    print(
+        f"{'feature':<{first}}" + "".join(f"{h:>{w}}" for h, w in zip(heads, widths, strict=True))
     )
+    for n, row in zip(names, cells, strict=True):
+        print(f"{n:<{first}}" + "".join(f"{v:>{w}}" for v, w in zip(row, widths, strict=True)))
 
 
 def run(args) -> int:
@@ -115,9 +107,14 @@ def run(args) -> int:
     from rabrl_jax.nav.costmap_files import save_costmap
     from rabrl_jax.scenarios import load_scenario
 
-    _check(args)
-    values = parse_values(args.values)
-    scen = load_scenario(args.scenario)
+    model = _check(args)
+    values = model.values
+    if args.float64:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    dtype = np.float64 if args.float64 else np.float32
+    scen = load_scenario(args.scenario, dtype=dtype)
     out = check_out_dir(args.out or f"fit-{scen.name}")
     mdp = scen.mdp
     space = rj.RewardSpace(values, mdp.num_features)
@@ -159,14 +156,18 @@ def run(args) -> int:
         print(result.summary(feature_names=list(scen.terrains)))
         post = result
     else:
-        post = _exact(rj, scen, space, c, args)
+        post = fit_posterior(
+            scen, model, args=args, step_cost=c, max_seconds=60.0 * args.max_minutes
+        )
     marg = np.asarray(post.marginals())
     ent = rj.normalized_entropy(marg)
     weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)
     kind = "MCMC" if args.mcmc else "exact posterior"
     print(
         f"rabrl fit {scen.name}: {kind}, beta={args.beta:g}, epsilon={args.epsilon:g}, "
-        f"W={values.tolist()}, step cost {c:.3f} ({c_source}), {len(scen.demos)} demonstrations"
+        f"W={values.tolist()}, prior {args.prior if not args.mcmc else 'box'}, "
+        f"{'float64' if args.float64 else 'float32'}, step cost {c:.3f} ({c_source}), "
+        f"{len(scen.demos)} demonstrations"
     )
     _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
     unknown = unobserved(mdp)
@@ -191,6 +192,8 @@ def run(args) -> int:
         "values": [float(v) for v in values],
         "step_cost": float(c),
         "method": "mcmc" if args.mcmc else "discrete",
+        "prior": "box" if args.mcmc else args.prior,
+        "dtype": "float64" if args.float64 else "float32",
         "unknown_cells": int(unknown.sum()),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))

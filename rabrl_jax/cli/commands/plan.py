@@ -14,13 +14,26 @@ the posterior-mean costmap.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, check_out_file
+from rabrl_jax.cli.args import allow_number_lists, check_out_file, figure_path
+from rabrl_jax.cli.shared import (
+    DEFAULT_BETA,
+    DEFAULT_VALUES,
+    PRIORS,
+    add_model_options,
+    add_progress_option,
+    cell_centres,
+    check_alpha,
+    fit_posterior,
+    model_from_args,
+    note,
+    parse_cell,
+    write_path_csv,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -33,7 +46,14 @@ def add_parser(subparsers) -> None:
             "over the exact posterior (--risk cvar)."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name")
+    cvar_only = " (--risk cvar only)"
+    g = add_model_options(p, defaults=False, only=cvar_only)
+    g.add_argument(
+        "--alpha", type=float, default=None, help="CVaR level in (0, 1] (0.1)" + cvar_only
+    )
+    g.add_argument(
+        "--lam", type=float, default=None, help="weight of the mean cost (0)" + cvar_only
+    )
     p.add_argument("--start", required=True, help="start cell R,C")
     p.add_argument("--goal", required=True, help="goal cell R,C")
     p.add_argument(
@@ -42,82 +62,16 @@ def add_parser(subparsers) -> None:
         default="entropy",
         help="entropy: plan on the fitted costmap (default); cvar: CVaR over the posterior",
     )
-    cvar_only = " (--risk cvar only)"
-    p.add_argument(
-        "--alpha", type=float, default=None, help="CVaR level in (0, 1] (0.1)" + cvar_only
-    )
-    p.add_argument(
-        "--lam", type=float, default=None, help="weight of the mean cost (0)" + cvar_only
-    )
-    p.add_argument(
-        "--beta", type=float, default=None, help="demonstrator confidence (0.3)" + cvar_only
-    )
-    p.add_argument("--values", default=None, help="the value set W (-2,-1,0,1)" + cvar_only)
     p.add_argument(
         "--costmap", default=None, help="costmap YAML (default fit-<scenario>/costmap.yaml)"
     )
     p.add_argument("--out", default=None, help="write the path cells to this CSV")
-    p.add_argument("--figure", default=None, help="draw the path over the costmap (PNG)")
+    p.add_argument(
+        "--figure", default=None, help="draw the path over the costmap (a .png, or a folder)"
+    )
+    add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
-
-
-def parse_cell(text: str, name: str) -> tuple[int, int]:
-    """``"12,30"`` -> ``(12, 30)``.
-
-    Raises:
-      ValueError: on anything but two integers.
-    """
-    parts = str(text).split(",")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        return int(parts[0]), int(parts[1])
-    except ValueError:
-        raise ValueError(f"bad --{name} {text!r}: use ROW,COL (two integers)") from None
-
-
-def fit_posterior(scen, *, beta: float, values, step_cost: float | None = None):
-    """The exact posterior of a scenario's demonstrations (modified uniform prior, §3-4).
-
-    Raises:
-      ValueError: on a bad ``beta`` or a scenario without demonstrations.
-    """
-    import rabrl_jax as rj
-
-    if not (math.isfinite(beta) and beta >= 0):
-        raise ValueError(f"--beta must be >= 0, got {beta}")
-    if not scen.demos:
-        raise ValueError(f"the scenario {scen.name} has no demonstrations to fit")
-    space = rj.RewardSpace(values, scen.mdp.num_features)
-    return rj.discrete_posterior(
-        scen.mdp,
-        list(scen.demos),
-        space,
-        beta=beta,
-        prior=rj.priors.modified_uniform(),
-        step_cost=step_cost,
-    )
-
-
-def write_path_csv(path, cells) -> Path:
-    """Write ``[T, 2]`` cells as a ``row,col`` CSV with a header."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["row", "col"])
-        w.writerows(np.asarray(cells).tolist())
-    return out
-
-
-def cell_centres(mdp, cells) -> np.ndarray:
-    """``[T, 2]`` cells -> ``[T, 2]`` ``(x, y)`` of the cell centres in metres."""
-    c = np.asarray(cells, np.float64).reshape(-1, 2)
-    x0, y0 = mdp.origin
-    return np.stack(
-        [x0 + (c[:, 1] + 0.5) * mdp.resolution, y0 + (c[:, 0] + 0.5) * mdp.resolution], 1
-    )
 
 
 def draw_plan(
@@ -128,6 +82,7 @@ def draw_plan(
     *,
     title: str,
     cbar_label: str,
+    unknown=None,
     danger=None,
     danger_label: str = "dangerous terrain",
     markers=None,
@@ -137,10 +92,12 @@ def draw_plan(
     Args:
       path: the PNG file.
       mdp: the grid (shape, resolution, origin).
-      cost: ``[H, W]`` costs (``inf`` obstacles, NaN unknown, both drawn grey).
+      cost: ``[H, W]`` costs (``inf`` obstacles, drawn dark grey).
       paths: a list of ``(cells [T, 2], label, colour)``.
       title: the figure title.
       cbar_label: the colour bar's label (with units).
+      unknown: optional ``[H, W]`` bool: unknown cells, drawn light grey whatever their cost
+        (NaN costs are unknown too).
       danger: optional ``[H, W]`` bool, outlined.
       markers: optional list of ``((row, col), marker, colour, label)``.
     """
@@ -148,6 +105,7 @@ def draw_plan(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -156,14 +114,27 @@ def draw_plan(
     res = mdp.resolution
     extent = (x0, x0 + W * res, y0, y0 + H * res)
     c = np.asarray(cost, np.float64)
-    shown = np.ma.masked_invalid(np.where(np.isfinite(c), c, np.nan))
+    unk = np.isnan(c) if unknown is None else (np.asarray(unknown, bool) | np.isnan(c))
+    obstacle = np.isinf(c) & ~unk
+    shown = np.ma.masked_array(np.where(np.isfinite(c), c, 0.0), mask=unk | obstacle)
     aspect = W / max(H, 1)
     fig, ax = plt.subplots(figsize=(min(2.2 + 4.0 * aspect, 14.0), 5.0))
-    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.55")
-    im = ax.imshow(shown, origin="lower", extent=extent, cmap=cmap, interpolation="nearest")
+    im = ax.imshow(shown, origin="lower", extent=extent, cmap="viridis", interpolation="nearest")
+    greys = np.ma.masked_array(np.where(unk, 1, 0), mask=~(unk | obstacle))
+    ax.imshow(
+        greys,
+        origin="lower",
+        extent=extent,
+        cmap=ListedColormap(["0.3", "0.75"]),
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+    )
     cb = fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02)
     cb.set_label(cbar_label)
-    handles = [Patch(facecolor="0.55", label="obstacle / unknown")]
+    handles = [Patch(facecolor="0.3", label="obstacle")]
+    if unk.any():
+        handles.append(Patch(facecolor="0.75", label="unknown (never observed)"))
     if danger is not None and np.any(danger):
         xs = np.linspace(x0 + res / 2, x0 + (W - 0.5) * res, W)
         ys = np.linspace(y0 + res / 2, y0 + (H - 0.5) * res, H)
@@ -195,38 +166,56 @@ def _danger_mask(scen):
     return scen.mdp.features_np[..., scen.dangerous_index] >= 0.5
 
 
-CVAR_DEFAULTS = {"alpha": 0.1, "lam": 0.0, "beta": 0.3, "values": "-2,-1,0,1"}
+def _metres(mdp, cell) -> str:
+    x, y = cell_centres(mdp, [cell])[0]
+    return f"({x:.1f}, {y:.1f}) m"
+
+
+CVAR_DEFAULTS = {
+    "alpha": 0.1,
+    "lam": 0.0,
+    "beta": DEFAULT_BETA,
+    "values": DEFAULT_VALUES,
+    "prior": PRIORS[0],
+}
 """The options of ``--risk cvar`` and their defaults (``None`` on the parser, so that giving one
 without ``--risk cvar`` is refused rather than silently ignored)."""
 
 
 def run(args) -> int:
+    from rabrl_jax.engine.validation import check_cell
     from rabrl_jax.nav import metrics
     from rabrl_jax.scenarios import load_scenario
 
     start = parse_cell(args.start, "start")
     goal = parse_cell(args.goal, "goal")
-    _check_options(args)
+    figure = _check_options(args)
     scen = load_scenario(args.scenario)
     mdp = scen.mdp
+    start = check_cell(mdp, start, "--start")
+    goal = check_cell(mdp, goal, "--goal")
     if args.risk == "cvar":
-        cells, line, cost, cbar, label = _cvar_mode(args, scen, start, goal)
+        cells, line, cost, unknown, cbar, label = _cvar_mode(args, scen, start, goal)
     else:
-        cells, line, cost, cbar, label = _costmap_mode(args, scen, start, goal)
+        cells, line, cost, unknown, cbar, label = _costmap_mode(args, scen, start, goal)
     if scen.dangerous is not None:
         r = metrics.risk(cells, mdp.features_np, scen.dangerous_index)
         line += f", risk ({scen.dangerous}) {r:.3f}"
     print(line)
     if args.out:
         print(f"wrote {write_path_csv(args.out, cells)}")
-    if args.figure:
+    if figure:
         fig = draw_plan(
-            args.figure,
+            figure,
             mdp,
             cost,
             [(cells, label, "red")],
-            title=f"rabrl plan {scen.name}: {start} -> {goal} ({args.risk})",
+            title=(
+                f"rabrl plan {scen.name} ({args.risk}): {_metres(mdp, start)} -> "
+                f"{_metres(mdp, goal)}\ncells {start} -> {goal} (row, col)"
+            ),
             cbar_label=cbar,
+            unknown=unknown,
             danger=_danger_mask(scen),
             danger_label=f"{scen.dangerous} (true map)" if scen.dangerous else "",
             markers=[(start, "o", "white", "start"), (goal, "^", "white", "goal")],
@@ -235,8 +224,9 @@ def run(args) -> int:
     return 0
 
 
-def _check_options(args) -> None:
-    """Refuses CVaR options without ``--risk cvar``, fills their defaults, checks the outputs."""
+def _check_options(args) -> Path | None:
+    """Refuses CVaR options without ``--risk cvar``, fills and checks their defaults, checks
+    the outputs; returns the figure's file."""
     cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
     if args.risk != "cvar" and cvar_options:
         raise ValueError(
@@ -246,32 +236,34 @@ def _check_options(args) -> None:
     for k, v in CVAR_DEFAULTS.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
+    if args.risk == "cvar":
+        args.model = model_from_args(args)
+        check_alpha(args.alpha)
+        if not (0.0 <= args.lam <= 1.0):
+            raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
     if args.out:
-        check_out_file(args.out)
+        check_out_file(args.out, suffixes=(".csv",))
     if args.figure:
-        check_out_file(args.figure, "--figure")
+        return figure_path(args.figure, "plan.png")
+    return None
 
 
 def _cvar_mode(args, scen, start, goal):
     """The CVaR plan over the fitted posterior (§11.1).
 
     Returns:
-      ``(cells [T, 2], summary line, posterior-mean cost [H, W], colour-bar label, path label)``.
+      ``(cells [T, 2], summary line, posterior-mean cost [H, W], unknown [H, W] or None,
+      colour-bar label, path label)``.
     """
     from rabrl_jax.nav import metrics
     from rabrl_jax.nav.costmap import costmap, unobserved
     from rabrl_jax.nav.risk_planning import cvar_plan
 
-    from .fit import parse_values
-
     mdp = scen.mdp
-    if not (0.0 < args.alpha <= 1.0):
-        raise ValueError(f"--alpha must be in (0, 1], got {args.alpha}")
-    if not (0.0 <= args.lam <= 1.0):
-        raise ValueError(f"--lam must be in [0, 1], got {args.lam}")
-    post = fit_posterior(scen, beta=args.beta, values=parse_values(args.values))
+    post = fit_posterior(scen, args.model, args=args)
     unseen = unobserved(mdp)  # no terrain evidence: priced at min(w) (§7)
     unseen = unseen if unseen.any() else None
+    note(args, f"CVaR plan (alpha {args.alpha:g}) over the posterior's support ...")
     res = cvar_plan(mdp, post, start, goal, alpha=args.alpha, lam=args.lam, unknown=unseen)
     cells = res.path
     line = (
@@ -286,26 +278,11 @@ def _cvar_mode(args, scen, start, goal):
     cost = np.tensordot(p, np.stack(maps), 1)
     cbar = "posterior-mean traversal cost per straight move (c_min = 1)"
     label = f"CVaR plan, alpha = {args.alpha:g}"
-    return cells, line, cost, cbar, label
+    return cells, line, cost, unseen, cbar, label
 
 
-def _costmap_mode(args, scen, start, goal):
-    """The least-cost path on the costmap of ``rabrl fit`` (§7), after checking it fits the map.
-
-    Returns:
-      ``(cells [T, 2], summary line, cost [H, W], colour-bar label, path label)``.
-    """
-    from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap_files import load_costmap
-    from rabrl_jax.nav.planning import path_cost, plan
-
-    mdp = scen.mdp
-    ypath = Path(args.costmap or f"fit-{scen.name}/costmap.yaml")
-    if not ypath.is_file():
-        raise FileNotFoundError(
-            f"costmap not found: {ypath} (run 'rabrl fit {args.scenario}' or pass --costmap)"
-        )
-    cm = load_costmap(ypath)
+def _check_costmap(ypath: Path, cm, mdp, start, goal) -> None:
+    """Refuse a costmap of another map, and a start or goal it cannot be planned from."""
     if cm.shape != mdp.shape:
         raise ValueError(
             f"the costmap {ypath} is {cm.shape[0]}x{cm.shape[1]} but the scenario map is "
@@ -323,16 +300,44 @@ def _costmap_mode(args, scen, start, goal):
             f"the costmap {ypath} has origin ({o1}) but the scenario map ({o2}): "
             "a costmap of another map?"
         )
+    for name, cell in (("--start", start), ("--goal", goal)):
+        if np.isfinite(cm.cost[cell]):
+            continue
+        what = "an unknown cell that it gives no cost" if cm.unknown[cell] else "an obstacle"
+        raise ValueError(f"{name} {cell} is on {what} in the costmap {ypath}")
+
+
+def _costmap_mode(args, scen, start, goal):
+    """The least-cost path on the costmap of ``rabrl fit`` (§7), after checking it fits the map.
+
+    Returns:
+      ``(cells [T, 2], summary line, cost [H, W], unknown [H, W], colour-bar label,
+      path label)``.
+    """
+    from rabrl_jax.nav import metrics
+    from rabrl_jax.nav.costmap_files import load_costmap
+    from rabrl_jax.nav.planning import path_cost, plan
+
+    mdp = scen.mdp
+    ypath = Path(args.costmap or f"fit-{scen.name}/costmap.yaml")
+    if not ypath.is_file():
+        raise FileNotFoundError(
+            f"costmap not found: {ypath} (run 'rabrl fit {args.scenario}' or pass --costmap)"
+        )
+    cm = load_costmap(ypath)
+    _check_costmap(ypath, cm, mdp, start, goal)
     cells = plan(cm, start, goal)
     length = metrics.path_length(cells, mdp.resolution)
     line = (
         f"rabrl plan {scen.name}: {len(cells)} cells from {start} to {goal}, "
-        f"{length:.2f} m, cost {path_cost(cm, cells):.2f}"
+        f"{length:.2f} m, cost {path_cost(cm, cells):.2f} (costmap {ypath}, read in mode "
+        f"{cm.mode})"
     )
     return (
         cells,
         line,
         cm.cost,
+        cm.unknown,
         f"traversal cost per straight move ({ypath.name})",
         "least-cost path",
     )

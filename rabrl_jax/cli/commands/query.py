@@ -15,7 +15,21 @@ from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists
+from rabrl_jax.cli.args import allow_number_lists, figure_path
+from rabrl_jax.cli.shared import (
+    add_model_options,
+    add_progress_option,
+    cell_centres,
+    check_epsilon,
+    fit_posterior,
+    model_from_args,
+    note,
+)
+
+MAX_DRAWN = 10
+"""The most queries the figure draws (more arrows are unreadable); the table lists --top."""
+NOISE_SE = 2.0
+"""A gain within this many Monte Carlo standard errors of 0 is reported as noise."""
 
 
 def add_parser(subparsers) -> None:
@@ -27,15 +41,25 @@ def add_parser(subparsers) -> None:
             "demonstration there, print the ranking and draw the top queries."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name")
-    p.add_argument("--top", type=int, default=5, help="queries to print and draw (5)")
+    g = add_model_options(p)
+    g.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.01,
+        help="acceptable risk of the entropy rule: the score counts terrains whose "
+        "normalised entropy is >= 1 - epsilon (0.01)",
+    )
+    p.add_argument("--top", type=int, default=5, help="queries to print (5)")
     p.add_argument("--samples", type=int, default=64, help="Monte Carlo draws per query (64)")
     p.add_argument("--points", type=int, default=3, help="candidate cells per side (3)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed (0)")
-    p.add_argument("--epsilon", type=float, default=0.01, help="acceptable risk (0.01)")
-    p.add_argument("--beta", type=float, default=0.3, help="demonstrator confidence (0.3)")
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (-2,-1,0,1)")
-    p.add_argument("--figure", default=None, help="PNG (default query-<scenario>.png)")
+    p.add_argument(
+        "--figure",
+        default=None,
+        help=f"PNG of the top {MAX_DRAWN} at most (default query-<scenario>.png; a folder "
+        "gets that name inside)",
+    )
+    add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
 
@@ -49,8 +73,6 @@ def draw_queries(path, scen, queries, feature_names, scored) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
-
-    from .plan import cell_centres
 
     mdp = scen.mdp
     H, W = mdp.shape
@@ -116,38 +138,49 @@ def draw_queries(path, scen, queries, feature_names, scored) -> Path:
     return out
 
 
-def run(args) -> int:
-    import jax
+def _gain_text(gain: float, se: float) -> str:
+    """``0.026±0.004``, with a ``~`` when the gain is within noise of 0."""
+    noise = abs(gain) <= NOISE_SE * se
+    return f"{'~' if noise else ' '}{gain:.3f}±{se:.3f}"
 
-    import rabrl_jax as rj
-    from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
-    from rabrl_jax.scenarios import load_scenario
 
-    from .fit import parse_values
-    from .plan import fit_posterior
-
+def _check(args):
+    """Every option before any work; returns the model and the figure's file."""
+    model = model_from_args(args)
     if args.top < 1:
         raise ValueError(f"--top must be >= 1, got {args.top}")
     if args.samples < 2:
         raise ValueError(f"--samples must be >= 2, got {args.samples}")
     if args.points < 2:
         raise ValueError(f"--points must be >= 2, got {args.points}")
-    if not (0.0 <= args.epsilon <= 1.0):
-        raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    check_epsilon(args.epsilon)
+    return model
+
+
+def run(args) -> int:
+    import jax
+
+    from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
+    from rabrl_jax.scenarios import load_scenario
+
+    model = _check(args)
+    if args.figure is not None:
+        figure_path(args.figure, "query.png")  # checked before the scenario is loaded
     scen = load_scenario(args.scenario)
+    figure = figure_path(args.figure or f"query-{scen.name}.png", f"query-{scen.name}.png")
     mdp = scen.mdp
-    values = parse_values(args.values)
-    post = fit_posterior(scen, beta=args.beta, values=values)
     cands = candidate_grid(mdp, points=args.points)
     if not cands:
         raise ValueError("no pair of connected candidate cells on this map; raise --points")
+    post = fit_posterior(scen, model, args=args)
+    note(args, f"ranking {len(cands)} candidate queries ({args.samples} draws each) ...")
     ranked = suggest_demonstrations(
         mdp,
         list(scen.demos),
         post.space,
         cands,
-        beta=args.beta,
-        prior=rj.priors.modified_uniform(),
+        beta=model.beta,
+        prior=model.log_prior(),
         step_cost=post.step_cost,
         num_samples=args.samples,
         key=jax.random.key(args.seed),
@@ -157,21 +190,51 @@ def run(args) -> int:
     names = list(scen.terrains)
     h = post.entropy()
     flagged = [names[i] for i in np.nonzero(h >= 1.0 - args.epsilon - 1e-12)[0]] or names
+    scored = [names.index(n) for n in flagged]
     print(
         f"rabrl query {scen.name}: {len(cands)} candidates, {args.samples} draws each, "
         f"entropy now "
         + ", ".join(f"{n} {v:.3f}" for n, v in zip(names, h, strict=True))
         + f"; score = expected entropy drop of {', '.join(flagged)}"
     )
+    if args.top > len(ranked):
+        print(f"rabrl query {scen.name}: --top {args.top}: only {len(ranked)} candidates")
+    top = ranked[: args.top]
+    width = max(14, *(len(n) + 6 for n in names))
     head = f"{'rank':>4}  {'start':>9} {'goal':>9} {'score':>7}  " + " ".join(
-        f"{'gain ' + n:>12}" for n in names
+        f"{'gain ' + n:>{width}}" for n in names
     )
     print(head + f" {'moves':>6}")
-    top = ranked[: args.top]
     for i, q in enumerate(top, start=1):
-        gains = " ".join(f"{g:12.3f}" for g in q.gain)
+        gains = " ".join(
+            f"{_gain_text(g, se):>{width}}" for g, se in zip(q.gain, q.gain_se, strict=True)
+        )
         s, g = f"{q.start[0]},{q.start[1]}", f"{q.goal[0]},{q.goal[1]}"
         print(f"{i:>4}  {s:>9} {g:>9} {q.score:7.3f}  {gains} {q.mean_length:6.1f}")
-    fig = draw_queries(args.figure or f"query-{scen.name}.png", scen, top, names, flagged)
-    print(f"wrote {fig}")
+    noisy = [
+        i
+        for i, q in enumerate(top, start=1)
+        if all(abs(q.gain[k]) <= NOISE_SE * q.gain_se[k] for k in scored)
+    ]
+    print(
+        f"gain ± Monte Carlo standard error; ~: within {NOISE_SE:g} standard errors of 0 "
+        "(noise: no measurable gain; raise --samples to resolve it)"
+        + (f"; ranks {_ranks(noisy)} score within noise of 0" if noisy else "")
+    )
+    drawn = top[:MAX_DRAWN]
+    fig = draw_queries(figure, scen, drawn, names, flagged)
+    more = f" (the top {len(drawn)} of {len(top)})" if len(drawn) < len(top) else ""
+    print(f"wrote {fig}{more}")
     return 0
+
+
+def _ranks(ranks: list[int]) -> str:
+    """``[1, 2, 3, 5]`` -> ``"1-3, 5"``."""
+    runs, start = [], None
+    for k, r in enumerate(ranks):
+        if start is None:
+            start = r
+        if k + 1 == len(ranks) or ranks[k + 1] != r + 1:
+            runs.append(f"{start}" if start == r else f"{start}-{r}")
+            start = None
+    return ", ".join(runs)

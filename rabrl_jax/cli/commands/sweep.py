@@ -26,8 +26,7 @@ import textwrap
 import numpy as np
 
 from rabrl_jax.cli.args import allow_number_lists, check_out_dir, parse_numbers
-
-PRIORS = ("modified-uniform", "uniform")
+from rabrl_jax.cli.shared import add_model_options, add_progress_option, model_from_args, note
 
 
 def add_parser(subparsers) -> None:
@@ -45,15 +44,17 @@ def add_parser(subparsers) -> None:
             "of that beta: pass the same --step-cost to both to compare."
         ),
     )
-    p.add_argument("scenario", help="scenario .yaml, folder, or built-in name, e.g. village-small")
-    p.add_argument("--betas", required=True, help="START:STOP:COUNT or a comma list")
-    p.add_argument("--epsilons", required=True, help="START:STOP:COUNT or a comma list")
-    p.add_argument("--values", default="-2,-1,0,1", help="the value set W (default -2,-1,0,1)")
-    p.add_argument(
-        "--prior",
-        choices=PRIORS,
-        default="modified-uniform",
-        help="prior over the weight vectors (modified-uniform)",
+    g = add_model_options(p, beta=False)
+    g.add_argument(
+        "--betas",
+        required=True,
+        help="demonstrator confidences: START:STOP:COUNT or a comma list (distinct, sorted "
+        "ascending for the tables)",
+    )
+    g.add_argument(
+        "--epsilons",
+        required=True,
+        help="acceptable risks of the entropy rule: START:STOP:COUNT or a comma list",
     )
     p.add_argument(
         "--step-cost",
@@ -83,7 +84,7 @@ def add_parser(subparsers) -> None:
         help="share the sweep between N processes through --store (this is process I)",
     )
     p.add_argument("--float64", action="store_true", help="solve in float64")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_option(p)
     allow_number_lists(p)  # "--values -2,-1,0,1" and "--betas -1:1:5" are values
     p.set_defaults(run=run)
 
@@ -119,11 +120,29 @@ def _processes(text: str | None) -> tuple[int, int] | None:
     return i, n
 
 
+def _grid(text: str, name: str) -> np.ndarray:
+    """The values of ``--betas`` / ``--epsilons``, distinct, sorted ascending (a note says so
+    when they were given in another order: the heatmaps' axes and the tables ascend).
+
+    Raises:
+      ValueError: on a malformed list or a repeated value.
+    """
+    v = parse_numbers(text, name)
+    u = np.unique(v)
+    if u.size != v.size:
+        rep = ", ".join(f"{x:g}" for x in u[np.unique(v, return_counts=True)[1] > 1])
+        raise ValueError(f"bad {name} {text!r}: repeated value(s) {rep}")
+    if np.any(np.diff(v) < 0):
+        print(f"rabrl sweep: note: {name} sorted ascending: {', '.join(f'{x:g}' for x in u)}")
+    return u
+
+
 def run(args) -> int:
     _host_devices(args.host_devices)
-    betas = parse_numbers(args.betas, "--betas")
-    epsilons = parse_numbers(args.epsilons, "--epsilons")
-    values = parse_numbers(args.values, "--values", min_count=2)
+    betas = _grid(args.betas, "--betas")
+    epsilons = _grid(args.epsilons, "--epsilons")
+    model = model_from_args(args)
+    values = model.values
     processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
@@ -138,11 +157,12 @@ def run(args) -> int:
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
     if args.out is not None:
         check_out_dir(args.out)
+    if args.store is not None:
+        check_out_dir(args.store, "--store")
 
     import jax
     import jax.numpy as jnp
 
-    from rabrl_jax.engine import priors
     from rabrl_jax.engine.posterior import RewardSpace, default_step_cost
     from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
     from rabrl_jax.nav.evaluation import PathEvaluator
@@ -152,13 +172,14 @@ def run(args) -> int:
         jax.config.update("jax_enable_x64", True)
     scen = load_scenario(args.scenario, dtype=jnp.float64 if args.float64 else jnp.float32)
     out = str(check_out_dir(args.out or f"sweep-{scen.name}"))
+    note(args, f"{betas.size} beta(s) x {epsilons.size} epsilon(s): estimating the work ...")
     space = RewardSpace(values, scen.mdp.num_features)
     if args.step_cost is None:
         step_cost = default_step_cost(scen.mdp, space, betas)
         c_source = f"the default for the largest beta, {betas.max():g}, for every beta"
     else:
         step_cost, c_source = float(args.step_cost), "given"
-    prior = priors.modified_uniform() if args.prior == "modified-uniform" else priors.uniform()
+    prior = model.log_prior()
     evaluate = None
     if scen.tests and scen.dangerous is not None:
         reference = float(space.values.max())

@@ -1,0 +1,230 @@
+"""What the ``rabrl`` commands share: the scenario and model options, the exact posterior of a
+scenario, cells and metres, path files and progress notes.
+
+Commands import this module and :mod:`rabrl_jax.cli.args`, never each other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rabrl_jax.cli.args import parse_numbers
+
+__all__ = [
+    "DEFAULT_BETA",
+    "DEFAULT_VALUES",
+    "PRIORS",
+    "Model",
+    "add_model_options",
+    "add_progress_option",
+    "cell_centres",
+    "check_alpha",
+    "check_epsilon",
+    "fit_posterior",
+    "model_from_args",
+    "note",
+    "parse_cell",
+    "write_path_csv",
+]
+
+PRIORS = ("modified-uniform", "uniform")
+"""The priors over the weight vectors a command can use (§3)."""
+DEFAULT_BETA = 0.3
+DEFAULT_VALUES = "-2,-1,0,1"
+SCENARIO_HELP = (
+    "scenario .yaml, folder, or built-in name (village, village-small); "
+    "'rabrl show SCENARIO' lists its terrains and test cells"
+)
+
+PROGRESS_SECONDS = 10.0
+"""Show a progress bar (and the estimate) for exact posteriors estimated to take longer."""
+
+
+def add_model_options(
+    parser, *, scenario: bool = True, beta: bool = True, defaults: bool = True, only: str = ""
+):
+    """The argument group "scenario and model": the scenario, ``--beta``, ``--values`` and
+    ``--prior``, with the same names, meanings and defaults in every command.
+
+    Args:
+      parser: a command's parser.
+      scenario: add the ``scenario`` positional.
+      beta: add ``--beta`` (``rabrl sweep`` takes ``--betas`` instead).
+      defaults: ``False`` leaves the defaults ``None`` (a command that refuses these options
+        in some modes fills them itself, :data:`DEFAULT_BETA`, ...).
+      only: text appended to each option's help, e.g. ``" (--risk cvar only)"``.
+
+    Returns:
+      The argument group, for a command's own model options.
+    """
+    g = parser.add_argument_group("scenario and model")
+    if scenario:
+        g.add_argument("scenario", help=SCENARIO_HELP)
+    if beta:
+        g.add_argument(
+            "--beta",
+            type=float,
+            default=DEFAULT_BETA if defaults else None,
+            help=f"demonstrator confidence beta >= 0 ({DEFAULT_BETA}){only}",
+        )
+    g.add_argument(
+        "--values",
+        default=DEFAULT_VALUES if defaults else None,
+        help=f"the value set W, a comma list of distinct numbers ({DEFAULT_VALUES}){only}",
+    )
+    g.add_argument(
+        "--prior",
+        choices=PRIORS,
+        default=PRIORS[0] if defaults else None,
+        help=f"prior over the weight vectors ({PRIORS[0]}){only}",
+    )
+    return g
+
+
+def add_progress_option(parser) -> None:
+    """``--no-progress``: no progress notes or bars on stderr."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress notes or bars")
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """The model options of a command, checked.
+
+    Attributes:
+      values: ``[K]`` the value set ``W``, distinct, in the order given.
+      beta: demonstrator confidence (``None`` for commands that take several).
+      prior: one of :data:`PRIORS`.
+    """
+
+    values: np.ndarray
+    beta: float | None
+    prior: str
+
+    def log_prior(self):
+        """The prior object of :mod:`rabrl_jax.engine.priors` named by :attr:`prior`."""
+        from rabrl_jax.engine import priors
+
+        return priors.modified_uniform() if self.prior == "modified-uniform" else priors.uniform()
+
+
+def model_from_args(args) -> Model:
+    """Check ``--beta``, ``--values`` and ``--prior`` (before any work).
+
+    Raises:
+      ValueError: naming the option: a negative or non-finite beta, a malformed value list,
+        fewer than two or repeated values.
+    """
+    beta = getattr(args, "beta", None)
+    if beta is not None and not (math.isfinite(beta) and beta >= 0):
+        raise ValueError(f"--beta must be >= 0, got {beta}")
+    text = args.values if args.values is not None else DEFAULT_VALUES
+    values = parse_numbers(text, "--values", min_count=2, ranges=False)
+    if np.unique(values).size != values.size:
+        raise ValueError(f"bad --values {text!r}: the values must be distinct")
+    prior = getattr(args, "prior", None) or PRIORS[0]
+    return Model(values, None if beta is None else float(beta), prior)
+
+
+def check_epsilon(value: float, name: str = "--epsilon") -> float:
+    """``value`` if it is in ``[0, 1]``: the entropy rule's acceptable risk (§5)."""
+    if not (0.0 <= value <= 1.0):
+        raise ValueError(f"{name} must be in [0, 1], got {value}")
+    return value
+
+
+def check_alpha(value: float, name: str = "--alpha") -> float:
+    """``value`` if it is in ``(0, 1]``: a CVaR level."""
+    if not (0.0 < value <= 1.0):
+        raise ValueError(f"{name} must be in (0, 1], got {value}")
+    return value
+
+
+def note(args, text: str) -> None:
+    """A progress note ``rabrl COMMAND: text`` on stderr (none with ``--no-progress``)."""
+    if getattr(args, "no_progress", False):
+        return
+    print(f"rabrl {args.command}: {text}", file=sys.stderr, flush=True)
+
+
+def fit_posterior(
+    scen,
+    model: Model,
+    *,
+    args=None,
+    step_cost: float | None = None,
+    max_seconds: float | None = None,
+):
+    """The exact posterior of a scenario's demonstrations under ``model`` (§3-4).
+
+    With ``args`` (the command's), a note says what is being fitted, and a posterior
+    estimated to take longer than :data:`PROGRESS_SECONDS` shows its estimate and a progress
+    bar (unless ``--no-progress``).
+
+    Raises:
+      ValueError: a scenario without demonstrations, or an estimate over ``max_seconds``.
+    """
+    import rabrl_jax as rj
+    from rabrl_jax.engine import guards
+
+    if not scen.demos:
+        raise ValueError(f"the scenario {scen.name} has no demonstrations to fit")
+    space = rj.RewardSpace(model.values, scen.mdp.num_features)
+    bar = False
+    if args is not None:
+        est = rj.estimate_sweep(scen.mdp, list(scen.demos), space, betas=[model.beta])
+        bar = est.seconds > PROGRESS_SECONDS and not getattr(args, "no_progress", False)
+        what = f"the exact posterior over {space.size} weight vectors"
+        note(args, f"{what} ({est.summary()})" if bar else f"{what} ...")
+    return rj.discrete_posterior(
+        scen.mdp,
+        list(scen.demos),
+        space,
+        beta=model.beta,
+        prior=model.log_prior(),
+        step_cost=step_cost,
+        progress=bar,
+        max_seconds=guards.DEFAULT_MAX_SECONDS if max_seconds is None else max_seconds,
+    )
+
+
+def parse_cell(text: str, name: str) -> tuple[int, int]:
+    """``"12,30"`` -> ``(12, 30)``.
+
+    Raises:
+      ValueError: on anything but two integers.
+    """
+    parts = str(text).split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return int(parts[0]), int(parts[1])
+    except ValueError:
+        raise ValueError(f"bad --{name} {text!r}: use ROW,COL (two integers)") from None
+
+
+def cell_centres(mdp, cells) -> np.ndarray:
+    """``[T, 2]`` cells -> ``[T, 2]`` ``(x, y)`` of the cell centres in metres."""
+    c = np.asarray(cells, np.float64).reshape(-1, 2)
+    x0, y0 = mdp.origin
+    return np.stack(
+        [x0 + (c[:, 1] + 0.5) * mdp.resolution, y0 + (c[:, 0] + 0.5) * mdp.resolution], 1
+    )
+
+
+def write_path_csv(path, cells) -> Path:
+    """Write ``[T, 2]`` cells as a ``row,col`` CSV with a header (what ``rabrl check`` and the
+    scenario loader read)."""
+    import csv
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["row", "col"])
+        w.writerows(np.asarray(cells).tolist())
+    return out

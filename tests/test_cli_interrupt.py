@@ -1,0 +1,124 @@
+"""Ctrl-C: every long ``rabrl`` command, interrupted at a random moment, exits with status 130
+and one ``rabrl: interrupted`` line (never a crash such as SIGSEGV, 139, or a traceback).
+
+The command runs as a process (``python -m rabrl_jax.cli``); SIGINT is sent a random time
+after its first progress note on stderr, i.e. once ``rabrl`` itself runs (a Ctrl-C during
+Python's own start-up, before any ``rabrl`` code, is Python's default).
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+YARD = str(ROOT / "examples" / "yard")
+DEMO = str(ROOT / "examples" / "yard" / "drive_east_north.csv")
+
+LONG_COMMANDS = {
+    "query": ["query", YARD, "--top", "1", "--figure", "q.png"],
+    "check": ["check", YARD, "--path", DEMO],
+    "fit": ["fit", YARD, "--out", "fit"],
+    "plan-cvar": ["plan", YARD, "--start", "9,19", "--goal", "9,0", "--risk", "cvar"],
+    "sweep": ["sweep", YARD, "--betas", "0.1,0.3", "--epsilons", "0,0.1", "--out", "sw"],
+    "example": ["example"],
+}
+
+
+def _start(argv, cwd):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    return subprocess.Popen(
+        [sys.executable, "-X", "faulthandler", "-m", "rabrl_jax.cli", *argv],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def interrupt(argv, delay: float, cwd) -> tuple[int | None, str]:
+    """Run ``rabrl argv``, send SIGINT ``delay`` s after its first stderr line; returns
+    ``(exit status, stderr)``, or ``(None, stderr)`` when it finished before the signal."""
+    proc = _start(argv, cwd)
+    try:
+        first = proc.stderr.readline()  # the first progress note: rabrl's code runs
+        time.sleep(delay)
+        if proc.poll() is not None:
+            return None, first + proc.stderr.read()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, first + err
+
+
+def _assert_interrupted(rc, err, what):
+    assert rc == 130, f"{what}: exit status {rc}\n{err}"
+    assert err.rstrip().endswith("rabrl: interrupted"), f"{what}:\n{err}"
+    assert "Traceback" not in err and "Fatal Python error" not in err, f"{what}:\n{err}"
+
+
+def test_query_interrupted_at_random_moments(tmp_path):
+    rng = random.Random(0)
+    done = 0
+    for k in range(2):
+        delay = rng.uniform(0.0, 4.0)
+        rc, err = interrupt(LONG_COMMANDS["query"], delay, tmp_path)
+        if rc is not None:
+            _assert_interrupted(rc, err, f"query after {delay:.1f} s")
+            done += 1
+    assert done, "the query finished before every interrupt"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(LONG_COMMANDS))
+def test_every_long_command_interrupted_three_times(name, tmp_path):
+    rng = random.Random(name)
+    done = 0
+    for k in range(3):
+        delay = rng.uniform(0.0, 8.0)
+        rc, err = interrupt(LONG_COMMANDS[name], delay, tmp_path)
+        if rc is not None:
+            _assert_interrupted(rc, err, f"{name} after {delay:.1f} s")
+            done += 1
+    assert done, f"{name} finished before every interrupt"
+
+
+def test_watchdog_ends_a_command_that_does_not_unwind(tmp_path):
+    """A command that swallows KeyboardInterrupt (or sits in a long C call) is ended by the
+    watchdog after the grace period, with status 130."""
+    code = (
+        "import sys, time\n"
+        "from rabrl_jax import cli\n"
+        "cli.INTERRUPT_GRACE_S = 0.5\n"
+        "cli._watch_interrupts()\n"
+        "print('ready', file=sys.stderr, flush=True)\n"
+        "while True:\n"
+        "    try:\n"
+        "        time.sleep(0.05)\n"
+        "    except KeyboardInterrupt:\n"
+        "        pass\n"
+    )
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True, cwd=tmp_path
+    )
+    try:
+        assert proc.stderr.readline().strip() == "ready"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    _assert_interrupted(proc.returncode, err, "watchdog")
