@@ -10,17 +10,19 @@ that enters flagged terrain is reported before it is executed.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
 
 import numpy as np
 
 from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
-from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
+from rabrl_jax.nav.costmap import check_mask
+from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
 
-__all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
+__all__ = ["PlanReport", "monitor_plan"]
 
 
-class PlanReport(NamedTuple):
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanReport:
     """What :func:`monitor_plan` found.
 
     Attributes:
@@ -62,17 +64,6 @@ class PlanReport(NamedTuple):
     def ok(self) -> bool:
         """No pose on uncertain terrain and none unobserved."""
         return self.flagged.size == 0 and self.unobserved.size == 0
-
-
-def discrete_quantile(values, prob, q: float) -> float:
-    """The ``q``-quantile of a discrete distribution: the smallest value ``c`` with
-    ``P(C <= c) >= q``."""
-    c = np.asarray(values, np.float64).ravel()
-    p = np.asarray(prob, np.float64).ravel()
-    order = np.argsort(c, kind="stable")
-    cdf = np.cumsum(p[order]) / p.sum()
-    i = int(np.searchsorted(cdf, float(q) - 1e-12, side="left"))
-    return float(c[order][min(i, c.size - 1)])
 
 
 def _runs(idx: np.ndarray) -> str:
@@ -178,21 +169,21 @@ def monitor_plan(
         unobserved if observed is not None else None,
     )  # fmt: skip
     return PlanReport(
-        cells,
-        terrain,
-        ent,
-        flagged,
-        unobserved,
-        uncertain,
-        h,
-        mean,
-        cv,
-        (lo, hi),
-        np.stack([costs, p], axis=1),
-        a,
-        eps,
-        length,
-        text,
+        cells=cells,
+        terrain=terrain,
+        entropy=ent,
+        flagged=flagged,
+        unobserved=unobserved,
+        uncertain_features=uncertain,
+        feature_entropy=h,
+        cost_mean=mean,
+        cost_cvar=cv,
+        cost_interval=(lo, hi),
+        costs=np.stack([costs, p], axis=1),
+        alpha=a,
+        epsilon=eps,
+        length_m=length,
+        summary=text,
     )
 
 
@@ -240,10 +231,7 @@ def _unknown_mask(mdp, observed):
     """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
     if observed is None:
         return None
-    obs = np.asarray(observed)
-    if obs.shape != mdp.shape or obs.dtype != np.bool_:
-        raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
-    return ~obs
+    return ~check_mask(observed, mdp.shape, "observed")
 
 
 def _posterior_entropy(posterior, D):
