@@ -234,3 +234,12 @@ def test_query_says_what_it_clamps_and_its_noise(scen_dir, tmp_path, capsys):
     ranks = [ln for ln in out.splitlines() if ln.strip()[:1].isdigit()]
     gains = [float(ln.split()[4].lstrip("~").split("±")[0]) for ln in ranks]
     assert all(math.isfinite(g) for g in gains)
+
+
+@pytest.mark.parametrize("argv", [["fit"], ["fitt"], ["plan", "x", "--start", "1,1"]])
+def test_usage_errors_are_one_line(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ": error: " in err[0] and "--help" in err[0], err

@@ -37,6 +37,11 @@ class Parser(argparse.ArgumentParser):
 
     number_lists = False
 
+    def error(self, message: str):
+        """A usage error as one line, like every other ``rabrl`` error (exit status 2):
+        ``rabrl fit: error: ... (see 'rabrl fit --help')``."""
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
     def parse_known_args(self, args=None, namespace=None):
         if self.number_lists and args is not None:
             args = join_number_lists(list(args))

@@ -317,7 +317,7 @@ def run(
       out_dir: output folder (created).
       small: the reduced village with 1 run per scenario (for tests).
       seed: seed of the village generator and of the map noise.
-      progress: show a progress bar over the planning runs.
+      progress: progress notes on stderr and a progress bar over the planning runs.
       sensitivity: also refit the Dirichlet model for the alphas of
         :data:`SENSITIVITY_ALPHAS` and report mud's entropy, weight and the mean risk.
 
@@ -329,14 +329,26 @@ def run(
     from rabrl_jax.scenarios import village
 
     t0 = time.perf_counter()
+
+    def say(text: str) -> None:  # a progress note on stderr, with the time so far
+        if progress:
+            print(
+                f"village: {text} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True
+            )
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    say("generating the village")
     vil = village.generate(seed, small=small)
     num_runs = 1 if small else NUM_RUNS
+    say(f"fitting {', '.join(MODELS)} on the training area")
     fits = fit_models(vil)
     weights = {m: fits[m]["weights"] for m in MODELS}
+    say(f"planning {num_runs} noisy-map run(s) per scenario and model")
     runs, paths = evaluate(vil, weights, num_runs=num_runs, seed=seed, progress=progress)
     summary = summarise(vil, fits, runs)
+    if sensitivity:
+        say(f"Dirichlet sensitivity: refitting for alpha in {list(SENSITIVITY_ALPHAS)}")
     sens = dirichlet_sensitivity(vil, num_runs=num_runs, seed=seed) if sensitivity else []
     summary["sensitivity_rows"] = sens
     summary["claim"] = claim_check(summary, fits)
@@ -367,6 +379,7 @@ def run(
         _write_csv(out / "dirichlet_sensitivity.csv", SENSITIVITY_HEADER, sens)
     from rabrl_jax.experiments.village_figures import figures
 
+    say("drawing the figures")
     figures(out, vil, fits, paths, runs, models=MODELS, values=VALUES)
     seconds = time.perf_counter() - t0
     md = markdown(

@@ -138,7 +138,12 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
     tests = vil.scenario.tests
     fig, ax = plt.subplots(figsize=(6, 4.2))
     markers = {t.name: mk for t, mk in zip(tests, "os^Dv", strict=False)}
+    lengths = [r["length_m"] for r in runs] or [0.0]
+    # models side by side: each model's markers shifted by a small fixed step in x, so that
+    # runs of different models at the same point never hide each other
+    dodge = 0.012 * max(max(lengths) - min(lengths), 1.0)
     for k, m in enumerate(models):
+        shift = (k - (len(models) - 1) / 2) * dodge
         for t in tests:
             rs = [
                 (r["length_m"], r["risk"])
@@ -147,19 +152,23 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
             ]
             if rs:
                 a = np.array(rs)
-                ax.scatter(  # hollow markers of decreasing size, so coinciding runs stay visible
-                    a[:, 0],
+                ax.scatter(
+                    a[:, 0] + shift,
                     a[:, 1],
                     facecolors="none",
                     edgecolors=f"C{k}",
                     marker=markers[t.name],
-                    s=90 - 30 * k,
+                    s=60,
                     linewidths=1.2,
                     label=f"{m} {t.name}",
                 )
     ax.set_xlabel("path length (m)")
     ax.set_ylabel("risk (fraction of the path on mud)")
-    ax.set_title("risk vs path length, one marker per (model, scenario, run)", fontsize=10)
+    ax.set_title(
+        "risk vs path length, one marker per (model, scenario, run)\n"
+        f"models drawn side by side, {dodge:.2f} m apart in x, so that equal runs stay visible",
+        fontsize=9,
+    )
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
     return fig

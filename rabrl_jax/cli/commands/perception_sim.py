@@ -11,6 +11,7 @@ import time
 
 from rabrl_jax import experiments
 from rabrl_jax.cli.args import check_count, check_out_dir
+from rabrl_jax.cli.shared import add_progress_option, note
 
 
 def add_parser(subparsers) -> None:
@@ -27,6 +28,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--frames", type=int, default=80, help="rendered frames along the drive (80)")
     p.add_argument("--size", default="320x240", help="image size WIDTHxHEIGHT (320x240)")
     p.add_argument("--segments", type=int, default=500, help="SLIC superpixels per frame (500)")
+    add_progress_option(p)
     p.set_defaults(run=run)
 
 
@@ -44,6 +46,11 @@ def run(args) -> int:
     check_count(args.seed, "--seed", 0)
     check_out_dir(args.out)
     exp = experiments.perception_sim
+    note(
+        args,
+        f"rendering {args.frames} frames of {w}x{h}, then the three over-segmentation "
+        f"experiments ({args.segments} superpixels a frame; tens of seconds) ...",
+    )
     t0 = time.perf_counter()
     results = exp.run(
         args.out, seed=args.seed, frames=args.frames, size=(w, h), n_segments=args.segments
