@@ -91,7 +91,7 @@ def test_poses_in_metres_and_unobserved(posterior):
     np.testing.assert_array_equal(c.cells, cells[: 3 * ((len(cells) - 1) // 3) + 1])
     observed = np.ones(mdp.shape, bool)
     observed[6, 9:] = False
-    d = monitor_plan(mdp, posterior, cells, epsilon=0.01, observed=observed)
+    d = monitor_plan(mdp, posterior, cells, epsilon=0.01, unknown=~observed)
     np.testing.assert_array_equal(d.unobserved, [9, 10, 11])
     assert "never observed" in d.summary
     # unobserved cells cost as rabrl_jax.costmap(unknown=) says: min(w_k) for each vector
@@ -113,8 +113,8 @@ def test_errors(posterior):
         monitor_plan(mdp, posterior, [(1, 1), (-1, 1)], epsilon=0.01)
     with pytest.raises(ValueError, match="epsilon"):
         monitor_plan(mdp, posterior, [(1, 1), (1, 2)], epsilon=2.0)
-    with pytest.raises(ValueError, match="observed"):
-        monitor_plan(mdp, posterior, [(1, 1), (1, 2)], epsilon=0.1, observed=np.ones((2, 2)))
+    with pytest.raises(ValueError, match="unknown"):
+        monitor_plan(mdp, posterior, [(1, 1), (1, 2)], epsilon=0.1, unknown=np.ones((2, 2)))
     with pytest.raises(ValueError, match="off the"):
         monitor_plan(mdp, posterior, [(0.0, 0.0), (1.2, 2.2)], epsilon=0.1, units="metres")
     with pytest.raises(ValueError, match="units"):

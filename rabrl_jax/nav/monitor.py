@@ -31,7 +31,7 @@ class PlanReport:
       entropy: ``[T]`` largest marginal entropy among the features present at each pose.
       flagged: indices of the poses on an uncertain feature.
       unobserved: indices of the poses on cells perception never saw (empty without
-        ``observed``).
+        ``unknown``).
       uncertain_features: indices of the features the entropy rule calls uncertain.
       feature_entropy: ``[D]`` the posterior's marginal entropies.
       cost_mean: ``E[C]``.
@@ -88,7 +88,7 @@ def monitor_plan(
     *,
     epsilon: float,
     alpha: float = 0.1,
-    observed=None,
+    unknown=None,
     units: str = "cells",
     threshold: float = 0.5,
     interval: float = 0.9,
@@ -110,9 +110,10 @@ def monitor_plan(
       epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
         ``H(w_i) >= 1 - epsilon``.
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
-      observed: optional ``[H, W]`` bool, true where perception saw the cell. The other cells
-        are reported, and their cost uses ``unknown_reward`` (default ``min(w_k)`` per support
-        vector, as :func:`rabrl_jax.costmap` with ``unknown=``; §7).
+      unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
+        :func:`rabrl_jax.unobserved`), as in :func:`rabrl_jax.cvar_plan` and
+        :func:`rabrl_jax.costmap`: the poses on them are reported, and their cost uses
+        ``unknown_reward`` (default ``min(w_k)`` per support vector; §7).
       units: ``"cells"`` or ``"metres"``.
       threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
       interval: credible mass of ``cost_interval``, in ``(0, 1)``.
@@ -120,14 +121,14 @@ def monitor_plan(
         support vector gives a passable cell).
       feature_names: optional ``D`` names for the summary.
       mass_tol: posterior mass that may be left out of the cost distribution.
-      unknown_reward: the reward of unobserved cells (see ``observed``).
+      unknown_reward: the reward of unobserved cells (see ``unknown``).
 
     Returns:
       :class:`PlanReport`.
 
     Raises:
       ValueError: on a path off the map, on an obstacle or with jumps, bad parameters, or an
-        ``observed`` mask of the wrong shape.
+        ``unknown`` mask of the wrong shape or dtype.
     """
     eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
     D = mdp.num_features
@@ -135,7 +136,8 @@ def monitor_plan(
     sup = as_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
-    unknown = _unknown_mask(mdp, observed)
+    if unknown is not None:
+        unknown = check_mask(unknown, mdp.shape, "unknown")
     ref = support_reference(mdp, sup.weights, unknown) if reference is None else float(reference)
     costs = path_costs(
         mdp,
@@ -166,7 +168,7 @@ def monitor_plan(
     length = float(np.hypot(steps[:, 0], steps[:, 1]).sum() * mdp.resolution)
     text = _summary(
         cells, length, p.size, mean, (lo, hi), ci, a, cv, eps, names, h, uncertain, on, flagged,
-        unobserved if observed is not None else None,
+        unobserved if unknown is not None else None,
     )  # fmt: skip
     return PlanReport(
         cells=cells,
@@ -227,13 +229,6 @@ def _path_cells(mdp, path, units):
     raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
 
 
-def _unknown_mask(mdp, observed):
-    """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
-    if observed is None:
-        return None
-    return ~check_mask(observed, mdp.shape, "observed")
-
-
 def _posterior_entropy(posterior, D):
     """The posterior's normalised marginal entropies ``[D]`` (§5), checked."""
     if not hasattr(posterior, "entropy"):
@@ -249,7 +244,7 @@ def _summary(
 ):
     """The report's text: path, cost distribution, uncertain features, flags, verdict.
 
-    ``unobserved`` is ``None`` when no ``observed`` mask was given (no line for it).
+    ``unobserved`` is ``None`` when no ``unknown`` mask was given (no line for it).
     """
     lo, hi = interval
     lines = [

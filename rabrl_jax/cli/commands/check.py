@@ -114,7 +114,7 @@ def run(args) -> int:
         cells,
         epsilon=args.epsilon,
         alpha=args.alpha,
-        observed=~unseen if unseen.any() else None,
+        unknown=unseen if unseen.any() else None,
         units="cells",
         feature_names=scen.terrains,
     )
