@@ -18,6 +18,7 @@ from rabrl_jax.scenarios import village
 from rabrl_jax.engine.baseline import maxent_irl
 from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
+from rabrl_jax.nav.costmap import costmaps
 from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.nav.costmap_files import load_costmap
 from rabrl_jax.nav.costmap_files import save_costmap
@@ -117,6 +118,7 @@ __all__ = [
     "TestCase",
     "WelchResult",
     "costmap",
+    "costmaps",
     "cvar_plan",
     "default_step_cost",
     "discrete_posterior",

@@ -29,3 +29,33 @@ def test_costmap_values():
         costmap(mdp, [1.0, 2.0])
     with pytest.raises(ValueError, match="c_min"):
         costmap(mdp, w, c_min=0.0)
+
+
+@pytest.mark.parametrize("reference", [None, 0.5])
+@pytest.mark.parametrize("with_unknown", [False, True])
+def test_costmaps_is_costmap_of_each_vector(reference, with_unknown):
+    """costmaps [K, H, W] against a plain loop over cells of §7's formula, per vector."""
+    mdp = small_mdp()
+    rng = np.random.default_rng(1)
+    w = rng.choice([-2.0, -1.0, 0.0, 1.0], size=(4, 3))
+    unknown = np.zeros(mdp.shape, bool)
+    unknown[2, :2] = with_unknown
+    maps = rj.costmaps(mdp, w, c_min=0.5, reference=reference, unknown=unknown)
+    assert maps.shape == (4, *mdp.shape)
+    phi, pas = mdp.features_np, mdp.passable_np
+    for k, wk in enumerate(w):
+        r = np.array([[wk.min() if unknown[i, j] else phi[i, j] @ wk for j in range(4)]
+                      for i in range(3)])  # fmt: skip
+        ref = r[pas].max() if reference is None else reference
+        for i in range(3):
+            for j in range(4):
+                want = max(ref - r[i, j], 0.0) + 0.5 if pas[i, j] else np.inf
+                assert maps[k, i, j] == pytest.approx(want, rel=1e-12)
+        np.testing.assert_array_equal(
+            costmap(mdp, wk, c_min=0.5, reference=reference, unknown=unknown), maps[k]
+        )
+    ids = np.array([0, 7, 9, 5])  # flat cells, an obstacle among them
+    at = rj.costmaps(mdp, w, c_min=0.5, reference=reference, unknown=unknown, cells=ids)
+    np.testing.assert_array_equal(at, maps.reshape(4, -1)[:, ids])
+    with pytest.raises(ValueError, match=r"\[K, D\]"):
+        rj.costmaps(mdp, w[0])

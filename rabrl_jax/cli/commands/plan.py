@@ -256,7 +256,7 @@ def _cvar_mode(args, scen, start, goal):
       colour-bar label, path label)``.
     """
     from rabrl_jax.nav import metrics
-    from rabrl_jax.nav.costmap import costmap, unobserved
+    from rabrl_jax.nav.costmap import costmaps, unobserved
     from rabrl_jax.nav.cvar_planner import cvar_plan
 
     mdp = scen.mdp
@@ -274,8 +274,8 @@ def _cvar_mode(args, scen, start, goal):
         f"{len(res.costs)} weight vectors, dropped mass {res.dropped_mass:.1e})"
     )
     w, p = res.weights, res.costs[:, 1]
-    maps = [costmap(mdp, wk, reference=res.reference, unknown=unseen) for wk in w]
-    cost = np.tensordot(p, np.stack(maps), 1)
+    maps = costmaps(mdp, w, reference=res.reference, unknown=unseen)  # [K, H, W]
+    cost = np.tensordot(p, maps, 1)
     cbar = "posterior-mean traversal cost per straight move (c_min = 1)"
     label = f"CVaR plan, alpha = {args.alpha:g}"
     return cells, line, cost, unseen, cbar, label
