@@ -29,9 +29,12 @@ from rabrl_jax.engine.mdp import (
     GridMDP,
     SolverOptions,
     SolveSpec,
+    bucket,
     check_solves,
     demo_arrays,
     demo_log_likelihood_plain,
+    device_array,
+    pad_demo_arrays,
     reward_map,
     solver_for,
 )
@@ -307,20 +310,30 @@ def solve_batch(
     ll = np.empty((n, M), np.float64)
     conv = np.empty((n, G), bool)
     iters = np.empty((n, G), np.int64)
-    chunk = min(chunk, -(-n // len(devices)) * len(devices))
+    ndev = len(devices)
+    chunk = min(chunk, -(-n // ndev) * ndev)
     if sub_batch is None:
         sub_batch = sub_batch_for(mdp, G, st)
-    run = batch_map(_chunk_fn(st, int(sub_batch)), devices)
+    # every call has one shape: `sub_batch` vectors per device (bucketed maps and demos),
+    # whatever the number of vectors beyond it (sub_batch 0: one vmap over each device's chunk)
+    per_dev = bucket(-(-n // ndev))  # few vectors: a bucketed sub-batch, not a whole one
+    rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
+    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0), devices)
+    padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
-        block = np.zeros((chunk, thetas.shape[1]), np.float64)
-        block[: stop - start] = thetas[start:stop]
-        out = run(jnp.asarray(block, mdp.dtype), c, arrays, mdp.dynamics)
-        a, b, i = jax.device_get(out)
-        ll[start:stop] = a[: stop - start]
-        conv[start:stop] = b[: stop - start]
-        iters[start:stop] = i[: stop - start]
+        outs = []
+        for s0 in range(start, stop, rows):  # dispatched asynchronously, fetched together
+            block = np.zeros((rows, thetas.shape[1]), np.float64)
+            block[: min(rows, stop - s0)] = thetas[s0 : min(s0 + rows, stop)]
+            outs.append(run(device_array(block, mdp.dtype), c, padded, dyn))
+        a, b, i = (
+            np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(outs), strict=True)
+        )
+        ll[start:stop] = a[:, :M]
+        conv[start:stop] = b[:, :G]
+        iters[start:stop] = i[:, :G]
         if on_chunk is not None:
             on_chunk(k, start, stop)
         if progress is not None:

@@ -14,12 +14,13 @@ import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks, reward_map
+from rabrl_jax.engine.mdp.grid import GridMDP, device_array, goal_masks, reward_map
 from rabrl_jax.engine.mdp.likelihood import (
     as_demo_list,
     demo_arrays,
     demo_log_likelihood,
     demo_log_likelihood_plain,
+    pad_demo_arrays,
 )
 from rabrl_jax.engine.mdp.solver import SolverOptions, soft_value_iteration
 from rabrl_jax.engine.mdp.spec import REACH, ValueResult
@@ -86,12 +87,12 @@ def check_solves(
     Returns:
       ``(converged, precise)``.
     """
-    arrays = demo_arrays(mdp, demos)
-    st = mdp.static(options)
-    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    st = mdp.solve_spec(mdp.static(options))
+    w = device_array(check_weights(mdp, weights), mdp.dtype)
     b = jnp.asarray(check_beta(beta), mdp.dtype)
     _, res = jax.device_get(
-        _log_likelihood_checked(w, b, check_step_cost(step_cost), arrays, mdp.dynamics, st)
+        _log_likelihood_checked(w, b, check_step_cost(step_cost), arrays, mdp.solve_dynamics, st)
     )
     ok = bool(np.all(res.converged))
     if convergence:
@@ -128,15 +129,15 @@ def log_likelihood(
     """
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
-    arrays = demo_arrays(mdp, demos)
-    st = mdp.static(options)
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    st = mdp.solve_spec(mdp.static(options))
     if isinstance(weights, jax.core.Tracer):  # inside a trace: no host-side checks
         return _log_likelihood_jit(
-            weights, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.dynamics, st
+            weights, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.solve_dynamics, st
         )
-    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
+    w = device_array(check_weights(mdp, weights), mdp.dtype)
     b = jnp.asarray(beta, mdp.dtype)
-    total, res = _log_likelihood_checked(w, b, c, arrays, mdp.dynamics, st)
+    total, res = _log_likelihood_checked(w, b, c, arrays, mdp.solve_dynamics, st)
     res = jax.device_get(res)
     warn_unconverged(res.converged, res.error, st.tol, "log_likelihood")
     warn_precision(res.rounding, res.log_likelihood, mdp.dtype, "log_likelihood")
@@ -217,8 +218,8 @@ def _visitation(mdp, demo, weights, beta, step_cost, options, name: str) -> jax.
     w = check_weights(mdp, weights)
     if w.ndim != 1:
         raise ValueError(f"weights must have shape [D], got {w.shape}")
-    st = mdp.static(options)
-    return _checked_visitation(mdp, demo, jnp.asarray(w, mdp.dtype), beta, c, st, name)
+    st = mdp.solve_spec(mdp.static(options))
+    return _checked_visitation(mdp, demo, device_array(w, mdp.dtype), beta, c, st, name)
 
 
 @functools.partial(jax.jit, static_argnums=(6,))
@@ -240,12 +241,14 @@ def _checked_visitation(mdp, demo, w, beta, c, st, what):
             w,
             jnp.asarray(beta, mdp.dtype),
             c,
-            jnp.asarray(demo.cells[0]),
-            jnp.asarray(demo.cells[-1]),
-            mdp.dynamics,
+            device_array(demo.cells[0]),
+            device_array(demo.cells[-1]),
+            mdp.solve_dynamics,
             st,
         )
     )
+    H, W = mdp.shape
+    d = d[:H, :W]
     warn_unconverged(ok, err, st.tol, what, stacklevel=4)
     if not bool(fwd_ok):
         warnings.warn(
@@ -280,9 +283,10 @@ def soft_values(
     g = tuple(int(v) for v in goal)
     if not (0 <= g[0] < H and 0 <= g[1] < W) or not mdp.passable_np[g]:
         raise ValueError(f"goal {g} is off the map or impassable")
-    w = jnp.asarray(check_weights(mdp, weights), mdp.dtype)
-    st = mdp.static(options)
-    res = _values_jit(w, jnp.asarray(beta, mdp.dtype), c, jnp.asarray(g), mdp.dynamics, st)
+    w = device_array(check_weights(mdp, weights), mdp.dtype)
+    st = mdp.solve_spec(mdp.static(options))
+    res = _values_jit(w, jnp.asarray(beta, mdp.dtype), c, device_array(g), mdp.solve_dynamics, st)
+    res = res._replace(values=res.values[:H, :W])
     warn_unconverged(res.converged, res.error, st.tol, "soft_values")
     return res._replace(values=jnp.where(res.values > REACH, res.values, -jnp.inf))
 

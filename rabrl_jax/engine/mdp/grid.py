@@ -138,12 +138,43 @@ class GridMDP:
         self.origin = origin
         avail = available_moves(pas, self._offsets)
         self._longest = None
+        self._solve_dynamics = None
         self.dynamics = Dynamics(
-            features=jnp.asarray(feats, dtype=dtype),
-            passable=jnp.asarray(pas),
-            available=jnp.asarray(avail),
-            num_available=jnp.asarray(avail.sum(0).astype(np.int32)),
+            features=device_array(feats, dtype),
+            passable=device_array(pas),
+            available=device_array(avail),
+            num_available=device_array(avail.sum(0), np.int32),
         )
+
+    @property
+    def bucket_shape(self) -> tuple[int, int]:
+        """``(bucket(H), bucket(W))``: the shape the solvers run on (:func:`bucket`)."""
+        H, W = self.shape
+        return bucket(H), bucket(W)
+
+    @property
+    def solve_dynamics(self) -> Dynamics:
+        """:attr:`dynamics` padded to :attr:`bucket_shape` at the bottom and right with
+        impassable, featureless cells (no move enters or leaves them), so that maps of nearby
+        sizes share compiled programs. Cell indices are unchanged; the solves on the real cells
+        are those of the unpadded map (padding cells are unreachable: ``NEG`` values, zero
+        visitation), and results are cropped to :attr:`shape`."""
+        if self._solve_dynamics is None:
+            H, W = self.shape
+            Hb, Wb = self.bucket_shape
+            if (Hb, Wb) == (H, W):
+                self._solve_dynamics = self.dynamics
+            else:
+                pad = ((0, Hb - H), (0, Wb - W))
+                pas = np.pad(self.passable_np, pad)
+                avail = available_moves(pas, self._offsets)
+                self._solve_dynamics = Dynamics(
+                    features=device_array(np.pad(self.features_np, pad + ((0, 0),)), self.dtype),
+                    passable=device_array(pas),
+                    available=device_array(avail),
+                    num_available=device_array(avail.sum(0), np.int32),
+                )
+        return self._solve_dynamics
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -208,6 +239,16 @@ class GridMDP:
             0.0 if fixed else float(options.cap_factor),
         )
 
+    def solve_spec(self, st: SolveSpec) -> SolveSpec:
+        """``st`` as the solvers run it on :attr:`solve_dynamics`: with the cap derived from the
+        map (``cap_factor > 0``), ``max_iters`` (then only the forward pass's cap, ``4 *
+        max_iters`` steps) is taken from :attr:`bucket_shape`, so that one static value serves
+        a bucket."""
+        if st.cap_factor <= 0.0:
+            return st
+        Hb, Wb = self.bucket_shape
+        return st._replace(max_iters=10 * (Hb + Wb) + 500)
+
     def action_index(self, step) -> int:
         """Index of the move ``(d_row, d_col)``, or ``-1`` if it is not a move of this grid."""
         try:
@@ -251,6 +292,23 @@ class GridMDP:
         w = jnp.asarray(weights, self.dtype)
         chex.assert_shape(w, (self.num_features,))
         return reward_map(self.dynamics.features, beta * w, step_cost)
+
+
+def device_array(x, dtype=None) -> jax.Array:
+    """``x`` on the default device as ``dtype``, converted on the host (``jnp.asarray`` of a
+    host array compiles a small program for every new shape)."""
+    return jax.device_put(np.asarray(x, dtype))
+
+
+def bucket(n: int) -> int:
+    """The smallest size ``>= n`` of the form ``2^k`` or ``3 * 2^k``: 1, 2, 3, 4, 6, 8, 12, 16,
+    24, 32, 48, 64, 96, 128, ... (at most 1.5x ``n``). Map sides, demonstration lengths and goal
+    counts are padded to it, so that a compiled program serves every size in its bucket."""
+    n = max(int(n), 1)
+    if n <= 4:
+        return n
+    p = 1 << (n - 1).bit_length()
+    return 3 * p // 4 if 3 * p // 4 >= n else p
 
 
 def move_edges(passable: np.ndarray, offsets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ import numpy as np
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks
+from rabrl_jax.engine.mdp.grid import GridMDP, bucket, device_array, goal_masks
 from rabrl_jax.engine.mdp.solver import soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
 
@@ -69,11 +69,46 @@ def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
         mask[i, : n - 1] = True
     gi = np.array([goals.index(d.goal) for d in demos], np.int32)
     return DemoArrays(
-        jnp.asarray(cells),
-        jnp.asarray(actions),
-        jnp.asarray(mask),
-        jnp.asarray(gi),
-        jnp.asarray(np.array(goals, np.int32).reshape(-1, 2)),
+        device_array(cells),
+        device_array(actions),
+        device_array(mask),
+        device_array(gi),
+        device_array(np.array(goals, np.int32).reshape(-1, 2)),
+    )
+
+
+def demo_count_bucket(m: int) -> int:
+    """Demonstration slots for ``m`` demonstrations: a power of two, at least 4 (a padded slot
+    costs a few gathers, not a solve)."""
+    return max(4, 1 << (max(int(m), 1) - 1).bit_length())
+
+
+def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
+    """``arrays`` padded to bucketed shapes, so that nearby demonstration sets share compiled
+    programs: the length ``T`` to :func:`~rabrl_jax.engine.mdp.grid.bucket` (steps masked
+    out), the demonstrations to :func:`demo_count_bucket` slots (every step masked out, at the
+    first goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first
+    goal, which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
+    goals are those of ``arrays``; the rest is to be cropped."""
+    cells, actions, mask, gi, goals = (np.asarray(x) for x in arrays)
+    M, T, _ = cells.shape
+    G = goals.shape[0]
+    Mb, Tb, Gb = demo_count_bucket(M), bucket(T), bucket(G)
+    if (Mb, Tb, Gb) == (M, T, G):
+        return arrays
+    out_cells = np.broadcast_to(goals[0], (Mb, Tb, 2)).copy()
+    out_cells[:M, :T] = cells
+    out_cells[:M, T:] = cells[:, -1:]
+    out_actions = np.zeros((Mb, Tb - 1), np.int32)
+    out_actions[:M, : T - 1] = actions
+    out_mask = np.zeros((Mb, Tb - 1), bool)
+    out_mask[:M, : T - 1] = mask
+    out_gi = np.zeros(Mb, np.int32)
+    out_gi[:M] = gi
+    out_goals = np.broadcast_to(goals[0], (Gb, 2)).copy()
+    out_goals[:G] = goals
+    return DemoArrays(
+        *(device_array(x) for x in (out_cells, out_actions, out_mask, out_gi, out_goals))
     )
 
 

@@ -21,6 +21,10 @@ from rabrl_jax.engine.mdp.spec import NEG, REACH, ValueResult
 SCALED_BLOCK = 32
 """Sweeps per block (between re-centrings and convergence checks) of the Jacobi solver."""
 
+UNROLL = 7
+"""Sweeps unrolled per iteration of the Jacobi block's inner loops (compile time grows with it;
+``benchmarks/bench_latency.py --blocks`` measures both)."""
+
 RECENTRE_AT = 1.0
 """Re-centre the reference when some ``|log Z|`` exceeds this."""
 
@@ -150,9 +154,9 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
         L, z, reached, band, it, _, m_prev, rho_prev = c
         ref, k, clipped = kernels(lin, L, band, reached, reward, reach_all, dist, dyn, st)
         half = SCALED_BLOCK // 2
-        zm = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), z, unroll=7)
+        zm = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), z, unroll=UNROLL)
         zb = sweep(sweep(zm, k), k)
-        za = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zb, unroll=7)
+        za = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zb, unroll=UNROLL)
         z = sweep(sweep(za, k), k)
         # changes over two sweeps in the middle and at the end of the block (rho within it)
         mid = lin.free & (zm > 0) & (zb > 0)

@@ -1,0 +1,332 @@
+"""Time to first answer: compile counts and seconds, old code against new, in one run.
+
+Every measurement runs in a child process with ``PYTHONPATH`` pointing at one source tree:
+"new" is this checkout, "old" a ``git worktree`` of ``--old`` (default ``4fb0e27``, made under
+``/tmp`` when missing). Sections:
+
+- ``cli``: a fresh process running ``rabrl fit village-small`` (and a bare ``import rabrl_jax``)
+  with no cache, an empty persistent compilation cache and a warm one (the old tree through
+  JAX's own cache, ``JAX_COMPILATION_CACHE_DIR``, which it did not turn on by itself);
+- ``steps``: in one warm process (no persistent cache), the first posterior on a map, then a
+  map of a new size, demonstrations of new lengths, one more demonstration, one more goal, a
+  new reward-space size, a map of a new size bucket, and the steady-state call on 32x32 with
+  64 vectors and 3 goals;
+- ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
+  against the Jacobi solver's block size and unrolling.
+
+For each: wall seconds, the number of XLA compilations and the seconds spent in them (JAX's
+monitoring events ``/jax/core/compile/backend_compile_duration``, less persistent-cache hits).
+
+    python benchmarks/bench_latency.py                  # all sections
+    python benchmarks/bench_latency.py --section steps --repeat 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+NEW = HERE.parent
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+HIT_EVENT = "/jax/compilation_cache/cache_hits"
+
+
+# ---- in the child ------------------------------------------------------------------------------
+
+
+class Counter:
+    """XLA compilations and their seconds, from JAX's monitoring listeners."""
+
+    def __init__(self):
+        from jax._src import monitoring
+
+        self.compiles = 0
+        self.seconds = 0.0
+        self.hits = 0
+        monitoring.register_event_duration_secs_listener(self._duration)
+        monitoring.register_event_listener(self._event)
+
+    def _duration(self, name, secs, **_):
+        if name == COMPILE_EVENT:
+            self.compiles += 1
+            self.seconds += secs
+
+    def _event(self, name, **_):
+        if name == HIT_EVENT:
+            self.hits += 1
+
+    def snapshot(self):
+        return self.compiles, self.seconds, self.hits
+
+    def since(self, snap):
+        c, s, h = snap
+        return dict(
+            compiles=self.compiles - c - (self.hits - h),
+            compile_s=round(self.seconds - s, 3),
+            cache_hits=self.hits - h,
+        )
+
+
+def problem(size: int, lengths, goals: int, D: int = 3, seed: int = 0):
+    """Random one-hot terrain (all passable) and straight demonstrations of ``lengths`` cells
+    (at most ``size``), ending on ``goals`` distinct corner goals (demonstrations beyond the
+    goals reuse them, arriving from another direction)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    phi = np.eye(D)[rng.integers(0, D, (size, size))]
+    s = size - 1
+    ends = [(s, s), (0, s), (s, 0), (0, 0)]
+    away = [[(-1, -1), (-1, 0)], [(1, -1), (1, 0)], [(-1, 1), (0, 1)], [(1, 1), (0, 1)]]
+    demos = []
+    for i, n in enumerate(lengths):
+        k = i % goals
+        (gr, gc), (dr, dc) = ends[k], away[k][min(i // goals, 1)]
+        cells = [(gr + t * dr, gc + t * dc) for t in range(n)]
+        demos.append(np.array(cells[::-1]))
+    return phi, demos
+
+
+def posterior_call(rj, size, lengths, goals, values):
+    import numpy as np
+
+    phi, demos = problem(size, lengths, goals)
+    mdp = rj.GridMDP(phi)
+    space = rj.RewardSpace(values, phi.shape[-1])
+    dem = [rj.Demonstration(np.asarray(d)) for d in demos]
+    return lambda: rj.discrete_posterior(
+        mdp, dem, space, beta=0.3, prior=rj.priors.modified_uniform()
+    )
+
+
+STEPS = [
+    ("first call: 30x30, 2 demos (30, 20 cells), 2 goals, 64 vectors", 30, (30, 20), 2, 4),
+    ("new map size: 31x31", 31, (30, 20), 2, 4),
+    ("new demo lengths: 25, 17 cells", 31, (25, 17), 2, 4),
+    ("one more demo (3 demos, 2 goals)", 31, (25, 17, 22), 2, 4),
+    ("one more goal (3 demos, 3 goals)", 31, (25, 17, 22), 3, 4),
+    ("new reward-space size: 27 vectors", 31, (25, 17, 22), 3, 3),
+    ("new size bucket: 40x40", 40, (25, 17, 22), 3, 3),
+    ("32x32, 64 vectors, 3 goals: first", 32, (25, 17, 22), 3, 4),
+]
+
+
+def child_steps(repeat: int) -> list[dict]:
+    import warnings
+
+    warnings.simplefilter("ignore")
+    t0 = time.perf_counter()
+    counter = Counter()
+    import rabrl_jax as rj
+
+    rows = [dict(step="import rabrl_jax", wall_s=round(time.perf_counter() - t0, 3))]
+    for name, size, lengths, goals, nvals in STEPS:
+        values = [-2, -1, 0, 1][:nvals] if nvals == 4 else [-1, 0, 1]
+        call = posterior_call(rj, size, lengths, goals, values)
+        snap = counter.snapshot()
+        t = time.perf_counter()
+        call()
+        rows.append(
+            dict(step=name, wall_s=round(time.perf_counter() - t, 3), **counter.since(snap))
+        )
+    snap = counter.snapshot()
+    best = float("inf")
+    for _ in range(max(5, repeat)):
+        t = time.perf_counter()
+        call()
+        best = min(best, time.perf_counter() - t)
+    rows.append(
+        dict(step="32x32, 64 vectors, 3 goals: steady (best)", wall_s=round(best, 4))
+        | counter.since(snap)
+    )
+    return rows
+
+
+def child_block(block: int, unroll: int) -> dict:
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counter = Counter()
+    import rabrl_jax as rj
+    from rabrl_jax.engine.mdp import linear
+
+    linear.SCALED_BLOCK = block
+    linear.UNROLL = unroll
+    call = posterior_call(rj, 32, (25, 17, 22), 3, [-2, -1, 0, 1])
+    snap = counter.snapshot()
+    t = time.perf_counter()
+    post = call()
+    first = time.perf_counter() - t
+    comp = counter.since(snap)
+    best = float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        call()
+        best = min(best, time.perf_counter() - t)
+    return dict(
+        block=block,
+        unroll=unroll,
+        first_s=round(first, 3),
+        steady_ms=round(1e3 * best, 2),
+        sweeps=int(post.diagnostics.max_iters_used),
+        **comp,
+    )
+
+
+def child_cli(out: str) -> dict:
+    counter = Counter()
+    from rabrl_jax.cli import main
+
+    rc = main(["fit", "village-small", "--out", out, "--no-progress"])
+    return dict(rc=rc, **counter.since((0, 0.0, 0)))
+
+
+# ---- in the parent -----------------------------------------------------------------------------
+
+
+def old_tree(ref: str) -> Path:
+    path = Path(tempfile.gettempdir()) / f"rabrl-old-{ref}"
+    if ref == "4fb0e27" and (Path(tempfile.gettempdir()) / "rabrl-old" / "rabrl_jax").is_dir():
+        path = Path(tempfile.gettempdir()) / "rabrl-old"
+    if not (path / "rabrl_jax").is_dir():
+        subprocess.run(
+            ["git", "-C", str(NEW), "worktree", "add", "--detach", str(path), ref],
+            check=True,
+            capture_output=True,
+        )
+    return path
+
+
+def run_child(tree: Path, args: list[str], env_extra: dict | None = None, timeout=1800):
+    """``(wall s of the whole process, parsed JSON of its last line)``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env.update(PYTHONPATH=str(tree), RABRL_JAX_CACHE="off")
+    env.update(env_extra or {})
+    cmd = [sys.executable, str(HERE / "bench_latency.py"), *args]
+    t = time.perf_counter()
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout, cwd="/tmp")
+    wall = time.perf_counter() - t
+    if out.returncode != 0:
+        raise RuntimeError(f"{tree} {args}: {out.stderr[-2000:]}")
+    return wall, json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def cache_env(label: str, folder: Path) -> dict:
+    if label == "new":
+        return {"RABRL_JAX_CACHE": str(folder)}
+    return {
+        "JAX_COMPILATION_CACHE_DIR": str(folder),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    }
+
+
+def section_cli(trees: dict, repeat: int) -> list[dict]:
+    rows = []
+    for _ in range(repeat):
+        for label, tree in trees.items():
+            env = {k: v for k, v in os.environ.items()}
+            env.update(PYTHONPATH=str(tree))
+            t = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-c", "import rabrl_jax"], check=True, env=env, cwd="/tmp"
+            )
+            rows.append(
+                dict(tree=label, run="bare import", wall_s=round(time.perf_counter() - t, 2))
+            )
+            folder = Path(tempfile.mkdtemp(prefix=f"bench-latency-cache-{label}-"))
+            out = tempfile.mkdtemp(prefix="bench-latency-fit-")
+            runs = [("no cache", {}), ("empty cache", cache_env(label, folder))]
+            runs.append(("warm cache", cache_env(label, folder)))
+            for run, extra in runs:
+                wall, res = run_child(tree, ["--child-cli", out], extra)
+                rows.append(dict(tree=label, run=run, wall_s=round(wall, 2), **res))
+            shutil.rmtree(folder, ignore_errors=True)
+            shutil.rmtree(out, ignore_errors=True)
+    return rows
+
+
+def machine() -> str:
+    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    return (
+        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
+        f"{os.cpu_count()} cpus | python {platform.python_version()} | load {load}"
+    )
+
+
+def table(rows: list[dict], cols: list[str]) -> str:
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join(str(r.get(c, "")) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
+    p.add_argument("--section", choices=["cli", "steps", "blocks"], action="append")
+    p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
+    p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-block", nargs=2, type=int, help=argparse.SUPPRESS)
+    p.add_argument("--child-cli", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.child_steps:
+        print(json.dumps(child_steps(args.repeat)))
+        return 0
+    if args.child_block:
+        print(json.dumps(child_block(*args.child_block)))
+        return 0
+    if args.child_cli:
+        print(json.dumps(child_cli(args.child_cli)))
+        return 0
+    sections = args.section or ["cli", "steps", "blocks"]
+    trees = {"old": old_tree(args.old), "new": NEW}
+    print("machine:", machine())
+    print("old:", args.old, trees["old"], "| new:", NEW)
+    if "cli" in sections:
+        rows = section_cli(trees, args.repeat)
+        print("\n`rabrl fit village-small`, fresh process (wall s of the whole process):")
+        print(table(rows, ["tree", "run", "wall_s", "compiles", "compile_s", "cache_hits"]))
+    if "steps" in sections:
+        print("\nwarm process, no persistent cache (wall s of each call):")
+        for _ in range(args.repeat):
+            out = {}
+            for label, tree in trees.items():
+                out[label] = run_child(tree, ["--child-steps", "--repeat", "5"])[1]
+            rows = []
+            for old, new in zip(out["old"], out["new"], strict=True):
+                rows.append(
+                    dict(
+                        step=new["step"],
+                        old_s=old["wall_s"],
+                        old_compiles=old.get("compiles", ""),
+                        old_compile_s=old.get("compile_s", ""),
+                        new_s=new["wall_s"],
+                        new_compiles=new.get("compiles", ""),
+                        new_compile_s=new.get("compile_s", ""),
+                    )
+                )
+            cols = ["step", "old_s", "old_compiles", "old_compile_s", "new_s", "new_compiles"]
+            print(table(rows, cols + ["new_compile_s"]))
+            print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if "blocks" in sections:
+        rows = []
+        for block, unroll in [(32, 7), (32, 1), (32, 2), (32, 4), (16, 2), (64, 2), (32, 14)]:
+            rows.append(run_child(NEW, ["--child-block", str(block), str(unroll)])[1])
+        print("\nJacobi block size / unrolling (new tree; 32x32, 64 vectors, 3 goals):")
+        cols = ["block", "unroll", "compiles", "compile_s", "first_s", "steady_ms", "sweeps"]
+        print(table(rows, cols))
+    print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

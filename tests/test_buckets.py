@@ -1,0 +1,138 @@
+"""Shapes that do not follow the data (rabrl_jax.engine.mdp: grid.bucket, GridMDP.solve_dynamics,
+likelihood.pad_demo_arrays): a map padded to its size bucket and demonstrations padded to
+bucketed length/count/goals give the numbers of the unpadded solve, and calls inside a bucket
+compile nothing new."""
+
+import contextlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax._src import monitoring
+
+import rabrl_jax as rj
+from rabrl_jax.engine import mdp as M
+
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@contextlib.contextmanager
+def count_compiles():
+    """``[n]``: XLA compilations inside the block."""
+    n = [0]
+
+    def listen(name, secs, **_):
+        if name == COMPILE_EVENT:
+            n[0] += 1
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield n
+    finally:
+        monitoring.unregister_event_duration_listener(listen)
+
+
+def test_bucket_sizes():
+    got = [M.bucket(n) for n in (1, 2, 3, 4, 5, 6, 7, 9, 13, 17, 20, 25, 33, 49, 64, 65, 100)]
+    assert got == [1, 2, 3, 4, 6, 6, 8, 12, 16, 24, 24, 32, 48, 64, 64, 96, 128]
+    for n in range(1, 300):
+        b = M.bucket(n)
+        assert n <= b <= max(4, 1.5 * n)
+    assert [M.demo_count_bucket(m) for m in (1, 2, 4, 5, 9)] == [4, 4, 4, 8, 16]
+
+
+def _map(H, W, seed=1):
+    rng = np.random.default_rng(seed)
+    phi = np.eye(3)[rng.integers(0, 3, (H, W))]
+    pas = rng.random((H, W)) > 0.15
+    n = min(H, W)
+    diag = np.array([[i, i] for i in range(n)])
+    anti = np.array([[H - 1 - i, i] for i in range(min(4, n))])
+    pas[diag[:, 0], diag[:, 1]] = True
+    pas[anti[:, 0], anti[:, 1]] = True
+    return phi, pas, [rj.Demonstration(diag), rj.Demonstration(anti)]
+
+
+CASES = [  # (H, W, method, slip): padded on both sides, one side, or already a bucket
+    (13, 10, "jacobi", 0.0),
+    (5, 11, "line", 0.0),
+    pytest.param(13, 10, "line", 0.0, marks=pytest.mark.slow),
+    pytest.param(13, 10, "auto", 0.1, marks=pytest.mark.slow),
+    pytest.param(12, 12, "jacobi", 0.0, marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize(("H", "W", "method", "slip"), CASES)
+def test_padded_solve_equals_the_unpadded_one(H, W, method, slip):
+    """The kernels on the real map (no padding anywhere) against the padded path."""
+    phi, pas, demos = _map(H, W)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64, slip=slip)
+    st = mdp.static(rj.SolverOptions(method=method))
+    theta = jnp.asarray([-0.5, 0.25, 0.1])
+    arrays = M.demo_arrays(mdp, demos)
+
+    def solve(arr, dyn):
+        r = M.reward_map(dyn.features, theta, 3.0)
+        return jax.device_get(M.demo_log_likelihood_plain(r, arr, dyn, st))
+
+    plain = solve(arrays, mdp.dynamics)
+    padded = solve(M.pad_demo_arrays(arrays), mdp.solve_dynamics)
+    G = arrays.goals.shape[0]
+    np.testing.assert_array_equal(padded.log_likelihood[:2], plain.log_likelihood)
+    np.testing.assert_array_equal(padded.log_likelihood[2:], 0.0)  # empty demo slots
+    np.testing.assert_array_equal(padded.values[:G, :H, :W], plain.values)
+    np.testing.assert_array_equal(padded.num_iters[:G], plain.num_iters)
+    assert np.all(padded.values[:G, H:, :] <= M.REACH) and np.all(
+        padded.values[:G, :, W:] <= M.REACH
+    )
+
+
+def test_user_functions_crop_to_the_map():
+    phi, pas, demos = _map(13, 10)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64)
+    assert mdp.bucket_shape == (16, 12)
+    kw = dict(beta=0.5, step_cost=3.0)
+    w = [-1.0, 0.5, 0.2]
+    v = rj.soft_values(mdp, (9, 9), w, **kw)
+    d = rj.state_visitation(mdp, demos[0], w, **kw)
+    f = rj.expected_feature_counts(mdp, demos[0], w, **kw)
+    assert v.values.shape == (13, 10) and d.shape == (13, 10)
+    np.testing.assert_allclose(np.asarray(f), np.einsum("hw,hwd->d", d, phi), rtol=1e-12)
+    r = M.reward_map(mdp.dynamics.features, 0.5 * jnp.asarray(w), 3.0)
+    goal = M.goal_masks(jnp.asarray([[9, 9]]), (13, 10))[0]
+    plain = M.soft_value_iteration(r, goal, mdp.dynamics, mdp.static()).values
+    np.testing.assert_array_equal(
+        np.asarray(v.values), np.where(plain > M.REACH, np.asarray(plain), -np.inf)
+    )
+
+
+def test_posterior_in_a_bucket_compiles_nothing_new():
+    """Maps of one bucket, other demonstration lengths, one more demonstration (same goal): the
+    first call compiles, the others do not."""
+    space = rj.RewardSpace([-1, 0, 1], 3)
+    prior = rj.priors.modified_uniform()
+    calls = []
+    for (H, W), n_demos, values in [((13, 10), 1, 3), ((14, 11), 1, 3), ((15, 9), 2, 3)]:
+        phi, pas, demos = _map(H, W, seed=H)
+        same_goal = rj.Demonstration(demos[0].cells[3:])
+        calls.append((rj.GridMDP(phi, pas), [demos[0], same_goal][:n_demos], values))
+    counts, posts = [], []
+    for mdp, demos, _ in calls:
+        with count_compiles() as n:
+            posts.append(rj.discrete_posterior(mdp, demos, space, beta=0.4, prior=prior))
+        counts.append(n[0])
+    assert counts[1:] == [0, 0], counts
+    # and the numbers are those of the unpadded kernels (first call)
+    mdp, demos, _ = calls[0]
+    st = mdp.static()
+    arrays = M.demo_arrays(mdp, demos)
+    thetas = jnp.asarray(0.4 * space.weights, mdp.dtype)
+    c = posts[0].step_cost
+
+    def one(t):
+        r = M.reward_map(mdp.dynamics.features, t, c)
+        return M.demo_log_likelihood_plain(r, arrays, mdp.dynamics, st).log_likelihood
+
+    want = np.asarray(jax.vmap(one)(thetas)).sum(-1)
+    np.testing.assert_array_equal(posts[0].log_likelihood, want.astype(np.float64))
