@@ -9,7 +9,12 @@ Measures, on frames of the synthetic renderer's default drive:
 * projection: :func:`perception.camera.project_labels` of one label image onto the map
   (with the camera's ground rays precomputed once, as in a stream), and the same with the
   ground rays recomputed per frame;
-* rendering: :func:`perception.render.render_frame`.
+* rendering: :func:`perception.render.render_frame`;
+* USSL (:func:`perception.ussl.fit_stream`, 160x120 frames of the same drive) per frame,
+  with the bag path's settings (``rabrl_jax.experiments.pipeline.config.BAG_USSL``)
+  against the source's rule (looser threshold less a slack of 0.05, connected
+  components over the pruned graph), in the same run: the ratio is the cost of the
+  robust rules.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=10)
     p.add_argument("--size", default="640x480")
     p.add_argument("--segments", type=int, default=400)
+    p.add_argument("--ussl-frames", type=int, default=12)
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))
 
@@ -88,7 +94,30 @@ def main(argv: list[str] | None = None) -> int:
     print(f"simulate (SLIC+draw):   {sim_fps:8.1f} frames/s")
     print(f"project (rays cached):  {proj_fps:8.1f} frames/s")
     print(f"project (rays per frame): {proj_cold:6.1f} frames/s")
+    _bench_ussl(scene, poses, args.ussl_frames)
     return 0
+
+
+def _bench_ussl(scene, poses, n: int) -> None:
+    """USSL ms per frame: the bag path's settings against the source's rule."""
+    from dataclasses import replace
+
+    from perception.ussl import USSLConfig, fit_stream
+    from rabrl_jax.experiments.pipeline.config import BAG_USSL
+
+    small = ground_rays(default_camera(160, 120))
+    idx = np.linspace(0, len(poses) - 1, n).round().astype(int)
+    frames = [render_frame(scene, small, q).rgb for q in poses[idx]]
+    source = USSLConfig(slack=0.05)
+    times = {}
+    for name, cfg in (("source rule", source), ("bag default", BAG_USSL)) * 2:
+        t0 = time.perf_counter()
+        fit_stream(frames, replace(cfg))
+        times.setdefault(name, []).append(1000 * (time.perf_counter() - t0) / len(frames))
+    best = {k: min(v) for k, v in times.items()}
+    for k, v in best.items():
+        print(f"ussl {k:12s} (160x120): {v:8.1f} ms/frame")
+    print(f"ussl bag default / source rule: {best['bag default'] / best['source rule']:.2f}x")
 
 
 if __name__ == "__main__":

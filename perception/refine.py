@@ -73,12 +73,18 @@ class Refinement:
             evidence.
         has_evidence: ``[M]`` bool, the label has non-zero evidence.
         discarded: ``[M]`` bool, ``H(m) > epsilon``.
+        purity: ``[M]`` evidence purity ``max_j rho_j(m)``: the share of the label's
+            (normalised) evidence in its best terrain; NaN without evidence.
+        doubtful: ``[M]`` bool, kept (not discarded) but with purity below
+            ``min_purity``: the evidence splits between terrains, so the label is left
+            unmapped instead of being mapped wholesale to one of them.
         assignment: ``[M]`` int terrain index (4.4), -1 for unmapped or discarded labels.
         epsilon: The acceptable overlap used.
+        min_purity: The purity a label needs to be mapped.
         terrain_channels: ``[Kc]`` terrain indices that received at least one label, in
             increasing order; they are the first ``Kc`` output channels.
-        unmapped_labels: ``[U]`` label indices kept unmapped (no evidence), in increasing
-            order; they are the next ``U`` output channels.
+        unmapped_labels: ``[U]`` label indices kept unmapped (no evidence, or doubtful), in
+            increasing order; they are the next ``U`` output channels.
         channel_of_label: ``[M]`` int output channel of each label, -1 if discarded.
         features: ``[Kc + U, F]`` merged feature vectors (4.5) of the output channels, or
             None when no features were given.
@@ -91,8 +97,11 @@ class Refinement:
     entropy: np.ndarray
     has_evidence: np.ndarray
     discarded: np.ndarray
+    purity: np.ndarray
+    doubtful: np.ndarray
     assignment: np.ndarray
     epsilon: float
+    min_purity: float
     terrain_channels: np.ndarray
     unmapped_labels: np.ndarray
     channel_of_label: np.ndarray
@@ -121,8 +130,8 @@ class Refinement:
 
     @property
     def unmapped(self) -> np.ndarray:
-        """``[M]`` bool, the label has no evidence and is kept as it is."""
-        return ~self.has_evidence
+        """``[M]`` bool, the label is kept as it is: no evidence, or doubtful evidence."""
+        return ~self.has_evidence | self.doubtful
 
 
 def _check_evidence(evidence: np.ndarray) -> np.ndarray:
@@ -164,6 +173,7 @@ def refine_labels(
     features: np.ndarray | None = None,
     label_classes: Sequence[int] | np.ndarray | None = None,
     class_names: Sequence[str] | None = None,
+    min_purity: float = 0.0,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -179,6 +189,10 @@ def refine_labels(
        to the lowest terrain index. Labels of the same terrain merge; their feature vector
        is the mean of theirs weighted by their evidence for that terrain,
        ``evidence_j(m)`` (4.5). Labels with no evidence stay unmapped.
+    6. Beyond the source: a kept label whose purity ``max_j rho_j(m)`` is below
+       ``min_purity`` (its evidence splits between terrains, e.g. 49 / 45) is not mapped
+       wholesale to its best terrain: it stays unmapped, a channel of its own (0 keeps
+       the source's rule).
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -188,6 +202,7 @@ def refine_labels(
         label_classes: Optional ``[M]`` ground-truth class of each label (-1 for labels of
             no class, e.g. noise), for the count table.
         class_names: Names of the classes ``0..C-1`` (default ``"class i"``).
+        min_purity: Purity in ``[0, 1]`` a label needs to be mapped (step 6).
 
     Returns:
         The :class:`Refinement`.
@@ -196,6 +211,8 @@ def refine_labels(
     eps = float(epsilon)
     if not (np.isfinite(eps) and 0.0 <= eps <= 1.0):
         raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
+    if not (np.isfinite(min_purity) and 0.0 <= min_purity <= 1.0):
+        raise ValueError(f"min_purity must be in [0, 1], got {min_purity}")
     m, k = e.shape
     sigma = e / e.sum(axis=0, keepdims=True)  # (4.2)
     total = sigma.sum(axis=1, keepdims=True)
@@ -204,11 +221,13 @@ def refine_labels(
         rho = np.where(has_ev[:, None], sigma / np.where(has_ev[:, None], total, 1.0), np.nan)
     entropy = _entropy(rho, k)  # (4.3)
     discarded = has_ev & (entropy > eps)
-    keep = has_ev & ~discarded
+    purity = np.where(has_ev, np.nanmax(np.where(has_ev[:, None], rho, 0.0), axis=1), np.nan)
+    doubtful = has_ev & ~discarded & (purity < float(min_purity))
+    keep = has_ev & ~discarded & ~doubtful
     assignment = np.where(keep, np.argmax(sigma, axis=1), -1)  # (4.4)
 
     terrain_channels = np.unique(assignment[keep]).astype(np.int64)
-    unmapped_labels = np.flatnonzero(~has_ev).astype(np.int64)
+    unmapped_labels = np.flatnonzero(~has_ev | doubtful).astype(np.int64)
     channel_of_label = np.full(m, -1, dtype=np.int64)
     channel_of_label[keep] = np.searchsorted(terrain_channels, assignment[keep])
     channel_of_label[unmapped_labels] = len(terrain_channels) + np.arange(len(unmapped_labels))
@@ -229,7 +248,7 @@ def refine_labels(
 
     counts = None
     if label_classes is not None:
-        counts = class_counts(assignment, discarded, has_ev, label_classes, class_names)
+        counts = class_counts(assignment, discarded, has_ev & ~doubtful, label_classes, class_names)
 
     return Refinement(
         evidence=e,
@@ -238,8 +257,11 @@ def refine_labels(
         entropy=entropy,
         has_evidence=has_ev,
         discarded=discarded,
+        purity=purity,
+        doubtful=doubtful,
         assignment=assignment.astype(np.int64),
         epsilon=eps,
+        min_purity=float(min_purity),
         terrain_channels=terrain_channels,
         unmapped_labels=unmapped_labels,
         channel_of_label=channel_of_label,

@@ -210,11 +210,30 @@ def test_killed_recording_bag_active(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1
     assert "is a recording that was not closed (rosbag record was killed)" in err
     assert f"`rosbag reindex {active}`" in err and "--salvage" in err and "(80 messages)" in err
+    assert f"keeps the original as {tmp_path / 'run.bag.orig.active'}" in err
     src = open_bag(active, salvage=True)
     assert src.salvaged and src.pose_source == "topic /odom (nav_msgs/msg/Odometry)"
     frames = list(src.frames())
     assert len(frames) == 40
     np.testing.assert_array_equal(frames[7].image, _rgb(7))
+
+
+def test_reindexed_bag_active_is_read_by_its_content(tmp_path):
+    """`rosbag reindex X.bag.active` rewrites the file in place: the name stays, the index is
+    back, and the bag reads as any other; a killed one is still refused by its content."""
+    import shutil
+
+    full = _plain_bag(tmp_path / "run.bag")
+    fixed = tmp_path / "fixed.bag.active"
+    shutil.copy(full, fixed)
+    src = open_bag(fixed)
+    assert not src.salvaged
+    frames = list(src.frames())
+    assert len(frames) == 40
+    np.testing.assert_array_equal(frames[7].image, _rgb(7))
+    killed = make_active(full, tmp_path / "killed.bag")  # the name says nothing
+    with pytest.raises(DamagedBagError, match="not closed.*killed.orig.bag"):
+        open_bag(killed)
 
 
 def test_truncated_bag_and_mcap(tmp_path, capsys):

@@ -248,3 +248,30 @@ def test_occupancy_and_shares():
         label_occupancy(counts, min_hits=0)
     with pytest.raises(ValueError):
         label_shares(-counts)
+
+
+def test_split_evidence_is_left_unmapped_not_mapped_wholesale():
+    # 4 terrains; label 2 holds 49 / 45 / 6 of its evidence on terrains 0, 1, 3: entropy
+    # 0.63 < 0.8 keeps it, and the source's rule maps it wholesale to terrain 0
+    e = np.array(
+        [[10.0, 0, 0, 0], [0, 10.0, 0, 0], [4.9, 4.5, 0, 0.6], [0, 0, 10.0, 0], [0, 0, 0, 10.0]]
+    )
+    src = refine_labels(e, 0.8)
+    sigma = e / e.sum(0)
+    rho = sigma[2] / sigma[2].sum()
+    h = -(rho[rho > 0] * np.log2(rho[rho > 0])).sum() / 2.0
+    assert src.entropy[2] == pytest.approx(h) and h < 0.8
+    assert src.assignment[2] == 0 and not src.doubtful.any()
+    r = refine_labels(e, 0.8, min_purity=2 / 3)
+    np.testing.assert_allclose(r.purity, [1.0, 1.0, rho.max(), 1.0, 1.0])
+    assert r.doubtful.tolist() == [False, False, True, False, False]
+    assert r.assignment.tolist() == [0, 1, -1, 2, 3]
+    assert r.unmapped_labels.tolist() == [2] and r.unmapped[2] and not r.discarded[2]
+    assert r.channel_of_label.tolist() == [0, 1, 4, 2, 3]
+    # a label without evidence has no purity; a pure one is mapped whatever min_purity
+    e2 = np.vstack([e, np.zeros(4)])
+    r2 = refine_labels(e2, 0.8, min_purity=1.0)
+    assert np.isnan(r2.purity[5]) and r2.unmapped[5] and not r2.doubtful[5]
+    assert r2.assignment[0] == 0 and r2.doubtful[2]
+    with pytest.raises(ValueError, match="min_purity"):
+        refine_labels(e, 0.8, min_purity=1.5)

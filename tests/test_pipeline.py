@@ -88,6 +88,10 @@ def test_pipeline_command_errors(tmp_path):
     args = p.parse_args(["pipeline", str(bag), "--frames", "10"])
     with pytest.raises(ValueError, match="--frames is for the rendered drive; for a bag use"):
         cmd.run(args)
+    for extra in (["--camera", "x.yaml"], ["--terrains", "t.yaml", "--every", "2"]):
+        args = p.parse_args(["pipeline", "rendered", *extra])
+        with pytest.raises(ValueError, match=f"{extra[0]}.*for a ROS bag only"):
+            cmd.run(args)
     for flag, value, what in (("--every", "0", "--every"), ("--max-frames", "1", "--max-frames")):
         args = p.parse_args(["pipeline", str(bag), flag, value, "--camera", "c", "--terrains", "t"])
         with pytest.raises(ValueError, match=what):
@@ -111,6 +115,31 @@ def test_reward_basis_and_helpers():
     np.testing.assert_allclose(phi[..., 2], [[0, 0], [0, 1]])
     with pytest.raises(ValueError, match="frames"):
         exp.PipelineConfig(frames=1)
+
+
+def test_segmentation_figure_lists_every_channel_and_has_a_title(tmp_path):
+    from perception.refine import refine_labels
+    from rabrl_jax.experiments.pipeline.figures import figure_segmentation
+
+    # 14 labels: 3 per terrain (mapped), 1 noisy (discarded), 7 unmapped: 10 channels
+    ev = np.zeros((14, 3))
+    for j in range(3):
+        ev[3 * j : 3 * j + 3, j] = 4.0
+    ev[9] = 1.0
+    ref = refine_labels(ev, 0.8)
+    assert ref.n_channels == 3 + 4 and ref.discarded[9]
+    labels = np.arange(14).repeat(4).reshape(1, 8, 7)
+    rgb = np.zeros((1, 8, 7, 3), np.uint8)
+    drawn = figure_segmentation(
+        tmp_path / "s.png", rgb, None, labels, ref, 14, ["road", "grass", "gravel"]
+    )
+    assert (tmp_path / "s.png").stat().st_size > 0
+    assert "Segmentation" in drawn["title"]
+    refined = drawn["legends"]["all 7 refined channels"]
+    assert refined == ["road", "grass", "gravel"] + [f"unmapped L{m}" for m in range(10, 14)] + [
+        "discarded"
+    ]
+    assert drawn["legends"]["USSL labels in these frames"] == [f"L{m}" for m in range(14)]
 
 
 @pytest.mark.slow

@@ -7,10 +7,12 @@ import pytest
 from skimage import data
 
 from perception.ussl import (
+    BlockFeatures,
     ColourTextureFeatures,
     FeatureExtractor,
     USSLConfig,
     agglomerate,
+    chi_square,
     fit_stream,
     frame_superpixels,
     global_labels,
@@ -20,6 +22,7 @@ from perception.ussl import (
     temporal_edges,
     window_starts,
 )
+from perception.ussl.features import _soft_hist
 
 
 def _two_texture_stream(n_frames: int = 6, h: int = 48, w: int = 64) -> tuple[list, np.ndarray]:
@@ -136,3 +139,103 @@ def test_feature_extractor_interface_and_errors():
         fit_stream([])
     with pytest.raises(ValueError, match="window"):
         USSLConfig(window=3)
+
+
+def test_chi_square_against_a_loop():
+    rng = np.random.default_rng(1)
+    p, q = rng.random((4, 7)), rng.random((4, 7))
+    p[0, 2] = q[0, 2] = 0.0  # a bin empty in both counts 0
+    p /= p.sum(1, keepdims=True)
+    q /= q.sum(1, keepdims=True)
+    ref = [
+        0.5 * sum((a - b) ** 2 / (a + b) for a, b in zip(x, y, strict=True) if a + b > 0)
+        for x, y in zip(p, q, strict=True)
+    ]
+    np.testing.assert_allclose(chi_square(p, q), ref, rtol=1e-12)
+    np.testing.assert_allclose(chi_square(p[:, None], q[None]).diagonal(), ref, rtol=1e-12)
+    assert chi_square(p[1], p[1]) == 0.0 and chi_square([1.0, 0.0], [0.0, 1.0]) == 1.0
+
+
+def test_soft_histogram_against_a_loop():
+    seg = np.array([[0, 0, 1], [1, 1, 0]])
+    x = np.array([[0.5, 1.0, 3.9], [2.25, 0.1, 1.5]])  # in bin units, 4 bins
+    h = _soft_hist(seg, x, 2, 4)
+    ref = np.zeros((2, 4))
+    for s, v in zip(seg.ravel(), x.ravel(), strict=True):
+        c = min(max(v - 0.5, 0.0), 3.0)
+        lo = int(np.floor(c))
+        hi = min(lo + 1, 3)
+        ref[s, lo] += 1 - (c - lo)
+        ref[s, hi] += c - lo
+    ref /= ref.sum(1, keepdims=True)
+    np.testing.assert_allclose(h, ref)
+    np.testing.assert_allclose(h[0], [0.5, 0.5, 0.0, 0.0])  # 0.5, 1.0 and 1.5 bin units
+
+
+def test_block_features_and_distance_against_a_loop():
+    frames, _ = _two_texture_stream(1)
+    sp = frame_superpixels(frames[0], BlockFeatures(), 20, 10.0)
+    ext = BlockFeatures()
+    f = sp.features
+    assert f.shape == (sp.n, ext.dim) and ext.dim == 3 + 3 * 16 + 2 * 10
+    nb, p2 = 16, 10
+    for k in range(3):
+        np.testing.assert_allclose(f[:, 3 + k * nb : 3 + (k + 1) * nb].sum(1), 1.0)
+    d = ext.distance(f[:, None], f[None])
+    assert d.shape == (sp.n, sp.n) and np.all((d >= 0) & (d <= 1))
+    np.testing.assert_allclose(np.diagonal(d), 0.0, atol=1e-15)
+    for i, j in ((0, 1), (2, sp.n - 1)):
+        a, b = f[i], f[j]
+        d_mean = 1 - np.exp(-np.linalg.norm(a[:3] - b[:3]) / ext.colour_scale)
+        d_col = np.mean(
+            [
+                chi_square(a[3 + k * nb : 3 + (k + 1) * nb], b[3 + k * nb : 3 + (k + 1) * nb])
+                for k in range(3)
+            ]
+        )
+        o = 3 + 3 * nb
+        d_tex = np.mean(
+            [
+                chi_square(a[o + k * p2 : o + (k + 1) * p2], b[o + k * p2 : o + (k + 1) * p2])
+                for k in range(2)
+            ]
+        )
+        assert d[i, j] == pytest.approx((d_mean + d_col + d_tex) / 3, rel=1e-12)  # fmt: skip
+    with pytest.raises(ValueError, match="lbp_radii"):
+        BlockFeatures(lbp_radii=())
+
+
+def test_history_rule_a_tight_cluster_refuses_what_the_looser_rule_takes():
+    # a tight pair (0, 0.01) and a far node 0.3 on a chain: s = 0.990 inside, 0.772 across
+    f = np.array([[0.0], [0.01], [0.3]])
+    edges = np.array([[0, 1], [1, 2]])
+    loose, _ = agglomerate(f, np.ones(3), edges, slack=0.1)
+    assert loose.tolist() == [0, 0, 0]  # min(0.990, 0.775) - 0.1 <= 0.772: the far node leaks in
+    strict, thr = agglomerate(f, np.ones(3), edges, rule="history")
+    assert strict.tolist() == [0, 0, 1]  # 0.772 is far below the pair's history (0.990, sd 0)
+    assert thr[0] == pytest.approx(1 / 1.01)
+    # without a tight side the history test merges: two loose nodes, s = 1/1.2 both ways
+    two, _ = agglomerate(np.array([[0.0], [0.2]]), np.ones(2), edges[:1], rule="history")
+    assert two.tolist() == [0, 0]
+    with pytest.raises(ValueError, match="rule"):
+        agglomerate(f, np.ones(3), edges, rule="mean")
+
+
+def test_majority_support_one_mixed_local_model_does_not_fuse_two_labels():
+    # window 0: paving 0, gravel 1; window 1: model 2 mixes both; window 2: paving 3,
+    # gravel 4 (windows 0 and 2 do not overlap)
+    group = np.array([0, 0, 1, 2, 2])
+    edges = np.array([[0, 2], [1, 2], [2, 3], [2, 4]])
+    weights = np.array([490.0, 450.0, 500.0, 460.0])
+    fused, _ = global_labels(edges, weights, 5, 0.1, group)
+    assert len(np.unique(fused)) == 1  # the source's rule: one label for both terrains
+    lab, kept = global_labels(edges, weights, 5, 0.1, group, majority=True)
+    assert kept.tolist() == [True, False, True, False]
+    assert lab[0] == lab[2] == lab[3]
+    assert lab[1] != lab[0] and lab[4] != lab[0] and lab[1] != lab[4]
+    # an edge must hold the majority at both ends: (1, 2) is all of 1's, a third of 2's
+    g2 = np.array([0, 0, 1, 1])
+    e2 = np.array([[0, 2], [0, 3], [1, 2]])
+    w2 = np.array([60.0, 40.0, 30.0])
+    assert prune_edges(e2, w2, 4, 0.1, g2).tolist() == [True, True, True]
+    assert prune_edges(e2, w2, 4, 0.1, g2, majority=True).tolist() == [True, False, False]

@@ -135,6 +135,33 @@ def camera_info_for(image_topic: str | None, info_topics: list[str]) -> str | No
     return info_topics[scores.index(best)] if scores.count(best) == 1 and best > 1 else None
 
 
+def _ros1_by_content(path: Path, store):
+    """An AnyReader of a ROS1 bag whose name does not end in ``.bag`` (rosbags picks the
+    format by the suffix): read through a ``.bag`` link in a temporary folder, removed on
+    ``close``."""
+    import shutil
+    import tempfile
+
+    from rosbags.highlevel import AnyReader
+
+    tmp = Path(tempfile.mkdtemp(prefix="rabrl_bag_"))
+    link = tmp / (path.name.split(".")[0] + ".bag")
+    link.symlink_to(path.resolve())
+
+    class Reader(AnyReader):
+        def close(self) -> None:
+            try:
+                super().close()
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+
+    try:
+        return Reader([link], default_typestore=store)
+    except Exception:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _open_reader(path: Path, salvage: bool):
     """An open AnyReader (or a salvage reader), or DamagedBagError naming the repair."""
     from rosbags.highlevel import AnyReader
@@ -146,7 +173,10 @@ def _open_reader(path: Path, salvage: bool):
     damaged = salv.damage_kind(path)
     if damaged is None:
         try:
-            reader = AnyReader([path], default_typestore=store)
+            if path.is_file() and path.suffix != ".bag" and salv.ros1_index_pos(path):
+                reader = _ros1_by_content(path, store)  # e.g. a reindexed ``.bag.active``
+            else:
+                reader = AnyReader([path], default_typestore=store)
             reader.open()
             return reader
         except Exception as e:  # rosbags raises its own errors, and struct/OS errors

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from perception.bags.poses import norm_type
 
-__all__ = ["SalvageReader", "damage_kind", "repair_message"]
+__all__ = ["SalvageReader", "damage_kind", "repair_message", "ros1_index_pos"]
 
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -48,13 +48,44 @@ def _format(path: Path) -> str:
     return "unknown"
 
 
+def ros1_index_pos(path: Path) -> int | None:
+    """The ``index_pos`` of a ROS1 bag's header record (0 while ``rosbag record`` is still
+    writing, or after it was killed), or None when the file is not a ROS1 bag."""
+    f = _bag_file(path)
+    if not f.is_file():
+        return None
+    with open(f, "rb") as fh:
+        head = fh.read(4096)
+    if not head.startswith(_ROS1_MAGIC) or len(head) < len(_ROS1_MAGIC) + 4:
+        return None
+    (hl,) = struct.unpack_from("<I", head, len(_ROS1_MAGIC))
+    hdr = head[len(_ROS1_MAGIC) + 4 : len(_ROS1_MAGIC) + 4 + hl]
+    pos = _fields(hdr).get("index_pos")
+    return struct.unpack("<Q", pos)[0] if pos is not None and len(pos) == 8 else 0
+
+
 def damage_kind(path: Path, error: str | None = None) -> str | None:
-    """``"active"`` for an unclosed recording, ``"ros1"`` / ``"mcap"`` / ``"sqlite"`` for a
-    damaged file of that format after ``error``; None when nothing looks wrong (yet)."""
-    if path.name.endswith(".active"):
-        return "active"
+    """What is wrong with a bag, judged by its content (not its name).
+
+    Returns:
+        ``"active"`` for a ROS1 recording that was never closed (header ``index_pos`` 0: no
+        index), ``"ros1"`` for a ROS1 index past the end of the file; otherwise, after a
+        reader's ``error``, the file's format (``"ros1"``, ``"mcap"``, ``"sqlite"``, or
+        ``"active"`` for an unreadable ``.active`` file); None when nothing looks wrong
+        (yet). A ``.bag.active`` repaired in place by ``rosbag reindex`` has an index and
+        is read as it is.
+    """
+    pos = ros1_index_pos(path)
+    if pos is not None:
+        size = _bag_file(path).stat().st_size
+        if pos == 0:
+            return "active"
+        if pos >= size:
+            return "ros1"
     if error is None:
         return None
+    if path.name.endswith(".active") and pos is None:
+        return "active"
     return _format(path)
 
 
@@ -72,8 +103,10 @@ def repair_message(path: Path, kind: str, detail: str) -> str:
             if kind == "active"
             else f"has a damaged or missing index ({detail})"
         )
-        fixed = str(f)[: -len(".active")] if str(f).endswith(".active") else str(f)
-        return f"{path} {what}: repair it with `rosbag reindex {f}` (-> {fixed}), {offer}"
+        return (
+            f"{path} {what}: repair it with `rosbag reindex {f}` (it rewrites the file in "
+            f"place and keeps the original as {_reindex_backup(f)}), {offer}"
+        )
     if kind == "mcap":
         return (
             f"{path} is a truncated or damaged MCAP file ({detail}): repair it with "
@@ -86,6 +119,11 @@ def repair_message(path: Path, kind: str, detail: str) -> str:
             else (f"{path}: the sqlite3 bag cannot be read ({detail})")
         )
     return f"{path}: cannot read the bag ({detail})"
+
+
+def _reindex_backup(f: Path) -> str:
+    """The copy ``rosbag reindex`` keeps of the file it rewrites: ``X.orig.EXT``."""
+    return str(f.with_name(f"{f.stem}.orig{f.suffix}"))
 
 
 @dataclass

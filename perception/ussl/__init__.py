@@ -36,7 +36,13 @@ A stream-based segmenter that learns the number of labels itself:
 Pure numpy / scipy / scikit-image; no ``jax``.
 """
 
-from perception.ussl.features import ColourTextureFeatures, FeatureExtractor
+from perception.ussl.features import (
+    BlockFeatures,
+    ColourTextureFeatures,
+    FeatureExtractor,
+    chi_square,
+    feature_distance,
+)
 from perception.ussl.labels import GlobalGraph, global_labels, prune_edges
 from perception.ussl.local import LocalModels, agglomerate, similarity, window_starts
 from perception.ussl.model import (
@@ -46,6 +52,7 @@ from perception.ussl.model import (
     USSLResult,
     fit_model,
     fit_stream,
+    nearest,
 )
 from perception.ussl.superpixels import (
     FrameSuperpixels,
@@ -55,6 +62,7 @@ from perception.ussl.superpixels import (
 )
 
 __all__ = [
+    "BlockFeatures",
     "ColourTextureFeatures",
     "FeatureExtractor",
     "FrameSuperpixels",
@@ -65,10 +73,13 @@ __all__ = [
     "USSLResult",
     "StreamFitter",
     "agglomerate",
+    "chi_square",
+    "feature_distance",
     "fit_model",
     "fit_stream",
     "frame_superpixels",
     "global_labels",
+    "nearest",
     "prune_edges",
     "rag_edges",
     "similarity",

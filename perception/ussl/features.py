@@ -28,6 +28,27 @@ class FeatureExtractor(Protocol):
     def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray: ...
 
 
+def feature_distance(extractor, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``d(a, b)`` along the last axis (broadcasting) of an extractor's features: its own
+    ``distance`` method when it has one, else the Euclidean norm (4.14)."""
+    dist = getattr(extractor, "distance", None)
+    if dist is not None:
+        return dist(a, b)
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    return np.sqrt((d * d).sum(axis=-1))
+
+
+def chi_square(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Chi-square distance ``0.5 * sum_k (p_k - q_k)^2 / (p_k + q_k)`` of histograms along
+    the last axis (broadcasting; bins empty in both count 0). In ``[0, 1]`` for normalised
+    histograms: 0 for equal ones, 1 for disjoint ones."""
+    p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    s = p + q
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(s > 0, (p - q) ** 2 / np.where(s > 0, s, 1.0), 0.0)
+    return 0.5 * r.sum(axis=-1)
+
+
 def _segment_hist(segments: np.ndarray, bins: np.ndarray, n_seg: int, n_bins: int) -> np.ndarray:
     """Normalised histogram ``[n_seg, n_bins]`` of integer ``bins`` per segment."""
     h = np.bincount(
@@ -108,3 +129,164 @@ class ColourTextureFeatures:
             + [self.lbp_weight * lbp_h],
             axis=1,
         )
+
+
+def _soft_hist(segments: np.ndarray, x: np.ndarray, n_seg: int, n_bins: int) -> np.ndarray:
+    """Normalised histogram ``[n_seg, n_bins]`` per segment of values ``x`` in bin units
+    ``[0, n_bins)``, each value split linearly between its two nearest bin centres."""
+    c = np.clip(np.asarray(x, dtype=float).ravel() - 0.5, 0.0, n_bins - 1.0)
+    lo = np.floor(c).astype(np.int64)
+    hi = np.minimum(lo + 1, n_bins - 1)
+    w_hi = c - lo
+    seg = segments.ravel().astype(np.int64) * n_bins
+    h = np.bincount(seg + lo, 1.0 - w_hi, minlength=n_seg * n_bins)
+    h += np.bincount(seg + hi, w_hi, minlength=n_seg * n_bins)
+    h = h.reshape(n_seg, n_bins)
+    return h / np.maximum(h.sum(axis=1, keepdims=True), 1e-12)
+
+
+@dataclass(frozen=True)
+class BlockFeatures:
+    """Mean Lab colour, fine Lab histograms and multi-scale LBP, compared block by block.
+
+    The feature vector of a superpixel holds three blocks:
+
+    * mean colour ``(L, a, b)`` in CIE Lab, ``[3]``;
+    * colour: normalised histograms of L over ``[0, 100]`` and of a and b over
+      ``[-lab_range, lab_range]`` (clipped), ``colour_bins`` bins each, every pixel split
+      linearly between its two nearest bins, ``[3 * colour_bins]``;
+    * texture: the rotation-invariant uniform LBP histograms of the lightness, smoothed by a
+      Gaussian of ``smooth`` pixels, with ``lbp_points`` neighbours at each radius of
+      ``lbp_radii``, ``[len(lbp_radii) * (lbp_points + 2)]``.
+
+    :meth:`distance` puts every block on its own scale and averages them:
+
+    ``d = [(1 - exp(-dE / tau)) / u_1 + mean_c chi2(h_c) / u_2 + mean_r chi2(lbp_r) / u_3] / 3``
+
+    with ``u`` = :attr:`scales`, the blocks' typical distance between adjacent superpixels
+    (:meth:`calibrate`)``
+
+    with ``Delta E`` the Euclidean distance of the mean colours (CIE76), ``tau`` =
+    ``colour_scale``, and the chi-square distances (:func:`chi_square`) averaged over the
+    colour channels and over the LBP radii. No block can drown another, however many bins it
+    has. Similarity is ``1 / (1 + d)`` (4.14).
+
+    Attributes:
+        colour_bins: Bins per Lab channel (>= 2).
+        lab_range: Half-range of the a and b histograms.
+        lbp_points: LBP neighbours ``P`` (>= 4).
+        lbp_radii: LBP radii (> 0), one histogram each.
+        smooth: Gaussian smoothing (pixels) of the lightness before the LBP (0: none).
+        colour_scale: ``tau`` (Delta E units) of the mean-colour block.
+        scales: The unit of each block's distance (mean colour, colour, texture):
+            :meth:`calibrate` sets them to the median block distance between adjacent
+            superpixels of the stream, so that each block is compared on its own scale.
+    """
+
+    colour_bins: int = 16
+    lab_range: float = 50.0
+    lbp_points: int = 8
+    lbp_radii: tuple[float, ...] = (1.0, 3.0)
+    smooth: float = 1.0
+    colour_scale: float = 10.0
+    scales: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if len(self.scales) != 3 or not all(np.isfinite(s) and s > 0 for s in self.scales):
+            raise ValueError(f"scales must be 3 positive numbers, got {self.scales}")
+        if int(self.colour_bins) < 2:
+            raise ValueError(f"colour_bins must be >= 2, got {self.colour_bins}")
+        if int(self.lbp_points) < 4:
+            raise ValueError(f"lbp_points must be >= 4, got {self.lbp_points}")
+        if not self.lbp_radii or not all(r > 0 for r in self.lbp_radii):
+            raise ValueError(f"lbp_radii must be positive, got {self.lbp_radii}")
+        if not (self.lab_range > 0 and self.colour_scale > 0 and self.smooth >= 0):
+            raise ValueError("lab_range and colour_scale must be positive, smooth >= 0")
+
+    def _sizes(self) -> tuple[int, int, int]:
+        nb = int(self.colour_bins)
+        return 3, 3 * nb, len(self.lbp_radii) * (int(self.lbp_points) + 2)
+
+    @property
+    def dim(self) -> int:
+        """Feature length ``F = 3 + 3 * colour_bins + len(lbp_radii) * (lbp_points + 2)``."""
+        return sum(self._sizes())
+
+    def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
+        """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
+        from scipy.ndimage import gaussian_filter
+
+        lab = rgb2lab(image)
+        seg = segments.ravel()
+        n = int(n_segments)
+        size = np.maximum(np.bincount(seg, minlength=n), 1)
+        mean = np.stack(
+            [np.bincount(seg, lab[..., c].ravel(), minlength=n) / size for c in range(3)], axis=1
+        )
+        nb = int(self.colour_bins)
+        lo = np.array([0.0, -self.lab_range, -self.lab_range])
+        hi = np.array([100.0, self.lab_range, self.lab_range])
+        q = (lab - lo) / (hi - lo) * nb
+        hists = [_soft_hist(segments, q[..., c], n, nb) for c in range(3)]
+        light = lab[..., 0] * 2.55
+        if self.smooth:
+            light = gaussian_filter(light, float(self.smooth))
+        gray = np.clip(light, 0, 255).astype(np.uint8)
+        p = int(self.lbp_points)
+        for r in self.lbp_radii:
+            lbp = local_binary_pattern(gray, p, float(r), method="uniform")
+            hists.append(_segment_hist(segments, lbp.astype(np.int64), n, p + 2))
+        return np.concatenate([mean] + hists, axis=1)
+
+    def block_distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``[..., 3]`` unscaled distances of the three blocks, each in ``[0, 1]``: ``1 -
+        exp(-dE / tau)``, the mean chi-square over L, a, b and over the LBP radii."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        nb, p2 = int(self.colour_bins), int(self.lbp_points) + 2
+        de = np.sqrt(((a[..., :3] - b[..., :3]) ** 2).sum(axis=-1))
+        col = [slice(3 + k * nb, 3 + (k + 1) * nb) for k in range(3)]
+        o = 3 + 3 * nb
+        tex = [slice(o + k * p2, o + (k + 1) * p2) for k in range(len(self.lbp_radii))]
+        return np.stack(
+            [
+                1.0 - np.exp(-de / float(self.colour_scale)),
+                sum(chi_square(a[..., s], b[..., s]) for s in col) / len(col),
+                sum(chi_square(a[..., s], b[..., s]) for s in tex) / len(tex),
+            ],
+            axis=-1,
+        )
+
+    def calibrate(self, features: np.ndarray, edges: np.ndarray) -> BlockFeatures:
+        """This extractor with :attr:`scales` set to the median block distances over the
+        adjacent pairs ``edges [E, 2]`` of ``features [n, F]`` (unchanged without edges)."""
+        from dataclasses import replace
+
+        e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        if e.shape[0] == 0:
+            return self
+        d = self.block_distances(features[e[:, 0]], features[e[:, 1]])
+        med = np.median(d, axis=0)
+        fallback = np.maximum(d.mean(axis=0), 1e-6)
+        scales = tuple(
+            float(m) if m > 1e-6 else float(f) for m, f in zip(med, fallback, strict=True)
+        )
+        return replace(self, scales=scales)
+
+    def _bin_weights(self) -> np.ndarray:
+        """Weight of each histogram bin in :meth:`distance`: ``1 / 6`` over the colour
+        channels, ``1 / (2 * len(lbp_radii))`` over the LBP radii (each chi-square carries
+        its own ``1 / 2``), all divided by the 3 blocks."""
+        _, nc, nt = self._sizes()
+        w_col = np.full(nc, 0.5 / 3.0 / self.scales[1])
+        w_tex = np.full(nt, 0.5 / len(self.lbp_radii) / self.scales[2])
+        return np.concatenate([w_col, w_tex]) / 3.0
+
+    def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Block distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        de = np.sqrt(((a[..., :3] - b[..., :3]) ** 2).sum(axis=-1))
+        d_mean = (1.0 - np.exp(-de / float(self.colour_scale))) / 3.0 / self.scales[0]
+        p, q = a[..., 3:], b[..., 3:]
+        s = p + q
+        s = np.where(s > 0, s, 1.0)
+        return d_mean + ((p - q) ** 2 / s) @ self._bin_weights()

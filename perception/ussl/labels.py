@@ -18,13 +18,19 @@ def prune_edges(
     n_vertices: int,
     delta: float,
     group: np.ndarray | None = None,
+    majority: bool = False,
 ) -> np.ndarray:
     """Which edges of the global graph survive the pruning (4.19).
 
     The share of edge ``(a, b)`` at ``a`` is ``w_ab / sum_c w_ac`` over ``a``'s edges ``(a,
     c)`` with ``c`` in the same group as ``b`` (the same window; with ``group=None``, over
     all of ``a``'s edges). An edge is kept when its share is at least ``delta`` at both ends:
-    a small model that straddles two large ones cannot bridge them.
+    a small model that straddles two large ones cannot bridge them. With ``majority`` an
+    edge must also hold more than half of the shared pixels at both ends: each local model
+    is joined to at most one model of each overlapping window, the one most of its pixels
+    go to, and only when that model's pixels come mostly from it. A local model that mixes
+    two terrains (its pixels split between two models of the next window, none holding a
+    majority) then joins neither, so it cannot fuse them into one label.
 
     Args:
         edges: ``[E, 2]`` int vertex pairs.
@@ -62,7 +68,10 @@ def prune_edges(
     with np.errstate(invalid="ignore", divide="ignore"):
         share_a = np.where(tot_a > 0, wt / np.where(tot_a > 0, tot_a, 1), 0.0)
         share_b = np.where(tot_b > 0, wt / np.where(tot_b > 0, tot_b, 1), 0.0)
-    return (np.minimum(share_a, share_b) >= float(delta)) & (wt > 0)
+    keep = (np.minimum(share_a, share_b) >= float(delta)) & (wt > 0)
+    if majority:
+        keep &= np.minimum(share_a, share_b) > 0.5
+    return keep
 
 
 def global_labels(
@@ -71,17 +80,18 @@ def global_labels(
     n_vertices: int,
     delta: float,
     group: np.ndarray | None = None,
+    majority: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Global labels: connected components of the pruned local-model graph (§9.5).
 
     Args:
-        edges, weights, n_vertices, delta, group: as for :func:`prune_edges`.
+        edges, weights, n_vertices, delta, group, majority: as for :func:`prune_edges`.
 
     Returns:
         ``(labels [n_vertices] int64 component ids 0 .. L - 1, kept [E] bool)``.
     """
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    kept = prune_edges(e, weights, n_vertices, delta, group)
+    kept = prune_edges(e, weights, n_vertices, delta, group, majority)
     n = int(n_vertices)
     k = e[kept]
     adj = coo_matrix((np.ones(len(k)), (k[:, 0], k[:, 1])), shape=(n, n))

@@ -10,38 +10,20 @@ from typing import NamedTuple
 
 import numpy as np
 
+MERGE_RULES = ("looser", "history", "stream")
 
-def similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``s = 1 / (1 + ||a - b||)`` (4.14) along the last axis (broadcasting)."""
+
+def similarity(a: np.ndarray, b: np.ndarray, distance=None) -> np.ndarray:
+    """``s = 1 / (1 + d(a, b))`` (4.14) along the last axis (broadcasting); ``d`` is the
+    Euclidean norm unless a ``distance(a, b)`` function is given."""
+    if distance is not None:
+        return 1.0 / (1.0 + distance(a, b))
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     return 1.0 / (1.0 + np.sqrt((d * d).sum(axis=-1)))
 
 
-def agglomerate(
-    features: np.ndarray, sizes: np.ndarray, edges: np.ndarray, slack: float = 0.1
-) -> tuple[np.ndarray, np.ndarray]:
-    """Agglomerative clustering over a RAG with the learned merge threshold (4.14)-(4.18).
-
-    Every cluster keeps a history of nearest-neighbour similarities: a superpixel's starts
-    with its similarity to its most similar RAG neighbour, ``s_nn(i) = max_{j ~ i} s(i, j)``
-    (4.14)-(4.15), and its threshold is the history mean (4.16). Adjacent pairs are visited
-    best first; the pair ``(a, b)`` merges when ``s(a, b) >= min(mean H_a, mean H_b) -
-    slack`` (4.17), i.e. when it is as similar as the looser of the two clusters has been
-    internally. The merged cluster's history is ``H_a + H_b + [s(a, b)]`` (4.18); its
-    feature is the size-weighted mean. Pairs between regions that differ fall well below
-    both clusters' histories and are never merged, so the number of clusters is learned.
-
-    Args:
-        features: ``[n, F]`` node features.
-        sizes: ``[n]`` positive node weights (pixel counts).
-        edges: ``[E, 2]`` int adjacent node pairs.
-        slack: Subtracted from the threshold (0: the plain history mean; the default 0.1
-            lets a node whose nearest neighbour merged elsewhere first still join).
-
-    Returns:
-        ``(labels [n] int64 consecutive cluster ids, threshold [n] float)``: each node's
-        cluster, and the final history mean of that cluster (NaN for isolated nodes).
-    """
+def _check_graph(features, sizes, edges, slack: float, rule: str):
+    """``(features [n, F], sizes [n], edges [E, 2])`` as arrays, or ValueError."""
     f = np.asarray(features, dtype=float)
     w = np.asarray(sizes, dtype=float)
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -54,17 +36,73 @@ def agglomerate(
         raise ValueError("edges refer to nodes out of range")
     if not np.isfinite(slack):
         raise ValueError(f"slack must be finite, got {slack}")
+    if rule not in MERGE_RULES:
+        raise ValueError(f"rule must be one of {MERGE_RULES}, got {rule!r}")
+    return f, w, e
+
+
+def agglomerate(
+    features: np.ndarray,
+    sizes: np.ndarray,
+    edges: np.ndarray,
+    slack: float = 0.1,
+    rule: str = "looser",
+    distance=None,
+    z: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Agglomerative clustering over a RAG with the learned merge threshold (4.14)-(4.18).
+
+    Every cluster keeps a history of nearest-neighbour similarities: a superpixel's starts
+    with its similarity to its most similar RAG neighbour, ``s_nn(i) = max_{j ~ i} s(i, j)``
+    (4.14)-(4.15), and its threshold is the history mean (4.16). Adjacent pairs are visited
+    best first. With ``rule="looser"`` the pair ``(a, b)`` merges when ``s(a, b) >=
+    min(mean H_a, mean H_b) - slack`` (4.17), i.e. when it is as similar as the looser of
+    the two clusters has been internally. With ``rule="history"`` the pair merges when
+    ``s(a, b)`` is not significantly below either cluster's history: ``s(a, b) >= mean(H_c)
+    - z * std(H_c)`` for both ``c = a, b`` (a one-sided test at ``z`` standard deviations;
+    a history of one value borrows the spread of ``H_a + H_b``; ``slack`` is ignored). A
+    loose cluster cannot take in what a tight neighbour would refuse, and the margin
+    scales with the histories' own spread instead of being a constant on the compressed
+    ``1 / (1 + d)`` scale. With ``rule="stream"`` there is one history for the whole graph
+    (every node's ``s_nn``, then every merge's similarity): the best pair merges while its
+    similarity is at least that history's mean, and the clustering stops at the first pair
+    that is not (all others are less similar); one threshold for every cluster, learned
+    from the graph itself, no slack. The
+    merged cluster's history is ``H_a + H_b + [s(a, b)]`` (4.18); its feature is the
+    size-weighted mean. Pairs between regions that differ fall well below both clusters'
+    histories and are never merged, so the number of clusters is learned.
+
+    Args:
+        features: ``[n, F]`` node features.
+        sizes: ``[n]`` positive node weights (pixel counts).
+        edges: ``[E, 2]`` int adjacent node pairs.
+        slack: Subtracted from the ``"looser"`` threshold (0: the plain history mean; 0.1
+            lets a node whose nearest neighbour merged elsewhere first still join).
+        rule: ``"looser"``, ``"history"`` or ``"stream"`` (see above).
+        z: Standard deviations of the ``"history"`` test.
+        distance: ``d(a, b)`` of features along the last axis (default: Euclidean).
+
+    Returns:
+        ``(labels [n] int64 consecutive cluster ids, threshold [n] float)``: each node's
+        cluster, and the final history mean of that cluster (NaN for isolated nodes).
+    """
+    f, w, e = _check_graph(features, sizes, edges, slack, rule)
+    n = f.shape[0]
+    by_history = rule == "history"
+    stream = rule == "stream"
     e = e[e[:, 0] != e[:, 1]]
     parent = np.arange(n)
     if n == 0 or e.shape[0] == 0:
         return parent.astype(np.int64), np.full(n, np.nan)
-    s0 = similarity(f[e[:, 0]], f[e[:, 1]])  # (4.14)
+    s0 = similarity(f[e[:, 0]], f[e[:, 1]], distance)  # (4.14)
     nn = np.full(n, -np.inf)
     np.maximum.at(nn, e[:, 0], s0)
     np.maximum.at(nn, e[:, 1], s0)
     has = np.isfinite(nn)
     h_sum = np.where(has, nn, 0.0)  # (4.15): history sums and counts per cluster
     h_cnt = has.astype(float)
+    h_sq = h_sum**2
+    g_sum, g_cnt = float(h_sum.sum()), float(h_cnt.sum())
 
     feat = f.copy()
     size = w.copy()
@@ -81,7 +119,15 @@ def agglomerate(
         if not (alive[a] and alive[b]) or va != version[a] or vb != version[b]:
             continue  # stale entry: a cluster changed since
         s_ab = -neg
-        thr = min(h_sum[a] / h_cnt[a], h_sum[b] / h_cnt[b]) - slack  # (4.16)
+        if stream:  # (4.16)-(4.17) on the graph's one history
+            if s_ab < g_sum / g_cnt:
+                break
+            g_sum, g_cnt = g_sum + s_ab, g_cnt + 1.0
+            thr = -np.inf
+        elif by_history:  # (4.16)-(4.17) as a test against each history
+            thr = _history_threshold(h_sum, h_sq, h_cnt, a, b, z)
+        else:
+            thr = min(h_sum[a] / h_cnt[a], h_sum[b] / h_cnt[b]) - slack  # (4.16)
         if s_ab < thr:  # (4.17): not as similar as the clusters are inside
             continue
         wa, wb = size[a], size[b]  # merge b into a
@@ -89,6 +135,7 @@ def agglomerate(
         size[a] = wa + wb
         h_sum[a] += h_sum[b] + s_ab  # (4.18)
         h_cnt[a] += h_cnt[b] + 1.0
+        h_sq[a] += h_sq[b] + s_ab * s_ab
         alive[b] = False
         parent[b] = a
         version[a] += 1
@@ -102,7 +149,7 @@ def agglomerate(
         nbrs[a] -= {a, b}
         if nbrs[a]:
             cs = list(nbrs[a])
-            sims = similarity(feat[a][None], feat[cs])
+            sims = similarity(feat[a][None], feat[cs], distance)
             for c, s in zip(cs, sims.tolist(), strict=True):
                 lo, hi = (a, c) if a < c else (c, a)
                 heapq.heappush(heap, (-s, lo, hi, int(version[lo]), int(version[hi])))
@@ -118,6 +165,24 @@ def agglomerate(
             h_cnt[root] > 0, h_sum[root] / np.where(h_cnt[root] > 0, h_cnt[root], 1), np.nan
         )
     return labels.astype(np.int64), thr
+
+
+def _sd(total: float, sq: float, n: float) -> float:
+    """Sample standard deviation from a sum, a sum of squares and a count (0 for n < 2)."""
+    if n < 2:
+        return 0.0
+    return float(np.sqrt(max(sq - total * total / n, 0.0) / (n - 1.0)))
+
+
+def _history_threshold(h_sum, h_sq, h_cnt, a: int, b: int, z: float) -> float:
+    """``max_c mean(H_c) - z * std(H_c)`` over ``c = a, b``; a one-value history uses the
+    standard deviation of ``H_a + H_b``."""
+    pooled = _sd(h_sum[a] + h_sum[b], h_sq[a] + h_sq[b], h_cnt[a] + h_cnt[b])
+    out = -np.inf
+    for c in (a, b):
+        sd = _sd(h_sum[c], h_sq[c], h_cnt[c]) if h_cnt[c] >= 2 else pooled
+        out = max(out, h_sum[c] / h_cnt[c] - z * sd)
+    return out
 
 
 def window_starts(n_frames: int, p: int) -> np.ndarray:

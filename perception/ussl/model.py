@@ -11,7 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception.ussl.features import ColourTextureFeatures, FeatureExtractor
+from perception.ussl.features import (
+    BlockFeatures,
+    ColourTextureFeatures,
+    FeatureExtractor,
+    feature_distance,
+)
 from perception.ussl.labels import GlobalGraph, global_labels
 from perception.ussl.local import LocalModels, agglomerate
 from perception.ussl.superpixels import FrameSuperpixels, frame_superpixels, temporal_edges
@@ -29,8 +34,18 @@ class USSLConfig:
         min_label_fraction: Global labels with less than this fraction of all local-model
             pixels are folded into the nearest other label (0 keeps all).
         temporal: Join superpixels of consecutive frames in the window RAG.
-        slack: Subtracted from the learned merge threshold (see :func:`agglomerate`): a
-            superpixel whose nearest neighbour merged elsewhere first can still join.
+        slack: Subtracted from the learned merge threshold of the ``"looser"`` rule (see
+            :func:`agglomerate`): a superpixel whose nearest neighbour merged elsewhere
+            first can still join.
+        merge_rule: ``"looser"`` (the looser of the two clusters' history means, less
+            ``slack``), ``"history"`` (not significantly below either history, no slack)
+            or ``"stream"`` (one history per window; merge while at least its mean); see
+            :func:`agglomerate`.
+        merge_z: Standard deviations of the ``"history"`` test (see :func:`agglomerate`).
+        majority: Join local models of overlapping windows only through edges that hold
+            the majority of the shared pixels at both ends (see :func:`prune_edges`).
+        features: Default feature extractor: ``"concat"`` (:class:`ColourTextureFeatures`,
+            Euclidean) or ``"blocks"`` (:class:`BlockFeatures`, per-block distances).
     """
 
     n_segments: int = 150
@@ -40,8 +55,20 @@ class USSLConfig:
     min_label_fraction: float = 0.005
     temporal: bool = True
     slack: float = 0.1
+    merge_rule: str = "looser"
+    merge_z: float = 2.0
+    majority: bool = False
+    features: str = "concat"
+
+    def extractor(self) -> FeatureExtractor:
+        """The default extractor of :attr:`features`."""
+        return BlockFeatures() if self.features == "blocks" else ColourTextureFeatures()
 
     def __post_init__(self) -> None:
+        if self.merge_rule not in ("looser", "history", "stream"):
+            raise ValueError(f"merge_rule must be looser, history or stream: {self.merge_rule!r}")
+        if self.features not in ("concat", "blocks"):
+            raise ValueError(f"features must be 'concat' or 'blocks', got {self.features!r}")
         if int(self.n_segments) < 2:
             raise ValueError(f"n_segments must be >= 2, got {self.n_segments}")
         if not self.compactness > 0:
@@ -76,11 +103,14 @@ class USSLModel:
         return int(self.features.shape[0])
 
     def classify_features(self, features: np.ndarray) -> np.ndarray:
-        """Nearest global label ``[n]`` of feature vectors ``[n, F]`` (squared L2)."""
+        """Nearest global label ``[n]`` of feature vectors ``[n, F]`` (the extractor's
+        distance; squared L2 for one without)."""
         x = np.asarray(features, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.features.shape[1]:
             raise ValueError(f"features must be [n, {self.features.shape[1]}], got {x.shape}")
         c = self.features
+        if getattr(self.extractor, "distance", None) is not None:
+            return nearest(self.extractor, x, c)
         d = (x * x).sum(1)[:, None] - 2.0 * x @ c.T + (c * c).sum(1)[None, :]
         return np.argmin(d, axis=1).astype(np.int64)
 
@@ -121,6 +151,16 @@ class USSLResult:
     def n_labels(self) -> int:
         """Number of global labels learned."""
         return self.model.n_labels
+
+
+def nearest(extractor, x: np.ndarray, centres: np.ndarray, block: int = 256) -> np.ndarray:
+    """Index ``[n]`` of the nearest of ``centres [L, F]`` to each of ``x [n, F]`` under the
+    extractor's distance (:func:`feature_distance`), ``block`` rows at a time."""
+    out = np.empty(x.shape[0], dtype=np.int64)
+    for i in range(0, x.shape[0], block):
+        d = feature_distance(extractor, x[i : i + block, None, :], centres[None])
+        out[i : i + block] = np.argmin(d, axis=1)
+    return out
 
 
 def _window_graph(frames: Sequence[FrameSuperpixels], temporal: bool):
@@ -208,7 +248,11 @@ class StreamFitter:
     def _window(self, s: int, p: int) -> None:
         frames = [sp for t, sp in self.buffer if s <= t < s + p]
         f, w, e, offs = _window_graph(frames, self.config.temporal)
-        lab, _ = agglomerate(f, w, e, self.config.slack)
+        if not self._starts and hasattr(self.extractor, "calibrate"):
+            self.extractor = self.extractor.calibrate(f, e)  # block scales from window 1
+        cfg = self.config
+        dist = getattr(self.extractor, "distance", None)
+        lab, _ = agglomerate(f, w, e, cfg.slack, cfg.merge_rule, dist, cfg.merge_z)
         m = int(lab.max()) + 1
         size, mf = _weighted_means(lab, w, f, m)
         k = len(self._starts)
@@ -253,28 +297,23 @@ class StreamFitter:
             weights = np.concatenate(self._weights)
         else:
             edges, weights = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-        graph = _global_graph(local, edges, weights, self.config)
+        graph = _global_graph(local, edges, weights, self.config, self.extractor)
         n_l = int(graph.label_of_model.max()) + 1
         size, feat = _weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
         self.buffer, self._prev_images = [], {}
         return USSLModel(feat, size, self.config, self.extractor), local, graph
 
 
-def _global_graph(local: LocalModels, edges, weights, config: USSLConfig) -> GlobalGraph:
+def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext) -> GlobalGraph:
     q = local.features.shape[0]
-    comp, kept = global_labels(edges, weights, q, config.delta, local.window)
+    comp, kept = global_labels(edges, weights, q, config.delta, local.window, config.majority)
     n_c = int(comp.max()) + 1
     size, feat = _weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
     if not big.any():
         big[np.argmax(size)] = True
     # fold small components into the nearest big one (by feature)
-    bf = feat[big]
-    nearest = np.empty(feat.shape[0], dtype=np.int64)
-    for i in range(0, feat.shape[0], 512):  # in blocks: [512, n_big, F] at a time
-        d = ((feat[i : i + 512, None, :] - bf[None]) ** 2).sum(-1)
-        nearest[i : i + 512] = np.argmin(d, axis=1)
-    target = np.flatnonzero(big)[nearest]
+    target = np.flatnonzero(big)[nearest(ext, feat, feat[big])]
     target[big] = np.flatnonzero(big)
     _, final = np.unique(target, return_inverse=True)
     label_of_model = final[comp].astype(np.int64)
@@ -292,13 +331,13 @@ def fit_model(
         images: RGB frames ``[h, w, 3]`` uint8 of one size, any number ``N >= 1`` (a
             generator: only one window of superpixels is held at a time).
         config: :class:`USSLConfig` (default settings when None).
-        extractor: The :class:`FeatureExtractor` (default :class:`ColourTextureFeatures`).
+        extractor: The :class:`FeatureExtractor` (default: ``config.extractor()``).
 
     Returns:
         ``(model, N, seconds)``; label frames with :meth:`USSLModel.classify`.
     """
     cfg = USSLConfig() if config is None else config
-    ext = ColourTextureFeatures() if extractor is None else extractor
+    ext = cfg.extractor() if extractor is None else extractor
     if not isinstance(ext, FeatureExtractor):
         raise TypeError("extractor must have a dim and be callable(image, segments, n)")
     t0 = time.perf_counter()
@@ -320,14 +359,14 @@ def fit_stream(
         images: ``N >= 1`` RGB frames ``[h, w, 3]`` uint8 of one size (an iterable: frames
             are cut into superpixels as they come).
         config: :class:`USSLConfig` (default settings when None).
-        extractor: The :class:`FeatureExtractor` (default :class:`ColourTextureFeatures`).
+        extractor: The :class:`FeatureExtractor` (default: ``config.extractor()``).
 
     Returns:
         The :class:`USSLResult`; its ``labels`` are the nearest-global-label classification of
         every frame's superpixels.
     """
     cfg = USSLConfig() if config is None else config
-    ext = ColourTextureFeatures() if extractor is None else extractor
+    ext = cfg.extractor() if extractor is None else extractor
     if not isinstance(ext, FeatureExtractor):
         raise TypeError("extractor must have a dim and be callable(image, segments, n)")
     t0 = time.perf_counter()

@@ -84,8 +84,37 @@ def _bag_options(args):
     )
 
 
+BAG_ONLY = (
+    ("camera", None),
+    ("terrains", None),
+    ("image_topic", None),
+    ("camera_info_topic", None),
+    ("pose_topic", None),
+    ("tf", None),
+    ("every", 1),
+    ("max_frames", None),
+    ("start", None),
+    ("end", None),
+    ("salvage", False),
+)
+
+
+def _bag_only_flags(args) -> list[str]:
+    """The ROS bag options given on the command line (refused for the rendered drive)."""
+    return [
+        "--" + name.replace("_", "-")
+        for name, default in BAG_ONLY
+        if getattr(args, name, default) != default
+    ]
+
+
 def run(args) -> int:
     exp = experiments.pipeline
+    if args.source == RENDERED and (flags := _bag_only_flags(args)):
+        raise ValueError(
+            f"{', '.join(flags)}: for a ROS bag only; the rendered drive has its own camera, "
+            "terrains and poses (rabrl pipeline BAG --camera CAMERA.yaml --terrains ...)"
+        )
     if args.frames is not None and args.frames < 2:
         raise ValueError(f"--frames must be at least 2, got {args.frames}")
     if args.beta is not None and not args.beta > 0:

@@ -29,6 +29,7 @@ from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
 from rabrl_jax.experiments.pipeline.report import ranking, weight_rows, write_table
 from rabrl_jax.experiments.pipeline.stages import (
     evidence_notes,
+    evidence_rows,
     fit_models,
     refine_all,
     reward_basis,
@@ -125,6 +126,8 @@ class BagResult:
         n_labels: USSL labels.
         refined_channels: Channels per ``epsilon``.
         counts_table: Label counts per ``epsilon``.
+        evidence_table: Per label with evidence: its evidence share per terrain, purity,
+            entropy and what the refinement did with it (:func:`evidence_rows`).
         intervals_table: Frames of every terrain and reward interval.
         frames: Frames used; ``frames_without_pose`` dropped for want of a pose.
         pose_source: Where the poses came from (a topic or a TF chain).
@@ -144,6 +147,7 @@ class BagResult:
     n_labels: int
     refined_channels: dict[float, int]
     counts_table: list[dict]
+    evidence_table: list[dict]
     intervals_table: list[dict]
     frames: int
     frames_without_pose: int
@@ -182,10 +186,10 @@ def bag_camera(camera_yaml: str | Path | None, source) -> PinholeCamera:
 def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
     """Pass 1: the USSL model from the stream, and every frame's time and pose."""
     from perception.bags import FrameCounts
-    from perception.ussl import ColourTextureFeatures, StreamFitter
+    from perception.ussl import StreamFitter
 
     t0 = time.perf_counter()
-    fitter = StreamFitter(cfg.ussl, ColourTextureFeatures())
+    fitter = StreamFitter(cfg.ussl, cfg.ussl.extractor())
     counts = FrameCounts()
     times, poses, size = [], [], None
     for fr in source.frames(counts=counts, **opts.frame_args()):
@@ -368,7 +372,8 @@ def run_bag(
     counts, shown, shown_labels = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
     say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
     shares = label_shares(counts)
-    refinements = refine_all(_demo_evidence(plan, fp.times, fp.poses, grid, shares), cfg.epsilon)
+    evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
+    refinements = refine_all(evidence, cfg.epsilon, min_purity=cfg.min_purity)
     ref, names = refinements[cfg.epsilon], list(plan.terrains)
     _check_terrains(ref, names, src.grey)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
@@ -382,6 +387,12 @@ def run_bag(
     fit = _learn(out, plan, fp, phi, grid, cfg) if plan.reward_demos else None
     c = fp.counts
     notes = []
+    split = [f"L{m}" for m in np.flatnonzero(ref.doubtful)]
+    if split:
+        notes.append(
+            f"labels {', '.join(split)} have demonstration evidence split between terrains "
+            f"(purity below {100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md"
+        )
     if c.no_pose:
         notes.append(
             f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
@@ -393,6 +404,7 @@ def run_bag(
         n_labels=fp.model.n_labels,
         refined_channels={e: refinements[e].n_channels for e in SEG_EPSILONS},
         counts_table=_count_rows(refinements),
+        evidence_table=evidence_rows(ref, names),
         intervals_table=iv_rows,
         frames=n,
         frames_without_pose=c.no_pose,
@@ -467,6 +479,14 @@ def _write_bag_tables(out: Path, res: BagResult, name: str, src, fp, cfg) -> Non
         ),
         write_table(res.counts_table, out / "label_counts", "Label counts per epsilon"),
     ]
+    if res.evidence_table:
+        texts.append(
+            write_table(
+                res.evidence_table,
+                out / "label_evidence",
+                "Demonstration evidence per label (share per terrain, purity)",
+            )
+        )
     if res.weights_table:
         texts.insert(0, write_table(res.weights_table, out / "weights", "Weights per model"))
     phi = res.phi

@@ -46,6 +46,8 @@ class PipelineConfig:
         values: The value set ``W``.
         epsilon: RABRL's acceptable risk.
         max_unmapped: Most unmapped channels in the reward basis.
+        min_purity: Evidence purity a label needs to be mapped to a terrain
+            (:func:`perception.refine.refine_labels`; 0: the source's rule).
         runs: Number of planning runs.
         maxent_steps: Gradient steps of the baseline.
     """
@@ -59,6 +61,7 @@ class PipelineConfig:
     values: tuple[float, ...] = VALUES
     epsilon: float = EPSILON
     max_unmapped: int = 2
+    min_purity: float = 0.0
     runs: int = 3
     maxent_steps: int = 150
 

@@ -41,7 +41,9 @@ def _refined_colours(refinement: Refinement, n_labels: int, names: Sequence[str]
     return pal
 
 
-def _legend(ax, colours: Sequence[np.ndarray], labels: Sequence[str], title: str) -> None:
+def _legend(
+    ax, colours: Sequence[np.ndarray], labels: Sequence[str], title: str, ncol: int = 2
+) -> None:
     from matplotlib.patches import Patch
 
     handles = [
@@ -53,7 +55,7 @@ def _legend(ax, colours: Sequence[np.ndarray], labels: Sequence[str], title: str
         title=title,
         loc="upper center",
         bbox_to_anchor=(0.5, -0.02),
-        ncol=2,
+        ncol=ncol,
         fontsize=7,
         title_fontsize=8,
         frameon=False,
@@ -68,7 +70,7 @@ def figure_segmentation(
     refinement: Refinement,
     n_labels: int,
     terrain_names: Sequence[str] = TERRAIN_NAMES,
-) -> None:
+) -> dict:
     """Frames, ground truth, USSL labels and refined labels of (up to) three frames.
 
     Args:
@@ -79,6 +81,9 @@ def figure_segmentation(
         refinement: The refinement at the pipeline's ``epsilon``.
         n_labels: USSL labels.
         terrain_names: Names of the refinement's terrains.
+
+    Returns:
+        What was drawn: ``{"title": str, "legends": {legend title: [entry labels]}}``.
     """
     import matplotlib
 
@@ -89,7 +94,10 @@ def figure_segmentation(
     pal = palette(n_labels)
     ref_pal = _refined_colours(refinement, n_labels, names)
     n = len(labels)
-    fig, axes = plt.subplots(n, 4, figsize=(12, 2.4 * n + 1.6), squeeze=False)
+    shown = sorted({int(v) for lab in labels for v in np.unique(lab)})
+    rows = max(-(-len(shown) // 4), -(-(refinement.n_channels + 1) // 2), 3)
+    legend_h = 0.35 + 0.16 * rows
+    fig, axes = plt.subplots(n, 4, figsize=(12, 2.4 * n + legend_h + 0.5), squeeze=False)
     for r in range(n):
         panels = [(rgb[r], "frame")]
         if gt is not None:
@@ -109,21 +117,32 @@ def figure_segmentation(
     last = axes[-1]
     if gt is not None:
         _legend(last[1], CLASS_COLOURS, CLASS_NAMES, "classes")
-    shown = sorted({int(v) for lab in labels for v in np.unique(lab)})[:6]
-    _legend(last[2], pal[shown], [f"L{m}" for m in shown], "USSL labels (some)")
-    n_t = len(refinement.terrain_channels)
+    _legend(last[2], pal[shown], [f"L{m}" for m in shown], "USSL labels in these frames", 4)
     ref_names = [names[j] for j in refinement.terrain_channels] + [
         f"unmapped L{m}" for m in refinement.unmapped_labels
     ]
     _legend(
         last[3],
-        list(ref_pal[: refinement.n_channels][: n_t + 3]) + [DISCARDED],
-        ref_names[: n_t + 3] + ["discarded"],
-        "refined channels",
+        list(ref_pal[: refinement.n_channels]) + [DISCARDED],
+        ref_names + ["discarded"],
+        f"all {refinement.n_channels} refined channels",
     )
-    fig.tight_layout()
+    fig.suptitle(
+        f"Segmentation of {n} frames: USSL labels and the channels refined from the "
+        f"per-terrain demonstrations (epsilon {refinement.epsilon:g})"
+    )
+    fig.tight_layout(rect=(0, legend_h / (2.4 * n + legend_h + 0.5), 1, 1))
+    drawn = {
+        "title": fig.get_suptitle(),
+        "legends": {
+            lg.get_title().get_text(): [x.get_text() for x in lg.get_texts()]
+            for ax in last
+            if (lg := ax.get_legend()) is not None
+        },
+    }
     fig.savefig(path, dpi=80)
     plt.close(fig)
+    return drawn
 
 
 def figure_paths(

@@ -22,7 +22,7 @@ import numpy as np
 
 from perception.classes import CLASS_NAMES
 
-__all__ = ["main", "terrain_accuracy", "write_second_drive"]
+__all__ = ["main", "terrain_accuracy", "write_bag", "write_drive_bag", "write_second_drive"]
 
 _NS = 1_000_000_000
 BASE = 1_700_000_000 * _NS
@@ -63,17 +63,37 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
     Returns:
         ``(bag, camera_yaml, terrains_yaml)``.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
     from perception.render import render_drive
 
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     rgb, _ = render_drive(scene, cam, poses, look)
+    bag = write_bag(out / "drive2", rgb, poses, cam, dt)
+    return (bag, *_write_yamls(out, scene, cam, poses, dt, map_size))
+
+
+def write_bag(bag: str | Path, images: np.ndarray, poses: np.ndarray, cam, dt: float) -> Path:
+    """Write frames and poses as a ROS2 MCAP bag: ``/front/image_raw`` (``rgb8``),
+    ``/front/camera_info`` (the intrinsics of ``cam``: ``width``, ``height``, ``fx``, ``fy``,
+    ``cx``, ``cy``) and ``/odom``, one frame every ``dt`` seconds. An existing bag folder
+    of that name is replaced.
+
+    Args:
+        bag: The bag folder to write.
+        images: ``[N, h, w, 3]`` uint8 RGB frames.
+        poses: ``[N, 3]`` robot poses ``(x, y, yaw)``.
+        cam: The camera (intrinsics only are written).
+        dt: Seconds between frames.
+
+    Returns:
+        The bag folder.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.ROS2_HUMBLE)
     t = store.types
-    bag = out / "drive2"
+    bag = Path(bag)
     if bag.exists():
         import shutil
 
@@ -98,7 +118,7 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
         )  # fmt: skip
         w.write(cc, BASE, store.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
         vec = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-        for i, (img, (x, y, yaw)) in enumerate(zip(rgb, poses, strict=True)):
+        for i, (img, (x, y, yaw)) in enumerate(zip(images, poses, strict=True)):
             ns = BASE + int(round(i * dt * _NS))
             pose = t["geometry_msgs/msg/Pose"](
                 position=t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
@@ -120,7 +140,7 @@ def write_drive_bag(folder, scene, cam, poses, look, dt: float, map_size) -> tup
                 is_bigendian=0, step=3 * cam.width, data=np.ascontiguousarray(img).reshape(-1),
             )  # fmt: skip
             w.write(ci, ns, store.serialize_cdr(im, "sensor_msgs/msg/Image"))
-    return (bag, *_write_yamls(out, scene, cam, poses, dt, map_size))
+    return bag
 
 
 def _write_yamls(out: Path, scene, cam, poses, dt: float, map_size) -> tuple[Path, Path]:

@@ -87,6 +87,7 @@ def print_summary(res: Any) -> None:
         ("weights", getattr(res, "weights_table", None)),
         ("modified Hausdorff (m)", getattr(res, "hausdorff_table", None)),
         ("segmentation", getattr(res, "segmentation_table", None)),
+        ("label evidence", getattr(res, "evidence_table", None)),
     ):
         if not rows:
             continue

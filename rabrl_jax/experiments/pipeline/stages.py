@@ -14,6 +14,7 @@ from rabrl_jax.experiments.pipeline.config import MODELS, SEG_EPSILONS, Pipeline
 __all__ = [
     "ModelFit",
     "evidence_notes",
+    "evidence_rows",
     "fit_models",
     "label_classes",
     "refine_all",
@@ -26,6 +27,33 @@ def label_classes(joint: np.ndarray) -> np.ndarray:
     """Ground-truth class of each label: the class it overlaps most (-1 for empty labels)."""
     j = np.asarray(joint)
     return np.where(j.sum(axis=0) > 0, j.argmax(axis=0), -1)
+
+
+def evidence_rows(refinement: Refinement, terrain_names: Sequence[str]) -> list[dict]:
+    """One row per label with demonstration evidence: its share of evidence per terrain
+    (``rho``, in %), its purity (the largest share), entropy and what the refinement did
+    with it (``mapped to T``, ``unmapped: evidence split`` or ``discarded: noisy``).
+
+    A user without ground truth sees here which labels are doubtful: a label whose evidence
+    splits between terrains is not mapped to any of them.
+    """
+    r = refinement
+    rows = []
+    for m in np.flatnonzero(r.has_evidence):
+        row: dict = {"label": f"L{m}"}
+        for j, name in enumerate(terrain_names):
+            row[f"{name} %"] = f"{100 * r.rho[m, j]:.0f}"
+        row["purity %"] = f"{100 * r.purity[m]:.0f}"
+        row["entropy"] = f"{r.entropy[m]:.2f}"
+        if r.discarded[m]:
+            fate = "discarded: noisy"
+        elif r.doubtful[m]:
+            fate = "unmapped: evidence split"
+        else:
+            fate = f"mapped to {terrain_names[int(r.assignment[m])]}"
+        row["refined"] = fate
+        rows.append(row)
+    return rows
 
 
 def refine_all(

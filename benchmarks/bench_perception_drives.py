@@ -1,0 +1,189 @@
+"""The perception path on the evaluation suite's drives: terrain right on seen cells.
+
+Each drive of :mod:`perception_drives` (a renderer of its own, not :mod:`perception.render`)
+is written as a ROS2 MCAP bag with ``CameraInfo`` and odometry, plus the camera YAML
+(mounting only) and the terrains YAML (intervals from the true terrain under the robot) a
+user would write, and run through the bag pipeline exactly as ``rabrl pipeline bag`` does
+(USSL -> projection -> refinement -> terrain channels; no reward demonstrations, so no
+reward learning). The perceived map (``phi``) is scored per MDP cell against the true
+terrain at the cell's centre, on the cells the camera saw:
+
+* ``right``: share of the seen cells (any channel > 0) whose largest terrain channel is the
+  true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
+* per terrain: the same, over the seen cells of that terrain.
+
+The first four drives are the tuning set (defaults are chosen on them), the last four the
+held-out set (reported).
+
+    python benchmarks/bench_perception_drives.py [--set tuning|held-out|all] [--frames N]
+        [--out DIR] [--ussl key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import perception_drives as pd  # noqa: E402
+
+
+def intervals(names, truth_under: np.ndarray, times: np.ndarray, trim: int = 2) -> dict:
+    """Terrain intervals ``{name: [[a, b], ...]}`` from the true terrain under the robot."""
+    out: dict[str, list] = {}
+    start = 0
+    for k in range(1, len(truth_under) + 1):
+        if k == len(truth_under) or truth_under[k] != truth_under[start]:
+            a, b = start + trim, k - 1 - trim
+            if b - a >= 2:
+                out.setdefault(names[int(truth_under[start])], []).append(
+                    [float(times[a]), float(times[b])]
+                )
+            start = k
+    return out
+
+
+def write_drive(spec: pd.DriveSpec, folder: Path):
+    """Render ``spec`` and write its bag, camera YAML and terrains YAML into ``folder``."""
+    from perception.camera import PinholeCamera
+    from rabrl_jax.experiments.pipeline.rendered_bag import write_bag
+
+    images, poses, cam, world, _ = pd.render_suite_drive(spec)
+    folder.mkdir(parents=True, exist_ok=True)
+    intr = PinholeCamera(
+        cam.width, cam.height, cam.f, cam.f, (cam.width - 1) / 2, (cam.height - 1) / 2
+    )
+    bag = write_bag(folder / "drive", images, poses, intr, spec.dt)
+    cam_yaml = folder / "camera.yaml"
+    cam_yaml.write_text(
+        yaml.safe_dump(
+            {
+                "mount_height": cam.mount_height,
+                "mount_x": cam.mount_x,
+                "pitch_deg": float(spec.pitch),
+            }
+        )
+    )
+    under = world.terrain_at(poses[:, :2])
+    times = np.arange(len(poses)) * spec.dt
+    terr = folder / "terrains.yaml"
+    terr.write_text(yaml.safe_dump({"terrains": intervals(world.names, under, times)}))
+    return bag, cam_yaml, terr, world
+
+
+def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world) -> dict:
+    """Terrain right on the seen cells (see the module docstring)."""
+    h, w, _ = phi.shape
+    cx = origin[0] + (np.arange(w) + 0.5) * resolution
+    cy = origin[1] + (np.arange(h) + 0.5) * resolution
+    gx, gy = np.meshgrid(cx, cy)
+    truth = world.terrain_at(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(h, w)
+    terr = [i for i, c in enumerate(channels) if c in world.names]
+    un = [i for i, c in enumerate(channels) if c not in world.names]
+    seen = phi.sum(-1) > 0
+    if terr:
+        tm = phi[..., terr]
+        guess = np.asarray([world.names.index(channels[i]) for i in terr])[tm.argmax(-1)]
+        known = tm.max(-1) > (phi[..., un].max(-1) if un else 0.0)
+        ok = (guess == truth) & known & seen
+    else:
+        ok = np.zeros_like(seen)
+    per = {}
+    for j, name in enumerate(world.names):
+        m = seen & (truth == j)
+        if m.any():
+            per[name] = float(ok[m].mean())
+    return {"seen": int(seen.sum()), "right": float(ok.sum() / max(seen.sum(), 1)), "per": per}
+
+
+def run_drive(spec: pd.DriveSpec, folder: Path, config) -> dict:
+    """Write, run and score one drive."""
+    from rabrl_jax.experiments.pipeline.bag import run_bag
+
+    t0 = time.perf_counter()
+    bag, cam_yaml, terr, world = write_drive(spec, folder)
+    t1 = time.perf_counter()
+    res = run_bag(
+        folder / "run", bag, camera_yaml=cam_yaml, terrains_yaml=terr, config=config,
+        figures=False,
+    )  # fmt: skip
+    t2 = time.perf_counter()
+    with np.load(folder / "run" / "features.npz", allow_pickle=False) as z:
+        resolution, origin = float(z["resolution"]), z["origin"]
+    out = score(res.phi, res.channels, resolution, origin, world)
+    out.update(
+        name=spec.name,
+        labels=res.n_labels,
+        channels=res.channels,
+        render_s=t1 - t0,
+        run_s=t2 - t1,
+        ms_per_frame=1000 * (t2 - t1) / max(res.frames, 1),
+    )
+    return out
+
+
+def _parse_overrides(items):
+    out = {}
+    for it in items or []:
+        k, v = it.split("=", 1)
+        out[k] = yaml.safe_load(v)
+    return out
+
+
+def main(argv=None) -> int:
+    from rabrl_jax.experiments.pipeline.config import bag_config
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--set", choices=("tuning", "held-out", "all"), default="all")
+    p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
+    p.add_argument("--out", default="results/perception_drives")
+    p.add_argument("--only", default=None, help="comma-separated drive indices")
+    p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
+    p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
+    args = p.parse_args(argv)
+    drives = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "all": pd.SUITE}[args.set]
+    if args.only:
+        drives = [pd.SUITE[int(i)] for i in args.only.split(",")]
+    cfg = bag_config(False)
+    over = _parse_overrides(args.ussl)
+    if over:
+        cfg = replace(cfg, ussl=replace(cfg.ussl, **over))
+    if args.purity is not None:
+        cfg = replace(cfg, min_purity=args.purity)
+    print(
+        f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
+        f"min_purity={cfg.min_purity}"
+    )
+    rows = []
+    for spec in drives:
+        if args.frames:
+            spec = replace(spec, frames=args.frames)
+        k = pd.SUITE.index(next(s for s in pd.SUITE if s.name == spec.name))
+        part = "tuning" if k < len(pd.TUNING) else "held-out"
+        r = run_drive(spec, Path(args.out) / spec.name.replace(" ", "_"), cfg)
+        per = ", ".join(f"{n} {100 * v:.1f}" for n, v in r["per"].items())
+        print(
+            f"| {k} {r['name']} ({part}) | {100 * r['right']:.1f} % | {per} | {r['labels']} | "
+            f"{r['ms_per_frame']:.0f} ms |",
+            flush=True,
+        )
+        rows.append((part, r))
+    for part in ("tuning", "held-out"):
+        rs = [r for q, r in rows if q == part]
+        if rs:
+            worst = min(v for r in rs for v in r["per"].values())
+            mean = np.mean([r["right"] for r in rs])
+            print(f"{part}: mean {100 * mean:.1f} %, worst terrain {100 * worst:.1f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

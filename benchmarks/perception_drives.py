@@ -1,0 +1,510 @@
+"""An evaluation suite of drives for the perception path, from a renderer of its own (§9.6).
+
+This renderer shares no code with :mod:`perception.render` (only numpy, scipy, OpenCV and
+scikit-image's bundled photographs), so that the perception defaults are not tuned to the
+project's own renderer. It varies what real footage varies:
+
+* textures: scikit-image's grass, gravel and brick photographs and procedural ones (mulch
+  chips, asphalt grain, dirt, pavers, sand ripples), tinted, with a low-frequency colour
+  variation; colours of close brightness;
+* 3-5 terrains per drive, under the route and beside it (bands left and right of a curving
+  route, with wavy borders), seen from a camera whose resolution, focal length, height
+  and pitch differ per drive;
+* light: exposure ramps over the drive, a colour cast, cast shadows (tree shadows fixed in
+  the world), overcast (low contrast, grey sky), distance haze, a tree line on the horizon;
+* sensor: noise, vignetting, defocus blur, JPEG compression.
+
+Ground texture is filtered by the pixel's footprint on the ground (a blur pyramid), as a
+lens and sensor average it. The camera model is the physical pinhole (optical axis pitched
+down by ``pitch`` from the robot's forward axis, principal point at the image centre, pixel
+centres at integer coordinates), written out here from scratch.
+
+:func:`render_suite_drive` returns the frames, poses, the camera and the true terrain
+(a function of map coordinates); ``bench_perception_drives.py`` runs the pipeline on them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter
+from scipy.spatial import cKDTree
+
+TEX = 512
+
+
+def _norm(t: np.ndarray) -> np.ndarray:
+    t = t.astype(np.float32)
+    return np.clip((t - t.mean()) / (t.std() + 1e-6), -3.0, 3.0)
+
+
+@lru_cache(maxsize=1)
+def textures() -> dict[str, np.ndarray]:
+    """Zero-mean, unit-contrast ``[512, 512]`` textures (photographs and procedural)."""
+    from skimage import data
+
+    rng = np.random.default_rng(7)
+    out = {name: _norm(getattr(data, name)()) for name in ("grass", "gravel", "brick")}
+    n = rng.standard_normal((6, TEX, TEX)).astype(np.float32)
+    # mulch: elongated chips at random orientations, dark gaps
+    chips = np.zeros((TEX, TEX), np.float32)
+    for _ in range(2500):
+        x, y = rng.integers(0, TEX, 2)
+        ang = rng.uniform(0, np.pi)
+        ln = rng.uniform(6, 16)
+        dx, dy = np.cos(ang) * ln / 2, np.sin(ang) * ln / 2
+        v = float(rng.uniform(0.3, 1.0))
+        cv2.line(chips, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)), v, 3)
+    out["mulch"] = _norm(gaussian_filter(chips, 0.8, mode="wrap") + 0.15 * n[0])
+    out["asphalt"] = _norm(gaussian_filter(n[1], 0.7, mode="wrap") + 2.0 * (n[1] > 2.7))
+    low = gaussian_filter(n[2], 12.0, mode="wrap")
+    out["dirt"] = _norm(low / low.std() + 0.5 * gaussian_filter(n[3], 1.5, mode="wrap"))
+    yy, xx = np.mgrid[0:TEX, 0:TEX]
+    joints = ((xx % 64) < 4) | (((yy + 32 * ((xx // 64) % 2)) % 128) < 4)
+    out["pavers"] = _norm(-2.5 * joints + 0.4 * gaussian_filter(n[4], 1.0, mode="wrap"))
+    ripples = np.sin(2 * np.pi * (yy + 6 * gaussian_filter(n[5], 20, mode="wrap") * 40) / 24.0)
+    out["sand"] = _norm(ripples + 0.6 * gaussian_filter(n[5], 0.8, mode="wrap"))
+    return out
+
+
+@lru_cache(maxsize=16)
+def _pyramid(name: str) -> np.ndarray:
+    """``[6, 512, 512]``: the texture blurred for footprints of 1, 2, 4, ... 32 texels."""
+    t = textures()[name]
+    return np.stack([t] + [gaussian_filter(t, 0.5 * 2.0**k, mode="wrap") for k in range(1, 6)])
+
+
+@dataclass(frozen=True)
+class Material:
+    """A terrain's appearance: texture, tint (RGB in [0, 1]), contrast, tile size (m)."""
+
+    name: str
+    texture: str
+    tint: tuple[float, float, float]
+    contrast: float = 0.3
+    tile: float = 2.0
+
+
+MATERIALS = {
+    "grass": Material("grass", "grass", (0.30, 0.46, 0.20), 0.35, 2.5),
+    "dry grass": Material("dry grass", "grass", (0.50, 0.48, 0.30), 0.35, 3.0),
+    "gravel": Material("gravel", "gravel", (0.53, 0.51, 0.47), 0.35, 1.5),
+    "paving": Material("paving", "brick", (0.56, 0.47, 0.42), 0.25, 2.0),
+    "pavers": Material("pavers", "pavers", (0.52, 0.50, 0.50), 0.20, 2.0),
+    "mulch": Material("mulch", "mulch", (0.42, 0.29, 0.19), 0.40, 1.5),
+    "asphalt": Material("asphalt", "asphalt", (0.29, 0.29, 0.31), 0.15, 1.5),
+    "dirt": Material("dirt", "dirt", (0.46, 0.37, 0.28), 0.30, 4.0),
+    "sand": Material("sand", "sand", (0.70, 0.63, 0.50), 0.15, 2.0),
+}
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A stretch of the route: ``length`` metres with terrain ``under`` (within
+    ``half_width`` of the route), ``left`` and ``right`` beside it."""
+
+    length: float
+    under: str
+    left: str
+    right: str
+    half_width: float = 2.0
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """One drive of the suite.
+
+    Attributes:
+        name: Short name.
+        segments: The route's stretches, in driving order.
+        bend: Amplitude (m) of the route's sideways curve; ``wavelength`` its period.
+        size: Image ``(width, height)``; ``hfov`` horizontal field of view (deg).
+        height, pitch, mount_x: Camera height (m), pitch down (deg), forward offset (m).
+        frames: Number of frames; ``dt`` seconds between them.
+        light: ``(start, end)`` exposure gain over the drive; ``cast`` RGB colour cast.
+        shadows: Darkening of the tree shadows (0: none); ``overcast``: flat grey light.
+        haze: Haze distance (m); ``treeline``: a tree line on the horizon.
+        noise, vignette, blur: Sensor noise std, corner darkening, defocus sigma (px).
+        jpeg: JPEG quality (0: no compression).
+        seed: Random seed of the layout's borders and the sensor noise.
+    """
+
+    name: str
+    segments: tuple[Segment, ...]
+    bend: float = 3.0
+    wavelength: float = 30.0
+    size: tuple[int, int] = (160, 120)
+    hfov: float = 70.0
+    height: float = 1.0
+    pitch: float = 15.0
+    mount_x: float = 0.2
+    frames: int = 60
+    dt: float = 0.5
+    light: tuple[float, float] = (1.0, 1.0)
+    cast: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    shadows: float = 0.0
+    overcast: bool = False
+    haze: float = 120.0
+    treeline: bool = True
+    noise: float = 0.01
+    vignette: float = 0.2
+    blur: float = 0.0
+    jpeg: int = 0
+    seed: int = 0
+    tint_jitter: dict = field(default_factory=dict)
+
+
+class World:
+    """The drive's ground: the route, the true terrain at any map point, shadows."""
+
+    def __init__(self, spec: DriveSpec, res: float = 0.1):
+        self.spec = spec
+        rng = np.random.default_rng(spec.seed)
+        total = sum(s.length for s in spec.segments)
+        self.length = total
+        s = np.linspace(0.0, total, int(total / 0.05) + 1)
+        phase = rng.uniform(0, 2 * np.pi)
+        y = spec.bend * np.sin(2 * np.pi * s / spec.wavelength + phase)
+        y -= y[0]
+        # arc length reparametrisation of (s, y(s)) so that route stations are metres
+        xy = np.stack([s, y], axis=1)
+        d = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+        self.route = CubicSpline(d, xy)
+        self.route_len = float(d[-1])
+        st = np.linspace(0.0, self.route_len, int(self.route_len / 0.05) + 1)
+        self.st = st
+        self.pts = self.route(st)
+        tan = self.route(st, 1)
+        self.tan = tan / np.linalg.norm(tan, axis=1, keepdims=True)
+        self.tree = cKDTree(self.pts)
+        self.names = sorted({n for g in spec.segments for n in (g.under, g.left, g.right)})
+        ends = np.cumsum([g.length for g in spec.segments]) * self.route_len / total
+        self.ends = ends
+        self.wave = (rng.uniform(0.2, 0.5), rng.uniform(1.5, 3.0), rng.uniform(0, 6.3))
+        # raster of the terrain over the drive's surroundings
+        lo = self.pts.min(0) - 40.0
+        hi = self.pts.max(0) + 40.0
+        self.res, self.lo = res, lo
+        nx, ny = (int(v) for v in np.ceil((hi - lo) / res))
+        cx, cy = (lo[i] + (np.arange(m) + 0.5) * res for i, m in ((0, nx), (1, ny)))
+        gx, gy = np.meshgrid(cx, cy)
+        self.raster = self.terrain_at(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(ny, nx)
+        sh = gaussian_filter(rng.standard_normal((ny // 4 + 1, nx // 4 + 1)), 6.0)
+        sh = cv2.resize((sh > 0.6 * sh.std()).astype(np.float32), (nx, ny))
+        self.shadow = gaussian_filter(sh, 1.5) * float(spec.shadows)
+
+    def terrain_at(self, xy: np.ndarray) -> np.ndarray:
+        """``[n]`` index into :attr:`names` of the true terrain at map points ``[n, 2]``."""
+        _, k = self.tree.query(xy)
+        off = xy - self.pts[k]
+        lat = self.tan[k, 0] * off[:, 1] - self.tan[k, 1] * off[:, 0]  # left positive
+        s = self.st[k]
+        a, wl, ph = self.wave
+        seg = np.searchsorted(self.ends, s + a * np.sin(lat / wl + ph))
+        seg = np.minimum(seg, len(self.ends) - 1)
+        out = np.empty(len(xy), dtype=np.int64)
+        idx = {n: i for i, n in enumerate(self.names)}
+        for j, g in enumerate(self.spec.segments):
+            m = seg == j
+            hw = g.half_width + a * np.sin(s[m] / wl + ph)
+            l = lat[m]
+            out[m] = np.where(
+                np.abs(l) <= hw, idx[g.under], np.where(l > 0, idx[g.left], idx[g.right])
+            )
+        return out
+
+    def lookup(self, xy: np.ndarray, grid: np.ndarray) -> np.ndarray:
+        ij = np.floor((xy - self.lo) / self.res).astype(np.int64)
+        i = np.clip(ij[:, 1], 0, grid.shape[0] - 1)
+        j = np.clip(ij[:, 0], 0, grid.shape[1] - 1)
+        return grid[i, j]
+
+    def poses(self) -> np.ndarray:
+        """``[frames, 3]`` poses along the route (heading along its tangent)."""
+        n = self.spec.frames
+        st = np.linspace(0.5, self.route_len - 0.5, n)
+        p = self.route(st)
+        t = self.route(st, 1)
+        return np.column_stack([p, np.arctan2(t[:, 1], t[:, 0])])
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera: ``width x height`` pixels, focal length ``f`` (px), mounting."""
+
+    width: int
+    height: int
+    f: float
+    mount_height: float
+    pitch: float  # radians, down positive
+    mount_x: float
+
+    @staticmethod
+    def of(spec: DriveSpec) -> Camera:
+        w, h = spec.size
+        f = (w / 2) / np.tan(np.deg2rad(spec.hfov) / 2)
+        return Camera(w, h, float(f), spec.height, float(np.deg2rad(spec.pitch)), spec.mount_x)
+
+    def directions(self) -> np.ndarray:
+        """``[h * w, 3]`` unit ray directions in the robot frame (x fwd, y left, z up)."""
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(float)
+        xc = (u - (self.width - 1) / 2) / self.f
+        yc = (v - (self.height - 1) / 2) / self.f
+        p = self.pitch
+        axis = np.array([np.cos(p), 0.0, -np.sin(p)])
+        right = np.array([0.0, -1.0, 0.0])
+        down = np.array([-np.sin(p), 0.0, -np.cos(p)])
+        d = xc[..., None] * right + yc[..., None] * down + axis
+        d = d.reshape(-1, 3)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _ground_colour(world: World, mats, xy, footprint, shade) -> np.ndarray:
+    """RGB ``[n, 3]`` of ground points ``xy [n, 2]`` seen with ``footprint`` m per pixel."""
+    ter = world.lookup(xy, world.raster)
+    rgb = np.zeros((len(xy), 3))
+    for i, name in enumerate(world.names):
+        m = ter == i
+        if not m.any():
+            continue
+        mat = mats[name]
+        pyr = _pyramid(mat.texture)
+        texel = mat.tile / TEX
+        lvl = np.clip(np.round(np.log2(np.maximum(footprint[m] / texel, 1.0))), 0, 5).astype(int)
+        a = np.floor(xy[m, 0] / mat.tile * TEX).astype(np.int64) % TEX
+        b = np.floor(xy[m, 1] / mat.tile * TEX).astype(np.int64) % TEX
+        v = pyr[lvl, b, a]
+        hue = pyr[5, (b + 200) % TEX, (a + 300) % TEX]  # slow colour variation
+        tint = np.asarray(mat.tint) * (1.0 + 0.06 * hue[:, None] * np.array([1.0, -0.5, 0.7]))
+        rgb[m] = tint * (1.0 + mat.contrast * shade * v)[:, None]
+    return rgb
+
+
+def render_suite_drive(spec: DriveSpec):
+    """Render a drive of the suite.
+
+    Returns:
+        ``(images [N, h, w, 3] uint8, poses [N, 3], camera, world, classes [N, h, w])``:
+        ``classes`` is the true terrain index of each ground pixel (-1 above the horizon).
+    """
+    world = World(spec)
+    cam = Camera.of(spec)
+    mats = {n: MATERIALS[n] for n in world.names}
+    for n, tint in spec.tint_jitter.items():
+        m = mats[n]
+        mats[n] = Material(m.name, m.texture, tint, m.contrast, m.tile)
+    d = cam.directions()
+    h, w = cam.height, cam.width
+    ground = d[:, 2] < -1e-6
+    t = np.where(ground, cam.mount_height / np.where(ground, -d[:, 2], 1.0), np.inf)
+    # footprint of a pixel on the ground: distance / f, stretched by the grazing angle
+    footprint = np.where(ground, t / cam.f / np.maximum(-d[:, 2], 0.02), 0.0)
+    elev = np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1]))
+    azim = np.arctan2(d[:, 1], d[:, 0])
+    poses = world.poses()
+    rng = np.random.default_rng(spec.seed + 1)
+    vv, uu = np.mgrid[0:h, 0:w]
+    r2 = (((uu - w / 2) / (w / 2)) ** 2 + ((vv - h / 2) / (h / 2)) ** 2).reshape(-1, 1)
+    contrast = 0.55 if spec.overcast else 1.0
+    haze_rgb = np.array([0.78, 0.80, 0.82]) if spec.overcast else np.array([0.75, 0.80, 0.88])
+    sky_lo, sky_hi = (
+        (np.array([0.80, 0.80, 0.82]), np.array([0.68, 0.69, 0.72]))
+        if spec.overcast
+        else (np.array([0.80, 0.86, 0.95]), np.array([0.35, 0.55, 0.90]))
+    )
+    images, classes = [], []
+    for k, (x, y, yaw) in enumerate(poses):
+        c, s = np.cos(yaw), np.sin(yaw)
+        rot = np.array([[c, -s], [s, c]])
+        origin = np.array([x, y]) + rot @ np.array([cam.mount_x, 0.0])
+        gp = origin + (t[ground, None] * d[ground, :2]) @ rot.T
+        rgb = np.zeros((h * w, 3))
+        cls = np.full(h * w, -1, dtype=np.int64)
+        cls[ground] = world.lookup(gp, world.raster)
+        classes.append(cls.reshape(h, w))
+        shade = world.lookup(gp, world.shadow) if spec.shadows else np.zeros(len(gp))
+        col = _ground_colour(world, mats, gp, footprint[ground], contrast)
+        rgb[ground] = col * (1.0 - shade)[:, None]
+        sky = ~ground
+        kk = np.clip(elev[sky] / 0.6, 0, 1)[:, None]
+        rgb[sky] = (1 - kk) * sky_lo + kk * sky_hi
+        if spec.treeline:
+            az = azim + yaw
+            top = 0.04 + 0.03 * np.sin(3 * az + spec.seed) + 0.02 * np.sin(11 * az)
+            tree = (elev >= -0.01) & (elev < top)
+            tv = _pyramid("grass")[3, (elev[tree] * 3000).astype(int) % TEX,
+                                   (az[tree] * 500).astype(int) % TEX]  # fmt: skip
+            rgb[tree] = np.array([0.16, 0.24, 0.12]) * (1 + 0.3 * tv)[:, None]
+        dist = np.where(ground, t, 0.0)
+        fog = (1 - np.exp(-dist / spec.haze))[:, None]
+        rgb = np.where(ground[:, None], (1 - fog) * rgb + fog * haze_rgb, rgb)
+        g = spec.light[0] + (spec.light[1] - spec.light[0]) * k / max(len(poses) - 1, 1)
+        rgb = rgb * g * np.asarray(spec.cast)
+        rgb = rgb * (1.0 - spec.vignette * r2 / 2.0)
+        img = rgb.reshape(h, w, 3)
+        if spec.blur:
+            img = cv2.GaussianBlur(img, (0, 0), spec.blur)
+        img = img + spec.noise * rng.standard_normal(img.shape)
+        img8 = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+        if spec.jpeg:
+            ok, buf = cv2.imencode(".jpg", img8[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg])
+            img8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+        images.append(np.ascontiguousarray(img8))
+    return np.stack(images), poses, cam, world, np.stack(classes)
+
+
+S = Segment
+SUITE = (
+    # --- tuning set ---
+    DriveSpec(
+        "park path",
+        (
+            S(14, "gravel", "grass", "grass"),
+            S(14, "grass", "grass", "gravel"),
+            S(14, "asphalt", "grass", "gravel"),
+        ),
+        seed=1,
+        light=(1.05, 0.85),
+        shadows=0.35,
+    ),
+    DriveSpec(
+        "garden",
+        (
+            S(12, "paving", "grass", "mulch"),
+            S(12, "gravel", "mulch", "grass"),
+            S(12, "mulch", "grass", "paving", 1.5),
+            S(10, "grass", "paving", "gravel"),
+        ),
+        size=(320, 240),
+        hfov=80,
+        height=0.7,
+        pitch=20,
+        seed=2,
+        light=(1.0, 0.7),
+        shadows=0.4,
+        vignette=0.35,
+        noise=0.02,
+        bend=4.0,
+        wavelength=22.0,
+    ),
+    DriveSpec(
+        "farm track",
+        (
+            S(15, "dirt", "dry grass", "dry grass"),
+            S(15, "dry grass", "dirt", "grass"),
+            S(12, "grass", "dry grass", "dirt"),
+        ),
+        hfov=60,
+        height=1.3,
+        pitch=12,
+        seed=3,
+        overcast=True,
+        jpeg=60,
+        noise=0.015,
+    ),
+    DriveSpec(
+        "beach car park",
+        (
+            S(12, "asphalt", "sand", "pavers"),
+            S(12, "sand", "dry grass", "asphalt"),
+            S(12, "pavers", "asphalt", "sand"),
+            S(10, "dry grass", "sand", "sand"),
+        ),
+        size=(200, 150),
+        hfov=75,
+        height=0.9,
+        pitch=18,
+        seed=4,
+        light=(1.1, 1.1),
+        cast=(1.05, 1.0, 0.9),
+        blur=0.7,
+        jpeg=75,
+    ),
+    # --- held-out set ---
+    DriveSpec(
+        "school yard",
+        (
+            S(12, "pavers", "grass", "asphalt"),
+            S(12, "asphalt", "pavers", "grass"),
+            S(14, "grass", "asphalt", "gravel"),
+            S(10, "gravel", "grass", "pavers"),
+        ),
+        size=(240, 180),
+        hfov=65,
+        height=1.1,
+        pitch=14,
+        seed=5,
+        light=(0.9, 1.05),
+        shadows=0.3,
+        noise=0.012,
+        jpeg=80,
+    ),
+    DriveSpec(
+        "woodland edge",
+        (
+            S(14, "dirt", "mulch", "grass"),
+            S(12, "mulch", "grass", "dirt"),
+            S(14, "grass", "dirt", "mulch", 2.5),
+        ),
+        size=(160, 120),
+        hfov=90,
+        height=0.6,
+        pitch=22,
+        seed=6,
+        light=(0.95, 0.6),
+        cast=(1.05, 0.92, 0.78),
+        shadows=0.45,
+        vignette=0.4,
+        noise=0.025,
+        bend=5.0,
+        wavelength=25.0,
+    ),
+    DriveSpec(
+        "allotments",
+        (
+            S(12, "gravel", "dry grass", "paving"),
+            S(12, "paving", "gravel", "grass"),
+            S(12, "grass", "paving", "dry grass"),
+            S(12, "dry grass", "grass", "gravel"),
+            S(8, "gravel", "grass", "grass"),
+        ),
+        size=(192, 144),
+        hfov=70,
+        height=1.0,
+        pitch=16,
+        seed=8,
+        overcast=True,
+        noise=0.02,
+        jpeg=50,
+        blur=0.5,
+    ),
+    DriveSpec(
+        "campus",
+        (
+            S(14, "asphalt", "grass", "sand"),
+            S(14, "sand", "asphalt", "mulch"),
+            S(12, "mulch", "sand", "grass"),
+            S(10, "grass", "mulch", "asphalt"),
+        ),
+        size=(256, 192),
+        hfov=85,
+        height=1.4,
+        pitch=10,
+        seed=9,
+        light=(1.15, 0.8),
+        shadows=0.3,
+        noise=0.01,
+        vignette=0.25,
+        bend=6.0,
+        wavelength=35.0,
+        jpeg=70,
+    ),
+)
+"""The eight drives: the first four choose the defaults, the last four report them."""
+
+TUNING = SUITE[:4]
+HELD_OUT = SUITE[4:]
