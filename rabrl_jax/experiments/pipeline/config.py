@@ -16,6 +16,7 @@ __all__ = [
     "SEG_EPSILONS",
     "TERRAIN_NAMES",
     "VALUES",
+    "BAG_MIN_PURITY",
     "BAG_USSL",
     "PipelineConfig",
     "bag_config",
@@ -93,18 +94,25 @@ def default_config(small: bool = False) -> PipelineConfig:
     return PipelineConfig()
 
 
-BAG_USSL = USSLConfig(slack=0.05)
-"""USSL settings of the bag path: a tighter merge slack than the rendered experiment's.
+BAG_USSL = USSLConfig(merge_rule="history", majority=True)
+"""USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
 
-Measured on the second test drive (:mod:`rabrl_jax.experiments.pipeline.rendered_bag`: other
-textures, light and camera height than the renderer the defaults were tuned on), the
-default slack 0.1 merges gravel with the sky (terrain right on 65.9 % of the seen cells);
-0.05 keeps grass, gravel and road apart (93.9 %). The rendered experiment keeps 0.1, the
-setting its published ranking comes from."""
+Local models merge only when the pair's similarity is not significantly below either
+cluster's own history (``merge_rule="history"``: no looser-of-two threshold, no slack), and
+local models of overlapping windows join only through edges holding the majority of the
+shared pixels at both ends (``majority``), so one mixed local model cannot fuse two
+terrains. Chosen on the tuning half of ``benchmarks/bench_perception_drives.py`` (drives of a
+renderer of its own), reported on its held-out half in ``docs/rosbags.md``. The rendered
+experiment keeps the source's rules (:class:`USSLConfig` defaults), the settings its
+published ranking comes from."""
+
+BAG_MIN_PURITY = 0.67
+"""Evidence purity a label needs to be mapped to a terrain on the bag path (two thirds of
+its demonstration evidence on one terrain); a label below it is left unmapped."""
 
 
 def bag_config(small: bool = False) -> PipelineConfig:
-    """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL` (the
-    ``small`` settings are left as they are)."""
+    """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL` and
+    :data:`BAG_MIN_PURITY` (the ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
-    return cfg if small else replace(cfg, ussl=BAG_USSL)
+    return cfg if small else replace(cfg, ussl=BAG_USSL, min_purity=BAG_MIN_PURITY)
