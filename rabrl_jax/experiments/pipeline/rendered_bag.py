@@ -219,7 +219,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--small", action="store_true")
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--first", action="store_true", help="the first renderer's drive instead")
-    p.add_argument("--slack", type=float, default=None, help="the source's USSL rules with this merge slack (default: the bag's rules)")
+    p.add_argument(
+        "--slack",
+        type=float,
+        default=None,
+        help="the source's USSL rules with this merge slack (default: the bag's rules)",
+    )
     args = p.parse_args(argv)
     scene = None
     if args.first:
