@@ -158,4 +158,10 @@ def resolve(prior) -> Prior:
         return prior
     if prior is None:
         raise ValueError("a prior is required (e.g. rabrl_jax.engine.priors.modified_uniform())")
+    if isinstance(prior, str):
+        raise ValueError(
+            f"prior={prior!r}: a prior is an object, not its name: use "
+            "rabrl_jax.priors.uniform(), rabrl_jax.priors.modified_uniform(), "
+            "rabrl_jax.priors.dirichlet(alpha), or a log-prior array [|W|^D]"
+        )
     return from_log_prob(prior)
