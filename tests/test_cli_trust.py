@@ -243,3 +243,24 @@ def test_usage_errors_are_one_line(argv, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and ": error: " in err[0] and "--help" in err[0], err
+
+
+def test_plan_figure_draws_unknown_cells_grey(tmp_path):
+    """Unknown cells are light grey, as the legend says, whatever cost they carry."""
+    from PIL import Image
+
+    from rabrl_jax.cli.commands.plan import draw_plan
+
+    mdp = rj.GridMDP(np.eye(2)[np.zeros((6, 8), int)])
+    cost = np.linspace(1.0, 4.0, 48).reshape(6, 8)
+    unknown = np.zeros((6, 8), bool)
+    unknown[2:4, 5:8] = True  # cells at the top cost
+    grey = np.array([191, 191, 191])
+    counts = []
+    for mask in (None, unknown):
+        f = draw_plan(tmp_path / "p.png", mdp, cost, [], title="t", cbar_label="c", unknown=mask)
+        with Image.open(f) as im:
+            rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
+        counts.append(int(np.all(np.abs(rgb.astype(int) - grey) <= 1, axis=1).sum()))
+    # six of 48 cells: thousands of grey pixels (a few from anti-aliased text without them)
+    assert counts[0] < 500 < 3000 < counts[1], counts

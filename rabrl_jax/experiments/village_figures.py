@@ -138,23 +138,32 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
     tests = vil.scenario.tests
     fig, ax = plt.subplots(figsize=(6, 4.2))
     markers = {t.name: mk for t, mk in zip(tests, "os^Dv", strict=False)}
-    lengths = [r["length_m"] for r in runs] or [0.0]
-    # models side by side: each model's markers shifted by a small fixed step in x, so that
-    # runs of different models at the same point never hide each other
-    dodge = 0.012 * max(max(lengths) - min(lengths), 1.0)
+    points = [
+        (k, t.name, r["length_m"], r["risk"])
+        for k, m in enumerate(models)
+        for t in tests
+        for r in runs
+        if r["model"] == m and r["scenario"] == t.name
+    ]
+    lengths = [p[2] for p in points] or [0.0]
+    step = 0.025 * max(max(lengths) - min(lengths), 1.0)
+    # runs at the same point (any model or scenario) are spread sideways, `step` apart, so
+    # that no marker hides another; every other marker is at its value
+    groups: dict = {}
+    for i, (_, _, x, y) in enumerate(points):
+        groups.setdefault((round(x, 2), round(y, 3)), []).append(i)
+    shift = np.zeros(len(points))
+    for members in groups.values():
+        for j, i in enumerate(members):
+            shift[i] = (j - (len(members) - 1) / 2) * step
+    spread = any(len(g) > 1 for g in groups.values())
     for k, m in enumerate(models):
-        shift = (k - (len(models) - 1) / 2) * dodge
         for t in tests:
-            rs = [
-                (r["length_m"], r["risk"])
-                for r in runs
-                if r["model"] == m and r["scenario"] == t.name
-            ]
-            if rs:
-                a = np.array(rs)
+            idx = [i for i, p in enumerate(points) if p[0] == k and p[1] == t.name]
+            if idx:
                 ax.scatter(
-                    a[:, 0] + shift,
-                    a[:, 1],
+                    [points[i][2] + shift[i] for i in idx],
+                    [points[i][3] for i in idx],
                     facecolors="none",
                     edgecolors=f"C{k}",
                     marker=markers[t.name],
@@ -164,11 +173,8 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
                 )
     ax.set_xlabel("path length (m)")
     ax.set_ylabel("risk (fraction of the path on mud)")
-    ax.set_title(
-        "risk vs path length, one marker per (model, scenario, run)\n"
-        f"models drawn side by side, {dodge:.2f} m apart in x, so that equal runs stay visible",
-        fontsize=9,
-    )
+    note = f"\nruns at the same point are spread sideways, {step:.2f} m apart" if spread else ""
+    ax.set_title(f"risk vs path length, one marker per (model, scenario, run){note}", fontsize=9)
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
     return fig

@@ -198,4 +198,9 @@ def run(args) -> int:
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
+    if scen.tests:
+        cells = "; ".join(
+            f"{t.name} {t.start[0]},{t.start[1]} -> {t.goal[0]},{t.goal[1]}" for t in scen.tests
+        )
+        print(f"tests (rabrl plan {args.scenario} --start R,C --goal R,C): {cells}")
     return 0
