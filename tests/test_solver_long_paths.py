@@ -3,7 +3,13 @@ a 3-wide corridor and a random map with obstacles and a long demonstration, agai
 sparse solve of ``tests/reference.py`` (float64; no value iteration in the reference).
 
 float64 must match to 1e-9 relative (log-likelihood, values, expected visitation); float32
-must match to 1e-4 or warn that float32 cannot hold the digits (naming precision)."""
+must match to 1e-4 or warn that float32 cannot hold the digits (naming precision).
+
+Each map shape compiles three programs per dtype and solver (4-7 s each, to run for
+milliseconds), so the default run shares shapes: the maze and the random map are both
+41x41x3 (only the likelihood, which depends on the demonstration's length, compiles again),
+float32 is checked on the 1x500 corridor (both solvers) and the 1x2000 one, and the variants
+whose solver, dtype and transposition are covered there run with ``-m slow``."""
 
 import warnings
 
@@ -22,7 +28,17 @@ def _corridor(n, width=1):
     return pas, cells
 
 
-def _random_long(seed=3, H=18, W=18, D=3):
+MAZE = 41
+"""Side of the serpentine maze and of the random map (one shape for both: see the module
+docstring)."""
+
+D = 3
+"""Features of the maze (all zero) and of the random map."""
+
+SLOW = pytest.mark.slow
+
+
+def _random_long(seed=3, H=MAZE, W=MAZE, D=D):
     """A random map with obstacles and a long demonstration (a random walk of 80 cells)."""
     phi, pas, rng = ref.random_map(seed, H, W, D, obstacle_frac=0.2)
     cells = ref.random_walk_demo(pas, rng, 80)
@@ -94,8 +110,8 @@ SOLVERS = ["jacobi", "line"]
 def test_serpentine_maze_float64_is_exact(method):
     """41x41 serpentine (802-step demonstration): a fixed cap ``10 (H + W) + 500`` would stop
     the iteration early (log-likelihood 1e-3 off); the map-derived cap does not."""
-    pas, cells = ref.serpentine(41, 41)
-    _check64(np.zeros((41, 41, 1)), pas, cells, np.zeros(1), 3.0, method=method)
+    pas, cells = ref.serpentine(MAZE, MAZE)
+    _check64(np.zeros((MAZE, MAZE, D)), pas, cells, np.zeros(D), 3.0, method=method)
 
 
 def test_auto_picks_the_line_solver_for_mazes_and_corridors_only():
@@ -132,28 +148,40 @@ def test_long_corridor_float32_values_are_not_falsely_converged():
 # more long paths, both dtypes
 
 
+@SLOW  # float64 on long paths with each solver: the maze and the random map
 @pytest.mark.parametrize("method", SOLVERS)
-@pytest.mark.parametrize("n", [300, pytest.param(1000, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("n", [300, 1000])
 def test_corridor_float64(n, method):
     pas, cells = _corridor(n)
     _check64(np.zeros((1, n, 1)), pas, cells, np.zeros(1), 3.5, method=method)
 
 
-@pytest.mark.parametrize(
-    "method,tall",
-    [
-        ("jacobi", False),
-        ("line", False),
-        ("line", True),
-        pytest.param("jacobi", True, marks=pytest.mark.slow),  # Jacobi does not transpose
-    ],
-)
-def test_three_wide_corridor(method, tall):
+THREE_WIDE = [
+    pytest.param("jacobi", False, marks=SLOW),  # Jacobi and the line solver on wide maps:
+    pytest.param("line", False, marks=SLOW),  # the maze, the random map, the 1x500 corridor
+    ("line", True),  # the only tall map in the default run: the line solver transposes it
+    pytest.param("jacobi", True, marks=SLOW),  # Jacobi does not transpose
+]
+
+
+def _three_wide(tall):
     pas, cells = _corridor(250, width=3)
     phi = np.zeros((3, 250, 1))
     if tall:  # the line solver works on the transposed map
         pas, phi, cells = pas.T, phi.transpose(1, 0, 2), cells[:, ::-1]
+    return phi, pas, cells
+
+
+@pytest.mark.parametrize("method,tall", THREE_WIDE)
+def test_three_wide_corridor_float64(method, tall):
+    phi, pas, cells = _three_wide(tall)
     _check64(phi, pas, cells, np.zeros(1), 3.0, method=method)
+
+
+@SLOW  # float32 on long corridors with each solver: test_long_corridor_float32_is_accurate_...
+@pytest.mark.parametrize("method,tall", [("jacobi", False), ("line", False), ("line", True)])
+def test_three_wide_corridor_float32(method, tall):
+    phi, pas, cells = _three_wide(tall)
     _check32(phi, pas, cells, np.zeros(1), 3.0, method=method)
 
 
@@ -161,6 +189,12 @@ def test_three_wide_corridor(method, tall):
 def test_random_map_with_obstacles_and_a_long_demonstration(method):
     phi, pas, cells, w = _random_long()
     _check64(phi, pas, cells, w, 3.0, beta=0.8, method=method)
+
+
+@SLOW  # float32 with each solver: test_long_corridor_float32_is_accurate_or_warns
+@pytest.mark.parametrize("method", SOLVERS)
+def test_random_map_with_obstacles_and_a_long_demonstration_float32(method):
+    phi, pas, cells, w = _random_long()
     _check32(phi, pas, cells, w, 3.0, beta=0.8, method=method)
 
 
