@@ -141,21 +141,21 @@ def time_posterior(mdp, demos, space, kw, repeats=3):
 def time_solve_batch(mdp, arrays, thetas, c, opts, repeats, sub_batch):
     """Best wall time of the batched solve (``posterior.solve_batch``, the posterior's hot
     path) with ``sub_batch`` vectors per sub-batch (``None``: the new automatic size)."""
+    from rabrl_jax.engine import budget, exact
     from rabrl_jax.engine import devices as devices_
-    from rabrl_jax.engine import posterior as posterior_
 
     st = mdp.static(opts)
     devs = devices_.resolve_devices(None)
     G = int(arrays.goals.shape[0])
-    chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
+    chunk = budget.chunk_size_for(mdp, G, budget.DEFAULT_MEMORY_BUDGET, len(devs))
     if sub_batch is None:
-        sub_batch = posterior_.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
+        sub_batch = budget.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
     kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
-    posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+    exact.solve_batch(mdp, arrays, thetas, c, st, **kw)
     best = float("inf")
     for _ in range(repeats + 1):
         t0 = time.perf_counter()
-        posterior_.solve_batch(mdp, arrays, thetas, c, st, **kw)
+        exact.solve_batch(mdp, arrays, thetas, c, st, **kw)
         best = min(best, time.perf_counter() - t0)
     return best
 

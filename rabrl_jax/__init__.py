@@ -11,6 +11,27 @@ posterior, selection, MCMC, sweeps), :mod:`rabrl_jax.nav` (costmaps, planning, m
 :mod:`rabrl_jax.scenarios`, :mod:`rabrl_jax.experiments`, and the CLI :mod:`rabrl_jax.cli`.
 
 The public API is re-exported here, one name per line.
+
+Calling convention
+------------------
+The entry points (:func:`discrete_posterior`, :func:`sweep`, :func:`mcmc_posterior`,
+:func:`suggest_demonstrations`, and the planners of :mod:`rabrl_jax.nav`) take:
+
+- the data positionally: ``(mdp, demos, space)`` for the exact posterior and the sweep,
+  ``(mdp, demos)`` for MCMC, ``(mdp, posterior, ...)`` for what uses a fitted posterior;
+- everything else keyword-only, one name and one meaning each: ``beta`` the demonstrator's
+  confidence (a scalar; the exact posterior also takes a 1-D array and batches it), ``betas``
+  and ``epsilons`` only for a sweep's grid, ``epsilon`` the entropy rule's acceptable risk
+  (default :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` = 0.01 where it has one),
+  ``step_cost`` (``None``: :func:`default_step_cost`), ``options`` the
+  :class:`SolverOptions`, ``key`` a ``jax.random`` key;
+- ``prior=None`` everywhere, meaning the default prior of the space, under which a feature
+  without evidence keeps a uniform marginal and is flagged (§5): the modified uniform prior
+  for the discrete space, the box spanned by the bins for MCMC;
+- execution settings (how it runs, never what it computes) as keywords, the fields of
+  :class:`ExecutionSettings` (``devices=2, memory_budget=..., max_seconds=..., progress=True``),
+  or gathered once as ``settings=ExecutionSettings(...)``; an entry point refuses a setting
+  it has no use for.
 """
 
 from rabrl_jax.engine import priors
@@ -49,8 +70,8 @@ from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.priors import BoxPrior
 from rabrl_jax.engine.priors import DirichletSoftmaxPrior
 from rabrl_jax.engine.priors import GaussianPrior
-from rabrl_jax.engine.posterior import RewardSpace
-from rabrl_jax.engine.posterior import default_step_cost
+from rabrl_jax.engine.reward_space import RewardSpace
+from rabrl_jax.engine.reward_space import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
 from rabrl_jax.scenarios import Scenario
 from rabrl_jax.scenarios import TestCase
@@ -59,11 +80,11 @@ from rabrl_jax.scenarios import save_scenario
 from rabrl_jax.engine.selection import normalized_entropy
 from rabrl_jax.engine.selection import risk_averse_weights
 from rabrl_jax.engine.selection import select_weights
+from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.sweep import ChunkStore
 from rabrl_jax.engine.sweep import StoreMismatch
 from rabrl_jax.engine.sweep import SweepEstimate
 from rabrl_jax.engine.sweep import SweepResult
-from rabrl_jax.engine.sweep import SweepSettings
 from rabrl_jax.engine.sweep import SweepStats
 from rabrl_jax.engine.sweep import estimate_sweep
 from rabrl_jax.engine.sweep import sweep
@@ -96,6 +117,7 @@ __all__ = [
     "Costmap",
     "Demonstration",
     "DirichletSoftmaxPrior",
+    "ExecutionSettings",
     "GaussianPrior",
     "GridMDP",
     "MCMCDiagnostics",
@@ -111,7 +133,6 @@ __all__ = [
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
-    "SweepSettings",
     "SweepStats",
     "TestCase",
     "WelchResult",

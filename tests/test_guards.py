@@ -11,6 +11,7 @@ import pytest
 import rabrl_jax as rj
 from rabrl_jax import cli
 from rabrl_jax.engine import guards
+from rabrl_jax.engine.budget import format_duration
 
 
 @pytest.fixture(scope="module")
@@ -119,18 +120,15 @@ def test_reward_space_that_takes_days_is_refused():
     assert "days" in msg and "would fit (9 values ^ 5 features)" in msg
     assert "raise max_seconds" in msg
     # raising the limit lets it through the guard (not run here)
-    est = guards.check_duration(
-        mdp, [demo], space, [0.3], options=None, devices=None, memory_budget=1 << 30,
-        max_seconds=None,
-    )  # fmt: skip
+    est = rj.estimate_sweep(mdp, [demo], space, betas=[0.3], max_seconds=None)
     assert est.seconds > 86400
 
 
 def test_format_duration():
-    assert guards.format_duration(30) == "30 s"
-    assert guards.format_duration(600) == "10 min"
-    assert guards.format_duration(5 * 3600) == "5.0 h"
-    assert guards.format_duration(13.6 * 86400) == "13.6 days"
+    assert format_duration(30) == "30 s"
+    assert format_duration(600) == "10 min"
+    assert format_duration(5 * 3600) == "5.0 h"
+    assert format_duration(13.6 * 86400) == "13.6 days"
 
 
 def test_every_third_party_import_is_declared():

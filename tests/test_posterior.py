@@ -11,7 +11,7 @@ from scipy.special import logsumexp, softmax
 
 import rabrl_jax as rj
 from rabrl_jax.engine import priors
-from rabrl_jax.engine.posterior import chunk_size_for
+from rabrl_jax.engine.budget import chunk_size_for
 
 
 def _problem(seed=0, D=2, H=6, W=6, n_demos=2, dtype=jnp.float64):
@@ -202,7 +202,7 @@ def test_chunking_and_devices_do_not_change_the_result():
     space = rj.RewardSpace([-2, -1, 0, 1], 3)
     kw = dict(beta=0.4, prior=priors.modified_uniform())
     whole = rj.discrete_posterior(mdp, demos, space, devices=1, **kw)
-    per = rj.engine.posterior.bytes_per_vector(mdp, 2)
+    per = rj.engine.budget.bytes_per_vector(mdp, 2)
     chunked = rj.discrete_posterior(mdp, demos, space, devices=2, memory_budget=5 * per, **kw)
     np.testing.assert_allclose(chunked.log_prob, whole.log_prob, rtol=1e-12, atol=1e-12)
 
@@ -211,7 +211,7 @@ def test_chunking_and_devices_do_not_change_the_result():
 def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     """A chunk solved in sub-batches (lax.map of vmaps, issue 10) gives the likelihoods of the
     single vmap (0) and of the float64 reference, and converges everywhere."""
-    from rabrl_jax.engine import posterior as P
+    from rabrl_jax.engine import exact as P
     from rabrl_jax.engine.mdp import demo_arrays
 
     phi, pas, demos, mdp = _problem(7, D=2, H=7, W=5)
@@ -219,7 +219,7 @@ def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     beta, c = 0.6, 0.6 + math.log(8) + 0.5
     arrays = demo_arrays(mdp, [rj.Demonstration(d) for d in demos])
     thetas = beta * space.weights
-    ll, conv, iters = P.solve_batch(
+    ll, conv, iters, _ = P.solve_batch(
         mdp,
         arrays,
         thetas,
@@ -286,8 +286,9 @@ def test_posterior_input_errors():
         )
     with pytest.raises(ValueError, match="beta"):
         rj.discrete_posterior(mdp, demos, space, beta=[0.3, -1.0], prior=priors.uniform())
-    with pytest.raises(ValueError, match="a prior is required"):
-        rj.discrete_posterior(mdp, demos, space, beta=0.3, prior=None)
+    # no prior: the modified uniform prior (the same default in every entry point)
+    default = rj.discrete_posterior(mdp, demos, space, beta=0.3)
+    np.testing.assert_array_equal(default.log_prior, priors.modified_uniform().log_prob(space))
     with pytest.raises(TypeError, match="RewardSpace"):
         rj.discrete_posterior(mdp, demos, [0, 1], beta=0.3, prior=priors.uniform())
     with pytest.raises(ValueError, match="no demonstrations"):

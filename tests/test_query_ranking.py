@@ -54,10 +54,10 @@ def test_gain_matches_exact_enumeration_on_a_corridor():
     exact = np.array(
         [marg_h(p0, d) - sum(p_k[k] * marg_h(post_k[:, k], d) for k in ks) for d in (0, 1)]
     )
+    post0 = rj.Posterior.from_prior(space, beta=beta, step_cost=c, prior=prior)
     (q,) = suggest_demonstrations(
-        mdp, [], space, [((0, 0), (0, 2))], beta=beta, prior=prior, step_cost=c, num_samples=4000,
-        key=jax.random.key(3), max_steps=200,
-    )  # fmt: skip
+        mdp, post0, [((0, 0), (0, 2))], num_samples=4000, key=jax.random.key(3), max_steps=200
+    )
     assert q.truncated == 0.0
     assert np.all(exact > 0.01)
     np.testing.assert_array_less(np.abs(q.gain - exact), 4 * q.gain_se + 1e-3)
@@ -87,10 +87,8 @@ def test_unseen_terrain_candidate_ranks_first():
     mdp, lab = rooms()
     demo = rj.Demonstration([(3, c) for c in range(8)])  # room L, on asphalt: no mud
     space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], 3)
-    kw = dict(beta=1.0, prior=rj.priors.modified_uniform(), num_samples=64)
-    ranked = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, **kw
-    )
+    post = rj.discrete_posterior(mdp, [demo], space, beta=1.0, prior=rj.priors.modified_uniform())
+    ranked = suggest_demonstrations(mdp, post, CANDIDATES, key=jax.random.key(0), num_samples=64)
     first = ranked[0]
     assert (first.start, first.goal) == ((3, 1), (3, 18))
     assert first.gain[2] > 0.1 and first.gain[2] > 4 * first.gain_se[2]
@@ -103,18 +101,12 @@ def test_unseen_terrain_candidate_ranks_first():
         for p in q.paths:
             assert tuple(p[0]) == q.start and tuple(p[-1]) == q.goal
             assert np.all(mdp.passable_np[p[:, 0], p[:, 1]])
-    # determinism: the same key gives the same draws (here with the posterior computed
-    # outside, which is the same posterior), a different key other draws
-    post = rj.discrete_posterior(mdp, [demo], space, beta=1.0, prior=rj.priors.modified_uniform())
-    again = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(0), epsilon=0.01, posterior=post, **kw
-    )
+    # determinism: the same key gives the same draws, a different key other draws
+    again = suggest_demonstrations(mdp, post, CANDIDATES, key=jax.random.key(0), num_samples=64)
     assert [(q.start, q.goal) for q in again] == [(q.start, q.goal) for q in ranked]
     for a, b in zip(again, ranked, strict=True):
         np.testing.assert_array_equal(a.gain, b.gain)
-    other = suggest_demonstrations(
-        mdp, [demo], space, CANDIDATES, key=jax.random.key(1), epsilon=0.01, posterior=post, **kw
-    )
+    other = suggest_demonstrations(mdp, post, CANDIDATES, key=jax.random.key(1), num_samples=64)
     assert (other[0].start, other[0].goal) == ((3, 1), (3, 18))
     assert not np.array_equal(other[0].gain, first.gain)
 
@@ -126,19 +118,24 @@ def test_candidate_grid_and_errors():
     for s, g in cands:
         assert mdp.passable_np[s] and mdp.passable_np[g] and s != g
     space = rj.RewardSpace([-1.0, 1.0], 3)
-    kw = dict(beta=0.5, prior=rj.priors.uniform(), key=jax.random.key(0), num_samples=4)
+    prior = rj.Posterior.from_prior(
+        space, beta=0.5, step_cost=rj.default_step_cost(mdp, space, 0.5), prior=rj.priors.uniform()
+    )
+    kw = dict(key=jax.random.key(0), num_samples=4)
     with pytest.raises(ValueError, match="cannot be reached"):
-        suggest_demonstrations(mdp, [], space, [((0, 0), (12, 0))], **kw)
+        suggest_demonstrations(mdp, prior, [((0, 0), (12, 0))], **kw)
     with pytest.raises(ValueError, match="impassable"):
-        suggest_demonstrations(mdp, [], space, [((7, 0), (0, 0))], **kw)
+        suggest_demonstrations(mdp, prior, [((7, 0), (0, 0))], **kw)
     with pytest.raises(ValueError, match="off the"):
-        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 40))], **kw)
+        suggest_demonstrations(mdp, prior, [((0, 0), (0, 40))], **kw)
     with pytest.raises(ValueError, match="same cell"):
-        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 0))], **kw)
+        suggest_demonstrations(mdp, prior, [((0, 0), (0, 0))], **kw)
     with pytest.raises(ValueError, match="key"):
-        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], **{**kw, "key": "seven"})
+        suggest_demonstrations(mdp, prior, [((0, 0), (0, 3))], **{**kw, "key": "seven"})
     with pytest.raises(ValueError, match="features"):
-        suggest_demonstrations(mdp, [], space, [((0, 0), (0, 3))], features=[5], **kw)
+        suggest_demonstrations(mdp, prior, [((0, 0), (0, 3))], features=[5], **kw)
+    with pytest.raises(TypeError, match="Posterior"):
+        suggest_demonstrations(mdp, prior.support(), [((0, 0), (0, 3))], **kw)
 
 
 def test_simulated_demonstrations_follow_the_demonstrator():

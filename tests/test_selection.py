@@ -112,7 +112,7 @@ def test_chunking_and_device_count_never_change_the_selected_weights(village_sma
     selects the same risk-averse weights at every epsilon, including epsilon = 0."""
     import jax
 
-    from rabrl_jax.engine.posterior import bytes_per_vector
+    from rabrl_jax.engine.budget import bytes_per_vector
 
     mdp, demos = village_small.mdp, list(village_small.demos)
     space = rj.RewardSpace([-2.0, -1.0, 0.0, 1.0], mdp.num_features)

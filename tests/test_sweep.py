@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import rabrl_jax
-from rabrl_jax.engine import posterior as _posterior
-from rabrl_jax.engine import priors
-from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
+from rabrl_jax.engine import exact, priors
+from rabrl_jax.engine.budget import bytes_per_vector
+from rabrl_jax.engine.sweep import ExecutionSettings, estimate_sweep, sweep
 from rabrl_jax.engine.sweep.store import ChunkStore, digest
 from rabrl_jax.nav.evaluation import PathEvaluator
 
@@ -94,7 +94,7 @@ def test_shapes_and_posterior(problem, reference):
     assert r.risk is None and r.path_length is None
     np.testing.assert_allclose(r.marginals.sum(-1), 1.0)
     # the same posterior as discrete_posterior with the betas batched
-    budget = (CHUNK // 2) * _posterior.bytes_per_vector(mdp, 2)  # the same chunks: no compile
+    budget = (CHUNK // 2) * bytes_per_vector(mdp, 2)  # the same chunks: no compile
     p = rabrl_jax.discrete_posterior(
         mdp,
         demos,
@@ -123,13 +123,13 @@ def test_sharded_equals_unsharded(problem, reference):
 
 def test_epsilon_sweep_needs_no_value_iteration(problem, reference, monkeypatch):
     calls = []
-    real = _posterior.solve_batch
+    real = exact.solve_batch
 
     def counting(mdp, arrays, thetas, *a, **kw):
         calls.append(thetas.shape[0])
         return real(mdp, arrays, thetas, *a, **kw)
 
-    monkeypatch.setattr(_posterior, "solve_batch", counting)
+    monkeypatch.setattr(exact, "solve_batch", counting)
     _, _, space = problem
     one_eps = _run(problem, epsilons=[0.1])
     n_one = len(calls)
@@ -220,7 +220,7 @@ def test_store_reuses_rows_of_other_betas(problem, tmp_path):
 
 
 def test_ctrl_c_keeps_finished_chunks(problem, reference, tmp_path, monkeypatch):
-    real = _posterior.solve_batch
+    real = exact.solve_batch
     calls = []
 
     def interrupted(*a, **kw):
@@ -229,12 +229,12 @@ def test_ctrl_c_keeps_finished_chunks(problem, reference, tmp_path, monkeypatch)
             raise KeyboardInterrupt
         return real(*a, **kw)
 
-    monkeypatch.setattr(_posterior, "solve_batch", interrupted)
+    monkeypatch.setattr(exact, "solve_batch", interrupted)
     store = tmp_path / "s"
     with pytest.raises(KeyboardInterrupt):
         _run(problem, store=store)
     assert len([p for p in store.iterdir() if p.name.startswith("chunk-")]) == 2
-    monkeypatch.setattr(_posterior, "solve_batch", real)
+    monkeypatch.setattr(exact, "solve_batch", real)
     resumed = _run(problem, store=store)
     assert resumed.stats.computed_chunks == reference.stats.num_chunks - 2
     _same(resumed, reference)
@@ -350,9 +350,9 @@ def test_bad_inputs(problem):
 
 
 def test_settings_object_equals_keywords(problem, reference):
-    """``settings=SweepSettings(...)`` and the same fields as keywords give the same sweep."""
+    """``settings=ExecutionSettings(...)`` and the same fields as keywords give the same sweep."""
     mdp, demos, space = problem
-    settings = SweepSettings(devices=2, chunk_size=CHUNK)
+    settings = ExecutionSettings(devices=2, chunk_size=CHUNK)
     r = sweep(
         mdp,
         demos,
@@ -396,7 +396,7 @@ _KILL_SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     sys.path.insert(0, {tests!r})
     import test_sweep as t
-    from rabrl_jax.engine import posterior as P
+    from rabrl_jax.engine import exact as P
     real = P.solve_batch
     def slow(*a, **k):
         out = real(*a, **k)

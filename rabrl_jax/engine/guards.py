@@ -6,7 +6,8 @@ confident wrong answer (§2, 4).
 - :func:`check_reward_scale`: rewards so large that the solver's rounding swamps the
   likelihood (features of magnitude ``1e30``).
 - :func:`check_normalised`: a posterior that does not sum to one after normalisation.
-- :func:`check_duration`: a reward space whose solve would take longer than a limit.
+
+Limits on memory and time are in :mod:`rabrl_jax.engine.budget`.
 
 Each raises a ``ValueError`` that names the cause, the numbers and what to change.
 """
@@ -18,35 +19,17 @@ import math
 import numpy as np
 
 __all__ = [
-    "DEFAULT_MAX_SECONDS",
     "MAX_REWARD_SCALE",
-    "check_duration",
     "check_normalised",
     "check_reward_scale",
     "check_step_cost",
-    "format_duration",
 ]
-
-DEFAULT_MAX_SECONDS = 3600.0
-"""Default limit on the estimated time of :func:`rabrl_jax.discrete_posterior` (1 hour)."""
 
 MAX_REWARD_SCALE = 1e6
 """Largest ``beta * max_s |w . phi(s)|`` accepted. Soft value iteration accumulates rewards
 along paths of hundreds of steps; at this scale float32 (7 significant digits) already
 resolves the log-likelihood only to a few nats, and far above it the posterior is rounding
 noise. Features are meant to be of order 1 (§1)."""
-
-
-def format_duration(seconds: float) -> str:
-    """``"42 s"``, ``"12 min"``, ``"3.5 h"`` or ``"13.6 days"``."""
-    s = float(seconds)
-    if s < 120:
-        return f"{s:.0f} s"
-    if s < 7200:
-        return f"{s / 60:.0f} min"
-    if s < 3 * 86400:
-        return f"{s / 3600:.1f} h"
-    return f"{s / 86400:.1f} days"
 
 
 def _fmt(w) -> str:
@@ -158,43 +141,4 @@ def check_normalised(log_prob: np.ndarray, total_ll: np.ndarray, betas) -> None:
         f"{big:.3g} in magnitude): the rewards beta * w.phi are too large for the solver's "
         f"precision (beta up to {float(np.max(betas)):g}); scale the features to about [0, 1] "
         "or lower beta"
-    )
-
-
-def check_duration(mdp, demos, space, betas, *, options, devices, memory_budget, max_seconds):
-    """Refuse a posterior whose estimated time exceeds ``max_seconds`` (``None``: no limit).
-
-    The estimate is :func:`rabrl_jax.estimate_sweep`'s (map size, goals, an assumed number of
-    sweeps and a throughput per platform; rough).
-
-    Returns:
-      The :class:`rabrl_jax.SweepEstimate`.
-
-    Raises:
-      ValueError: with the estimate and how many weight vectors would fit.
-    """
-    from rabrl_jax.engine.sweep import estimate_sweep
-
-    est = estimate_sweep(
-        mdp,
-        demos,
-        space,
-        betas=betas,
-        options=options,
-        devices=devices,
-        memory_budget=memory_budget,
-    )
-    if max_seconds is None or est.seconds <= float(max_seconds):
-        return est
-    fit = int(est.num_rows * float(max_seconds) / est.seconds)
-    K = space.num_values
-    d_fit = int(math.floor(math.log(max(fit, 1)) / math.log(K))) if fit >= K else 0
-    raise ValueError(
-        f"reward space too large: {est.num_betas} beta(s) x {space.size} weight vectors "
-        f"({K} values ^ {space.num_features} features) on a {mdp.shape[0]}x{mdp.shape[1]} map "
-        f"would take ~{format_duration(est.seconds)} (rough estimate, "
-        f"{est.cell_action_updates:.3g} cell-action updates at {est.throughput:.3g}/s), over "
-        f"max_seconds={float(max_seconds):g}; about {fit} weight vectors would fit "
-        f"({K} values ^ {d_fit} features): use fewer values or features, MCMC "
-        "(rabrl_jax.mcmc_posterior), or raise max_seconds"
     )

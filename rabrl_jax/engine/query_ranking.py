@@ -18,6 +18,7 @@ goal and all their draws.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -32,8 +33,9 @@ from rabrl_jax.engine.mdp.simulate import (
     path_log_likelihoods,
     sample_paths,
 )
-from rabrl_jax.engine.selection import normalized_entropy
-from rabrl_jax.engine.support import DEFAULT_MASS_TOL, Support
+from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.selection import DEFAULT_EPSILON, normalized_entropy
+from rabrl_jax.engine.support import DEFAULT_MASS_TOL
 from rabrl_jax.engine.validation import check_beta, check_cell, check_epsilon
 
 __all__ = [
@@ -125,18 +127,13 @@ def _marginal_entropy(log_prob, digits, K: int):
 
 def suggest_demonstrations(
     mdp: GridMDP,
-    demos,
-    space,
+    posterior: Posterior,
     candidates=None,
     *,
-    beta,
-    prior,
-    step_cost: float | None = None,
-    num_samples: int = 64,
     key,
+    num_samples: int = 64,
     features=None,
-    epsilon: float | None = None,
-    posterior=None,
+    epsilon: float = DEFAULT_EPSILON,
     max_steps: int | None = None,
     mass_tol: float = DEFAULT_MASS_TOL,
     keep_paths: int = 8,
@@ -155,21 +152,17 @@ def suggest_demonstrations(
 
     Args:
       mdp: the grid.
-      demos: the demonstrations the posterior is conditioned on (may be empty: the prior).
-      space: the :class:`rabrl_jax.RewardSpace`.
+      posterior: the fitted :class:`rabrl_jax.Posterior` (one beta) the queries are ranked
+        for; its beta and step cost are the simulated demonstrator's. Before any
+        demonstration: :meth:`rabrl_jax.Posterior.from_prior`.
       candidates: a sequence of ``(start, goal)`` cell pairs, or ``None`` for
         :func:`candidate_grid`.
-      beta: demonstrator confidence (one value).
-      prior: the prior of :func:`rabrl_jax.discrete_posterior`.
-      step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost`.
-      num_samples: Monte Carlo draws per candidate.
       key: a ``jax.random`` key.
+      num_samples: Monte Carlo draws per candidate.
       features: feature indices to score; ``None``: those the entropy rule flags at
-        ``epsilon`` (``H >= 1 - epsilon``), or all features if ``epsilon`` is ``None`` or none
-        is flagged.
-      epsilon: acceptable risk of the entropy rule (§5), used when ``features`` is None.
-      posterior: an already computed :class:`rabrl_jax.Posterior` for ``demos`` (skips the
-        solve; its beta and step cost must match).
+        ``epsilon`` (``H >= 1 - epsilon``), or all features if none is flagged.
+      epsilon: acceptable risk of the entropy rule (§5), used when ``features`` is None
+        (default :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON`, 0.01).
       max_steps: bound on a simulated demonstration's moves; ``None`` is
         ``4 * (H + W)``.
       mass_tol: posterior mass that may be left out of the support
@@ -180,24 +173,21 @@ def suggest_demonstrations(
       The candidates as :class:`Query` objects, highest ``score`` first (ties: input order).
 
     Raises:
-      ValueError: on bad parameters, a candidate cell off the map or on an obstacle, or a
-        goal that cannot be reached from its start.
+      ValueError: on bad parameters, a posterior with several betas, a candidate cell off the
+        map or on an obstacle, or a goal that cannot be reached from its start.
+      TypeError: on a posterior that is not a :class:`rabrl_jax.Posterior`.
     """
-    b, S, T, key = _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon)
+    b, S, T, key = _check_query_args(mdp, posterior, num_samples, max_steps, key, epsilon)
     cand = _check_candidates(mdp, candidates)
-    c, log_prob = _support_log_prob(mdp, demos, space, b, prior, step_cost, posterior)
-    sup = Support.from_log_prob(log_prob, space.weights, mass_tol=mass_tol)
-    idx = sup.index
-    weights_k = space.weights[idx]
+    space, c = posterior.space, float(posterior.step_cost)
+    sup = posterior.support(mass_tol=mass_tol)
     log_p = np.log(sup.prob)
-    digits = np.stack(
-        np.unravel_index(idx, (space.num_values,) * space.num_features), axis=-1
-    )  # [K, D] value index per feature
+    digits = space.digits(sup.index)  # [K, D] value index per feature
     h_now = _marginal_entropy(log_p, digits, space.num_values)
     feats = _scored_features(features, epsilon, h_now, mdp.num_features)
 
     st = mdp.static()
-    thetas = jnp.asarray(b * weights_k, mdp.dtype)
+    thetas = jnp.asarray(b * sup.weights, mdp.dtype)
     results: list[Query | None] = [None] * len(cand)
     goals = []
     for _, g in cand:
@@ -209,8 +199,6 @@ def suggest_demonstrations(
         )
         values = np.asarray(values)
         if not bool(np.all(np.asarray(conv))):
-            import warnings
-
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",
                 RuntimeWarning,
@@ -229,21 +217,27 @@ def suggest_demonstrations(
     return [results[i] for i in order]
 
 
-def _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon):
-    """Checks :func:`suggest_demonstrations`' scalar arguments.
+def _check_query_args(mdp, posterior, num_samples, max_steps, key, epsilon):
+    """Checks :func:`suggest_demonstrations`' posterior and scalar arguments.
 
     Returns:
       ``(beta, num_samples, max_steps, key)``.
     """
-    from rabrl_jax.engine.posterior import RewardSpace
-
-    if not isinstance(space, RewardSpace):
-        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
+    if not isinstance(posterior, Posterior):
+        raise TypeError(
+            "posterior must be a rabrl_jax.Posterior (an exact posterior: the query gains "
+            f"update it exactly), got {type(posterior).__name__}"
+        )
+    space = posterior.space
     if space.num_features != mdp.num_features:
         raise ValueError(
-            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
+            f"the posterior has {space.num_features} features but the map has {mdp.num_features}"
         )
-    b = check_beta(beta)
+    if np.ndim(posterior.beta) != 0:
+        raise ValueError(
+            f"the posterior has several betas ({np.size(posterior.beta)}): fit it with one beta"
+        )
+    b = check_beta(posterior.beta)
     S = int(num_samples)
     if S != num_samples or S < 1:
         raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
@@ -256,8 +250,7 @@ def _check_query_args(mdp, space, beta, num_samples, max_steps, key, epsilon):
         jax.random.fold_in(key, 0)
     except (TypeError, ValueError):
         raise ValueError("key must be a jax.random key, e.g. jax.random.key(0)") from None
-    if epsilon is not None:
-        check_epsilon(epsilon)
+    check_epsilon(epsilon)
     return b, S, T, key
 
 
@@ -292,43 +285,11 @@ def _check_candidates(mdp, candidates):
     return cand
 
 
-def _support_log_prob(mdp, demos, space, b, prior, step_cost, posterior):
-    """The step cost and the log-posterior ``[N]`` over the space given ``demos`` (§11.2).
-
-    Returns:
-      ``(step_cost, log_prob [N] float64)``: from ``posterior`` if given (after checking its
-      beta and step cost), else the solved posterior, else the prior (no demonstrations).
-    """
-    from rabrl_jax.engine.posterior import default_step_cost, discrete_posterior
-
-    demo_list = [] if demos is None else list(demos)
-    c = default_step_cost(mdp, space, b) if step_cost is None else float(step_cost)
-    if not math.isfinite(c):
-        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
-    if posterior is None:
-        if demo_list:
-            posterior = discrete_posterior(mdp, demo_list, space, beta=b, prior=prior, step_cost=c)
-            log_prob = np.asarray(posterior.log_prob, np.float64)
-        else:
-            from rabrl_jax.engine import priors as _priors
-
-            log_prob = _priors.resolve(prior).log_prob(space)
-    else:
-        if np.ndim(posterior.beta) != 0 or not math.isclose(float(posterior.beta), b):
-            raise ValueError(f"posterior was fitted with beta {posterior.beta}, not {b}")
-        if not math.isclose(float(posterior.step_cost), c):
-            raise ValueError(f"posterior was fitted with step cost {posterior.step_cost}, not {c}")
-        log_prob = np.asarray(posterior.log_prob, np.float64)
-    return c, log_prob
-
-
 def _scored_features(features, epsilon, h_now, D):
     """The feature indices to score: ``features``, else those flagged at ``epsilon``, else all."""
     if features is None:
-        if epsilon is not None:
-            flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
-            return flagged if flagged.size else np.arange(D)
-        return np.arange(D)
+        flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
+        return flagged if flagged.size else np.arange(D)
     feats = np.atleast_1d(np.asarray(features, np.int64))
     if feats.size == 0 or np.any((feats < 0) | (feats >= D)):
         raise ValueError(f"features must be indices in 0..{D - 1}, got {features!r}")

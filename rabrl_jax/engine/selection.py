@@ -12,6 +12,10 @@ import numpy as np
 
 from rabrl_jax.engine.validation import check_epsilon
 
+DEFAULT_EPSILON = 0.01
+"""The project's default acceptable risk of the entropy rule (§5): a feature is flagged as
+uncertain when ``H >= 1 - 0.01`` (the village experiment, ``rabrl fit``, ``rabrl query``)."""
+
 ENTROPY_RTOL = 1e-6
 """Relative tolerance of the threshold ``H >= 1 - epsilon`` (§5): a feature counts as
 uncertain when ``H >= (1 - epsilon) (1 - ENTROPY_RTOL)``.

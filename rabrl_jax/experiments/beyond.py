@@ -186,9 +186,8 @@ def active_learning(
                 k_round = jax.random.fold_in(key, rnd)
                 if strategy == "active":
                     ranked = suggest_demonstrations(
-                        mdp, [], space, cands, beta=vexp.BETA, prior=None, step_cost=c,
-                        num_samples=num_draws, key=jax.random.fold_in(k_round, 1),
-                        features=[mud], posterior=post,
+                        mdp, post, cands, num_samples=num_draws,
+                        key=jax.random.fold_in(k_round, 1), features=[mud],
                     )  # fmt: skip
                     q = (ranked[0].start, ranked[0].goal)
                 else:

@@ -119,7 +119,6 @@ def draw_queries(path, scen, queries, feature_names, scored) -> Path:
 def run(args) -> int:
     import jax
 
-    import rabrl_jax as rj
     from rabrl_jax.engine.query_ranking import candidate_grid, suggest_demonstrations
     from rabrl_jax.scenarios import load_scenario
 
@@ -143,16 +142,11 @@ def run(args) -> int:
         raise ValueError("no pair of connected candidate cells on this map; raise --points")
     ranked = suggest_demonstrations(
         mdp,
-        list(scen.demos),
-        post.space,
+        post,
         cands,
-        beta=args.beta,
-        prior=rj.priors.modified_uniform(),
-        step_cost=post.step_cost,
         num_samples=args.samples,
         key=jax.random.key(args.seed),
         epsilon=args.epsilon,
-        posterior=post,
     )
     names = list(scen.terrains)
     h = post.entropy()

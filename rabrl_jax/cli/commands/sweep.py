@@ -143,8 +143,8 @@ def run(args) -> int:
     import jax.numpy as jnp
 
     from rabrl_jax.engine import priors
-    from rabrl_jax.engine.posterior import RewardSpace, default_step_cost
-    from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
+    from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
+    from rabrl_jax.engine.sweep import ExecutionSettings, estimate_sweep, sweep
     from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
 
@@ -163,7 +163,7 @@ def run(args) -> int:
     if scen.tests and scen.dangerous is not None:
         reference = float(space.values.max())
         evaluate = PathEvaluator(scen.mdp, scen.tests, scen.dangerous_index, reference)
-    settings = SweepSettings(
+    settings = ExecutionSettings(
         devices=args.devices,
         memory_budget=int(args.memory_budget * 2**20),
         max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,

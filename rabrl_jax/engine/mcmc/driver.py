@@ -10,12 +10,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.mcmc.chains import SAMPLERS, chain_dtype, compiled, run_chains
 from rabrl_jax.engine.mcmc.density import BOUND_MARGIN, IRLData, IRLDensity, UserDensity
 from rabrl_jax.engine.mcmc.diagnostics import check_bins, diagnose, warning_list
 from rabrl_jax.engine.mcmc.result import MCMCDiagnostics, MCMCResult
 from rabrl_jax.engine.mdp import GridMDP, SolverOptions, check_solves, demo_arrays
 from rabrl_jax.engine.priors.continuous import resolve_continuous
+from rabrl_jax.engine.reward_space import default_step_cost
+from rabrl_jax.engine.validation import check_beta
 
 __all__ = ["mcmc_posterior", "sample_log_density"]
 
@@ -212,11 +215,12 @@ def mcmc_posterior(
     sampler: str = "nuts",
     bins=None,
     options: SolverOptions | None = None,
-    progress: bool = False,
     initial_position=None,
     min_ess: float | None = None,
     max_rhat: float = 1.01,
     warm_start: bool = False,
+    settings: ExecutionSettings | None = None,
+    **overrides,
 ) -> MCMCResult:
     """Sample the continuous posterior ``p(w | demos)`` over ``w in R^D`` (§4).
 
@@ -244,7 +248,6 @@ def mcmc_posterior(
       bins: bin centres for the histogram marginals; ``None`` is ``W = (-2, -1, 0, 1)``.
       options: :class:`rabrl_jax.SolverOptions`. ``horizon=K`` differentiates through ``K``
         sweeps instead of the adjoint (slower; see :data:`GRADIENT_FIGURES`).
-      progress: show a progress bar over samples (sampling runs in 10 chunks).
       initial_position: ``[D]`` or ``[C, D]`` weights to start from; ``None`` starts every
         chain at the prior's centre plus ``N(0, 0.1^2)`` jitter in the sampler's space.
       min_ess: warn when a feature's bulk ESS is below this; ``None`` is ``100 * num_chains``.
@@ -257,6 +260,10 @@ def mcmc_posterior(
         transition (blackjax's kernel does not return the values). Warm-up always starts
         cold. The saving is bounded by how far a change travels per sweep (one cell): on the
         64x64 benchmark a warm solve takes 80 sweeps against 96 cold (``docs/benchmarks.md``).
+      settings: :class:`rabrl_jax.ExecutionSettings`; the sampler uses ``progress`` (a bar
+        over samples; sampling runs in 10 chunks).
+      **overrides: fields of :class:`rabrl_jax.ExecutionSettings` to replace, e.g.
+        ``progress=True``.
 
     Returns:
       :class:`MCMCResult` with ``samples [C, S, D]``.
@@ -265,11 +272,10 @@ def mcmc_posterior(
       ValueError: zero chains, a bad sampler name or counts, non-finite initial positions, an
         initial position outside the prior's support or outside the convergent region of the
         step cost, a prior of the wrong size, a step cost that lets no weight converge.
-      TypeError: a discrete prior from :mod:`rabrl_jax.engine.priors`.
+      TypeError: a discrete prior from :mod:`rabrl_jax.engine.priors`, or an execution
+        setting other than ``progress``.
     """
-    from rabrl_jax.engine.posterior import default_step_cost
-    from rabrl_jax.engine.validation import check_beta
-
+    progress = ExecutionSettings.make(settings, **overrides).only("progress", "mcmc_posterior")
     sampler = _check_sampler(sampler)
     C, num_samples, num_warmup = _check_counts(num_chains, num_samples, num_warmup)
     key = _check_key(key)

@@ -10,10 +10,10 @@ on the costmap of each cell's weights and reports the risk and path length (§7)
 
 The package, one concept a module:
 
-- :mod:`~rabrl_jax.engine.sweep.plan`: :class:`SweepSettings`, :func:`estimate_sweep` and the
-  guard rails (chunk sizes, memory, time; refusals say what would fit);
 - :mod:`~rabrl_jax.engine.sweep.run`: :func:`sweep` as stages (prepare, open the store, solve
-  this process's chunks, wait for the others', summarise);
+  this process's chunks, wait for the others', summarise), on the pipeline it shares with
+  :func:`rabrl_jax.discrete_posterior` (:mod:`rabrl_jax.engine.exact`: checks, plan and guard
+  rails of :mod:`rabrl_jax.engine.budget`, the batched solve, assembly);
 - :mod:`~rabrl_jax.engine.sweep.result`: :class:`SweepResult` and :class:`SweepStats`;
 - :mod:`~rabrl_jax.engine.sweep.store`: the atomic, resumable chunk store and its format.
 
@@ -65,12 +65,8 @@ host that dies loses only its unfinished chunks: start it again (or any process 
 ``processes=(0, 1)``) to finish them.
 """
 
-from rabrl_jax.engine.sweep.plan import (
-    DEFAULT_THROUGHPUT,
-    SweepEstimate,
-    SweepSettings,
-    estimate_sweep,
-)
+from rabrl_jax.engine.budget import DEFAULT_THROUGHPUT, ExecutionSettings, SweepEstimate
+from rabrl_jax.engine.exact import estimate_sweep
 from rabrl_jax.engine.sweep.result import SweepResult, SweepStats
 from rabrl_jax.engine.sweep.run import Evaluator, input_key, sweep
 from rabrl_jax.engine.sweep.store import ChunkStore, StoreMismatch
@@ -80,9 +76,9 @@ __all__ = [
     "ChunkStore",
     "Evaluator",
     "StoreMismatch",
+    "ExecutionSettings",
     "SweepEstimate",
     "SweepResult",
-    "SweepSettings",
     "SweepStats",
     "estimate_sweep",
     "input_key",

@@ -9,8 +9,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from rabrl_jax.engine import selection
+from rabrl_jax.engine.budget import SweepEstimate
 from rabrl_jax.engine.posterior import Posterior
-from rabrl_jax.engine.sweep.plan import SweepEstimate
 
 __all__ = ["SweepResult", "SweepStats"]
 

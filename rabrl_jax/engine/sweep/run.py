@@ -11,36 +11,21 @@ risk-averse weights (§5), and the planned risk of the test cases (§7).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import NamedTuple, Protocol
 
 import jax
 import numpy as np
 
-from rabrl_jax.engine import guards, selection
-from rabrl_jax.engine import posterior as posterior_
-from rabrl_jax.engine import priors as priors_
-from rabrl_jax.engine.devices import resolve_devices
-from rabrl_jax.engine.mdp import (
-    DemoArrays,
-    GridMDP,
-    SolverOptions,
-    SolveSpec,
-    as_demo_list,
-    demo_arrays,
-)
-from rabrl_jax.engine.posterior import RewardSpace
-from rabrl_jax.engine.sweep.plan import (
-    SweepEstimate,
-    SweepSettings,
-    check_processes,
-    guard,
-    make_plan,
-)
+from rabrl_jax.engine import exact, selection
+from rabrl_jax.engine.budget import ExecutionSettings, check_processes
+from rabrl_jax.engine.exact import Problem, Reduction
+from rabrl_jax.engine.mdp import GridMDP, SolverOptions, SolveSpec
+from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.reward_space import RewardSpace
 from rabrl_jax.engine.sweep.result import SweepResult, SweepStats
 from rabrl_jax.engine.sweep.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
-from rabrl_jax.engine.validation import check_betas, check_epsilon
+from rabrl_jax.engine.validation import check_epsilon
 
 __all__ = [
     "Evaluator",
@@ -68,11 +53,20 @@ class Evaluator(Protocol):
 # the store
 
 
-def input_key(mdp: GridMDP, arrays, space: RewardSpace, step_cost: float, st: SolveSpec) -> dict:
+def input_key(
+    mdp: GridMDP,
+    arrays,
+    space: RewardSpace,
+    step_cost: float,
+    st: SolveSpec,
+    reduced: Reduction | None = None,
+) -> dict:
     """``{name: digest}`` of every input the likelihood chunks depend on (the store's key).
 
-    The betas are not in it: every stored row records its beta."""
-    return {
+    The betas are not in it: every stored row records its beta. When only the features the
+    map holds are solved (``reduced`` with an index), the stored rows are rows of that
+    smaller space, and the key names those features."""
+    key = {
         "map": digest(
             mdp.features_np,
             mdp.passable_np,
@@ -85,6 +79,9 @@ def input_key(mdp: GridMDP, arrays, space: RewardSpace, step_cost: float, st: So
         "step cost": digest(float(step_cost)),
         "solver": digest(tuple(st)),
     }
+    if reduced is not None and reduced.reduced:
+        key["solved features"] = digest(np.asarray(reduced.seen, np.int64))
+    return key
 
 
 class Rows(NamedTuple):
@@ -155,62 +152,6 @@ def fill_from_store(store: ChunkStore, rows: Rows, betas: np.ndarray) -> int:
 # the stages
 
 
-class Problem(NamedTuple):
-    """A checked sweep problem and its plan (what :func:`prepare` returns)."""
-
-    mdp: GridMDP
-    space: RewardSpace
-    arrays: DemoArrays
-    betas: np.ndarray
-    epsilons: np.ndarray
-    log_prior: np.ndarray
-    step_cost: float
-    st: SolveSpec
-    devices: list
-    processes: tuple[int, int]
-    estimate: SweepEstimate
-
-
-def prepare(
-    mdp, demos, space, betas, epsilons, prior, step_cost, store, options, settings
-) -> Problem:
-    """Check the inputs, plan the chunks and apply the guard rails (before any solve).
-
-    Raises:
-      TypeError, ValueError: on bad input or a sweep that does not fit.
-    """
-    if not isinstance(mdp, GridMDP):
-        raise TypeError(f"mdp must be a GridMDP, got {type(mdp).__name__}")
-    if not isinstance(space, RewardSpace):
-        raise TypeError(f"space must be a RewardSpace, got {type(space).__name__}")
-    if space.num_features != mdp.num_features:
-        raise ValueError(
-            f"the reward space has {space.num_features} features but the map has {mdp.num_features}"
-        )
-    betas_arr, _ = check_betas(betas)
-    eps, _ = check_epsilon(epsilons)
-    proc = check_processes(settings.processes)
-    if proc[1] > 1 and store is None:
-        raise ValueError("a sweep shared by several processes needs a store on a shared disk")
-    prior = priors_.resolve(prior)
-    arrays = demo_arrays(mdp, as_demo_list(demos))
-    st = mdp.static(options)
-    devs = resolve_devices(settings.devices)
-    default_c = posterior_.default_step_cost(mdp, space, betas_arr)
-    c = float(default_c if step_cost is None else step_cost)
-    if not math.isfinite(c):
-        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
-    guards.check_reward_scale(mdp, space, betas_arr)
-    guards.check_step_cost(mdp, space, betas_arr, c, st, default_c)
-    G, M = int(arrays.goals.shape[0]), int(arrays.cells.shape[0])
-    est = make_plan(mdp, G, M, space, betas_arr.size, devs, settings, proc, st)
-    guard(est, devs, settings)
-    log_prior = prior.log_prob(space)
-    if not np.any(np.isfinite(log_prior)):
-        raise ValueError("the prior gives probability 0 to every weight vector")
-    return Problem(mdp, space, arrays, betas_arr, eps, log_prior, c, st, devs, proc, est)
-
-
 def open_store(path, p: Problem, rows: Rows, step_cost_given: bool) -> ChunkStore:
     """Open (or create) the chunk store for ``p`` at ``path`` and load its finished rows.
 
@@ -231,7 +172,8 @@ def open_store(path, p: Problem, rows: Rows, step_cost_given: bool) -> ChunkStor
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     try:
-        store = ChunkStore(path, input_key(p.mdp, p.arrays, p.space, p.step_cost, p.st), info)
+        key = input_key(p.mdp, p.arrays, p.space, p.step_cost, p.st, p.reduced)
+        store = ChunkStore(path, key, info)
     except StoreMismatch as e:
         old_c = e.info.get("step_cost")
         if not step_cost_given and e.different == ["step cost"] and old_c is not None:
@@ -257,7 +199,7 @@ class Work(NamedTuple):
 def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     """Solve this process's chunks (``k % count == index``) that are not yet done, saving each
     to ``store``; every chunk is padded to one shape so that JAX compiles once."""
-    N, D = p.space.size, p.space.num_features
+    N = p.reduced.space.size
     chunk, ndev = p.estimate.chunk, len(p.devices)
     G = int(p.arrays.goals.shape[0])
     total = rows.done.size
@@ -265,19 +207,19 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     index, count = p.processes
     todo = [(s, e) for k, (s, e) in enumerate(grid) if k % count == index]
     todo = [(s, e) for s, e in todo if not rows.done[s:e].all()]
-    weights_all = p.space.weights
     H, W = p.mdp.shape
     cell_actions = H * W * p.mdp.num_actions
     seconds = updates = executed = 0.0
     for s, e in todo:
         idx = np.arange(s, e)
-        block = np.empty((chunk, D), np.float64)  # one compiled shape for every chunk:
-        block[: e - s] = p.betas[idx // N, None] * weights_all[idx % N]
+        block = np.empty((chunk, p.space.num_features), np.float64)  # one shape for all chunks:
+        block[: e - s] = p.thetas(s, e)
         block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
         t0 = time.perf_counter()
-        a, b, i = posterior_.solve_batch(
+        batch = exact.solve_batch(
             p.mdp, p.arrays, block, p.step_cost, p.st, chunk=chunk, devices=p.devices
         )
+        a, b, i = batch.ll, batch.conv, batch.iters
         seconds += time.perf_counter() - t0
         slowest = i.reshape(ndev, chunk // ndev, G).max(axis=1)  # [devices, G]
         executed += float(slowest.sum()) * (chunk // ndev) * cell_actions
@@ -332,34 +274,25 @@ def evaluate_cells(weights: np.ndarray, evaluate: Evaluator):
     return risk, length
 
 
-def summarise(p: Problem, rows: Rows, solve_seconds: float, evaluate: Evaluator | None):
+def summarise(
+    p: Problem, eps: np.ndarray, rows: Rows, solve_seconds: float, evaluate: Evaluator | None
+):
     """The posterior ``[B, N]`` (§4), marginals, entropies, means and risk-averse weights
-    (§5), and the planned risk and length of the tests (§7), as a :class:`SweepResult`
-    without its stats."""
-    post = posterior_.assemble_posterior(
-        p.space,
-        p.betas,
-        False,
-        p.step_cost,
-        p.arrays,
-        rows.ll,
-        rows.conv,
-        rows.iters,
-        p.log_prior,
-        solve_seconds,
-    )
+    (§5) for the epsilons ``eps [E]``, and the planned risk and length of the tests (§7), as
+    a :class:`SweepResult` without its stats."""
+    ll, conv, iters = exact.expand(p, rows.ll, rows.conv, rows.iters)
+    assembled = exact.assemble(p, ll, conv, iters, solve_seconds, stacklevel=4)
+    post = Posterior.from_assembled(p._replace(scalar=False), assembled)
     marg = post.marginals()  # [B, D, K]
     ent = selection.normalized_entropy(marg)
     mean = marg @ p.space.values
-    weights = selection.select_weights(marg, p.space.values, p.epsilons)  # [B, E, D]
+    weights = selection.select_weights(marg, p.space.values, eps)  # [B, E, D]
     risk = length = None
     names: tuple[str, ...] = ()
     if evaluate is not None:
         risk, length = evaluate_cells(weights, evaluate)
         names = tuple(evaluate.names)
-    return SweepResult(
-        post, p.betas, p.epsilons, marg, ent, mean, weights, risk, length, names, None
-    )
+    return SweepResult(post, p.betas, eps, marg, ent, mean, weights, risk, length, names, None)
 
 
 def _progress_bar(progress, total: int, loaded: int):
@@ -385,12 +318,12 @@ def sweep(
     *,
     betas,
     epsilons,
-    prior,
+    prior=None,
     step_cost: float | None = None,
+    options: SolverOptions | None = None,
     store=None,
     evaluate: Evaluator | None = None,
-    options: SolverOptions | None = None,
-    settings: SweepSettings | None = None,
+    settings: ExecutionSettings | None = None,
     **overrides,
 ) -> SweepResult:
     """A ``beta x epsilon`` sweep over the whole discrete reward space (§4-5, 7).
@@ -404,16 +337,18 @@ def sweep(
       space: the :class:`RewardSpace` (``N = |W|^D`` vectors).
       betas: ``[B]`` demonstrator confidences ``>= 0`` (a scalar is one beta).
       epsilons: ``[E]`` acceptable risks in ``[0, 1]``.
-      prior: a prior from :mod:`rabrl_jax.engine.priors` or a log-prior array ``[N]``.
       step_cost: ``c``; ``None`` uses :func:`rabrl_jax.default_step_cost` for the largest beta.
       store: a directory for the resumable chunk store, or ``None``.
       evaluate: plans the test cases on each cell's weights and gives ``(risk [T], path length
         [T])``, e.g. ``rabrl_jax.nav.evaluation.PathEvaluator(mdp, scenario.tests, dangerous,
         reference=max(W))``; ``None`` for no tests.
+      prior: a prior from :mod:`rabrl_jax.engine.priors` or a log-prior array ``[N]``;
+        ``None`` (default) is :func:`rabrl_jax.priors.modified_uniform`.
       options: :class:`SolverOptions`.
-      settings: :class:`SweepSettings`: devices, memory budget, chunk size, guard rails,
-        processes, progress (none of them changes the result).
-      **overrides: fields of :class:`SweepSettings` to replace, e.g. ``devices=2,
+      settings: :class:`rabrl_jax.ExecutionSettings`: devices, memory budget, chunk size,
+        guard rails (``max_seconds``, default 1 hour), processes, progress (none of them
+        changes the result).
+      **overrides: fields of :class:`rabrl_jax.ExecutionSettings` to replace, e.g. ``devices=2,
         memory_budget=2**30, max_seconds=600, processes=(i, n), progress=True``.
 
     Returns:
@@ -425,10 +360,16 @@ def sweep(
       TypeError: on an unknown setting.
     """
     t_start = time.perf_counter()
-    cfg = SweepSettings.make(settings, **overrides)
-    p = prepare(mdp, demos, space, betas, epsilons, prior, step_cost, store, options, cfg)
+    cfg = ExecutionSettings.make(settings, **overrides)
+    eps, _ = check_epsilon(epsilons)
+    if check_processes(cfg.processes)[1] > 1 and store is None:
+        raise ValueError("a sweep shared by several processes needs a store on a shared disk")
+    p = exact.prepare(
+        mdp, demos, space, beta=betas, prior=prior, step_cost=step_cost, options=options,
+        settings=cfg, what="sweep",
+    )  # fmt: skip
     M, G = int(p.arrays.cells.shape[0]), int(p.arrays.goals.shape[0])
-    rows = Rows.empty(p.betas.size * p.space.size, M, G)
+    rows = Rows.empty(p.estimate.num_rows, M, G)
     chunks = None if store is None else open_store(store, p, rows, step_cost is not None)
     loaded = int(rows.done.sum())
     bar, own_bar = _progress_bar(cfg.progress, rows.done.size, loaded)
@@ -438,7 +379,7 @@ def sweep(
     finally:
         if own_bar:
             bar.close()
-    result = summarise(p, rows, work.seconds, evaluate)
+    result = summarise(p, eps, rows, work.seconds, evaluate)
     stats = SweepStats(
         num_chunks=p.estimate.num_chunks,
         chunk=p.estimate.chunk,
