@@ -95,8 +95,13 @@ class ExecutionSettings:
     progress: object = False
 
     @classmethod
-    def make(cls, settings: ExecutionSettings | None = None, **overrides) -> ExecutionSettings:
+    def make(
+        cls, settings: ExecutionSettings | None = None, *, what: str = "execution", **overrides
+    ) -> ExecutionSettings:
         """``settings`` (default: the defaults) with the named fields replaced.
+
+        Args:
+          what: names the caller in the error (``"unknown sweep setting(s)"``).
 
         Raises:
           TypeError: on a name that is not a field.
@@ -108,7 +113,7 @@ class ExecutionSettings:
         unknown = sorted(set(overrides) - names)
         if unknown:
             raise TypeError(
-                f"unknown execution setting(s) {unknown}; the settings are {sorted(names)}"
+                f"unknown {what} setting(s) {unknown}; the settings are {sorted(names)}"
             )
         return dataclasses.replace(base, **overrides) if overrides else base
 

@@ -261,7 +261,7 @@ def estimate_sweep(
     Returns:
       :class:`rabrl_jax.SweepEstimate`.
     """
-    cfg = budget.ExecutionSettings.make(settings, **overrides)
+    cfg = budget.ExecutionSettings.make(settings, what="estimate_sweep", **overrides)
     _check_space(mdp, space)
     betas_arr, _ = check_betas(betas)
     arrays = demo_arrays(mdp, as_demo_list(demos))

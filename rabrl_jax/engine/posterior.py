@@ -181,7 +181,7 @@ def discrete_posterior(
         (with its index) (:mod:`rabrl_jax.engine.guards`).
       TypeError: on an unknown setting.
     """
-    cfg = ExecutionSettings.make(settings, **overrides)
+    cfg = ExecutionSettings.make(settings, what="discrete_posterior", **overrides)
     p = exact.prepare(
         mdp, demos, space, beta=beta, prior=prior, step_cost=step_cost, options=options,
         settings=cfg, what="reward space",

@@ -275,7 +275,9 @@ def mcmc_posterior(
       TypeError: a discrete prior from :mod:`rabrl_jax.engine.priors`, or an execution
         setting other than ``progress``.
     """
-    progress = ExecutionSettings.make(settings, **overrides).only("progress", "mcmc_posterior")
+    progress = ExecutionSettings.make(settings, what="mcmc_posterior", **overrides).only(
+        "progress", "mcmc_posterior"
+    )
     sampler = _check_sampler(sampler)
     C, num_samples, num_warmup = _check_counts(num_chains, num_samples, num_warmup)
     key = _check_key(key)

@@ -360,7 +360,7 @@ def sweep(
       TypeError: on an unknown setting.
     """
     t_start = time.perf_counter()
-    cfg = ExecutionSettings.make(settings, **overrides)
+    cfg = ExecutionSettings.make(settings, what="sweep", **overrides)
     eps, _ = check_epsilon(epsilons)
     if check_processes(cfg.processes)[1] > 1 and store is None:
         raise ValueError("a sweep shared by several processes needs a store on a shared disk")
