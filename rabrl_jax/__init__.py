@@ -39,9 +39,11 @@ from rabrl_jax.scenarios import village
 from rabrl_jax.engine.baseline import maxent_irl
 from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
+from rabrl_jax.nav.costmap import costmaps
 from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.nav.costmap_files import load_costmap
 from rabrl_jax.nav.costmap_files import save_costmap
+from rabrl_jax.engine.compile_cache import enable_compilation_cache
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -57,8 +59,8 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
-from rabrl_jax.nav.risk_planning import CVaRPlan
-from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.cvar_planner import CVaRPlan
+from rabrl_jax.nav.cvar_planner import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
 from rabrl_jax.engine.query_ranking import Query
@@ -137,9 +139,11 @@ __all__ = [
     "TestCase",
     "WelchResult",
     "costmap",
+    "costmaps",
     "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
+    "enable_compilation_cache",
     "estimate_sweep",
     "expected_feature_counts",
     "load_costmap",

@@ -19,11 +19,12 @@ import os
 
 import jax
 
+from rabrl_jax.engine.mdp import solver_for
+
 __all__ = [
     "DEFAULT_MAX_SECONDS",
     "DEFAULT_MEMORY_BUDGET",
     "DEFAULT_THROUGHPUT",
-    "SUB_BATCH_BYTES",
     "ExecutionSettings",
     "SweepEstimate",
     "bytes_per_vector",
@@ -46,16 +47,6 @@ DEFAULT_THROUGHPUT = {"cpu": 2.0e9, "gpu": 2.0e10, "tpu": 2.0e10}
 """Rough cell-action updates per second, used for time estimates only: per machine on CPU (host
 devices share the cores), per device on accelerators. Measure yours with
 ``benchmarks/bench_sweep.py`` and pass ``throughput=``."""
-
-SUB_BATCH_BYTES = 1 << 20
-"""Working set of one sub-batch of weight vectors solved together (``vmap``) inside a chunk.
-
-A chunk's weight vectors are solved ``lax.map``-ed in sub-batches of about this many bytes of
-live arrays (one per-core cache's worth), each sub-batch with its own while-loops: the sweeps
-then run from cache, and a vector stops when it has converged instead of waiting for the
-slowest of the whole chunk. On a 2-core CPU this made the posterior of
-``benchmarks/bench_posterior.py`` case (a) about 2x faster than one ``vmap`` over the chunk
-(docs/benchmarks.md)."""
 
 _BYTES_PER_CELL_FACTOR = 10  # live [H, W] arrays per (weight vector, goal) during a sweep
 _HOST_BYTES_PER_ROW = 8  # float64 words per (row, demo/goal/feature) kept on the host
@@ -224,11 +215,13 @@ def bytes_per_vector(mdp, num_goals: int) -> int:
 
 
 def sub_batch_for(mdp, num_goals: int, st) -> int:
-    """Weight vectors per sub-batch (:data:`SUB_BATCH_BYTES`); 0 (one ``vmap`` over the chunk)
-    for ``method="legacy"``."""
-    if st.method == "legacy":
-        return 0
-    return max(1, SUB_BATCH_BYTES // bytes_per_vector(mdp, num_goals))
+    """Weight vectors per sub-batch: the solver's working set
+    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one vector's.
+
+    A chunk's weight vectors are solved ``lax.map``-ed in sub-batches, each with its own
+    while-loops: the sweeps then run from cache, and a vector stops when it has converged
+    instead of waiting for the slowest of the whole chunk."""
+    return max(1, solver_for(st).sub_batch_bytes // bytes_per_vector(mdp, num_goals))
 
 
 def chunk_size_for(mdp, num_goals: int, memory_budget: int, num_devices: int) -> int:
