@@ -169,7 +169,7 @@ def fit_posterior(
       ValueError: a scenario without demonstrations, or an estimate over ``max_seconds``.
     """
     import rabrl_jax as rj
-    from rabrl_jax.engine import guards
+    from rabrl_jax.engine import budget
 
     if not scen.demos:
         raise ValueError(f"the scenario {scen.name} has no demonstrations to fit")
@@ -188,7 +188,7 @@ def fit_posterior(
         prior=model.log_prior(),
         step_cost=step_cost,
         progress=bar,
-        max_seconds=guards.DEFAULT_MAX_SECONDS if max_seconds is None else max_seconds,
+        max_seconds=budget.DEFAULT_MAX_SECONDS if max_seconds is None else max_seconds,
     )
 
 
