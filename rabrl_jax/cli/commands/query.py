@@ -176,16 +176,11 @@ def run(args) -> int:
     note(args, f"ranking {len(cands)} candidate queries ({args.samples} draws each) ...")
     ranked = suggest_demonstrations(
         mdp,
-        list(scen.demos),
-        post.space,
+        post,
         cands,
-        beta=model.beta,
-        prior=model.log_prior(),
-        step_cost=post.step_cost,
         num_samples=args.samples,
         key=jax.random.key(args.seed),
         epsilon=args.epsilon,
-        posterior=post,
     )
     names = list(scen.terrains)
     h = post.entropy()
