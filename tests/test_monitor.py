@@ -119,3 +119,12 @@ def test_errors(posterior):
         monitor_plan(mdp, posterior, [(0.0, 0.0), (1.2, 2.2)], epsilon=0.1, units="metres")
     with pytest.raises(ValueError, match="units"):
         monitor_plan(mdp, posterior, [(1, 1), (1, 2)], epsilon=0.1, units="feet")
+
+
+def test_epsilon_defaults_to_the_projects(posterior):
+    mdp, _ = village_like()
+    path = np.array([(6, c) for c in range(12)])
+    a = monitor_plan(mdp, posterior, path)
+    b = monitor_plan(mdp, posterior, path, epsilon=rj.engine.selection.DEFAULT_EPSILON)
+    assert a.epsilon == 0.01 and a.summary == b.summary
+    np.testing.assert_array_equal(a.flagged, b.flagged)

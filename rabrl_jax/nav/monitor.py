@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from rabrl_jax.engine.selection import DEFAULT_EPSILON
 from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
 from rabrl_jax.nav.costmap import check_mask
 from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
@@ -86,7 +87,7 @@ def monitor_plan(
     posterior,
     path,
     *,
-    epsilon: float,
+    epsilon: float = DEFAULT_EPSILON,
     alpha: float = 0.1,
     unknown=None,
     units: str = "cells",
@@ -108,7 +109,8 @@ def monitor_plan(
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
         gaps filled along a straight line, §1).
       epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
-        ``H(w_i) >= 1 - epsilon``.
+        ``H(w_i) >= 1 - epsilon``; default
+        :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` (0.01).
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
       unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
         :func:`rabrl_jax.unobserved`), as in :func:`rabrl_jax.cvar_plan` and
