@@ -11,6 +11,27 @@ posterior, selection, MCMC, sweeps), :mod:`rabrl_jax.nav` (costmaps, planning, m
 :mod:`rabrl_jax.scenarios`, :mod:`rabrl_jax.experiments`, and the CLI :mod:`rabrl_jax.cli`.
 
 The public API is re-exported here, one name per line.
+
+Calling convention
+------------------
+The entry points (:func:`discrete_posterior`, :func:`sweep`, :func:`mcmc_posterior`,
+:func:`suggest_demonstrations`, and the planners of :mod:`rabrl_jax.nav`) take:
+
+- the data positionally: ``(mdp, demos, space)`` for the exact posterior and the sweep,
+  ``(mdp, demos)`` for MCMC, ``(mdp, posterior, ...)`` for what uses a fitted posterior;
+- everything else keyword-only, one name and one meaning each: ``beta`` the demonstrator's
+  confidence (a scalar; the exact posterior also takes a 1-D array and batches it), ``betas``
+  and ``epsilons`` only for a sweep's grid, ``epsilon`` the entropy rule's acceptable risk
+  (default :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` = 0.01 where it has one),
+  ``step_cost`` (``None``: :func:`default_step_cost`), ``options`` the
+  :class:`SolverOptions`, ``key`` a ``jax.random`` key;
+- ``prior=None`` everywhere, meaning the default prior of the space, under which a feature
+  without evidence keeps a uniform marginal and is flagged (§5): the modified uniform prior
+  for the discrete space, the box spanned by the bins for MCMC;
+- execution settings (how it runs, never what it computes) as keywords, the fields of
+  :class:`ExecutionSettings` (``devices=2, memory_budget=..., max_seconds=..., progress=True``),
+  or gathered once as ``settings=ExecutionSettings(...)``; an entry point refuses a setting
+  it has no use for.
 """
 
 from rabrl_jax.engine import priors
@@ -18,9 +39,11 @@ from rabrl_jax.scenarios import village
 from rabrl_jax.engine.baseline import maxent_irl
 from rabrl_jax.nav.costmap import Costmap
 from rabrl_jax.nav.costmap import costmap
+from rabrl_jax.nav.costmap import costmaps
 from rabrl_jax.nav.costmap import unobserved
 from rabrl_jax.nav.costmap_files import load_costmap
 from rabrl_jax.nav.costmap_files import save_costmap
+from rabrl_jax.engine.compile_cache import enable_compilation_cache
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.devices import use_host_devices
 from rabrl_jax.engine.mdp import GridMDP
@@ -36,8 +59,8 @@ from rabrl_jax.nav.metrics import risk
 from rabrl_jax.nav.metrics import welch_test
 from rabrl_jax.nav.planning import path_cost
 from rabrl_jax.nav.planning import plan
-from rabrl_jax.nav.risk_planning import CVaRPlan
-from rabrl_jax.nav.risk_planning import cvar_plan
+from rabrl_jax.nav.cvar_planner import CVaRPlan
+from rabrl_jax.nav.cvar_planner import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
 from rabrl_jax.engine.query_ranking import Query
@@ -49,8 +72,8 @@ from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.priors import BoxPrior
 from rabrl_jax.engine.priors import DirichletSoftmaxPrior
 from rabrl_jax.engine.priors import GaussianPrior
-from rabrl_jax.engine.posterior import RewardSpace
-from rabrl_jax.engine.posterior import default_step_cost
+from rabrl_jax.engine.reward_space import RewardSpace
+from rabrl_jax.engine.reward_space import default_step_cost
 from rabrl_jax.engine.posterior import discrete_posterior
 from rabrl_jax.scenarios import Scenario
 from rabrl_jax.scenarios import TestCase
@@ -59,11 +82,11 @@ from rabrl_jax.scenarios import save_scenario
 from rabrl_jax.engine.selection import normalized_entropy
 from rabrl_jax.engine.selection import risk_averse_weights
 from rabrl_jax.engine.selection import select_weights
+from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.sweep import ChunkStore
 from rabrl_jax.engine.sweep import StoreMismatch
 from rabrl_jax.engine.sweep import SweepEstimate
 from rabrl_jax.engine.sweep import SweepResult
-from rabrl_jax.engine.sweep import SweepSettings
 from rabrl_jax.engine.sweep import SweepStats
 from rabrl_jax.engine.sweep import estimate_sweep
 from rabrl_jax.engine.sweep import sweep
@@ -96,6 +119,7 @@ __all__ = [
     "Costmap",
     "Demonstration",
     "DirichletSoftmaxPrior",
+    "ExecutionSettings",
     "GaussianPrior",
     "GridMDP",
     "MCMCDiagnostics",
@@ -111,14 +135,15 @@ __all__ = [
     "StoreMismatch",
     "SweepEstimate",
     "SweepResult",
-    "SweepSettings",
     "SweepStats",
     "TestCase",
     "WelchResult",
     "costmap",
+    "costmaps",
     "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
+    "enable_compilation_cache",
     "estimate_sweep",
     "expected_feature_counts",
     "load_costmap",

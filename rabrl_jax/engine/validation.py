@@ -8,6 +8,7 @@ the value and the rule.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -18,6 +19,7 @@ __all__ = [
     "check_epsilon",
     "check_step_cost",
     "check_weights",
+    "integral_cells",
 ]
 
 
@@ -73,15 +75,66 @@ def check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
     return np.atleast_1d(eps), eps.ndim == 0
 
 
-def check_cell(mdp, cell, name: str) -> tuple[int, int]:
-    """``cell`` as a passable ``(row, col)`` of the map, or a ``ValueError`` naming ``name``."""
+def _is_integral(v) -> bool:
+    """An integer (Python or NumPy) or a finite float with no fractional part; never a bool."""
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    if isinstance(v, numbers.Integral):
+        return True
+    return isinstance(v, numbers.Real) and float(v).is_integer()
+
+
+def check_cell(grid, cell, name: str = "cell") -> tuple[int, int]:
+    """One grid cell ``(row, col)``, checked: two integral numbers, on the map, passable.
+
+    Integers (Python or NumPy) and integral floats (``5.0``, as read from a CSV file) are
+    accepted; a fractional or non-finite coordinate (``5.9``, NaN), a bool or a string is
+    refused, never truncated or rounded.
+
+    Args:
+      grid: the map: a :class:`rabrl_jax.GridMDP` (its passable mask) or an ``[H, W]`` bool
+        array, true where a cell may be entered.
+      cell: ``(row, col)``.
+      name: what the cell is, for the message (``"start"``, ``"goal"``, ...).
+
+    Returns:
+      ``(row, col)`` as Python ints.
+
+    Raises:
+      ValueError: naming ``name`` and the cell when it is not a pair of integers, is off the
+        ``H x W`` map, or is on an obstacle.
+    """
     try:
-        r, c = (int(v) for v in cell)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (row, col) pair, got {cell!r}") from None
-    H, W = mdp.shape
+        vals = tuple(cell)
+    except TypeError:
+        vals = ()
+    if len(vals) != 2 or not all(_is_integral(v) for v in vals):
+        raise ValueError(f"{name} must be a (row, col) pair of integers, got {cell!r}")
+    r, c = int(vals[0]), int(vals[1])
+    passable = getattr(grid, "passable_np", grid)
+    H, W = np.shape(passable)
     if not (0 <= r < H and 0 <= c < W):
         raise ValueError(f"{name} {(r, c)} is off the {H}x{W} map")
-    if not mdp.passable_np[r, c]:
+    if not passable[r, c]:
         raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
     return r, c
+
+
+def integral_cells(cells, name: str = "cells") -> np.ndarray:
+    """An array of cell indices as int64, after checking every entry is integral.
+
+    The rule of :func:`check_cell` for arrays: integer arrays, and float arrays whose entries
+    are all finite and integral, are accepted; anything else is refused, never truncated.
+
+    Raises:
+      ValueError: ``"{name} must be integer (row, col) indices"``.
+    """
+    arr = np.asarray(cells)
+    if arr.dtype == np.bool_ or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    ):
+        raise ValueError(f"{name} must be integer (row, col) indices, got dtype {arr.dtype}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+            raise ValueError(f"{name} must be integer (row, col) indices")
+    return arr.astype(np.int64)

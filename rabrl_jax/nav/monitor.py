@@ -10,17 +10,20 @@ that enters flagged terrain is reported before it is executed.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
 
 import numpy as np
 
+from rabrl_jax.engine.selection import DEFAULT_EPSILON
 from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
-from rabrl_jax.nav.risk_planning import cvar, path_costs, support_reference
+from rabrl_jax.nav.costmap import check_mask
+from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
 
-__all__ = ["PlanReport", "monitor_plan", "discrete_quantile"]
+__all__ = ["PlanReport", "monitor_plan"]
 
 
-class PlanReport(NamedTuple):
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanReport:
     """What :func:`monitor_plan` found.
 
     Attributes:
@@ -29,7 +32,7 @@ class PlanReport(NamedTuple):
       entropy: ``[T]`` largest marginal entropy among the features present at each pose.
       flagged: indices of the poses on an uncertain feature.
       unobserved: indices of the poses on cells perception never saw (empty without
-        ``observed``).
+        ``unknown``).
       uncertain_features: indices of the features the entropy rule calls uncertain.
       feature_entropy: ``[D]`` the posterior's marginal entropies.
       cost_mean: ``E[C]``.
@@ -64,17 +67,6 @@ class PlanReport(NamedTuple):
         return self.flagged.size == 0 and self.unobserved.size == 0
 
 
-def discrete_quantile(values, prob, q: float) -> float:
-    """The ``q``-quantile of a discrete distribution: the smallest value ``c`` with
-    ``P(C <= c) >= q``."""
-    c = np.asarray(values, np.float64).ravel()
-    p = np.asarray(prob, np.float64).ravel()
-    order = np.argsort(c, kind="stable")
-    cdf = np.cumsum(p[order]) / p.sum()
-    i = int(np.searchsorted(cdf, float(q) - 1e-12, side="left"))
-    return float(c[order][min(i, c.size - 1)])
-
-
 def _runs(idx: np.ndarray) -> str:
     """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
     if idx.size == 0:
@@ -95,9 +87,9 @@ def monitor_plan(
     posterior,
     path,
     *,
-    epsilon: float,
+    epsilon: float = DEFAULT_EPSILON,
     alpha: float = 0.1,
-    observed=None,
+    unknown=None,
     units: str = "cells",
     threshold: float = 0.5,
     interval: float = 0.9,
@@ -117,11 +109,13 @@ def monitor_plan(
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
         gaps filled along a straight line, §1).
       epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
-        ``H(w_i) >= 1 - epsilon``.
+        ``H(w_i) >= 1 - epsilon``; default
+        :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` (0.01).
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
-      observed: optional ``[H, W]`` bool, true where perception saw the cell. The other cells
-        are reported, and their cost uses ``unknown_reward`` (default ``min(w_k)`` per support
-        vector, as :func:`rabrl_jax.costmap` with ``unknown=``; §7).
+      unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
+        :func:`rabrl_jax.unobserved`), as in :func:`rabrl_jax.cvar_plan` and
+        :func:`rabrl_jax.costmap`: the poses on them are reported, and their cost uses
+        ``unknown_reward`` (default ``min(w_k)`` per support vector; §7).
       units: ``"cells"`` or ``"metres"``.
       threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
       interval: credible mass of ``cost_interval``, in ``(0, 1)``.
@@ -129,14 +123,14 @@ def monitor_plan(
         support vector gives a passable cell).
       feature_names: optional ``D`` names for the summary.
       mass_tol: posterior mass that may be left out of the cost distribution.
-      unknown_reward: the reward of unobserved cells (see ``observed``).
+      unknown_reward: the reward of unobserved cells (see ``unknown``).
 
     Returns:
       :class:`PlanReport`.
 
     Raises:
       ValueError: on a path off the map, on an obstacle or with jumps, bad parameters, or an
-        ``observed`` mask of the wrong shape.
+        ``unknown`` mask of the wrong shape or dtype.
     """
     eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
     D = mdp.num_features
@@ -144,7 +138,8 @@ def monitor_plan(
     sup = as_support(posterior, mass_tol=mass_tol)
     if sup.weights.shape[1] != D:
         raise ValueError(f"the posterior has {sup.weights.shape[1]} features but the map has {D}")
-    unknown = _unknown_mask(mdp, observed)
+    if unknown is not None:
+        unknown = check_mask(unknown, mdp.shape, "unknown")
     ref = support_reference(mdp, sup.weights, unknown) if reference is None else float(reference)
     costs = path_costs(
         mdp,
@@ -175,24 +170,24 @@ def monitor_plan(
     length = float(np.hypot(steps[:, 0], steps[:, 1]).sum() * mdp.resolution)
     text = _summary(
         cells, length, p.size, mean, (lo, hi), ci, a, cv, eps, names, h, uncertain, on, flagged,
-        unobserved if observed is not None else None,
+        unobserved if unknown is not None else None,
     )  # fmt: skip
     return PlanReport(
-        cells,
-        terrain,
-        ent,
-        flagged,
-        unobserved,
-        uncertain,
-        h,
-        mean,
-        cv,
-        (lo, hi),
-        np.stack([costs, p], axis=1),
-        a,
-        eps,
-        length,
-        text,
+        cells=cells,
+        terrain=terrain,
+        entropy=ent,
+        flagged=flagged,
+        unobserved=unobserved,
+        uncertain_features=uncertain,
+        feature_entropy=h,
+        cost_mean=mean,
+        cost_cvar=cv,
+        cost_interval=(lo, hi),
+        costs=np.stack([costs, p], axis=1),
+        alpha=a,
+        epsilon=eps,
+        length_m=length,
+        summary=text,
     )
 
 
@@ -236,16 +231,6 @@ def _path_cells(mdp, path, units):
     raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
 
 
-def _unknown_mask(mdp, observed):
-    """``~observed`` ``[H, W]`` after checking its shape and dtype, or ``None``."""
-    if observed is None:
-        return None
-    obs = np.asarray(observed)
-    if obs.shape != mdp.shape or obs.dtype != np.bool_:
-        raise ValueError(f"observed must be a bool mask of shape {mdp.shape}, got {obs.shape}")
-    return ~obs
-
-
 def _posterior_entropy(posterior, D):
     """The posterior's normalised marginal entropies ``[D]`` (§5), checked."""
     if not hasattr(posterior, "entropy"):
@@ -261,11 +246,11 @@ def _summary(
 ):
     """The report's text: path, cost distribution, uncertain features, flags, verdict.
 
-    ``unobserved`` is ``None`` when no ``observed`` mask was given (no line for it).
+    ``unobserved`` is ``None`` when no ``unknown`` mask was given (no line for it).
     """
     lo, hi = interval
     lines = [
-        f"path: {len(cells)} poses, {length:.2f} m, from {tuple(cells[0].tolist())} to "
+        f"path: {len(cells)} cells, {length:.2f} m, from {tuple(cells[0].tolist())} to "
         f"{tuple(cells[-1].tolist())}",
         f"cost under the posterior ({K} weight vectors): mean {mean:.2f}, "
         f"{ci:.0%} interval [{lo:.2f}, {hi:.2f}], CVaR_{a:g} {cv:.2f}",
@@ -277,14 +262,14 @@ def _summary(
     ]
     if flagged.size:
         feats = sorted({names[i] for i in uncertain if on[flagged][:, i].any()})
-        lines.append(f"flagged: {flagged.size} poses on {', '.join(feats)}: {_runs(flagged)}")
+        lines.append(f"flagged: {flagged.size} cells on {', '.join(feats)}: {_runs(flagged)}")
     else:
         lines.append("flagged: none")
     n_unobserved = 0
     if unobserved is not None:
         n_unobserved = unobserved.size
         lines.append(
-            f"unobserved: {unobserved.size} poses"
+            f"unobserved: {unobserved.size} cells"
             + (f": {_runs(unobserved)}" if unobserved.size else "")
         )
     verdict = "OK" if flagged.size == 0 and n_unobserved == 0 else "WARNING"
