@@ -27,14 +27,22 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 
 _FIRST_CALL = r"""
-import json, sys, time, warnings
+import json, logging, sys, time, warnings
 import jax, numpy as np
-events = []
+events, programs = [], []
 jax.monitoring.register_event_duration_secs_listener(
     lambda name, secs, **kw: events.append((name, secs)))
+class _Names(logging.Handler):
+    def emit(self, record):
+        m = record.getMessage()
+        if m.startswith("Finished XLA compilation of "):
+            programs.append(m[len("Finished XLA compilation of "):].split(" in ")[0])
+jax.config.update("jax_log_compiles", True)
+logging.getLogger("jax").addHandler(_Names())
 import rabrl_jax as rj
 rng = np.random.default_rng(0)
 phi = np.eye(3)[rng.integers(0, 3, (32, 32))]
@@ -46,6 +54,7 @@ ends = [((0, 0), (31, 31)), ((31, 0), (0, 31)), ((0, 15), (31, 16))]
 demos = [rj.simulate_demonstration(mdp, [0.0, -1.0, -2.0], s, g, beta=2.0, step_cost=c,
          key=jax.random.fold_in(key, i)) for i, (s, g) in enumerate(ends)]
 events.clear()
+programs.clear()
 t0 = time.perf_counter()
 with warnings.catch_warnings(record=True) as rec:
     warnings.simplefilter("always")
@@ -54,7 +63,8 @@ with warnings.catch_warnings(record=True) as rec:
 wall = time.perf_counter() - t0
 comp = [s for n, s in events if n.endswith("backend_compile_duration")]
 msgs = [str(r.message) for r in rec if "precision" in str(r.message)]
-print(json.dumps({"programs": len(comp), "compile_s": sum(comp), "wall_s": wall,
+big = sorted(set(p for p in programs if not p.startswith(("jit(stage", "jit(convert"))))
+print(json.dumps({"programs": len(comp), "compile_s": sum(comp), "wall_s": wall, "big": big,
                   "precision_warning": msgs[0][:120] if msgs else None}))
 """
 
@@ -71,7 +81,7 @@ phi[..., :5] = np.eye(5)[rng.integers(0, 5, (10, 10))]  # features 5..9 absent f
 mdp = rj.GridMDP(phi)
 demos = [rj.Demonstration([(5, c) for c in range(10)])]
 space = rj.RewardSpace([-2, -1, 0, 1], 10)
-prior = rj.priors.dirichlet(np.linspace(1.0, 2.0, 10))  # does not factorise
+prior = rj.priors.dirichlet(np.linspace(1.5, 3.0, 10))  # does not factorise
 kw = dict(beta=0.3, prior=prior, step_cost=3.0)
 rj.discrete_posterior(mdp, demos, space, **kw)  # compile
 t0 = time.perf_counter()
@@ -98,9 +108,12 @@ print(json.dumps({"full_solves": space.size, "reduced_solves": est.num_rows,
 
 def _child(code: str, tree: str) -> dict:
     env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
-    out = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
-    )
+    out = subprocess.run(  # run outside any checkout: ``-c`` puts the cwd first on the path
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True,
+        cwd=tempfile.gettempdir(),
+    )  # fmt: skip
+    if out.returncode:
+        raise RuntimeError(f"the child failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -108,18 +121,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tree", default=None, help="a baseline checkout for the first part")
     ap.add_argument("--compiles", action="store_true", help="only the first part")
+    ap.add_argument("--reduced", action="store_true", help="only the second part")
     args = ap.parse_args()
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {sys.version.split()[0]}")
     print(f"load average at start: {os.getloadavg()[0]:.1f}")
     trees = [("this tree", here)] + ([("baseline", args.tree)] if args.tree else [])
-    for name, tree in trees:
+    for name, tree in [] if args.reduced else trees:
         t0 = time.perf_counter()
         r = _child(_FIRST_CALL, tree)
         print(
             f"first discrete_posterior, 32x32, 3 demos ({name}): {r['programs']} programs "
             f"compiled, {r['compile_s']:.1f} s compiling, {r['wall_s']:.1f} s wall; precision "
-            f"warning: {r['precision_warning']}  [child {time.perf_counter() - t0:.0f} s]"
+            f"warning: {r['precision_warning']}; solver programs: {', '.join(r['big'])}  "
+            f"[child {time.perf_counter() - t0:.0f} s]"
         )
     if args.compiles:
         return

@@ -26,6 +26,7 @@ from rabrl_jax.engine.mdp import (
     demo_arrays,
     demo_log_likelihood_plain,
     reward_map,
+    solver_for,
 )
 
 __all__ = ["float64_log_likelihoods", "relative_error", "warn_if_imprecise"]
@@ -45,24 +46,16 @@ def _log_likelihoods(theta, c, arrays, dyn, st: SolveSpec):
 
 def float64_log_likelihoods(mdp: GridMDP, demos, theta, step_cost, options) -> np.ndarray:
     """``[M]`` the per-demonstration log-likelihoods at ``theta = beta w`` ``[D]``, solved in
-    float64 (64-bit JAX is switched on for this call only)."""
+    float64 (64-bit JAX is switched on for this call only) on the same grid and solver, with
+    the solver's float64 tolerance unless ``options`` sets one."""
+    st = mdp.static(options)
+    if options is None or options.tol is None:
+        st = st._replace(tol=float(solver_for(st).tol[1]))
+    arrays = demo_arrays(mdp, demos)
     with jax.enable_x64(True):
-        m64 = GridMDP(
-            mdp.features_np,
-            mdp.passable_np,
-            mdp.connectivity,
-            slip=mdp.slip,
-            dtype=jnp.float64,
-            resolution=mdp.resolution,
-            origin=mdp.origin,
-        )
-        arrays = demo_arrays(m64, demos)
+        dyn = mdp.dynamics._replace(features=np.asarray(mdp.features_np, np.float64))
         res = _log_likelihoods(
-            jnp.asarray(theta, jnp.float64),
-            jnp.asarray(step_cost, jnp.float64),
-            arrays,
-            m64.dynamics,
-            m64.static(options),
+            np.asarray(theta, np.float64), np.float64(step_cost), arrays, dyn, st
         )
         return np.asarray(res.log_likelihood, np.float64)
 
