@@ -277,7 +277,8 @@ def cvar_plan(
         largest reward any support vector gives a passable cell (``max(W)`` for one-hot
         features), so that every costmap is linear in ``w``.
       mass_tol: posterior mass that may be left out of the support (reported).
-      move_cost: one of :data:`MOVE_COSTS` (``"entered"``, §11.1, by default).
+      move_cost: one of :data:`rabrl_jax.nav.path_risk.MOVE_COSTS` (``"entered"``, §11.1, by
+        default).
       method: ``"columns"`` (default) solves the LP by column generation over paths: a small
         master LP over a convex combination of paths (HiGHS) and, for pricing, one Dijkstra
         on the mixture costmap ``sum_k q_k cost_k`` of the master's duals ``q``, until no path
