@@ -13,6 +13,10 @@ from rabrl_jax.engine.mdp import SolverOptions
 
 DTYPES = [(jnp.float32, 1e-4), (jnp.float64, 1e-9)]
 
+SLOW = pytest.mark.slow
+"""float32 runs on one case per solver family in the default run (each dtype, solver and
+connectivity compiles programs of its own); float64 covers every case."""
+
 
 def _setup(seed, connectivity=8, H=6, W=7, D=3, length=6):
     phi, pas, rng = ref.random_map(seed, H, W, D)
@@ -21,8 +25,15 @@ def _setup(seed, connectivity=8, H=6, W=7, D=3, length=6):
     return phi, pas, cells, w
 
 
-@pytest.mark.parametrize("dtype,rtol", DTYPES)
-@pytest.mark.parametrize("connectivity", [8, 4])
+@pytest.mark.parametrize(
+    "dtype,rtol,connectivity",
+    [
+        (jnp.float32, 1e-4, 8),
+        (jnp.float64, 1e-9, 8),
+        pytest.param(jnp.float32, 1e-4, 4, marks=SLOW),  # float32: 8; 4 moves: float64
+        (jnp.float64, 1e-9, 4),
+    ],
+)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_values_and_likelihood_match_reference(dtype, rtol, connectivity, seed):
     phi, pas, cells, w = _setup(seed, connectivity)
@@ -41,11 +52,22 @@ def test_values_and_likelihood_match_reference(dtype, rtol, connectivity, seed):
     np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
 
 
-@pytest.mark.parametrize("dtype,rtol", DTYPES)
 @pytest.mark.parametrize(
-    "kw", [dict(slip=0.2), dict(gamma=0.9), dict(slip=0.1, gamma=0.95)], ids=str
+    "dtype,rtol",
+    [pytest.param(jnp.float32, 1e-4, marks=SLOW), (jnp.float64, 1e-9)],
 )
-def test_slip_and_discount_match_reference(dtype, rtol, kw):
+@pytest.mark.parametrize("kw", [dict(slip=0.2), dict(gamma=0.9)], ids=str)
+def test_slip_or_discount_matches_reference(dtype, rtol, kw):
+    """float32 of the log-space solver: the slip-and-discount case below."""
+    _check_slip_and_discount(dtype, rtol, kw)
+
+
+@pytest.mark.parametrize("dtype,rtol", DTYPES)
+def test_slip_and_discount_match_reference(dtype, rtol):
+    _check_slip_and_discount(dtype, rtol, dict(slip=0.1, gamma=0.95))
+
+
+def _check_slip_and_discount(dtype, rtol, kw):
     phi, pas, cells, w = _setup(3)
     beta, c = 0.5, 3.0
     slip, gamma = kw.get("slip", 0.0), kw.get("gamma", 1.0)
