@@ -29,3 +29,21 @@ def pytest_configure(config):
         else:
             os.environ[compile_cache.ENV] = str(cache.mkdir(CACHE_FOLDER))
     compile_cache.enable_compilation_cache()
+
+
+HEAVY_FIRST = (
+    "test_mcmc_warm.py",
+    "test_solver_long_paths.py",
+    "test_mcmc.py",
+    "test_mdp.py",
+    "test_posterior.py",
+    "test_sweep.py",
+)
+"""Files that compile the most (tens of CPU seconds each), run first: the two workers take
+whole files (``--dist loadfile``), so a heavy file started last would leave one worker idle
+at the end."""
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order kept
