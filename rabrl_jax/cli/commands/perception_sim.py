@@ -49,7 +49,8 @@ def run(args) -> int:
     note(
         args,
         f"rendering {args.frames} frames of {w}x{h}, then the three over-segmentation "
-        f"experiments ({args.segments} superpixels a frame; tens of seconds) ...",
+        f"experiments ({args.segments} superpixels a frame; tens of seconds on an idle "
+        "2-core machine) ...",
     )
     t0 = time.perf_counter()
     results = exp.run(
