@@ -351,6 +351,29 @@ def _check_reachable(tests, mdp: GridMDP, where: Path) -> None:
             )
 
 
+def _tests(meta: dict, p: Path, mdp: GridMDP) -> list[TestCase]:
+    """The ``tests`` field: a list of ``{name, start, goal}``, every start and goal passable
+    and every goal reachable from its start."""
+    tests = []
+    spec = meta.get("tests") or []
+    if not isinstance(spec, list):
+        raise ValueError(
+            f"{p}: field 'tests' must be a list of mappings, one per test "
+            f"('- {{name: T1, start: [row, col], goal: [row, col]}}'), got a "
+            f"{type(spec).__name__}"
+        )
+    for i, t in enumerate(spec):
+        if not isinstance(t, dict):
+            raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
+        _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
+        tname = str(t.get("name", f"T{i + 1}"))
+        start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
+        goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
+        tests.append(TestCase(tname, start, goal))
+    _check_reachable(tests, mdp, p)
+    return tests
+
+
 def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
     """Load a scenario (see the module docstring for the format).
 
@@ -426,23 +449,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
     demos = tuple(
         _demo(_file(base, f, f"demonstrations[{i}]", p), i, mdp) for i, f in enumerate(dem)
     )
-    tests = []
-    spec = meta.get("tests") or []
-    if not isinstance(spec, list):
-        raise ValueError(
-            f"{p}: field 'tests' must be a list of mappings, one per test "
-            f"('- {{name: T1, start: [row, col], goal: [row, col]}}'), got a "
-            f"{type(spec).__name__}"
-        )
-    for i, t in enumerate(spec):
-        if not isinstance(t, dict):
-            raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
-        _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
-        tname = str(t.get("name", f"T{i + 1}"))
-        start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
-        goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
-        tests.append(TestCase(tname, start, goal))
-    _check_reachable(tests, mdp, p)
+    tests = _tests(meta, p, mdp)
     dangerous = meta.get("dangerous")
     if dangerous is not None and dangerous not in terrains:
         raise ValueError(f"{p}: field 'dangerous': '{dangerous}' is not one of {terrains}")

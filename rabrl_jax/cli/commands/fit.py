@@ -99,77 +99,54 @@ def _print_table(names, values, marg, ent, weights) -> None:
         print(f"{n:<{first}}" + "".join(f"{v:>{w}}" for v, w in zip(row, widths, strict=True)))
 
 
-def run(args) -> int:
+def _mcmc(scen, args, c: float, values):
+    """The MCMC posterior (NUTS, 4 chains, the box prior of the bins), its summary printed."""
+    mdp = scen.mdp
+    try:
+        from rabrl_jax.engine import mcmc
+    except ModuleNotFoundError as e:
+        if e.name != "rabrl_jax.engine.mcmc":
+            raise
+        raise ValueError("--mcmc needs rabrl_jax.engine.mcmc, which is not installed") from None
+    import warnings
+
+    import jax
+
+    print(
+        f"rabrl fit {scen.name}: MCMC (nuts, 4 chains x {args.num_samples} samples after "
+        f"{args.num_warmup} warm-up steps; prior uniform on the bins' box); compiling and "
+        "warming up ...",
+        flush=True,
+    )
+    with warnings.catch_warnings():
+        # the summary below prints each convergence warning once, as a WARNING line
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = mcmc.mcmc_posterior(
+            mdp,
+            list(scen.demos),
+            beta=args.beta,
+            prior=None,
+            step_cost=c,
+            num_chains=4,
+            num_samples=args.num_samples,
+            num_warmup=args.num_warmup,
+            key=jax.random.PRNGKey(args.seed),
+            bins=np.sort(values),
+            progress=not args.no_progress,
+        )
+    print(result.summary(feature_names=list(scen.terrains)))
+    return result
+
+
+def _write_outputs(out, scen, args, weights, ent, values, c: float) -> None:
+    """``out/costmap.{pgm,yaml}`` (unknown cells priced as a flagged feature, §7) and
+    ``out/weights.yaml``."""
     import yaml
 
-    import rabrl_jax as rj
     from rabrl_jax.nav.costmap import costmap, unobserved
     from rabrl_jax.nav.costmap_files import save_costmap
-    from rabrl_jax.scenarios import load_scenario
 
-    model = _check(args)
-    values = model.values
-    if args.float64:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
-    dtype = np.float64 if args.float64 else np.float32
-    scen = load_scenario(args.scenario, dtype=dtype)
-    out = check_out_dir(args.out or f"fit-{scen.name}")
     mdp = scen.mdp
-    space = rj.RewardSpace(values, mdp.num_features)
-    c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost
-    c_source = "given" if args.step_cost is not None else f"default for beta={args.beta:g}"
-    if args.mcmc:
-        try:
-            from rabrl_jax.engine import mcmc
-        except ModuleNotFoundError as e:
-            if e.name != "rabrl_jax.engine.mcmc":
-                raise
-            raise ValueError("--mcmc needs rabrl_jax.engine.mcmc, which is not installed") from None
-        import warnings
-
-        import jax
-
-        print(
-            f"rabrl fit {scen.name}: MCMC (nuts, 4 chains x {args.num_samples} samples after "
-            f"{args.num_warmup} warm-up steps; prior uniform on the bins' box); compiling and "
-            "warming up ...",
-            flush=True,
-        )
-        with warnings.catch_warnings():
-            # the summary below prints each convergence warning once, as a WARNING line
-            warnings.simplefilter("ignore", RuntimeWarning)
-            result = mcmc.mcmc_posterior(
-                mdp,
-                list(scen.demos),
-                beta=args.beta,
-                prior=None,
-                step_cost=c,
-                num_chains=4,
-                num_samples=args.num_samples,
-                num_warmup=args.num_warmup,
-                key=jax.random.PRNGKey(args.seed),
-                bins=np.sort(values),
-                progress=not args.no_progress,
-            )
-        print(result.summary(feature_names=list(scen.terrains)))
-        post = result
-    else:
-        post = fit_posterior(
-            scen, model, args=args, step_cost=c, max_seconds=60.0 * args.max_minutes
-        )
-    marg = np.asarray(post.marginals())
-    ent = rj.normalized_entropy(marg)
-    weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)
-    kind = "MCMC" if args.mcmc else "exact posterior"
-    print(
-        f"rabrl fit {scen.name}: {kind}, beta={args.beta:g}, epsilon={args.epsilon:g}, "
-        f"W={values.tolist()}, prior {args.prior if not args.mcmc else 'box'}, "
-        f"{'float64' if args.float64 else 'float32'}, step cost {c:.3f} ({c_source}), "
-        f"{len(scen.demos)} demonstrations"
-    )
-    _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
     unknown = unobserved(mdp)
     cost = costmap(
         mdp,
@@ -198,6 +175,43 @@ def run(args) -> int:
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
+
+
+def run(args) -> int:
+    import rabrl_jax as rj
+    from rabrl_jax.scenarios import load_scenario
+
+    model = _check(args)
+    values = model.values
+    if args.float64:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    dtype = np.float64 if args.float64 else np.float32
+    scen = load_scenario(args.scenario, dtype=dtype)
+    out = check_out_dir(args.out or f"fit-{scen.name}")
+    mdp = scen.mdp
+    space = rj.RewardSpace(values, mdp.num_features)
+    c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost
+    c_source = "given" if args.step_cost is not None else f"default for beta={args.beta:g}"
+    if args.mcmc:
+        post = _mcmc(scen, args, c, values)
+    else:
+        post = fit_posterior(
+            scen, model, args=args, step_cost=c, max_seconds=60.0 * args.max_minutes
+        )
+    marg = np.asarray(post.marginals())
+    ent = rj.normalized_entropy(marg)
+    weights = np.asarray(rj.risk_averse_weights(post, args.epsilon), np.float64)
+    kind = "MCMC" if args.mcmc else "exact posterior"
+    print(
+        f"rabrl fit {scen.name}: {kind}, beta={args.beta:g}, epsilon={args.epsilon:g}, "
+        f"W={values.tolist()}, prior {args.prior if not args.mcmc else 'box'}, "
+        f"{'float64' if args.float64 else 'float32'}, step cost {c:.3f} ({c_source}), "
+        f"{len(scen.demos)} demonstrations"
+    )
+    _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
+    _write_outputs(out, scen, args, weights, ent, values, c)
     if scen.tests:
         cells = "; ".join(
             f"{t.name} {t.start[0]},{t.start[1]} -> {t.goal[0]},{t.goal[1]}" for t in scen.tests

@@ -137,12 +137,11 @@ def _grid(text: str, name: str) -> np.ndarray:
     return u
 
 
-def run(args) -> int:
-    _host_devices(args.host_devices)
+def _check(args):
+    """Every option before any work; returns ``(betas, epsilons, model, processes)``."""
     betas = _grid(args.betas, "--betas")
     epsilons = _grid(args.epsilons, "--epsilons")
     model = model_from_args(args)
-    values = model.values
     processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
@@ -159,6 +158,13 @@ def run(args) -> int:
         check_out_dir(args.out)
     if args.store is not None:
         check_out_dir(args.store, "--store")
+    return betas, epsilons, model, processes
+
+
+def run(args) -> int:
+    _host_devices(args.host_devices)
+    betas, epsilons, model, processes = _check(args)
+    values = model.values
 
     import jax
     import jax.numpy as jnp
