@@ -34,7 +34,7 @@ def small_run(tmp_path_factory):
 
 
 def test_small_pipeline_writes_everything(small_run, capsys):
-    for name in ("weights", "hausdorff", "segmentation", "label_counts"):
+    for name in ("weights", "hausdorff", "segmentation", "label_counts", "label_evidence"):
         assert (small_run / f"{name}.md").is_file() and (small_run / f"{name}.csv").is_file()
     for name in ("summary.md", "segmentation.png", "paths.png"):
         assert (small_run / name).stat().st_size > 0

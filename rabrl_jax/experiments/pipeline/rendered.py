@@ -10,7 +10,7 @@ projection -> refinement (:func:`perceive`) -> segmentation metrics
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,7 @@ from rabrl_jax.experiments.pipeline.scene import (
 from rabrl_jax.experiments.pipeline.stages import (
     ModelFit,
     evidence_notes,
+    evidence_rows,
     fit_models,
     label_classes,
     refine_all,
@@ -108,6 +109,8 @@ class PipelineResult:
         seconds: Wall time of the run.
         paths: Per model, the planned paths (cells).
         experts: The expert paths (cells).
+        evidence_table: Per label with evidence: its evidence share per terrain, purity,
+            entropy and what the refinement did with it (:func:`evidence_rows`).
     """
 
     weights: dict[str, np.ndarray]
@@ -126,6 +129,7 @@ class PipelineResult:
     seconds: float
     paths: dict[str, list[np.ndarray]]
     experts: list[np.ndarray]
+    evidence_table: list[dict] = field(default_factory=list)
 
 
 def perceive(stream: RenderedStream, cfg: PipelineConfig) -> Perception:
@@ -319,6 +323,7 @@ def run(
         seconds=time.perf_counter() - t_start,
         paths=plans.paths,
         experts=plans.experts,
+        evidence_table=evidence_rows(per.refinements[cfg.epsilon], TERRAIN_NAMES),
     )
     write_tables(out, res, _summary_head(cfg, per, mdp, fit, seed, res.seconds))
     say(f"done in {res.seconds:.1f} s")
@@ -364,6 +369,14 @@ def write_tables(out: Path, res: PipelineResult, head: str) -> None:
         write_table(res.segmentation_table, out / "segmentation", "Segmentation: USSL vs refined"),
         write_table(res.counts_table, out / "label_counts", "Label counts per class"),
     ]
+    if res.evidence_table:
+        texts.append(
+            write_table(
+                res.evidence_table,
+                out / "label_evidence",
+                "Demonstration evidence per label (share per terrain, purity)",
+            )
+        )
     summary = (
         [
             "# Pipeline: images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",
