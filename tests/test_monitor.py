@@ -128,3 +128,29 @@ def test_epsilon_defaults_to_the_projects(posterior):
     b = monitor_plan(mdp, posterior, path, epsilon=rj.engine.selection.DEFAULT_EPSILON)
     assert a.epsilon == 0.01 and a.summary == b.summary
     np.testing.assert_array_equal(a.flagged, b.flagged)
+
+
+class _Fitted:
+    """A fitted posterior as the monitor sees one: marginal entropies and a support."""
+
+    def __init__(self, entropy, support):
+        self._h, self._sup = np.asarray(entropy), support
+
+    def entropy(self):
+        return self._h
+
+    def support(self, mass_tol):
+        return self._sup
+
+
+def test_flags_as_the_entropy_rule_does_at_epsilon_zero():
+    """A marginal uniform up to float32 rounding (1 - H ~ 1e-11) is flagged at epsilon = 0, as
+    rj.select_weights replaces it: one test of H >= 1 - epsilon for the monitor and the rule."""
+    mdp, lab = village_like()
+    h = np.array([0.3, 0.2, 1.0 - 1e-11])  # mud: no evidence
+    sup = rj.Support.from_probabilities(np.array([[-1.0, 1.0, -2.0], [-1.0, 1.0, 1.0]]), [0.5, 0.5])
+    through = np.array([(6, c) for c in range(12)])
+    rep = monitor_plan(mdp, _Fitted(h, sup), through, epsilon=0.0)
+    np.testing.assert_array_equal(rep.uncertain_features, [2])
+    np.testing.assert_array_equal(rep.flagged, [4, 5, 6, 7])
+    assert rj.engine.selection.is_uncertain(h, 0.0).tolist() == [False, False, True]

@@ -84,6 +84,25 @@ def normalized_entropy(marginals) -> np.ndarray:
     return np.clip(h, 0.0, 1.0)
 
 
+def is_uncertain(entropy, epsilon) -> np.ndarray:
+    """The entropy rule's test (§5): which features are uncertain, elementwise.
+
+    .. math:: H(w_i) \\ge (1 - \\epsilon)(1 - \\mathrm{rtol}), \\qquad
+        \\mathrm{rtol} = \\text{ENTROPY\\_RTOL} = 10^{-6}
+
+    (see :data:`ENTROPY_RTOL`: the choice does not depend on float rounding).
+
+    Args:
+      entropy: normalised entropies (:func:`normalized_entropy`), any shape.
+      epsilon: acceptable risk in ``[0, 1]``, broadcasting against ``entropy``.
+
+    Returns:
+      bool array of the broadcast shape.
+    """
+    threshold = (1.0 - np.asarray(epsilon, dtype=np.float64)) * (1.0 - ENTROPY_RTOL)
+    return np.asarray(entropy, dtype=np.float64) >= threshold
+
+
 def select_weights(marginals, values, epsilon, mean=None, floor=None) -> np.ndarray:
     """Risk-averse weights from marginals (§5).
 
@@ -125,8 +144,7 @@ def select_weights(marginals, values, epsilon, mean=None, floor=None) -> np.ndar
     if not math.isfinite(floor):
         raise ValueError(f"floor must be finite, got {floor}")
     low = np.minimum(floor, mean.min(-1))  # [...]
-    threshold = (1.0 - eps) * (1.0 - ENTROPY_RTOL)  # [E]
-    uncertain = h[..., None, :] >= threshold[:, None]  # [..., E, D]
+    uncertain = is_uncertain(h[..., None, :], eps[:, None])  # [..., E, D]
     out = np.where(uncertain, low[..., None, None], mean[..., None, :])
     return out[..., 0, :] if scalar else out
 

@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 
-from rabrl_jax.engine.selection import DEFAULT_EPSILON
+from rabrl_jax.engine.selection import DEFAULT_EPSILON, is_uncertain
 from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
 from rabrl_jax.nav.costmap import check_mask
 from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
@@ -109,7 +109,7 @@ def monitor_plan(
         ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
         gaps filled along a straight line, §1).
       epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
-        ``H(w_i) >= 1 - epsilon``; default
+        ``H(w_i) >= 1 - epsilon`` (:func:`rabrl_jax.engine.selection.is_uncertain`); default
         :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` (0.01).
       alpha: the CVaR level of the cost report, in ``(0, 1]``.
       unknown: optional ``[H, W]`` bool mask of cells perception never observed (e.g.
@@ -152,7 +152,7 @@ def monitor_plan(
     )  # validates the path
     cells = np.asarray(cells).astype(np.int64)
     h = _posterior_entropy(posterior, D)
-    uncertain = np.nonzero(h >= 1.0 - eps - 1e-12)[0]
+    uncertain = np.nonzero(is_uncertain(h, eps))[0]  # the entropy rule's own test (§5)
     phi = mdp.features_np[cells[:, 0], cells[:, 1]]  # [T, D]
     on = phi >= float(threshold)
     terrain = np.where(phi.max(1) > 0, np.argmax(phi, axis=1), -1)
