@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.engine import posterior as posterior_
+from rabrl_jax.engine import budget, exact
 from rabrl_jax.engine.devices import batch_map, resolve_devices
 from rabrl_jax.engine.mdp import (
     NEG,
@@ -30,6 +30,8 @@ from rabrl_jax.engine.mdp import (
 )
 from rabrl_jax.engine.mdp.bellman import bellman, neighbours
 from rabrl_jax.engine.mdp.likelihood import ll_from_values
+from rabrl_jax.engine.posterior import Posterior
+from rabrl_jax.engine.reward_space import default_step_cost
 
 
 class LegacyResult(NamedTuple):
@@ -197,16 +199,25 @@ def legacy_posterior(mdp, demos, space, *, beta, prior, step_cost=None, max_iter
     """The exact posterior with the old solver and its batching (one ``vmap`` per chunk)."""
     arrays = demo_arrays(mdp, demos)
     betas = np.atleast_1d(np.asarray(beta, np.float64))
-    c = posterior_.default_step_cost(mdp, space, betas) if step_cost is None else step_cost
+    c = default_step_cost(mdp, space, betas) if step_cost is None else step_cost
     st = legacy_spec(mdp, max_iters)
     devs = resolve_devices(None)
     G = int(arrays.goals.shape[0])
-    chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
+    chunk = budget.chunk_size_for(mdp, G, budget.DEFAULT_MEMORY_BUDGET, len(devs))
     thetas = (betas[:, None, None] * space.weights[None]).reshape(-1, space.num_features)
     t0 = time.perf_counter()
     ll, conv, iters, _ = solve_batch(mdp, arrays, thetas, c, st, chunk=chunk, devices=devs)
     seconds = time.perf_counter() - t0
-    log_prior = prior.log_prob(space)
-    return posterior_.assemble_posterior(
-        space, betas, np.ndim(beta) == 0, c, arrays, ll, conv, iters, log_prior, seconds
-    )
+    settings = budget.ExecutionSettings(max_seconds=None)
+    p = exact.prepare(
+        mdp,
+        demos,
+        space,
+        beta=beta,
+        prior=prior,
+        step_cost=c,
+        options=None,
+        settings=settings,
+        what="reward space",
+    )  # fmt: skip: the checks, the prior and the assembly of the library, all rows solved
+    return Posterior.from_assembled(p, exact.assemble(p, ll, conv, iters, seconds))

@@ -141,15 +141,15 @@ def time_legacy_batch(mdp, arrays, thetas, c, max_iters, repeats, sub_batch):
     sub-batch (``None``: the library's automatic size)."""
     import _legacy_solver as legacy
 
+    from rabrl_jax.engine import budget
     from rabrl_jax.engine import devices as devices_
-    from rabrl_jax.engine import posterior as posterior_
 
     st = legacy.legacy_spec(mdp, max_iters)
     devs = devices_.resolve_devices(None)
     G = int(arrays.goals.shape[0])
-    chunk = posterior_.chunk_size_for(mdp, G, posterior_.DEFAULT_MEMORY_BUDGET, len(devs))
+    chunk = budget.chunk_size_for(mdp, G, budget.DEFAULT_MEMORY_BUDGET, len(devs))
     if sub_batch is None:
-        sub_batch = posterior_.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
+        sub_batch = budget.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
     kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
     legacy.solve_batch(mdp, arrays, thetas, c, st, **kw)
     best = float("inf")

@@ -137,12 +137,11 @@ def _grid(text: str, name: str) -> np.ndarray:
     return u
 
 
-def run(args) -> int:
-    _host_devices(args.host_devices)
+def _check(args):
+    """Every option before any work; returns ``(betas, epsilons, model, processes)``."""
     betas = _grid(args.betas, "--betas")
     epsilons = _grid(args.epsilons, "--epsilons")
     model = model_from_args(args)
-    values = model.values
     processes = _processes(args.process)
     if not (args.memory_budget > 0):
         raise ValueError(f"--memory-budget must be positive, got {args.memory_budget}")
@@ -159,12 +158,19 @@ def run(args) -> int:
         check_out_dir(args.out)
     if args.store is not None:
         check_out_dir(args.store, "--store")
+    return betas, epsilons, model, processes
+
+
+def run(args) -> int:
+    _host_devices(args.host_devices)
+    betas, epsilons, model, processes = _check(args)
+    values = model.values
 
     import jax
     import jax.numpy as jnp
 
-    from rabrl_jax.engine.posterior import RewardSpace, default_step_cost
-    from rabrl_jax.engine.sweep import SweepSettings, estimate_sweep, sweep
+    from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
+    from rabrl_jax.engine.sweep import ExecutionSettings, estimate_sweep, sweep
     from rabrl_jax.nav.evaluation import PathEvaluator
     from rabrl_jax.scenarios import load_scenario
 
@@ -184,7 +190,7 @@ def run(args) -> int:
     if scen.tests and scen.dangerous is not None:
         reference = float(space.values.max())
         evaluate = PathEvaluator(scen.mdp, scen.tests, scen.dangerous_index, reference)
-    settings = SweepSettings(
+    settings = ExecutionSettings(
         devices=args.devices,
         memory_budget=int(args.memory_budget * 2**20),
         max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
