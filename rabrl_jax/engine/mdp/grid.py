@@ -297,7 +297,8 @@ class GridMDP:
 def device_array(x, dtype=None) -> jax.Array:
     """``x`` on the default device as ``dtype``, converted on the host (``jnp.asarray`` of a
     host array compiles a small program for every new shape)."""
-    return jax.device_put(np.asarray(x, dtype))
+    with jax.ensure_compile_time_eval():  # a concrete array even when called inside a trace
+        return jax.device_put(np.asarray(x, dtype))
 
 
 def bucket(n: int) -> int:

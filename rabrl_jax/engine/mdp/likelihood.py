@@ -90,6 +90,8 @@ def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
     first goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first
     goal, which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
     goals are those of ``arrays``; the rest is to be cropped."""
+    if any(isinstance(x, jax.core.Tracer) for x in arrays):  # built inside a trace: as is
+        return arrays
     cells, actions, mask, gi, goals = (np.asarray(x) for x in arrays)
     M, T, _ = cells.shape
     G = goals.shape[0]
