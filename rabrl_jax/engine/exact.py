@@ -45,8 +45,11 @@ from rabrl_jax.engine.mdp import (
     SolverOptions,
     SolveSpec,
     as_demo_list,
+    bucket,
     demo_arrays,
     demo_log_likelihood_plain,
+    device_array,
+    pad_demo_arrays,
     reward_map,
 )
 from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
@@ -345,19 +348,31 @@ def solve_batch(
         np.empty((n, G), np.int64),
         np.empty((n, M), np.float64),
     )
-    chunk = min(chunk, -(-n // len(devices)) * len(devices))
+    ndev = len(devices)
+    chunk = min(chunk, -(-n // ndev) * ndev)
     if sub_batch is None:
         sub_batch = budget.sub_batch_for(mdp, G, st)
-    run = batch_map(_chunk_fn(st, int(sub_batch)), devices)
+    # every call has one shape: `sub_batch` vectors per device (bucketed when fewer vectors), on
+    # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
+    per_dev = bucket(-(-n // ndev))
+    rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
+    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0), devices)
+    padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
-        block = np.zeros((chunk, thetas.shape[1]), np.float64)
-        block[: stop - start] = thetas[start:stop]
-        block[stop - start :] = thetas[stop - 1]  # pad with a real row (converges like it)
-        parts = jax.device_get(run(jnp.asarray(block, mdp.dtype), c, arrays, mdp.dynamics))
-        for dst, src in zip(out, parts, strict=True):
-            dst[start:stop] = src[: stop - start]
+        calls = []
+        for s0 in range(start, stop, rows):  # dispatched asynchronously, fetched together
+            s1 = min(s0 + rows, stop)
+            block = np.zeros((rows, thetas.shape[1]), np.float64)
+            block[: s1 - s0] = thetas[s0:s1]
+            block[s1 - s0 :] = thetas[s1 - 1]  # pad with a real row (converges like it)
+            calls.append(run(device_array(block, mdp.dtype), c, padded, dyn))
+        parts = [
+            np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
+        ]
+        for dst, src, width in zip(out, parts, (M, G, G, M), strict=True):
+            dst[start:stop] = src[:, :width]
         if on_chunk is not None:
             on_chunk(k, start, stop)
         if progress is not None:
