@@ -4,7 +4,9 @@
 - nav imports nothing from scenarios, experiments or the CLI;
 - ``perception`` never imports ``rabrl_jax`` or ``jax``;
 - no ``from X import _private`` across modules (``rabrl_jax`` and ``perception``);
-- no import cycle among ``rabrl_jax`` modules.
+- no import cycle among the modules of ``rabrl_jax`` and ``perception``, counting a package's
+  ``__init__`` as a module: ``from . import name`` of a name the ``__init__`` defines, or of a
+  subpackage whose ``__init__`` imports back, is an edge into that ``__init__``.
 
 Every import counts, also those inside functions (a lazy import is still a dependency), except
 those under ``if TYPE_CHECKING:``.
@@ -143,7 +145,7 @@ def test_no_private_names_across_modules():
 
 
 def _graph() -> dict[str, set[str]]:
-    graph = {name: set() for name in MODULES if name.startswith("rabrl_jax")}
+    graph = {name: set() for name in MODULES}
     for name in graph:
         for target, names, _ in IMPORTS[name]:
             for m in _resolve(target, names):
@@ -188,11 +190,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_import_cycles():
-    graph = _graph()
-    # a package's __init__ re-exporting its submodules (rabrl_jax/__init__ re-exports the
-    # whole API) is not a dependency of those submodules: drop a package's edges into itself
-    pruned = {a: {b for b in deps if not b.startswith(a + ".")} for a, deps in graph.items()}
-    cycles = _cycles(pruned)
+    """Every edge counts, a package's edges into its own submodules too: importing a package
+    runs its ``__init__``, so a submodule that imports the package (or a sibling package whose
+    ``__init__`` leads back) closes a real cycle, however the ``__init__`` re-exports."""
+    cycles = _cycles(_graph())
     assert not cycles, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
 
 
@@ -217,4 +218,14 @@ def test_the_checks_can_fail(tmp_path):
     assert not _layer_violations({"perception.x": [("numpy", None, 1)]}, *LAYERS[2])
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == [["a", "b", "c"]]
     assert _cycles({"a": {"b"}, "b": set()}) == []
+    # a cycle that runs through a package's __init__: the package re-exports a submodule that
+    # imports a sibling package, whose submodule imports the first package back
+    through_init = {
+        "p": {"p.a"},
+        "p.a": {"p.q"},
+        "p.q": {"p.q.b"},
+        "p.q.b": {"p"},
+    }
+    assert _cycles(through_init) == [["p", "p.a", "p.q", "p.q.b"]]
+    assert any(m.startswith("perception.") for m in _graph())
     assert len(MODULES) > 40 and "rabrl_jax.engine" in MODULES
