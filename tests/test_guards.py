@@ -50,6 +50,16 @@ def test_step_cost_below_the_bound_is_refused(small):
     _post(small, step_cost=0.5, options=rj.SolverOptions(discount=0.9))
 
 
+def test_estimate_refuses_what_the_run_refuses(small):
+    # the estimate runs the same step-cost guard, so the CLI can say what it will fit only
+    # after the inputs pass
+    space = rj.RewardSpace([-2, -1, 0, 1], 3)
+    demos = list(small.demos)
+    with pytest.raises(ValueError, match="below the convergence bound"):
+        rj.estimate_sweep(small.mdp, demos, space, betas=[0.3], step_cost=0.0)
+    assert rj.estimate_sweep(small.mdp, demos, space, betas=[0.3]).seconds >= 0
+
+
 def test_sweep_refuses_a_step_cost_below_the_bound(small):
     # the sweep takes the same guard as the posterior, before any solve (largest beta 1.0:
     # bound 1.0 * max(W) + log 8 = 3.079)

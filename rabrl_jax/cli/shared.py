@@ -176,7 +176,9 @@ def fit_posterior(
     space = rj.RewardSpace(model.values, scen.mdp.num_features)
     bar = False
     if args is not None:
-        est = rj.estimate_sweep(scen.mdp, list(scen.demos), space, betas=[model.beta])
+        est = rj.estimate_sweep(
+            scen.mdp, list(scen.demos), space, betas=[model.beta], step_cost=step_cost
+        )
         bar = est.seconds > PROGRESS_SECONDS and not getattr(args, "no_progress", False)
         what = f"the exact posterior over {space.size} weight vectors"
         note(args, f"{what} ({est.summary()})" if bar else f"{what} ...")

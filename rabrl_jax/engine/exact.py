@@ -195,6 +195,17 @@ def _plan(mdp, arrays, space, betas, settings, processes, st, reduced):
     return devs, est
 
 
+def _check_scale_and_step_cost(mdp, space, betas, step_cost, st) -> tuple[float, float]:
+    """The reward-scale and step-cost guards (§2); returns ``(c, default c)``."""
+    default_c = default_step_cost(mdp, space, betas)
+    c = float(default_c if step_cost is None else step_cost)
+    if not math.isfinite(c):
+        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
+    guards.check_reward_scale(mdp, space, betas)
+    guards.check_step_cost(mdp, space, betas, c, st, default_c)
+    return c, default_c
+
+
 def prepare(
     mdp,
     demos,
@@ -222,14 +233,9 @@ def prepare(
     betas, scalar = check_betas(beta)
     processes = budget.check_processes(settings.processes)
     prior = priors_.modified_uniform() if prior is None else priors_.resolve(prior)
-    default_c = default_step_cost(mdp, space, betas)
-    c = float(default_c if step_cost is None else step_cost)
-    if not math.isfinite(c):
-        raise ValueError(f"step_cost must be finite, got {step_cost!r}")
     arrays = demo_arrays(mdp, as_demo_list(demos))
     st = mdp.static(options)
-    guards.check_reward_scale(mdp, space, betas)
-    guards.check_step_cost(mdp, space, betas, c, st, default_c)
+    c, default_c = _check_scale_and_step_cost(mdp, space, betas, step_cost, st)
     reduced = reduction(mdp, space)
     devs, est = _plan(mdp, arrays, space, betas, settings, processes, st, reduced)
     budget.guard(est, devs, settings, what=what)
@@ -248,15 +254,17 @@ def estimate_sweep(
     space: RewardSpace,
     *,
     betas,
+    step_cost: float | None = None,
     options: SolverOptions | None = None,
     settings: budget.ExecutionSettings | None = None,
     **overrides,
 ) -> budget.SweepEstimate:
     """Estimate memory and time of :func:`rabrl_jax.sweep` or
-    :func:`rabrl_jax.discrete_posterior` without running it.
+    :func:`rabrl_jax.discrete_posterior` without running it, after the same input checks
+    (reward scale, step cost), so that what the run would refuse is refused here too.
 
     Args:
-      mdp, demos, space, betas, options: as :func:`rabrl_jax.sweep`.
+      mdp, demos, space, betas, step_cost, options: as :func:`rabrl_jax.sweep`.
       settings: :class:`rabrl_jax.ExecutionSettings` (``devices``, ``memory_budget``,
         ``chunk_size``, ``processes`` and ``throughput`` matter here).
       **overrides: fields of the settings to replace, e.g. ``devices=2``.
@@ -270,6 +278,7 @@ def estimate_sweep(
     arrays = demo_arrays(mdp, as_demo_list(demos))
     processes = budget.check_processes(cfg.processes)
     st = mdp.static(options)
+    _check_scale_and_step_cost(mdp, space, betas_arr, step_cost, st)
     _, est = _plan(mdp, arrays, space, betas_arr, cfg, processes, st, reduction(mdp, space))
     return est
 
