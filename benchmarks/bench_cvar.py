@@ -1,4 +1,4 @@
-"""Benchmark of the CVaR planner (§11.1, issue 14): LP size and time.
+"""Benchmark of the CVaR planner (§11.1): LP size and time.
 
 Cases: 64x64 and 128x128 8-connected maps (random one-hot terrain, 10 % obstacles), with 64
 (``D = 3``) and 4096 (``D = 6``) weight vectors of ``W = {-2, -1, 0, 1}`` carrying posterior

@@ -1,4 +1,4 @@
-"""Benchmark of the MCMC posterior (issue 5, §4).
+"""Benchmark of the MCMC posterior (§4).
 
 Effective samples per second (minimum bulk ESS over features / sampling wall time after
 compilation) of NUTS and MALA on a 64x64 map with D=3 and D=6, the time of the exact discrete

@@ -1,4 +1,4 @@
-"""No confident wrong answers: the guards of the exact posterior and the CLI (issue 11).
+"""No confident wrong answers: the guards of the exact posterior and the CLI.
 
 Each test feeds an input that used to give a plausible-looking but wrong result and checks the
 ``ValueError`` (API) or the one-line error with exit status 2 (``rabrl``)."""
@@ -93,9 +93,8 @@ def test_huge_features_are_refused(small, monkeypatch):
     with pytest.raises(ValueError, match=r"features up to 1e\+30.*scale the features"):
         _post(small, mdp=huge)
     # without the up-front checks (scale; the step cost equals its bound after rounding) the
-    # answer is never silent: the solves that cannot converge are reported (the old solver's
-    # ties at probability 1, which the normalisation check caught, no longer arise; that check
-    # is tested by hand below)
+    # answer is never silent: the solves that cannot converge are reported (the normalisation
+    # check is tested by hand below)
     monkeypatch.setattr(guards, "MAX_REWARD_SCALE", np.inf)
     monkeypatch.setattr(guards, "check_step_cost", lambda *a: None)
     with warnings.catch_warnings(record=True) as rec:

@@ -209,7 +209,7 @@ def test_chunking_and_devices_do_not_change_the_result():
 
 @pytest.mark.parametrize("sub_batch", [0, 1, 3])
 def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
-    """A chunk solved in sub-batches (lax.map of vmaps, issue 10) gives the likelihoods of the
+    """A chunk solved in sub-batches (lax.map of vmaps) gives the likelihoods of the
     single vmap (0) and of the float64 reference, and converges everywhere."""
     from rabrl_jax.engine import exact as P
     from rabrl_jax.engine.mdp import demo_arrays

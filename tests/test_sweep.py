@@ -451,11 +451,9 @@ def test_store_hash_is_stable(problem):
 
     mdp, demos, space = problem
     key = input_key(mdp, demo_arrays(mdp, demos), space, 1.5, mdp.static(None))
-    # the hash main computed before the split (ChunkStore(path, key).hash), updated once by
-    # issue 10: the solver's stopping rule changed (SolveSpec gained method and cap_factor), so
-    # a store written by the old solver is recomputed, not trusted; and once more when
-    # method="auto" began to resolve to the solver it runs ("jacobi" or "line"), so that the
-    # store records which solver computed it
+    # the store's key is a stable digest of everything that decides its numbers (the inputs
+    # and the solver's stopping rule, with the solver that runs), so that a store computed
+    # under other settings is recomputed, not trusted
     assert digest(json.dumps(dict(sorted(key.items())), sort_keys=True)) == (
         "d328793099a544df5a70ec4ee09eb2728bf7ff154ef9b046ee3f9b9ba590d77d"
     )

@@ -1,4 +1,4 @@
-"""How the MCMC samplers get the log-likelihood gradient (§2, issue 5).
+"""How the MCMC samplers get the log-likelihood gradient (§2).
 
 The gradient is feature matching, computed by the adjoint ``custom_vjp`` of
 :func:`rabrl_jax.engine.mdp.demo_log_likelihood` (one forward visitation per goal in the
