@@ -42,6 +42,7 @@ def _density(mdp, demos):
     return IRLDensity(type(prior), mdp.static(), True, True), data
 
 
+@pytest.mark.slow  # ~160 CPU-s of compiling; the default run keeps the kernel and sweep tests
 def test_warm_log_density_and_gradient_equal_cold(problem):
     density, data = _density(*problem)
 
@@ -113,7 +114,8 @@ def _run(mdp, demos, sampler, warm, num_samples=25):
         )
 
 
-@pytest.mark.parametrize("sampler", ["mala", pytest.param("rwm", marks=pytest.mark.slow)])
+@pytest.mark.slow  # ~300 CPU-s: two whole chains; warm starts are off by default
+@pytest.mark.parametrize("sampler", ["mala", "rwm"])
 def test_warm_chain_gives_the_cold_samples(problem, sampler):
     mdp, demos = problem
     cold = _run(mdp, demos, sampler, False)

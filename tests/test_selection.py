@@ -107,6 +107,8 @@ def village_small():
     return rj.load_scenario("village-small")
 
 
+@pytest.mark.slow  # ~100 CPU-s: one compile per chunk size; test_posterior's sub-batch and
+# device tests keep chunking in the default run
 def test_chunking_and_device_count_never_change_the_selected_weights(village_small):
     """The same posterior computed in chunks of 1..all weight vectors on 1 or 2 devices
     selects the same risk-averse weights at every epsilon, including epsilon = 0."""
