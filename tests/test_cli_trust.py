@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from cli_checks import one_error_line
+from cli_checks import one_error_line, write_tiny_scenario
 
 import rabrl_jax as rj
 from rabrl_jax import cli
@@ -23,22 +23,7 @@ needs_sysfs = pytest.mark.skipif(not Path("/sys/kernel").is_dir(), reason="needs
 @pytest.fixture(scope="module")
 def scen_dir(tmp_path_factory):
     """The 7 x 10 scenario of test_cli_plan (same shapes: XLA compiles once)."""
-    d = tmp_path_factory.mktemp("scen")
-    lab = np.zeros((7, 10), int)
-    lab[1:3, :] = 1
-    lab[3:7, 3:7] = 2
-    pas = np.ones(lab.shape, bool)
-    pas[0, 0] = False
-    mdp = rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(2.0, 1.0))
-    demos = (
-        rj.Demonstration([(1, c) for c in range(10)]),
-        rj.Demonstration([(3, 0), (2, 1)] + [(2, c) for c in range(2, 9)] + [(3, 9)]),
-    )
-    scen = Scenario(
-        "tiny", ("grass", "asphalt", "mud"), mdp, demos, (TestCase("T1", (3, 0), (3, 9)),), "mud"
-    )
-    save_scenario(scen, d)
-    return d
+    return write_tiny_scenario(tmp_path_factory.mktemp("scen"))
 
 
 @pytest.fixture
