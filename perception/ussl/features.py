@@ -13,6 +13,18 @@ from skimage.color import rgb2lab
 from skimage.feature import local_binary_pattern
 
 
+def _lab_means(image: np.ndarray, segments: np.ndarray, n: int):
+    """``(lab [h, w, 3], seg [h*w], size [n], mean [n, 3])``: the image in CIELAB, the flat
+    superpixel ids, each superpixel's pixel count (at least 1) and its mean Lab colour."""
+    lab = rgb2lab(image)
+    seg = segments.ravel()
+    size = np.maximum(np.bincount(seg, minlength=n), 1)
+    mean = np.stack(
+        [np.bincount(seg, lab[..., c].ravel(), minlength=n) / size for c in range(3)], axis=1
+    )
+    return lab, seg, size, mean
+
+
 @runtime_checkable
 class FeatureExtractor(Protocol):
     """Per-superpixel features of one frame (the pluggable interface; CNN features fit here).
@@ -107,13 +119,8 @@ class ColourTextureFeatures:
 
     def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
         """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
-        lab = rgb2lab(image)
-        seg = segments.ravel()
         n = int(n_segments)
-        size = np.maximum(np.bincount(seg, minlength=n), 1)
-        mean = np.stack(
-            [np.bincount(seg, lab[..., c].ravel(), minlength=n) / size for c in range(3)], axis=1
-        )
+        lab, seg, size, mean = _lab_means(image, segments, n)
         nb = int(self.hist_bins)
         lo = np.array([0.0, -self.lab_range, -self.lab_range])
         hi = np.array([100.0, self.lab_range, self.lab_range])
@@ -216,13 +223,8 @@ class BlockFeatures:
         """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
         from scipy.ndimage import gaussian_filter
 
-        lab = rgb2lab(image)
-        seg = segments.ravel()
         n = int(n_segments)
-        size = np.maximum(np.bincount(seg, minlength=n), 1)
-        mean = np.stack(
-            [np.bincount(seg, lab[..., c].ravel(), minlength=n) / size for c in range(3)], axis=1
-        )
+        lab, seg, size, mean = _lab_means(image, segments, n)
         nb = int(self.colour_bins)
         lo = np.array([0.0, -self.lab_range, -self.lab_range])
         hi = np.array([100.0, self.lab_range, self.lab_range])
