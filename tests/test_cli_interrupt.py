@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+INTERRUPTED_STATUS = 130
 ROOT = Path(__file__).resolve().parents[1]
 YARD = str(ROOT / "examples" / "yard")
 DEMO = str(ROOT / "examples" / "yard" / "drive_east_north.csv")
@@ -77,6 +78,30 @@ def test_query_interrupted_at_random_moments(tmp_path):
             _assert_interrupted(rc, err, f"query after {delay:.1f} s")
             done += 1
     assert done, "the query finished before every interrupt"
+
+
+def test_interrupt_after_the_last_result_line_is_not_a_signal_death(tmp_path):
+    # Once the results are printed, the process used to finalise the interpreter, which first
+    # restores SIGINT's default action: a Ctrl-C in that window killed it by the signal
+    # (status -2, no message). Now it ends with os._exit after flushing: 0, or 130 if the
+    # signal wins the race.
+    statuses = []
+    for _ in range(2):
+        proc = _start(["example"], tmp_path)
+        try:
+            for line in proc.stdout:
+                if line.startswith("mud"):  # the last row of the example's table
+                    proc.send_signal(signal.SIGINT)
+                    break
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        assert proc.returncode in (0, INTERRUPTED_STATUS), f"exit status {proc.returncode}\n{err}"
+        assert "Traceback" not in err, err
+        statuses.append(proc.returncode)
+    assert statuses
 
 
 @pytest.mark.slow

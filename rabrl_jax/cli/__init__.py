@@ -111,8 +111,10 @@ def main(argv=None) -> int:
     """Run ``rabrl`` with ``argv``; returns the exit status.
 
     Without ``argv`` (``rabrl`` and ``python -m rabrl_jax.cli``: the process is this command)
-    the arguments are ``sys.argv[1:]`` and Ctrl-C ends the process with status 130 (module
-    docstring); with ``argv`` (a call from Python) an interrupt returns 130.
+    the arguments are ``sys.argv[1:]``, Ctrl-C ends the process with status 130 (module
+    docstring), and the process ends with the command's status through ``os._exit`` once its
+    output is flushed (it does not return); with ``argv`` (a call from Python) an interrupt
+    returns 130.
     """
     if argv is not None:
         try:
@@ -125,7 +127,21 @@ def main(argv=None) -> int:
         status = _run(sys.argv[1:])
     except KeyboardInterrupt:  # in the command, or while its modules are imported
         _exit_interrupted()
-    return status
+    _exit_now(status)
+
+
+def _exit_now(status: int) -> None:
+    """End the process with ``status`` once its output is flushed, without interpreter
+    finalisation: finalisation restores SIGINT's default action before JAX's threads are torn
+    down, so a Ctrl-C in that last second would kill the process by the signal (status -2, no
+    message) instead of 130; and skipping it also saves that second."""
+    with _interrupt_lock:  # not while the watchdog is writing its message
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(status)
 
 
 def _run(argv: list[str]) -> int:
