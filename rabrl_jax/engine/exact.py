@@ -295,23 +295,28 @@ class Batch(NamedTuple):
       conv: ``[n, G]`` converged.
       iters: ``[n, G]`` value-iteration sweeps.
       rounding: ``[n, M]`` estimated rounding error of each log-likelihood (absolute, §2).
+      values: ``[n, G, Hb, Wb]`` the soft values of each goal on the bucketed map
+        (:attr:`GridMDP.bucket_shape`), in the map's dtype, when asked for; else ``None``.
     """
 
     ll: np.ndarray
     conv: np.ndarray
     iters: np.ndarray
     rounding: np.ndarray
+    values: np.ndarray | None = None
 
 
 @functools.lru_cache(maxsize=32)
-def _chunk_fn(st: SolveSpec, sub: int):
+def _chunk_fn(st: SolveSpec, sub: int, values: bool = False):
     """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters,
-    rounding [n, M]), in sub-batches of ``sub`` vectors (0: one ``vmap`` over all ``n``)."""
+    rounding [n, M][, values [n, G, H, W]]), in sub-batches of ``sub`` vectors (0: one
+    ``vmap`` over all ``n``)."""
 
     def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics):
         def one(theta):
             res = demo_log_likelihood_plain(reward_map(dyn.features, theta, c), arrays, dyn, st)
-            return res.log_likelihood, res.converged, res.num_iters, res.rounding
+            out = res.log_likelihood, res.converged, res.num_iters, res.rounding
+            return out + (res.values,) if values else out
 
         if sub and sub < thetas.shape[0]:
             return jax.lax.map(one, thetas, batch_size=sub)
@@ -332,6 +337,7 @@ def solve_batch(
     on_chunk=None,
     progress=None,
     sub_batch: int | None = None,
+    values: bool = False,
 ) -> Batch:
     """Per-demonstration log-likelihoods for many scaled weight vectors ``theta = beta w``.
 
@@ -344,6 +350,8 @@ def solve_batch(
       progress: optional tqdm-like object with ``update(n)``.
       sub_batch: vectors solved together inside a chunk (0: one ``vmap`` over the chunk);
         ``None`` (default): :func:`rabrl_jax.engine.budget.sub_batch_for`.
+      values: also return every goal's soft values (``Batch.values``, host memory
+        ``n G Hb Wb`` words), e.g. to reuse them for later demonstrations.
 
     Returns:
       :class:`Batch`.
@@ -356,6 +364,7 @@ def solve_batch(
         np.empty((n, G), bool),
         np.empty((n, G), np.int64),
         np.empty((n, M), np.float64),
+        np.empty((n, G) + mdp.bucket_shape, mdp.dtype) if values else None,
     )
     ndev = len(devices)
     chunk = min(chunk, -(-n // ndev) * ndev)
@@ -365,7 +374,7 @@ def solve_batch(
     # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
     per_dev = bucket(-(-n // ndev))
     rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
-    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0), devices)
+    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0, bool(values)), devices)
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
@@ -380,7 +389,7 @@ def solve_batch(
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]
-        for dst, src, width in zip(out, parts, (M, G, G, M), strict=True):
+        for dst, src, width in zip(out[: len(parts)], parts, (M, G, G, M, G), strict=False):
             dst[start:stop] = src[:, :width]
         if on_chunk is not None:
             on_chunk(k, start, stop)

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from rabrl_jax.engine import exact, selection
+from rabrl_jax.engine import exact, selection, update
 from rabrl_jax.engine import priors as priors_
 from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.exact import Diagnostics
@@ -42,6 +42,9 @@ class Posterior:
       log_prior: ``[N]``.
       demo_log_likelihood: ``[N, M]`` or ``[B, N, M]`` per demonstration.
       diagnostics: :class:`Diagnostics`.
+      solves: what :meth:`update` reuses of the solves (the map's fingerprint, per goal the
+        convergence flags and, when kept, the soft values); ``None`` for a posterior that
+        does not record them (:meth:`from_prior`, :func:`rabrl_jax.sweep`).
     """
 
     space: RewardSpace
@@ -52,6 +55,7 @@ class Posterior:
     log_prior: np.ndarray
     demo_log_likelihood: np.ndarray
     diagnostics: Diagnostics
+    solves: update.SolveState | None = None
 
     @property
     def weights(self) -> np.ndarray:
@@ -122,18 +126,74 @@ class Posterior:
         return cls(space, b, c, log_prior, np.zeros(N), log_prior, np.zeros((N, 0)), diag)
 
     @classmethod
-    def from_assembled(cls, p: exact.Problem, a: exact.Assembled) -> Posterior:
+    def from_assembled(
+        cls, p: exact.Problem, a: exact.Assembled, solves: update.SolveState | None = None
+    ) -> Posterior:
         """The posterior of problem ``p`` from its assembly (no leading axis for a scalar
         ``beta``)."""
         if p.scalar:
             return cls(
                 p.space, float(p.betas[0]), p.step_cost, a.log_prob[0], a.log_likelihood[0],
-                p.log_prior, a.demo_log_likelihood[0], a.diagnostics,
+                p.log_prior, a.demo_log_likelihood[0], a.diagnostics, solves,
             )  # fmt: skip
         return cls(
             p.space, p.betas, p.step_cost, a.log_prob, a.log_likelihood, p.log_prior,
-            a.demo_log_likelihood, a.diagnostics,
+            a.demo_log_likelihood, a.diagnostics, solves,
         )  # fmt: skip
+
+    def update(
+        self,
+        mdp: GridMDP,
+        demos,
+        *,
+        options: SolverOptions | None = None,
+        keep_values: bool | None = None,
+        settings: ExecutionSettings | None = None,
+        **overrides,
+    ) -> Posterior:
+        """The posterior with more demonstrations, without solving again what was solved
+        (:mod:`rabrl_jax.engine.update`).
+
+        .. math:: \\log P(w | D, D') = \\log P(w | D) + \\sum_{\\xi \\in D'} \\log P(\\xi | w)
+            - \\log P(D' | D)
+
+        Demonstrations towards a goal whose soft values this posterior keeps cost no solve
+        (their terms ``sum_t log pi_w(a_t | s_t)`` are gathered from the kept values); every
+        other goal costs one batched solve over the weight vectors (as a fit would). The
+        result is :func:`discrete_posterior` on all demonstrations (old first, then
+        ``demos``), with the same prior, beta(s), step cost and solver options, and its
+        diagnostics (goals, non-convergence, sweeps, impossible demonstrations) over all of
+        them; ``diagnostics.seconds`` is this update's solve time. The float32 precision check
+        is run for the new demonstrations at the new MAP weights.
+
+        Args:
+          mdp: the map of the fit (checked by a fingerprint of its features, obstacles, moves,
+            dtype and solver); any map of the right feature count for :meth:`from_prior`.
+          demos: a :class:`Demonstration` or a sequence of them.
+          options: :class:`SolverOptions`; ``None`` uses the fit's (another value is refused).
+          keep_values: keep the soft values of newly solved goals for later updates
+            (``[B N', Hb, Wb]`` per goal in the map's dtype). ``None``: as this posterior does,
+            and for :meth:`from_prior` when one goal's values take at most
+            :data:`rabrl_jax.engine.update.KEEP_VALUES_BYTES`.
+          settings, **overrides: :class:`rabrl_jax.ExecutionSettings` (as
+            :func:`discrete_posterior`).
+
+        Returns:
+          :class:`Posterior`.
+
+        Raises:
+          ValueError: on a map other than the fit's, a space of another feature count, other
+            solver options, a posterior that does not record its solves (from
+            :func:`rabrl_jax.sweep`), bad demonstrations, or what :func:`discrete_posterior`
+            refuses; all before any solve.
+        """
+        p, ll, conv, iters, seconds, state, (new, ll_new, rnd) = update.prepare_update(
+            self, mdp, demos, options=options, settings=settings, keep_values=keep_values,
+            **overrides,
+        )  # fmt: skip
+        post = Posterior.from_assembled(p, exact.assemble(p, ll, conv, iters, seconds), state)
+        _check_map_precision(p, new, state.options, post, exact.Batch(ll_new, None, None, rnd))
+        return post
 
 
 def discrete_posterior(
@@ -146,6 +206,7 @@ def discrete_posterior(
     step_cost: float | None = None,
     options: SolverOptions | None = None,
     settings: ExecutionSettings | None = None,
+    keep_values: bool = False,
     **overrides,
 ) -> Posterior:
     """The exact posterior at every weight vector of ``space`` (§4, (3.3)).
@@ -168,6 +229,9 @@ def discrete_posterior(
       options: :class:`SolverOptions`.
       settings: :class:`rabrl_jax.ExecutionSettings`: devices, memory budget, chunk size,
         ``max_seconds`` (default 1 hour), progress (none of them changes the result).
+      keep_values: keep every goal's soft values under every weight vector
+        (``[B N', Hb, Wb]`` per goal, map dtype, on the host), so that
+        :meth:`Posterior.update` adds demonstrations towards these goals without a solve.
       **overrides: fields of :class:`rabrl_jax.ExecutionSettings` to replace, e.g.
         ``devices=2, memory_budget=2**30, max_seconds=None, progress=True``.
 
@@ -182,6 +246,8 @@ def discrete_posterior(
       TypeError: on an unknown setting.
     """
     cfg = ExecutionSettings.make(settings, what="discrete_posterior", **overrides)
+    if not isinstance(keep_values, bool | np.bool_):
+        raise ValueError(f"keep_values must be True or False, got {keep_values!r}")
     p = exact.prepare(
         mdp, demos, space, beta=beta, prior=prior, step_cost=step_cost, options=options,
         settings=cfg, what="reward space",
@@ -192,14 +258,15 @@ def discrete_posterior(
     try:
         batch = exact.solve_batch(
             p.mdp, p.arrays, p.thetas(0, rows), p.step_cost, p.st, chunk=p.estimate.chunk,
-            devices=p.devices, progress=bar,
+            devices=p.devices, progress=bar, values=bool(keep_values),
         )  # fmt: skip
     finally:
         if own_bar:
             bar.close()
     seconds = time.perf_counter() - t0
     ll, conv, iters = exact.expand(p, batch.ll, batch.conv, batch.iters)
-    post = Posterior.from_assembled(p, exact.assemble(p, ll, conv, iters, seconds))
+    state = update.solve_state(p, batch, options)
+    post = Posterior.from_assembled(p, exact.assemble(p, ll, conv, iters, seconds), state)
     _check_map_precision(p, demos, options, post, batch)
     return post
 
