@@ -63,6 +63,9 @@ from rabrl_jax.nav.cvar_planner import CVaRPlan
 from rabrl_jax.nav.cvar_planner import cvar_plan
 from rabrl_jax.nav.monitor import PlanReport
 from rabrl_jax.nav.monitor import monitor_plan
+from rabrl_jax.nav.risk_layers import cvar_costmap
+from rabrl_jax.nav.risk_layers import save_risk_layers
+from rabrl_jax.nav.risk_layers import uncertainty_costmap
 from rabrl_jax.engine.query_ranking import Query
 from rabrl_jax.engine.mdp.simulate import simulate_demonstration
 from rabrl_jax.engine.query_ranking import suggest_demonstrations
@@ -140,6 +143,7 @@ __all__ = [
     "WelchResult",
     "costmap",
     "costmaps",
+    "cvar_costmap",
     "cvar_plan",
     "default_step_cost",
     "discrete_posterior",
@@ -162,12 +166,14 @@ __all__ = [
     "risk",
     "risk_averse_weights",
     "save_costmap",
+    "save_risk_layers",
     "save_scenario",
     "select_weights",
     "simulate_demonstration",
     "soft_values",
     "state_visitation",
     "suggest_demonstrations",
+    "uncertainty_costmap",
     "unobserved",
     "sweep",
     "use_host_devices",

@@ -84,15 +84,19 @@ def read_yaml_mapping(path: Path, expected: str) -> dict:
     return meta
 
 
-def _encode(cost: np.ndarray, passable: np.ndarray, unknown: np.ndarray):
+def _encode(cost: np.ndarray, passable: np.ndarray, unknown: np.ndarray, value_range=None):
     """``(image [H, W] uint8, lo, hi, unknown_cost)``: traversal ``0..99``, obstacle 100,
-    unknown 255 (grid orientation; the caller flips rows)."""
+    unknown 255 (grid orientation; the caller flips rows). ``lo``, ``hi`` (the costs of pixels
+    0 and 99) are ``value_range`` or the smallest and largest traversal cost."""
     trav = passable & np.isfinite(cost) & ~unknown
     vals = cost[trav]
-    lo = float(vals.min()) if vals.size else 1.0
-    hi = float(vals.max()) if vals.size else lo + 1.0
-    if hi <= lo:
-        hi = lo + 1.0
+    if value_range is not None:
+        lo, hi = value_range
+    else:
+        lo = float(vals.min()) if vals.size else 1.0
+        hi = float(vals.max()) if vals.size else lo + 1.0
+        if hi <= lo:
+            hi = lo + 1.0
     img = np.full(cost.shape, LETHAL, np.uint8)
     scaled = np.rint((cost[trav] - lo) / (hi - lo) * MAX_TRAVERSAL)
     img[trav] = np.clip(scaled, 0, MAX_TRAVERSAL).astype(np.uint8)
@@ -111,6 +115,7 @@ def save_costmap(
     *,
     image_format: str = "pgm",
     unknown=None,
+    value_range=None,
 ) -> Path:
     """Write a costmap as ``<path_stem>.pgm`` (or ``.png``) plus ``<path_stem>.yaml`` (§7).
 
@@ -128,6 +133,10 @@ def save_costmap(
       unknown: optional ``[H, W]`` bool mask of unknown (never observed) passable cells,
         written as 255; the largest of their costs is recorded as ``unknown_cost`` (the cost
         :func:`load_costmap` gives them; ``cost_max`` when they have none).
+      value_range: optional ``(lo, hi)``, ``lo < hi``: fixed costs of pixels 0 and 99 (the
+        YAML's ``cost_min`` and ``cost_max``) instead of the smallest and largest traversal
+        cost, for a layer of absolute values (e.g. an entropy in ``[0, 1]``); every finite
+        cost must lie in ``[lo, hi]`` (and may then be 0).
 
     Returns:
       The YAML path.
@@ -147,7 +156,8 @@ def save_costmap(
             f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
         )
     pas = pas & ~np.isposinf(c)
-    bad = pas & np.isfinite(c) & (c <= 0)
+    vr = _check_value_range(value_range, c[pas & np.isfinite(c)])
+    bad = pas & np.isfinite(c) & (c <= 0) if vr is None else np.zeros(c.shape, bool)
     if bad.any():
         r, col = (int(v) for v in np.argwhere(bad)[0])
         raise ValueError(
@@ -166,7 +176,7 @@ def save_costmap(
         raise ValueError(f"image_format must be 'pgm' or 'png', got {image_format!r}")
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
-    img, lo, hi, unknown_cost = _encode(c, pas, unk)
+    img, lo, hi, unknown_cost = _encode(c, pas, unk, vr)
     image_path = stem.with_name(stem.name + "." + fmt)
     Image.fromarray(img[::-1].copy(), mode="L").save(image_path)
     x0, y0 = (float(v) for v in origin)
@@ -186,6 +196,25 @@ def save_costmap(
     yaml_path = stem.with_name(stem.name + ".yaml")
     yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path
+
+
+def _check_value_range(value_range, finite_costs: np.ndarray):
+    """``None``, or ``(lo, hi)`` as floats after checking ``lo < hi`` (finite) and that
+    every finite cost lies in ``[lo, hi]``."""
+    if value_range is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"value_range must be (lo, hi), got {value_range!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"value_range must be finite with lo < hi, got {value_range!r}")
+    if finite_costs.size and (finite_costs.min() < lo or finite_costs.max() > hi):
+        raise ValueError(
+            f"costs span [{finite_costs.min():g}, {finite_costs.max():g}], outside "
+            f"value_range [{lo:g}, {hi:g}]"
+        )
+    return lo, hi
 
 
 def _field(meta: dict, key: str, path: Path):
