@@ -13,7 +13,9 @@ built-in village of §8.
     (:func:`suggest_demonstrations`), let a hidden demonstrator (its own weights, by default
     grass -2, asphalt 1, mud -2, Boltzmann-rational as in §2 with a seeded key) drive the top
     query (:func:`simulate_demonstration`), and update the exact posterior with that
-    demonstration's likelihood. Against random queries from the same candidates, several seeds.
+    demonstration (:meth:`Posterior.update`: the soft values of every goal solved so far are
+    kept, so a query towards such a goal costs no solve). Against random queries from the
+    same candidates, several seeds.
 
 Writes into the output folder: ``results.md``, ``plans.csv``, ``active.csv``,
 ``risk_vs_length.png`` and ``active_entropy.png``.
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -146,7 +147,10 @@ def active_learning(
     mud = vil.scenario.dangerous_index
     space = rj.RewardSpace(vexp.VALUES, mdp.num_features)
     c = rj.default_step_cost(mdp, space, vexp.BETA)
-    post0 = _posterior(mdp, vil.scenario.demos, vexp.BETA, vexp.VALUES, c)
+    post0 = rj.discrete_posterior(
+        mdp, list(vil.scenario.demos), space, beta=vexp.BETA,
+        prior=rj.priors.modified_uniform(), step_cost=c, keep_values=True,
+    )  # fmt: skip
     cands = candidate_grid(mdp, points=points)
     w_true = np.asarray(hidden, np.float64)
     k_true = int(np.argmin(np.abs(space.values - w_true[mud])))
@@ -198,15 +202,7 @@ def active_learning(
                     mdp, w_true, q[0], q[1], beta=vexp.BETA, step_cost=c,
                     key=jax.random.fold_in(k_round, 2),
                 )  # fmt: skip
-                ll = np.asarray(
-                    rj.log_likelihood(mdp, demo, space.weights, beta=vexp.BETA, step_cost=c),
-                    np.float64,
-                )
-                lp = post.log_prob + ll
-                lp = lp - np.logaddexp.reduce(lp[np.isfinite(lp)])
-                post = dataclasses.replace(
-                    post, log_prob=lp, log_likelihood=post.log_likelihood + ll
-                )
+                post = post.update(mdp, demo)  # a goal solved before costs no solve
                 record(strategy, seed, rnd, post, q, demo)
                 bar.update(1)
     bar.close()
