@@ -37,6 +37,16 @@ def test_fit_then_plan(scen_dir, tmp_path, capsys):
     meta = yaml.safe_load((out / "weights.yaml").read_text())
     assert meta["terrains"] == ["grass", "asphalt", "mud"] and len(meta["weights"]) == 3
     assert (out / "costmap.yaml").is_file() and (out / "costmap.pgm").is_file()
+    # the risk layers beside it, at --alpha's default 0.1, in the nav2 raw encoding
+    assert meta["cvar_alpha"] == 0.1 and "costmap_uncertainty.yaml" in text
+    mdp = rj.load_scenario(str(scen_dir)).mdp
+    for name in ("costmap_cvar", "costmap_uncertainty"):
+        layer = rj.load_costmap(out / f"{name}.yaml")
+        assert layer.shape == mdp.shape and layer.passable.tolist() == mdp.passable_np.tolist()
+    unc = rj.load_costmap(out / "costmap_uncertainty.yaml").cost
+    assert unc[3, 4] > 0.9 and unc[1, 2] < unc[3, 4]  # mud never demonstrated, asphalt was
+    assert cli.main(["fit", str(scen_dir), "--out", str(out), "--alpha", "1.5"]) == 2
+    assert "--alpha must be in (0, 1]" in one_error_line(capsys, "fit")
     path_csv = tmp_path / "path.csv"
     rc = cli.main(
         [
@@ -132,6 +142,9 @@ def test_fit_mcmc(scen_dir, tmp_path, capsys):
     assert rc in (0, 2)
     if rc == 0:
         assert (tmp_path / "m" / "costmap.yaml").is_file()
+        # the samples binned on W: the demonstrated asphalt is surer than the unseen mud
+        unc = rj.load_costmap(tmp_path / "m" / "costmap_uncertainty.yaml").cost
+        assert unc[1, 2] < unc[3, 4]
     else:
         assert "mcmc" in one_error_line(capsys, "fit")
 

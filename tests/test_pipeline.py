@@ -92,7 +92,11 @@ def test_pipeline_command_errors(tmp_path):
         args = p.parse_args(["pipeline", "rendered", *extra])
         with pytest.raises(ValueError, match=f"{extra[0]}.*for a ROS bag only"):
             cmd.run(args)
-    for flag, value, what in (("--every", "0", "--every"), ("--max-frames", "1", "--max-frames")):
+    for flag, value, what in (
+        ("--every", "0", "--every"),
+        ("--max-frames", "1", "--max-frames"),
+        ("--alpha", "0", r"--alpha must be in \(0, 1\]"),
+    ):
         args = p.parse_args(["pipeline", str(bag), flag, value, "--camera", "c", "--terrains", "t"])
         with pytest.raises(ValueError, match=what):
             cmd.run(args)
@@ -249,7 +253,7 @@ def test_bag_pipeline_round_trip(tmp_path):
     data = np.load(out / "features.npz")
     assert data["phi"].shape[:2] == (18, 24)
     assert set(data["channels"][:3]) <= {"grass", "gravel", "road"}
-    for m in ("rabrl", "maxent"):
+    for m in ("rabrl", "maxent", "cvar", "uncertainty"):
         assert (out / f"costmap_{m}.yaml").is_file() and (out / f"costmap_{m}.pgm").is_file()
     # cells the camera never saw are unknown (255) in the costmap, not the cheapest
     from PIL import Image
@@ -257,8 +261,9 @@ def test_bag_pipeline_round_trip(tmp_path):
     unknown = data["unknown"]
     assert unknown.shape == (18, 24) and 0 < unknown.sum() < unknown.size
     np.testing.assert_array_equal(unknown, ~np.any(data["phi"] != 0, axis=-1))
-    img = np.asarray(Image.open(out / "costmap_rabrl.pgm"))[::-1]
-    assert (img[unknown] == 255).all() and (img[~unknown] < 255).all()
+    for m in ("rabrl", "cvar", "uncertainty"):
+        img = np.asarray(Image.open(out / f"costmap_{m}.pgm"))[::-1]
+        assert (img[unknown] == 255).all() and (img[~unknown] <= 99).all(), m
     intervals = _rows(out / "intervals.csv")
     assert sum(int(r["frames"]) for r in intervals if r["interval"] == "reward demo 0") >= 2
     assert all(int(r["frames"]) > 0 for r in intervals)

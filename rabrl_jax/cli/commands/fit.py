@@ -1,11 +1,14 @@
 """``rabrl fit``: learn risk-averse weights on a scenario and write its costmap (§4-7).
 
     rabrl fit SCENARIO [--beta 0.3] [--epsilon 0.01] [--values -2,-1,0,1] [--out DIR] [--mcmc]
-        [--float64]
+        [--alpha 0.1] [--float64]
 
 Prints the posterior marginals (3.13), normalised entropies (3.14) and the risk-averse weights
-(§5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, §7) and
-``DIR/weights.yaml``. ``DIR`` defaults to ``fit-<scenario name>``.
+(§5), and writes ``DIR/costmap.{pgm,yaml}`` (ROS map-server convention, §7), beside it the
+posterior's risk layers ``DIR/costmap_cvar.{pgm,yaml}`` (each cell's ``CVaR_alpha`` cost,
+:func:`rabrl_jax.cvar_costmap`) and ``DIR/costmap_uncertainty.{pgm,yaml}`` (the entropy of
+each cell's cost, 0 sure .. 99 maximal, :func:`rabrl_jax.uncertainty_costmap`), all in the
+nav2 raw encoding, and ``DIR/weights.yaml``. ``DIR`` defaults to ``fit-<scenario name>``.
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
 from rabrl_jax.cli.shared import (
     add_model_options,
     add_progress_option,
+    check_alpha,
     check_epsilon,
     fit_posterior,
     model_from_args,
 )
+from rabrl_jax.nav.risk_layers import DEFAULT_ALPHA
 
 
 def add_parser(subparsers) -> None:
@@ -43,6 +48,12 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
     p.add_argument("--out", default=None, help="output folder (default fit-<scenario>)")
+    p.add_argument(
+        "--alpha",
+        type=float,
+        default=DEFAULT_ALPHA,
+        help=f"CVaR level in (0, 1] of the costmap_cvar layer ({DEFAULT_ALPHA:g})",
+    )
     p.add_argument("--mcmc", action="store_true", help="sample the continuous posterior")
     p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
     p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
@@ -67,6 +78,7 @@ def _check(args):
     """Check every option before any work; returns the :class:`~rabrl_jax.cli.shared.Model`."""
     model = model_from_args(args)
     check_epsilon(args.epsilon)
+    check_alpha(args.alpha)
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
     if args.mcmc:
@@ -138,13 +150,15 @@ def _mcmc(scen, args, c: float, values):
     return result
 
 
-def _write_outputs(out, scen, args, weights, ent, values, c: float) -> None:
-    """``out/costmap.{pgm,yaml}`` (unknown cells priced as a flagged feature, §7) and
-    ``out/weights.yaml``."""
+def _write_outputs(out, scen, args, post, weights, ent, values, c: float) -> None:
+    """``out/costmap.{pgm,yaml}`` (unknown cells priced as a flagged feature, §7), the risk
+    layers ``out/costmap_cvar`` and ``out/costmap_uncertainty`` of the posterior ``post``
+    (an MCMC result's samples binned on ``values``) and ``out/weights.yaml``."""
     import yaml
 
     from rabrl_jax.nav.costmap import costmap, unobserved
     from rabrl_jax.nav.costmap_files import save_costmap
+    from rabrl_jax.nav.risk_layers import save_risk_layers
 
     mdp = scen.mdp
     unknown = unobserved(mdp)
@@ -159,6 +173,14 @@ def _write_outputs(out, scen, args, weights, ent, values, c: float) -> None:
     ypath = save_costmap(
         out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown
     )
+    y_cvar, y_unc = save_risk_layers(
+        out,
+        mdp,
+        post,
+        alpha=args.alpha,
+        unknown=unknown,
+        bins=np.sort(values) if args.mcmc else None,
+    )
     meta = {
         "scenario": scen.name,
         "terrains": list(scen.terrains),
@@ -172,9 +194,14 @@ def _write_outputs(out, scen, args, weights, ent, values, c: float) -> None:
         "prior": "box" if args.mcmc else args.prior,
         "dtype": "float64" if args.float64 else "float32",
         "unknown_cells": int(unknown.sum()),
+        "cvar_alpha": float(args.alpha),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
+    print(
+        f"wrote the risk layers {y_cvar} (CVaR_{args.alpha:g} of each cell's cost) and "
+        f"{y_unc} (entropy of each cell's cost, 0 sure .. 99 maximal), with their images"
+    )
 
 
 def run(args) -> int:
@@ -211,7 +238,7 @@ def run(args) -> int:
         f"{len(scen.demos)} demonstrations"
     )
     _print_table(scen.terrains, np.asarray(post.values), marg, ent, weights)
-    _write_outputs(out, scen, args, weights, ent, values, c)
+    _write_outputs(out, scen, args, post, weights, ent, values, c)
     if scen.tests:
         cells = "; ".join(
             f"{t.name} {t.start[0]},{t.start[1]} -> {t.goal[0]},{t.goal[1]}" for t in scen.tests

@@ -3,7 +3,7 @@
     rabrl pipeline rendered [--out results/pipeline] [--small] [--seed 0] [--frames N]
     rabrl pipeline BAG --camera cam.yaml --terrains terrains.yaml [--out DIR]
         [--image-topic T] [--camera-info-topic T] [--pose-topic T | --tf WORLD:ROBOT]
-        [--every N] [--max-frames N] [--start SEC] [--end SEC] [--salvage]
+        [--every N] [--max-frames N] [--start SEC] [--end SEC] [--salvage] [--alpha 0.1]
 
 ``rendered`` runs :mod:`rabrl_jax.experiments.pipeline` on the renderer's drive: USSL,
 projection, refinement from per-terrain demonstrations, RABRL and the maxent baseline,
@@ -14,6 +14,9 @@ segmentation tables.
 A ROS bag (a ROS1 ``.bag``, a ROS2 bag folder, a bare ``.mcap`` or ``.db3``) runs the
 perception and reward stages on the bag's images and poses, streamed (bounded memory); see
 ``docs/rosbags.md`` for the YAML files and the options. Times count from the bag's start.
+Beside the costmaps it writes the posterior's risk layers ``costmap_cvar`` (each cell's
+``CVaR_alpha`` cost at ``--alpha``) and ``costmap_uncertainty`` (the entropy of each cell's
+cost), see ``docs/beyond.md``.
 """
 
 from __future__ import annotations
@@ -67,6 +70,13 @@ def add_parser(subparsers) -> None:
     b.add_argument(
         "--salvage", action="store_true", help="read the readable part of a damaged recording"
     )
+    b.add_argument(
+        "--alpha",
+        type=float,
+        default=None,
+        help="CVaR level in (0, 1] of the costmap_cvar risk layer written beside the costmaps "
+        "(0.1)",
+    )
     p.set_defaults(run=run)
 
 
@@ -96,6 +106,7 @@ BAG_ONLY = (
     ("start", None),
     ("end", None),
     ("salvage", False),
+    ("alpha", None),
 )
 
 
@@ -119,10 +130,14 @@ def run(args) -> int:
         raise ValueError(f"--frames must be at least 2, got {args.frames}")
     if args.beta is not None and not args.beta > 0:
         raise ValueError(f"--beta must be positive, got {args.beta}")
+    if args.alpha is not None and not (0.0 < args.alpha <= 1.0):
+        raise ValueError(f"--alpha must be in (0, 1], got {args.alpha}")
     bag = args.source != RENDERED
     cfg = exp.bag_config(args.small) if bag else exp.default_config(args.small)
     if args.beta is not None:
         cfg = replace(cfg, beta=args.beta)
+    if args.alpha is not None:
+        cfg = replace(cfg, alpha=args.alpha)
     if args.source == RENDERED:
         if args.frames is not None:
             cfg = replace(cfg, frames=args.frames)

@@ -351,7 +351,9 @@ def run_bag(
     are the frames per interval, the label counts per ``epsilon``, the reward channels on
     the map (``features.npz``), and with ``reward_demos`` the weights of both models and
     their costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention; cells the camera never
-    saw are unknown, 255).
+    saw are unknown, 255), with the posterior's risk layers ``costmap_cvar`` (each cell's
+    ``CVaR_alpha`` cost, ``alpha = config.alpha``) and ``costmap_uncertainty`` (the entropy
+    of each cell's cost) beside them (:func:`rabrl_jax.save_risk_layers`).
     """
     cfg = bag_config(False) if config is None else config
     opts = BagOptions() if options is None else options

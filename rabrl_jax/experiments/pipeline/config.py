@@ -51,6 +51,7 @@ class PipelineConfig:
             (:func:`perception.refine.refine_labels`; 0: the source's rule).
         runs: Number of planning runs.
         maxent_steps: Gradient steps of the baseline.
+        alpha: CVaR level in ``(0, 1]`` of the bag path's CVaR layer (``costmap_cvar``).
     """
 
     frames: int = 80
@@ -65,6 +66,7 @@ class PipelineConfig:
     min_purity: float = 0.0
     runs: int = 3
     maxent_steps: int = 150
+    alpha: float = 0.1
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -75,6 +77,8 @@ class PipelineConfig:
             raise ValueError(f"mdp_factor must be >= 1, got {self.mdp_factor}")
         if not (0.0 <= self.epsilon <= 1.0):
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if not (0.0 < self.alpha <= 1.0):
+            raise ValueError(f"alpha must be in (0, 1], got {self.alpha}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 

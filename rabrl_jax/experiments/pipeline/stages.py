@@ -120,6 +120,7 @@ class ModelFit:
         posterior_seconds: Time of the exact posterior.
         maxent_seconds: Time of the baseline.
         space_size: ``|W|^D``.
+        posterior: The exact posterior (one beta) the RABRL weights come from, or ``None``.
     """
 
     step_cost: float
@@ -131,6 +132,7 @@ class ModelFit:
     posterior_seconds: float
     maxent_seconds: float
     space_size: int
+    posterior: object = None
 
     def weights(self, model: str) -> np.ndarray:
         """``[D]`` weights of ``model`` (``"rabrl"`` or ``"maxent"``)."""
@@ -170,6 +172,7 @@ def fit_models(mdp, demos, cfg: PipelineConfig) -> ModelFit:
         posterior_seconds=t1 - t0,
         maxent_seconds=t2 - t1,
         space_size=int(space.size),
+        posterior=post,
     )
 
 
