@@ -8,9 +8,11 @@ compiling again; the folder is exported as ``RABRL_JAX_CACHE`` so that the CLI a
 subprocesses the tests start use it too (never the user's own cache). ``RABRL_JAX_CACHE=off``
 or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run."""
 
+import csv
 import os
 
 import jax
+import pytest
 
 jax.config.update("jax_num_cpu_devices", 2)
 jax.config.update("jax_enable_x64", True)
@@ -19,8 +21,42 @@ CACHE_FOLDER = "rabrl_jax_xla"
 """Folder of the compilation cache inside pytest's cache."""
 
 
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+"""JAX's monitoring event for one XLA compilation (its duration in seconds)."""
+
+_compiles: list[float] = []
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--compile-report",
+        metavar="CSV",
+        default=None,
+        help="append one row per test (nodeid, XLA compilations, seconds compiling) to CSV: "
+        "which tests compile the most (each xdist worker appends its own rows)",
+    )
+
+
+def _on_duration(event: str, seconds: float, **_) -> None:
+    if event == COMPILE_EVENT:
+        _compiles.append(seconds)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _compiles.clear()  # set-up (module fixtures), call and teardown all count for this test
+    yield
+    path = item.config.getoption("--compile-report")
+    if path:
+        with open(path, "a", newline="") as f:
+            csv.writer(f).writerow([item.nodeid, len(_compiles), f"{sum(_compiles):.2f}"])
+
+
 def pytest_configure(config):
     from rabrl_jax.engine import compile_cache
+
+    if config.getoption("--compile-report"):
+        jax.monitoring.register_event_duration_secs_listener(_on_duration)
 
     if compile_cache.ENV not in os.environ:
         cache = getattr(config, "cache", None)
