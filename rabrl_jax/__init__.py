@@ -69,6 +69,9 @@ from rabrl_jax.nav.risk_layers import uncertainty_costmap
 from rabrl_jax.engine.query_ranking import Query
 from rabrl_jax.engine.mdp.simulate import simulate_demonstration
 from rabrl_jax.engine.query_ranking import suggest_demonstrations
+from rabrl_jax.engine.questions import Question
+from rabrl_jax.engine.questions import parse_question
+from rabrl_jax.engine.question_ranking import suggest_questions
 from rabrl_jax.engine.support import Support
 from rabrl_jax.nav.evaluation import PathEvaluator
 from rabrl_jax.engine.posterior import Posterior
@@ -131,6 +134,7 @@ __all__ = [
     "PlanReport",
     "Posterior",
     "Query",
+    "Question",
     "RewardSpace",
     "Scenario",
     "SolverOptions",
@@ -159,6 +163,7 @@ __all__ = [
     "modified_hausdorff",
     "monitor_plan",
     "normalized_entropy",
+    "parse_question",
     "path_cost",
     "path_length",
     "plan",
@@ -173,6 +178,7 @@ __all__ = [
     "soft_values",
     "state_visitation",
     "suggest_demonstrations",
+    "suggest_questions",
     "uncertainty_costmap",
     "unobserved",
     "sweep",

@@ -12,8 +12,9 @@ import dataclasses
 import time
 
 import numpy as np
+from scipy.special import logsumexp
 
-from rabrl_jax.engine import exact, selection, update
+from rabrl_jax.engine import exact, questions, selection, update
 from rabrl_jax.engine import priors as priors_
 from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.exact import Diagnostics
@@ -124,6 +125,49 @@ class Posterior:
             np.zeros((0, 2), np.int64), np.zeros(0, np.int64), 0, np.zeros(0, np.int64), 0.0
         )
         return cls(space, b, c, log_prior, np.zeros(N), log_prior, np.zeros((N, 0)), diag)
+
+    def answer(self, question, yes: bool, *, noise: float = 0.05, names=None) -> Posterior:
+        """The posterior after the operator's answer to a yes/no question
+        (:mod:`rabrl_jax.engine.questions`), answers wrong with probability ``noise``:
+
+        .. math:: \\log P(w | D, A) = \\log P(w | D) + \\log P(A | w) - \\log P(A | D),
+            \\quad P(A | w) = 1 - \\epsilon \\text{ if the answer matches } q(w)
+            \\text{ else } \\epsilon.
+
+        The answer's likelihood is folded into ``log_prior`` (normalised), so that
+        :meth:`update` and a refit with ``prior=post.log_prior`` keep it; ``log_likelihood``,
+        ``demo_log_likelihood``, diagnostics and kept solves stay those of the
+        demonstrations. With several betas every beta's posterior is conditioned.
+
+        Args:
+          question: a :class:`rabrl_jax.Question`, or its short form (``"mud<grass"``) read
+            with ``names``.
+          yes: the answer, ``True`` or ``False``.
+          noise: the error rate ``epsilon`` in ``(0, 0.5)``.
+          names: the feature names for a short form (default ``w0, w1, ...``).
+
+        Raises:
+          ValueError: on a bad question (unknown name, syntax, index out of range), a non-bool
+            answer or a noise outside ``(0, 0.5)``.
+        """
+        D = self.space.num_features
+        e = questions.check_noise(noise)
+        if not isinstance(yes, bool | np.bool_):
+            raise ValueError(f"yes must be True or False, got {yes!r}")
+        if isinstance(question, str):
+            question = questions.parse_question(question, questions.feature_names(D, names))
+        if not isinstance(question, questions.Question):
+            raise ValueError(f"question must be a Question or its short form, got {question!r}")
+        if max(question.feature, question.other or 0) >= D or (
+            question.names and len(question.names) != D
+        ):
+            raise ValueError(f"question {question.short!r} is not about these {D} features")
+        la = questions.answer_log_likelihood(question, bool(yes), self.space.weights, e)
+        lp = self.log_prior + la
+        lp = lp - logsumexp(lp)
+        post = self.log_prob + la
+        post = post - logsumexp(post, axis=-1, keepdims=True)
+        return dataclasses.replace(self, log_prior=lp, log_prob=post)
 
     @classmethod
     def from_assembled(
