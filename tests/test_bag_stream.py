@@ -129,4 +129,4 @@ def test_long_bag_two_passes_peak_memory(tmp_path):
         f"{time.perf_counter() - t0:.1f} s, peak traced memory {peak / 1e6:.1f} MB"
     )
     assert len(fp.times) == n and counts.sum() > 0 and shown.shape[0] == 1
-    assert peak < 16e6 < total  # measured: 12.4 MB at 250 frames, 12.0 MB at 1000
+    assert peak < 16e6 < total  # measured: 11.6 MB at 1000 frames

@@ -239,3 +239,26 @@ def test_majority_support_one_mixed_local_model_does_not_fuse_two_labels():
     w2 = np.array([60.0, 40.0, 30.0])
     assert prune_edges(e2, w2, 4, 0.1, g2).tolist() == [True, True, True]
     assert prune_edges(e2, w2, 4, 0.1, g2, majority=True).tolist() == [True, False, False]
+
+
+@pytest.mark.parametrize("budget", [1, 7, 1 << 17])
+@pytest.mark.parametrize("blocks", [False, True])
+def test_nearest_against_a_loop_in_any_block_size(budget, blocks):
+    """nearest() in row blocks sized by its memory budget (one row at a time up to all rows
+    at once) picks what a plain loop over points and centres picks."""
+    from perception.ussl import nearest
+
+    rng = np.random.default_rng(3)
+    ext = BlockFeatures() if blocks else ColourTextureFeatures()
+    x = rng.random((23, ext.dim))
+    c = rng.random((5, ext.dim))
+    want = []
+    for p in x:
+        if blocks:
+            d = [float(ext.distance(p, q)) for q in c]
+        else:
+            d = [sum((pi - qi) ** 2 for pi, qi in zip(p, q, strict=True)) for q in c]
+        want.append(int(np.argmin(d)))
+    np.testing.assert_array_equal(nearest(ext, x, c, budget=budget), want)
+    with pytest.raises(ValueError, match="no centres"):
+        nearest(ext, x, c[:0])

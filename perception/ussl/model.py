@@ -108,11 +108,7 @@ class USSLModel:
         x = np.asarray(features, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.features.shape[1]:
             raise ValueError(f"features must be [n, {self.features.shape[1]}], got {x.shape}")
-        c = self.features
-        if getattr(self.extractor, "distance", None) is not None:
-            return nearest(self.extractor, x, c)
-        d = (x * x).sum(1)[:, None] - 2.0 * x @ c.T + (c * c).sum(1)[None, :]
-        return np.argmin(d, axis=1).astype(np.int64)
+        return nearest(self.extractor, x, self.features)
 
     def classify_superpixels(self, sp: FrameSuperpixels) -> np.ndarray:
         """Label image ``[h, w]`` of a frame's superpixels."""
@@ -153,13 +149,31 @@ class USSLResult:
         return self.model.n_labels
 
 
-def nearest(extractor, x: np.ndarray, centres: np.ndarray, block: int = 256) -> np.ndarray:
-    """Index ``[n]`` of the nearest of ``centres [L, F]`` to each of ``x [n, F]`` under the
-    extractor's distance (:func:`feature_distance`), ``block`` rows at a time."""
+def nearest(extractor, x: np.ndarray, centres: np.ndarray, budget: int = 1 << 17) -> np.ndarray:
+    """Index ``[n]`` of the nearest of ``centres [L, F]`` to each of ``x [n, F]``.
+
+    Under the extractor's ``distance`` when it has one (:func:`feature_distance`, ``[rows,
+    L, F]`` at a time), else the squared Euclidean distance ``||x||^2 - 2 x . c + ||c||^2``
+    (``[rows, L]`` at a time). ``rows`` keeps each temporary array near ``budget`` floats
+    whatever ``n`` and ``L``, so the memory does not grow with the number of labels a long
+    stream finds. Ties go to the lower index.
+    """
+    x = np.asarray(x, dtype=float)
+    c = np.asarray(centres, dtype=float)
     out = np.empty(x.shape[0], dtype=np.int64)
-    for i in range(0, x.shape[0], block):
-        d = feature_distance(extractor, x[i : i + block, None, :], centres[None])
-        out[i : i + block] = np.argmin(d, axis=1)
+    if c.shape[0] == 0:
+        raise ValueError("no centres to choose from")
+    custom = getattr(extractor, "distance", None) is not None
+    per_row = c.shape[0] * (c.shape[1] if custom else 1)
+    rows = max(1, int(budget) // max(per_row, 1))
+    cc = (c * c).sum(axis=1)
+    for i in range(0, x.shape[0], rows):
+        xb = x[i : i + rows]
+        if custom:
+            d = feature_distance(extractor, xb[:, None, :], c[None])
+        else:
+            d = (xb * xb).sum(axis=1)[:, None] - 2.0 * xb @ c.T + cc[None, :]
+        out[i : i + rows] = np.argmin(d, axis=1)
     return out
 
 
