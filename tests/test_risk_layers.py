@@ -138,6 +138,16 @@ def test_bins_merge_a_sampled_support():
     _, counts = np.unique(snapped, return_counts=True)
     want = loop_entropy(np.repeat(np.arange(counts.size), counts), np.full(40, 1 / 40))
     np.testing.assert_allclose(binned.cost[lab == 2], want, rtol=1e-12)
+    # an MCMC result is its samples, equally weighted
+    from rabrl_jax.engine.mcmc import MCMCResult
+
+    mc = MCMCResult.from_samples(samples)
+    np.testing.assert_array_equal(
+        uncertainty_costmap(mdp, mc, bins=[-2, -1, 0, 1]).cost, binned.cost
+    )
+    np.testing.assert_allclose(
+        cvar_costmap(mdp, mc, alpha=0.25).cost, cvar_costmap(mdp, res, alpha=0.25).cost, rtol=1e-12
+    )
 
 
 @pytest.mark.parametrize("alpha", [0.1, 0.5])
