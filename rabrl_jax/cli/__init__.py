@@ -33,6 +33,7 @@ COMMANDS = (
     "fit",
     "plan",
     "query",
+    "ask",
     "check",
     "sweep",
     "perception_sim",

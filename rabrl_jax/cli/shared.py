@@ -29,6 +29,7 @@ __all__ = [
     "model_from_args",
     "note",
     "parse_cell",
+    "write_costmap_files",
     "write_path_csv",
 ]
 
@@ -230,3 +231,38 @@ def write_path_csv(path, cells) -> Path:
         w.writerow(["row", "col"])
         w.writerows(np.asarray(cells).tolist())
     return out
+
+
+def write_costmap_files(out, mdp, post, weights, values, *, alpha: float, bins=None):
+    """``out/costmap.{pgm,yaml}`` of ``weights`` (unknown cells priced as a flagged feature,
+    §7) and beside it the posterior's risk layers ``out/costmap_cvar`` and
+    ``out/costmap_uncertainty`` (:func:`rabrl_jax.nav.risk_layers.save_risk_layers`), in the
+    nav2 raw encoding, as ``rabrl fit`` writes them.
+
+    Args:
+      post: a :class:`rabrl_jax.Posterior` (or an MCMC result with ``bins``).
+      values: ``[K]`` the value set ``W`` (its maximum is the costmap's reference).
+
+    Returns:
+      ``(costmap yaml, cvar yaml, uncertainty yaml, number of unknown cells)``.
+    """
+    from rabrl_jax.nav.costmap import costmap, unobserved
+    from rabrl_jax.nav.costmap_files import save_costmap
+    from rabrl_jax.nav.risk_layers import save_risk_layers
+
+    values = np.asarray(values, np.float64)
+    weights = np.asarray(weights, np.float64)
+    unknown = unobserved(mdp)
+    cost = costmap(
+        mdp,
+        weights,
+        c_min=1.0,
+        reference=float(values.max()),
+        unknown=unknown,
+        unknown_reward=float(min(values.min(), weights.min())),  # as a flagged feature
+    )
+    ypath = save_costmap(
+        Path(out) / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown
+    )
+    y_cvar, y_unc = save_risk_layers(out, mdp, post, alpha=alpha, unknown=unknown, bins=bins)
+    return ypath, y_cvar, y_unc, int(unknown.sum())

@@ -25,6 +25,7 @@ from rabrl_jax.cli.shared import (
     check_epsilon,
     fit_posterior,
     model_from_args,
+    write_costmap_files,
 )
 from rabrl_jax.nav.risk_layers import DEFAULT_ALPHA
 
@@ -156,31 +157,10 @@ def _write_outputs(out, scen, args, post, weights, ent, values, c: float) -> Non
     (an MCMC result's samples binned on ``values``) and ``out/weights.yaml``."""
     import yaml
 
-    from rabrl_jax.nav.costmap import costmap, unobserved
-    from rabrl_jax.nav.costmap_files import save_costmap
-    from rabrl_jax.nav.risk_layers import save_risk_layers
-
-    mdp = scen.mdp
-    unknown = unobserved(mdp)
-    cost = costmap(
-        mdp,
-        weights,
-        c_min=1.0,
-        reference=float(values.max()),
-        unknown=unknown,
-        unknown_reward=float(min(values.min(), weights.min())),  # as a flagged feature
-    )
-    ypath = save_costmap(
-        out / "costmap", cost, mdp.passable_np, mdp.resolution, mdp.origin, unknown=unknown
-    )
-    y_cvar, y_unc = save_risk_layers(
-        out,
-        mdp,
-        post,
-        alpha=args.alpha,
-        unknown=unknown,
+    ypath, y_cvar, y_unc, n_unknown = write_costmap_files(
+        out, scen.mdp, post, weights, values, alpha=args.alpha,
         bins=np.sort(values) if args.mcmc else None,
-    )
+    )  # fmt: skip
     meta = {
         "scenario": scen.name,
         "terrains": list(scen.terrains),
@@ -193,7 +173,7 @@ def _write_outputs(out, scen, args, post, weights, ent, values, c: float) -> Non
         "method": "mcmc" if args.mcmc else "discrete",
         "prior": "box" if args.mcmc else args.prior,
         "dtype": "float64" if args.float64 else "float32",
-        "unknown_cells": int(unknown.sum()),
+        "unknown_cells": n_unknown,
         "cvar_alpha": float(args.alpha),
     }
     (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
