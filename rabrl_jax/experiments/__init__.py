@@ -2,7 +2,8 @@
 
 ``village`` (§8), ``perception_sim`` (§9.3), ``pipeline`` (§10), ``cvar_and_queries``
 (§11: CVaR plans against the entropy rule, active demonstration queries) and
-``risk_layers_report`` (§11.1: planners on the posterior's CVaR layer). Each module has a
+``risk_layers_report`` (§11.1: planners on the posterior's CVaR layer) and ``operator_loop``
+(§11.2: update vs refit per active-learning round, questions vs demonstrations). Each module has a
 ``run(...)`` (or ``main(argv)``) that writes its tables and figures into an output folder;
 each is also runnable as ``python -m rabrl_jax.experiments.NAME``. The modules are imported on
 first use (PEP 562), so that ``rabrl --help`` does not load the perception stack.
@@ -10,7 +11,14 @@ first use (PEP 562), so that ``rabrl --help`` does not load the perception stack
 
 import importlib
 
-__all__ = ["cvar_and_queries", "perception_sim", "pipeline", "risk_layers_report", "village"]
+__all__ = [
+    "cvar_and_queries",
+    "operator_loop",
+    "perception_sim",
+    "pipeline",
+    "risk_layers_report",
+    "village",
+]
 
 
 def __getattr__(name):
