@@ -44,6 +44,8 @@ DRIVE_SPEED_M_PER_MIN = 60.0
 """Teleoperated drive speed (1 m/s)."""
 NOISE = 0.05
 """The answers' error rate, in the model and in the simulated operator."""
+H_TARGET = 0.1
+"""The report gives the operator minutes until mud's normalised entropy is at most this."""
 NUM_ROUNDS = 5
 NUM_DRAWS = 16
 CANDIDATE_POINTS = 3
@@ -238,11 +240,19 @@ def _markdown(small, seconds, t_fit, demo_recs, q_recs, noise, draws) -> str:
             (v.get("step", "(training)"), f"{v['minutes']:.2f}", f"{v['H_mud']:.3f}",
              f"{v['w_mud']:.3f}"))])  # fmt: skip
     h0 = demo_recs[0]["H_mud"]
-    per_min = [
-        f"{name}: mud entropy {v['H_mud']:.3f} after {v['minutes']:.1f} operator minutes, "
-        f"{(h0 - v['H_mud']) / v['minutes']:.3f} per minute"
-        for name, v in (("demonstrations", demo_recs[-1]), ("questions", q_recs[-1]))
-    ]
+    per_min = []
+    for name, recs in (("demonstrations", demo_recs), ("questions", q_recs)):
+        first, last = recs[1], recs[-1]
+        below = next((v for v in recs if v["H_mud"] <= H_TARGET), None)
+        drop = h0 - first["H_mud"]
+        per_min.append(
+            f"{name}: the first round lowers mud's entropy by {drop:.3f} in "
+            f"{first['minutes']:.2f} operator minutes ({drop / first['minutes']:.2f} per "
+            f"minute); H(mud) <= {H_TARGET:g} "
+            + (f"after {below['minutes']:.2f} minutes (round {below['round']})" if below
+               else f"not reached in {len(recs) - 1} rounds")
+            + f"; {last['H_mud']:.3f} after {last['minutes']:.2f} minutes"
+        )  # fmt: skip
     return "\n".join([
         f"# The operator loop ({'small' if small else 'full'} village)",
         "",
