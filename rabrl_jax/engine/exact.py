@@ -295,15 +295,12 @@ class Batch(NamedTuple):
       conv: ``[n, G]`` converged.
       iters: ``[n, G]`` value-iteration sweeps.
       rounding: ``[n, M]`` estimated rounding error of each log-likelihood (absolute, §2).
-      values: ``[n, G, Hb, Wb]`` the soft values of each goal on the bucketed map
-        (:attr:`GridMDP.bucket_shape`), in the map's dtype, when asked for; else ``None``.
     """
 
     ll: np.ndarray
     conv: np.ndarray
     iters: np.ndarray
     rounding: np.ndarray
-    values: np.ndarray | None = None
 
 
 @functools.lru_cache(maxsize=32)
@@ -337,7 +334,7 @@ def solve_batch(
     on_chunk=None,
     progress=None,
     sub_batch: int | None = None,
-    values: bool = False,
+    values_out: np.ndarray | None = None,
 ) -> Batch:
     """Per-demonstration log-likelihoods for many scaled weight vectors ``theta = beta w``.
 
@@ -350,8 +347,9 @@ def solve_batch(
       progress: optional tqdm-like object with ``update(n)``.
       sub_batch: vectors solved together inside a chunk (0: one ``vmap`` over the chunk);
         ``None`` (default): :func:`rabrl_jax.engine.budget.sub_batch_for`.
-      values: also return every goal's soft values (``Batch.values``, host memory
-        ``n G Hb Wb`` words), e.g. to reuse them for later demonstrations.
+      values_out: optional ``[n, G, Hb, Wb]`` array (the map's dtype) filled with every
+        goal's soft values on the bucketed map (:attr:`GridMDP.bucket_shape`), e.g. to reuse
+        them for later demonstrations.
 
     Returns:
       :class:`Batch`.
@@ -364,8 +362,10 @@ def solve_batch(
         np.empty((n, G), bool),
         np.empty((n, G), np.int64),
         np.empty((n, M), np.float64),
-        np.empty((n, G) + mdp.bucket_shape, mdp.dtype) if values else None,
     )
+    if values_out is not None and values_out.shape != (n, G) + mdp.bucket_shape:
+        raise ValueError(f"values_out must have shape {(n, G) + mdp.bucket_shape}")
+    dsts = out + ((values_out,) if values_out is not None else ())
     ndev = len(devices)
     chunk = min(chunk, -(-n // ndev) * ndev)
     if sub_batch is None:
@@ -374,7 +374,7 @@ def solve_batch(
     # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
     per_dev = bucket(-(-n // ndev))
     rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
-    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0, bool(values)), devices)
+    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0, values_out is not None), devices)
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
@@ -389,7 +389,7 @@ def solve_batch(
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]
-        for dst, src, width in zip(out[: len(parts)], parts, (M, G, G, M, G), strict=False):
+        for dst, src, width in zip(dsts, parts, (M, G, G, M, G)[: len(dsts)], strict=True):
             dst[start:stop] = src[:, :width]
         if on_chunk is not None:
             on_chunk(k, start, stop)

@@ -297,19 +297,20 @@ def discrete_posterior(
         settings=cfg, what="reward space",
     )  # fmt: skip
     rows = p.estimate.num_rows
+    values = update.values_array(p, rows) if keep_values else None
     bar, own_bar = _progress_bar(cfg.progress, rows)
     t0 = time.perf_counter()
     try:
         batch = exact.solve_batch(
             p.mdp, p.arrays, p.thetas(0, rows), p.step_cost, p.st, chunk=p.estimate.chunk,
-            devices=p.devices, progress=bar, values=bool(keep_values),
+            devices=p.devices, progress=bar, values_out=values,
         )  # fmt: skip
     finally:
         if own_bar:
             bar.close()
     seconds = time.perf_counter() - t0
     ll, conv, iters = exact.expand(p, batch.ll, batch.conv, batch.iters)
-    state = update.solve_state(p, batch, options)
+    state = update.solve_state(p, batch, options, values)
     post = Posterior.from_assembled(p, exact.assemble(p, ll, conv, iters, seconds), state)
     _check_map_precision(p, demos, options, post, batch)
     return post

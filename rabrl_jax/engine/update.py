@@ -52,6 +52,7 @@ __all__ = [
     "map_fingerprint",
     "prepare_update",
     "solve_state",
+    "values_array",
 ]
 
 KEEP_VALUES_BYTES = 256 << 20
@@ -109,14 +110,20 @@ def _goal_list(goals) -> tuple[tuple[int, int], ...]:
     return tuple((int(r), int(c)) for r, c in np.asarray(goals).reshape(-1, 2))
 
 
-def solve_state(p: exact.Problem, batch: exact.Batch, options) -> SolveState:
-    """The :class:`SolveState` of a solved problem (values kept where ``batch.values`` holds
-    them)."""
+def values_array(p: exact.Problem, rows: int, num_goals: int | None = None) -> np.ndarray:
+    """An empty ``[rows, G, Hb, Wb]`` array for :func:`exact.solve_batch`'s ``values_out``."""
+    G = int(p.arrays.goals.shape[0]) if num_goals is None else int(num_goals)
+    return np.empty((rows, G) + p.mdp.bucket_shape, p.mdp.dtype)
+
+
+def solve_state(p: exact.Problem, batch: exact.Batch, options, values=None) -> SolveState:
+    """The :class:`SolveState` of a solved problem, with the goals' values ``[n, G, Hb, Wb]``
+    kept when given."""
     goals = _goal_list(p.arrays.goals)
     vals = (
         (None,) * len(goals)
-        if batch.values is None
-        else tuple(np.ascontiguousarray(batch.values[:, g]) for g in range(len(goals)))
+        if values is None
+        else tuple(np.ascontiguousarray(values[:, g]) for g in range(len(goals)))
     )
     return SolveState(
         map_fingerprint(p.mdp, p.st), options, goals, batch.conv.copy(), batch.iters.copy(), vals
@@ -216,11 +223,13 @@ def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.n
 def _solve_new(p, demos, thetas, keep: bool):
     """The batched solve of ``demos``' goals: :class:`exact.Batch` and the goals."""
     arrays = demo_arrays(p.mdp, demos)
+    goals = _goal_list(arrays.goals)
+    values = values_array(p, thetas.shape[0], len(goals)) if keep else None
     batch = exact.solve_batch(
         p.mdp, arrays, thetas, p.step_cost, p.st, chunk=p.estimate.chunk, devices=p.devices,
-        values=keep,
+        values_out=values,
     )  # fmt: skip
-    return batch, _goal_list(arrays.goals)
+    return batch, goals, values
 
 
 def prepare_update(post, mdp, demos, *, options, settings, keep_values, **overrides):
@@ -261,10 +270,10 @@ def prepare_update(post, mdp, demos, *, options, settings, keep_values, **overri
         ll[:, at_kept], rnd[:, at_kept] = _from_kept(p, [demos[i] for i in at_kept], state, thetas)
     goals, conv, iters, values = list(state.goals), state.conv, state.iters, list(state.values)
     if to_solve:
-        batch, solved = _solve_new(p, [demos[i] for i in to_solve], thetas, keep)
+        batch, solved, solved_values = _solve_new(p, [demos[i] for i in to_solve], thetas, keep)
         ll[:, to_solve], rnd[:, to_solve] = batch.ll, batch.rounding
         for j, g in enumerate(solved):
-            v = None if batch.values is None else np.ascontiguousarray(batch.values[:, j])
+            v = None if solved_values is None else np.ascontiguousarray(solved_values[:, j])
             if g in goals:  # solved before, values not kept: same solve, same flags
                 values[goals.index(g)] = v if keep else values[goals.index(g)]
                 continue
