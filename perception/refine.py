@@ -78,6 +78,9 @@ class Refinement:
         doubtful: ``[M]`` bool, kept (not discarded) but with purity below
             ``min_purity``: the evidence splits between terrains, so the label is left
             unmapped instead of being mapped wholesale to one of them.
+        adopted: ``[M]`` bool, the label had no or too little evidence (below
+            ``min_evidence``) and took the terrain of the nearest terrain prototype in
+            feature space (see :func:`refine_labels`, step 7).
         assignment: ``[M]`` int terrain index (4.4), -1 for unmapped or discarded labels.
         epsilon: The acceptable overlap used.
         min_purity: The purity a label needs to be mapped.
@@ -99,6 +102,7 @@ class Refinement:
     discarded: np.ndarray
     purity: np.ndarray
     doubtful: np.ndarray
+    adopted: np.ndarray
     assignment: np.ndarray
     epsilon: float
     min_purity: float
@@ -131,7 +135,7 @@ class Refinement:
     @property
     def unmapped(self) -> np.ndarray:
         """``[M]`` bool, the label is kept as it is: no evidence, or doubtful evidence."""
-        return ~self.has_evidence | self.doubtful
+        return (~self.has_evidence | self.doubtful) & ~self.adopted
 
 
 def _check_evidence(evidence: np.ndarray) -> np.ndarray:
@@ -174,6 +178,9 @@ def refine_labels(
     label_classes: Sequence[int] | np.ndarray | None = None,
     class_names: Sequence[str] | None = None,
     min_purity: float = 0.0,
+    min_evidence: float = 0.0,
+    adopt_within: float | None = None,
+    distance=None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -193,6 +200,14 @@ def refine_labels(
        ``min_purity`` (its evidence splits between terrains, e.g. 49 / 45) is not mapped
        wholesale to its best terrain: it stays unmapped, a channel of its own (0 keeps
        the source's rule).
+    7. Beyond the source, with ``adopt_within`` (needs ``features``): a label with less
+       total evidence than ``min_evidence`` trajectory states, or none, is weak (a label
+       beside the route that only touches a demonstration's cells, or one it never
+       reaches). The terrain prototypes are the evidence-weighted means (4.5) of the labels
+       mapped on enough evidence; a weak label whose nearest prototype ``j`` lies within
+       ``d(f_m, proto_j) <= adopt_within`` (``distance``, Euclidean by default) takes
+       terrain ``j`` (``adopted``). A weak label no prototype is near keeps what its
+       evidence gave (mapped, split or discarded; unmapped without evidence).
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -203,6 +218,10 @@ def refine_labels(
             no class, e.g. noise), for the count table.
         class_names: Names of the classes ``0..C-1`` (default ``"class i"``).
         min_purity: Purity in ``[0, 1]`` a label needs to be mapped (step 6).
+        min_evidence: Evidence (trajectory states, >= 0) below which a label is weak.
+        adopt_within: Distance within which a weak label takes the nearest terrain
+            prototype (step 7); None: no adoption.
+        distance: ``d(a, b)`` of feature vectors along the last axis, broadcasting.
 
     Returns:
         The :class:`Refinement`.
@@ -225,9 +244,17 @@ def refine_labels(
     doubtful = has_ev & ~discarded & (purity < float(min_purity))
     keep = has_ev & ~discarded & ~doubtful
     assignment = np.where(keep, np.argmax(sigma, axis=1), -1)  # (4.4)
+    adopted = np.zeros(m, dtype=bool)
+    if adopt_within is not None:
+        weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
+        adopted, target = _adopt(
+            e, features, keep & ~weak, assignment, weak, adopt_within, distance
+        )
+        assignment = np.where(adopted, target, assignment)
+        keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
 
     terrain_channels = np.unique(assignment[keep]).astype(np.int64)
-    unmapped_labels = np.flatnonzero(~has_ev | doubtful).astype(np.int64)
+    unmapped_labels = np.flatnonzero((~has_ev | doubtful) & ~adopted).astype(np.int64)
     channel_of_label = np.full(m, -1, dtype=np.int64)
     channel_of_label[keep] = np.searchsorted(terrain_channels, assignment[keep])
     channel_of_label[unmapped_labels] = len(terrain_channels) + np.arange(len(unmapped_labels))
@@ -243,12 +270,16 @@ def refine_labels(
         for c, j in enumerate(terrain_channels):  # (4.5)
             members = np.flatnonzero(assignment == j)
             w = e[members, j]
+            if not w.sum() > 0:  # only adopted labels without evidence on j
+                w = np.ones(len(members))
             merged[c] = (w[:, None] * f[members]).sum(axis=0) / w.sum()
         merged[len(terrain_channels) :] = f[unmapped_labels]
 
     counts = None
     if label_classes is not None:
-        counts = class_counts(assignment, discarded, has_ev & ~doubtful, label_classes, class_names)
+        counts = class_counts(
+            assignment, discarded, (has_ev & ~doubtful) | adopted, label_classes, class_names
+        )
 
     return Refinement(
         evidence=e,
@@ -259,6 +290,7 @@ def refine_labels(
         discarded=discarded,
         purity=purity,
         doubtful=doubtful,
+        adopted=adopted,
         assignment=assignment.astype(np.int64),
         epsilon=eps,
         min_purity=float(min_purity),
@@ -268,6 +300,39 @@ def refine_labels(
         features=merged,
         counts=counts,
     )
+
+
+def _adopt(e, features, strong, assignment, weak, within: float, distance):
+    """Step 7 of :func:`refine_labels`: ``(adopted [M] bool, terrain [M] int)`` of the weak
+    labels whose nearest terrain prototype (evidence-weighted mean (4.5) of the ``strong``
+    labels mapped to it) lies within ``within``."""
+    if features is None:
+        raise ValueError("adopt_within needs the labels' features")
+    if not (np.isfinite(within) and within >= 0):
+        raise ValueError(f"adopt_within must be finite and >= 0, got {within}")
+    f = np.asarray(features, dtype=float)
+    if f.ndim != 2 or f.shape[0] != e.shape[0] or not np.all(np.isfinite(f)):
+        raise ValueError(f"features must be finite [M={e.shape[0]}, F], got shape {f.shape}")
+    terrains = np.unique(assignment[strong])
+    m = e.shape[0]
+    adopted, target = np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64)
+    if terrains.size == 0 or not weak.any():
+        return adopted, target
+    protos = np.stack(
+        [
+            (e[sel, j][:, None] * f[sel]).sum(axis=0) / e[sel, j].sum()
+            for j in terrains
+            for sel in [np.flatnonzero(strong & (assignment == j))]
+        ]
+    )
+    if distance is None:
+        d = np.sqrt(((f[:, None, :] - protos[None]) ** 2).sum(axis=-1))
+    else:
+        d = np.asarray(distance(f[:, None, :], protos[None]), dtype=float)
+    best = np.argmin(d, axis=1)
+    adopted = weak & (d[np.arange(m), best] <= within)
+    target[adopted] = terrains[best[adopted]]
+    return adopted, target
 
 
 def class_counts(

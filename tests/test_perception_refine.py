@@ -275,3 +275,39 @@ def test_split_evidence_is_left_unmapped_not_mapped_wholesale():
     assert r2.assignment[0] == 0 and r2.doubtful[2]
     with pytest.raises(ValueError, match="min_purity"):
         refine_labels(e, 0.8, min_purity=1.5)
+
+
+def test_weak_labels_adopt_the_nearest_terrain_prototype_within_reach():
+    """Step 7 against a hand-made case: a label that only touches a demonstration takes the
+    terrain its features are near; one near nothing keeps its evidence or stays unmapped."""
+    ev = np.array(
+        [
+            [10.0, 0.0],  # L0 strong, terrain 0
+            [0.0, 8.0],  # L1 strong, terrain 1
+            [0.0, 0.01],  # L2 weak on terrain 1, features at terrain 0's prototype
+            [0.0, 0.0],  # L3 no evidence, far from both: unmapped
+            [0.0, 0.3],  # L4 weak, far from both: keeps its evidence (terrain 1)
+            [0.0, 0.0],  # L5 no evidence, near terrain 1: adopted
+        ]
+    )
+    feats = np.array([[0.0, 0.0], [10.0, 0.0], [0.5, 0.0], [0.0, 30.0], [5.0, 20.0], [9.0, 1.0]])
+    plain = refine_labels(ev, 0.8, features=feats)
+    assert plain.assignment.tolist() == [0, 1, 1, -1, 1, -1] and not plain.adopted.any()
+    r = refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=2.0)
+    assert r.assignment.tolist() == [0, 1, 0, -1, 1, 1]
+    assert r.adopted.tolist() == [False, False, True, False, False, True]
+    assert r.unmapped_labels.tolist() == [3] and r.unmapped.tolist() == [0, 0, 0, 1, 0, 0]
+    assert r.channel_of_label.tolist() == [0, 1, 0, 2, 1, 1]
+    # terrain 0's merged feature (4.5) is weighted by evidence: the adopted L2 adds nothing
+    np.testing.assert_allclose(r.features[0], feats[0])
+    # L5 is 1.41 from terrain 1's prototype (Euclidean), 2 under the L1 norm
+    r1 = refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=1.4)
+    assert r1.assignment.tolist() == [0, 1, 0, -1, 1, -1] and r1.unmapped_labels.tolist() == [3, 5]
+    for within, want in ((2.0, 1), (1.9, -1)):
+        l1 = refine_labels(
+            ev, 0.8, features=feats, min_evidence=1.0, adopt_within=within,
+            distance=lambda a, b: np.abs(np.asarray(a) - np.asarray(b)).sum(-1),
+        )  # fmt: skip
+        assert l1.assignment[5] == want
+    with pytest.raises(ValueError, match="needs the labels' features"):
+        refine_labels(ev, 0.8, min_evidence=1.0, adopt_within=2.0)

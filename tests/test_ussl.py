@@ -262,3 +262,86 @@ def test_nearest_against_a_loop_in_any_block_size(budget, blocks):
     np.testing.assert_array_equal(nearest(ext, x, c, budget=budget), want)
     with pytest.raises(ValueError, match="no centres"):
         nearest(ext, x, c[:0])
+
+
+def _merge_labels_loop(f, w, g, z, dist):
+    """Plain-loop reference of merge_labels: prototypes, member spreads, the best pair."""
+    g = list(np.unique(g, return_inverse=True)[1])
+    while True:
+        labs = sorted(set(g))
+        proto, lim = {}, {}
+        for c in labs:
+            idx = [i for i in range(len(g)) if g[i] == c]
+            tw = sum(w[i] for i in idx)
+            proto[c] = sum(w[i] * f[i] for i in idx) / tw
+            ds = [float(dist(f[i], proto[c])) for i in idx]
+            m = sum(w[i] * d for i, d in zip(idx, ds, strict=True)) / tw
+            v = sum(w[i] * (d - m) ** 2 for i, d in zip(idx, ds, strict=True)) / tw
+            lim[c] = m + z * np.sqrt(v)
+        best = None
+        for a in labs:
+            for b in labs:
+                if a < b:
+                    d = float(dist(proto[a], proto[b]))
+                    if d <= lim[a] and d <= lim[b] and (best is None or d < best[0]):
+                        best = (d, a, b)
+        if best is None:
+            return np.unique(g, return_inverse=True)[1]
+        g = [best[1] if c == best[2] else c for c in g]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("scaled", [False, True])
+def test_merge_labels_against_a_loop(seed, scaled):
+    """Blobs split into several labels: merge_labels joins what the plain loop joins."""
+    from perception.ussl import BlockScaled
+    from perception.ussl.labels import merge_labels
+
+    rng = np.random.default_rng(seed)
+    centres = np.array([[0.0, 0.0, 0.0, 0.0], [3.0, 0.0, 1.0, 0.0], [0.0, 4.0, 0.0, 2.0]])
+    blob = rng.integers(0, 3, 60)
+    f = centres[blob] + rng.normal(0, 0.5, (60, 4))
+    w = rng.integers(1, 50, 60).astype(float)
+    g = blob * 2 + rng.integers(0, 2, 60)  # each blob cut in two labels
+    ext = BlockScaled(ColourTextureFeatures(), ((0, 1), (1, 4)), (0.5, 2.0)) if scaled else None
+    dist = ext.distance if scaled else (lambda a, b: np.sqrt(((a - b) ** 2).sum(-1)))
+    for z in (0.0, 1.0, 2.0):
+        got = merge_labels(f, w, g, z, ext.distance if scaled else None)
+        np.testing.assert_array_equal(got, _merge_labels_loop(f, w, g, z, dist))
+    assert len(np.unique(merge_labels(f, w, g, 2.0, dist))) < len(np.unique(g))
+    with pytest.raises(ValueError, match="sizes"):
+        merge_labels(f, -w, g)
+
+
+def test_block_variances_and_block_scaled_distance_against_loops():
+    from perception.ussl import BlockScaled
+    from perception.ussl.labels import block_variances
+
+    rng = np.random.default_rng(5)
+    ext = ColourTextureFeatures()
+    blocks = ext.blocks()
+    assert blocks[0] == (0, 3) and blocks[-1][1] == ext.dim and len(blocks) == 5
+    f = rng.random((30, ext.dim))
+    w = rng.integers(1, 9, 30).astype(float)
+    g = rng.integers(0, 4, 30)
+    v = block_variances(f, w, g, blocks)
+    for b, (lo, hi) in enumerate(blocks):
+        num = 0.0
+        for i in range(30):
+            members = [k for k in range(30) if g[k] == g[i]]
+            mu = sum(w[k] * f[k, lo:hi] for k in members) / sum(w[k] for k in members)
+            num += w[i] * sum((f[i, c] - mu[c - lo]) ** 2 for c in range(lo, hi))
+        assert v[b] == pytest.approx(num / w.sum())
+    s = BlockScaled(ext, blocks, tuple(v))
+    x, y = f[0], f[1]
+    want = np.sqrt(
+        sum(
+            sum((x[c] - y[c]) ** 2 for c in range(lo, hi)) / v[b]
+            for b, (lo, hi) in enumerate(blocks)
+        )
+        / len(blocks)
+    )
+    assert float(s.distance(x, y)) == pytest.approx(want)
+    assert s.distance(f[:, None], f[None]).shape == (30, 30) and s.dim == ext.dim
+    with pytest.raises(ValueError, match="variances"):
+        BlockScaled(ext, blocks, (1.0, 0.0, 1.0, 1.0, 1.0))

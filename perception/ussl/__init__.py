@@ -29,7 +29,10 @@ A stream-based segmenter that learns the number of labels itself:
    edges into ``b``'s window (4.19). Each connected component
    (``scipy.sparse.csgraph.connected_components``) is one global label, whose feature
    vector is the pixel-weighted mean of its local models'. Labels covering less than
-   ``min_label_fraction`` of the pixels are folded into the nearest remaining label.
+   ``min_label_fraction`` of the pixels are folded into the nearest remaining label. With
+   ``label_z`` (beyond the source), each feature block is scaled by its within-label
+   variance (:class:`BlockScaled`, :func:`block_variances`) and labels whose prototypes lie
+   within their own members' spread merge (:func:`merge_labels`).
 4. **Classification.** Superpixels of new frames (and of the stream itself, see
    :func:`fit_stream`) take the nearest global label in feature space.
 
@@ -38,12 +41,19 @@ Pure numpy / scipy / scikit-image; no ``jax``.
 
 from perception.ussl.features import (
     BlockFeatures,
+    BlockScaled,
     ColourTextureFeatures,
     FeatureExtractor,
     chi_square,
     feature_distance,
 )
-from perception.ussl.labels import GlobalGraph, global_labels, prune_edges
+from perception.ussl.labels import (
+    GlobalGraph,
+    block_variances,
+    global_labels,
+    merge_labels,
+    prune_edges,
+)
 from perception.ussl.local import LocalModels, agglomerate, similarity, window_starts
 from perception.ussl.model import (
     StreamFitter,
@@ -63,6 +73,7 @@ from perception.ussl.superpixels import (
 
 __all__ = [
     "BlockFeatures",
+    "BlockScaled",
     "ColourTextureFeatures",
     "FeatureExtractor",
     "FrameSuperpixels",
@@ -73,12 +84,14 @@ __all__ = [
     "USSLResult",
     "StreamFitter",
     "agglomerate",
+    "block_variances",
     "chi_square",
     "feature_distance",
     "fit_model",
     "fit_stream",
     "frame_superpixels",
     "global_labels",
+    "merge_labels",
     "nearest",
     "prune_edges",
     "rag_edges",

@@ -117,6 +117,13 @@ class ColourTextureFeatures:
         """Feature length ``F = 3 + 3 * hist_bins + lbp_points + 2``."""
         return 3 + 3 * int(self.hist_bins) + int(self.lbp_points) + 2
 
+    def blocks(self) -> tuple[tuple[int, int], ...]:
+        """``(start, stop)`` columns of the five blocks: mean colour, the L, a and b
+        histograms, the LBP histogram."""
+        nb, p2 = int(self.hist_bins), int(self.lbp_points) + 2
+        cut = np.cumsum([0, 3, nb, nb, nb, p2])
+        return tuple((int(a), int(b)) for a, b in zip(cut[:-1], cut[1:], strict=True))
+
     def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
         """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
         n = int(n_segments)
@@ -292,3 +299,53 @@ class BlockFeatures:
         s = p + q
         s = np.where(s > 0, s, 1.0)
         return d_mean + ((p - q) ** 2 / s) @ self._bin_weights()
+
+
+@dataclass(frozen=True)
+class BlockScaled:
+    """An extractor whose features are compared block by block, each on its own scale.
+
+    ``d(x, y) = sqrt((1 / B) sum_b ||x_b - y_b||^2 / v_b)`` over the ``B`` blocks ``x_b``
+    (column ranges) of the feature vector, with ``v_b`` the block's within-label variance
+    (:func:`perception.ussl.labels.block_variances`: the mean squared distance of a local
+    model from its label's prototype in that block). A member is then at distance about 1
+    from its own prototype in every block, whatever the block's length or units, so no
+    block drowns another (a 10-bin texture histogram that varies as much inside a terrain
+    as between terrains weighs little; a mean colour that is stable inside a terrain
+    weighs much). Similarity is ``1 / (1 + d)`` (4.14).
+
+    Attributes:
+        base: The extractor that computes the features.
+        blocks: ``(start, stop)`` column range of each block.
+        variances: ``v_b > 0`` of each block.
+    """
+
+    base: FeatureExtractor
+    blocks: tuple[tuple[int, int], ...]
+    variances: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.blocks) != len(self.variances) or not self.blocks:
+            raise ValueError("blocks and variances must be non-empty and of one length")
+        if not all(np.isfinite(v) and v > 0 for v in self.variances):
+            raise ValueError(f"variances must be positive, got {self.variances}")
+        if any(not 0 <= a < b <= self.base.dim for a, b in self.blocks):
+            raise ValueError(f"blocks must be column ranges in [0, {self.base.dim}]")
+
+    @property
+    def dim(self) -> int:
+        """Feature length of :attr:`base`."""
+        return int(self.base.dim)
+
+    def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
+        """The base extractor's features ``[n_segments, F]``."""
+        return self.base(image, segments, n_segments)
+
+    def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        d2 = sum(
+            ((a[..., lo:hi] - b[..., lo:hi]) ** 2).sum(axis=-1) / v
+            for (lo, hi), v in zip(self.blocks, self.variances, strict=True)
+        )
+        return np.sqrt(d2 / len(self.blocks))

@@ -99,6 +99,131 @@ def global_labels(
     return labels.astype(np.int64), kept
 
 
+def block_variances(
+    features: np.ndarray, sizes: np.ndarray, labels: np.ndarray, blocks
+) -> np.ndarray:
+    """Within-label variance ``[B]`` of each feature block.
+
+    ``v_b = sum_i w_i ||f_i,b - mu_{l(i), b}||^2 / sum_i w_i`` over the local models ``i``
+    (features ``f_i``, pixel counts ``w_i``, label ``l(i)``, its size-weighted prototype
+    ``mu``), for each block ``b`` (a ``(start, stop)`` column range). A block constant
+    within every label gets the smallest positive variance among the others (1 if all
+    are 0).
+
+    Args:
+        features: ``[Q, F]`` local-model features.
+        sizes: ``[Q]`` positive pixel counts.
+        labels: ``[Q]`` int labels ``>= 0``.
+        blocks: ``B`` column ranges ``(start, stop)``.
+
+    Returns:
+        ``[B]`` positive variances.
+    """
+    f = np.asarray(features, dtype=float)
+    w = np.asarray(sizes, dtype=float)
+    g = np.asarray(labels, dtype=np.int64)
+    if f.ndim != 2 or w.shape != (f.shape[0],) or g.shape != (f.shape[0],) or not len(g):
+        raise ValueError(
+            f"features [Q, F], sizes [Q], labels [Q] (Q >= 1) must match: "
+            f"{f.shape}, {w.shape}, {g.shape}"
+        )
+    n = int(g.max()) + 1
+    tot = np.bincount(g, weights=w, minlength=n)
+    v = []
+    for lo, hi in blocks:
+        x = f[:, lo:hi]
+        mu = np.stack([np.bincount(g, weights=w * x[:, j], minlength=n) for j in range(hi - lo)], 1)
+        mu = mu / np.where(tot > 0, tot, 1.0)[:, None]
+        v.append(float((w * ((x - mu[g]) ** 2).sum(axis=1)).sum() / w.sum()))
+    v = np.asarray(v)
+    pos = v[v > 1e-12]
+    return np.where(v > 1e-12, v, pos.min() if pos.size else 1.0)
+
+
+def _label_stats(feats, sizes, group, n, dist):
+    """Prototypes ``[n, F]`` (size-weighted means), and the size-weighted mean and standard
+    deviation ``[n]`` of each label's member-to-prototype distances ``d(f_i, mu_c)``."""
+    w = np.bincount(group, weights=sizes, minlength=n)
+    cols = [
+        np.bincount(group, weights=sizes * feats[:, j], minlength=n) for j in range(feats.shape[1])
+    ]
+    proto = np.stack(cols, axis=1) / w[:, None]
+    d = dist(feats, proto[group])
+    mean = np.bincount(group, weights=sizes * d, minlength=n) / w
+    var = np.bincount(group, weights=sizes * (d - mean[group]) ** 2, minlength=n) / w
+    return proto, mean, np.sqrt(np.maximum(var, 0.0))
+
+
+def _euclid(a, b):
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    return np.sqrt((d * d).sum(axis=-1))
+
+
+def merge_labels(
+    features: np.ndarray,
+    sizes: np.ndarray,
+    labels: np.ndarray,
+    z: float = 2.0,
+    distance=None,
+) -> np.ndarray:
+    """Merge global labels whose prototypes are as close as their own members are.
+
+    Label ``c`` has the local models ``i`` with ``labels[i] = c``, its prototype ``mu_c``
+    (their size-weighted mean feature) and the distances ``d(f_i, mu_c)`` of its members
+    to it, with size-weighted mean ``m_c`` and standard deviation ``sd_c``. Two labels
+    ``a, b`` are one terrain seen by two chains of local models when ``d(mu_a, mu_b) <=
+    m_c + z sd_c`` for both ``c = a, b``: the other prototype lies within the spread of the
+    label's own members (a one-sided test at ``z`` standard deviations, as the
+    ``"history"`` merge rule of :func:`perception.ussl.local.agglomerate`, on labels
+    instead of superpixels; no constant). The closest pair passing the test merges first,
+    the merged label's prototype and spread are recomputed, and so on until no pair
+    passes. Both labels must accept: a loose label cannot take in a tight one's
+    neighbour, and a label of one member (no spread) only merges with an identical one.
+
+    Args:
+        features: ``[Q, F]`` local-model features.
+        sizes: ``[Q]`` positive pixel counts.
+        labels: ``[Q]`` int global label (>= 0) of each local model.
+        z: Standard deviations of the test (>= 0).
+        distance: ``d(a, b)`` along the last axis, broadcasting (default: Euclidean).
+
+    Returns:
+        ``[Q]`` int64 merged labels, consecutive from 0 (the order of the input labels).
+    """
+    f = np.asarray(features, dtype=float)
+    w = np.asarray(sizes, dtype=float)
+    g = np.asarray(labels, dtype=np.int64)
+    if f.ndim != 2 or w.shape != (f.shape[0],) or g.shape != (f.shape[0],):
+        raise ValueError(
+            f"features [Q, F], sizes [Q], labels [Q] must match: {f.shape}, {w.shape}, {g.shape}"
+        )
+    if np.any(w <= 0):
+        raise ValueError("sizes must be positive")
+    if not (np.isfinite(z) and z >= 0):
+        raise ValueError(f"z must be finite and >= 0, got {z}")
+    if g.size == 0:
+        return g.copy()
+    if g.min() < 0:
+        raise ValueError("labels must be >= 0")
+    dist = _euclid if distance is None else distance
+    _, g = np.unique(g, return_inverse=True)
+    n = int(g.max()) + 1
+    while n > 1:
+        proto, mean, sd = _label_stats(f, w, g, n, dist)
+        d = np.stack([dist(proto[i][None], proto) for i in range(n)])  # [n, n], by rows
+        lim = mean + float(z) * sd
+        ok = (d <= lim[:, None]) & (d <= lim[None, :])
+        np.fill_diagonal(ok, False)
+        if not ok.any():
+            break
+        a, b = np.unravel_index(int(np.argmin(np.where(ok, d, np.inf))), d.shape)
+        a, b = min(a, b), max(a, b)
+        g = np.where(g == b, a, g)
+        g = np.where(g > b, g - 1, g)
+        n -= 1
+    return g.astype(np.int64)
+
+
 class GlobalGraph(NamedTuple):
     """The global label graph of a stream.
 

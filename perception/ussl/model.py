@@ -13,11 +13,12 @@ import numpy as np
 
 from perception.ussl.features import (
     BlockFeatures,
+    BlockScaled,
     ColourTextureFeatures,
     FeatureExtractor,
     feature_distance,
 )
-from perception.ussl.labels import GlobalGraph, global_labels
+from perception.ussl.labels import GlobalGraph, block_variances, global_labels, merge_labels
 from perception.ussl.local import LocalModels, agglomerate
 from perception.ussl.superpixels import FrameSuperpixels, frame_superpixels, temporal_edges
 
@@ -46,6 +47,9 @@ class USSLConfig:
             the majority of the shared pixels at both ends (see :func:`prune_edges`).
         features: Default feature extractor: ``"concat"`` (:class:`ColourTextureFeatures`,
             Euclidean) or ``"blocks"`` (:class:`BlockFeatures`, per-block distances).
+        label_z: When set, global labels whose prototypes are as close as their own
+            members are merged, at this many standard deviations (see
+            :func:`merge_labels`); None keeps the connected components as they are.
     """
 
     n_segments: int = 150
@@ -59,6 +63,7 @@ class USSLConfig:
     merge_z: float = 2.0
     majority: bool = False
     features: str = "concat"
+    label_z: float | None = None
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
@@ -69,6 +74,8 @@ class USSLConfig:
             raise ValueError(f"merge_rule must be looser, history or stream: {self.merge_rule!r}")
         if self.features not in ("concat", "blocks"):
             raise ValueError(f"features must be 'concat' or 'blocks', got {self.features!r}")
+        if self.label_z is not None and not (np.isfinite(self.label_z) and self.label_z >= 0):
+            raise ValueError(f"label_z must be None or finite and >= 0, got {self.label_z}")
         if int(self.n_segments) < 2:
             raise ValueError(f"n_segments must be >= 2, got {self.n_segments}")
         if not self.compactness > 0:
@@ -311,14 +318,14 @@ class StreamFitter:
             weights = np.concatenate(self._weights)
         else:
             edges, weights = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-        graph = _global_graph(local, edges, weights, self.config, self.extractor)
+        graph, self.extractor = _global_graph(local, edges, weights, self.config, self.extractor)
         n_l = int(graph.label_of_model.max()) + 1
         size, feat = _weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
         self.buffer, self._prev_images = [], {}
         return USSLModel(feat, size, self.config, self.extractor), local, graph
 
 
-def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext) -> GlobalGraph:
+def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
     q = local.features.shape[0]
     comp, kept = global_labels(edges, weights, q, config.delta, local.window, config.majority)
     n_c = int(comp.max()) + 1
@@ -331,7 +338,23 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext) -
     target[big] = np.flatnonzero(big)
     _, final = np.unique(target, return_inverse=True)
     label_of_model = final[comp].astype(np.int64)
-    return GlobalGraph(edges.astype(np.int64), weights, kept, comp, label_of_model)
+    if config.label_z is not None:
+        ext = _label_metric(ext, local, label_of_model)
+        dist = getattr(ext, "distance", None)
+        label_of_model = merge_labels(
+            local.features, local.sizes, label_of_model, config.label_z, dist
+        )
+    return GlobalGraph(edges.astype(np.int64), weights, kept, comp, label_of_model), ext
+
+
+def _label_metric(ext, local: LocalModels, labels: np.ndarray):
+    """``ext`` as a :class:`BlockScaled` with the within-label block variances of the
+    local models when it has blocks and no distance of its own; else ``ext``."""
+    if getattr(ext, "distance", None) is not None or not hasattr(ext, "blocks"):
+        return ext
+    blocks = ext.blocks()
+    v = block_variances(local.features, local.sizes, labels, blocks)
+    return BlockScaled(ext, blocks, tuple(float(x) for x in v))
 
 
 def fit_model(

@@ -235,6 +235,20 @@ def second_pass(source, opts: BagOptions, model, rays, grid: MapGrid, picks, n_e
     return counts, np.stack(shown), np.stack(shown_labels)
 
 
+def refine_options(cfg: PipelineConfig, model) -> dict:
+    """Keyword options of :func:`perception.refine.refine_labels` on the bag path: the
+    purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance."""
+    opts: dict = {"min_purity": cfg.min_purity}
+    if cfg.adopt_within is not None:
+        opts.update(
+            features=model.features,
+            min_evidence=cfg.min_evidence,
+            adopt_within=cfg.adopt_within,
+            distance=getattr(model.extractor, "distance", None),
+        )
+    return opts
+
+
 def _mask(times: np.ndarray, a: float, b: float) -> np.ndarray:
     return (times >= a) & (times <= b)
 
@@ -375,7 +389,7 @@ def run_bag(
     say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
     shares = label_shares(counts)
     evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    refinements = refine_all(evidence, cfg.epsilon, min_purity=cfg.min_purity)
+    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model))
     ref, names = refinements[cfg.epsilon], list(plan.terrains)
     _check_terrains(ref, names, src.grey)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
@@ -394,6 +408,13 @@ def run_bag(
         notes.append(
             f"labels {', '.join(split)} have demonstration evidence split between terrains "
             f"(purity below {100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md"
+        )
+    adopted = [f"L{m}" for m in np.flatnonzero(ref.adopted)]
+    if adopted:
+        notes.append(
+            f"labels {', '.join(adopted)} had under {cfg.min_evidence:g} trajectory states of "
+            "demonstration evidence and took the terrain of the nearest terrain prototype in "
+            "feature space (see label_evidence.md)"
         )
     if c.no_pose:
         notes.append(

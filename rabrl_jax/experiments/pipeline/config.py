@@ -52,6 +52,10 @@ class PipelineConfig:
         runs: Number of planning runs.
         maxent_steps: Gradient steps of the baseline.
         alpha: CVaR level in ``(0, 1]`` of the bag path's CVaR layer (``costmap_cvar``).
+        min_evidence: Evidence (trajectory states) below which a label is weak.
+        adopt_within: A weak label takes the nearest terrain prototype within this
+            feature distance (:func:`perception.refine.refine_labels`, step 7); None: no
+            adoption (the source's rule).
     """
 
     frames: int = 80
@@ -67,6 +71,8 @@ class PipelineConfig:
     runs: int = 3
     maxent_steps: int = 150
     alpha: float = 0.1
+    min_evidence: float = 0.0
+    adopt_within: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -79,6 +85,8 @@ class PipelineConfig:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
         if not (0.0 < self.alpha <= 1.0):
             raise ValueError(f"alpha must be in (0, 1], got {self.alpha}")
+        if not self.min_evidence >= 0 or not (self.adopt_within is None or self.adopt_within >= 0):
+            raise ValueError("min_evidence and adopt_within must be >= 0")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
@@ -98,25 +106,46 @@ def default_config(small: bool = False) -> PipelineConfig:
     return PipelineConfig()
 
 
-BAG_USSL = USSLConfig(merge_rule="history", majority=True)
+BAG_USSL = USSLConfig(merge_rule="history", majority=True, label_z=2.0)
 """USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
 
 Local models merge only when the pair's similarity is not significantly below either
-cluster's own history (``merge_rule="history"``: no looser-of-two threshold, no slack), and
+cluster's own history (``merge_rule="history"``: no looser-of-two threshold, no slack),
 local models of overlapping windows join only through edges holding the majority of the
 shared pixels at both ends (``majority``), so one mixed local model cannot fuse two
-terrains. Chosen on the tuning half of ``benchmarks/bench_perception_drives.py`` (drives of a
-renderer of its own), reported on its held-out half in ``docs/rosbags.md``. The rendered
-experiment keeps the source's rules (:class:`USSLConfig` defaults), the settings its
-published ranking comes from."""
+terrains, and global labels whose prototypes lie within their own members' spread merge,
+each feature block compared on its within-label scale (``label_z``,
+:func:`perception.ussl.labels.merge_labels`). Chosen on the tuning half of
+``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on its
+held-out half in ``docs/rosbags.md``. The rendered experiment keeps the source's rules
+(:class:`USSLConfig` defaults), the settings its published ranking comes from."""
 
 BAG_MIN_PURITY = 0.67
 """Evidence purity a label needs to be mapped to a terrain on the bag path (two thirds of
 its demonstration evidence on one terrain); a label below it is left unmapped."""
 
 
+BAG_MIN_EVIDENCE = 1.0
+"""Evidence below which a label is weak on the bag path: less than one trajectory state's
+worth (a label beside the route that only touches a demonstration's cells)."""
+
+BAG_ADOPT_WITHIN = 2.0
+"""A weak label takes the nearest terrain prototype within this distance on the bag path:
+two within-label standard deviations of the block-scaled feature distance
+(:class:`perception.ussl.features.BlockScaled`, whose within-label RMS is 1)."""
+
+
 def bag_config(small: bool = False) -> PipelineConfig:
-    """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL` and
-    :data:`BAG_MIN_PURITY` (the ``small`` settings for tests are left as they are)."""
+    """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
+    :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE` and :data:`BAG_ADOPT_WITHIN` (the
+    ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
-    return cfg if small else replace(cfg, ussl=BAG_USSL, min_purity=BAG_MIN_PURITY)
+    if small:
+        return cfg
+    return replace(
+        cfg,
+        ussl=BAG_USSL,
+        min_purity=BAG_MIN_PURITY,
+        min_evidence=BAG_MIN_EVIDENCE,
+        adopt_within=BAG_ADOPT_WITHIN,
+    )

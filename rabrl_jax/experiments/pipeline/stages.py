@@ -32,20 +32,28 @@ def label_classes(joint: np.ndarray) -> np.ndarray:
 def evidence_rows(refinement: Refinement, terrain_names: Sequence[str]) -> list[dict]:
     """One row per label with demonstration evidence: its share of evidence per terrain
     (``rho``, in %), its purity (the largest share), entropy and what the refinement did
-    with it (``mapped to T``, ``unmapped: evidence split`` or ``discarded: noisy``).
+    with it (``mapped to T``, ``unmapped: evidence split``, ``discarded: noisy`` or, for a
+    label with too little evidence that took the nearest terrain prototype, ``adopted by
+    features: T``; such a label without evidence shows ``-`` for its shares).
 
     A user without ground truth sees here which labels are doubtful: a label whose evidence
     splits between terrains is not mapped to any of them.
     """
     r = refinement
+
+    def pct(x: float) -> str:
+        return "-" if np.isnan(x) else f"{100 * x:.0f}"
+
     rows = []
-    for m in np.flatnonzero(r.has_evidence):
+    for m in np.flatnonzero(r.has_evidence | r.adopted):
         row: dict = {"label": f"L{m}"}
         for j, name in enumerate(terrain_names):
-            row[f"{name} %"] = f"{100 * r.rho[m, j]:.0f}"
-        row["purity %"] = f"{100 * r.purity[m]:.0f}"
-        row["entropy"] = f"{r.entropy[m]:.2f}"
-        if r.discarded[m]:
+            row[f"{name} %"] = pct(r.rho[m, j])
+        row["purity %"] = pct(r.purity[m])
+        row["entropy"] = "-" if np.isnan(r.entropy[m]) else f"{r.entropy[m]:.2f}"
+        if r.adopted[m]:
+            fate = f"adopted by features: {terrain_names[int(r.assignment[m])]}"
+        elif r.discarded[m]:
             fate = "discarded: noisy"
         elif r.doubtful[m]:
             fate = "unmapped: evidence split"
