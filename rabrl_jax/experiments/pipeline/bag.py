@@ -412,9 +412,9 @@ def run_bag(
     adopted = [f"L{m}" for m in np.flatnonzero(ref.adopted)]
     if adopted:
         notes.append(
-            f"labels {', '.join(adopted)} had under {cfg.min_evidence:g} trajectory states of "
-            "demonstration evidence and took the terrain of the nearest terrain prototype in "
-            "feature space (see label_evidence.md)"
+            f"labels {', '.join(adopted)} had less demonstration evidence than "
+            f"{cfg.min_evidence:g} trajectory state(s) and took the terrain of the nearest "
+            "terrain prototype in feature space (see label_evidence.md)"
         )
     if c.no_pose:
         notes.append(
