@@ -127,3 +127,26 @@ def test_check_prints_plain_cell_numbers(tmp_path, capsys):
         assert cli.main(["check", str(yard), "--path", str(p)]) == 2
         _, err = _one_error(capsys, "check")
         assert words in err and "np." not in err
+
+
+def test_beyond_parts_name_report_modules():
+    """Every ``rabrl beyond --part`` runs a report module's ``run(out_dir, *, small, progress)``."""
+    import importlib
+    import inspect
+
+    from rabrl_jax.cli.commands import beyond
+
+    for part, name in beyond.PARTS.items():
+        run = importlib.import_module(f"rabrl_jax.experiments.{name}").run
+        params = inspect.signature(run).parameters
+        assert {"small", "progress"} <= set(params), (part, list(params))
+
+
+@pytest.mark.slow
+def test_beyond_one_part_writes_its_folder(tmp_path, capsys):
+    out = tmp_path / "b"
+    assert cli.main(["beyond", "--small", "--part", "risk-layers", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "Dijkstra on CVaR layer" in printed and "1 part(s)" in printed
+    assert (out / "risk-layers" / "risk_layers.md").exists()
+    assert not (out / "operator").exists()
