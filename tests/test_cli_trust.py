@@ -173,7 +173,7 @@ def test_scenario_and_model_options_are_one_group():
     """--beta / --values / --prior mean the same and default the same in every command."""
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")  # noqa: SLF001 - test only
-    for name in ["fit", "check", "query", "sweep", "example", "plan"]:
+    for name in ["fit", "check", "query", "ask", "sweep", "example", "plan"]:
         p = sub.choices[name]
         group = next(g for g in p._action_groups if g.title == "scenario and model")  # noqa: SLF001
         dests = {a.dest for a in group._group_actions}  # noqa: SLF001

@@ -229,7 +229,9 @@ class Posterior:
           ValueError: on a map other than the fit's, a space of another feature count, other
             solver options, a posterior that does not record its solves (from
             :func:`rabrl_jax.sweep`), bad demonstrations, or what :func:`discrete_posterior`
-            refuses; all before any solve.
+            refuses before its solve, all before any solve; after it, as
+            :func:`discrete_posterior`, a demonstration impossible under every weight vector
+            or likelihoods that do not normalise.
         """
         p, ll, conv, iters, seconds, state, (new, ll_new, rnd) = update.prepare_update(
             self, mdp, demos, options=options, settings=settings, keep_values=keep_values,
