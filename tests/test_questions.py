@@ -191,12 +191,16 @@ def test_argument_errors(post):
         rj.suggest_questions(dataclasses.asdict(rj.Question(0, ">=", threshold=0.0)))
 
 
-@pytest.fixture(scope="module")
-def small_village_posterior():
+@pytest.fixture(
+    scope="module",
+    params=[True, pytest.param(False, marks=pytest.mark.slow)],  # the full village: ~15 s
+    ids=["small village", "full village"],
+)
+def village_posterior(request):
     from rabrl_jax.experiments import village as vexp
     from rabrl_jax.scenarios import village
 
-    scen = village.generate(0, small=True).scenario
+    scen = village.generate(0, small=request.param).scenario
     space = rj.RewardSpace(vexp.VALUES, scen.mdp.num_features)
     post = rj.discrete_posterior(
         scen.mdp, list(scen.demos), space, beta=vexp.BETA, prior=priors.modified_uniform()
@@ -204,11 +208,11 @@ def small_village_posterior():
     return scen, post, vexp.EPSILON
 
 
-def test_village_top_question_is_about_mud(small_village_posterior):
+def test_village_top_question_is_about_mud(village_posterior):
     """The village's demonstrations never cross mud: the top question concerns mud; after
     "mud is worse than grass: yes" mud's entropy drops and its risk-averse weight stays the
     lowest; "grass is at least as good as mud: yes" drops it much more."""
-    scen, post, eps = small_village_posterior
+    scen, post, eps = village_posterior
     names = tuple(scen.terrains)
     mud = names.index("mud")
     top = rj.suggest_questions(post, names=names)[0]
