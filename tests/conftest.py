@@ -10,6 +10,7 @@ or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run."""
 
 import csv
 import os
+import time
 
 import jax
 import pytest
@@ -32,8 +33,9 @@ def pytest_addoption(parser):
         "--compile-report",
         metavar="CSV",
         default=None,
-        help="append one row per test (nodeid, XLA compilations, seconds compiling) to CSV: "
-        "which tests compile the most (each xdist worker appends its own rows)",
+        help="append one row per test (nodeid, XLA compilations, seconds compiling, wall "
+        "seconds, CPU seconds of the test's process) to CSV: which tests cost the most (each "
+        "xdist worker appends its own rows)",
     )
 
 
@@ -45,11 +47,14 @@ def _on_duration(event: str, seconds: float, **_) -> None:
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     _compiles.clear()  # set-up (module fixtures), call and teardown all count for this test
+    t0, c0 = time.perf_counter(), time.process_time()
     yield
     path = item.config.getoption("--compile-report")
     if path:
+        row = [item.nodeid, len(_compiles), f"{sum(_compiles):.2f}"]
+        row += [f"{time.perf_counter() - t0:.2f}", f"{time.process_time() - c0:.2f}"]
         with open(path, "a", newline="") as f:
-            csv.writer(f).writerow([item.nodeid, len(_compiles), f"{sum(_compiles):.2f}"])
+            csv.writer(f).writerow(row)
 
 
 def pytest_configure(config):
