@@ -6,14 +6,28 @@ Compiled programs are kept in JAX's persistent compilation cache, in a folder of
 cache (``.pytest_cache/d/rabrl_jax_xla``), so that a second run reads them back instead of
 compiling again; the folder is exported as ``RABRL_JAX_CACHE`` so that the CLI and the
 subprocesses the tests start use it too (never the user's own cache). ``RABRL_JAX_CACHE=off``
-or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run."""
+or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run.
+
+XLA compiles the tests' programs without LLVM's optimisation passes
+(``--xla_backend_optimization_level=0``, added to ``XLA_FLAGS`` for this process and the
+subprocesses it starts): the suite is compile-bound (thousands of small programs that run for
+milliseconds), and this cuts its CPU time by about a quarter to a third; XLA's own HLO passes
+(fusion, simplification) still run, so the programs compute the same thing. ``.ci/run`` sets
+``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's default level: CI runs the whole suite on the
+programs users run."""
 
 import csv
 import os
 import time
 
-import jax
-import pytest
+OPT_FLAG = "--xla_backend_optimization_level"
+if os.environ.get("RABRL_JAX_TEST_OPTIMIZED", "") not in ("1", "true", "yes"):
+    _flags = os.environ.get("XLA_FLAGS", "")
+    if OPT_FLAG not in _flags:  # a level the user chose is kept
+        os.environ["XLA_FLAGS"] = f"{_flags} {OPT_FLAG}=0".strip()
+
+import jax  # noqa: E402 - after XLA_FLAGS
+import pytest  # noqa: E402
 
 jax.config.update("jax_num_cpu_devices", 2)
 jax.config.update("jax_enable_x64", True)

@@ -56,7 +56,7 @@ def _map(H, W, seed=1):
 
 CASES = [  # (H, W, method, slip): padded on both sides, one side, or already a bucket
     (13, 10, "jacobi", 0.0),
-    (5, 11, "line", 0.0),
+    pytest.param(5, 11, "line", 0.0, marks=pytest.mark.slow),  # ~50 CPU-s of small programs
     pytest.param(13, 10, "line", 0.0, marks=pytest.mark.slow),
     pytest.param(13, 10, "auto", 0.1, marks=pytest.mark.slow),
     pytest.param(12, 12, "jacobi", 0.0, marks=pytest.mark.slow),

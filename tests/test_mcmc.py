@@ -83,6 +83,9 @@ def _grid_moments(problem):
     return mean, sd
 
 
+# ~190 CPU-s with the two below (a NUTS run on the grid problem and its exact 85x85
+# reference); the default run checks NUTS against an analytic Gaussian
+@pytest.mark.slow
 def test_nuts_matches_exact_grid_posterior(problem, nuts_result):
     res = nuts_result
     mean_g, sd_g = _grid_moments(problem)
@@ -102,6 +105,7 @@ def test_nuts_matches_exact_grid_posterior(problem, nuts_result):
     assert np.all(res.mcse_mean() > 0)
 
 
+@pytest.mark.slow  # shares the NUTS run above
 def test_same_key_same_samples(problem, nuts_result):
     again = _run(problem)
     np.testing.assert_array_equal(again.samples, nuts_result.samples)
@@ -109,6 +113,7 @@ def test_same_key_same_samples(problem, nuts_result):
     assert not np.array_equal(other.samples, nuts_result.samples)
 
 
+@pytest.mark.slow  # shares the NUTS run above
 def test_result_api(nuts_result):
     res = nuts_result
     m = res.marginals()

@@ -130,6 +130,8 @@ def test_warm_chain_gives_the_cold_samples(problem, sampler):
     assert 0.1 < moved < 1.0, moved
 
 
+# ~190 CPU-s of compiling; the default run checks the warm kernels' transitions
+@pytest.mark.slow
 def test_warm_starts_along_a_chain_take_fewer_sweeps(problem):
     """Each sample solved from the values of the chain's previous sample (what the warm
     kernels do for an accepted move) takes fewer sweeps than a cold solve, same values."""

@@ -165,7 +165,9 @@ def test_gradient_is_feature_matching_and_matches_finite_differences(jit):
     np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("kw", [dict(slip=0.15), dict(gamma=0.9)], ids=str)
+@pytest.mark.parametrize(
+    "kw", [pytest.param(dict(slip=0.15), marks=pytest.mark.slow), dict(gamma=0.9)], ids=str
+)  # slip: ~30 CPU-s; the log-space solver's gradient is checked with the discount
 def test_gradient_with_slip_or_discount_matches_finite_differences(kw):
     phi, pas, cells, w = _setup(7)
     mdp = rj.GridMDP(phi, pas, slip=kw.get("slip", 0.0), dtype=jnp.float64)

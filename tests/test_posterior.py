@@ -181,6 +181,7 @@ def test_absent_feature_has_the_prior_implied_marginal():
     assert not np.allclose(expect, 1 / 3)  # not exactly uniform
 
 
+@pytest.mark.slow  # ~45 CPU-s: batched betas run through the same solve in the sweep tests
 def test_beta_array_matches_separate_runs():
     _, _, demos, mdp = _problem(4)
     space = rj.RewardSpace([-1, 0, 1], 2)

@@ -106,7 +106,10 @@ SOLVERS = ["jacobi", "line"]
 """The two linear-domain solvers ``method="auto"`` chooses between; each must be exact alone."""
 
 
-@pytest.mark.parametrize("method", SOLVERS)
+@pytest.mark.parametrize(
+    "method",
+    [pytest.param("jacobi", marks=SLOW), "line"],  # jacobi: exact on the random map
+)
 def test_serpentine_maze_float64_is_exact(method):
     """41x41 serpentine (802-step demonstration): a fixed cap ``10 (H + W) + 500`` would stop
     the iteration early (log-likelihood 1e-3 off); the map-derived cap does not."""
@@ -123,7 +126,10 @@ def test_auto_picks_the_line_solver_for_mazes_and_corridors_only():
     assert rj.GridMDP(np.zeros((1, 500, 1))).longest_path == 499
 
 
-@pytest.mark.parametrize("method", SOLVERS)
+@pytest.mark.parametrize(
+    "method",
+    [pytest.param("jacobi", marks=SLOW), "line"],  # jacobi float32: the random map
+)
 def test_long_corridor_float32_is_accurate_or_warns(method):
     """1x500 corridor, step cost 3.5: a per-sweep change test would declare convergence after
     one block (the change e^{-2c} is below tol |V|) with the log-likelihood 2.5 % off."""
