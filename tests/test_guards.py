@@ -45,6 +45,10 @@ def test_step_cost_below_the_bound_is_refused(small):
     assert "default step cost is 2.879" in msg
     with pytest.raises(ValueError, match="37 of the 64 weight vectors break it"):
         _post(small, step_cost=2.3)  # the 64 - 27 vectors with a weight 1: 0.3 + log 8 > 2.3
+
+
+@pytest.mark.slow  # ~20 s: two whole posteriors (the refusals above run no solve)
+def test_step_cost_at_the_bound_or_discounted_is_not_refused(small):
     _post(small, step_cost=2.879)  # the default passes
     # a discounted model converges for any step cost: no refusal
     _post(small, step_cost=0.5, options=rj.SolverOptions(discount=0.9))
@@ -87,11 +91,17 @@ def test_cli_step_cost_zero_exits_2_with_one_line(small, tmp_path, capsys):
 
 
 @pytest.mark.filterwarnings("ignore:soft value iteration did not converge")
-def test_huge_features_are_refused(small, monkeypatch):
+def test_huge_features_are_refused(small):
     labels = np.argmax(small.mdp.features_np, -1)
     huge = rj.GridMDP(np.eye(3)[labels] * 1e30, small.mdp.passable_np)
     with pytest.raises(ValueError, match=r"features up to 1e\+30.*scale the features"):
         _post(small, mdp=huge)
+
+
+@pytest.mark.slow  # ~18 s: solves that run to their cap
+def test_huge_features_without_the_checks_are_never_silent(small, monkeypatch):
+    labels = np.argmax(small.mdp.features_np, -1)
+    huge = rj.GridMDP(np.eye(3)[labels] * 1e30, small.mdp.passable_np)
     # without the up-front checks (scale; the step cost equals its bound after rounding) the
     # answer is never silent: the solves that cannot converge are reported (the normalisation
     # check is tested by hand below)
