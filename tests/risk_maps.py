@@ -17,6 +17,18 @@ def ru_cvar(c, p, alpha):
     return min(s + np.sum(p * np.maximum(c - s, 0.0)) / alpha for s in c)
 
 
+def village_like():
+    """10 x 12: asphalt row 2 (demonstrated), mud block rows 5-7 cols 4-7, grass elsewhere,
+    one obstacle; returns ``(mdp, labels)`` (test_monitor and test_risk_layers share it, so XLA
+    compiles its programs once)."""
+    lab = np.zeros((10, 12), int)
+    lab[2, :] = 1
+    lab[5:8, 4:8] = 2
+    pas = np.ones((10, 12), bool)
+    pas[0, 5] = False
+    return rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(1.0, 2.0)), lab
+
+
 def two_route_map():
     """Start (2, 0), goal (2, 6), 4-connected. Short route: row 2 through five mud cells
     (6 moves); long route: up column 0, along row 0, down column 6 (10 moves), all asphalt."""

@@ -4,22 +4,13 @@ import math
 
 import numpy as np
 import pytest
+from risk_maps import village_like
 
 import rabrl_jax as rj
 from rabrl_jax.engine.mcmc import MCMCResult
 from rabrl_jax.nav.monitor import monitor_plan
 
 NAMES = ("grass", "asphalt", "mud")
-
-
-def village_like():
-    """10 x 12: asphalt row 2 (demonstrated), mud block rows 5-7 cols 4-7, grass elsewhere."""
-    lab = np.zeros((10, 12), int)
-    lab[2, :] = 1
-    lab[5:8, 4:8] = 2
-    pas = np.ones((10, 12), bool)
-    pas[0, 5] = False
-    return rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(1.0, 2.0)), lab
 
 
 @pytest.fixture(scope="module")

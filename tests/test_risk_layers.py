@@ -8,23 +8,12 @@ import numpy as np
 import pytest
 from PIL import Image
 from reference import random_walk_demo
-from risk_maps import ru_cvar
+from risk_maps import ru_cvar, village_like
 from test_costmap_files import nav2_map_server_raw
 
 import rabrl_jax as rj
 from rabrl_jax.nav.path_risk import cvar, path_costs
 from rabrl_jax.nav.risk_layers import cvar_costmap, save_risk_layers, uncertainty_costmap
-
-
-def village_like():
-    """10 x 12: asphalt row 2 (demonstrated), mud block rows 5-7 cols 4-7, grass elsewhere,
-    one obstacle (the map and space of test_monitor.py: XLA compiles nothing new)."""
-    lab = np.zeros((10, 12), int)
-    lab[2, :] = 1
-    lab[5:8, 4:8] = 2
-    pas = np.ones((10, 12), bool)
-    pas[0, 5] = False
-    return rj.GridMDP(np.eye(3)[lab], pas, resolution=0.5, origin=(1.0, 2.0)), lab
 
 
 def unseen_mask(mdp):

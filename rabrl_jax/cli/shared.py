@@ -87,6 +87,39 @@ def add_model_options(
     return g
 
 
+def add_costmap_options(parser, group) -> None:
+    """The options of the commands that write a costmap and its risk layers (``fit``,
+    ``ask``): ``--epsilon`` (in the model ``group``), ``--step-cost`` and ``--alpha``; checked by
+    :func:`check_costmap_options`."""
+    from rabrl_jax.nav.risk_layers import DEFAULT_ALPHA
+
+    group.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.01,
+        help="acceptable risk of the entropy rule: flag a terrain whose normalised entropy "
+        "is >= 1 - epsilon (0.01)",
+    )
+    parser.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=DEFAULT_ALPHA,
+        help=f"CVaR level in (0, 1] of the costmap_cvar layer ({DEFAULT_ALPHA:g})",
+    )
+
+
+def check_costmap_options(args) -> Model:
+    """Check the model options and those of :func:`add_costmap_options` (before any work);
+    returns the :class:`Model`."""
+    model = model_from_args(args)
+    check_epsilon(args.epsilon)
+    check_alpha(args.alpha)
+    if args.step_cost is not None and not math.isfinite(args.step_cost):
+        raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
+    return model
+
+
 def add_progress_option(parser) -> None:
     """``--no-progress``: no progress notes or bars on stderr."""
     parser.add_argument("--no-progress", action="store_true", help="no progress notes or bars")

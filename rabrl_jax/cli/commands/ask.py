@@ -16,22 +16,18 @@ questions.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
 from rabrl_jax.cli.shared import (
+    add_costmap_options,
     add_model_options,
     add_progress_option,
-    check_alpha,
-    check_epsilon,
+    check_costmap_options,
     fit_posterior,
-    model_from_args,
     note,
     write_costmap_files,
 )
-from rabrl_jax.nav.risk_layers import DEFAULT_ALPHA
 
 DEFAULT_NOISE = 0.05
 
@@ -46,12 +42,7 @@ def add_parser(subparsers) -> None:
             "the answers and write the costmap as 'rabrl fit' does."
         ),
     )
-    g = add_model_options(p)
-    g.add_argument(
-        "--epsilon", type=float, default=0.01,
-        help="acceptable risk of the entropy rule for the weights (0.01)",
-    )  # fmt: skip
-    p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
+    add_costmap_options(p, add_model_options(p))
     p.add_argument(
         "--answer", action="append", default=[], metavar="QUESTION:yes|no",
         help="an answer, e.g. 'grass>gravel:yes' or 'mud>=0:no' (repeatable; the questions' "
@@ -67,10 +58,6 @@ def add_parser(subparsers) -> None:
         help="comma list of terrains the gain is about (default: all, the whole weight vector)",
     )  # fmt: skip
     p.add_argument("--out", default=None, help="output folder with --answer (ask-<scenario>)")
-    p.add_argument(
-        "--alpha", type=float, default=DEFAULT_ALPHA,
-        help=f"CVaR level in (0, 1] of the costmap_cvar layer ({DEFAULT_ALPHA:g})",
-    )  # fmt: skip
     add_progress_option(p)
     allow_number_lists(p)
     p.set_defaults(run=run)
@@ -80,16 +67,12 @@ def _check(args):
     """Every option that needs no scenario, before any work; returns the model."""
     from rabrl_jax.engine.questions import check_noise
 
-    model = model_from_args(args)
-    check_epsilon(args.epsilon)
-    check_alpha(args.alpha)
+    model = check_costmap_options(args)
     check_count(args.top, "--top", 1)
     try:
         check_noise(args.noise)
     except ValueError:
         raise ValueError(f"--noise must be in (0, 0.5), got {args.noise}") from None
-    if args.step_cost is not None and not math.isfinite(args.step_cost):
-        raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
     if args.out is not None:
         check_out_dir(args.out)
     return model

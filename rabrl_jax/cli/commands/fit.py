@@ -13,21 +13,17 @@ nav2 raw encoding, and ``DIR/weights.yaml``. ``DIR`` defaults to ``fit-<scenario
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
 from rabrl_jax.cli.shared import (
+    add_costmap_options,
     add_model_options,
     add_progress_option,
-    check_alpha,
-    check_epsilon,
+    check_costmap_options,
     fit_posterior,
-    model_from_args,
     write_costmap_files,
 )
-from rabrl_jax.nav.risk_layers import DEFAULT_ALPHA
 
 
 def add_parser(subparsers) -> None:
@@ -39,22 +35,8 @@ def add_parser(subparsers) -> None:
             "weights, and the costmap in the ROS map-server format."
         ),
     )
-    g = add_model_options(p)
-    g.add_argument(
-        "--epsilon",
-        type=float,
-        default=0.01,
-        help="acceptable risk of the entropy rule: flag a terrain whose normalised entropy "
-        "is >= 1 - epsilon (0.01)",
-    )
-    p.add_argument("--step-cost", type=float, default=None, help="c (default: from the bound)")
+    add_costmap_options(p, add_model_options(p))
     p.add_argument("--out", default=None, help="output folder (default fit-<scenario>)")
-    p.add_argument(
-        "--alpha",
-        type=float,
-        default=DEFAULT_ALPHA,
-        help=f"CVaR level in (0, 1] of the costmap_cvar layer ({DEFAULT_ALPHA:g})",
-    )
     p.add_argument("--mcmc", action="store_true", help="sample the continuous posterior")
     p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
     p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
@@ -77,9 +59,7 @@ def add_parser(subparsers) -> None:
 
 def _check(args):
     """Check every option before any work; returns the :class:`~rabrl_jax.cli.shared.Model`."""
-    model = model_from_args(args)
-    check_epsilon(args.epsilon)
-    check_alpha(args.alpha)
+    model = check_costmap_options(args)
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
     if args.mcmc:
@@ -88,8 +68,6 @@ def _check(args):
         check_count(args.seed, "--seed", 0)
         if args.prior != "modified-uniform":
             raise ValueError("--prior applies to the exact posterior; --mcmc uses its box prior")
-    if args.step_cost is not None and not math.isfinite(args.step_cost):
-        raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
     if args.out is not None:
         check_out_dir(args.out)
     return model
