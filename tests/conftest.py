@@ -11,7 +11,8 @@ or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run.
 XLA compiles the tests' programs without LLVM's optimisation passes
 (``--xla_backend_optimization_level=0``, added to ``XLA_FLAGS`` for this process and the
 subprocesses it starts): the suite is compile-bound (thousands of small programs that run for
-milliseconds), and this cuts its CPU time by about a quarter to a third; XLA's own HLO passes
+milliseconds), and this cuts the default suite's wall and CPU time by about a quarter
+(556 -> 432 s, 1090 -> 838 CPU-s, cold; docs/benchmarks.md); XLA's own HLO passes
 (fusion, simplification) still run, so the programs compute the same thing. ``.ci/run`` sets
 ``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's default level: CI runs the whole suite on the
 programs users run."""
