@@ -30,6 +30,7 @@ __all__ = [
     "note",
     "parse_cell",
     "write_costmap_files",
+    "write_fit_outputs",
     "write_path_csv",
 ]
 
@@ -299,3 +300,45 @@ def write_costmap_files(out, mdp, post, weights, values, *, alpha: float, bins=N
     )
     y_cvar, y_unc = save_risk_layers(out, mdp, post, alpha=alpha, unknown=unknown, bins=bins)
     return ypath, y_cvar, y_unc, int(unknown.sum())
+
+
+def write_fit_outputs(
+    out, scen, post, weights, ent, values, *, args, step_cost: float, meta: dict, bins=None
+) -> None:
+    """What ``rabrl fit`` and ``rabrl ask`` write: the costmap and its risk layers
+    (:func:`write_costmap_files`) and ``out/weights.yaml``; prints what it wrote.
+
+    Args:
+      scen: the :class:`~rabrl_jax.scenarios.Scenario`.
+      post: a :class:`rabrl_jax.Posterior` (or an MCMC result with ``bins``).
+      weights, ent: ``[D]`` the costmap's weights and the features' entropies.
+      values: ``[K]`` the value set ``W``.
+      args: the command's arguments (``--beta``, ``--epsilon``, ``--alpha``).
+      step_cost: the step cost ``c`` of the fit.
+      meta: the command's own entries of ``weights.yaml`` (``method``, ``prior``, ...), after
+        the common ones and before ``unknown_cells`` and ``cvar_alpha``.
+    """
+    import yaml
+
+    ypath, y_cvar, y_unc, n_unknown = write_costmap_files(
+        out, scen.mdp, post, weights, values, alpha=args.alpha, bins=bins
+    )
+    table = {
+        "scenario": scen.name,
+        "terrains": list(scen.terrains),
+        "weights": [float(w) for w in weights],
+        "entropy": [float(h) for h in ent],
+        "beta": float(args.beta),
+        "epsilon": float(args.epsilon),
+        "values": [float(v) for v in values],
+        "step_cost": float(step_cost),
+        **meta,
+        "unknown_cells": n_unknown,
+        "cvar_alpha": float(args.alpha),
+    }
+    (Path(out) / "weights.yaml").write_text(yaml.safe_dump(table, sort_keys=False))
+    print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {Path(out) / 'weights.yaml'}")
+    print(
+        f"wrote the risk layers {y_cvar} (CVaR_{args.alpha:g} of each cell's cost) and "
+        f"{y_unc} (entropy of each cell's cost, 0 sure .. 99 maximal), with their images"
+    )

@@ -26,7 +26,7 @@ from rabrl_jax.cli.shared import (
     check_costmap_options,
     fit_posterior,
     note,
-    write_costmap_files,
+    write_fit_outputs,
 )
 
 DEFAULT_NOISE = 0.05
@@ -113,32 +113,14 @@ def _print_questions(scen_name, qs, top: int, noise: float, feats) -> None:
 
 
 def _write(out, scen, args, post, weights, ent, values, c, answers) -> None:
-    import yaml
-
-    ypath, y_cvar, y_unc, n_unknown = write_costmap_files(
-        out, scen.mdp, post, weights, values, alpha=args.alpha
-    )
     meta = {
-        "scenario": scen.name,
-        "terrains": list(scen.terrains),
-        "weights": [float(w) for w in weights],
-        "entropy": [float(h) for h in ent],
-        "beta": float(args.beta),
-        "epsilon": float(args.epsilon),
-        "values": [float(v) for v in values],
-        "step_cost": float(c),
         "method": "discrete",
         "prior": args.prior,
         "answers": [f"{q.short}:{'yes' if yes else 'no'}" for q, yes in answers],
         "answer_noise": float(args.noise),
         "dtype": "float32",
-        "unknown_cells": n_unknown,
-        "cvar_alpha": float(args.alpha),
     }
-    with open(out / "weights.yaml", "w") as fh:
-        yaml.safe_dump(meta, fh, sort_keys=False)
-    print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
-    print(f"wrote the risk layers {y_cvar} and {y_unc}, with their images")
+    write_fit_outputs(out, scen, post, weights, ent, values, args=args, step_cost=c, meta=meta)
 
 
 def run(args) -> int:

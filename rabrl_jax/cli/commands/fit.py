@@ -22,7 +22,7 @@ from rabrl_jax.cli.shared import (
     add_progress_option,
     check_costmap_options,
     fit_posterior,
-    write_costmap_files,
+    write_fit_outputs,
 )
 
 
@@ -130,36 +130,17 @@ def _mcmc(scen, args, c: float, values):
 
 
 def _write_outputs(out, scen, args, post, weights, ent, values, c: float) -> None:
-    """``out/costmap.{pgm,yaml}`` (unknown cells priced as a flagged feature, §7), the risk
-    layers ``out/costmap_cvar`` and ``out/costmap_uncertainty`` of the posterior ``post``
-    (an MCMC result's samples binned on ``values``) and ``out/weights.yaml``."""
-    import yaml
-
-    ypath, y_cvar, y_unc, n_unknown = write_costmap_files(
-        out, scen.mdp, post, weights, values, alpha=args.alpha,
-        bins=np.sort(values) if args.mcmc else None,
-    )  # fmt: skip
+    """The costmap, its risk layers (an MCMC result's samples binned on ``values``) and
+    ``out/weights.yaml`` (:func:`~rabrl_jax.cli.shared.write_fit_outputs`)."""
     meta = {
-        "scenario": scen.name,
-        "terrains": list(scen.terrains),
-        "weights": [float(w) for w in weights],
-        "entropy": [float(h) for h in ent],
-        "beta": float(args.beta),
-        "epsilon": float(args.epsilon),
-        "values": [float(v) for v in values],
-        "step_cost": float(c),
         "method": "mcmc" if args.mcmc else "discrete",
         "prior": "box" if args.mcmc else args.prior,
         "dtype": "float64" if args.float64 else "float32",
-        "unknown_cells": n_unknown,
-        "cvar_alpha": float(args.alpha),
     }
-    (out / "weights.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
-    print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {out / 'weights.yaml'}")
-    print(
-        f"wrote the risk layers {y_cvar} (CVaR_{args.alpha:g} of each cell's cost) and "
-        f"{y_unc} (entropy of each cell's cost, 0 sure .. 99 maximal), with their images"
-    )
+    write_fit_outputs(
+        out, scen, post, weights, ent, values, args=args, step_cost=c, meta=meta,
+        bins=np.sort(values) if args.mcmc else None,
+    )  # fmt: skip
 
 
 def run(args) -> int:
