@@ -10,7 +10,10 @@ Layers, each importing only those below it: :mod:`rabrl_jax.engine` (MDP, solver
 posterior, selection, MCMC, sweeps), :mod:`rabrl_jax.nav` (costmaps, planning, metrics),
 :mod:`rabrl_jax.scenarios`, :mod:`rabrl_jax.experiments`, and the CLI :mod:`rabrl_jax.cli`.
 
-The public API is re-exported here, one name per line.
+The public API is re-exported here, one name per line (:data:`_EXPORTS`: each name and the
+module it comes from). Names are loaded on first use (PEP 562), so that ``import rabrl_jax``
+costs no JAX import and starts no JAX backend: ``rabrl --help`` answers at once, and
+:func:`use_host_devices` still works after the import.
 
 Calling convention
 ------------------
@@ -34,86 +37,92 @@ The entry points (:func:`discrete_posterior`, :func:`sweep`, :func:`mcmc_posteri
   it has no use for.
 """
 
-from rabrl_jax.engine import priors
-from rabrl_jax.scenarios import village
-from rabrl_jax.engine.baseline import maxent_irl
-from rabrl_jax.nav.costmap import Costmap
-from rabrl_jax.nav.costmap import costmap
-from rabrl_jax.nav.costmap import costmaps
-from rabrl_jax.nav.costmap import unobserved
-from rabrl_jax.nav.costmap_files import load_costmap
-from rabrl_jax.nav.costmap_files import save_costmap
-from rabrl_jax.engine.compile_cache import enable_compilation_cache
-from rabrl_jax.engine.demonstrations import Demonstration
-from rabrl_jax.engine.devices import use_host_devices
-from rabrl_jax.engine.mdp import GridMDP
-from rabrl_jax.engine.mdp import SolverOptions
-from rabrl_jax.engine.mdp import expected_feature_counts
-from rabrl_jax.engine.mdp import log_likelihood
-from rabrl_jax.engine.mdp import soft_values
-from rabrl_jax.engine.mdp import state_visitation
-from rabrl_jax.nav.metrics import WelchResult
-from rabrl_jax.nav.metrics import modified_hausdorff
-from rabrl_jax.nav.metrics import path_length
-from rabrl_jax.nav.metrics import risk
-from rabrl_jax.nav.metrics import welch_test
-from rabrl_jax.nav.planning import path_cost
-from rabrl_jax.nav.planning import plan
-from rabrl_jax.nav.cvar_planner import CVaRPlan
-from rabrl_jax.nav.cvar_planner import cvar_plan
-from rabrl_jax.nav.monitor import PlanReport
-from rabrl_jax.nav.monitor import monitor_plan
-from rabrl_jax.nav.risk_layers import cvar_costmap
-from rabrl_jax.nav.risk_layers import save_risk_layers
-from rabrl_jax.nav.risk_layers import uncertainty_costmap
-from rabrl_jax.engine.query_ranking import Query
-from rabrl_jax.engine.mdp.simulate import simulate_demonstration
-from rabrl_jax.engine.query_ranking import suggest_demonstrations
-from rabrl_jax.engine.questions import Question
-from rabrl_jax.engine.questions import parse_question
-from rabrl_jax.engine.question_ranking import suggest_questions
-from rabrl_jax.engine.support import Support
-from rabrl_jax.nav.evaluation import PathEvaluator
-from rabrl_jax.engine.posterior import Posterior
-from rabrl_jax.engine.priors import BoxPrior
-from rabrl_jax.engine.priors import DirichletSoftmaxPrior
-from rabrl_jax.engine.priors import GaussianPrior
-from rabrl_jax.engine.reward_space import RewardSpace
-from rabrl_jax.engine.reward_space import default_step_cost
-from rabrl_jax.engine.posterior import discrete_posterior
-from rabrl_jax.scenarios import Scenario
-from rabrl_jax.scenarios import TestCase
-from rabrl_jax.scenarios import load_scenario
-from rabrl_jax.scenarios import save_scenario
-from rabrl_jax.engine.selection import normalized_entropy
-from rabrl_jax.engine.selection import risk_averse_weights
-from rabrl_jax.engine.selection import select_weights
-from rabrl_jax.engine.budget import ExecutionSettings
-from rabrl_jax.engine.sweep import ChunkStore
-from rabrl_jax.engine.sweep import StoreMismatch
-from rabrl_jax.engine.sweep import SweepEstimate
-from rabrl_jax.engine.sweep import SweepResult
-from rabrl_jax.engine.sweep import SweepStats
-from rabrl_jax.engine.sweep import estimate_sweep
-from rabrl_jax.engine.sweep import sweep
+import importlib
 
-# blackjax starts the JAX backend when it is imported, which would make use_host_devices()
-# ineffective: the MCMC API is loaded on first use (PEP 562).
-_LAZY = {
-    "mcmc": None,
+_EXPORTS = {
+    "maxent_irl": "rabrl_jax.engine.baseline",
+    "ExecutionSettings": "rabrl_jax.engine.budget",
+    "enable_compilation_cache": "rabrl_jax.engine.compile_cache",
+    "Demonstration": "rabrl_jax.engine.demonstrations",
+    "use_host_devices": "rabrl_jax.engine.devices",
     "MCMCDiagnostics": "rabrl_jax.engine.mcmc",
     "MCMCResult": "rabrl_jax.engine.mcmc",
+    "mcmc": "rabrl_jax.engine.mcmc",
     "mcmc_posterior": "rabrl_jax.engine.mcmc",
+    "GridMDP": "rabrl_jax.engine.mdp",
+    "SolverOptions": "rabrl_jax.engine.mdp",
+    "expected_feature_counts": "rabrl_jax.engine.mdp",
+    "log_likelihood": "rabrl_jax.engine.mdp",
+    "soft_values": "rabrl_jax.engine.mdp",
+    "state_visitation": "rabrl_jax.engine.mdp",
+    "simulate_demonstration": "rabrl_jax.engine.mdp.simulate",
+    "Posterior": "rabrl_jax.engine.posterior",
+    "discrete_posterior": "rabrl_jax.engine.posterior",
+    "BoxPrior": "rabrl_jax.engine.priors",
+    "DirichletSoftmaxPrior": "rabrl_jax.engine.priors",
+    "GaussianPrior": "rabrl_jax.engine.priors",
+    "priors": "rabrl_jax.engine.priors",
+    "Query": "rabrl_jax.engine.query_ranking",
+    "suggest_demonstrations": "rabrl_jax.engine.query_ranking",
+    "suggest_questions": "rabrl_jax.engine.question_ranking",
+    "Question": "rabrl_jax.engine.questions",
+    "parse_question": "rabrl_jax.engine.questions",
+    "RewardSpace": "rabrl_jax.engine.reward_space",
+    "default_step_cost": "rabrl_jax.engine.reward_space",
+    "normalized_entropy": "rabrl_jax.engine.selection",
+    "risk_averse_weights": "rabrl_jax.engine.selection",
+    "select_weights": "rabrl_jax.engine.selection",
+    "Support": "rabrl_jax.engine.support",
+    "ChunkStore": "rabrl_jax.engine.sweep",
+    "StoreMismatch": "rabrl_jax.engine.sweep",
+    "SweepEstimate": "rabrl_jax.engine.sweep",
+    "SweepResult": "rabrl_jax.engine.sweep",
+    "SweepStats": "rabrl_jax.engine.sweep",
+    "estimate_sweep": "rabrl_jax.engine.sweep",
+    "sweep": "rabrl_jax.engine.sweep",
+    "Costmap": "rabrl_jax.nav.costmap",
+    "costmap": "rabrl_jax.nav.costmap",
+    "costmaps": "rabrl_jax.nav.costmap",
+    "unobserved": "rabrl_jax.nav.costmap",
+    "load_costmap": "rabrl_jax.nav.costmap_files",
+    "save_costmap": "rabrl_jax.nav.costmap_files",
+    "CVaRPlan": "rabrl_jax.nav.cvar_planner",
+    "cvar_plan": "rabrl_jax.nav.cvar_planner",
+    "PathEvaluator": "rabrl_jax.nav.evaluation",
+    "WelchResult": "rabrl_jax.nav.metrics",
+    "modified_hausdorff": "rabrl_jax.nav.metrics",
+    "path_length": "rabrl_jax.nav.metrics",
+    "risk": "rabrl_jax.nav.metrics",
+    "welch_test": "rabrl_jax.nav.metrics",
+    "PlanReport": "rabrl_jax.nav.monitor",
+    "monitor_plan": "rabrl_jax.nav.monitor",
+    "path_cost": "rabrl_jax.nav.planning",
+    "plan": "rabrl_jax.nav.planning",
+    "cvar_costmap": "rabrl_jax.nav.risk_layers",
+    "save_risk_layers": "rabrl_jax.nav.risk_layers",
+    "uncertainty_costmap": "rabrl_jax.nav.risk_layers",
+    "Scenario": "rabrl_jax.scenarios",
+    "TestCase": "rabrl_jax.scenarios",
+    "load_scenario": "rabrl_jax.scenarios",
+    "save_scenario": "rabrl_jax.scenarios",
+    "village": "rabrl_jax.scenarios.village",
 }
+"""Each public name and the module that defines it (a name equal to the module's last
+component is the module itself: ``priors``, ``village``, ``mcmc``)."""
 
 
 def __getattr__(name):
-    if name in _LAZY:
-        import importlib
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'rabrl_jax' has no attribute {name!r}")
+    loaded = importlib.import_module(module)
+    value = loaded if module.rsplit(".", 1)[-1] == name else getattr(loaded, name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
 
-        module = importlib.import_module("rabrl_jax.engine.mcmc")
-        return module if _LAZY[name] is None else getattr(module, name)
-    raise AttributeError(f"module 'rabrl_jax' has no attribute {name!r}")
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
 
 
 __version__ = "0.1.0"

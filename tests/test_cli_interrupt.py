@@ -150,3 +150,20 @@ def test_watchdog_ends_a_command_that_does_not_unwind(tmp_path):
             proc.kill()
             proc.communicate()
     _assert_interrupted(proc.returncode, err, "watchdog")
+
+
+def test_interrupt_while_the_command_imports_jax(tmp_path):
+    # `import rabrl_jax.cli` loads no JAX (the package's names load on first use), so `rabrl`'s
+    # own handler runs ~0.1 s after the process starts, and a Ctrl-C during the seconds of
+    # `import jax` that a command then pays is an interrupt like any other: 130 and one line,
+    # not Python's KeyboardInterrupt traceback (as when the package imported JAX first).
+    proc = _start(LONG_COMMANDS["fit"], tmp_path)
+    try:
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    _assert_interrupted(proc.returncode, err, "fit 1 s after the start")

@@ -23,8 +23,10 @@ import signal
 import sys
 import threading
 import warnings
+from typing import TYPE_CHECKING
 
-from rabrl_jax.cli.args import Parser
+if TYPE_CHECKING:
+    from rabrl_jax.cli.args import Parser
 
 COMMANDS = (
     "demo",
@@ -46,6 +48,7 @@ def build_parser() -> Parser:
     """The ``rabrl`` parser with every command's sub-parser (a :class:`~rabrl_jax.cli.args.Parser`,
     so that commands can accept negative number lists)."""
     from rabrl_jax import __version__
+    from rabrl_jax.cli.args import Parser
 
     parser = Parser(
         prog="rabrl",
@@ -124,11 +127,25 @@ def main(argv=None) -> int:
             print("rabrl: interrupted", file=sys.stderr)
             return INTERRUPTED
     _watch_interrupts()
+    sys.unraisablehook = _unraisable
+    # until JAX is imported, a Ctrl-C ends the process at once: a KeyboardInterrupt raised
+    # inside jaxlib's extension modules while they load aborts the process (SIGABRT, SIGSEGV)
+    # instead of unwinding, and nothing is finished yet that could be lost
+    signal.signal(signal.SIGINT, lambda signum, frame: _exit_interrupted())
     try:
-        status = _run(sys.argv[1:])
+        status = _run(sys.argv[1:], process=True)
     except KeyboardInterrupt:  # in the command, or while its modules are imported
         _exit_interrupted()
     _exit_now(status)
+
+
+def _unraisable(unraisable) -> None:
+    """``sys.unraisablehook`` of a ``rabrl`` process: a Ctrl-C that lands in code whose
+    exceptions Python swallows (a ``gc`` callback such as JAX's, a ``__del__``) would print an
+    "Exception ignored" traceback and be lost; it ends the process as any Ctrl-C does."""
+    if issubclass(unraisable.exc_type, KeyboardInterrupt):
+        _exit_interrupted()
+    sys.__unraisablehook__(unraisable)
 
 
 def _exit_now(status: int) -> None:
@@ -145,8 +162,9 @@ def _exit_now(status: int) -> None:
         os._exit(status)
 
 
-def _run(argv: list[str]) -> int:
-    """Parse ``argv`` and run the command (``KeyboardInterrupt`` goes to the caller)."""
+def _run(argv: list[str], process: bool = False) -> int:
+    """Parse ``argv`` and run the command (``KeyboardInterrupt`` goes to the caller); with
+    ``process``, Ctrl-C raises ``KeyboardInterrupt`` again once JAX is imported (:func:`main`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "run", None):
@@ -155,6 +173,8 @@ def _run(argv: list[str]) -> int:
     from rabrl_jax.engine.compile_cache import enable_compilation_cache
 
     enable_compilation_cache()  # on by default for commands; RABRL_JAX_CACHE=off turns it off
+    if process:  # JAX is loaded (compile_cache imports it): the command can unwind from here
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def one_line(message, category, filename, lineno, file=None, line=None):
         # a warning for the user is one line naming the command, not a source location

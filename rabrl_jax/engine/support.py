@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.special import logsumexp
 
 __all__ = ["DEFAULT_MASS_TOL", "Support", "as_support"]
 
@@ -109,6 +108,8 @@ class Support:
             raise ValueError(
                 f"the posterior has several betas (log_prob shape {lp.shape}): fit it with one beta"
             )
+        from scipy.special import logsumexp  # scipy.special costs 0.6 s to import
+
         p = np.exp(lp - logsumexp(lp))
         order = np.argsort(-p, kind="stable")
         tail = np.cumsum(p[order][::-1])[::-1]  # tail[j]: mass of order[j:]
