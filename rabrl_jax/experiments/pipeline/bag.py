@@ -26,7 +26,12 @@ from rabrl_jax.experiments.pipeline.config import (
 from rabrl_jax.experiments.pipeline.costmaps import save_costmaps, unknown_cells
 from rabrl_jax.experiments.pipeline.figures import figure_segmentation
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
-from rabrl_jax.experiments.pipeline.report import ranking, weight_rows, write_table
+from rabrl_jax.experiments.pipeline.report import (
+    ranking,
+    weight_rows,
+    write_evidence_table,
+    write_table,
+)
 from rabrl_jax.experiments.pipeline.stages import (
     evidence_notes,
     evidence_rows,
@@ -502,14 +507,7 @@ def _write_bag_tables(out: Path, res: BagResult, name: str, src, fp, cfg) -> Non
         ),
         write_table(res.counts_table, out / "label_counts", "Label counts per epsilon"),
     ]
-    if res.evidence_table:
-        texts.append(
-            write_table(
-                res.evidence_table,
-                out / "label_evidence",
-                "Demonstration evidence per label (share per terrain, purity)",
-            )
-        )
+    texts += write_evidence_table(res.evidence_table, out)
     if res.weights_table:
         texts.insert(0, write_table(res.weights_table, out / "weights", "Weights per model"))
     phi = res.phi

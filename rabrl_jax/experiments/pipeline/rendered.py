@@ -30,7 +30,13 @@ from rabrl_jax.experiments.pipeline.config import (
     default_config,
 )
 from rabrl_jax.experiments.pipeline.figures import figure_paths, figure_segmentation
-from rabrl_jax.experiments.pipeline.report import fmt, ranking, weight_rows, write_table
+from rabrl_jax.experiments.pipeline.report import (
+    fmt,
+    ranking,
+    weight_rows,
+    write_evidence_table,
+    write_table,
+)
 from rabrl_jax.experiments.pipeline.scene import (
     RenderedStream,
     hidden_cost,
@@ -369,14 +375,7 @@ def write_tables(out: Path, res: PipelineResult, head: str) -> None:
         write_table(res.segmentation_table, out / "segmentation", "Segmentation: USSL vs refined"),
         write_table(res.counts_table, out / "label_counts", "Label counts per class"),
     ]
-    if res.evidence_table:
-        texts.append(
-            write_table(
-                res.evidence_table,
-                out / "label_evidence",
-                "Demonstration evidence per label (share per terrain, purity)",
-            )
-        )
+    texts += write_evidence_table(res.evidence_table, out)
     summary = (
         [
             "# Pipeline: images -> USSL -> refinement -> RABRL / maxent -> costmaps -> plans",

@@ -12,7 +12,14 @@ import numpy as np
 from rabrl_jax.experiments.pipeline.config import MODELS
 from rabrl_jax.experiments.pipeline.stages import ModelFit
 
-__all__ = ["fmt", "print_summary", "ranking", "weight_rows", "write_table"]
+__all__ = [
+    "fmt",
+    "print_summary",
+    "ranking",
+    "weight_rows",
+    "write_evidence_table",
+    "write_table",
+]
 
 
 def fmt(v: float | None, nd: int = 3) -> str:
@@ -37,6 +44,15 @@ def write_table(rows: list[dict[str, Any]], stem: Path, title: str) -> str:
     text = "\n".join(lines) + "\n"
     stem.with_suffix(".md").write_text(text)
     return text
+
+
+def write_evidence_table(rows: list[dict[str, Any]], out: Path) -> list[str]:
+    """Write the demonstration evidence per label (``out/label_evidence.{csv,md}``) when there
+    is any; returns its Markdown text as a one-item list (empty: no rows, no file)."""
+    if not rows:
+        return []
+    title = "Demonstration evidence per label (share per terrain, purity)"
+    return [write_table(rows, out / "label_evidence", title)]
 
 
 def weight_rows(channels: Sequence[str], fit: ModelFit, mean: bool = True) -> list[dict]:
