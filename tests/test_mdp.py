@@ -247,6 +247,31 @@ def test_cap_follows_the_map():
         SolverOptions(cap_factor=0.5)
 
 
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_goal_reach_host_matches_a_graph_search(connectivity):
+    """The host breadth-first search of every goal (batched solves take it once) equals the
+    shortest move counts of scipy's graph search, unreachable cells included."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    from rabrl_jax.engine import mdp as M
+
+    rng = np.random.default_rng(3)
+    pas = rng.random((9, 11)) > 0.3
+    goals = np.argwhere(pas)[[0, 7, -1]]
+    mdp = rj.GridMDP(np.ones((9, 11, 1)), pas, connectivity)
+    reach, dist, d_max = M.goal_reach_host(
+        goals, mdp.passable_np, np.asarray(mdp.dynamics.available), mdp.offsets
+    )
+    tail, head, _ = M.move_edges(pas, mdp.offsets)
+    graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(pas.size,) * 2)
+    for g, (r, c) in enumerate(goals):
+        d = shortest_path(graph.T, unweighted=True, indices=r * 11 + c).reshape(9, 11)
+        np.testing.assert_array_equal(reach[g], np.isfinite(d))
+        np.testing.assert_array_equal(dist[g], np.where(np.isfinite(d), d, 0))
+        assert d_max[g] == np.max(d[np.isfinite(d)])
+
+
 # ---------------------------------------------------------------------------------------------
 # bad input
 

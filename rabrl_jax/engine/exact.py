@@ -52,6 +52,7 @@ from rabrl_jax.engine.mdp import (
     pad_demo_arrays,
     reward_map,
 )
+from rabrl_jax.engine.mdp.solver import goal_reach_host
 from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
 from rabrl_jax.engine.validation import check_betas
 
@@ -307,11 +308,13 @@ class Batch(NamedTuple):
 def _chunk_fn(st: SolveSpec, sub: int, values: bool = False):
     """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters,
     rounding [n, M][, values [n, G, H, W]]), in sub-batches of ``sub`` vectors (0: one
-    ``vmap`` over all ``n``)."""
+    ``vmap`` over all ``n``); ``reach``: the goals' breadth-first searches
+    (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`), the same for every vector."""
 
-    def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics):
+    def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics, reach):
         def one(theta):
-            res = demo_log_likelihood_plain(reward_map(dyn.features, theta, c), arrays, dyn, st)
+            reward = reward_map(dyn.features, theta, c)
+            res = demo_log_likelihood_plain(reward, arrays, dyn, st, reach=reach)
             out = res.log_likelihood, res.converged, res.num_iters, res.rounding
             return out + (res.values,) if values else out
 
@@ -376,6 +379,10 @@ def solve_batch(
     rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
     run = batch_map(_chunk_fn(mdp.solve_spec(st), 0, values_out is not None), devices)
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
+    reach = tuple(
+        device_array(x)
+        for x in goal_reach_host(padded.goals, dyn.passable, dyn.available, mdp.offsets)
+    )
     c = jnp.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
@@ -385,7 +392,7 @@ def solve_batch(
             block = np.zeros((rows, thetas.shape[1]), np.float64)
             block[: s1 - s0] = thetas[s0:s1]
             block[s1 - s0 :] = thetas[s1 - 1]  # pad with a real row (converges like it)
-            calls.append(run(device_array(block, mdp.dtype), c, padded, dyn))
+            calls.append(run(device_array(block, mdp.dtype), c, padded, dyn, reach))
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]

@@ -60,6 +60,7 @@ from rabrl_jax.engine.mdp.solver import (
     Solver,
     SolverOptions,
     goal_reach,
+    goal_reach_host,
     soft_value_iteration,
     solver_for,
 )
@@ -102,6 +103,7 @@ __all__ = [
     "goal_masks",
     "move_edges",
     "goal_reach",
+    "goal_reach_host",
     "log_likelihood",
     "log_policy",
     "moves",

@@ -164,13 +164,25 @@ class LikelihoodResult(NamedTuple):
     error: jax.Array
 
 
-def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None):
-    """Soft values for every distinct goal; ``init`` ``[G, H, W]`` is an optional warm start."""
+def solve_all_goals(
+    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None, reach=None
+):
+    """Soft values for every distinct goal; ``init`` ``[G, H, W]`` is an optional warm start,
+    ``reach`` the goals' optional breadth-first searches (``[G]``-stacked, as
+    :func:`~rabrl_jax.engine.mdp.solver.goal_reach_host` returns them)."""
     masks = goal_masks(demos.goals, reward.shape)
-    if init is None:
+    if init is None and reach is None:
         vals = jax.vmap(lambda m: soft_value_iteration(reward, m, dyn, st))(masks)
-    else:
+    elif reach is None:
         vals = jax.vmap(lambda m, v: soft_value_iteration(reward, m, dyn, st, v))(masks, init)
+    elif init is None:
+        vals = jax.vmap(lambda m, r: soft_value_iteration(reward, m, dyn, st, reach=r))(
+            masks, tuple(reach)
+        )
+    else:
+        vals = jax.vmap(lambda m, v, r: soft_value_iteration(reward, m, dyn, st, v, r))(
+            masks, init, tuple(reach)
+        )
     return vals, masks
 
 
@@ -184,11 +196,12 @@ def ll_from_values(vals: ValueResult, reward, demos: DemoArrays, dyn, st):
 
 
 def demo_log_likelihood_plain(
-    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None
+    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None, reach=None
 ) -> LikelihoodResult:
     """:class:`LikelihoodResult` for one reward map (no custom gradient: the hot path).
-    ``init`` ``[G, H, W]``: optional warm start (§11.4)."""
-    vals, _ = solve_all_goals(reward, demos, dyn, st, init)
+    ``init`` ``[G, H, W]``: optional warm start (§11.4); ``reach``: the goals' optional
+    breadth-first searches (:func:`solve_all_goals`)."""
+    vals, _ = solve_all_goals(reward, demos, dyn, st, init, reach)
     return ll_from_values(vals, reward, demos, dyn, st)
 
 

@@ -52,6 +52,7 @@ from typing import NamedTuple
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rabrl_jax.engine.mdp import convergence, line, linear
 from rabrl_jax.engine.mdp.bellman import bellman, neighbours
@@ -88,12 +89,48 @@ def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
     return reached, dist, k - 1
 
 
+def goal_reach_host(goals, passable, available, offsets):
+    """:func:`goal_reach` for several goals at once, on the host (numpy), so that a batched
+    solve does not run the search again in every call: ``(reachable [G, H, W] bool, distance
+    [G, H, W] int32, longest shortest path [G] int32)``, equal to :func:`goal_reach` of each
+    goal's one-hot mask.
+
+    Args:
+      goals: ``[G, 2]`` goal cells.
+      passable: ``[H, W]`` bool.
+      available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
+      offsets: the ``A`` move offsets.
+    """
+    goals = np.asarray(goals, np.int64).reshape(-1, 2)
+    passable, available = np.asarray(passable, bool), np.asarray(available, bool)
+    G, (H, W) = goals.shape[0], passable.shape
+    reached = np.zeros((G, H, W), bool)
+    reached[np.arange(G), goals[:, 0], goals[:, 1]] = True
+    dist = np.zeros((G, H, W), np.int32)
+    d_max = np.zeros(G, np.int32)
+    k = 0
+    while True:
+        padded = np.pad(reached, ((0, 0), (1, 1), (1, 1)))
+        hit = np.zeros_like(reached)
+        for a, (dr, dc) in enumerate(offsets):
+            hit |= padded[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] & available[a]
+        fresh = hit & passable & ~reached
+        k += 1
+        grew = fresh.any(axis=(1, 2))
+        if not grew.any():
+            return reached, dist, d_max
+        dist[fresh] = k
+        d_max[grew] = k
+        reached |= fresh
+
+
 def soft_value_iteration(
     reward: jax.Array,
     goal_mask: jax.Array,
     dyn: Dynamics,
     st: SolveSpec,
     init: jax.Array | None = None,
+    reach=None,
 ) -> ValueResult:
     """Soft value iteration for one reward map and one goal (§2).
 
@@ -110,6 +147,9 @@ def soft_value_iteration(
       init: optional ``[H, W]`` warm start (§11.4), e.g. the values of a nearby reward for
         the same goal; cells at or below ``REACH`` start unreached. Same fixed point, usually
         fewer sweeps. Ignored by finite horizons.
+      reach: optional ``(reachable [H, W], distance [H, W], longest shortest path)`` of this
+        goal, as :func:`goal_reach` returns them (e.g. from :func:`goal_reach_host`, once for
+        many rewards); ``None`` runs :func:`goal_reach`.
 
     Returns:
       :class:`ValueResult`.
@@ -125,7 +165,7 @@ def soft_value_iteration(
             v, jnp.array(True), jnp.array(st.horizon, jnp.int32), jnp.zeros((), v.dtype)
         )
     entry = solver_for(st)
-    reach_all, dist, d_max = goal_reach(goal_mask, dyn, st)
+    reach_all, dist, d_max = goal_reach(goal_mask, dyn, st) if reach is None else reach
     cap = entry.cap(st, d_max)
     return entry.solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
 
