@@ -12,7 +12,9 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   new reward-space size, a map of a new size bucket, and the steady-state call on 32x32 with
   64 vectors and 3 goals;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
-  against the Jacobi solver's block size and unrolling.
+  against the Jacobi solver's block size and unrolling;
+- ``sub-batches`` (new tree only): the batched solve of 64 vectors on 16x16 to 64x64 maps
+  against the sub-batch size (the old 1 MiB rule and the solver's rule marked).
 
 For each: wall seconds, the number of XLA compilations and the seconds spent in them (JAX's
 monitoring events ``/jax/core/compile/backend_compile_duration``, less persistent-cache hits).
@@ -182,6 +184,72 @@ def child_block(block: int, unroll: int) -> dict:
     )
 
 
+SUB_SIZES = (16, 24, 32, 48, 64)
+SUB_BATCHES = (1, 2, 4, 8, 16)
+
+
+def child_sub_batches() -> list[dict]:
+    """The batched solve of 64 vectors (3 goals, 1 device) against the sub-batch size: wall ms
+    (best of 5), cell-action updates per second counting the sweeps each solve needed
+    ("needed") and those its sub-batch ran (a ``vmap``-ed while-loop runs to its slowest
+    solve: "ran"), for fixed sizes, the old 1 MiB rule and the solver's rule."""
+    import warnings
+
+    import numpy as np
+
+    warnings.simplefilter("ignore")
+    import rabrl_jax as rj
+    from rabrl_jax.engine import budget, exact
+
+    rows = []
+    for size in SUB_SIZES:
+        phi, demos = problem(size, tuple(min(n, size) for n in (25, 17, 22)), 3)
+        mdp = rj.GridMDP(phi)
+        space = rj.RewardSpace([-2, -1, 0, 1], 3)
+        p = exact.prepare(
+            mdp, [rj.Demonstration(np.asarray(d)) for d in demos], space, beta=0.3,
+            prior=None, step_cost=None, options=None,
+            settings=rj.ExecutionSettings(devices=1), what="reward space",
+        )  # fmt: skip
+        n, G = p.estimate.num_rows, 3
+        old = max(1, (1 << 20) // budget.bytes_per_vector(mdp, G))
+        rule = budget.sub_batch_for(mdp, G, p.st)
+        cells = float(np.prod(mdp.bucket_shape)) * mdp.num_actions
+        for sub in sorted(set(SUB_BATCHES) | {old, rule}):
+
+            def run(sub=sub, p=p, n=n):
+                return exact.solve_batch(
+                    p.mdp, p.arrays, p.thetas(0, n), p.step_cost, p.st,
+                    chunk=p.estimate.chunk, devices=p.devices, sub_batch=sub,
+                )  # fmt: skip
+
+            batch = run()
+            best = min(_timed(run) for _ in range(5))
+            iters = batch.iters.reshape(n, G)
+            ran = sum(
+                iters[i : i + sub].max() * sub * G for i in range(0, n, sub)
+            )  # the last sub-batch is padded with copies of a real row
+            label = " (old 1 MiB rule)" if sub == old else ""
+            label += " (rule)" if sub == rule else ""
+            rows.append(
+                dict(
+                    map=f"{size}x{size}",
+                    sub_batch=f"{sub}{label}",
+                    ms=round(1e3 * best, 1),
+                    needed_G_per_s=round(iters.sum() * cells / best / 1e9, 2),
+                    ran_G_per_s=round(ran * cells / best / 1e9, 2),
+                    ran_over_needed=round(ran / iters.sum(), 2),
+                )
+            )
+    return rows
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
 def child_cli(out: str) -> dict:
     counter = Counter()
     from rabrl_jax.cli import main
@@ -272,11 +340,12 @@ def table(rows: list[dict], cols: list[str]) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    p.add_argument("--section", choices=["cli", "steps", "blocks"], action="append")
+    p.add_argument("--section", choices=["cli", "steps", "blocks", "sub-batches"], action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-block", nargs=2, type=int, help=argparse.SUPPRESS)
     p.add_argument("--child-cli", help=argparse.SUPPRESS)
+    p.add_argument("--child-sub-batches", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -287,7 +356,10 @@ def main(argv=None) -> int:
     if args.child_cli:
         print(json.dumps(child_cli(args.child_cli)))
         return 0
-    sections = args.section or ["cli", "steps", "blocks"]
+    if args.child_sub_batches:
+        print(json.dumps(child_sub_batches()))
+        return 0
+    sections = args.section or ["cli", "steps", "blocks", "sub-batches"]
     trees = {"old": old_tree(args.old), "new": NEW}
     print("machine:", machine())
     print("old:", args.old, trees["old"], "| new:", NEW)
@@ -324,6 +396,12 @@ def main(argv=None) -> int:
         print("\nJacobi block size / unrolling (new tree; 32x32, 64 vectors, 3 goals):")
         cols = ["block", "unroll", "compiles", "compile_s", "first_s", "steady_ms", "sweeps"]
         print(table(rows, cols))
+    if "sub-batches" in sections:
+        rows = run_child(NEW, ["--child-sub-batches"])[1]
+        print("\nsub-batch size (new tree; 64 vectors, 3 goals, 1 device, best of 5):")
+        cols = ["map", "sub_batch", "ms", "needed_G_per_s", "ran_G_per_s", "ran_over_needed"]
+        print(table(rows, cols))
+        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     return 0
 

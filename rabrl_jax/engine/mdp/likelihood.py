@@ -164,9 +164,7 @@ class LikelihoodResult(NamedTuple):
     error: jax.Array
 
 
-def solve_all_goals(
-    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None, reach=None
-):
+def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None, reach=None):
     """Soft values for every distinct goal; ``init`` ``[G, H, W]`` is an optional warm start,
     ``reach`` the goals' optional breadth-first searches (``[G]``-stacked, as
     :func:`~rabrl_jax.engine.mdp.solver.goal_reach_host` returns them)."""

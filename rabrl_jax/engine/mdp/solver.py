@@ -199,9 +199,17 @@ def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueRe
 
 SUB_BATCH_BYTES = 1 << 20
 """Default working set of one sub-batch of weight vectors solved together (``vmap``) inside a
-chunk of the batched posterior (:func:`rabrl_jax.engine.posterior.sub_batch_for`): about one
+chunk of the batched posterior (:func:`rabrl_jax.engine.budget.sub_batch_for`): about one
 per-core cache's worth, so that the sweeps run from cache and a vector stops when it has
 converged instead of waiting for the slowest of the whole chunk."""
+
+JACOBI_SUB_BATCH_BYTES = 5 << 16
+"""The Jacobi solver's sub-batch working set (320 KiB: 8 vectors of 3 goals on 16x16 maps, 2 on
+32x32, 1 from 48x48 on). A ``vmap``-ed while-loop runs every solve of the sub-batch until the
+slowest has converged, and Jacobi solves of different weight vectors stop at different blocks:
+with 1 MiB, 32x32 sub-batches (7 vectors) ran 25 % more sweeps than their solves needed, with
+320 KiB 5 %; smaller still, the fixed cost of each operation dominates on small maps
+(``benchmarks/bench_latency.py --section sub-batches``)."""
 
 
 class Solver(NamedTuple):
@@ -225,7 +233,9 @@ class Solver(NamedTuple):
 
 
 SOLVERS: dict[str, Solver] = {
-    "jacobi": Solver(linear.jacobi_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
+    "jacobi": Solver(
+        linear.jacobi_solve, True, (1e-6, 1e-13), convergence.cap, JACOBI_SUB_BATCH_BYTES
+    ),
     "line": Solver(line.line_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
     "log": Solver(log_solve, False, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
 }
