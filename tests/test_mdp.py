@@ -249,8 +249,9 @@ def test_cap_follows_the_map():
 
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_goal_reach_host_matches_a_graph_search(connectivity):
-    """The host breadth-first search of every goal (batched solves take it once) equals the
-    shortest move counts of scipy's graph search, unreachable cells included."""
+    """The host breadth-first search of every goal on the bucketed map (batched solves take it
+    once) equals the shortest move counts of a graph search on the unpadded map's move edges,
+    unreachable cells included, and the one-goal search of the solvers."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import shortest_path
 
@@ -260,9 +261,9 @@ def test_goal_reach_host_matches_a_graph_search(connectivity):
     pas = rng.random((9, 11)) > 0.3
     goals = np.argwhere(pas)[[0, 7, -1]]
     mdp = rj.GridMDP(np.ones((9, 11, 1)), pas, connectivity)
-    reach, dist, d_max = M.goal_reach_host(
-        goals, mdp.passable_np, np.asarray(mdp.dynamics.available), mdp.offsets
-    )
+    reach, dist, d_max = mdp.goal_reach(goals)
+    assert reach.shape == (3,) + mdp.bucket_shape == (3, 12, 12)
+    reach, dist = reach[:, :9, :11], dist[:, :9, :11]  # the padding cells reach nothing
     tail, head, _ = M.move_edges(pas, mdp.offsets)
     graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(pas.size,) * 2)
     for g, (r, c) in enumerate(goals):
@@ -270,6 +271,12 @@ def test_goal_reach_host_matches_a_graph_search(connectivity):
         np.testing.assert_array_equal(reach[g], np.isfinite(d))
         np.testing.assert_array_equal(dist[g], np.where(np.isfinite(d), d, 0))
         assert d_max[g] == np.max(d[np.isfinite(d)])
+    full = mdp.goal_reach(goals)
+    assert not full[0][:, 9:].any() and not full[0][:, :, 11:].any()
+    mask = M.goal_masks(jnp.asarray(goals[:1]), mdp.bucket_shape)[0]
+    one = M.goal_reach(mask, mdp.solve_dynamics, mdp.static())
+    for a, b in zip(one, full, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), b[0])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -50,33 +50,36 @@ def resolve_devices(devices=None) -> list:
 
 
 @functools.lru_cache(maxsize=64)
-def _sharded(fn, devices: tuple, n_replicated: int):
+def _sharded(fn, devices: tuple, n_replicated: int, options: tuple = ()):
     mesh = Mesh(np.array(devices), ("batch",))
     in_specs = (PartitionSpec("batch"),) + (PartitionSpec(),) * n_replicated
     return jax.jit(
         jax.shard_map(
             fn, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec("batch"), check_vma=False
-        )
+        ),
+        compiler_options=dict(options) or None,
     )
 
 
-def batch_map(fn, devices) -> callable:
+def batch_map(fn, devices, compiler_options: tuple = ()) -> callable:
     """``fn(batch, *replicated)`` split along the leading axis of ``batch`` over ``devices``.
 
     Each device runs ``fn`` on its own slice (its own while-loops, no cross-device sync), so the
     leading axis must be a multiple of ``len(devices)``. ``fn`` must be hashable (a module-level
-    function or a ``functools.partial`` of one with hashable arguments).
+    function or a ``functools.partial`` of one with hashable arguments). ``compiler_options``:
+    ``(name, value)`` pairs of XLA options for the compiled program (``jax.jit``'s).
     """
     devices = tuple(devices)
+    options = tuple(compiler_options)
 
     def call(batch, *replicated):
         if len(devices) == 1:
-            return _single(fn)(batch, *replicated)
-        return _sharded(fn, devices, len(replicated))(batch, *replicated)
+            return _single(fn, options)(batch, *replicated)
+        return _sharded(fn, devices, len(replicated), options)(batch, *replicated)
 
     return call
 
 
 @functools.lru_cache(maxsize=64)
-def _single(fn):
-    return jax.jit(fn)
+def _single(fn, options: tuple = ()):
+    return jax.jit(fn, compiler_options=dict(options) or None)

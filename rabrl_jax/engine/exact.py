@@ -31,7 +31,6 @@ import warnings
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp
 
@@ -48,11 +47,10 @@ from rabrl_jax.engine.mdp import (
     bucket,
     demo_arrays,
     demo_log_likelihood_plain,
-    device_array,
     pad_demo_arrays,
     reward_map,
 )
-from rabrl_jax.engine.mdp.solver import goal_reach_host
+from rabrl_jax.engine.mdp.solver import compiler_options
 from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
 from rabrl_jax.engine.validation import check_betas
 
@@ -377,13 +375,11 @@ def solve_batch(
     # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
     per_dev = bucket(-(-n // ndev))
     rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
-    run = batch_map(_chunk_fn(mdp.solve_spec(st), 0, values_out is not None), devices)
+    fn = _chunk_fn(mdp.solve_spec(st), 0, values_out is not None)
+    run = batch_map(fn, devices, compiler_options(devices[0].platform))
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
-    reach = tuple(
-        device_array(x)
-        for x in goal_reach_host(padded.goals, dyn.passable, dyn.available, mdp.offsets)
-    )
-    c = jnp.asarray(step_cost, mdp.dtype)
+    reach = mdp.goal_reach(np.asarray(padded.goals))  # host arrays: no device_put per call
+    c = np.asarray(step_cost, mdp.dtype)
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
         calls = []
@@ -392,7 +388,7 @@ def solve_batch(
             block = np.zeros((rows, thetas.shape[1]), np.float64)
             block[: s1 - s0] = thetas[s0:s1]
             block[s1 - s0 :] = thetas[s1 - 1]  # pad with a real row (converges like it)
-            calls.append(run(device_array(block, mdp.dtype), c, padded, dyn, reach))
+            calls.append(run(block.astype(mdp.dtype), c, padded, dyn, reach))
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]

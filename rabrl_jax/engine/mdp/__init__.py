@@ -61,6 +61,7 @@ from rabrl_jax.engine.mdp.solver import (
     SolverOptions,
     goal_reach,
     goal_reach_host,
+    reach_graph,
     soft_value_iteration,
     solver_for,
 )
@@ -104,6 +105,7 @@ __all__ = [
     "move_edges",
     "goal_reach",
     "goal_reach_host",
+    "reach_graph",
     "log_likelihood",
     "log_policy",
     "moves",

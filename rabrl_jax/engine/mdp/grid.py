@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
-from rabrl_jax.engine.mdp.solver import SolverOptions, entry_for
+from rabrl_jax.engine.mdp.solver import SolverOptions, entry_for, goal_reach_host, reach_graph
 from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
 
 LINE_TORTUOSITY = 4.0
@@ -139,6 +139,7 @@ class GridMDP:
         avail = available_moves(pas, self._offsets)
         self._longest = None
         self._solve_dynamics = None
+        self._reach_graph = None
         self.dynamics = Dynamics(
             features=device_array(feats, dtype),
             passable=device_array(pas),
@@ -175,6 +176,20 @@ class GridMDP:
                     num_available=device_array(avail.sum(0), np.int32),
                 )
         return self._solve_dynamics
+
+    def goal_reach(self, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The breadth-first search of every goal on :attr:`solve_dynamics`, on the host:
+        ``(reachable [G, Hb, Wb] bool, distance [G, Hb, Wb] int32, longest shortest path [G]
+        int32)`` (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`; the move graph is
+        built once per map).
+
+        Args:
+          goals: ``[G, 2]`` goal cells.
+        """
+        if self._reach_graph is None:
+            avail = np.asarray(self.solve_dynamics.available)
+            self._reach_graph = reach_graph(avail, self._offsets)
+        return goal_reach_host(goals, self._reach_graph, self.bucket_shape)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -89,39 +90,47 @@ def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
     return reached, dist, k - 1
 
 
-def goal_reach_host(goals, passable, available, offsets):
-    """:func:`goal_reach` for several goals at once, on the host (numpy), so that a batched
-    solve does not run the search again in every call: ``(reachable [G, H, W] bool, distance
-    [G, H, W] int32, longest shortest path [G] int32)``, equal to :func:`goal_reach` of each
-    goal's one-hot mask.
+def reach_graph(available, offsets):
+    """The move graph reversed, as a scipy sparse matrix over flat cell ids (``row * W + col``):
+    an edge ``s + o_a -> s`` for every available move ``a`` of ``s``, so that a breadth-first
+    search from a goal finds the cells that can reach it (:func:`goal_reach_host`).
 
     Args:
-      goals: ``[G, 2]`` goal cells.
-      passable: ``[H, W]`` bool.
       available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
       offsets: the ``A`` move offsets.
     """
+    from scipy.sparse import csr_matrix
+
+    available = np.asarray(available, bool)
+    _, H, W = available.shape
+    tails, heads = [], []
+    for a, (dr, dc) in enumerate(offsets):
+        t = np.flatnonzero(available[a])
+        tails.append(t)
+        heads.append(t + dr * W + dc)
+    tail, head = np.concatenate(tails), np.concatenate(heads)
+    return csr_matrix((np.ones(tail.size, np.int8), (head, tail)), shape=(H * W, H * W))
+
+
+def goal_reach_host(goals, graph, shape):
+    """:func:`goal_reach` for several goals at once, on the host (scipy's breadth-first search),
+    so that a batched solve does not run the search again in every call: ``(reachable [G, H, W]
+    bool, distance [G, H, W] int32, longest shortest path [G] int32)``, equal to
+    :func:`goal_reach` of each goal's one-hot mask.
+
+    Args:
+      goals: ``[G, 2]`` goal cells.
+      graph: :func:`reach_graph` of the map.
+      shape: ``(H, W)``.
+    """
+    from scipy.sparse.csgraph import shortest_path
+
+    H, W = shape
     goals = np.asarray(goals, np.int64).reshape(-1, 2)
-    passable, available = np.asarray(passable, bool), np.asarray(available, bool)
-    G, (H, W) = goals.shape[0], passable.shape
-    reached = np.zeros((G, H, W), bool)
-    reached[np.arange(G), goals[:, 0], goals[:, 1]] = True
-    dist = np.zeros((G, H, W), np.int32)
-    d_max = np.zeros(G, np.int32)
-    k = 0
-    while True:
-        padded = np.pad(reached, ((0, 0), (1, 1), (1, 1)))
-        hit = np.zeros_like(reached)
-        for a, (dr, dc) in enumerate(offsets):
-            hit |= padded[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W] & available[a]
-        fresh = hit & passable & ~reached
-        k += 1
-        grew = fresh.any(axis=(1, 2))
-        if not grew.any():
-            return reached, dist, d_max
-        dist[fresh] = k
-        d_max[grew] = k
-        reached |= fresh
+    d = shortest_path(graph, unweighted=True, indices=goals[:, 0] * W + goals[:, 1])
+    reach = np.isfinite(d)
+    dist = np.where(reach, d, 0).astype(np.int32)
+    return reach.reshape(-1, H, W), dist.reshape(-1, H, W), dist.max(axis=1).astype(np.int32)
 
 
 def soft_value_iteration(
@@ -210,6 +219,21 @@ slowest has converged, and Jacobi solves of different weight vectors stop at dif
 with 1 MiB, 32x32 sub-batches (7 vectors) ran 25 % more sweeps than their solves needed, with
 320 KiB 5 %; smaller still, the fixed cost of each operation dominates on small maps
 (``benchmarks/bench_latency.py --section sub-batches``)."""
+
+
+def compiler_options(platform: str) -> tuple[tuple[str, object], ...]:
+    """XLA options for the programs of the batched solve on ``platform``, as ``(name, value)``
+    pairs (``jax.jit``'s ``compiler_options``). On CPU: 512-bit vectors where the processor has
+    them (the sweeps run about 1.3x faster, the same numbers to the last bit) and LLVM's
+    optimisation level 1 instead of 2 (about a third less compile time for the same solve
+    time; results agree to rounding), unless ``XLA_FLAGS`` sets the level itself
+    (``benchmarks/bench_latency.py --section options``)."""
+    if platform != "cpu":
+        return ()
+    options = [("xla_cpu_prefer_vector_width", 512)]
+    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        options.append(("xla_backend_optimization_level", 1))
+    return tuple(options)
 
 
 class Solver(NamedTuple):
