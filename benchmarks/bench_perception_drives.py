@@ -12,11 +12,14 @@ terrain at the cell's centre, on the cells the camera saw:
   true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
 * per terrain: the same, over the seen cells of that terrain.
 
-The first four drives are the tuning set (defaults are chosen on them), the last four the
-held-out set (reported).
+Three groups: the tuning drives (0-3: defaults are chosen on them), the first held-out
+drives (4-7: reported once, then looked at while later defaults were chosen, so no longer
+clean) and the second held-out drives (8-12: written before the defaults they report were
+run on them). Each group's mean and worst terrain, and the mean time per frame of the bag
+run, are printed at the end.
 
-    python benchmarks/bench_perception_drives.py [--set tuning|held-out|all] [--frames N]
-        [--out DIR] [--ussl key=value ...]
+    python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|chosen|all]
+        [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import perception_drives as pd  # noqa: E402
+
+GROUPS = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "fresh": pd.FRESH}
 
 
 def intervals(names, truth_under: np.ndarray, times: np.ndarray, trim: int = 2) -> dict:
@@ -142,14 +147,18 @@ def main(argv=None) -> int:
     from rabrl_jax.experiments.pipeline.config import bag_config
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--set", choices=("tuning", "held-out", "all"), default="all")
+    p.add_argument(
+        "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
+        help="drives: one group, 'chosen' (tuning and first held-out) or all",
+    )  # fmt: skip
     p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
     p.add_argument("--out", default="results/perception_drives")
     p.add_argument("--only", default=None, help="comma-separated drive indices")
     p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
     p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
     args = p.parse_args(argv)
-    drives = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "all": pd.SUITE}[args.set]
+    sets = dict(GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.SUITE)
+    drives = sets[args.set]
     if args.only:
         drives = [pd.SUITE[int(i)] for i in args.only.split(",")]
     cfg = bag_config(False)
@@ -166,8 +175,8 @@ def main(argv=None) -> int:
     for spec in drives:
         if args.frames:
             spec = replace(spec, frames=args.frames)
-        k = pd.SUITE.index(next(s for s in pd.SUITE if s.name == spec.name))
-        part = "tuning" if k < len(pd.TUNING) else "held-out"
+        k = [s.name for s in pd.SUITE].index(spec.name)
+        part = next(g for g, members in GROUPS.items() if spec.name in [m.name for m in members])
         r = run_drive(spec, Path(args.out) / spec.name.replace(" ", "_"), cfg)
         per = ", ".join(f"{n} {100 * v:.1f}" for n, v in r["per"].items())
         print(
@@ -176,12 +185,16 @@ def main(argv=None) -> int:
             flush=True,
         )
         rows.append((part, r))
-    for part in ("tuning", "held-out"):
+    for part in GROUPS:
         rs = [r for q, r in rows if q == part]
         if rs:
             worst = min(v for r in rs for v in r["per"].values())
             mean = np.mean([r["right"] for r in rs])
-            print(f"{part}: mean {100 * mean:.1f} %, worst terrain {100 * worst:.1f} %")
+            ms = np.mean([r["ms_per_frame"] for r in rs])
+            print(
+                f"{part}: mean {100 * mean:.1f} %, worst terrain {100 * worst:.1f} %, "
+                f"{ms:.0f} ms per frame"
+            )
     return 0
 
 

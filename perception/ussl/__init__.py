@@ -44,6 +44,7 @@ from perception.ussl.features import (
     BlockScaled,
     ColourTextureFeatures,
     FeatureExtractor,
+    InvariantFeatures,
     chi_square,
     feature_distance,
 )
@@ -78,6 +79,7 @@ __all__ = [
     "FeatureExtractor",
     "FrameSuperpixels",
     "GlobalGraph",
+    "InvariantFeatures",
     "LocalModels",
     "USSLConfig",
     "USSLModel",

@@ -159,6 +159,40 @@ def _soft_hist(segments: np.ndarray, x: np.ndarray, n_seg: int, n_bins: int) -> 
     return h / np.maximum(h.sum(axis=1, keepdims=True), 1e-12)
 
 
+def _check_texture(scales, n_scales: int, bins: int, points: int, radii, smooth) -> None:
+    """ValueError unless the block scales, histogram bins, LBP points, radii and
+    smoothing of a block extractor are valid."""
+    if len(scales) != n_scales or not all(np.isfinite(s) and s > 0 for s in scales):
+        raise ValueError(f"scales must be {n_scales} positive numbers, got {scales}")
+    if int(bins) < 2:
+        raise ValueError(f"histogram bins must be >= 2, got {bins}")
+    if int(points) < 4:
+        raise ValueError(f"lbp_points must be >= 4, got {points}")
+    if not radii or not all(r > 0 for r in radii):
+        raise ValueError(f"lbp_radii must be positive, got {radii}")
+    if not smooth >= 0:
+        raise ValueError(f"smooth must be >= 0, got {smooth}")
+
+
+def _lbp_hists(lightness, segments, n: int, points: int, radii, smooth: float) -> list:
+    """Normalised uniform-LBP histograms ``[n, points + 2]`` per segment, one per radius,
+    of ``lightness`` (CIE L) smoothed by a Gaussian of ``smooth`` pixels."""
+    from scipy.ndimage import gaussian_filter
+
+    light = np.asarray(lightness, dtype=float) * 2.55
+    if smooth:
+        light = gaussian_filter(light, float(smooth))
+    gray = np.clip(light, 0, 255).astype(np.uint8)
+    p = int(points)
+    return [
+        _segment_hist(
+            segments, local_binary_pattern(gray, p, float(r), method="uniform").astype(np.int64),
+            n, p + 2,
+        )
+        for r in radii
+    ]  # fmt: skip
+
+
 @dataclass(frozen=True)
 class BlockFeatures:
     """Mean Lab colour, fine Lab histograms and multi-scale LBP, compared block by block.
@@ -206,16 +240,10 @@ class BlockFeatures:
     scales: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        if len(self.scales) != 3 or not all(np.isfinite(s) and s > 0 for s in self.scales):
-            raise ValueError(f"scales must be 3 positive numbers, got {self.scales}")
-        if int(self.colour_bins) < 2:
-            raise ValueError(f"colour_bins must be >= 2, got {self.colour_bins}")
-        if int(self.lbp_points) < 4:
-            raise ValueError(f"lbp_points must be >= 4, got {self.lbp_points}")
-        if not self.lbp_radii or not all(r > 0 for r in self.lbp_radii):
-            raise ValueError(f"lbp_radii must be positive, got {self.lbp_radii}")
-        if not (self.lab_range > 0 and self.colour_scale > 0 and self.smooth >= 0):
-            raise ValueError("lab_range and colour_scale must be positive, smooth >= 0")
+        _check_texture(self.scales, 3, self.colour_bins, self.lbp_points, self.lbp_radii,
+                       self.smooth)  # fmt: skip
+        if not (self.lab_range > 0 and self.colour_scale > 0):
+            raise ValueError("lab_range and colour_scale must be positive")
 
     def _sizes(self) -> tuple[int, int, int]:
         nb = int(self.colour_bins)
@@ -228,8 +256,6 @@ class BlockFeatures:
 
     def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
         """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
-        from scipy.ndimage import gaussian_filter
-
         n = int(n_segments)
         lab, seg, size, mean = _lab_means(image, segments, n)
         nb = int(self.colour_bins)
@@ -237,14 +263,7 @@ class BlockFeatures:
         hi = np.array([100.0, self.lab_range, self.lab_range])
         q = (lab - lo) / (hi - lo) * nb
         hists = [_soft_hist(segments, q[..., c], n, nb) for c in range(3)]
-        light = lab[..., 0] * 2.55
-        if self.smooth:
-            light = gaussian_filter(light, float(self.smooth))
-        gray = np.clip(light, 0, 255).astype(np.uint8)
-        p = int(self.lbp_points)
-        for r in self.lbp_radii:
-            lbp = local_binary_pattern(gray, p, float(r), method="uniform")
-            hists.append(_segment_hist(segments, lbp.astype(np.int64), n, p + 2))
+        hists += _lbp_hists(lab[..., 0], segments, n, self.lbp_points, self.lbp_radii, self.smooth)
         return np.concatenate([mean] + hists, axis=1)
 
     def block_distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -301,6 +320,131 @@ class BlockFeatures:
         return d_mean + ((p - q) ** 2 / s) @ self._bin_weights()
 
 
+def _scaled_distance(a, b, weights: np.ndarray) -> np.ndarray:
+    """``sqrt(sum_k w_k (a_k - b_k)^2)`` along the last axis (broadcasting)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.sqrt(np.maximum(((a - b) ** 2) @ weights, 0.0))
+
+
+def _column_weights(blocks, variances) -> np.ndarray:
+    """Per-column weights ``sum_{b ∋ k} 1 / (B v_b)`` of the block-scaled distance (0 for a
+    column in no block)."""
+    w = np.zeros(max(hi for _, hi in blocks))
+    for (lo, hi), v in zip(blocks, variances, strict=True):
+        w[lo:hi] += 1.0 / (len(blocks) * float(v))
+    return w
+
+
+@dataclass(frozen=True)
+class InvariantFeatures:
+    """Colour and texture that a change of exposure does not move, compared block by block.
+
+    A change of light that scales the three channels alike (an exposure ramp over a drive,
+    a cast shadow, vignetting) moves the CIE Lab mean colour and histograms of a terrain
+    as much as a change of terrain does; the chromaticity ``(r, g) = (R, G) / (R + G + B)``
+    of the sRGB values does not move (the sRGB curve is close to a power law, so a gain on
+    linear light is a common factor of the three encoded values). The feature vector of a
+    superpixel holds five blocks:
+
+    * mean lightness ``L / 100`` (CIE Lab), ``[1]``;
+    * mean chromaticity ``(r, g)``, ``[2]``;
+    * the square root of the normalised histogram of ``L`` over ``[0, 100]``, ``[bins]``;
+    * the square roots of the histograms of ``r`` and ``g`` over ``1/3 +- chroma_range``
+      (clipped), ``[2 * bins]``;
+    * the square roots of the rotation-invariant uniform LBP histograms of the lightness,
+      smoothed by a Gaussian of ``smooth`` pixels (sensor noise would make every terrain
+      look alike at radius 1), at each radius of ``lbp_radii``, ``[len(lbp_radii) *
+      (lbp_points + 2)]``.
+
+    Every histogram pixel is split linearly between its two nearest bins (LBP codes are
+    exact). Square roots make the Euclidean distance of two histograms their Hellinger
+    distance ``sqrt(sum_k (sqrt(p_k) - sqrt(q_k))^2)``, a histogram distance, and keep the
+    size-weighted mean of a cluster a valid point of the same space. :meth:`distance`
+    compares each block on its own scale:
+
+    ``d(x, y)^2 = (1 / B) sum_b ||x_b - y_b||^2 / v_b``
+
+    with ``v_b`` = :attr:`scales`; :meth:`calibrate` sets them to the median squared block
+    distance between adjacent superpixels (mostly pairs of one terrain), so a block that
+    varies much inside a terrain weighs little, whatever its length or units. Similarity is
+    ``1 / (1 + d)`` (4.14).
+
+    Attributes:
+        bins: Bins of each histogram (>= 2).
+        chroma_range: Half-range of the ``r`` and ``g`` histograms around ``1/3``.
+        lbp_points: LBP neighbours ``P`` (>= 4).
+        lbp_radii: LBP radii (> 0), one histogram each.
+        smooth: Gaussian smoothing (pixels) of the lightness before the LBP (0: none).
+        scales: ``v_b > 0`` of the five blocks (:meth:`calibrate`).
+    """
+
+    bins: int = 16
+    chroma_range: float = 0.25
+    lbp_points: int = 8
+    lbp_radii: tuple[float, ...] = (1.0, 2.0)
+    smooth: float = 1.0
+    scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _check_texture(self.scales, 5, self.bins, self.lbp_points, self.lbp_radii, self.smooth)
+        if not 0 < self.chroma_range <= 1.0 / 3.0:
+            raise ValueError(f"chroma_range must be in (0, 1/3], got {self.chroma_range}")
+
+    def blocks(self) -> tuple[tuple[int, int], ...]:
+        """``(start, stop)`` columns of the five blocks: mean lightness, mean
+        chromaticity, the lightness histogram, the chromaticity histograms, the LBP
+        histograms."""
+        nb = int(self.bins)
+        nt = len(self.lbp_radii) * (int(self.lbp_points) + 2)
+        cut = np.cumsum([0, 1, 2, nb, 2 * nb, nt])
+        return tuple((int(a), int(b)) for a, b in zip(cut[:-1], cut[1:], strict=True))
+
+    @property
+    def dim(self) -> int:
+        """``F = 3 + 3 * bins + len(lbp_radii) * (lbp_points + 2)``."""
+        return self.blocks()[-1][1]
+
+    def __call__(self, image: np.ndarray, segments: np.ndarray, n_segments: int) -> np.ndarray:
+        """Features ``[n_segments, F]`` of the superpixels ``segments [h, w]`` of ``image``."""
+        n, nb = int(n_segments), int(self.bins)
+        lab, seg, size, mean = _lab_means(image, segments, n)
+        rgb = np.asarray(image, dtype=float)
+        tot = rgb.sum(axis=-1)
+        dark = tot <= 0
+        safe = np.where(dark, 1.0, tot)[..., None]
+        chrom = np.where(dark[..., None], 1.0 / 3.0, rgb[..., :2] / safe)
+        mean_rg = np.stack(
+            [np.bincount(seg, chrom[..., c].ravel(), minlength=n) / size for c in range(2)], 1
+        )
+        lo, span = 1.0 / 3.0 - self.chroma_range, 2.0 * self.chroma_range
+        hists = [_soft_hist(segments, lab[..., 0] / 100.0 * nb, n, nb)]
+        hists += [_soft_hist(segments, (chrom[..., c] - lo) / span * nb, n, nb) for c in range(2)]
+        hists += _lbp_hists(lab[..., 0], segments, n, self.lbp_points, self.lbp_radii, self.smooth)
+        return np.concatenate([mean[:, :1] / 100.0, mean_rg] + [np.sqrt(h) for h in hists], 1)
+
+    def calibrate(self, features: np.ndarray, edges: np.ndarray) -> InvariantFeatures:
+        """This extractor with :attr:`scales` the median squared block distances over the
+        adjacent pairs ``edges [E, 2]`` of ``features [n, F]`` (unchanged without edges; a
+        block whose median is 0 takes its mean, or 1)."""
+        from dataclasses import replace
+
+        e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        if e.shape[0] == 0:
+            return self
+        d = features[e[:, 0]] - features[e[:, 1]]
+        sq = np.stack([(d[:, lo:hi] ** 2).sum(axis=1) for lo, hi in self.blocks()], axis=1)
+        med, avg = np.median(sq, axis=0), sq.mean(axis=0)
+        scales = tuple(
+            float(m) if m > 1e-12 else (float(a) if a > 1e-12 else 1.0)
+            for m, a in zip(med, avg, strict=True)
+        )
+        return replace(self, scales=scales)
+
+    def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
+        return _scaled_distance(a, b, _column_weights(self.blocks(), self.scales))
+
+
 @dataclass(frozen=True)
 class BlockScaled:
     """An extractor whose features are compared block by block, each on its own scale.
@@ -343,9 +487,7 @@ class BlockScaled:
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
-        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        d2 = sum(
-            ((a[..., lo:hi] - b[..., lo:hi]) ** 2).sum(axis=-1) / v
-            for (lo, hi), v in zip(self.blocks, self.variances, strict=True)
-        )
-        return np.sqrt(d2 / len(self.blocks))
+        w = _column_weights(self.blocks, self.variances)
+        if w.shape[0] < np.shape(a)[-1]:
+            w = np.concatenate([w, np.zeros(np.shape(a)[-1] - w.shape[0])])
+        return _scaled_distance(a, b, w)

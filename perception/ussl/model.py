@@ -16,6 +16,7 @@ from perception.ussl.features import (
     BlockScaled,
     ColourTextureFeatures,
     FeatureExtractor,
+    InvariantFeatures,
     feature_distance,
 )
 from perception.ussl.labels import GlobalGraph, block_variances, global_labels, merge_labels
@@ -46,7 +47,9 @@ class USSLConfig:
         majority: Join local models of overlapping windows only through edges that hold
             the majority of the shared pixels at both ends (see :func:`prune_edges`).
         features: Default feature extractor: ``"concat"`` (:class:`ColourTextureFeatures`,
-            Euclidean) or ``"blocks"`` (:class:`BlockFeatures`, per-block distances).
+            Euclidean), ``"blocks"`` (:class:`BlockFeatures`, per-block distances) or
+            ``"invariant"`` (:class:`InvariantFeatures`: chromaticity that exposure does
+            not move, Hellinger histograms, block-scaled).
         label_z: When set, global labels whose prototypes are as close as their own
             members are merged, at this many standard deviations (see
             :func:`merge_labels`); None keeps the connected components as they are.
@@ -67,13 +70,17 @@ class USSLConfig:
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
-        return BlockFeatures() if self.features == "blocks" else ColourTextureFeatures()
+        return {"blocks": BlockFeatures, "invariant": InvariantFeatures}.get(
+            self.features, ColourTextureFeatures
+        )()
 
     def __post_init__(self) -> None:
         if self.merge_rule not in ("looser", "history", "stream"):
             raise ValueError(f"merge_rule must be looser, history or stream: {self.merge_rule!r}")
-        if self.features not in ("concat", "blocks"):
-            raise ValueError(f"features must be 'concat' or 'blocks', got {self.features!r}")
+        if self.features not in ("concat", "blocks", "invariant"):
+            raise ValueError(
+                f"features must be 'concat', 'blocks' or 'invariant', got {self.features!r}"
+            )
         if self.label_z is not None and not (np.isfinite(self.label_z) and self.label_z >= 0):
             raise ValueError(f"label_z must be None or finite and >= 0, got {self.label_z}")
         if int(self.n_segments) < 2:
@@ -349,8 +356,9 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
 
 def _label_metric(ext, local: LocalModels, labels: np.ndarray):
     """``ext`` as a :class:`BlockScaled` with the within-label block variances of the
-    local models when it has blocks and no distance of its own; else ``ext``."""
-    if getattr(ext, "distance", None) is not None or not hasattr(ext, "blocks"):
+    local models when it has blocks (its own block scales, if any, give way to them); else
+    ``ext``."""
+    if not hasattr(ext, "blocks"):
         return ext
     blocks = ext.blocks()
     v = block_variances(local.features, local.sizes, labels, blocks)
