@@ -13,8 +13,9 @@ Measures, on frames of the synthetic renderer's default drive:
 * USSL (:func:`perception.ussl.fit_stream`, 160x120 frames of the same drive) per frame,
   with the bag path's settings (``rabrl_jax.experiments.pipeline.config.BAG_USSL``)
   against the source's rule (looser threshold less a slack of 0.05, connected
-  components over the pruned graph), in the same run: the ratio is the cost of the
-  robust rules.
+  components over the pruned graph) and against the same settings with the concatenated
+  Lab features (``features="concat"``), in the same run: the ratios are the cost of the
+  robust rules and of the exposure-invariant features.
 """
 
 from __future__ import annotations
@@ -109,8 +110,10 @@ def _bench_ussl(scene, poses, n: int) -> None:
     idx = np.linspace(0, len(poses) - 1, n).round().astype(int)
     frames = [render_frame(scene, small, q).rgb for q in poses[idx]]
     source = USSLConfig(slack=0.05)
+    previous = replace(BAG_USSL, features="concat")
+    runs = (("source rule", source), ("concat feats", previous), ("bag default", BAG_USSL))
     times = {}
-    for name, cfg in (("source rule", source), ("bag default", BAG_USSL)) * 2:
+    for name, cfg in runs * 2:
         t0 = time.perf_counter()
         fit_stream(frames, replace(cfg))
         times.setdefault(name, []).append(1000 * (time.perf_counter() - t0) / len(frames))
@@ -118,6 +121,7 @@ def _bench_ussl(scene, poses, n: int) -> None:
     for k, v in best.items():
         print(f"ussl {k:12s} (160x120): {v:8.1f} ms/frame")
     print(f"ussl bag default / source rule: {best['bag default'] / best['source rule']:.2f}x")
+    print(f"ussl bag default / concat features: {best['bag default'] / best['concat feats']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -106,8 +106,12 @@ def default_config(small: bool = False) -> PipelineConfig:
     return PipelineConfig()
 
 
-BAG_USSL = USSLConfig(merge_rule="history", majority=True, label_z=2.0)
+BAG_USSL = USSLConfig(merge_rule="history", majority=True, label_z=2.0, features="invariant")
 """USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
+
+Superpixels are described by features a change of exposure does not move
+(``features="invariant"``, :class:`perception.ussl.features.InvariantFeatures`: rg
+chromaticity, Hellinger histograms, multi-scale LBP, each block on its own scale).
 
 Local models merge only when the pair's similarity is not significantly below either
 cluster's own history (``merge_rule="history"``: no looser-of-two threshold, no slack),
