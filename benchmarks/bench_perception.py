@@ -54,7 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="640x480")
     p.add_argument("--segments", type=int, default=400)
     p.add_argument("--ussl-frames", type=int, default=12)
+    p.add_argument(
+        "--drives", action="store_true",
+        help="only USSL per frame on every drive of benchmarks/perception_drives.py",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    if args.drives:
+        return _bench_drives(args.ussl_frames)
     w, h = (int(v) for v in args.size.lower().split("x"))
 
     print(
@@ -122,6 +128,40 @@ def _bench_ussl(scene, poses, n: int) -> None:
         print(f"ussl {k:12s} (160x120): {v:8.1f} ms/frame")
     print(f"ussl bag default / source rule: {best['bag default'] / best['source rule']:.2f}x")
     print(f"ussl bag default / concat features: {best['bag default'] / best['concat feats']:.2f}x")
+
+
+def _bench_drives(n: int) -> int:
+    """USSL ms per frame on the first ``n`` frames of every evaluation drive: the bag
+    default against the same settings with the concatenated Lab features, interleaved,
+    best of two each."""
+    from dataclasses import replace
+
+    from perception.ussl import fit_stream
+    from rabrl_jax.experiments.pipeline.config import BAG_USSL
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import perception_drives as pd
+
+    print(f"machine: {platform.platform()}, cpu_count={os.cpu_count()}")
+    worst = 0.0
+    for k, spec in enumerate(pd.SUITE):
+        frames = list(pd.render_suite_drive(replace(spec, frames=n))[0])
+        runs = (("concat", replace(BAG_USSL, features="concat")), ("default", BAG_USSL))
+        times: dict[str, float] = {}
+        for name, cfg in runs * 2:
+            t0 = time.perf_counter()
+            fit_stream(frames, cfg)
+            ms = 1000 * (time.perf_counter() - t0) / n
+            times[name] = min(times.get(name, np.inf), ms)
+        ratio = times["default"] / times["concat"]
+        worst = max(worst, ratio)
+        print(
+            f"{k:2d} {spec.name:18s} {spec.size[0]}x{spec.size[1]}: concat {times['concat']:6.1f}"
+            f" ms/frame, bag default {times['default']:6.1f} ms/frame, {ratio:.2f}x",
+            flush=True,
+        )
+    print(f"largest ratio: {worst:.2f}x")
+    return 0
 
 
 if __name__ == "__main__":

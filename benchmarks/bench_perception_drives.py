@@ -14,8 +14,8 @@ terrain at the cell's centre, on the cells the camera saw:
 
 Three groups: the tuning drives (0-3: defaults are chosen on them), the first held-out
 drives (4-7: reported once, then looked at while later defaults were chosen, so no longer
-clean) and the second held-out drives (8-12: written before the defaults they report were
-run on them). Each group's mean and worst terrain, and the mean time per frame of the bag
+clean) and the second held-out drives (8-12: written once the defaults were fixed, and run
+once to report them). Each group's mean and worst terrain, and the mean time per frame of the bag
 run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|chosen|all]
@@ -41,25 +41,10 @@ import perception_drives as pd  # noqa: E402
 GROUPS = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "fresh": pd.FRESH}
 
 
-def intervals(names, truth_under: np.ndarray, times: np.ndarray, trim: int = 2) -> dict:
-    """Terrain intervals ``{name: [[a, b], ...]}`` from the true terrain under the robot."""
-    out: dict[str, list] = {}
-    start = 0
-    for k in range(1, len(truth_under) + 1):
-        if k == len(truth_under) or truth_under[k] != truth_under[start]:
-            a, b = start + trim, k - 1 - trim
-            if b - a >= 2:
-                out.setdefault(names[int(truth_under[start])], []).append(
-                    [float(times[a]), float(times[b])]
-                )
-            start = k
-    return out
-
-
 def write_drive(spec: pd.DriveSpec, folder: Path):
     """Render ``spec`` and write its bag, camera YAML and terrains YAML into ``folder``."""
     from perception.camera import PinholeCamera
-    from rabrl_jax.experiments.pipeline.rendered_bag import write_bag
+    from rabrl_jax.experiments.pipeline.rendered_bag import terrain_intervals, write_bag
 
     images, poses, cam, world, _ = pd.render_suite_drive(spec)
     folder.mkdir(parents=True, exist_ok=True)
@@ -80,7 +65,7 @@ def write_drive(spec: pd.DriveSpec, folder: Path):
     under = world.terrain_at(poses[:, :2])
     times = np.arange(len(poses)) * spec.dt
     terr = folder / "terrains.yaml"
-    terr.write_text(yaml.safe_dump({"terrains": intervals(world.names, under, times)}))
+    terr.write_text(yaml.safe_dump({"terrains": terrain_intervals(under, times, world.names)}))
     return bag, cam_yaml, terr, world
 
 

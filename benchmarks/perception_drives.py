@@ -408,7 +408,7 @@ SUITE = (
            (12, "mulch", "sand", "grass"), (10, "grass", "mulch", "asphalt")],
           ((256, 192), 85, 1.4, 10), light=(1.15, 0.8), shadows=0.3, noise=0.01,
           vignette=0.25, bend=6.0, wavelength=35.0, jpeg=70),
-    # --- second held-out set: written before the method it reports was run on them ---
+    # --- second held-out set: written once the defaults were fixed, run once to report ---
     drive("riverside path", 11,
           [(13, "gravel", "grass", "sand"), (12, "sand", "gravel", "grass"),
            (13, "dirt", "grass", "gravel"), (10, "grass", "sand", "dirt")],

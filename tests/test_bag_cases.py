@@ -307,3 +307,17 @@ def test_second_drive_bag_and_accuracy_score(tmp_path):
     assert acc["right"] == 1.0 and acc["seen"] == 16 * 60
     swapped = terrain_accuracy(phi, ["road", "gravel", "grass"], 1.0)
     assert swapped["per_terrain"]["gravel"] == 1.0 and swapped["per_terrain"]["road"] == 0.0
+
+
+def test_terrain_intervals_by_hand():
+    from rabrl_jax.experiments.pipeline.rendered_bag import terrain_intervals
+
+    ter = np.array([0] * 7 + [1] * 8 + [0] * 2)
+    times = 0.5 * np.arange(len(ter))
+    # frames 0-6 less 2 at each end: 2-4; frames 7-14: 9-12; frames 15-16 are too short
+    got = terrain_intervals(ter, times, ["x", "y"])
+    assert got == {"x": [[1.0, 2.0]], "y": [[4.5, 6.0]]}
+    assert terrain_intervals(ter, times, ["x", "y"], trim=0) == {
+        "x": [[0.0, 3.0]],
+        "y": [[3.5, 7.0]],
+    }

@@ -36,6 +36,7 @@ def _soft_hist_loop(values: np.ndarray, n_bins: int) -> np.ndarray:
 
 def test_invariant_features_against_a_loop():
     img, seg = _image_and_segments()
+    img[0, 0] = 0  # a black pixel has the chromaticity of grey, (1/3, 1/3)
     ext = InvariantFeatures(bins=6, lbp_radii=(1.0,), smooth=0.0)
     f = ext(img, seg, 3)
     assert f.shape == (3, ext.dim) and ext.dim == 1 + 2 + 6 + 12 + 10
@@ -46,8 +47,9 @@ def test_invariant_features_against_a_loop():
     )
     for s in range(3):
         m = seg == s
-        r = rgb[m, 0] / rgb[m].sum(1)
-        g = rgb[m, 1] / rgb[m].sum(1)
+        tot = rgb[m].sum(1)
+        r = np.array([a / t if t > 0 else 1 / 3 for a, t in zip(rgb[m, 0], tot, strict=True)])
+        g = np.array([a / t if t > 0 else 1 / 3 for a, t in zip(rgb[m, 1], tot, strict=True)])
         ref = [[lab[m, 0].mean() / 100.0], [r.mean(), g.mean()]]
         ref.append(np.sqrt(_soft_hist_loop(lab[m, 0] / 100.0 * 6, 6)))
         lo, span = 1 / 3 - 0.25, 0.5

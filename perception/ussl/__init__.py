@@ -7,7 +7,9 @@ A stream-based segmenter that learns the number of labels itself:
    :class:`FeatureExtractor`. The default, :class:`ColourTextureFeatures`, concatenates the
    mean colour in CIE Lab, per-channel Lab colour histograms and a uniform local binary
    pattern histogram (``skimage.feature.local_binary_pattern``), all computed for every
-   superpixel at once with ``np.bincount``.
+   superpixel at once with ``np.bincount``. :class:`InvariantFeatures` replaces the Lab
+   colour by the rg chromaticity a change of exposure does not move, with Hellinger
+   histograms and LBP at two radii, each block compared on its own scale.
 2. **Local models.** Sliding windows of ``p`` frames start every ``p / 2`` frames. Within a
    window the superpixels of all its frames are clustered agglomeratively over a region
    adjacency graph (RAG): spatial neighbours within a frame, and between consecutive frames

@@ -389,6 +389,7 @@ class InvariantFeatures:
         _check_texture(self.scales, 5, self.bins, self.lbp_points, self.lbp_radii, self.smooth)
         if not 0 < self.chroma_range <= 1.0 / 3.0:
             raise ValueError(f"chroma_range must be in (0, 1/3], got {self.chroma_range}")
+        object.__setattr__(self, "_weights", _column_weights(self.blocks(), self.scales))
 
     def blocks(self) -> tuple[tuple[int, int], ...]:
         """``(start, stop)`` columns of the five blocks: mean lightness, mean
@@ -442,7 +443,7 @@ class InvariantFeatures:
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
-        return _scaled_distance(a, b, _column_weights(self.blocks(), self.scales))
+        return _scaled_distance(a, b, self._weights)
 
 
 @dataclass(frozen=True)
@@ -475,6 +476,7 @@ class BlockScaled:
             raise ValueError(f"variances must be positive, got {self.variances}")
         if any(not 0 <= a < b <= self.base.dim for a, b in self.blocks):
             raise ValueError(f"blocks must be column ranges in [0, {self.base.dim}]")
+        object.__setattr__(self, "_weights", _column_weights(self.blocks, self.variances))
 
     @property
     def dim(self) -> int:
@@ -486,8 +488,8 @@ class BlockScaled:
         return self.base(image, segments, n_segments)
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting)."""
-        w = _column_weights(self.blocks, self.variances)
-        if w.shape[0] < np.shape(a)[-1]:
-            w = np.concatenate([w, np.zeros(np.shape(a)[-1] - w.shape[0])])
-        return _scaled_distance(a, b, w)
+        """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting; columns
+        in no block do not count)."""
+        w = self._weights
+        extra = np.shape(a)[-1] - w.shape[0]
+        return _scaled_distance(a, b, np.pad(w, (0, extra)) if extra > 0 else w)

@@ -28,14 +28,17 @@ _NS = 1_000_000_000
 BASE = 1_700_000_000 * _NS
 
 
-def _intervals(ter: np.ndarray, times: np.ndarray, trim: int = 2) -> dict[str, list]:
+def terrain_intervals(ter: np.ndarray, times: np.ndarray, names=CLASS_NAMES, trim: int = 2):
+    """Terrain intervals ``{name: [[a, b], ...]}`` (seconds) of the terrains YAML from the
+    true terrain ``ter [N]`` under the robot at frame times ``times [N]``: each run of one
+    terrain less ``trim`` frames at both ends, when at least 3 frames remain."""
     out: dict[str, list] = {}
     start = 0
     for k in range(1, len(ter) + 1):
         if k == len(ter) or ter[k] != ter[start]:
             a, b = start + trim, k - 1 - trim
             if b - a >= 2:
-                name = CLASS_NAMES[int(ter[start])]
+                name = names[int(ter[start])]
                 out.setdefault(name, []).append([float(times[a]), float(times[b])])
             start = k
     return out
@@ -163,7 +166,7 @@ def _write_yamls(out: Path, scene, cam, poses, dt: float, map_size) -> tuple[Pat
     times = np.arange(len(poses)) * dt
     terr_yaml = out / "terrains.yaml"
     plan = {
-        "terrains": _intervals(ter, times),
+        "terrains": terrain_intervals(ter, times),
         "reward_demos": [[0.0, float(times[-1])]],
         "map": {"resolution": 0.5, "origin": [0.0, 0.0], "size": list(map_size)},
     }
