@@ -8,7 +8,9 @@ For drive ``K`` of :mod:`perception_drives`, with the bag path's USSL settings:
    true terrains (centroids of the local models at least 80 % one terrain, each block
    scaled by its within-terrain variance) scores each feature set and each block alone:
    if it cannot separate two terrains, no clustering can.
-2. **Labels.** The pixels of each USSL label per true terrain, and their purity.
+2. **Labels.** The purity of the local models, of the components of the pruned global
+   graph and of the global labels (after small components are folded into the nearest
+   large one and the label merge), and the pixels of each USSL label per true terrain.
 3. **Mapping.** Every label mapped to its true majority terrain (an oracle refinement):
    the share of the seen 1 m cells (12 m range) and of the pixels that are then right. If
    this is low, refinement is not what fails.
@@ -74,7 +76,7 @@ def main(argv=None) -> int:
         feats.append([e(img, sp.segments, sp.n) for e in extra])
         sizes.append(sp.sizes.astype(float))
         segs.append(sp)
-    model, local, _ = fitter.finish()
+    model, local, graph = fitter.finish()
     q = local.features.shape[0]
     comp = np.zeros((q, k_t + 1))
     mf = [np.zeros((q, e.dim)) for e in extra]
@@ -103,12 +105,21 @@ def main(argv=None) -> int:
         for lo, hi in blocks:
             acc, _ = _oracle(f[:, lo:hi], w, y, ok, classes, ((0, hi - lo),))
             print(f"     block [{lo}:{hi}] alone: {100 * acc:.1f} %")
+    print("2. purity (pixel-weighted share of a group's pixels in its largest terrain):")
+    for what, group in (
+        ("local models", np.arange(q)),
+        ("components of the pruned graph", graph.component),
+        ("global labels (after the fold and the label merge)", graph.label_of_model),
+    ):
+        g = np.zeros((int(group.max()) + 1, k_t + 1))
+        np.add.at(g, group, comp)
+        print(f"   {what}: {len(g)}, {100 * g.max(1).sum() / g.sum():.1f} %")
     labels = [model.classify_superpixels(sp) for sp in segs]
     n_l = model.n_labels
     joint = np.zeros((n_l, k_t + 1))
     for lab, cls in zip(labels, truth, strict=True):
         np.add.at(joint, (lab.ravel(), np.where(cls >= 0, cls, k_t).ravel()), 1)
-    print(f"2. USSL labels ({n_l}), pixels per true terrain:")
+    print(f"3. USSL labels ({n_l}) of the stream's superpixels, pixels per true terrain:")
     for m in np.flatnonzero(joint.sum(1)):
         t = joint[m].sum()
         big = [j for j in range(k_t + 1) if joint[m, j] >= 0.03 * t]
@@ -135,7 +146,7 @@ def main(argv=None) -> int:
         f"{names[j]} {100 * right[seen & (true_cell == j)].mean():.1f}"
         for j in range(k_t) if (seen & (true_cell == j)).any()
     )  # fmt: skip
-    print("3. every label mapped to its true majority terrain:")
+    print("4. every label mapped to its true majority terrain:")
     print("   pixels right: " + ", ".join(f"{k} {100 * v:.1f}" for k, v in pix.items()))
     print(f"   seen cells right: {100 * right.sum() / seen.sum():.1f} % ({per})")
     return 0
