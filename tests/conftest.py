@@ -40,7 +40,16 @@ CACHE_FOLDER = "rabrl_jax_xla"
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 """JAX's monitoring event for one XLA compilation (its duration in seconds)."""
 
+STEP_EVENTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+    "/jax/compilation_cache/cache_retrieval_time_sec": "cache_read",
+}
+"""JAX's monitoring events for the other steps before a program runs: tracing to a jaxpr,
+lowering it to MLIR, reading a compiled program back from the persistent cache."""
+
 _compiles: list[float] = []
+_steps: dict[str, float] = {}
 
 
 def pytest_addoption(parser):
@@ -49,7 +58,8 @@ def pytest_addoption(parser):
         metavar="CSV",
         default=None,
         help="append one row per test (nodeid, XLA compilations, seconds compiling, wall "
-        "seconds, CPU seconds of the test's process) to CSV: which tests cost the most (each "
+        "seconds, CPU seconds of the test's process, seconds tracing, seconds lowering, "
+        "programs read from the persistent cache) to CSV: which tests cost the most (each "
         "xdist worker appends its own rows)",
     )
 
@@ -57,17 +67,23 @@ def pytest_addoption(parser):
 def _on_duration(event: str, seconds: float, **_) -> None:
     if event == COMPILE_EVENT:
         _compiles.append(seconds)
+    elif event in STEP_EVENTS:
+        step = STEP_EVENTS[event]
+        _steps[step] = _steps.get(step, 0.0) + (1.0 if step == "cache_read" else seconds)
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     _compiles.clear()  # set-up (module fixtures), call and teardown all count for this test
+    _steps.clear()
     t0, c0 = time.perf_counter(), time.process_time()
     yield
     path = item.config.getoption("--compile-report")
     if path:
         row = [item.nodeid, len(_compiles), f"{sum(_compiles):.2f}"]
         row += [f"{time.perf_counter() - t0:.2f}", f"{time.process_time() - c0:.2f}"]
+        row += [f"{_steps.get(k, 0.0):.2f}" for k in ("trace", "lower")]
+        row.append(int(_steps.get("cache_read", 0)))
         with open(path, "a", newline="") as f:
             csv.writer(f).writerow(row)
 

@@ -44,9 +44,16 @@ def reachable(pas, goal, offs):
     return seen & pas
 
 
-def transition(pas, i, j, a, offs, slip):
-    """{next cell: probability} for intended move ``a`` from (i, j) (§1)."""
-    av = available(pas, i, j, offs)
+def neighbours(pas, offs):
+    """``{(i, j): available(pas, i, j, offs)}`` for every cell (computed once per solve)."""
+    H, W = pas.shape
+    return {(i, j): available(pas, i, j, offs) for i in range(H) for j in range(W)}
+
+
+def transition(pas, i, j, a, offs, slip, av=None):
+    """{next cell: probability} for intended move ``a`` from (i, j) (§1); ``av``: the moves
+    available from (i, j) when already known."""
+    av = available(pas, i, j, offs) if av is None else av
     cells = dict(av)
     if slip == 0 or len(av) == 1:
         return {cells[a]: 1.0}
@@ -57,11 +64,12 @@ def transition(pas, i, j, a, offs, slip):
     return out
 
 
-def q_values(V, r, pas, i, j, offs, slip, gamma):
-    """{action: Q(s, a)} at cell (i, j)."""
+def q_values(V, r, pas, i, j, offs, slip, gamma, av=None):
+    """{action: Q(s, a)} at cell (i, j); ``av`` as in :func:`transition`."""
+    av = available(pas, i, j, offs) if av is None else av
     out = {}
-    for a, _ in available(pas, i, j, offs):
-        ev = sum(p * V[s] for s, p in transition(pas, i, j, a, offs, slip).items())
+    for a, _ in av:
+        ev = sum(p * V[s] for s, p in transition(pas, i, j, a, offs, slip, av).items())
         out[a] = r[i, j] + gamma * ev
     return out
 
@@ -95,6 +103,7 @@ def values(
     offs = offsets(connectivity)
     H, W, _ = phi.shape
     r = beta * phi @ np.asarray(w, float) - c
+    nb = neighbours(pas, offs)
     if horizon is not None:
         V = np.full((H, W), -np.inf)
         V[goal] = 0.0
@@ -109,7 +118,7 @@ def values(
                         continue
                     qs = [
                         q
-                        for q in q_values(V, r, pas, i, j, offs, slip, gamma).values()
+                        for q in q_values(V, r, pas, i, j, offs, slip, gamma, nb[i, j]).values()
                         if q > -np.inf
                     ]
                     new[i, j] = lse(qs) if qs else -np.inf
@@ -123,7 +132,7 @@ def values(
             for j in range(W):
                 if not reach[i, j] or (i, j) == goal:
                     continue
-                new[i, j] = lse(q_values(V, r, pas, i, j, offs, slip, gamma).values())
+                new[i, j] = lse(q_values(V, r, pas, i, j, offs, slip, gamma, nb[i, j]).values())
         diff = np.max(np.abs(new[reach] - V[reach]))
         V = new
         if diff < tol:
@@ -132,23 +141,25 @@ def values(
 
 
 def demo_log_likelihood(
-    phi, pas, w, beta, c, cells, *, connectivity=8, slip=0.0, gamma=1.0, horizon=None
+    phi, pas, w, beta, c, cells, *, connectivity=8, slip=0.0, gamma=1.0, horizon=None, V=None
 ):
-    """``sum_t log pi(a_t | s_t)`` for one demonstration."""
+    """``sum_t log pi(a_t | s_t)`` for one demonstration; ``V``: the :func:`values` of its goal
+    under the same arguments when already computed."""
     offs = offsets(connectivity)
     goal = tuple(cells[-1])
-    V = values(
-        phi,
-        pas,
-        w,
-        beta,
-        c,
-        goal,
-        connectivity=connectivity,
-        slip=slip,
-        gamma=gamma,
-        horizon=horizon,
-    )
+    if V is None:
+        V = values(
+            phi,
+            pas,
+            w,
+            beta,
+            c,
+            goal,
+            connectivity=connectivity,
+            slip=slip,
+            gamma=gamma,
+            horizon=horizon,
+        )
     r = beta * phi @ np.asarray(w, float) - c
     total = 0.0
     for s, s1 in zip(cells[:-1], cells[1:]):
@@ -160,6 +171,32 @@ def demo_log_likelihood(
         finite = [v for v in q.values() if v > -np.inf]
         total += q[a] - lse(finite)
     return total
+
+
+_TABLES: dict = {}
+
+
+def log_likelihood_table(phi, pas, weights, beta, c, demos, **kw):
+    """``[K, M]``: :func:`demo_log_likelihood` of demonstration ``m`` under weight vector ``k``.
+    Memoised on the arguments' values, so that tests that check the same problem (each dtype,
+    each sub-batch size) run the loops once."""
+    weights = np.asarray(weights, float)
+    key = (
+        np.asarray(phi, float).tobytes(),
+        phi.shape,
+        np.asarray(pas, bool).tobytes(),
+        weights.tobytes(),
+        weights.shape,
+        float(beta),
+        float(c),
+        tuple(np.asarray(d).tobytes() for d in demos),
+        tuple(sorted(kw.items())),
+    )
+    if key not in _TABLES:
+        _TABLES[key] = np.array(
+            [[demo_log_likelihood(phi, pas, w, beta, c, d, **kw) for d in demos] for w in weights]
+        )
+    return _TABLES[key].copy()
 
 
 def visitation(phi, pas, w, beta, c, start, goal, *, connectivity=8, slip=0.0, gamma=1.0):

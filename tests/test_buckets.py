@@ -72,12 +72,13 @@ def test_padded_solve_equals_the_unpadded_one(H, W, method, slip):
     theta = jnp.asarray([-0.5, 0.25, 0.1])
     arrays = M.demo_arrays(mdp, demos)
 
+    @jax.jit  # one program per shape (op by op, each small step compiles a program of its own)
     def solve(arr, dyn):
         r = M.reward_map(dyn.features, theta, 3.0)
-        return jax.device_get(M.demo_log_likelihood_plain(r, arr, dyn, st))
+        return M.demo_log_likelihood_plain(r, arr, dyn, st)
 
-    plain = solve(arrays, mdp.dynamics)
-    padded = solve(M.pad_demo_arrays(arrays), mdp.solve_dynamics)
+    plain = jax.device_get(solve(arrays, mdp.dynamics))
+    padded = jax.device_get(solve(M.pad_demo_arrays(arrays), mdp.solve_dynamics))
     G = arrays.goals.shape[0]
     np.testing.assert_array_equal(padded.log_likelihood[:2], plain.log_likelihood)
     np.testing.assert_array_equal(padded.log_likelihood[2:], 0.0)  # empty demo slots
@@ -99,9 +100,14 @@ def test_user_functions_crop_to_the_map():
     f = rj.expected_feature_counts(mdp, demos[0], w, **kw)
     assert v.values.shape == (13, 10) and d.shape == (13, 10)
     np.testing.assert_allclose(np.asarray(f), np.einsum("hw,hwd->d", d, phi), rtol=1e-12)
-    r = M.reward_map(mdp.dynamics.features, 0.5 * jnp.asarray(w), 3.0)
-    goal = M.goal_masks(jnp.asarray([[9, 9]]), (13, 10))[0]
-    plain = M.soft_value_iteration(r, goal, mdp.dynamics, mdp.static()).values
+
+    @jax.jit
+    def plain_values(dyn):
+        r = M.reward_map(dyn.features, 0.5 * jnp.asarray(w, dyn.features.dtype), 3.0)
+        goal = M.goal_masks(jnp.asarray([[9, 9]]), (13, 10))[0]
+        return M.soft_value_iteration(r, goal, dyn, mdp.static()).values
+
+    plain = plain_values(mdp.dynamics)
     np.testing.assert_array_equal(
         np.asarray(v.values), np.where(plain > M.REACH, np.asarray(plain), -np.inf)
     )
@@ -134,5 +140,5 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
         r = M.reward_map(mdp.dynamics.features, t, c)
         return M.demo_log_likelihood_plain(r, arrays, mdp.dynamics, st).log_likelihood
 
-    want = np.asarray(jax.vmap(one)(thetas)).sum(-1)
+    want = np.asarray(jax.jit(jax.vmap(one))(thetas)).sum(-1)
     np.testing.assert_array_equal(posts[0].log_likelihood, want.astype(np.float64))

@@ -48,7 +48,9 @@ def test_values_and_likelihood_match_reference(dtype, rtol, connectivity, seed):
     fin = np.isfinite(v_ref)
     np.testing.assert_allclose(v[fin], v_ref[fin], rtol=rtol, atol=rtol)
     ll = float(rj.log_likelihood(mdp, rj.Demonstration(cells), w, beta=beta, step_cost=c))
-    ll_ref = ref.demo_log_likelihood(phi, pas, w, beta, c, cells, connectivity=connectivity)
+    ll_ref = ref.demo_log_likelihood(
+        phi, pas, w, beta, c, cells, connectivity=connectivity, V=v_ref
+    )
     np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
 
 
@@ -79,7 +81,7 @@ def _check_slip_and_discount(dtype, rtol, kw):
     fin = np.isfinite(v_ref)
     np.testing.assert_allclose(v[fin], v_ref[fin], rtol=rtol, atol=rtol)
     ll = float(rj.log_likelihood(mdp, [cells], w, beta=beta, step_cost=c, options=opts))
-    ll_ref = ref.demo_log_likelihood(phi, pas, w, beta, c, cells, slip=slip, gamma=gamma)
+    ll_ref = ref.demo_log_likelihood(phi, pas, w, beta, c, cells, slip=slip, gamma=gamma, V=v_ref)
     np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
 
 
@@ -95,7 +97,7 @@ def test_finite_horizon_matches_reference():
     fin = np.isfinite(v_ref)
     np.testing.assert_allclose(v[fin], v_ref[fin], rtol=1e-10)
     ll = float(rj.log_likelihood(mdp, [cells], w, beta=0.5, step_cost=1.0, options=opts))
-    ll_ref = ref.demo_log_likelihood(phi, pas, w, 0.5, 1.0, cells, horizon=T)
+    ll_ref = ref.demo_log_likelihood(phi, pas, w, 0.5, 1.0, cells, horizon=T, V=v_ref)
     np.testing.assert_allclose(ll, ll_ref, rtol=1e-10)
 
 

@@ -109,12 +109,7 @@ def test_posterior_matches_reference_loop(dtype, rtol):
     )
     c = post.step_cost
     np.testing.assert_allclose(c, beta * 1.0 + math.log(8) + 0.5)
-    ll_ref = np.array(
-        [
-            sum(ref.demo_log_likelihood(phi, pas, w, beta, c, d) for d in demos)
-            for w in space.weights
-        ]
-    )
+    ll_ref = ref.log_likelihood_table(phi, pas, space.weights, beta, c, demos).sum(1)
     lp = priors.modified_uniform().log_prob(space)
     joint = ll_ref + lp
     np.testing.assert_allclose(post.log_likelihood, ll_ref, rtol=rtol, atol=rtol)
@@ -231,9 +226,7 @@ def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
         sub_batch=sub_batch,
     )
     assert conv.all() and (iters > 0).all()
-    ll_ref = np.array(
-        [[ref.demo_log_likelihood(phi, pas, w, beta, c, d) for d in demos] for w in space.weights]
-    )
+    ll_ref = ref.log_likelihood_table(phi, pas, space.weights, beta, c, demos)
     np.testing.assert_allclose(ll, ll_ref, rtol=1e-9)
 
 
