@@ -14,7 +14,10 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
   against the Jacobi solver's block size and unrolling;
 - ``sub-batches`` (new tree only): the batched solve of 64 vectors on 16x16 to 64x64 maps
-  against the sub-batch size (the old 1 MiB rule and the solver's rule marked).
+  against the sub-batch size (the old 1 MiB rule and the solver's rule marked);
+- ``options`` (new tree only): compile and solve time of the 32x32 batched solve's program
+  under the XLA options the library sets on CPU (:func:`rabrl_jax.engine.mdp.compiler_options`),
+  one at a time, and whether the results stay bit-identical.
 
 For each: wall seconds, the number of XLA compilations and the seconds spent in them (JAX's
 monitoring events ``/jax/core/compile/backend_compile_duration``, less persistent-cache hits).
@@ -244,6 +247,79 @@ def child_sub_batches() -> list[dict]:
     return rows
 
 
+OPTIONS = (
+    ("none", ()),
+    ("512-bit vectors", (("xla_cpu_prefer_vector_width", 512),)),
+    ("LLVM level 1", (("xla_backend_optimization_level", 1),)),
+    (
+        "both (the library's)",
+        (("xla_cpu_prefer_vector_width", 512), ("xla_backend_optimization_level", 1)),
+    ),
+)
+
+
+def child_options() -> list[dict]:
+    """Compile seconds (wall and CPU of this process) and solve time (64 vectors, best of 8
+    interleaved rounds) of the 32x32 batched solve's program under XLA options, and whether
+    its results are bit-identical to those without options."""
+    import warnings
+
+    import numpy as np
+
+    warnings.simplefilter("ignore")
+    import rabrl_jax as rj
+    from rabrl_jax.engine import exact
+    from rabrl_jax.engine.devices import batch_map
+
+    phi, demos = problem(32, (25, 17, 22), 3)
+    p = exact.prepare(
+        rj.GridMDP(phi), [rj.Demonstration(np.asarray(d)) for d in demos],
+        rj.RewardSpace([-2, -1, 0, 1], 3), beta=0.3, prior=None, step_cost=None,
+        options=None, settings=rj.ExecutionSettings(devices=1), what="reward space",
+    )  # fmt: skip
+    mdp, n = p.mdp, p.estimate.num_rows
+    padded = exact.pad_demo_arrays(p.arrays)
+    reach = mdp.goal_reach(np.asarray(padded.goals))
+    c = np.asarray(p.step_cost, mdp.dtype)
+    sub = exact.budget.sub_batch_for(mdp, 3, p.st)
+    thetas = p.thetas(0, n).astype(mdp.dtype)
+    blocks = [np.resize(thetas[i : i + sub], (sub, 3)) for i in range(0, n, sub)]
+    args = (c, padded, mdp.solve_dynamics, reach)
+    rows, outs = [], []
+    for name, opts in OPTIONS:
+        exact._chunk_fn.cache_clear()
+        run = batch_map(exact._chunk_fn(mdp.solve_spec(p.st), 0, False), p.devices, opts)
+        t, cpu = time.perf_counter(), time.process_time()
+        outs.append(jax_get([run(b, *args) for b in blocks[:1]]))
+        rows.append(
+            dict(
+                options=name,
+                compile_s=round(time.perf_counter() - t, 2),
+                compile_cpu_s=round(time.process_time() - cpu, 2),
+                run=run,
+                ms=[],
+            )
+        )
+    for _ in range(8):
+        for r in rows:
+            r["ms"].append(_timed(lambda r=r: jax_get([r["run"](b, *args) for b in blocks])))
+    ref = jax_get([rows[0]["run"](b, *args) for b in blocks])
+    for r in rows:
+        run = r.pop("run")
+        out = jax_get([run(b, *args) for b in blocks])
+        pairs = [(a, b) for x, y in zip(out, ref, strict=True) for a, b in zip(x, y, strict=True)]
+        same = all(np.array_equal(a, b) for a, b in pairs)
+        dll = max(float(np.max(np.abs(x[0] - y[0]))) for x, y in zip(out, ref, strict=True))
+        r.update(solve_ms=round(1e3 * min(r.pop("ms")), 1), identical=same, max_abs_dll=dll)
+    return rows
+
+
+def jax_get(x):
+    import jax
+
+    return jax.device_get(x)
+
+
 def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
@@ -340,12 +416,14 @@ def table(rows: list[dict], cols: list[str]) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    p.add_argument("--section", choices=["cli", "steps", "blocks", "sub-batches"], action="append")
+    sections = ["cli", "steps", "blocks", "sub-batches", "options"]
+    p.add_argument("--section", choices=sections, action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-block", nargs=2, type=int, help=argparse.SUPPRESS)
     p.add_argument("--child-cli", help=argparse.SUPPRESS)
     p.add_argument("--child-sub-batches", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-options", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -359,7 +437,10 @@ def main(argv=None) -> int:
     if args.child_sub_batches:
         print(json.dumps(child_sub_batches()))
         return 0
-    sections = args.section or ["cli", "steps", "blocks", "sub-batches"]
+    if args.child_options:
+        print(json.dumps(child_options()))
+        return 0
+    sections = args.section or ["cli", "steps", "blocks", "sub-batches", "options"]
     trees = {"old": old_tree(args.old), "new": NEW}
     print("machine:", machine())
     print("old:", args.old, trees["old"], "| new:", NEW)
@@ -400,6 +481,12 @@ def main(argv=None) -> int:
         rows = run_child(NEW, ["--child-sub-batches"])[1]
         print("\nsub-batch size (new tree; 64 vectors, 3 goals, 1 device, best of 5):")
         cols = ["map", "sub_batch", "ms", "needed_G_per_s", "ran_G_per_s", "ran_over_needed"]
+        print(table(rows, cols))
+        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if "options" in sections:
+        rows = run_child(NEW, ["--child-options"])[1]
+        print("\nXLA options of the batched solve (new tree; 32x32, 64 vectors, 3 goals):")
+        cols = ["options", "compile_s", "compile_cpu_s", "solve_ms", "identical", "max_abs_dll"]
         print(table(rows, cols))
         print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
