@@ -42,6 +42,19 @@ def test_bucket_sizes():
     assert [M.demo_count_bucket(m) for m in (1, 2, 4, 5, 9)] == [4, 4, 4, 8, 16]
 
 
+def test_sub_batch_follows_the_buckets():
+    """Every map size and goal count of a bucket gets the same sub-batch (the calls' shape)."""
+    from rabrl_jax.engine.budget import sub_batch_for
+
+    def sub(H, W, G):
+        mdp = rj.GridMDP(np.ones((H, W, 1)))
+        return sub_batch_for(mdp, G, mdp.static())
+
+    assert sub(30, 30, 2) == sub(31, 31, 2) == sub(25, 32, 2)
+    assert sub(13, 16, 5) == sub(16, 16, 6) != sub(16, 16, 8)
+    assert [sub(n, n, 3) for n in (16, 32, 48, 64)] == [8, 2, 1, 1]
+
+
 def _map(H, W, seed=1):
     rng = np.random.default_rng(seed)
     phi = np.eye(3)[rng.integers(0, 3, (H, W))]

@@ -19,7 +19,7 @@ import os
 
 import jax
 
-from rabrl_jax.engine.mdp import solver_for
+from rabrl_jax.engine.mdp import bucket, solver_for
 
 __all__ = [
     "DEFAULT_MAX_SECONDS",
@@ -216,12 +216,18 @@ def bytes_per_vector(mdp, num_goals: int) -> int:
 
 def sub_batch_for(mdp, num_goals: int, st) -> int:
     """Weight vectors per sub-batch: the solver's working set
-    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one vector's.
+    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one vector's on the shapes
+    the solve runs on (the map's :attr:`~rabrl_jax.engine.mdp.GridMDP.bucket_shape` and
+    ``bucket(num_goals)`` goals), so that every map and goal count of a bucket gets the same
+    sub-batch, hence the same compiled program.
 
-    A chunk's weight vectors are solved ``lax.map``-ed in sub-batches, each with its own
-    while-loops: the sweeps then run from cache, and a vector stops when it has converged
-    instead of waiting for the slowest of the whole chunk."""
-    return max(1, solver_for(st).sub_batch_bytes // bytes_per_vector(mdp, num_goals))
+    A chunk's weight vectors are solved in sub-batches, each with its own while-loops: the
+    sweeps then run from cache, and a vector stops when it has converged instead of waiting for
+    the slowest of the whole chunk."""
+    Hb, Wb = mdp.bucket_shape
+    goals = bucket(num_goals)
+    per = _BYTES_PER_CELL_FACTOR * goals * (Hb + 2) * (Wb + 2) * mdp.dtype.itemsize
+    return max(1, solver_for(st).sub_batch_bytes // per)
 
 
 def chunk_size_for(mdp, num_goals: int, memory_budget: int, num_devices: int) -> int:
