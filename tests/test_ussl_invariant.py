@@ -142,3 +142,29 @@ def test_fit_stream_with_invariant_features_separates_two_terrains_in_fading_lig
     purity = joint.max(0) / np.maximum(joint.sum(0), 1)
     assert (purity * joint.sum(0)).sum() / joint.sum() > 0.95
     assert isinstance(res.model.extractor, BlockScaled)  # label variances after label_z
+
+
+def test_seed_components_by_hand():
+    from perception.ussl.labels import seed_components
+
+    # components A = {0.0, 0.2}, B = {1.0, 1.2}, C = {0.15}, D = {5.0} (one feature): the
+    # chains' members lie 0.1 from their prototypes (mean 0.1, sd 0), so lim = 0.1; A and B
+    # start groups, C (0.05 from A) joins A, D (3.9 from B) starts its own
+    f = np.array([[0.0], [0.2], [1.0], [1.2], [0.15], [5.0]])
+    comp = np.array([0, 0, 1, 1, 2, 3])
+    got = seed_components(f, np.ones(6), comp, z=2.0)
+    assert got.tolist() == [0, 0, 1, 1, 0, 2]
+    # unequal spreads: members at 0.2 (A) and 0.05 (B) from their prototypes, sizes 1:
+    # m = 0.125, sd = 0.075, so lim = 0.2 at z = 1 and 0.125 at z = 0
+    f = np.array([[0.0], [0.4], [1.0], [1.1], [0.35]])
+    comp = np.array([0, 0, 1, 1, 2])
+    d = [0.2, 0.2, 0.05, 0.05]
+    m = sum(d) / 4
+    sd = np.sqrt(sum((x - m) ** 2 for x in d) / 4)
+    assert m + sd == pytest.approx(0.2) and m == pytest.approx(0.125)
+    assert seed_components(f, np.ones(5), comp, z=1.0).tolist() == [0, 0, 1, 1, 0]  # 0.15 <= 0.2
+    assert seed_components(f, np.ones(5), comp, z=0.0).tolist() == [0, 0, 1, 1, 2]  # > 0.125
+    with pytest.raises(ValueError, match="z must be"):
+        seed_components(f, np.ones(5), comp, z=-1.0)
+    with pytest.raises(ValueError, match="seed_z"):
+        USSLConfig(seed_z=-1.0)

@@ -56,6 +56,7 @@ from perception.ussl.labels import (
     global_labels,
     merge_labels,
     prune_edges,
+    seed_components,
 )
 from perception.ussl.local import LocalModels, agglomerate, similarity, window_starts
 from perception.ussl.model import (
@@ -99,6 +100,7 @@ __all__ = [
     "nearest",
     "prune_edges",
     "rag_edges",
+    "seed_components",
     "similarity",
     "temporal_edges",
     "window_starts",

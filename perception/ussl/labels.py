@@ -224,6 +224,73 @@ def merge_labels(
     return g.astype(np.int64)
 
 
+def seed_components(
+    features: np.ndarray,
+    sizes: np.ndarray,
+    component: np.ndarray,
+    z: float = 2.0,
+    distance=None,
+) -> np.ndarray:
+    """Group components, largest first, each joining the nearest group only within the spread.
+
+    Every local model ``i`` lies at ``d_i = d(f_i, mu_{c(i)})`` from its component's
+    size-weighted prototype; ``lim = m + z sd`` with ``m`` and ``sd`` the size-weighted mean
+    and standard deviation of those ``d_i`` over the components of more than one model (how
+    far a terrain's local models stray from their own chain). The components are visited
+    by decreasing size: one whose prototype lies within ``lim`` of the nearest group's
+    prototype joins that group (whose prototype becomes the size-weighted mean), any other
+    starts a group of its own. A small component therefore joins only a group it is as
+    close to as a chain's own members are, instead of the nearest large one however far.
+
+    Args:
+        features: ``[Q, F]`` local-model features.
+        sizes: ``[Q]`` positive pixel counts.
+        component: ``[Q]`` int component of each local model.
+        z: Standard deviations of the spread.
+        distance: ``d(a, b)`` along the last axis, broadcasting (default: Euclidean).
+
+    Returns:
+        ``[Q]`` int64 group of each local model, consecutive from 0.
+    """
+    f = np.asarray(features, dtype=float)
+    w = np.asarray(sizes, dtype=float)
+    _, comp = np.unique(np.asarray(component, dtype=np.int64), return_inverse=True)
+    if f.ndim != 2 or w.shape != (f.shape[0],) or comp.shape != (f.shape[0],):
+        raise ValueError(f"features [Q, F], sizes [Q], component [Q] must match: {f.shape}")
+    if not (np.isfinite(z) and z >= 0):
+        raise ValueError(f"z must be finite and >= 0, got {z}")
+    if comp.size == 0:
+        return comp.astype(np.int64)
+    dist = _euclid if distance is None else distance
+    n = int(comp.max()) + 1
+    proto, _, _ = _label_stats(f, w, comp, n, dist)
+    size = np.bincount(comp, weights=w, minlength=n)
+    d = dist(f, proto[comp])
+    multi = np.bincount(comp, minlength=n)[comp] > 1
+    if multi.any():
+        m = np.average(d[multi], weights=w[multi])
+        lim = m + float(z) * np.sqrt(np.average((d[multi] - m) ** 2, weights=w[multi]))
+    else:
+        lim = 0.0
+    group = np.full(n, -1, dtype=np.int64)
+    g_feat: list[np.ndarray] = []
+    g_size: list[float] = []
+    for c in np.argsort(-size, kind="stable"):
+        if g_feat:
+            dc = dist(proto[c][None], np.stack(g_feat))
+            best = int(np.argmin(dc))
+            if dc[best] <= lim:
+                t = g_size[best] + size[c]
+                g_feat[best] = (g_size[best] * g_feat[best] + size[c] * proto[c]) / t
+                g_size[best] = t
+                group[c] = best
+                continue
+        group[c] = len(g_feat)
+        g_feat.append(proto[c].copy())
+        g_size.append(float(size[c]))
+    return group[comp]
+
+
 class GlobalGraph(NamedTuple):
     """The global label graph of a stream.
 

@@ -19,7 +19,13 @@ from perception.ussl.features import (
     InvariantFeatures,
     feature_distance,
 )
-from perception.ussl.labels import GlobalGraph, block_variances, global_labels, merge_labels
+from perception.ussl.labels import (
+    GlobalGraph,
+    block_variances,
+    global_labels,
+    merge_labels,
+    seed_components,
+)
 from perception.ussl.local import LocalModels, agglomerate
 from perception.ussl.superpixels import FrameSuperpixels, frame_superpixels, temporal_edges
 
@@ -53,6 +59,9 @@ class USSLConfig:
         label_z: When set, global labels whose prototypes are as close as their own
             members are merged, at this many standard deviations (see
             :func:`merge_labels`); None keeps the connected components as they are.
+        seed_z: When set, the components are grouped largest first, each joining the
+            nearest group only within the chains' own spread at this many standard
+            deviations, before small labels are folded (see :func:`seed_components`).
     """
 
     n_segments: int = 150
@@ -67,6 +76,7 @@ class USSLConfig:
     majority: bool = False
     features: str = "concat"
     label_z: float | None = None
+    seed_z: float | None = None
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
@@ -81,8 +91,10 @@ class USSLConfig:
             raise ValueError(
                 f"features must be 'concat', 'blocks' or 'invariant', got {self.features!r}"
             )
-        if self.label_z is not None and not (np.isfinite(self.label_z) and self.label_z >= 0):
-            raise ValueError(f"label_z must be None or finite and >= 0, got {self.label_z}")
+        for name in ("label_z", "seed_z"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be None or finite and >= 0, got {v}")
         if int(self.n_segments) < 2:
             raise ValueError(f"n_segments must be >= 2, got {self.n_segments}")
         if not self.compactness > 0:
@@ -335,6 +347,10 @@ class StreamFitter:
 def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
     q = local.features.shape[0]
     comp, kept = global_labels(edges, weights, q, config.delta, local.window, config.majority)
+    if config.seed_z is not None:
+        within = _label_metric(ext, local, comp)
+        dist = getattr(within, "distance", None)
+        comp = seed_components(local.features, local.sizes, comp, config.seed_z, dist)
     n_c = int(comp.max()) + 1
     size, feat = _weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
