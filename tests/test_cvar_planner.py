@@ -68,7 +68,9 @@ def simple_paths(pas, start, goal, offsets):
     return out
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize(
+    "seed", [0, 1, pytest.param(2, marks=pytest.mark.slow), 3]
+)  # 2: one-hot features and the default reference, as seed 0
 def test_brute_force_over_all_simple_paths(seed):
     rng = np.random.default_rng(seed)
     H, W = 3, 4
@@ -86,9 +88,11 @@ def test_brute_force_over_all_simple_paths(seed):
     assert len(paths) == 2922
     r_ref = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), reference=ref).reference
     C = np.array([[brute_cost(feat, wk, q, r_ref) for wk in w] for q in paths])  # [P, K]
+    mean = C @ p  # [P]
     for alpha in (0.1, 0.5, 1.0):
+        tail = np.array([cvar(c, p, alpha) for c in C])  # [P], shared by both lam
         for lam in (0.0, 0.5):
-            best = min(lam * (c @ p) + (1 - lam) * cvar(c, p, alpha) for c in C)
+            best = min(lam * m + (1 - lam) * t for m, t in zip(mean, tail, strict=True))
             exact = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), alpha=alpha, lam=lam,
                               reference=ref, integer=True)  # fmt: skip
             assert exact.objective == pytest.approx(best, rel=1e-9)

@@ -11,6 +11,8 @@ from rabrl_jax.engine import exact, priors
 
 VALUES = [-1.0, 0.0, 1.0]
 
+SLOW = pytest.mark.slow
+
 
 def _demo_to(pas, rng, goal, length=5):
     """A random walk of ``length`` cells ending at ``goal`` (a reversed walk from it)."""
@@ -61,12 +63,24 @@ def assert_same(a, b, atol):
     assert da.max_iters_used == db.max_iters_used
 
 
-# float32: the same soft values in both paths; the terms are gathered in another program
-@pytest.mark.parametrize("dtype,atol", [(jnp.float64, 1e-9), (jnp.float32, 1e-6)])
+UPDATES = [([0, 1], [2]), ([0, 1], [3]), ([0], [2, 3, 1])]
+"""Demonstrations fitted first and added by the update: towards a kept goal, towards a new goal,
+both at once."""
+
+
+# float32: the same soft values in both paths; the terms are gathered in another program. The
+# default run checks float32 on the update that adds known and new goals at once ("both"); its
+# one-sided cases run with -m slow
 @pytest.mark.parametrize(
-    "first,more",
-    [([0, 1], [2]), ([0, 1], [3]), ([0], [2, 3, 1])],
-    ids=["known goal", "new goal", "both"],
+    "dtype,atol,first,more",
+    [
+        pytest.param(jnp.float64, 1e-9, *UPDATES[0], id="known goal-float64"),
+        pytest.param(jnp.float64, 1e-9, *UPDATES[1], id="new goal-float64"),
+        pytest.param(jnp.float64, 1e-9, *UPDATES[2], id="both-float64"),
+        pytest.param(jnp.float32, 1e-6, *UPDATES[0], id="known goal-float32", marks=SLOW),
+        pytest.param(jnp.float32, 1e-6, *UPDATES[1], id="new goal-float32", marks=SLOW),
+        pytest.param(jnp.float32, 1e-6, *UPDATES[2], id="both-float32"),
+    ],
 )
 def test_update_equals_refit(world, dtype, atol, first, more):
     demos = world[2]
