@@ -60,6 +60,8 @@ from rabrl_jax.engine.mdp.solver import (
     Solver,
     SolverOptions,
     goal_reach,
+    goal_reach_host,
+    reach_graph,
     soft_value_iteration,
     solver_for,
 )
@@ -102,6 +104,8 @@ __all__ = [
     "goal_masks",
     "move_edges",
     "goal_reach",
+    "goal_reach_host",
+    "reach_graph",
     "log_likelihood",
     "log_policy",
     "moves",

@@ -46,12 +46,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rabrl_jax.engine.mdp import convergence, line, linear
 from rabrl_jax.engine.mdp.bellman import bellman, neighbours
@@ -88,12 +90,56 @@ def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
     return reached, dist, k - 1
 
 
+def reach_graph(available, offsets):
+    """The move graph reversed, as a scipy sparse matrix over flat cell ids (``row * W + col``):
+    an edge ``s + o_a -> s`` for every available move ``a`` of ``s``, so that a breadth-first
+    search from a goal finds the cells that can reach it (:func:`goal_reach_host`).
+
+    Args:
+      available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
+      offsets: the ``A`` move offsets.
+    """
+    from scipy.sparse import csr_matrix
+
+    available = np.asarray(available, bool)
+    _, H, W = available.shape
+    tails, heads = [], []
+    for a, (dr, dc) in enumerate(offsets):
+        t = np.flatnonzero(available[a])
+        tails.append(t)
+        heads.append(t + dr * W + dc)
+    tail, head = np.concatenate(tails), np.concatenate(heads)
+    return csr_matrix((np.ones(tail.size, np.int8), (head, tail)), shape=(H * W, H * W))
+
+
+def goal_reach_host(goals, graph, shape):
+    """:func:`goal_reach` for several goals at once, on the host (scipy's breadth-first search),
+    so that a batched solve does not run the search again in every call: ``(reachable [G, H, W]
+    bool, distance [G, H, W] int32, longest shortest path [G] int32)``, equal to
+    :func:`goal_reach` of each goal's one-hot mask.
+
+    Args:
+      goals: ``[G, 2]`` goal cells.
+      graph: :func:`reach_graph` of the map.
+      shape: ``(H, W)``.
+    """
+    from scipy.sparse.csgraph import shortest_path
+
+    H, W = shape
+    goals = np.asarray(goals, np.int64).reshape(-1, 2)
+    d = shortest_path(graph, unweighted=True, indices=goals[:, 0] * W + goals[:, 1])
+    reach = np.isfinite(d)
+    dist = np.where(reach, d, 0).astype(np.int32)
+    return reach.reshape(-1, H, W), dist.reshape(-1, H, W), dist.max(axis=1).astype(np.int32)
+
+
 def soft_value_iteration(
     reward: jax.Array,
     goal_mask: jax.Array,
     dyn: Dynamics,
     st: SolveSpec,
     init: jax.Array | None = None,
+    reach=None,
 ) -> ValueResult:
     """Soft value iteration for one reward map and one goal (§2).
 
@@ -110,6 +156,9 @@ def soft_value_iteration(
       init: optional ``[H, W]`` warm start (§11.4), e.g. the values of a nearby reward for
         the same goal; cells at or below ``REACH`` start unreached. Same fixed point, usually
         fewer sweeps. Ignored by finite horizons.
+      reach: optional ``(reachable [H, W], distance [H, W], longest shortest path)`` of this
+        goal, as :func:`goal_reach` returns them (e.g. from :func:`goal_reach_host`, once for
+        many rewards); ``None`` runs :func:`goal_reach`.
 
     Returns:
       :class:`ValueResult`.
@@ -125,7 +174,7 @@ def soft_value_iteration(
             v, jnp.array(True), jnp.array(st.horizon, jnp.int32), jnp.zeros((), v.dtype)
         )
     entry = solver_for(st)
-    reach_all, dist, d_max = goal_reach(goal_mask, dyn, st)
+    reach_all, dist, d_max = goal_reach(goal_mask, dyn, st) if reach is None else reach
     cap = entry.cap(st, d_max)
     return entry.solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap)
 
@@ -159,9 +208,32 @@ def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueRe
 
 SUB_BATCH_BYTES = 1 << 20
 """Default working set of one sub-batch of weight vectors solved together (``vmap``) inside a
-chunk of the batched posterior (:func:`rabrl_jax.engine.posterior.sub_batch_for`): about one
+chunk of the batched posterior (:func:`rabrl_jax.engine.budget.sub_batch_for`): about one
 per-core cache's worth, so that the sweeps run from cache and a vector stops when it has
 converged instead of waiting for the slowest of the whole chunk."""
+
+JACOBI_SUB_BATCH_BYTES = 5 << 16
+"""The Jacobi solver's sub-batch working set (320 KiB: 8 vectors of 3 goals on 16x16 maps, 2 on
+32x32, 1 from 48x48 on). A ``vmap``-ed while-loop runs every solve of the sub-batch until the
+slowest has converged, and Jacobi solves of different weight vectors stop at different blocks:
+with 1 MiB, 32x32 sub-batches (7 vectors) ran 25 % more sweeps than their solves needed, with
+320 KiB 5 %; smaller still, the fixed cost of each operation dominates on small maps
+(``benchmarks/bench_latency.py --section sub-batches``)."""
+
+
+def compiler_options(platform: str) -> tuple[tuple[str, object], ...]:
+    """XLA options for the programs of the batched solve on ``platform``, as ``(name, value)``
+    pairs (``jax.jit``'s ``compiler_options``). On CPU: 512-bit vectors where the processor has
+    them (the sweeps run about 1.3x faster, the same numbers to the last bit) and LLVM's
+    optimisation level 1 instead of 2 (about a third less compile time for the same solve
+    time; results agree to rounding), unless ``XLA_FLAGS`` sets the level itself
+    (``benchmarks/bench_latency.py --section options``)."""
+    if platform != "cpu":
+        return ()
+    options = [("xla_cpu_prefer_vector_width", 512)]
+    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        options.append(("xla_backend_optimization_level", 1))
+    return tuple(options)
 
 
 class Solver(NamedTuple):
@@ -185,7 +257,9 @@ class Solver(NamedTuple):
 
 
 SOLVERS: dict[str, Solver] = {
-    "jacobi": Solver(linear.jacobi_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
+    "jacobi": Solver(
+        linear.jacobi_solve, True, (1e-6, 1e-13), convergence.cap, JACOBI_SUB_BATCH_BYTES
+    ),
     "line": Solver(line.line_solve, True, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
     "log": Solver(log_solve, False, (1e-6, 1e-13), convergence.cap, SUB_BATCH_BYTES),
 }
