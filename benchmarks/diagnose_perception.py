@@ -50,22 +50,11 @@ def _oracle(f, w, y, ok, classes, blocks) -> tuple[float, dict]:
     return float((w * (pred == y))[ok].sum() / w[ok].sum()), per
 
 
-def main(argv=None) -> int:
-    from perception.camera import MapGrid, PinholeCamera, ground_rays, project_labels
-    from perception.ussl import ColourTextureFeatures, InvariantFeatures, StreamFitter
-    from rabrl_jax.experiments.pipeline.config import BAG_USSL
+def _fit(images, truth, k_t: int, cfg, extra):
+    """Fit USSL; per local model its pixels per true terrain ``[Q, K + 1]`` (the last
+    column: above the horizon) and its mean features under each of ``extra``."""
+    from perception.ussl import StreamFitter
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("drive", type=int)
-    p.add_argument("--frames", type=int, default=60)
-    p.add_argument("--features", choices=("concat", "invariant"), default=BAG_USSL.features)
-    args = p.parse_args(argv)
-    spec = replace(pd.SUITE[args.drive], frames=args.frames)
-    images, poses, cam, world, truth = pd.render_suite_drive(spec)
-    names = list(world.names) + ["sky"]
-    k_t = len(world.names)
-    cfg = replace(BAG_USSL, features=args.features)
-    extra = (ColourTextureFeatures(), InvariantFeatures())
     fitter = StreamFitter(cfg, cfg.extractor(), keep_nodes=True)
     joints, feats, sizes, segs = [], [], [], []
     for img, cls in zip(images, truth, strict=True):
@@ -87,35 +76,15 @@ def main(argv=None) -> int:
         wt = np.concatenate([sizes[t] for t in fr])[:, None]
         for i in range(len(extra)):
             np.add.at(mf[i], nm, wt * np.concatenate([feats[t][i] for t in fr]))
-    w = comp.sum(1)
-    y = comp.argmax(1)
-    ok = comp.max(1) / w >= 0.8
-    classes = sorted(set(y[ok].tolist()))
-    print(f"drive {args.drive} {spec.name}, {args.frames} frames, features={args.features}")
-    print(
-        f"local models: {q}, {100 * w[ok].sum() / w.sum():.1f} % of pixels in models >= 80 % pure"
-    )
-    print("1. nearest-centroid oracle on the local models (pixel-weighted):")
-    for ext, m in zip(extra, mf, strict=True):
-        f = m / w[:, None]
-        blocks = ext.blocks()
-        acc, per = _oracle(f, w, y, ok, classes, blocks)
-        print(f"   {type(ext).__name__}: {100 * acc:.1f} % (" + ", ".join(
-            f"{names[c]} {100 * v:.1f}" for c, v in per.items()) + ")")  # fmt: skip
-        for lo, hi in blocks:
-            acc, _ = _oracle(f[:, lo:hi], w, y, ok, classes, ((0, hi - lo),))
-            print(f"     block [{lo}:{hi}] alone: {100 * acc:.1f} %")
-    print("2. purity (pixel-weighted share of a group's pixels in its largest terrain):")
-    for what, group in (
-        ("local models", np.arange(q)),
-        ("components of the pruned graph", graph.component),
-        ("global labels (after the fold and the label merge)", graph.label_of_model),
-    ):
-        g = np.zeros((int(group.max()) + 1, k_t + 1))
-        np.add.at(g, group, comp)
-        print(f"   {what}: {len(g)}, {100 * g.max(1).sum() / g.sum():.1f} %")
-    labels = [model.classify_superpixels(sp) for sp in segs]
-    n_l = model.n_labels
+    return model, graph, segs, comp, [m / comp.sum(1)[:, None] for m in mf]
+
+
+def _mapping_oracle(labels, truth, poses, cam, world, n_l: int, names) -> None:
+    """Print the pixels and seen 1 m cells right when each label takes its true majority
+    terrain."""
+    from perception.camera import MapGrid, PinholeCamera, ground_rays, project_labels
+
+    k_t = len(world.names)
     joint = np.zeros((n_l, k_t + 1))
     for lab, cls in zip(labels, truth, strict=True):
         np.add.at(joint, (lab.ravel(), np.where(cls >= 0, cls, k_t).ravel()), 1)
@@ -149,6 +118,53 @@ def main(argv=None) -> int:
     print("4. every label mapped to its true majority terrain:")
     print("   pixels right: " + ", ".join(f"{k} {100 * v:.1f}" for k, v in pix.items()))
     print(f"   seen cells right: {100 * right.sum() / seen.sum():.1f} % ({per})")
+
+
+def main(argv=None) -> int:
+    from perception.ussl import ColourTextureFeatures, InvariantFeatures
+    from rabrl_jax.experiments.pipeline.config import BAG_USSL
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("drive", type=int)
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--features", choices=("concat", "invariant"), default=BAG_USSL.features)
+    args = p.parse_args(argv)
+    spec = replace(pd.SUITE[args.drive], frames=args.frames)
+    images, poses, cam, world, truth = pd.render_suite_drive(spec)
+    names = list(world.names) + ["sky"]
+    k_t = len(world.names)
+    cfg = replace(BAG_USSL, features=args.features)
+    extra = (ColourTextureFeatures(), InvariantFeatures())
+    model, graph, segs, comp, mf = _fit(images, truth, k_t, cfg, extra)
+    q = comp.shape[0]
+    w = comp.sum(1)
+    y = comp.argmax(1)
+    ok = comp.max(1) / w >= 0.8
+    classes = sorted(set(y[ok].tolist()))
+    print(f"drive {args.drive} {spec.name}, {args.frames} frames, features={args.features}")
+    print(
+        f"local models: {q}, {100 * w[ok].sum() / w.sum():.1f} % of pixels in models >= 80 % pure"
+    )
+    print("1. nearest-centroid oracle on the local models (pixel-weighted):")
+    for ext, f in zip(extra, mf, strict=True):
+        blocks = ext.blocks()
+        acc, per = _oracle(f, w, y, ok, classes, blocks)
+        print(f"   {type(ext).__name__}: {100 * acc:.1f} % (" + ", ".join(
+            f"{names[c]} {100 * v:.1f}" for c, v in per.items()) + ")")  # fmt: skip
+        for lo, hi in blocks:
+            acc, _ = _oracle(f[:, lo:hi], w, y, ok, classes, ((0, hi - lo),))
+            print(f"     block [{lo}:{hi}] alone: {100 * acc:.1f} %")
+    print("2. purity (pixel-weighted share of a group's pixels in its largest terrain):")
+    for what, group in (
+        ("local models", np.arange(q)),
+        ("components of the pruned graph", graph.component),
+        ("global labels (after the fold and the label merge)", graph.label_of_model),
+    ):
+        g = np.zeros((int(group.max()) + 1, k_t + 1))
+        np.add.at(g, group, comp)
+        print(f"   {what}: {len(g)}, {100 * g.max(1).sum() / g.sum():.1f} %")
+    labels = [model.classify_superpixels(sp) for sp in segs]
+    _mapping_oracle(labels, truth, poses, cam, world, model.n_labels, names)
     return 0
 
 
