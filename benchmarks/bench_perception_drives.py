@@ -12,14 +12,15 @@ terrain at the cell's centre, on the cells the camera saw:
   true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
 * per terrain: the same, over the seen cells of that terrain.
 
-Three groups: the tuning drives (0-3: defaults are chosen on them), the first held-out
+Four groups: the tuning drives (0-3: defaults are chosen on them), the first held-out
 drives (4-7: reported once, then looked at while later defaults were chosen, so no longer
-clean) and the second held-out drives (8-12: written once the defaults were fixed, and run
-once to report them). Each group's mean and worst terrain, and the mean time per frame of the bag
-run, are printed at the end.
+clean), the second held-out drives (8-12: written once the defaults were fixed, and run
+once to report them) and the third held-out drives (13-16, ``--set unseen``: not run yet,
+kept for the next change of the defaults; ``--set all`` leaves them out). Each group's
+mean and worst terrain, and the mean time per frame of the bag run, are printed at the end.
 
-    python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|chosen|all]
-        [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
+    python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|unseen|
+        chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import perception_drives as pd  # noqa: E402
 
-GROUPS = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "fresh": pd.FRESH}
+GROUPS = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "fresh": pd.FRESH, "unseen": pd.UNSEEN}
 
 
 def write_drive(spec: pd.DriveSpec, folder: Path):
@@ -134,7 +135,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
-        help="drives: one group, 'chosen' (tuning and first held-out) or all",
+        help="drives: one group, 'chosen' (tuning and first held-out) or all but 'unseen'",
     )  # fmt: skip
     p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
     p.add_argument("--out", default="results/perception_drives")
@@ -142,7 +143,7 @@ def main(argv=None) -> int:
     p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
     p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
     args = p.parse_args(argv)
-    sets = dict(GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.SUITE)
+    sets = dict(GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH)
     drives = sets[args.set]
     if args.only:
         drives = [pd.SUITE[int(i)] for i in args.only.split(",")]

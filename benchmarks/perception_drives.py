@@ -433,11 +433,33 @@ SUITE = (
            (10, "gravel", "mulch", "dirt"), (10, "mulch", "dirt", "grass"),
            (10, "dirt", "gravel", "paving")],
           ((240, 180), 72, 0.9, 16), light=(0.7, 1.0), shadows=0.4, jpeg=70, noise=0.012),
+    # --- third held-out set: not run yet; for the next change of the defaults ---
+    drive("canal towpath", 21,
+          [(12, "gravel", "grass", "asphalt"), (12, "dirt", "gravel", "grass"),
+           (12, "asphalt", "dirt", "gravel"), (10, "grass", "asphalt", "dirt")],
+          ((200, 150), 78, 0.8, 19), light=(1.0, 0.65), cast=(1.0, 0.95, 0.88),
+          shadows=0.3, noise=0.018, jpeg=60, bend=3.5, wavelength=26.0),
+    drive("sports ground", 22,
+          [(14, "grass", "sand", "pavers"), (12, "pavers", "grass", "dry grass"),
+           (12, "sand", "dry grass", "grass"), (10, "dry grass", "pavers", "sand")],
+          ((272, 204), 70, 1.2, 14), overcast=True, noise=0.015, blur=0.4, jpeg=75),
+    drive("nursery beds", 23,
+          [(11, "mulch", "paving", "grass"), (11, "paving", "mulch", "gravel"),
+           (11, "grass", "gravel", "mulch"), (11, "gravel", "grass", "paving")],
+          ((176, 132), 84, 0.65, 21), light=(0.85, 1.05), shadows=0.35, vignette=0.3,
+          noise=0.02, bend=4.0, wavelength=24.0),
+    drive("quarry road", 24,
+          [(13, "dirt", "sand", "gravel"), (13, "gravel", "dirt", "sand"),
+           (13, "sand", "gravel", "dirt")],
+          ((224, 168), 66, 1.3, 12), light=(1.2, 0.9), cast=(1.04, 1.0, 0.94), haze=80.0,
+          noise=0.01, jpeg=65, bend=2.5),
 )
 # fmt: on
-"""The drives: four tuning, four first held-out, five second held-out."""
+"""The drives: four tuning, four first held-out, five second held-out, four third held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
-FRESH = SUITE[8:]
-"""The second held-out set: run only once the method and its defaults are fixed."""
+FRESH = SUITE[8:13]
+"""The second held-out set: run once the method and its defaults were fixed."""
+UNSEEN = SUITE[13:]
+"""The third held-out set: run only once the next defaults are fixed."""
