@@ -17,7 +17,9 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   against the sub-batch size (the old 1 MiB rule and the solver's rule marked);
 - ``options`` (new tree only): compile and solve time of the 32x32 batched solve's program
   under the XLA options the library sets on CPU (:func:`rabrl_jax.engine.mdp.compiler_options`),
-  one at a time, and whether the results stay bit-identical.
+  one at a time, and whether the results stay bit-identical;
+- ``settings`` (new tree only): the batched solve on 16x16-48x48 maps with the old settings (1
+  MiB sub-batches, no XLA options) and the library's, interleaved in one process.
 
 For each: wall seconds, the number of XLA compilations and the seconds spent in them (JAX's
 monitoring events ``/jax/core/compile/backend_compile_duration``, less persistent-cache hits).
@@ -314,6 +316,65 @@ def child_options() -> list[dict]:
     return rows
 
 
+def child_settings() -> list[dict]:
+    """The batched solve of 64 vectors (3 goals, 1 device) on 16x16, 32x32 and 48x48 maps with
+    the old settings (1 MiB sub-batches, no XLA options) and the library's (its sub-batch rule
+    and :func:`rabrl_jax.engine.mdp.compiler_options`), in one process, interleaved, best and
+    median of 10, and the largest log-likelihood difference between the two."""
+    import warnings
+
+    import numpy as np
+
+    warnings.simplefilter("ignore")
+    import rabrl_jax as rj
+    from rabrl_jax.engine import budget, exact
+    from rabrl_jax.engine.mdp import solver
+
+    setups = []
+    for size in (16, 32, 48):
+        phi, demos = problem(size, tuple(min(n, size) for n in (25, 17, 22)), 3)
+        mdp = rj.GridMDP(phi)
+        p = exact.prepare(
+            mdp, [rj.Demonstration(np.asarray(d)) for d in demos],
+            rj.RewardSpace([-2, -1, 0, 1], 3), beta=0.3, prior=None, step_cost=None,
+            options=None, settings=rj.ExecutionSettings(devices=1), what="reward space",
+        )  # fmt: skip
+        old_sub = max(1, (1 << 20) // budget.bytes_per_vector(mdp, 3))
+        for label, sub, opts in (
+            ("old", old_sub, lambda platform: ()),
+            ("new", budget.sub_batch_for(mdp, 3, p.st), solver.compiler_options),
+        ):
+
+            def run(p=p, sub=sub, opts=opts):
+                exact.compiler_options = opts
+                n = p.estimate.num_rows
+                return exact.solve_batch(
+                    p.mdp, p.arrays, p.thetas(0, n), p.step_cost, p.st,
+                    chunk=p.estimate.chunk, devices=p.devices, sub_batch=sub,
+                )  # fmt: skip
+
+            setups.append(dict(map=f"{size}x{size}", settings=label, sub=sub, run=run, t=[]))
+    for s in setups:
+        s["ll"] = s["run"]().ll
+    for _ in range(10):
+        for s in setups:
+            s["t"].append(_timed(s["run"]))
+    rows = []
+    for i, s in enumerate(setups):
+        ref = setups[i - i % 2]["ll"]
+        rows.append(
+            dict(
+                map=s["map"],
+                settings=s["settings"],
+                sub_batch=s["sub"],
+                best_ms=round(1e3 * min(s["t"]), 1),
+                median_ms=round(1e3 * float(np.median(s["t"])), 1),
+                max_abs_dll=float(np.max(np.abs(s["ll"] - ref))),
+            )
+        )
+    return rows
+
+
 def jax_get(x):
     import jax
 
@@ -416,7 +477,7 @@ def table(rows: list[dict], cols: list[str]) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    sections = ["cli", "steps", "blocks", "sub-batches", "options"]
+    sections = ["cli", "steps", "blocks", "sub-batches", "options", "settings"]
     p.add_argument("--section", choices=sections, action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
@@ -424,6 +485,7 @@ def main(argv=None) -> int:
     p.add_argument("--child-cli", help=argparse.SUPPRESS)
     p.add_argument("--child-sub-batches", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-options", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-settings", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -440,7 +502,10 @@ def main(argv=None) -> int:
     if args.child_options:
         print(json.dumps(child_options()))
         return 0
-    sections = args.section or ["cli", "steps", "blocks", "sub-batches", "options"]
+    if args.child_settings:
+        print(json.dumps(child_settings()))
+        return 0
+    sections = args.section or ["cli", "steps", "blocks", "sub-batches", "options", "settings"]
     trees = {"old": old_tree(args.old), "new": NEW}
     print("machine:", machine())
     print("old:", args.old, trees["old"], "| new:", NEW)
@@ -487,6 +552,12 @@ def main(argv=None) -> int:
         rows = run_child(NEW, ["--child-options"])[1]
         print("\nXLA options of the batched solve (new tree; 32x32, 64 vectors, 3 goals):")
         cols = ["options", "compile_s", "compile_cpu_s", "solve_ms", "identical", "max_abs_dll"]
+        print(table(rows, cols))
+        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if "settings" in sections:
+        rows = run_child(NEW, ["--child-settings"])[1]
+        print("\nold vs new settings of the batched solve (new tree; 64 vectors, 3 goals):")
+        cols = ["map", "settings", "sub_batch", "best_ms", "median_ms", "max_abs_dll"]
         print(table(rows, cols))
         print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))

@@ -52,6 +52,7 @@ from rabrl_jax.engine.mdp.likelihood import (
     pad_demo_arrays,
 )
 from rabrl_jax.engine.mdp.solver import (
+    JACOBI_SUB_BATCH_BYTES,
     LOG_BLOCK,
     METHODS,
     SCALED_BLOCK,
@@ -59,6 +60,7 @@ from rabrl_jax.engine.mdp.solver import (
     SUB_BATCH_BYTES,
     Solver,
     SolverOptions,
+    compiler_options,
     goal_reach,
     goal_reach_host,
     reach_graph,
@@ -71,6 +73,7 @@ __all__ = [
     "FORWARD_BLOCK",
     "CAP_MARGIN",
     "PRECISION_RTOL",
+    "JACOBI_SUB_BATCH_BYTES",
     "LOG_BLOCK",
     "METHODS",
     "MOVES_4",
@@ -91,6 +94,7 @@ __all__ = [
     "as_demo_list",
     "available_moves",
     "check_solves",
+    "compiler_options",
     "demo_arrays",
     "demo_log_likelihood",
     "demo_log_likelihood_plain",
