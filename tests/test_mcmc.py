@@ -188,8 +188,10 @@ def test_sampler_on_analytic_gaussian(sampler):
 def test_mala_short_warmup_keeps_finite_scales():
     """Warm-ups of 20-34 steps have metric windows of one sample (no variance): the scale is
     kept there instead of becoming NaN."""
+    # under jit: one program per length (op by op, each small step compiles one of its own)
+    warmup = jax.jit(mcmc.mala.warmup, static_argnums=(0, 3))
     for n in (20, 34):
-        _, params = mcmc.mala.warmup(_GAUSS[0], jax.random.key(0), jnp.zeros(2), n)
+        _, params = warmup(_GAUSS[0], jax.random.key(0), jnp.zeros(2), n)
         assert np.all(np.isfinite(np.asarray(params["scale"]))), n
         assert np.isfinite(float(params["step_size"])), n
 
