@@ -107,8 +107,11 @@ _EXPORTS = {
     "save_scenario": "rabrl_jax.scenarios",
     "village": "rabrl_jax.scenarios.village",
 }
-"""Each public name and the module that defines it (a name equal to the module's last
-component is the module itself: ``priors``, ``village``, ``mcmc``)."""
+"""Each public name and the module that defines it (for a name in :data:`_SUBMODULES`, the
+module itself)."""
+
+_SUBMODULES = frozenset({"mcmc", "priors", "village"})
+"""The names of :data:`_EXPORTS` that are modules, not names defined in a module."""
 
 
 def __getattr__(name):
@@ -116,7 +119,7 @@ def __getattr__(name):
     if module is None:
         raise AttributeError(f"module 'rabrl_jax' has no attribute {name!r}")
     loaded = importlib.import_module(module)
-    value = loaded if module.rsplit(".", 1)[-1] == name else getattr(loaded, name)
+    value = loaded if name in _SUBMODULES else getattr(loaded, name)
     globals()[name] = value  # later lookups skip __getattr__
     return value
 

@@ -41,3 +41,18 @@ def test_import_does_not_start_the_jax_backend():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "3"
+
+
+def test_each_name_is_what_its_module_defines():
+    """The lazy table gives each name the object its module defines (a function named like its
+    module, ``costmap`` or ``sweep``, is the function, not the module), and the submodules."""
+    import importlib
+    import inspect
+
+    for name, module in rabrl_jax._EXPORTS.items():
+        loaded = importlib.import_module(module)
+        want = loaded if name in rabrl_jax._SUBMODULES else getattr(loaded, name)
+        assert getattr(rabrl_jax, name) is want, name
+        assert inspect.ismodule(want) == (name in rabrl_jax._SUBMODULES), name
+    assert callable(rabrl_jax.costmap) and callable(rabrl_jax.sweep)
+    assert sorted(rabrl_jax._EXPORTS) == sorted(rabrl_jax.__all__)
