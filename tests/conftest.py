@@ -8,24 +8,34 @@ compiling again; the folder is exported as ``RABRL_JAX_CACHE`` so that the CLI a
 subprocesses the tests start use it too (never the user's own cache). ``RABRL_JAX_CACHE=off``
 or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run.
 
-XLA compiles the tests' programs without LLVM's optimisation passes
-(``--xla_backend_optimization_level=0``, added to ``XLA_FLAGS`` for this process and the
-subprocesses it starts): the suite is compile-bound (thousands of small programs that run for
-milliseconds), and this cuts the default suite's wall and CPU time by about a quarter
-(556 -> 432 s, 1090 -> 838 CPU-s, cold; docs/benchmarks.md); XLA's own HLO passes
-(fusion, simplification) still run, so the programs compute the same thing. ``.ci/run`` sets
-``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's default level: CI runs the whole suite on the
-programs users run."""
+XLA compiles the tests' programs for a short compile (:data:`FAST_COMPILE_FLAGS`, added to
+``XLA_FLAGS`` for this process and the subprocesses it starts): without LLVM's optimisation
+passes (``--xla_backend_optimization_level=0``) and with XLA:CPU's elemental emitters instead
+of its fusion emitters (``--xla_cpu_use_fusion_emitters=false``). The suite is compile-bound
+(thousands of small programs that run for milliseconds): the first flag cuts the default
+suite's CPU time by about a quarter, the second about halves what the compiles still cost
+(docs/benchmarks.md). XLA's HLO passes (fusion, simplification) still run, so the programs
+compute the same thing; the elemental emitters may round a reduction differently in programs
+of different shapes, so the few checks of bit-equality across shapes allow a few ulps in this
+run (tests/exactness.py). ``.ci/run`` sets ``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's
+defaults: CI runs the whole suite, bit-equality included, on the programs users run."""
 
 import csv
 import os
 import time
 
-OPT_FLAG = "--xla_backend_optimization_level"
+FAST_COMPILE_FLAGS = {
+    "--xla_backend_optimization_level": "0",
+    "--xla_cpu_use_fusion_emitters": "false",
+}
+"""XLA flags of the default test run (a flag the user set in ``XLA_FLAGS`` is kept)."""
+
 if os.environ.get("RABRL_JAX_TEST_OPTIMIZED", "") not in ("1", "true", "yes"):
     _flags = os.environ.get("XLA_FLAGS", "")
-    if OPT_FLAG not in _flags:  # a level the user chose is kept
-        os.environ["XLA_FLAGS"] = f"{_flags} {OPT_FLAG}=0".strip()
+    for _flag, _value in FAST_COMPILE_FLAGS.items():
+        if _flag not in _flags:
+            _flags = f"{_flags} {_flag}={_value}".strip()
+    os.environ["XLA_FLAGS"] = _flags
 
 import jax  # noqa: E402 - after XLA_FLAGS
 import pytest  # noqa: E402

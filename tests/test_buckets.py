@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from exactness import assert_same_numbers
 from jax._src import monitoring
 
 import rabrl_jax as rj
@@ -121,9 +122,7 @@ def test_user_functions_crop_to_the_map():
         return M.soft_value_iteration(r, goal, dyn, mdp.static()).values
 
     plain = plain_values(mdp.dynamics)
-    np.testing.assert_array_equal(
-        np.asarray(v.values), np.where(plain > M.REACH, np.asarray(plain), -np.inf)
-    )
+    assert_same_numbers(v.values, np.where(plain > M.REACH, np.asarray(plain), -np.inf))
 
 
 def test_posterior_in_a_bucket_compiles_nothing_new():
@@ -154,4 +153,4 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
         return M.demo_log_likelihood_plain(r, arrays, mdp.dynamics, st).log_likelihood
 
     want = np.asarray(jax.jit(jax.vmap(one))(thetas)).sum(-1)
-    np.testing.assert_array_equal(posts[0].log_likelihood, want.astype(np.float64))
+    assert_same_numbers(posts[0].log_likelihood, want.astype(np.float64), dtype=want.dtype)

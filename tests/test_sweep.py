@@ -15,6 +15,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 import pytest
+from exactness import assert_same_numbers
 
 import rabrl_jax
 from rabrl_jax.engine import exact, priors
@@ -77,10 +78,10 @@ def reference(problem):
 
 
 def _same(a, b):
-    np.testing.assert_array_equal(a.posterior.log_prob, b.posterior.log_prob)
-    np.testing.assert_array_equal(a.posterior.demo_log_likelihood, b.posterior.demo_log_likelihood)
+    assert_same_numbers(a.posterior.log_prob, b.posterior.log_prob)
+    assert_same_numbers(a.posterior.demo_log_likelihood, b.posterior.demo_log_likelihood)
     np.testing.assert_array_equal(a.weights, b.weights)
-    np.testing.assert_array_equal(a.entropy, b.entropy)
+    assert_same_numbers(a.entropy, b.entropy)
 
 
 def test_shapes_and_posterior(problem, reference):
