@@ -253,7 +253,8 @@ def test_cap_follows_the_map():
 def test_goal_reach_host_matches_a_graph_search(connectivity):
     """The host breadth-first search of every goal on the bucketed map (batched solves take it
     once) equals the shortest move counts of a graph search on the unpadded map's move edges,
-    unreachable cells included, and the one-goal search of the solvers."""
+    unreachable cells included (no program compiled: the solvers' own search is checked
+    against hand counts in test_cap_follows_the_map)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import shortest_path
 
@@ -273,12 +274,8 @@ def test_goal_reach_host_matches_a_graph_search(connectivity):
         np.testing.assert_array_equal(reach[g], np.isfinite(d))
         np.testing.assert_array_equal(dist[g], np.where(np.isfinite(d), d, 0))
         assert d_max[g] == np.max(d[np.isfinite(d)])
-    full = mdp.goal_reach(goals)
-    assert not full[0][:, 9:].any() and not full[0][:, :, 11:].any()
-    mask = M.goal_masks(jnp.asarray(goals[:1]), mdp.bucket_shape)[0]
-    one = M.goal_reach(mask, mdp.solve_dynamics, mdp.static())
-    for a, b in zip(one, full, strict=True):
-        np.testing.assert_array_equal(np.asarray(a), b[0])
+    full = mdp.goal_reach(goals)[0]
+    assert not full[:, 9:].any() and not full[:, :, 11:].any()
 
 
 # ---------------------------------------------------------------------------------------------
