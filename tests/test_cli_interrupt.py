@@ -51,15 +51,25 @@ def interrupt(argv, delay: float, cwd) -> tuple[int | None, str]:
     try:
         first = proc.stderr.readline()  # the first progress note: rabrl's code runs
         time.sleep(delay)
-        if proc.poll() is not None:
-            return None, first + proc.stderr.read()
+    except BaseException:
+        proc.kill()
+        raise
+    if proc.poll() is not None:
+        return None, first + proc.communicate()[1]
+    err = _sigint(proc)
+    return proc.returncode, first + err
+
+
+def _sigint(proc) -> str:
+    """Send SIGINT to ``proc`` and wait for it to end (killed after 60 s); returns its stderr."""
+    try:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    return proc.returncode, first + err
+    return err
 
 
 def _assert_interrupted(rc, err, what):
@@ -158,12 +168,6 @@ def test_interrupt_while_the_command_imports_jax(tmp_path):
     # `import jax` that a command then pays is an interrupt like any other: 130 and one line,
     # not Python's KeyboardInterrupt traceback (as when the package imported JAX first).
     proc = _start(LONG_COMMANDS["fit"], tmp_path)
-    try:
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    time.sleep(1.0)
+    err = _sigint(proc)
     _assert_interrupted(proc.returncode, err, "fit 1 s after the start")
