@@ -134,6 +134,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, lambda signum, frame: _exit_interrupted())
     try:
         status = _run(sys.argv[1:], process=True)
+        # finished: a Ctrl-C from here on is ignored, so that it cannot interrupt the flush
+        # and exit below (where a KeyboardInterrupt would be a traceback and a death by signal)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     except KeyboardInterrupt:  # in the command, or while its modules are imported
         _exit_interrupted()
     _exit_now(status)
