@@ -474,6 +474,27 @@ def table(rows: list[dict], cols: list[str]) -> str:
     return "\n".join(lines)
 
 
+CHILD_TABLES = {
+    "sub-batches": (
+        "--child-sub-batches",
+        "sub-batch size (new tree; 64 vectors, 3 goals, 1 device, best of 5)",
+        ["map", "sub_batch", "ms", "needed_G_per_s", "ran_G_per_s", "ran_over_needed"],
+    ),
+    "options": (
+        "--child-options",
+        "XLA options of the batched solve (new tree; 32x32, 64 vectors, 3 goals)",
+        ["options", "compile_s", "compile_cpu_s", "solve_ms", "identical", "max_abs_dll"],
+    ),
+    "settings": (
+        "--child-settings",
+        "old vs new settings of the batched solve (new tree; 64 vectors, 3 goals)",
+        ["map", "settings", "sub_batch", "best_ms", "median_ms", "max_abs_dll"],
+    ),
+}
+"""Sections that print one table from a child process of the new tree: (the child's flag, the
+table's title, its columns)."""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
@@ -542,24 +563,12 @@ def main(argv=None) -> int:
         print("\nJacobi block size / unrolling (new tree; 32x32, 64 vectors, 3 goals):")
         cols = ["block", "unroll", "compiles", "compile_s", "first_s", "steady_ms", "sweeps"]
         print(table(rows, cols))
-    if "sub-batches" in sections:
-        rows = run_child(NEW, ["--child-sub-batches"])[1]
-        print("\nsub-batch size (new tree; 64 vectors, 3 goals, 1 device, best of 5):")
-        cols = ["map", "sub_batch", "ms", "needed_G_per_s", "ran_G_per_s", "ran_over_needed"]
-        print(table(rows, cols))
-        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
-    if "options" in sections:
-        rows = run_child(NEW, ["--child-options"])[1]
-        print("\nXLA options of the batched solve (new tree; 32x32, 64 vectors, 3 goals):")
-        cols = ["options", "compile_s", "compile_cpu_s", "solve_ms", "identical", "max_abs_dll"]
-        print(table(rows, cols))
-        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
-    if "settings" in sections:
-        rows = run_child(NEW, ["--child-settings"])[1]
-        print("\nold vs new settings of the batched solve (new tree; 64 vectors, 3 goals):")
-        cols = ["map", "settings", "sub_batch", "best_ms", "median_ms", "max_abs_dll"]
-        print(table(rows, cols))
-        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    for name, (flag, title, cols) in CHILD_TABLES.items():
+        if name in sections:
+            rows = run_child(NEW, [flag])[1]
+            print(f"\n{title}:")
+            print(table(rows, cols))
+            print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     return 0
 
