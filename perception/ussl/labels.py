@@ -154,6 +154,23 @@ def _label_stats(feats, sizes, group, n, dist):
     return proto, mean, np.sqrt(np.maximum(var, 0.0))
 
 
+def _check_groups(features, sizes, group, z: float, name: str):
+    """``(features [Q, F], sizes [Q], group [Q])`` as float, float and int64 arrays, checked:
+    matching shapes, positive sizes, a finite ``z >= 0``."""
+    f = np.asarray(features, dtype=float)
+    w = np.asarray(sizes, dtype=float)
+    g = np.asarray(group, dtype=np.int64)
+    if f.ndim != 2 or w.shape != (f.shape[0],) or g.shape != (f.shape[0],):
+        raise ValueError(
+            f"features [Q, F], sizes [Q], {name} [Q] must match: {f.shape}, {w.shape}, {g.shape}"
+        )
+    if np.any(w <= 0):
+        raise ValueError("sizes must be positive")
+    if not (np.isfinite(z) and z >= 0):
+        raise ValueError(f"z must be finite and >= 0, got {z}")
+    return f, w, g
+
+
 def _euclid(a, b):
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     return np.sqrt((d * d).sum(axis=-1))
@@ -190,17 +207,7 @@ def merge_labels(
     Returns:
         ``[Q]`` int64 merged labels, consecutive from 0 (the order of the input labels).
     """
-    f = np.asarray(features, dtype=float)
-    w = np.asarray(sizes, dtype=float)
-    g = np.asarray(labels, dtype=np.int64)
-    if f.ndim != 2 or w.shape != (f.shape[0],) or g.shape != (f.shape[0],):
-        raise ValueError(
-            f"features [Q, F], sizes [Q], labels [Q] must match: {f.shape}, {w.shape}, {g.shape}"
-        )
-    if np.any(w <= 0):
-        raise ValueError("sizes must be positive")
-    if not (np.isfinite(z) and z >= 0):
-        raise ValueError(f"z must be finite and >= 0, got {z}")
+    f, w, g = _check_groups(features, sizes, labels, z, "labels")
     if g.size == 0:
         return g.copy()
     if g.min() < 0:
@@ -252,13 +259,8 @@ def seed_components(
     Returns:
         ``[Q]`` int64 group of each local model, consecutive from 0.
     """
-    f = np.asarray(features, dtype=float)
-    w = np.asarray(sizes, dtype=float)
-    _, comp = np.unique(np.asarray(component, dtype=np.int64), return_inverse=True)
-    if f.ndim != 2 or w.shape != (f.shape[0],) or comp.shape != (f.shape[0],):
-        raise ValueError(f"features [Q, F], sizes [Q], component [Q] must match: {f.shape}")
-    if not (np.isfinite(z) and z >= 0):
-        raise ValueError(f"z must be finite and >= 0, got {z}")
+    f, w, comp = _check_groups(features, sizes, component, z, "component")
+    _, comp = np.unique(comp, return_inverse=True)
     if comp.size == 0:
         return comp.astype(np.int64)
     dist = _euclid if distance is None else distance
