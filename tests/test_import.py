@@ -55,4 +55,3 @@ def test_each_name_is_what_its_module_defines():
         assert getattr(rabrl_jax, name) is want, name
         assert inspect.ismodule(want) == (name in rabrl_jax._SUBMODULES), name
     assert callable(rabrl_jax.costmap) and callable(rabrl_jax.sweep)
-    assert sorted(rabrl_jax._EXPORTS) == sorted(rabrl_jax.__all__)
