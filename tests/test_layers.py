@@ -15,6 +15,7 @@ those under ``if TYPE_CHECKING:``.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -79,7 +80,11 @@ def _imports(name: str, path: Path):
             yield target, [a.name for a in node.names], node.lineno
 
 
-IMPORTS = {name: list(_imports(name, path)) for name, path in MODULES.items()}
+@functools.cache
+def _all_imports() -> dict[str, list]:
+    """Every module's imports, parsed once, by the first test that needs them (not at
+    collection, which every xdist worker does for every file)."""
+    return {name: list(_imports(name, path)) for name, path in MODULES.items()}
 
 
 def _resolve(target: str, names) -> list[str]:
@@ -135,19 +140,19 @@ def _private_violations(imports: dict) -> list[str]:
 
 @pytest.mark.parametrize("layer, forbidden", LAYERS, ids=[layer for layer, _ in LAYERS])
 def test_layer_imports_nothing_above_it(layer, forbidden):
-    bad = _layer_violations(IMPORTS, layer, forbidden)
+    bad = _layer_violations(_all_imports(), layer, forbidden)
     assert not bad, f"{layer} must not import {forbidden}:\n" + "\n".join(bad)
 
 
 def test_no_private_names_across_modules():
-    bad = _private_violations(IMPORTS)
+    bad = _private_violations(_all_imports())
     assert not bad, "private names imported across modules:\n" + "\n".join(bad)
 
 
 def _graph() -> dict[str, set[str]]:
     graph = {name: set() for name in MODULES}
     for name in graph:
-        for target, names, _ in IMPORTS[name]:
+        for target, names, _ in _all_imports()[name]:
             for m in _resolve(target, names):
                 if m in graph and m != name:
                     graph[name].add(m)

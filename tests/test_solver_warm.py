@@ -1,6 +1,7 @@
 """Warm starts (§11.4): a solve started from the values of a nearby reward reaches the same
 fixed point as a cold one, in no more sweeps; MCMC with warm starts samples the same density."""
 
+import functools
 import warnings
 
 import jax
@@ -21,9 +22,16 @@ def _problem(seed=2, H=12, W=14, D=3, length=30):
 
 
 def _solve(mdp, theta, goal, st, init=None):
-    r = M.reward_map(mdp.dynamics.features, jnp.asarray(theta, mdp.dtype), 3.0)
-    gm = M.goal_masks(jnp.asarray([goal]), r.shape)[0]
-    return M.soft_value_iteration(r, gm, mdp.dynamics, st, init)
+    """One solve under ``jit`` (as the library runs its kernels): one program per solver and
+    start (cold or warm), instead of one per operation."""
+    return _solve_jit(mdp.dynamics, jnp.asarray(theta, mdp.dtype), jnp.asarray([goal]), st, init)
+
+
+@functools.partial(jax.jit, static_argnums=(3,))
+def _solve_jit(dyn, theta, goal, st, init):
+    r = M.reward_map(dyn.features, theta, 3.0)
+    gm = M.goal_masks(goal, r.shape)[0]
+    return M.soft_value_iteration(r, gm, dyn, st, init)
 
 
 def test_warm_start_reaches_the_cold_fixed_point_in_fewer_sweeps():
@@ -60,14 +68,17 @@ def test_warm_likelihood_and_gradient_equal_cold():
         out, values = M.demo_log_likelihood_warm(r, arrays, dyn, st, init)
         return jnp.sum(out), values
 
+    grad = jax.jit(jax.value_and_grad(ll, has_aux=True))  # one program per start (cold, warm)
     th0 = jnp.asarray([-0.4, 0.1, 0.3])
-    (_, v0) = ll(th0, None)
+    (_, v0), _ = grad(th0, None)  # the cold program again
     th1 = th0 + 0.002
-    (cold, _), g_cold = jax.value_and_grad(ll, has_aux=True)(th1, None)
-    (warm, _), g_warm = jax.value_and_grad(ll, has_aux=True)(th1, v0)
+    (cold, _), g_cold = grad(th1, None)
+    (warm, _), g_warm = grad(th1, v0)
     np.testing.assert_allclose(float(warm), float(cold), rtol=1e-11)
     np.testing.assert_allclose(np.asarray(g_warm), np.asarray(g_cold), rtol=1e-9)
-    plain = M.demo_log_likelihood(M.reward_map(dyn.features, th1, 3.0), arrays, dyn, st)
+    plain = jax.jit(
+        lambda th: M.demo_log_likelihood(M.reward_map(dyn.features, th, 3.0), arrays, dyn, st)
+    )(th1)
     np.testing.assert_allclose(float(jnp.sum(plain)), float(cold), rtol=1e-12)
 
 
