@@ -3,6 +3,7 @@
 Each test feeds an input that used to give a plausible-looking but wrong result and checks the
 ``ValueError`` (API) or the one-line error with exit status 2 (``rabrl``)."""
 
+import shutil
 import warnings
 
 import numpy as np
@@ -182,32 +183,44 @@ def test_every_third_party_import_is_declared():
     assert not missing, f"imported but not declared in pyproject.toml: {missing}"
 
 
-def test_cli_epsilon_zero_flags_the_uniform_marginal(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def village_fit(tmp_path_factory):
+    """``rabrl fit`` of a saved copy of village-small at beta 1 and epsilon 0: ``(scenario
+    folder, scenario file, fit folder, exit status)``, one fit for the two tests below."""
+    from rabrl_jax.scenarios import save_scenario
+
+    root = tmp_path_factory.mktemp("village_fit")
+    path = save_scenario(rj.load_scenario("village-small"), root / "s")
+    out = root / "fit"
+    rc = cli.main(["fit", str(root / "s"), "--beta", "1.0", "--epsilon", "0", "--out", str(out)])
+    return root / "s", path, out, rc
+
+
+def test_cli_epsilon_zero_flags_the_uniform_marginal(village_fit):
     import yaml
 
-    rc, out, _ = _cli(
-        ["fit", "village-small", "--beta", "1.0", "--epsilon", "0", "--out", str(tmp_path)], capsys
-    )
+    _, _, out, rc = village_fit
     assert rc == 0
-    meta = yaml.safe_load((tmp_path / "weights.yaml").read_text())
+    meta = yaml.safe_load((out / "weights.yaml").read_text())
     mud = meta["terrains"].index("mud")
     assert meta["weights"][mud] == -2.0 and meta["entropy"][mud] == pytest.approx(1.0)
 
 
-def test_cli_bad_files_exit_2_with_one_line(tmp_path, capsys):
-    from rabrl_jax.scenarios import save_scenario
+def test_cli_bad_files_exit_2_with_one_line(village_fit, tmp_path, capsys):
+    import yaml
 
-    scen = rj.load_scenario("village-small")
-    path = save_scenario(scen, tmp_path / "s")
+    folder, saved, fitted, rc = village_fit
+    assert rc == 0  # the saved scenario and its fit
+    shutil.copytree(folder, tmp_path / "s")
+    path = tmp_path / "s" / saved.name
     path.write_text(path.read_text().replace("dangerous:", "dangerus:"))
     rc, _, err = _cli(["fit", str(tmp_path / "s"), "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and err.count("\n") == 1
     assert "unknown field 'dangerus' (did you mean 'dangerous'?" in err
     path.write_text(path.read_text().replace("dangerus:", "dangerous:"))
+    assert path.read_text() == saved.read_text()  # the file the fixture fitted (exit 0)
     cm = tmp_path / "fit"
-    assert _cli(["fit", str(tmp_path / "s"), "--out", str(cm)], capsys)[0] == 0
-    import yaml
-
+    shutil.copytree(fitted, cm)
     ypath = cm / "costmap.yaml"
     meta = yaml.safe_load(ypath.read_text())
     meta["origin"] = [0.0, 0.0, 0.3]

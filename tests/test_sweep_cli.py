@@ -2,12 +2,14 @@
 store, and one-line errors."""
 
 import csv
+import os
 
 import numpy as np
 import pytest
 
 import rabrl_jax
 from rabrl_jax import cli
+from rabrl_jax.cli.commands import sweep as sweep_command
 
 scenario = pytest.importorskip("rabrl_jax.scenarios")
 
@@ -36,7 +38,7 @@ def scenario_dir(tmp_path_factory):
     return d
 
 
-def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys):
+def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys, monkeypatch):
     out, store = tmp_path / "out", tmp_path / "store"
     argv = ["sweep", str(scenario_dir), "--betas", "0.2:1.0:3", "--epsilons", "0.0:0.5:6"]
     argv += ["--values", "-1,0,1", "--out", str(out), "--store", str(store), "--float64"]
@@ -68,10 +70,14 @@ def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys):
         assert z["weights"].shape == (3, 6, 3) and z["risk"].shape == (3, 6, 2)
         assert list(z["terrains"]) == ["grass", "asphalt", "mud"]
     first = (out / "sweep.csv").read_text()
-    # again with the same store: everything comes from it, and the table is identical
+    # again with the same store: everything comes from it, and the table is identical (the
+    # heatmaps, checked above, are not drawn again: only which ones would be)
+    drawn = []
+    monkeypatch.setattr(sweep_command, "heatmap", lambda grid, *a, **k: drawn.append(a[3]))
     assert cli.main(argv) == 0
     assert "0 chunk(s) solved" in capsys.readouterr().out
     assert (out / "sweep.csv").read_text() == first
+    assert sorted(os.path.basename(p) for p in drawn) == sorted(p.name for p in out.glob("*.png"))
 
 
 @pytest.mark.parametrize(
