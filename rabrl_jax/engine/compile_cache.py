@@ -42,7 +42,7 @@ leave out most of the engine's programs: each compiles in 0.1-2 s on CPU)."""
 _SUFFIX = "-cache"
 _DIGEST = 32  # bytes of SHA-256 appended to each entry
 
-_state: dict = {"path": None}
+_state: dict = {"path": None, "fresh": 0}
 
 
 def default_cache_dir() -> Path:
@@ -88,6 +88,22 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     _install(folder)
     _state["path"] = folder
     return folder
+
+
+def current_folder() -> Path | None:
+    """The folder :func:`enable_compilation_cache` turned on in this process, or ``None``."""
+    return _state["path"]
+
+
+@contextlib.contextmanager
+def fresh_compiles():
+    """Inside, programs are compiled afresh instead of read from the cache (they are still
+    written to it): :mod:`rabrl_jax.engine.programs` serialises only fresh compiles."""
+    _state["fresh"] += 1
+    try:
+        yield
+    finally:
+        _state["fresh"] -= 1
 
 
 def disable_compilation_cache() -> None:
@@ -138,6 +154,8 @@ class SafeFileCache(_Base):
         return self.path / f"{key}{_SUFFIX}"
 
     def get(self, key: str) -> bytes | None:
+        if _state["fresh"]:
+            return None
         f = self._file(key)
         try:
             data = f.read_bytes()
@@ -166,6 +184,11 @@ class SafeFileCache(_Base):
         except OSError:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+
+    def remove(self, key: str) -> None:
+        """Remove the entry of ``key`` (if any)."""
+        with contextlib.suppress(OSError):
+            self._file(key).unlink()
 
     def clear(self) -> None:
         for f in self.path.glob(f"*{_SUFFIX}"):

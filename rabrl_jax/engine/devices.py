@@ -17,6 +17,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from rabrl_jax.engine import programs
+
 
 def use_host_devices(n: int | None = None) -> int:
     """Ask JAX for ``n`` CPU devices (default: the number of cores), before backend start.
@@ -61,21 +63,30 @@ def _sharded(fn, devices: tuple, n_replicated: int, options: tuple = ()):
     )
 
 
-def batch_map(fn, devices, compiler_options: tuple = ()) -> callable:
+def batch_map(fn, devices, compiler_options: tuple = (), name: str | None = None) -> callable:
     """``fn(batch, *replicated)`` split along the leading axis of ``batch`` over ``devices``.
 
     Each device runs ``fn`` on its own slice (its own while-loops, no cross-device sync), so the
     leading axis must be a multiple of ``len(devices)``. ``fn`` must be hashable (a module-level
     function or a ``functools.partial`` of one with hashable arguments). ``compiler_options``:
     ``(name, value)`` pairs of XLA options for the compiled program (``jax.jit``'s).
+    ``name``: a stable description of ``fn`` (what determines its program besides the
+    arguments' shapes and dtypes); with it, and the compilation cache on, the compiled program
+    is kept on disk and a later process loads it instead of tracing it
+    (:mod:`rabrl_jax.engine.programs`).
     """
     devices = tuple(devices)
     options = tuple(compiler_options)
+    full = f"{name} | options {options!r} | devices {[d.id for d in devices]!r}"
 
     def call(batch, *replicated):
         if len(devices) == 1:
-            return _single(fn, options)(batch, *replicated)
-        return _sharded(fn, devices, len(replicated), options)(batch, *replicated)
+            jitted = _single(fn, options)
+        else:
+            jitted = _sharded(fn, devices, len(replicated), options)
+        if name is None:
+            return jitted(batch, *replicated)
+        return programs.cached_call(jitted, full, batch, *replicated)
 
     return call
 

@@ -375,8 +375,11 @@ def solve_batch(
     # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
     per_dev = bucket(-(-n // ndev))
     rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
-    fn = _chunk_fn(mdp.solve_spec(st), 0, values_out is not None)
-    run = batch_map(fn, devices, compiler_options(devices[0].platform))
+    spec, values = mdp.solve_spec(st), values_out is not None
+    name = f"rabrl_jax.engine.exact._chunk_fn({spec!r}, 0, {values})"
+    run = batch_map(
+        _chunk_fn(spec, 0, values), devices, compiler_options(devices[0].platform), name
+    )
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     reach = mdp.goal_reach(np.asarray(padded.goals))  # host arrays: no device_put per call
     c = np.asarray(step_cost, mdp.dtype)

@@ -1,0 +1,210 @@
+"""Compiled solve programs kept on disk, loaded by a later process instead of traced again.
+
+JAX's persistent cache (:mod:`rabrl_jax.engine.compile_cache`) saves the XLA compile, but its
+key is the lowered program: a process must still trace the solver (about a second for a
+posterior's program) and lower it before it can look the program up. With the cache on, the
+programs of :func:`rabrl_jax.engine.devices.batch_map` are also kept whole, executable and
+argument structure, in ``<cache folder>/programs``, under a key of everything that determines
+them: the program's name (the solve's static description, compiler options and devices), the
+structure, shapes and dtypes of its arguments, the jax/jaxlib versions, the backend and its
+devices, the host CPU, the JAX settings that change a trace (x64, matmul precision, dtype
+promotion), ``XLA_FLAGS`` and a hash of the library's source. A warm process reads the entry
+and calls it: no trace, no lowering.
+
+An entry is written only after a fresh compile (never from a program JAX read back from its
+own cache, which this jaxlib does not serialise whole) and only once the program read back
+from the written bytes has given bit-identical results to the compiled one on the call that
+compiled it; it goes through :class:`~rabrl_jax.engine.compile_cache.SafeFileCache` (atomic
+rename, SHA-256), so processes sharing the folder never read half an entry, and an entry that
+is damaged or cannot be loaded is removed and the program compiled again: the run goes on.
+
+Entries hold pickled JAX executables: like JAX's own cache, the folder must be the user's
+own (the default, ``$XDG_CACHE_HOME/rabrl_jax``), never one that others can write.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import io
+import os
+import pickle
+import platform
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rabrl_jax.engine import compile_cache
+
+SUBFOLDER = "programs"
+"""Subfolder of the compilation cache's folder holding the programs."""
+
+_memo: dict = {}
+
+
+def cached_call(jitted, name: str, *args):
+    """``jitted(*args)``, through a program read from disk when the compilation cache is on.
+
+    Args:
+      jitted: a ``jax.jit``-ed function whose program depends only on ``name`` and the
+        arguments' structure, shapes and dtypes.
+      name: a stable description of everything else that determines the program (the
+        function, its static configuration, compiler options, devices).
+
+    Returns:
+      What ``jitted(*args)`` returns (the same numbers: the same executable).
+    """
+    folder = compile_cache.current_folder()
+    if folder is None or jax.config.jax_disable_jit:
+        return jitted(*args)
+    leaves, tree = jax.tree.flatten(args)
+    sig = (name, str(tree), tuple(_aval(x) for x in leaves))
+    exe = _memo.get((jitted, sig))
+    if exe is None:
+        exe, out = _load_or_compile(jitted, sig, args, folder)
+        _memo[jitted, sig] = exe
+        if out is not None:
+            return out
+    return exe(*args)
+
+
+def clear_memory() -> None:
+    """Forget the programs this process has loaded (the next call reads the disk again)."""
+    _memo.clear()
+
+
+def entry_key(sig) -> str:
+    """The file name (without suffix) of a program's entry: a SHA-256 of its description."""
+    text = repr((sig, _environment(), _constants()))
+    return "program-" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def _aval(x):
+    """``(kind, shape, dtype)`` of one argument leaf: its type matters too (a Python scalar
+    is weakly typed; a jax array carries its sharding)."""
+    if isinstance(x, jax.Array):
+        return ("jax", x.shape, str(x.dtype), str(x.sharding), x.weak_type)
+    if isinstance(x, (bool, int, float, complex)):
+        return ("py", type(x).__name__)
+    a = np.asarray(x)
+    return ("np", a.shape, str(a.dtype))
+
+
+def _load_or_compile(jitted, sig, args, folder: Path):
+    """``(executable, output or None)``: the entry of ``sig`` read back, else a fresh compile
+    (its output on ``args`` returned too), written when it reads back to the same results."""
+    store = compile_cache.SafeFileCache(folder / SUBFOLDER)
+    key = entry_key(sig)
+    data = store.get(key)
+    if data is not None:
+        try:
+            return _deserialize(data), None
+        except Exception:  # noqa: BLE001 - a stale or unreadable entry: compile again
+            store.remove(key)
+    with compile_cache.fresh_compiles():
+        compiled = jitted.lower(*args).compile()
+    out = compiled(*args)
+    try:
+        data = _serialize(compiled)
+        again = _deserialize(data)(*args)
+        same = _same(jax.device_get(out), jax.device_get(again))
+    except Exception:  # noqa: BLE001 - not serialisable here: the compiled program serves
+        same = False
+    if same:
+        store.put(key, data)
+    return compiled, out
+
+
+def _serialize(compiled) -> bytes:
+    from jax.experimental import serialize_executable
+
+    payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    with io.BytesIO() as f:
+        pickle.dump((payload, in_tree, out_tree), f, protocol=pickle.HIGHEST_PROTOCOL)
+        return f.getvalue()
+
+
+def _deserialize(data: bytes):
+    from jax.experimental import serialize_executable
+
+    payload, in_tree, out_tree = pickle.loads(data)
+    return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+
+
+def _same(a, b) -> bool:
+    la, ta = jax.tree.flatten(a)
+    lb, tb = jax.tree.flatten(b)
+    return ta == tb and all(
+        x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True)
+        for x, y in zip(map(np.asarray, la), map(np.asarray, lb), strict=True)
+    )
+
+
+def _environment() -> tuple:
+    """What besides a program's own description selects its executable: the JAX settings
+    that change a trace (read at each call: they can change), and :func:`_installation`."""
+    cfg = jax.config
+    return (
+        bool(cfg.jax_enable_x64),
+        str(cfg.jax_default_matmul_precision),
+        str(cfg.jax_numpy_dtype_promotion),
+        os.environ.get("XLA_FLAGS", ""),
+    ) + _installation()
+
+
+SHAPING = ("convergence", "evaluate", "forward", "grid", "likelihood", "line", "linear")
+SHAPING += ("simulate", "solver", "spec")
+"""The modules of :mod:`rabrl_jax.engine.mdp` whose constants shape the solve programs."""
+
+
+def _constants() -> tuple:
+    """The solver's module constants (``SCALED_BLOCK``, ``UNROLL``, ...) as they are now: a
+    benchmark may change them at run time, and they shape the traced programs."""
+    out = []
+    for mod_name in SHAPING:
+        module = importlib.import_module(f"rabrl_jax.engine.mdp.{mod_name}")
+        for k, v in sorted(vars(module).items()):
+            if k.isupper() and isinstance(v, (bool, int, float, str)):
+                out.append((mod_name, k, v))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=1)
+def _installation() -> tuple:
+    """Versions, backend, devices, host CPU and the library's source (computed once)."""
+    import jaxlib
+
+    backend = jax.devices()[0].client
+    return (
+        jax.__version__,
+        jaxlib.__version__,
+        sys.version_info[:2],
+        backend.platform,
+        backend.platform_version,
+        tuple((d.id, d.device_kind) for d in jax.devices()),
+        _host_cpu(),
+        _source_hash(),
+    )
+
+
+def _host_cpu() -> str:
+    """The host CPU's model and instruction-set flags (XLA:CPU compiles for them)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags"))]
+        return hashlib.sha256("".join(sorted(set(lines))).encode()).hexdigest()
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+
+
+def _source_hash() -> str:
+    """SHA-256 of every ``.py`` file of the installed ``rabrl_jax`` (path and contents)."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
