@@ -19,7 +19,9 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   under the XLA options the library sets on CPU (:func:`rabrl_jax.engine.mdp.compiler_options`),
   one at a time, and whether the results stay bit-identical;
 - ``settings`` (new tree only): the batched solve on 16x16-48x48 maps with the old settings (1
-  MiB sub-batches, no XLA options) and the library's, interleaved in one process.
+  MiB sub-batches, no XLA options) and the library's, interleaved in one process;
+- ``devices`` (new tree only): the posterior on 16x16-64x64 maps with one CPU device and with
+  two (``use_host_devices(2)``), compile seconds, first call and steady state, in one process.
 
 For each: wall seconds, the number of XLA compilations and the seconds spent in them (JAX's
 monitoring events ``/jax/core/compile/backend_compile_duration``, less persistent-cache hits).
@@ -110,8 +112,8 @@ def posterior_call(rj, size, lengths, goals, values):
     mdp = rj.GridMDP(phi)
     space = rj.RewardSpace(values, phi.shape[-1])
     dem = [rj.Demonstration(np.asarray(d)) for d in demos]
-    return lambda: rj.discrete_posterior(
-        mdp, dem, space, beta=0.3, prior=rj.priors.modified_uniform()
+    return lambda **settings: rj.discrete_posterior(
+        mdp, dem, space, beta=0.3, prior=rj.priors.modified_uniform(), **settings
     )
 
 
@@ -375,6 +377,58 @@ def child_settings() -> list[dict]:
     return rows
 
 
+DEVICE_SIZES = (16, 32, 48, 64)
+
+
+def child_devices() -> list[dict]:
+    """The posterior of 64 vectors and 3 goals on 16x16-64x64 maps with one CPU device and
+    with two (``use_host_devices(2)``, the batch sharded), in one process: compile seconds
+    and first-call wall of each, then the best and median of 10 interleaved steady calls,
+    and whether the log-posteriors are bit-identical."""
+    import warnings
+
+    import numpy as np
+
+    warnings.simplefilter("ignore")
+    import rabrl_jax as rj
+
+    rj.use_host_devices(2)
+    counter = Counter()
+    setups = []
+    for size in DEVICE_SIZES:
+        for ndev in (1, 2):
+            call = posterior_call(rj, size, tuple(min(n, size) for n in (25, 17, 22)), 3,
+                                  [-2, -1, 0, 1])  # fmt: skip
+
+            def run(call=call, ndev=ndev):
+                return call(devices=ndev)
+
+            snap = counter.snapshot()
+            t = time.perf_counter()
+            post = run()
+            first = time.perf_counter() - t
+            setups.append(
+                dict(map=f"{size}x{size}", devices=ndev, first_s=round(first, 3), run=run,
+                     lp=np.asarray(post.log_prob), t=[], **counter.since(snap))
+            )  # fmt: skip
+    for _ in range(10):
+        for s in setups:
+            s["t"].append(_timed(s["run"]))
+    rows = []
+    for i, s in enumerate(setups):
+        ref = setups[i - i % 2]["lp"]
+        rows.append(
+            dict(
+                map=s["map"], devices=s["devices"], compiles=s["compiles"],
+                compile_s=s["compile_s"], first_s=s["first_s"],
+                best_ms=round(1e3 * min(s["t"]), 1),
+                median_ms=round(1e3 * float(np.median(s["t"])), 1),
+                identical=bool(np.array_equal(s["lp"], ref)),
+            )
+        )  # fmt: skip
+    return rows
+
+
 def jax_get(x):
     import jax
 
@@ -485,6 +539,11 @@ CHILD_TABLES = {
         "XLA options of the batched solve (new tree; 32x32, 64 vectors, 3 goals)",
         ["options", "compile_s", "compile_cpu_s", "solve_ms", "identical", "max_abs_dll"],
     ),
+    "devices": (
+        "--child-devices",
+        "one CPU device vs two (new tree; posterior, 64 vectors, 3 goals, best of 10)",
+        ["map", "devices", "compiles", "compile_s", "first_s", "best_ms", "median_ms", "identical"],
+    ),
     "settings": (
         "--child-settings",
         "old vs new settings of the batched solve (new tree; 64 vectors, 3 goals)",
@@ -498,7 +557,7 @@ table's title, its columns)."""
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    sections = ["cli", "steps", "blocks", "sub-batches", "options", "settings"]
+    sections = ["cli", "steps", "blocks", "sub-batches", "options", "settings", "devices"]
     p.add_argument("--section", choices=sections, action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
@@ -507,6 +566,7 @@ def main(argv=None) -> int:
     p.add_argument("--child-sub-batches", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-options", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-settings", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-devices", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -526,7 +586,10 @@ def main(argv=None) -> int:
     if args.child_settings:
         print(json.dumps(child_settings()))
         return 0
-    sections = args.section or ["cli", "steps", "blocks", "sub-batches", "options", "settings"]
+    if args.child_devices:
+        print(json.dumps(child_devices()))
+        return 0
+    sections = args.section or sections
     trees = {"old": old_tree(args.old), "new": NEW}
     print("machine:", machine())
     print("old:", args.old, trees["old"], "| new:", NEW)

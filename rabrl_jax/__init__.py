@@ -78,7 +78,7 @@ _EXPORTS = {
     "SweepEstimate": "rabrl_jax.engine.sweep",
     "SweepResult": "rabrl_jax.engine.sweep",
     "SweepStats": "rabrl_jax.engine.sweep",
-    "estimate_sweep": "rabrl_jax.engine.sweep",
+    "estimate_sweep": "rabrl_jax.engine.exact",
     "sweep": "rabrl_jax.engine.sweep",
     "Costmap": "rabrl_jax.nav.costmap",
     "costmap": "rabrl_jax.nav.costmap",

@@ -278,6 +278,37 @@ def test_goal_reach_host_matches_a_graph_search(connectivity):
     assert not full[:, 9:].any() and not full[:, :, 11:].any()
 
 
+@pytest.mark.parametrize("connectivity", [4, 8])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_longest_path_and_bfs_match_a_graph_search(connectivity, seed):
+    """The host breadth-first search (numpy, frontier by frontier) equals scipy's unweighted
+    shortest paths on random maps with walls, and the map's double-sweep estimate of its
+    longest shortest path is scipy's double sweep (no program compiled)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    from rabrl_jax.engine import mdp as M
+    from rabrl_jax.engine.mdp.solver import bfs_distances, move_graph
+
+    rng = np.random.default_rng(seed)
+    pas = rng.random((13, 17)) > 0.35
+    mdp = rj.GridMDP(np.ones((13, 17, 1)), pas, connectivity)
+    tail, head, _ = M.move_edges(pas, mdp.offsets)
+    graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(pas.size,) * 2)
+    ours = move_graph(tail, head, pas.size)
+    for source in [0, *np.flatnonzero(pas.ravel())[[0, 5, -1]]]:
+        d = shortest_path(graph, unweighted=True, indices=int(source))
+        np.testing.assert_array_equal(
+            bfs_distances(ours, int(source)), np.where(np.isfinite(d), d, -1)
+        )
+    start = int(np.flatnonzero(pas.ravel())[0])
+    for _ in range(2):
+        d = shortest_path(graph, unweighted=True, indices=start)
+        d[~np.isfinite(d)] = -1
+        start = int(np.argmax(d))
+    assert mdp.longest_path == int(d.max())
+
+
 # ---------------------------------------------------------------------------------------------
 # bad input
 

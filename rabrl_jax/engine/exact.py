@@ -32,11 +32,11 @@ from typing import NamedTuple
 
 import jax
 import numpy as np
-from scipy.special import logsumexp
 
 from rabrl_jax.engine import budget, guards
 from rabrl_jax.engine import priors as priors_
 from rabrl_jax.engine.devices import batch_map, resolve_devices
+from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import (
     DemoArrays,
     Dynamics,

@@ -12,12 +12,12 @@ import dataclasses
 import time
 
 import numpy as np
-from scipy.special import logsumexp
 
 from rabrl_jax.engine import exact, questions, selection, update
 from rabrl_jax.engine import priors as priors_
 from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.exact import Diagnostics
+from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP, SolverOptions
 from rabrl_jax.engine.precision import warn_if_imprecise
 from rabrl_jax.engine.reward_space import RewardSpace

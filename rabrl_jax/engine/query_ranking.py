@@ -24,8 +24,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.special import logsumexp
 
+from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,

@@ -21,8 +21,8 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.special import logsumexp
 
+from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.questions import (
     Question,

@@ -108,7 +108,7 @@ class Support:
             raise ValueError(
                 f"the posterior has several betas (log_prob shape {lp.shape}): fit it with one beta"
             )
-        from scipy.special import logsumexp  # scipy.special costs 0.6 s to import
+        from rabrl_jax.engine.logsum import logsumexp
 
         p = np.exp(lp - logsumexp(lp))
         order = np.argsort(-p, kind="stable")

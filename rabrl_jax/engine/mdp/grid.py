@@ -23,13 +23,19 @@ from __future__ import annotations
 
 import math
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
-from rabrl_jax.engine.mdp.solver import SolverOptions, entry_for, goal_reach_host, reach_graph
+from rabrl_jax.engine.mdp.solver import (
+    SolverOptions,
+    bfs_distances,
+    entry_for,
+    goal_reach_host,
+    move_graph,
+    reach_graph,
+)
 from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
 
 LINE_TORTUOSITY = 4.0
@@ -305,7 +311,7 @@ class GridMDP:
     def reward_map(self, weights, *, beta, step_cost) -> jax.Array:
         """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (§2, (3.4))."""
         w = jnp.asarray(weights, self.dtype)
-        chex.assert_shape(w, (self.num_features,))
+        _assert_shape(w, (self.num_features,), "weights")
         return reward_map(self.dynamics.features, beta * w, step_cost)
 
 
@@ -347,18 +353,14 @@ def move_edges(passable: np.ndarray, offsets) -> tuple[np.ndarray, np.ndarray, n
 def _longest_path(passable: np.ndarray, offsets) -> int:
     """Double-sweep estimate of the move graph's diameter: the eccentricity of the cell farthest
     from the first passable cell (a lower bound, exact on trees such as mazes)."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import shortest_path
-
     n = passable.size
     if not passable.any() or n > 1 << 20:  # beyond a million cells: not estimated (Jacobi)
         return 0
     tail, head, _ = move_edges(passable, offsets)
-    graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(n, n))
+    graph = move_graph(tail, head, n)
     start = int(np.flatnonzero(passable.ravel())[0])
     for _ in range(2):
-        d = shortest_path(graph, unweighted=True, indices=start)
-        d[~np.isfinite(d)] = -1
+        d = bfs_distances(graph, start)  # -1: not reached
         start = int(np.argmax(d))
     return int(d.max())
 
@@ -384,13 +386,22 @@ def reward_map(features: jax.Array, theta: jax.Array, step_cost) -> jax.Array:
     Returns:
       ``[H, W]`` reward map.
     """
-    chex.assert_rank(features, 3)
-    chex.assert_shape(theta, (features.shape[-1],))
+    _assert_shape(features, (None, None, None), "features")
+    _assert_shape(theta, (features.shape[-1],), "theta")
     # an explicit multiply-add over D (D is small) beats a dot on CPU for [H, W, D] @ [D]
     r = features[..., 0] * theta[0]
     for i in range(1, features.shape[-1]):
         r = r + features[..., i] * theta[i]
     return r - jnp.asarray(step_cost, features.dtype)
+
+
+def _assert_shape(x, shape: tuple, name: str) -> None:
+    """A trace-time check: ``x`` has ``len(shape)`` axes, each as given (``None``: any)."""
+    got = tuple(x.shape) if hasattr(x, "shape") else np.shape(x)
+    if len(got) != len(shape) or any(
+        s is not None and g != s for g, s in zip(got, shape, strict=True)
+    ):
+        raise AssertionError(f"{name} has shape {got}, expected {shape}")
 
 
 def goal_masks(goals: jax.Array, shape) -> jax.Array:

@@ -50,7 +50,6 @@ import os
 from collections.abc import Callable
 from typing import NamedTuple
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -90,17 +89,51 @@ def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
     return reached, dist, k - 1
 
 
-def reach_graph(available, offsets):
-    """The move graph reversed, as a scipy sparse matrix over flat cell ids (``row * W + col``):
-    an edge ``s + o_a -> s`` for every available move ``a`` of ``s``, so that a breadth-first
-    search from a goal finds the cells that can reach it (:func:`goal_reach_host`).
+class MoveGraph(NamedTuple):
+    """A directed graph over flat cell ids in compressed rows: the successors of cell ``u``
+    are ``indices[indptr[u]:indptr[u + 1]]``."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+
+
+def move_graph(tail: np.ndarray, head: np.ndarray, n: int) -> MoveGraph:
+    """The :class:`MoveGraph` of the edges ``tail[i] -> head[i]`` over ``n`` cells."""
+    order = np.argsort(tail, kind="stable")
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(tail, minlength=n), out=indptr[1:])
+    return MoveGraph(indptr, np.asarray(head, np.int64)[order])
+
+
+def bfs_distances(graph: MoveGraph, source: int) -> np.ndarray:
+    """Breadth-first search from ``source``: ``[n]`` int64 moves to each cell, ``-1`` where it
+    is not reached (one level per step, each over the frontier's successors only)."""
+    indptr, indices = graph
+    dist = np.full(indptr.size - 1, -1, np.int64)
+    dist[source] = 0
+    frontier, d = np.array([source], np.int64), 0
+    while frontier.size:
+        d += 1
+        starts, counts = indptr[frontier], indptr[frontier + 1] - indptr[frontier]
+        total = int(counts.sum())
+        if total == 0:
+            break
+        first = np.cumsum(counts) - counts  # where each frontier cell's successors begin
+        nxt = indices[np.repeat(starts - first, counts) + np.arange(total)]
+        frontier = np.unique(nxt[dist[nxt] < 0])
+        dist[frontier] = d
+    return dist
+
+
+def reach_graph(available, offsets) -> MoveGraph:
+    """The move graph reversed over flat cell ids (``row * W + col``): an edge
+    ``s + o_a -> s`` for every available move ``a`` of ``s``, so that a breadth-first search
+    from a goal finds the cells that can reach it (:func:`goal_reach_host`).
 
     Args:
       available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
       offsets: the ``A`` move offsets.
     """
-    from scipy.sparse import csr_matrix
-
     available = np.asarray(available, bool)
     _, H, W = available.shape
     tails, heads = [], []
@@ -109,26 +142,24 @@ def reach_graph(available, offsets):
         tails.append(t)
         heads.append(t + dr * W + dc)
     tail, head = np.concatenate(tails), np.concatenate(heads)
-    return csr_matrix((np.ones(tail.size, np.int8), (head, tail)), shape=(H * W, H * W))
+    return move_graph(head, tail, H * W)
 
 
-def goal_reach_host(goals, graph, shape):
-    """:func:`goal_reach` for several goals at once, on the host (scipy's breadth-first search),
-    so that a batched solve does not run the search again in every call: ``(reachable [G, H, W]
-    bool, distance [G, H, W] int32, longest shortest path [G] int32)``, equal to
-    :func:`goal_reach` of each goal's one-hot mask.
+def goal_reach_host(goals, graph: MoveGraph, shape):
+    """:func:`goal_reach` for several goals at once, on the host (breadth-first searches,
+    :func:`bfs_distances`), so that a batched solve does not run the search again in every
+    call: ``(reachable [G, H, W] bool, distance [G, H, W] int32, longest shortest path [G]
+    int32)``, equal to :func:`goal_reach` of each goal's one-hot mask.
 
     Args:
       goals: ``[G, 2]`` goal cells.
       graph: :func:`reach_graph` of the map.
       shape: ``(H, W)``.
     """
-    from scipy.sparse.csgraph import shortest_path
-
     H, W = shape
     goals = np.asarray(goals, np.int64).reshape(-1, 2)
-    d = shortest_path(graph, unweighted=True, indices=goals[:, 0] * W + goals[:, 1])
-    reach = np.isfinite(d)
+    d = np.stack([bfs_distances(graph, int(r * W + c)) for r, c in goals]).reshape(-1, H * W)
+    reach = d >= 0
     dist = np.where(reach, d, 0).astype(np.int32)
     return reach.reshape(-1, H, W), dist.reshape(-1, H, W), dist.max(axis=1).astype(np.int32)
 
@@ -163,8 +194,11 @@ def soft_value_iteration(
     Returns:
       :class:`ValueResult`.
     """
-    chex.assert_rank(reward, 2)
-    chex.assert_equal_shape([reward, goal_mask])
+    if reward.ndim != 2 or reward.shape != goal_mask.shape:
+        raise AssertionError(
+            f"reward {np.shape(reward)} and goal mask {np.shape(goal_mask)}: expected two "
+            "equal [H, W] shapes"
+        )
     if st.horizon is not None:
         v0 = jnp.where(goal_mask, 0.0, NEG).astype(reward.dtype)
         v = jax.lax.fori_loop(

@@ -14,7 +14,8 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.special import gammaln, log_softmax, logsumexp
+
+from rabrl_jax.engine.logsum import logsumexp
 
 __all__ = [
     "Prior",
@@ -103,6 +104,8 @@ class Dirichlet(Prior):
                 f"dirichlet alpha has {a.size} entries but the reward space has "
                 f"{space.num_features} features"
             )
+        from scipy.special import gammaln, log_softmax  # 0.3-0.6 s to import: only here
+
         w = space.weights
         logx = log_softmax(w, axis=1)
         logp = logx @ (a - 1.0) + gammaln(a.sum()) - gammaln(a).sum()
