@@ -114,16 +114,18 @@ def pytest_configure(config):
 
 
 HEAVY_FIRST = (
-    "test_mcmc_warm.py",
-    "test_solver_long_paths.py",
-    "test_mcmc.py",
     "test_mdp.py",
     "test_posterior.py",
-    "test_sweep.py",
+    "test_pipeline.py",
+    "test_posterior_update.py",
+    "test_solver_long_paths.py",
+    "test_mcmc.py",
+    "test_village.py",
+    "test_perception_pipeline.py",
 )
-"""Files that compile the most (tens of CPU seconds each), run first: the two workers take
-whole files (``--dist loadfile``), so a heavy file started last would leave one worker idle
-at the end."""
+"""Files that cost the most (20-65 CPU seconds each in a cold run, ``--compile-report``), run
+first, heaviest first: the two workers take whole files (``--dist loadfile``), so a heavy file
+started last would leave one worker idle at the end."""
 
 
 def pytest_collection_modifyitems(config, items):

@@ -96,8 +96,8 @@ def test_interrupt_after_the_last_result_line_is_not_a_signal_death(tmp_path):
     # (status -2, no message). Now it ends with os._exit after flushing: 0, or 130 if the
     # signal wins the race.
     statuses = []
-    for _ in range(2):
-        proc = _start(["example"], tmp_path)
+    for _ in range(2):  # the smallest example map: the window after the last line is the same
+        proc = _start(["example", "--size", "12"], tmp_path)
         try:
             for line in proc.stdout:
                 if line.startswith("mud"):  # the last row of the example's table
