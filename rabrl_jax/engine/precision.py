@@ -11,21 +11,18 @@ the float32 log-likelihood differs from it by more than the tolerance.
 
 from __future__ import annotations
 
-import functools
 import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rabrl_jax.engine import exact
 from rabrl_jax.engine.mdp import (
     PRECISION_RTOL,
     GridMDP,
     SolverOptions,
-    SolveSpec,
     demo_arrays,
-    demo_log_likelihood_plain,
-    reward_map,
     solver_for,
 )
 
@@ -39,25 +36,27 @@ def relative_error(error, scale) -> float:
     return float(rel.max()) if rel.size else 0.0
 
 
-@functools.partial(jax.jit, static_argnums=(4,))
-def _log_likelihoods(theta, c, arrays, dyn, st: SolveSpec):
-    return demo_log_likelihood_plain(reward_map(dyn.features, theta, c), arrays, dyn, st)
-
-
 def float64_log_likelihoods(mdp: GridMDP, demos, theta, step_cost, options) -> np.ndarray:
     """``[M]`` the per-demonstration log-likelihoods at ``theta = beta w`` ``[D]``, solved in
     float64 (64-bit JAX is switched on for this call only) on the same grid and solver, with
-    the solver's float64 tolerance unless ``options`` sets one."""
+    the solver's float64 tolerance unless ``options`` sets one. It runs as the batched solve
+    does (:func:`rabrl_jax.engine.exact.solve_batch`: bucketed map and demonstrations, the
+    same XLA options, programs kept on disk with the cache on), one vector on one device, so
+    that a new map size or demonstration length inside a bucket compiles nothing."""
     st = mdp.static(options)
     if options is None or options.tol is None:
         st = st._replace(tol=float(solver_for(st).tol[1]))
-    arrays = demo_arrays(mdp, demos)
     with jax.enable_x64(True):
-        dyn = mdp.dynamics._replace(features=np.asarray(mdp.features_np, np.float64))
-        res = _log_likelihoods(
-            np.asarray(theta, np.float64), np.float64(step_cost), arrays, dyn, st
-        )
-        return np.asarray(res.log_likelihood, np.float64)
+        wide = GridMDP(
+            mdp.features_np, mdp.passable_np, mdp.connectivity, slip=mdp.slip,
+            dtype=jnp.float64, resolution=mdp.resolution, origin=mdp.origin,
+        )  # fmt: skip
+        theta = np.asarray(theta, np.float64).reshape(1, -1)
+        batch = exact.solve_batch(
+            wide, demo_arrays(wide, demos), theta, float(step_cost), st, chunk=1,
+            devices=jax.local_devices()[:1], sub_batch=1,
+        )  # fmt: skip
+        return np.asarray(batch.ll[0], np.float64)
 
 
 def warn_if_imprecise(

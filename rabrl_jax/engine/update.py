@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.engine import exact
+from rabrl_jax.engine import exact, programs
 from rabrl_jax.engine.budget import ExecutionSettings
 from rabrl_jax.engine.mdp import (
     GridMDP,
@@ -44,6 +44,7 @@ from rabrl_jax.engine.mdp import (
     reward_map,
 )
 from rabrl_jax.engine.mdp.likelihood import demo_step_terms
+from rabrl_jax.engine.mdp.solver import compiler_options
 
 __all__ = [
     "KEEP_VALUES_BYTES",
@@ -181,9 +182,10 @@ def check_update(post, mdp, options, keep_values) -> SolveState | None:
 
 
 @functools.lru_cache(maxsize=16)
-def _kept_fn(st: SolveSpec):
+def _kept_fn(st: SolveSpec, platform: str):
     """``(thetas [n, D], values [n, G, Hb, Wb], c, arrays, dyn)`` -> ``(ll [n, M],
-    rounding [n, M])`` from kept values (:func:`demo_step_terms` per demonstration)."""
+    rounding [n, M])`` from kept values (:func:`demo_step_terms` per demonstration), compiled
+    with the batched solve's XLA options (:func:`rabrl_jax.engine.mdp.compiler_options`)."""
 
     def fn(thetas, values, c, arrays, dyn):
         def one(theta, vals):
@@ -194,7 +196,7 @@ def _kept_fn(st: SolveSpec):
 
         return jax.vmap(one)(thetas, values)
 
-    return jax.jit(fn)
+    return jax.jit(fn, compiler_options=dict(compiler_options(platform)) or None)
 
 
 def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.ndarray, ...]:
@@ -204,7 +206,9 @@ def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.n
     stack = [state.values[state.goals.index(g)] for g in own]
     stack += [stack[0]] * (bucket(len(stack)) - len(stack))  # one program per goal bucket
     padded, dyn = pad_demo_arrays(arrays), p.mdp.solve_dynamics
-    fn = _kept_fn(p.mdp.solve_spec(p.st))
+    spec, platform = p.mdp.solve_spec(p.st), p.devices[0].platform
+    fn = _kept_fn(spec, platform)
+    name = f"rabrl_jax.engine.update._kept_fn({spec!r}, {platform!r})"
     n, m = thetas.shape[0], len(demos)
     per_row = len(stack) * stack[0][0].nbytes
     rows = bucket(max(1, min(n, _KEPT_CHUNK_BYTES // max(per_row, 1))))
@@ -214,7 +218,8 @@ def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.n
         s1 = min(s0 + rows, n)
         idx = np.minimum(np.arange(s0, s0 + rows), s1 - 1)  # pad with a real row
         vals = np.stack([v[idx] for v in stack], axis=1)
-        out = fn(device_array(thetas[idx], p.mdp.dtype), device_array(vals), c, padded, dyn)
+        args = (device_array(thetas[idx], p.mdp.dtype), device_array(vals), c, padded, dyn)
+        out = programs.cached_call(fn, name, *args)  # read from disk with the cache on
         a, b = jax.device_get(out)
         ll[s0:s1], rnd[s0:s1] = a[: s1 - s0, :m], b[: s1 - s0, :m]
     return ll, rnd
