@@ -276,31 +276,42 @@ def test_goal_reach_host_matches_a_graph_search(connectivity):
         assert d_max[g] == np.max(d[np.isfinite(d)])
     full = mdp.goal_reach(goals)[0]
     assert not full[:, 9:].any() and not full[:, :, 11:].any()
+    kept = mdp.goal_reach(goals)  # the same goals again: the searches kept, read-only
+    assert all(a is b and not a.flags.writeable for a, b in zip(kept, mdp.goal_reach(goals)))
+    np.testing.assert_array_equal(mdp.goal_reach(goals[::-1])[1], kept[1][::-1])
 
 
 @pytest.mark.parametrize("connectivity", [4, 8])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_longest_path_and_bfs_match_a_graph_search(connectivity, seed):
-    """The host breadth-first search (numpy, frontier by frontier) equals scipy's unweighted
-    shortest paths on random maps with walls, and the map's double-sweep estimate of its
+@pytest.mark.parametrize("search", ["whole arrays", "graph search"])
+def test_longest_path_and_bfs_match_a_graph_search(connectivity, seed, search, monkeypatch):
+    """The host breadth-first searches (numpy, all sources at once, level by level; or, for
+    large maps, scipy's graph search) equal scipy's unweighted shortest paths on random maps
+    with walls (a wall as a source reaches nothing), and the map's double-sweep estimate of its
     longest shortest path is scipy's double sweep (no program compiled)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import shortest_path
 
     from rabrl_jax.engine import mdp as M
-    from rabrl_jax.engine.mdp.solver import bfs_distances, move_graph
+    from rabrl_jax.engine.mdp import solver
+    from rabrl_jax.engine.mdp.solver import bfs_distances
+
+    if search == "graph search":
+        monkeypatch.setattr(solver, "BFS_DENSE_CELLS", 0)
 
     rng = np.random.default_rng(seed)
     pas = rng.random((13, 17)) > 0.35
     mdp = rj.GridMDP(np.ones((13, 17, 1)), pas, connectivity)
     tail, head, _ = M.move_edges(pas, mdp.offsets)
     graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(pas.size,) * 2)
-    ours = move_graph(tail, head, pas.size)
-    for source in [0, *np.flatnonzero(pas.ravel())[[0, 5, -1]]]:
+    sources = [0, *np.flatnonzero(pas.ravel())[[0, 5, -1]], *np.flatnonzero(~pas.ravel())[:1]]
+    masks = np.zeros((len(sources), pas.size), bool)
+    masks[np.arange(len(sources)), sources] = True
+    moves = M.reach_graph(M.available_moves(pas, mdp.offsets), mdp.offsets)
+    ours = bfs_distances(moves, masks.reshape(-1, 13, 17)).reshape(len(sources), -1)
+    for g, source in enumerate(sources):
         d = shortest_path(graph, unweighted=True, indices=int(source))
-        np.testing.assert_array_equal(
-            bfs_distances(ours, int(source)), np.where(np.isfinite(d), d, -1)
-        )
+        np.testing.assert_array_equal(ours[g], np.where(np.isfinite(d), d, -1))
     start = int(np.flatnonzero(pas.ravel())[0])
     for _ in range(2):
         d = shortest_path(graph, unweighted=True, indices=start)

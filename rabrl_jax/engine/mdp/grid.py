@@ -33,13 +33,14 @@ from rabrl_jax.engine.mdp.solver import (
     bfs_distances,
     entry_for,
     goal_reach_host,
-    move_graph,
     reach_graph,
 )
 from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
 
 LINE_TORTUOSITY = 4.0
 LINE_MIN_PATH = 100
+REACH_MEMO = 16
+"""Goal sets whose breadth-first searches a map keeps (:meth:`GridMDP.goal_reach`)."""
 """``method="auto"`` picks the line solver (mazes, corridors) for deterministic undiscounted moves
 when the map's longest shortest path (estimated once per map, :attr:`GridMDP.longest_path`) is at
 least ``max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))`` moves, the Jacobi solver otherwise."""
@@ -146,6 +147,7 @@ class GridMDP:
         self._longest = None
         self._solve_dynamics = None
         self._reach_graph = None
+        self._reach_memo = {}
         self.dynamics = Dynamics(
             features=device_array(feats, dtype),
             passable=device_array(pas),
@@ -187,15 +189,25 @@ class GridMDP:
         """The breadth-first search of every goal on :attr:`solve_dynamics`, on the host:
         ``(reachable [G, Hb, Wb] bool, distance [G, Hb, Wb] int32, longest shortest path [G]
         int32)`` (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`; the move graph is
-        built once per map).
+        built once per map, and the searches of the last :data:`REACH_MEMO` goal sets are
+        kept, read-only, for later solves towards the same goals).
 
         Args:
           goals: ``[G, 2]`` goal cells.
         """
+        key = np.asarray(goals, np.int64).tobytes()
+        if key in self._reach_memo:
+            return self._reach_memo[key]
         if self._reach_graph is None:
             avail = np.asarray(self.solve_dynamics.available)
             self._reach_graph = reach_graph(avail, self._offsets)
-        return goal_reach_host(goals, self._reach_graph, self.bucket_shape)
+        out = goal_reach_host(goals, self._reach_graph, self.bucket_shape)
+        for a in out:
+            a.flags.writeable = False  # shared by later calls with the same goals
+        if len(self._reach_memo) >= REACH_MEMO:
+            self._reach_memo.pop(next(iter(self._reach_memo)))
+        self._reach_memo[key] = out
+        return out
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -356,11 +368,12 @@ def _longest_path(passable: np.ndarray, offsets) -> int:
     n = passable.size
     if not passable.any() or n > 1 << 20:  # beyond a million cells: not estimated (Jacobi)
         return 0
-    tail, head, _ = move_edges(passable, offsets)
-    graph = move_graph(tail, head, n)
+    graph = reach_graph(available_moves(passable, offsets), offsets)  # symmetric moves
     start = int(np.flatnonzero(passable.ravel())[0])
     for _ in range(2):
-        d = bfs_distances(graph, start)  # -1: not reached
+        source = np.zeros((1, passable.size), bool)
+        source[0, start] = True
+        d = bfs_distances(graph, source.reshape((1,) + passable.shape)).ravel()  # -1: none
         start = int(np.argmax(d))
     return int(d.max())
 

@@ -90,66 +90,107 @@ def goal_reach(goal_mask: jax.Array, dyn: Dynamics, st: SolveSpec):
 
 
 class MoveGraph(NamedTuple):
-    """A directed graph over flat cell ids in compressed rows: the successors of cell ``u``
-    are ``indices[indptr[u]:indptr[u + 1]]``."""
+    """The moves of a map for host breadth-first searches (:func:`bfs_distances`).
 
-    indptr: np.ndarray
-    indices: np.ndarray
+    Attributes:
+      available: ``[A, H, W]`` bool, move ``a`` is available in cell ``s``.
+      offsets: the ``A`` move offsets ``(d_row, d_col)``, each in ``{-1, 0, 1}``.
+    """
 
-
-def move_graph(tail: np.ndarray, head: np.ndarray, n: int) -> MoveGraph:
-    """The :class:`MoveGraph` of the edges ``tail[i] -> head[i]`` over ``n`` cells."""
-    order = np.argsort(tail, kind="stable")
-    indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(tail, minlength=n), out=indptr[1:])
-    return MoveGraph(indptr, np.asarray(head, np.int64)[order])
+    available: np.ndarray
+    offsets: tuple[tuple[int, int], ...]
 
 
-def bfs_distances(graph: MoveGraph, source: int) -> np.ndarray:
-    """Breadth-first search from ``source``: ``[n]`` int64 moves to each cell, ``-1`` where it
-    is not reached (one level per step, each over the frontier's successors only)."""
-    indptr, indices = graph
-    dist = np.full(indptr.size - 1, -1, np.int64)
-    dist[source] = 0
-    frontier, d = np.array([source], np.int64), 0
-    while frontier.size:
-        d += 1
-        starts, counts = indptr[frontier], indptr[frontier + 1] - indptr[frontier]
-        total = int(counts.sum())
-        if total == 0:
+def bfs_distances(graph: MoveGraph, sources: np.ndarray) -> np.ndarray:
+    """Breadth-first searches towards each source mask: ``[G, H, W]`` int64 moves from each
+    cell to its source cells (0 on them), ``-1`` where none can be reached.
+
+    Cell ``s`` is one move further than the frontier when a move ``a`` available in ``s``
+    enters it (``s + o_a``). All searches advance together, one level per step, over whole
+    ``[G, H, W]`` arrays (the moves as shifted views of a padded copy), so a level costs a
+    few array operations. That is quick on open maps (levels ~ H + W) but a level per cell of
+    the path on a maze: beyond :data:`BFS_DENSE_CELLS` cells, or :data:`BFS_DENSE_LEVELS`
+    ``* (H + W)`` levels, the searches run in scipy's graph search instead (edge by edge; its
+    import costs 0.3-0.5 s, paid only there). On maps whose moves are symmetric (every move
+    between passable cells, as on a grid) the distances to a source are also those from it.
+
+    Args:
+      graph: :class:`MoveGraph`.
+      sources: ``[G, H, W]`` bool.
+    """
+    available, offsets = graph
+    sources = np.asarray(sources, bool)
+    G, (H, W) = sources.shape[0], available.shape[1:]
+    if H * W > BFS_DENSE_CELLS:
+        return _graph_search(graph, sources)
+    dist = np.where(sources, 0, -1).astype(np.int64)
+    padded = np.zeros((G, H + 2, W + 2), bool)
+    padded[:, 1:-1, 1:-1] = sources
+    reached = sources.copy()
+    hit, tmp = np.empty_like(reached), np.empty_like(reached)
+    for level in range(1, H * W + 1):
+        if level > BFS_DENSE_LEVELS * (H + W):
+            return _graph_search(graph, sources)
+        hit[:] = False
+        for a, (dr, dc) in enumerate(offsets):
+            moved = padded[:, 1 + dr : 1 + dr + H, 1 + dc : 1 + dc + W]
+            np.logical_and(moved, available[a], out=tmp)
+            hit |= tmp
+        hit &= ~reached
+        if not hit.any():
             break
-        first = np.cumsum(counts) - counts  # where each frontier cell's successors begin
-        nxt = indices[np.repeat(starts - first, counts) + np.arange(total)]
-        frontier = np.unique(nxt[dist[nxt] < 0])
-        dist[frontier] = d
+        dist[hit] = level
+        reached |= hit
+        padded[:, 1:-1, 1:-1] = hit  # the next level starts from this one's cells only
     return dist
 
 
-def reach_graph(available, offsets) -> MoveGraph:
-    """The move graph reversed over flat cell ids (``row * W + col``): an edge
-    ``s + o_a -> s`` for every available move ``a`` of ``s``, so that a breadth-first search
-    from a goal finds the cells that can reach it (:func:`goal_reach_host`).
+BFS_DENSE_CELLS = 1 << 16
+"""Maps up to this many cells are searched with whole-array levels (:func:`bfs_distances`)."""
 
-    Args:
-      available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
-      offsets: the ``A`` move offsets.
-    """
-    available = np.asarray(available, bool)
-    _, H, W = available.shape
+BFS_DENSE_LEVELS = 4
+"""Whole-array levels allowed per ``H + W`` before a search goes to the graph search."""
+
+
+def _graph_search(graph: MoveGraph, sources: np.ndarray) -> np.ndarray:
+    """:func:`bfs_distances` by scipy's unweighted shortest paths on the reversed move graph
+    (edges ``s + o_a -> s``), one search per source mask."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    available, offsets = graph
+    G, H, W = sources.shape
     tails, heads = [], []
     for a, (dr, dc) in enumerate(offsets):
         t = np.flatnonzero(available[a])
         tails.append(t)
         heads.append(t + dr * W + dc)
     tail, head = np.concatenate(tails), np.concatenate(heads)
-    return move_graph(head, tail, H * W)
+    rev = csr_matrix((np.ones(tail.size, np.int8), (head, tail)), shape=(H * W, H * W))
+    out = np.full((G, H * W), -1, np.int64)
+    for g in range(G):
+        cells = np.flatnonzero(sources[g].ravel())
+        if cells.size:
+            d = shortest_path(rev, unweighted=True, indices=cells).min(axis=0)
+            out[g] = np.where(np.isfinite(d), d, -1)
+    return out.reshape(G, H, W)
+
+
+def reach_graph(available, offsets) -> MoveGraph:
+    """The moves of :class:`Dynamics` on the host, for :func:`goal_reach_host`.
+
+    Args:
+      available: ``[A, H, W]`` bool, the moves of :class:`Dynamics`.
+      offsets: the ``A`` move offsets.
+    """
+    return MoveGraph(np.asarray(available, bool), tuple(tuple(o) for o in offsets))
 
 
 def goal_reach_host(goals, graph: MoveGraph, shape):
-    """:func:`goal_reach` for several goals at once, on the host (breadth-first searches,
-    :func:`bfs_distances`), so that a batched solve does not run the search again in every
-    call: ``(reachable [G, H, W] bool, distance [G, H, W] int32, longest shortest path [G]
-    int32)``, equal to :func:`goal_reach` of each goal's one-hot mask.
+    """:func:`goal_reach` for several goals at once, on the host (:func:`bfs_distances`), so
+    that a batched solve does not run the search again in every call: ``(reachable [G, H, W]
+    bool, distance [G, H, W] int32, longest shortest path [G] int32)``, equal to
+    :func:`goal_reach` of each goal's one-hot mask.
 
     Args:
       goals: ``[G, 2]`` goal cells.
@@ -158,10 +199,12 @@ def goal_reach_host(goals, graph: MoveGraph, shape):
     """
     H, W = shape
     goals = np.asarray(goals, np.int64).reshape(-1, 2)
-    d = np.stack([bfs_distances(graph, int(r * W + c)) for r, c in goals]).reshape(-1, H * W)
+    masks = np.zeros((goals.shape[0], H, W), bool)
+    masks[np.arange(goals.shape[0]), goals[:, 0], goals[:, 1]] = True
+    d = bfs_distances(graph, masks)
     reach = d >= 0
     dist = np.where(reach, d, 0).astype(np.int32)
-    return reach.reshape(-1, H, W), dist.reshape(-1, H, W), dist.max(axis=1).astype(np.int32)
+    return reach, dist, dist.reshape(dist.shape[0], -1).max(axis=1).astype(np.int32)
 
 
 def soft_value_iteration(
