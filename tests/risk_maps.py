@@ -49,13 +49,6 @@ def two_route_map():
 SUPPORT = (np.array([[0.0, 0.0], [0.0, -4.0]]), np.array([0.9, 0.1]))
 
 
-# Two weight vectors: mud is as good as asphalt (p = 0.9) or much worse (w_mud = -4, p = 0.1).
-# With reference 0 and c_min 1: asphalt costs 1, mud 1 or 5. Short route: 5 mud + 1 asphalt
-# cell entered = 6 or 26; long route: 10 under both. CVaR_a(short) = (2.6 + 6 (a - 0.1)) / a
-# for a >= 0.1 (26 below), = 10 at a = 0.5: the long route wins below 0.5, the short above.
-SUPPORT = (np.array([[0.0, 0.0], [0.0, -4.0]]), np.array([0.9, 0.1]))
-
-
 def brute_cost(feat, w, path, ref, move_cost="entered"):
     """Plain loop: sum over moves of length * cost(cell entered) (or the endpoint mean)."""
     total = 0.0

@@ -68,6 +68,18 @@ def simple_paths(pas, start, goal, offsets):
     return out
 
 
+def _entered_costs(feat, w, paths, ref):
+    """``[P, K]``: :func:`risk_maps.brute_cost` of every path under every weight vector, from
+    a table of each cell's cost per vector (``max(ref - phi . w, 0) + 1``, ``[H, W, K]``)."""
+    cell = np.maximum(ref - feat @ w.T, 0.0) + 1.0
+    out = np.empty((len(paths), len(w)))
+    for i, q in enumerate(paths):
+        q = np.asarray(q)
+        length = np.hypot(*np.diff(q, axis=0).T)  # [T]
+        out[i] = length @ cell[q[1:, 0], q[1:, 1]]  # each move: length x cost(cell entered)
+    return out
+
+
 @pytest.mark.parametrize(
     "seed", [0, 1, pytest.param(2, marks=pytest.mark.slow), 3]
 )  # 2: one-hot features and the default reference, as seed 0
@@ -87,7 +99,10 @@ def test_brute_force_over_all_simple_paths(seed):
     paths = simple_paths(mdp.passable_np, (0, 0), (H - 1, W - 1), mdp.offsets)
     assert len(paths) == 2922
     r_ref = cvar_plan(mdp, (w, p), (0, 0), (H - 1, W - 1), reference=ref).reference
-    C = np.array([[brute_cost(feat, wk, q, r_ref) for wk in w] for q in paths])  # [P, K]
+    C = _entered_costs(feat, w, paths, r_ref)  # [P, K]
+    for q in paths[:: len(paths) // 7]:  # the plain loop of risk_maps on some of the paths
+        want = [brute_cost(feat, wk, q, r_ref) for wk in w]
+        np.testing.assert_allclose(_entered_costs(feat, w, [q], r_ref)[0], want, rtol=1e-12)
     mean = C @ p  # [P]
     for alpha in (0.1, 0.5, 1.0):
         tail = np.array([cvar(c, p, alpha) for c in C])  # [P], shared by both lam
