@@ -29,7 +29,7 @@ from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,
-    goal_log_policies,
+    goal_policies_on_buckets,
     path_log_likelihoods,
     sample_paths,
 )
@@ -187,17 +187,15 @@ def suggest_demonstrations(
     feats = _scored_features(features, epsilon, h_now, mdp.num_features)
 
     st = mdp.static()
-    thetas = jnp.asarray(b * sup.weights, mdp.dtype)
+    thetas = b * sup.weights
     results: list[Query | None] = [None] * len(cand)
     goals = []
     for _, g in cand:
         if g not in goals:
             goals.append(g)
     for g in goals:
-        logpi, conv, values = goal_log_policies(
-            thetas, jnp.asarray(c, mdp.dtype), jnp.asarray(g, jnp.int32), mdp.dynamics, st
-        )
-        values = np.asarray(values)
+        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st)
+        logpi = jax.device_put(logpi)  # sampled from once per candidate
         if not bool(np.all(np.asarray(conv))):
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",

@@ -13,16 +13,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rabrl_jax.engine import programs
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, goal_masks, reward_map
-from rabrl_jax.engine.mdp.solver import soft_value_iteration
+from rabrl_jax.engine.mdp.grid import GridMDP, bucket, goal_masks, reward_map
+from rabrl_jax.engine.mdp.solver import compiler_options, soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
 from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
 
 __all__ = [
     "UNREACHABLE",
     "goal_log_policies",
+    "goal_policies_on_buckets",
     "path_log_likelihoods",
     "sample_paths",
     "simulate_demonstration",
@@ -53,6 +55,44 @@ def goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
         return lp, vals.converged, vals.values
 
     return jax.vmap(one)(thetas)
+
+
+@functools.lru_cache(maxsize=16)
+def _bucketed_policies(st: SolveSpec, platform: str):
+    """:func:`goal_log_policies` for ``st``, jitted with the batched solve's XLA options."""
+
+    def fn(thetas, c, goal, dyn):
+        return goal_log_policies.__wrapped__(thetas, c, goal, dyn, st)
+
+    return jax.jit(fn, compiler_options=dict(compiler_options(platform)) or None)
+
+
+def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
+    """:func:`goal_log_policies` as the batched posterior solves: on the bucketed map
+    (:attr:`GridMDP.solve_dynamics`, padding cells unreachable, results cropped), the vectors
+    padded to a bucketed count with copies of the last one, the batched solve's XLA options,
+    and with the compilation cache on its program read from disk
+    (:mod:`rabrl_jax.engine.programs`): a new support size or map size inside a bucket
+    compiles nothing.
+
+    Args:
+      thetas: ``[K, D]`` scaled weight vectors ``beta w``.
+      c: the step cost.
+      goal: ``(row, col)``.
+      st: :meth:`GridMDP.static` of the solve.
+
+    Returns:
+      ``(log_pi [K, A, H, W], converged [K], values [K, H, W])`` as host arrays.
+    """
+    thetas = np.asarray(thetas, mdp.dtype)
+    K, (H, W) = thetas.shape[0], mdp.shape
+    padded = thetas[np.minimum(np.arange(bucket(K)), K - 1)]
+    spec, platform = mdp.solve_spec(st), jax.devices()[0].platform
+    args = (padded, np.asarray(c, mdp.dtype), np.asarray(goal, np.int32), mdp.solve_dynamics)
+    name = f"rabrl_jax.engine.mdp.simulate.goal_log_policies({spec!r}, {platform!r})"
+    out = programs.cached_call(_bucketed_policies(spec, platform), name, *args)
+    logpi, conv, values = jax.device_get(out)
+    return logpi[:K, :, :H, :W], conv[:K], values[:K, :H, :W]
 
 
 @functools.partial(jax.jit, static_argnums=(6, 7))
@@ -154,13 +194,7 @@ def simulate_demonstration(
     H, W = mdp.shape
     T = 4 * (H + W) if max_steps is None else int(max_steps)
     st = mdp.static()
-    logpi, _, values = goal_log_policies(
-        jnp.asarray(b * w[None], mdp.dtype),
-        jnp.asarray(c, mdp.dtype),
-        jnp.asarray(g, jnp.int32),
-        mdp.dynamics,
-        st,
-    )
+    logpi, _, values = goal_policies_on_buckets(mdp, b * w[None], c, g, st)
     if float(values[0, s[0], s[1]]) <= UNREACHABLE:
         raise ValueError(f"the goal {g} cannot be reached from {s}")
     offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
