@@ -17,6 +17,10 @@ that does not match (damaged, truncated) is removed and counted as a miss: the p
 compiled again, the run goes on. JAX's own cache key covers the program, the jax/jaxlib
 versions, the backend and the compile options, so an entry from another version is never
 used.
+
+JAX's key is the lowered program, so a process must still trace and lower a solver to find
+it; with the cache on, :mod:`rabrl_jax.engine.programs` also keeps the solve programs whole in
+the ``programs`` subfolder, read back without tracing.
 """
 
 from __future__ import annotations
