@@ -8,7 +8,7 @@ argument structure, in ``<cache folder>/programs``, under a key of everything th
 them: the program's name (the solve's static description, compiler options and devices), the
 structure, shapes and dtypes of its arguments, the jax/jaxlib versions, the backend and its
 devices, the host CPU, the JAX settings that change a trace (x64, matmul precision, dtype
-promotion), ``XLA_FLAGS`` and a hash of the library's source. A warm process reads the entry
+promotion), ``XLA_FLAGS`` and a hash of the engine's source. A warm process reads the entry
 and calls it: no trace, no lowering.
 
 An entry is written only after a fresh compile (never from a program JAX read back from its
@@ -201,8 +201,10 @@ def _host_cpu() -> str:
 
 
 def _source_hash() -> str:
-    """SHA-256 of every ``.py`` file of the installed ``rabrl_jax`` (path and contents)."""
-    root = Path(__file__).resolve().parent.parent
+    """SHA-256 of every ``.py`` file of ``rabrl_jax.engine`` (path and contents): the solve
+    programs are traced from the engine alone, so editing the CLI, nav or the tests keeps
+    them."""
+    root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
