@@ -11,9 +11,12 @@ or ``-p no:cacheprovider`` (or deleting ``.pytest_cache``) gives a cold run.
 XLA compiles the tests' programs for a short compile (:data:`FAST_COMPILE_FLAGS`, added to
 ``XLA_FLAGS`` for this process and the subprocesses it starts): without LLVM's optimisation
 passes (``--xla_backend_optimization_level=0``) and with XLA:CPU's elemental emitters instead
-of its fusion emitters (``--xla_cpu_use_fusion_emitters=false``). The suite is compile-bound
-(thousands of small programs that run for milliseconds): the first flag cuts the default
-suite's CPU time by about a quarter, the second about halves what the compiles still cost
+of its fusion emitters (``--xla_cpu_use_fusion_emitters=false``), and each program's machine
+code generated in one piece (``--xla_cpu_parallel_codegen_split_count=1``, not split into
+modules compiled on several threads: the two workers already keep both cores busy). The suite
+is compile-bound (thousands of small programs that run for milliseconds): the first flag cuts
+the default suite's CPU time by about a quarter, the second about halves what the compiles
+still cost, the third another 6-13 % of a compile-heavy file's CPU
 (docs/benchmarks.md). XLA's HLO passes (fusion, simplification) still run, so the programs
 compute the same thing; the elemental emitters may round a reduction differently in programs
 of different shapes, so the few checks of bit-equality across shapes allow a few ulps in this
@@ -27,6 +30,7 @@ import time
 FAST_COMPILE_FLAGS = {
     "--xla_backend_optimization_level": "0",
     "--xla_cpu_use_fusion_emitters": "false",
+    "--xla_cpu_parallel_codegen_split_count": "1",
 }
 """XLA flags of the default test run (a flag the user set in ``XLA_FLAGS`` is kept)."""
 
