@@ -58,9 +58,11 @@ def main(argv: list[str] | None = None) -> int:
         "--drives", action="store_true",
         help="only USSL per frame on every drive of benchmarks/perception_drives.py",
     )  # fmt: skip
+    p.add_argument("--only", default=None, help="with --drives: comma-separated drive indices")
     args = p.parse_args(argv)
     if args.drives:
-        return _bench_drives(args.ussl_frames)
+        only = None if args.only is None else [int(i) for i in args.only.split(",")]
+        return _bench_drives(args.ussl_frames, only)
     w, h = (int(v) for v in args.size.lower().split("x"))
 
     print(
@@ -105,6 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def previous_bag():
+    """The previous bag default: :data:`BAG_USSL` with the label merge (``label_z = 2``)
+    instead of the component clustering."""
+    from dataclasses import replace
+
+    from rabrl_jax.experiments.pipeline.config import BAG_USSL
+
+    return replace(BAG_USSL, cluster_z=None, label_z=2.0)
+
+
 def _bench_ussl(scene, poses, n: int) -> None:
     """USSL ms per frame: the bag path's settings against the source's rule."""
     from dataclasses import replace
@@ -130,10 +142,10 @@ def _bench_ussl(scene, poses, n: int) -> None:
     print(f"ussl bag default / concat features: {best['bag default'] / best['concat feats']:.2f}x")
 
 
-def _bench_drives(n: int) -> int:
-    """USSL ms per frame on the first ``n`` frames of every evaluation drive: the bag
-    default against the same settings with the concatenated Lab features, interleaved,
-    best of two each."""
+def _bench_drives(n: int, only: list[int] | None = None) -> int:
+    """USSL ms per frame on the first ``n`` frames of every evaluation drive (or those in
+    ``only``): the bag default against the previous bag default (:func:`previous_bag`),
+    interleaved, best of two each."""
     from dataclasses import replace
 
     from perception.ussl import fit_stream
@@ -145,18 +157,21 @@ def _bench_drives(n: int) -> int:
     print(f"machine: {platform.platform()}, cpu_count={os.cpu_count()}")
     worst = 0.0
     for k, spec in enumerate(pd.SUITE):
+        if only is not None and k not in only:
+            continue
         frames = list(pd.render_suite_drive(replace(spec, frames=n))[0])
-        runs = (("concat", replace(BAG_USSL, features="concat")), ("default", BAG_USSL))
+        runs = (("previous", previous_bag()), ("default", BAG_USSL))
         times: dict[str, float] = {}
         for name, cfg in runs * 2:
             t0 = time.perf_counter()
             fit_stream(frames, cfg)
             ms = 1000 * (time.perf_counter() - t0) / n
             times[name] = min(times.get(name, np.inf), ms)
-        ratio = times["default"] / times["concat"]
+        ratio = times["default"] / times["previous"]
         worst = max(worst, ratio)
         print(
-            f"{k:2d} {spec.name:18s} {spec.size[0]}x{spec.size[1]}: concat {times['concat']:6.1f}"
+            f"{k:2d} {spec.name:18s} {spec.size[0]}x{spec.size[1]}: previous "
+            f"{times['previous']:6.1f}"
             f" ms/frame, bag default {times['default']:6.1f} ms/frame, {ratio:.2f}x",
             flush=True,
         )

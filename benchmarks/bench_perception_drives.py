@@ -21,6 +21,7 @@ mean and worst terrain, and the mean time per frame of the bag run, are printed 
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|unseen|
         chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
+        [--purity P] [--adopt-within D] [--adopt-mapped yes|no]
 """
 
 from __future__ import annotations
@@ -142,6 +143,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", default=None, help="comma-separated drive indices")
     p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
     p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
+    p.add_argument("--adopt-within", type=float, default=None, help="adopt_within (default: bag's)")
+    p.add_argument("--adopt-mapped", choices=("yes", "no"), default=None)
     args = p.parse_args(argv)
     sets = dict(GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH)
     drives = sets[args.set]
@@ -153,9 +156,14 @@ def main(argv=None) -> int:
         cfg = replace(cfg, ussl=replace(cfg.ussl, **over))
     if args.purity is not None:
         cfg = replace(cfg, min_purity=args.purity)
+    if args.adopt_within is not None:
+        cfg = replace(cfg, adopt_within=args.adopt_within)
+    if args.adopt_mapped is not None:
+        cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
     print(
         f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
-        f"min_purity={cfg.min_purity}"
+        f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
+        f"adopt_mapped={cfg.adopt_mapped}"
     )
     rows = []
     for spec in drives:

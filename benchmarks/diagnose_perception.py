@@ -16,6 +16,7 @@ For drive ``K`` of :mod:`perception_drives`, with the bag path's USSL settings:
    this is low, refinement is not what fails.
 
     python benchmarks/diagnose_perception.py K [--frames N] [--features concat|invariant]
+        [--ussl key=value ...]
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -128,12 +130,14 @@ def main(argv=None) -> int:
     p.add_argument("drive", type=int)
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--features", choices=("concat", "invariant"), default=BAG_USSL.features)
+    p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
     args = p.parse_args(argv)
     spec = replace(pd.SUITE[args.drive], frames=args.frames)
     images, poses, cam, world, truth = pd.render_suite_drive(spec)
     names = list(world.names) + ["sky"]
     k_t = len(world.names)
-    cfg = replace(BAG_USSL, features=args.features)
+    over = {k: yaml.safe_load(v) for k, v in (it.split("=", 1) for it in args.ussl or [])}
+    cfg = replace(BAG_USSL, features=args.features, **over)
     extra = (ColourTextureFeatures(), InvariantFeatures())
     model, graph, segs, comp, mf = _fit(images, truth, k_t, cfg, extra)
     q = comp.shape[0]

@@ -181,6 +181,7 @@ def refine_labels(
     min_evidence: float = 0.0,
     adopt_within: float | None = None,
     distance=None,
+    adopt_mapped: bool = True,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -207,7 +208,10 @@ def refine_labels(
        mapped on enough evidence; a weak label whose nearest prototype ``j`` lies within
        ``d(f_m, proto_j) <= adopt_within`` (``distance``, Euclidean by default) takes
        terrain ``j`` (``adopted``). A weak label no prototype is near keeps what its
-       evidence gave (mapped, split or discarded; unmapped without evidence).
+       evidence gave (mapped, split or discarded; unmapped without evidence). With
+       ``adopt_mapped=False`` only weak labels that step 5-6 left unmapped (no evidence,
+       split or discarded) are adopted: a weak label whose evidence agrees with itself
+       keeps its terrain; one whose evidence says nothing takes the features' terrain.
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -222,6 +226,7 @@ def refine_labels(
         adopt_within: Distance within which a weak label takes the nearest terrain
             prototype (step 7); None: no adoption.
         distance: ``d(a, b)`` of feature vectors along the last axis, broadcasting.
+        adopt_mapped: Whether weak labels mapped on their own evidence are adopted too.
 
     Returns:
         The :class:`Refinement`.
@@ -247,9 +252,11 @@ def refine_labels(
     adopted = np.zeros(m, dtype=bool)
     if adopt_within is not None:
         weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
+        strong = keep & ~weak
         adopted, target = _adopt(
-            e, features, keep & ~weak, assignment, weak, adopt_within, distance
-        )
+            e, features, strong, assignment, weak if adopt_mapped else weak & ~keep,
+            adopt_within, distance,
+        )  # fmt: skip
         assignment = np.where(adopted, target, assignment)
         keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
 
@@ -308,8 +315,8 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance):
     labels mapped to it) lies within ``within``."""
     if features is None:
         raise ValueError("adopt_within needs the labels' features")
-    if not (np.isfinite(within) and within >= 0):
-        raise ValueError(f"adopt_within must be finite and >= 0, got {within}")
+    if np.isnan(within) or within < 0:
+        raise ValueError(f"adopt_within must be >= 0 (inf: the nearest prototype), got {within}")
     f = np.asarray(features, dtype=float)
     if f.ndim != 2 or f.shape[0] != e.shape[0] or not np.all(np.isfinite(f)):
         raise ValueError(f"features must be finite [M={e.shape[0]}, F], got shape {f.shape}")

@@ -311,3 +311,15 @@ def test_weak_labels_adopt_the_nearest_terrain_prototype_within_reach():
         assert l1.assignment[5] == want
     with pytest.raises(ValueError, match="needs the labels' features"):
         refine_labels(ev, 0.8, min_evidence=1.0, adopt_within=2.0)
+    # within inf: every weak label takes its nearest prototype (L3, L4 too; L4 lies as far
+    # from both, the lower index wins); with adopt_mapped=False the weak L2 and L4, mapped
+    # on their own evidence, keep terrain 1
+    ri = refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf)
+    assert ri.assignment.tolist() == [0, 1, 0, 0, 0, 1] and ri.unmapped_labels.size == 0
+    rk = refine_labels(
+        ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf, adopt_mapped=False
+    )
+    assert rk.assignment.tolist() == [0, 1, 1, 0, 1, 1]
+    assert rk.adopted.tolist() == [False, False, False, True, False, True]
+    with pytest.raises(ValueError, match="adopt_within"):
+        refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.nan)

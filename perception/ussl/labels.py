@@ -8,8 +8,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.cluster.hierarchy import linkage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 
 def prune_edges(
@@ -291,6 +293,107 @@ def seed_components(
         g_feat.append(proto[c].copy())
         g_size.append(float(size[c]))
     return group[comp]
+
+
+def history_cut(heights: np.ndarray, history: np.ndarray, z: float) -> int:
+    """How many merges of a dendrogram pass the history test.
+
+    Merge ``i`` (height ``h_i``, in increasing order) passes while ``h_i <= m_i + z sd_i``,
+    ``m_i`` and ``sd_i`` the mean and standard deviation of the history: the initial
+    values (the items' nearest-neighbour distances, as (4.15)) and the heights of the merges
+    before it ((4.18)); the first merge that fails and all after it are refused.
+
+    Args:
+        heights: ``[n - 1]`` non-decreasing merge heights.
+        history: ``[k >= 1]`` initial history.
+        z: Standard deviations of the test (>= 0).
+
+    Returns:
+        The number of merges kept, ``0 .. n - 1``.
+    """
+    h = np.asarray(heights, dtype=float).ravel()
+    h0 = np.asarray(history, dtype=float).ravel()
+    if h0.size == 0 or h.size == 0:
+        return 0
+    c = h0.size + np.arange(h.size)
+    s = h0.sum() + np.concatenate([[0.0], np.cumsum(h)[:-1]])
+    s2 = (h0 * h0).sum() + np.concatenate([[0.0], np.cumsum(h * h)[:-1]])
+    m = s / c
+    sd = np.sqrt(np.maximum(s2 / c - m * m, 0.0))
+    bad = np.flatnonzero(h > m + float(z) * sd)
+    return int(bad[0]) if bad.size else int(h.size)
+
+
+def cluster_components(
+    features: np.ndarray,
+    sizes: np.ndarray,
+    component: np.ndarray,
+    z: float = 3.0,
+    scale: np.ndarray | None = None,
+    max_items: int = 4000,
+) -> np.ndarray:
+    """Group components by average linkage of their prototypes, cut by the history test.
+
+    Each component ``c`` has the size-weighted prototype ``mu_c`` of its local models; in
+    the metric ``d(x, y) = sqrt(sum_k s_k (x_k - y_k)^2)`` (``scale`` ``s``, e.g. the
+    column weights of the within-component block variances) the prototypes are clustered
+    by average linkage (the distance of two groups is the mean distance of their members),
+    and the merges are kept in order of height while each passes :func:`history_cut`
+    (history: every prototype's nearest-neighbour distance, then the heights kept). Two
+    groups of one terrain join at about the distance of neighbouring prototypes; two
+    terrains at a height far out in that history. A component links to the rest only
+    through its features, so no single local model decides a join. Only the ``max_items``
+    largest components are clustered (the linkage needs their pairwise distances); each
+    other one joins the group of the nearest clustered prototype.
+
+    Args:
+        features: ``[Q, F]`` local-model features.
+        sizes: ``[Q]`` positive pixel counts.
+        component: ``[Q]`` int component of each local model.
+        z: Standard deviations of the history test.
+        scale: ``[F]`` non-negative column weights (default: all 1).
+        max_items: Most components clustered by linkage (>= 2).
+
+    Returns:
+        ``[Q]`` int64 group of each local model, consecutive from 0.
+    """
+    f, w, comp = _check_groups(features, sizes, component, z, "component")
+    if int(max_items) < 2:
+        raise ValueError(f"max_items must be >= 2, got {max_items}")
+    sc = np.ones(f.shape[1]) if scale is None else np.asarray(scale, dtype=float).ravel()
+    if sc.shape != (f.shape[1],) or np.any(sc < 0) or not np.all(np.isfinite(sc)):
+        raise ValueError(f"scale must be [F={f.shape[1]}] finite and >= 0, got {sc.shape}")
+    _, comp = np.unique(comp, return_inverse=True)
+    if comp.size == 0:
+        return comp.astype(np.int64)
+    n = int(comp.max()) + 1
+    size = np.bincount(comp, weights=w, minlength=n)
+    proto = (
+        np.stack(
+            [np.bincount(comp, weights=w * f[:, j], minlength=n) for j in range(f.shape[1])], 1
+        )
+        / size[:, None]
+    )
+    x = proto * np.sqrt(sc)[None]
+    top = np.sort(np.argsort(-size, kind="stable")[: int(max_items)])
+    group = np.arange(n)
+    if top.size >= 3:
+        xt = x[top]
+        nn = cKDTree(xt).query(xt, k=2)[0][:, 1]
+        tree = linkage(xt, "average")
+        parent = np.arange(2 * top.size - 1)
+        for i in range(history_cut(tree[:, 2], nn, z)):
+            a, b = int(tree[i, 0]), int(tree[i, 1])
+            parent[a] = parent[b] = top.size + i
+        root = np.arange(2 * top.size - 1)
+        for i in range(2 * top.size - 2, -1, -1):  # parents come after children
+            root[i] = root[parent[i]] if parent[i] != i else i
+        group[top] = root[: top.size]
+    rest = np.setdiff1d(np.arange(n), top)
+    if rest.size:
+        group[rest] = group[top[cKDTree(x[top]).query(x[rest])[1]]]
+    _, group = np.unique(group, return_inverse=True)
+    return group[comp].astype(np.int64)
 
 
 class GlobalGraph(NamedTuple):

@@ -17,11 +17,13 @@ from perception.ussl.features import (
     ColourTextureFeatures,
     FeatureExtractor,
     InvariantFeatures,
+    _column_weights,
     feature_distance,
 )
 from perception.ussl.labels import (
     GlobalGraph,
     block_variances,
+    cluster_components,
     global_labels,
     merge_labels,
     seed_components,
@@ -62,6 +64,10 @@ class USSLConfig:
         seed_z: When set, the components are grouped largest first, each joining the
             nearest group only within the chains' own spread at this many standard
             deviations, before small labels are folded (see :func:`seed_components`).
+        cluster_z: When set, the components are grouped by average linkage of their
+            prototypes (each block scaled by its within-component variance), the merges
+            kept while they pass the history test at this many standard deviations,
+            before small labels are folded (see :func:`cluster_components`).
     """
 
     n_segments: int = 150
@@ -77,6 +83,7 @@ class USSLConfig:
     features: str = "concat"
     label_z: float | None = None
     seed_z: float | None = None
+    cluster_z: float | None = None
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
@@ -91,7 +98,7 @@ class USSLConfig:
             raise ValueError(
                 f"features must be 'concat', 'blocks' or 'invariant', got {self.features!r}"
             )
-        for name in ("label_z", "seed_z"):
+        for name in ("label_z", "seed_z", "cluster_z"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or finite and >= 0, got {v}")
@@ -351,6 +358,9 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
         within = _label_metric(ext, local, comp)
         dist = getattr(within, "distance", None)
         comp = seed_components(local.features, local.sizes, comp, config.seed_z, dist)
+    if config.cluster_z is not None:
+        scale = _column_scale(ext, local, comp)
+        comp = cluster_components(local.features, local.sizes, comp, config.cluster_z, scale)
     n_c = int(comp.max()) + 1
     size, feat = _weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
@@ -368,6 +378,17 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
             local.features, local.sizes, label_of_model, config.label_z, dist
         )
     return GlobalGraph(edges.astype(np.int64), weights, kept, comp, label_of_model), ext
+
+
+def _column_scale(ext, local: LocalModels, labels: np.ndarray):
+    """``[F]`` column weights of the block-scaled distance with the within-label block
+    variances (:func:`_label_metric`); all 1 for an extractor without blocks."""
+    if not hasattr(ext, "blocks"):
+        return None
+    blocks = ext.blocks()
+    v = block_variances(local.features, local.sizes, labels, blocks)
+    w = _column_weights(blocks, v)
+    return np.pad(w, (0, local.features.shape[1] - w.shape[0]))
 
 
 def _label_metric(ext, local: LocalModels, labels: np.ndarray):

@@ -249,6 +249,7 @@ def refine_options(cfg: PipelineConfig, model) -> dict:
             features=model.features,
             min_evidence=cfg.min_evidence,
             adopt_within=cfg.adopt_within,
+            adopt_mapped=cfg.adopt_mapped,
             distance=getattr(model.extractor, "distance", None),
         )
     return opts

@@ -55,7 +55,9 @@ class PipelineConfig:
         min_evidence: Evidence (trajectory states) below which a label is weak.
         adopt_within: A weak label takes the nearest terrain prototype within this
             feature distance (:func:`perception.refine.refine_labels`, step 7); None: no
-            adoption (the source's rule).
+            adoption (the source's rule); ``inf``: the nearest prototype.
+        adopt_mapped: Whether weak labels mapped on their own evidence are adopted too
+            (False: only those left unmapped, split or discarded).
     """
 
     frames: int = 80
@@ -73,6 +75,7 @@ class PipelineConfig:
     alpha: float = 0.1
     min_evidence: float = 0.0
     adopt_within: float | None = None
+    adopt_mapped: bool = True
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -106,7 +109,7 @@ def default_config(small: bool = False) -> PipelineConfig:
     return PipelineConfig()
 
 
-BAG_USSL = USSLConfig(merge_rule="history", majority=True, label_z=2.0, features="invariant")
+BAG_USSL = USSLConfig(merge_rule="history", majority=True, features="invariant", cluster_z=3.0)
 """USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
 
 Superpixels are described by features a change of exposure does not move
@@ -117,12 +120,13 @@ Local models merge only when the pair's similarity is not significantly below ei
 cluster's own history (``merge_rule="history"``: no looser-of-two threshold, no slack),
 local models of overlapping windows join only through edges holding the majority of the
 shared pixels at both ends (``majority``), so one mixed local model cannot fuse two
-terrains, and global labels whose prototypes lie within their own members' spread merge,
-each feature block compared on its within-label scale (``label_z``,
-:func:`perception.ussl.labels.merge_labels`). Chosen on the tuning half of
+terrains, and the components of that graph are grouped by their features alone: average
+linkage of their prototypes, each block on its within-component scale, merges kept while
+each passes the history test at 3 standard deviations (``cluster_z``,
+:func:`perception.ussl.labels.cluster_components`). Chosen on drives 0-12 of
 ``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on its
-held-out half in ``docs/rosbags.md``. The rendered experiment keeps the source's rules
-(:class:`USSLConfig` defaults), the settings its published ranking comes from."""
+held-out drives 13-16 in ``docs/rosbags.md``. The rendered experiment keeps the source's
+rules (:class:`USSLConfig` defaults), the settings its published ranking comes from."""
 
 BAG_MIN_PURITY = 0.67
 """Evidence purity a label needs to be mapped to a terrain on the bag path (two thirds of
@@ -133,16 +137,19 @@ BAG_MIN_EVIDENCE = 1.0
 """Evidence below which a label is weak on the bag path: less than one trajectory state's
 worth (a label beside the route that only touches a demonstration's cells)."""
 
-BAG_ADOPT_WITHIN = 2.0
-"""A weak label takes the nearest terrain prototype within this distance on the bag path:
-two within-label standard deviations of the block-scaled feature distance
-(:class:`perception.ussl.features.BlockScaled`, whose within-label RMS is 1)."""
+BAG_ADOPT_WITHIN = float("inf")
+"""A weak label left unmapped takes the nearest terrain prototype on the bag path, however
+far (:data:`BAG_ADOPT_MAPPED`: only labels whose evidence gave no terrain)."""
+
+BAG_ADOPT_MAPPED = False
+"""On the bag path a weak label mapped on its own evidence keeps that terrain; only weak
+labels left unmapped (no evidence, evidence split or noisy) take the features' terrain."""
 
 
 def bag_config(small: bool = False) -> PipelineConfig:
     """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
-    :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE` and :data:`BAG_ADOPT_WITHIN` (the
-    ``small`` settings for tests are left as they are)."""
+    :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN` and
+    :data:`BAG_ADOPT_MAPPED` (the ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
     if small:
         return cfg
@@ -152,4 +159,5 @@ def bag_config(small: bool = False) -> PipelineConfig:
         min_purity=BAG_MIN_PURITY,
         min_evidence=BAG_MIN_EVIDENCE,
         adopt_within=BAG_ADOPT_WITHIN,
+        adopt_mapped=BAG_ADOPT_MAPPED,
     )
