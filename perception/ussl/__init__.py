@@ -32,6 +32,9 @@ A stream-based segmenter that learns the number of labels itself:
    (``scipy.sparse.csgraph.connected_components``) is one global label, whose feature
    vector is the pixel-weighted mean of its local models'. Labels covering less than
    ``min_label_fraction`` of the pixels are folded into the nearest remaining label. With
+   ``cluster_z`` (beyond the source), the components are first grouped by average linkage
+   of their prototypes, each block on its within-component scale, the merges kept while
+   they pass the history test (:func:`cluster_components`, :func:`history_cut`). With
    ``label_z`` (beyond the source), each feature block is scaled by its within-label
    variance (:class:`BlockScaled`, :func:`block_variances`) and labels whose prototypes lie
    within their own members' spread merge (:func:`merge_labels`).
