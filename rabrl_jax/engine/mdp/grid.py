@@ -23,17 +23,24 @@ from __future__ import annotations
 
 import math
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
-from rabrl_jax.engine.mdp.solver import SolverOptions, entry_for, goal_reach_host, reach_graph
+from rabrl_jax.engine.mdp.solver import (
+    SolverOptions,
+    bfs_distances,
+    entry_for,
+    goal_reach_host,
+    reach_graph,
+)
 from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
 
 LINE_TORTUOSITY = 4.0
 LINE_MIN_PATH = 100
+REACH_MEMO = 16
+"""Goal sets whose breadth-first searches a map keeps (:meth:`GridMDP.goal_reach`)."""
 """``method="auto"`` picks the line solver (mazes, corridors) for deterministic undiscounted moves
 when the map's longest shortest path (estimated once per map, :attr:`GridMDP.longest_path`) is at
 least ``max(LINE_MIN_PATH, LINE_TORTUOSITY * min(H, W))`` moves, the Jacobi solver otherwise."""
@@ -140,6 +147,7 @@ class GridMDP:
         self._longest = None
         self._solve_dynamics = None
         self._reach_graph = None
+        self._reach_memo = {}
         self.dynamics = Dynamics(
             features=device_array(feats, dtype),
             passable=device_array(pas),
@@ -181,15 +189,25 @@ class GridMDP:
         """The breadth-first search of every goal on :attr:`solve_dynamics`, on the host:
         ``(reachable [G, Hb, Wb] bool, distance [G, Hb, Wb] int32, longest shortest path [G]
         int32)`` (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`; the move graph is
-        built once per map).
+        built once per map, and the searches of the last :data:`REACH_MEMO` goal sets are
+        kept, read-only, for later solves towards the same goals).
 
         Args:
           goals: ``[G, 2]`` goal cells.
         """
+        key = np.asarray(goals, np.int64).tobytes()
+        if key in self._reach_memo:
+            return self._reach_memo[key]
         if self._reach_graph is None:
             avail = np.asarray(self.solve_dynamics.available)
             self._reach_graph = reach_graph(avail, self._offsets)
-        return goal_reach_host(goals, self._reach_graph, self.bucket_shape)
+        out = goal_reach_host(goals, self._reach_graph, self.bucket_shape)
+        for a in out:
+            a.flags.writeable = False  # shared by later calls with the same goals
+        if len(self._reach_memo) >= REACH_MEMO:
+            self._reach_memo.pop(next(iter(self._reach_memo)))
+        self._reach_memo[key] = out
+        return out
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -305,7 +323,7 @@ class GridMDP:
     def reward_map(self, weights, *, beta, step_cost) -> jax.Array:
         """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (§2, (3.4))."""
         w = jnp.asarray(weights, self.dtype)
-        chex.assert_shape(w, (self.num_features,))
+        _assert_shape(w, (self.num_features,), "weights")
         return reward_map(self.dynamics.features, beta * w, step_cost)
 
 
@@ -347,18 +365,15 @@ def move_edges(passable: np.ndarray, offsets) -> tuple[np.ndarray, np.ndarray, n
 def _longest_path(passable: np.ndarray, offsets) -> int:
     """Double-sweep estimate of the move graph's diameter: the eccentricity of the cell farthest
     from the first passable cell (a lower bound, exact on trees such as mazes)."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import shortest_path
-
     n = passable.size
     if not passable.any() or n > 1 << 20:  # beyond a million cells: not estimated (Jacobi)
         return 0
-    tail, head, _ = move_edges(passable, offsets)
-    graph = csr_matrix((np.ones(tail.size), (tail, head)), shape=(n, n))
+    graph = reach_graph(available_moves(passable, offsets), offsets)  # symmetric moves
     start = int(np.flatnonzero(passable.ravel())[0])
     for _ in range(2):
-        d = shortest_path(graph, unweighted=True, indices=start)
-        d[~np.isfinite(d)] = -1
+        source = np.zeros((1, passable.size), bool)
+        source[0, start] = True
+        d = bfs_distances(graph, source.reshape((1,) + passable.shape)).ravel()  # -1: none
         start = int(np.argmax(d))
     return int(d.max())
 
@@ -384,13 +399,22 @@ def reward_map(features: jax.Array, theta: jax.Array, step_cost) -> jax.Array:
     Returns:
       ``[H, W]`` reward map.
     """
-    chex.assert_rank(features, 3)
-    chex.assert_shape(theta, (features.shape[-1],))
+    _assert_shape(features, (None, None, None), "features")
+    _assert_shape(theta, (features.shape[-1],), "theta")
     # an explicit multiply-add over D (D is small) beats a dot on CPU for [H, W, D] @ [D]
     r = features[..., 0] * theta[0]
     for i in range(1, features.shape[-1]):
         r = r + features[..., i] * theta[i]
     return r - jnp.asarray(step_cost, features.dtype)
+
+
+def _assert_shape(x, shape: tuple, name: str) -> None:
+    """A trace-time check: ``x`` has ``len(shape)`` axes, each as given (``None``: any)."""
+    got = tuple(x.shape) if hasattr(x, "shape") else np.shape(x)
+    if len(got) != len(shape) or any(
+        s is not None and g != s for g, s in zip(got, shape, strict=True)
+    ):
+        raise AssertionError(f"{name} has shape {got}, expected {shape}")
 
 
 def goal_masks(goals: jax.Array, shape) -> jax.Array:
