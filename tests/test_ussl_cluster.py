@@ -110,3 +110,16 @@ def test_cluster_components_three_blobs_and_the_cap():
         cluster_components(f, w, comp, 3.0, scale=np.ones(3))  # F = 20
     with pytest.raises(ValueError, match="cluster_z"):
         USSLConfig(cluster_z=-1.0)
+
+
+def test_block_scaled_column_weights_give_its_distance():
+    from perception.ussl import BlockScaled, ColourTextureFeatures
+
+    ext = ColourTextureFeatures()
+    s = BlockScaled(ext, ((0, 3), (5, 9)), (0.5, 2.0))
+    w = s.column_weights()
+    assert w.shape == (ext.dim,) and w[3:5].sum() == 0 and w[9:].sum() == 0
+    assert w[0] == pytest.approx(1 / (2 * 0.5)) and w[5] == pytest.approx(1 / (2 * 2.0))
+    rng = np.random.default_rng(0)
+    x, y = rng.random(ext.dim), rng.random(ext.dim)
+    assert float(s.distance(x, y)) == pytest.approx(np.sqrt((w * (x - y) ** 2).sum()))

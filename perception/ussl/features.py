@@ -487,6 +487,12 @@ class BlockScaled:
         """The base extractor's features ``[n_segments, F]``."""
         return self.base(image, segments, n_segments)
 
+    def column_weights(self) -> np.ndarray:
+        """``[F]`` weights ``s_k`` with ``d(x, y)^2 = sum_k s_k (x_k - y_k)^2`` (0 for a
+        column in no block)."""
+        w = self._weights
+        return np.pad(w, (0, max(self.dim - w.shape[0], 0)))
+
     def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Block-scaled distance ``d(a, b) >= 0`` along the last axis (broadcasting; columns
         in no block do not count)."""

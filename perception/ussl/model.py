@@ -17,7 +17,6 @@ from perception.ussl.features import (
     ColourTextureFeatures,
     FeatureExtractor,
     InvariantFeatures,
-    _column_weights,
     feature_distance,
 )
 from perception.ussl.labels import (
@@ -382,13 +381,9 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
 
 def _column_scale(ext, local: LocalModels, labels: np.ndarray):
     """``[F]`` column weights of the block-scaled distance with the within-label block
-    variances (:func:`_label_metric`); all 1 for an extractor without blocks."""
-    if not hasattr(ext, "blocks"):
-        return None
-    blocks = ext.blocks()
-    v = block_variances(local.features, local.sizes, labels, blocks)
-    w = _column_weights(blocks, v)
-    return np.pad(w, (0, local.features.shape[1] - w.shape[0]))
+    variances (:func:`_label_metric`); None (all 1) for an extractor without blocks."""
+    scaled = _label_metric(ext, local, labels)
+    return scaled.column_weights() if isinstance(scaled, BlockScaled) else None
 
 
 def _label_metric(ext, local: LocalModels, labels: np.ndarray):
