@@ -12,15 +12,16 @@ terrain at the cell's centre, on the cells the camera saw:
   true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
 * per terrain: the same, over the seen cells of that terrain.
 
-Four groups: the tuning drives (0-3: defaults are chosen on them), the first held-out
-drives (4-7: reported once, then looked at while later defaults were chosen, so no longer
-clean), the second held-out drives (8-12: written once the defaults were fixed, and run
-once to report them) and the third held-out drives (13-16, ``--set unseen``: not run yet,
-kept for the next change of the defaults; ``--set all`` leaves them out). Each group's
-mean and worst terrain, and the mean time per frame of the bag run, are printed at the end.
+Five groups: the tuning drives (0-3), the first held-out drives (4-7) and the second
+held-out drives (8-12, ``--set fresh``), each reported once and since looked at while
+later defaults were chosen; the third held-out drives (13-16, ``--set third``: written
+before the current defaults, run once after they were fixed, to report them) and the
+fourth held-out drives (17-20, ``--set unseen``: not run yet, kept for the next change of
+the defaults; ``--set all`` runs 0-16 and leaves them out). Each group's mean and worst
+terrain, and the mean time per frame of the bag run, are printed at the end.
 
-    python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|unseen|
-        chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
+    python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
+        unseen|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
         [--purity P] [--adopt-within D] [--adopt-mapped yes|no]
 """
 
@@ -40,7 +41,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import perception_drives as pd  # noqa: E402
 
-GROUPS = {"tuning": pd.TUNING, "held-out": pd.HELD_OUT, "fresh": pd.FRESH, "unseen": pd.UNSEEN}
+GROUPS = {
+    "tuning": pd.TUNING,
+    "held-out": pd.HELD_OUT,
+    "fresh": pd.FRESH,
+    "third": pd.THIRD,
+    "unseen": pd.UNSEEN,
+}
 
 
 def write_drive(spec: pd.DriveSpec, folder: Path):
@@ -146,7 +153,9 @@ def main(argv=None) -> int:
     p.add_argument("--adopt-within", type=float, default=None, help="adopt_within (default: bag's)")
     p.add_argument("--adopt-mapped", choices=("yes", "no"), default=None)
     args = p.parse_args(argv)
-    sets = dict(GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH)
+    sets = dict(
+        GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH + pd.THIRD
+    )
     drives = sets[args.set]
     if args.only:
         drives = [pd.SUITE[int(i)] for i in args.only.split(",")]

@@ -433,7 +433,7 @@ SUITE = (
            (10, "gravel", "mulch", "dirt"), (10, "mulch", "dirt", "grass"),
            (10, "dirt", "gravel", "paving")],
           ((240, 180), 72, 0.9, 16), light=(0.7, 1.0), shadows=0.4, jpeg=70, noise=0.012),
-    # --- third held-out set: not run yet; for the next change of the defaults ---
+    # --- third held-out set: written before the current defaults, run once after ---
     drive("canal towpath", 21,
           [(12, "gravel", "grass", "asphalt"), (12, "dirt", "gravel", "grass"),
            (12, "asphalt", "dirt", "gravel"), (10, "grass", "asphalt", "dirt")],
@@ -453,13 +453,38 @@ SUITE = (
            (13, "sand", "gravel", "dirt")],
           ((224, 168), 66, 1.3, 12), light=(1.2, 0.9), cast=(1.04, 1.0, 0.94), haze=80.0,
           noise=0.01, jpeg=65, bend=2.5),
+    # --- fourth held-out set: not run yet; for the next change of the defaults ---
+    drive("churchyard", 31,
+          [(11, "paving", "grass", "dirt"), (11, "grass", "gravel", "paving"),
+           (11, "dirt", "paving", "gravel"), (11, "gravel", "dirt", "grass")],
+          ((208, 156), 74, 0.75, 18), light=(0.75, 0.95), cast=(0.96, 1.0, 1.05),
+          shadows=0.45, noise=0.02, jpeg=55, bend=4.5, wavelength=21.0),
+    drive("marina", 32,
+          [(13, "asphalt", "sand", "pavers"), (13, "pavers", "asphalt", "gravel"),
+           (12, "gravel", "pavers", "sand"), (10, "sand", "gravel", "asphalt")],
+          ((256, 192), 82, 1.1, 15), light=(1.15, 1.0), haze=70.0, noise=0.012,
+          vignette=0.25, jpeg=80, bend=3.0, wavelength=32.0),
+    drive("heath track", 33,
+          [(14, "dry grass", "dirt", "sand"), (12, "sand", "dry grass", "mulch"),
+           (12, "mulch", "sand", "dry grass"), (10, "dirt", "mulch", "grass")],
+          ((160, 120), 88, 0.7, 20), light=(0.9, 0.7), cast=(1.06, 0.97, 0.85),
+          shadows=0.3, noise=0.022, blur=0.5, bend=5.5, wavelength=27.0),
+    drive("depot yard", 34,
+          [(12, "gravel", "asphalt", "dry grass"), (12, "asphalt", "gravel", "pavers"),
+           (12, "pavers", "dry grass", "asphalt"), (12, "dry grass", "pavers", "gravel", 2.5)],
+          ((240, 180), 62, 1.35, 11), overcast=True, noise=0.018, jpeg=50, blur=0.3,
+          bend=2.0),
 )
 # fmt: on
-"""The drives: four tuning, four first held-out, five second held-out, four third held-out."""
+"""The drives: four tuning, four first held-out, five second held-out, four third
+held-out, four fourth held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
 FRESH = SUITE[8:13]
 """The second held-out set: run once the method and its defaults were fixed."""
-UNSEEN = SUITE[13:]
-"""The third held-out set: run only once the next defaults are fixed."""
+THIRD = SUITE[13:17]
+"""The third held-out set: written before the current defaults, run once after they were
+fixed, to report them."""
+UNSEEN = SUITE[17:]
+"""The fourth held-out set: run only once the next defaults are fixed."""
