@@ -72,6 +72,26 @@ def test_a_program_read_back_gives_the_traced_numbers(folder, traced):
     assert entry.stat().st_mtime_ns == before
 
 
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
+def test_a_folder_others_can_write_is_never_read(folder, traced):
+    _same(_posterior(), traced)
+    (entry,) = _entries(folder)
+    sub = entry.parent
+    assert programs.private_folder(sub)
+    os.chmod(sub, 0o777)
+    try:
+        assert not programs.private_folder(sub)
+        programs.clear_memory()
+        key = entry.name[: -len("-cache")]
+        entry.unlink()
+        cc.SafeFileCache(sub).put(key, b"planted by another user")  # a whole entry
+        planted = entry.read_bytes()
+        _same(_posterior(), traced)
+        assert entry.read_bytes() == planted  # neither read (it would be replaced) nor written
+    finally:
+        os.chmod(sub, 0o755)
+
+
 @pytest.mark.parametrize("damage", ["flip", "truncate", "not a program"])
 def test_a_damaged_entry_is_compiled_again(folder, traced, damage):
     _posterior()

@@ -18,8 +18,9 @@ compiled it; it goes through :class:`~rabrl_jax.engine.compile_cache.SafeFileCac
 rename, SHA-256), so processes sharing the folder never read half an entry, and an entry that
 is damaged or cannot be loaded is removed and the program compiled again: the run goes on.
 
-Entries hold pickled JAX executables: like JAX's own cache, the folder must be the user's
-own (the default, ``$XDG_CACHE_HOME/rabrl_jax``), never one that others can write.
+Entries hold pickled JAX executables, so they are read only from a folder that the user owns
+and no one else can write (:func:`private_folder`; the default, ``$XDG_CACHE_HOME/rabrl_jax``,
+is); in any other folder the programs are compiled in memory and nothing is written.
 """
 
 from __future__ import annotations
@@ -82,6 +83,19 @@ def entry_key(sig) -> str:
     return "program-" + hashlib.sha256(text.encode()).hexdigest()
 
 
+def private_folder(path: Path) -> bool:
+    """Whether only this user can have written ``path``'s entries: the folder is owned by the
+    user and writable by no one else. Entries are pickled executables, read back only from such
+    a folder; in any other one the programs are compiled in memory as without the folder."""
+    if not hasattr(os, "getuid"):  # no POSIX owners (Windows): the user's own profile folder
+        return True
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
 def _aval(x):
     """``(kind, shape, dtype)`` of one argument leaf: its type matters too (a Python scalar
     is weakly typed; a jax array carries its sharding)."""
@@ -97,6 +111,8 @@ def _load_or_compile(jitted, sig, args, folder: Path):
     """``(executable, output or None)``: the entry of ``sig`` read back, else a fresh compile
     (its output on ``args`` returned too), written when it reads back to the same results."""
     store = compile_cache.SafeFileCache(folder / SUBFOLDER)
+    if not private_folder(store.path):
+        return jitted, None
     key = entry_key(sig)
     data = store.get(key)
     if data is not None:
