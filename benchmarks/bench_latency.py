@@ -358,9 +358,7 @@ def child_settings() -> list[dict]:
             setups.append(dict(map=f"{size}x{size}", settings=label, sub=sub, run=run, t=[]))
     for s in setups:
         s["ll"] = s["run"]().ll
-    for _ in range(10):
-        for s in setups:
-            s["t"].append(_timed(s["run"]))
+    _time_interleaved(setups)
     rows = []
     for i, s in enumerate(setups):
         ref = setups[i - i % 2]["ll"]
@@ -369,8 +367,7 @@ def child_settings() -> list[dict]:
                 map=s["map"],
                 settings=s["settings"],
                 sub_batch=s["sub"],
-                best_ms=round(1e3 * min(s["t"]), 1),
-                median_ms=round(1e3 * float(np.median(s["t"])), 1),
+                **_best_median_ms(s["t"]),
                 max_abs_dll=float(np.max(np.abs(s["ll"] - ref))),
             )
         )
@@ -411,9 +408,7 @@ def child_devices() -> list[dict]:
                 dict(map=f"{size}x{size}", devices=ndev, first_s=round(first, 3), run=run,
                      lp=np.asarray(post.log_prob), t=[], **counter.since(snap))
             )  # fmt: skip
-    for _ in range(10):
-        for s in setups:
-            s["t"].append(_timed(s["run"]))
+    _time_interleaved(setups)
     rows = []
     for i, s in enumerate(setups):
         ref = setups[i - i % 2]["lp"]
@@ -421,8 +416,7 @@ def child_devices() -> list[dict]:
             dict(
                 map=s["map"], devices=s["devices"], compiles=s["compiles"],
                 compile_s=s["compile_s"], first_s=s["first_s"],
-                best_ms=round(1e3 * min(s["t"]), 1),
-                median_ms=round(1e3 * float(np.median(s["t"])), 1),
+                **_best_median_ms(s["t"]),
                 identical=bool(np.array_equal(s["lp"], ref)),
             )
         )  # fmt: skip
@@ -433,6 +427,21 @@ def jax_get(x):
     import jax
 
     return jax.device_get(x)
+
+
+def _time_interleaved(setups: list[dict], repeats: int = 10) -> None:
+    """``repeats`` rounds over the setups, each timing one steady call of ``s["run"]`` into
+    ``s["t"]``: interleaved, so that a change of load hits every setup alike."""
+    for _ in range(repeats):
+        for s in setups:
+            s["t"].append(_timed(s["run"]))
+
+
+def _best_median_ms(t: list[float]) -> dict:
+    """The best and the median of the times ``t`` (seconds), in milliseconds."""
+    import numpy as np
+
+    return dict(best_ms=round(1e3 * min(t), 1), median_ms=round(1e3 * float(np.median(t)), 1))
 
 
 def _timed(fn) -> float:
