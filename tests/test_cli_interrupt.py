@@ -78,16 +78,30 @@ def _assert_interrupted(rc, err, what):
     assert "Traceback" not in err and "Fatal Python error" not in err, f"{what}:\n{err}"
 
 
-def test_query_interrupted_at_random_moments(tmp_path):
-    rng = random.Random(0)
+def interrupt_at_random_moments(name: str, runs: int, span: float, tmp_path) -> None:
+    """``rabrl name`` interrupted ``runs`` times, each a random time in ``[0, span)`` s after
+    its first stderr line (seeded by the name). Each run ends interrupted (130 and the message)
+    or, where the signal came once the command had finished (it then ignores SIGINT until it
+    exits), with status 0; never a crash. When no run was interrupted (a fast command), one
+    more is, 0.2 s after its first line, and that one must end interrupted."""
+    rng = random.Random(name)
     done = 0
-    for k in range(2):
-        delay = rng.uniform(0.0, 4.0)
-        rc, err = interrupt(LONG_COMMANDS["query"], delay, tmp_path)
-        if rc is not None:
-            _assert_interrupted(rc, err, f"query after {delay:.1f} s")
+    for _ in range(runs):
+        delay = rng.uniform(0.0, span)
+        rc, err = interrupt(LONG_COMMANDS[name], delay, tmp_path)
+        if rc == 0:  # the signal came after the command's end
+            assert "Traceback" not in err and "Fatal Python error" not in err, err
+        elif rc is not None:
+            _assert_interrupted(rc, err, f"{name} after {delay:.1f} s")
             done += 1
-    assert done, "the query finished before every interrupt"
+    if not done:
+        rc, err = interrupt(LONG_COMMANDS[name], 0.2, tmp_path)
+        assert rc is not None, f"{name} finished within 0.2 s of its first line"
+        _assert_interrupted(rc, err, f"{name} after 0.2 s")
+
+
+def test_query_interrupted_at_random_moments(tmp_path):
+    interrupt_at_random_moments("query", 2, 4.0, tmp_path)
 
 
 def test_interrupt_after_the_last_result_line_is_not_a_signal_death(tmp_path):
@@ -117,15 +131,7 @@ def test_interrupt_after_the_last_result_line_is_not_a_signal_death(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(LONG_COMMANDS))
 def test_every_long_command_interrupted_three_times(name, tmp_path):
-    rng = random.Random(name)
-    done = 0
-    for k in range(3):
-        delay = rng.uniform(0.0, 8.0)
-        rc, err = interrupt(LONG_COMMANDS[name], delay, tmp_path)
-        if rc is not None:
-            _assert_interrupted(rc, err, f"{name} after {delay:.1f} s")
-            done += 1
-    assert done, f"{name} finished before every interrupt"
+    interrupt_at_random_moments(name, 3, 8.0, tmp_path)
 
 
 def test_watchdog_ends_a_command_that_does_not_unwind(tmp_path):
