@@ -39,11 +39,13 @@ def logsumexp(a, axis=None, keepdims: bool = False):
         shape[np.asarray(axis)] = 1
         out = np.full(tuple(shape), -np.inf, dtype=a.dtype)
     else:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            out_inf = np.log(np.sum(np.exp(a), axis=axis, keepdims=True))
         with np.errstate(divide="ignore", invalid="ignore"):
             out = _factored(a, axis)
-        out = np.where(np.isfinite(out), out, out_inf)
+        finite = np.isfinite(out)
+        if not finite.all():  # an inf or nan maximum: the plain sum, only then
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                out_inf = np.log(np.sum(np.exp(a), axis=axis, keepdims=True))
+            out = np.where(finite, out, out_inf)
     out = np.squeeze(out, axis=axis) if not keepdims else out
     return out[()] if out.ndim == 0 else out
 
