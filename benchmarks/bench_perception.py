@@ -108,13 +108,27 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def previous_bag():
-    """The previous bag default: :data:`BAG_USSL` with the label merge (``label_z = 2``)
-    instead of the component clustering."""
+    """The previous bag default: :data:`BAG_USSL`, every frame labelled on the frame's
+    superpixels (no far band)."""
     from dataclasses import replace
 
     from rabrl_jax.experiments.pipeline.config import BAG_USSL
 
-    return replace(BAG_USSL, cluster_z=None, label_z=2.0)
+    return replace(BAG_USSL, fine_rows=None)
+
+
+def _suite_band(spec, pd):
+    """The bag default's far band of a suite drive's camera (``bag_config().fine_span``)."""
+    from perception.camera import PinholeCamera, far_band
+    from rabrl_jax.experiments.pipeline.config import BAG_USSL, MAX_RANGE, bag_config
+
+    cam = pd.Camera.of(spec)
+    intr = PinholeCamera(
+        cam.width, cam.height, cam.f, cam.f, (cam.width - 1) / 2, (cam.height - 1) / 2,
+        mount_height=cam.mount_height, mount_x=cam.mount_x, pitch=np.radians(spec.pitch),
+    )  # fmt: skip
+    span = bag_config().fine_span
+    return None if span is None else far_band(intr, MAX_RANGE, BAG_USSL.n_segments, span)
 
 
 def _bench_ussl(scene, poses, n: int) -> None:
@@ -144,8 +158,10 @@ def _bench_ussl(scene, poses, n: int) -> None:
 
 def _bench_drives(n: int, only: list[int] | None = None) -> int:
     """USSL ms per frame on the first ``n`` frames of every evaluation drive but the unseen
-    ones (or those in ``only``): the bag default against the previous bag default
-    (:func:`previous_bag`), interleaved, best of two each."""
+    ones (or those in ``only``): the fit of the stream and the bag path's second pass (every
+    frame labelled by ``model.classify``, the far band on its finer superpixels), the bag
+    default against the previous bag default (:func:`previous_bag`), interleaved, best of
+    two each."""
     from dataclasses import replace
 
     from perception.ussl import fit_stream
@@ -160,11 +176,15 @@ def _bench_drives(n: int, only: list[int] | None = None) -> int:
         if (k not in only) if only is not None else spec in pd.UNSEEN:
             continue  # the unseen drives only when named
         frames = list(pd.render_suite_drive(replace(spec, frames=n))[0])
-        runs = (("previous", previous_bag()), ("default", BAG_USSL))
+        band = replace(BAG_USSL, fine_rows=_suite_band(spec, pd))
+        runs = (("previous", previous_bag()), ("default", band))
         times: dict[str, float] = {}
         for name, cfg in runs * 2:
             t0 = time.perf_counter()
-            fit_stream(frames, cfg)
+            model = fit_stream(frames, replace(cfg, fine_rows=None)).model
+            model = replace(model, config=cfg)
+            for f in frames:
+                model.classify(f)
             ms = 1000 * (time.perf_counter() - t0) / n
             times[name] = min(times.get(name, np.inf), ms)
         ratio = times["default"] / times["previous"]

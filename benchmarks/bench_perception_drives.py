@@ -22,7 +22,8 @@ terrain, and the mean time per frame of the bag run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
         unseen|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
-        [--purity P] [--adopt-within D] [--adopt-mapped yes|no]
+        [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--fine-span M|none]
+        [--max-above S|none]
 """
 
 from __future__ import annotations
@@ -152,6 +153,8 @@ def main(argv=None) -> int:
     p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
     p.add_argument("--adopt-within", type=float, default=None, help="adopt_within (default: bag's)")
     p.add_argument("--adopt-mapped", choices=("yes", "no"), default=None)
+    p.add_argument("--fine-span", default=None, help="fine_span in metres, or 'none'")
+    p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
     args = p.parse_args(argv)
     sets = dict(
         GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH + pd.THIRD
@@ -169,10 +172,15 @@ def main(argv=None) -> int:
         cfg = replace(cfg, adopt_within=args.adopt_within)
     if args.adopt_mapped is not None:
         cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
+    if args.fine_span is not None:
+        cfg = replace(cfg, fine_span=yaml.safe_load(args.fine_span.replace("none", "null")))
+    if args.max_above is not None:
+        cfg = replace(cfg, max_above=yaml.safe_load(args.max_above.replace("none", "null")))
     print(
         f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
         f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
-        f"adopt_mapped={cfg.adopt_mapped}"
+        f"adopt_mapped={cfg.adopt_mapped} fine_span={cfg.fine_span} "
+        f"max_above={cfg.max_above}"
     )
     rows = []
     for spec in drives:

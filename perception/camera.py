@@ -32,6 +32,7 @@ __all__ = [
     "GroundRays",
     "MapGrid",
     "PinholeCamera",
+    "far_band",
     "ground_rays",
     "pixel_cells",
     "pixel_ground_points",
@@ -264,6 +265,48 @@ def ground_rays(camera: PinholeCamera, max_range: float | None = None) -> Ground
         valid &= dist <= max_range
     pts = np.where(valid[..., None], pts, np.nan)
     return GroundRays(pts, valid, camera)
+
+
+def far_band(
+    camera: PinholeCamera, max_range: float, n_segments: int, span: float = 1.0
+) -> tuple[int, int] | None:
+    """Rows of the far ground, where one superpixel of the frame spans more than ``span``.
+
+    A superpixel of ``n_segments`` per frame is about ``S = sqrt(w h / n_segments)`` rows
+    high. Along the centre column, row ``r`` sees the ground at range ``d(r)``; the band
+    runs from half a superpixel above the first row within ``max_range`` (so superpixels
+    there do not straddle the horizon's tree line or sky) down to the first row ``r``
+    where ``d(r) - d(r + S) <= span``: below it a superpixel covers at most ``span``
+    metres of range. Such rows are cut finer (``USSLConfig.fine_rows``).
+
+    Args:
+        camera: The camera.
+        max_range: Range (metres) of the projection; farther ground does not count.
+        n_segments: SLIC superpixels per frame.
+        span: Range (metres) one superpixel may cover, e.g. the map's cell.
+
+    Returns:
+        ``(r0, r1)`` with ``r0 + 1 < r1``, or None when no row sees ground within range.
+    """
+    if not (np.isfinite(max_range) and max_range > 0 and np.isfinite(span) and span > 0):
+        raise ValueError(f"max_range and span must be positive, got {max_range}, {span}")
+    if int(n_segments) < 1:
+        raise ValueError(f"n_segments must be >= 1, got {n_segments}")
+    rays = ground_rays(camera)
+    u = min(max(int(round(camera.cx)), 0), camera.width - 1)
+    c = camera.position
+    d = np.hypot(rays.points[:, u, 0] - c[0], rays.points[:, u, 1] - c[1])
+    d = np.where(rays.valid[:, u], d, 1e12)
+    near = np.flatnonzero(d <= max_range)
+    if near.size == 0:
+        return None
+    s = max(int(round(np.sqrt(camera.width * camera.height / int(n_segments)))), 1)
+    top = int(near[0])
+    below = np.concatenate([d[s:], np.zeros(s)])  # past the last row: range 0
+    wide = (d - below > span) & (np.arange(camera.height) >= top)
+    r1 = top + int(np.argmin(wide[top:])) if not wide[top:].all() else camera.height
+    r0 = max(top - (s + 1) // 2, 0)
+    return (r0, r1) if r1 > r0 + 1 else None
 
 
 def _check_pose(pose: np.ndarray | tuple[float, float, float]) -> np.ndarray:

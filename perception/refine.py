@@ -182,6 +182,7 @@ def refine_labels(
     adopt_within: float | None = None,
     distance=None,
     adopt_mapped: bool = True,
+    no_adopt: np.ndarray | None = None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -212,6 +213,8 @@ def refine_labels(
        ``adopt_mapped=False`` only weak labels that step 5-6 left unmapped (no evidence,
        split or discarded) are adopted: a weak label whose evidence agrees with itself
        keeps its terrain; one whose evidence says nothing takes the features' terrain.
+       Labels marked in ``no_adopt`` (e.g. those mostly above the horizon: sky, and what
+       stands up from the ground) are never adopted.
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -227,6 +230,7 @@ def refine_labels(
             prototype (step 7); None: no adoption.
         distance: ``d(a, b)`` of feature vectors along the last axis, broadcasting.
         adopt_mapped: Whether weak labels mapped on their own evidence are adopted too.
+        no_adopt: Optional ``[M]`` bool, labels step 7 leaves as they are.
 
     Returns:
         The :class:`Refinement`.
@@ -253,8 +257,11 @@ def refine_labels(
     if adopt_within is not None:
         weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
         strong = keep & ~weak
+        na = np.zeros(m, dtype=bool) if no_adopt is None else np.asarray(no_adopt)
+        if na.shape != (m,) or na.dtype != bool:
+            raise ValueError(f"no_adopt must be [M={m}] bool, got {na.shape} {na.dtype}")
         adopted, target = _adopt(
-            e, features, strong, assignment, weak if adopt_mapped else weak & ~keep,
+            e, features, strong, assignment, (weak if adopt_mapped else weak & ~keep) & ~na,
             adopt_within, distance,
         )  # fmt: skip
         assignment = np.where(adopted, target, assignment)

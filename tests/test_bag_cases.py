@@ -321,3 +321,60 @@ def test_terrain_intervals_by_hand():
         "x": [[0.0, 3.0]],
         "y": [[3.5, 7.0]],
     }
+
+
+@pytest.fixture(scope="module")
+def small_second_drive(tmp_path_factory):
+    from rabrl_jax.experiments.pipeline.rendered_bag import write_second_drive
+
+    return write_second_drive(tmp_path_factory.mktemp("drive2"), frames=30, size=(32, 24))
+
+
+def _band_config():
+    from dataclasses import replace
+
+    from rabrl_jax.experiments.pipeline.config import bag_config
+
+    return replace(
+        bag_config(True), fine_span=1.0, max_above=0.8, min_evidence=1.0,
+        adopt_within=float("inf"), adopt_mapped=False,
+    )  # fmt: skip
+
+
+def test_far_band_labelling_and_labels_above_the_horizon(small_second_drive):
+    """Pass 2 labels the camera's far band on finer superpixels; each label's share of
+    pixels above the horizon is a share, and labels above max_above are kept from adoption."""
+    from perception.camera import MapGrid, far_band, ground_rays
+    from rabrl_jax.experiments.pipeline.bag import (
+        BagOptions,
+        read_stream,
+        refine_options,
+        second_pass,
+    )
+
+    bag, cam_yaml, _ = small_second_drive
+    cfg, opts = _band_config(), BagOptions()
+    src, camera, fp = read_stream(bag, cam_yaml, opts, cfg, lambda m: None, 12.0)
+    band = far_band(camera, 12.0, cfg.ussl.n_segments, 1.0)
+    assert band is not None and fp.model.config.fine_rows == band
+    grid = MapGrid(40, 80, 0.5, -10.0, -20.0)
+    rays = ground_rays(camera, 12.0)
+    counts, _, _, above = second_pass(src, opts, fp.model, rays, grid, {0}, len(fp.times))
+    assert above.shape == (fp.model.n_labels,) and counts.shape[0] == fp.model.n_labels
+    ok = ~np.isnan(above)
+    assert ok.any() and np.all((above[ok] >= 0) & (above[ok] <= 1))
+    ro = refine_options(cfg, fp.model, above)
+    np.testing.assert_array_equal(ro["no_adopt"], np.nan_to_num(above, nan=1.0) > 0.8)
+    assert "no_adopt" not in refine_options(cfg, fp.model)
+
+
+@pytest.mark.slow
+def test_far_band_run_reports_every_label_purity(tmp_path):
+    from rabrl_jax.experiments.pipeline.bag import run_bag
+    from rabrl_jax.experiments.pipeline.rendered_bag import write_second_drive
+
+    bag, cam_yaml, terr = write_second_drive(tmp_path, frames=30, size=(48, 36))
+    res = run_bag(tmp_path / "out", bag, camera_yaml=cam_yaml, terrains_yaml=terr,
+                  config=_band_config(), figures=False)  # fmt: skip
+    assert all("purity %" in row for row in res.evidence_table)
+    assert "purity %" in (tmp_path / "out" / "summary.md").read_text()

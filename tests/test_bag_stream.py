@@ -120,7 +120,8 @@ def test_long_bag_two_passes_peak_memory(tmp_path):
     t0 = time.perf_counter()
     src, camera, fp = read_stream(path, tmp_path / "cam.yaml", opts, cfg, lambda m: None)
     grid = MapGrid(36, 48, 1.0)
-    counts, shown, _ = second_pass(src, opts, fp.model, ground_rays(camera, 12.0), grid, {0}, n)
+    rays = ground_rays(camera, 12.0)
+    counts, shown, _, above = second_pass(src, opts, fp.model, rays, grid, {0}, n)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     total = n * stream.rgb[0].nbytes

@@ -10,6 +10,7 @@ import pytest
 from perception.camera import (
     MapGrid,
     PinholeCamera,
+    far_band,
     ground_rays,
     pixel_cells,
     pixel_ground_points,
@@ -72,6 +73,36 @@ def test_known_pitch_hand_computed(pitch_deg):
     np.testing.assert_allclose(cam.horizon_row(), v_h)
     rows = np.arange(48)
     np.testing.assert_array_equal(rays.valid[:, 31], rows > v_h)
+
+
+@pytest.mark.parametrize(
+    "pitch_deg, h, n_seg, span, max_range",
+    [(15.0, 1.0, 150, 1.0, 12.0), (22.0, 0.6, 150, 2.0, 12.0), (10.0, 1.4, 60, 0.5, 6.0)],
+)
+def test_far_band_against_a_loop_over_rows(pitch_deg, h, n_seg, span, max_range):
+    th = math.radians(pitch_deg)
+    fx = fy = 70.0
+    cam = PinholeCamera(96, 72, fx, fy, 48.0, 35.5, mount_height=h, pitch=th)
+    s, c = math.sin(th), math.cos(th)
+
+    def dist(v):  # range of the centre column's ground point, 0 past the last row
+        if v >= cam.height:
+            return 0.0
+        yc = (v - cam.cy) / fy
+        return h * (c - s * yc) / (s + c * yc) if s + c * yc > 1e-12 else math.inf
+
+    size = max(round(math.sqrt(96 * 72 / n_seg)), 1)
+    top = next(v for v in range(cam.height) if dist(v) <= max_range)
+    r1 = next(
+        (v for v in range(top, cam.height) if dist(v) - dist(v + size) <= span), cam.height
+    )
+    want = (max(top - (size + 1) // 2, 0), r1)
+    assert far_band(cam, max_range, n_seg, span) == want
+    assert want[1] > want[0] + 1
+    # looking up: no ground within range
+    assert far_band(PinholeCamera(96, 72, fx, fy, 48.0, 80.0, mount_height=h), 5.0, 60) is None
+    with pytest.raises(ValueError, match="span"):
+        far_band(cam, max_range, n_seg, 0.0)
 
 
 def test_level_camera_upper_half_is_sky_and_yawed_camera_looks_left():

@@ -323,3 +323,14 @@ def test_weak_labels_adopt_the_nearest_terrain_prototype_within_reach():
     assert rk.adopted.tolist() == [False, False, False, True, False, True]
     with pytest.raises(ValueError, match="adopt_within"):
         refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.nan)
+    # labels marked no_adopt (e.g. mostly above the horizon) keep what their evidence gave:
+    # L3 and L5 (no evidence) stay unmapped, L2 keeps terrain 1
+    skip = np.array([False, False, True, True, False, True])
+    rn = refine_labels(
+        ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf, no_adopt=skip
+    )
+    assert rn.assignment.tolist() == [0, 1, 1, -1, 0, -1]
+    assert rn.adopted.tolist() == [False, False, False, False, True, False]
+    assert rn.unmapped_labels.tolist() == [3, 5]
+    with pytest.raises(ValueError, match="no_adopt"):
+        refine_labels(ev, 0.8, features=feats, adopt_within=1.0, no_adopt=np.ones(3, bool))

@@ -260,6 +260,14 @@ def test_nearest_against_a_loop_in_any_block_size(budget, blocks):
             d = [sum((pi - qi) ** 2 for pi, qi in zip(p, q, strict=True)) for q in c]
         want.append(int(np.argmin(d)))
     np.testing.assert_array_equal(nearest(ext, x, c, budget=budget), want)
+    # allowed: each row among its own centres only
+    ok = rng.random((23, 5)) < 0.5
+    ok[np.arange(23), rng.integers(0, 5, 23)] = True
+    want = []
+    for p, a in zip(x, ok, strict=True):
+        d = [float(ext.distance(p, q)) if blocks else float(((p - q) ** 2).sum()) for q in c]
+        want.append(min((d[m], m) for m in range(5) if a[m])[1])
+    np.testing.assert_array_equal(nearest(ext, x, c, budget=budget, allowed=ok), want)
     with pytest.raises(ValueError, match="no centres"):
         nearest(ext, x, c[:0])
 
@@ -345,3 +353,61 @@ def test_block_variances_and_block_scaled_distance_against_loops():
     assert s.distance(f[:, None], f[None]).shape == (30, 30) and s.dim == ext.dim
     with pytest.raises(ValueError, match="variances"):
         BlockScaled(ext, blocks, (1.0, 0.0, 1.0, 1.0, 1.0))
+
+
+def test_fine_band_cuts_its_rows_into_smaller_connected_superpixels():
+    frames, _ = _two_texture_stream(1, h=48, w=64)
+    img = frames[0]
+    plain = frame_superpixels(img, ColourTextureFeatures(), 20)
+    sp = frame_superpixels(img, ColourTextureFeatures(), 20, fine_rows=(8, 20), fine_factor=4.0)
+    seg = sp.segments
+    n = sp.n
+    assert np.array_equal(np.unique(seg), np.arange(n)) and sp.features.shape[0] == n
+    inside = np.zeros(seg.shape, dtype=bool)
+    inside[8:20] = True
+    # no superpixel crosses the band's edges, and every superpixel is one connected piece
+    from scipy import ndimage
+
+    for k in range(n):
+        m = seg == k
+        assert inside[m].all() or not inside[m].any()
+        assert ndimage.label(m)[1] == 1
+    band = np.unique(seg[inside])
+    assert band.size > np.unique(plain.segments[inside]).size
+    assert sp.sizes[band].mean() < 0.5 * np.delete(sp.sizes, band).mean()
+    # an empty or one-row band is one SLIC over the frame
+    same = frame_superpixels(img, ColourTextureFeatures(), 20, fine_rows=(5, 6))
+    np.testing.assert_array_equal(same.segments, plain.segments)
+    with pytest.raises(ValueError, match="fine_factor"):
+        frame_superpixels(img, None, 20, fine_rows=(8, 20), fine_factor=0.5)
+    with pytest.raises(ValueError, match="fine_rows"):
+        USSLConfig(fine_rows=(10, 4))
+
+
+def test_model_labels_the_band_among_the_labels_around_each_piece_against_a_loop():
+    from dataclasses import replace
+
+    from perception.ussl import frame_superpixel_pair
+
+    frames, _ = _two_texture_stream(6, h=48, w=64)
+    res = fit_stream(frames, USSLConfig(n_segments=20, window=4, features="invariant"))
+    model = res.model
+    for flat in (1.0, 4.0):
+        cfg = replace(model.config, fine_rows=(8, 20), fine_factor=2.0, fine_flat=flat)
+        fine = replace(model, config=cfg)
+        img = frames[3]
+        got = fine.classify(img)
+        plain, cut = frame_superpixel_pair(img, model.extractor, 20, 10.0, (8, 20), 2.0, True, flat)
+        coarse = model.classify_features(plain.features)
+        want = coarse[plain.segments]
+        adj = {(int(a), int(b)) for a, b in plain.edges} | {
+            (int(b), int(a)) for a, b in plain.edges
+        }
+        for k in np.unique(cut.segments[8:20]):
+            under = set(np.unique(plain.segments[cut.segments == k]).tolist())
+            around = under | {b for a, b in adj if a in under}
+            cand = sorted({int(coarse[c]) for c in around})
+            d = [float(model.extractor.distance(cut.features[k], model.features[m])) for m in cand]
+            want[cut.segments == k] = cand[int(np.argmin(d))]
+        np.testing.assert_array_equal(got, want)
+        assert not np.array_equal(cut.segments[8:20], plain.segments[8:20])

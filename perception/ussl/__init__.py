@@ -75,6 +75,7 @@ from perception.ussl.model import (
 )
 from perception.ussl.superpixels import (
     FrameSuperpixels,
+    frame_superpixel_pair,
     frame_superpixels,
     rag_edges,
     temporal_edges,
@@ -100,6 +101,7 @@ __all__ = [
     "feature_distance",
     "fit_model",
     "fit_stream",
+    "frame_superpixel_pair",
     "frame_superpixels",
     "global_labels",
     "history_cut",

@@ -28,7 +28,12 @@ from perception.ussl.labels import (
     seed_components,
 )
 from perception.ussl.local import LocalModels, agglomerate
-from perception.ussl.superpixels import FrameSuperpixels, frame_superpixels, temporal_edges
+from perception.ussl.superpixels import (
+    FrameSuperpixels,
+    frame_superpixel_pair,
+    frame_superpixels,
+    temporal_edges,
+)
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,14 @@ class USSLConfig:
             prototypes (each block scaled by its within-component variance), the merges
             kept while they pass the history test at this many standard deviations,
             before small labels are folded (see :func:`cluster_components`).
+        fine_rows: Optional band of image rows ``(r0, r1)`` (the far ground near the
+            horizon, :func:`perception.camera.far_band`) that :meth:`USSLModel.classify`
+            labels on superpixels of their own (see :func:`frame_superpixels`); and
+            :class:`StreamFitter` learns on, when set there. None: one SLIC per frame.
+        fine_factor: How many times smaller in area the band's superpixels are.
+        fine_flat: How many times more a vertical pixel step counts than a horizontal one
+            in the band's SLIC (its ``spacing``): > 1 gives flat superpixels, which
+            cover less range for the same number of pixels.
     """
 
     n_segments: int = 150
@@ -83,6 +96,9 @@ class USSLConfig:
     label_z: float | None = None
     seed_z: float | None = None
     cluster_z: float | None = None
+    fine_rows: tuple[int, int] | None = None
+    fine_factor: float = 4.0
+    fine_flat: float = 1.0
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
@@ -101,6 +117,15 @@ class USSLConfig:
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or finite and >= 0, got {v}")
+        if self.fine_rows is not None and (
+            len(self.fine_rows) != 2 or int(self.fine_rows[0]) < 0
+            or int(self.fine_rows[1]) < int(self.fine_rows[0])
+        ):  # fmt: skip
+            raise ValueError(f"fine_rows must be (r0, r1) with 0 <= r0 <= r1, got {self.fine_rows}")
+        if not (np.isfinite(self.fine_factor) and self.fine_factor >= 1.0):
+            raise ValueError(f"fine_factor must be finite and >= 1, got {self.fine_factor}")
+        if not (np.isfinite(self.fine_flat) and self.fine_flat > 0):
+            raise ValueError(f"fine_flat must be finite and positive, got {self.fine_flat}")
         if int(self.n_segments) < 2:
             raise ValueError(f"n_segments must be >= 2, got {self.n_segments}")
         if not self.compactness > 0:
@@ -147,11 +172,23 @@ class USSLModel:
         return self.classify_features(sp.features)[sp.segments]
 
     def classify(self, image: np.ndarray) -> np.ndarray:
-        """Label image ``[h, w]`` int64 of a new RGB frame (nearest global label)."""
-        sp = frame_superpixels(
-            image, self.extractor, self.config.n_segments, self.config.compactness
-        )
-        return self.classify_superpixels(sp)
+        """Label image ``[h, w]`` int64 of a new RGB frame (nearest global label).
+
+        With ``config.fine_rows`` the band's rows are labelled on finer superpixels (see
+        :func:`frame_superpixels`), each choosing the nearest among the labels of the
+        frame's superpixels it overlaps and of their neighbours: it can tell apart what
+        one large superpixel there mixed, but takes no label its surroundings do not
+        show (a small superpixel's histograms are noisier than those the labels learned).
+        """
+        cfg = self.config
+        plain, fine = frame_superpixel_pair(
+            image, self.extractor, cfg.n_segments, cfg.compactness, cfg.fine_rows, cfg.fine_factor,
+            True, cfg.fine_flat,
+        )  # fmt: skip
+        if fine is None:
+            return self.classify_superpixels(plain)
+        r0, r1 = cfg.fine_rows
+        return _label_band(self, plain, fine, (max(int(r0), 0), min(int(r1), image.shape[0])))
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,8 +218,13 @@ class USSLResult:
         return self.model.n_labels
 
 
-def nearest(extractor, x: np.ndarray, centres: np.ndarray, budget: int = 1 << 17) -> np.ndarray:
+def nearest(
+    extractor, x: np.ndarray, centres: np.ndarray, budget: int = 1 << 17, allowed=None
+) -> np.ndarray:
     """Index ``[n]`` of the nearest of ``centres [L, F]`` to each of ``x [n, F]``.
+
+    With ``allowed`` (``[n, L]`` bool, at least one True per row) row ``i`` chooses only
+    among the centres ``allowed[i]``.
 
     Under the extractor's ``distance`` when it has one (:func:`feature_distance`, ``[rows,
     L, F]`` at a time), else the squared Euclidean distance ``||x||^2 - 2 x . c + ||c||^2``
@@ -205,8 +247,40 @@ def nearest(extractor, x: np.ndarray, centres: np.ndarray, budget: int = 1 << 17
             d = feature_distance(extractor, xb[:, None, :], c[None])
         else:
             d = (xb * xb).sum(axis=1)[:, None] - 2.0 * xb @ c.T + cc[None, :]
+        if allowed is not None:
+            d = np.where(allowed[i : i + rows], d, np.inf)
         out[i : i + rows] = np.argmin(d, axis=1)
     return out
+
+
+def _label_band(model, plain: FrameSuperpixels, fine: FrameSuperpixels, band) -> np.ndarray:
+    """Label image ``[h, w]``: ``plain``'s superpixels take their nearest label, and the
+    pieces of ``fine`` in the band rows ``band = (r0, r1)`` the nearest among the labels of
+    the ``plain`` superpixels they overlap and of those superpixels' RAG neighbours."""
+    from scipy import sparse
+
+    coarse = model.classify_features(plain.features)
+    lab = coarse[plain.segments]
+    r0, r1 = band
+    nf, nc = fine.n, plain.n
+    fs, cs = fine.segments[r0:r1].ravel(), plain.segments[r0:r1].ravel()
+    ids = np.unique(fs)
+    one = np.ones(fs.size, dtype=np.int32)
+    overlap = sparse.csr_matrix((one, (fs, cs)), shape=(nf, nc))
+    e = plain.edges
+    near = sparse.csr_matrix(
+        (np.ones(2 * len(e) + nc, dtype=np.int32),
+         (np.r_[e[:, 0], e[:, 1], np.arange(nc)], np.r_[e[:, 1], e[:, 0], np.arange(nc)])),
+        shape=(nc, nc),
+    )  # fmt: skip
+    of_label = sparse.csr_matrix(
+        (np.ones(nc, dtype=np.int32), (np.arange(nc), coarse)), shape=(nc, model.n_labels)
+    )
+    allowed = ((overlap[ids] @ near) @ of_label).toarray() > 0
+    lut = np.zeros(nf, dtype=np.int64)
+    lut[ids] = nearest(model.extractor, fine.features[ids], model.features, allowed=allowed)
+    lab[r0:r1] = lut[fine.segments[r0:r1]]
+    return lab
 
 
 def _window_graph(frames: Sequence[FrameSuperpixels], temporal: bool):
@@ -271,7 +345,10 @@ class StreamFitter:
     def add_image(self, image: np.ndarray) -> FrameSuperpixels:
         """Cut a frame into superpixels and add it; returns its :class:`FrameSuperpixels`."""
         cfg = self.config
-        sp = frame_superpixels(image, self.extractor, cfg.n_segments, cfg.compactness)
+        sp = frame_superpixels(
+            image, self.extractor, cfg.n_segments, cfg.compactness, cfg.fine_rows, cfg.fine_factor,
+            cfg.fine_flat,
+        )  # fmt: skip
         self.add(sp)
         return sp
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from skimage.measure import label as connected_label
 from skimage.segmentation import slic
 
 from perception.ussl.features import ColourTextureFeatures, FeatureExtractor
@@ -84,17 +85,61 @@ def frame_superpixels(
     extractor: FeatureExtractor | None = None,
     n_segments: int = 150,
     compactness: float = 10.0,
+    fine_rows: tuple[int, int] | None = None,
+    fine_factor: float = 4.0,
+    fine_flat: float = 1.0,
 ) -> FrameSuperpixels:
     """SLIC superpixels of one frame, their features, sizes and spatial RAG edges.
+
+    With ``fine_rows = (r0, r1)`` the rows ``r0 <= r < r1`` (the far ground near the
+    horizon, where a superpixel of the whole frame's size spans metres of ground and
+    several terrains) are cut on their own by SLIC into superpixels ``fine_factor`` times
+    smaller in area: ``ceil(fine_factor * n_segments * (r1 - r0) / h)`` of them, with a
+    vertical step counting ``fine_flat`` times a horizontal one (SLIC's ``spacing``; > 1:
+    flat superpixels, fewer rows and so less range each for the same pixels). The
+    frame's superpixels that the band cuts become one superpixel per connected piece.
 
     Args:
         image: ``[h, w, 3]`` uint8 RGB.
         extractor: The feature extractor (default :class:`ColourTextureFeatures`).
         n_segments: Approximate number of SLIC superpixels.
         compactness: SLIC compactness.
+        fine_rows: Optional ``(r0, r1)`` band of rows cut finer; None or an empty band:
+            one SLIC over the frame.
+        fine_factor: How many times smaller (in area) the band's superpixels are (>= 1).
+        fine_flat: Weight of a vertical step against a horizontal one in the band (> 0).
 
     Returns:
         The :class:`FrameSuperpixels`.
+    """
+    coarse, fine = frame_superpixel_pair(
+        image, extractor, n_segments, compactness, fine_rows, fine_factor, False, fine_flat
+    )
+    return coarse if fine is None else fine
+
+
+def frame_superpixel_pair(
+    image: np.ndarray,
+    extractor: FeatureExtractor | None = None,
+    n_segments: int = 150,
+    compactness: float = 10.0,
+    fine_rows: tuple[int, int] | None = None,
+    fine_factor: float = 4.0,
+    coarse: bool = True,
+    fine_flat: float = 1.0,
+) -> tuple[FrameSuperpixels | None, FrameSuperpixels | None]:
+    """The frame's superpixels and, with a band, the same cut finer in the band (one SLIC
+    of the frame for both; see :func:`frame_superpixels`).
+
+    Args:
+        image, extractor, n_segments, compactness, fine_rows, fine_factor, fine_flat: As
+            for :func:`frame_superpixels`.
+        coarse: Whether to describe the frame's own superpixels when there is a band.
+
+    Returns:
+        ``(plain, fine)``: ``plain`` the frame's SLIC superpixels (None when ``coarse`` is
+        False and there is a band), ``fine`` those with the band cut finer (None without
+        a band).
     """
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -103,6 +148,25 @@ def frame_superpixels(
         raise ValueError(f"image must be uint8, got dtype {img.dtype}")
     ext = ColourTextureFeatures() if extractor is None else extractor
     raw = slic(img, n_segments=int(n_segments), compactness=float(compactness), start_label=0)
+    band = _band(fine_rows, img.shape[0], fine_factor)
+    if not (np.isfinite(fine_flat) and fine_flat > 0):
+        raise ValueError(f"fine_flat must be finite and positive, got {fine_flat}")
+    if band is None:
+        return _describe(img, raw, ext), None
+    r0, r1 = band
+    n_fine = int(np.ceil(fine_factor * n_segments * (r1 - r0) / img.shape[0]))
+    cut = slic(
+        img[r0:r1], n_segments=n_fine, compactness=float(compactness), start_label=0,
+        spacing=np.array([float(fine_flat), 1.0]),
+    )  # fmt: skip
+    both = raw.astype(np.int64)
+    both[r0:r1] = cut + raw.max() + 1
+    both = connected_label(both, background=-1, connectivity=1)
+    return (_describe(img, raw, ext) if coarse else None), _describe(img, both, ext)
+
+
+def _describe(img: np.ndarray, raw: np.ndarray, ext: FeatureExtractor) -> FrameSuperpixels:
+    """Consecutive ids, features, sizes and RAG edges of a raw segment image."""
     _, seg = np.unique(raw, return_inverse=True)
     seg = seg.reshape(raw.shape).astype(np.int64)
     n = int(seg.max()) + 1
@@ -113,3 +177,14 @@ def frame_superpixels(
         )
     sizes = np.bincount(seg.ravel(), minlength=n).astype(np.int64)
     return FrameSuperpixels(seg, feats, sizes, rag_edges(seg))
+
+
+def _band(fine_rows, h: int, factor: float) -> tuple[int, int] | None:
+    """The checked ``(r0, r1)`` of ``fine_rows`` clipped to ``[0, h]``; None if empty."""
+    if fine_rows is None:
+        return None
+    if len(fine_rows) != 2 or not (np.isfinite(factor) and factor >= 1.0):
+        raise ValueError(f"fine_rows must be (r0, r1) and fine_factor >= 1, got {fine_rows}, "
+                         f"{factor}")  # fmt: skip
+    r0, r1 = max(int(fine_rows[0]), 0), min(int(fine_rows[1]), h)
+    return (r0, r1) if r1 - r0 >= 2 else None

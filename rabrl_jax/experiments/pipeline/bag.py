@@ -10,14 +10,15 @@ count from the bag's start time (§9.6).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from perception.camera import MapGrid, PinholeCamera, ground_rays, project_labels
+from perception.camera import MapGrid, PinholeCamera, far_band, ground_rays, project_labels
 from perception.evidence import label_shares, poses_to_cells, traversal_evidence
 from rabrl_jax.experiments.pipeline.config import (
+    MAX_RANGE,
     MODELS,
     SEG_EPSILONS,
     PipelineConfig,
@@ -222,29 +223,42 @@ def second_pass(source, opts: BagOptions, model, rays, grid: MapGrid, picks, n_e
     """Pass 2: label every frame and accumulate the label counts on the map.
 
     Returns:
-        ``(counts [M, rows, cols], picked frames [k, h, w, 3], their labels [k, h, w])``.
+        ``(counts [M, rows, cols], picked frames [k, h, w, 3], their labels [k, h, w],
+        above [M])``: ``above`` is each label's share of its pixels whose rays do not meet
+        the ground (above the horizon: sky, and what stands up from the ground; NaN for a
+        label no pixel took).
     """
     n_l = model.n_labels
     counts = np.zeros((n_l, grid.rows, grid.cols), dtype=np.int64)
+    sky = ~ground_rays(rays.camera).valid
+    pixels, high = np.zeros(n_l), np.zeros(n_l)
     shown, shown_labels = [], []
     n = 0
     for k, fr in enumerate(source.frames(**opts.frame_args())):
         lab = model.classify(fr.image)
         counts += project_labels(lab, rays, fr.pose, grid, n_l)
+        pixels += np.bincount(lab.ravel(), minlength=n_l)
+        high += np.bincount(lab[sky], minlength=n_l)
         if k in picks:
             shown.append(fr.image)
             shown_labels.append(lab)
         n += 1
     if n != n_expected:
         raise ValueError(f"{source.path}: the second read gave {n} frames, the first {n_expected}")
-    return counts, np.stack(shown), np.stack(shown_labels)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        above = np.where(pixels > 0, high / np.maximum(pixels, 1), np.nan)
+    return counts, np.stack(shown), np.stack(shown_labels), above
 
 
-def refine_options(cfg: PipelineConfig, model) -> dict:
+def refine_options(cfg: PipelineConfig, model, above: np.ndarray | None = None) -> dict:
     """Keyword options of :func:`perception.refine.refine_labels` on the bag path: the
-    purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance."""
+    purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance;
+    with ``above`` (each label's share of pixels above the horizon, :func:`second_pass`)
+    and ``cfg.max_above``, labels mostly above the horizon are never adopted."""
     opts: dict = {"min_purity": cfg.min_purity}
     if cfg.adopt_within is not None:
+        if above is not None and cfg.max_above is not None:
+            opts["no_adopt"] = np.nan_to_num(np.asarray(above), nan=1.0) > cfg.max_above
         opts.update(
             features=model.features,
             min_evidence=cfg.min_evidence,
@@ -385,17 +399,17 @@ def run_bag(
             print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
 
     plan = load_bag_plan(terrains_yaml)
-    src, camera, fp = read_stream(bag, camera_yaml, opts, cfg, say)
+    src, camera, fp = read_stream(bag, camera_yaml, opts, cfg, say, plan.max_range)
     iv_rows = interval_rows(plan, fp.times)
     grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
     n = len(fp.times)
     picks = sorted({n // 6, n // 2, (5 * n) // 6})
     rays = ground_rays(camera, max_range=plan.max_range)
-    counts, shown, shown_labels = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
+    counts, shown, shown_labels, above = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
     say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
     shares = label_shares(counts)
     evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model))
+    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model, above))
     ref, names = refinements[cfg.epsilon], list(plan.terrains)
     _check_terrains(ref, names, src.grey)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
@@ -455,8 +469,15 @@ def run_bag(
     return res
 
 
-def read_stream(bag, camera_yaml, opts: BagOptions, cfg: PipelineConfig, say):
-    """Open the bag, the camera, and run the first pass; returns ``(source, camera, pass)``."""
+def read_stream(
+    bag, camera_yaml, opts: BagOptions, cfg: PipelineConfig, say, max_range: float = MAX_RANGE
+):
+    """Open the bag, the camera, and run the first pass; returns ``(source, camera, pass)``.
+
+    The labels are learned on the frames' superpixels; with ``cfg.fine_span`` the model
+    then labels the camera's far band (:func:`perception.camera.far_band` within
+    ``max_range``) on finer superpixels (``USSLConfig.fine_rows``), each taking its nearest
+    label, so a far cell is not painted by one superpixel that spans several terrains."""
     from perception.bags import open_bag
 
     src = open_bag(
@@ -475,6 +496,9 @@ def read_stream(bag, camera_yaml, opts: BagOptions, cfg: PipelineConfig, say):
         f"{src.pose_source}" + (" [salvaged from a damaged recording]" if src.salvaged else "")
     )
     fp = first_pass(src, opts, cfg, say)
+    if cfg.fine_span is not None:
+        band = far_band(camera, max_range, cfg.ussl.n_segments, cfg.fine_span)
+        fp = replace(fp, model=replace(fp.model, config=replace(fp.model.config, fine_rows=band)))
     if (camera.width, camera.height) != fp.size:
         raise ValueError(
             f"the camera is {camera.width}x{camera.height}, the images {fp.size[0]}x{fp.size[1]}"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from perception.classes import CLASS_NAMES, GRASS, GRAVEL, ROAD, TERRAIN_CLASSES
 from perception.ussl import USSLConfig
 
@@ -16,6 +18,8 @@ __all__ = [
     "SEG_EPSILONS",
     "TERRAIN_NAMES",
     "VALUES",
+    "BAG_FINE_SPAN",
+    "BAG_MAX_ABOVE",
     "BAG_MIN_PURITY",
     "BAG_USSL",
     "PipelineConfig",
@@ -58,6 +62,13 @@ class PipelineConfig:
             adoption (the source's rule); ``inf``: the nearest prototype.
         adopt_mapped: Whether weak labels mapped on their own evidence are adopted too
             (False: only those left unmapped, split or discarded).
+        fine_span: When set (metres), the bag path cuts the camera's far band, the rows
+            where one superpixel spans more than this range of ground
+            (:func:`perception.camera.far_band`), into ``ussl.fine_factor`` times smaller
+            superpixels; None: one SLIC over the frame.
+        max_above: A weak label with more than this share of its pixels above the horizon
+            (sky, or what stands up from the ground) is never adopted by a terrain
+            prototype: it stays unknown; None: any weak label may be adopted.
     """
 
     frames: int = 80
@@ -76,6 +87,8 @@ class PipelineConfig:
     min_evidence: float = 0.0
     adopt_within: float | None = None
     adopt_mapped: bool = True
+    fine_span: float | None = None
+    max_above: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -90,6 +103,10 @@ class PipelineConfig:
             raise ValueError(f"alpha must be in (0, 1], got {self.alpha}")
         if not self.min_evidence >= 0 or not (self.adopt_within is None or self.adopt_within >= 0):
             raise ValueError("min_evidence and adopt_within must be >= 0")
+        if self.fine_span is not None and not (np.isfinite(self.fine_span) and self.fine_span > 0):
+            raise ValueError(f"fine_span must be None or positive, got {self.fine_span}")
+        if self.max_above is not None and not (0.0 <= self.max_above <= 1.0):
+            raise ValueError(f"max_above must be None or in [0, 1], got {self.max_above}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
@@ -109,7 +126,14 @@ def default_config(small: bool = False) -> PipelineConfig:
     return PipelineConfig()
 
 
-BAG_USSL = USSLConfig(merge_rule="history", majority=True, features="invariant", cluster_z=3.0)
+BAG_USSL = USSLConfig(
+    merge_rule="history",
+    majority=True,
+    features="invariant",
+    cluster_z=3.0,
+    fine_factor=1.0,
+    fine_flat=4.0,
+)
 """USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
 
 Superpixels are described by features a change of exposure does not move
@@ -123,7 +147,10 @@ shared pixels at both ends (``majority``), so one mixed local model cannot fuse 
 terrains, and the components of that graph are grouped by their features alone: average
 linkage of their prototypes, each block on its within-component scale, merges kept while
 each passes the history test at 3 standard deviations (``cluster_z``,
-:func:`perception.ussl.labels.cluster_components`). Chosen on drives 0-12 of
+:func:`perception.ussl.labels.cluster_components`). The second pass labels the camera's
+far band (:data:`BAG_FINE_SPAN`) on flat superpixels of the same area (``fine_factor=1``,
+``fine_flat=4``: a vertical step counts four horizontal ones), each among the labels of
+the frame's superpixels around it. Chosen on drives 0-12 of
 ``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on its
 held-out drives 13-16 in ``docs/rosbags.md``. The rendered experiment keeps the source's
 rules (:class:`USSLConfig` defaults), the settings its published ranking comes from."""
@@ -146,10 +173,22 @@ BAG_ADOPT_MAPPED = False
 labels left unmapped (no evidence, evidence split or noisy) take the features' terrain."""
 
 
+BAG_FINE_SPAN = 2.0
+"""The bag path labels the rows where one superpixel spans more than 2 m of range (the far
+ground near the horizon, :func:`perception.camera.far_band`) on flat superpixels of their
+own, so a far cell is not painted by one superpixel that covers several terrains."""
+
+BAG_MAX_ABOVE = 0.8
+"""A weak label with more than 80 % of its pixels above the horizon (sky, what stands up
+from the ground) is never adopted by a terrain prototype on the bag path: it stays
+unknown."""
+
+
 def bag_config(small: bool = False) -> PipelineConfig:
     """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
-    :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN` and
-    :data:`BAG_ADOPT_MAPPED` (the ``small`` settings for tests are left as they are)."""
+    :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN`,
+    :data:`BAG_ADOPT_MAPPED`, :data:`BAG_FINE_SPAN` and :data:`BAG_MAX_ABOVE` (the
+    ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
     if small:
         return cfg
@@ -160,4 +199,6 @@ def bag_config(small: bool = False) -> PipelineConfig:
         min_evidence=BAG_MIN_EVIDENCE,
         adopt_within=BAG_ADOPT_WITHIN,
         adopt_mapped=BAG_ADOPT_MAPPED,
+        fine_span=BAG_FINE_SPAN,
+        max_above=BAG_MAX_ABOVE,
     )
