@@ -131,7 +131,7 @@ BAG_USSL = USSLConfig(
     majority=True,
     features="invariant",
     cluster_z=3.0,
-    fine_factor=1.0,
+    fine_factor=2.0,
     fine_flat=4.0,
 )
 """USSL settings of the bag path: rules that one leak cannot break (§9.5, beyond the source).
@@ -148,7 +148,7 @@ terrains, and the components of that graph are grouped by their features alone: 
 linkage of their prototypes, each block on its within-component scale, merges kept while
 each passes the history test at 3 standard deviations (``cluster_z``,
 :func:`perception.ussl.labels.cluster_components`). The second pass labels the camera's
-far band (:data:`BAG_FINE_SPAN`) on flat superpixels of the same area (``fine_factor=1``,
+far band (:data:`BAG_FINE_SPAN`) on flat superpixels of half the area (``fine_factor=2``,
 ``fine_flat=4``: a vertical step counts four horizontal ones), each among the labels of
 the frame's superpixels around it. Chosen on drives 0-12 of
 ``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on its
