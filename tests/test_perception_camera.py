@@ -93,9 +93,7 @@ def test_far_band_against_a_loop_over_rows(pitch_deg, h, n_seg, span, max_range)
 
     size = max(round(math.sqrt(96 * 72 / n_seg)), 1)
     top = next(v for v in range(cam.height) if dist(v) <= max_range)
-    r1 = next(
-        (v for v in range(top, cam.height) if dist(v) - dist(v + size) <= span), cam.height
-    )
+    r1 = next((v for v in range(top, cam.height) if dist(v) - dist(v + size) <= span), cam.height)
     want = (max(top - (size + 1) // 2, 0), r1)
     assert far_band(cam, max_range, n_seg, span) == want
     assert want[1] > want[0] + 1
