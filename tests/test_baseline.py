@@ -63,3 +63,26 @@ def test_zero_steps_and_errors(road):
         maxent_irl(mdp, demos, beta=0.3, step_cost=c, bounds=(1.0, -1.0))
     with pytest.raises(ValueError, match="demonstration 0"):
         maxent_irl(mdp, [rj.Demonstration([(3, 0), (3, 12)])], beta=0.3, step_cost=c)
+
+
+def test_default_ascent_stops_at_its_fixed_point_with_the_same_weights(road, monkeypatch):
+    """On a box, projected Adam reaches a fixed point (asphalt at the top, grass at the
+    bottom, the unseen feature at 0): with the default optimizer maxent_irl stops there, with
+    the weights of the same Adam given explicitly, which runs every step."""
+    from rabrl_jax.engine import baseline
+
+    mdp, demos, c = road
+    kw = dict(beta=0.3, step_cost=c, num_steps=60, bounds=(-2.0, 1.0))
+    calls, check = [], baseline._at_fixed_point
+
+    def spy(*args):
+        calls.append(check(*args))
+        return calls[-1]
+
+    monkeypatch.setattr(baseline, "_at_fixed_point", spy)
+    full = maxent_irl(mdp, demos, optimizer=optax.adam(baseline.DEFAULT_LEARNING_RATE), **kw)
+    assert calls == []  # a given optimizer runs every step
+    np.testing.assert_array_equal(full, [-2.0, 1.0, 0.0])
+    got = maxent_irl(mdp, demos, **kw)
+    np.testing.assert_array_equal(got, full)
+    assert calls[-1] and not any(calls[:-1]) and len(calls) < 60

@@ -52,6 +52,10 @@ def maxent_irl(
         (projected gradient ascent), e.g. ``(min(W), max(W))`` to learn in the same range as
         the discrete reward space and to keep value iteration convergent.
 
+    With the default optimizer, the ascent ends before ``num_steps`` once it has reached a
+    fixed point of projected Adam, which every later step would return unchanged (the same
+    weights as running all ``num_steps``; :func:`_at_fixed_point`).
+
     Returns:
       ``[D]`` float64 weights.
 
@@ -76,8 +80,9 @@ def maxent_irl(
         raise ValueError(f"init must have shape [D] = [{D}], got {w0.shape}")
     if not np.all(np.isfinite(w0)):
         raise ValueError("init contains NaN or inf")
+    box = None
     if bounds is not None:
-        lo, hi = (float(v) for v in bounds)
+        lo, hi = box = tuple(float(v) for v in bounds)
         if not (lo < hi):
             raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
         w0 = np.clip(w0, lo, hi)
@@ -95,20 +100,50 @@ def maxent_irl(
         w = optax.apply_updates(w, updates)
         if bounds is not None:
             w = jnp.clip(w, lo, hi)
-        return w, state, value
+        return w, state, value, grad
 
     w = jnp.asarray(w0, mdp.dtype)
     state = opt.init(w)
     for t in range(int(num_steps)):
-        w_new, state, value = step(w, state)
+        w_new, state, value, grad = step(w, state)
         if not bool(jnp.isfinite(value)):
             raise ValueError(
                 f"maxent IRL: the log-likelihood became non-finite at step {t} (weights "
                 f"{np.asarray(w).round(3).tolist()}): the soft values diverged; raise step_cost "
                 f"or set bounds"
             )
+        fixed = optimizer is None and _at_fixed_point(w, w_new, grad, state[0].mu, box)
         w = w_new
+        if fixed:
+            break
     out = np.asarray(w, dtype=np.float64)
     # the solves ran inside the jitted ascent: check convergence and precision at the end
     check_solves(mdp, demos, out, beta=beta, step_cost=c, what="maxent_irl (final weights)")
     return out
+
+
+def _at_fixed_point(w, w_new, grad, mu, bounds) -> bool:
+    """Whether projected Adam has reached a fixed point: every later step returns ``w_new``.
+
+    Adam moves each weight by ``-lr * m_hat / (sqrt(v_hat) + eps)``, of the sign of ``-mu``,
+    and its first moment is updated as ``mu <- b1 mu + (1 - b1) g``. When a step left the
+    weights unchanged (``w_new == w``, so the next gradient ``g`` is this one), and each weight
+    either has ``g == mu == 0`` (it never moves again) or sits on a bound with ``g`` and ``mu``
+    both pushing it outwards (``mu`` keeps that sign, every update is clipped back), then
+    every later step gives the same weights, gradient and sign of ``mu``, by induction.
+
+    Args:
+      w, w_new: ``[D]`` weights before and after the step.
+      grad: ``[D]`` gradient of the loss ``-log P(D | w)`` at ``w``.
+      mu: ``[D]`` Adam's first moment after the step.
+      bounds: ``(low, high)`` of the projection, or ``None``.
+    """
+    w, w_new, g, m = (np.asarray(a) for a in (w, w_new, grad, mu))
+    if not np.array_equal(w, w_new):
+        return False
+    still = (g == 0) & (m == 0)
+    if bounds is not None:
+        lo, hi = (np.asarray(b, w.dtype) for b in bounds)
+        still |= (w == hi) & (g <= 0) & (m <= 0)  # ascent pushes up, clipped to high
+        still |= (w == lo) & (g >= 0) & (m >= 0)  # pushes down, clipped to low
+    return bool(np.all(still))
