@@ -160,64 +160,33 @@ def time_legacy_batch(mdp, arrays, thetas, c, max_iters, repeats, sub_batch):
     return best
 
 
-def run_case(name: str, numpy_subset: int) -> dict:
+def time_old_and_new(mdp, demos, space, kw, repeats) -> dict:
+    """``{"old"|"new": (first_s, wall_s, cpu_s, posterior)}``, best of two alternating runs
+    (old, new, old, new) so that load changes hit both alike."""
     import _legacy_solver as legacy
-    import jax
-    import jax.numpy as jnp
 
     import rabrl_jax as rj
-    from rabrl_jax.engine import mdp as M
-    from rabrl_jax.engine.devices import resolve_devices
 
-    size, D = CASES[name]
-    phi, pas, demo_cells = make_problem(size, D, maze=name == "maze")
-    mdp = rj.GridMDP(phi, pas)
-    demos = [rj.Demonstration(d) for d in demo_cells]
-    space = rj.RewardSpace([-2, -1, 0, 1], D)
-    prior = rj.priors.modified_uniform()
-    G = len(demos)
-    A = mdp.num_actions
-    cells = size * size
-    arrays = M.demo_arrays(mdp, demos)
-    thetas = 0.3 * space.weights
-    # old and new alternate (old, new, old, new) so that load changes hit both alike
     runs = {}
-    repeats = 2 if space.size <= 1024 else 1
-    kw = dict(beta=0.3, prior=prior)
     for label, fn in (("old", legacy.legacy_posterior), ("new", rj.discrete_posterior)) * 2:
         first, wall, cpu, post = time_posterior(fn, mdp, demos, space, kw, repeats)
         if label in runs:
             wall, cpu = min(wall, runs[label][1]), min(cpu, runs[label][2])
             first = runs[label][0]
         runs[label] = (first, wall, cpu, post)
-    (_, old_wall, old_cpu, old_post), (first, wall, cpu, post) = runs["old"], runs["new"]
-    # attribution: the old solver with the new sub-batched solve of a chunk, and the old
-    # solver with a cap high enough to converge (the maze), timed on the batched solve alone
-    c = post.step_cost
-    old_sub_wall = time_legacy_batch(mdp, arrays, thetas, c, None, repeats, None)
-    old_conv_wall = (
-        time_legacy_batch(mdp, arrays, thetas, c, 20000, repeats, 0)
-        if int(old_post.diagnostics.nonconverged.sum())
-        else None
-    )
-    st = mdp.static()
-    old_hard = old_soft = sweeps = 0
-    if space.size <= 4096:
-        devs = resolve_devices(None)
-        _, _, soft, hard = legacy.solve_batch(
-            mdp, arrays, thetas, c, legacy.legacy_spec(mdp), chunk=4096, devices=devs
-        )
-        old_hard, old_soft = int(hard.sum()), int(soft.sum())
-        sweeps = solver_sweeps(mdp, arrays, thetas, c, st)
-    updates = sweeps * cells * A
-    max_rel_old_new = float(
-        np.max(
-            np.abs(post.log_likelihood - old_post.log_likelihood)
-            / np.maximum(1.0, np.abs(post.log_likelihood))
-        )
-    )
+    return runs
 
-    # forward pass: expected feature counts from each demo start, batched over vectors
+
+def time_forward_pass(mdp, demo_cells, thetas, c) -> tuple[float, int]:
+    """Wall seconds of the batched forward pass (expected feature counts from each demo start
+    for every vector in ``thetas``; the soft values solved beforehand, outside the timing) and
+    the forward sweeps it ran in all."""
+    import jax
+    import jax.numpy as jnp
+
+    from rabrl_jax.engine import mdp as M
+
+    st = mdp.static()
     starts = jnp.asarray(np.array([d[0] for d in demo_cells]))
     goals = jnp.asarray(np.array([d[-1] for d in demo_cells]))
     dyn = mdp.dynamics
@@ -244,22 +213,87 @@ def run_case(name: str, numpy_subset: int) -> dict:
         per_goal = jax.vmap(lambda vg, s, g: jax.vmap(lambda t, v: one(t, v, s, g))(th, vg))
         return per_goal(vals, starts, goals)
 
-    nf = min(space.size, 512)
-    th = jnp.asarray(thetas[:nf], jnp.float32)
+    th = jnp.asarray(thetas, jnp.float32)
     vals = jax.block_until_ready(values(th))
     jax.block_until_ready(fwd(th, vals))
     t0 = time.perf_counter()
-    efc, steps = jax.block_until_ready(fwd(th, vals))
-    fwd_wall = time.perf_counter() - t0
-    fwd_updates = int(np.asarray(steps).sum()) * cells * A
+    _, steps = jax.block_until_ready(fwd(th, vals))
+    return time.perf_counter() - t0, int(np.asarray(steps).sum())
 
-    # numpy baseline on a subset of vectors, scaled to the whole space
-    k = min(space.size, numpy_subset)
+
+def time_numpy_baseline(phi, pas, demo_cells, space, post, c, k) -> tuple[float, float]:
+    """The plain-numpy log-likelihood on ``k`` vectors spread over the space: its wall time
+    scaled to the whole space, and its largest absolute difference from ``post``."""
     idx = np.linspace(0, space.size - 1, k).astype(int)
     t0 = time.perf_counter()
     ll_np = [numpy_log_likelihood(phi, pas, demo_cells, space.weights[i], 0.3, c) for i in idx]
     np_wall = (time.perf_counter() - t0) * space.size / k
-    err = float(np.max(np.abs(np.array(ll_np) - post.log_likelihood[idx])))
+    return np_wall, float(np.max(np.abs(np.array(ll_np) - post.log_likelihood[idx])))
+
+
+def legacy_attribution(mdp, arrays, thetas, c, repeats, old_post, n) -> dict:
+    """Where the old solver's time goes: the old solver with the new sub-batched solve of a
+    chunk, and with a cap high enough to converge (the maze), timed on the batched solve
+    alone; and (spaces up to 4096 vectors) the sweeps each solver ran."""
+    import _legacy_solver as legacy
+
+    from rabrl_jax.engine.devices import resolve_devices
+
+    out = dict(old_sub_wall=time_legacy_batch(mdp, arrays, thetas, c, None, repeats, None))
+    out["old_conv_wall"] = (
+        time_legacy_batch(mdp, arrays, thetas, c, 20000, repeats, 0)
+        if int(old_post.diagnostics.nonconverged.sum())
+        else None
+    )
+    out.update(old_hard=0, old_soft=0, sweeps=0)
+    if n <= 4096:
+        devs = resolve_devices(None)
+        _, _, soft, hard = legacy.solve_batch(
+            mdp, arrays, thetas, c, legacy.legacy_spec(mdp), chunk=4096, devices=devs
+        )
+        out.update(old_hard=int(hard.sum()), old_soft=int(soft.sum()))
+        out["sweeps"] = solver_sweeps(mdp, arrays, thetas, c, mdp.static())
+    return out
+
+
+def run_case(name: str, numpy_subset: int) -> dict:
+    import jax
+
+    import rabrl_jax as rj
+    from rabrl_jax.engine import mdp as M
+
+    size, D = CASES[name]
+    phi, pas, demo_cells = make_problem(size, D, maze=name == "maze")
+    mdp = rj.GridMDP(phi, pas)
+    demos = [rj.Demonstration(d) for d in demo_cells]
+    space = rj.RewardSpace([-2, -1, 0, 1], D)
+    prior = rj.priors.modified_uniform()
+    G = len(demos)
+    A = mdp.num_actions
+    cells = size * size
+    arrays = M.demo_arrays(mdp, demos)
+    thetas = 0.3 * space.weights
+    repeats = 2 if space.size <= 1024 else 1
+    runs = time_old_and_new(mdp, demos, space, dict(beta=0.3, prior=prior), repeats)
+    (_, old_wall, old_cpu, old_post), (first, wall, cpu, post) = runs["old"], runs["new"]
+    c = post.step_cost
+    attr = legacy_attribution(mdp, arrays, thetas, c, repeats, old_post, space.size)
+    sweeps = attr["sweeps"]
+    updates = sweeps * cells * A
+    max_rel_old_new = float(
+        np.max(
+            np.abs(post.log_likelihood - old_post.log_likelihood)
+            / np.maximum(1.0, np.abs(post.log_likelihood))
+        )
+    )
+
+    nf = min(space.size, 512)
+    fwd_wall, fwd_steps = time_forward_pass(mdp, demo_cells, thetas[:nf], c)
+    fwd_updates = fwd_steps * cells * A
+
+    # numpy baseline on a subset of vectors, scaled to the whole space
+    k = min(space.size, numpy_subset)
+    np_wall, err = time_numpy_baseline(phi, pas, demo_cells, space, post, c, k)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: KiB)
     return dict(
         case=name,
@@ -271,13 +305,13 @@ def run_case(name: str, numpy_subset: int) -> dict:
         old_wall_s=round(old_wall, 3),
         wall_s=round(wall, 3),
         old_over_new=round(old_wall / wall, 2),
-        old_sub_batched_s=round(old_sub_wall, 3),
-        old_converged_s=None if old_conv_wall is None else round(old_conv_wall, 3),
+        old_sub_batched_s=round(attr["old_sub_wall"], 3),
+        old_converged_s=None if attr["old_conv_wall"] is None else round(attr["old_conv_wall"], 3),
         old_cpu_s=round(old_cpu, 3),
         cpu_s=round(cpu, 3),
         old_over_new_cpu=round(old_cpu / cpu, 2),
-        old_max_plus_sweeps=old_hard,
-        old_soft_sweeps=old_soft,
+        old_max_plus_sweeps=attr["old_hard"],
+        old_soft_sweeps=attr["old_soft"],
         sweeps=sweeps,
         old_nonconverged=int(old_post.diagnostics.nonconverged.sum()),
         nonconverged=int(post.diagnostics.nonconverged.sum()),

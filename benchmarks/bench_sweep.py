@@ -211,7 +211,7 @@ def run_processes(args, env_flags=None) -> dict | None:
     }
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="32x32, D=4, 4 betas")
     ap.add_argument("--devices", default="1,2", help="host device counts to compare")
@@ -240,50 +240,48 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.memory_budget is None:
         args.memory_budget = 16.0 if args.quick else 256.0
-    if args.child_devices is not None:
-        child(args)
-        return 0
+    return args
 
-    info = machine_info()
+
+def run_device_count(args, n: int) -> dict | None:
+    """One child process with ``n`` host devices; its result row, or None when it failed."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cmd = [sys.executable, os.path.abspath(__file__), "--child-devices", str(n)]
+    cmd += ["--memory-budget", str(args.memory_budget)] + (["--quick"] if args.quick else [])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    env = dict(os.environ, JAX_NUM_CPU_DEVICES=str(n))
     if args.xla_flags is not None:
-        info["XLA_FLAGS"] = args.xla_flags
-    print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()), flush=True)
-    counts = [int(v) for v in args.devices.split(",")]
-    results = []
-    for n in counts:
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        cmd = [sys.executable, os.path.abspath(__file__), "--child-devices", str(n)]
-        cmd += ["--memory-budget", str(args.memory_budget)] + (["--quick"] if args.quick else [])
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        env = dict(os.environ, JAX_NUM_CPU_DEVICES=str(n))
-        if args.xla_flags is not None:
-            env["XLA_FLAGS"] = args.xla_flags
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
-        elapsed = time.perf_counter() - t0
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        if proc.returncode != 0:
-            print(proc.stderr[-3000:], file=sys.stderr)
-            return 1
-        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
-        r = json.loads(line[len("RESULT ") :])
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        r["process_s"] = elapsed
-        r["cpu_per_wall"] = cpu / elapsed
-        r["load_before"] = load
-        results.append(r)
-        steady = r["steady_updates_per_s"]
-        print(
-            f"devices={r['devices']}: {r['map']} D={r['D']} {r['vectors']} vectors x "
-            f"{r['betas']} betas = {r['rows']} solves x {r['goals']} goal(s), "
-            f"{r['chunks']} chunk(s) of {r['chunk']}, max {r['max_sweeps']} sweeps | "
-            f"wall {r['wall_s']:.1f} s (estimate {r['estimate_s']:.0f} s), "
-            f"{r['updates_per_s'] / 1e6:.0f} M cell-action updates/s"
-            + (f" ({steady / 1e6:.0f} M/s after the first chunk)" if steady else "")
-            + f", {100 * r['useful_fraction']:.0f}% of executed updates useful"
-            + f", cpu/wall {r['cpu_per_wall']:.2f}, load {load:.2f}",
-            flush=True,
-        )
+        env["XLA_FLAGS"] = args.xla_flags
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    elapsed = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        print(proc.stderr[-3000:], file=sys.stderr)
+        return None
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+    r = json.loads(line[len("RESULT ") :])
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    r["process_s"] = elapsed
+    r["cpu_per_wall"] = cpu / elapsed
+    r["load_before"] = load
+    steady = r["steady_updates_per_s"]
+    print(
+        f"devices={r['devices']}: {r['map']} D={r['D']} {r['vectors']} vectors x "
+        f"{r['betas']} betas = {r['rows']} solves x {r['goals']} goal(s), "
+        f"{r['chunks']} chunk(s) of {r['chunk']}, max {r['max_sweeps']} sweeps | "
+        f"wall {r['wall_s']:.1f} s (estimate {r['estimate_s']:.0f} s), "
+        f"{r['updates_per_s'] / 1e6:.0f} M cell-action updates/s"
+        + (f" ({steady / 1e6:.0f} M/s after the first chunk)" if steady else "")
+        + f", {100 * r['useful_fraction']:.0f}% of executed updates useful"
+        + f", cpu/wall {r['cpu_per_wall']:.2f}, load {load:.2f}",
+        flush=True,
+    )
+    return r
+
+
+def print_speedups(results: list[dict]) -> None:
+    """Each device count's speedup over the first (wall, and after the first chunk)."""
     base = results[0]
     for r in results[1:]:
         s = base["wall_s"] / r["wall_s"]
@@ -294,6 +292,25 @@ def main(argv=None) -> int:
             line += f", {b / a:.2f}x (after the first chunk)"
         r["speedup_wall"] = s
         print(line, flush=True)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.child_devices is not None:
+        child(args)
+        return 0
+
+    info = machine_info()
+    if args.xla_flags is not None:
+        info["XLA_FLAGS"] = args.xla_flags
+    print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()), flush=True)
+    results = []
+    for n in [int(v) for v in args.devices.split(",")]:
+        r = run_device_count(args, n)
+        if r is None:
+            return 1
+        results.append(r)
+    print_speedups(results)
     if args.processes > 0:
         r = run_processes(args, env_flags=args.xla_flags)
         if r is None:
