@@ -210,7 +210,7 @@ def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     from rabrl_jax.engine import exact as P
     from rabrl_jax.engine.mdp import demo_arrays
 
-    phi, pas, demos, mdp = _problem(7, D=2, H=7, W=5)
+    phi, pas, demos, mdp = _problem(7, D=2)  # sub-batch 0: the reference test's program
     space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
     beta, c = 0.6, 0.6 + math.log(8) + 0.5
     arrays = demo_arrays(mdp, [rj.Demonstration(d) for d in demos])
@@ -273,7 +273,7 @@ def test_impossible_demonstration_is_an_error_with_its_index():
 
 def test_posterior_input_errors():
     _, _, demos, mdp = _problem(7)
-    space = rj.RewardSpace([0, 1], 2)
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)  # the shapes of the reference test: no compile
     with pytest.raises(ValueError, match="3 features but the map has 2"):
         rj.discrete_posterior(
             mdp, demos, rj.RewardSpace([0, 1], 3), beta=0.3, prior=priors.uniform()
@@ -281,7 +281,7 @@ def test_posterior_input_errors():
     with pytest.raises(ValueError, match="beta"):
         rj.discrete_posterior(mdp, demos, space, beta=[0.3, -1.0], prior=priors.uniform())
     # no prior: the modified uniform prior (the same default in every entry point)
-    default = rj.discrete_posterior(mdp, demos, space, beta=0.3)
+    default = rj.discrete_posterior(mdp, demos, space, beta=0.3, devices=1)
     np.testing.assert_array_equal(default.log_prior, priors.modified_uniform().log_prob(space))
     with pytest.raises(TypeError, match="RewardSpace"):
         rj.discrete_posterior(mdp, demos, [0, 1], beta=0.3, prior=priors.uniform())
