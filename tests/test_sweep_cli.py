@@ -95,7 +95,8 @@ def test_cli_errors_are_one_line(scenario_dir, capsys, extra, message):
     assert err.startswith("rabrl sweep: error:") and message in err
 
 
-def test_cli_store_of_other_inputs_is_refused(scenario_dir, tmp_path, capsys):
+def test_cli_store_of_other_inputs_is_refused(scenario_dir, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sweep_command, "heatmap", lambda *a, **k: None)  # drawn and checked above
     store = str(tmp_path / "st")
     base = ["sweep", str(scenario_dir), "--epsilons", "0.1", "--betas", "0.2:1.0:3"]
     # the same shapes as above (3 betas, 3 values): the kernel is compiled once
