@@ -20,6 +20,29 @@ from rabrl_jax.experiments.perception_sim import EPSILON, prepare_drive, run, ru
 N_TERRAIN_LABELS = 12
 
 
+@pytest.fixture(scope="module", autouse=True)
+def segment_each_frame_once():
+    """SLIC depends only on the frame and its settings, not on the experiment or the seed: the
+    six experiments on the drive segment the same 60 frames, so each frame is segmented once
+    (the same ids each time; SLIC is most of their time)."""
+    from perception import simulate
+
+    real, memo = simulate.superpixels, {}
+
+    def once(gt, n_segments=400, compactness=10.0, image=None):
+        if image is not None:
+            return real(gt, n_segments, compactness, image)
+        g = np.asarray(gt)
+        key = (g.shape, g.dtype.str, g.tobytes(), int(n_segments), float(compactness))
+        if key not in memo:
+            memo[key] = real(g, n_segments, compactness)
+        return memo[key].copy()
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(simulate, "superpixels", once)
+        yield
+
+
 @pytest.fixture(scope="module")
 def drive():
     return prepare_drive(frames=60, size=(160, 120))
