@@ -287,8 +287,9 @@ def child_options() -> list[dict]:
     c = np.asarray(p.step_cost, mdp.dtype)
     sub = exact.budget.sub_batch_for(mdp, 3, p.st)
     thetas = p.thetas(0, n).astype(mdp.dtype)
-    blocks = [np.resize(thetas[i : i + sub], (sub, 3)) for i in range(0, n, sub)]
-    args = (c, padded, mdp.solve_dynamics, reach)
+    one = np.ones(1, np.int32)
+    blocks = [(np.resize(thetas[i : i + sub], (sub, 3)), one) for i in range(0, n, sub)]
+    args = (c, np.asarray(p.st.tol, mdp.dtype), padded, mdp.solve_dynamics, reach)
     rows, outs = [], []
     for name, opts in OPTIONS:
         exact._chunk_fn.cache_clear()

@@ -141,6 +141,15 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
             posts.append(rj.discrete_posterior(mdp, demos, space, beta=0.4, prior=prior))
         counts.append(n[0])
     assert counts[1:] == [0, 0], counts
+    # another tolerance is an argument of the same program, not a new one
+    mdp, demos, _ = calls[0]
+    with count_compiles() as n:
+        loose = rj.discrete_posterior(
+            mdp, demos, space, beta=0.4, prior=prior, options=rj.SolverOptions(tol=1e-3)
+        )
+    assert n[0] == 0
+    assert loose.diagnostics.max_iters_used < posts[0].diagnostics.max_iters_used
+    np.testing.assert_allclose(loose.log_likelihood, posts[0].log_likelihood, rtol=1e-2)
     # and the numbers are those of the unpadded kernels (first call)
     mdp, demos, _ = calls[0]
     st = mdp.static()

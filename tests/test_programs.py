@@ -86,7 +86,13 @@ def test_a_folder_others_can_write_is_never_read(folder, traced):
         entry.unlink()
         cc.SafeFileCache(sub).put(key, b"planted by another user")  # a whole entry
         planted = entry.read_bytes()
-        _same(_posterior(), traced)
+        programs._noted.discard(str(sub))
+        with pytest.warns(RuntimeWarning, match="not kept in .*others can write") as seen:
+            _same(_posterior(), traced)
+            programs.clear_memory()
+            _same(_posterior(), traced)
+        notes = [w for w in seen if "are not kept in" in str(w.message)]
+        assert len(notes) == 1  # once per process and folder
         assert entry.read_bytes() == planted  # neither read (it would be replaced) nor written
     finally:
         os.chmod(sub, 0o755)

@@ -31,6 +31,7 @@ import warnings
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine import budget, guards
@@ -47,6 +48,7 @@ from rabrl_jax.engine.mdp import (
     bucket,
     demo_arrays,
     demo_log_likelihood_plain,
+    device_array,
     pad_demo_arrays,
     reward_map,
 )
@@ -302,25 +304,73 @@ class Batch(NamedTuple):
     rounding: np.ndarray
 
 
+CALL_SUB_BATCHES = 16
+"""Sub-batches of weight vectors per call of the batched solve's program (per device): the
+sub-batches run one after another inside the call (a loop over as many as hold real vectors,
+its count a traced argument), so that a call's fixed cost (dispatch, arguments, the program's
+start) is paid once for up to this many sub-batches instead of once per sub-batch."""
+
+
 @functools.lru_cache(maxsize=32)
 def _chunk_fn(st: SolveSpec, sub: int, values: bool = False):
-    """Per-device batched solve: ``thetas [n, D]`` -> (ll [n, M], converged [n, G], iters,
-    rounding [n, M][, values [n, G, H, W]]), in sub-batches of ``sub`` vectors (0: one
-    ``vmap`` over all ``n``); ``reach``: the goals' breadth-first searches
-    (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`), the same for every vector."""
+    """Per-device batched solve: ``(thetas [n, D], count [1])`` -> (ll [n, M], converged [n, G],
+    iters, rounding [n, M][, values [n, G, H, W]]), in sub-batches of ``sub`` vectors of which
+    only the first ``count`` are solved (the rows of the others are zeros, to be cropped; 0:
+    one ``vmap`` over all ``n``, ``count`` unused); ``reach``: the goals' breadth-first
+    searches (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`), the same for every
+    vector. The tolerance is an argument (``tol``, a scalar of the map's dtype), not part of
+    the program: ``st.tol`` is ignored (:func:`program_spec`)."""
 
-    def fn(thetas, c, arrays: DemoArrays, dyn: Dynamics, reach):
+    def fn(batch, c, tol, arrays: DemoArrays, dyn: Dynamics, reach):
+        thetas, count = batch
+        st_tol = st._replace(tol=tol)
+
         def one(theta):
             reward = reward_map(dyn.features, theta, c)
-            res = demo_log_likelihood_plain(reward, arrays, dyn, st, reach=reach)
+            res = demo_log_likelihood_plain(reward, arrays, dyn, st_tol, reach=reach)
             out = res.log_likelihood, res.converged, res.num_iters, res.rounding
             return out + (res.values,) if values else out
 
-        if sub and sub < thetas.shape[0]:
-            return jax.lax.map(one, thetas, batch_size=sub)
-        return jax.vmap(one)(thetas)
+        n = thetas.shape[0]
+        if not sub or sub >= n:
+            return jax.vmap(one)(thetas)
+        xs = thetas.reshape((n // sub, sub) + thetas.shape[1:])
+        M, G, dtype = arrays.cells.shape[0], arrays.goals.shape[0], dyn.features.dtype
+        shapes = [((M,), dtype), ((G,), bool), ((G,), jnp.int32), ((M,), dtype)]
+        shapes += [((G,) + dyn.passable.shape, dtype)] if values else []
+        # (the shapes of `one`'s results, so that it is traced once, in the loop)
+        init = tuple(jnp.zeros((n // sub, sub) + sh, dt) for sh, dt in shapes)
+
+        def body(i, outs):
+            res = jax.vmap(one)(jax.lax.dynamic_index_in_dim(xs, i, keepdims=False))
+            return tuple(
+                jax.lax.dynamic_update_index_in_dim(o, r, i, 0)
+                for o, r in zip(outs, res, strict=True)
+            )
+
+        outs = jax.lax.fori_loop(0, count[0], body, init)
+        return tuple(o.reshape((n,) + o.shape[2:]) for o in outs)
 
     return fn
+
+
+def program_spec(st: SolveSpec) -> SolveSpec:
+    """``st`` as the batched solve's program is keyed: the tolerance, which the program takes
+    as an argument, set to 0 (so that every tolerance shares one program)."""
+    return st._replace(tol=0.0)
+
+
+def call_layout(n: int, chunk: int, ndev: int, sub_batch: int) -> tuple[int, int]:
+    """``(sub, rows)`` of the batched solve's calls for ``n`` vectors: ``sub`` vectors solved
+    together (``vmap``; 0: the whole chunk in one ``vmap``) and ``rows`` vectors per call over
+    all devices (a multiple of ``ndev * sub``). The old one-sub-batch call size, ``min(sub_batch,
+    chunk / ndev, bucket(n / ndev))``, times up to :data:`CALL_SUB_BATCHES` within the chunk:
+    every ``n`` of a bucket, and every ``n`` from a sub-batch up, gets the same shapes."""
+    if not sub_batch:
+        return 0, min(chunk, -(-n // ndev) * ndev)
+    per_chunk = chunk // ndev
+    sub = min(int(sub_batch), per_chunk, bucket(-(-n // ndev)))
+    return sub, ndev * sub * min(CALL_SUB_BATCHES, max(1, per_chunk // sub))
 
 
 def solve_batch(
@@ -368,21 +418,23 @@ def solve_batch(
         raise ValueError(f"values_out must have shape {(n, G) + mdp.bucket_shape}")
     dsts = out + ((values_out,) if values_out is not None else ())
     ndev = len(devices)
-    chunk = min(chunk, -(-n // ndev) * ndev)
     if sub_batch is None:
         sub_batch = budget.sub_batch_for(mdp, G, st)
-    # every call has one shape: `sub_batch` vectors per device (bucketed when fewer vectors), on
-    # bucketed maps and demonstrations (sub_batch 0: one vmap over each device's chunk)
-    per_dev = bucket(-(-n // ndev))
-    rows = ndev * min(int(sub_batch), chunk // ndev, per_dev) if sub_batch else chunk
-    spec, values = mdp.solve_spec(st), values_out is not None
-    name = f"rabrl_jax.engine.exact._chunk_fn({spec!r}, 0, {values})"
+    # every call has one shape: `rows` vectors in sub-batches of `sub` per device (bucketed when
+    # fewer vectors), on bucketed maps and demonstrations (sub 0: one vmap over the chunk)
+    sub, rows = call_layout(n, chunk, ndev, sub_batch)
+    chunk = min(chunk, -(-n // ndev) * ndev)
+    spec, values = program_spec(mdp.solve_spec(st)), values_out is not None
+    name = f"rabrl_jax.engine.exact._chunk_fn({spec!r}, {sub}, {values})"
     run = batch_map(
-        _chunk_fn(spec, 0, values), devices, compiler_options(devices[0].platform), name
+        _chunk_fn(spec, sub, values), devices, compiler_options(devices[0].platform), name
     )
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
-    reach = mdp.goal_reach(np.asarray(padded.goals))  # host arrays: no device_put per call
-    c = np.asarray(step_cost, mdp.dtype)
+    # the arguments every call shares go to the device once
+    reach = tuple(device_array(x) for x in mdp.goal_reach(np.asarray(padded.goals)))
+    c = device_array(np.asarray(step_cost, mdp.dtype))
+    tol = device_array(np.asarray(st.tol, mdp.dtype))
+    per_dev = rows // ndev
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
         calls = []
@@ -391,7 +443,9 @@ def solve_batch(
             block = np.zeros((rows, thetas.shape[1]), np.float64)
             block[: s1 - s0] = thetas[s0:s1]
             block[s1 - s0 :] = thetas[s1 - 1]  # pad with a real row (converges like it)
-            calls.append(run(block.astype(mdp.dtype), c, padded, dyn, reach))
+            real = np.clip(s1 - s0 - per_dev * np.arange(ndev), 0, per_dev)
+            count = ((real + sub - 1) // max(sub, 1)).astype(np.int32)  # sub-batches in use
+            calls.append(run((block.astype(mdp.dtype), count), c, tol, padded, dyn, reach))
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]

@@ -33,6 +33,7 @@ import os
 import pickle
 import platform
 import sys
+import warnings
 from pathlib import Path
 
 import jax
@@ -96,6 +97,24 @@ def private_folder(path: Path) -> bool:
     return st.st_uid == os.getuid() and not st.st_mode & 0o022
 
 
+_noted: set = set()
+
+
+def _note_not_private(path: Path) -> None:
+    """Say once per process and folder why the programs are compiled in memory every run."""
+    if str(path) in _noted:
+        return
+    _noted.add(str(path))
+    warnings.warn(
+        f"rabrl_jax: compiled programs are not kept in {path}: the folder is not owned by this "
+        "user or others can write to it, so the stored programs (pickled executables) are "
+        "neither read nor written there and every process compiles them again; make it "
+        f"private (chmod go-w '{path}') or choose another cache folder",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+
+
 def _aval(x):
     """``(kind, shape, dtype)`` of one argument leaf: its type matters too (a Python scalar
     is weakly typed; a jax array carries its sharding)."""
@@ -112,6 +131,7 @@ def _load_or_compile(jitted, sig, args, folder: Path):
     (its output on ``args`` returned too), written when it reads back to the same results."""
     store = compile_cache.SafeFileCache(folder / SUBFOLDER)
     if not private_folder(store.path):
+        _note_not_private(store.path)
         return jitted, None
     key = entry_key(sig)
     data = store.get(key)
