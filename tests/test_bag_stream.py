@@ -68,9 +68,9 @@ def _long_bag(path, n, h=48, w=64):
 
 
 def test_long_bag_streams_with_bounded_memory(tmp_path):
-    """3000 frames of 64x48 (27.6 MB decoded): streaming them never holds more than a few."""
-    n = 3000
-    path, frame_bytes = _long_bag(tmp_path / "long.bag", n)
+    """750 frames of 128x96 (27.6 MB decoded): streaming them never holds more than a few."""
+    n = 750
+    path, frame_bytes = _long_bag(tmp_path / "long.bag", n, 96, 128)
     src = open_bag(path)
     assert src.image_count == n
     tracemalloc.start()
@@ -78,7 +78,7 @@ def test_long_bag_streams_with_bounded_memory(tmp_path):
     seen = 0
     for f in src.frames():
         seen += 1
-        assert f.image.shape == (48, 64, 3)
+        assert f.image.shape == (96, 128, 3)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert seen == n
