@@ -210,7 +210,7 @@ def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     from rabrl_jax.engine import exact as P
     from rabrl_jax.engine.mdp import demo_arrays
 
-    phi, pas, demos, mdp = _problem(7, D=2)  # sub-batch 0: the reference test's program
+    phi, pas, demos, mdp = _problem(7, D=2, H=7, W=5)
     space = rj.RewardSpace([-1.0, 0.0, 1.0], 2)
     beta, c = 0.6, 0.6 + math.log(8) + 0.5
     arrays = demo_arrays(mdp, [rj.Demonstration(d) for d in demos])
