@@ -126,8 +126,8 @@ def test_user_functions_crop_to_the_map():
 
 
 def test_posterior_in_a_bucket_compiles_nothing_new():
-    """Maps of one bucket, other demonstration lengths, one more demonstration (same goal): the
-    first call compiles, the others do not."""
+    """Maps of one bucket, other demonstration lengths, one more demonstration (same goal),
+    another tolerance, another reward-space size: the first call compiles, the others do not."""
     space = rj.RewardSpace([-1, 0, 1], 3)
     prior = rj.priors.modified_uniform()
     calls = []
@@ -149,6 +149,11 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
         )
     assert n[0] == 0
     assert loose.diagnostics.max_iters_used < posts[0].diagnostics.max_iters_used
+    # as is another reward-space size, from a sub-batch per device up (64 -> 125 vectors)
+    for values, compiled in [([-1, 0, 1, 2], None), ([-2, -1, 0, 1, 2], 0)]:
+        with count_compiles() as n:
+            rj.discrete_posterior(mdp, demos, rj.RewardSpace(values, 3), beta=0.4, prior=prior)
+        assert compiled is None or n[0] == compiled
     np.testing.assert_allclose(loose.log_likelihood, posts[0].log_likelihood, rtol=1e-2)
     # and the numbers are those of the unpadded kernels (first call)
     mdp, demos, _ = calls[0]

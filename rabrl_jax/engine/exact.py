@@ -363,14 +363,15 @@ def program_spec(st: SolveSpec) -> SolveSpec:
 def call_layout(n: int, chunk: int, ndev: int, sub_batch: int) -> tuple[int, int]:
     """``(sub, rows)`` of the batched solve's calls for ``n`` vectors: ``sub`` vectors solved
     together (``vmap``; 0: the whole chunk in one ``vmap``) and ``rows`` vectors per call over
-    all devices (a multiple of ``ndev * sub``). The old one-sub-batch call size, ``min(sub_batch,
-    chunk / ndev, bucket(n / ndev))``, times up to :data:`CALL_SUB_BATCHES` within the chunk:
-    every ``n`` of a bucket, and every ``n`` from a sub-batch up, gets the same shapes."""
+    all devices, :data:`CALL_SUB_BATCHES` sub-batches per device whatever ``n`` (a call solves
+    only the sub-batches that hold real vectors; one sub-batch's working set is what a call
+    adds to memory, besides its ``rows`` results): ``sub`` is ``min(sub_batch, bucket(chunk /
+    ndev), bucket(n / ndev))``, so every ``n`` of a bucket, and every ``n`` from a sub-batch
+    up, gets the same shapes."""
     if not sub_batch:
         return 0, min(chunk, -(-n // ndev) * ndev)
-    per_chunk = chunk // ndev
-    sub = min(int(sub_batch), per_chunk, bucket(-(-n // ndev)))
-    return sub, ndev * sub * min(CALL_SUB_BATCHES, max(1, per_chunk // sub))
+    sub = min(int(sub_batch), bucket(chunk // ndev), bucket(-(-n // ndev)))
+    return sub, ndev * sub * CALL_SUB_BATCHES
 
 
 def solve_batch(
