@@ -8,8 +8,8 @@
    :mod:`rabrl_jax.engine.guards` and :func:`rabrl_jax.engine.budget.guard`, the log-prior
    and the plan of chunks;
 2. :func:`solve_batch`: soft value iteration batched over weight vectors (``vmap`` in
-   sub-batches, ``lax.map``), one value iteration per distinct goal, in chunks split over
-   all devices;
+   sub-batches, run one after another inside each call, :func:`call_layout`), one value
+   iteration per distinct goal, in chunks split over all devices;
 3. :func:`expand` and :func:`assemble`: the log-likelihood rows over the whole space, then
    the normalised posterior and its diagnostics.
 
