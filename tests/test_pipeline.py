@@ -193,35 +193,21 @@ def _write_drive_bag(path, rgb, poses, dt):
             w.write(ci, ns, store.serialize_cdr(im, "sensor_msgs/msg/Image"))
 
 
-def test_bag_pipeline_round_trip(tmp_path):
+def _write_camera_yaml(path, cam):
+    """The camera of a rendered stream as a ``--camera`` YAML file."""
     import yaml
 
-    pytest.importorskip("rosbags")
-    exp = experiments.pipeline
-    cfg = exp.default_config(small=True)
-    stream = exp.render_stream(cfg)
-    poses, rgb, dt = stream.frame_poses, stream.rgb, 0.5
-    bag = tmp_path / "drive"
-    _write_drive_bag(bag, rgb, poses, dt)
-    cam = stream.camera
-    cam_yaml = tmp_path / "camera.yaml"
-    cam_yaml.write_text(
-        yaml.safe_dump(
-            {
-                "width": cam.width,
-                "height": cam.height,
-                "fx": float(cam.fx),
-                "fy": float(cam.fy),
-                "cx": float(cam.cx),
-                "cy": float(cam.cy),
-                "mount_height": float(cam.mount_height),
-                "mount_x": float(cam.mount_x),
-                "pitch": float(cam.pitch),
-            }
-        )
-    )
-    # terrain under each frame's pose -> intervals of the drive on one terrain
-    scene = stream.scene
+    keys = ("fx", "fy", "cx", "cy", "mount_height", "mount_x", "pitch")
+    doc = {"width": cam.width, "height": cam.height} | {k: float(getattr(cam, k)) for k in keys}
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _write_terrain_plan(path, scene, poses, dt):
+    """A ``--terrains`` YAML file: the time intervals of the drive on one terrain (from the
+    terrain under each frame's pose), the longest road interval as the reward demonstration."""
+    import yaml
+
     r, c, _ = scene.grid.world_to_cell(poses[:, :2])
     ter = np.asarray(scene.terrain)[r, c]
     names = {0: "grass", 1: "gravel", 2: "road"}
@@ -234,16 +220,26 @@ def test_bag_pipeline_round_trip(tmp_path):
             )
             start = k
     road = max(terrains["road"], key=lambda iv: iv[1] - iv[0])
-    plan_yaml = tmp_path / "terrains.yaml"
-    plan_yaml.write_text(
-        yaml.safe_dump(
-            {
-                "terrains": terrains,
-                "reward_demos": [road],
-                "map": {"resolution": 1.0, "origin": [0.0, 0.0], "size": [36, 48]},
-            }
-        )
-    )
+    plan = {
+        "terrains": terrains,
+        "reward_demos": [road],
+        "map": {"resolution": 1.0, "origin": [0.0, 0.0], "size": [36, 48]},
+    }
+    path.write_text(yaml.safe_dump(plan))
+    return path
+
+
+def test_bag_pipeline_round_trip(tmp_path):
+
+    pytest.importorskip("rosbags")
+    exp = experiments.pipeline
+    cfg = exp.default_config(small=True)
+    stream = exp.render_stream(cfg)
+    poses, rgb, dt = stream.frame_poses, stream.rgb, 0.5
+    bag = tmp_path / "drive"
+    _write_drive_bag(bag, rgb, poses, dt)
+    cam_yaml = _write_camera_yaml(tmp_path / "camera.yaml", stream.camera)
+    plan_yaml = _write_terrain_plan(tmp_path / "terrains.yaml", stream.scene, poses, dt)
     out = tmp_path / "out"
     args = _parser().parse_args(
         ["pipeline", str(bag), "--small", "--out", str(out), "--camera", str(cam_yaml)]
