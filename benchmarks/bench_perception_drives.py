@@ -12,12 +12,12 @@ terrain at the cell's centre, on the cells the camera saw:
   true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
 * per terrain: the same, over the seen cells of that terrain.
 
-Five groups: the tuning drives (0-3), the first held-out drives (4-7) and the second
-held-out drives (8-12, ``--set fresh``), each reported once and since looked at while
-later defaults were chosen; the third held-out drives (13-16, ``--set third``: written
-before the current defaults, run once after they were fixed, to report them) and the
-fourth held-out drives (17-20, ``--set unseen``: not run yet, kept for the next change of
-the defaults; ``--set all`` runs 0-16 and leaves them out). Each group's mean and worst
+Five groups: the tuning drives (0-3), the first held-out drives (4-7), the second
+held-out drives (8-12, ``--set fresh``) and the third (13-16, ``--set third``), each
+reported once and since looked at while later defaults were chosen; the fourth held-out
+drives (17-20, ``--set unseen``: written before the current defaults, run once after they
+were fixed, to report them; ``--set all`` runs 0-16 and leaves them out). A next change
+of the defaults needs drives of its own, written before it. Each group's mean and worst
 terrain, and the mean time per frame of the bag run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|

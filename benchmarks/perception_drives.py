@@ -484,7 +484,8 @@ HELD_OUT = SUITE[4:8]
 FRESH = SUITE[8:13]
 """The second held-out set: run once the method and its defaults were fixed."""
 THIRD = SUITE[13:17]
-"""The third held-out set: written before the current defaults, run once after they were
-fixed, to report them."""
+"""The third held-out set: run once for the previous defaults, then looked at while the
+current ones were chosen."""
 UNSEEN = SUITE[17:]
-"""The fourth held-out set: run only once the next defaults are fixed."""
+"""The fourth held-out set: written before the current defaults, run once after they were
+fixed, to report them."""
