@@ -1,5 +1,6 @@
 """The maximum-entropy IRL baseline (§6)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -86,3 +87,47 @@ def test_default_ascent_stops_at_its_fixed_point_with_the_same_weights(road, mon
     got = maxent_irl(mdp, demos, **kw)
     np.testing.assert_array_equal(got, full)
     assert calls[-1] and not any(calls[:-1]) and len(calls) < 60
+
+
+def test_step_diagnostics_are_those_of_a_plain_solve(road):
+    """The ascent's step returns its solves' diagnostics with the gradient: the same
+    log-likelihood, convergence and rounding as a plain (non-differentiated) solve, and the
+    gradient of central finite differences of that plain log-likelihood."""
+    from rabrl_jax.engine import mdp as M
+
+    mdp, demos, c = road
+    arrays = M.pad_demo_arrays(M.demo_arrays(mdp, demos))
+    st, dyn = mdp.solve_spec(mdp.static()), mdp.solve_dynamics
+
+    def with_checks(th):
+        res = M.demo_log_likelihood_result(M.reward_map(dyn.features, th, c), arrays, dyn, st)
+        return jnp.sum(res.log_likelihood), res
+
+    def plain(th):
+        r = M.reward_map(dyn.features, th, c)
+        return M.demo_log_likelihood_plain(r, arrays, dyn, st)
+
+    th = jnp.asarray([-0.3, 0.2, 0.1], jnp.float64)
+    (total, res), grad = jax.jit(jax.value_and_grad(with_checks, has_aux=True))(th)
+    ref = jax.jit(plain)(th)
+    np.testing.assert_allclose(np.asarray(res.log_likelihood), np.asarray(ref.log_likelihood))
+    np.testing.assert_array_equal(np.asarray(res.converged), np.asarray(ref.converged))
+    np.testing.assert_allclose(np.asarray(res.rounding), np.asarray(ref.rounding), rtol=1e-6)
+    h, eye = 1e-5, np.eye(3)
+    total_at = jax.jit(lambda t: jnp.sum(plain(t).log_likelihood))
+    fd = [(total_at(th + h * e) - total_at(th - h * e)) / (2 * h) for e in eye]
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(fd), rtol=1e-6, atol=1e-8)
+    assert float(total) == pytest.approx(float(total_at(th)), rel=1e-12)
+
+
+def test_final_weights_are_checked_like_check_solves():
+    """float32 on a long corridor: the solves at the final weights cannot hold the digits, and
+    maxent_irl says so (from its own step's solves) as check_solves does."""
+    from rabrl_jax.engine.mdp import check_solves
+
+    mdp = rj.GridMDP(np.zeros((1, 400, 1)), dtype=jnp.float32)
+    demo = rj.Demonstration([(0, i) for i in range(400)])
+    with pytest.warns(RuntimeWarning, match=r"maxent_irl \(final weights\).*use float64"):
+        w = maxent_irl(mdp, demo, beta=1.0, step_cost=3.5, num_steps=1)
+    with pytest.warns(RuntimeWarning, match="use float64"):
+        assert check_solves(mdp, demo, w, beta=1.0, step_cost=3.5) == (True, False)

@@ -16,7 +16,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rabrl_jax.engine.mdp import GridMDP, as_demo_list, check_solves, log_likelihood
+from rabrl_jax.engine.mdp import (
+    GridMDP,
+    as_demo_list,
+    demo_arrays,
+    demo_log_likelihood_result,
+    pad_demo_arrays,
+    reward_map,
+)
+from rabrl_jax.engine.mdp.evaluate import warn_precision, warn_unconverged
 
 __all__ = ["maxent_irl", "DEFAULT_LEARNING_RATE"]
 
@@ -87,39 +95,59 @@ def maxent_irl(
             raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
         w0 = np.clip(w0, lo, hi)
     opt = optax.adam(DEFAULT_LEARNING_RATE) if optimizer is None else optimizer
-    beta = float(beta)
-    c = float(step_cost)
-
-    def loss(w):
-        return -log_likelihood(mdp, demos, w, beta=beta, step_cost=c)
-
-    @jax.jit
-    def step(w, state):
-        value, grad = jax.value_and_grad(loss)(w)
-        updates, state = opt.update(grad, state, w)
-        w = optax.apply_updates(w, updates)
-        if bounds is not None:
-            w = jnp.clip(w, lo, hi)
-        return w, state, value, grad
-
+    step = _ascent_step(mdp, demos, opt, float(beta), float(step_cost), box)
     w = jnp.asarray(w0, mdp.dtype)
     state = opt.init(w)
+    checks = None  # the solves' diagnostics at ``w`` (from the step that started there)
     for t in range(int(num_steps)):
-        w_new, state, value, grad = step(w, state)
+        w_new, state_new, value, grad, checks = step(w, state)
         if not bool(jnp.isfinite(value)):
             raise ValueError(
                 f"maxent IRL: the log-likelihood became non-finite at step {t} (weights "
                 f"{np.asarray(w).round(3).tolist()}): the soft values diverged; raise step_cost "
                 f"or set bounds"
             )
-        fixed = optimizer is None and _at_fixed_point(w, w_new, grad, state[0].mu, box)
-        w = w_new
-        if fixed:
+        fixed = optimizer is None and _at_fixed_point(w, w_new, grad, state_new[0].mu, box)
+        if fixed:  # w_new == w: ``checks`` are those of the final weights
             break
-    out = np.asarray(w, dtype=np.float64)
-    # the solves ran inside the jitted ascent: check convergence and precision at the end
-    check_solves(mdp, demos, out, beta=beta, step_cost=c, what="maxent_irl (final weights)")
-    return out
+        w, state, checks = w_new, state_new, None
+    if checks is None:  # the final weights were not solved at yet: one more step, discarded
+        checks = step(w, state)[4]
+    # the solves ran inside the jitted ascent: their convergence and precision at the end,
+    # from the same program (no second one compiled to check them)
+    checks = jax.device_get(checks)
+    what = "maxent_irl (final weights)"
+    warn_unconverged(checks.converged, checks.error, mdp.static().tol, what, stacklevel=2)
+    warn_precision(checks.rounding, checks.log_likelihood, mdp.dtype, what, stacklevel=2)
+    return np.asarray(w, dtype=np.float64)
+
+
+def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
+    """The jitted step ``(w, state) -> (w', state', -log P(D | w), gradient, diagnostics)``:
+    one (projected) optimizer step on ``-log P(D | w)`` (3.6), whose gradient is feature
+    matching (3.8); the diagnostics are the :class:`LikelihoodResult` of the solves at ``w``
+    (values dropped)."""
+    import optax
+
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    st = mdp.solve_spec(mdp.static())
+    dyn = mdp.solve_dynamics
+
+    def loss(w):
+        r = reward_map(dyn.features, beta * w, c)
+        res = demo_log_likelihood_result(r, arrays, dyn, st)
+        return -jnp.sum(res.log_likelihood), res._replace(values=jnp.zeros(()))
+
+    @jax.jit
+    def step(w, state):
+        (value, checks), grad = jax.value_and_grad(loss, has_aux=True)(w)
+        updates, state = opt.update(grad, state, w)
+        w = optax.apply_updates(w, updates)
+        if bounds is not None:
+            w = jnp.clip(w, *bounds)
+        return w, state, value, grad, checks
+
+    return step
 
 
 def _at_fixed_point(w, w_new, grad, mu, bounds) -> bool:

@@ -48,6 +48,7 @@ from rabrl_jax.engine.mdp.likelihood import (
     demo_count_bucket,
     demo_log_likelihood,
     demo_log_likelihood_plain,
+    demo_log_likelihood_result,
     demo_log_likelihood_warm,
     pad_demo_arrays,
 )
@@ -98,6 +99,7 @@ __all__ = [
     "demo_arrays",
     "demo_log_likelihood",
     "demo_log_likelihood_plain",
+    "demo_log_likelihood_result",
     "demo_log_likelihood_warm",
     "demo_count_bucket",
     "pad_demo_arrays",

@@ -236,15 +236,14 @@ def adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
 
 @jax.custom_vjp
 def _ll_custom(reward, init, demos, dyn, st_holder):
-    res = demo_log_likelihood_plain(reward, demos, dyn, st_holder.st, init)
-    return res.log_likelihood, res.values
+    return demo_log_likelihood_plain(reward, demos, dyn, st_holder.st, init)
 
 
 def _ll_fwd(reward, init, demos, dyn, st_holder):
     st = st_holder.st
     vals, masks = solve_all_goals(reward, demos, dyn, st, init)
-    out = ll_from_values(vals, reward, demos, dyn, st).log_likelihood
-    return (out, vals.values), (reward, init, vals.values, masks, demos, dyn, st_holder)
+    res = ll_from_values(vals, reward, demos, dyn, st)
+    return res, (reward, init, vals.values, masks, demos, dyn, st_holder)
 
 
 def _zeros_like_tree(tree):
@@ -260,7 +259,7 @@ def _zeros_like_tree(tree):
 
 def _ll_bwd(res, cots):
     reward, init, values, masks, demos, dyn, st_holder = res
-    cot = cots[0]  # the values output is a warm start, not differentiated
+    cot = cots.log_likelihood  # the other outputs are diagnostics and a warm start
     st = st_holder.st
     counts, mu = adjoint_init(demos, cot, reward.shape, dyn, st)
 
@@ -308,10 +307,22 @@ def demo_log_likelihood_warm(reward, demos: DemoArrays, dyn: Dynamics, st: Solve
     do not depend on ``init``; only the number of sweeps does. The returned values are the
     warm start for the next call and are not differentiated.
     """
+    res = demo_log_likelihood_result(reward, demos, dyn, st, init)
+    return res.log_likelihood, res.values
+
+
+def demo_log_likelihood_result(
+    reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, init=None
+) -> LikelihoodResult:
+    """:class:`LikelihoodResult` whose ``log_likelihood`` ``[M]`` is differentiable in
+    ``reward`` (as :func:`demo_log_likelihood`); the solver's diagnostics (convergence, error,
+    rounding) come from the same solve and, like the values, are not differentiated. A
+    gradient step and the check of its solves are then one program."""
     if st.horizon is not None:
         res = demo_log_likelihood_plain(reward, demos, dyn, st)
-        return res.log_likelihood, jax.lax.stop_gradient(res.values)
+        return res._replace(values=jax.lax.stop_gradient(res.values))
     if init is None:
         G = demos.goals.shape[0]
         init = jnp.full((G,) + reward.shape, NEG, reward.dtype)
-    return _ll_custom(reward, jax.lax.stop_gradient(init), demos, dyn, _StaticHolder(st))
+    res = _ll_custom(reward, jax.lax.stop_gradient(init), demos, dyn, _StaticHolder(st))
+    return res._replace(values=jax.lax.stop_gradient(res.values))
