@@ -107,17 +107,19 @@ def test_step_diagnostics_are_those_of_a_plain_solve(road):
         r = M.reward_map(dyn.features, th, c)
         return M.demo_log_likelihood_plain(r, arrays, dyn, st)
 
-    th = jnp.asarray([-0.3, 0.2, 0.1], jnp.float64)
+    th = np.array([-0.3, 0.2, 0.1])
     (total, res), grad = jax.jit(jax.value_and_grad(with_checks, has_aux=True))(th)
-    ref = jax.jit(plain)(th)
-    np.testing.assert_allclose(np.asarray(res.log_likelihood), np.asarray(ref.log_likelihood))
-    np.testing.assert_array_equal(np.asarray(res.converged), np.asarray(ref.converged))
-    np.testing.assert_allclose(np.asarray(res.rounding), np.asarray(ref.rounding), rtol=1e-6)
+    # one program for the plain solve at th and at the six finite-difference points
     h, eye = 1e-5, np.eye(3)
-    total_at = jax.jit(lambda t: jnp.sum(plain(t).log_likelihood))
-    fd = [(total_at(th + h * e) - total_at(th - h * e)) / (2 * h) for e in eye]
-    np.testing.assert_allclose(np.asarray(grad), np.asarray(fd), rtol=1e-6, atol=1e-8)
-    assert float(total) == pytest.approx(float(total_at(th)), rel=1e-12)
+    points = jnp.asarray(np.concatenate([th[None], th + h * eye, th - h * eye]))
+    ref = jax.jit(jax.vmap(plain))(points)
+    totals = np.asarray(ref.log_likelihood).sum(axis=1)
+    np.testing.assert_allclose(np.asarray(res.log_likelihood), np.asarray(ref.log_likelihood[0]))
+    np.testing.assert_array_equal(np.asarray(res.converged), np.asarray(ref.converged[0]))
+    np.testing.assert_allclose(np.asarray(res.rounding), np.asarray(ref.rounding[0]), rtol=1e-6)
+    fd = (totals[1:4] - totals[4:7]) / (2 * h)
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-6, atol=1e-8)
+    assert float(total) == pytest.approx(float(totals[0]), rel=1e-12)
 
 
 def test_final_weights_are_checked_like_check_solves():
