@@ -142,14 +142,20 @@ def block_variances(
     return np.where(v > 1e-12, v, pos.min() if pos.size else 1.0)
 
 
-def _label_stats(feats, sizes, group, n, dist):
-    """Prototypes ``[n, F]`` (size-weighted means), and the size-weighted mean and standard
-    deviation ``[n]`` of each label's member-to-prototype distances ``d(f_i, mu_c)``."""
-    w = np.bincount(group, weights=sizes, minlength=n)
+def weighted_means(group: np.ndarray, sizes: np.ndarray, feats: np.ndarray, n: int):
+    """``(size [n], mean [n, F])``: each group's total size and the size-weighted mean of its
+    members' features ``[Q, F]`` (``group`` ``[Q]`` in ``0 .. n - 1``)."""
+    size = np.bincount(group, weights=sizes, minlength=n)
     cols = [
         np.bincount(group, weights=sizes * feats[:, j], minlength=n) for j in range(feats.shape[1])
     ]
-    proto = np.stack(cols, axis=1) / w[:, None]
+    return size, np.stack(cols, axis=1) / size[:, None]
+
+
+def _label_stats(feats, sizes, group, n, dist):
+    """Prototypes ``[n, F]`` (size-weighted means), and the size-weighted mean and standard
+    deviation ``[n]`` of each label's member-to-prototype distances ``d(f_i, mu_c)``."""
+    w, proto = weighted_means(group, sizes, feats, n)
     d = dist(feats, proto[group])
     mean = np.bincount(group, weights=sizes * d, minlength=n) / w
     var = np.bincount(group, weights=sizes * (d - mean[group]) ** 2, minlength=n) / w
@@ -367,19 +373,14 @@ def cluster_components(
     if comp.size == 0:
         return comp.astype(np.int64)
     n = int(comp.max()) + 1
-    size = np.bincount(comp, weights=w, minlength=n)
-    proto = (
-        np.stack(
-            [np.bincount(comp, weights=w * f[:, j], minlength=n) for j in range(f.shape[1])], 1
-        )
-        / size[:, None]
-    )
+    size, proto = weighted_means(comp, w, f, n)
     x = proto * np.sqrt(sc)[None]
     top = np.sort(np.argsort(-size, kind="stable")[: int(max_items)])
     group = np.arange(n)
+    xt = x[top]
+    near = cKDTree(xt)
     if top.size >= 3:
-        xt = x[top]
-        nn = cKDTree(xt).query(xt, k=2)[0][:, 1]
+        nn = near.query(xt, k=2)[0][:, 1]
         tree = linkage(xt, "average")
         parent = np.arange(2 * top.size - 1)
         for i in range(history_cut(tree[:, 2], nn, z)):
@@ -391,7 +392,7 @@ def cluster_components(
         group[top] = root[: top.size]
     rest = np.setdiff1d(np.arange(n), top)
     if rest.size:
-        group[rest] = group[top[cKDTree(x[top]).query(x[rest])[1]]]
+        group[rest] = group[top[near.query(x[rest])[1]]]
     _, group = np.unique(group, return_inverse=True)
     return group[comp].astype(np.int64)
 

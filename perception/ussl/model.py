@@ -26,6 +26,7 @@ from perception.ussl.labels import (
     global_labels,
     merge_labels,
     seed_components,
+    weighted_means,
 )
 from perception.ussl.local import LocalModels, agglomerate
 from perception.ussl.superpixels import (
@@ -296,18 +297,6 @@ def _window_graph(frames: Sequence[FrameSuperpixels], temporal: bool):
     return feats, sizes, np.concatenate(edges).reshape(-1, 2), offs
 
 
-def _weighted_means(group: np.ndarray, sizes: np.ndarray, feats: np.ndarray, n: int):
-    size = np.bincount(group, weights=sizes, minlength=n)
-    mf = np.stack(
-        [
-            np.bincount(group, weights=sizes * feats[:, j], minlength=n)
-            for j in range(feats.shape[1])
-        ],
-        axis=1,
-    )
-    return size, mf / size[:, None]
-
-
 class StreamFitter:
     """USSL fitted frame by frame with bounded memory (§9.5).
 
@@ -377,7 +366,7 @@ class StreamFitter:
         dist = getattr(self.extractor, "distance", None)
         lab, _ = agglomerate(f, w, e, cfg.slack, cfg.merge_rule, dist, cfg.merge_z)
         m = int(lab.max()) + 1
-        size, mf = _weighted_means(lab, w, f, m)
+        size, mf = weighted_means(lab, w, f, m)
         k = len(self._starts)
         self._starts.append(s)
         self._feats.append(mf)
@@ -422,7 +411,7 @@ class StreamFitter:
             edges, weights = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
         graph, self.extractor = _global_graph(local, edges, weights, self.config, self.extractor)
         n_l = int(graph.label_of_model.max()) + 1
-        size, feat = _weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
+        size, feat = weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
         self.buffer, self._prev_images = [], {}
         return USSLModel(feat, size, self.config, self.extractor), local, graph
 
@@ -438,7 +427,7 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
         scale = _column_scale(ext, local, comp)
         comp = cluster_components(local.features, local.sizes, comp, config.cluster_z, scale)
     n_c = int(comp.max()) + 1
-    size, feat = _weighted_means(comp, local.sizes, local.features, n_c)
+    size, feat = weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
     if not big.any():
         big[np.argmax(size)] = True

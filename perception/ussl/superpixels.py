@@ -146,11 +146,11 @@ def frame_superpixel_pair(
         raise ValueError(f"image must be [h, w, 3] RGB, got shape {img.shape}")
     if img.dtype != np.uint8:
         raise ValueError(f"image must be uint8, got dtype {img.dtype}")
-    ext = ColourTextureFeatures() if extractor is None else extractor
-    raw = slic(img, n_segments=int(n_segments), compactness=float(compactness), start_label=0)
     band = _band(fine_rows, img.shape[0], fine_factor)
     if not (np.isfinite(fine_flat) and fine_flat > 0):
         raise ValueError(f"fine_flat must be finite and positive, got {fine_flat}")
+    ext = ColourTextureFeatures() if extractor is None else extractor
+    raw = slic(img, n_segments=int(n_segments), compactness=float(compactness), start_label=0)
     if band is None:
         return _describe(img, raw, ext), None
     r0, r1 = band
