@@ -98,7 +98,7 @@ def maxent_irl(
     step = _ascent_step(mdp, demos, opt, float(beta), float(step_cost), box)
     w = jnp.asarray(w0, mdp.dtype)
     state = opt.init(w)
-    checks = None  # the solves' diagnostics at ``w`` (from the step that started there)
+    fixed = False
     for t in range(int(num_steps)):
         w_new, state_new, value, grad, checks = step(w, state)
         if not bool(jnp.isfinite(value)):
@@ -108,10 +108,10 @@ def maxent_irl(
                 f"or set bounds"
             )
         fixed = optimizer is None and _at_fixed_point(w, w_new, grad, state_new[0].mu, box)
-        if fixed:  # w_new == w: ``checks`` are those of the final weights
+        if fixed:  # w_new == w: ``checks`` (the solves at w) are those of the final weights
             break
-        w, state, checks = w_new, state_new, None
-    if checks is None:  # the final weights were not solved at yet: one more step, discarded
+        w, state = w_new, state_new
+    if not fixed:  # the final weights were not solved at yet: one more step, discarded
         checks = step(w, state)[4]
     # the solves ran inside the jitted ascent: their convergence and precision at the end,
     # from the same program (no second one compiled to check them)
