@@ -8,20 +8,25 @@ user would write, and run through the bag pipeline exactly as ``rabrl pipeline b
 reward learning). The perceived map (``phi``) is scored per MDP cell against the true
 terrain at the cell's centre, on the cells the camera saw:
 
-* ``right``: share of the seen cells (any channel > 0) whose largest terrain channel is the
-  true terrain and outweighs the unmapped channels (a cell left unknown counts as wrong);
-* per terrain: the same, over the seen cells of that terrain.
+Each seen cell (any channel > 0) is *right*, *unknown* or *wrong*: its guess is the
+largest terrain channel when that outweighs the unmapped channels, else unknown. On a
+terrain the drive's terrain intervals include, a cell is right when the guess is the true
+terrain; on a terrain no interval drives on (seen beside the route only: no label can be
+mapped to it, §9.2), a cell left unknown is right (correct-unknown: RABRL is then averse
+to it) and one painted as any terrain is wrong. Per terrain the three shares are printed
+as ``right/unknown/wrong``; a drive's ``right`` is over all its seen cells.
 
-Five groups: the tuning drives (0-3), the first held-out drives (4-7), the second
-held-out drives (8-12, ``--set fresh``) and the third (13-16, ``--set third``), each
-reported once and since looked at while later defaults were chosen; the fourth held-out
-drives (17-20, ``--set unseen``: written before the current defaults, run once after they
-were fixed, to report them; ``--set all`` runs 0-16 and leaves them out). A next change
-of the defaults needs drives of its own, written before it. Each group's mean and worst
-terrain, and the mean time per frame of the bag run, are printed at the end.
+Six groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
+``--set fresh``), the third (13-16, ``--set third``) and the fourth (17-20, ``--set
+unseen``), each reported once and since looked at while later defaults were chosen
+(``--set chosen``, or ``all``: drives 0-20); and the fifth held-out drives (21-26, ``--set
+fifth``: written before the current defaults were chosen, run once after they were
+frozen, to report them). A next change of the defaults needs drives of its own, written
+before it. Each group's mean and worst terrain, and the mean time per frame of the bag
+run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
-        unseen|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
+        unseen|fifth|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
         [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--fine-span M|none]
         [--max-above S|none]
 """
@@ -48,6 +53,7 @@ GROUPS = {
     "fresh": pd.FRESH,
     "third": pd.THIRD,
     "unseen": pd.UNSEEN,
+    "fifth": pd.FIFTH,
 }
 
 
@@ -79,8 +85,12 @@ def write_drive(spec: pd.DriveSpec, folder: Path):
     return bag, cam_yaml, terr, world
 
 
-def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world) -> dict:
-    """Terrain right on the seen cells (see the module docstring)."""
+def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world,
+          driven=None) -> dict:  # fmt: skip
+    """Right, unknown and wrong on the seen cells (see the module docstring).
+
+    ``driven``: the terrains with a terrain interval (default: every terrain of the world);
+    on a terrain no interval drives on, a cell left unknown is right (correct-unknown)."""
     h, w, _ = phi.shape
     cx = origin[0] + (np.arange(w) + 0.5) * resolution
     cy = origin[1] + (np.arange(h) + 0.5) * resolution
@@ -89,19 +99,29 @@ def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world
     terr = [i for i, c in enumerate(channels) if c in world.names]
     un = [i for i, c in enumerate(channels) if c not in world.names]
     seen = phi.sum(-1) > 0
+    guess = np.full((h, w), -1)
     if terr:
         tm = phi[..., terr]
-        guess = np.asarray([world.names.index(channels[i]) for i in terr])[tm.argmax(-1)]
+        idx = np.asarray([world.names.index(channels[i]) for i in terr])[tm.argmax(-1)]
         known = tm.max(-1) > (phi[..., un].max(-1) if un else 0.0)
-        ok = (guess == truth) & known & seen
-    else:
-        ok = np.zeros_like(seen)
-    per = {}
+        guess = np.where(known, idx, -1)
+    driven = set(world.names if driven is None else driven)
+    undriven = np.isin(truth, [j for j, n in enumerate(world.names) if n not in driven])
+    unknown = seen & (guess < 0)
+    ok = seen & np.where(undriven, guess < 0, guess == truth)
+    per, rows = {}, {}
     for j, name in enumerate(world.names):
         m = seen & (truth == j)
         if m.any():
             per[name] = float(ok[m].mean())
-    return {"seen": int(seen.sum()), "right": float(ok.sum() / max(seen.sum(), 1)), "per": per}
+            rows[name] = (per[name], float(unknown[m].mean()), float((m & ~ok).sum() / m.sum()),
+                          name not in driven)  # fmt: skip
+    n = max(int(seen.sum()), 1)
+    return {
+        "seen": int(seen.sum()), "right": float(ok.sum() / n),
+        "unknown": float(unknown.sum() / n), "wrong": float((seen & ~ok).sum() / n),
+        "per": per, "rows": rows,
+    }  # fmt: skip
 
 
 def run_drive(spec: pd.DriveSpec, folder: Path, config) -> dict:
@@ -118,7 +138,9 @@ def run_drive(spec: pd.DriveSpec, folder: Path, config) -> dict:
     t2 = time.perf_counter()
     with np.load(folder / "run" / "features.npz", allow_pickle=False) as z:
         resolution, origin = float(z["resolution"]), z["origin"]
-    out = score(res.phi, res.channels, resolution, origin, world)
+    with open(terr) as fh:
+        driven = list(yaml.safe_load(fh)["terrains"])
+    out = score(res.phi, res.channels, resolution, origin, world, driven)
     out.update(
         name=spec.name,
         labels=res.n_labels,
@@ -144,7 +166,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
-        help="drives: one group, 'chosen' (tuning and first held-out) or all but 'unseen'",
+        help="drives: one group, or 'chosen' / 'all' (drives 0-20, all but 'fifth')",
     )  # fmt: skip
     p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
     p.add_argument("--out", default="results/perception_drives")
@@ -157,7 +179,9 @@ def main(argv=None) -> int:
     p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
     args = p.parse_args(argv)
     sets = dict(
-        GROUPS, chosen=pd.TUNING + pd.HELD_OUT, all=pd.TUNING + pd.HELD_OUT + pd.FRESH + pd.THIRD
+        GROUPS,
+        chosen=pd.SUITE[:21],
+        all=pd.SUITE[:21],
     )
     drives = sets[args.set]
     if args.only:
@@ -189,10 +213,13 @@ def main(argv=None) -> int:
         k = [s.name for s in pd.SUITE].index(spec.name)
         part = next(g for g, members in GROUPS.items() if spec.name in [m.name for m in members])
         r = run_drive(spec, Path(args.out) / spec.name.replace(" ", "_"), cfg)
-        per = ", ".join(f"{n} {100 * v:.1f}" for n, v in r["per"].items())
+        per = ", ".join(
+            f"{n}{' (never driven)' if nd else ''} {100 * a:.1f}/{100 * u:.1f}/{100 * b:.1f}"
+            for n, (a, u, b, nd) in r["rows"].items()
+        )
         print(
-            f"| {k} {r['name']} ({part}) | {100 * r['right']:.1f} % | {per} | {r['labels']} | "
-            f"{r['ms_per_frame']:.0f} ms |",
+            f"| {k} {r['name']} ({part}) | {100 * r['right']:.1f} / {100 * r['unknown']:.1f} / "
+            f"{100 * r['wrong']:.1f} % | {per} | {r['labels']} | {r['ms_per_frame']:.0f} ms |",
             flush=True,
         )
         rows.append((part, r))
@@ -201,10 +228,12 @@ def main(argv=None) -> int:
         if rs:
             worst = min(v for r in rs for v in r["per"].values())
             mean = np.mean([r["right"] for r in rs])
+            unk = np.mean([r["unknown"] for r in rs])
+            bad = np.mean([r["wrong"] for r in rs])
             ms = np.mean([r["ms_per_frame"] for r in rs])
             print(
-                f"{part}: mean {100 * mean:.1f} %, worst terrain {100 * worst:.1f} %, "
-                f"{ms:.0f} ms per frame"
+                f"{part}: mean right {100 * mean:.1f} % (unknown {100 * unk:.1f}, wrong "
+                f"{100 * bad:.1f}), worst terrain {100 * worst:.1f} %, {ms:.0f} ms per frame"
             )
     return 0
 

@@ -99,6 +99,11 @@ MATERIALS = {
     "asphalt": Material("asphalt", "asphalt", (0.29, 0.29, 0.31), 0.15, 1.5),
     "dirt": Material("dirt", "dirt", (0.46, 0.37, 0.28), 0.30, 4.0),
     "sand": Material("sand", "sand", (0.70, 0.63, 0.50), 0.15, 2.0),
+    # only in the fifth held-out set (drives 21-26): textures in new tints
+    "clover": Material("clover", "grass", (0.24, 0.42, 0.27), 0.30, 1.2),
+    "red gravel": Material("red gravel", "gravel", (0.58, 0.40, 0.33), 0.35, 1.2),
+    "bark": Material("bark", "mulch", (0.31, 0.23, 0.17), 0.45, 2.5),
+    "cobbles": Material("cobbles", "brick", (0.47, 0.47, 0.45), 0.30, 1.0),
 }
 
 
@@ -453,7 +458,7 @@ SUITE = (
            (13, "sand", "gravel", "dirt")],
           ((224, 168), 66, 1.3, 12), light=(1.2, 0.9), cast=(1.04, 1.0, 0.94), haze=80.0,
           noise=0.01, jpeg=65, bend=2.5),
-    # --- fourth held-out set: not run yet; for the next change of the defaults ---
+    # --- fourth held-out set: written before the previous defaults, run once after ---
     drive("churchyard", 31,
           [(11, "paving", "grass", "dirt"), (11, "grass", "gravel", "paving"),
            (11, "dirt", "paving", "gravel"), (11, "gravel", "dirt", "grass")],
@@ -474,10 +479,43 @@ SUITE = (
            (12, "pavers", "dry grass", "asphalt"), (12, "dry grass", "pavers", "gravel", 2.5)],
           ((240, 180), 62, 1.35, 11), overcast=True, noise=0.018, jpeg=50, blur=0.3,
           bend=2.0),
+    # --- fifth held-out set: written before the next change of the defaults, run once
+    # after they are frozen. New tints of the textures (clover, red gravel, bark, cobbles),
+    # a terrain beside the route that no stretch drives on (it can at best be unknown),
+    # cameras of heights, pitches, fields of view and aspect ratios not used above, low sun
+    # and overcast, JPEG from 40 to 90 ---
+    drive("allotment lane", 41,
+          [(12, "cobbles", "clover", "bark"), (12, "bark", "cobbles", "clover"),
+           (12, "grass", "bark", "clover"), (10, "cobbles", "grass", "bark")],
+          ((320, 180), 95, 0.5, 25), light=(0.65, 0.55), cast=(1.12, 0.95, 0.75),
+          shadows=0.55, noise=0.02, jpeg=45, bend=3.5, wavelength=24.0),
+    drive("cemetery path", 42,
+          [(13, "red gravel", "grass", "dry grass"), (13, "grass", "paving", "red gravel"),
+           (12, "paving", "red gravel", "dry grass"), (10, "grass", "dry grass", "paving")],
+          ((128, 96), 55, 1.6, 8), overcast=True, noise=0.03, jpeg=40, bend=2.5),
+    drive("park lake", 43,
+          [(12, "asphalt", "clover", "sand"), (12, "red gravel", "asphalt", "mulch"),
+           (12, "sand", "mulch", "clover"), (12, "clover", "red gravel", "asphalt")],
+          ((300, 225), 68, 1.5, 24), light=(1.25, 1.0), haze=50.0, vignette=0.45,
+          noise=0.012, jpeg=85, bend=5.0, wavelength=34.0),
+    drive("forest ride", 44,
+          [(12, "bark", "grass", "dry grass"), (12, "dirt", "bark", "mulch"),
+           (12, "mulch", "dirt", "grass"), (10, "grass", "mulch", "dry grass")],
+          ((144, 108), 100, 0.55, 27), light=(0.6, 0.8), cast=(1.0, 0.97, 0.9),
+          shadows=0.5, noise=0.03, blur=0.8, bend=6.0, wavelength=23.0),
+    drive("market square", 45,
+          [(12, "cobbles", "pavers", "asphalt"), (12, "pavers", "gravel", "cobbles"),
+           (12, "asphalt", "cobbles", "gravel"), (10, "gravel", "asphalt", "pavers")],
+          ((256, 144), 58, 1.55, 9), overcast=True, noise=0.015, jpeg=90, bend=1.0),
+    drive("golf path", 46,
+          [(13, "grass", "sand", "dirt"), (12, "sand", "clover", "red gravel"),
+           (12, "red gravel", "grass", "dirt"), (10, "clover", "red gravel", "sand")],
+          ((240, 160), 92, 0.85, 26), light=(0.55, 0.9), cast=(1.1, 1.0, 0.85),
+          shadows=0.5, noise=0.02, jpeg=50, vignette=0.3, bend=4.0, wavelength=29.0),
 )
 # fmt: on
 """The drives: four tuning, four first held-out, five second held-out, four third
-held-out, four fourth held-out."""
+held-out, four fourth held-out, six fifth held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
@@ -486,6 +524,9 @@ FRESH = SUITE[8:13]
 THIRD = SUITE[13:17]
 """The third held-out set: run once for the previous defaults, then looked at while the
 current ones were chosen."""
-UNSEEN = SUITE[17:]
-"""The fourth held-out set: written before the current defaults, run once after they were
-fixed, to report them."""
+UNSEEN = SUITE[17:21]
+"""The fourth held-out set: written before the previous defaults, run once after they were
+fixed, to report them (and looked at since)."""
+FIFTH = SUITE[21:]
+"""The fifth held-out set: written before the current defaults were chosen (on drives
+0-20), run once after they were frozen, to report them."""
