@@ -14,7 +14,9 @@ terrain the drive's terrain intervals include, a cell is right when the guess is
 terrain; on a terrain no interval drives on (seen beside the route only: no label can be
 mapped to it, §9.2), a cell left unknown is right (correct-unknown: RABRL is then averse
 to it) and one painted as any terrain is wrong. Per terrain the three shares are printed
-as ``right/unknown/wrong``; a drive's ``right`` is over all its seen cells.
+as ``right/unknown/wrong`` (wrong: painted as a terrain it is not; on a driven terrain the
+three add up to 100, on a never-driven one right is unknown); a drive's shares are over
+all its seen cells.
 
 Six groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
 ``--set fresh``), the third (13-16, ``--set third``) and the fourth (17-20, ``--set
@@ -109,17 +111,18 @@ def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world
     undriven = np.isin(truth, [j for j, n in enumerate(world.names) if n not in driven])
     unknown = seen & (guess < 0)
     ok = seen & np.where(undriven, guess < 0, guess == truth)
+    wrong = seen & ~ok & (guess >= 0)  # painted as a terrain it is not
     per, rows = {}, {}
     for j, name in enumerate(world.names):
         m = seen & (truth == j)
         if m.any():
             per[name] = float(ok[m].mean())
-            rows[name] = (per[name], float(unknown[m].mean()), float((m & ~ok).sum() / m.sum()),
+            rows[name] = (per[name], float(unknown[m].mean()), float(wrong[m].mean()),
                           name not in driven)  # fmt: skip
     n = max(int(seen.sum()), 1)
     return {
         "seen": int(seen.sum()), "right": float(ok.sum() / n),
-        "unknown": float(unknown.sum() / n), "wrong": float((seen & ~ok).sum() / n),
+        "unknown": float(unknown.sum() / n), "wrong": float(wrong.sum() / n),
         "per": per, "rows": rows,
     }  # fmt: skip
 

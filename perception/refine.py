@@ -92,6 +92,10 @@ class Refinement:
         features: ``[Kc + U, F]`` merged feature vectors (4.5) of the output channels, or
             None when no features were given.
         counts: :class:`ClassCounts` when ``label_classes`` were given, else None.
+        remote: ``[M]`` bool, a weak label step 7 considered but no terrain prototype lies
+            within its reach: left as its evidence gave (unknown without evidence).
+        adopt_reach: The reach of step 7 (``adopt_within``, or the calibrated ``m + z s``
+            when smaller); NaN without adoption.
     """
 
     evidence: np.ndarray
@@ -111,6 +115,8 @@ class Refinement:
     channel_of_label: np.ndarray
     features: np.ndarray | None
     counts: ClassCounts | None
+    remote: np.ndarray | None = None
+    adopt_reach: float = float("nan")
 
     @property
     def n_labels(self) -> int:
@@ -183,6 +189,7 @@ def refine_labels(
     distance=None,
     adopt_mapped: bool = True,
     no_adopt: np.ndarray | None = None,
+    adopt_z: float | None = None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -214,7 +221,14 @@ def refine_labels(
        split or discarded) are adopted: a weak label whose evidence agrees with itself
        keeps its terrain; one whose evidence says nothing takes the features' terrain.
        Labels marked in ``no_adopt`` (e.g. those mostly above the horizon: sky, and what
-       stands up from the ground) are never adopted.
+       stands up from the ground) are never adopted. With ``adopt_z`` the reach is also
+       calibrated from the data: each strong label ``i`` of terrain ``a(i)`` lies at
+       ``r_i = d(f_i, proto_a(i))`` from its own prototype; with ``m`` and ``s`` the mean and
+       standard deviation of the ``r_i`` over all strong labels (how far a demonstrated
+       terrain's labels stray from it), a weak label is adopted only within
+       ``min(adopt_within, m + adopt_z * s)``. A label farther from every demonstrated
+       terrain than their own labels are (a terrain seen beside the route but never
+       driven) stays unknown instead of being painted as the nearest known terrain.
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -231,6 +245,8 @@ def refine_labels(
         distance: ``d(a, b)`` of feature vectors along the last axis, broadcasting.
         adopt_mapped: Whether weak labels mapped on their own evidence are adopted too.
         no_adopt: Optional ``[M]`` bool, labels step 7 leaves as they are.
+        adopt_z: Standard deviations (>= 0) of the calibrated reach of step 7; None: the
+            reach is ``adopt_within`` alone.
 
     Returns:
         The :class:`Refinement`.
@@ -253,17 +269,18 @@ def refine_labels(
     doubtful = has_ev & ~discarded & (purity < float(min_purity))
     keep = has_ev & ~discarded & ~doubtful
     assignment = np.where(keep, np.argmax(sigma, axis=1), -1)  # (4.4)
-    adopted = np.zeros(m, dtype=bool)
+    adopted, remote, reach = np.zeros(m, dtype=bool), np.zeros(m, dtype=bool), float("nan")
     if adopt_within is not None:
         weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
         strong = keep & ~weak
         na = np.zeros(m, dtype=bool) if no_adopt is None else np.asarray(no_adopt)
         if na.shape != (m,) or na.dtype != bool:
             raise ValueError(f"no_adopt must be [M={m}] bool, got {na.shape} {na.dtype}")
-        adopted, target = _adopt(
-            e, features, strong, assignment, (weak if adopt_mapped else weak & ~keep) & ~na,
-            adopt_within, distance,
-        )  # fmt: skip
+        cand = (weak if adopt_mapped else weak & ~keep) & ~na
+        adopted, target, reach = _adopt(
+            e, features, strong, assignment, cand, adopt_within, distance, adopt_z
+        )
+        remote = cand & ~adopted
         assignment = np.where(adopted, target, assignment)
         keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
 
@@ -313,17 +330,22 @@ def refine_labels(
         channel_of_label=channel_of_label,
         features=merged,
         counts=counts,
+        remote=remote,
+        adopt_reach=reach,
     )
 
 
-def _adopt(e, features, strong, assignment, weak, within: float, distance):
-    """Step 7 of :func:`refine_labels`: ``(adopted [M] bool, terrain [M] int)`` of the weak
-    labels whose nearest terrain prototype (evidence-weighted mean (4.5) of the ``strong``
-    labels mapped to it) lies within ``within``."""
+def _adopt(e, features, strong, assignment, weak, within: float, distance, z=None):
+    """Step 7 of :func:`refine_labels`: ``(adopted [M] bool, terrain [M] int, reach)`` of the
+    weak labels whose nearest terrain prototype (evidence-weighted mean (4.5) of the
+    ``strong`` labels mapped to it) lies within the reach: ``within``, or with ``z`` the
+    strong labels' own spread ``m + z s`` when smaller."""
     if features is None:
         raise ValueError("adopt_within needs the labels' features")
     if np.isnan(within) or within < 0:
         raise ValueError(f"adopt_within must be >= 0 (inf: the nearest prototype), got {within}")
+    if z is not None and not (np.isfinite(z) and z >= 0):
+        raise ValueError(f"adopt_z must be None or finite and >= 0, got {z}")
     f = np.asarray(features, dtype=float)
     if f.ndim != 2 or f.shape[0] != e.shape[0] or not np.all(np.isfinite(f)):
         raise ValueError(f"features must be finite [M={e.shape[0]}, F], got shape {f.shape}")
@@ -331,7 +353,7 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance):
     m = e.shape[0]
     adopted, target = np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64)
     if terrains.size == 0 or not weak.any():
-        return adopted, target
+        return adopted, target, float(within)
     protos = np.stack(
         [
             (e[sel, j][:, None] * f[sel]).sum(axis=0) / e[sel, j].sum()
@@ -344,9 +366,13 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance):
     else:
         d = np.asarray(distance(f[:, None, :], protos[None]), dtype=float)
     best = np.argmin(d, axis=1)
-    adopted = weak & (d[np.arange(m), best] <= within)
+    reach, near = float(within), d[np.arange(m), best]
+    if z is not None:
+        own = d[strong, np.searchsorted(terrains, assignment[strong])]
+        reach = min(reach, float(own.mean() + float(z) * own.std()))
+    adopted = weak & (near <= reach)
     target[adopted] = terrains[best[adopted]]
-    return adopted, target
+    return adopted, target, reach
 
 
 def class_counts(

@@ -344,6 +344,8 @@ def _band_config():
 def test_far_band_labelling_and_labels_above_the_horizon(small_second_drive):
     """Pass 2 labels the camera's far band on finer superpixels; each label's share of
     pixels above the horizon is a share, and labels above max_above are kept from adoption."""
+    from dataclasses import replace
+
     from perception.camera import MapGrid, far_band, ground_rays
     from rabrl_jax.experiments.pipeline.bag import (
         BagOptions,
@@ -366,6 +368,8 @@ def test_far_band_labelling_and_labels_above_the_horizon(small_second_drive):
     ro = refine_options(cfg, fp.model, above)
     np.testing.assert_array_equal(ro["no_adopt"], np.nan_to_num(above, nan=1.0) > 0.8)
     assert "no_adopt" not in refine_options(cfg, fp.model)
+    assert ro["adopt_z"] is None
+    assert refine_options(replace(cfg, adopt_z=3.0), fp.model, above)["adopt_z"] == 3.0
 
 
 @pytest.mark.slow

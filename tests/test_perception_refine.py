@@ -334,3 +334,40 @@ def test_weak_labels_adopt_the_nearest_terrain_prototype_within_reach():
     assert rn.unmapped_labels.tolist() == [3, 5]
     with pytest.raises(ValueError, match="no_adopt"):
         refine_labels(ev, 0.8, features=feats, adopt_within=1.0, no_adopt=np.ones(3, bool))
+
+
+def test_adoption_reach_is_calibrated_from_the_demonstrated_terrains_own_spread():
+    """Step 7 with adopt_z against a hand computation: the reach is the mean plus z standard
+    deviations of the strong labels' distances to their own terrain's prototype; a weak
+    label farther from every prototype (a terrain never driven) stays unknown."""
+    ev = np.array(
+        [
+            [6.0, 0.0],  # L0 strong, terrain 0
+            [2.0, 0.0],  # L1 strong, terrain 0
+            [0.0, 5.0],  # L2 strong, terrain 1
+            [0.0, 0.0],  # L3 no evidence, near terrain 0
+            [0.0, 0.0],  # L4 no evidence, far from both (never-driven terrain)
+            [0.0, 0.2],  # L5 weak on terrain 1, features just past the reach of terrain 0
+        ]
+    )
+    feats = np.array([[0.0, 0.0], [4.0, 0.0], [20.0, 0.0], [1.5, 1.0], [10.0, 9.0], [1.0, 3.0]])
+    # prototypes: terrain 0 at the evidence-weighted (6 * 0 + 2 * 4) / 8 = 1, terrain 1 at 20
+    own = np.array([1.0, 3.0, 0.0])  # L0, L1 to (1, 0); L2 to (20, 0)
+    for z in (0.0, 1.0, 2.0):
+        reach = own.mean() + z * own.std()
+        r = refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf, adopt_z=z)
+        np.testing.assert_allclose(r.adopt_reach, reach)
+        want3 = np.hypot(0.5, 1.0) <= reach
+        assert r.adopted[3] == want3 and r.assignment[3] == (0 if want3 else -1)
+        assert not r.adopted[4] and r.assignment[4] == -1 and 4 in r.unmapped_labels
+        assert r.remote[4] and r.remote[3] != want3
+        want5 = 3.0 <= reach  # L5 is 3 from terrain 0; otherwise it keeps its evidence
+        assert r.assignment[5] == (0 if want5 else 1) and r.adopted[5] == want5
+    # the fixed bound still caps the calibrated reach; without adopt_z it is the reach
+    capped = refine_labels(
+        ev, 0.8, features=feats, min_evidence=1.0, adopt_within=1.0, adopt_z=10.0
+    )
+    assert capped.adopt_reach == 1.0 and not capped.adopted[3]
+    assert refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf).adopted[4]
+    with pytest.raises(ValueError, match="adopt_z"):
+        refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=1.0, adopt_z=-1)

@@ -264,6 +264,7 @@ def refine_options(cfg: PipelineConfig, model, above: np.ndarray | None = None) 
             min_evidence=cfg.min_evidence,
             adopt_within=cfg.adopt_within,
             adopt_mapped=cfg.adopt_mapped,
+            adopt_z=cfg.adopt_z,
             distance=getattr(model.extractor, "distance", None),
         )
     return opts
@@ -435,6 +436,14 @@ def run_bag(
             f"labels {', '.join(adopted)} had less demonstration evidence than "
             f"{cfg.min_evidence:g} trajectory state(s) and took the terrain of the nearest "
             "terrain prototype in feature space (see label_evidence.md)"
+        )
+    remote = [] if ref.remote is None else [f"L{m}" for m in np.flatnonzero(ref.remote)]
+    if remote:
+        notes.append(
+            f"labels {', '.join(remote)} had too little demonstration evidence and lie farther "
+            f"from every demonstrated terrain's prototype than that terrain's own labels do "
+            f"(reach {ref.adopt_reach:.2f}): not adopted by any terrain (unknown without "
+            "evidence; a terrain no interval drives on, RABRL is averse to it)"
         )
     if c.no_pose:
         notes.append(

@@ -18,6 +18,7 @@ __all__ = [
     "SEG_EPSILONS",
     "TERRAIN_NAMES",
     "VALUES",
+    "BAG_ADOPT_Z",
     "BAG_FINE_SPAN",
     "BAG_MAX_ABOVE",
     "BAG_MIN_PURITY",
@@ -62,6 +63,10 @@ class PipelineConfig:
             adoption (the source's rule); ``inf``: the nearest prototype.
         adopt_mapped: Whether weak labels mapped on their own evidence are adopted too
             (False: only those left unmapped, split or discarded).
+        adopt_z: When set, the adoption reach is also calibrated from the data: the mean
+            plus ``adopt_z`` standard deviations of the distances of the labels mapped on
+            enough evidence to their own terrain's prototype (``refine_labels``'s
+            ``adopt_z``): a label farther from every demonstrated terrain stays unknown.
         fine_span: When set (metres), the bag path cuts the camera's far band, the rows
             where one superpixel spans more than this range of ground
             (:func:`perception.camera.far_band`), into ``ussl.fine_factor`` times smaller
@@ -87,6 +92,7 @@ class PipelineConfig:
     min_evidence: float = 0.0
     adopt_within: float | None = None
     adopt_mapped: bool = True
+    adopt_z: float | None = None
     fine_span: float | None = None
     max_above: float | None = None
 
@@ -105,6 +111,8 @@ class PipelineConfig:
             raise ValueError("min_evidence and adopt_within must be >= 0")
         if self.fine_span is not None and not (np.isfinite(self.fine_span) and self.fine_span > 0):
             raise ValueError(f"fine_span must be None or positive, got {self.fine_span}")
+        if self.adopt_z is not None and not (np.isfinite(self.adopt_z) and self.adopt_z >= 0):
+            raise ValueError(f"adopt_z must be None or finite and >= 0, got {self.adopt_z}")
         if self.max_above is not None and not (0.0 <= self.max_above <= 1.0):
             raise ValueError(f"max_above must be None or in [0, 1], got {self.max_above}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
@@ -151,9 +159,9 @@ each passes the history test at 3 standard deviations (``cluster_z``,
 far band (:data:`BAG_FINE_SPAN`) on flat superpixels of half the area (``fine_factor=2``,
 ``fine_flat=4``: a vertical step counts four horizontal ones), each among the labels of
 the frame's superpixels around it. Chosen on drives 0-12 of
-``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on its
-held-out drives 13-16 in ``docs/rosbags.md``. The rendered experiment keeps the source's
-rules (:class:`USSLConfig` defaults), the settings its published ranking comes from."""
+``benchmarks/bench_perception_drives.py`` (drives of a renderer of its own), reported on
+its held-out drives 13-16 and 17-20 in ``docs/rosbags.md``. The rendered experiment keeps
+the source's rules (:class:`USSLConfig` defaults), the settings its published ranking comes from."""
 
 BAG_MIN_PURITY = 0.67
 """Evidence purity a label needs to be mapped to a terrain on the bag path (two thirds of
@@ -165,8 +173,20 @@ BAG_MIN_EVIDENCE = 1.0
 worth (a label beside the route that only touches a demonstration's cells)."""
 
 BAG_ADOPT_WITHIN = float("inf")
-"""A weak label left unmapped takes the nearest terrain prototype on the bag path, however
-far (:data:`BAG_ADOPT_MAPPED`: only labels whose evidence gave no terrain)."""
+"""No fixed bound on the distance at which a weak label left unmapped takes the nearest
+terrain prototype on the bag path (:data:`BAG_ADOPT_MAPPED`: only labels whose evidence
+gave no terrain); the reach is calibrated from the data (:data:`BAG_ADOPT_Z`)."""
+
+BAG_ADOPT_Z = 5.0
+"""A weak label takes the nearest terrain prototype on the bag path only when it lies as
+close to it as the labels mapped on enough evidence lie to their own terrain's prototype:
+within the mean plus 5 standard deviations of those distances (in the block-normalised
+feature space of the USSL extractor; a drive has 8-15 such labels, and labels of the far
+ground stray further than those near the robot). A label farther from every
+demonstrated terrain (a terrain seen beside the route but never driven) stays unknown, and
+RABRL is averse to it, instead of being painted as the nearest known terrain. Chosen on
+drives 0-20 of ``benchmarks/bench_perception_drives.py`` (z = 3, 4, 5, 6), reported on
+its fifth held-out set (drives 21-26) in ``docs/rosbags.md``."""
 
 BAG_ADOPT_MAPPED = False
 """On the bag path a weak label mapped on its own evidence keeps that terrain; only weak
@@ -187,7 +207,8 @@ unknown."""
 def bag_config(small: bool = False) -> PipelineConfig:
     """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
     :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN`,
-    :data:`BAG_ADOPT_MAPPED`, :data:`BAG_FINE_SPAN` and :data:`BAG_MAX_ABOVE` (the
+    :data:`BAG_ADOPT_MAPPED`, :data:`BAG_ADOPT_Z`, :data:`BAG_FINE_SPAN` and
+    :data:`BAG_MAX_ABOVE` (the
     ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
     if small:
@@ -199,6 +220,7 @@ def bag_config(small: bool = False) -> PipelineConfig:
         min_evidence=BAG_MIN_EVIDENCE,
         adopt_within=BAG_ADOPT_WITHIN,
         adopt_mapped=BAG_ADOPT_MAPPED,
+        adopt_z=BAG_ADOPT_Z,
         fine_span=BAG_FINE_SPAN,
         max_above=BAG_MAX_ABOVE,
     )
