@@ -4,6 +4,7 @@ bucketed length/count/goals give the numbers of the unpadded solve, and calls in
 compile nothing new."""
 
 import contextlib
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -115,14 +116,28 @@ def test_user_functions_crop_to_the_map():
     assert v.values.shape == (13, 10) and d.shape == (13, 10)
     np.testing.assert_allclose(np.asarray(f), np.einsum("hw,hwd->d", d, phi), rtol=1e-12)
 
-    @jax.jit
-    def plain_values(dyn):
+    @functools.partial(jax.jit, static_argnums=(1,))
+    def plain_values(dyn, st):
         r = M.reward_map(dyn.features, 0.5 * jnp.asarray(w, dyn.features.dtype), 3.0)
         goal = M.goal_masks(jnp.asarray([[9, 9]]), (13, 10))[0]
-        return M.soft_value_iteration(r, goal, dyn, mdp.static()).values
+        return M.soft_value_iteration(r, goal, dyn, st)
 
-    plain = plain_values(mdp.dynamics)
+    plain = plain_values(mdp.dynamics, mdp.static()).values
     assert_same_numbers(v.values, np.where(plain > M.REACH, np.asarray(plain), -np.inf))
+    # another tolerance is an argument of the same programs, with the numbers of a solve
+    # that has it as a static number
+    loose = rj.SolverOptions(tol=1e-2)
+    with count_compiles() as n:
+        v2 = rj.soft_values(mdp, (9, 9), w, options=loose, **kw)
+        rj.state_visitation(mdp, demos[0], w, options=loose, **kw)
+        rj.expected_feature_counts(mdp, demos[0], w, options=loose, **kw)
+    assert n[0] == 0
+    assert int(v2.num_iters) < int(v.num_iters)
+    plain2 = plain_values(mdp.dynamics, mdp.static(loose))
+    assert int(plain2.num_iters) == int(v2.num_iters)
+    assert_same_numbers(
+        v2.values, np.where(plain2.values > M.REACH, np.asarray(plain2.values), -np.inf)
+    )
 
 
 def test_posterior_in_a_bucket_compiles_nothing_new():

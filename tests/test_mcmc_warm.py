@@ -1,6 +1,7 @@
 """MCMC warm starts (rabrl_jax/engine/mcmc/{mala,rwm,chains}.py, §11.4): the kernels that carry
 the soft values are blackjax's transitions, the warm-started log-density and gradient equal the
-cold ones, a warm chain gives the cold chain's samples for the same key, with fewer sweeps."""
+cold ones, a warm chain gives the cold chain's samples for the same key, with fewer sweeps; the
+program that checks the chains' start and end gives a plain solve's diagnostics."""
 
 import functools
 import warnings
@@ -155,3 +156,51 @@ def test_warm_starts_along_a_chain_take_fewer_sweeps(problem):
         sweeps_warm += int(np.sum(warm.num_iters))
         prev = warm
     assert sweeps_warm < sweeps_cold, (sweeps_warm, sweeps_cold)
+
+
+def test_start_check_program_gives_the_solves_diagnostics(problem):
+    """The chain-vmapped log-density of ``chains.compiled`` (which checks the chains' start and,
+    in the same program, their last positions) returns the log-density and the diagnostics
+    of a plain solve at each position."""
+    from rabrl_jax.engine.mcmc.chains import compiled
+
+    mdp, demos = problem
+    density, data = _density(mdp, demos)
+    z = jnp.asarray([[0.3, -0.4], [-0.8, 0.1]])
+    ld, checks = compiled(density, "rwm", 0)[0](z, data)
+    st, dyn, arrays = mdp.static(), mdp.dynamics, data.arrays
+
+    @jax.jit
+    def plain(zz):
+        r = M.reward_map(dyn.features, zz, STEP_COST)
+        return M.demo_log_likelihood_plain(r, arrays, dyn, st)
+
+    for c in range(2):
+        want = plain(z[c])
+        log_prior = -0.5 * float(jnp.sum(z[c] ** 2)) - np.log(2 * np.pi)
+        np.testing.assert_allclose(float(ld[c]), float(want.log_likelihood.sum()) + log_prior)
+        np.testing.assert_array_equal(checks.converged[c], want.converged)
+        np.testing.assert_array_equal(checks.num_iters[c], want.num_iters)
+        np.testing.assert_array_equal(checks.error[c], want.error)
+        np.testing.assert_array_equal(checks.rounding[c], want.rounding)
+        np.testing.assert_array_equal(checks.log_likelihood[c], want.log_likelihood)
+
+
+@pytest.mark.slow  # a whole chain on a 400-cell corridor
+def test_last_samples_are_checked():
+    """float32 on a long corridor cannot hold the log-likelihood's digits: mcmc_posterior says
+    so for the chains' last samples (from the program that checked their start)."""
+    mdp = rj.GridMDP(np.zeros((1, 400, 1)), dtype=jnp.float32)
+    demo = rj.Demonstration([(0, i) for i in range(400)])
+    with pytest.warns(RuntimeWarning, match=r"last sample of each chain.*use float64"):
+        rj.mcmc_posterior(
+            mdp,
+            demo,
+            beta=1.0,
+            step_cost=3.5,
+            num_chains=2,
+            num_samples=5,
+            num_warmup=0,
+            key=jax.random.key(0),
+            sampler="rwm",
+        )

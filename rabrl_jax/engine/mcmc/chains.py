@@ -55,14 +55,19 @@ def chain_dtype():
 def compiled(density, sampler: str, num_warmup: int):
     """jitted, chain-vmapped ``(logdensity, warmup, start, sample_chunk)`` for a hashable
     density ``density(data, z)`` with a method ``density.output(data, z)`` giving what is
-    recorded per sample (the jit cache is shared by calls with equal densities: bound methods
-    compare their ``self`` by identity, so the density object itself is the key). ``start``
-    turns the warm-up's states into the sampling states (adds the values for warm starts)."""
+    recorded per sample. ``logdensity(z [C, D], data)`` returns ``(log-density [C],
+    diagnostics)``: those of ``density.checked(data, z)`` where the density has that method
+    (one program checks the chains' start and end), else ``None``. The jit cache is shared by
+    calls with equal densities (bound methods compare their ``self`` by identity, so the
+    density object itself is the key). ``start`` turns the warm-up's states into the sampling
+    states (adds the values for warm starts)."""
     warm, step = KERNELS[sampler]
     carried = getattr(density, "warm_start", False) and sampler in WARM_KERNELS
 
     def logdensity_many(z, data):
-        return jax.vmap(lambda zz: density(data, zz))(z)
+        if hasattr(density, "checked"):  # with the solves' diagnostics
+            return jax.vmap(lambda zz: density.checked(data, zz))(z)
+        return jax.vmap(lambda zz: density(data, zz))(z), None
 
     def warmup_one(key, z0, data):
         return warm(functools.partial(density, data), key, z0, num_warmup)
@@ -149,8 +154,9 @@ def run_chains(
 
     Returns:
       ``(outputs [C, S, D] float64, logdensity [C, S] float64, info)`` with ``info`` a dict of
-      ``acceptance_rate [C]``, ``divergences [C]``, ``grad_evals [C]``, ``step_size``, and the
-      warm-up, compile and sampling seconds.
+      ``acceptance_rate [C]``, ``divergences [C]``, ``grad_evals [C]``, ``step_size``, the
+      warm-up, compile and sampling seconds, and ``last_position [C, D]`` (each chain's last
+      position, in the sampler's space).
     """
     C = z0.shape[0]
     _, warm, start, chunk = compiled(density, sampler, num_warmup)
@@ -198,5 +204,6 @@ def run_chains(
         warmup_seconds=warmup_seconds,
         compile_seconds=compile_seconds,
         sampling_seconds=sampling_seconds,
+        last_position=np.asarray(states.position),
     )
     return np.asarray(w, np.float64), np.asarray(ld, np.float64), info

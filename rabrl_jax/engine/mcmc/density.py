@@ -17,8 +17,9 @@ import jax.numpy as jnp
 from rabrl_jax.engine.mdp import (
     DemoArrays,
     Dynamics,
+    LikelihoodResult,
     SolveSpec,
-    demo_log_likelihood_warm,
+    demo_log_likelihood_result,
     reward_map,
 )
 
@@ -87,6 +88,17 @@ class IRLDensity:
         ``init`` (``[G, H, W]`` or ``None``: cold). Differentiable in ``z`` (the adjoint
         ``custom_vjp``); the values (the next warm start) are not differentiated. The same
         log-density for any ``init`` (same fixed point, only fewer sweeps, §11.4)."""
+        out, res = self._solved(data, z_chain, init)
+        return out, res.values
+
+    def checked(self, data: IRLData, z_chain):
+        """``(log-density, LikelihoodResult)`` at ``z`` (cold solves): the log-density and the
+        solves' diagnostics (convergence, error, rounding; ``values`` dropped), from the
+        same pass, to check the chains' last positions."""
+        out, res = self._solved(data, z_chain, None)
+        return out, res._replace(values=jnp.zeros((), out.dtype))
+
+    def _solved(self, data: IRLData, z_chain, init) -> tuple[jax.Array, LikelihoodResult]:
         z = z_chain.astype(data.beta.dtype)
         w, logdet = self.prior_type.forward(data.prior_a, data.prior_b, z)
         lp = self.prior_type.log_density(data.prior_a, data.prior_b, w) + logdet
@@ -94,11 +106,11 @@ class IRLDensity:
         if self.bounded:
             ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
         r = self._reward(data, w, ok)
-        ll, values = demo_log_likelihood_warm(r, data.arrays, data.dyn, self.st, init)
-        ll = jnp.sum(ll)
+        res = demo_log_likelihood_result(r, data.arrays, data.dyn, self.st, init)
+        ll = jnp.sum(res.log_likelihood)
         ok = ok & jnp.isfinite(ll)
         out = jnp.where(ok, ll + jnp.where(ok, lp, 0.0), -jnp.inf)
-        return out.astype(z_chain.dtype), values
+        return out.astype(z_chain.dtype), res
 
     def _reward(self, data: IRLData, w, ok):
         # never run the solver outside the convergent region: evaluate at w = 0 there (safe

@@ -15,7 +15,8 @@ from rabrl_jax.engine.mcmc.chains import SAMPLERS, chain_dtype, compiled, run_ch
 from rabrl_jax.engine.mcmc.density import BOUND_MARGIN, IRLData, IRLDensity, UserDensity
 from rabrl_jax.engine.mcmc.diagnostics import check_bins, diagnose, warning_list
 from rabrl_jax.engine.mcmc.result import MCMCDiagnostics, MCMCResult
-from rabrl_jax.engine.mdp import GridMDP, SolverOptions, check_solves, demo_arrays
+from rabrl_jax.engine.mdp import GridMDP, SolverOptions, demo_arrays
+from rabrl_jax.engine.mdp.evaluate import warn_precision, warn_unconverged
 from rabrl_jax.engine.priors.continuous import resolve_continuous
 from rabrl_jax.engine.reward_space import default_step_cost
 from rabrl_jax.engine.validation import check_beta
@@ -302,7 +303,7 @@ def mcmc_posterior(
     )
     density = IRLDensity(type(prior), st, bounded, bool(warm_start))
     ld_many = compiled(density, sampler, num_warmup)[0]
-    ld0 = np.asarray(ld_many(jnp.asarray(x0, chain_dtype()), data))
+    ld0 = np.asarray(ld_many(jnp.asarray(x0, chain_dtype()), data)[0])
     if not np.all(np.isfinite(ld0)):
         ch = int(np.flatnonzero(~np.isfinite(ld0))[0])
         raise ValueError(
@@ -321,16 +322,12 @@ def mcmc_posterior(
         progress=progress,
     )
     min_ess = 100.0 * C if min_ess is None else float(min_ess)
-    # the solves ran inside the sampler: check convergence and precision at each chain's end
-    check_solves(
-        mdp,
-        demos,
-        w[:, -1],
-        beta=beta,
-        step_cost=c,
-        options=options,
-        what="mcmc_posterior (last sample of each chain)",
-    )
+    # the solves ran inside the sampler: their convergence and precision at each chain's
+    # last position, from the program that checked the start (no second one compiled)
+    checks = jax.device_get(ld_many(jnp.asarray(info["last_position"], chain_dtype()), data)[1])
+    what = "mcmc_posterior (last sample of each chain)"
+    warn_unconverged(checks.converged, checks.error, st.tol, what, stacklevel=2)
+    warn_precision(checks.rounding, checks.log_likelihood, dt, what, stacklevel=2)
     return _make_result(
         w, ld, info, values, sampler, min_ess, max_rhat, beta=beta, step_cost=c, prior=prior
     )

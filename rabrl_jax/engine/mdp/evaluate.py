@@ -23,7 +23,7 @@ from rabrl_jax.engine.mdp.likelihood import (
     pad_demo_arrays,
 )
 from rabrl_jax.engine.mdp.solver import SolverOptions, soft_value_iteration
-from rabrl_jax.engine.mdp.spec import REACH, ValueResult
+from rabrl_jax.engine.mdp.spec import REACH, ValueResult, static_spec, tol_argument
 from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weights
 
 PRECISION_RTOL = 1e-4
@@ -91,9 +91,8 @@ def check_solves(
     st = mdp.solve_spec(mdp.static(options))
     w = device_array(check_weights(mdp, weights), mdp.dtype)
     b = jnp.asarray(check_beta(beta), mdp.dtype)
-    _, res = jax.device_get(
-        _log_likelihood_checked(w, b, check_step_cost(step_cost), arrays, mdp.solve_dynamics, st)
-    )
+    c = check_step_cost(step_cost)
+    _, res = jax.device_get(_log_likelihood_checked(w, b, c, *_spec_args(mdp, st, arrays)))
     ok = bool(np.all(res.converged))
     if convergence:
         ok = warn_unconverged(res.converged, res.error, st.tol, what, stacklevel=3)
@@ -132,21 +131,30 @@ def log_likelihood(
     arrays = pad_demo_arrays(demo_arrays(mdp, demos))
     st = mdp.solve_spec(mdp.static(options))
     if isinstance(weights, jax.core.Tracer):  # inside a trace: no host-side checks
-        return _log_likelihood_jit(
-            weights, jnp.asarray(beta, mdp.dtype), c, arrays, mdp.solve_dynamics, st
-        )
+        b = jnp.asarray(beta, mdp.dtype)
+        return _log_likelihood_jit(weights, b, c, *_spec_args(mdp, st, arrays))
     w = device_array(check_weights(mdp, weights), mdp.dtype)
     b = jnp.asarray(beta, mdp.dtype)
-    total, res = _log_likelihood_checked(w, b, c, arrays, mdp.solve_dynamics, st)
+    total, res = _log_likelihood_checked(w, b, c, *_spec_args(mdp, st, arrays))
     res = jax.device_get(res)
     warn_unconverged(res.converged, res.error, st.tol, "log_likelihood")
     warn_precision(res.rounding, res.log_likelihood, mdp.dtype, "log_likelihood")
     return total
 
 
-@functools.partial(jax.jit, static_argnums=(5,))
-def _log_likelihood_checked(w, beta, c, arrays, dyn, st):
-    """``(total, LikelihoodResult without values)`` for ``[D]`` or ``[B, D]`` weights."""
+def _spec_args(mdp: GridMDP, st, *arrays) -> tuple:
+    """``(tol, *arrays, dyn, static spec)``: the trailing arguments of the jitted functions
+    below, the tolerances an argument (:func:`~rabrl_jax.engine.mdp.spec.tol_argument`) so
+    that a new tolerance compiles nothing."""
+    tol = device_array(tol_argument(st, mdp.dtype))
+    return (tol, *arrays, mdp.solve_dynamics, static_spec(st))
+
+
+@functools.partial(jax.jit, static_argnums=(6,))
+def _log_likelihood_checked(w, beta, c, tol, arrays, dyn, st):
+    """``(total, LikelihoodResult without values)`` for ``[D]`` or ``[B, D]`` weights (the
+    tolerances ``tol`` as :func:`_spec_args` gives them)."""
+    st = st._replace(tol=tol)
 
     def one(wv):
         res = demo_log_likelihood_plain(reward_map(dyn.features, beta * wv, c), arrays, dyn, st)
@@ -157,8 +165,10 @@ def _log_likelihood_checked(w, beta, c, arrays, dyn, st):
     return jax.vmap(one)(w)
 
 
-@functools.partial(jax.jit, static_argnums=(5,))
-def _log_likelihood_jit(w, beta, c, arrays, dyn, st):
+@functools.partial(jax.jit, static_argnums=(6,))
+def _log_likelihood_jit(w, beta, c, tol, arrays, dyn, st):
+    st = st._replace(tol=tol)
+
     def one(wv):
         r = reward_map(dyn.features, beta * wv, c)
         return jnp.sum(demo_log_likelihood(r, arrays, dyn, st))
@@ -222,10 +232,11 @@ def _visitation(mdp, demo, weights, beta, step_cost, options, name: str) -> jax.
     return _checked_visitation(mdp, demo, device_array(w, mdp.dtype), beta, c, st, name)
 
 
-@functools.partial(jax.jit, static_argnums=(6,))
-def _visitation_jit(w, beta, c, start, goal, dyn, st):
+@functools.partial(jax.jit, static_argnums=(7,))
+def _visitation_jit(w, beta, c, tol, start, goal, dyn, st):
     """``(D [H, W], solver converged, forward converged, error, max |V| along a shortest
     path's worth of steps)``."""
+    st = st._replace(tol=tol)
     r = reward_map(dyn.features, beta * w, c)
     gm = goal_masks(goal[None], r.shape)[0]
     vals = soft_value_iteration(r, gm, dyn, st)
@@ -241,10 +252,7 @@ def _checked_visitation(mdp, demo, w, beta, c, st, what):
             w,
             jnp.asarray(beta, mdp.dtype),
             c,
-            device_array(demo.cells[0]),
-            device_array(demo.cells[-1]),
-            mdp.solve_dynamics,
-            st,
+            *_spec_args(mdp, st, device_array(demo.cells[0]), device_array(demo.cells[-1])),
         )
     )
     H, W = mdp.shape
@@ -285,13 +293,15 @@ def soft_values(
         raise ValueError(f"goal {g} is off the map or impassable")
     w = device_array(check_weights(mdp, weights), mdp.dtype)
     st = mdp.solve_spec(mdp.static(options))
-    res = _values_jit(w, jnp.asarray(beta, mdp.dtype), c, device_array(g), mdp.solve_dynamics, st)
+    b = jnp.asarray(beta, mdp.dtype)
+    res = _values_jit(w, b, c, *_spec_args(mdp, st, device_array(g)))
     res = res._replace(values=res.values[:H, :W])
     warn_unconverged(res.converged, res.error, st.tol, "soft_values")
     return res._replace(values=jnp.where(res.values > REACH, res.values, -jnp.inf))
 
 
-@functools.partial(jax.jit, static_argnums=(5,))
-def _values_jit(w, beta, c, goal, dyn, st):
+@functools.partial(jax.jit, static_argnums=(6,))
+def _values_jit(w, beta, c, tol, goal, dyn, st):
+    st = st._replace(tol=tol)
     r = reward_map(dyn.features, beta * w, c)
     return soft_value_iteration(r, goal_masks(goal[None], r.shape)[0], dyn, st)

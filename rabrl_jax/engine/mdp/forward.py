@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list, neighbours, push
-from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
+from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec, forward_tol
 
 FORWARD_BLOCK = 8
 """Forward-pass steps between checks of the remaining mass."""
@@ -60,7 +60,7 @@ def forward_visitation(
     keep = (~goal_mask).astype(init.dtype)
     mu0 = init * keep
     scale = jnp.sum(jnp.abs(mu0))
-    tol = st.tol * 0.1
+    tol = forward_tol(st)
 
     def cond(carry):
         mu, _, it = carry

@@ -234,16 +234,21 @@ def adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
     return counts, mu
 
 
+def _spec(st_holder, tol) -> SolveSpec:
+    """The holder's spec, with the tolerance ``tol`` when it is an argument (not ``None``)."""
+    return st_holder.st if tol is None else st_holder.st._replace(tol=tol)
+
+
 @jax.custom_vjp
-def _ll_custom(reward, init, demos, dyn, st_holder):
-    return demo_log_likelihood_plain(reward, demos, dyn, st_holder.st, init)
+def _ll_custom(reward, init, tol, demos, dyn, st_holder):
+    return demo_log_likelihood_plain(reward, demos, dyn, _spec(st_holder, tol), init)
 
 
-def _ll_fwd(reward, init, demos, dyn, st_holder):
-    st = st_holder.st
+def _ll_fwd(reward, init, tol, demos, dyn, st_holder):
+    st = _spec(st_holder, tol)
     vals, masks = solve_all_goals(reward, demos, dyn, st, init)
     res = ll_from_values(vals, reward, demos, dyn, st)
-    return res, (reward, init, vals.values, masks, demos, dyn, st_holder)
+    return res, (reward, init, tol, vals.values, masks, demos, dyn, st_holder)
 
 
 def _zeros_like_tree(tree):
@@ -258,9 +263,9 @@ def _zeros_like_tree(tree):
 
 
 def _ll_bwd(res, cots):
-    reward, init, values, masks, demos, dyn, st_holder = res
+    reward, init, tol, values, masks, demos, dyn, st_holder = res
     cot = cots.log_likelihood  # the other outputs are diagnostics and a warm start
-    st = st_holder.st
+    st = _spec(st_holder, tol)
     counts, mu = adjoint_init(demos, cot, reward.shape, dyn, st)
 
     def one_goal(v, m, mu0):
@@ -269,8 +274,8 @@ def _ll_bwd(res, cots):
 
     visit = jax.vmap(one_goal)(values, masks, mu)
     grad = counts + jnp.sum(visit, axis=0)
-    zeros = _zeros_like_tree((init, demos, dyn))
-    return (grad, zeros[0], zeros[1], zeros[2], None)
+    zeros = _zeros_like_tree((init, tol, demos, dyn))
+    return (grad, *zeros, None)
 
 
 _ll_custom.defvjp(_ll_fwd, _ll_bwd)
@@ -324,5 +329,8 @@ def demo_log_likelihood_result(
     if init is None:
         G = demos.goals.shape[0]
         init = jnp.full((G,) + reward.shape, NEG, reward.dtype)
-    res = _ll_custom(reward, jax.lax.stop_gradient(init), demos, dyn, _StaticHolder(st))
+    # a traced tolerance (tol_argument) is an argument; a number stays in the static spec
+    tol = None if isinstance(st.tol, (int, float)) else jax.lax.stop_gradient(st.tol)
+    holder = _StaticHolder(st if tol is None else st._replace(tol=0.0))
+    res = _ll_custom(reward, jax.lax.stop_gradient(init), tol, demos, dyn, holder)
     return res._replace(values=jax.lax.stop_gradient(res.values))

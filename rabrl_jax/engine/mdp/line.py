@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp import convergence, linear
-from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, ValueResult
+from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, ValueResult, solve_tol
 
 
 def _shift_row(x, dc: int):
@@ -97,7 +97,7 @@ def line_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueR
     lin = linear.setup(reward, goal_mask, dyn, reach_all, offs)
 
     def cond(c):
-        return (c[5] >= st.tol) & (c[4] < cap)
+        return (c[5] >= solve_tol(st)) & (c[4] < cap)
 
     def body(c):
         L, z, reached, band, it, _, m_prev, rho_prev, v_prev = c
@@ -121,4 +121,4 @@ def line_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueR
     v_start = jnp.where(reached0 & lin.free, L0, NEG)
     c0 = (L0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype), v_start)
     L, z, reached, _, it, err, _, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(linear.final_values(L, z, reached), err < st.tol, it, err)
+    return ValueResult(linear.final_values(L, z, reached), err < solve_tol(st), it, err)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from rabrl_jax.engine.mdp import convergence
 from rabrl_jax.engine.mdp.bellman import neighbours
-from rabrl_jax.engine.mdp.spec import NEG, REACH, ValueResult
+from rabrl_jax.engine.mdp.spec import NEG, REACH, ValueResult, solve_tol
 
 SCALED_BLOCK = 32
 """Sweeps per block (between re-centrings and convergence checks) of the Jacobi solver."""
@@ -148,7 +148,7 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
         return jnp.where(lin.active, jnp.minimum(s, lin.zmax), lin.goal_z)
 
     def cond(c):
-        return (c[5] >= st.tol) & (c[4] < cap)
+        return (c[5] >= solve_tol(st)) & (c[4] < cap)
 
     def body(c):
         L, z, reached, band, it, _, m_prev, rho_prev = c
@@ -178,4 +178,4 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
     zero = jnp.array(0, jnp.int32)
     c0 = (L0, z0, reached0, reached0, zero, inf, inf, jnp.array(0.0, dtype))
     L, z, reached, _, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(final_values(L, z, reached), err < st.tol, it, err)
+    return ValueResult(final_values(L, z, reached), err < solve_tol(st), it, err)

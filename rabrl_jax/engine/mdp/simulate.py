@@ -18,7 +18,7 @@ from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import log_policy
 from rabrl_jax.engine.mdp.grid import GridMDP, bucket, goal_masks, reward_map
 from rabrl_jax.engine.mdp.solver import compiler_options, soft_value_iteration
-from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
+from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec, static_spec, tol_argument
 from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
 
 __all__ = [
@@ -59,10 +59,12 @@ def goal_log_policies(thetas, c, goal, dyn: Dynamics, st: SolveSpec):
 
 @functools.lru_cache(maxsize=16)
 def _bucketed_policies(st: SolveSpec, platform: str):
-    """:func:`goal_log_policies` for ``st``, jitted with the batched solve's XLA options."""
+    """:func:`goal_log_policies` for ``st``, jitted with the batched solve's XLA options, its
+    tolerances an argument (``tol``, :func:`~rabrl_jax.engine.mdp.spec.tol_argument`; ``st.tol``
+    is ignored)."""
 
-    def fn(thetas, c, goal, dyn):
-        return goal_log_policies.__wrapped__(thetas, c, goal, dyn, st)
+    def fn(thetas, c, tol, goal, dyn):
+        return goal_log_policies.__wrapped__(thetas, c, goal, dyn, st._replace(tol=tol))
 
     return jax.jit(fn, compiler_options=dict(compiler_options(platform)) or None)
 
@@ -87,8 +89,9 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
     thetas = np.asarray(thetas, mdp.dtype)
     K, (H, W) = thetas.shape[0], mdp.shape
     padded = thetas[np.minimum(np.arange(bucket(K)), K - 1)]
-    spec, platform = mdp.solve_spec(st), jax.devices()[0].platform
-    args = (padded, np.asarray(c, mdp.dtype), np.asarray(goal, np.int32), mdp.solve_dynamics)
+    spec, platform = static_spec(mdp.solve_spec(st)), jax.devices()[0].platform
+    tol = tol_argument(st, mdp.dtype)
+    args = (padded, np.asarray(c, mdp.dtype), tol, np.asarray(goal, np.int32), mdp.solve_dynamics)
     name = f"rabrl_jax.engine.mdp.simulate.goal_log_policies({spec!r}, {platform!r})"
     out = programs.cached_call(_bucketed_policies(spec, platform), name, *args)
     logpi, conv, values = jax.device_get(out)

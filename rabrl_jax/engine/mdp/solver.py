@@ -56,7 +56,7 @@ import numpy as np
 
 from rabrl_jax.engine.mdp import convergence, line, linear
 from rabrl_jax.engine.mdp.bellman import bellman, neighbours
-from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
+from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult, solve_tol
 
 SCALED_BLOCK = linear.SCALED_BLOCK
 """Sweeps per block of the Jacobi solver (:mod:`~rabrl_jax.engine.mdp.linear`)."""
@@ -263,7 +263,7 @@ def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueRe
     v0, _ = convergence.start(init, reward, goal_mask, reach_all)
 
     def cond(c):
-        return (c[2] >= st.tol) & (c[1] < cap)
+        return (c[2] >= solve_tol(st)) & (c[1] < cap)
 
     def body(c):
         v, it, _, m_prev, rho_prev = c
@@ -280,7 +280,7 @@ def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueRe
     inf = jnp.array(jnp.inf, dtype)
     c0 = (v0, jnp.array(0, jnp.int32), inf, inf, jnp.array(0.0, dtype))
     v, it, err, _, _ = jax.lax.while_loop(cond, body, c0)
-    return ValueResult(v, err < st.tol, it, err)
+    return ValueResult(v, err < solve_tol(st), it, err)
 
 
 SUB_BATCH_BYTES = 1 << 20

@@ -7,6 +7,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 NEG = -1e30
 """Finite stand-in for ``-inf`` inside the solver (unreachable cells, unavailable moves)."""
@@ -70,3 +72,32 @@ class ValueResult(NamedTuple):
     converged: jax.Array
     num_iters: jax.Array
     error: jax.Array
+
+
+FORWARD_TOL_FACTOR = 0.1
+"""The forward pass stops at ``FORWARD_TOL_FACTOR * tol`` of its initial mass (§2)."""
+
+
+def solve_tol(st: SolveSpec):
+    """The solvers' tolerance: ``st.tol`` (a number or a traced scalar), or the first entry
+    of a traced pair (:func:`tol_argument`)."""
+    return st.tol[0] if jnp.ndim(st.tol) == 1 else st.tol
+
+
+def forward_tol(st: SolveSpec):
+    """The forward pass's tolerance: ``FORWARD_TOL_FACTOR * st.tol``, or the second entry of a
+    traced pair (:func:`tol_argument`)."""
+    return st.tol[1] if jnp.ndim(st.tol) == 1 else st.tol * FORWARD_TOL_FACTOR
+
+
+def tol_argument(st: SolveSpec, dtype) -> np.ndarray:
+    """``[2]`` ``(tol, FORWARD_TOL_FACTOR * tol)`` in ``dtype``, the tolerances as a jitted
+    function's argument: ``st._replace(tol=argument)`` inside the trace compares with the
+    numbers the Python float ``st.tol`` gives (each rounded once to ``dtype``), and one
+    program serves every tolerance (:func:`static_spec`)."""
+    return np.asarray([st.tol, st.tol * FORWARD_TOL_FACTOR], dtype)
+
+
+def static_spec(st: SolveSpec) -> SolveSpec:
+    """``st`` as a program taking its tolerance as an argument is keyed: ``tol`` set to 0."""
+    return st._replace(tol=0.0)
