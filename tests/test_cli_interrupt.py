@@ -72,6 +72,29 @@ def _sigint(proc) -> str:
     return err
 
 
+def _hang_report(proc) -> str:
+    """What a process that did not end after SIGINT is doing: its signal masks
+    (``/proc/PID/status``), each thread's name, state and kernel wait channel, then whether a
+    second SIGINT ends it (the watchdog's "second Ctrl-C")."""
+    lines = []
+    try:
+        status = Path(f"/proc/{proc.pid}/status").read_text().splitlines()
+        lines += [line for line in status if line.startswith(("Sig", "Shd", "State"))]
+        for task in sorted(Path(f"/proc/{proc.pid}/task").iterdir()):
+            comm = (task / "comm").read_text().strip()
+            state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            lines.append(f"thread {task.name} {comm} {state} {(task / 'wchan').read_text()}")
+    except OSError as error:  # not Linux, or the process just ended
+        lines.append(f"/proc unreadable: {error}")
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=5)
+        lines.append(f"a second SIGINT ended it: status {proc.returncode}, stderr {err!r}")
+    except subprocess.TimeoutExpired:
+        lines.append("a second SIGINT did not end it either")
+    return "; ".join(lines)
+
+
 def _assert_interrupted(rc, err, what):
     assert rc == 130, f"{what}: exit status {rc}\n{err}"
     assert err.rstrip().endswith("rabrl: interrupted"), f"{what}:\n{err}"
@@ -160,7 +183,10 @@ def test_watchdog_ends_a_command_that_does_not_unwind(tmp_path):
     try:
         assert proc.stderr.readline().strip() == "ready"
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"no exit 30 s after one SIGINT; {_hang_report(proc)}")
     finally:
         if proc.poll() is None:
             proc.kill()
