@@ -29,8 +29,8 @@ run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
         unseen|fifth|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
-        [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--fine-span M|none]
-        [--max-above S|none]
+        [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--adopt-z Z|none]
+        [--fine-span M|none] [--max-above S|none]
 """
 
 from __future__ import annotations
@@ -178,6 +178,7 @@ def main(argv=None) -> int:
     p.add_argument("--purity", type=float, default=None, help="min_purity (default: bag's)")
     p.add_argument("--adopt-within", type=float, default=None, help="adopt_within (default: bag's)")
     p.add_argument("--adopt-mapped", choices=("yes", "no"), default=None)
+    p.add_argument("--adopt-z", default=None, help="adopt_z (z of the reach), or 'none'")
     p.add_argument("--fine-span", default=None, help="fine_span in metres, or 'none'")
     p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
     args = p.parse_args(argv)
@@ -199,6 +200,8 @@ def main(argv=None) -> int:
         cfg = replace(cfg, adopt_within=args.adopt_within)
     if args.adopt_mapped is not None:
         cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
+    if args.adopt_z is not None:
+        cfg = replace(cfg, adopt_z=yaml.safe_load(args.adopt_z.replace("none", "null")))
     if args.fine_span is not None:
         cfg = replace(cfg, fine_span=yaml.safe_load(args.fine_span.replace("none", "null")))
     if args.max_above is not None:
@@ -206,7 +209,7 @@ def main(argv=None) -> int:
     print(
         f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
         f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
-        f"adopt_mapped={cfg.adopt_mapped} fine_span={cfg.fine_span} "
+        f"adopt_mapped={cfg.adopt_mapped} adopt_z={cfg.adopt_z} fine_span={cfg.fine_span} "
         f"max_above={cfg.max_above}"
     )
     rows = []

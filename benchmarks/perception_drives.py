@@ -529,4 +529,5 @@ UNSEEN = SUITE[17:21]
 fixed, to report them (and looked at since)."""
 FIFTH = SUITE[21:]
 """The fifth held-out set: written before the current defaults were chosen (on drives
-0-20), run once after they were frozen, to report them."""
+0-20), run once after they were frozen, to report them (``docs/rosbags.md``); a next
+change of the defaults needs drives of its own."""

@@ -181,7 +181,7 @@ BAG_ADOPT_Z = 5.0
 """A weak label takes the nearest terrain prototype on the bag path only when it lies as
 close to it as the labels mapped on enough evidence lie to their own terrain's prototype:
 within the mean plus 5 standard deviations of those distances (in the block-normalised
-feature space of the USSL extractor; a drive has 8-15 such labels, and labels of the far
+feature space of the USSL extractor; a drive has 8-16 such labels, and labels of the far
 ground stray further than those near the robot). A label farther from every
 demonstrated terrain (a terrain seen beside the route but never driven) stays unknown, and
 RABRL is averse to it, instead of being painted as the nearest known terrain. Chosen on
