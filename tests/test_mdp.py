@@ -370,6 +370,20 @@ def test_demonstration_errors():
         rj.log_likelihood(mdp, [[(0, 0), (0, 0), (0, 1)]], [0.0], **kw)
 
 
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_step_actions_are_the_action_indices(connectivity):
+    """The vectorised move lookup gives :meth:`GridMDP.action_index` of every step (``-1``
+    for a step that is not a move: a jump, no move, a diagonal under 4-connectivity)."""
+    mdp = rj.GridMDP(np.zeros((9, 9, 1)), connectivity=connectivity)
+    cells = np.random.default_rng(connectivity).integers(0, 9, (400, 2))
+    cells[1::2] = cells[::2] + np.random.default_rng(1).integers(-2, 3, (200, 2))
+    want = [mdp.action_index(s) for s in np.diff(cells, axis=0)]
+    got = mdp.step_actions(cells)
+    assert got.dtype == np.int32
+    np.testing.assert_array_equal(got, want)
+    assert (got == -1).any() and (got >= 0).sum() > 30
+
+
 def test_parameter_errors():
     mdp = rj.GridMDP(np.zeros((3, 3, 2)))
     demo = [(0, 0), (1, 1)]

@@ -48,7 +48,7 @@ from rabrl_jax.engine.mdp import (
     bucket,
     demo_arrays,
     demo_log_likelihood_plain,
-    device_array,
+    device_arrays,
     pad_demo_arrays,
     reward_map,
 )
@@ -234,7 +234,7 @@ def prepare(
     betas, scalar = check_betas(beta)
     processes = budget.check_processes(settings.processes)
     prior = priors_.modified_uniform() if prior is None else priors_.resolve(prior)
-    arrays = demo_arrays(mdp, as_demo_list(demos))
+    arrays = demo_arrays(mdp, as_demo_list(demos), on_device=False)  # sent once padded
     st = mdp.static(options)
     c, default_c = _check_scale_and_step_cost(mdp, space, betas, step_cost, st)
     reduced = reduction(mdp, space)
@@ -276,7 +276,7 @@ def estimate_sweep(
     cfg = budget.ExecutionSettings.make(settings, what="estimate_sweep", **overrides)
     _check_space(mdp, space)
     betas_arr, _ = check_betas(betas)
-    arrays = demo_arrays(mdp, as_demo_list(demos))
+    arrays = demo_arrays(mdp, as_demo_list(demos), on_device=False)
     processes = budget.check_processes(cfg.processes)
     st = mdp.static(options)
     _check_scale_and_step_cost(mdp, space, betas_arr, step_cost, st)
@@ -432,9 +432,8 @@ def solve_batch(
     )
     padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
     # the arguments every call shares go to the device once
-    reach = tuple(device_array(x) for x in mdp.goal_reach(np.asarray(padded.goals)))
-    c = device_array(np.asarray(step_cost, mdp.dtype))
-    tol = device_array(np.asarray(st.tol, mdp.dtype))
+    reach = mdp.goal_reach_on_device(np.asarray(padded.goals))
+    c, tol = device_arrays(np.asarray(step_cost, mdp.dtype), np.asarray(st.tol, mdp.dtype))
     per_dev = rows // ndev
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)

@@ -21,6 +21,7 @@ reward map and batched with ``vmap`` by :mod:`rabrl_jax.engine.posterior`.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -148,6 +149,7 @@ class GridMDP:
         self._solve_dynamics = None
         self._reach_graph = None
         self._reach_memo = {}
+        self._reach_on_device = {}
         self.dynamics = Dynamics(
             features=device_array(feats, dtype),
             passable=device_array(pas),
@@ -208,6 +210,16 @@ class GridMDP:
             self._reach_memo.pop(next(iter(self._reach_memo)))
         self._reach_memo[key] = out
         return out
+
+    def goal_reach_on_device(self, goals) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """:meth:`goal_reach` as device arrays (transferred once per goal set and kept, for the
+        last :data:`REACH_MEMO` goal sets)."""
+        key = np.asarray(goals, np.int64).tobytes()
+        if key not in self._reach_on_device:
+            if len(self._reach_on_device) >= REACH_MEMO:
+                self._reach_on_device.pop(next(iter(self._reach_on_device)))
+            self._reach_on_device[key] = device_arrays(*self.goal_reach(goals))
+        return self._reach_on_device[key]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -289,6 +301,16 @@ class GridMDP:
         except ValueError:
             return -1
 
+    def step_actions(self, cells: np.ndarray) -> np.ndarray:
+        """``[T-1]`` int32 index of the move of each step of ``cells`` ``[T, 2]``
+        (:meth:`action_index` of every step at once), ``-1`` where a step is not a move."""
+        steps = np.diff(np.asarray(cells, np.int64), axis=0)
+        table = _move_table(self._offsets)
+        reach = table.shape[0] // 2
+        inside = np.all(np.abs(steps) <= reach, axis=1)
+        idx = np.where(inside[:, None], steps + reach, 0)
+        return np.where(inside, table[idx[:, 0], idx[:, 1]], -1).astype(np.int32)
+
     def validate(self, demo: Demonstration, index: int = 0) -> None:
         """Check that ``demo`` is a valid path on this grid (§1).
 
@@ -299,26 +321,25 @@ class GridMDP:
         cells = demo.cells
         H, W = self.shape
         name = f"demonstration {index}"
-        at = [tuple(c) for c in cells.tolist()]  # plain ints for the messages
         off = (cells[:, 0] < 0) | (cells[:, 0] >= H) | (cells[:, 1] < 0) | (cells[:, 1] >= W)
         if off.any():
             t = int(np.argmax(off))
-            raise ValueError(f"{name}: cell {t} {at[t]} is off the {H}x{W} map")
+            raise ValueError(f"{name}: cell {t} {_cell(cells, t)} is off the {H}x{W} map")
         blocked = ~self.passable_np[cells[:, 0], cells[:, 1]]
         if blocked.any():
             t = int(np.argmax(blocked))
-            raise ValueError(f"{name}: cell {t} {at[t]} is impassable (an obstacle)")
-        steps = np.diff(cells, axis=0)
-        for t, st in enumerate(steps):
-            if self.action_index(st) < 0:
-                raise ValueError(
-                    f"{name}: step {t} from {at[t]} to {at[t + 1]} is not a "
-                    f"move to a neighbour under {self.connectivity}-connectivity"
-                )
+            raise ValueError(f"{name}: cell {t} {_cell(cells, t)} is impassable (an obstacle)")
+        bad = self.step_actions(cells) < 0
+        if bad.any():
+            t = int(np.argmax(bad))
+            raise ValueError(
+                f"{name}: step {t} from {_cell(cells, t)} to {_cell(cells, t + 1)} is not a "
+                f"move to a neighbour under {self.connectivity}-connectivity"
+            )
 
     def demo_actions(self, demo: Demonstration) -> np.ndarray:
         """``[T-1]`` action indices of a validated demonstration."""
-        return np.array([self.action_index(s) for s in np.diff(demo.cells, axis=0)], np.int32)
+        return self.step_actions(demo.cells)
 
     def reward_map(self, weights, *, beta, step_cost) -> jax.Array:
         """``r(s) = beta * w . phi(s) - c`` as an ``[H, W]`` map (§2, (3.4))."""
@@ -332,6 +353,29 @@ def device_array(x, dtype=None) -> jax.Array:
     host array compiles a small program for every new shape)."""
     with jax.ensure_compile_time_eval():  # a concrete array even when called inside a trace
         return jax.device_put(np.asarray(x, dtype))
+
+
+@functools.lru_cache(maxsize=8)
+def _move_table(offsets: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """``[2r + 1, 2r + 1]`` move index of each step ``(dr, dc)`` at ``[dr + r, dc + r]``
+    (``-1``: not a move), ``r`` the longest offset (read-only)."""
+    r = max(max(abs(dr), abs(dc)) for dr, dc in offsets)
+    table = np.full((2 * r + 1, 2 * r + 1), -1, np.int32)
+    for a, (dr, dc) in enumerate(offsets):
+        table[dr + r, dc + r] = a
+    table.flags.writeable = False
+    return table
+
+
+def _cell(cells: np.ndarray, t: int) -> tuple[int, ...]:
+    """Cell ``t`` of ``cells`` as plain ints (for messages)."""
+    return tuple(int(v) for v in cells[t])
+
+
+def device_arrays(*xs) -> tuple[jax.Array, ...]:
+    """Host arrays ``xs`` on the default device, in one transfer (as :func:`device_array`)."""
+    with jax.ensure_compile_time_eval():
+        return tuple(jax.device_put([np.asarray(x) for x in xs]))
 
 
 def bucket(n: int) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, bucket, device_array, goal_masks
+from rabrl_jax.engine.mdp.grid import GridMDP, bucket, device_arrays, goal_masks
 from rabrl_jax.engine.mdp.solver import soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
 
@@ -47,8 +47,10 @@ def as_demo_list(demos) -> list[Demonstration]:
     return out
 
 
-def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
-    """Validate demonstrations against ``mdp`` and pack them (one goal slot per distinct goal)."""
+def demo_arrays(mdp: GridMDP, demos, *, on_device: bool = True) -> DemoArrays:
+    """Validate demonstrations against ``mdp`` and pack them (one goal slot per distinct goal):
+    device arrays, or host (numpy) arrays with ``on_device=False`` (for
+    :func:`pad_demo_arrays`, which transfers them once padded)."""
     demos = as_demo_list(demos)
     for i, d in enumerate(demos):
         mdp.validate(d, i)
@@ -68,13 +70,8 @@ def demo_arrays(mdp: GridMDP, demos) -> DemoArrays:
         actions[i, : n - 1] = mdp.demo_actions(d)
         mask[i, : n - 1] = True
     gi = np.array([goals.index(d.goal) for d in demos], np.int32)
-    return DemoArrays(
-        device_array(cells),
-        device_array(actions),
-        device_array(mask),
-        device_array(gi),
-        device_array(np.array(goals, np.int32).reshape(-1, 2)),
-    )
+    host = (cells, actions, mask, gi, np.array(goals, np.int32).reshape(-1, 2))
+    return DemoArrays(*(device_arrays(*host) if on_device else host))
 
 
 def demo_count_bucket(m: int) -> int:
@@ -89,15 +86,37 @@ def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
     out), the demonstrations to :func:`demo_count_bucket` slots (every step masked out, at the
     first goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first
     goal, which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
-    goals are those of ``arrays``; the rest is to be cropped."""
+    goals are those of ``arrays``; the rest is to be cropped. ``arrays`` may be host arrays
+    (:func:`demo_arrays` with ``on_device=False``); the result is on the device (one
+    transfer)."""
     if any(isinstance(x, jax.core.Tracer) for x in arrays):  # built inside a trace: as is
         return arrays
+    if any(isinstance(x, jax.Array) for x in arrays):
+        return _pad(arrays)
+    key = tuple((x.shape, x.dtype.str, x.tobytes()) for x in map(np.asarray, arrays))
+    if key not in _PADDED:  # else the same demonstrations again: already on the device
+        if len(_PADDED) >= PADDED_MEMO:
+            _PADDED.pop(next(iter(_PADDED)))
+        _PADDED[key] = _pad(arrays)
+    return _PADDED[key]
+
+
+PADDED_MEMO = 8
+"""Host demonstration sets whose padded device arrays :func:`pad_demo_arrays` keeps."""
+
+_PADDED: dict = {}
+
+
+def _pad(arrays: DemoArrays) -> DemoArrays:
+    """:func:`pad_demo_arrays` without the memo."""
     cells, actions, mask, gi, goals = (np.asarray(x) for x in arrays)
     M, T, _ = cells.shape
     G = goals.shape[0]
     Mb, Tb, Gb = demo_count_bucket(M), bucket(T), bucket(G)
     if (Mb, Tb, Gb) == (M, T, G):
-        return arrays
+        if all(isinstance(x, jax.Array) for x in arrays):
+            return arrays
+        return DemoArrays(*device_arrays(cells, actions, mask, gi, goals))
     out_cells = np.broadcast_to(goals[0], (Mb, Tb, 2)).copy()
     out_cells[:M, :T] = cells
     out_cells[:M, T:] = cells[:, -1:]
@@ -109,9 +128,7 @@ def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
     out_gi[:M] = gi
     out_goals = np.broadcast_to(goals[0], (Gb, 2)).copy()
     out_goals[:G] = goals
-    return DemoArrays(
-        *(device_array(x) for x in (out_cells, out_actions, out_mask, out_gi, out_goals))
-    )
+    return DemoArrays(*device_arrays(out_cells, out_actions, out_mask, out_gi, out_goals))
 
 
 def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
