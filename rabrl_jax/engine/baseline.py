@@ -129,7 +129,7 @@ def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
     (values dropped)."""
     import optax
 
-    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos, on_device=False))
     st = mdp.solve_spec(mdp.static())
     dyn = mdp.solve_dynamics
 

@@ -53,7 +53,7 @@ def float64_log_likelihoods(mdp: GridMDP, demos, theta, step_cost, options) -> n
         )  # fmt: skip
         theta = np.asarray(theta, np.float64).reshape(1, -1)
         batch = exact.solve_batch(
-            wide, demo_arrays(wide, demos), theta, float(step_cost), st, chunk=1,
+            wide, demo_arrays(wide, demos, on_device=False), theta, float(step_cost), st, chunk=1,
             devices=jax.local_devices()[:1], sub_batch=1,
         )  # fmt: skip
         return np.asarray(batch.ll[0], np.float64)

@@ -201,7 +201,7 @@ def _kept_fn(st: SolveSpec, platform: str):
 
 def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.ndarray, ...]:
     """``(ll [n, m], rounding [n, m])`` of ``demos`` (all towards kept goals) at ``thetas``."""
-    arrays = demo_arrays(p.mdp, demos)
+    arrays = demo_arrays(p.mdp, demos, on_device=False)  # sent once padded
     own = _goal_list(arrays.goals)
     stack = [state.values[state.goals.index(g)] for g in own]
     stack += [stack[0]] * (bucket(len(stack)) - len(stack))  # one program per goal bucket
@@ -227,7 +227,7 @@ def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.n
 
 def _solve_new(p, demos, thetas, keep: bool):
     """The batched solve of ``demos``' goals: :class:`exact.Batch` and the goals."""
-    arrays = demo_arrays(p.mdp, demos)
+    arrays = demo_arrays(p.mdp, demos, on_device=False)  # sent once padded
     goals = _goal_list(arrays.goals)
     values = values_array(p, thetas.shape[0], len(goals)) if keep else None
     batch = exact.solve_batch(

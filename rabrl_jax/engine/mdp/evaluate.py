@@ -87,7 +87,7 @@ def check_solves(
     Returns:
       ``(converged, precise)``.
     """
-    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos, on_device=False))
     st = mdp.solve_spec(mdp.static(options))
     w = device_array(check_weights(mdp, weights), mdp.dtype)
     b = jnp.asarray(check_beta(beta), mdp.dtype)
@@ -128,7 +128,7 @@ def log_likelihood(
     """
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
-    arrays = pad_demo_arrays(demo_arrays(mdp, demos))
+    arrays = pad_demo_arrays(demo_arrays(mdp, demos, on_device=False))
     st = mdp.solve_spec(mdp.static(options))
     if isinstance(weights, jax.core.Tracer):  # inside a trace: no host-side checks
         b = jnp.asarray(beta, mdp.dtype)
