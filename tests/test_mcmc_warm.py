@@ -161,14 +161,20 @@ def test_warm_starts_along_a_chain_take_fewer_sweeps(problem):
 def test_start_check_program_gives_the_solves_diagnostics(problem):
     """The chain-vmapped log-density of ``chains.compiled`` (which checks the chains' start and,
     in the same program, their last positions) returns the log-density and the diagnostics
-    of a plain solve at each position."""
+    of a plain solve at each position, with the tolerance an argument (as mcmc_posterior
+    passes it) giving the numbers of the solve that has it as a static number."""
+    import dataclasses
+
     from rabrl_jax.engine.mcmc.chains import compiled
+    from rabrl_jax.engine.mdp.spec import static_spec, tol_argument
 
     mdp, demos = problem
     density, data = _density(mdp, demos)
+    st, dyn, arrays = mdp.static(), mdp.dynamics, data.arrays
+    density = dataclasses.replace(density, st=static_spec(st))
+    data = data._replace(tol=M.device_array(tol_argument(st, jnp.float64)))
     z = jnp.asarray([[0.3, -0.4], [-0.8, 0.1]])
     ld, checks = compiled(density, "rwm", 0)[0](z, data)
-    st, dyn, arrays = mdp.static(), mdp.dynamics, data.arrays
 
     @jax.jit
     def plain(zz):
@@ -192,15 +198,19 @@ def test_last_samples_are_checked():
     so for the chains' last samples (from the program that checked their start)."""
     mdp = rj.GridMDP(np.zeros((1, 400, 1)), dtype=jnp.float32)
     demo = rj.Demonstration([(0, i) for i in range(400)])
+    kw = dict(beta=1.0, step_cost=3.5, num_chains=2, num_samples=5, num_warmup=0)
     with pytest.warns(RuntimeWarning, match=r"last sample of each chain.*use float64"):
+        rj.mcmc_posterior(mdp, demo, key=jax.random.key(0), sampler="rwm", **kw)
+    # another tolerance is an argument of the same compiled sampler
+    from test_buckets import count_compiles
+
+    with count_compiles() as n, pytest.warns(RuntimeWarning, match="use float64"):
         rj.mcmc_posterior(
             mdp,
             demo,
-            beta=1.0,
-            step_cost=3.5,
-            num_chains=2,
-            num_samples=5,
-            num_warmup=0,
             key=jax.random.key(0),
             sampler="rwm",
+            options=rj.SolverOptions(tol=1e-4),
+            **kw,
         )
+    assert n[0] == 0

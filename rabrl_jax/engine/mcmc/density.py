@@ -44,6 +44,9 @@ class IRLData(NamedTuple):
       warm: ``None``, or ``[G, H, W]`` soft values to warm-start every solve from (§11.4;
         same fixed point, fewer sweeps), set per step by the sampler when
         :attr:`IRLDensity.warm_start` is on.
+      tol: ``None`` (the tolerance of :attr:`IRLDensity.st`), or the ``[2]`` tolerances as
+        an argument (:func:`rabrl_jax.engine.mdp.spec.tol_argument`), so that one compiled
+        sampler serves every tolerance.
     """
 
     arrays: DemoArrays
@@ -55,6 +58,7 @@ class IRLData(NamedTuple):
     phi_passable: jax.Array
     bound: jax.Array
     warm: jax.Array | None = None
+    tol: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +73,7 @@ class IRLDensity:
     Attributes:
       prior_type: the :class:`rabrl_jax.priors.ContinuousPrior` subclass (its static
         ``log_density``/``forward`` are used with ``data.prior_a, data.prior_b``).
-      st: the solver's static configuration.
+      st: the solver's static configuration (its ``tol`` unused when ``data.tol`` is given).
       bounded: restrict to the convergent region (undiscounted model).
       warm_start: the sampler carries the soft values of the last position per chain and
         starts each step's solves from them (:meth:`values`, ``data.warm``).
@@ -106,7 +110,8 @@ class IRLDensity:
         if self.bounded:
             ok = ok & (data.beta * jnp.max(data.phi_passable @ w) <= data.bound)
         r = self._reward(data, w, ok)
-        res = demo_log_likelihood_result(r, data.arrays, data.dyn, self.st, init)
+        st = self.st if data.tol is None else self.st._replace(tol=data.tol)
+        res = demo_log_likelihood_result(r, data.arrays, data.dyn, st, init)
         ll = jnp.sum(res.log_likelihood)
         ok = ok & jnp.isfinite(ll)
         out = jnp.where(ok, ll + jnp.where(ok, lp, 0.0), -jnp.inf)

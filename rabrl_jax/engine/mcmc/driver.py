@@ -15,8 +15,9 @@ from rabrl_jax.engine.mcmc.chains import SAMPLERS, chain_dtype, compiled, run_ch
 from rabrl_jax.engine.mcmc.density import BOUND_MARGIN, IRLData, IRLDensity, UserDensity
 from rabrl_jax.engine.mcmc.diagnostics import check_bins, diagnose, warning_list
 from rabrl_jax.engine.mcmc.result import MCMCDiagnostics, MCMCResult
-from rabrl_jax.engine.mdp import GridMDP, SolverOptions, demo_arrays
+from rabrl_jax.engine.mdp import GridMDP, SolverOptions, demo_arrays, device_array
 from rabrl_jax.engine.mdp.evaluate import warn_precision, warn_unconverged
+from rabrl_jax.engine.mdp.spec import static_spec, tol_argument
 from rabrl_jax.engine.priors.continuous import resolve_continuous
 from rabrl_jax.engine.reward_space import default_step_cost
 from rabrl_jax.engine.validation import check_beta
@@ -300,8 +301,9 @@ def mcmc_posterior(
         arrays,
         mdp.dynamics,
         *(jnp.asarray(v, dt) for v in (beta, c, a, b, phi, bound)),
-    )
-    density = IRLDensity(type(prior), st, bounded, bool(warm_start))
+        tol=device_array(tol_argument(st, dt)),
+    )  # the tolerance an argument: one compiled sampler for every tolerance
+    density = IRLDensity(type(prior), static_spec(st), bounded, bool(warm_start))
     ld_many = compiled(density, sampler, num_warmup)[0]
     ld0 = np.asarray(ld_many(jnp.asarray(x0, chain_dtype()), data)[0])
     if not np.all(np.isfinite(ld0)):
