@@ -24,6 +24,7 @@ run (tests/exactness.py). ``.ci/run`` sets ``RABRL_JAX_TEST_OPTIMIZED=1``, which
 defaults: CI runs the whole suite, bit-equality included, on the programs users run."""
 
 import csv
+import gc
 import os
 import time
 
@@ -130,6 +131,30 @@ HEAVY_FIRST = (
 """Files that cost the most (20-65 CPU seconds each in a cold run, ``--compile-report``), run
 first, heaviest first: the two workers take whole files (``--dist loadfile``), so a heavy file
 started last would leave one worker idle at the end."""
+
+
+GC_THRESHOLDS = (10_000, 50, 1_000)
+"""Python's cyclic garbage collector in the test processes (``gc.set_threshold``): its
+default (700, 10, 10) spends about 5 % of a compile-heavy file's CPU time walking the objects
+that tracing and lowering create; the collections run less often, and the objects alive at the
+end of collection and of each test file are collected once and then frozen (``gc.freeze``),
+so that later collections walk only what the following files create."""
+
+
+def _collect_and_freeze() -> None:
+    gc.collect()
+    gc.freeze()
+
+
+def pytest_collection_finish(session):
+    gc.set_threshold(*GC_THRESHOLDS)
+    _collect_and_freeze()
+
+
+@pytest.hookimpl(trylast=True)  # after the file's fixtures are torn down
+def pytest_runtest_teardown(item, nextitem):
+    if nextitem is None or nextitem.path != item.path:  # the last test of a file
+        _collect_and_freeze()
 
 
 def pytest_collection_modifyitems(config, items):
