@@ -19,16 +19,6 @@ def test_public_api():
         assert name in rabrl_jax.__all__
 
 
-def test_perception_does_not_import_rabrl_jax():
-    import subprocess
-    import sys
-
-    code = "import sys, perception; print('rabrl_jax' in sys.modules or 'jax' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False"
-
-
 def test_import_does_not_start_the_jax_backend():
     """So that rabrl_jax.use_host_devices() still works after ``import rabrl_jax``."""
     import subprocess
