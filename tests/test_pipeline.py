@@ -139,6 +139,7 @@ def test_segmentation_figure_lists_every_channel_and_has_a_title(tmp_path):
     )
     assert (tmp_path / "s.png").stat().st_size > 0
     assert "Segmentation" in drawn["title"]
+    assert drawn["panels"] == ["frame", "USSL (14 labels)", "refined (7 channels)"]  # no truth
     refined = drawn["legends"]["all 7 refined channels"]
     assert refined == ["road", "grass", "gravel"] + [f"unmapped L{m}" for m in range(10, 14)] + [
         "discarded"

@@ -62,6 +62,10 @@ def _legend(
     )
 
 
+PANEL_W = 3.0
+"""Width of one panel of the segmentation figure, inches."""
+
+
 def figure_segmentation(
     path: Path,
     rgb: Sequence[np.ndarray],
@@ -71,7 +75,8 @@ def figure_segmentation(
     n_labels: int,
     terrain_names: Sequence[str] = TERRAIN_NAMES,
 ) -> dict:
-    """Frames, ground truth, USSL labels and refined labels of (up to) three frames.
+    """Frames, ground truth (a column only where ``gt`` is given), USSL labels and refined labels
+    of (up to) three frames.
 
     Args:
         path: The PNG to write.
@@ -83,7 +88,8 @@ def figure_segmentation(
         terrain_names: Names of the refinement's terrains.
 
     Returns:
-        What was drawn: ``{"title": str, "legends": {legend title: [entry labels]}}``.
+        What was drawn: ``{"title": str, "panels": [titles of the first row], "legends":
+        {legend title: [entry labels]}}``.
     """
     import matplotlib
 
@@ -97,13 +103,14 @@ def figure_segmentation(
     shown = sorted({int(v) for lab in labels for v in np.unique(lab)})
     rows = max(-(-len(shown) // 4), -(-(refinement.n_channels + 1) // 2), 3)
     legend_h = 0.35 + 0.16 * rows
-    fig, axes = plt.subplots(n, 4, figsize=(12, 2.4 * n + legend_h + 0.5), squeeze=False)
+    cols = 4 if gt is not None else 3  # a bag has no ground truth: no empty column for it
+    row_h = PANEL_W * rgb[0].shape[0] / rgb[0].shape[1] + 0.45  # the frame's aspect + a title
+    fig_h = row_h * n + legend_h + 0.5
+    fig, axes = plt.subplots(n, cols, figsize=(PANEL_W * cols, fig_h), squeeze=False)
     for r in range(n):
         panels = [(rgb[r], "frame")]
         if gt is not None:
             panels.append((CLASS_COLOURS[gt[r]], "ground truth"))
-        else:
-            panels.append((np.zeros_like(rgb[r]), "(no ground truth)"))
         panels.append((pal[labels[r]], f"USSL ({n_labels} labels)"))
         ch = refine_label_image(labels[r], refinement)
         img = np.empty((*ch.shape, 3), dtype=np.uint8)
@@ -117,23 +124,34 @@ def figure_segmentation(
     last = axes[-1]
     if gt is not None:
         _legend(last[1], CLASS_COLOURS, CLASS_NAMES, "classes")
-    _legend(last[2], pal[shown], [f"L{m}" for m in shown], "USSL labels in these frames", 4)
+    _legend(last[-2], pal[shown], [f"L{m}" for m in shown], "USSL labels in these frames", 4)
     ref_names = [names[j] for j in refinement.terrain_channels] + [
         f"unmapped L{m}" for m in refinement.unmapped_labels
     ]
     _legend(
-        last[3],
+        last[-1],
         list(ref_pal[: refinement.n_channels]) + [DISCARDED],
         ref_names + ["discarded"],
         f"all {refinement.n_channels} refined channels",
     )
     fig.suptitle(
-        f"Segmentation of {n} frames: USSL labels and the channels refined from the "
-        f"per-terrain demonstrations (epsilon {refinement.epsilon:g})"
+        f"Segmentation of {n} frames: USSL labels and the channels refined\nfrom the "
+        f"per-terrain demonstrations (epsilon {refinement.epsilon:g})",
+        fontsize=11,
     )
-    fig.tight_layout(rect=(0, legend_h / (2.4 * n + legend_h + 0.5), 1, 1))
+    # fixed margins, not tight_layout: the legends hang below the last row, and tight_layout
+    # would squeeze every row (titles over the frame above) to fit them inside the axes' area
+    fig.subplots_adjust(
+        left=0.01,
+        right=0.99,
+        bottom=(legend_h + 0.1) / fig_h,
+        top=1 - 0.75 / fig_h,
+        wspace=0.05,
+        hspace=0.45 / (row_h - 0.45),
+    )
     drawn = {
         "title": fig.get_suptitle(),
+        "panels": [ax.get_title() for ax in axes[0]],
         "legends": {
             lg.get_title().get_text(): [x.get_text() for x in lg.get_texts()]
             for ax in last
