@@ -292,19 +292,7 @@ def refine_labels(
 
     merged = None
     if features is not None:
-        f = np.asarray(features, dtype=float)
-        if f.ndim != 2 or f.shape[0] != m:
-            raise ValueError(f"features must be [M={m}, F], got shape {f.shape}")
-        if not np.all(np.isfinite(f)):
-            raise ValueError("features must be finite")
-        merged = np.zeros((len(terrain_channels) + len(unmapped_labels), f.shape[1]))
-        for c, j in enumerate(terrain_channels):  # (4.5)
-            members = np.flatnonzero(assignment == j)
-            w = e[members, j]
-            if not w.sum() > 0:  # only adopted labels without evidence on j
-                w = np.ones(len(members))
-            merged[c] = (w[:, None] * f[members]).sum(axis=0) / w.sum()
-        merged[len(terrain_channels) :] = f[unmapped_labels]
+        merged = _merged_features(e, features, assignment, terrain_channels, unmapped_labels)
 
     counts = None
     if label_classes is not None:
@@ -333,6 +321,26 @@ def refine_labels(
         remote=remote,
         adopt_reach=reach,
     )
+
+
+def _merged_features(e, features, assignment, terrain_channels, unmapped_labels) -> np.ndarray:
+    """``[C, F]`` feature vector of each refined channel: a terrain's is the mean of its
+    labels' weighted by their evidence for it (4.5), an unmapped label's its own."""
+    m = e.shape[0]
+    f = np.asarray(features, dtype=float)
+    if f.ndim != 2 or f.shape[0] != m:
+        raise ValueError(f"features must be [M={m}, F], got shape {f.shape}")
+    if not np.all(np.isfinite(f)):
+        raise ValueError("features must be finite")
+    merged = np.zeros((len(terrain_channels) + len(unmapped_labels), f.shape[1]))
+    for c, j in enumerate(terrain_channels):  # (4.5)
+        members = np.flatnonzero(assignment == j)
+        w = e[members, j]
+        if not w.sum() > 0:  # only adopted labels without evidence on j
+            w = np.ones(len(members))
+        merged[c] = (w[:, None] * f[members]).sum(axis=0) / w.sum()
+    merged[len(terrain_channels) :] = f[unmapped_labels]
+    return merged
 
 
 def _adopt(e, features, strong, assignment, weak, within: float, distance, z=None):

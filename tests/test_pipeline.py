@@ -147,6 +147,36 @@ def test_segmentation_figure_lists_every_channel_and_has_a_title(tmp_path):
     assert drawn["legends"]["USSL labels in these frames"] == [f"L{m}" for m in range(14)]
 
 
+def test_terrain_map_figure_counts_each_cells_strongest_channel(tmp_path):
+    from rabrl_jax.experiments.pipeline.figures import figure_terrain_map
+
+    # 3x4 cells, channels mud, road, "unmapped L5": hand-counted strongest channel per cell
+    phi = np.zeros((3, 4, 3))
+    phi[0, :2] = (0.6, 0.4, 0.0)  # mud x2
+    phi[1, :3] = (0.2, 0.3, 0.5)  # unmapped x3
+    phi[2, 1] = (0.0, 1.0, 0.0)  # road x1; the other 6 cells never seen
+    track = np.array([[0.5, 0.5], [1.5, 1.0], [3.0, 2.5]])
+    drawn = figure_terrain_map(
+        tmp_path / "m.png",
+        phi,
+        ["mud", "road", "unmapped L5"],
+        ["road", "mud", "sand"],
+        0.5,
+        (-1.0, 2.0),
+        track,
+        [("road", track[:2]), ("mud", track[:0])],
+    )
+    assert (tmp_path / "m.png").stat().st_size > 0
+    assert drawn["cells"] == {
+        "road": 1,
+        "mud": 2,
+        "sand": 0,
+        "label without a terrain (unknown)": 3,
+        "never seen": 6,
+    }
+    assert drawn["legend"][:3] == ["road", "mud", "sand"] and "never seen" in drawn["legend"]
+
+
 @pytest.mark.slow
 def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
     exp = experiments.pipeline

@@ -25,7 +25,7 @@ from rabrl_jax.experiments.pipeline.config import (
     bag_config,
 )
 from rabrl_jax.experiments.pipeline.costmaps import save_costmaps, unknown_cells
-from rabrl_jax.experiments.pipeline.figures import figure_segmentation
+from rabrl_jax.experiments.pipeline.figures import figure_segmentation, figure_terrain_map
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
 from rabrl_jax.experiments.pipeline.report import (
     ranking,
@@ -421,36 +421,9 @@ def run_bag(
         figure_segmentation(
             out / "segmentation.png", shown, None, shown_labels, ref, fp.model.n_labels, names
         )
+        _figure_map(out / "terrain_map.png", phi, channels, plan, fp, grid, cfg)
     fit = _learn(out, plan, fp, phi, grid, cfg) if plan.reward_demos else None
-    c = fp.counts
-    notes = []
-    split = [f"L{m}" for m in np.flatnonzero(ref.doubtful)]
-    if split:
-        notes.append(
-            f"labels {', '.join(split)} have demonstration evidence split between terrains "
-            f"(purity below {100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md"
-        )
-    adopted = [f"L{m}" for m in np.flatnonzero(ref.adopted)]
-    if adopted:
-        notes.append(
-            f"labels {', '.join(adopted)} had less demonstration evidence than "
-            f"{cfg.min_evidence:g} trajectory state(s) and took the terrain of the nearest "
-            "terrain prototype in feature space (see label_evidence.md)"
-        )
-    remote = [] if ref.remote is None else [f"L{m}" for m in np.flatnonzero(ref.remote)]
-    if remote:
-        notes.append(
-            f"labels {', '.join(remote)} had too little demonstration evidence and lie farther "
-            f"from every demonstrated terrain's prototype than that terrain's own labels do "
-            f"(reach {ref.adopt_reach:.2f}): not adopted by any terrain (unknown without "
-            "evidence; a terrain no interval drives on, RABRL is averse to it)"
-        )
-    if c.no_pose:
-        notes.append(
-            f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
-            f"(poses from {src.pose_source} cover {src.pose_span[0]:.1f}-"
-            f"{src.pose_span[1]:.1f} s from the bag's start)"
-        )
+    notes = _notes(ref, cfg, fp.counts, opts, src)
     res = BagResult(
         channels=channels,
         n_labels=fp.model.n_labels,
@@ -459,7 +432,7 @@ def run_bag(
         evidence_table=evidence_rows(ref, names),
         intervals_table=iv_rows,
         frames=n,
-        frames_without_pose=c.no_pose,
+        frames_without_pose=fp.counts.no_pose,
         pose_source=src.pose_source,
         image_topic=src.image_topic,
         camera_info_topic=src.camera_info_topic,
@@ -519,6 +492,51 @@ def read_stream(
         " frames/s"
     )
     return src, camera, fp
+
+
+def _notes(ref, cfg: PipelineConfig, c, opts: BagOptions, src) -> list[str]:
+    """The summary's notes on the refinement (split, adopted and remote labels) and on
+    frames left out for want of a pose."""
+    notes = []
+    split = [f"L{m}" for m in np.flatnonzero(ref.doubtful)]
+    if split:
+        notes.append(
+            f"labels {', '.join(split)} have demonstration evidence split between terrains "
+            f"(purity below {100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md"
+        )
+    adopted = [f"L{m}" for m in np.flatnonzero(ref.adopted)]
+    if adopted:
+        notes.append(
+            f"labels {', '.join(adopted)} had less demonstration evidence than "
+            f"{cfg.min_evidence:g} trajectory state(s) and took the terrain of the nearest "
+            "terrain prototype in feature space (see label_evidence.md)"
+        )
+    remote = [] if ref.remote is None else [f"L{m}" for m in np.flatnonzero(ref.remote)]
+    if remote:
+        notes.append(
+            f"labels {', '.join(remote)} had too little demonstration evidence and lie farther "
+            f"from every demonstrated terrain's prototype than that terrain's own labels do "
+            f"(reach {ref.adopt_reach:.2f}): not adopted by any terrain (unknown without "
+            "evidence; a terrain no interval drives on, RABRL is averse to it)"
+        )
+    if c.no_pose:
+        notes.append(
+            f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
+            f"(poses from {src.pose_source} cover {src.pose_span[0]:.1f}-"
+            f"{src.pose_span[1]:.1f} s from the bag's start)"
+        )
+    return notes
+
+
+def _figure_map(path: Path, phi, channels, plan: BagPlan, fp: FirstPass, grid, cfg) -> None:
+    """``terrain_map.png``: the refined channels on the map with the track and intervals."""
+    xy = fp.poses[:, :2]
+    intervals = [
+        (name, xy[_mask(fp.times, a, b)]) for name in plan.terrains for a, b in plan.terrains[name]
+    ]
+    origin = (grid.origin_x, grid.origin_y)
+    res = grid.resolution * cfg.mdp_factor
+    figure_terrain_map(path, phi, channels, list(plan.terrains), res, origin, xy, intervals)
 
 
 def _save_features(out: Path, phi, channels, grid: MapGrid, cfg: PipelineConfig) -> np.ndarray:

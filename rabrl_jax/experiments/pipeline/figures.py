@@ -28,13 +28,21 @@ def palette(n: int, seed: int = 7) -> np.ndarray:
     return np.random.default_rng(seed).integers(30, 215, size=(max(n, 1), 3)).astype(np.uint8)
 
 
+def terrain_colours(names: Sequence[str]) -> np.ndarray:
+    """``[K, 3]`` uint8 colours of terrains ``names``: the ground-truth classes' colours for
+    the built-in terrains, else a palette of their own (a bag's terrains)."""
+    known = [TERRAIN_NAMES.index(n) if n in TERRAIN_NAMES else -1 for n in names]
+    if all(k >= 0 for k in known):
+        return CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[known]]
+    return palette(len(names), seed=3)
+
+
 def _refined_colours(refinement: Refinement, n_labels: int, names: Sequence[str]) -> np.ndarray:
     n_t = len(refinement.terrain_channels)
     pal = np.zeros((max(refinement.n_channels, 1), 3), dtype=np.uint8)
-    known = [TERRAIN_NAMES.index(n) if n in TERRAIN_NAMES else -1 for n in names]
-    if all(k >= 0 for k in known) and len(known) == refinement.n_terrains:
-        terrain_rgb = CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[known]]
-    else:  # a bag with other terrains
+    if len(names) == refinement.n_terrains:
+        terrain_rgb = terrain_colours(names)
+    else:
         terrain_rgb = palette(refinement.n_terrains, seed=3)
     pal[:n_t] = terrain_rgb[refinement.terrain_channels]
     pal[n_t : refinement.n_channels] = palette(n_labels)[refinement.unmapped_labels]
@@ -51,6 +59,7 @@ def _legend(
         for c, lab in zip(colours, labels, strict=True)
     ]
     ax.legend(
+        facecolor="0.85",  # so that the white interval line shows
         handles=handles,
         title=title,
         loc="upper center",
@@ -230,3 +239,106 @@ def figure_paths(
     fig.tight_layout(rect=(0, 0.13, 1, 1))
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+UNMAPPED_COLOUR = (110, 110, 110)
+"""Cells whose strongest channel is a label without a terrain (RABRL is averse to them)."""
+
+
+def figure_terrain_map(
+    path: Path,
+    phi: np.ndarray,
+    channels: Sequence[str],
+    terrain_names: Sequence[str],
+    resolution: float,
+    origin: tuple[float, float],
+    track: np.ndarray,
+    intervals: Sequence[tuple[str, np.ndarray]],
+) -> dict:
+    """The refined terrain map of a bag run: each cell's strongest reward channel, the
+    robot's track and the demonstration intervals, in the map frame's metres.
+
+    Args:
+        path: The PNG to write.
+        phi: ``[H, W, D]`` reward channels (``features.npz``'s ``phi``): the terrains first,
+            then the unmapped labels; a cell with no channel was never seen.
+        channels: ``D`` channel names.
+        terrain_names: All terrain names of the plan (one colour each, in this order).
+        resolution: Cell side, metres.
+        origin: ``(x, y)`` of the map's lower-left corner, metres.
+        track: ``[T, 2]`` robot positions, metres.
+        intervals: ``(terrain, [T_k, 2] positions)`` of each demonstration interval.
+
+    Returns:
+        What was drawn: ``{"title": str, "legend": [entry labels], "cells": {legend entry:
+        number of cells}}``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    names = list(terrain_names)
+    pal = terrain_colours(names)  # as in the segmentation figure's refined panel
+    colours = np.array(
+        [pal[names.index(c)] if c in names else UNMAPPED_COLOUR for c in channels], np.uint8
+    )
+    seen = np.any(phi != 0, axis=-1)
+    best = np.argmax(phi, axis=-1)
+    img = np.full((*phi.shape[:2], 3), 255, np.uint8)
+    img[seen] = colours[best[seen]]
+    H, W = phi.shape[:2]
+    ox, oy = (float(v) for v in origin)
+    res = float(resolution)
+    extent = (ox, ox + W * res, oy, oy + H * res)
+    aspect = H / max(W, 1)
+    fig, ax = plt.subplots(figsize=(9, min(max(9 * aspect, 3.5), 12) + 1.6))
+    ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
+    ax.plot(track[:, 0], track[:, 1], color="k", lw=1, label="robot track")
+    for terrain, xy in intervals:
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], color="k", lw=6, solid_capstyle="butt")
+            ax.plot(xy[:, 0], xy[:, 1], color="w", lw=3.5, solid_capstyle="butt")
+            ax.annotate(
+                terrain,
+                xy[len(xy) // 2],
+                xytext=(0, 9),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                bbox={"boxstyle": "round,pad=0.2", "fc": "w", "ec": "0.3", "lw": 0.5},
+            )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    counts: dict[str, int] = {}
+    handles = []
+    for j, name in enumerate(names):
+        n = int(np.sum(seen & np.isin(best, [i for i, c in enumerate(channels) if c == name])))
+        counts[name] = n
+        handles.append(Patch(facecolor=pal[j] / 255, edgecolor="k", lw=0.5, label=name))
+    unmapped = [i for i, c in enumerate(channels) if c not in names]
+    counts["label without a terrain (unknown)"] = int(np.sum(seen & np.isin(best, unmapped)))
+    counts["never seen"] = int(np.sum(~seen))
+    handles += [
+        Patch(facecolor=np.array(UNMAPPED_COLOUR) / 255, label="label without a terrain (unknown)"),
+        Patch(facecolor="w", edgecolor="0.5", label="never seen"),
+        Line2D([], [], color="k", lw=1, label="robot track"),
+        Line2D([], [], color="w", lw=3.5, label="demonstration interval (its terrain named)"),
+    ]
+    ax.legend(
+        facecolor="0.85",  # so that the white interval line shows
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.1),
+        ncol=3,
+        fontsize=8,
+        edgecolor="none",
+    )
+    title = "refined terrain map: each cell's strongest channel, the track and the demonstrations"
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80, bbox_inches="tight")
+    plt.close(fig)
+    return {"title": title, "legend": [h.get_label() for h in handles], "cells": counts}
