@@ -189,7 +189,9 @@ def test_start_check_program_gives_the_solves_diagnostics(problem):
         np.testing.assert_array_equal(checks.num_iters[c], want.num_iters)
         np.testing.assert_array_equal(checks.error[c], want.error)
         np.testing.assert_array_equal(checks.rounding[c], want.rounding)
-        np.testing.assert_array_equal(checks.log_likelihood[c], want.log_likelihood)
+        # two programs (chain-vmapped density, one plain solve): XLA may fuse the final sums
+        # differently and round them apart by an ulp (seen at XLA's default level, CI's run)
+        np.testing.assert_allclose(checks.log_likelihood[c], want.log_likelihood, rtol=1e-13)
 
 
 @pytest.mark.slow  # a whole chain on a 400-cell corridor
