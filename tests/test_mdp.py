@@ -399,3 +399,16 @@ def test_parameter_errors():
         SolverOptions(discount=0.0)
     with pytest.raises(ValueError, match="horizon"):
         SolverOptions(horizon=0)
+
+
+def test_bounded_memo_keeps_the_last_keys_it_made():
+    from rabrl_jax.engine.mdp.grid import bounded_memo
+
+    memo, made = {}, []
+
+    def get(k):
+        return bounded_memo(memo, k, 2, lambda: made.append(k) or k * 10)
+
+    assert [get(k) for k in (1, 2, 1, 3, 1, 2)] == [10, 20, 10, 30, 10, 20]
+    # 1 and 2 made; 1 found; 3 drops 1 (the oldest made); 1 made again, dropping 2; 2 again
+    assert made == [1, 2, 3, 1, 2] and list(memo) == [1, 2]

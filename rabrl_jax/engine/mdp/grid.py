@@ -198,28 +198,24 @@ class GridMDP:
           goals: ``[G, 2]`` goal cells.
         """
         key = np.asarray(goals, np.int64).tobytes()
-        if key in self._reach_memo:
-            return self._reach_memo[key]
+        return bounded_memo(self._reach_memo, key, REACH_MEMO, lambda: self._goal_reach(goals))
+
+    def _goal_reach(self, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`goal_reach` without the memo."""
         if self._reach_graph is None:
             avail = np.asarray(self.solve_dynamics.available)
             self._reach_graph = reach_graph(avail, self._offsets)
         out = goal_reach_host(goals, self._reach_graph, self.bucket_shape)
         for a in out:
             a.flags.writeable = False  # shared by later calls with the same goals
-        if len(self._reach_memo) >= REACH_MEMO:
-            self._reach_memo.pop(next(iter(self._reach_memo)))
-        self._reach_memo[key] = out
         return out
 
     def goal_reach_on_device(self, goals) -> tuple[jax.Array, jax.Array, jax.Array]:
         """:meth:`goal_reach` as device arrays (transferred once per goal set and kept, for the
         last :data:`REACH_MEMO` goal sets)."""
         key = np.asarray(goals, np.int64).tobytes()
-        if key not in self._reach_on_device:
-            if len(self._reach_on_device) >= REACH_MEMO:
-                self._reach_on_device.pop(next(iter(self._reach_on_device)))
-            self._reach_on_device[key] = device_arrays(*self.goal_reach(goals))
-        return self._reach_on_device[key]
+        memo = self._reach_on_device
+        return bounded_memo(memo, key, REACH_MEMO, lambda: device_arrays(*self.goal_reach(goals)))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -353,6 +349,16 @@ def device_array(x, dtype=None) -> jax.Array:
     host array compiles a small program for every new shape)."""
     with jax.ensure_compile_time_eval():  # a concrete array even when called inside a trace
         return jax.device_put(np.asarray(x, dtype))
+
+
+def bounded_memo(memo: dict, key, size: int, make):
+    """``memo[key]``, made by ``make()`` when missing; the memo keeps the last ``size`` keys
+    it made (the oldest made is dropped first)."""
+    if key not in memo:
+        if len(memo) >= size:
+            memo.pop(next(iter(memo)))
+        memo[key] = make()
+    return memo[key]
 
 
 @functools.lru_cache(maxsize=8)

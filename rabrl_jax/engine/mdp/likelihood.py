@@ -12,7 +12,13 @@ import numpy as np
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.bellman import action_values, logsumexp_list
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, bucket, device_arrays, goal_masks
+from rabrl_jax.engine.mdp.grid import (
+    GridMDP,
+    bounded_memo,
+    bucket,
+    device_arrays,
+    goal_masks,
+)
 from rabrl_jax.engine.mdp.solver import soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, REACH, Dynamics, SolveSpec, ValueResult
 
@@ -94,11 +100,8 @@ def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
     if any(isinstance(x, jax.Array) for x in arrays):
         return _pad(arrays)
     key = tuple((x.shape, x.dtype.str, x.tobytes()) for x in map(np.asarray, arrays))
-    if key not in _PADDED:  # else the same demonstrations again: already on the device
-        if len(_PADDED) >= PADDED_MEMO:
-            _PADDED.pop(next(iter(_PADDED)))
-        _PADDED[key] = _pad(arrays)
-    return _PADDED[key]
+    # the same demonstrations again: already on the device
+    return bounded_memo(_PADDED, key, PADDED_MEMO, lambda: _pad(arrays))
 
 
 PADDED_MEMO = 8
