@@ -102,14 +102,15 @@ def kernels(lin: Linear, L, band, reached, reward, reach_all, dist, dyn, st):
     return ref, k, jnp.any(over & lin.active)
 
 
-def recentre(lin: Linear, L, z, ref, reached, band, clipped, goal_mask):
+def recentre(lin: Linear, L, z, ref, reached, band, clipped, goal_mask, log_z=None):
     """After a block: ``(L, Z, reached, band, value)``. ``L <- L + log Z``, ``Z <- 1`` while the
     frontier moves, a clip was active or ``Z`` drifts from 1; near the fixed point ``L`` stays put,
     so that its rounding does not feed noise into ``K``. ``band`` becomes the cells reached in
     this block (the anchor of the far guesses), if any; ``value`` is ``L + log Z`` (``NEG`` where
     ``Z = 0``)."""
     got = z > 0
-    log_z = jnp.log(jnp.where(got, z, 1.0))
+    if log_z is None:
+        log_z = jnp.log(jnp.where(got, z, 1.0))
     value = jnp.where(got, ref + log_z, NEG)
     drift = jnp.max(jnp.where(got & lin.free, jnp.abs(log_z), 0.0))
     fresh = got & ~reached
@@ -119,6 +120,15 @@ def recentre(lin: Linear, L, z, ref, reached, band, clipped, goal_mask):
     new_z = jnp.where(keep, jnp.where(again, 1.0, z), lin.goal_z).astype(z.dtype)
     new_band = jnp.where(jnp.any(fresh), fresh, band)
     return new_L, new_z, reached | (got & (lin.active | goal_mask)), new_band, value
+
+
+def max_log_ratio(a, b, cells):
+    r"""``max |log a - log b|`` over ``cells`` (0 where there are none), as
+    :math:`\log \max(\max a / b, \max b / a)`: two divisions per cell and two logarithms
+    in all instead of two logarithms per cell (a float64 ``log`` costs several divisions)."""
+    q = jnp.where(cells, a / jnp.where(cells, b, 1.0), 1.0)
+    hi = jnp.maximum(jnp.max(q), 1.0 / jnp.min(q))
+    return jnp.log(hi)
 
 
 def final_values(L, z, reached):
@@ -159,15 +169,15 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
         za = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zb, unroll=UNROLL)
         z = sweep(sweep(za, k), k)
         # changes over two sweeps in the middle and at the end of the block (rho within it)
-        mid = lin.free & (zm > 0) & (zb > 0)
-        d_mid = jnp.abs(jnp.log(jnp.where(mid, zb, 1.0)) - jnp.log(jnp.where(mid, zm, 1.0)))
-        m_mid = jnp.max(jnp.where(mid, d_mid, 0.0))
+        m_mid = max_log_ratio(zb, zm, lin.free & (zm > 0) & (zb > 0))
         clipped = clipped | jnp.any(lin.active & ((z >= lin.zmax) | (za >= lin.zmax)))
         cells = lin.free & (za > 0) & (z > 0)
-        log_ratio = jnp.log(jnp.where(cells, z, 1.0)) - jnp.log(jnp.where(cells, za, 1.0))
-        delta = jnp.where(cells, jnp.abs(log_ratio), 0.0)
+        log_z = jnp.log(jnp.where(z > 0, z, 1.0))  # one logarithm per cell, shared
+        delta = jnp.where(cells, jnp.abs(log_z - jnp.log(jnp.where(cells, za, 1.0))), 0.0)
         all_in = jnp.all(((za > 0) | goal_mask) == reach_all) & ~clipped  # reached 2 sweeps ago
-        L, z, reached, band, value = recentre(lin, L, z, ref, reached, band, clipped, goal_mask)
+        L, z, reached, band, value = recentre(
+            lin, L, z, ref, reached, band, clipped, goal_mask, log_z
+        )
         err, m, rho = convergence.estimate(
             delta, m_prev, rho_prev, SCALED_BLOCK, value, cells, dtype, m_mid
         )
