@@ -183,3 +183,31 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
 
     want = np.asarray(jax.jit(jax.vmap(one))(thetas)).sum(-1)
     assert_same_numbers(posts[0].log_likelihood, want.astype(np.float64), dtype=want.dtype)
+
+
+def test_batch_log_likelihood_equals_one_vector_at_a_time():
+    """Every (vector, goal) solve under one flat ``vmap`` (what the batched posterior runs)
+    against the one-vector kernel vmapped over vectors (the goals vmapped inside): every field,
+    with the goals' searches given and computed in the program."""
+    phi, pas, demos = _map(13, 10)
+    mdp = rj.GridMDP(phi, pas, dtype=jnp.float64)
+    st, dyn = mdp.static(), mdp.solve_dynamics
+    arrays = M.pad_demo_arrays(M.demo_arrays(mdp, demos))
+    thetas = jnp.asarray([[-0.5, 0.25, 0.1], [0.3, -0.2, 0.0], [0.1, 0.1, -0.6]])
+    reach = mdp.goal_reach_on_device(np.asarray(arrays.goals))
+
+    @jax.jit
+    def both(thetas, reach):
+        rewards = jax.vmap(lambda t: M.reward_map(dyn.features, t, 3.0))(thetas)
+        flat = M.batch_log_likelihood(rewards, arrays, dyn, st, reach=reach)
+        flat_bfs = M.batch_log_likelihood(rewards, arrays, dyn, st)
+        one = jax.vmap(lambda r: M.demo_log_likelihood_plain(r, arrays, dyn, st))(rewards)
+        return flat, flat_bfs, one
+
+    flat, flat_bfs, one = jax.device_get(both(thetas, reach))
+    assert flat.log_likelihood.shape == (3, arrays.cells.shape[0])
+    assert flat.values.shape == (3, arrays.goals.shape[0]) + mdp.bucket_shape
+    for got in (flat, flat_bfs):
+        for a, b in zip(got, one, strict=True):
+            assert_same_numbers(a, b)
+    assert np.all(one.converged) and np.all(np.isfinite(one.log_likelihood[:, :2]))

@@ -45,9 +45,9 @@ from rabrl_jax.engine.mdp import (
     SolverOptions,
     SolveSpec,
     as_demo_list,
+    batch_log_likelihood,
     bucket,
     demo_arrays,
-    demo_log_likelihood_plain,
     device_arrays,
     pad_demo_arrays,
     reward_map,
@@ -325,24 +325,24 @@ def _chunk_fn(st: SolveSpec, sub: int, values: bool = False):
         thetas, count = batch
         st_tol = st._replace(tol=tol)
 
-        def one(theta):
-            reward = reward_map(dyn.features, theta, c)
-            res = demo_log_likelihood_plain(reward, arrays, dyn, st_tol, reach=reach)
+        def solve(th):  # [s, D] -> the results of s vectors, every (vector, goal) in one vmap
+            rewards = jax.vmap(lambda t: reward_map(dyn.features, t, c))(th)
+            res = batch_log_likelihood(rewards, arrays, dyn, st_tol, reach=reach)
             out = res.log_likelihood, res.converged, res.num_iters, res.rounding
             return out + (res.values,) if values else out
 
         n = thetas.shape[0]
         if not sub or sub >= n:
-            return jax.vmap(one)(thetas)
+            return solve(thetas)
         xs = thetas.reshape((n // sub, sub) + thetas.shape[1:])
         M, G, dtype = arrays.cells.shape[0], arrays.goals.shape[0], dyn.features.dtype
         shapes = [((M,), dtype), ((G,), bool), ((G,), jnp.int32), ((M,), dtype)]
         shapes += [((G,) + dyn.passable.shape, dtype)] if values else []
-        # (the shapes of `one`'s results, so that it is traced once, in the loop)
+        # (the shapes of `solve`'s results, so that it is traced once, in the loop)
         init = tuple(jnp.zeros((n // sub, sub) + sh, dt) for sh, dt in shapes)
 
         def body(i, outs):
-            res = jax.vmap(one)(jax.lax.dynamic_index_in_dim(xs, i, keepdims=False))
+            res = solve(jax.lax.dynamic_index_in_dim(xs, i, keepdims=False))
             return tuple(
                 jax.lax.dynamic_update_index_in_dim(o, r, i, 0)
                 for o, r in zip(outs, res, strict=True)

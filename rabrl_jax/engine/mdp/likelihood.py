@@ -223,6 +223,38 @@ def demo_log_likelihood_plain(
     return ll_from_values(vals, reward, demos, dyn, st)
 
 
+def batch_log_likelihood(
+    rewards, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, reach=None
+) -> LikelihoodResult:
+    """:func:`demo_log_likelihood_plain` of ``n`` reward maps ``[n, H, W]`` at once: a
+    :class:`LikelihoodResult` whose fields have a leading ``[n]`` axis. The ``n G`` (reward,
+    goal) value iterations run under one ``vmap`` over a flat axis instead of a ``vmap`` over
+    the rewards around one over the goals: the same operations on the same ``[n, G, H, W]``
+    arrays (the same numbers), but JAX batches the solver's while-loops once instead of twice,
+    which halves the time to trace them.
+
+    Args:
+      rewards: ``[n, H, W]``.
+      reach: the goals' optional breadth-first searches (:func:`solve_all_goals`).
+    """
+    n, shape = rewards.shape[0], rewards.shape[1:]
+    masks = goal_masks(demos.goals, shape)
+    G = masks.shape[0]
+
+    def pairs(x):  # [G, ...] per goal -> [n G, ...], goal-minor (row i g = vector i, goal g)
+        return jnp.tile(x, (n,) + (1,) * (x.ndim - 1))
+
+    flat_r = jnp.repeat(rewards, G, axis=0)
+    if reach is None:
+        vals = jax.vmap(lambda r, m: soft_value_iteration(r, m, dyn, st))(flat_r, pairs(masks))
+    else:
+        vals = jax.vmap(lambda r, m, c: soft_value_iteration(r, m, dyn, st, reach=c))(
+            flat_r, pairs(masks), tuple(pairs(jnp.asarray(x)) for x in reach)
+        )
+    vals = ValueResult(*(x.reshape((n, G) + x.shape[1:]) for x in vals))
+    return jax.vmap(lambda v, r: ll_from_values(v, r, demos, dyn, st))(vals, rewards)
+
+
 def adjoint_init(demos: DemoArrays, cot, shape, dyn: Dynamics, st: SolveSpec):
     """Per goal: direct counts ``sum_t e_{s_t}`` and the signed measure
     ``mu = sum_t (gamma T(. | s_t, a_t) - e_{s_t})`` weighted by each demo's cotangent."""
