@@ -20,8 +20,10 @@ still cost, the third another 6-13 % of a compile-heavy file's CPU
 (docs/benchmarks.md). XLA's HLO passes (fusion, simplification) still run, so the programs
 compute the same thing; the elemental emitters may round a reduction differently in programs
 of different shapes, so the few checks of bit-equality across shapes allow a few ulps in this
-run (tests/exactness.py). ``.ci/run`` sets ``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's
-defaults: CI runs the whole suite, bit-equality included, on the programs users run."""
+run (tests/exactness.py). The Jacobi solver's inner loops are not unrolled in this run
+(:data:`TEST_UNROLL`): the same sweeps in the same order, in a smaller program.
+``.ci/run`` sets ``RABRL_JAX_TEST_OPTIMIZED=1``, which keeps XLA's defaults and the solver's
+unrolling: CI runs the whole suite, bit-equality included, on the programs users run."""
 
 import csv
 import gc
@@ -35,7 +37,10 @@ FAST_COMPILE_FLAGS = {
 }
 """XLA flags of the default test run (a flag the user set in ``XLA_FLAGS`` is kept)."""
 
-if os.environ.get("RABRL_JAX_TEST_OPTIMIZED", "") not in ("1", "true", "yes"):
+OPTIMIZED = os.environ.get("RABRL_JAX_TEST_OPTIMIZED", "") in ("1", "true", "yes")
+"""Whether this run compiles as users do (XLA's defaults, the solver's own unrolling)."""
+
+if not OPTIMIZED:
     _flags = os.environ.get("XLA_FLAGS", "")
     for _flag, _value in FAST_COMPILE_FLAGS.items():
         if _flag not in _flags:
@@ -47,6 +52,17 @@ import pytest  # noqa: E402
 
 jax.config.update("jax_num_cpu_devices", 2)
 jax.config.update("jax_enable_x64", True)
+
+TEST_UNROLL = 1
+"""Sweeps per iteration of the Jacobi block's inner ``fori_loop`` in the default run
+(``rabrl_jax.engine.mdp.linear.UNROLL``, 7 for users and in CI): unrolling changes neither
+which sweeps run nor their order, only the size of the program XLA compiles; not unrolled,
+test_posterior and test_solver_long_paths take 7 % less CPU (docs/benchmarks.md)."""
+
+if not OPTIMIZED:
+    from rabrl_jax.engine.mdp import linear
+
+    linear.UNROLL = TEST_UNROLL
 
 CACHE_FOLDER = "rabrl_jax_xla"
 """Folder of the compilation cache inside pytest's cache."""
