@@ -1,6 +1,7 @@
 """The perception path on the evaluation suite's drives: terrain right on seen cells.
 
-Each drive of :mod:`perception_drives` (a renderer of its own, not :mod:`perception.render`)
+Each drive of :mod:`perception_suite` (rendered by :mod:`perception_drives`, a renderer of its
+own, not :mod:`perception.render`)
 is written as a ROS2 MCAP bag with ``CameraInfo`` and odometry, plus the camera YAML
 (mounting only) and the terrains YAML (intervals from the true terrain under the robot) a
 user would write, and run through the bag pipeline exactly as ``rabrl pipeline bag`` does
@@ -18,17 +19,17 @@ as ``right/unknown/wrong`` (wrong: painted as a terrain it is not; on a driven t
 three add up to 100, on a never-driven one right is unknown); a drive's shares are over
 all its seen cells.
 
-Six groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
-``--set fresh``), the third (13-16, ``--set third``) and the fourth (17-20, ``--set
-unseen``), each reported once and since looked at while later defaults were chosen
-(``--set chosen``, or ``all``: drives 0-20); and the fifth held-out drives (21-26, ``--set
-fifth``: written before the current defaults were chosen, run once after they were
-frozen, to report them). A next change of the defaults needs drives of its own, written
-before it. Each group's mean and worst terrain, and the mean time per frame of the bag
-run, are printed at the end.
+Seven groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
+``--set fresh``), the third (13-16, ``--set third``), the fourth (17-20, ``--set unseen``)
+and the fifth (21-26, ``--set fifth``), each reported once and since looked at while later
+defaults were chosen (``--set chosen``, or ``all``: drives 0-26); and the sixth held-out
+drives (27-32, ``--set sixth``: written before the current defaults were chosen, run once
+after they were frozen, to report them). A next change of the defaults needs drives of its
+own, written before it. Each group's mean and worst terrain, and the mean time per frame
+of the bag run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
-        unseen|fifth|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
+        unseen|fifth|sixth|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
         [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--adopt-z Z|none]
         [--fine-span M|none] [--max-above S|none]
 """
@@ -48,14 +49,16 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import perception_drives as pd  # noqa: E402
+import perception_suite as ps  # noqa: E402
 
 GROUPS = {
-    "tuning": pd.TUNING,
-    "held-out": pd.HELD_OUT,
-    "fresh": pd.FRESH,
-    "third": pd.THIRD,
-    "unseen": pd.UNSEEN,
-    "fifth": pd.FIFTH,
+    "tuning": ps.TUNING,
+    "held-out": ps.HELD_OUT,
+    "fresh": ps.FRESH,
+    "third": ps.THIRD,
+    "unseen": ps.UNSEEN,
+    "fifth": ps.FIFTH,
+    "sixth": ps.SIXTH,
 }
 
 
@@ -169,7 +172,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
-        help="drives: one group, or 'chosen' / 'all' (drives 0-20, all but 'fifth')",
+        help="drives: one group, or 'chosen' / 'all' (drives 0-26, all but 'sixth')",
     )  # fmt: skip
     p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
     p.add_argument("--out", default="results/perception_drives")
@@ -184,12 +187,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     sets = dict(
         GROUPS,
-        chosen=pd.SUITE[:21],
-        all=pd.SUITE[:21],
+        chosen=ps.SUITE[:27],
+        all=ps.SUITE[:27],
     )
     drives = sets[args.set]
     if args.only:
-        drives = [pd.SUITE[int(i)] for i in args.only.split(",")]
+        drives = [ps.SUITE[int(i)] for i in args.only.split(",")]
     cfg = bag_config(False)
     over = _parse_overrides(args.ussl)
     if over:
@@ -216,7 +219,7 @@ def main(argv=None) -> int:
     for spec in drives:
         if args.frames:
             spec = replace(spec, frames=args.frames)
-        k = [s.name for s in pd.SUITE].index(spec.name)
+        k = [s.name for s in ps.SUITE].index(spec.name)
         part = next(g for g, members in GROUPS.items() if spec.name in [m.name for m in members])
         r = run_drive(spec, Path(args.out) / spec.name.replace(" ", "_"), cfg)
         per = ", ".join(

@@ -1,6 +1,6 @@
 """Where the perception path fails on one drive of the evaluation suite: features, labels, mapping.
 
-For drive ``K`` of :mod:`perception_drives`, with the bag path's USSL settings:
+For drive ``K`` of :mod:`perception_suite`, with the bag path's USSL settings:
 
 1. **Features.** USSL is fitted once; every local model gets the pixel-weighted mean of
    its superpixels' features under both extractors (the Lab ``ColourTextureFeatures`` and
@@ -32,6 +32,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import perception_drives as pd  # noqa: E402
+import perception_suite as ps  # noqa: E402
 
 
 def _oracle(f, w, y, ok, classes, blocks) -> tuple[float, dict]:
@@ -132,7 +133,7 @@ def main(argv=None) -> int:
     p.add_argument("--features", choices=("concat", "invariant"), default=BAG_USSL.features)
     p.add_argument("--ussl", nargs="*", help="USSLConfig overrides key=value")
     args = p.parse_args(argv)
-    spec = replace(pd.SUITE[args.drive], frames=args.frames)
+    spec = replace(ps.SUITE[args.drive], frames=args.frames)
     images, poses, cam, world, truth = pd.render_suite_drive(spec)
     names = list(world.names) + ["sky"]
     k_t = len(world.names)
