@@ -1,5 +1,7 @@
 """Costmap files in the ROS map-server / nav2 convention (§7)."""
 
+import warnings
+
 import numpy as np
 import pytest
 import yaml
@@ -278,6 +280,24 @@ def test_trinary_map_in_raw_mode_is_refused_and_mode_is_recorded(tmp_path):
     # a raw file of this project's own encoding is read raw
     ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
     assert load_costmap(ypath).mode == "raw"
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale"])
+def test_own_raw_costmap_read_with_thresholds_warns(tmp_path, mode):
+    """The reverse mistake: a costmap written for 'mode: raw' whose YAML was edited to a
+    threshold mode is read as nav2 reads it (its cheapest pixel, 0, is occupied), with a
+    warning naming the raw-mode fields; an ordinary trinary map gives no warning."""
+    ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
+    text = ypath.read_text().replace("mode: raw", f"mode: {mode}")
+    ypath.write_text(text)
+    with pytest.warns(UserWarning, match="raw-mode cost fields cost_min, cost_max"):
+        cm = load_costmap(ypath)
+    assert cm.mode == mode and np.isinf(cm.cost[0, 0])  # the cost-1 cell (pixel 0) is occupied
+    rest = "resolution: 1.0\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    pix = np.array([[254, 0, 205]], np.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_costmap(_write_map(tmp_path, f"mode: {mode}\n" + rest, pix, name="t"))
 
 
 def test_save_refuses_non_positive_costs(tmp_path):

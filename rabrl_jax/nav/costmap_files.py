@@ -318,6 +318,26 @@ def _refuse_trinary_as_raw(pix: np.ndarray, path: Path) -> None:
         )
 
 
+RAW_FIELDS = ("cost_min", "cost_max", "traversal_max", "unknown_cost")
+"""Fields :func:`save_costmap` writes for a ``mode: raw`` costmap; map_server ignores them."""
+
+
+def _warn_raw_fields(meta: dict, mode: str, path: Path) -> None:
+    """A ``trinary`` / ``scale`` file that carries this project's raw-mode cost fields was
+    almost surely written for ``mode: raw`` and had its mode changed: read with thresholds (as
+    nav2 would read it), its cheapest cells become obstacles. Warn, naming the fields."""
+    present = [k for k in RAW_FIELDS if k in meta]
+    if present:
+        warnings.warn(
+            f"{path}: 'mode: {mode}' but the file carries the raw-mode cost fields "
+            f"{', '.join(present)} of a costmap written for 'mode: raw'; read with thresholds "
+            "(as nav2 reads it) its cheapest cells become obstacles: set 'mode: raw' if the "
+            "pixels are costs",
+            UserWarning,
+            stacklevel=3,
+        )
+
+
 def _decode_raw(pix: np.ndarray, meta: dict, path: Path):
     """``(cost, unknown)`` of a raw-mode image in grid orientation (nav2's raw rule: ``0..99``
     traversal, ``100`` obstacle, above 100 unknown)."""
@@ -357,7 +377,9 @@ def load_costmap(yaml_path) -> Costmap:
     ``negate`` applies to ``trinary`` and ``scale`` only; in ``raw`` mode it is ignored, as
     nav2's map_server ignores it, with a warning. A ``raw`` file whose pixels are only the
     trinary values ``0``, ``205``, ``254`` is refused (a trinary map with the wrong mode, whose
-    obstacles would read as the cheapest cells). The result records the mode it was read in.
+    obstacles would read as the cheapest cells); a ``trinary`` or ``scale`` file that carries
+    the raw-mode cost fields this module writes is read as nav2 reads it, with a warning that its
+    cheapest cells become obstacles. The result records the mode it was read in.
 
     Raises:
       ValueError: naming the file and field on a missing or malformed field or image (a
@@ -393,6 +415,7 @@ def load_costmap(yaml_path) -> Costmap:
             )
         cost, unknown = _decode_raw(pix, meta, path)
     elif mode in ("trinary", "scale"):
+        _warn_raw_fields(meta, mode, path)
         occ = float(_field(meta, "occupied_thresh", path))
         free = float(_field(meta, "free_thresh", path))
         p = pix.astype(np.float64) / 255.0
