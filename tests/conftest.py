@@ -47,11 +47,7 @@ if not OPTIMIZED:
             _flags = f"{_flags} {_flag}={_value}".strip()
     os.environ["XLA_FLAGS"] = _flags
 
-import jax  # noqa: E402 - after XLA_FLAGS
 import pytest  # noqa: E402
-
-jax.config.update("jax_num_cpu_devices", 2)
-jax.config.update("jax_enable_x64", True)
 
 TEST_UNROLL = 1
 """Sweeps per iteration of the Jacobi block's inner ``fori_loop`` in the default run
@@ -59,10 +55,30 @@ TEST_UNROLL = 1
 which sweeps run nor their order, only the size of the program XLA compiles; not unrolled,
 test_posterior and test_solver_long_paths take 7 % less CPU (docs/benchmarks.md)."""
 
-if not OPTIMIZED:
-    from rabrl_jax.engine.mdp import linear
 
-    linear.UNROLL = TEST_UNROLL
+def _start_jax() -> None:
+    """JAX's settings for the tests: two CPU devices, 64-bit types, :data:`TEST_UNROLL`."""
+    import jax
+
+    jax.config.update("jax_num_cpu_devices", 2)
+    jax.config.update("jax_enable_x64", True)
+    if not OPTIMIZED:
+        from rabrl_jax.engine.mdp import linear
+
+        linear.UNROLL = TEST_UNROLL
+
+
+def _hands_out_only(config) -> bool:
+    """Whether this process is pytest-xdist's controller: it hands the tests to its worker
+    processes and reports, and runs, collects and imports nothing of JAX (about 1.6 CPU-s,
+    before the workers start)."""
+    return (
+        "PYTEST_XDIST_WORKER" not in os.environ
+        and config.getoption("dist", "no") != "no"
+        and bool(config.getoption("tx", None))
+        and not config.getoption("collectonly")
+    )
+
 
 CACHE_FOLDER = "rabrl_jax_xla"
 """Folder of the compilation cache inside pytest's cache."""
@@ -120,6 +136,11 @@ def pytest_runtest_protocol(item, nextitem):
 
 
 def pytest_configure(config):
+    if _hands_out_only(config):
+        return
+    _start_jax()
+    import jax
+
     from rabrl_jax.engine import compile_cache
 
     if config.getoption("--compile-report"):
