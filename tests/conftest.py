@@ -166,8 +166,43 @@ HEAVY_FIRST = (
     "test_perception_pipeline.py",
 )
 """Files that cost the most (20-65 CPU seconds each in a cold run, ``--compile-report``), run
-first, heaviest first: the two workers take whole files (``--dist loadfile``), so a heavy file
-started last would leave one worker idle at the end."""
+first, heaviest first: the two workers take whole files, or whole groups of
+:data:`SAME_PROGRAMS` (``--dist loadgroup``), so a heavy one started last would leave one
+worker idle at the end."""
+
+SAME_PROGRAMS = {
+    "6x6": (
+        "test_posterior.py",
+        "test_posterior_update.py",
+        "test_questions.py",
+        "test_programs.py",
+        "test_selection.py",
+        "test_guards.py",
+    ),
+    "7x10": ("test_cli_plan.py", "test_cli_trust.py"),
+    "risk_maps": (
+        "test_cvar_planner.py",
+        "test_monitor.py",
+        "test_path_risk.py",
+        "test_risk_layers.py",
+    ),
+}
+"""Test files that compile the same programs, each group run by one worker (pytest-xdist's
+``xdist_group``), which compiles them once: the 6 x 6 map of test_posterior (also in
+test_posterior_update, test_questions' answer, test_programs and test_selection) with
+village-small's fit (test_guards' ``rabrl fit``, test_questions' village), the 7 x 10 scenario
+of test_cli_plan (test_cli_trust) and the maps of tests/risk_maps.py. Every other file is a
+group of its own."""
+
+_GROUP_OF = {name: group for group, names in SAME_PROGRAMS.items() for name in names}
+
+
+def _group(item) -> str:
+    return _GROUP_OF.get(item.path.name, item.path.name)
+
+
+def pytest_itemcollected(item):
+    item.add_marker(pytest.mark.xdist_group(_group(item)))
 
 
 GC_THRESHOLDS = (10_000, 50, 1_000)
@@ -195,5 +230,10 @@ def pytest_runtest_teardown(item, nextitem):
 
 
 def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order kept
+    rank = {}
+    for i, name in enumerate(HEAVY_FIRST):  # a group at the place of its heaviest file
+        rank.setdefault(_GROUP_OF.get(name, name), i)
+    first = {}  # each group's files together, at the place of its first file
+    for item in items:
+        first.setdefault(_group(item), len(first))
+    items.sort(key=lambda item: (rank.get(_group(item), len(rank)), first[_group(item)]))

@@ -2,8 +2,10 @@
 
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference as ref
 
 import rabrl_jax as rj
 from rabrl_jax.engine.selection import marginals_from_log_prob, normalized_entropy, select_weights
@@ -63,11 +65,14 @@ def test_marginal_errors():
 
 
 def test_risk_averse_weights_of_a_posterior_needs_no_new_solve():
-    mdp = rj.GridMDP(np.eye(2)[np.array([[0, 0, 0, 1], [0, 1, 1, 1]])])
+    """On the 6 x 6 map of test_posterior and test_posterior_update (their program: the same
+    worker compiled it, tests/conftest.py's SAME_PROGRAMS)."""
+    phi, pas, rng = ref.random_map(0, 6, 6, 2)
+    demos = [ref.random_walk_demo(pas, rng, 5) for _ in range(2)]
     post = rj.discrete_posterior(
-        mdp,
-        [[(0, 0), (0, 1), (0, 2)]],
-        rj.RewardSpace([-1, 0, 1], 2),
+        rj.GridMDP(phi, pas, dtype=jnp.float64),
+        demos,
+        rj.RewardSpace([-1.0, 0.0, 1.0], 2),
         beta=0.5,
         prior=rj.priors.modified_uniform(),
     )
