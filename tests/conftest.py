@@ -179,7 +179,7 @@ SAME_PROGRAMS = {
         "test_selection.py",
         "test_guards.py",
     ),
-    "7x10": ("test_cli_plan.py", "test_cli_trust.py"),
+    "7x10": ("test_cli_ask.py", "test_cli_plan.py", "test_cli_trust.py"),
     "risk_maps": (
         "test_cvar_planner.py",
         "test_monitor.py",
@@ -191,8 +191,8 @@ SAME_PROGRAMS = {
 ``xdist_group``), which compiles them once: the 6 x 6 map of test_posterior (also in
 test_posterior_update, test_questions' answer, test_programs and test_selection) with
 village-small's fit (test_guards' ``rabrl fit``, test_questions' village), the 7 x 10 scenario
-of test_cli_plan (test_cli_trust) and the maps of tests/risk_maps.py. Every other file is a
-group of its own."""
+of tests/cli_checks.py (test_cli_ask, test_cli_plan, test_cli_trust) and the maps of
+tests/risk_maps.py. Every other file is a group of its own."""
 
 _GROUP_OF = {name: group for group, names in SAME_PROGRAMS.items() for name in names}
 
