@@ -17,6 +17,7 @@ from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
 from rabrl_jax.engine.mdp.grid import GridMDP, device_array, goal_masks, reward_map
 from rabrl_jax.engine.mdp.likelihood import (
     as_demo_list,
+    batch_log_likelihood,
     demo_arrays,
     demo_log_likelihood,
     demo_log_likelihood_plain,
@@ -156,13 +157,13 @@ def _log_likelihood_checked(w, beta, c, tol, arrays, dyn, st):
     tolerances ``tol`` as :func:`_spec_args` gives them)."""
     st = st._replace(tol=tol)
 
-    def one(wv):
-        res = demo_log_likelihood_plain(reward_map(dyn.features, beta * wv, c), arrays, dyn, st)
-        return jnp.sum(res.log_likelihood), res._replace(values=jnp.zeros(()))
-
     if w.ndim == 1:
-        return one(w)
-    return jax.vmap(one)(w)
+        res = demo_log_likelihood_plain(reward_map(dyn.features, beta * w, c), arrays, dyn, st)
+        return jnp.sum(res.log_likelihood), res._replace(values=jnp.zeros(()))
+    # every (vector, goal) solve in one vmap (batch_log_likelihood: traced once, not twice)
+    rewards = jax.vmap(lambda wv: reward_map(dyn.features, beta * wv, c))(w)
+    res = batch_log_likelihood(rewards, arrays, dyn, st)
+    return jnp.sum(res.log_likelihood, axis=-1), res._replace(values=jnp.zeros(w.shape[:1]))
 
 
 @functools.partial(jax.jit, static_argnums=(6,))
