@@ -33,6 +33,7 @@ from perception.classes import (
     UNLABELED,
 )
 from perception.evidence import (
+    label_colocation,
     label_occupancy,
     label_shares,
     poses_to_cells,
@@ -138,6 +139,7 @@ __all__ = [
     "experiment_config",
     "ground_rays",
     "joint_counts",
+    "label_colocation",
     "label_occupancy",
     "label_shares",
     "label_space",

@@ -16,7 +16,13 @@ import numpy as np
 
 from perception.camera import MapGrid
 
-__all__ = ["label_occupancy", "label_shares", "poses_to_cells", "traversal_evidence"]
+__all__ = [
+    "label_colocation",
+    "label_occupancy",
+    "label_shares",
+    "poses_to_cells",
+    "traversal_evidence",
+]
 
 
 def poses_to_cells(poses: np.ndarray, grid: MapGrid, dedupe: bool = True) -> np.ndarray:
@@ -142,3 +148,27 @@ def label_shares(counts: np.ndarray) -> np.ndarray:
         raise ValueError("counts must be finite and non-negative")
     total = counts.sum(axis=0, keepdims=True)
     return np.divide(counts, total, out=np.zeros_like(counts), where=total > 0)
+
+
+def label_colocation(label_grids: np.ndarray) -> np.ndarray:
+    """How much ground each pair of labels shares on the map.
+
+    ``C[m, n] = sum_c g_m(c) g_n(c)`` over the cells ``c`` (with
+    :func:`label_shares` input: the expected number of cells where a hit of ``m`` and a
+    hit of ``n`` fall together). A label seen from far away shares the cells of the labels
+    the same ground gets from close by; a band seen only beside the route shares cells
+    with the labels beside it only along its border.
+
+    Args:
+        label_grids: ``[M, rows, cols]`` non-negative per-label occupancy or shares.
+
+    Returns:
+        ``[M, M]`` symmetric float co-location matrix.
+    """
+    g = np.asarray(label_grids, dtype=float)
+    if g.ndim != 3:
+        raise ValueError(f"label_grids must be [M, rows, cols], got shape {g.shape}")
+    if np.any(g < 0) or not np.all(np.isfinite(g)):
+        raise ValueError("label_grids must be finite and non-negative")
+    flat = g.reshape(g.shape[0], -1)
+    return flat @ flat.T

@@ -96,6 +96,9 @@ class Refinement:
             within its reach: left as its evidence gave (unknown without evidence).
         adopt_reach: The reach of step 7 (``adopt_within``, or the calibrated ``m + z s``
             when smaller); NaN without adoption.
+        disputed: ``[M]`` bool, a weak label step 8 left unmapped: the ground it lies on is
+            shared mostly with other terrains' labels than the one its weak evidence or
+            its features named; None without step 8.
     """
 
     evidence: np.ndarray
@@ -117,6 +120,7 @@ class Refinement:
     counts: ClassCounts | None
     remote: np.ndarray | None = None
     adopt_reach: float = float("nan")
+    disputed: np.ndarray | None = None
 
     @property
     def n_labels(self) -> int:
@@ -140,8 +144,9 @@ class Refinement:
 
     @property
     def unmapped(self) -> np.ndarray:
-        """``[M]`` bool, the label is kept as it is: no evidence, or doubtful evidence."""
-        return (~self.has_evidence | self.doubtful) & ~self.adopted
+        """``[M]`` bool, the label is kept as it is: no evidence, doubtful or disputed."""
+        d = self.disputed if self.disputed is not None else np.zeros_like(self.doubtful)
+        return (~self.has_evidence | self.doubtful | d) & ~self.adopted
 
 
 def _check_evidence(evidence: np.ndarray) -> np.ndarray:
@@ -190,6 +195,8 @@ def refine_labels(
     adopt_mapped: bool = True,
     no_adopt: np.ndarray | None = None,
     adopt_z: float | None = None,
+    colocation: np.ndarray | None = None,
+    min_colocated: float | None = None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -229,6 +236,16 @@ def refine_labels(
        ``min(adopt_within, m + adopt_z * s)``. A label farther from every demonstrated
        terrain than their own labels are (a terrain seen beside the route but never
        driven) stays unknown instead of being painted as the nearest known terrain.
+    8. Beyond the source, with ``colocation`` ``C [M, M]`` (how much map ground two labels
+       share, :func:`perception.evidence.label_colocation`) and ``min_colocated``: the
+       ground itself is a second witness for a weak label mapped to terrain ``j`` (on its
+       weak evidence, or adopted in step 7). Of the ground it shares with strong labels,
+       the share shared with terrain ``j``'s, ``c_j(m) = sum_{s strong, a(s) = j} C[m, s] /
+       sum_{s strong} C[m, s]``, is what the map says; a label with ``c_j(m) <
+       min_colocated`` lies mostly where other terrains' labels lie (a band beside the
+       route, or a terrain never driven that looks like a driven one): its two witnesses
+       disagree, so it is not mapped wholesale to ``j`` but stays unmapped (``disputed``).
+       A weak label that shares no ground with any strong label keeps its terrain.
 
     Args:
         evidence: ``[M, K]`` non-negative traversal evidence; every terrain column needs
@@ -247,6 +264,9 @@ def refine_labels(
         no_adopt: Optional ``[M]`` bool, labels step 7 leaves as they are.
         adopt_z: Standard deviations (>= 0) of the calibrated reach of step 7; None: the
             reach is ``adopt_within`` alone.
+        colocation: Optional ``[M, M]`` non-negative label co-location (step 8).
+        min_colocated: Share in ``[0, 1]`` of its co-location with strong labels a weak
+            label needs with its own terrain's (step 8); None: no step 8.
 
     Returns:
         The :class:`Refinement`.
@@ -283,9 +303,17 @@ def refine_labels(
         remote = cand & ~adopted
         assignment = np.where(adopted, target, assignment)
         keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
+    disputed = None
+    if min_colocated is not None:
+        weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
+        strong = keep & ~adopted & ~weak
+        disputed = _disputed(colocation, strong, assignment, keep & weak, min_colocated)
+        assignment = np.where(disputed, -1, assignment)
+        keep, adopted = keep & ~disputed, adopted & ~disputed
 
+    dis = np.zeros(m, dtype=bool) if disputed is None else disputed
     terrain_channels = np.unique(assignment[keep]).astype(np.int64)
-    unmapped_labels = np.flatnonzero((~has_ev | doubtful) & ~adopted).astype(np.int64)
+    unmapped_labels = np.flatnonzero((~has_ev | doubtful | dis) & ~adopted).astype(np.int64)
     channel_of_label = np.full(m, -1, dtype=np.int64)
     channel_of_label[keep] = np.searchsorted(terrain_channels, assignment[keep])
     channel_of_label[unmapped_labels] = len(terrain_channels) + np.arange(len(unmapped_labels))
@@ -297,8 +325,9 @@ def refine_labels(
     counts = None
     if label_classes is not None:
         counts = class_counts(
-            assignment, discarded, (has_ev & ~doubtful) | adopted, label_classes, class_names
-        )
+            assignment, discarded, (has_ev & ~doubtful & ~dis) | adopted, label_classes,
+            class_names,
+        )  # fmt: skip
 
     return Refinement(
         evidence=e,
@@ -320,7 +349,28 @@ def refine_labels(
         counts=counts,
         remote=remote,
         adopt_reach=reach,
+        disputed=disputed,
     )
+
+
+def _disputed(colocation, strong, assignment, weak, min_colocated: float) -> np.ndarray:
+    """Step 8 of :func:`refine_labels`: ``[M]`` bool, the ``weak`` mapped labels whose
+    co-location with the ``strong`` labels of their own terrain is below ``min_colocated``
+    of their co-location with all strong labels (none when they share no ground)."""
+    m = assignment.shape[0]
+    if colocation is None:
+        raise ValueError("min_colocated needs the labels' colocation")
+    if not (np.isfinite(min_colocated) and 0.0 <= min_colocated <= 1.0):
+        raise ValueError(f"min_colocated must be None or in [0, 1], got {min_colocated}")
+    c = np.asarray(colocation, dtype=float)
+    if c.shape != (m, m) or not np.all(np.isfinite(c)) or np.any(c < 0):
+        raise ValueError(f"colocation must be finite, non-negative [M={m}, M], got {c.shape}")
+    to_strong = c[:, strong]  # [M, S]
+    total = to_strong.sum(axis=1)
+    own = (to_strong * (assignment[strong][None, :] == assignment[:, None])).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(total > 0, own / np.where(total > 0, total, 1.0), 1.0)
+    return weak & (assignment >= 0) & (share < float(min_colocated))
 
 
 def _merged_features(e, features, assignment, terrain_channels, unmapped_labels) -> np.ndarray:

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from perception.camera import MapGrid
-from perception.evidence import label_occupancy, label_shares, poses_to_cells, traversal_evidence
+from perception.evidence import (
+    label_colocation,
+    label_occupancy,
+    label_shares,
+    poses_to_cells,
+    traversal_evidence,
+)
 from perception.refine import (
     class_counts,
     refine_label_image,
@@ -371,3 +377,62 @@ def test_adoption_reach_is_calibrated_from_the_demonstrated_terrains_own_spread(
     assert refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf).adopted[4]
     with pytest.raises(ValueError, match="adopt_z"):
         refine_labels(ev, 0.8, features=feats, min_evidence=1.0, adopt_within=1.0, adopt_z=-1)
+
+
+def test_label_colocation_counts_shared_ground_by_hand():
+    """C[m, n] = sum over cells of g_m g_n, against a plain loop over the cells."""
+    rng = np.random.default_rng(3)
+    counts = rng.integers(0, 4, size=(4, 3, 5)).astype(float)
+    g = label_shares(counts)
+    want = np.zeros((4, 4))
+    for a in range(4):
+        for b in range(4):
+            for i in range(3):
+                for j in range(5):
+                    want[a, b] += g[a, i, j] * g[b, i, j]
+    np.testing.assert_allclose(label_colocation(g), want)
+    with pytest.raises(ValueError, match="label_grids"):
+        label_colocation(-g)
+
+
+@pytest.mark.parametrize("min_colocated", [0.3, 0.6])
+def test_weak_labels_whose_ground_is_other_terrains_stay_unmapped(min_colocated):
+    """Step 8 against a hand computation of each weak label's co-location share with the
+    strong labels of its own terrain: below min_colocated it is disputed (unmapped)."""
+    ev = np.array(
+        [
+            [6.0, 0.0],  # L0 strong, terrain 0
+            [0.0, 5.0],  # L1 strong, terrain 1
+            [0.3, 0.0],  # L2 weak on terrain 0, lies with L0 and L1 (share 0.5)
+            [0.0, 0.2],  # L3 weak on terrain 1, lies mostly with L0 (share 0.2)
+            [0.0, 0.0],  # L4 no evidence, adopted by terrain 0, lies with L1 only (share 0)
+            [0.0, 0.1],  # L5 weak on terrain 1, shares no ground with a strong label
+        ]
+    )
+    feats = np.array([[0.0], [10.0], [0.5], [9.0], [0.5], [9.5]])
+    c = np.zeros((6, 6))
+    c[2, 0] = c[2, 1] = 1.0
+    c[3, 0], c[3, 1] = 4.0, 1.0
+    c[4, 1] = 2.0
+    c[3, 4] = 7.0  # ground shared with another weak label does not count
+    c = c + c.T
+    r = refine_labels(
+        ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf, adopt_mapped=False,
+        colocation=c, min_colocated=min_colocated,
+    )  # fmt: skip
+    share = {2: 0.5, 3: 0.2, 4: 0.0}
+    for m, s in share.items():
+        assert r.disputed[m] == (s < min_colocated)
+        assert (r.assignment[m] == -1) == (s < min_colocated)
+        assert (m in r.unmapped_labels) == (s < min_colocated)
+    assert r.assignment[0] == 0 and r.assignment[1] == 1 and not r.disputed[:2].any()
+    assert r.assignment[5] == 1 and not r.disputed[5]
+    assert not r.adopted[4]
+    without = refine_labels(
+        ev, 0.8, features=feats, min_evidence=1.0, adopt_within=np.inf, adopt_mapped=False
+    )
+    assert without.disputed is None and without.adopted[4] and without.assignment[3] == 1
+    with pytest.raises(ValueError, match="colocation"):
+        refine_labels(ev, 0.8, min_evidence=1.0, min_colocated=0.3)
+    with pytest.raises(ValueError, match="min_colocated"):
+        refine_labels(ev, 0.8, min_evidence=1.0, colocation=c, min_colocated=1.5)

@@ -16,7 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from perception.camera import MapGrid, PinholeCamera, far_band, ground_rays, project_labels
-from perception.evidence import label_shares, poses_to_cells, traversal_evidence
+from perception.evidence import (
+    label_colocation,
+    label_shares,
+    poses_to_cells,
+    traversal_evidence,
+)
 from rabrl_jax.experiments.pipeline.config import (
     MAX_RANGE,
     MODELS,
@@ -250,12 +255,22 @@ def second_pass(source, opts: BagOptions, model, rays, grid: MapGrid, picks, n_e
     return counts, np.stack(shown), np.stack(shown_labels), above
 
 
-def refine_options(cfg: PipelineConfig, model, above: np.ndarray | None = None) -> dict:
+def refine_options(
+    cfg: PipelineConfig, model, above: np.ndarray | None = None, shares=None
+) -> dict:
     """Keyword options of :func:`perception.refine.refine_labels` on the bag path: the
     purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance;
     with ``above`` (each label's share of pixels above the horizon, :func:`second_pass`)
-    and ``cfg.max_above``, labels mostly above the horizon are never adopted."""
+    and ``cfg.max_above``, labels mostly above the horizon are never adopted; with
+    ``shares`` (``[M, rows, cols]``) and ``cfg.min_colocated``, the labels' co-location on
+    the map tests the weak ones (step 8)."""
     opts: dict = {"min_purity": cfg.min_purity}
+    if cfg.min_colocated is not None and shares is not None:
+        opts.update(
+            colocation=label_colocation(shares),
+            min_colocated=cfg.min_colocated,
+            min_evidence=cfg.min_evidence,
+        )
     if cfg.adopt_within is not None:
         if above is not None and cfg.max_above is not None:
             opts["no_adopt"] = np.nan_to_num(np.asarray(above), nan=1.0) > cfg.max_above
@@ -410,7 +425,7 @@ def run_bag(
     say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
     shares = label_shares(counts)
     evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model, above))
+    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model, above, shares))
     ref, names = refinements[cfg.epsilon], list(plan.terrains)
     _check_terrains(ref, names, src.grey)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
@@ -495,7 +510,7 @@ def read_stream(
 
 
 def _notes(ref, cfg: PipelineConfig, c, opts: BagOptions, src) -> list[str]:
-    """The summary's notes on the refinement (split, adopted and remote labels) and on
+    """The summary's notes on the refinement (split, adopted, remote, disputed labels) and on
     frames left out for want of a pose."""
     notes = []
     split = [f"L{m}" for m in np.flatnonzero(ref.doubtful)]
@@ -518,6 +533,12 @@ def _notes(ref, cfg: PipelineConfig, c, opts: BagOptions, src) -> list[str]:
             f"from every demonstrated terrain's prototype than that terrain's own labels do "
             f"(reach {ref.adopt_reach:.2f}): not adopted by any terrain (unknown without "
             "evidence; a terrain no interval drives on, RABRL is averse to it)"
+        )
+    disputed = [] if ref.disputed is None else [f"L{m}" for m in np.flatnonzero(ref.disputed)]
+    if disputed:
+        notes.append(
+            f"labels {', '.join(disputed)} had too little demonstration evidence and share the "
+            f"map's ground mostly with other terrains' labels than their own: left unmapped"
         )
     if c.no_pose:
         notes.append(

@@ -21,6 +21,7 @@ __all__ = [
     "BAG_ADOPT_Z",
     "BAG_FINE_SPAN",
     "BAG_MAX_ABOVE",
+    "BAG_MIN_COLOCATED",
     "BAG_MIN_PURITY",
     "BAG_USSL",
     "PipelineConfig",
@@ -74,6 +75,10 @@ class PipelineConfig:
         max_above: A weak label with more than this share of its pixels above the horizon
             (sky, or what stands up from the ground) is never adopted by a terrain
             prototype: it stays unknown; None: any weak label may be adopted.
+        min_colocated: When set, a weak label mapped to a terrain (on its weak evidence or
+            adopted) stays unmapped unless at least this share of the map ground it shares
+            with labels mapped on enough evidence is shared with that terrain's
+            (``refine_labels``'s step 8); None: no such test.
     """
 
     frames: int = 80
@@ -95,6 +100,7 @@ class PipelineConfig:
     adopt_z: float | None = None
     fine_span: float | None = None
     max_above: float | None = None
+    min_colocated: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -115,6 +121,8 @@ class PipelineConfig:
             raise ValueError(f"adopt_z must be None or finite and >= 0, got {self.adopt_z}")
         if self.max_above is not None and not (0.0 <= self.max_above <= 1.0):
             raise ValueError(f"max_above must be None or in [0, 1], got {self.max_above}")
+        if self.min_colocated is not None and not (0.0 <= self.min_colocated <= 1.0):
+            raise ValueError(f"min_colocated must be None or in [0, 1], got {self.min_colocated}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
@@ -203,13 +211,23 @@ BAG_MAX_ABOVE = 0.8
 from the ground) is never adopted by a terrain prototype on the bag path: it stays
 unknown."""
 
+BAG_MIN_COLOCATED = 0.3
+"""On the bag path the map is a second witness for a weak label mapped to a terrain (on a
+trace of traversal evidence, or adopted by its features): of the ground it shares with
+the labels mapped on enough evidence, at least 30 % must be shared with that terrain's,
+else the label stays unmapped (unknown, and RABRL is averse to it). A band beside the route
+that only touches a demonstration's cells, or a never-driven terrain that looks like a
+driven one, lies where other terrains' labels lie. Chosen on drives 0-26 of
+``benchmarks/bench_perception_drives.py`` (0.2, 0.3, 0.4), reported on its sixth held-out
+set (drives 27-32) in ``docs/rosbags.md``."""
+
 
 def bag_config(small: bool = False) -> PipelineConfig:
     """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
     :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN`,
-    :data:`BAG_ADOPT_MAPPED`, :data:`BAG_ADOPT_Z`, :data:`BAG_FINE_SPAN` and
-    :data:`BAG_MAX_ABOVE` (the
-    ``small`` settings for tests are left as they are)."""
+    :data:`BAG_ADOPT_MAPPED`, :data:`BAG_ADOPT_Z`, :data:`BAG_FINE_SPAN`,
+    :data:`BAG_MAX_ABOVE` and :data:`BAG_MIN_COLOCATED` (the ``small`` settings for tests
+    are left as they are)."""
     cfg = default_config(small)
     if small:
         return cfg
@@ -223,4 +241,5 @@ def bag_config(small: bool = False) -> PipelineConfig:
         adopt_z=BAG_ADOPT_Z,
         fine_span=BAG_FINE_SPAN,
         max_above=BAG_MAX_ABOVE,
+        min_colocated=BAG_MIN_COLOCATED,
     )
