@@ -412,3 +412,43 @@ def test_bounded_memo_keeps_the_last_keys_it_made():
     assert [get(k) for k in (1, 2, 1, 3, 1, 2)] == [10, 20, 10, 30, 10, 20]
     # 1 and 2 made; 1 found; 3 drops 1 (the oldest made); 1 made again, dropping 2; 2 again
     assert made == [1, 2, 3, 1, 2] and list(memo) == [1, 2]
+
+
+@pytest.mark.parametrize(("connectivity", "slip"), [(4, 0.0), (8, 0.0), (8, 0.2)])
+def test_demo_step_terms_against_the_reference(connectivity, slip):
+    """``sum_t log pi(a_t | s_t)`` from given values (random, not a fixed point) and its
+    rounding bound, against the plain loop of tests/reference.py, on a map with obstacles
+    padded to its bucket (the lookups by flat index must land on the right cells)."""
+    from rabrl_jax.engine import mdp as M
+    from rabrl_jax.engine.mdp.likelihood import demo_step_terms
+
+    rng = np.random.default_rng(connectivity + int(10 * slip))
+    H, W = 7, 5
+    phi = np.eye(3)[rng.integers(0, 3, (H, W))]
+    pas = np.ones((H, W), bool)
+    pas[[1, 4, 5], [3, 1, 4]] = False
+    cells = np.array([(0, 0), (1, 0), (2, 1), (3, 1), (3, 2), (4, 2), (5, 2), (6, 3)])
+    if connectivity == 4:
+        cells = np.array([(0, 0), (1, 0), (2, 0), (2, 1), (3, 1), (3, 2), (4, 2), (5, 2)])
+    mdp = rj.GridMDP(phi, pas, connectivity, slip=slip, dtype=jnp.float64)
+    Hb, Wb = mdp.bucket_shape
+    V = np.where(pas, -rng.uniform(0.5, 20.0, (H, W)), -np.inf)
+    V[tuple(cells[-1])] = 0.0
+    w, beta, c = np.array([-0.4, 0.3, 0.1]), 0.7, 1.5
+    r = beta * phi @ w - c
+    values = np.full((Hb, Wb), M.NEG)
+    values[:H, :W] = np.where(pas, V, M.NEG)
+    reward = np.zeros((Hb, Wb))
+    reward[:H, :W] = r
+    arrays = M.pad_demo_arrays(M.demo_arrays(mdp, [rj.Demonstration(cells)]))
+    st = mdp.solve_spec(mdp.static())
+    ll, rounding = jax.jit(demo_step_terms, static_argnums=(6,))(
+        jnp.asarray(values), jnp.asarray(reward), arrays.cells[0], arrays.actions[0],
+        arrays.step_mask[0], mdp.solve_dynamics, st,
+    )  # fmt: skip
+    want = ref.demo_log_likelihood(
+        phi, pas, w, beta, c, cells, connectivity=connectivity, slip=slip, V=V
+    )
+    np.testing.assert_allclose(float(ll), want, rtol=1e-12)
+    big = np.max(np.abs(V[cells[:, 0], cells[:, 1]]))
+    np.testing.assert_allclose(float(rounding), np.finfo(float).eps * (len(cells) - 1) * big)

@@ -141,22 +141,33 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
     so the cost is ``O(T A)`` on top of value iteration. Returns ``-inf`` when a visited cell
-    cannot reach the goal.
+    cannot reach the goal. Every lookup is one gather from a flattened map with unsigned flat
+    indices (in range by construction: cells are validated, the neighbours fall in the
+    ``NEG`` border), which compiles to a fraction of the program that row/column indexing
+    (index normalisation, index concatenation, a gather per lookup) does.
     """
-    vp = jnp.pad(values, 1, constant_values=NEG)
-    rows, cols = cells[:-1, 0], cells[:-1, 1]
-    vn = [vp[rows + 1 + dr, cols + 1 + dc] for dr, dc in st.offsets]  # A x [T-1]
+    H, W = values.shape
+    Wp = W + 2
+    vp = jnp.pad(values, 1, constant_values=NEG).reshape(-1)  # [(H + 2) (W + 2)]
+    rows, cols = cells[:, 0], cells[:, 1]
+    at = ((rows + 1) * Wp + cols + 1)[:-1]  # [T-1] the steps' cells in the padded map
+    moves = jnp.asarray([dr * Wp + dc for dr, dc in st.offsets], at.dtype)
+    vn_all = vp[(at[None, :] + moves[:, None]).astype(jnp.uint32)]  # [A, T-1]
+    vn = [vn_all[a] for a in range(len(st.offsets))]
+    flat = (rows * W + cols)[:-1].astype(jnp.uint32)  # [T-1] in the map
     sub = Dynamics(
         features=None,
         passable=None,
-        available=dyn.available[:, rows, cols],
-        num_available=dyn.num_available[rows, cols],
+        available=dyn.available.reshape(dyn.available.shape[0], -1)[:, flat],
+        num_available=dyn.num_available.reshape(-1)[flat],
     )
-    q = action_values(vn, reward[rows, cols], sub, st)
+    q = action_values(vn, reward.reshape(-1)[flat], sub, st)
     lse = logsumexp_list(q)
-    qa = jnp.take_along_axis(jnp.stack(q), actions[None], axis=0)[0]
+    qa = q[-1]
+    for a in range(len(q) - 2, -1, -1):  # q[actions[t]][t], by selects
+        qa = jnp.where(actions == a, q[a], qa)
     terms = jnp.where(mask, qa - lse, 0.0)
-    on_path = values[cells[:, 0], cells[:, 1]]
+    on_path = vp[((rows + 1) * Wp + cols + 1).astype(jnp.uint32)]
     reach = jnp.all(on_path > REACH)
     steps = jnp.sum(mask).astype(values.dtype)
     big = jnp.max(jnp.where(on_path > REACH, jnp.abs(on_path), 0.0))
