@@ -31,7 +31,7 @@ of the bag run, are printed at the end.
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
         unseen|fifth|sixth|chosen|all] [--frames N] [--only I,J] [--out DIR] [--ussl key=value ...]
         [--purity P] [--adopt-within D] [--adopt-mapped yes|no] [--adopt-z Z|none]
-        [--fine-span M|none] [--max-above S|none]
+        [--fine-span M|none] [--max-above S|none] [--min-colocated C|none]
 """
 
 from __future__ import annotations
@@ -166,9 +166,30 @@ def _parse_overrides(items):
     return out
 
 
-def main(argv=None) -> int:
+def _config(args):
+    """The bag settings with the command line's overrides."""
     from rabrl_jax.experiments.pipeline.config import bag_config
 
+    def opt(v):
+        return yaml.safe_load(v.replace("none", "null"))
+
+    cfg = bag_config(False)
+    over = _parse_overrides(args.ussl)
+    if over:
+        cfg = replace(cfg, ussl=replace(cfg.ussl, **over))
+    if args.purity is not None:
+        cfg = replace(cfg, min_purity=args.purity)
+    if args.adopt_within is not None:
+        cfg = replace(cfg, adopt_within=args.adopt_within)
+    if args.adopt_mapped is not None:
+        cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
+    for name in ("adopt_z", "fine_span", "max_above", "min_colocated"):
+        if getattr(args, name) is not None:
+            cfg = replace(cfg, **{name: opt(getattr(args, name))})
+    return cfg
+
+
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
@@ -184,6 +205,7 @@ def main(argv=None) -> int:
     p.add_argument("--adopt-z", default=None, help="adopt_z (z of the reach), or 'none'")
     p.add_argument("--fine-span", default=None, help="fine_span in metres, or 'none'")
     p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
+    p.add_argument("--min-colocated", default=None, help="min_colocated in [0, 1], or 'none'")
     args = p.parse_args(argv)
     sets = dict(
         GROUPS,
@@ -193,27 +215,12 @@ def main(argv=None) -> int:
     drives = sets[args.set]
     if args.only:
         drives = [ps.SUITE[int(i)] for i in args.only.split(",")]
-    cfg = bag_config(False)
-    over = _parse_overrides(args.ussl)
-    if over:
-        cfg = replace(cfg, ussl=replace(cfg.ussl, **over))
-    if args.purity is not None:
-        cfg = replace(cfg, min_purity=args.purity)
-    if args.adopt_within is not None:
-        cfg = replace(cfg, adopt_within=args.adopt_within)
-    if args.adopt_mapped is not None:
-        cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
-    if args.adopt_z is not None:
-        cfg = replace(cfg, adopt_z=yaml.safe_load(args.adopt_z.replace("none", "null")))
-    if args.fine_span is not None:
-        cfg = replace(cfg, fine_span=yaml.safe_load(args.fine_span.replace("none", "null")))
-    if args.max_above is not None:
-        cfg = replace(cfg, max_above=yaml.safe_load(args.max_above.replace("none", "null")))
+    cfg = _config(args)
     print(
         f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
         f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
         f"adopt_mapped={cfg.adopt_mapped} adopt_z={cfg.adopt_z} fine_span={cfg.fine_span} "
-        f"max_above={cfg.max_above}"
+        f"max_above={cfg.max_above} min_colocated={cfg.min_colocated}"
     )
     rows = []
     for spec in drives:
