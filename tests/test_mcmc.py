@@ -370,7 +370,7 @@ def test_default_prior_is_the_box_of_the_bins(problem):
         mcmc.mcmc_posterior(mdp, demos, initial_position=[0.0, 1.6], **base)
     with pytest.raises(ValueError, match=r"BoxPrior\(low=\(-0.5,\), high=\(4.0,\)\)"):
         mcmc.mcmc_posterior(mdp, demos, bins=[0.0, 1.0, 3.0], initial_position=[0.0, 4.5], **base)
-    x = np.random.default_rng(0).uniform(-2.5, 1.5, (2000, 1))
+    x = np.random.default_rng(0).uniform(-2.5, 1.5, (4000, 1))  # the shape of the test below
     res = MCMCResult.from_samples(x[None])
     assert res.entropy()[0] >= 0.99 and res.risk_averse_weights(0.01)[0] == -2.5
     edges = np.array([-np.inf, -1.5, -0.5, 0.5, np.inf])
