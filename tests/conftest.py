@@ -202,7 +202,8 @@ def _group(item) -> str:
 
 
 def pytest_itemcollected(item):
-    item.add_marker(pytest.mark.xdist_group(_group(item)))
+    if item.config.pluginmanager.hasplugin("xdist"):  # its mark (unknown without it)
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
 
 
 GC_THRESHOLDS = (10_000, 50, 1_000)
