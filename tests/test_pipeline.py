@@ -303,3 +303,22 @@ def test_bag_pipeline_round_trip(tmp_path):
     bad.write_text("terrains: {road: [[2.0, 1.0]]}\n")
     with pytest.raises(ValueError, match="start < end"):
         exp.load_bag_plan(bad)
+
+
+def test_evidence_rows_name_labels_the_map_disputes():
+    """A weak label with evidence that step 8 leaves unmapped reads as disputed, not as
+    mapped to the last terrain (its assignment is -1)."""
+    from perception.refine import refine_labels
+    from rabrl_jax.experiments.pipeline.stages import evidence_rows
+
+    ev = np.array([[6.0, 0.0], [0.0, 5.0], [0.0, 0.2]])
+    c = np.zeros((3, 3))
+    c[2, 0] = c[0, 2] = 4.0  # L2 (weak on terrain 1) lies with L0 (terrain 0) only
+    r = refine_labels(ev, 0.8, min_evidence=1.0, colocation=c, min_colocated=0.3)
+    assert r.disputed.tolist() == [False, False, True]
+    fates = {row["label"]: row["refined"] for row in evidence_rows(r, ["road", "grass"])}
+    assert fates == {
+        "L0": "mapped to road",
+        "L1": "mapped to grass",
+        "L2": "unmapped: disputed by the map",
+    }

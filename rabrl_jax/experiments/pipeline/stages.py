@@ -32,7 +32,8 @@ def label_classes(joint: np.ndarray) -> np.ndarray:
 def evidence_rows(refinement: Refinement, terrain_names: Sequence[str]) -> list[dict]:
     """One row per label with demonstration evidence: its share of evidence per terrain
     (``rho``, in %), its purity (the largest share), entropy and what the refinement did
-    with it (``mapped to T``, ``unmapped: evidence split``, ``discarded: noisy`` or, for a
+    with it (``mapped to T``, ``unmapped: evidence split``, ``unmapped: disputed by the
+    map`` (step 8 of :func:`perception.refine.refine_labels`), ``discarded: noisy`` or, for a
     label with too little evidence that took the nearest terrain prototype, ``adopted by
     features: T``; such a label without evidence shows ``-`` for its shares).
 
@@ -57,6 +58,8 @@ def evidence_rows(refinement: Refinement, terrain_names: Sequence[str]) -> list[
             fate = "discarded: noisy"
         elif r.doubtful[m]:
             fate = "unmapped: evidence split"
+        elif r.disputed is not None and r.disputed[m]:
+            fate = "unmapped: disputed by the map"
         else:
             fate = f"mapped to {terrain_names[int(r.assignment[m])]}"
         row["refined"] = fate
