@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from compiles import count_compiles
 
 import rabrl_jax as rj
 from rabrl_jax.engine.baseline import maxent_irl
@@ -133,3 +134,37 @@ def test_final_weights_are_checked_like_check_solves():
         w = maxent_irl(mdp, demo, beta=1.0, step_cost=3.5, num_steps=1)
     with pytest.warns(RuntimeWarning, match="use float64"):
         assert check_solves(mdp, demo, w, beta=1.0, step_cost=3.5) == (True, False)
+
+
+def test_a_second_ascent_compiles_nothing(road):
+    """The step is one program per map bucket, demonstration pack and optimizer: another beta,
+    step cost, box (or none), initial weights or demonstration of another length in the same
+    bucket compile nothing."""
+    mdp, demos, c = road
+    maxent_irl(mdp, demos, beta=0.3, step_cost=c, num_steps=3, bounds=(-2.0, 1.0))
+    other = [rj.Demonstration([(2, 0)] + [(3, col) for col in range(10)]), demos[1]]
+    with count_compiles() as n:
+        w = maxent_irl(mdp, other, beta=0.7, step_cost=c + 0.5, num_steps=3, bounds=(-1.5, 2.0))
+        maxent_irl(mdp, demos, beta=0.3, step_cost=c, num_steps=2, init=[0.1, 0.2, 0.3])
+    assert n[0] == 0
+    assert w[1] > w[0] and np.all(w >= -1.5) and np.all(w <= 2.0)
+
+
+class _NoHash:
+    """An optimizer object that cannot be hashed (it defines ``__eq__`` only)."""
+
+    def __init__(self, opt):
+        self.init, self.update = opt.init, opt.update
+
+    def __eq__(self, other):
+        return self is other
+
+    __hash__ = None
+
+
+def test_an_unhashable_optimizer_runs_as_a_hashable_one(road):
+    mdp, demos, c = road
+    kw = dict(beta=0.3, step_cost=c, num_steps=5)
+    want = maxent_irl(mdp, demos, optimizer=optax.sgd(0.5), **kw)
+    got = maxent_irl(mdp, demos, optimizer=_NoHash(optax.sgd(0.5)), **kw)
+    np.testing.assert_array_equal(got, want)

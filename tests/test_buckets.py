@@ -3,36 +3,17 @@ likelihood.pad_demo_arrays): a map padded to its size bucket and demonstrations 
 bucketed length/count/goals give the numbers of the unpadded solve, and calls inside a bucket
 compile nothing new."""
 
-import contextlib
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compiles import count_compiles
 from exactness import assert_same_numbers
-from jax._src import monitoring
 
 import rabrl_jax as rj
 from rabrl_jax.engine import mdp as M
-
-COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
-
-
-@contextlib.contextmanager
-def count_compiles():
-    """``[n]``: XLA compilations inside the block."""
-    n = [0]
-
-    def listen(name, secs, **_):
-        if name == COMPILE_EVENT:
-            n[0] += 1
-
-    monitoring.register_event_duration_secs_listener(listen)
-    try:
-        yield n
-    finally:
-        monitoring.unregister_event_duration_listener(listen)
 
 
 def test_bucket_sizes():

@@ -204,7 +204,7 @@ def test_last_samples_are_checked():
     with pytest.warns(RuntimeWarning, match=r"last sample of each chain.*use float64"):
         rj.mcmc_posterior(mdp, demo, key=jax.random.key(0), sampler="rwm", **kw)
     # another tolerance is an argument of the same compiled sampler
-    from test_buckets import count_compiles
+    from compiles import count_compiles
 
     with count_compiles() as n, pytest.warns(RuntimeWarning, match="use float64"):
         rj.mcmc_posterior(

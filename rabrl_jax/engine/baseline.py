@@ -10,6 +10,7 @@ terrain it has never seen.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -21,10 +22,12 @@ from rabrl_jax.engine.mdp import (
     as_demo_list,
     demo_arrays,
     demo_log_likelihood_result,
+    device_array,
     pad_demo_arrays,
     reward_map,
 )
 from rabrl_jax.engine.mdp.evaluate import warn_precision, warn_unconverged
+from rabrl_jax.engine.mdp.spec import static_spec, tol_argument
 
 __all__ = ["maxent_irl", "DEFAULT_LEARNING_RATE"]
 
@@ -71,7 +74,6 @@ def maxent_irl(
       ValueError: on bad arguments, or a non-finite log-likelihood during the ascent (the soft
         values diverged: raise ``step_cost`` or set ``bounds``).
     """
-    import optax
 
     demos = as_demo_list(demos)
     for i, d in enumerate(demos):
@@ -94,7 +96,7 @@ def maxent_irl(
         if not (lo < hi):
             raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
         w0 = np.clip(w0, lo, hi)
-    opt = optax.adam(DEFAULT_LEARNING_RATE) if optimizer is None else optimizer
+    opt = _default_optimizer() if optimizer is None else optimizer
     step = _ascent_step(mdp, demos, opt, float(beta), float(step_cost), box)
     w = jnp.asarray(w0, mdp.dtype)
     state = opt.init(w)
@@ -122,32 +124,57 @@ def maxent_irl(
     return np.asarray(w, dtype=np.float64)
 
 
-def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
-    """The jitted step ``(w, state) -> (w', state', -log P(D | w), gradient, diagnostics)``:
-    one (projected) optimizer step on ``-log P(D | w)`` (3.6), whose gradient is feature
-    matching (3.8); the diagnostics are the :class:`LikelihoodResult` of the solves at ``w``
-    (values dropped)."""
+@functools.cache
+def _default_optimizer():
+    """Adam with :data:`DEFAULT_LEARNING_RATE`, one object for every call, so that the jitted
+    step (keyed by the optimizer) compiles once per map bucket and demonstration pack."""
     import optax
 
+    return optax.adam(DEFAULT_LEARNING_RATE)
+
+
+def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
+    """The step ``(w, state) -> (w', state', -log P(D | w), gradient, diagnostics)`` of
+    :func:`_step_jit` on this map and these demonstrations: one compiled program per map
+    bucket, demonstration pack, solver and optimizer; the weights' box (or none), ``beta``,
+    ``c`` and the tolerance are arguments (a new value compiles nothing)."""
     arrays = pad_demo_arrays(demo_arrays(mdp, demos, on_device=False))
     st = mdp.solve_spec(mdp.static())
+    tol = device_array(tol_argument(st, mdp.dtype))
     dyn = mdp.solve_dynamics
+    box = jnp.asarray((-np.inf, np.inf) if bounds is None else bounds, mdp.dtype)
+    b = jnp.asarray(beta, mdp.dtype)
 
-    def loss(w):
-        r = reward_map(dyn.features, beta * w, c)
+    try:
+        hash(opt)
+    except TypeError:  # cannot key a compiled program: compiled for this call, as a closure
+        once = jax.jit(functools.partial(_step, st=static_spec(st), opt=opt))
+        return lambda w, state: once(w, state, b, c, tol, arrays, dyn, box)
+    return lambda w, state: _step_jit(w, state, b, c, tol, arrays, dyn, box, static_spec(st), opt)
+
+
+def _step(w, state, beta, c, tol, arrays, dyn, box, st, opt):
+    """One (projected) optimizer step on ``-log P(D | w)`` (3.6), whose gradient is feature
+    matching (3.8); the diagnostics are the :class:`LikelihoodResult` of the solves at ``w``
+    (values dropped). ``box``: ``[2]`` ``(low, high)`` of the projection (``(-inf, inf)``
+    without bounds: one program for both)."""
+    import optax
+
+    st = st._replace(tol=tol)
+
+    def loss(wv):
+        r = reward_map(dyn.features, beta * wv, c)
         res = demo_log_likelihood_result(r, arrays, dyn, st)
         return -jnp.sum(res.log_likelihood), res._replace(values=jnp.zeros(()))
 
-    @jax.jit
-    def step(w, state):
-        (value, checks), grad = jax.value_and_grad(loss, has_aux=True)(w)
-        updates, state = opt.update(grad, state, w)
-        w = optax.apply_updates(w, updates)
-        if bounds is not None:
-            w = jnp.clip(w, *bounds)
-        return w, state, value, grad, checks
+    (value, checks), grad = jax.value_and_grad(loss, has_aux=True)(w)
+    updates, state = opt.update(grad, state, w)
+    w = optax.apply_updates(w, updates)
+    w = jnp.clip(w, box[0], box[1])  # the identity for the box (-inf, inf) of no bounds
+    return w, state, value, grad, checks
 
-    return step
+
+_step_jit = jax.jit(_step, static_argnums=(8, 9))
 
 
 def _at_fixed_point(w, w_new, grad, mu, bounds) -> bool:
