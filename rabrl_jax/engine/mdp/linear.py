@@ -125,7 +125,7 @@ def recentre(lin: Linear, L, z, ref, reached, band, clipped, goal_mask, log_z=No
 def max_log_ratio(a, b, cells):
     r"""``max |log a - log b|`` over ``cells`` (0 where there are none), as
     :math:`\log \max(\max a / b, \max b / a)`: two divisions per cell and two logarithms
-    in all instead of two logarithms per cell (a float64 ``log`` costs several divisions)."""
+    in all instead of two logarithms per cell (a ``log`` costs several divisions)."""
     q = jnp.where(cells, a / jnp.where(cells, b, 1.0), 1.0)
     hi = jnp.maximum(jnp.max(q), 1.0 / jnp.min(q))
     return jnp.log(hi)
