@@ -177,6 +177,28 @@ def test_terrain_map_figure_counts_each_cells_strongest_channel(tmp_path):
     assert drawn["legend"][:3] == ["road", "mud", "sand"] and "never seen" in drawn["legend"]
 
 
+def test_bag_terrain_colours_follow_their_names():
+    """A bag's terrains take the colour their names say (grass green, water blue), each
+    further terrain of one family a shade of its own, a name of no family a palette colour;
+    none is the unknown grey. The built-in terrains keep the ground-truth classes' colours."""
+    from rabrl_jax.experiments.pipeline.figures import (
+        CLASS_COLOURS,
+        UNMAPPED_COLOUR,
+        terrain_colours,
+    )
+
+    names = ["Dry Grass", "clover", "pond water", "tarmac road", "leaf litter", "xyzzy"]
+    rgb = terrain_colours(names).astype(int)
+    r, g, b = rgb.T
+    assert g[0] > r[0] and g[0] > b[0] and g[1] > r[1] and g[1] > b[1]  # greens
+    assert not np.array_equal(rgb[0], rgb[1])  # two shades of one family
+    assert b[2] > r[2] and b[2] > g[2]  # water blue
+    assert b[3] > r[3] and r[4] > b[4]  # slate road, brown litter
+    assert len({tuple(c) for c in rgb}) == len(names)
+    assert not any(np.array_equal(c, UNMAPPED_COLOUR) for c in rgb)
+    np.testing.assert_array_equal(terrain_colours(["grass", "road"]), CLASS_COLOURS[[0, 2]])
+
+
 @pytest.mark.slow
 def test_default_pipeline_ranks_road_grass_gravel(tmp_path):
     exp = experiments.pipeline

@@ -28,13 +28,49 @@ def palette(n: int, seed: int = 7) -> np.ndarray:
     return np.random.default_rng(seed).integers(30, 215, size=(max(n, 1), 3)).astype(np.uint8)
 
 
+TERRAIN_FAMILIES = (
+    (("water", "puddle", "pond", "stream"), ((40, 110, 220), (90, 160, 240))),
+    (("snow", "ice"), ((225, 235, 250), (190, 205, 230))),
+    (
+        ("grass", "lawn", "clover", "moss", "heather", "turf", "meadow", "fern", "crop"),
+        ((60, 160, 50), (140, 200, 70), (30, 100, 45), (170, 180, 60)),
+    ),
+    (
+        ("road", "asphalt", "tarmac", "paving", "pavement", "concrete", "cobble", "sidewalk"),
+        ((70, 80, 135), (130, 140, 190), (45, 50, 90), (160, 170, 215)),
+    ),
+    (
+        ("gravel", "shingle", "pebble", "stone", "rock", "ballast", "sand"),
+        ((205, 175, 110), (175, 145, 95), (230, 210, 160), (150, 120, 70)),
+    ),
+    (
+        ("mud", "dirt", "soil", "earth", "mulch", "bark", "leaf", "litter", "needle", "peat"),
+        ((140, 85, 35), (105, 55, 25), (185, 120, 55), (80, 40, 15)),
+    ),
+)
+"""``(keywords, shades)``: the colours of a bag's terrains by what their names say (a name
+containing a keyword takes its family's next shade, the families tried in this order), so
+that grass reads green and water blue; none is the grey of a label without a terrain."""
+
+
 def terrain_colours(names: Sequence[str]) -> np.ndarray:
     """``[K, 3]`` uint8 colours of terrains ``names``: the ground-truth classes' colours for
-    the built-in terrains, else a palette of their own (a bag's terrains)."""
+    the built-in terrains; else each name's family colour (:data:`TERRAIN_FAMILIES`, each
+    further terrain of a family a shade of its own), and a palette colour for a name of no
+    family (a bag's terrains)."""
     known = [TERRAIN_NAMES.index(n) if n in TERRAIN_NAMES else -1 for n in names]
     if all(k >= 0 for k in known):
         return CLASS_COLOURS[np.asarray(TERRAIN_CLASSES)[known]]
-    return palette(len(names), seed=3)
+    out = palette(len(names), seed=3)
+    used = [0] * len(TERRAIN_FAMILIES)
+    for i, name in enumerate(names):
+        low = str(name).lower()
+        for f, (keys, shades) in enumerate(TERRAIN_FAMILIES):
+            if any(k in low for k in keys) and used[f] < len(shades):
+                out[i] = shades[used[f]]
+                used[f] += 1
+                break
+    return out
 
 
 def _refined_colours(refinement: Refinement, n_labels: int, names: Sequence[str]) -> np.ndarray:
