@@ -80,6 +80,9 @@ def _hang_report(proc) -> str:
     try:
         status = Path(f"/proc/{proc.pid}/status").read_text().splitlines()
         lines += [line for line in status if line.startswith(("Sig", "Shd", "State"))]
+        ignored = [int(line.split()[1], 16) for line in status if line.startswith("SigIgn")]
+        if ignored and ignored[0] >> (signal.SIGINT - 1) & 1:
+            lines.append("SIGINT is ignored (a disposition inherited from the parent)")
         for task in sorted(Path(f"/proc/{proc.pid}/task").iterdir()):
             comm = (task / "comm").read_text().strip()
             state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -161,8 +164,12 @@ def test_watchdog_ends_a_command_that_does_not_unwind(tmp_path):
     """A command that swallows KeyboardInterrupt (or sits in a long C call) is ended by the
     watchdog after the grace period, with status 130."""
     code = (
-        "import sys, time\n"
+        "import signal, sys, time\n"
         "from rabrl_jax import cli\n"
+        # Python keeps SIGINT ignored when the process inherits it ignored (a test run
+        # started in the background by a non-interactive shell): install the handler
+        # explicitly, as cli.main does, so the test does not depend on how pytest was started
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "cli.INTERRUPT_GRACE_S = 0.5\n"
         "cli._watch_interrupts()\n"
         "ready = False\n"
