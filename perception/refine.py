@@ -290,9 +290,9 @@ def refine_labels(
     keep = has_ev & ~discarded & ~doubtful
     assignment = np.where(keep, np.argmax(sigma, axis=1), -1)  # (4.4)
     adopted, remote, reach = np.zeros(m, dtype=bool), np.zeros(m, dtype=bool), float("nan")
+    weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
+    strong = keep & ~weak  # steps 7 and 8 add or remove only weak labels: strong stays
     if adopt_within is not None:
-        weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
-        strong = keep & ~weak
         na = np.zeros(m, dtype=bool) if no_adopt is None else np.asarray(no_adopt)
         if na.shape != (m,) or na.dtype != bool:
             raise ValueError(f"no_adopt must be [M={m}] bool, got {na.shape} {na.dtype}")
@@ -305,8 +305,6 @@ def refine_labels(
         keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
     disputed = None
     if min_colocated is not None:
-        weak = ~has_ev | (e.sum(axis=1) < float(min_evidence))
-        strong = keep & ~adopted & ~weak
         disputed = _disputed(colocation, strong, assignment, keep & weak, min_colocated)
         assignment = np.where(disputed, -1, assignment)
         keep, adopted = keep & ~disputed, adopted & ~disputed
