@@ -512,34 +512,36 @@ def read_stream(
 def _notes(ref, cfg: PipelineConfig, c, opts: BagOptions, src) -> list[str]:
     """The summary's notes on the refinement (split, adopted, remote, disputed labels) and on
     frames left out for want of a pose."""
+    says = (
+        (
+            ref.doubtful,
+            "have demonstration evidence split between terrains (purity below "
+            f"{100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md",
+        ),
+        (
+            ref.adopted,
+            f"had less demonstration evidence than {cfg.min_evidence:g} trajectory state(s) "
+            "and took the terrain of the nearest terrain prototype in feature space (see "
+            "label_evidence.md)",
+        ),
+        (
+            ref.remote,
+            "had too little demonstration evidence and lie farther from every demonstrated "
+            "terrain's prototype than that terrain's own labels do (reach "
+            f"{ref.adopt_reach:.2f}): not adopted by any terrain (unknown without evidence; a "
+            "terrain no interval drives on, RABRL is averse to it)",
+        ),
+        (
+            ref.disputed,
+            "had too little demonstration evidence and share the map's ground mostly with "
+            "other terrains' labels than their own: left unmapped",
+        ),
+    )
     notes = []
-    split = [f"L{m}" for m in np.flatnonzero(ref.doubtful)]
-    if split:
-        notes.append(
-            f"labels {', '.join(split)} have demonstration evidence split between terrains "
-            f"(purity below {100 * ref.min_purity:.0f} %): left unmapped, see label_evidence.md"
-        )
-    adopted = [f"L{m}" for m in np.flatnonzero(ref.adopted)]
-    if adopted:
-        notes.append(
-            f"labels {', '.join(adopted)} had less demonstration evidence than "
-            f"{cfg.min_evidence:g} trajectory state(s) and took the terrain of the nearest "
-            "terrain prototype in feature space (see label_evidence.md)"
-        )
-    remote = [] if ref.remote is None else [f"L{m}" for m in np.flatnonzero(ref.remote)]
-    if remote:
-        notes.append(
-            f"labels {', '.join(remote)} had too little demonstration evidence and lie farther "
-            f"from every demonstrated terrain's prototype than that terrain's own labels do "
-            f"(reach {ref.adopt_reach:.2f}): not adopted by any terrain (unknown without "
-            "evidence; a terrain no interval drives on, RABRL is averse to it)"
-        )
-    disputed = [] if ref.disputed is None else [f"L{m}" for m in np.flatnonzero(ref.disputed)]
-    if disputed:
-        notes.append(
-            f"labels {', '.join(disputed)} had too little demonstration evidence and share the "
-            f"map's ground mostly with other terrains' labels than their own: left unmapped"
-        )
+    for mask, say in says:  # a mask is None where its step did not run
+        names = [] if mask is None else [f"L{m}" for m in np.flatnonzero(mask)]
+        if names:
+            notes.append(f"labels {', '.join(names)} {say}")
     if c.no_pose:
         notes.append(
             f"{c.no_pose} frames had no pose within {opts.max_gap} s and were left out "
