@@ -74,7 +74,6 @@ def maxent_irl(
       ValueError: on bad arguments, or a non-finite log-likelihood during the ascent (the soft
         values diverged: raise ``step_cost`` or set ``bounds``).
     """
-
     demos = as_demo_list(demos)
     for i, d in enumerate(demos):
         mdp.validate(d, i)
@@ -140,7 +139,7 @@ def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
     ``c`` and the tolerance are arguments (a new value compiles nothing)."""
     arrays = pad_demo_arrays(demo_arrays(mdp, demos, on_device=False))
     st = mdp.solve_spec(mdp.static())
-    tol = device_array(tol_argument(st, mdp.dtype))
+    tol, key = device_array(tol_argument(st, mdp.dtype)), static_spec(st)
     dyn = mdp.solve_dynamics
     box = jnp.asarray((-np.inf, np.inf) if bounds is None else bounds, mdp.dtype)
     b = jnp.asarray(beta, mdp.dtype)
@@ -148,9 +147,9 @@ def _ascent_step(mdp: GridMDP, demos, opt, beta: float, c: float, bounds):
     try:
         hash(opt)
     except TypeError:  # cannot key a compiled program: compiled for this call, as a closure
-        once = jax.jit(functools.partial(_step, st=static_spec(st), opt=opt))
+        once = jax.jit(functools.partial(_step, st=key, opt=opt))
         return lambda w, state: once(w, state, b, c, tol, arrays, dyn, box)
-    return lambda w, state: _step_jit(w, state, b, c, tol, arrays, dyn, box, static_spec(st), opt)
+    return lambda w, state: _step_jit(w, state, b, c, tol, arrays, dyn, box, key, opt)
 
 
 def _step(w, state, beta, c, tol, arrays, dyn, box, st, opt):
