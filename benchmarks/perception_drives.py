@@ -4,8 +4,9 @@ This renderer shares no code with :mod:`perception.render` (only numpy, scipy, O
 scikit-image's bundled photographs), so that the perception defaults are not tuned to the
 project's own renderer. It varies what real footage varies:
 
-* textures: scikit-image's grass, gravel and brick photographs and procedural ones (mulch
-  chips, asphalt grain, dirt, pavers, sand ripples), tinted, with a low-frequency colour
+* textures: scikit-image's grass, gravel, brick, moon, tissue, cell, retina, coins, Hubble
+  deep field and cat-fur photographs and procedural ones (mulch chips, asphalt grain, dirt,
+  pavers, sand ripples, pebbles, pine needles, cracks), tinted, with a low-frequency colour
   variation; colours of close brightness;
 * 3-5 terrains per drive, under the route and beside it (bands left and right of a curving
   route, with wavy borders), seen from a camera whose resolution, focal length, height
@@ -70,6 +71,7 @@ def textures() -> dict[str, np.ndarray]:
     ripples = np.sin(2 * np.pi * (yy + 6 * gaussian_filter(n[5], 20, mode="wrap") * 40) / 24.0)
     out["sand"] = _norm(ripples + 0.6 * gaussian_filter(n[5], 0.8, mode="wrap"))
     out.update(_sixth_textures())
+    out.update(_seventh_textures())
     return out
 
 
@@ -102,6 +104,36 @@ def _sixth_textures() -> dict[str, np.ndarray]:
         cv2.line(needles, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
                  float(rng.uniform(0.3, 1.0)), 1)  # fmt: skip
     out["needles"] = _norm(needles + 0.2 * shade)
+    return out
+
+
+def _seventh_textures() -> dict[str, np.ndarray]:
+    """The seventh set's textures: four more scikit-image photographs (a retina's vessels,
+    coins on a table, the Hubble deep field's specks, a cat's fur) and procedural cracks
+    (Voronoi cells with dark joints), from a generator of their own so that the earlier
+    textures stay as they were."""
+    from skimage import data
+    from skimage.color import rgb2gray
+
+    def square(img) -> np.ndarray:
+        return cv2.resize(img.astype(np.float32), (TEX, TEX), interpolation=cv2.INTER_AREA)
+
+    rng = np.random.default_rng(13)
+    ret = rgb2gray(data.retina())
+    out = {
+        "retina": _norm(square(ret[420:990, 420:990])),
+        "coins": _norm(square(data.coins())),
+        "specks": _norm(square(rgb2gray(data.hubble_deep_field())[:600, :600]) ** 0.5),
+        "fur": _norm(square(rgb2gray(data.chelsea())[:220, 200:420])),
+    }
+    seeds = rng.uniform(0, TEX, (260, 2))
+    yy, xx = np.mgrid[0:TEX, 0:TEX]
+    pts = np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64)
+    wrapped = np.concatenate([seeds + TEX * np.array(o) for o in np.ndindex(3, 3)]) - TEX
+    dist, _ = cKDTree(wrapped).query(pts, k=2)
+    joint = (dist[:, 1] - dist[:, 0]).reshape(TEX, TEX)
+    grain = gaussian_filter(rng.standard_normal((TEX, TEX)).astype(np.float32), 1.2, mode="wrap")
+    out["cracks"] = _norm(-2.0 * np.exp(-joint / 1.5) + 0.5 * grain)
     return out
 
 
@@ -148,6 +180,15 @@ MATERIALS = {
     "heather": Material("heather", "grass", (0.40, 0.31, 0.34), 0.35, 1.8),
     "wet sand": Material("wet sand", "sand", (0.55, 0.48, 0.38), 0.15, 2.5),
     "tarmac": Material("tarmac", "asphalt", (0.30, 0.31, 0.36), 0.18, 1.2),
+    # only in the seventh held-out set (drives 33-38): four more photographs and
+    # procedural cracks, in tints of close brightness to the earlier terrains
+    "meadow": Material("meadow", "fur", (0.41, 0.47, 0.25), 0.35, 1.5),
+    "cracked mud": Material("cracked mud", "cracks", (0.48, 0.40, 0.31), 0.35, 2.0),
+    "clay": Material("clay", "cracks", (0.62, 0.36, 0.26), 0.20, 3.0),
+    "flagstones": Material("flagstones", "coins", (0.54, 0.52, 0.49), 0.30, 2.5),
+    "forest floor": Material("forest floor", "retina", (0.37, 0.29, 0.21), 0.45, 2.0),
+    "crushed stone": Material("crushed stone", "specks", (0.51, 0.50, 0.48), 0.40, 1.0),
+    "rubber": Material("rubber", "specks", (0.24, 0.25, 0.24), 0.25, 1.5),
 }
 
 

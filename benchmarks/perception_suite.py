@@ -190,10 +190,53 @@ SUITE = (
            (12, "gravel", "grass", "heather"), (10, "grass", "gravel", "dirt")],
           ((180, 135), 85, 1.4, 20), light=(1.0, 0.55), cast=(1.05, 1.0, 0.95), haze=90.0,
           noise=0.015, jpeg=60, bend=7.0, wavelength=20.0),
+    # --- seventh held-out set: written before the next change of the defaults (on drives
+    # 0-32), run once after they are frozen. Four more photographs (a retina's vessels as
+    # forest floor, coins as flagstones, the Hubble deep field's specks as crushed stone
+    # and playground rubber, a cat's fur as meadow) and procedural cracks (cracked mud,
+    # clay), in tints of close brightness to earlier terrains, beside known ones (grass,
+    # gravel, asphalt, pavers, dirt, sand, mulch, dry grass, tarmac) with a re-tinted grass;
+    # a never-driven terrain beside the route in four of the six; cameras 0.65 m pitched
+    # 22 degrees to 1.5 m pitched 10, 60 to 95 degrees, 16:9, square and 4:3 frames; a
+    # bluish dusk, low sun with long shadows, bright haze, overcast; JPEG 40 to 90 and raw ---
+    drive("playground", 61,
+          [(12, "rubber", "meadow", "pavers"), (12, "pavers", "rubber", "meadow"),
+           (12, "meadow", "pavers", "crushed stone"), (10, "rubber", "crushed stone", "pavers")],
+          ((288, 162), 80, 0.8, 16), light=(1.1, 0.7), shadows=0.4, noise=0.015, jpeg=70,
+          bend=4.0, wavelength=27.0),
+    drive("hillside vineyard", 62,
+          [(13, "cracked mud", "grass", "meadow"), (13, "grass", "cracked mud", "gravel"),
+           (12, "gravel", "meadow", "cracked mud"), (10, "meadow", "gravel", "grass")],
+          ((200, 200), 70, 1.25, 13), overcast=True, noise=0.02, jpeg=55, bend=6.0,
+          wavelength=32.0, tint_jitter={"grass": (0.33, 0.49, 0.22)}),
+    drive("woodland car park", 63,
+          [(12, "asphalt", "forest floor", "crushed stone"),
+           (12, "crushed stone", "asphalt", "forest floor"),
+           (12, "dirt", "crushed stone", "forest floor"),
+           (10, "asphalt", "dirt", "forest floor")],
+          ((240, 135), 95, 0.65, 22), light=(0.55, 0.85), cast=(1.08, 0.98, 0.85),
+          shadows=0.55, noise=0.03, blur=0.6, jpeg=40, bend=3.5, wavelength=25.0),
+    drive("tennis club", 64,
+          [(12, "clay", "grass", "pavers"), (12, "grass", "clay", "asphalt"),
+           (12, "pavers", "asphalt", "clay"), (10, "asphalt", "pavers", "grass")],
+          ((320, 240), 60, 1.5, 10), light=(1.2, 1.05), haze=55.0, vignette=0.35,
+          noise=0.01, jpeg=90, bend=2.0),
+    drive("river meadow", 65,
+          [(14, "meadow", "gravel", "cracked mud"), (12, "gravel", "meadow", "sand"),
+           (12, "sand", "gravel", "cracked mud"), (10, "meadow", "sand", "cracked mud")],
+          ((176, 132), 85, 0.9, 19), light=(0.8, 0.6), cast=(0.92, 0.98, 1.1), shadows=0.3,
+          noise=0.025, bend=5.0, wavelength=24.0),
+    drive("estate road", 66,
+          [(11, "flagstones", "dry grass", "tarmac"), (11, "tarmac", "flagstones", "mulch"),
+           (11, "dry grass", "mulch", "flagstones"), (11, "mulch", "tarmac", "dry grass"),
+           (8, "flagstones", "rubber", "mulch")],
+          ((256, 192), 68, 1.1, 14), light=(0.9, 1.1), shadows=0.35, noise=0.012, jpeg=65,
+          blur=0.3, bend=3.0),
 )
 # fmt: on
 """The drives: four tuning, four first held-out, five second held-out, four third
-held-out, four fourth held-out, six fifth held-out, six sixth held-out."""
+held-out, four fourth held-out, six fifth held-out, six sixth held-out, six seventh
+held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
@@ -208,7 +251,11 @@ fixed, to report them (and looked at since)."""
 FIFTH = SUITE[21:27]
 """The fifth held-out set: written before the adoption reach's defaults were chosen (on
 drives 0-20), run once after they were frozen, to report them, and looked at since."""
-SIXTH = SUITE[27:]
-"""The sixth held-out set: written before the current defaults were chosen (on drives
-0-26), run once after they were frozen, to report them (``docs/rosbags.md``); a next
-change of the defaults needs drives of its own."""
+SIXTH = SUITE[27:33]
+"""The sixth held-out set: written before the adoption reach's successor defaults were
+chosen (on drives 0-26), run once after they were frozen, to report them, and looked at
+since."""
+SEVENTH = SUITE[33:]
+"""The seventh held-out set: written before the next defaults are chosen (on drives
+0-32), run once after they are frozen, to report them (``docs/rosbags.md``); a change of
+the defaults after that needs drives of its own."""
