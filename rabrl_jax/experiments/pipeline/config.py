@@ -171,9 +171,12 @@ the frame's superpixels around it. Chosen on drives 0-12 of
 its held-out drives 13-16 and 17-20 in ``docs/rosbags.md``. The rendered experiment keeps
 the source's rules (:class:`USSLConfig` defaults), the settings its published ranking comes from."""
 
-BAG_MIN_PURITY = 0.67
-"""Evidence purity a label needs to be mapped to a terrain on the bag path (two thirds of
-its demonstration evidence on one terrain); a label below it is left unmapped."""
+BAG_MIN_PURITY = 0.75
+"""Evidence purity a label needs to be mapped to a terrain on the bag path (three quarters
+of its demonstration evidence on one terrain); a label below it is left unmapped (unknown,
+and RABRL is averse to it) instead of being painted as its largest share. Chosen on drives
+0-32 of ``benchmarks/bench_perception_drives.py`` (0.67, 0.7, 0.75, 0.8), reported on its
+seventh held-out set (drives 33-38) in ``docs/rosbags.md``."""
 
 
 BAG_MIN_EVIDENCE = 1.0
