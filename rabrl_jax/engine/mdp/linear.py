@@ -150,12 +150,18 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
     dtype = reward.dtype
     lin = setup(reward, goal_mask, dyn, reach_all, offs)
 
-    def sweep(z, k):
-        nz = neighbours(z, offs, 0.0)
+    H, W = reward.shape
+
+    def sweep(zp, k):
+        """``Z <- min(sum_a K_a Z(s + o_a), zmax)`` on the active cells, the goal's 1 and 0
+        elsewhere, on ``Z`` padded with a ring of zeros (``[H + 2, W + 2]``: the neighbours are
+        plain slices, with no bounds test per cell) and ``K`` zero off the active cells (so
+        the goal's 1 is added, not selected: the same numbers, fewer operations per cell)."""
+        nz = [jax.lax.slice(zp, (1 + dr, 1 + dc), (1 + dr + H, 1 + dc + W)) for dr, dc in offs]
         s = k[0] * nz[0]
         for ka, za in zip(k[1:], nz[1:], strict=True):
             s = s + ka * za
-        return jnp.where(lin.active, jnp.minimum(s, lin.zmax), lin.goal_z)
+        return jnp.pad(jnp.minimum(s, lin.zmax) + lin.goal_z, 1)
 
     def cond(c):
         return (c[5] >= solve_tol(st)) & (c[4] < cap)
@@ -163,11 +169,14 @@ def jacobi_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> Valu
     def body(c):
         L, z, reached, band, it, _, m_prev, rho_prev = c
         ref, k, clipped = kernels(lin, L, band, reached, reward, reach_all, dist, dyn, st)
+        k = [jnp.where(lin.active, ka, 0.0) for ka in k]
         half = SCALED_BLOCK // 2
-        zm = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), z, unroll=UNROLL)
+        zp = jnp.pad(z, 1)
+        zm = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zp, unroll=UNROLL)
         zb = sweep(sweep(zm, k), k)
         za = jax.lax.fori_loop(0, half - 2, lambda _, z: sweep(z, k), zb, unroll=UNROLL)
         z = sweep(sweep(za, k), k)
+        zm, zb, za, z = (x[1:-1, 1:-1] for x in (zm, zb, za, z))
         # changes over two sweeps in the middle and at the end of the block (rho within it)
         m_mid = max_log_ratio(zb, zm, lin.free & (zm > 0) & (zb > 0))
         clipped = clipped | jnp.any(lin.active & ((z >= lin.zmax) | (za >= lin.zmax)))
