@@ -31,7 +31,9 @@ LONG_COMMANDS = {
 }
 
 
-def _start(argv, cwd):
+def _start(argv, cwd, sigint=signal.SIG_DFL):
+    """Start ``rabrl argv`` with SIGINT's disposition ``sigint`` (default: as from a terminal,
+    whatever the disposition pytest itself was started with)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     return subprocess.Popen(
@@ -41,6 +43,7 @@ def _start(argv, cwd):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
     )
 
 
@@ -210,3 +213,25 @@ def test_interrupt_while_the_command_imports_jax(tmp_path):
     time.sleep(1.0)
     err = _sigint(proc)
     _assert_interrupted(proc.returncode, err, "fit 1 s after the start")
+
+
+def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
+    # a background job of a non-interactive shell (or nohup) starts with SIGINT ignored, so
+    # that the Ctrl-C meant for the script's foreground job passes it by: rabrl keeps that
+    # disposition, as Python and Unix tools do, and finishes its work
+    proc = _start(["show", YARD], tmp_path, sigint=signal.SIG_IGN)
+    try:
+        signals = 0
+        while proc.poll() is None and signals < 200:
+            proc.send_signal(signal.SIGINT)
+            signals += 1
+            time.sleep(0.05)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert signals > 5, "the command ended before it could be signalled"
+    assert proc.returncode == 0, f"status {proc.returncode} after {signals} SIGINTs\n{err}"
+    assert "interrupted" not in err and "Traceback" not in err, err
+    assert out.strip(), "no output"

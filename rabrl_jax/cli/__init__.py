@@ -12,6 +12,10 @@ stored chunks, is on disk by then), so that JAX's threads are never torn down by
 finalisation; and a watchdog thread ends it the same way when the command has not unwound
 :data:`INTERRUPT_GRACE_S` seconds after the signal (a long XLA call in the main thread) or at a
 second Ctrl-C.
+
+A ``rabrl`` that starts with SIGINT ignored (a background job of a non-interactive shell,
+``nohup``) keeps ignoring it, as Python itself and Unix tools do: the Ctrl-C meant for the
+script's foreground job does not end it.
 """
 
 from __future__ import annotations
@@ -126,6 +130,9 @@ def main(argv=None) -> int:
         except KeyboardInterrupt:
             print("rabrl: interrupted", file=sys.stderr)
             return INTERRUPTED
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # inherited: keep it (module doc)
+        sys.unraisablehook = _unraisable
+        _exit_now(_run(sys.argv[1:]))
     _watch_interrupts()
     sys.unraisablehook = _unraisable
     # until JAX is imported, a Ctrl-C ends the process at once: a KeyboardInterrupt raised
