@@ -123,6 +123,8 @@ def test_unknown_terrain_and_shape_mismatch(tmp_path):
         load_scenario(path)
     with pytest.raises(ValueError, match="features: 'lava' is not a terrain"):
         load_scenario(write(tmp_path, features={"lava": "x.png"}))
+    with pytest.raises(ValueError, match="features: no file for terrain 'mud'"):
+        load_scenario(write(tmp_path, features={"grass": "g.png", "asphalt": "a.png"}))
 
 
 def test_pickled_npz_is_refused(tmp_path):

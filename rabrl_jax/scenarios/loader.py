@@ -224,21 +224,25 @@ def _check_range(a: np.ndarray, label: str) -> np.ndarray:
     return a
 
 
+def _check_terrain_keys(keys, terrains, where: str, noun: str) -> None:
+    """Every key of the features (NPZ arrays or the mapping's entries) is a listed terrain, and
+    every terrain has one (``noun``: "array" or "file")."""
+    unknown = [k for k in keys if k not in terrains]
+    if unknown:
+        what = f"{noun} '{unknown[0]}'" if noun == "array" else f"'{unknown[0]}'"
+        raise ValueError(f"{where}: {what} is not a terrain listed in 'terrains' {list(terrains)}")
+    missing = [t for t in terrains if t not in keys]
+    if missing:
+        raise ValueError(f"{where}: no {noun} for terrain '{missing[0]}'")
+
+
 def _features(meta, terrains, base: Path, where: Path):
     spec = _req(meta, "features", where)
     extra = {}
     if isinstance(spec, str):
         path = _file(base, spec, "features", where)
         arrays = _load_npz(path)
-        unknown = [k for k in arrays if k not in terrains and k != "passable"]
-        if unknown:
-            raise ValueError(
-                f"{path}: array '{unknown[0]}' is not a terrain listed in 'terrains' "
-                f"{list(terrains)}"
-            )
-        missing = [t for t in terrains if t not in arrays]
-        if missing:
-            raise ValueError(f"{path}: no array for terrain '{missing[0]}'")
+        _check_terrain_keys([k for k in arrays if k != "passable"], terrains, f"{path}", "array")
         shape = None
         chans = []
         for t in terrains:
@@ -249,15 +253,7 @@ def _features(meta, terrains, base: Path, where: Path):
         if "passable" in arrays:
             extra["passable"] = (arrays["passable"], f"{path}: array 'passable'")
     elif isinstance(spec, dict):
-        unknown = [k for k in spec if k not in terrains]
-        if unknown:
-            raise ValueError(
-                f"{where}: features: '{unknown[0]}' is not a terrain listed in 'terrains' "
-                f"{list(terrains)}"
-            )
-        missing = [t for t in terrains if t not in spec]
-        if missing:
-            raise ValueError(f"{where}: features: no file for terrain '{missing[0]}'")
+        _check_terrain_keys(spec, terrains, f"{where}: features", "file")
         shape = None
         chans = []
         for t in terrains:
