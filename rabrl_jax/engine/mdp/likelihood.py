@@ -141,33 +141,45 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
     so the cost is ``O(T A)`` on top of value iteration. Returns ``-inf`` when a visited cell
-    cannot reach the goal. Every lookup is one gather from a flattened map with unsigned flat
-    indices (in range by construction: cells are validated, the neighbours fall in the
-    ``NEG`` border), which compiles to a fraction of the program that row/column indexing
-    (index normalisation, index concatenation, a gather per lookup) does.
+    cannot reach the goal. The lookups (the steps' neighbour values, the path's values and
+    the steps' rewards) are one gather from the flattened padded values and rewards with
+    unsigned flat indices (in range by construction: cells are validated, the neighbours fall
+    in the ``NEG`` border), which compiles to a fraction of the program that row/column
+    indexing (index normalisation, index concatenation, a gather per lookup) does. Without
+    slip the chosen move leads to the path's next cell, so its Q is ``r(s_t) + gamma
+    V(s_{t+1})`` from the path's values, with no selection among the moves.
     """
     H, W = values.shape
     Wp = W + 2
     vp = jnp.pad(values, 1, constant_values=NEG).reshape(-1)  # [(H + 2) (W + 2)]
     rows, cols = cells[:, 0], cells[:, 1]
-    at = ((rows + 1) * Wp + cols + 1)[:-1]  # [T-1] the steps' cells in the padded map
-    moves = jnp.asarray([dr * Wp + dc for dr, dc in st.offsets], at.dtype)
-    vn_all = vp[(at[None, :] + moves[:, None]).astype(jnp.uint32)]  # [A, T-1]
-    vn = [vn_all[a] for a in range(len(st.offsets))]
-    flat = (rows * W + cols)[:-1].astype(jnp.uint32)  # [T-1] in the map
+    T, A = cells.shape[0], len(st.offsets)
+    path = (rows + 1) * Wp + cols + 1  # [T] the cells in the padded map
+    moves = jnp.asarray([dr * Wp + dc for dr, dc in st.offsets], path.dtype)
+    flat = (rows * W + cols)[:-1]  # [T-1] the steps' cells in the map
+    # one gather from [padded values, rewards]: the steps' neighbour values [A, T-1], the
+    # path's values [T] and the steps' rewards [T-1]
+    index = jnp.concatenate([(path[None, :-1] + moves[:, None]).reshape(-1), path, flat + vp.size])
+    got = jnp.concatenate([vp, reward.reshape(-1)])[index.astype(jnp.uint32)]
+    vn = [got[a * (T - 1) : (a + 1) * (T - 1)] for a in range(A)]
+    on_path = got[A * (T - 1) : A * (T - 1) + T]  # V(s_t)
+    r_s = got[A * (T - 1) + T :]
+    flat = flat.astype(jnp.uint32)
     sub = Dynamics(
         features=None,
         passable=None,
         available=dyn.available.reshape(dyn.available.shape[0], -1)[:, flat],
         num_available=dyn.num_available.reshape(-1)[flat],
     )
-    q = action_values(vn, reward.reshape(-1)[flat], sub, st)
+    q = action_values(vn, r_s, sub, st)
     lse = logsumexp_list(q)
-    qa = q[-1]
-    for a in range(len(q) - 2, -1, -1):  # q[actions[t]][t], by selects
-        qa = jnp.where(actions == a, q[a], qa)
+    if st.slip == 0.0:  # the chosen move leads to the path's next cell: Q from V(s_{t+1})
+        qa = action_values([on_path[1:]], r_s, sub, st)[0]
+    else:
+        qa = q[-1]
+        for a in range(len(q) - 2, -1, -1):  # q[actions[t]][t], by selects
+            qa = jnp.where(actions == a, q[a], qa)
     terms = jnp.where(mask, qa - lse, 0.0)
-    on_path = vp[((rows + 1) * Wp + cols + 1).astype(jnp.uint32)]
     reach = jnp.all(on_path > REACH)
     steps = jnp.sum(mask).astype(values.dtype)
     big = jnp.max(jnp.where(on_path > REACH, jnp.abs(on_path), 0.0))
