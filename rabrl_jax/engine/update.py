@@ -191,7 +191,7 @@ def _kept_fn(st: SolveSpec, platform: str):
         def one(theta, vals):
             reward = reward_map(dyn.features, theta, c)
             return jax.vmap(
-                lambda cl, a, m, g: demo_step_terms(vals[g], reward, cl, a, m, dyn, st)
+                lambda cl, a, m, g: demo_step_terms(vals, reward, cl, a, m, dyn, st, g)
             )(arrays.cells, arrays.actions, arrays.step_mask, arrays.goal_index)
 
         return jax.vmap(one)(thetas, values)

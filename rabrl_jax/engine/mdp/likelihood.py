@@ -134,34 +134,43 @@ def _pad(arrays: DemoArrays) -> DemoArrays:
     return DemoArrays(*device_arrays(out_cells, out_actions, out_mask, out_gi, out_goals))
 
 
-def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec):
+def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec, goal=None):
     """Per-demonstration ``sum_t log pi(a_t | s_t)`` from a goal's values (§2), and its
     rounding error estimate ``eps * (T - 1) * max_t |V(s_t)|`` (§2, "Precision": each
     step's term is a small difference of values of magnitude ``|V|``).
 
     Q is evaluated only at the demonstration's cells (a gather of the ``A`` neighbour values),
     so the cost is ``O(T A)`` on top of value iteration. Returns ``-inf`` when a visited cell
-    cannot reach the goal. The lookups (the steps' neighbour values, the path's values and
-    the steps' rewards) are one gather from the flattened padded values and rewards with
-    unsigned flat indices (in range by construction: cells are validated, the neighbours fall
-    in the ``NEG`` border), which compiles to a fraction of the program that row/column
-    indexing (index normalisation, index concatenation, a gather per lookup) does. Without
+    cannot reach the goal. The lookups (the steps' neighbour values, ``NEG`` off the map, the
+    path's values and the steps' rewards) are one gather from the flattened values and
+    rewards with unsigned flat indices (in range by construction: cells are validated,
+    neighbours off the map are clipped onto it and masked), which compiles to a fraction of
+    the program that row/column indexing (index normalisation, index concatenation, a gather
+    per lookup) does, and reads only the cells it needs (no padded copy of the map). Without
     slip the chosen move leads to the path's next cell, so its Q is ``r(s_t) + gamma
     V(s_{t+1})`` from the path's values, with no selection among the moves.
+
+    Args:
+      values: ``[H, W]`` the goal's values, or ``[G, H, W]`` every goal's with ``goal`` the
+        demonstration's index among them (looked up in the same gather: no copy of the
+        goal's map per demonstration).
     """
-    H, W = values.shape
-    Wp = W + 2
-    vp = jnp.pad(values, 1, constant_values=NEG).reshape(-1)  # [(H + 2) (W + 2)]
+    H, W = values.shape[-2:]
+    vf = values.reshape(-1)  # [(G) H W]
     rows, cols = cells[:, 0], cells[:, 1]
     T, A = cells.shape[0], len(st.offsets)
-    path = (rows + 1) * Wp + cols + 1  # [T] the cells in the padded map
-    moves = jnp.asarray([dr * Wp + dc for dr, dc in st.offsets], path.dtype)
+    base = 0 if goal is None else goal * (H * W)
+    dr = jnp.asarray([o[0] for o in st.offsets], rows.dtype)[:, None]
+    dc = jnp.asarray([o[1] for o in st.offsets], rows.dtype)[:, None]
+    nr, nc = rows[None, :-1] + dr, cols[None, :-1] + dc  # [A, T-1] the steps' neighbours
+    inside = (nr >= 0) & (nr < H) & (nc >= 0) & (nc < W)
+    near = base + jnp.clip(nr, 0, H - 1) * W + jnp.clip(nc, 0, W - 1)
     flat = (rows * W + cols)[:-1]  # [T-1] the steps' cells in the map
-    # one gather from [padded values, rewards]: the steps' neighbour values [A, T-1], the
-    # path's values [T] and the steps' rewards [T-1]
-    index = jnp.concatenate([(path[None, :-1] + moves[:, None]).reshape(-1), path, flat + vp.size])
-    got = jnp.concatenate([vp, reward.reshape(-1)])[index.astype(jnp.uint32)]
-    vn = [got[a * (T - 1) : (a + 1) * (T - 1)] for a in range(A)]
+    # one gather from [values, rewards]: the steps' neighbour values [A, T-1] (NEG off the
+    # map), the path's values [T] and the steps' rewards [T-1]
+    index = jnp.concatenate([near.reshape(-1), base + rows * W + cols, flat + vf.size])
+    got = jnp.concatenate([vf, reward.reshape(-1)])[index.astype(jnp.uint32)]
+    vn = [jnp.where(inside[a], got[a * (T - 1) : (a + 1) * (T - 1)], NEG) for a in range(A)]
     on_path = got[A * (T - 1) : A * (T - 1) + T]  # V(s_t)
     r_s = got[A * (T - 1) + T :]
     flat = flat.astype(jnp.uint32)
@@ -229,7 +238,7 @@ def solve_all_goals(reward, demos: DemoArrays, dyn: Dynamics, st: SolveSpec, ini
 
 def ll_from_values(vals: ValueResult, reward, demos: DemoArrays, dyn, st):
     per_demo, rounding = jax.vmap(
-        lambda c, a, m, g: demo_step_terms(vals.values[g], reward, c, a, m, dyn, st)
+        lambda c, a, m, g: demo_step_terms(vals.values, reward, c, a, m, dyn, st, g)
     )(demos.cells, demos.actions, demos.step_mask, demos.goal_index)
     return LikelihoodResult(
         per_demo, vals.converged, vals.num_iters, rounding, vals.values, vals.error
