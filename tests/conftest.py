@@ -106,8 +106,9 @@ def pytest_addoption(parser):
         default=None,
         help="append one row per test (nodeid, XLA compilations, seconds compiling, wall "
         "seconds, CPU seconds of the test's process, seconds tracing, seconds lowering, "
-        "programs read from the persistent cache) to CSV: which tests cost the most (each "
-        "xdist worker appends its own rows)",
+        "programs read from the persistent cache, the xdist worker, its start as seconds "
+        "since the epoch) to CSV: which tests cost the most and how the workers' loads "
+        "compare (each xdist worker appends its own rows)",
     )
 
 
@@ -123,7 +124,7 @@ def _on_duration(event: str, seconds: float, **_) -> None:
 def pytest_runtest_protocol(item, nextitem):
     _compiles.clear()  # set-up (module fixtures), call and teardown all count for this test
     _steps.clear()
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0, start = time.perf_counter(), time.process_time(), time.time()
     yield
     path = item.config.getoption("--compile-report")
     if path:
@@ -131,6 +132,7 @@ def pytest_runtest_protocol(item, nextitem):
         row += [f"{time.perf_counter() - t0:.2f}", f"{time.process_time() - c0:.2f}"]
         row += [f"{_steps.get(k, 0.0):.2f}" for k in ("trace", "lower")]
         row.append(int(_steps.get("cache_read", 0)))
+        row += [os.environ.get("PYTEST_XDIST_WORKER", "main"), f"{start:.2f}"]
         with open(path, "a", newline="") as f:
             csv.writer(f).writerow(row)
 
