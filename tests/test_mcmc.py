@@ -4,6 +4,7 @@ The IRL runs share one configuration (map, sampler, warm-up length, sample count
 compiled sampler is reused; the analytic-target tests use a cheap user log-density.
 """
 
+import functools
 import warnings
 
 import jax
@@ -138,6 +139,7 @@ def test_result_api(nuts_result):
     assert d.sampling_seconds > 0 and np.all(d.grad_evals >= NUM_SAMPLES)
 
 
+@functools.cache
 def _gaussian_target():
     mean = jnp.array([1.0, -0.5])
     sd = jnp.array([0.5, 1.5])
@@ -154,13 +156,12 @@ def _gaussian_target():
     return logdensity, np.asarray(mean), np.asarray(sd)
 
 
-_GAUSS = _gaussian_target()
 _INIT = np.array([[0.0, 0.0], [2.0, -2.0], [-1.0, 1.0], [1.0, 1.0]])
 
 
 @pytest.mark.parametrize("sampler", ["nuts", "mala", "rwm"])
 def test_sampler_on_analytic_gaussian(sampler):
-    logdensity, mean, sd = _GAUSS
+    logdensity, mean, sd = _gaussian_target()
     init = _INIT
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -191,7 +192,7 @@ def test_mala_short_warmup_keeps_finite_scales():
     # under jit: one program per length (op by op, each small step compiles one of its own)
     warmup = jax.jit(mcmc.mala.warmup, static_argnums=(0, 3))
     for n in (20, 34):
-        _, params = warmup(_GAUSS[0], jax.random.key(0), jnp.zeros(2), n)
+        _, params = warmup(_gaussian_target()[0], jax.random.key(0), jnp.zeros(2), n)
         assert np.all(np.isfinite(np.asarray(params["scale"]))), n
         assert np.isfinite(float(params["step_size"])), n
 
@@ -199,7 +200,7 @@ def test_mala_short_warmup_keeps_finite_scales():
 def test_progress_bar_gives_the_same_samples(capsys):
     """Sampling in chunks for the progress bar does not change the samples (same key). Same
     configuration as the MALA Gaussian test, so only the chunked loop is compiled anew."""
-    logdensity = _GAUSS[0]
+    logdensity = _gaussian_target()[0]
     kw = dict(key=jax.random.key(7), sampler="mala", num_samples=2000, num_warmup=500)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -252,21 +253,21 @@ def test_warnings_are_loud():
 
 
 def test_priors_log_prob():
-    w = jnp.array([[0.3, -0.2], [1.0, 2.0]])
+    # each log-density under jit, as the samplers call it (op by op: a program per operation)
+    w = np.array([[0.3, -0.2], [1.0, 2.0]])
     g = GaussianPrior([0.0, 1.0], [1.0, 2.0])
     expect = (
         -0.5 * ((w[:, 0]) ** 2 + ((w[:, 1] - 1.0) / 2.0) ** 2) - np.log(2.0) - np.log(2 * np.pi)
     )
-    np.testing.assert_allclose(g.log_prob(w), expect, rtol=1e-6)
+    np.testing.assert_allclose(jax.jit(g.log_prob)(w), expect, rtol=1e-6)
     b = BoxPrior(-1.0, 1.5)
-    lp = np.asarray(b.log_prob(w))
+    lp = np.asarray(jax.jit(b.log_prob)(w))
     np.testing.assert_allclose(lp[0], -2 * np.log(2.5), rtol=1e-6)
     assert lp[1] == -np.inf
     d = DirichletSoftmaxPrior([2.0, 3.0])
     # invariant to shifts up to the Gaussian on the mean weight
-    a0 = d.log_prob(jnp.array([0.0, 1.0])) + 0.5 * 0.5**2
-    a1 = d.log_prob(jnp.array([1.0, 2.0])) + 0.5 * 1.5**2
-    np.testing.assert_allclose(a0, a1, rtol=1e-6)
+    a0, a1 = np.asarray(jax.jit(d.log_prob)(np.array([[0.0, 1.0], [1.0, 2.0]])))
+    np.testing.assert_allclose(a0 + 0.5 * 0.5**2, a1 + 0.5 * 1.5**2, rtol=1e-6)
     assert mcmc.default_prior() == BoxPrior(-2.5, 1.5)
     assert mcmc.default_prior([0.0, 1.0, 3.0]) == BoxPrior(-0.5, 4.0)
     with pytest.raises(ValueError, match="low < high"):
@@ -308,7 +309,7 @@ def test_bad_inputs(problem):
         mcmc.mcmc_posterior(mdp, demos, **{**base, "num_samples": 0})
     with pytest.raises(ValueError, match="beta"):
         mcmc.mcmc_posterior(mdp, demos, **{**base, "beta": -1.0})
-    logdensity = _GAUSS[0]
+    logdensity = _gaussian_target()[0]
     with pytest.raises(ValueError, match="not finite"):
         mcmc.sample_log_density(logdensity, [[np.inf, 0.0]], key=jax.random.key(0))
     with pytest.raises(ValueError, match="num_chains"):
@@ -347,10 +348,12 @@ def test_other_samplers_match_grid_posterior(problem, sampler):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "prior", [BoxPrior(-3.0, 2.0), DirichletSoftmaxPrior([2.0, 3.0], shift_scale=1.0)]
-)
-def test_other_priors_run(problem, prior):
+@pytest.mark.parametrize("name", ["box", "dirichlet"])
+def test_other_priors_run(problem, name):
+    prior = {  # built here, not at collection: a prior's constructor runs JAX operations
+        "box": lambda: BoxPrior(-3.0, 2.0),
+        "dirichlet": lambda: DirichletSoftmaxPrior([2.0, 3.0], shift_scale=1.0),
+    }[name]()
     res = _run(problem, prior=prior, num_samples=200, num_warmup=200)
     assert np.all(np.isfinite(res.samples))
     if isinstance(prior, BoxPrior):

@@ -231,9 +231,11 @@ def test_cap_follows_the_map():
 
     pas = np.ones((1, 40), bool)
     mdp = rj.GridMDP(np.zeros((1, 40, 1)), pas)
-    reach, dist, d_max = M.goal_reach(
-        M.goal_masks(jnp.asarray([[0, 39]]), (1, 40))[0], mdp.dynamics, mdp.static()
+    search = jax.jit(  # one program, as in the solvers (op by op: one per operation)
+        lambda goals, dyn, st: M.goal_reach(M.goal_masks(goals, (1, 40))[0], dyn, st),
+        static_argnums=2,
     )
+    reach, dist, d_max = jax.device_get(search(np.array([[0, 39]]), mdp.dynamics, mdp.static()))
     assert int(d_max) == 39 and int(dist[0, 0]) == 39 and bool(reach.all())
     st = mdp.static(SolverOptions(cap_factor=2.0))
     assert st.cap_factor == 2.0 and mdp.static(SolverOptions(max_iters=7)).cap_factor == 0.0

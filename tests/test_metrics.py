@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from rabrl_jax.nav.metrics import modified_hausdorff, path_length, risk, welch_test
 
@@ -36,6 +35,8 @@ def test_path_length_metres():
 
 
 def test_welch_matches_scipy():
+    from scipy import stats  # here, not at import: about 1 s of every worker's collection
+
     a = [0.1, 0.3, 0.2, 0.5, 0.4]
     b = [0.6, 0.9, 0.7, 0.8, 1.2]
     res = welch_test(a, b)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from perception.classes import GRASS, GRAVEL, ROAD, SKY
 from perception.simulate import (
@@ -18,6 +17,8 @@ from perception.simulate import (
 
 
 def binom_pmf(n, q):
+    from scipy import stats  # here, not at import: about 1 s of every worker's collection
+
     return stats.binom.pmf(np.arange(n), n - 1, q)
 
 
@@ -48,6 +49,8 @@ def test_experiment_configs_match_spec():
 
 @pytest.mark.parametrize("true_class", [GRASS, GRAVEL, ROAD, SKY])
 def test_label_frequencies_chi_square_experiment3(true_class):
+    from scipy import stats  # here, not at import: about 1 s of every worker's collection
+
     cfg = experiment_config(3)
     sp = label_space(cfg)
     n = 40_000
