@@ -136,45 +136,57 @@ def _costmaps_figure(plt, vil, fits, paths, runs, models, values):
 
 def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
     tests = vil.scenario.tests
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, ax = plt.subplots(figsize=(6, 5.0))
     markers = {t.name: mk for t, mk in zip(tests, "os^Dv", strict=False)}
-    points = [
-        (k, t.name, r["length_m"], r["risk"])
-        for k, m in enumerate(models)
-        for t in tests
-        for r in runs
-        if r["model"] == m and r["scenario"] == t.name
-    ]
-    lengths = [p[2] for p in points] or [0.0]
-    step = 0.025 * max(max(lengths) - min(lengths), 1.0)
-    # runs at the same point (any model or scenario) are spread sideways, `step` apart, so
-    # that no marker hides another; every other marker is at its value
-    groups: dict = {}
-    for i, (_, _, x, y) in enumerate(points):
-        groups.setdefault((round(x, 2), round(y, 3)), []).append(i)
-    shift = np.zeros(len(points))
-    for members in groups.values():
-        for j, i in enumerate(members):
-            shift[i] = (j - (len(members) - 1) / 2) * step
-    spread = any(len(g) > 1 for g in groups.values())
+    # one marker per (model, scenario) and distinct outcome, its area the number of runs
+    counts: dict = {}
     for k, m in enumerate(models):
         for t in tests:
-            idx = [i for i, p in enumerate(points) if p[0] == k and p[1] == t.name]
-            if idx:
+            for r in runs:
+                if r["model"] == m and r["scenario"] == t.name:
+                    key = (k, t.name, round(r["length_m"], 2), round(r["risk"], 3))
+                    counts[key] = counts.get(key, 0) + 1
+    lengths = [key[2] for key in counts] or [0.0]
+    step = 0.03 * max(max(lengths) - min(lengths), 1.0)
+    # markers of different models or scenarios at the same point are set `step` apart
+    # sideways, centred on it, so that none hides another
+    shift: dict = {}
+    for key in counts:
+        shift.setdefault(key[2:], []).append(key)
+    offset = {
+        key: (j - (len(same) - 1) / 2) * step
+        for same in shift.values()
+        for j, key in enumerate(same)
+    }
+    for k, m in enumerate(models):
+        for t in tests:
+            keys = [key for key in counts if key[:2] == (k, t.name)]
+            if keys:
                 ax.scatter(
-                    [points[i][2] + shift[i] for i in idx],
-                    [points[i][3] for i in idx],
+                    [key[2] + offset[key] for key in keys],
+                    [key[3] for key in keys],
+                    s=[24 * counts[key] for key in keys],
                     facecolors="none",
                     edgecolors=f"C{k}",
                     marker=markers[t.name],
-                    s=60,
                     linewidths=1.2,
                     label=f"{m} {t.name}",
                 )
     ax.set_xlabel("path length (m)")
     ax.set_ylabel("risk (fraction of the path on mud)")
-    note = f"\nruns at the same point are spread sideways, {step:.2f} m apart" if spread else ""
-    ax.set_title(f"risk vs path length, one marker per (model, scenario, run){note}", fontsize=9)
-    ax.legend(fontsize=6, ncol=3)
+    most = max(counts.values(), default=1)
+    spread = any(len(same) > 1 for same in shift.values())
+    note = f"; markers at one point set {step:.2f} m apart" if spread else ""
+    ax.set_title(
+        "risk vs path length of each model's planned paths\n"
+        f"marker area: runs with that outcome (1 to {most}){note}",
+        fontsize=9,
+    )
+    # below the axes: inside, it sat on the markers of the longest or riskiest runs
+    legend = ax.legend(
+        fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.14), frameon=False
+    )
+    for handle in legend.legend_handles:
+        handle.set_sizes([40])
     fig.tight_layout()
     return fig
