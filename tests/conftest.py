@@ -188,13 +188,15 @@ SAME_PROGRAMS = {
         "test_path_risk.py",
         "test_risk_layers.py",
     ),
+    "mcmc_result": ("test_mcmc.py", "test_support.py"),
 }
 """Test files that compile the same programs, each group run by one worker (pytest-xdist's
 ``xdist_group``), which compiles them once: the 6 x 6 map of test_posterior (also in
 test_posterior_update, test_questions' answer, test_programs and test_selection) with
 village-small's fit (test_guards' ``rabrl fit``, test_questions' village), the 7 x 10 scenario
-of tests/cli_checks.py (test_cli_ask, test_cli_plan, test_cli_trust) and the maps of
-tests/risk_maps.py. Every other file is a group of its own."""
+of tests/cli_checks.py (test_cli_ask, test_cli_plan, test_cli_trust), the maps of
+tests/risk_maps.py and the 1 x 4 x 2 float64 samples whose R-hat / ESS program test_mcmc and
+test_support both compile (blackjax's ``_rhat_ess``). Every other file is a group of its own."""
 
 _GROUP_OF = {name: group for group, names in SAME_PROGRAMS.items() for name in names}
 
