@@ -158,19 +158,34 @@ def pytest_configure(config):
 
 
 HEAVY_FIRST = (
+    "test_posterior.py",  # the 6 x 6 group
     "test_mdp.py",
-    "test_posterior.py",
-    "test_pipeline.py",
-    "test_posterior_update.py",
     "test_solver_long_paths.py",
     "test_mcmc.py",
+    "test_pipeline.py",
+    "test_buckets.py",
+    "test_cli_interrupt.py",
+    "test_baseline.py",
+    "test_query_ranking.py",
+    "test_cvar_planner.py",  # the risk maps
+    "test_solver_warm.py",
+    "test_cli_plan.py",  # the 7 x 10 scenario
+    "test_precision.py",
+    "test_sweep.py",
     "test_village.py",
+    "test_examples.py",
+    "test_bag_cases.py",
+    "test_sweep_cli.py",
     "test_perception_pipeline.py",
+    "test_mcmc_warm.py",
+    "test_compile_cache.py",
 )
-"""Files that cost the most (20-65 CPU seconds each in a cold run, ``--compile-report``), run
-first, heaviest first: the two workers take whole files, or whole groups of
-:data:`SAME_PROGRAMS` (``--dist loadgroup``), so a heavy one started last would leave one
-worker idle at the end."""
+"""Files, or groups of :data:`SAME_PROGRAMS`, that take the longest (8-95 wall seconds each in
+a cold run, ``--compile-report``), run first, longest first; the many short files fill in at
+the end. The two workers take whole files or groups (``--dist loadgroup``), so a long one
+started last leaves the other worker idle: with only the eight longest first, test_precision,
+test_solver_warm and test_sweep (18-20 s each) ran last on one worker, which ended 22 s after
+the other."""
 
 SAME_PROGRAMS = {
     "6x6": (
