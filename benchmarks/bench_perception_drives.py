@@ -86,8 +86,14 @@ def write_drive(spec: pd.DriveSpec, folder: Path):
     )
     under = world.terrain_at(poses[:, :2])
     times = np.arange(len(poses)) * spec.dt
+    intervals = terrain_intervals(under, times, world.names)
+    if not intervals:  # a drive cut short by --frames: no run of one terrain is long enough
+        raise SystemExit(
+            f"{spec.name}: {len(poses)} frames give no terrain interval (a run of one terrain "
+            "needs 7 frames: 3 kept, 2 trimmed at each end); use more --frames"
+        )
     terr = folder / "terrains.yaml"
-    terr.write_text(yaml.safe_dump({"terrains": terrain_intervals(under, times, world.names)}))
+    terr.write_text(yaml.safe_dump({"terrains": intervals}))
     return bag, cam_yaml, terr, world
 
 
