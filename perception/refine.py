@@ -145,8 +145,14 @@ class Refinement:
     @property
     def unmapped(self) -> np.ndarray:
         """``[M]`` bool, the label is kept as it is: no evidence, doubtful or disputed."""
-        d = self.disputed if self.disputed is not None else np.zeros_like(self.doubtful)
-        return (~self.has_evidence | self.doubtful | d) & ~self.adopted
+        return _unmapped(self.has_evidence, self.doubtful, self.disputed, self.adopted)
+
+
+def _unmapped(has_evidence, doubtful, disputed, adopted) -> np.ndarray:
+    """``[M]`` bool, labels kept as they are: without evidence, doubtful or disputed (``None``:
+    none), and not adopted."""
+    d = np.zeros_like(doubtful) if disputed is None else disputed
+    return (~has_evidence | doubtful | d) & ~adopted
 
 
 def _check_evidence(evidence: np.ndarray) -> np.ndarray:
@@ -311,7 +317,7 @@ def refine_labels(
 
     dis = np.zeros(m, dtype=bool) if disputed is None else disputed
     terrain_channels = np.unique(assignment[keep]).astype(np.int64)
-    unmapped_labels = np.flatnonzero((~has_ev | doubtful | dis) & ~adopted).astype(np.int64)
+    unmapped_labels = np.flatnonzero(_unmapped(has_ev, doubtful, dis, adopted)).astype(np.int64)
     channel_of_label = np.full(m, -1, dtype=np.int64)
     channel_of_label[keep] = np.searchsorted(terrain_channels, assignment[keep])
     channel_of_label[unmapped_labels] = len(terrain_channels) + np.arange(len(unmapped_labels))
