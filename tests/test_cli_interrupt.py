@@ -31,19 +31,34 @@ LONG_COMMANDS = {
 }
 
 
-def _start(argv, cwd, sigint=signal.SIG_DFL):
-    """Start ``rabrl argv`` with SIGINT's disposition ``sigint`` (default: as from a terminal,
-    whatever the disposition pytest itself was started with)."""
+_RUN_WITH_PYTHONS_HANDLER = (
+    "import runpy, signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "runpy.run_module('rabrl_jax.cli', run_name='__main__', alter_sys=True)"
+)
+"""``python -c`` code that installs Python's SIGINT handler, as a Python started from a
+terminal has, then runs ``python -m rabrl_jax.cli``: whatever disposition pytest was started
+with (a background job of a non-interactive shell ignores SIGINT, and its children inherit
+that). Set in the child itself: a ``preexec_fn`` would fork the multithreaded test process."""
+
+
+def _start(argv, cwd, ignore_sigint: bool = False):
+    """Start ``rabrl argv``; with ``ignore_sigint``, as ``cmd &`` in a shell script does: the
+    shell ignores SIGINT, says ``ignoring`` on stderr and ``exec``s it, so it is ignored from
+    the process's first instruction."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    if ignore_sigint:
+        script = 'trap "" INT; echo ignoring >&2; exec "$0" "$@"'
+        cmd = ["sh", "-c", script, sys.executable, "-m", "rabrl_jax.cli"]
+    else:
+        cmd = [sys.executable, "-X", "faulthandler", "-c", _RUN_WITH_PYTHONS_HANDLER]
     return subprocess.Popen(
-        [sys.executable, "-X", "faulthandler", "-m", "rabrl_jax.cli", *argv],
+        [*cmd, *argv],
         cwd=cwd,
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
     )
 
 
@@ -219,8 +234,9 @@ def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
     # a background job of a non-interactive shell (or nohup) starts with SIGINT ignored, so
     # that the Ctrl-C meant for the script's foreground job passes it by: rabrl keeps that
     # disposition, as Python and Unix tools do, and finishes its work
-    proc = _start(["show", YARD], tmp_path, sigint=signal.SIG_IGN)
+    proc = _start(["show", YARD], tmp_path, ignore_sigint=True)
     try:
+        assert proc.stderr.readline().strip() == "ignoring"
         signals = 0
         while proc.poll() is None and signals < 200:
             proc.send_signal(signal.SIGINT)
@@ -231,7 +247,7 @@ def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert signals > 5, "the command ended before it could be signalled"
     assert proc.returncode == 0, f"status {proc.returncode} after {signals} SIGINTs\n{err}"
+    assert signals > 5, "the command ended before it could be signalled"
     assert "interrupted" not in err and "Traceback" not in err, err
     assert out.strip(), "no output"
