@@ -231,7 +231,7 @@ def test_interrupt_while_the_command_imports_jax(tmp_path):
 
 
 def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
-    # a background job of a non-interactive shell (or nohup) starts with SIGINT ignored, so
+    # a background job of a non-interactive shell starts with SIGINT ignored, so
     # that the Ctrl-C meant for the script's foreground job passes it by: rabrl keeps that
     # disposition, as Python and Unix tools do, and finishes its work
     proc = _start(["show", YARD], tmp_path, ignore_sigint=True)

@@ -13,9 +13,9 @@ finalisation; and a watchdog thread ends it the same way when the command has no
 :data:`INTERRUPT_GRACE_S` seconds after the signal (a long XLA call in the main thread) or at a
 second Ctrl-C.
 
-A ``rabrl`` that starts with SIGINT ignored (a background job of a non-interactive shell,
-``nohup``) keeps ignoring it, as Python itself and Unix tools do: the Ctrl-C meant for the
-script's foreground job does not end it.
+A ``rabrl`` that starts with SIGINT ignored (``rabrl ... &`` in a shell script: a
+non-interactive shell starts its background jobs so) keeps ignoring it, as Python itself and
+Unix tools do: the Ctrl-C meant for the script's foreground job does not end it.
 """
 
 from __future__ import annotations
@@ -131,7 +131,6 @@ def main(argv=None) -> int:
             print("rabrl: interrupted", file=sys.stderr)
             return INTERRUPTED
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # inherited: keep it (module doc)
-        sys.unraisablehook = _unraisable
         _exit_now(_run(sys.argv[1:]))
     _watch_interrupts()
     sys.unraisablehook = _unraisable
