@@ -150,12 +150,12 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
     step = 0.03 * max(max(lengths) - min(lengths), 1.0)
     # markers of different models or scenarios at the same point are set `step` apart
     # sideways, centred on it, so that none hides another
-    shift: dict = {}
+    at_point: dict = {}
     for key in counts:
-        shift.setdefault(key[2:], []).append(key)
+        at_point.setdefault(key[2:], []).append(key)
     offset = {
         key: (j - (len(same) - 1) / 2) * step
-        for same in shift.values()
+        for same in at_point.values()
         for j, key in enumerate(same)
     }
     for k, m in enumerate(models):
@@ -175,7 +175,7 @@ def _risk_length_figure(plt, vil, fits, paths, runs, models, values):
     ax.set_xlabel("path length (m)")
     ax.set_ylabel("risk (fraction of the path on mud)")
     most = max(counts.values(), default=1)
-    spread = any(len(same) > 1 for same in shift.values())
+    spread = any(len(same) > 1 for same in at_point.values())
     note = f"; markers at one point set {step:.2f} m apart" if spread else ""
     ax.set_title(
         "risk vs path length of each model's planned paths\n"
