@@ -126,8 +126,9 @@ def interrupt_at_random_moments(name: str, runs: int, span: float, tmp_path) -> 
     """``rabrl name`` interrupted ``runs`` times, each a random time in ``[0, span)`` s after
     its first stderr line (seeded by the name). Each run ends interrupted (130 and the message)
     or, where the signal came once the command had finished (it then ignores SIGINT until it
-    exits), with status 0; never a crash. When no run was interrupted (a fast command), one
-    more is, 0.2 s after its first line, and that one must end interrupted."""
+    exits), with status 0; never a crash. When no run was interrupted (a fast command: a warm
+    ``rabrl check`` ends 0.15 s after its first line), up to three more are, 0.05 s and then at
+    once after the first line, and one of them must end interrupted."""
     rng = random.Random(name)
     done = 0
     for _ in range(runs):
@@ -138,10 +139,16 @@ def interrupt_at_random_moments(name: str, runs: int, span: float, tmp_path) -> 
         elif rc is not None:
             _assert_interrupted(rc, err, f"{name} after {delay:.1f} s")
             done += 1
-    if not done:
-        rc, err = interrupt(LONG_COMMANDS[name], 0.2, tmp_path)
-        assert rc is not None, f"{name} finished within 0.2 s of its first line"
-        _assert_interrupted(rc, err, f"{name} after 0.2 s")
+    for delay in (0.05, 0.0, 0.0):
+        if done:
+            break
+        rc, err = interrupt(LONG_COMMANDS[name], delay, tmp_path)
+        if rc not in (0, None):
+            _assert_interrupted(rc, err, f"{name} after {delay:.2f} s")
+            done += 1
+        else:
+            assert "Traceback" not in err and "Fatal Python error" not in err, err
+    assert done, f"{name} ended before SIGINT in every run, even one sent at its first line"
 
 
 def test_query_interrupted_at_random_moments(tmp_path):
