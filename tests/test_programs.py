@@ -1,6 +1,8 @@
 """Solve programs kept on disk (rabrl_jax.engine.programs): a program read back gives the
-same numbers as the traced one, a damaged, unreadable or stale entry is compiled again (the run
-goes on), the key follows what determines the program, and two processes can share a folder."""
+same numbers as the traced one, a one-device program among two devices is kept too, each kind of
+program is read back and run a second time once per folder (a kind that does not read back is
+not kept), a damaged, unreadable, stale or failing entry is compiled again (the run goes on),
+the key follows what determines the program, and two processes can share a folder."""
 
 import os
 import subprocess
@@ -34,16 +36,34 @@ def folder(tmp_path, monkeypatch):
         jax.config.update("jax_compilation_cache_dir", before_dir)
 
 
-def _posterior():
-    phi, pas, rng = ref.random_map(0, 6, 6, 2)
+def _posterior(features=2, **settings):
+    phi, pas, rng = ref.random_map(0, 6, 6, features)
     demos = [ref.random_walk_demo(pas, rng, 5) for _ in range(2)]
     mdp = rj.GridMDP(phi, pas, dtype=np.float64)
-    post = rj.discrete_posterior(mdp, demos, rj.RewardSpace([-1, 0, 1], 2), beta=0.5)
+    space = rj.RewardSpace([-1, 0, 1], features)
+    post = rj.discrete_posterior(mdp, demos, space, beta=0.5, **settings)
     return np.asarray(post.log_prob), np.asarray(post.demo_log_likelihood)
 
 
 def _entries(folder):
     return sorted((folder / programs.SUBFOLDER).glob("program-*"))
+
+
+def _checks(folder):
+    return sorted((folder / programs.SUBFOLDER).glob("checked-*"))
+
+
+def _counting(monkeypatch, name):
+    """Count the calls of ``programs.<name>`` (still called)."""
+    calls = []
+    original = getattr(programs, name)
+
+    def counted(*args):
+        calls.append(1)
+        return original(*args)
+
+    monkeypatch.setattr(programs, name, counted)
+    return calls
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +92,41 @@ def test_a_program_read_back_gives_the_traced_numbers(folder, traced):
     assert entry.stat().st_mtime_ns == before
 
 
+@pytest.mark.skipif(len(jax.devices()) < 2, reason="two devices (tests/conftest.py)")
+def test_a_one_device_program_among_two_devices_is_kept(folder):
+    first = _posterior(devices=1)  # compiled, checked, written
+    (entry,) = _entries(folder)
+    programs.clear_memory()
+    _same(_posterior(devices=1), first)  # read back onto its one device, not onto both
+    assert len(_entries(folder)) == 1
+
+
+def test_each_kind_is_read_back_once_per_folder(folder, traced, monkeypatch):
+    loads = _counting(monkeypatch, "_deserialize")
+    _same(_posterior(), traced)  # the kind's first program: read back and run again
+    assert len(loads) == 1 and len(_checks(folder)) == 1
+    programs.clear_memory()  # the check is read from the folder, not from this process
+    wider = _posterior(features=3)  # other shapes, the same kind: written without a second run
+    assert len(loads) == 1 and len(_entries(folder)) == 2 and len(_checks(folder)) == 1
+    programs.clear_memory()
+    _same(_posterior(features=3), wider)  # the entry written unchecked reads back the same
+    _same(_posterior(), traced)
+    assert len(loads) == 3
+
+
+def test_a_kind_that_does_not_read_back_is_not_kept(folder, traced, monkeypatch):
+    monkeypatch.setattr(programs, "_same", lambda a, b: False)  # as if the results differed
+    _same(_posterior(), traced)
+    assert not _entries(folder) and len(_checks(folder)) == 1
+    monkeypatch.undo()
+    programs.clear_memory()
+    saved = _counting(monkeypatch, "_serialize")
+    wider = _posterior(features=3)  # the same kind: compiled without the store
+    programs.clear_memory()
+    _same(_posterior(features=3), wider)
+    assert not saved and not _entries(folder)
+
+
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
 def test_a_folder_others_can_write_is_never_read(folder, traced):
     _same(_posterior(), traced)
@@ -98,7 +153,7 @@ def test_a_folder_others_can_write_is_never_read(folder, traced):
         os.chmod(sub, 0o755)
 
 
-@pytest.mark.parametrize("damage", ["flip", "truncate", "not a program"])
+@pytest.mark.parametrize("damage", ["flip", "truncate", "not a program", "another program"])
 def test_a_damaged_entry_is_compiled_again(folder, traced, damage):
     _posterior()
     (entry,) = _entries(folder)
@@ -108,10 +163,12 @@ def test_a_damaged_entry_is_compiled_again(folder, traced, damage):
         entry.write_bytes(bytes(data))
     elif damage == "truncate":
         entry.write_bytes(bytes(data[: len(data) // 3]))
-    else:  # a whole entry (its digest matches) that is not a program
+    else:  # a whole entry (its digest matches): not a program, or one that fails when called
         key = entry.name[: -len("-cache")]
         entry.unlink()
-        cc.SafeFileCache(entry.parent).put(key, b"not a pickled executable")
+        other = jax.jit(lambda x: x + 1).lower(np.ones(3)).compile()
+        value = programs._serialize(other) if damage == "another program" else b"not a program"
+        cc.SafeFileCache(entry.parent).put(key, value)
     damaged = entry.read_bytes()
     programs.clear_memory()
     _same(_posterior(), traced)

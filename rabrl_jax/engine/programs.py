@@ -12,11 +12,22 @@ promotion), ``XLA_FLAGS`` and a hash of the engine's source. A warm process read
 and calls it: no trace, no lowering.
 
 An entry is written only after a fresh compile (never from a program JAX read back from its
-own cache, which this jaxlib does not serialise whole) and only once the program read back
-from the written bytes has given bit-identical results to the compiled one on the call that
-compiled it; it goes through :class:`~rabrl_jax.engine.compile_cache.SafeFileCache` (atomic
-rename, SHA-256), so processes sharing the folder never read half an entry, and an entry that
-is damaged or cannot be loaded is removed and the program compiled again: the run goes on.
+own cache, which this jaxlib does not serialise whole; JAX's cache itself writes nothing for a
+program the store keeps), and only for a program whose kind is known to read back here: the
+first program of each kind in a folder (the same function, compiler options, devices, argument
+structure and types, and environment below; shapes and the solve's static description apart)
+is read back from its bytes and run a second time on the arguments it was compiled for, and
+the check's outcome is kept in the folder (a ``checked-*`` entry): bit-identical results, and
+the programs of that kind are written from then on without that second run; different results
+or a read back that fails, and no program of that kind is written (they are compiled with
+JAX's own cache). What a read back can get wrong is fixed by the kind, not by a program's
+shapes or constants: the devices it is loaded onto (a one-device program read back onto every
+device expects one shard per device, and fails), the argument and result structure, the
+shardings; the machine code is stored as compiled. A program that cannot be serialised (host
+callbacks, closed-over constants) is never written. Entries go through
+:class:`~rabrl_jax.engine.compile_cache.SafeFileCache` (atomic rename, SHA-256), so processes
+sharing the folder never read half an entry; an entry that is damaged, cannot be loaded, or
+fails when first called is removed and the program compiled again: the run goes on.
 
 Entries hold pickled JAX executables, so they are read only from a folder that the user owns
 and no one else can write (:func:`private_folder`; the default, ``$XDG_CACHE_HOME/rabrl_jax``,
@@ -25,6 +36,7 @@ is); in any other folder the programs are compiled in memory and nothing is writ
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -74,8 +86,10 @@ def cached_call(jitted, name: str, *args):
 
 
 def clear_memory() -> None:
-    """Forget the programs this process has loaded (the next call reads the disk again)."""
+    """Forget the programs this process has loaded and the checks it has read (the next call
+    reads the disk again)."""
     _memo.clear()
+    _verdicts.clear()
 
 
 def entry_key(sig) -> str:
@@ -127,8 +141,9 @@ def _aval(x):
 
 
 def _load_or_compile(jitted, sig, args, folder: Path):
-    """``(executable, output or None)``: the entry of ``sig`` read back, else a fresh compile
-    (its output on ``args`` returned too), written when it reads back to the same results."""
+    """``(executable, output or None)``: the entry of ``sig`` read back and run, else a fresh
+    compile and its output on ``args``, written when the programs of its kind read back
+    (:func:`_kind_round_trips`)."""
     store = compile_cache.SafeFileCache(folder / SUBFOLDER)
     if not private_folder(store.path):
         _note_not_private(store.path)
@@ -136,38 +151,105 @@ def _load_or_compile(jitted, sig, args, folder: Path):
     key = entry_key(sig)
     data = store.get(key)
     if data is not None:
-        try:
-            return _deserialize(data), None
-        except Exception:  # noqa: BLE001 - a stale or unreadable entry: compile again
+        try:  # a stale, unreadable or failing entry: removed, compiled again
+            exe = _deserialize(data)
+            return exe, exe(*args)
+        except Exception:  # noqa: BLE001
             store.remove(key)
-    with compile_cache.fresh_compiles():
-        compiled = jitted.lower(*args).compile()
+    lowered = jitted.lower(*args)
+    kind = kind_key(sig)
+    if _verdict(store, kind) is False:  # its kind does not read back here: JAX's cache serves
+        compiled = lowered.compile()
+        return compiled, compiled(*args)
+    with compile_cache.fresh_compiles(), _no_jax_cache_write():
+        compiled = lowered.compile()
     out = compiled(*args)
     try:
         data = _serialize(compiled)
-        again = _deserialize(data)(*args)
-        same = _same(jax.device_get(out), jax.device_get(again))
-    except Exception:  # noqa: BLE001 - not serialisable here: the compiled program serves
-        same = False
-    if same:
+    except Exception:  # noqa: BLE001 - this program cannot be kept (host callbacks, constants)
+        return compiled, out
+    if _kind_round_trips(store, kind, data, args, out):
         store.put(key, data)
     return compiled, out
 
 
+def kind_key(sig) -> str:
+    """The name of the check entry shared by the programs of one kind: the same function,
+    compiler options and devices, argument structure and types, in the same environment;
+    shapes and the solve's static description (the numbers baked into the program) apart."""
+    name, tree, avals = sig
+    kinds = tuple(a if a[0] == "py" else a[:1] + a[2:] for a in avals)
+    head, _, tail = name.partition(" | ")
+    text = repr((head.partition("(")[0], tail, tree, kinds, _environment()))
+    return "checked-" + hashlib.sha256(text.encode()).hexdigest()
+
+
+_verdicts: dict = {}
+_SAME, _DIFFERS = b"read back: same results", b"read back: differs or fails"
+
+
+def _verdict(store, kind: str) -> bool | None:
+    """Whether the programs of ``kind`` read back from their bytes give the compiled
+    program's results here (``None``: not checked yet)."""
+    memo = (str(store.path), kind)
+    if memo not in _verdicts:
+        found = store.get(kind)
+        _verdicts[memo] = {_SAME: True, _DIFFERS: False}.get(found)
+    return _verdicts[memo]
+
+
+def _kind_round_trips(store, kind: str, data: bytes, args, out) -> bool:
+    """Whether entries of ``kind`` are written: the first program of a kind in a store is read
+    back from ``data`` and run again on ``args``; bit-identical results to the compiled
+    program's ``out`` (or a read back that fails) are recorded for the kind, so the later
+    programs of the kind are written (or compiled without the store) without that second
+    run."""
+    known = _verdict(store, kind)
+    if known is not None:
+        return known
+    try:
+        again = _deserialize(data)(*args)
+        same = _same(jax.device_get(out), jax.device_get(again))
+    except Exception:  # noqa: BLE001 - it does not read back here
+        same = False
+    store.remove(kind)  # a whole entry of an unknown verdict is replaced
+    store.put(kind, _SAME if same else _DIFFERS)
+    _verdicts[str(store.path), kind] = same
+    return same
+
+
+def _no_jax_cache_write():
+    """JAX's persistent cache writes nothing inside (its entry of a program the store keeps
+    would never be read: the store compiles afresh); it is still read outside."""
+    try:
+        from jax._src import config
+
+        return config.persistent_cache_min_compile_time_secs(float("inf"))
+    except (ImportError, AttributeError):  # pragma: no cover - other jax layouts: JAX writes
+        return contextlib.nullcontext()
+
+
 def _serialize(compiled) -> bytes:
+    """The program's bytes: JAX's serialised executable, its argument and result structure and
+    the ids of the devices it runs on (read back onto those, not onto all devices)."""
     from jax.experimental import serialize_executable
 
     payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    devices = tuple(d.id for d in compiled.runtime_executable().local_devices())
     with io.BytesIO() as f:
-        pickle.dump((payload, in_tree, out_tree), f, protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.dump((payload, in_tree, out_tree, devices), f, protocol=pickle.HIGHEST_PROTOCOL)
         return f.getvalue()
 
 
 def _deserialize(data: bytes):
     from jax.experimental import serialize_executable
 
-    payload, in_tree, out_tree = pickle.loads(data)
-    return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    payload, in_tree, out_tree, ids = pickle.loads(data)
+    by_id = {d.id: d for d in jax.devices()}
+    devices = [by_id[i] for i in ids]
+    return serialize_executable.deserialize_and_load(
+        payload, in_tree, out_tree, execution_devices=devices
+    )
 
 
 def _same(a, b) -> bool:
