@@ -5,8 +5,9 @@ scikit-image's bundled photographs), so that the perception defaults are not tun
 project's own renderer. It varies what real footage varies:
 
 * textures: scikit-image's grass, gravel, brick, moon, tissue, cell, retina, coins, Hubble
-  deep field and cat-fur photographs and procedural ones (mulch chips, asphalt grain, dirt,
-  pavers, sand ripples, pebbles, pine needles, cracks), tinted, with a low-frequency colour
+  deep field, cat-fur, cameraman (its lawn) and page photographs, its binary blobs, and
+  procedural ones (mulch chips, asphalt grain, dirt, pavers, sand ripples, pebbles, pine
+  needles, cracks, decking, woodchip), tinted, with a low-frequency colour
   variation; colours of close brightness;
 * 3-5 terrains per drive, under the route and beside it (bands left and right of a curving
   route, with wavy borders), seen from a camera whose resolution, focal length, height
@@ -72,6 +73,7 @@ def textures() -> dict[str, np.ndarray]:
     out["sand"] = _norm(ripples + 0.6 * gaussian_filter(n[5], 0.8, mode="wrap"))
     out.update(_sixth_textures())
     out.update(_seventh_textures())
+    out.update(_eighth_textures())
     return out
 
 
@@ -137,6 +139,41 @@ def _seventh_textures() -> dict[str, np.ndarray]:
     return out
 
 
+def _eighth_textures() -> dict[str, np.ndarray]:
+    """The eighth set's textures: three more scikit-image images (the lawn in the
+    cameraman photograph, a printed page's lines of text, binary blobs) and procedural
+    decking (planks with grain) and woodchip (short bright chips on a dark bed), from a
+    generator of their own so that the earlier textures stay as they were."""
+    from skimage import data
+
+    def square(img) -> np.ndarray:
+        return cv2.resize(img.astype(np.float32), (TEX, TEX), interpolation=cv2.INTER_AREA)
+
+    rng = np.random.default_rng(17)
+    blobs = data.binary_blobs(length=TEX, blob_size_fraction=0.04, rng=5).astype(np.float32)
+    out = {
+        "lawn": _norm(square(data.camera()[380:512, 40:300])),
+        "print": _norm(square(data.page()[20:180, 20:360])),
+        "blobs": _norm(gaussian_filter(blobs, 1.0, mode="wrap")),
+    }
+    yy, xx = np.mgrid[0:TEX, 0:TEX]
+    grain = gaussian_filter(rng.standard_normal((TEX, TEX)).astype(np.float32), (0.6, 9.0),
+                            mode="wrap")  # fmt: skip
+    plank = (yy // 40).astype(np.float32)
+    shade = rng.uniform(-0.6, 0.6, int(plank.max()) + 1)[plank.astype(int)]
+    gaps = ((yy % 40) < 3).astype(np.float32)
+    out["planks"] = _norm(shade + 1.5 * grain - 3.0 * gaps)
+    chips = np.zeros((TEX, TEX), np.float32)
+    for _ in range(4000):
+        x, y = rng.integers(0, TEX, 2)
+        ang = rng.uniform(0, np.pi)
+        dx, dy = np.cos(ang) * 3, np.sin(ang) * 3
+        cv2.line(chips, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
+                 float(rng.uniform(0.5, 1.0)), 2)  # fmt: skip
+    out["chips"] = _norm(gaussian_filter(chips, 0.6, mode="wrap") + 0.1 * grain)
+    return out
+
+
 @lru_cache(maxsize=16)
 def _pyramid(name: str) -> np.ndarray:
     """``[6, 512, 512]``: the texture blurred for footprints of 1, 2, 4, ... 32 texels."""
@@ -189,6 +226,14 @@ MATERIALS = {
     "forest floor": Material("forest floor", "retina", (0.37, 0.29, 0.21), 0.45, 2.0),
     "crushed stone": Material("crushed stone", "specks", (0.51, 0.50, 0.48), 0.40, 1.0),
     "rubber": Material("rubber", "specks", (0.24, 0.25, 0.24), 0.25, 1.5),
+    # only in the eighth held-out set (drives 39-44): three more scikit-image images and
+    # procedural decking and woodchip, in tints of close brightness to earlier terrains
+    "lawn": Material("lawn", "lawn", (0.33, 0.45, 0.23), 0.35, 2.0),
+    "slate": Material("slate", "print", (0.40, 0.42, 0.46), 0.30, 1.5),
+    "lichen": Material("lichen", "blobs", (0.52, 0.53, 0.42), 0.30, 2.5),
+    "decking": Material("decking", "planks", (0.47, 0.35, 0.24), 0.30, 2.0),
+    "woodchip": Material("woodchip", "chips", (0.55, 0.42, 0.28), 0.40, 1.2),
+    "red tarmac": Material("red tarmac", "asphalt", (0.44, 0.29, 0.27), 0.18, 1.5),
 }
 
 

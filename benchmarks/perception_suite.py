@@ -232,11 +232,49 @@ SUITE = (
            (8, "flagstones", "rubber", "mulch")],
           ((256, 192), 68, 1.1, 14), light=(0.9, 1.1), shadows=0.35, noise=0.012, jpeg=65,
           blur=0.3, bend=3.0),
+    # --- eighth held-out set: written before the next change of the defaults (on drives
+    # 0-38), run once after they are frozen. Three more scikit-image images (the
+    # cameraman's lawn, a printed page as slate, binary blobs as lichen) and procedural
+    # decking and woodchip, a red-tinted tarmac, beside known terrains (sand, paving,
+    # gravel, pavers, mulch, dirt, grass); a never-driven terrain beside the route in four
+    # of the six (lawn, slate, woodchip, lichen), none in two; cameras from 0.5 m pitched
+    # 28 degrees (100 degrees, square) to 1.7 m pitched 9 (52 degrees, 16:9), 4:3 and
+    # square frames; a pink dusk with long shadows, a bluish morning, bright haze,
+    # overcast, a brightening sky; JPEG 35 to 85 and raw frames with defocus ---
+    drive("harbour boardwalk", 71,
+          [(12, "decking", "sand", "slate"), (12, "sand", "decking", "lawn"),
+           (12, "slate", "sand", "decking"), (10, "decking", "lawn", "sand")],
+          ((320, 180), 52, 1.7, 9), light=(1.2, 1.05), haze=45.0, noise=0.01, jpeg=85,
+          bend=2.5, wavelength=36.0),
+    drive("rose garden", 72,
+          [(12, "woodchip", "lawn", "paving"), (12, "lawn", "woodchip", "gravel"),
+           (12, "paving", "gravel", "lawn"), (10, "gravel", "paving", "woodchip")],
+          ((160, 160), 100, 0.5, 28), light=(0.9, 0.6), cast=(1.1, 0.92, 0.85),
+          shadows=0.5, noise=0.028, vignette=0.35, bend=5.5, wavelength=21.0),
+    drive("quarry rim", 73,
+          [(13, "red tarmac", "slate", "dirt"), (13, "dirt", "red tarmac", "slate"),
+           (12, "lichen", "slate", "dirt"), (10, "red tarmac", "lichen", "slate")],
+          ((384, 216), 75, 1.0, 16), overcast=True, noise=0.02, jpeg=35, bend=3.0),
+    drive("school garden", 74,
+          [(12, "pavers", "lawn", "woodchip"), (12, "lawn", "woodchip", "mulch"),
+           (12, "mulch", "pavers", "woodchip"), (10, "pavers", "woodchip", "lawn")],
+          ((200, 150), 58, 1.45, 12), light=(1.0, 1.15), shadows=0.35, noise=0.015,
+          jpeg=60, bend=4.0, wavelength=28.0),
+    drive("dockside", 75,
+          [(12, "red tarmac", "slate", "decking"), (12, "slate", "decking", "red tarmac"),
+           (12, "decking", "red tarmac", "slate"), (10, "slate", "red tarmac", "decking")],
+          ((272, 153), 88, 0.75, 21), light=(0.7, 1.0), cast=(0.92, 0.97, 1.08),
+          noise=0.02, blur=0.5, bend=3.5, wavelength=25.0),
+    drive("moor edge", 76,
+          [(13, "gravel", "lichen", "grass"), (12, "grass", "gravel", "lichen"),
+           (12, "dirt", "lichen", "gravel"), (11, "grass", "dirt", "lichen", 1.3)],
+          ((240, 240), 66, 1.2, 14), light=(1.15, 0.7), haze=70.0, shadows=0.45,
+          noise=0.015, jpeg=50, bend=6.5, wavelength=30.0),
 )
 # fmt: on
 """The drives: four tuning, four first held-out, five second held-out, four third
 held-out, four fourth held-out, six fifth held-out, six sixth held-out, six seventh
-held-out."""
+held-out, six eighth held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
@@ -255,7 +293,10 @@ SIXTH = SUITE[27:33]
 """The sixth held-out set: written before the adoption reach's successor defaults were
 chosen (on drives 0-26), run once after they were frozen, to report them, and looked at
 since."""
-SEVENTH = SUITE[33:]
-"""The seventh held-out set: written before the next defaults are chosen (on drives
-0-32), run once after they are frozen, to report them (``docs/rosbags.md``); a change of
-the defaults after that needs drives of its own."""
+SEVENTH = SUITE[33:39]
+"""The seventh held-out set: written before the split-evidence defaults were chosen (on
+drives 0-32), run once after they were frozen, to report them, and looked at since."""
+EIGHTH = SUITE[39:]
+"""The eighth held-out set: written before the next defaults are chosen (on drives 0-38),
+run once after they are frozen, to report them (``docs/rosbags.md``); a change of the
+defaults after that needs drives of its own."""
