@@ -192,3 +192,75 @@ def test_batch_log_likelihood_equals_one_vector_at_a_time():
         for a, b in zip(got, one, strict=True):
             assert_same_numbers(a, b)
     assert np.all(one.converged) and np.all(np.isfinite(one.log_likelihood[:, :2]))
+
+
+def test_user_functions_on_a_new_size_in_the_bucket_compile_nothing():
+    """``soft_values``, ``state_visitation`` and ``simulate_demonstration`` on maps of one
+    bucket (16 x 12): the first size compiles, the others compile nothing; the values are
+    those of the in-program solve cropped on the device (the old path)."""
+    kw = dict(beta=0.5, step_cost=3.0)
+    w = [-1.0, 0.5, 0.2]
+    counts = []
+    for H, W in [(13, 10), (14, 11), (15, 9)]:
+        phi, pas, demos = _map(H, W, seed=H)
+        mdp = rj.GridMDP(phi, pas)
+        with count_compiles() as n:
+            v = rj.soft_values(mdp, (8, 8), w, **kw)
+            rj.state_visitation(mdp, demos[0], w, **kw)
+            d = rj.simulate_demonstration(mdp, w, (0, 0), (8, 8), key=jax.random.PRNGKey(H), **kw)
+        counts.append(n[0])
+        assert v.values.shape == (H, W) and d.start == (0, 0) and d.goal == (8, 8)
+    assert counts[1:] == [0, 0], counts
+    st = mdp.static()
+    raw = M.evaluate._values_jit(
+        jnp.asarray(w, mdp.dtype),
+        0.5,
+        3.0,
+        *M.evaluate._spec_args(mdp, mdp.solve_spec(st), jnp.asarray([8, 8], jnp.int32)),
+    ).values[:H, :W]
+    np.testing.assert_array_equal(v.values, jnp.where(raw > M.REACH, raw, -jnp.inf))
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.2])
+def test_simulated_demonstration_on_the_bucket_is_the_unpadded_draw(slip):
+    """The draw over the padded map and a bucketed step count against ``sample_paths`` on the
+    cropped policy over exactly ``max_steps`` steps (the old path), key by key, with a
+    ``max_steps`` that rejects some draws."""
+    from rabrl_jax.engine.mdp import simulate as S
+
+    phi, pas, _ = _map(7, 5, seed=3)
+    mdp = rj.GridMDP(phi, pas, slip=slip)
+    w, kw = np.array([-1.0, -2.0, -3.0]), dict(beta=2.0, step_cost=1.0)
+    start, goal = (0, 0), (6, 4)
+    logpi, _, _ = S.goal_policies_on_buckets(mdp, 2.0 * w[None], 1.0, goal, mdp.static())
+    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
+    outcomes = set()
+    for T in (6, 7, 48):
+        for i in range(6):
+            key = jax.random.PRNGKey(i)
+            want = None
+            for k in jax.random.split(key, 2):
+                cells, _, mask, reached = S.sample_paths(
+                    jnp.asarray(logpi),
+                    jnp.zeros(1, jnp.int32),
+                    jnp.asarray(start),
+                    jnp.asarray(goal),
+                    k[None],
+                    offsets,
+                    T,
+                    slip,
+                )
+                if bool(reached[0]):
+                    want = np.asarray(cells[0, : int(np.asarray(mask[0]).sum()) + 1])
+                    break
+            try:
+                got = rj.simulate_demonstration(
+                    mdp, w, start, goal, key=key, max_steps=T, max_tries=2, **kw
+                ).cells
+            except ValueError:
+                got = None
+            outcomes.add(got is None)
+            assert (got is None) == (want is None)
+            if want is not None:
+                np.testing.assert_array_equal(got, want)
+    assert outcomes == {True, False}  # some draws were rejected, some kept

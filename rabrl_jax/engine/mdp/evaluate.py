@@ -271,7 +271,7 @@ def _checked_visitation(mdp, demo, w, beta, c, st, what):
     eps = float(jnp.finfo(mdp.dtype).eps)
     rounding = eps * float(v_start) * math.sqrt(len(demo))
     warn_precision(rounding, 1.0, mdp.dtype, what, stacklevel=4)
-    return jnp.asarray(d)
+    return device_array(d)
 
 
 def soft_values(
@@ -296,9 +296,10 @@ def soft_values(
     st = mdp.solve_spec(mdp.static(options))
     b = jnp.asarray(beta, mdp.dtype)
     res = _values_jit(w, b, c, *_spec_args(mdp, st, device_array(g)))
-    res = res._replace(values=res.values[:H, :W])
     warn_unconverged(res.converged, res.error, st.tol, "soft_values")
-    return res._replace(values=jnp.where(res.values > REACH, res.values, -jnp.inf))
+    # cropped and masked on the host: an eager slice or where compiles a program per map size
+    v = np.asarray(res.values)[:H, :W]
+    return res._replace(values=device_array(np.where(v > REACH, v, -np.inf), v.dtype))
 
 
 @functools.partial(jax.jit, static_argnums=(6,))

@@ -16,7 +16,14 @@ import numpy as np
 from rabrl_jax.engine import programs
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, bucket, goal_masks, reward_map
+from rabrl_jax.engine.mdp.grid import (
+    GridMDP,
+    bucket,
+    device_array,
+    device_arrays,
+    goal_masks,
+    reward_map,
+)
 from rabrl_jax.engine.mdp.solver import compiler_options, soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec, static_spec, tol_argument
 from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
@@ -96,6 +103,22 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
     out = programs.cached_call(_bucketed_policies(spec, platform), name, *args)
     logpi, conv, values = jax.device_get(out)
     return logpi[:K, :, :H, :W], conv[:K], values[:K, :H, :W]
+
+
+def _bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
+    """``logpi [K, A, H, W]`` padded to the bucketed map sides (``-inf``: the padding cells are
+    never visited) and a step count at least ``T`` that is the same across a bucket (that of
+    the default ``T = 4 (H + W)`` on the bucket's sides, or the bucket of a larger ``T``), so
+    that :func:`sample_paths` compiles once per bucket. Keys split from one key are the same
+    whatever their count (``jax_threefry_partitionable``), so a draw over more steps that
+    reaches the goal within ``T`` moves is the one over ``T`` steps; without that flag, ``T``
+    steps as given."""
+    K, A, H, W = logpi.shape
+    Hb, Wb = bucket(H), bucket(W)
+    padded = np.pad(logpi, ((0, 0), (0, 0), (0, Hb - H), (0, Wb - W)), constant_values=-np.inf)
+    if not jax.config.jax_threefry_partitionable:
+        return padded, T
+    return padded, bucket(max(T, 4 * (Hb + Wb)))
 
 
 @functools.partial(jax.jit, static_argnums=(6, 7))
@@ -200,21 +223,18 @@ def simulate_demonstration(
     logpi, _, values = goal_policies_on_buckets(mdp, b * w[None], c, g, st)
     if float(values[0, s[0], s[1]]) <= UNREACHABLE:
         raise ValueError(f"the goal {g} cannot be reached from {s}")
-    offsets = jnp.asarray(np.array(mdp.offsets, np.int32))
+    logpi, steps = _bucketed_draw(logpi, T)
+    args = device_arrays(
+        logpi, np.zeros(1, np.int32), np.asarray(s, np.int32), np.asarray(g, np.int32)
+    )
+    offsets = device_array(np.array(mdp.offsets, np.int32))
     for k in jax.random.split(key, int(max_tries)):
-        cells, _, mask, reached = sample_paths(
-            logpi,
-            jnp.zeros(1, jnp.int32),
-            jnp.asarray(s, jnp.int32),
-            jnp.asarray(g, jnp.int32),
-            k[None],
-            offsets,
-            T,
-            float(mdp.slip),
+        cells, _, mask, reached = jax.device_get(
+            sample_paths(*args, k[None], offsets, steps, float(mdp.slip))
         )
-        if bool(reached[0]):
-            n = int(np.asarray(mask[0]).sum())
-            return Demonstration(np.asarray(cells[0, : n + 1]))
+        n = int(mask[0].sum())  # the real moves: the goal is reached at the last one
+        if bool(reached[0]) and n <= T:
+            return Demonstration(cells[0, : n + 1])
     raise ValueError(
         f"no simulated demonstration reached the goal {g} within {T} moves in {max_tries} tries"
     )
