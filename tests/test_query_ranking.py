@@ -156,3 +156,38 @@ def test_simulated_demonstrations_follow_the_demonstrator():
     n0 = np.mean(np.array(ks) == 0)
     assert abs(n0 - (1 - q)) < 4 * math.sqrt(q * (1 - q) / len(ks))
     assert np.mean(ks) == pytest.approx(q / (1 - q), rel=0.4)
+
+
+def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(monkeypatch):
+    """Maps of one bucket (16 x 12), one support size and ``max_steps``: the first size
+    compiles, the others compile nothing; every field equals the draw on the cropped policy
+    over exactly ``max_steps`` steps (the unbucketed path), truncated draws included."""
+    from compiles import count_compiles
+
+    from rabrl_jax.engine import query_ranking as qr
+
+    space = rj.RewardSpace([-3.0, -2.0], 3)
+    counts, runs = [], []
+    for H, W in [(13, 10), (14, 11), (15, 9)]:
+        rng = np.random.default_rng(H)
+        mdp = rj.GridMDP(np.eye(3)[rng.integers(0, 3, (H, W))])
+        post = rj.Posterior.from_prior(space, beta=1.0, step_cost=1.0, prior=rj.priors.uniform())
+        cand = [((0, 0), (H - 1, W - 1)), ((H - 1, 0), (0, W - 1))]
+        run = lambda mdp=mdp, post=post, cand=cand: suggest_demonstrations(  # noqa: E731
+            mdp, post, cand, num_samples=8, key=jax.random.key(1), max_steps=14
+        )
+        with count_compiles() as n:
+            got = run()
+        counts.append(n[0])
+        runs.append((got, run))
+    assert counts[1:] == [0, 0], counts
+    monkeypatch.setattr(qr, "bucketed_draw", lambda logpi, T: (logpi, T))
+    truncated = []
+    for got, run in runs[:2]:
+        for a, b in zip(got, run(), strict=True):
+            for fa, fb in zip(a[:8], b[:8], strict=True):
+                np.testing.assert_array_equal(fa, fb)
+            for pa, pb in zip(a.paths, b.paths, strict=True):
+                np.testing.assert_array_equal(pa, pb)
+            truncated.append(a.truncated)
+    assert max(truncated) > 0 and min(truncated) < 1  # some draws cut at max_steps, some not

@@ -27,8 +27,10 @@ import numpy as np
 
 from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
+from rabrl_jax.engine.mdp.grid import device_arrays
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,
+    bucketed_draw,
     goal_policies_on_buckets,
     path_log_likelihoods,
     sample_paths,
@@ -195,7 +197,8 @@ def suggest_demonstrations(
             goals.append(g)
     for g in goals:
         logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st)
-        logpi = jax.device_put(logpi)  # sampled from once per candidate
+        padded, steps = bucketed_draw(logpi, T)  # one sample_paths program per bucket
+        logpi = jax.device_put(padded)  # sampled from once per candidate
         if not bool(np.all(np.asarray(conv))):
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",
@@ -209,7 +212,7 @@ def suggest_demonstrations(
                 raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
             results[ci] = _candidate_query(
                 mdp, logpi, s, g, jax.random.fold_in(key, ci), log_p, digits, space.num_values,
-                h_now, feats, S, T, keep_paths,
+                h_now, feats, S, (T, steps), keep_paths,
             )  # fmt: skip
     order = sorted(range(len(cand)), key=lambda i: -results[i].score)
     return [results[i] for i in order]
@@ -300,25 +303,33 @@ def _candidate_query(
     """One candidate's Monte Carlo expected information gain (§11.2).
 
     Draws ``S`` support indices from ``log_p [K]``, one simulated demonstration from
-    ``s`` to ``g`` under each (``logpi [K, ...]``, at most ``T`` moves), and scores the mean
-    entropy drop of the updated marginals.
+    ``s`` to ``g`` under each (``logpi [K, ...]`` on the bucketed map, at most ``T`` moves of
+    ``T, steps = T``: drawn over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` on
+    the host, the draw over ``T`` steps), and scores the mean entropy drop of the updated
+    marginals.
 
     Returns:
       :class:`Query`.
     """
     k_draw, k_path = jax.random.split(kq)
     draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
-    cells, acts, mask, reached = sample_paths(
-        logpi,
-        draw,
-        jnp.asarray(s, jnp.int32),
-        jnp.asarray(g, jnp.int32),
-        jax.random.split(k_path, S),
-        jnp.asarray(np.array(mdp.offsets, np.int32)),
-        T,
-        float(mdp.slip),
+    T, steps = T
+    cells, acts, mask, _ = jax.device_get(
+        sample_paths(
+            logpi,
+            draw,
+            jnp.asarray(s, jnp.int32),
+            jnp.asarray(g, jnp.int32),
+            jax.random.split(k_path, S),
+            jnp.asarray(np.array(mdp.offsets, np.int32)),
+            steps,
+            float(mdp.slip),
+        )
     )
-    ll = np.asarray(path_log_likelihoods(logpi, cells, acts, mask), np.float64)  # [K, S]
+    cells, acts, mask = cells[:, : T + 1], acts[:, :T], mask[:, :T]
+    reached = np.all(cells[:, T] == np.asarray(g), axis=-1)  # the goal absorbs
+    ll = path_log_likelihoods(logpi, *device_arrays(cells, acts, mask))
+    ll = np.asarray(ll, np.float64)  # [K, S]
     post = log_p[None, :] + ll.T  # [S, K]
     h_after = _marginal_entropy(post, digits, num_values)  # [S, D]
     gain = h_now - h_after.mean(0)

@@ -30,6 +30,7 @@ from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost,
 
 __all__ = [
     "UNREACHABLE",
+    "bucketed_draw",
     "goal_log_policies",
     "goal_policies_on_buckets",
     "path_log_likelihoods",
@@ -105,7 +106,7 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
     return logpi[:K, :, :H, :W], conv[:K], values[:K, :H, :W]
 
 
-def _bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
+def bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
     """``logpi [K, A, H, W]`` padded to the bucketed map sides (``-inf``: the padding cells are
     never visited) and a step count at least ``T`` that is the same across a bucket (that of
     the default ``T = 4 (H + W)`` on the bucket's sides, or the bucket of a larger ``T``), so
@@ -223,7 +224,7 @@ def simulate_demonstration(
     logpi, _, values = goal_policies_on_buckets(mdp, b * w[None], c, g, st)
     if float(values[0, s[0], s[1]]) <= UNREACHABLE:
         raise ValueError(f"the goal {g} cannot be reached from {s}")
-    logpi, steps = _bucketed_draw(logpi, T)
+    logpi, steps = bucketed_draw(logpi, T)
     args = device_arrays(
         logpi, np.zeros(1, np.int32), np.asarray(s, np.int32), np.asarray(g, np.int32)
     )
