@@ -159,18 +159,19 @@ def test_simulated_demonstrations_follow_the_demonstrator():
 
 
 def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(monkeypatch):
-    """Maps of one bucket (16 x 12), one support size and ``max_steps``: the first size
-    compiles, the others compile nothing; every field equals the draw on the cropped policy
-    over exactly ``max_steps`` steps (the unbucketed path), truncated draws included."""
+    """Maps of one bucket (16 x 12), one support size (not a bucket) and ``max_steps``: the
+    first size compiles, the others compile nothing; every field equals the draw on the
+    cropped policy over exactly ``max_steps`` steps (the unbucketed path), truncated draws
+    included."""
     from compiles import count_compiles
 
     from rabrl_jax.engine import query_ranking as qr
 
-    space = rj.RewardSpace([-3.0, -2.0], 3)
+    space = rj.RewardSpace([-3.0, -2.5, -2.0], 2)  # 9 vectors, padded to 12 for the draws
     counts, runs = [], []
     for H, W in [(13, 10), (14, 11), (15, 9)]:
         rng = np.random.default_rng(H)
-        mdp = rj.GridMDP(np.eye(3)[rng.integers(0, 3, (H, W))])
+        mdp = rj.GridMDP(np.eye(2)[rng.integers(0, 2, (H, W))])
         post = rj.Posterior.from_prior(space, beta=1.0, step_cost=1.0, prior=rj.priors.uniform())
         cand = [((0, 0), (H - 1, W - 1)), ((H - 1, 0), (0, W - 1))]
         run = lambda mdp=mdp, post=post, cand=cand: suggest_demonstrations(  # noqa: E731
@@ -181,7 +182,7 @@ def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(mon
         counts.append(n[0])
         runs.append((got, run))
     assert counts[1:] == [0, 0], counts
-    monkeypatch.setattr(qr, "bucketed_draw", lambda logpi, T: (logpi, T))
+    monkeypatch.setattr(qr, "bucketed_draw", lambda logpi, T: (logpi, T))  # the old path
     truncated = []
     for got, run in runs[:2]:
         for a, b in zip(got, run(), strict=True):

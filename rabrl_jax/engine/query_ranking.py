@@ -198,7 +198,9 @@ def suggest_demonstrations(
     for g in goals:
         logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st)
         padded, steps = bucketed_draw(logpi, T)  # one sample_paths program per bucket
-        logpi = jax.device_put(padded)  # sampled from once per candidate
+        # sampled from once per candidate; the likelihoods' sums over the real vectors only
+        # (a sum's rounding follows the shape of its array)
+        logpi = jax.device_put([padded, padded[: thetas.shape[0]]])
         if not bool(np.all(np.asarray(conv))):
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",
@@ -303,7 +305,8 @@ def _candidate_query(
     """One candidate's Monte Carlo expected information gain (§11.2).
 
     Draws ``S`` support indices from ``log_p [K]``, one simulated demonstration from
-    ``s`` to ``g`` under each (``logpi [K, ...]`` on the bucketed map, at most ``T`` moves of
+    ``s`` to ``g`` under each (``logpi``: ``[K, ...]`` on the bucketed map and count, and
+    the same on the real count for the likelihoods; at most ``T`` moves of
     ``T, steps = T``: drawn over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` on
     the host, the draw over ``T`` steps), and scores the mean entropy drop of the updated
     marginals.
@@ -313,7 +316,7 @@ def _candidate_query(
     """
     k_draw, k_path = jax.random.split(kq)
     draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
-    T, steps = T
+    (T, steps), (logpi, logpi_ll) = T, logpi
     cells, acts, mask, _ = jax.device_get(
         sample_paths(
             logpi,
@@ -328,7 +331,7 @@ def _candidate_query(
     )
     cells, acts, mask = cells[:, : T + 1], acts[:, :T], mask[:, :T]
     reached = np.all(cells[:, T] == np.asarray(g), axis=-1)  # the goal absorbs
-    ll = path_log_likelihoods(logpi, *device_arrays(cells, acts, mask))
+    ll = path_log_likelihoods(logpi_ll, *device_arrays(cells, acts, mask))
     ll = np.asarray(ll, np.float64)  # [K, S]
     post = log_p[None, :] + ll.T  # [S, K]
     h_after = _marginal_entropy(post, digits, num_values)  # [S, D]

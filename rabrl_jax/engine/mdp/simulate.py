@@ -107,16 +107,18 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
 
 
 def bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
-    """``logpi [K, A, H, W]`` padded to the bucketed map sides (``-inf``: the padding cells are
-    never visited) and a step count at least ``T`` that is the same across a bucket (that of
-    the default ``T = 4 (H + W)`` on the bucket's sides, or the bucket of a larger ``T``), so
-    that :func:`sample_paths` compiles once per bucket. Keys split from one key are the same
+    """``logpi [K, A, H, W]`` padded to the bucketed count and map sides (``-inf``: no draw
+    uses a padding vector, no path visits a padding cell) and a step count at least ``T``
+    that is the same across a bucket (that of the default ``T = 4 (H + W)`` on the bucket's
+    sides, or the bucket of a larger ``T``), so that :func:`sample_paths` compiles once per
+    bucket. Keys split from one key are the same
     whatever their count (``jax_threefry_partitionable``), so a draw over more steps that
     reaches the goal within ``T`` moves is the one over ``T`` steps; without that flag, ``T``
     steps as given."""
     K, A, H, W = logpi.shape
     Hb, Wb = bucket(H), bucket(W)
-    padded = np.pad(logpi, ((0, 0), (0, 0), (0, Hb - H), (0, Wb - W)), constant_values=-np.inf)
+    pad = ((0, bucket(K) - K), (0, 0), (0, Hb - H), (0, Wb - W))
+    padded = np.pad(logpi, pad, constant_values=-np.inf)
     if not jax.config.jax_threefry_partitionable:
         return padded, T
     return padded, bucket(max(T, 4 * (Hb + Wb)))
