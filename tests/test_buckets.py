@@ -221,7 +221,8 @@ def test_user_functions_on_a_new_size_in_the_bucket_compile_nothing():
     np.testing.assert_array_equal(v.values, jnp.where(raw > M.REACH, raw, -jnp.inf))
 
 
-@pytest.mark.parametrize("slip", [0.0, 0.2])
+# slip 0.2 compiles its own draws (5 s): CI runs it, the default suite checks slip 0
+@pytest.mark.parametrize("slip", [0.0, pytest.param(0.2, marks=pytest.mark.slow)])
 def test_simulated_demonstration_on_the_bucket_is_the_unpadded_draw(slip):
     """The draw over the padded map and a bucketed step count against ``sample_paths`` on the
     cropped policy over exactly ``max_steps`` steps (the old path), key by key, with a
