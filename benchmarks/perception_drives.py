@@ -46,6 +46,20 @@ def _norm(t: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=1)
+def _scattered_lines(rng, n: int, half: float, lo: float, width: int) -> np.ndarray:
+    """``[TEX, TEX]`` float32: ``n`` straight strokes (pine needles, wood chips) at uniform
+    centres and angles, ``2 half`` pixels long, ``width`` wide, of brightness uniform in
+    ``[lo, 1)``, drawn in that order from ``rng``."""
+    img = np.zeros((TEX, TEX), np.float32)
+    for _ in range(n):
+        x, y = rng.integers(0, TEX, 2)
+        ang = rng.uniform(0, np.pi)
+        dx, dy = np.cos(ang) * half, np.sin(ang) * half
+        cv2.line(img, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
+                 float(rng.uniform(lo, 1.0)), width)  # fmt: skip
+    return img
+
+
 def textures() -> dict[str, np.ndarray]:
     """Zero-mean, unit-contrast ``[512, 512]`` textures (photographs and procedural)."""
     from skimage import data
@@ -98,13 +112,7 @@ def _sixth_textures() -> dict[str, np.ndarray]:
         cv2.ellipse(pebbles, (int(x), int(y)), ax, float(rng.uniform(0, 180)), 0, 360, v, -1)
     shade = gaussian_filter(rng.standard_normal((TEX, TEX)).astype(np.float32), 1.0, mode="wrap")
     out["pebbles"] = _norm(gaussian_filter(pebbles, 0.7, mode="wrap") + 0.1 * shade)
-    needles = np.zeros((TEX, TEX), np.float32)
-    for _ in range(6000):
-        x, y = rng.integers(0, TEX, 2)
-        ang = rng.uniform(0, np.pi)
-        dx, dy = np.cos(ang) * 7, np.sin(ang) * 7
-        cv2.line(needles, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
-                 float(rng.uniform(0.3, 1.0)), 1)  # fmt: skip
+    needles = _scattered_lines(rng, 6000, 7, 0.3, 1)
     out["needles"] = _norm(needles + 0.2 * shade)
     return out
 
@@ -163,13 +171,7 @@ def _eighth_textures() -> dict[str, np.ndarray]:
     shade = rng.uniform(-0.6, 0.6, int(plank.max()) + 1)[plank.astype(int)]
     gaps = ((yy % 40) < 3).astype(np.float32)
     out["planks"] = _norm(shade + 1.5 * grain - 3.0 * gaps)
-    chips = np.zeros((TEX, TEX), np.float32)
-    for _ in range(4000):
-        x, y = rng.integers(0, TEX, 2)
-        ang = rng.uniform(0, np.pi)
-        dx, dy = np.cos(ang) * 3, np.sin(ang) * 3
-        cv2.line(chips, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
-                 float(rng.uniform(0.5, 1.0)), 2)  # fmt: skip
+    chips = _scattered_lines(rng, 4000, 3, 0.5, 2)
     out["chips"] = _norm(gaussian_filter(chips, 0.6, mode="wrap") + 0.1 * grain)
     return out
 
