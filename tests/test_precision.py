@@ -58,3 +58,21 @@ def test_a_long_corridor_warns_with_the_measured_error():
 def test_relative_error_by_hand():
     assert precision.relative_error([0.5, 1e-3], [0.2, -10.0]) == pytest.approx(0.5)
     assert precision.relative_error([np.inf], [1.0]) == 0.0
+
+
+def test_simulated_demonstration_on_diverging_values_says_so():
+    # one-hot grass, w = 0: the values converge only when step_cost > log 8 (= 2.08, the bound
+    # of §2); at 0.5 they grow without bound and no draw reaches the goal: the error says why
+    mdp = rj.GridMDP(np.ones((6, 6, 1)))
+    with pytest.warns(RuntimeWarning, match=r"did not converge.*log \|A\| = 2\.08"):
+        with pytest.raises(ValueError, match=r"in 2 tries \(soft value iteration did not conv"):
+            rj.simulate_demonstration(
+                mdp, [0.0], (0, 0), (5, 5), beta=1.0, step_cost=0.5, key=jax.random.key(0),
+                max_tries=2,
+            )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        demo = rj.simulate_demonstration(
+            mdp, [0.0], (0, 0), (5, 5), beta=1.0, step_cost=3.0, key=jax.random.key(0)
+        )
+    assert tuple(demo.cells[-1]) == (5, 5)

@@ -8,6 +8,8 @@ policy (``lax.scan`` over steps, ``vmap`` over draws), with slip as the grid say
 from __future__ import annotations
 
 import functools
+import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -223,9 +225,10 @@ def simulate_demonstration(
     H, W = mdp.shape
     T = 4 * (H + W) if max_steps is None else int(max_steps)
     st = mdp.static()
-    logpi, _, values = goal_policies_on_buckets(mdp, b * w[None], c, g, st)
+    logpi, conv, values = goal_policies_on_buckets(mdp, b * w[None], c, g, st)
     if float(values[0, s[0], s[1]]) <= UNREACHABLE:
         raise ValueError(f"the goal {g} cannot be reached from {s}")
+    why = "" if bool(conv[0]) else _unconverged_note(mdp, w, b, c)
     logpi, steps = bucketed_draw(logpi, T)
     args = device_arrays(
         logpi, np.zeros(1, np.int32), np.asarray(s, np.int32), np.asarray(g, np.int32)
@@ -240,4 +243,21 @@ def simulate_demonstration(
             return Demonstration(cells[0, : n + 1])
     raise ValueError(
         f"no simulated demonstration reached the goal {g} within {T} moves in {max_tries} tries"
+        + (f" ({why})" if why else "")
     )
+
+
+def _unconverged_note(mdp: GridMDP, w: np.ndarray, b: float, c: float) -> str:
+    """Warn that the demonstrator's soft values did not converge (its policy, drawn from, is
+    not the fixed point's); returns the warning's text. Convergence is guaranteed when
+    ``c > beta max_s w . phi(s) + log |A|`` (§2): the bound is given."""
+    phi = np.asarray(mdp.features_np, np.float64)[np.asarray(mdp.passable_np, bool)]
+    bound = b * float((phi @ np.asarray(w, np.float64)).max()) + math.log(len(mdp.offsets))
+    text = (
+        f"soft value iteration did not converge for these weights (step_cost {c:g}; it "
+        f"converges for any step_cost above beta * max_s w . phi(s) + log |A| = {bound:.3g}): "
+        "the draws follow a policy that is not the demonstrator's; raise step_cost, or "
+        "SolverOptions.max_iters on a map with very long paths"
+    )
+    warnings.warn(f"simulate_demonstration: {text}", RuntimeWarning, stacklevel=3)
+    return text
