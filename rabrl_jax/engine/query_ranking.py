@@ -200,7 +200,7 @@ def suggest_demonstrations(
         padded, steps = bucketed_draw(logpi, T)  # one sample_paths program per bucket
         # sampled from once per candidate; the likelihoods' sums over the real vectors only
         # (a sum's rounding follows the shape of its array)
-        logpi = jax.device_put([padded, padded[: thetas.shape[0]]])
+        logpi, logpi_ll = jax.device_put([padded, padded[: thetas.shape[0]]])
         if not bool(np.all(np.asarray(conv))):
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",
@@ -213,8 +213,8 @@ def suggest_demonstrations(
             if values[0, s[0], s[1]] <= UNREACHABLE:
                 raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
             results[ci] = _candidate_query(
-                mdp, logpi, s, g, jax.random.fold_in(key, ci), log_p, digits, space.num_values,
-                h_now, feats, S, (T, steps), keep_paths,
+                mdp, logpi, logpi_ll, s, g, jax.random.fold_in(key, ci), log_p, digits,
+                space.num_values, h_now, feats, S, T, steps, keep_paths,
             )  # fmt: skip
     order = sorted(range(len(cand)), key=lambda i: -results[i].score)
     return [results[i] for i in order]
@@ -300,15 +300,16 @@ def _scored_features(features, epsilon, h_now, D):
 
 
 def _candidate_query(
-    mdp, logpi, s, g, kq, log_p, digits, num_values, h_now, feats, S, T, keep_paths
-):
+    mdp, logpi, logpi_ll, s, g, kq, log_p, digits, num_values, h_now, feats, S, T, steps,
+    keep_paths,
+):  # fmt: skip
     """One candidate's Monte Carlo expected information gain (§11.2).
 
     Draws ``S`` support indices from ``log_p [K]``, one simulated demonstration from
-    ``s`` to ``g`` under each (``logpi``: ``[K, ...]`` on the bucketed map and count, and
-    the same on the real count for the likelihoods; at most ``T`` moves of
-    ``T, steps = T``: drawn over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` on
-    the host, the draw over ``T`` steps), and scores the mean entropy drop of the updated
+    ``s`` to ``g`` under each (``logpi``: the policies on the bucketed map and count;
+    ``logpi_ll``: the same on the real count ``K``, for the likelihoods), of at most ``T``
+    moves: drawn over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` on the host,
+    which is the draw over ``T`` steps; and scores the mean entropy drop of the updated
     marginals.
 
     Returns:
@@ -316,7 +317,6 @@ def _candidate_query(
     """
     k_draw, k_path = jax.random.split(kq)
     draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
-    (T, steps), (logpi, logpi_ll) = T, logpi
     cells, acts, mask, _ = jax.device_get(
         sample_paths(
             logpi,
@@ -337,10 +337,8 @@ def _candidate_query(
     h_after = _marginal_entropy(post, digits, num_values)  # [S, D]
     gain = h_now - h_after.mean(0)
     se = h_after.std(0, ddof=1) / math.sqrt(S) if S > 1 else np.zeros(h_now.shape[0])
-    mask_np = np.asarray(mask)
-    cells_np = np.asarray(cells)
-    lengths = mask_np.sum(1)
-    paths = tuple(cells_np[j, : lengths[j] + 1].copy() for j in range(min(keep_paths, S)))
+    lengths = mask.sum(1)
+    paths = tuple(cells[j, : lengths[j] + 1].copy() for j in range(min(keep_paths, S)))
     return Query(
         s,
         g,

@@ -113,10 +113,9 @@ def bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
     uses a padding vector, no path visits a padding cell) and a step count at least ``T``
     that is the same across a bucket (that of the default ``T = 4 (H + W)`` on the bucket's
     sides, or the bucket of a larger ``T``), so that :func:`sample_paths` compiles once per
-    bucket. Keys split from one key are the same
-    whatever their count (``jax_threefry_partitionable``), so a draw over more steps that
-    reaches the goal within ``T`` moves is the one over ``T`` steps; without that flag, ``T``
-    steps as given."""
+    bucket. Keys split from one key are the same whatever their count
+    (``jax_threefry_partitionable``), so a draw over more steps that reaches the goal within
+    ``T`` moves is the one over ``T`` steps; without that flag, ``T`` steps as given."""
     K, A, H, W = logpi.shape
     Hb, Wb = bucket(H), bucket(W)
     pad = ((0, bucket(K) - K), (0, 0), (0, Hb - H), (0, Wb - W))
