@@ -364,3 +364,43 @@ def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
     return time.perf_counter() - t
+
+
+QUERY_TOLS = (1e-3, 1e-2, 3e-2, 1e-1, 0.2)
+"""Support mass left out in the ``queries`` section's calls: shrinking supports, as an
+active-learning loop's posterior concentrates."""
+
+
+def child_queries() -> list[dict]:
+    """``suggest_demonstrations`` in one warm process: a posterior on 30x30, then one call per
+    support size (the posterior's mass cut at :data:`QUERY_TOLS`), then maps of two new sizes
+    in the same bucket; wall seconds and compilations of each call."""
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counter = Counter()
+    import jax
+    import numpy as np
+
+    import rabrl_jax as rj
+
+    phi, demos = problem(30, (25, 17), 2)
+    mdp = rj.GridMDP(phi)
+    space = rj.RewardSpace([-2, -1, 0, 1], 3)
+    dem = [rj.Demonstration(np.asarray(d)) for d in demos]
+    post = rj.discrete_posterior(mdp, dem, space, beta=0.3, prior=rj.priors.modified_uniform())
+    cand = [((0, 0), (29, 29)), ((29, 0), (0, 29))]
+    calls = [(f"30x30, mass_tol {t:g}", mdp, cand, t) for t in QUERY_TOLS]
+    for size in (28, 27):
+        m = rj.GridMDP(problem(size, (20, 15), 2)[0])
+        calls.append((f"{size}x{size}, mass_tol 0.01", m, [((0, 0), (size - 1, size - 1))], 0.01))
+    rows = []
+    for name, m, c, tol in calls:
+        support = getattr(post, "support", None)
+        K = support(mass_tol=tol).index.size if support else ""
+        snap = counter.snapshot()
+        t = time.perf_counter()
+        rj.suggest_demonstrations(m, post, c, key=jax.random.key(0), num_samples=32, mass_tol=tol)
+        wall = time.perf_counter() - t
+        rows.append(dict(call=name, support=K, wall_s=round(wall, 3), **counter.since(snap)))
+    return rows

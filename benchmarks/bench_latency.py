@@ -11,6 +11,8 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   map of a new size, demonstrations of new lengths, one more demonstration, one more goal, a
   new reward-space size, a map of a new size bucket, and the steady-state call on 32x32 with
   64 vectors and 3 goals;
+- ``queries``: in one warm process, ``suggest_demonstrations`` on supports that shrink (as an
+  active-learning loop's do) and on maps of two new sizes in a bucket;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
   against the Jacobi solver's block size and unrolling;
 - ``sub-batches`` (new tree only): the batched solve of 64 vectors on 16x16 to 64x64 maps
@@ -48,6 +50,7 @@ from _latency_sections import (  # the script's own folder
     child_block,
     child_devices,
     child_options,
+    child_queries,
     child_settings,
     child_sub_batches,
     posterior_call,
@@ -221,7 +224,16 @@ table's title, its columns)."""
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    sections = ["cli", "steps", "blocks", "sub-batches", "options", "settings", "devices"]
+    sections = [
+        "cli",
+        "steps",
+        "queries",
+        "blocks",
+        "sub-batches",
+        "options",
+        "settings",
+        "devices",
+    ]
     p.add_argument("--section", choices=sections, action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
@@ -231,6 +243,7 @@ def main(argv=None) -> int:
     p.add_argument("--child-options", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-settings", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-devices", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-queries", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -252,6 +265,9 @@ def main(argv=None) -> int:
         return 0
     if args.child_devices:
         print(json.dumps(child_devices()))
+        return 0
+    if args.child_queries:
+        print(json.dumps(child_queries()))
         return 0
     sections = args.section or sections
     trees = {"old": old_tree(args.old), "new": NEW}
@@ -283,6 +299,25 @@ def main(argv=None) -> int:
             cols = ["step", "old_s", "old_compiles", "old_compile_s", "new_s", "new_compiles"]
             print(table(rows, cols + ["new_compile_s"]))
             print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if "queries" in sections:
+        print("\nsuggest_demonstrations, warm process, no persistent cache (wall s of each call):")
+        out = {label: run_child(tree, ["--child-queries"])[1] for label, tree in trees.items()}
+        rows = []
+        for old, new in zip(out["old"], out["new"], strict=True):
+            rows.append(
+                dict(
+                    call=new["call"],
+                    support=new["support"],
+                    old_s=old["wall_s"],
+                    old_compiles=old["compiles"],
+                    new_s=new["wall_s"],
+                    new_compiles=new["compiles"],
+                    new_compile_s=new["compile_s"],
+                )
+            )
+        cols = ["call", "support", "old_s", "old_compiles", "new_s", "new_compiles"]
+        print(table(rows, cols + ["new_compile_s"]))
+        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     if "blocks" in sections:
         rows = []
         for block, unroll in [(32, 7), (32, 1), (32, 2), (32, 4), (16, 2), (64, 2), (32, 14)]:

@@ -182,13 +182,44 @@ def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(mon
         counts.append(n[0])
         runs.append((got, run))
     assert counts[1:] == [0, 0], counts
-    monkeypatch.setattr(qr, "bucketed_draw", lambda logpi, T: (logpi, T))  # the old path
+    monkeypatch.setattr(qr, "bucketed_draw", lambda logpi, T, count: (logpi, T))  # unpadded
     truncated = []
     for got, run in runs[:2]:
         for a, b in zip(got, run(), strict=True):
-            for fa, fb in zip(a[:8], b[:8], strict=True):
-                np.testing.assert_array_equal(fa, fb)
+            assert (a.start, a.goal, a.mean_length, a.truncated) == (
+                b.start, b.goal, b.mean_length, b.truncated,
+            )  # fmt: skip
+            for fa, fb in zip(a[2:6], b[2:6], strict=True):  # the sums' rounding may differ
+                np.testing.assert_allclose(fa, fb, rtol=1e-6, atol=1e-9)
             for pa, pb in zip(a.paths, b.paths, strict=True):
                 np.testing.assert_array_equal(pa, pb)
             truncated.append(a.truncated)
     assert max(truncated) > 0 and min(truncated) < 1  # some draws cut at max_steps, some not
+
+
+def test_a_new_support_size_compiles_nothing():
+    """Supports of 4, 9 and 16 vectors (an active-learning loop's shrinking support) share the
+    padded count of :func:`support_count`: after the first, no program compiles; the padding
+    vectors are never drawn."""
+    from compiles import count_compiles
+
+    from rabrl_jax.engine import query_ranking as qr
+    from rabrl_jax.engine.query_ranking import SUPPORT_FLOOR, support_count
+
+    assert support_count(3) == support_count(SUPPORT_FLOOR) == SUPPORT_FLOOR
+    assert support_count(SUPPORT_FLOOR + 1) > SUPPORT_FLOOR
+    rng = np.random.default_rng(4)
+    mdp = rj.GridMDP(np.eye(2)[rng.integers(0, 2, (9, 11))])
+    cand = [((0, 0), (8, 10)), ((8, 0), (0, 10))]
+    counts = []
+    for values in ([-3.0, -2.5, -2.0], [-3.0, -2.0], [-3.0, -2.5, -2.0, -1.5]):
+        space = rj.RewardSpace(values, 2)
+        post = rj.Posterior.from_prior(space, beta=1.0, step_cost=1.0, prior=rj.priors.uniform())
+        with count_compiles() as n:
+            got = suggest_demonstrations(mdp, post, cand, num_samples=6, key=jax.random.key(2))
+        counts.append(n[0])
+        assert all(np.all(np.isfinite(q.gain)) for q in got)
+    assert counts[1:] == [0, 0], counts
+    log_p = np.pad(np.log([0.25, 0.75]), (0, SUPPORT_FLOOR - 2), constant_values=-np.inf)
+    draw = np.asarray(qr._support_draw(jax.random.key(0), jax.numpy.asarray(log_p), 2000))
+    assert draw.max() == 1 and abs(draw.mean() - 0.75) < 4 * math.sqrt(0.75 * 0.25 / 2000)

@@ -17,6 +17,7 @@ goal and all their draws.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import NamedTuple
@@ -27,7 +28,7 @@ import numpy as np
 
 from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
-from rabrl_jax.engine.mdp.grid import device_arrays
+from rabrl_jax.engine.mdp.grid import bucket, device_arrays
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,
     bucketed_draw,
@@ -115,6 +116,25 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
     return out
 
 
+SUPPORT_FLOOR = 32
+"""Support sizes up to this share one padded count (:func:`support_count`)."""
+
+
+def support_count(K: int) -> int:
+    """The padded number of support vectors the query programs run on: ``bucket(K)``, and at
+    least :data:`SUPPORT_FLOOR`, so that the shrinking supports of an active-learning loop
+    (every demonstration changes the support) compile nothing once the first has run. The
+    padding vectors are copies of the last one in the solves and have probability 0 in the
+    draws."""
+    return max(bucket(K), SUPPORT_FLOOR)
+
+
+@functools.partial(jax.jit, static_argnums=(2,))
+def _support_draw(key, log_p, S: int):
+    """``[S]`` support indices drawn from ``log_p [K]`` (``-inf``: never drawn)."""
+    return jax.random.categorical(key, log_p, shape=(S,))
+
+
 def _marginal_entropy(log_prob, digits, K: int):
     """``[..., D]`` normalised marginal entropies from ``log_prob [..., N]`` on the support."""
     p = np.exp(log_prob - logsumexp(log_prob, axis=-1, keepdims=True))
@@ -195,12 +215,13 @@ def suggest_demonstrations(
     for _, g in cand:
         if g not in goals:
             goals.append(g)
+    count = support_count(thetas.shape[0])
+    # padded with impossible vectors, so that the draws are those of the count's program
+    log_p_pad = jnp.asarray(np.pad(log_p, (0, count - log_p.size), constant_values=-np.inf))
     for g in goals:
-        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st)
-        padded, steps = bucketed_draw(logpi, T)  # one sample_paths program per bucket
-        # sampled from once per candidate; the likelihoods' sums over the real vectors only
-        # (a sum's rounding follows the shape of its array)
-        logpi, logpi_ll = jax.device_put([padded, padded[: thetas.shape[0]]])
+        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st, count)
+        padded, steps = bucketed_draw(logpi, T, count)  # one sample_paths program per bucket
+        logpi = jax.device_put(padded)
         if not bool(np.all(np.asarray(conv))):
             warnings.warn(
                 f"soft value iteration did not converge for some weight vectors (goal {g})",
@@ -213,7 +234,7 @@ def suggest_demonstrations(
             if values[0, s[0], s[1]] <= UNREACHABLE:
                 raise ValueError(f"candidate {ci}: the goal {g} cannot be reached from {s}")
             results[ci] = _candidate_query(
-                mdp, logpi, logpi_ll, s, g, jax.random.fold_in(key, ci), log_p, digits,
+                mdp, logpi, s, g, jax.random.fold_in(key, ci), log_p, log_p_pad, digits,
                 space.num_values, h_now, feats, S, T, steps, keep_paths,
             )  # fmt: skip
     order = sorted(range(len(cand)), key=lambda i: -results[i].score)
@@ -300,23 +321,23 @@ def _scored_features(features, epsilon, h_now, D):
 
 
 def _candidate_query(
-    mdp, logpi, logpi_ll, s, g, kq, log_p, digits, num_values, h_now, feats, S, T, steps,
+    mdp, logpi, s, g, kq, log_p, log_p_pad, digits, num_values, h_now, feats, S, T, steps,
     keep_paths,
 ):  # fmt: skip
     """One candidate's Monte Carlo expected information gain (§11.2).
 
-    Draws ``S`` support indices from ``log_p [K]``, one simulated demonstration from
-    ``s`` to ``g`` under each (``logpi``: the policies on the bucketed map and count;
-    ``logpi_ll``: the same on the real count ``K``, for the likelihoods), of at most ``T``
-    moves: drawn over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` on the host,
-    which is the draw over ``T`` steps; and scores the mean entropy drop of the updated
-    marginals.
+    Draws ``S`` support indices from ``log_p [K]`` (``log_p_pad``: the same padded with
+    ``-inf`` to :func:`support_count`), one simulated demonstration from ``s`` to ``g`` under
+    each (``logpi``: the policies on the bucketed map and count) of at most ``T`` moves: drawn
+    over ``steps >= T`` (:func:`bucketed_draw`) and cut to ``T`` (on the host, and by the
+    mask of the likelihoods), which is the draw over ``T`` steps; and scores the mean entropy
+    drop of the updated marginals. Every program here has the shapes of the buckets only.
 
     Returns:
       :class:`Query`.
     """
     k_draw, k_path = jax.random.split(kq)
-    draw = jax.random.categorical(k_draw, jnp.asarray(log_p), shape=(S,))
+    draw = _support_draw(k_draw, log_p_pad, S)
     cells, acts, mask, _ = jax.device_get(
         sample_paths(
             logpi,
@@ -329,10 +350,11 @@ def _candidate_query(
             float(mdp.slip),
         )
     )
+    mask = mask & (np.arange(mask.shape[1]) < T)  # the moves after T are not observed
+    ll = path_log_likelihoods(logpi, *device_arrays(cells, acts, mask))
     cells, acts, mask = cells[:, : T + 1], acts[:, :T], mask[:, :T]
     reached = np.all(cells[:, T] == np.asarray(g), axis=-1)  # the goal absorbs
-    ll = path_log_likelihoods(logpi_ll, *device_arrays(cells, acts, mask))
-    ll = np.asarray(ll, np.float64)  # [K, S]
+    ll = np.asarray(ll, np.float64)[: log_p.size]  # [K, S]
     post = log_p[None, :] + ll.T  # [S, K]
     h_after = _marginal_entropy(post, digits, num_values)  # [S, D]
     gain = h_now - h_after.mean(0)

@@ -79,7 +79,7 @@ def _bucketed_policies(st: SolveSpec, platform: str):
     return jax.jit(fn, compiler_options=dict(compiler_options(platform)) or None)
 
 
-def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
+def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec, count=None):
     """:func:`goal_log_policies` as the batched posterior solves: on the bucketed map
     (:attr:`GridMDP.solve_dynamics`, padding cells unreachable, results cropped), the vectors
     padded to a bucketed count with copies of the last one, the batched solve's XLA options,
@@ -92,13 +92,14 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
       c: the step cost.
       goal: ``(row, col)``.
       st: :meth:`GridMDP.static` of the solve.
+      count: the padded count (``>= K``); ``None``: ``bucket(K)``.
 
     Returns:
       ``(log_pi [K, A, H, W], converged [K], values [K, H, W])`` as host arrays.
     """
     thetas = np.asarray(thetas, mdp.dtype)
     K, (H, W) = thetas.shape[0], mdp.shape
-    padded = thetas[np.minimum(np.arange(bucket(K)), K - 1)]
+    padded = thetas[np.minimum(np.arange(max(K, count or bucket(K))), K - 1)]
     spec, platform = static_spec(mdp.solve_spec(st)), jax.devices()[0].platform
     tol = tol_argument(st, mdp.dtype)
     args = (padded, np.asarray(c, mdp.dtype), tol, np.asarray(goal, np.int32), mdp.solve_dynamics)
@@ -108,9 +109,10 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec):
     return logpi[:K, :, :H, :W], conv[:K], values[:K, :H, :W]
 
 
-def bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
-    """``logpi [K, A, H, W]`` padded to the bucketed count and map sides (``-inf``: no draw
-    uses a padding vector, no path visits a padding cell) and a step count at least ``T``
+def bucketed_draw(logpi: np.ndarray, T: int, count=None) -> tuple[np.ndarray, int]:
+    """``logpi [K, A, H, W]`` padded to the bucketed count (or ``count``) and map sides
+    (``-inf``: no draw uses a padding vector, no path visits a padding cell) and a step count
+    at least ``T``
     that is the same across a bucket (that of the default ``T = 4 (H + W)`` on the bucket's
     sides, or the bucket of a larger ``T``), so that :func:`sample_paths` compiles once per
     bucket. Keys split from one key are the same whatever their count
@@ -118,7 +120,7 @@ def bucketed_draw(logpi: np.ndarray, T: int) -> tuple[np.ndarray, int]:
     ``T`` moves is the one over ``T`` steps; without that flag, ``T`` steps as given."""
     K, A, H, W = logpi.shape
     Hb, Wb = bucket(H), bucket(W)
-    pad = ((0, bucket(K) - K), (0, 0), (0, Hb - H), (0, Wb - W))
+    pad = ((0, max(K, count or bucket(K)) - K), (0, 0), (0, Hb - H), (0, Wb - W))
     padded = np.pad(logpi, pad, constant_values=-np.inf)
     if not jax.config.jax_threefry_partitionable:
         return padded, T
