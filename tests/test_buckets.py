@@ -23,6 +23,7 @@ def test_bucket_sizes():
         b = M.bucket(n)
         assert n <= b <= max(4, 1.5 * n)
     assert [M.demo_count_bucket(m) for m in (1, 2, 4, 5, 9)] == [4, 4, 4, 8, 16]
+    assert [M.demo_length_bucket(n) for n in (2, 13, 64, 65, 100)] == [64, 64, 64, 96, 128]
 
 
 def test_sub_batch_follows_the_buckets():
@@ -166,6 +167,29 @@ def test_posterior_in_a_bucket_compiles_nothing_new():
     assert_same_numbers(posts[0].log_likelihood, want.astype(np.float64), dtype=want.dtype)
 
 
+def test_demonstrations_of_any_length_up_to_the_floor_share_a_program():
+    """Demonstrations of 5, 12 and 20 cells (three length buckets) to one goal share the
+    padded length (at least ``DEMO_LENGTH_FLOOR`` cells): only the first posterior compiles,
+    and each equals the float64 reference's log-likelihood."""
+    import reference as ref
+
+    rng = np.random.default_rng(5)
+    phi = np.eye(2)[rng.integers(0, 2, (20, 20))]
+    mdp = rj.GridMDP(phi)
+    space = rj.RewardSpace([-1.0, 0.0], 2)
+    counts = []
+    for n in (5, 12, 20):
+        demo = rj.Demonstration(np.array([(0, 20 - n + j) for j in range(n)]))
+        with count_compiles() as k:
+            post = rj.discrete_posterior(mdp, [demo], space, beta=0.5, prior=rj.priors.uniform())
+        counts.append(k[0])
+        w = space.weights[1]
+        want = ref.demo_log_likelihood(phi, np.ones((20, 20), bool), w, 0.5, post.step_cost,
+                                       [tuple(c) for c in demo.cells])  # fmt: skip
+        np.testing.assert_allclose(post.log_likelihood[1], want, rtol=1e-5)
+    assert counts[1:] == [0, 0], counts
+
+
 def test_batch_log_likelihood_equals_one_vector_at_a_time():
     """Every (vector, goal) solve under one flat ``vmap`` (what the batched posterior runs)
     against the one-vector kernel vmapped over vectors (the goals vmapped inside): every field,
@@ -265,3 +289,18 @@ def test_simulated_demonstration_on_the_bucket_is_the_unpadded_draw(slip):
             if want is not None:
                 np.testing.assert_array_equal(got, want)
     assert outcomes == {True, False}  # some draws were rejected, some kept
+
+
+@pytest.mark.parametrize("n", [1, 5, 63, 64, 100])
+def test_pairwise_sum_is_the_sum_in_any_batch(n):
+    """The likelihood's sum over steps: the float64 sum within float32 rounding, and the same
+    bits for a row whatever the batch it is computed in."""
+    from rabrl_jax.engine.mdp.likelihood import pairwise_sum
+
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=(81, n)).astype(np.float32)
+    f = jax.jit(jax.vmap(pairwise_sum))
+    got = np.asarray(f(x))
+    np.testing.assert_allclose(got, x.astype(np.float64).sum(-1), rtol=1e-5, atol=1e-5 * n)
+    for rows in (1, 9):
+        np.testing.assert_array_equal(np.asarray(f(x[:rows])), got[:rows])

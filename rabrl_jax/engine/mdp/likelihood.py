@@ -86,12 +86,24 @@ def demo_count_bucket(m: int) -> int:
     return max(4, 1 << (max(int(m), 1) - 1).bit_length())
 
 
+DEMO_LENGTH_FLOOR = 64
+"""Demonstrations of up to this many cells share a padded length (:func:`demo_length_bucket`)."""
+
+
+def demo_length_bucket(n: int) -> int:
+    """Padded length (cells) for demonstrations of at most ``n`` cells: ``bucket(n)``, and at
+    least :data:`DEMO_LENGTH_FLOOR`, so that the demonstrations of an active-learning loop or a
+    planner's session, of all lengths up to the floor, share compiled programs (a padded step
+    costs a few gathers per weight vector, not a sweep)."""
+    return max(bucket(n), DEMO_LENGTH_FLOOR)
+
+
 def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
     """``arrays`` padded to bucketed shapes, so that nearby demonstration sets share compiled
-    programs: the length ``T`` to :func:`~rabrl_jax.engine.mdp.grid.bucket` (steps masked
-    out), the demonstrations to :func:`demo_count_bucket` slots (every step masked out, at the
-    first goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first
-    goal, which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
+    programs: the length ``T`` to :func:`demo_length_bucket` (steps masked out), the
+    demonstrations to :func:`demo_count_bucket` slots (every step masked out, at the first
+    goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first goal,
+    which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
     goals are those of ``arrays``; the rest is to be cropped. ``arrays`` may be host arrays
     (:func:`demo_arrays` with ``on_device=False``); the result is on the device (one
     transfer)."""
@@ -115,7 +127,7 @@ def _pad(arrays: DemoArrays) -> DemoArrays:
     cells, actions, mask, gi, goals = (np.asarray(x) for x in arrays)
     M, T, _ = cells.shape
     G = goals.shape[0]
-    Mb, Tb, Gb = demo_count_bucket(M), bucket(T), bucket(G)
+    Mb, Tb, Gb = demo_count_bucket(M), demo_length_bucket(T), bucket(G)
     if (Mb, Tb, Gb) == (M, T, G):
         if all(isinstance(x, jax.Array) for x in arrays):
             return arrays
@@ -132,6 +144,21 @@ def _pad(arrays: DemoArrays) -> DemoArrays:
     out_goals = np.broadcast_to(goals[0], (Gb, 2)).copy()
     out_goals[:G] = goals
     return DemoArrays(*device_arrays(out_cells, out_actions, out_mask, out_gi, out_goals))
+
+
+def pairwise_sum(x):
+    """``sum(x)`` of a ``[T]`` array in a fixed order: zero-padded to a power of two and halved
+    by element-wise adds. A reduction's order (hence its last bits) may follow the shape of the
+    batch XLA compiles it in; element-wise adds are the same in any batch, so a demonstration's
+    log-likelihood is the same to the last bit in every sub-batch, chunk and reduced space, and
+    for every padded length (trailing zeros only add zeros to the tree's first half)."""
+    n = x.shape[-1]
+    size = 1 << max(n - 1, 0).bit_length()
+    x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, size - n)])
+    while x.shape[-1] > 1:
+        half = x.shape[-1] // 2
+        x = x[..., :half] + x[..., half:]
+    return x[..., 0]
 
 
 def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: SolveSpec, goal=None):
@@ -193,7 +220,7 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
     steps = jnp.sum(mask).astype(values.dtype)
     big = jnp.max(jnp.where(on_path > REACH, jnp.abs(on_path), 0.0))
     rounding = jnp.finfo(values.dtype).eps * steps * big
-    return jnp.where(reach, jnp.sum(terms), -jnp.inf), rounding
+    return jnp.where(reach, pairwise_sum(terms), -jnp.inf), rounding
 
 
 class LikelihoodResult(NamedTuple):
