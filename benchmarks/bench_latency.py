@@ -8,9 +8,10 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   with no cache, an empty persistent compilation cache and a warm one (the old tree through
   JAX's own cache, ``JAX_COMPILATION_CACHE_DIR``, which it did not turn on by itself);
 - ``steps``: in one warm process (no persistent cache), the first posterior on a map, then a
-  map of a new size, demonstrations of new lengths, one more demonstration, one more goal, a
-  new reward-space size, a map of a new size bucket, and the steady-state call on 32x32 with
-  64 vectors and 3 goals;
+  map of a new size, demonstrations of new lengths, one more demonstration, one more goal,
+  shorter demonstrations (a new length bucket before demonstrations of up to 64 cells shared
+  one), a new reward-space size, a map of a new size bucket, and the steady-state call on
+  32x32 with 64 vectors and 3 goals;
 - ``queries``: in one warm process, ``suggest_demonstrations`` on supports that shrink (as an
   active-learning loop's do) and on maps of two new sizes in a bucket;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
@@ -62,6 +63,7 @@ STEPS = [
     ("new demo lengths: 25, 17 cells", 31, (25, 17), 2, 4),
     ("one more demo (3 demos, 2 goals)", 31, (25, 17, 22), 2, 4),
     ("one more goal (3 demos, 3 goals)", 31, (25, 17, 22), 3, 4),
+    ("shorter demos, a new length bucket: 12, 9, 10 cells", 31, (12, 9, 10), 3, 4),
     ("new reward-space size: 27 vectors", 31, (25, 17, 22), 3, 3),
     ("new size bucket: 40x40", 40, (25, 17, 22), 3, 3),
     ("32x32, 64 vectors, 3 goals: first", 32, (25, 17, 22), 3, 4),
