@@ -219,9 +219,10 @@ def test_batch_log_likelihood_equals_one_vector_at_a_time():
 
 
 def test_user_functions_on_a_new_size_in_the_bucket_compile_nothing():
-    """``soft_values``, ``state_visitation`` and ``simulate_demonstration`` on maps of one
-    bucket (16 x 12): the first size compiles, the others compile nothing; the values are
-    those of the in-program solve cropped on the device (the old path)."""
+    """``soft_values``, ``state_visitation``, ``expected_feature_counts`` and
+    ``simulate_demonstration`` on maps of one bucket (16 x 12): the first size compiles, the
+    others compile nothing; the values are those of the in-program solve cropped on the device
+    (the old path), the feature counts those of the cropped visitation."""
     kw = dict(beta=0.5, step_cost=3.0)
     w = [-1.0, 0.5, 0.2]
     counts = []
@@ -230,10 +231,13 @@ def test_user_functions_on_a_new_size_in_the_bucket_compile_nothing():
         mdp = rj.GridMDP(phi, pas)
         with count_compiles() as n:
             v = rj.soft_values(mdp, (8, 8), w, **kw)
-            rj.state_visitation(mdp, demos[0], w, **kw)
+            vis = rj.state_visitation(mdp, demos[0], w, **kw)
+            efc = rj.expected_feature_counts(mdp, demos[0], w, **kw)
             d = rj.simulate_demonstration(mdp, w, (0, 0), (8, 8), key=jax.random.PRNGKey(H), **kw)
         counts.append(n[0])
         assert v.values.shape == (H, W) and d.start == (0, 0) and d.goal == (8, 8)
+        want = np.einsum("hw,hwd->d", np.asarray(vis, np.float64), phi)
+        np.testing.assert_allclose(np.asarray(efc), want, rtol=1e-5)
     assert counts[1:] == [0, 0], counts
     st = mdp.static()
     raw = M.evaluate._values_jit(

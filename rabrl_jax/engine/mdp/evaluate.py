@@ -14,7 +14,7 @@ import numpy as np
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp.forward import forward_visitation, log_policy
-from rabrl_jax.engine.mdp.grid import GridMDP, device_array, goal_masks, reward_map
+from rabrl_jax.engine.mdp.grid import GridMDP, device_array, device_arrays, goal_masks, reward_map
 from rabrl_jax.engine.mdp.likelihood import (
     as_demo_list,
     batch_log_likelihood,
@@ -202,8 +202,7 @@ def expected_feature_counts(
     Returns:
       ``[D]``.
     """
-    d = _visitation(mdp, demo, weights, beta, step_cost, options, "expected_feature_counts")
-    return jnp.einsum("hw,hwd->d", d, mdp.dynamics.features)
+    return _visitation(mdp, demo, weights, beta, step_cost, options, "expected_feature_counts")[1]
 
 
 def state_visitation(
@@ -217,11 +216,12 @@ def state_visitation(
 ) -> jax.Array:
     """Expected state visitation ``D(s)`` ``[H, W]`` from the demonstration's start (goal
     excluded), as in :func:`expected_feature_counts`."""
-    return _visitation(mdp, demo, weights, beta, step_cost, options, "state_visitation")
+    return _visitation(mdp, demo, weights, beta, step_cost, options, "state_visitation")[0]
 
 
-def _visitation(mdp, demo, weights, beta, step_cost, options, name: str) -> jax.Array:
-    """Validate the inputs of one visitation (``weights`` ``[D]``), then compute it."""
+def _visitation(mdp, demo, weights, beta, step_cost, options, name: str):
+    """Validate the inputs of one visitation (``weights`` ``[D]``), then compute it:
+    ``(D [H, W], E[phi] [D])``."""
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
     (demo,) = as_demo_list(demo)
@@ -235,8 +235,9 @@ def _visitation(mdp, demo, weights, beta, step_cost, options, name: str) -> jax.
 
 @functools.partial(jax.jit, static_argnums=(7,))
 def _visitation_jit(w, beta, c, tol, start, goal, dyn, st):
-    """``(D [H, W], solver converged, forward converged, error, max |V| along a shortest
-    path's worth of steps)``."""
+    """``(D [H, W], E[phi] [D], solver converged, forward converged, error, |V(start)|)`` on
+    the bucketed map (the feature counts from the same program: padding cells have neither
+    visitation nor features, so no program per map size)."""
     st = st._replace(tol=tol)
     r = reward_map(dyn.features, beta * w, c)
     gm = goal_masks(goal[None], r.shape)[0]
@@ -244,11 +245,12 @@ def _visitation_jit(w, beta, c, tol, start, goal, dyn, st):
     lp = log_policy(vals.values, r, dyn, st)
     init = jnp.zeros(r.shape, r.dtype).at[start[0], start[1]].set(1.0)
     d, fwd_ok, _ = forward_visitation(lp, init, gm, dyn, st)
-    return d, vals.converged, fwd_ok, vals.error, jnp.abs(vals.values[start[0], start[1]])
+    counts = jnp.einsum("hw,hwd->d", d, dyn.features)
+    return d, counts, vals.converged, fwd_ok, vals.error, jnp.abs(vals.values[start[0], start[1]])
 
 
 def _checked_visitation(mdp, demo, w, beta, c, st, what):
-    d, ok, fwd_ok, err, v_start = jax.device_get(
+    d, counts, ok, fwd_ok, err, v_start = jax.device_get(
         _visitation_jit(
             w,
             jnp.asarray(beta, mdp.dtype),
@@ -271,7 +273,7 @@ def _checked_visitation(mdp, demo, w, beta, c, st, what):
     eps = float(jnp.finfo(mdp.dtype).eps)
     rounding = eps * float(v_start) * math.sqrt(len(demo))
     warn_precision(rounding, 1.0, mdp.dtype, what, stacklevel=4)
-    return device_array(d)
+    return device_arrays(d, counts)
 
 
 def soft_values(
