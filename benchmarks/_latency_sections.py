@@ -404,3 +404,75 @@ def child_queries() -> list[dict]:
         wall = time.perf_counter() - t
         rows.append(dict(call=name, support=K, wall_s=round(wall, 3), **counter.since(snap)))
     return rows
+
+
+PLANNER_MAPS = ((26, (20, 14)), (29, (22, 15)), (31, (25, 17)), (27, (21, 19, 12)), (30, (9, 7)))
+"""The ``planner`` section's maps (one size bucket) and demonstration lengths."""
+
+
+def planner_calls(rj, mdp, dem, post, size):
+    """``(name, thunk)`` for every library call a planner makes on one map."""
+    import jax
+    import numpy as np
+
+    w = np.asarray(post.risk_averse_weights(epsilon=0.01))
+    kw = dict(beta=0.3, step_cost=float(post.step_cost))
+    far = (size - 1, size - 1)
+    cm = rj.costmap(mdp, w)
+    path = rj.plan(cm, (0, 0), far)
+    new = rj.Demonstration(np.array([(size - 1, j) for j in range(size // 2)]))
+    return [
+        ("posterior.update (a demonstration to a new goal)", lambda: post.update(mdp, [new])),
+        ("costmap + plan", lambda: rj.plan(rj.costmap(mdp, w), (0, 0), far)),
+        ("cvar_plan", lambda: rj.cvar_plan(mdp, post, (0, 0), far)),
+        ("cvar_costmap + uncertainty_costmap", lambda: (rj.cvar_costmap(mdp, post, alpha=0.1),
+                                                        rj.uncertainty_costmap(mdp, post))),
+        ("monitor_plan", lambda: rj.monitor_plan(mdp, post, path)),
+        ("log_likelihood", lambda: rj.log_likelihood(mdp, dem, w, **kw)),
+        ("state_visitation", lambda: rj.state_visitation(mdp, dem[0], w, **kw)),
+        ("expected_feature_counts", lambda: rj.expected_feature_counts(mdp, dem[0], w, **kw)),
+        ("soft_values", lambda: rj.soft_values(mdp, (0, 0), w, **kw)),
+        ("simulate_demonstration", lambda: rj.simulate_demonstration(
+            mdp, w, (0, 0), far, key=jax.random.key(0), **kw)),
+        ("suggest_demonstrations", lambda: rj.suggest_demonstrations(
+            mdp, post, [((0, 0), far)], key=jax.random.key(0), num_samples=16)),
+        ("maxent_irl (50 steps)", lambda: rj.maxent_irl(mdp, dem, num_steps=50, **kw)),
+    ]  # fmt: skip
+
+
+def child_planner() -> list[dict]:
+    """A planner's session in one warm process: on each map of :data:`PLANNER_MAPS` (one
+    bucket, demonstrations of 7-25 cells) a posterior and every call of :func:`planner_calls`;
+    per map, the compilations and wall seconds of all the calls."""
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counter = Counter()
+    import numpy as np
+
+    import rabrl_jax as rj
+
+    space = rj.RewardSpace([-2, -1, 0, 1], 3)
+    rows = []
+    for size, lengths in PLANNER_MAPS:
+        phi, demos = problem(size, lengths, 2)
+        mdp = rj.GridMDP(phi)
+        dem = [rj.Demonstration(np.asarray(d)) for d in demos]
+        snap = counter.snapshot()
+        t = time.perf_counter()
+        post = rj.discrete_posterior(mdp, dem, space, beta=0.3, prior=rj.priors.modified_uniform())
+        compiled = []
+        for name, call in planner_calls(rj, mdp, dem, post, size):
+            before = counter.snapshot()
+            call()
+            if counter.since(before)["compiles"]:
+                compiled.append(name)
+        rows.append(
+            dict(
+                map=f"{size}x{size}, demos {lengths}",
+                wall_s=round(time.perf_counter() - t, 3),
+                **counter.since(snap),
+                compiled=", ".join(compiled),
+            )
+        )
+    return rows

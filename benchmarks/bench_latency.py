@@ -12,6 +12,10 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   shorter demonstrations (a new length bucket before demonstrations of up to 64 cells shared
   one), a new reward-space size, a map of a new size bucket, and the steady-state call on
   32x32 with 64 vectors and 3 goals;
+- ``planner``: in one warm process, a planner's session on five maps of one size bucket (a
+  posterior, its update, costmaps, plans, CVaR plans, the monitor, likelihoods, visitations,
+  feature counts, soft values, simulated demonstrations, queries, maxent IRL): per map, the
+  compilations and which calls compiled;
 - ``queries``: in one warm process, ``suggest_demonstrations`` on supports that shrink (as an
   active-learning loop's do) and on maps of two new sizes in a bucket;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
@@ -51,6 +55,7 @@ from _latency_sections import (  # the script's own folder
     child_block,
     child_devices,
     child_options,
+    child_planner,
     child_queries,
     child_settings,
     child_sub_batches,
@@ -229,6 +234,7 @@ def main(argv=None) -> int:
     sections = [
         "cli",
         "steps",
+        "planner",
         "queries",
         "blocks",
         "sub-batches",
@@ -246,6 +252,7 @@ def main(argv=None) -> int:
     p.add_argument("--child-settings", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-devices", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-queries", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--child-planner", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child_steps:
         print(json.dumps(child_steps(args.repeat)))
@@ -270,6 +277,9 @@ def main(argv=None) -> int:
         return 0
     if args.child_queries:
         print(json.dumps(child_queries()))
+        return 0
+    if args.child_planner:
+        print(json.dumps(child_planner()))
         return 0
     sections = args.section or sections
     trees = {"old": old_tree(args.old), "new": NEW}
@@ -301,6 +311,12 @@ def main(argv=None) -> int:
             cols = ["step", "old_s", "old_compiles", "old_compile_s", "new_s", "new_compiles"]
             print(table(rows, cols + ["new_compile_s"]))
             print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    if "planner" in sections:
+        print("\na planner's session, warm process, no persistent cache (all calls on each map):")
+        for label, tree in trees.items():
+            rows = [dict(tree=label, **r) for r in run_child(tree, ["--child-planner"])[1]]
+            print(table(rows, ["tree", "map", "wall_s", "compiles", "compile_s", "compiled"]))
+        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
     if "queries" in sections:
         print("\nsuggest_demonstrations, warm process, no persistent cache (wall s of each call):")
         out = {label: run_child(tree, ["--child-queries"])[1] for label, tree in trees.items()}
