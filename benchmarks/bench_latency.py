@@ -228,60 +228,99 @@ CHILD_TABLES = {
 table's title, its columns)."""
 
 
+PLAIN_CHILDREN = {
+    "--child-sub-batches": child_sub_batches,
+    "--child-options": child_options,
+    "--child-settings": child_settings,
+    "--child-devices": child_devices,
+    "--child-queries": child_queries,
+    "--child-planner": child_planner,
+}
+"""Child flags without arguments and the functions whose rows they print (as JSON)."""
+
+SECTIONS = ["cli", "steps", "planner", "queries", "blocks", *CHILD_TABLES]
+
+
+def load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def old_new_rows(out: dict, key: str, extra: tuple = ()) -> list[dict]:
+    """Rows pairing the old and the new tree's results of one child, call by call."""
+    rows = []
+    for old, new in zip(out["old"], out["new"], strict=True):
+        row = {key: new[key], **{k: new[k] for k in extra}}
+        row.update(old_s=old["wall_s"], old_compiles=old.get("compiles", ""))
+        row.update(old_compile_s=old.get("compile_s", ""), new_s=new["wall_s"])
+        row.update(new_compiles=new.get("compiles", ""), new_compile_s=new.get("compile_s", ""))
+        rows.append(row)
+    return rows
+
+
+def section_steps(trees: dict, repeat: int) -> None:
+    print("\nwarm process, no persistent cache (wall s of each call):")
+    for _ in range(repeat):
+        out = {k: run_child(t, ["--child-steps", "--repeat", "5"])[1] for k, t in trees.items()}
+        cols = ["step", "old_s", "old_compiles", "old_compile_s", "new_s", "new_compiles"]
+        print(table(old_new_rows(out, "step"), cols + ["new_compile_s"]))
+        print("load:", load())
+
+
+def section_planner(trees: dict) -> None:
+    print("\na planner's session, warm process, no persistent cache (all calls on each map):")
+    for label, tree in trees.items():
+        rows = [dict(tree=label, **r) for r in run_child(tree, ["--child-planner"])[1]]
+        print(table(rows, ["tree", "map", "wall_s", "compiles", "compile_s", "compiled"]))
+    print("load:", load())
+
+
+def section_queries(trees: dict) -> None:
+    print("\nsuggest_demonstrations, warm process, no persistent cache (wall s of each call):")
+    out = {label: run_child(tree, ["--child-queries"])[1] for label, tree in trees.items()}
+    cols = ["call", "support", "old_s", "old_compiles", "new_s", "new_compiles", "new_compile_s"]
+    print(table(old_new_rows(out, "call", ("support",)), cols))
+    print("load:", load())
+
+
+def section_blocks() -> None:
+    rows = []
+    for block, unroll in [(32, 7), (32, 1), (32, 2), (32, 4), (16, 2), (64, 2), (32, 14)]:
+        rows.append(run_child(NEW, ["--child-block", str(block), str(unroll)])[1])
+    print("\nJacobi block size / unrolling (new tree; 32x32, 64 vectors, 3 goals):")
+    cols = ["block", "unroll", "compiles", "compile_s", "first_s", "steady_ms", "sweeps"]
+    print(table(rows, cols))
+
+
+def run_as_child(args) -> bool:
+    """Run the child the arguments name, if any, printing its JSON; whether one ran."""
+    if args.child_steps:
+        print(json.dumps(child_steps(args.repeat)))
+    elif args.child_block:
+        print(json.dumps(child_block(*args.child_block)))
+    elif args.child_cli:
+        print(json.dumps(child_cli(args.child_cli)))
+    else:
+        flag = next((f for f in PLAIN_CHILDREN if getattr(args, f[2:].replace("-", "_"))), None)
+        if flag is None:
+            return False
+        print(json.dumps(PLAIN_CHILDREN[flag]()))
+    return True
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", default="4fb0e27", help="git ref of the old code (4fb0e27)")
-    sections = [
-        "cli",
-        "steps",
-        "planner",
-        "queries",
-        "blocks",
-        "sub-batches",
-        "options",
-        "settings",
-        "devices",
-    ]
-    p.add_argument("--section", choices=sections, action="append")
+    p.add_argument("--section", choices=SECTIONS, action="append")
     p.add_argument("--repeat", type=int, default=1, help="runs of each section (1)")
     p.add_argument("--child-steps", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--child-block", nargs=2, type=int, help=argparse.SUPPRESS)
     p.add_argument("--child-cli", help=argparse.SUPPRESS)
-    p.add_argument("--child-sub-batches", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--child-options", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--child-settings", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--child-devices", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--child-queries", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--child-planner", action="store_true", help=argparse.SUPPRESS)
+    for flag in PLAIN_CHILDREN:
+        p.add_argument(flag, action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.child_steps:
-        print(json.dumps(child_steps(args.repeat)))
+    if run_as_child(args):
         return 0
-    if args.child_block:
-        print(json.dumps(child_block(*args.child_block)))
-        return 0
-    if args.child_cli:
-        print(json.dumps(child_cli(args.child_cli)))
-        return 0
-    if args.child_sub_batches:
-        print(json.dumps(child_sub_batches()))
-        return 0
-    if args.child_options:
-        print(json.dumps(child_options()))
-        return 0
-    if args.child_settings:
-        print(json.dumps(child_settings()))
-        return 0
-    if args.child_devices:
-        print(json.dumps(child_devices()))
-        return 0
-    if args.child_queries:
-        print(json.dumps(child_queries()))
-        return 0
-    if args.child_planner:
-        print(json.dumps(child_planner()))
-        return 0
-    sections = args.section or sections
+    sections = args.section or SECTIONS
     trees = {"old": old_tree(args.old), "new": NEW}
     print("machine:", machine())
     print("old:", args.old, trees["old"], "| new:", NEW)
@@ -290,66 +329,19 @@ def main(argv=None) -> int:
         print("\n`rabrl fit village-small`, fresh process (wall s of the whole process):")
         print(table(rows, ["tree", "run", "wall_s", "compiles", "compile_s", "cache_hits"]))
     if "steps" in sections:
-        print("\nwarm process, no persistent cache (wall s of each call):")
-        for _ in range(args.repeat):
-            out = {}
-            for label, tree in trees.items():
-                out[label] = run_child(tree, ["--child-steps", "--repeat", "5"])[1]
-            rows = []
-            for old, new in zip(out["old"], out["new"], strict=True):
-                rows.append(
-                    dict(
-                        step=new["step"],
-                        old_s=old["wall_s"],
-                        old_compiles=old.get("compiles", ""),
-                        old_compile_s=old.get("compile_s", ""),
-                        new_s=new["wall_s"],
-                        new_compiles=new.get("compiles", ""),
-                        new_compile_s=new.get("compile_s", ""),
-                    )
-                )
-            cols = ["step", "old_s", "old_compiles", "old_compile_s", "new_s", "new_compiles"]
-            print(table(rows, cols + ["new_compile_s"]))
-            print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+        section_steps(trees, args.repeat)
     if "planner" in sections:
-        print("\na planner's session, warm process, no persistent cache (all calls on each map):")
-        for label, tree in trees.items():
-            rows = [dict(tree=label, **r) for r in run_child(tree, ["--child-planner"])[1]]
-            print(table(rows, ["tree", "map", "wall_s", "compiles", "compile_s", "compiled"]))
-        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+        section_planner(trees)
     if "queries" in sections:
-        print("\nsuggest_demonstrations, warm process, no persistent cache (wall s of each call):")
-        out = {label: run_child(tree, ["--child-queries"])[1] for label, tree in trees.items()}
-        rows = []
-        for old, new in zip(out["old"], out["new"], strict=True):
-            rows.append(
-                dict(
-                    call=new["call"],
-                    support=new["support"],
-                    old_s=old["wall_s"],
-                    old_compiles=old["compiles"],
-                    new_s=new["wall_s"],
-                    new_compiles=new["compiles"],
-                    new_compile_s=new["compile_s"],
-                )
-            )
-        cols = ["call", "support", "old_s", "old_compiles", "new_s", "new_compiles"]
-        print(table(rows, cols + ["new_compile_s"]))
-        print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+        section_queries(trees)
     if "blocks" in sections:
-        rows = []
-        for block, unroll in [(32, 7), (32, 1), (32, 2), (32, 4), (16, 2), (64, 2), (32, 14)]:
-            rows.append(run_child(NEW, ["--child-block", str(block), str(unroll)])[1])
-        print("\nJacobi block size / unrolling (new tree; 32x32, 64 vectors, 3 goals):")
-        cols = ["block", "unroll", "compiles", "compile_s", "first_s", "steady_ms", "sweeps"]
-        print(table(rows, cols))
+        section_blocks()
     for name, (flag, title, cols) in CHILD_TABLES.items():
         if name in sections:
-            rows = run_child(NEW, [flag])[1]
             print(f"\n{title}:")
-            print(table(rows, cols))
-            print("load:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
-    print("\nload at the end:", " ".join(f"{x:.1f}" for x in os.getloadavg()))
+            print(table(run_child(NEW, [flag])[1], cols))
+            print("load:", load())
+    print("\nload at the end:", load())
     return 0
 
 
