@@ -22,7 +22,7 @@ def test_bucket_sizes():
     for n in range(1, 300):
         b = M.bucket(n)
         assert n <= b <= max(4, 1.5 * n)
-    assert [M.demo_count_bucket(m) for m in (1, 2, 4, 5, 9)] == [4, 4, 4, 8, 16]
+    assert [M.demo_count_bucket(m) for m in (1, 2, 4, 5, 9)] == [8, 8, 8, 8, 16]
     assert [M.demo_length_bucket(n) for n in (2, 13, 64, 65, 100)] == [64, 64, 64, 96, 128]
 
 

@@ -199,8 +199,8 @@ def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(mon
 
 def test_a_new_support_size_compiles_nothing():
     """Supports of 4, 9 and 16 vectors (an active-learning loop's shrinking support) share the
-    padded count of :func:`support_count`: after the first, no program compiles; the padding
-    vectors are never drawn."""
+    padded count of :func:`support_count`: after the first, no program compiles; supports of
+    36 and 64 vectors share the next count; the padding vectors are never drawn."""
     from compiles import count_compiles
 
     from rabrl_jax.engine import query_ranking as qr
@@ -212,14 +212,18 @@ def test_a_new_support_size_compiles_nothing():
     mdp = rj.GridMDP(np.eye(2)[rng.integers(0, 2, (9, 11))])
     cand = [((0, 0), (8, 10)), ((8, 0), (0, 10))]
     counts = []
-    for values in ([-3.0, -2.5, -2.0], [-3.0, -2.0], [-3.0, -2.5, -2.0, -1.5]):
+    sizes = [[-3.0, -2.5, -2.0], [-3.0, -2.0], [-3.0, -2.5, -2.0, -1.5]]  # 9, 4, 16 vectors
+    sizes += [list(np.linspace(-3.0, -1.5, 6)), list(np.linspace(-3.0, -1.5, 8))]  # 36, 64
+    for values in sizes:
         space = rj.RewardSpace(values, 2)
         post = rj.Posterior.from_prior(space, beta=1.0, step_cost=1.0, prior=rj.priors.uniform())
         with count_compiles() as n:
             got = suggest_demonstrations(mdp, post, cand, num_samples=6, key=jax.random.key(2))
         counts.append(n[0])
         assert all(np.all(np.isfinite(q.gain)) for q in got)
-    assert counts[1:] == [0, 0], counts
+    # beyond the floor: the policies' program again in slices, the draws' programs once for 64
+    assert counts[1:3] == [0, 0] and counts[4] == 0, counts
+    assert support_count(36) == support_count(64) == 64
     log_p = np.pad(np.log([0.25, 0.75]), (0, SUPPORT_FLOOR - 2), constant_values=-np.inf)
     draw = np.asarray(qr._support_draw(jax.random.key(0), jax.numpy.asarray(log_p), 2000))
     assert draw.max() == 1 and abs(draw.mean() - 0.75) < 4 * math.sqrt(0.75 * 0.25 / 2000)

@@ -28,7 +28,7 @@ import numpy as np
 
 from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
-from rabrl_jax.engine.mdp.grid import bucket, device_arrays
+from rabrl_jax.engine.mdp.grid import device_arrays
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,
     bucketed_draw,
@@ -117,16 +117,17 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
 
 
 SUPPORT_FLOOR = 32
-"""Support sizes up to this share one padded count (:func:`support_count`)."""
+"""Support vectors solved per call, and the smallest padded support (:func:`support_count`)."""
 
 
 def support_count(K: int) -> int:
-    """The padded number of support vectors the query programs run on: ``bucket(K)``, and at
-    least :data:`SUPPORT_FLOOR`, so that the shrinking supports of an active-learning loop
-    (every demonstration changes the support) compile nothing once the first has run. The
-    padding vectors are copies of the last one in the solves and have probability 0 in the
-    draws."""
-    return max(bucket(K), SUPPORT_FLOOR)
+    """The padded number of support vectors the query's draws and likelihoods run on: a power
+    of two, at least :data:`SUPPORT_FLOOR`. The policies are solved in slices of
+    :data:`SUPPORT_FLOOR` vectors (copies of the last vector fill the last slice), so that
+    their program serves every support size; the padding rows have probability 0 in the
+    draws. An active-learning loop's supports (every demonstration changes the support)
+    compile the draws' programs again only when they cross a power of two above the floor."""
+    return max(1 << (max(int(K), 1) - 1).bit_length(), SUPPORT_FLOOR)
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
@@ -219,7 +220,7 @@ def suggest_demonstrations(
     # padded with impossible vectors, so that the draws are those of the count's program
     log_p_pad = jnp.asarray(np.pad(log_p, (0, count - log_p.size), constant_values=-np.inf))
     for g in goals:
-        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st, count)
+        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st, SUPPORT_FLOOR)
         padded, steps = bucketed_draw(logpi, T, count)  # one sample_paths program per bucket
         logpi = jax.device_put(padded)
         if not bool(np.all(np.asarray(conv))):

@@ -81,9 +81,10 @@ def demo_arrays(mdp: GridMDP, demos, *, on_device: bool = True) -> DemoArrays:
 
 
 def demo_count_bucket(m: int) -> int:
-    """Demonstration slots for ``m`` demonstrations: a power of two, at least 4 (a padded slot
-    costs a few gathers, not a solve)."""
-    return max(4, 1 << (max(int(m), 1) - 1).bit_length())
+    """Demonstration slots for ``m`` demonstrations: a power of two, at least 8 (a padded slot
+    costs a few gathers, not a solve: the steady 32x32 posterior took the same time with 4
+    and 8 slots), so that an active-learning loop's first eight demonstrations share one."""
+    return max(8, 1 << (max(int(m), 1) - 1).bit_length())
 
 
 DEMO_LENGTH_FLOOR = 64

@@ -79,12 +79,13 @@ def _bucketed_policies(st: SolveSpec, platform: str):
     return jax.jit(fn, compiler_options=dict(compiler_options(platform)) or None)
 
 
-def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec, count=None):
+def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec, slices=None):
     """:func:`goal_log_policies` as the batched posterior solves: on the bucketed map
     (:attr:`GridMDP.solve_dynamics`, padding cells unreachable, results cropped), the vectors
-    padded to a bucketed count with copies of the last one, the batched solve's XLA options,
-    and with the compilation cache on its program read from disk
-    (:mod:`rabrl_jax.engine.programs`): a new support size or map size inside a bucket
+    padded with copies of the last one to a bucketed count, or solved in slices of ``slices``
+    vectors (one program for every count), the batched solve's XLA options, and with the
+    compilation cache on its program read from disk (:mod:`rabrl_jax.engine.programs`): a new
+    support size (inside a bucket, or any with ``slices``) or map size inside a bucket
     compiles nothing.
 
     Args:
@@ -92,20 +93,24 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec, count
       c: the step cost.
       goal: ``(row, col)``.
       st: :meth:`GridMDP.static` of the solve.
-      count: the padded count (``>= K``); ``None``: ``bucket(K)``.
+      slices: vectors per call, or ``None``: one call on ``bucket(K)`` vectors.
 
     Returns:
       ``(log_pi [K, A, H, W], converged [K], values [K, H, W])`` as host arrays.
     """
     thetas = np.asarray(thetas, mdp.dtype)
     K, (H, W) = thetas.shape[0], mdp.shape
-    padded = thetas[np.minimum(np.arange(max(K, count or bucket(K))), K - 1)]
+    n = -(-K // slices) * slices if slices else bucket(K)
+    padded = thetas[np.minimum(np.arange(n), K - 1)]
     spec, platform = static_spec(mdp.solve_spec(st)), jax.devices()[0].platform
-    tol = tol_argument(st, mdp.dtype)
-    args = (padded, np.asarray(c, mdp.dtype), tol, np.asarray(goal, np.int32), mdp.solve_dynamics)
+    rest = (np.asarray(c, mdp.dtype), tol_argument(st, mdp.dtype), np.asarray(goal, np.int32))
     name = f"rabrl_jax.engine.mdp.simulate.goal_log_policies({spec!r}, {platform!r})"
-    out = programs.cached_call(_bucketed_policies(spec, platform), name, *args)
-    logpi, conv, values = jax.device_get(out)
+    fn, step = _bucketed_policies(spec, platform), slices or n
+    outs = [  # dispatched asynchronously, fetched together
+        programs.cached_call(fn, name, padded[i : i + step], *rest, mdp.solve_dynamics)
+        for i in range(0, n, step)
+    ]
+    logpi, conv, values = (np.concatenate(x) for x in zip(*jax.device_get(outs), strict=True))
     return logpi[:K, :, :H, :W], conv[:K], values[:K, :H, :W]
 
 
