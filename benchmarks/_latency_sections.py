@@ -476,3 +476,41 @@ def child_planner() -> list[dict]:
             )
         )
     return rows
+
+
+def child_loop(iterations: int = 6) -> list[dict]:
+    """An active-learning loop in one warm process (28x30 map, 64 vectors): each iteration
+    fits the posterior, ranks the default candidates (:func:`rabrl_jax.suggest_demonstrations`,
+    32 samples) and adds the best query's simulated demonstration; per iteration, the
+    compilations and seconds of the posterior and of the query."""
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counter = Counter()
+    import jax
+    import numpy as np
+
+    import rabrl_jax as rj
+
+    rng = np.random.default_rng(3)
+    mdp = rj.GridMDP(np.eye(3)[rng.integers(0, 3, (28, 30))])
+    space = rj.RewardSpace([-2, -1, 0, 1], 3)
+    w, kw = np.array([-1.0, 1.0, -2.0]), dict(beta=0.3)
+    kw["step_cost"] = rj.default_step_cost(mdp, space, 0.3)
+    demos = [rj.simulate_demonstration(mdp, w, (0, 0), (27, 29), key=jax.random.key(0), **kw)]
+    rows = []
+    for it in range(iterations):
+        row = dict(iteration=it, demos=len(demos), goals=len({d.goal for d in demos}))
+        snap, t = counter.snapshot(), time.perf_counter()
+        post = rj.discrete_posterior(mdp, demos, space, **kw)
+        since = counter.since(snap)
+        row.update(post_s=round(time.perf_counter() - t, 3), post_compiles=since["compiles"])
+        snap, t = counter.snapshot(), time.perf_counter()
+        q = rj.suggest_demonstrations(mdp, post, key=jax.random.key(it), num_samples=32)[0]
+        since = counter.since(snap)
+        row.update(support=int(post.support().index.size))
+        row.update(query_s=round(time.perf_counter() - t, 3), query_compiles=since["compiles"])
+        key = jax.random.key(100 + it)
+        demos.append(rj.simulate_demonstration(mdp, w, q.start, q.goal, key=key, **kw))
+        rows.append(row)
+    return rows

@@ -16,6 +16,9 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
   posterior, its update, costmaps, plans, CVaR plans, the monitor, likelihoods, visitations,
   feature counts, soft values, simulated demonstrations, queries, maxent IRL): per map, the
   compilations and which calls compiled;
+- ``loop``: an active-learning loop in one warm process (posterior, queries, the best query's
+  simulated demonstration added), per iteration the compilations of the posterior and the
+  queries;
 - ``queries``: in one warm process, ``suggest_demonstrations`` on supports that shrink (as an
   active-learning loop's do) and on maps of two new sizes in a bucket;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
@@ -54,6 +57,7 @@ from _latency_sections import (  # the script's own folder
     Counter,
     child_block,
     child_devices,
+    child_loop,
     child_options,
     child_planner,
     child_queries,
@@ -235,10 +239,11 @@ PLAIN_CHILDREN = {
     "--child-devices": child_devices,
     "--child-queries": child_queries,
     "--child-planner": child_planner,
+    "--child-loop": child_loop,
 }
 """Child flags without arguments and the functions whose rows they print (as JSON)."""
 
-SECTIONS = ["cli", "steps", "planner", "queries", "blocks", *CHILD_TABLES]
+SECTIONS = ["cli", "steps", "planner", "queries", "loop", "blocks", *CHILD_TABLES]
 
 
 def load() -> str:
@@ -279,6 +284,16 @@ def section_queries(trees: dict) -> None:
     out = {label: run_child(tree, ["--child-queries"])[1] for label, tree in trees.items()}
     cols = ["call", "support", "old_s", "old_compiles", "new_s", "new_compiles", "new_compile_s"]
     print(table(old_new_rows(out, "call", ("support",)), cols))
+    print("load:", load())
+
+
+def section_loop(trees: dict) -> None:
+    print("\nan active-learning loop, warm process, no persistent cache (wall s, compiles):")
+    cols = ["tree", "iteration", "demos", "goals", "support", "post_s", "post_compiles"]
+    cols += ["query_s", "query_compiles"]
+    for label, tree in trees.items():
+        rows = [dict(tree=label, **r) for r in run_child(tree, ["--child-loop"])[1]]
+        print(table(rows, cols))
     print("load:", load())
 
 
@@ -334,6 +349,8 @@ def main(argv=None) -> int:
         section_planner(trees)
     if "queries" in sections:
         section_queries(trees)
+    if "loop" in sections:
+        section_loop(trees)
     if "blocks" in sections:
         section_blocks()
     for name, (flag, title, cols) in CHILD_TABLES.items():
