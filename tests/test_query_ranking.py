@@ -204,10 +204,14 @@ def test_a_new_support_size_compiles_nothing():
     from compiles import count_compiles
 
     from rabrl_jax.engine import query_ranking as qr
-    from rabrl_jax.engine.query_ranking import SUPPORT_FLOOR, support_count
+    from rabrl_jax.engine.query_ranking import SUPPORT_FLOOR, policy_slice, support_count
 
     assert support_count(3) == support_count(SUPPORT_FLOOR) == SUPPORT_FLOOR
     assert support_count(SUPPORT_FLOOR + 1) > SUPPORT_FLOOR
+    # policy slices: the floor up to 32x32, a slice of about the same work on larger maps
+    sides = [(9, 11), (32, 32), (40, 40), (64, 64), (50, 88)]
+    got = [policy_slice(rj.GridMDP(np.zeros((h, w, 2)))) for h, w in sides]
+    assert got == [SUPPORT_FLOOR, SUPPORT_FLOOR, 8, 8, 4]
     rng = np.random.default_rng(4)
     mdp = rj.GridMDP(np.eye(2)[rng.integers(0, 2, (9, 11))])
     cand = [((0, 0), (8, 10)), ((8, 0), (0, 10))]
@@ -227,3 +231,18 @@ def test_a_new_support_size_compiles_nothing():
     log_p = np.pad(np.log([0.25, 0.75]), (0, SUPPORT_FLOOR - 2), constant_values=-np.inf)
     draw = np.asarray(qr._support_draw(jax.random.key(0), jax.numpy.asarray(log_p), 2000))
     assert draw.max() == 1 and abs(draw.mean() - 0.75) < 4 * math.sqrt(0.75 * 0.25 / 2000)
+
+
+def test_policies_in_slices_are_the_policies_in_one_call():
+    """The query's policies solved in slices of 4 or 32 vectors equal one call on all of them
+    (bit for bit: every vector's solve is its own under the vmap)."""
+    from rabrl_jax.engine.mdp import simulate as S
+
+    rng = np.random.default_rng(4)
+    mdp = rj.GridMDP(np.eye(2)[rng.integers(0, 2, (9, 11))])
+    thetas = rj.RewardSpace(list(np.linspace(-3.0, -1.5, 6)), 2).weights  # 36 vectors
+    whole = S.goal_policies_on_buckets(mdp, thetas, 1.0, (8, 10), mdp.static())
+    for size in (4, 32):
+        sliced = S.goal_policies_on_buckets(mdp, thetas, 1.0, (8, 10), mdp.static(), size)
+        for a, b in zip(sliced, whole, strict=True):
+            np.testing.assert_array_equal(a, b)

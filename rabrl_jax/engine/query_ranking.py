@@ -123,11 +123,21 @@ SUPPORT_FLOOR = 32
 def support_count(K: int) -> int:
     """The padded number of support vectors the query's draws and likelihoods run on: a power
     of two, at least :data:`SUPPORT_FLOOR`. The policies are solved in slices of
-    :data:`SUPPORT_FLOOR` vectors (copies of the last vector fill the last slice), so that
+    :func:`policy_slice` vectors (copies of the last vector fill the last slice), so that
     their program serves every support size; the padding rows have probability 0 in the
     draws. An active-learning loop's supports (every demonstration changes the support)
     compile the draws' programs again only when they cross a power of two above the floor."""
     return max(1 << (max(int(K), 1) - 1).bit_length(), SUPPORT_FLOOR)
+
+
+def policy_slice(mdp: GridMDP) -> int:
+    """Support vectors per policy solve: :data:`SUPPORT_FLOOR` on maps up to 32x32 (their
+    bucket), fewer on larger maps (a power of two, at least 4) so that a slice's work stays
+    about that of 32 vectors on 32x32 (a small support on a large map then solves few padding
+    copies), the same for every support size on a map's bucket."""
+    Hb, Wb = mdp.bucket_shape
+    fits = SUPPORT_FLOOR * 32 * 32 // (Hb * Wb)
+    return max(4, min(SUPPORT_FLOOR, 1 << max(fits, 1).bit_length() - 1))
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
@@ -220,7 +230,7 @@ def suggest_demonstrations(
     # padded with impossible vectors, so that the draws are those of the count's program
     log_p_pad = jnp.asarray(np.pad(log_p, (0, count - log_p.size), constant_values=-np.inf))
     for g in goals:
-        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st, SUPPORT_FLOOR)
+        logpi, conv, values = goal_policies_on_buckets(mdp, thetas, c, g, st, policy_slice(mdp))
         padded, steps = bucketed_draw(logpi, T, count)  # one sample_paths program per bucket
         logpi = jax.device_put(padded)
         if not bool(np.all(np.asarray(conv))):
