@@ -167,7 +167,7 @@ def test_a_new_map_size_in_the_bucket_compiles_nothing_and_keeps_the_numbers(mon
 
     from rabrl_jax.engine import query_ranking as qr
 
-    space = rj.RewardSpace([-3.0, -2.5, -2.0], 2)  # 9 vectors, padded to 12 for the draws
+    space = rj.RewardSpace([-3.0, -2.5, -2.0], 2)  # 9 vectors, padded to 32 for the draws
     counts, runs = [], []
     for H, W in [(13, 10), (14, 11), (15, 9)]:
         rng = np.random.default_rng(H)

@@ -28,7 +28,7 @@ import numpy as np
 
 from rabrl_jax.engine.logsum import logsumexp
 from rabrl_jax.engine.mdp import GridMDP
-from rabrl_jax.engine.mdp.grid import device_arrays
+from rabrl_jax.engine.mdp.grid import device_array
 from rabrl_jax.engine.mdp.simulate import (
     UNREACHABLE,
     bucketed_draw,
@@ -117,7 +117,8 @@ def candidate_grid(mdp: GridMDP, *, points: int = 3, min_distance: float | None 
 
 
 SUPPORT_FLOOR = 32
-"""Support vectors solved per call, and the smallest padded support (:func:`support_count`)."""
+"""The smallest padded support (:func:`support_count`), and the policy slice on maps up to
+32x32 (:func:`policy_slice`)."""
 
 
 def support_count(K: int) -> int:
@@ -349,21 +350,20 @@ def _candidate_query(
     """
     k_draw, k_path = jax.random.split(kq)
     draw = _support_draw(k_draw, log_p_pad, S)
-    cells, acts, mask, _ = jax.device_get(
-        sample_paths(
-            logpi,
-            draw,
-            jnp.asarray(s, jnp.int32),
-            jnp.asarray(g, jnp.int32),
-            jax.random.split(k_path, S),
-            jnp.asarray(np.array(mdp.offsets, np.int32)),
-            steps,
-            float(mdp.slip),
-        )
+    cells, acts, mask, _ = sample_paths(
+        logpi,
+        draw,
+        jnp.asarray(s, jnp.int32),
+        jnp.asarray(g, jnp.int32),
+        jax.random.split(k_path, S),
+        jnp.asarray(np.array(mdp.offsets, np.int32)),
+        steps,
+        float(mdp.slip),
     )
-    mask = mask & (np.arange(mask.shape[1]) < T)  # the moves after T are not observed
-    ll = path_log_likelihoods(logpi, *device_arrays(cells, acts, mask))
-    cells, acts, mask = cells[:, : T + 1], acts[:, :T], mask[:, :T]
+    # the moves after T are not observed (masked in the program, on the draws' device arrays)
+    ll = path_log_likelihoods(logpi, cells, acts, mask, device_array(np.int32(T)))
+    cells, mask, ll = jax.device_get((cells, mask, ll))
+    cells, mask = cells[:, : T + 1], mask[:, :T]
     reached = np.all(cells[:, T] == np.asarray(g), axis=-1)  # the goal absorbs
     ll = np.asarray(ll, np.float64)[: log_p.size]  # [K, S]
     post = log_p[None, :] + ll.T  # [S, K]

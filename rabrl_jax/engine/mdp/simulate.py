@@ -117,10 +117,9 @@ def goal_policies_on_buckets(mdp: GridMDP, thetas, c, goal, st: SolveSpec, slice
 def bucketed_draw(logpi: np.ndarray, T: int, count=None) -> tuple[np.ndarray, int]:
     """``logpi [K, A, H, W]`` padded to the bucketed count (or ``count``) and map sides
     (``-inf``: no draw uses a padding vector, no path visits a padding cell) and a step count
-    at least ``T``
-    that is the same across a bucket (that of the default ``T = 4 (H + W)`` on the bucket's
-    sides, or the bucket of a larger ``T``), so that :func:`sample_paths` compiles once per
-    bucket. Keys split from one key are the same whatever their count
+    at least ``T`` that is the same across a bucket (that of the default ``T = 4 (H + W)`` on
+    the bucket's sides, or the bucket of a larger ``T``), so that :func:`sample_paths`
+    compiles once per bucket. Keys split from one key are the same whatever their count
     (``jax_threefry_partitionable``), so a draw over more steps that reaches the goal within
     ``T`` moves is the one over ``T`` steps; without that flag, ``T`` steps as given."""
     K, A, H, W = logpi.shape
@@ -174,16 +173,19 @@ def sample_paths(logpi, draw, start, goal, keys, offsets, max_steps: int, slip: 
 
 
 @jax.jit
-def path_log_likelihoods(logpi, cells, actions, mask):
-    """``[K, S]``: ``sum_t log pi_k(a_t | s_t)`` of every simulated path under every vector.
+def path_log_likelihoods(logpi, cells, actions, mask, max_steps):
+    """``[K, S]``: ``sum_t log pi_k(a_t | s_t)`` over the first ``max_steps`` moves of every
+    simulated path under every vector.
 
     Args:
       logpi: ``[K, A, H, W]``.
       cells: ``[S, T+1, 2]``, actions ``[S, T]``, mask ``[S, T]`` (of :func:`sample_paths`).
+      max_steps: int scalar, the moves observed (an argument: one program for every value).
     """
     rows, cols = cells[:, :-1, 0], cells[:, :-1, 1]  # [S, T]
     terms = logpi[:, actions, rows, cols]  # [K, S, T]
-    return jnp.sum(jnp.where(mask[None], terms, 0.0), axis=-1)
+    seen = mask & (jnp.arange(mask.shape[1]) < max_steps)
+    return jnp.sum(jnp.where(seen[None], terms, 0.0), axis=-1)
 
 
 def simulate_demonstration(
