@@ -139,8 +139,9 @@ def score(phi: np.ndarray, channels: list[str], resolution: float, origin, world
     }  # fmt: skip
 
 
-def run_drive(spec: pd.DriveSpec, folder: Path, config) -> dict:
-    """Write, run and score one drive."""
+def run_drive(spec: pd.DriveSpec, folder: Path, config, keep: bool = False) -> dict:
+    """Write, run and score one drive; with ``keep``, also the run's ``result``
+    (:class:`BagResult`, its ``stages`` the intermediates) and the drive's ``world``."""
     from rabrl_jax.experiments.pipeline.bag import run_bag
 
     t0 = time.perf_counter()
@@ -164,6 +165,8 @@ def run_drive(spec: pd.DriveSpec, folder: Path, config) -> dict:
         run_s=t2 - t1,
         ms_per_frame=1000 * (t2 - t1) / max(res.frames, 1),
     )
+    if keep:
+        out.update(result=res, world=world)
     return out
 
 

@@ -92,48 +92,63 @@ def bp_ground(rays) -> np.ndarray:
 def run_captured(
     spec: pd.DriveSpec, folder: Path, cfg, split: float | None = None, far_evidence: bool = True
 ) -> dict:
-    """Write ``spec``'s bag and run the bag path's stages as :func:`run_bag` does, keeping
-    what it does not return (the model, the label shares, the evidence, the refinement).
-    With ``split`` (metres) every label is cut in two by range (:func:`split_pass`); with
+    """Write ``spec``'s bag and run it as the bench does (:func:`bpd.run_drive`, so the
+    score is the bench's row), keeping the pipeline's intermediates (``BagResult.stages``:
+    the model, the label shares, the evidence, the refinement). With ``split`` (metres)
+    the bag path's second pass is replaced by :func:`split_pass` (every label cut in two by
+    range) and the pipeline's own map stages run on its counts; with
     ``far_evidence=False`` the far halves get no evidence (the refinement's steps for weak
     labels then decide them)."""
+    if split is None:
+        out = bpd.run_drive(spec, folder, cfg, keep=True)
+        st, world = out["result"].stages, out["world"]
+        ref, shares, evidence, channels = st.refinement, st.shares, st.evidence, out["channels"]
+    else:
+        st, world, ref, shares, evidence, channels, out = _split_run(
+            spec, folder, cfg, split, far_evidence
+        )
+    fp = st.first
+    out.update(
+        src=st.source, model=fp.model, times=fp.times, poses=fp.poses, grid=st.grid,
+        rays=st.rays, shares=shares, evidence=evidence, ref=ref, names=list(st.plan.terrains),
+        plan=st.plan, world=world, channels=channels,
+    )  # fmt: skip
+    return out
+
+
+def _split_run(spec: pd.DriveSpec, folder: Path, cfg, split: float, far_evidence: bool):
+    """The bag path with :func:`split_pass` for its second pass (an experiment)."""
     from types import SimpleNamespace
 
+    from perception.evidence import label_shares
     from rabrl_jax.experiments.pipeline import bag as bp
+    from rabrl_jax.experiments.pipeline import bag_map as bm
     from rabrl_jax.experiments.pipeline.plan_file import load_bag_plan
-    from rabrl_jax.experiments.pipeline.stages import refine_all, reward_basis
+    from rabrl_jax.experiments.pipeline.stages import reward_basis
 
     bag, cam_yaml, terr, world = bpd.write_drive(spec, folder)
     plan = load_bag_plan(terr)
     opts = bp.BagOptions()
     src, camera, fp = bp.read_stream(bag, cam_yaml, opts, cfg, lambda _: None, plan.max_range)
     grid = plan.grid or bp.bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
-    rays = bp.ground_rays(camera, max_range=plan.max_range)
-    n = len(fp.times)
-    model = fp.model
-    if split is None:
-        counts, _, _, above = bp.second_pass(src, opts, model, rays, grid, {0}, n)
-    else:
-        counts, above = split_pass(src, opts, model, rays, grid, split, n)
-        model = SimpleNamespace(
-            features=np.concatenate([model.features, model.features]), extractor=model.extractor
-        )
-    shares = bp.label_shares(counts)
-    evidence = bp._demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    if split is not None and not far_evidence:
+    rays = bm.ground_rays(camera, max_range=plan.max_range)
+    counts, above = split_pass(src, opts, fp.model, rays, grid, split, len(fp.times))
+    model = SimpleNamespace(
+        features=np.concatenate([fp.model.features, fp.model.features]),
+        extractor=fp.model.extractor,
+    )
+    shares = label_shares(counts)
+    evidence = bm.demo_evidence(plan, fp.times, fp.poses, grid, shares)
+    if not far_evidence:
         evidence[fp.model.n_labels :] = 0.0
-    refs = refine_all(evidence, cfg.epsilon, **bp.refine_options(cfg, model, above, shares))
-    ref, names = refs[cfg.epsilon], list(plan.terrains)
+    refs = bm.refine_stage(cfg, model, shares, evidence, above)
+    st = bm.BagStages(src, plan, fp, grid, rays, shares, above, evidence, refs, cfg.epsilon)
+    ref, names = st.refinement, list(plan.terrains)
     phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
     channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
     res = grid.resolution * cfg.mdp_factor
     out = bpd.score(phi, channels, res, (grid.origin_x, grid.origin_y), world, names)
-    out.update(
-        src=src, model=fp.model, times=fp.times, poses=fp.poses, grid=grid, rays=rays,
-        shares=shares, evidence=evidence, ref=ref, names=names, plan=plan, world=world,
-        channels=channels,
-    )  # fmt: skip
-    return out
+    return st, world, ref, shares, evidence, channels, out
 
 
 def cell_truth(grid, world) -> np.ndarray:

@@ -36,7 +36,8 @@ pipeline rendered``.
 
 Modules: :mod:`.config` (settings), :mod:`.scene` (the rendered drive), :mod:`.stages`
 (refinement, reward basis, models), :mod:`.rendered` (:func:`run`), :mod:`.plan_file` and
-:mod:`.bag` (:func:`run_bag`), :mod:`.report` (tables), :mod:`.figures`.
+:mod:`.bag` (:func:`run_bag`), :mod:`.bag_map` (its map stage, whose intermediates
+:func:`run_bag` returns), :mod:`.report` (tables), :mod:`.figures`.
 """
 
 from __future__ import annotations

@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.camera import MapGrid, PinholeCamera, far_band, ground_rays, project_labels
-from perception.evidence import (
-    label_colocation,
-    label_shares,
-    poses_to_cells,
-    traversal_evidence,
+from perception.camera import MapGrid, PinholeCamera, far_band
+from rabrl_jax.experiments.pipeline.bag_map import (
+    BagStages,
+    frame_mask,
+    map_stage,
+    refine_options,
+    second_pass,
 )
 from rabrl_jax.experiments.pipeline.config import (
     MAX_RANGE,
@@ -42,7 +43,6 @@ from rabrl_jax.experiments.pipeline.stages import (
     evidence_notes,
     evidence_rows,
     fit_models,
-    refine_all,
     reward_basis,
     solver_dtype,
 )
@@ -50,12 +50,14 @@ from rabrl_jax.experiments.pipeline.stages import (
 __all__ = [
     "BagOptions",
     "BagResult",
+    "BagStages",
     "FirstPass",
     "bag_camera",
     "bag_grid",
     "first_pass",
     "interval_rows",
     "read_stream",
+    "refine_options",
     "run_bag",
     "second_pass",
 ]
@@ -152,6 +154,8 @@ class BagResult:
         weights_table: Rows of the weight table (None without ``reward_demos``).
         ranking: One line per model.
         notes: Plain-language warnings (frames dropped, too little evidence).
+        stages: The intermediates (:class:`BagStages`: the model, label shares, evidence,
+            refinements) the result was made from.
     """
 
     channels: list[str]
@@ -174,6 +178,7 @@ class BagResult:
     weights_table: list[dict] | None = None
     ranking: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    stages: BagStages | None = None
 
 
 def bag_grid(poses: np.ndarray, resolution: float, margin: float) -> MapGrid:
@@ -224,71 +229,6 @@ def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
     )
 
 
-def second_pass(source, opts: BagOptions, model, rays, grid: MapGrid, picks, n_expected: int):
-    """Pass 2: label every frame and accumulate the label counts on the map.
-
-    Returns:
-        ``(counts [M, rows, cols], picked frames [k, h, w, 3], their labels [k, h, w],
-        above [M])``: ``above`` is each label's share of its pixels whose rays do not meet
-        the ground (above the horizon: sky, and what stands up from the ground; NaN for a
-        label no pixel took).
-    """
-    n_l = model.n_labels
-    counts = np.zeros((n_l, grid.rows, grid.cols), dtype=np.int64)
-    sky = ~ground_rays(rays.camera).valid
-    pixels, high = np.zeros(n_l), np.zeros(n_l)
-    shown, shown_labels = [], []
-    n = 0
-    for k, fr in enumerate(source.frames(**opts.frame_args())):
-        lab = model.classify(fr.image)
-        counts += project_labels(lab, rays, fr.pose, grid, n_l)
-        pixels += np.bincount(lab.ravel(), minlength=n_l)
-        high += np.bincount(lab[sky], minlength=n_l)
-        if k in picks:
-            shown.append(fr.image)
-            shown_labels.append(lab)
-        n += 1
-    if n != n_expected:
-        raise ValueError(f"{source.path}: the second read gave {n} frames, the first {n_expected}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        above = np.where(pixels > 0, high / np.maximum(pixels, 1), np.nan)
-    return counts, np.stack(shown), np.stack(shown_labels), above
-
-
-def refine_options(
-    cfg: PipelineConfig, model, above: np.ndarray | None = None, shares=None
-) -> dict:
-    """Keyword options of :func:`perception.refine.refine_labels` on the bag path: the
-    purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance;
-    with ``above`` (each label's share of pixels above the horizon, :func:`second_pass`)
-    and ``cfg.max_above``, labels mostly above the horizon are never adopted; with
-    ``shares`` (``[M, rows, cols]``) and ``cfg.min_colocated``, the labels' co-location on
-    the map tests the weak ones (step 8)."""
-    opts: dict = {"min_purity": cfg.min_purity}
-    if cfg.min_colocated is not None and shares is not None:
-        opts.update(
-            colocation=label_colocation(shares),
-            min_colocated=cfg.min_colocated,
-            min_evidence=cfg.min_evidence,
-        )
-    if cfg.adopt_within is not None:
-        if above is not None and cfg.max_above is not None:
-            opts["no_adopt"] = np.nan_to_num(np.asarray(above), nan=1.0) > cfg.max_above
-        opts.update(
-            features=model.features,
-            min_evidence=cfg.min_evidence,
-            adopt_within=cfg.adopt_within,
-            adopt_mapped=cfg.adopt_mapped,
-            adopt_z=cfg.adopt_z,
-            distance=getattr(model.extractor, "distance", None),
-        )
-    return opts
-
-
-def _mask(times: np.ndarray, a: float, b: float) -> np.ndarray:
-    return (times >= a) & (times <= b)
-
-
 def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
     """Frames of every terrain and reward-demonstration interval (times from the bag's start).
 
@@ -300,7 +240,7 @@ def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
     span = f"the frames with a pose cover {times.min():.1f}-{times.max():.1f} s"
     for name, ivs in plan.terrains.items():
         for a, b in ivs:
-            n = int(_mask(times, a, b).sum())
+            n = int(frame_mask(times, a, b).sum())
             if n == 0:
                 raise ValueError(
                     f"terrain {name!r}: interval [{a:g}, {b:g}] s holds no frame ({span} from "
@@ -308,7 +248,7 @@ def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
                 )
             rows.append({"interval": f"terrain {name}", "start_s": a, "end_s": b, "frames": n})
     for k, (a, b) in enumerate(plan.reward_demos):
-        n = int(_mask(times, a, b).sum())
+        n = int(frame_mask(times, a, b).sum())
         if n < 2:
             raise ValueError(
                 f"reward demonstration {k}: interval [{a:g}, {b:g}] s holds {n} frame(s), "
@@ -316,15 +256,6 @@ def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
             )
         rows.append({"interval": f"reward demo {k}", "start_s": a, "end_s": b, "frames": n})
     return rows
-
-
-def _demo_evidence(plan: BagPlan, times, poses, grid, shares):
-    demo_cells, demo_terrains = [], []
-    for j, name in enumerate(plan.terrains):
-        for a, b in plan.terrains[name]:
-            demo_cells.append(poses_to_cells(poses[_mask(times, a, b)], grid))
-            demo_terrains.append(j)
-    return traversal_evidence(shares, demo_cells, demo_terrains, len(plan.terrains))
 
 
 def _count_rows(refinements) -> list[dict]:
@@ -353,7 +284,7 @@ def _learn(out, plan, fp: FirstPass, phi, grid, cfg):
     mdp = rj.GridMDP(phi, None, 8, dtype=solver_dtype(), resolution=res, origin=origin)
     demos = [
         rj.Demonstration.from_poses(
-            fp.poses[_mask(fp.times, a, b)], resolution=res, origin=origin, shape=mdp.shape
+            fp.poses[frame_mask(fp.times, a, b)], resolution=res, origin=origin, shape=mdp.shape
         )
         for a, b in plan.reward_demos
     ]
@@ -403,7 +334,8 @@ def run_bag(
     their costmaps (``costmap_<model>.{pgm,yaml}``, nav2 convention; cells the camera never
     saw are unknown, 255), with the posterior's risk layers ``costmap_cvar`` (each cell's
     ``CVaR_alpha`` cost, ``alpha = config.alpha``) and ``costmap_uncertainty`` (the entropy
-    of each cell's cost) beside them (:func:`rabrl_jax.save_risk_layers`).
+    of each cell's cost) beside them (:func:`rabrl_jax.save_risk_layers`). The result's
+    ``stages`` holds the intermediates (:func:`.bag_map.map_stage`).
     """
     cfg = bag_config(False) if config is None else config
     opts = BagOptions() if options is None else options
@@ -420,15 +352,11 @@ def run_bag(
     grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
     n = len(fp.times)
     picks = sorted({n // 6, n // 2, (5 * n) // 6})
-    rays = ground_rays(camera, max_range=plan.max_range)
-    counts, shown, shown_labels, above = second_pass(src, opts, fp.model, rays, grid, set(picks), n)
+    stages, shown, shown_labels = map_stage(src, opts, fp, plan, grid, camera, cfg, picks)
     say(f"pass 2: labelled and projected {n} frames onto a {grid.rows}x{grid.cols} grid")
-    shares = label_shares(counts)
-    evidence = _demo_evidence(plan, fp.times, fp.poses, grid, shares)
-    refinements = refine_all(evidence, cfg.epsilon, **refine_options(cfg, fp.model, above, shares))
-    ref, names = refinements[cfg.epsilon], list(plan.terrains)
+    refinements, ref, names = stages.refinements, stages.refinement, list(plan.terrains)
     _check_terrains(ref, names, src.grey)
-    phi, unmapped = reward_basis(shares, ref, cfg.mdp_factor, cfg.max_unmapped)
+    phi, unmapped = reward_basis(stages.shares, ref, cfg.mdp_factor, cfg.max_unmapped)
     channels = [names[j] for j in ref.terrain_channels] + [f"unmapped L{m}" for m in unmapped]
     out.mkdir(parents=True, exist_ok=True)
     unknown = _save_features(out, phi, channels, grid, cfg)
@@ -460,6 +388,7 @@ def run_bag(
         weights_table=None if fit is None else weight_rows(channels, fit, mean=False),
         ranking=ranking(channels, fit) if fit is not None else [],
         notes=notes + (evidence_notes(channels, fit) if fit is not None else []),
+        stages=stages,
     )
     _write_bag_tables(out, res, Path(bag).name, src, fp, cfg)
     say(f"done in {res.seconds:.1f} s")
@@ -555,7 +484,9 @@ def _figure_map(path: Path, phi, channels, plan: BagPlan, fp: FirstPass, grid, c
     """``terrain_map.png``: the refined channels on the map with the track and intervals."""
     xy = fp.poses[:, :2]
     intervals = [
-        (name, xy[_mask(fp.times, a, b)]) for name in plan.terrains for a, b in plan.terrains[name]
+        (name, xy[frame_mask(fp.times, a, b)])
+        for name in plan.terrains
+        for a, b in plan.terrains[name]
     ]
     origin = (grid.origin_x, grid.origin_y)
     res = grid.resolution * cfg.mdp_factor
