@@ -19,18 +19,18 @@ as ``right/unknown/wrong`` (wrong: painted as a terrain it is not; on a driven t
 three add up to 100, on a never-driven one right is unknown); a drive's shares are over
 all its seen cells.
 
-Nine groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
+Ten groups: the tuning drives (0-3), the first held-out drives (4-7), the second (8-12,
 ``--set fresh``), the third (13-16, ``--set third``), the fourth (17-20, ``--set unseen``),
-the fifth (21-26, ``--set fifth``), the sixth (27-32, ``--set sixth``) and
-the seventh (33-38, ``--set seventh``), each reported once and since looked at while later
-defaults were chosen (``--set chosen``, or ``all``: drives 0-38); and the eighth held-out
-drives (39-44, ``--set eighth``: written before the next defaults are chosen, run once
-after they are frozen, to report them). A next change of the defaults needs drives of its
-own, written before it. Each group's mean and
-worst terrain, and the mean time per frame of the bag run, are printed at the end.
+the fifth (21-26, ``--set fifth``), the sixth (27-32, ``--set sixth``), the seventh (33-38,
+``--set seventh``) and the eighth (39-44, ``--set eighth``), each reported once and since
+looked at while later defaults were chosen (``--set chosen``, or ``all``: drives 0-44);
+and the ninth held-out drives (45-50, ``--set ninth``: written before the next defaults
+are chosen, run once after they are frozen, to report them). A next change of the
+defaults needs drives of its own, written before it. Each group's mean and worst terrain,
+and the mean time per frame of the bag run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
-        unseen|fifth|sixth|seventh|eighth|chosen|all] [--frames N] [--only I,J] [--out DIR]
+        unseen|fifth|sixth|seventh|eighth|ninth|chosen|all] [--frames N] [--only I,J] [--out DIR]
         [--ussl key=value ...] [--purity P] [--adopt-within D] [--adopt-mapped yes|no]
         [--adopt-z Z|none] [--fine-span M|none] [--max-above S|none] [--min-colocated C|none]
 """
@@ -62,6 +62,7 @@ GROUPS = {
     "sixth": ps.SIXTH,
     "seventh": ps.SEVENTH,
     "eighth": ps.EIGHTH,
+    "ninth": ps.NINTH,
 }
 
 
@@ -205,7 +206,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--set", choices=tuple(GROUPS) + ("chosen", "all"), default="all",
-        help="drives: one group, or 'chosen' / 'all' (drives 0-38, all but 'eighth')",
+        help="drives: one group, or 'chosen' / 'all' (drives 0-44, all but 'ninth')",
     )  # fmt: skip
     p.add_argument("--frames", type=int, default=None, help="frames per drive (default: spec)")
     p.add_argument("--out", default="results/perception_drives")
@@ -221,8 +222,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     sets = dict(
         GROUPS,
-        chosen=ps.SUITE[:39],
-        all=ps.SUITE[:39],
+        chosen=ps.SUITE[:45],
+        all=ps.SUITE[:45],
     )
     drives = sets[args.set]
     if args.only:

@@ -5,9 +5,10 @@ scikit-image's bundled photographs), so that the perception defaults are not tun
 project's own renderer. It varies what real footage varies:
 
 * textures: scikit-image's grass, gravel, brick, moon, tissue, cell, retina, coins, Hubble
-  deep field, cat-fur, cameraman (its lawn) and page photographs, its binary blobs, and
-  procedural ones (mulch chips, asphalt grain, dirt, pavers, sand ripples, pebbles, pine
-  needles, cracks, decking, woodchip), tinted, with a low-frequency colour
+  deep field, cat-fur, cameraman (its lawn), page, garage-floor (stereo motorcycle) and
+  fundus (microaneurysms) photographs, its binary blobs, and procedural ones (mulch
+  chips, asphalt grain, dirt, pavers, sand ripples, pebbles, pine needles, cracks,
+  decking, woodchip, setts, stubble, artificial turf, bracken), tinted, with a low-frequency colour
   variation; colours of close brightness;
 * 3-5 terrains per drive, under the route and beside it (bands left and right of a curving
   route, with wavy borders), seen from a camera whose resolution, focal length, height
@@ -88,6 +89,7 @@ def textures() -> dict[str, np.ndarray]:
     out.update(_sixth_textures())
     out.update(_seventh_textures())
     out.update(_eighth_textures())
+    out.update(_ninth_textures())
     return out
 
 
@@ -176,6 +178,54 @@ def _eighth_textures() -> dict[str, np.ndarray]:
     return out
 
 
+def _ninth_textures() -> dict[str, np.ndarray]:
+    """The ninth set's textures: two more scikit-image photographs (the garage floor under
+    the stereo motorcycle, the smooth fundus of the microaneurysms image) and procedural
+    granite setts (small blocks in running bond), stubble (short near-parallel straws),
+    artificial turf (fine blades with mowing stripes) and bracken (curved fronds), from a
+    generator of their own so that the earlier textures stay as they were."""
+    from skimage import data
+    from skimage.color import rgb2gray
+
+    def square(img) -> np.ndarray:
+        return cv2.resize(img.astype(np.float32), (TEX, TEX), interpolation=cv2.INTER_AREA)
+
+    rng = np.random.default_rng(19)
+    noise = rng.standard_normal((3, TEX, TEX)).astype(np.float32)
+    out = {
+        "floor": _norm(square(rgb2gray(data.stereo_motorcycle()[0])[420:500, 60:300])),
+        "fundus": _norm(square(data.microaneurysms()) + 0.3 * gaussian_filter(noise[0], 2.0)),
+    }
+    yy, xx = np.mgrid[0:TEX, 0:TEX]
+    row = yy // 32
+    offset = rng.integers(0, 48, int(row.max()) + 1)[row]
+    col = (xx + offset) // 48
+    block = rng.uniform(-0.8, 0.8, (int(row.max()) + 1, int(col.max()) + 1))[row, col]
+    joints = ((yy % 32) < 3) | (((xx + offset) % 48) < 3)
+    speck = gaussian_filter(noise[1], 0.6, mode="wrap")
+    out["setts"] = _norm(block + 0.6 * speck - 2.5 * joints)
+    straws = np.zeros((TEX, TEX), np.float32)
+    for _ in range(5000):
+        x, y = rng.integers(0, TEX, 2)
+        ang = np.pi / 2 + rng.normal(0.0, 0.25)
+        dx, dy = np.cos(ang) * 5, np.sin(ang) * 5
+        cv2.line(straws, (int(x - dx), int(y - dy)), (int(x + dx), int(y + dy)),
+                 float(rng.uniform(0.4, 1.0)), 1)  # fmt: skip
+    out["straws"] = _norm(straws + 0.3 * gaussian_filter(noise[2], 4.0, mode="wrap"))
+    stripes = np.sign(np.sin(2 * np.pi * xx / 256.0)).astype(np.float32)
+    blades = gaussian_filter(noise[0], (1.2, 0.4), mode="wrap")
+    out["turf"] = _norm(0.3 * stripes + blades)
+    fronds = np.zeros((TEX, TEX), np.float32)
+    for _ in range(700):
+        c = rng.uniform(0, TEX, 2)
+        ax = (int(rng.uniform(8, 20)), int(rng.uniform(3, 8)))
+        a0 = float(rng.uniform(0, 360))
+        cv2.ellipse(fronds, (int(c[0]), int(c[1])), ax, a0, 0, 200,
+                    float(rng.uniform(0.4, 1.0)), 2)  # fmt: skip
+    out["fronds"] = _norm(gaussian_filter(fronds, 0.8, mode="wrap") + 0.2 * speck)
+    return out
+
+
 @lru_cache(maxsize=16)
 def _pyramid(name: str) -> np.ndarray:
     """``[6, 512, 512]``: the texture blurred for footprints of 1, 2, 4, ... 32 texels."""
@@ -236,6 +286,16 @@ MATERIALS = {
     "decking": Material("decking", "planks", (0.47, 0.35, 0.24), 0.30, 2.0),
     "woodchip": Material("woodchip", "chips", (0.55, 0.42, 0.28), 0.40, 1.2),
     "red tarmac": Material("red tarmac", "asphalt", (0.44, 0.29, 0.27), 0.18, 1.5),
+    # only in the ninth held-out set (drives 45-50): two more photographs and procedural
+    # setts, stubble, artificial turf and bracken, in tints of close brightness to
+    # earlier terrains (setts to pavers, screed to concrete, stubble to dry grass, turf to
+    # grass, bracken and mud to dirt and mulch)
+    "setts": Material("setts", "setts", (0.50, 0.46, 0.45), 0.30, 1.2),
+    "screed": Material("screed", "floor", (0.58, 0.57, 0.55), 0.25, 3.0),
+    "stubble": Material("stubble", "straws", (0.60, 0.53, 0.33), 0.35, 1.2),
+    "turf": Material("turf", "turf", (0.27, 0.49, 0.25), 0.25, 1.0),
+    "bracken": Material("bracken", "fronds", (0.43, 0.37, 0.22), 0.40, 1.8),
+    "mud": Material("mud", "fundus", (0.38, 0.31, 0.25), 0.30, 3.0),
 }
 
 

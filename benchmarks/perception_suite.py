@@ -270,11 +270,53 @@ SUITE = (
            (12, "dirt", "lichen", "gravel"), (11, "grass", "dirt", "lichen", 1.3)],
           ((240, 240), 66, 1.2, 14), light=(1.15, 0.7), haze=70.0, shadows=0.45,
           noise=0.015, jpeg=50, bend=6.5, wavelength=30.0),
+    # --- ninth held-out set: written before the next change of the defaults (on drives
+    # 0-44), run once after they are frozen. Six new terrains: two more scikit-image
+    # photographs (a garage floor as screed, a fundus as mud) and procedural granite
+    # setts, stubble, artificial turf and bracken, in tints of close brightness to earlier
+    # terrains, beside and under known ones (paving, asphalt, dirt, grass, sand, gravel,
+    # mulch); a never-driven terrain beside the route in three of the six (bracken twice,
+    # sand), none in three; cameras from 0.65 m pitched 17 degrees (80 degrees, 3:2) to
+    # 1.6 m pitched 20 (48 degrees, 144x108), a 16:9 wide camera at 0.85 m pitched 24 and
+    # a long one pitched 8; a low sunset with long shadows, a green canopy shade, a blue
+    # dawn, overcast with dense haze and defocus, a bright seafront; JPEG 25 to 90 and raw
+    # frames ---
+    drive("cathedral close", 81,
+          [(12, "setts", "paving", "screed"), (12, "screed", "setts", "asphalt"),
+           (12, "paving", "asphalt", "setts"), (10, "asphalt", "screed", "paving")],
+          ((352, 264), 62, 1.25, 11), light=(1.2, 0.95), haze=90.0, noise=0.01,
+          vignette=0.15, jpeg=90, bend=2.0, wavelength=40.0),
+    drive("stubble field", 82,
+          [(14, "stubble", "dirt", "bracken"), (12, "dirt", "stubble", "grass"),
+           (12, "grass", "bracken", "stubble"), (10, "stubble", "grass", "dirt")],
+          ((224, 126), 95, 0.85, 24), light=(1.25, 0.55), cast=(1.12, 0.95, 0.8),
+          shadows=0.5, noise=0.02, jpeg=40, bend=5.0, wavelength=26.0),
+    drive("football pitch", 83,
+          [(12, "turf", "grass", "asphalt"), (12, "asphalt", "turf", "sand"),
+           (12, "grass", "sand", "turf"), (10, "turf", "asphalt", "grass")],
+          ((256, 256), 72, 1.05, 26), overcast=True, haze=35.0, noise=0.02, blur=0.8,
+          jpeg=25, bend=3.0),
+    drive("farmyard", 84,
+          [(12, "mud", "screed", "stubble"), (12, "screed", "mud", "gravel"),
+           (12, "stubble", "gravel", "mud"), (10, "gravel", "stubble", "screed")],
+          ((144, 108), 48, 1.6, 20), light=(0.6, 0.95), cast=(0.88, 0.95, 1.12),
+          noise=0.03, vignette=0.3, jpeg=55, bend=3.5, wavelength=28.0),
+    drive("bracken glade", 85,
+          [(13, "mulch", "bracken", "mud"), (12, "mud", "mulch", "bracken"),
+           (12, "dirt", "bracken", "mulch"), (10, "mulch", "dirt", "mud", 1.4)],
+          ((300, 200), 80, 0.65, 17), light=(0.85, 0.75), cast=(0.95, 1.05, 0.9),
+          shadows=0.6, noise=0.025, jpeg=70, bend=6.0, wavelength=22.0),
+    drive("promenade", 86,
+          [(12, "setts", "sand", "turf"), (12, "sand", "setts", "gravel"),
+           (12, "gravel", "turf", "sand"), (10, "setts", "gravel", "turf"),
+           (8, "turf", "sand", "setts")],
+          ((416, 234), 58, 1.35, 8), light=(1.15, 1.2), haze=60.0, noise=0.008,
+          vignette=0.45, blur=0.4, bend=2.5, wavelength=34.0),
 )
 # fmt: on
 """The drives: four tuning, four first held-out, five second held-out, four third
 held-out, four fourth held-out, six fifth held-out, six sixth held-out, six seventh
-held-out, six eighth held-out."""
+held-out, six eighth held-out, six ninth held-out."""
 
 TUNING = SUITE[:4]
 HELD_OUT = SUITE[4:8]
@@ -296,7 +338,11 @@ since."""
 SEVENTH = SUITE[33:39]
 """The seventh held-out set: written before the split-evidence defaults were chosen (on
 drives 0-32), run once after they were frozen, to report them, and looked at since."""
-EIGHTH = SUITE[39:]
-"""The eighth held-out set: written before the next defaults are chosen (on drives 0-38),
+EIGHTH = SUITE[39:45]
+"""The eighth held-out set: written before the next defaults were chosen (on drives 0-38),
+run once with the previous round's defaults (unchanged) to report them
+(``docs/rosbags.md``), and looked at since."""
+NINTH = SUITE[45:]
+"""The ninth held-out set: written before the next defaults are chosen (on drives 0-44),
 run once after they are frozen, to report them (``docs/rosbags.md``); a change of the
 defaults after that needs drives of its own."""
