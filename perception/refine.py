@@ -203,6 +203,7 @@ def refine_labels(
     adopt_z: float | None = None,
     colocation: np.ndarray | None = None,
     min_colocated: float | None = None,
+    prototype_distance=None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -273,6 +274,10 @@ def refine_labels(
         colocation: Optional ``[M, M]`` non-negative label co-location (step 8).
         min_colocated: Share in ``[0, 1]`` of its co-location with strong labels a weak
             label needs with its own terrain's (step 8); None: no step 8.
+        prototype_distance: Optional ``d(weights [J, M]) -> [M, J]``, the labels' distances
+            to the prototypes of step 7 given as weights over the labels, in place of
+            ``distance`` of ``features`` (e.g. compared at each range,
+            :func:`perception.range_features.prototype_distance`).
 
     Returns:
         The :class:`Refinement`.
@@ -304,8 +309,9 @@ def refine_labels(
             raise ValueError(f"no_adopt must be [M={m}] bool, got {na.shape} {na.dtype}")
         cand = (weak if adopt_mapped else weak & ~keep) & ~na
         adopted, target, reach = _adopt(
-            e, features, strong, assignment, cand, adopt_within, distance, adopt_z
-        )
+            e, features, strong, assignment, cand, adopt_within, distance, adopt_z,
+            prototype_distance,
+        )  # fmt: skip
         remote = cand & ~adopted
         assignment = np.where(adopted, target, assignment)
         keep, doubtful, discarded = keep | adopted, doubtful & ~adopted, discarded & ~adopted
@@ -397,7 +403,7 @@ def _merged_features(e, features, assignment, terrain_channels, unmapped_labels)
     return merged
 
 
-def _adopt(e, features, strong, assignment, weak, within: float, distance, z=None):
+def _adopt(e, features, strong, assignment, weak, within: float, distance, z=None, pd=None):
     """Step 7 of :func:`refine_labels`: ``(adopted [M] bool, terrain [M] int, reach)`` of the
     weak labels whose nearest terrain prototype (evidence-weighted mean (4.5) of the
     ``strong`` labels mapped to it) lies within the reach: ``within``, or with ``z`` the
@@ -416,6 +422,10 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance, z=Non
     adopted, target = np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64)
     if terrains.size == 0 or not weak.any():
         return adopted, target, float(within)
+    weights = np.zeros((terrains.size, m))
+    for i, j in enumerate(terrains):
+        sel = np.flatnonzero(strong & (assignment == j))
+        weights[i, sel] = e[sel, j] / e[sel, j].sum()
     protos = np.stack(
         [
             (e[sel, j][:, None] * f[sel]).sum(axis=0) / e[sel, j].sum()
@@ -423,7 +433,9 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance, z=Non
             for sel in [np.flatnonzero(strong & (assignment == j))]
         ]
     )
-    if distance is None:
+    if pd is not None:
+        d = np.asarray(pd(weights), dtype=float)
+    elif distance is None:
         d = np.sqrt(((f[:, None, :] - protos[None]) ** 2).sum(axis=-1))
     else:
         d = np.asarray(distance(f[:, None, :], protos[None]), dtype=float)

@@ -63,3 +63,52 @@ def test_frame_mask_is_inclusive():
 
     t = np.array([0.0, 1.0, 2.0, 3.0])
     np.testing.assert_array_equal(frame_mask(t, 1.0, 2.0), [False, True, True, False])
+
+
+def test_second_pass_features_by_range(small_run):
+    """With a RangeFeatures, pass 2 also sums each label's ground pixels' superpixel
+    features per range bin: checked pixel by pixel against classify."""
+    from perception.range_features import RangeFeatures, range_bins
+    from rabrl_jax.experiments.pipeline import bag_map as bm
+    from rabrl_jax.experiments.pipeline.bag import BagOptions
+
+    res, _ = small_run
+    st = res.stages
+    model = st.first.model
+    rf = RangeFeatures.empty(model.n_labels, model.features.shape[1], (3.0, 6.0))
+    counts, _, _, _ = bm.second_pass(
+        st.source, BagOptions(), model, st.rays, st.grid, {0}, len(st.first.times), rf
+    )
+    np.testing.assert_array_equal(bm.label_shares(counts), st.shares)  # labels unchanged
+    bins = range_bins(st.rays, rf.edges)
+    want_n = np.zeros_like(rf.counts)
+    want_s = np.zeros_like(rf.sums)
+    for fr in st.source.frames():
+        lab = model.classify(fr.image)
+        _, seg, feats = model.label_frame(fr.image)
+        ok = (bins >= 0) & (lab >= 0)
+        np.add.at(want_n, (lab[ok], bins[ok]), 1.0)
+        np.add.at(want_s, (lab[ok], bins[ok]), feats[seg[ok]])
+    np.testing.assert_array_equal(rf.counts, want_n)
+    np.testing.assert_allclose(rf.sums, want_s, rtol=1e-12)
+    assert rf.counts.sum() > 0 and (rf.counts.sum(axis=0) > 0).sum() >= 2
+
+
+def test_map_stage_compares_by_range_with_adopt_ranges(small_run):
+    from dataclasses import replace
+
+    from rabrl_jax.experiments.pipeline import bag_map as bm
+    from rabrl_jax.experiments.pipeline.bag import BagOptions
+
+    res, cfg = small_run
+    st = res.stages
+    ranged = replace(cfg, adopt_within=float("inf"), min_evidence=1.0, adopt_ranges=(4.0,))
+    got, _, _ = bm.map_stage(st.source, BagOptions(), st.first, st.plan, st.grid,
+                             st.rays.camera, ranged)  # fmt: skip
+    assert got.by_range is not None and got.by_range.edges == (4.0,)
+    opts = bm.refine_options(ranged, st.first.model, got.above, got.shares, got.by_range)
+    assert callable(opts["prototype_distance"])
+    assert "prototype_distance" not in bm.refine_options(ranged, st.first.model)
+    assert st.by_range is None  # without adopt_ranges nothing is kept
+    with pytest.raises(ValueError, match="adopt_ranges"):
+        replace(cfg, adopt_ranges=(4.0, 2.0))

@@ -411,3 +411,26 @@ def test_model_labels_the_band_among_the_labels_around_each_piece_against_a_loop
             want[cut.segments == k] = cand[int(np.argmin(d))]
         np.testing.assert_array_equal(got, want)
         assert not np.array_equal(cut.segments[8:20], plain.segments[8:20])
+
+
+def test_label_frame_is_classify_with_its_superpixels():
+    """label_frame gives classify's labels and the superpixels (the band's finer ones with
+    fine_rows) whose features labelled every pixel."""
+    from dataclasses import replace
+
+    from perception.ussl import frame_superpixel_pair
+
+    frames, _ = _two_texture_stream(6, h=48, w=64)
+    model = fit_stream(frames, USSLConfig(n_segments=20, window=4, features="invariant")).model
+    img = frames[2]
+    for rows in (None, (8, 20)):
+        m = replace(model, config=replace(model.config, fine_rows=rows))
+        lab, seg, feats = m.label_frame(img)
+        np.testing.assert_array_equal(lab, m.classify(img))
+        plain, fine = frame_superpixel_pair(
+            img, model.extractor, 20, 10.0, rows, m.config.fine_factor, True, m.config.fine_flat
+        )
+        want = plain if fine is None else fine
+        np.testing.assert_array_equal(seg, want.segments)
+        np.testing.assert_array_equal(feats, want.features)
+        assert feats.shape == (seg.max() + 1, model.features.shape[1])

@@ -181,15 +181,22 @@ class USSLModel:
         one large superpixel there mixed, but takes no label its surroundings do not
         show (a small superpixel's histograms are noisier than those the labels learned).
         """
+        return self.label_frame(image)[0]
+
+    def label_frame(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`classify`, with the superpixels that labelled the frame: ``(labels [h, w],
+        segments [h, w], features [S, F])`` (with ``config.fine_rows``, the frame's
+        superpixels with the band cut finer)."""
         cfg = self.config
         plain, fine = frame_superpixel_pair(
             image, self.extractor, cfg.n_segments, cfg.compactness, cfg.fine_rows, cfg.fine_factor,
             True, cfg.fine_flat,
         )  # fmt: skip
         if fine is None:
-            return self.classify_superpixels(plain)
+            return self.classify_superpixels(plain), plain.segments, plain.features
         r0, r1 = cfg.fine_rows
-        return _label_band(self, plain, fine, (max(int(r0), 0), min(int(r1), image.shape[0])))
+        band = (max(int(r0), 0), min(int(r1), image.shape[0]))
+        return _label_band(self, plain, fine, band), fine.segments, fine.features
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,6 +22,7 @@ from perception.evidence import (
     poses_to_cells,
     traversal_evidence,
 )
+from perception.range_features import RangeFeatures, prototype_distance, range_bins
 from rabrl_jax.experiments.pipeline.config import PipelineConfig
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan
 from rabrl_jax.experiments.pipeline.stages import refine_all
@@ -53,6 +54,7 @@ class BagStages:
         evidence: ``[M, K]`` traversal evidence per label and terrain (trajectory states).
         refinements: The refinement per ``epsilon`` (the pipeline's and the table's).
         epsilon: The pipeline's ``epsilon``.
+        by_range: The labels' features per range bin (with ``adopt_ranges``), or None.
     """
 
     source: Any
@@ -65,6 +67,7 @@ class BagStages:
     evidence: np.ndarray
     refinements: dict
     epsilon: float
+    by_range: RangeFeatures | None = None
 
     @property
     def refinement(self):
@@ -77,8 +80,10 @@ def frame_mask(times: np.ndarray, a: float, b: float) -> np.ndarray:
     return (times >= a) & (times <= b)
 
 
-def second_pass(source, opts, model, rays, grid: MapGrid, picks, n_expected: int):
-    """Pass 2: label every frame and accumulate the label counts on the map.
+def second_pass(source, opts, model, rays, grid: MapGrid, picks, n_expected: int, by_range=None):
+    """Pass 2: label every frame and accumulate the label counts on the map; with
+    ``by_range`` (a :class:`perception.range_features.RangeFeatures`), also each label's
+    ground pixels' features per range bin, into it.
 
     Returns:
         ``(counts [M, rows, cols], picked frames [k, h, w, 3], their labels [k, h, w],
@@ -91,9 +96,14 @@ def second_pass(source, opts, model, rays, grid: MapGrid, picks, n_expected: int
     sky = ~ground_rays(rays.camera).valid
     pixels, high = np.zeros(n_l), np.zeros(n_l)
     shown, shown_labels = [], []
+    bins = None if by_range is None else range_bins(rays, by_range.edges)
     n = 0
     for k, fr in enumerate(source.frames(**opts.frame_args())):
-        lab = model.classify(fr.image)
+        if by_range is None:
+            lab = model.classify(fr.image)
+        else:
+            lab, seg, feats = model.label_frame(fr.image)
+            by_range.add(lab, seg, feats, bins)
         counts += project_labels(lab, rays, fr.pose, grid, n_l)
         pixels += np.bincount(lab.ravel(), minlength=n_l)
         high += np.bincount(lab[sky], minlength=n_l)
@@ -109,14 +119,15 @@ def second_pass(source, opts, model, rays, grid: MapGrid, picks, n_expected: int
 
 
 def refine_options(
-    cfg: PipelineConfig, model, above: np.ndarray | None = None, shares=None
+    cfg: PipelineConfig, model, above: np.ndarray | None = None, shares=None, by_range=None
 ) -> dict:
     """Keyword options of :func:`perception.refine.refine_labels` on the bag path: the
     purity test, and with ``cfg.adopt_within`` the USSL labels' features and distance;
     with ``above`` (each label's share of pixels above the horizon, :func:`second_pass`)
     and ``cfg.max_above``, labels mostly above the horizon are never adopted; with
     ``shares`` (``[M, rows, cols]``) and ``cfg.min_colocated``, the labels' co-location on
-    the map tests the weak ones (step 8)."""
+    the map tests the weak ones (step 8); with ``by_range`` (:func:`second_pass`'s range
+    features) and ``cfg.adopt_ranges``, step 7 compares at each range."""
     opts: dict = {"min_purity": cfg.min_purity}
     if cfg.min_colocated is not None and shares is not None:
         opts.update(
@@ -135,6 +146,9 @@ def refine_options(
             adopt_z=cfg.adopt_z,
             distance=getattr(model.extractor, "distance", None),
         )
+        if by_range is not None and cfg.adopt_ranges is not None:
+            dist = opts["distance"] or (lambda a, b: np.sqrt(((a - b) ** 2).sum(axis=-1)))
+            opts["prototype_distance"] = prototype_distance(by_range, dist, model.features)
     return opts
 
 
@@ -148,9 +162,10 @@ def demo_evidence(plan: BagPlan, times, poses, grid: MapGrid, shares) -> np.ndar
     return traversal_evidence(shares, demo_cells, demo_terrains, len(plan.terrains))
 
 
-def refine_stage(cfg: PipelineConfig, model, shares, evidence, above) -> dict:
+def refine_stage(cfg: PipelineConfig, model, shares, evidence, above, by_range=None) -> dict:
     """The refinements (§9.2) per ``epsilon`` with the bag path's options."""
-    return refine_all(evidence, cfg.epsilon, **refine_options(cfg, model, above, shares))
+    opts = refine_options(cfg, model, above, shares, by_range)
+    return refine_all(evidence, cfg.epsilon, **opts)
 
 
 def map_stage(source, opts, first, plan: BagPlan, grid: MapGrid, camera, cfg, picks=(0,)):
@@ -168,14 +183,18 @@ def map_stage(source, opts, first, plan: BagPlan, grid: MapGrid, camera, cfg, pi
         ``(BagStages, picked frames [k, h, w, 3], their labels [k, h, w])``.
     """
     rays = ground_rays(camera, max_range=plan.max_range)
-    n = len(first.times)
+    n, model = len(first.times), first.model
+    by_range = None
+    if cfg.adopt_ranges is not None and cfg.adopt_within is not None:
+        by_range = RangeFeatures.empty(model.n_labels, model.features.shape[1], cfg.adopt_ranges)
     counts, shown, shown_labels, above = second_pass(
-        source, opts, first.model, rays, grid, set(picks), n
+        source, opts, model, rays, grid, set(picks), n, by_range
     )
     shares = label_shares(counts)
     evidence = demo_evidence(plan, first.times, first.poses, grid, shares)
-    refinements = refine_stage(cfg, first.model, shares, evidence, above)
+    refinements = refine_stage(cfg, model, shares, evidence, above, by_range)
     stages = BagStages(
-        source, plan, first, grid, rays, shares, above, evidence, refinements, cfg.epsilon
-    )
+        source, plan, first, grid, rays, shares, above, evidence, refinements, cfg.epsilon,
+        by_range,
+    )  # fmt: skip
     return stages, shown, shown_labels

@@ -79,6 +79,11 @@ class PipelineConfig:
             adopted) stays unmapped unless at least this share of the map ground it shares
             with labels mapped on enough evidence is shared with that terrain's
             (``refine_labels``'s step 8); None: no such test.
+        adopt_ranges: When set (increasing metres: bin edges), step 7 compares a weak
+            label with each terrain prototype range bin by range bin
+            (:func:`perception.range_features.prototype_distance`: its mean features at a
+            range against the prototype's at the same range) instead of on the labels'
+            features alone; None: on the features.
     """
 
     frames: int = 80
@@ -101,6 +106,7 @@ class PipelineConfig:
     fine_span: float | None = None
     max_above: float | None = None
     min_colocated: float | None = None
+    adopt_ranges: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -123,6 +129,11 @@ class PipelineConfig:
             raise ValueError(f"max_above must be None or in [0, 1], got {self.max_above}")
         if self.min_colocated is not None and not (0.0 <= self.min_colocated <= 1.0):
             raise ValueError(f"min_colocated must be None or in [0, 1], got {self.min_colocated}")
+        r = self.adopt_ranges
+        if r is not None and (
+            len(r) == 0 or not np.all(np.isfinite(r)) or min(r) <= 0 or np.any(np.diff(r) <= 0)
+        ):
+            raise ValueError(f"adopt_ranges must be None or increasing positive metres, got {r}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
@@ -224,13 +235,23 @@ driven one, lies where other terrains' labels lie. Chosen on drives 0-26 of
 ``benchmarks/bench_perception_drives.py`` (0.2, 0.3, 0.4), reported on its sixth held-out
 set (drives 27-32) in ``docs/rosbags.md``."""
 
+BAG_ADOPT_RANGES = (4.0, 8.0)
+"""On the bag path step 7 compares a weak label with each terrain prototype at the range
+both were seen at (0-4, 4-8 and 8 m or more from the camera; the nearest range the
+prototype's labels were seen at where they were not seen at the label's): a terrain's look
+drifts with range (the far band's blur and haze) about as far as between terrains, so the
+far labels of a driven terrain lie nearer their own terrain's far labels than its near
+ones. Chosen on drives 0-44 of ``benchmarks/bench_perception_drives.py`` (cached
+intermediates: mean right 85.49 % against 84.62 %; bins 0-4 / 4+ m 85.11 %, six 2 m bins
+85.49 %), reported on its ninth held-out set (drives 45-50) in ``docs/rosbags.md``."""
+
 
 def bag_config(small: bool = False) -> PipelineConfig:
     """The settings of the bag path: :func:`default_config` with :data:`BAG_USSL`,
     :data:`BAG_MIN_PURITY`, :data:`BAG_MIN_EVIDENCE`, :data:`BAG_ADOPT_WITHIN`,
     :data:`BAG_ADOPT_MAPPED`, :data:`BAG_ADOPT_Z`, :data:`BAG_FINE_SPAN`,
-    :data:`BAG_MAX_ABOVE` and :data:`BAG_MIN_COLOCATED` (the ``small`` settings for tests
-    are left as they are)."""
+    :data:`BAG_MAX_ABOVE`, :data:`BAG_MIN_COLOCATED` and :data:`BAG_ADOPT_RANGES` (the
+    ``small`` settings for tests are left as they are)."""
     cfg = default_config(small)
     if small:
         return cfg
@@ -245,4 +266,5 @@ def bag_config(small: bool = False) -> PipelineConfig:
         fine_span=BAG_FINE_SPAN,
         max_above=BAG_MAX_ABOVE,
         min_colocated=BAG_MIN_COLOCATED,
+        adopt_ranges=BAG_ADOPT_RANGES,
     )
