@@ -24,10 +24,10 @@ Ten groups: the tuning drives (0-3), the first held-out drives (4-7), the second
 the fifth (21-26, ``--set fifth``), the sixth (27-32, ``--set sixth``), the seventh (33-38,
 ``--set seventh``) and the eighth (39-44, ``--set eighth``), each reported once and since
 looked at while later defaults were chosen (``--set chosen``, or ``all``: drives 0-44);
-and the ninth held-out drives (45-50, ``--set ninth``: written before the next defaults
-are chosen, run once after they are frozen, to report them). A next change of the
-defaults needs drives of its own, written before it. Each group's mean and worst terrain,
-and the mean time per frame of the bag run, are printed at the end.
+and the ninth held-out drives (45-50, ``--set ninth``: written before the range-matched
+adoption was chosen, run once after it was frozen, to report it, and looked at since). A
+next change of the defaults needs drives of its own, written before it. Each group's mean
+and worst terrain, and the mean time per frame of the bag run, are printed at the end.
 
     python benchmarks/bench_perception_drives.py [--set tuning|held-out|fresh|third|
         unseen|fifth|sixth|seventh|eighth|ninth|chosen|all] [--frames N] [--only I,J] [--out DIR]

@@ -343,6 +343,6 @@ EIGHTH = SUITE[39:45]
 run once with the previous round's defaults (unchanged) to report them
 (``docs/rosbags.md``), and looked at since."""
 NINTH = SUITE[45:]
-"""The ninth held-out set: written before the next defaults are chosen (on drives 0-44),
-run once after they are frozen, to report them (``docs/rosbags.md``); a change of the
-defaults after that needs drives of its own."""
+"""The ninth held-out set: written before the range-matched adoption was chosen (on drives
+0-44), run once after it was frozen, to report it (``docs/rosbags.md``), and looked at
+since; a change of the defaults after that needs drives of its own."""
