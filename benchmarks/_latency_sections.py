@@ -135,7 +135,7 @@ def child_sub_batches() -> list[dict]:
         )  # fmt: skip
         n, G = p.estimate.num_rows, 3
         old = max(1, (1 << 20) // budget.bytes_per_vector(mdp, G))
-        rule = budget.sub_batch_for(mdp, G, p.st)
+        rule = budget.sub_batch_for(mdp, p.st)
         cells = float(np.prod(mdp.bucket_shape)) * mdp.num_actions
         for sub in sorted(set(SUB_BATCHES) | {old, rule}):
 
@@ -200,11 +200,12 @@ def child_options() -> list[dict]:
     padded = exact.pad_demo_arrays(p.arrays)
     reach = mdp.goal_reach(np.asarray(padded.goals))
     c = np.asarray(p.step_cost, mdp.dtype)
-    sub = exact.budget.sub_batch_for(mdp, 3, p.st)
+    sub = max(1, exact.budget.sub_batch_for(mdp, p.st) // 3)  # vectors of 3 goals' pairs
     thetas = p.thetas(0, n).astype(mdp.dtype)
     one = np.ones(1, np.int32)
     blocks = [(np.resize(thetas[i : i + sub], (sub, 3)), one) for i in range(0, n, sub)]
-    args = (c, np.asarray(p.st.tol, mdp.dtype), padded, mdp.solve_dynamics, reach)
+    tol, goals = np.asarray(p.st.tol, mdp.dtype), np.asarray(3, np.int32)
+    args = (c, tol, padded, mdp.solve_dynamics, reach, goals)
     rows, outs = [], []
     for name, opts in OPTIONS:
         exact._chunk_fn.cache_clear()
@@ -260,7 +261,7 @@ def child_settings() -> list[dict]:
         old_sub = max(1, (1 << 20) // budget.bytes_per_vector(mdp, 3))
         for label, sub, opts in (
             ("old", old_sub, lambda platform: ()),
-            ("new", budget.sub_batch_for(mdp, 3, p.st), solver.compiler_options),
+            ("new", budget.sub_batch_for(mdp, p.st), solver.compiler_options),
         ):
 
             def run(p=p, sub=sub, opts=opts):
@@ -513,4 +514,32 @@ def child_loop(iterations: int = 6) -> list[dict]:
         key = jax.random.key(100 + it)
         demos.append(rj.simulate_demonstration(mdp, w, q.start, q.goal, key=key, **kw))
         rows.append(row)
+    return rows
+
+
+def child_goals() -> list[dict]:
+    """In one warm process: a 32x32 posterior (64 vectors) with one demonstration more to a
+    new goal at each call (1 -> 4 goals), its compilations; then the steady call (best of 10)
+    on 16x16-64x64 maps with 1, 3 and 4 goals."""
+    import warnings
+
+    warnings.simplefilter("ignore")
+    counter = Counter()
+    import rabrl_jax as rj
+
+    lengths, values, rows = (25, 17, 22, 19), [-2, -1, 0, 1], []
+    for goals in (1, 2, 3, 4):
+        call = posterior_call(rj, 32, lengths[:goals], goals, values)
+        snap, t = counter.snapshot(), time.perf_counter()
+        call()
+        wall = round(time.perf_counter() - t, 3)
+        rows.append(dict(call=f"32x32, {goals} goals (new count)", wall_s=wall))
+        rows[-1].update(counter.since(snap))
+    for size in (16, 32, 48, 64):
+        for goals in (1, 3, 4):
+            demos = tuple(min(n, size) for n in lengths[: max(goals, 3)])
+            call = posterior_call(rj, size, demos, goals, values)
+            call()
+            best = min(_timed(call) for _ in range(10))
+            rows.append(dict(call=f"{size}x{size}, {goals} goals: steady", wall_s=round(best, 4)))
     return rows

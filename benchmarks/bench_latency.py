@@ -19,6 +19,9 @@ Every measurement runs in a child process with ``PYTHONPATH`` pointing at one so
 - ``loop``: an active-learning loop in one warm process (posterior, queries, the best query's
   simulated demonstration added), per iteration the compilations of the posterior and the
   queries;
+- ``goals``: in warm processes (three per tree at least, alternating), a 32x32 posterior with
+  one demonstration more to a new goal at each call (1 -> 4 goals) and the steady call on
+  16x16-64x64 maps with 1, 3 and 4 goals;
 - ``queries``: in one warm process, ``suggest_demonstrations`` on supports that shrink (as an
   active-learning loop's do) and on maps of two new sizes in a bucket;
 - ``blocks`` (new tree only): compile seconds and steady-state time of that 32x32 posterior
@@ -57,6 +60,7 @@ from _latency_sections import (  # the script's own folder
     Counter,
     child_block,
     child_devices,
+    child_goals,
     child_loop,
     child_options,
     child_planner,
@@ -240,10 +244,11 @@ PLAIN_CHILDREN = {
     "--child-queries": child_queries,
     "--child-planner": child_planner,
     "--child-loop": child_loop,
+    "--child-goals": child_goals,
 }
 """Child flags without arguments and the functions whose rows they print (as JSON)."""
 
-SECTIONS = ["cli", "steps", "planner", "queries", "loop", "blocks", *CHILD_TABLES]
+SECTIONS = ["cli", "steps", "planner", "queries", "loop", "goals", "blocks", *CHILD_TABLES]
 
 
 def load() -> str:
@@ -294,6 +299,25 @@ def section_loop(trees: dict) -> None:
     for label, tree in trees.items():
         rows = [dict(tree=label, **r) for r in run_child(tree, ["--child-loop"])[1]]
         print(table(rows, cols))
+    print("load:", load())
+
+
+def section_goals(trees: dict, repeat: int) -> None:
+    print("\ngoal counts, warm process, no persistent cache (wall s; steady: best of 10 per")
+    print(f"process, then the best of {max(repeat, 3)} processes per tree, the trees alternating):")
+    runs = {label: [] for label in trees}
+    for _ in range(max(repeat, 3)):
+        for label, tree in trees.items():
+            runs[label].append(run_child(tree, ["--child-goals"])[1])
+    rows = []
+    for k, first in enumerate(runs["new"][0]):
+        row = dict(call=first["call"])
+        for label in trees:
+            got = [r[k] for r in runs[label]]
+            row[f"{label}_s"] = min(r["wall_s"] for r in got)
+            row[f"{label}_compiles"] = got[0].get("compiles", "")
+        rows.append(row)
+    print(table(rows, ["call", "old_s", "old_compiles", "new_s", "new_compiles"]))
     print("load:", load())
 
 
@@ -351,6 +375,8 @@ def main(argv=None) -> int:
         section_queries(trees)
     if "loop" in sections:
         section_loop(trees)
+    if "goals" in sections:
+        section_goals(trees, args.repeat)
     if "blocks" in sections:
         section_blocks()
     for name, (flag, title, cols) in CHILD_TABLES.items():

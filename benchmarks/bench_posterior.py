@@ -149,7 +149,7 @@ def time_legacy_batch(mdp, arrays, thetas, c, max_iters, repeats, sub_batch):
     G = int(arrays.goals.shape[0])
     chunk = budget.chunk_size_for(mdp, G, budget.DEFAULT_MEMORY_BUDGET, len(devs))
     if sub_batch is None:
-        sub_batch = budget.sub_batch_for(mdp, G, mdp.static())  # the new solver's size
+        sub_batch = budget.sub_batch_for(mdp, mdp.static())  # the new solver's size
     kw = dict(chunk=chunk, devices=devs, sub_batch=sub_batch)
     legacy.solve_batch(mdp, arrays, thetas, c, st, **kw)
     best = float("inf")

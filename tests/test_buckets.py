@@ -27,16 +27,15 @@ def test_bucket_sizes():
 
 
 def test_sub_batch_follows_the_buckets():
-    """Every map size and goal count of a bucket gets the same sub-batch (the calls' shape)."""
+    """Every map size of a bucket gets the same sub-batch of pairs (the calls' shape)."""
     from rabrl_jax.engine.budget import sub_batch_for
 
-    def sub(H, W, G):
+    def sub(H, W):
         mdp = rj.GridMDP(np.ones((H, W, 1)))
-        return sub_batch_for(mdp, G, mdp.static())
+        return sub_batch_for(mdp, mdp.static())
 
-    assert sub(30, 30, 2) == sub(31, 31, 2) == sub(25, 32, 2)
-    assert sub(13, 16, 5) == sub(16, 16, 6) != sub(16, 16, 8)
-    assert [sub(n, n, 3) for n in (16, 32, 48, 64)] == [8, 2, 1, 1]
+    assert sub(30, 30) == sub(31, 31) == sub(25, 32) != sub(33, 33)
+    assert [sub(n, n) for n in (16, 32, 48, 64)] == [17, 4, 2, 1]
 
 
 def _map(H, W, seed=1):

@@ -19,7 +19,7 @@ import os
 
 import jax
 
-from rabrl_jax.engine.mdp import bucket, solver_for
+from rabrl_jax.engine.mdp import solver_for
 
 __all__ = [
     "DEFAULT_MAX_SECONDS",
@@ -214,19 +214,18 @@ def bytes_per_vector(mdp, num_goals: int) -> int:
     return _BYTES_PER_CELL_FACTOR * num_goals * (H + 2) * (W + 2) * mdp.dtype.itemsize
 
 
-def sub_batch_for(mdp, num_goals: int, st) -> int:
-    """Weight vectors per sub-batch: the solver's working set
-    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one vector's on the shapes
-    the solve runs on (the map's :attr:`~rabrl_jax.engine.mdp.GridMDP.bucket_shape` and
-    ``bucket(num_goals)`` goals), so that every map and goal count of a bucket gets the same
-    sub-batch, hence the same compiled program.
+def sub_batch_for(mdp, st) -> int:
+    """(Weight vector, goal) pairs per sub-batch: the solver's working set
+    (:attr:`~rabrl_jax.engine.mdp.Solver.sub_batch_bytes`) over one pair's on the map's
+    :attr:`~rabrl_jax.engine.mdp.GridMDP.bucket_shape`, so that every map of a bucket and
+    every goal count gets the same sub-batch, hence the same compiled program
+    (:mod:`rabrl_jax.engine.mdp.pairs`).
 
-    A chunk's weight vectors are solved in sub-batches, each with its own while-loops: the
-    sweeps then run from cache, and a vector stops when it has converged instead of waiting for
-    the slowest of the whole chunk."""
+    A chunk's pairs are solved in sub-batches, each with its own while-loops: the sweeps then
+    run from cache, and a pair stops when it has converged instead of waiting for the slowest
+    of the whole chunk."""
     Hb, Wb = mdp.bucket_shape
-    goals = bucket(num_goals)
-    per = _BYTES_PER_CELL_FACTOR * goals * (Hb + 2) * (Wb + 2) * mdp.dtype.itemsize
+    per = _BYTES_PER_CELL_FACTOR * (Hb + 2) * (Wb + 2) * mdp.dtype.itemsize
     return max(1, solver_for(st).sub_batch_bytes // per)
 
 

@@ -8,8 +8,9 @@
    :mod:`rabrl_jax.engine.guards` and :func:`rabrl_jax.engine.budget.guard`, the log-prior
    and the plan of chunks;
 2. :func:`solve_batch`: soft value iteration batched over weight vectors (``vmap`` in
-   sub-batches, run one after another inside each call, :func:`call_layout`), one value
-   iteration per distinct goal, in chunks split over all devices;
+   sub-batches of (vector, goal) pairs, run one after another inside each call,
+   :func:`call_layout` and :mod:`rabrl_jax.engine.mdp.pairs`), one value iteration per
+   vector and distinct goal, in chunks split over all devices;
 3. :func:`expand` and :func:`assemble`: the log-likelihood rows over the whole space, then
    the normalised posterior and its diagnostics.
 
@@ -31,7 +32,6 @@ import warnings
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from rabrl_jax.engine import budget, guards
@@ -52,6 +52,7 @@ from rabrl_jax.engine.mdp import (
     pad_demo_arrays,
     reward_map,
 )
+from rabrl_jax.engine.mdp.pairs import goal_slots, pair_log_likelihood
 from rabrl_jax.engine.mdp.solver import compiler_options
 from rabrl_jax.engine.reward_space import RewardSpace, default_step_cost
 from rabrl_jax.engine.validation import check_betas
@@ -305,51 +306,43 @@ class Batch(NamedTuple):
 
 
 CALL_SUB_BATCHES = 16
-"""Sub-batches of weight vectors per call of the batched solve's program (per device): the
-sub-batches run one after another inside the call (a loop over as many as hold real vectors,
-its count a traced argument), so that a call's fixed cost (dispatch, arguments, the program's
-start) is paid once for up to this many sub-batches instead of once per sub-batch."""
+"""Rows of a call of the batched solve's program (per device), in sub-batches of pairs: the
+call holds this many sub-batches' worth of weight vectors (at most :data:`CALL_ROWS`), whose
+pairs' sub-batches run one after another inside the call (a loop over as many as hold real
+pairs, its count a traced argument), so that a call's fixed cost (dispatch, arguments, the
+program's start) is paid once for many sub-batches instead of once per sub-batch."""
+
+CALL_ROWS = 64
+"""Weight vectors per call (per device), at most: the values a call holds for its vectors'
+goal slots (``[rows, slots, H, W]``, filled at its start) stay small."""
+
+CALL_VALUES_BYTES = 16 << 20
+"""The most bytes of values a call holds (per device): fewer rows per call on large maps."""
 
 
 @functools.lru_cache(maxsize=32)
 def _chunk_fn(st: SolveSpec, sub: int, values: bool = False):
     """Per-device batched solve: ``(thetas [n, D], count [1])`` -> (ll [n, M], converged [n, G],
-    iters, rounding [n, M][, values [n, G, H, W]]), in sub-batches of ``sub`` vectors of which
-    only the first ``count`` are solved (the rows of the others are zeros, to be cropped; 0:
-    one ``vmap`` over all ``n``, ``count`` unused); ``reach``: the goals' breadth-first
+    iters, rounding [n, M][, values [n, G, H, W]]), the (vector, goal) pairs of the first
+    ``num_goals`` goals solved in sub-batches of ``sub`` pairs of which only the first
+    ``count`` are solved (:func:`~rabrl_jax.engine.mdp.pairs.pair_log_likelihood`: the rows
+    of padding vectors and goal slots are to be cropped); 0: every (vector, goal slot) in one
+    ``vmap``, ``count`` and ``num_goals`` unused. ``reach``: the goal slots' breadth-first
     searches (:func:`~rabrl_jax.engine.mdp.solver.goal_reach_host`), the same for every
     vector. The tolerance is an argument (``tol``, a scalar of the map's dtype), not part of
     the program: ``st.tol`` is ignored (:func:`program_spec`)."""
 
-    def fn(batch, c, tol, arrays: DemoArrays, dyn: Dynamics, reach):
+    def fn(batch, c, tol, arrays: DemoArrays, dyn: Dynamics, reach, num_goals):
         thetas, count = batch
         st_tol = st._replace(tol=tol)
-
-        def solve(th):  # [s, D] -> the results of s vectors, every (vector, goal) in one vmap
-            rewards = jax.vmap(lambda t: reward_map(dyn.features, t, c))(th)
+        if sub:
+            args = (arrays, dyn, st_tol, reach)
+            res = pair_log_likelihood(thetas, c, count[0], num_goals, sub, *args)
+        else:
+            rewards = jax.vmap(lambda t: reward_map(dyn.features, t, c))(thetas)
             res = batch_log_likelihood(rewards, arrays, dyn, st_tol, reach=reach)
-            out = res.log_likelihood, res.converged, res.num_iters, res.rounding
-            return out + (res.values,) if values else out
-
-        n = thetas.shape[0]
-        if not sub or sub >= n:
-            return solve(thetas)
-        xs = thetas.reshape((n // sub, sub) + thetas.shape[1:])
-        M, G, dtype = arrays.cells.shape[0], arrays.goals.shape[0], dyn.features.dtype
-        shapes = [((M,), dtype), ((G,), bool), ((G,), jnp.int32), ((M,), dtype)]
-        shapes += [((G,) + dyn.passable.shape, dtype)] if values else []
-        # (the shapes of `solve`'s results, so that it is traced once, in the loop)
-        init = tuple(jnp.zeros((n // sub, sub) + sh, dt) for sh, dt in shapes)
-
-        def body(i, outs):
-            res = solve(jax.lax.dynamic_index_in_dim(xs, i, keepdims=False))
-            return tuple(
-                jax.lax.dynamic_update_index_in_dim(o, r, i, 0)
-                for o, r in zip(outs, res, strict=True)
-            )
-
-        outs = jax.lax.fori_loop(0, count[0], body, init)
-        return tuple(o.reshape((n,) + o.shape[2:]) for o in outs)
+        out = res.log_likelihood, res.converged, res.num_iters, res.rounding
+        return out + (res.values,) if values else out
 
     return fn
 
@@ -360,18 +353,24 @@ def program_spec(st: SolveSpec) -> SolveSpec:
     return st._replace(tol=0.0)
 
 
-def call_layout(n: int, chunk: int, ndev: int, sub_batch: int) -> tuple[int, int]:
-    """``(sub, rows)`` of the batched solve's calls for ``n`` vectors: ``sub`` vectors solved
-    together (``vmap``; 0: the whole chunk in one ``vmap``) and ``rows`` vectors per call over
-    all devices, :data:`CALL_SUB_BATCHES` sub-batches per device whatever ``n`` (a call solves
-    only the sub-batches that hold real vectors; one sub-batch's working set is what a call
-    adds to memory, besides its ``rows`` results): ``sub`` is ``min(sub_batch, bucket(chunk /
-    ndev), bucket(n / ndev))``, so every ``n`` of a bucket, and every ``n`` from a sub-batch
-    up, gets the same shapes."""
+def call_layout(
+    n: int, chunk: int, ndev: int, sub_batch: int, slot_bytes: int = 0
+) -> tuple[int, int]:
+    """``(sub, rows)`` of the batched solve's calls for ``n`` vectors: ``sub`` (vector, goal)
+    pairs solved together (``vmap``; 0: the whole chunk in one ``vmap``) and ``rows`` vectors
+    per call over all devices.
+
+    ``sub`` is ``min(sub_batch, bucket(chunk / ndev), bucket(n / ndev))`` and the rows per
+    device ``CALL_SUB_BATCHES * sub``, at most :data:`CALL_ROWS` and as many as hold their
+    goal slots' values (``slot_bytes`` each: the slots' ``[slots, H, W]``) in
+    :data:`CALL_VALUES_BYTES`, so that every ``n`` of a bucket, and every ``n`` from a
+    sub-batch per device up, gets the same shapes, whatever the goal count up to the
+    slots."""
     if not sub_batch:
         return 0, min(chunk, -(-n // ndev) * ndev)
     sub = min(int(sub_batch), bucket(chunk // ndev), bucket(-(-n // ndev)))
-    return sub, ndev * sub * CALL_SUB_BATCHES
+    fit = CALL_VALUES_BYTES // max(int(slot_bytes), 1)
+    return sub, ndev * max(1, min(CALL_SUB_BATCHES * sub, CALL_ROWS, fit))
 
 
 def solve_batch(
@@ -397,7 +396,8 @@ def solve_batch(
       chunk: vectors per chunk (a multiple of ``len(devices)``).
       on_chunk: optional ``callback(index, start, stop)`` after each chunk.
       progress: optional tqdm-like object with ``update(n)``.
-      sub_batch: vectors solved together inside a chunk (0: one ``vmap`` over the chunk);
+      sub_batch: (vector, goal) pairs solved together inside a chunk (0: one ``vmap`` over
+        the chunk's vectors and goal slots);
         ``None`` (default): :func:`rabrl_jax.engine.budget.sub_batch_for`.
       values_out: optional ``[n, G, Hb, Wb]`` array (the map's dtype) filled with every
         goal's soft values on the bucketed map (:attr:`GridMDP.bucket_shape`), e.g. to reuse
@@ -420,20 +420,27 @@ def solve_batch(
     dsts = out + ((values_out,) if values_out is not None else ())
     ndev = len(devices)
     if sub_batch is None:
-        sub_batch = budget.sub_batch_for(mdp, G, st)
-    # every call has one shape: `rows` vectors in sub-batches of `sub` per device (bucketed when
-    # fewer vectors), on bucketed maps and demonstrations (sub 0: one vmap over the chunk)
-    sub, rows = call_layout(n, chunk, ndev, sub_batch)
+        sub_batch = budget.sub_batch_for(mdp, st)
+    # every call has one shape: `rows` vectors in sub-batches of `sub` pairs per device
+    # (bucketed when fewer vectors), on bucketed maps, demonstrations and goal slots (sub 0:
+    # one vmap over the chunk)
+    slot_bytes = goal_slots(G) * math.prod(mdp.bucket_shape) * mdp.dtype.itemsize
+    sub, rows = call_layout(n, chunk, ndev, sub_batch, slot_bytes)
     chunk = min(chunk, -(-n // ndev) * ndev)
     spec, values = program_spec(mdp.solve_spec(st)), values_out is not None
     name = f"rabrl_jax.engine.exact._chunk_fn({spec!r}, {sub}, {values})"
     run = batch_map(
         _chunk_fn(spec, sub, values), devices, compiler_options(devices[0].platform), name
     )
-    padded, dyn = pad_demo_arrays(arrays), mdp.solve_dynamics
+    # goal slots past G cost no solve in sub-batches of pairs (one program for every G up to
+    # the slots); in one vmap (sub 0) every slot is solved: as few as the goal bucket
+    padded = pad_demo_arrays(arrays, goal_slots if sub else bucket)
+    dyn = mdp.solve_dynamics
     # the arguments every call shares go to the device once
     reach = mdp.goal_reach_on_device(np.asarray(padded.goals))
-    c, tol = device_arrays(np.asarray(step_cost, mdp.dtype), np.asarray(st.tol, mdp.dtype))
+    c, tol, num_goals = device_arrays(
+        np.asarray(step_cost, mdp.dtype), np.asarray(st.tol, mdp.dtype), np.asarray(G, np.int32)
+    )
     per_dev = rows // ndev
     for k, start in enumerate(range(0, n, chunk)):
         stop = min(start + chunk, n)
@@ -444,8 +451,9 @@ def solve_batch(
             block[: s1 - s0] = thetas[s0:s1]
             block[s1 - s0 :] = thetas[s1 - 1]  # pad with a real row (converges like it)
             real = np.clip(s1 - s0 - per_dev * np.arange(ndev), 0, per_dev)
-            count = ((real + sub - 1) // max(sub, 1)).astype(np.int32)  # sub-batches in use
-            calls.append(run((block.astype(mdp.dtype), count), c, tol, padded, dyn, reach))
+            count = ((real * G + sub - 1) // max(sub, 1)).astype(np.int32)  # sub-batches in use
+            args = (c, tol, padded, dyn, reach, num_goals)
+            calls.append(run((block.astype(mdp.dtype), count), *args))
         parts = [
             np.concatenate(x)[: stop - start] for x in zip(*jax.device_get(calls), strict=True)
         ]

@@ -15,6 +15,8 @@ The package is split by concept:
 - :mod:`~rabrl_jax.engine.mdp.forward`: the policy and the forward visitation pass;
 - :mod:`~rabrl_jax.engine.mdp.likelihood`: demonstrations as arrays, the log-likelihood and
   its adjoint ``custom_vjp``;
+- :mod:`~rabrl_jax.engine.mdp.pairs`: many weight vectors' log-likelihoods, their (vector,
+  goal) solves in sub-batches of fixed width (one program for every goal count);
 - :mod:`~rabrl_jax.engine.mdp.evaluate`: the model evaluated for users (validated inputs,
   warnings).
 """

@@ -99,22 +99,23 @@ def demo_length_bucket(n: int) -> int:
     return max(bucket(n), DEMO_LENGTH_FLOOR)
 
 
-def pad_demo_arrays(arrays: DemoArrays) -> DemoArrays:
+def pad_demo_arrays(arrays: DemoArrays, goal_slots=bucket) -> DemoArrays:
     """``arrays`` padded to bucketed shapes, so that nearby demonstration sets share compiled
     programs: the length ``T`` to :func:`demo_length_bucket` (steps masked out), the
     demonstrations to :func:`demo_count_bucket` slots (every step masked out, at the first
-    goal: log-likelihood 0) and the goals to ``bucket(G)`` slots (copies of the first goal,
-    which no demonstration uses). Results for the first ``M`` demonstrations and ``G``
-    goals are those of ``arrays``; the rest is to be cropped. ``arrays`` may be host arrays
-    (:func:`demo_arrays` with ``on_device=False``); the result is on the device (one
-    transfer)."""
+    goal: log-likelihood 0) and the goals to ``goal_slots(G)`` slots (default ``bucket(G)``;
+    copies of the first goal, which no demonstration uses). Results for the first ``M``
+    demonstrations and ``G`` goals are those of ``arrays``; the rest is to be cropped.
+    ``arrays`` may be host arrays (:func:`demo_arrays` with ``on_device=False``); the result
+    is on the device (one transfer)."""
     if any(isinstance(x, jax.core.Tracer) for x in arrays):  # built inside a trace: as is
         return arrays
     if any(isinstance(x, jax.Array) for x in arrays):
-        return _pad(arrays)
+        return _pad(arrays, goal_slots)
     key = tuple((x.shape, x.dtype.str, x.tobytes()) for x in map(np.asarray, arrays))
+    key += (goal_slots(arrays.goals.shape[0]),)
     # the same demonstrations again: already on the device
-    return bounded_memo(_PADDED, key, PADDED_MEMO, lambda: _pad(arrays))
+    return bounded_memo(_PADDED, key, PADDED_MEMO, lambda: _pad(arrays, goal_slots))
 
 
 PADDED_MEMO = 8
@@ -123,12 +124,12 @@ PADDED_MEMO = 8
 _PADDED: dict = {}
 
 
-def _pad(arrays: DemoArrays) -> DemoArrays:
+def _pad(arrays: DemoArrays, goal_slots=bucket) -> DemoArrays:
     """:func:`pad_demo_arrays` without the memo."""
     cells, actions, mask, gi, goals = (np.asarray(x) for x in arrays)
     M, T, _ = cells.shape
     G = goals.shape[0]
-    Mb, Tb, Gb = demo_count_bucket(M), demo_length_bucket(T), bucket(G)
+    Mb, Tb, Gb = demo_count_bucket(M), demo_length_bucket(T), goal_slots(G)
     if (Mb, Tb, Gb) == (M, T, G):
         if all(isinstance(x, jax.Array) for x in arrays):
             return arrays
@@ -185,9 +186,26 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
     """
     H, W = values.shape[-2:]
     vf = values.reshape(-1)  # [(G) H W]
+    base = 0 if goal is None else goal * (H * W)
+    table = jnp.concatenate([vf, reward.reshape(-1)])
+    return table_step_terms(table, base, vf.size, (H, W), cells, actions, mask, dyn, st)
+
+
+def table_step_terms(table, value_base, reward_base, shape, cells, actions, mask, dyn, st):
+    """:func:`demo_step_terms` from one flat table that holds the goal's values ``[H, W]`` from
+    ``value_base`` on and the rewards ``[H, W]`` from ``reward_base`` on (row-major), so that
+    many vectors' and goals' terms gather from one table (no copy per vector).
+
+    Args:
+      table: ``[K]`` flat values and rewards.
+      value_base: int (scalar), the goal's values' first index in ``table``.
+      reward_base: int (scalar), the rewards' first index in ``table``.
+      shape: ``(H, W)`` of the map.
+    """
+    H, W = shape
     rows, cols = cells[:, 0], cells[:, 1]
     T, A = cells.shape[0], len(st.offsets)
-    base = 0 if goal is None else goal * (H * W)
+    base = value_base
     dr = jnp.asarray([o[0] for o in st.offsets], rows.dtype)[:, None]
     dc = jnp.asarray([o[1] for o in st.offsets], rows.dtype)[:, None]
     nr, nc = rows[None, :-1] + dr, cols[None, :-1] + dc  # [A, T-1] the steps' neighbours
@@ -196,8 +214,8 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
     flat = (rows * W + cols)[:-1]  # [T-1] the steps' cells in the map
     # one gather from [values, rewards]: the steps' neighbour values [A, T-1] (NEG off the
     # map), the path's values [T] and the steps' rewards [T-1]
-    index = jnp.concatenate([near.reshape(-1), base + rows * W + cols, flat + vf.size])
-    got = jnp.concatenate([vf, reward.reshape(-1)])[index.astype(jnp.uint32)]
+    index = jnp.concatenate([near.reshape(-1), base + rows * W + cols, flat + reward_base])
+    got = table[index.astype(jnp.uint32)]
     vn = [jnp.where(inside[a], got[a * (T - 1) : (a + 1) * (T - 1)], NEG) for a in range(A)]
     on_path = got[A * (T - 1) : A * (T - 1) + T]  # V(s_t)
     r_s = got[A * (T - 1) + T :]
@@ -218,9 +236,9 @@ def demo_step_terms(values, reward, cells, actions, mask, dyn: Dynamics, st: Sol
             qa = jnp.where(actions == a, q[a], qa)
     terms = jnp.where(mask, qa - lse, 0.0)
     reach = jnp.all(on_path > REACH)
-    steps = jnp.sum(mask).astype(values.dtype)
+    steps = jnp.sum(mask).astype(table.dtype)
     big = jnp.max(jnp.where(on_path > REACH, jnp.abs(on_path), 0.0))
-    rounding = jnp.finfo(values.dtype).eps * steps * big
+    rounding = jnp.finfo(table.dtype).eps * steps * big
     return jnp.where(reach, pairwise_sum(terms), -jnp.inf), rounding
 
 

@@ -284,18 +284,20 @@ def log_solve(reward, goal_mask, dyn, st, init, reach_all, dist, cap) -> ValueRe
 
 
 SUB_BATCH_BYTES = 1 << 20
-"""Default working set of one sub-batch of weight vectors solved together (``vmap``) inside a
-chunk of the batched posterior (:func:`rabrl_jax.engine.budget.sub_batch_for`): about one
-per-core cache's worth, so that the sweeps run from cache and a vector stops when it has
-converged instead of waiting for the slowest of the whole chunk."""
+"""Default working set of one sub-batch of (weight vector, goal) pairs solved together
+(``vmap``) inside a chunk of the batched posterior (:func:`rabrl_jax.engine.budget.sub_batch_for`):
+about one per-core cache's worth, so that the sweeps run from cache and a pair stops when it
+has converged instead of waiting for the slowest of the whole chunk."""
 
-JACOBI_SUB_BATCH_BYTES = 5 << 16
-"""The Jacobi solver's sub-batch working set (320 KiB: 8 vectors of 3 goals on 16x16 maps, 2 on
-32x32, 1 from 48x48 on). A ``vmap``-ed while-loop runs every solve of the sub-batch until the
-slowest has converged, and Jacobi solves of different weight vectors stop at different blocks:
-with 1 MiB, 32x32 sub-batches (7 vectors) ran 25 % more sweeps than their solves needed, with
-320 KiB 5 %; smaller still, the fixed cost of each operation dominates on small maps
-(``benchmarks/bench_latency.py --section sub-batches``)."""
+JACOBI_SUB_BATCH_BYTES = 7 << 15
+"""The Jacobi solver's sub-batch working set (224 KiB: 17 (vector, goal) pairs on 16x16 maps,
+4 on 32x32, 2 on 48x48, 1 from 64x64 on). A ``vmap``-ed while-loop runs every solve of the
+sub-batch until the slowest has converged, and Jacobi solves of different pairs stop at
+different blocks: with 1 MiB, 32x32 sub-batches (7 vectors of one goal) ran 25 % more sweeps
+than their solves needed, with 320 KiB 5 %; smaller still, the fixed cost of each operation
+dominates on small maps. With 320 KiB (7 pairs on 32x32, 3 on 48x48), the steady 32x32
+posterior (64 vectors, 3 goals) took 24.6 ms against 21.2 ms with 4-6 pairs, and the 48x48
+one 61 ms against 53 ms with 2 (``benchmarks/bench_latency.py --section sub-batches``)."""
 
 
 def compiler_options(platform: str) -> tuple[tuple[str, object], ...]:

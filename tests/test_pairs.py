@@ -1,0 +1,107 @@
+"""The batched solve's (vector, goal) pairs in lanes of fixed width (rabrl_jax.engine.mdp.pairs):
+the same numbers as every (vector, goal) in one ``vmap``, in any width and goal count up to the
+slots, and one program for every goal count."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from compiles import count_compiles
+
+import rabrl_jax as rj
+from rabrl_jax.engine import mdp as M
+from rabrl_jax.engine.mdp import pairs
+
+
+def _problem(goals: int):
+    rng = np.random.default_rng(3)
+    phi = np.eye(3)[rng.integers(0, 3, (13, 10))]
+    pas = rng.random((13, 10)) > 0.15
+    ends = [(9, 9), (0, 9), (12, 0), (6, 5)][:goals]
+    demos = []
+    for k, end in enumerate(ends):
+        start = (k % 3, 0)
+        cells = [start]
+        while cells[-1] != end:  # a straight-ish path: rows first, then columns
+            r, c = cells[-1]
+            r += (end[0] > r) - (end[0] < r)
+            if r == end[0] or k % 2:
+                c += (end[1] > c) - (end[1] < c)
+            cells.append((r, c))
+        demos.append(rj.Demonstration(np.array(cells)))
+    for d in demos:
+        pas[tuple(np.asarray(d.cells).T)] = True
+    return rj.GridMDP(phi, pas, dtype=jnp.float64), demos
+
+
+@pytest.mark.parametrize("goals", [1, 3])
+@pytest.mark.parametrize("width", [1, 4, 7])
+def test_pairs_equal_one_vmap_to_the_last_bit(goals, width):
+    """Every field against :func:`batch_log_likelihood` (every (vector, goal) in one vmap, on
+    the goal bucket's slots) for the solved vectors; slots past the goal count are not solved
+    (NEG values, converged, 0 sweeps), vectors without a solved pair get zero rows."""
+    mdp, demos = _problem(goals)
+    st, dyn = mdp.static(), mdp.solve_dynamics
+    host = M.demo_arrays(mdp, demos, on_device=False)
+    slots = M.pad_demo_arrays(host, pairs.goal_slots)
+    plain = M.pad_demo_arrays(host)
+    assert slots.goals.shape[0] == 8 and plain.goals.shape[0] == M.bucket(goals)
+    rng = np.random.default_rng(goals + width)
+    thetas = jnp.asarray(rng.normal(0.0, 0.4, (10, 3)))
+    c = jnp.asarray(0.3, jnp.float64)
+    real = 9  # the tenth vector is padding: none of its pairs is solved
+    count = -(-real * goals // width)
+    got = jax.jit(pairs.pair_log_likelihood, static_argnums=(4, 7))(
+        thetas, c, count, goals, width, slots, dyn, st,
+        mdp.goal_reach_on_device(np.asarray(slots.goals)),
+    )  # fmt: skip
+    reach = mdp.goal_reach_on_device(np.asarray(plain.goals))
+
+    @jax.jit
+    def one_vmap(thetas, c, arrays, dyn, reach):
+        rewards = jax.vmap(lambda t: M.reward_map(dyn.features, t, c))(thetas)
+        return M.batch_log_likelihood(rewards, arrays, dyn, st, reach=reach)
+
+    want = one_vmap(thetas, c, plain, dyn, reach)
+    solved = min(thetas.shape[0], -(-count * width // goals))
+    m = len(demos)
+    for name in ("log_likelihood", "rounding"):
+        a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        np.testing.assert_array_equal(a[:real, :m], b[:real, :m], err_msg=name)
+        assert not a[solved:].any()  # (a vector with some pairs solved is padding: cropped)
+    for name in ("converged", "num_iters", "values", "error"):
+        a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        np.testing.assert_array_equal(a[:real, :goals], b[:real, :goals], err_msg=name)
+    assert np.asarray(got.converged)[:, goals:].all()
+    assert not np.asarray(got.num_iters)[:, goals:].any()
+    assert (np.asarray(got.values)[:, goals:] == M.NEG).all()
+
+
+def test_goal_slots():
+    assert [pairs.goal_slots(g) for g in (1, 2, 3, 8, 9, 17)] == [8, 8, 8, 8, 16, 32]
+
+
+def test_a_new_goal_count_compiles_nothing():
+    """A posterior with 1, then 2, 3 and 4 goals (one more demonstration to a new goal each
+    time): only the first compiles; each equals the posterior computed in one vmap
+    (``sub_batch=0`` of the batched solve, every goal slot solved)."""
+    from rabrl_jax.engine import exact
+
+    mdp, demos = _problem(4)
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 3)
+    counts = []
+    for k in range(1, 5):
+        with count_compiles() as n:
+            post = rj.discrete_posterior(mdp, demos[:k], space, beta=0.5, prior=rj.priors.uniform())
+        counts.append(n[0])
+        p = exact.prepare(
+            mdp, demos[:k], space, beta=0.5, prior=None, step_cost=None, options=None,
+            settings=rj.ExecutionSettings(devices=1), what="reward space",
+        )  # fmt: skip
+        n_rows = p.estimate.num_rows
+        batch = exact.solve_batch(
+            p.mdp, p.arrays, p.thetas(0, n_rows), p.step_cost, p.st,
+            chunk=p.estimate.chunk, devices=p.devices, sub_batch=0,
+        )  # fmt: skip
+        np.testing.assert_array_equal(post.log_likelihood, batch.ll.sum(-1))
+    assert counts[1:] == [0, 0, 0], counts
