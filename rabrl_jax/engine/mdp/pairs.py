@@ -28,6 +28,11 @@ from rabrl_jax.engine.mdp.likelihood import DemoArrays, LikelihoodResult, table_
 from rabrl_jax.engine.mdp.solver import soft_value_iteration
 from rabrl_jax.engine.mdp.spec import NEG, Dynamics, SolveSpec
 
+TERMS_BLOCK = 16
+"""Vectors whose demonstration terms are gathered together, at most (a divisor of the call's
+rows): one vector at a time, a 16x16 posterior of 64 vectors spent a quarter of its time in
+the loop over them."""
+
 GOAL_SLOTS_FLOOR = 8
 """Goal slots for up to this many goals (:func:`goal_slots`)."""
 
@@ -107,11 +112,11 @@ def pair_log_likelihood(
 def _terms(table, room, n, solved, num_goals, width, demos, dyn, st):
     """``(ll [n, M], rounding [n, M])`` of the vectors whose pairs are among the first
     ``solved`` (zeros for the others), gathered from ``table`` (the pairs' values ``[room, H,
-    W]`` in pair order, then the vectors' rewards ``[n, H, W]``) in blocks of vectors: no
-    copy of a vector's values."""
+    W]`` in pair order, then the vectors' rewards ``[n, H, W]``) in blocks of vectors
+    (:data:`TERMS_BLOCK`): no copy of a vector's values."""
     H, W = dyn.passable.shape
     flat = table.reshape(-1)
-    block = math.gcd(n, width)
+    block = math.gcd(n, TERMS_BLOCK)
     M = demos.cells.shape[0]
 
     def per_vector(v):
