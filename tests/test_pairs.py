@@ -39,7 +39,7 @@ def _problem(goals: int):
 def test_pairs_equal_one_vmap_to_the_last_bit(goals, width):
     """Every field against :func:`batch_log_likelihood` (every (vector, goal) in one vmap, on
     the goal bucket's slots) for the solved vectors; slots past the goal count are not solved
-    (NEG values, converged, 0 sweeps), vectors without a solved pair get zero rows."""
+    (NEG values, converged, 0 sweeps); the rows of padding vectors are to be cropped."""
     mdp, demos = _problem(goals)
     st, dyn = mdp.static(), mdp.solve_dynamics
     host = M.demo_arrays(mdp, demos, on_device=False)
@@ -63,12 +63,10 @@ def test_pairs_equal_one_vmap_to_the_last_bit(goals, width):
         return M.batch_log_likelihood(rewards, arrays, dyn, st, reach=reach)
 
     want = one_vmap(thetas, c, plain, dyn, reach)
-    solved = min(thetas.shape[0], -(-count * width // goals))
     m = len(demos)
     for name in ("log_likelihood", "rounding"):
         a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
         np.testing.assert_array_equal(a[:real, :m], b[:real, :m], err_msg=name)
-        assert not a[solved:].any()  # (a vector with some pairs solved is padding: cropped)
     for name in ("converged", "num_iters", "values", "error"):
         a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
         np.testing.assert_array_equal(a[:real, :goals], b[:real, :goals], err_msg=name)

@@ -111,7 +111,8 @@ def pair_log_likelihood(
 
 def _terms(table, room, n, solved, num_goals, width, demos, dyn, st):
     """``(ll [n, M], rounding [n, M])`` of the vectors whose pairs are among the first
-    ``solved`` (zeros for the others), gathered from ``table`` (the pairs' values ``[room, H,
+    ``solved`` (the other rows are zeros, or, in the last block, terms of unsolved pairs: to
+    be cropped), gathered from ``table`` (the pairs' values ``[room, H,
     W]`` in pair order, then the vectors' rewards ``[n, H, W]``) in blocks of vectors
     (:data:`TERMS_BLOCK`): no copy of a vector's values."""
     H, W = dyn.passable.shape
