@@ -114,7 +114,8 @@ def child_sub_batches() -> list[dict]:
     """The batched solve of 64 vectors (3 goals, 1 device) against the sub-batch size: wall ms
     (best of 5), cell-action updates per second counting the sweeps each solve needed
     ("needed") and those its sub-batch ran (a ``vmap``-ed while-loop runs to its slowest
-    solve: "ran"), for fixed sizes, the old 1 MiB rule and the solver's rule."""
+    solve: "ran"), for sub-batches of (vector, goal) pairs of fixed sizes, the last rule
+    (320 KiB of pairs) and the solver's rule."""
     import warnings
 
     import numpy as np
@@ -134,7 +135,8 @@ def child_sub_batches() -> list[dict]:
             settings=rj.ExecutionSettings(devices=1), what="reward space",
         )  # fmt: skip
         n, G = p.estimate.num_rows, 3
-        old = max(1, (1 << 20) // budget.bytes_per_vector(mdp, G))
+        Hb, Wb = mdp.bucket_shape
+        old = max(1, (5 << 16) // (10 * (Hb + 2) * (Wb + 2) * mdp.dtype.itemsize))
         rule = budget.sub_batch_for(mdp, p.st)
         cells = float(np.prod(mdp.bucket_shape)) * mdp.num_actions
         for sub in sorted(set(SUB_BATCHES) | {old, rule}):
@@ -147,11 +149,11 @@ def child_sub_batches() -> list[dict]:
 
             batch = run()
             best = min(_timed(run) for _ in range(5))
-            iters = batch.iters.reshape(n, G)
+            iters = batch.iters.reshape(-1)  # in pair order: vector-major, goal-minor
             ran = sum(
-                iters[i : i + sub].max() * sub * G for i in range(0, n, sub)
-            )  # the last sub-batch is padded with copies of a real row
-            label = " (old 1 MiB rule)" if sub == old else ""
+                iters[i : i + sub].max() * sub for i in range(0, n * G, sub)
+            )  # the last sub-batch is padded with copies of a real pair
+            label = " (320 KiB: the last rule)" if sub == old else ""
             label += " (rule)" if sub == rule else ""
             rows.append(
                 dict(
