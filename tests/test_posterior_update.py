@@ -122,6 +122,26 @@ def test_known_goal_costs_no_solve(world, monkeypatch):
         post.update(mdp, [demos[3]])
 
 
+def test_kept_goal_counts_share_a_program(world):
+    """Updates with demonstrations towards 1, 2 and 3 kept goals: the terms' program is compiled
+    once (one call per goal), and each update equals the refit."""
+    from compiles import count_compiles
+
+    demos = world[2]
+    mdp = _mdp(world, jnp.float64)
+    space = rj.RewardSpace(VALUES, 2)
+    post = rj.discrete_posterior(mdp, [demos[i] for i in (0, 1, 3)], space, beta=0.6,
+                                 keep_values=True)  # fmt: skip
+    counts = []
+    for more in ([2], [2, 1], [3, 2, 1]):
+        with count_compiles() as n:
+            up = post.update(mdp, [demos[i] for i in more])
+        counts.append(n[0])
+        full = rj.discrete_posterior(mdp, [demos[i] for i in [0, 1, 3] + more], space, beta=0.6)
+        assert_same(up, full, 1e-9)
+    assert counts[1:] == [0, 0], counts
+
+
 def test_chained_updates_from_the_prior_and_unkept_values(world):
     """from_prior -> update -> update equals the fit of all; a fit without kept values solves
     its known goal again and gives the same."""

@@ -183,16 +183,19 @@ def check_update(post, mdp, options, keep_values) -> SolveState | None:
 
 @functools.lru_cache(maxsize=16)
 def _kept_fn(st: SolveSpec, platform: str):
-    """``(thetas [n, D], values [n, G, Hb, Wb], c, arrays, dyn)`` -> ``(ll [n, M],
-    rounding [n, M])`` from kept values (:func:`demo_step_terms` per demonstration), compiled
-    with the batched solve's XLA options (:func:`rabrl_jax.engine.mdp.compiler_options`)."""
+    """``(thetas [n, D], values [n, Hb, Wb], c, cells, actions, step_mask, dyn)`` -> ``(ll
+    [n, M], rounding [n, M])`` of every demonstration from one kept goal's values
+    (:func:`demo_step_terms`; only the columns of the demonstrations towards that goal are
+    theirs), compiled with the batched solve's XLA options
+    (:func:`rabrl_jax.engine.mdp.compiler_options`). The program follows no goal count: one
+    call per goal."""
 
-    def fn(thetas, values, c, arrays, dyn):
+    def fn(thetas, values, c, cells, actions, step_mask, dyn):
         def one(theta, vals):
             reward = reward_map(dyn.features, theta, c)
-            return jax.vmap(
-                lambda cl, a, m, g: demo_step_terms(vals, reward, cl, a, m, dyn, st, g)
-            )(arrays.cells, arrays.actions, arrays.step_mask, arrays.goal_index)
+            return jax.vmap(lambda cl, a, m: demo_step_terms(vals, reward, cl, a, m, dyn, st))(
+                cells, actions, step_mask
+            )
 
         return jax.vmap(one)(thetas, values)
 
@@ -200,28 +203,30 @@ def _kept_fn(st: SolveSpec, platform: str):
 
 
 def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.ndarray, ...]:
-    """``(ll [n, m], rounding [n, m])`` of ``demos`` (all towards kept goals) at ``thetas``."""
+    """``(ll [n, m], rounding [n, m])`` of ``demos`` (all towards kept goals) at ``thetas``,
+    one goal's values at a time."""
     arrays = demo_arrays(p.mdp, demos, on_device=False)  # sent once padded
     own = _goal_list(arrays.goals)
-    stack = [state.values[state.goals.index(g)] for g in own]
-    stack += [stack[0]] * (bucket(len(stack)) - len(stack))  # one program per goal bucket
     padded, dyn = pad_demo_arrays(arrays), p.mdp.solve_dynamics
     spec, platform = p.mdp.solve_spec(p.st), p.devices[0].platform
     fn = _kept_fn(spec, platform)
     name = f"rabrl_jax.engine.update._kept_fn({spec!r}, {platform!r})"
     n, m = thetas.shape[0], len(demos)
-    per_row = len(stack) * stack[0][0].nbytes
+    per_row = state.values[0][0].nbytes
     rows = bucket(max(1, min(n, _KEPT_CHUNK_BYTES // max(per_row, 1))))
     c = jnp.asarray(p.step_cost, p.mdp.dtype)
+    paths = (padded.cells, padded.actions, padded.step_mask)
+    which = np.asarray(arrays.goal_index)
     ll, rnd = np.empty((n, m)), np.empty((n, m))
-    for s0 in range(0, n, rows):
-        s1 = min(s0 + rows, n)
-        idx = np.minimum(np.arange(s0, s0 + rows), s1 - 1)  # pad with a real row
-        vals = np.stack([v[idx] for v in stack], axis=1)
-        args = (device_array(thetas[idx], p.mdp.dtype), device_array(vals), c, padded, dyn)
-        out = programs.cached_call(fn, name, *args)  # read from disk with the cache on
-        a, b = jax.device_get(out)
-        ll[s0:s1], rnd[s0:s1] = a[: s1 - s0, :m], b[: s1 - s0, :m]
+    for gi, goal in enumerate(own):
+        kept, cols = state.values[state.goals.index(goal)], np.flatnonzero(which == gi)
+        for s0 in range(0, n, rows):
+            s1 = min(s0 + rows, n)
+            idx = np.minimum(np.arange(s0, s0 + rows), s1 - 1)  # pad with a real row
+            args = (device_array(thetas[idx], p.mdp.dtype), device_array(kept[idx]), c)
+            out = programs.cached_call(fn, name, *args, *paths, dyn)  # from disk, cache on
+            a, b = jax.device_get(out)
+            ll[s0:s1, cols], rnd[s0:s1, cols] = a[: s1 - s0, cols], b[: s1 - s0, cols]
     return ll, rnd
 
 
