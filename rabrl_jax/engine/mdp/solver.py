@@ -295,9 +295,10 @@ JACOBI_SUB_BATCH_BYTES = 7 << 15
 sub-batch until the slowest has converged, and Jacobi solves of different pairs stop at
 different blocks: with 1 MiB, 32x32 sub-batches (7 vectors of one goal) ran 25 % more sweeps
 than their solves needed, with 320 KiB 5 %; smaller still, the fixed cost of each operation
-dominates on small maps. With 320 KiB (7 pairs on 32x32, 3 on 48x48), the steady 32x32
-posterior (64 vectors, 3 goals) took 24.6 ms against 21.2 ms with 4-6 pairs, and the 48x48
-one 61 ms against 53 ms with 2 (``benchmarks/bench_latency.py --section sub-batches``)."""
+dominates on small maps. With 320 KiB (7 pairs on 32x32, 3 on 48x48), the batched solve of
+64 vectors and 3 goals took 28.3 ms on 32x32 against 21.1 ms with 4 pairs, and 65.5 ms on
+48x48 against 60.6 ms with 2 (``benchmarks/bench_latency.py --section sub-batches``,
+docs/benchmarks.md)."""
 
 
 def compiler_options(platform: str) -> tuple[tuple[str, object], ...]:
