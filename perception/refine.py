@@ -422,23 +422,23 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance, z=Non
     adopted, target = np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64)
     if terrains.size == 0 or not weak.any():
         return adopted, target, float(within)
-    weights = np.zeros((terrains.size, m))
-    for i, j in enumerate(terrains):
-        sel = np.flatnonzero(strong & (assignment == j))
-        weights[i, sel] = e[sel, j] / e[sel, j].sum()
-    protos = np.stack(
-        [
-            (e[sel, j][:, None] * f[sel]).sum(axis=0) / e[sel, j].sum()
-            for j in terrains
-            for sel in [np.flatnonzero(strong & (assignment == j))]
-        ]
-    )
+    sels = [np.flatnonzero(strong & (assignment == j)) for j in terrains]
     if pd is not None:
+        weights = np.zeros((terrains.size, m))
+        for i, (j, sel) in enumerate(zip(terrains, sels, strict=True)):
+            weights[i, sel] = e[sel, j] / e[sel, j].sum()
         d = np.asarray(pd(weights), dtype=float)
-    elif distance is None:
-        d = np.sqrt(((f[:, None, :] - protos[None]) ** 2).sum(axis=-1))
     else:
-        d = np.asarray(distance(f[:, None, :], protos[None]), dtype=float)
+        protos = np.stack(
+            [
+                (e[sel, j][:, None] * f[sel]).sum(axis=0) / e[sel, j].sum()
+                for j, sel in zip(terrains, sels, strict=True)
+            ]
+        )
+        if distance is None:
+            d = np.sqrt(((f[:, None, :] - protos[None]) ** 2).sum(axis=-1))
+        else:
+            d = np.asarray(distance(f[:, None, :], protos[None]), dtype=float)
     best = np.argmin(d, axis=1)
     reach, near = float(within), d[np.arange(m), best]
     if z is not None:
