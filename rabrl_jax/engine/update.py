@@ -218,13 +218,14 @@ def _from_kept(p: exact.Problem, demos, state: SolveState, thetas) -> tuple[np.n
     paths = (padded.cells, padded.actions, padded.step_mask)
     which = np.asarray(arrays.goal_index)
     ll, rnd = np.empty((n, m)), np.empty((n, m))
-    for gi, goal in enumerate(own):
-        kept, cols = state.values[state.goals.index(goal)], np.flatnonzero(which == gi)
-        for s0 in range(0, n, rows):
-            s1 = min(s0 + rows, n)
-            idx = np.minimum(np.arange(s0, s0 + rows), s1 - 1)  # pad with a real row
-            args = (device_array(thetas[idx], p.mdp.dtype), device_array(kept[idx]), c)
-            out = programs.cached_call(fn, name, *args, *paths, dyn)  # from disk, cache on
+    for s0 in range(0, n, rows):
+        s1 = min(s0 + rows, n)
+        idx = np.minimum(np.arange(s0, s0 + rows), s1 - 1)  # pad with a real row
+        block = device_array(thetas[idx], p.mdp.dtype)  # sent once for every goal
+        for gi, goal in enumerate(own):
+            kept, cols = state.values[state.goals.index(goal)], np.flatnonzero(which == gi)
+            args = (block, device_array(kept[idx]), c, *paths, dyn)
+            out = programs.cached_call(fn, name, *args)  # read from disk with the cache on
             a, b = jax.device_get(out)
             ll[s0:s1, cols], rnd[s0:s1, cols] = a[: s1 - s0, cols], b[: s1 - s0, cols]
     return ll, rnd

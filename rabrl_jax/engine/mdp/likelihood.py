@@ -205,16 +205,15 @@ def table_step_terms(table, value_base, reward_base, shape, cells, actions, mask
     H, W = shape
     rows, cols = cells[:, 0], cells[:, 1]
     T, A = cells.shape[0], len(st.offsets)
-    base = value_base
     dr = jnp.asarray([o[0] for o in st.offsets], rows.dtype)[:, None]
     dc = jnp.asarray([o[1] for o in st.offsets], rows.dtype)[:, None]
     nr, nc = rows[None, :-1] + dr, cols[None, :-1] + dc  # [A, T-1] the steps' neighbours
     inside = (nr >= 0) & (nr < H) & (nc >= 0) & (nc < W)
-    near = base + jnp.clip(nr, 0, H - 1) * W + jnp.clip(nc, 0, W - 1)
+    near = value_base + jnp.clip(nr, 0, H - 1) * W + jnp.clip(nc, 0, W - 1)
     flat = (rows * W + cols)[:-1]  # [T-1] the steps' cells in the map
     # one gather from [values, rewards]: the steps' neighbour values [A, T-1] (NEG off the
     # map), the path's values [T] and the steps' rewards [T-1]
-    index = jnp.concatenate([near.reshape(-1), base + rows * W + cols, flat + reward_base])
+    index = jnp.concatenate([near.reshape(-1), value_base + rows * W + cols, flat + reward_base])
     got = table[index.astype(jnp.uint32)]
     vn = [jnp.where(inside[a], got[a * (T - 1) : (a + 1) * (T - 1)], NEG) for a in range(A)]
     on_path = got[A * (T - 1) : A * (T - 1) + T]  # V(s_t)

@@ -100,7 +100,7 @@ def pair_log_likelihood(
         )
 
     table, *diag = jax.lax.fori_loop(0, count, body, init)
-    ll, rounding = _terms(table, room, n, count * width, num_goals, width, demos, dyn, st)
+    ll, rounding = _terms(table, room, n, count * width, num_goals, demos, dyn, st)
     first = jnp.arange(n, dtype=jnp.int32) * num_goals  # each vector's first pair
     slots = jnp.arange(G, dtype=jnp.int32)
     index = jnp.where(slots < num_goals, first[:, None] + slots, room - 1)  # [n, G]
@@ -109,12 +109,12 @@ def pair_log_likelihood(
     return LikelihoodResult(ll, conv, iters, rounding, table[index], error)
 
 
-def _terms(table, room, n, solved, num_goals, width, demos, dyn, st):
+def _terms(table, room, n, solved, num_goals, demos, dyn, st):
     """``(ll [n, M], rounding [n, M])`` of the vectors whose pairs are among the first
     ``solved`` (the other rows are zeros, or, in the last block, terms of unsolved pairs: to
-    be cropped), gathered from ``table`` (the pairs' values ``[room, H,
-    W]`` in pair order, then the vectors' rewards ``[n, H, W]``) in blocks of vectors
-    (:data:`TERMS_BLOCK`): no copy of a vector's values."""
+    be cropped), gathered from ``table`` (the pairs' values ``[room, H, W]`` in pair order,
+    then the vectors' rewards ``[n, H, W]``) in blocks of vectors (:data:`TERMS_BLOCK`): no
+    copy of a vector's values."""
     H, W = dyn.passable.shape
     flat = table.reshape(-1)
     block = math.gcd(n, TERMS_BLOCK)
