@@ -150,3 +150,23 @@ def test_beyond_one_part_writes_its_folder(tmp_path, capsys):
     assert "Dijkstra on CVaR layer" in printed and "1 part(s)" in printed
     assert (out / "risk-layers" / "risk_layers.md").exists()
     assert not (out / "operator").exists()
+
+
+@pytest.mark.parametrize("argv", [["fit", "village", "--bogus"], ["show", "village", "extra"]])
+def test_unknown_argument_names_the_command(argv, capsys):
+    """An unknown option or extra argument is reported by the command, naming its help (the
+    README's promise), not as ``rabrl: error: ... (see 'rabrl --help')``."""
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
+    _, err = _one_error(capsys, argv[0])
+    assert f"unrecognized arguments: {argv[-1]}" in err
+    assert err.endswith(f"(see 'rabrl {argv[0]} --help')")
+
+
+def test_unknown_argument_without_a_command(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--bogus"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "rabrl: error: unrecognized arguments: --bogus (see 'rabrl --help')"

@@ -42,6 +42,24 @@ class Parser(argparse.ArgumentParser):
         ``rabrl fit: error: ... (see 'rabrl fit --help')``."""
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
+    def parse_args(self, args=None, namespace=None):
+        """As :meth:`argparse.ArgumentParser.parse_args`, but an unknown option is reported by
+        the command's own parser (``rabrl fit: error: unrecognized arguments: --bogus (see
+        'rabrl fit --help')``), not by ``rabrl``'s, whose help does not list it."""
+        namespace, extras = self.parse_known_args(args, namespace)
+        if extras:
+            self._command_parser(namespace).error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace
+
+    def _command_parser(self, namespace) -> argparse.ArgumentParser:
+        """The sub-parser of the command in ``namespace`` (``self`` when there is none)."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):  # noqa: SLF001 - argparse's own
+                chosen = action.choices.get(getattr(namespace, action.dest, None))
+                if chosen is not None:
+                    return chosen
+        return self
+
     def parse_known_args(self, args=None, namespace=None):
         if self.number_lists and args is not None:
             args = join_number_lists(list(args))
