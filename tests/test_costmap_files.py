@@ -1,5 +1,6 @@
 """Costmap files in the ROS map-server / nav2 convention (§7)."""
 
+import re
 import warnings
 
 import numpy as np
@@ -305,3 +306,91 @@ def test_save_refuses_non_positive_costs(tmp_path):
         with pytest.raises(ValueError, match="cost must"):
             save_costmap(tmp_path / "c", np.array([[1.0, bad], [2.0, 3.0]]))
     assert not (tmp_path / "c.yaml").exists()
+
+
+TRI = "resolution: 1.0\norigin: [0, 0, 0]\nnegate: 0\n"
+
+
+def test_thresholds_are_checked_and_mode_is_read_in_any_case(tmp_path):
+    """Swapped thresholds (free_thresh > occupied_thresh) read occupied cells as free here
+    and differently in nav2: refused, naming both; so are non-numbers and values outside
+    [0, 1]. 'mode: Trinary' is trinary, as nav2 lowercases it."""
+    pix = np.array([[254, 0, 205]], np.uint8)
+    bad = [
+        ("occupied_thresh: 0.1\nfree_thresh: 0.9\n", "free_thresh 0.9 must be below occupied"),
+        ("occupied_thresh: 0.5\nfree_thresh: 0.5\n", "free_thresh 0.5 must be below"),
+        ("occupied_thresh: high\nfree_thresh: 0.2\n", "field 'occupied_thresh' must be a number"),
+        ("occupied_thresh: 65\nfree_thresh: 0.2\n", "field 'occupied_thresh' must be in [0, 1]"),
+        ("occupied_thresh: 0.65\nfree_thresh: -0.1\n", "field 'free_thresh' must be in [0, 1]"),
+    ]
+    for i, (thresholds, words) in enumerate(bad):
+        y = _write_map(tmp_path, TRI + thresholds, pix, name=f"b{i}")
+        with pytest.raises(ValueError, match=re.escape(f"b{i}.yaml: {words}")):
+            load_costmap(y)
+    good = TRI + "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    for mode in ("Trinary", "TRINARY"):
+        cm = load_costmap(_write_map(tmp_path, f"mode: {mode}\n" + good, pix, name="g"))
+        assert cm.mode == "trinary" and cm.unknown.tolist() == [[False, False, True]]
+    ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
+    raw = load_costmap(ypath)
+    ypath.write_text(ypath.read_text().replace("mode: raw", "mode: Raw"))
+    np.testing.assert_array_equal(load_costmap(ypath).cost, raw.cost)
+
+
+def test_misspelt_field_is_refused_but_other_keys_pass(tmp_path):
+    """'mdoe: raw' would leave the file in the default trinary mode (map_server ignores the
+    key), reading its costs with thresholds: refused with the field it resembles. Keys close
+    to no missing field (another tool's) are ignored, as map_server ignores them."""
+    ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
+    text = ypath.read_text()
+    for typo, field in (("mdoe: raw", "mode"), ("mod: raw", "mode")):
+        ypath.write_text(text.replace("mode: raw", typo))
+        with pytest.raises(
+            ValueError, match=f"unknown field '{typo[:-5]}': did you mean '{field}'"
+        ):
+            load_costmap(ypath)
+    ypath.write_text(text.replace("free_thresh:", "free_threshold:"))
+    with pytest.raises(ValueError, match="did you mean 'free_thresh'"):
+        load_costmap(ypath)
+    ypath.write_text(text + "elevation_image: e.pgm\nmin_height: -1.0\nbinary: false\n")
+    assert load_costmap(ypath).mode == "raw"
+
+
+def test_yaml_that_is_a_folder_or_an_image_is_named(tmp_path):
+    (tmp_path / "d.yaml").mkdir()
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_costmap(tmp_path / "d.yaml")
+    ypath = save_costmap(tmp_path / "own", np.array([[1.0, 2.0], [np.inf, 3.0]]))
+    from rabrl_jax.nav.costmap_files import read_yaml_mapping
+
+    with pytest.raises(ValueError, match="d.yaml: a folder, not a YAML file"):
+        read_yaml_mapping(tmp_path / "d.yaml", "a mapping")
+    image = ypath.with_suffix(".pgm")
+    with pytest.raises(ValueError, match=r"own.pgm: not a text \(YAML\) file"):
+        read_yaml_mapping(image, "a mapping")
+
+
+def test_alpha_channel_as_nav2_reads_it(tmp_path):
+    """nav2's map_server ignores alpha in raw mode, makes a non-opaque pixel unknown in scale
+    mode, and averages the opacity into the shade in trinary mode (an opaque 205, unknown in a
+    PGM, becomes free): raw and scale are read so, a trinary file where alpha changes a cell's
+    class is refused, one where it changes none is read."""
+    grey = np.array([[254, 0, 205, 254]], np.uint8)
+    alpha = np.array([[255, 255, 255, 0]], np.uint8)
+    la = np.stack([grey, alpha], -1)
+    th = "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    scale = load_costmap(_write_map(tmp_path, "mode: scale\n" + TRI + th, la, name="s"))
+    assert scale.unknown.tolist() == [[False, False, True, True]]  # transparent 254: unknown
+    assert scale.cost[0, 0] == 1.0 and np.isinf(scale.cost[0, 1])
+    with pytest.raises(ValueError, match=r"t.png: the image has an alpha channel.*unknown witho"):
+        load_costmap(_write_map(tmp_path, "mode: trinary\n" + TRI + th, la, name="t"))
+    opaque = np.stack([grey[:, :2], alpha[:, :2]], -1)  # 254 and 0, opaque: same classes
+    cm = load_costmap(_write_map(tmp_path, "mode: trinary\n" + TRI + th, opaque, name="o"))
+    assert cm.cost[0, 0] == 1.0 and np.isinf(cm.cost[0, 1]) and not cm.unknown.any()
+    cost = np.array([[1.0, 2.0], [np.inf, 3.0]])
+    ypath = save_costmap(tmp_path / "own", cost, image_format="png")
+    img = np.asarray(Image.open(tmp_path / "own.png"))
+    rgba = np.dstack([img, img, img, np.where(img == 100, 0, 255).astype(np.uint8)])
+    Image.fromarray(rgba, "RGBA").save(tmp_path / "own.png")
+    np.testing.assert_array_equal(load_costmap(ypath).cost, load_costmap(ypath).cost)
+    assert np.isinf(load_costmap(ypath).cost[1, 0]) and load_costmap(ypath).cost[0, 0] == 1.0

@@ -38,6 +38,7 @@ grid, whose row 0 is at the origin.
 
 from __future__ import annotations
 
+import difflib
 import math
 import warnings
 from pathlib import Path
@@ -73,10 +74,21 @@ def read_yaml_mapping(path: Path, expected: str) -> dict:
         fields"``).
 
     Raises:
-      ValueError: naming the file when it is not valid YAML or not a mapping.
+      ValueError: naming the file when it is a folder, binary (an image given for its YAML),
+        not valid YAML or not a mapping.
     """
+    if Path(path).is_dir():
+        raise ValueError(f"{path}: a folder, not a YAML file (expected {expected})")
+    data = Path(path).read_bytes()
     try:
-        meta = yaml.safe_load(Path(path).read_text())
+        if b"\x00" in data:
+            raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")
+        meta = yaml.safe_load(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError(
+            f"{path}: not a text (YAML) file: it holds binary data, such as an image "
+            f"(expected {expected})"
+        ) from None
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(meta, dict):
@@ -217,6 +229,55 @@ def _check_value_range(value_range, finite_costs: np.ndarray):
     return lo, hi
 
 
+MAP_FIELDS = ("image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+"""The fields nav2's map_server reads from a map YAML (it ignores any other key)."""
+
+
+def _refuse_misspelt_fields(meta: dict, path: Path) -> None:
+    """A key that is not a map_server field but close to one the file lacks (``mdoe: raw``)
+    is a typo: map_server would ignore it and use the default (``mode: trinary``), reading the
+    image by another rule. Other extra keys (this module's cost fields, other tools') pass."""
+    absent = [k for k in MAP_FIELDS if k not in meta]
+    for key in meta:
+        if key in MAP_FIELDS or key in RAW_FIELDS:
+            continue
+        close = difflib.get_close_matches(str(key), absent, n=1, cutoff=0.6)
+        if close:
+            raise ValueError(
+                f"{path}: unknown field '{key}': did you mean '{close[0]}'? (map_server ignores "
+                f"unknown keys, so the file would be read without '{close[0]}')"
+            )
+
+
+def _thresholds(meta: dict, path: Path) -> tuple[float, float]:
+    """``(free_thresh, occupied_thresh)``: numbers in ``[0, 1]`` with ``free < occupied``, the
+    rule nav2's map_saver enforces (its map_server does not check, and with swapped values
+    reads occupied before free, unlike a reader that tests free first)."""
+    out = []
+    for key in ("free_thresh", "occupied_thresh"):
+        v = _field(meta, key, path)
+        try:
+            if isinstance(v, bool):
+                raise TypeError
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{path}: field '{key}' must be a number in [0, 1], got {v!r}"
+            ) from None
+        if not 0.0 <= f <= 1.0:
+            raise ValueError(f"{path}: field '{key}' must be in [0, 1], got {f:g}")
+        out.append(f)
+    free, occ = out
+    if not free < occ:
+        raise ValueError(
+            f"{path}: free_thresh {free:g} must be below occupied_thresh {occ:g} (swapped?): "
+            "a cell whose occupancy (1 - grey/255; grey/255 with negate) is above "
+            "occupied_thresh is an obstacle, one below free_thresh free (nav2's defaults: "
+            "free_thresh 0.25 (0.196 in its examples), occupied_thresh 0.65)"
+        )
+    return free, occ
+
+
 def _field(meta: dict, key: str, path: Path):
     if key not in meta:
         raise ValueError(f"{path}: missing field '{key}'")
@@ -256,25 +317,31 @@ def _origin(meta: dict, path: Path) -> tuple[float, float]:
     return origin[0], origin[1]
 
 
-def _read_grey(image: Path) -> np.ndarray:
-    """``[H, W]`` uint8 pixel values (row 0 at the top), as nav2 reads them: the mean of the
-    colour channels; a colour image whose channels differ is refused."""
+def _read_grey(image: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """``([H, W] uint8 pixel values, [H, W] uint8 alpha or None)`` (row 0 at the top), as
+    nav2 reads them: the mean of the colour channels; a colour image whose channels differ is
+    refused. The alpha is ``None`` for an image without an alpha channel."""
     from PIL import Image
 
     try:
         with Image.open(image) as im:
             mode = im.mode
-            arr = np.asarray(im.convert("RGB") if mode not in ("L", "1") else im.convert("L"))
+            has_alpha = "A" in im.getbands() or "transparency" in im.info
+            if mode in ("L", "1"):
+                arr = np.asarray(im.convert("L"))
+            else:
+                arr = np.asarray(im.convert("RGBA"))
     except OSError as e:
         raise ValueError(f"{image}: cannot read image ({e})") from None
     if arr.ndim == 2:
-        return arr.astype(np.uint8)
+        return arr.astype(np.uint8), None
     if np.any(arr[..., 0] != arr[..., 1]) or np.any(arr[..., 0] != arr[..., 2]):
         raise ValueError(
             f"{image}: a colour image (mode {mode}) with differing channels; a costmap image "
             "must be greyscale (one value per cell)"
         )
-    return arr[..., 0].astype(np.uint8)
+    alpha = arr[..., 3].astype(np.uint8) if has_alpha else None
+    return arr[..., 0].astype(np.uint8), alpha
 
 
 LEGACY_TRAVERSAL_MAX = 252
@@ -381,16 +448,26 @@ def load_costmap(yaml_path) -> Costmap:
     the raw-mode cost fields this module writes is read as nav2 reads it, with a warning that its
     cheapest cells become obstacles. The result records the mode it was read in.
 
+    As nav2 does, ``mode`` is read in any case (``Raw``) and an alpha channel is ignored in
+    ``raw`` mode; in ``scale`` mode a pixel that is not opaque is unknown, and a ``trinary``
+    file whose alpha channel changes a cell's class under nav2's rule (which averages the
+    opacity into the shade) is refused. The thresholds must be numbers in ``[0, 1]`` with
+    ``free_thresh < occupied_thresh`` (swapped values are refused). A key that is not a
+    map_server field but close to one the file lacks (``mdoe: raw``) is refused as a typo;
+    other extra keys are ignored, as map_server ignores them.
+
     Raises:
-      ValueError: naming the file and field on a missing or malformed field or image (a
-        non-zero origin yaw, a colour image, a ``negate`` that is not a boolean, a trinary
-        image in ``mode: raw``).
+      ValueError: naming the file and field on a missing, misspelt or malformed field or image
+        (a non-zero origin yaw, a colour image, a ``negate`` that is not a boolean, a trinary
+        image in ``mode: raw``, swapped thresholds, an alpha channel nav2 would read otherwise
+        in a trinary map, a folder or an image given as the YAML).
       FileNotFoundError: when the YAML or the image does not exist.
     """
     path = Path(yaml_path)
     if not path.is_file():
         raise FileNotFoundError(f"costmap YAML not found: {path}")
     meta = read_yaml_mapping(path, "a mapping of map-server fields")
+    _refuse_misspelt_fields(meta, path)
     image = path.parent / str(_field(meta, "image", path))
     if not image.is_file():
         raise FileNotFoundError(f"{path}: image file not found: {image}")
@@ -402,9 +479,15 @@ def load_costmap(yaml_path) -> Costmap:
     if not (res > 0 and math.isfinite(res)):
         raise ValueError(f"{path}: resolution must be positive, got {res}")
     origin = _origin(meta, path)
-    mode = str(meta.get("mode", "trinary"))
+    mode = str(meta.get("mode", "trinary")).lower()  # nav2 lowercases it ('Raw' is raw)
+    if mode not in ("raw", "trinary", "scale"):
+        raise ValueError(f"{path}: field 'mode' must be raw, trinary or scale, got {mode!r}")
     negate = _negate(meta, path)
-    pix = _read_grey(image)[::-1]
+    if mode != "raw":
+        _warn_raw_fields(meta, mode, path)
+        free, occ = _thresholds(meta, path)
+    pix, alpha = _read_grey(image)
+    pix, alpha = pix[::-1], None if alpha is None else alpha[::-1]
     if mode == "raw":
         if negate:
             warnings.warn(
@@ -414,16 +497,39 @@ def load_costmap(yaml_path) -> Costmap:
                 stacklevel=2,
             )
         cost, unknown = _decode_raw(pix, meta, path)
-    elif mode in ("trinary", "scale"):
-        _warn_raw_fields(meta, mode, path)
-        occ = float(_field(meta, "occupied_thresh", path))
-        free = float(_field(meta, "free_thresh", path))
-        p = pix.astype(np.float64) / 255.0
-        if not negate:
-            p = 1.0 - p
-        cost = np.full(pix.shape, np.inf)
-        cost[p < free] = 1.0
-        unknown = (p >= free) & ~(p > occ)
     else:
-        raise ValueError(f"{path}: field 'mode' must be raw, trinary or scale, got {mode!r}")
+        cost, unknown = _decode_thresholds(pix, alpha, mode, negate, free, occ, image)
     return Costmap(cost, res, origin, unknown, mode=mode)
+
+
+def _classes(shade: np.ndarray, negate: bool, free: float, occ: float) -> np.ndarray:
+    """nav2's threshold rule on ``shade`` in ``[0, 1]``: 0 free, 1 unknown, 2 occupied."""
+    p = shade if negate else 1.0 - shade
+    return np.where(p > occ, 2, np.where(p < free, 0, 1))
+
+
+def _decode_thresholds(pix, alpha, mode: str, negate: bool, free: float, occ: float, image):
+    """``(cost, unknown)`` of a ``trinary`` / ``scale`` image as nav2's map_server reads it:
+    occupied lethal, free cost 1, the rest unknown (lethal). With an alpha channel, ``scale``
+    makes every pixel that is not opaque unknown; ``trinary`` averages the opacity into the
+    shade (so an opaque 205 reads as free), and a file where that changes any cell's class is
+    refused: nav2 and the image would disagree about it."""
+    shade = pix.astype(np.float64) / 255.0
+    cls = _classes(shade, negate, free, occ)
+    if alpha is not None and mode == "scale":
+        cls = np.where(alpha == 255, cls, 1)
+    elif alpha is not None:
+        nav2 = _classes((3.0 * shade + alpha / 255.0) / 4.0, negate, free, occ)
+        changed = nav2 != cls
+        if changed.any():
+            names = ("free", "unknown", "occupied")
+            r, c = (int(v) for v in np.argwhere(changed)[0])
+            raise ValueError(
+                f"{image}: the image has an alpha channel, which nav2's map_server averages into "
+                f"a trinary map's shade: {int(changed.sum())} cell(s) would read otherwise than "
+                f"they look, e.g. grid cell ({r}, {c}), pixel {int(pix[r, c])} alpha "
+                f"{int(alpha[r, c])}: {names[cls[r, c]]} without alpha, {names[nav2[r, c]]} in "
+                "nav2; save the map without alpha (a greyscale PGM)"
+            )
+    cost = np.where(cls == 0, 1.0, np.inf)
+    return cost, cls == 1
