@@ -394,3 +394,22 @@ def test_alpha_channel_as_nav2_reads_it(tmp_path):
     Image.fromarray(rgba, "RGBA").save(tmp_path / "own.png")
     np.testing.assert_array_equal(load_costmap(ypath).cost, load_costmap(ypath).cost)
     assert np.isinf(load_costmap(ypath).cost[1, 0]) and load_costmap(ypath).cost[0, 0] == 1.0
+
+
+def test_save_refuses_bad_origins_and_a_file_for_a_folder(tmp_path):
+    """A NaN origin was written into the YAML (which load_costmap and nav2 then refuse), a
+    yaw was 'too many values to unpack', and a file in the way a bare FileExistsError."""
+    cost = np.array([[1.0, 2.0], [3.0, 4.0]])
+    for origin, words in [
+        ((np.nan, 0.0), "two finite numbers"),
+        ((0.0,), "two finite numbers"),
+        ((0.0, 0.0, 0.5), "origin yaw 0.5 is not supported"),
+        (None, r"origin must be \(x, y\)"),
+    ]:
+        with pytest.raises(ValueError, match=words):
+            save_costmap(tmp_path / "c", cost, origin=origin)
+    assert not (tmp_path / "c.yaml").exists()
+    assert load_costmap(save_costmap(tmp_path / "c", cost, origin=(1, 2, 0))).origin == (1.0, 2.0)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(ValueError, match="f exists and is not a folder"):
+        save_costmap(tmp_path / "f" / "sub" / "c", cost)

@@ -88,6 +88,10 @@ def test_missing_files(tmp_path):
     path = write(tmp_path, features="nope.npz")
     with pytest.raises(FileNotFoundError, match="features: file not found"):
         load_scenario(path)
+    (tmp_path / "drives").mkdir()
+    path = write(tmp_path, demonstrations=["drives"])
+    with pytest.raises(ValueError, match=r"demonstrations\[0\]: .*drives is a folder, not a file"):
+        load_scenario(path)
 
 
 def test_missing_and_bad_fields(tmp_path):

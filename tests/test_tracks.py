@@ -62,3 +62,6 @@ def test_not_utf8_and_missing(tmp_path):
         _read(tmp_path, "row,col\n1,2\n\u00e9\n", encoding="latin-1")
     with pytest.raises(FileNotFoundError):
         read_track(tmp_path / "none.csv")
+    (tmp_path / "drives").mkdir()
+    with pytest.raises(ValueError, match="drives is a folder, not a track file"):
+        read_track(tmp_path / "drives")

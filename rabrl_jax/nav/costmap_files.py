@@ -154,8 +154,9 @@ def save_costmap(
       The YAML path.
 
     Raises:
-      ValueError: on bad shapes, a cost <= 0 (or ``-inf``), a non-positive resolution or an
-        unknown image format.
+      ValueError: on bad shapes, a cost <= 0 (or ``-inf``), a non-positive resolution, an
+        origin that is not two finite numbers (or three with yaw 0), an unknown image format,
+        or a folder of ``path_stem`` that exists as a file; nothing is written then.
     """
     from PIL import Image
 
@@ -186,12 +187,15 @@ def save_costmap(
     fmt = image_format.lower().lstrip(".")
     if fmt not in ("pgm", "png"):
         raise ValueError(f"image_format must be 'pgm' or 'png', got {image_format!r}")
+    x0, y0 = _save_origin(origin)
     stem = Path(path_stem)
+    for folder in (stem.parent, *stem.parent.parents):
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"cannot write {stem}: {folder} exists and is not a folder")
     stem.parent.mkdir(parents=True, exist_ok=True)
     img, lo, hi, unknown_cost = _encode(c, pas, unk, vr)
     image_path = stem.with_name(stem.name + "." + fmt)
     Image.fromarray(img[::-1].copy(), mode="L").save(image_path)
-    x0, y0 = (float(v) for v in origin)
     meta = {
         "image": image_path.name,
         "mode": "raw",
@@ -208,6 +212,22 @@ def save_costmap(
     yaml_path = stem.with_name(stem.name + ".yaml")
     yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path
+
+
+def _save_origin(origin) -> tuple[float, float]:
+    """``(x, y)`` of ``origin``: two finite numbers, or three with yaw 0 (the grid is
+    axis-aligned; :func:`load_costmap` refuses any other yaw)."""
+    try:
+        vals = [float(v) for v in origin]
+    except (TypeError, ValueError):
+        raise ValueError(f"origin must be (x, y) in metres, got {origin!r}") from None
+    if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"origin must be (x, y), two finite numbers in metres, got {origin!r}")
+    if len(vals) == 3 and vals[2] != 0.0:
+        raise ValueError(
+            f"origin yaw {vals[2]:g} is not supported: the grid is axis-aligned (give (x, y))"
+        )
+    return vals[0], vals[1]
 
 
 def _check_value_range(value_range, finite_costs: np.ndarray):

@@ -109,6 +109,8 @@ def _file(base: Path, name, field: str, where: Path) -> Path:
     if not isinstance(name, str) or not name:
         raise ValueError(f"{where}: field '{field}' must be a file name, got {name!r}")
     p = base / name
+    if p.is_dir():
+        raise ValueError(f"{where}: {field}: {p} is a folder, not a file")
     if not p.is_file():
         raise FileNotFoundError(f"{where}: {field}: file not found: {p}")
     return p

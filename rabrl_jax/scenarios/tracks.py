@@ -90,6 +90,8 @@ def read_track(path) -> Track:
         line, a non-numeric or non-finite value, a cell that is not an integer, no entries.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{p} is a folder, not a track file (a CSV with a row,col or x,y header)")
     if not p.is_file():
         raise FileNotFoundError(f"track file not found: {p}")
     rows = _rows(p)
