@@ -1,5 +1,6 @@
 """Scenario files: round trip, the alternative encodings, and loading errors."""
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -347,3 +348,29 @@ def test_unreachable_test_is_refused_naming_it(tmp_path):
     save_scenario(walled, tmp_path)
     with pytest.raises(ValueError, match=r"tests\[0\] \(T9\): the goal \(0, 7\) cannot be reached"):
         load_scenario(tmp_path)
+
+
+def test_resolution_origin_and_passable_mistakes(tmp_path):
+    """'resolution: yes' read as 1 m and 'origin: "00"' as (0, 0), silently; a map YAML given
+    as 'passable' was 'cannot read image'; a nav2 map as the passable image is read (grey >=
+    128 passable), with a warning that its unknown cells (205) are passable."""
+    with pytest.raises(ValueError, match="'resolution' must be a number"):
+        load_scenario(write(tmp_path, resolution=True))
+    with pytest.raises(ValueError, match="field 'origin' must be"):
+        load_scenario(write(tmp_path, origin="00"))
+    (tmp_path / "map.yaml").write_text("image: map.pgm\n")
+    with pytest.raises(ValueError, match="'passable' names the YAML map.yaml: give the image"):
+        load_scenario(write(tmp_path, passable="map.yaml"))
+    scen = make_scenario()
+    grey = np.where(scen.mdp.passable_np, 254, 0).astype(np.uint8)
+    Image.fromarray(grey[::-1]).save(tmp_path / "tri.png")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = load_scenario(write(tmp_path, passable="tri.png"))  # 0 / 254 only: no warning
+    np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)
+    grey[0, -1] = 205  # a passable cell off every demonstration and test
+    assert scen.mdp.passable_np[0, -1]
+    Image.fromarray(grey[::-1]).save(tmp_path / "tri.png")
+    with pytest.warns(UserWarning, match=r"tri.png: a map_server trinary map .* its 1 unknown"):
+        got = load_scenario(write(tmp_path, passable="tri.png"))
+    np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)

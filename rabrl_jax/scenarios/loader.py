@@ -25,11 +25,12 @@ Conventions. Grid rows grow with ``y`` and columns with ``x`` (§1). NPZ arrays 
 order (row 0 at the origin). PNG images are in the ROS map convention: image row 0 is the top
 of the map, so image rows are flipped relative to the grid. A terrain PNG's grey value ``v``
 is the feature ``v / 255`` (``v / 65535`` for 16-bit); in a passable PNG, grey ``>= 128``
-(white) is passable and darker is an obstacle. Feature values, NPZ and PNG alike, are finite
-and in ``[0, 1]`` (an NPZ of 8-bit values 0..255 is refused, naming the file and the range);
-fractional and multi-hot values are allowed. Pose tracks in metres are converted to cells with
-the map's resolution and origin (repeats dropped, gaps filled along a straight line,
-:meth:`rabrl_jax.Demonstration.from_poses`).
+(white) is passable and darker is an obstacle (a map_server trinary map given as the passable
+image is read so, with a warning that its unknown cells, 205, are passable). Feature values,
+NPZ and PNG alike, are finite and in ``[0, 1]`` (an NPZ of 8-bit values 0..255 is refused,
+naming the file and the range); fractional and multi-hot values are allowed. Pose tracks in
+metres are converted to cells with the map's resolution and origin (repeats dropped, gaps
+filled along a straight line, :meth:`rabrl_jax.Demonstration.from_poses`).
 
 Loading validates everything and names the file and field that is wrong: an unknown (e.g.
 misspelt) field, with the closest known one; a missing file, a shape mismatch, an NPZ array that
@@ -48,6 +49,7 @@ from __future__ import annotations
 import csv
 import difflib
 import math
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -286,6 +288,11 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
             raise ValueError(f"{path}: no array '{key}' (passable.key)")
         return _check_array(arrays[key], f"{path}: array '{key}'", shape) > 0.5
     path = _file(base, spec, "passable", where)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        raise ValueError(
+            f"{where}: field 'passable' names the YAML {path.name}: give the image (PNG/PGM) "
+            "or NPZ array itself"
+        )
     if path.suffix.lower() == ".npz":
         arrays = _load_npz(path)
         if "passable" in arrays:
@@ -295,7 +302,25 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
         else:
             raise ValueError(f"{path}: expected an array 'passable' (or a single array)")
         return _check_array(arrays[key], f"{path}: array '{key}'", shape) > 0.5
-    return _check_array(_load_png(path), str(path), shape) >= 128 / 255 - 1e-9
+    grey = _check_array(_load_png(path), str(path), shape)
+    _warn_trinary_passable(grey, path)
+    return grey >= 128 / 255 - 1e-9
+
+
+def _warn_trinary_passable(grey: np.ndarray, path: Path) -> None:
+    """A passable image holding only a map_server trinary map's values (0 occupied, 205
+    unknown, 254 free) with some 205: its unknown cells read as passable (grey >= 128)."""
+    pix = np.rint(grey * 255)
+    seen = {int(v) for v in np.unique(pix)}
+    if 205 in seen and seen <= {0, 205, 254}:
+        n = int(np.sum(pix == 205))
+        warnings.warn(
+            f"{path}: a map_server trinary map (0 occupied, 205 unknown, 254 free): its {n} "
+            "unknown cell(s) read as passable (grey >= 128); paint them black (0) if the robot "
+            "must not enter them",
+            UserWarning,
+            stacklevel=2,
+        )
 
 
 def _demo(path: Path, index: int, mdp: GridMDP) -> Demonstration:
@@ -413,13 +438,18 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
     if "passable" in terrains:
         raise ValueError(f"{p}: 'passable' cannot be a terrain name")
     try:
-        res = float(_req(meta, "resolution", p))
+        res = _req(meta, "resolution", p)
+        if isinstance(res, bool):  # 'resolution: yes' would read as 1 m
+            raise TypeError
+        res = float(res)
     except (TypeError, ValueError):
         raise ValueError(f"{p}: field 'resolution' must be a number") from None
     if not (res > 0 and math.isfinite(res)):
         raise ValueError(f"{p}: field 'resolution' must be positive, got {res}")
     origin = meta.get("origin", [0.0, 0.0])
     try:
+        if not isinstance(origin, (list, tuple)):  # a string would read character by character
+            raise TypeError
         origin = tuple(float(v) for v in origin)
         if len(origin) not in (2, 3):
             raise ValueError
