@@ -14,6 +14,8 @@ def test_parse_numbers_ranges_and_lists():
     np.testing.assert_allclose(parse_numbers("-1:1:5"), [-1, -0.5, 0, 0.5, 1])
     assert parse_numbers("0:0.3:4").tolist() == [0.0, 0.1, 0.2, 0.3]  # rounded, not 0.30000004
     assert parse_numbers(" 7 ").tolist() == [7.0]
+    # rounding to 12 decimals must not overflow huge values to inf (W was "[inf, -inf]")
+    assert parse_numbers("1e308,-1e308,2.5e15").tolist() == [1e308, -1e308, 2.5e15]
     for bad in ("1:2", "a:b:3", "1:2:0", "", "nan", "1,,x", "inf"):
         with pytest.raises(ValueError, match="bad --betas"):
             parse_numbers(bad, "--betas")

@@ -131,7 +131,9 @@ def parse_numbers(
         raise ValueError(f"bad {name} {text!r}: values must be finite")
     if out.size < min_count:
         raise ValueError(f"bad {name} {text!r}: need at least {min_count} values")
-    return np.round(out, 12)
+    # np.round(x, 12) multiplies by 1e12 (inf above ~1.8e296); values that large are kept
+    big = np.abs(out) >= 1e15
+    return np.where(big, out, np.round(np.where(big, 0.0, out), 12))
 
 
 def _existing_above(path: Path) -> Path:
