@@ -98,6 +98,10 @@ def no_work(monkeypatch):
         (["--noise", "0.5"], r"--noise must be in \(0, 0.5\)"),
         (["--features", "sand"], "--features: unknown terrain"),
         (["--top", "0"], "--top"),
+        # a threshold the value set decides: the answer would change nothing, silently
+        (["--answer", "mud>=5:yes"], r"every value of W = \{-2, -1, 0, 1\} answers no"),
+        (["--answer", "mud>=-2:no"], "answers yes to 'mud>=-2'"),
+        (["--values", "0,1", "--answer", "mud<0:yes"], "answers no to 'mud<0'"),
     ],
 )
 def test_errors_are_one_line_before_any_work(scen_dir, no_work, capsys, extra, match):

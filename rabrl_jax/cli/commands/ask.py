@@ -11,7 +11,8 @@ words. With answers: conditions the posterior on each (:meth:`rabrl_jax.Posterio
 error rate ``--noise``), prints each terrain's entropy and risk-averse weight before and
 after, writes ``DIR/costmap.{pgm,yaml}``, its risk layers and ``DIR/weights.yaml`` as
 ``rabrl fit`` does (``DIR`` defaults to ``ask-<scenario name>``), and prints the next
-questions.
+questions. An answer to a threshold question that every value of ``W`` answers alike
+(``mud>=5`` with ``W = {-2, -1, 0, 1}``) is refused before any work: it would change nothing.
 """
 
 from __future__ import annotations
@@ -78,8 +79,9 @@ def _check(args):
     return model
 
 
-def _parse(args, names):
-    """``(answers, features)`` read against the scenario's terrain names."""
+def _parse(args, names, values):
+    """``(answers, features)`` read against the scenario's terrain names; an answer to a
+    threshold question that the value set ``values`` decides is refused (module doc)."""
     from rabrl_jax.engine.questions import parse_answer
 
     answers = []
@@ -88,6 +90,7 @@ def _parse(args, names):
             answers.append(parse_answer(text, names))
         except ValueError as e:
             raise ValueError(f"--answer: {e}") from None
+        _refuse_decided(answers[-1][0], text, names, values)
     feats = None
     if args.features is not None:
         feats = [f.strip() for f in args.features.split(",") if f.strip()]
@@ -98,6 +101,25 @@ def _parse(args, names):
                 f"{list(names)}"
             )
     return answers, feats
+
+
+def _refuse_decided(q, text: str, names, values) -> None:
+    """A threshold outside the values' range (``mud>=5`` with ``W = {-2, -1, 0, 1}``) gets the
+    same answer from every weight vector: answered, it changes nothing (as a noisy mistake, or
+    as what the values already say), which reads as if the operator's answer had been used."""
+    if q.threshold is None:
+        return
+    w = np.zeros((len(values), len(names)))
+    w[:, q.feature] = values
+    holds = q.holds(w)
+    if holds.all() or not holds.any():
+        every = "yes" if holds.all() else "no"
+        vals = ", ".join(f"{v:g}" for v in values)
+        raise ValueError(
+            f"--answer {text!r}: every value of W = {{{vals}}} answers {every} to "
+            f"'{q.short}', so the answer would change nothing; give a threshold inside the "
+            "values' range (--values sets W)"
+        )
 
 
 def _print_questions(scen_name, qs, top: int, noise: float, feats) -> None:
@@ -130,7 +152,7 @@ def run(args) -> int:
     model = _check(args)
     scen = load_scenario(args.scenario)
     names = tuple(scen.terrains)
-    answers, feats = _parse(args, names)
+    answers, feats = _parse(args, names, model.values)
     out = check_out_dir(args.out or f"ask-{scen.name}") if answers else None
     space = rj.RewardSpace(model.values, scen.mdp.num_features)
     c = (
