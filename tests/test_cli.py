@@ -172,3 +172,19 @@ def test_unknown_argument_without_a_command(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err == "rabrl: error: unrecognized arguments: --bogus (see 'rabrl --help')"
+
+
+def test_a_closed_pipe_is_not_an_error(monkeypatch, capsys):
+    """'rabrl show village | head -1' printed 'rabrl show: error: [Errno 32] Broken pipe':
+    the reader going away ends the command quietly with 141, as Unix tools end."""
+
+    class Closed:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            pass
+
+    monkeypatch.setattr("sys.stdout", Closed())
+    assert cli.main(["show", "village"]) == cli.BROKEN_PIPE
+    assert capsys.readouterr().err == ""

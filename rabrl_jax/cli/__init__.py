@@ -71,6 +71,10 @@ def build_parser() -> Parser:
 INTERRUPTED = 130
 """Exit status after Ctrl-C (128 + SIGINT), as shells report it."""
 
+BROKEN_PIPE = 141
+"""Exit status when the reader of the output went away (128 + SIGPIPE, as ``head`` leaves a
+pipe's writer), without a message."""
+
 INTERRUPT_GRACE_S = 5.0
 """Seconds the command has, after Ctrl-C, to unwind before the watchdog ends the process."""
 
@@ -193,6 +197,12 @@ def _run(argv: list[str], process: bool = False) -> int:
         with warnings.catch_warnings():
             warnings.showwarning = one_line
             return int(args.run(args) or 0)
+    except BrokenPipeError:  # 'rabrl show village | head -1': the reader has gone; say nothing
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error
+        except (OSError, ValueError, AttributeError):  # a stdout without a descriptor
+            pass
+        return BROKEN_PIPE
     except (ValueError, TypeError, FileNotFoundError, KeyError, OSError) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"rabrl {args.command}: error: {msg}", file=sys.stderr)
