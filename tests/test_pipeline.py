@@ -344,3 +344,23 @@ def test_evidence_rows_name_labels_the_map_disputes():
         "L1": "mapped to grass",
         "L2": "unmapped: disputed by the map",
     }
+
+
+def test_bag_plan_refuses_misspelt_fields_and_bad_max_range(tmp_path):
+    """A misspelt 'reward_demos' silently skipped reward learning (no weights, no costmaps);
+    'max_range: far' was a bare 'could not convert string to float'."""
+    from rabrl_jax.experiments.pipeline.plan_file import load_bag_plan
+
+    def plan(text):
+        path = tmp_path / "terrains.yaml"
+        path.write_text("terrains: {road: [[0.0, 4.5]]}\n" + text)
+        return load_bag_plan(path)
+
+    assert plan("reward_demos: [[0.0, 4.0]]\n").reward_demos == [(0.0, 4.0)]
+    with pytest.raises(ValueError, match="unknown field 'reward_demo' .did you mean 'reward_d"):
+        plan("reward_demo: [[0.0, 4.0]]\n")
+    with pytest.raises(ValueError, match="map: unknown field 'resoluton' .did you mean 'res"):
+        plan("map: {resoluton: 0.5, origin: [0, 0], size: [4, 4]}\n")
+    for bad in ("far", "-1", ".nan", ".inf"):
+        with pytest.raises(ValueError, match="max_range must be a positive number of metres"):
+            plan(f"max_range: {bad}\n")

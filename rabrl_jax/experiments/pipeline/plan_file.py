@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,27 @@ def _intervals(value: Any, what: str) -> list[tuple[float, float]]:
     return out
 
 
+FIELDS = ("terrains", "reward_demos", "map", "max_range")
+"""The fields of a terrains YAML; any other key is refused (a misspelt ``reward_demos:``
+would otherwise silently skip reward learning)."""
+
+MAP_FIELDS = ("resolution", "origin", "size")
+"""The fields of its ``map`` entry."""
+
+
+def _check_keys(mapping: dict, allowed: tuple[str, ...], where: str) -> None:
+    """Refuse keys not in ``allowed``, naming the closest one."""
+    import difflib
+
+    for key in mapping:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise ValueError(
+                f"{where}: unknown field '{key}' ({hint}the fields are {', '.join(allowed)})"
+            )
+
+
 def load_bag_plan(path: str | Path) -> BagPlan:
     """Read the YAML that tells the bag pipeline what the bag's drive did.
 
@@ -58,7 +80,8 @@ def load_bag_plan(path: str | Path) -> BagPlan:
 
     Raises:
         FileNotFoundError: When the file does not exist.
-        ValueError: Naming the malformed field.
+        ValueError: Naming the malformed field, or an unknown (e.g. misspelt) one with the
+            closest known field.
     """
     from rabrl_jax.nav.costmap_files import read_yaml_mapping
 
@@ -66,6 +89,7 @@ def load_bag_plan(path: str | Path) -> BagPlan:
     if not p.is_file():
         raise FileNotFoundError(f"terrains YAML not found: {p}")
     meta = read_yaml_mapping(p, "a mapping with a 'terrains' entry")
+    _check_keys(meta, FIELDS, str(p))
     if not isinstance(meta.get("terrains"), dict):
         raise ValueError(f"{p}: needs a 'terrains' mapping of terrain name -> intervals")
     if not meta["terrains"]:
@@ -75,6 +99,8 @@ def load_bag_plan(path: str | Path) -> BagPlan:
     grid = None
     if meta.get("map") is not None:
         m = meta["map"]
+        if isinstance(m, dict):
+            _check_keys(m, MAP_FIELDS, f"{p}: map")
         try:
             rows, cols = (int(v) for v in m["size"])
             x0, y0 = (float(v) for v in m["origin"])
@@ -83,7 +109,12 @@ def load_bag_plan(path: str | Path) -> BagPlan:
             raise ValueError(
                 f"{p}: map needs resolution, origin [x, y], size [rows, cols] ({e})"
             ) from None
-    max_range = float(meta.get("max_range", MAX_RANGE))
-    if not max_range > 0:
-        raise ValueError(f"{p}: max_range must be positive")
+    try:
+        max_range = float(meta.get("max_range", MAX_RANGE))
+    except (TypeError, ValueError):
+        max_range = math.nan
+    if not (max_range > 0 and math.isfinite(max_range)):
+        raise ValueError(
+            f"{p}: max_range must be a positive number of metres, got {meta.get('max_range')!r}"
+        )
     return BagPlan(terrains, demos, grid, max_range)
