@@ -76,7 +76,10 @@ def load_camera_yaml(
     ``fy``, ``cx``, ``cy``. Optional mounting keys ``mount_height``, ``mount_x``, ``mount_y``,
     ``pitch``, ``yaw`` (radians; or ``pitch_deg`` / ``yaw_deg``); keyword arguments
     override them. A file with only mounting keys takes the intrinsics from
-    ``intrinsics`` (e.g. the bag's ``CameraInfo``).
+    ``intrinsics`` (e.g. the bag's ``CameraInfo``). A misspelt key close to a known one
+    (``mount_heigth``), a key given both in radians and in degrees, a non-number, and a
+    ``pitch`` beyond 90 degrees or a ``yaw`` beyond a full turn in radians (degrees written
+    as radians) are refused.
 
     Raises:
         FileNotFoundError: When the file does not exist.
@@ -110,14 +113,75 @@ def load_camera_yaml(
         raise ValueError(f"{p}: missing field {e.args[0]!r}") from None
     except (TypeError, ValueError):
         raise ValueError(f"{p}: malformed camera matrix or image size") from None
-    m: dict[str, float] = {}
-    for key in ("mount_height", "mount_x", "mount_y", "pitch", "yaw"):
-        if key in meta:
-            m[key] = float(meta[key])
-        elif f"{key}_deg" in meta:
-            m[key] = float(np.deg2rad(float(meta[f"{key}_deg"])))
+    m = _mounting(meta, p)
     m.update(mount)
     return PinholeCamera(w, h, fx, fy, cx, cy, **m)
+
+
+CAMERA_FIELDS = (
+    "image_width",
+    "image_height",
+    "camera_name",
+    "camera_matrix",
+    "distortion_model",
+    "distortion_coefficients",
+    "rectification_matrix",
+    "projection_matrix",
+    "width",
+    "height",
+    "fx",
+    "fy",
+    "cx",
+    "cy",
+    "mount_height",
+    "mount_x",
+    "mount_y",
+    "pitch",
+    "yaw",
+    "pitch_deg",
+    "yaw_deg",
+)
+"""The keys a camera YAML may hold (ROS ``camera_calibration`` and the plain ones)."""
+
+
+def _number(meta: dict, key: str, p: Path) -> float:
+    v = meta[key]
+    try:
+        if isinstance(v, bool):
+            raise TypeError
+        return float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{p}: field '{key}' must be a number, got {v!r}") from None
+
+
+def _mounting(meta: dict, p: Path) -> dict[str, float]:
+    """The mounting keys of a camera YAML, checked: a key close to a known one the file lacks
+    (``mount_heigth``) is a typo that would leave the default mounting in place; ``pitch`` and
+    ``pitch_deg`` (or ``yaw`` and ``yaw_deg``) together are ambiguous; a pitch in radians
+    beyond 90 degrees or a yaw beyond a full turn is almost surely degrees."""
+    import difflib
+
+    absent = [k for k in CAMERA_FIELDS if k not in meta]
+    for key in meta:
+        close = difflib.get_close_matches(str(key), absent, n=1, cutoff=0.75)
+        if key not in CAMERA_FIELDS and close:
+            raise ValueError(f"{p}: unknown field '{key}': did you mean '{close[0]}'?")
+    m: dict[str, float] = {}
+    for key in ("mount_height", "mount_x", "mount_y", "pitch", "yaw"):
+        if key in meta and f"{key}_deg" in meta:
+            raise ValueError(f"{p}: give '{key}' (radians) or '{key}_deg', not both")
+        if key in meta:
+            m[key] = _number(meta, key, p)
+        elif f"{key}_deg" in meta:
+            m[key] = float(np.deg2rad(_number(meta, f"{key}_deg", p)))
+    limits = {"pitch": np.pi / 2, "yaw": 2 * np.pi}
+    for key, lim in limits.items():
+        if key in meta and abs(m[key]) > lim:
+            raise ValueError(
+                f"{p}: '{key}: {meta[key]}' is in radians ({np.rad2deg(m[key]):.0f} degrees); "
+                f"for degrees write '{key}_deg: {meta[key]}'"
+            )
+    return m
 
 
 @dataclass(frozen=True, eq=False)

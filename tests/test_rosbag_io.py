@@ -219,3 +219,27 @@ def test_align_poses_and_helpers(tmp_path):
     Msg.encoding = "32FC1"
     with pytest.raises(ValueError, match="unsupported image encoding '32FC1'"):
         image_from_msg(Msg(), "sensor_msgs/msg/Image")
+
+
+def test_camera_yaml_mistakes_are_named(tmp_path):
+    """A misspelt mounting key left the default mounting in place (the ground projection then
+    silently wrong), 'pitch: 15' meant degrees but read as 15 radians, and a text value was a
+    bare 'could not convert string to float'."""
+    y = tmp_path / "cam.yaml"
+    base = "width: 10\nheight: 8\nfx: 5\nfy: 5\ncx: 4.5\ncy: 3.5\n"
+    y.write_text(base + "mount_height: 0.8\npitch: 0.26\n")
+    assert load_camera_yaml(y).pitch == 0.26
+    for extra, words in [
+        ("mount_heigth: 0.8\n", "unknown field 'mount_heigth': did you mean 'mount_height'"),
+        ("pitch_degs: 15\n", "did you mean 'pitch_deg'"),
+        ("pitch: 15\n", r"'pitch: 15' is in radians \(859 degrees\); for degrees write 'pitch_deg"),
+        ("yaw: 90\n", "'yaw: 90' is in radians"),
+        ("pitch: 0.2\npitch_deg: 12\n", "give 'pitch' .radians. or 'pitch_deg', not both"),
+        ("mount_height: high\n", "field 'mount_height' must be a number, got 'high'"),
+    ]:
+        y.write_text(base + extra)
+        with pytest.raises(ValueError, match=words):
+            load_camera_yaml(y)
+    # keys of a ROS calibration file and keys close to no camera field pass
+    y.write_text(base + "camera_name: front\ndistortion_model: plumb_bob\nnotes: left rig\n")
+    assert load_camera_yaml(y).width == 10
