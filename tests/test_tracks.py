@@ -49,6 +49,9 @@ def test_poses_and_their_lines(tmp_path):
         ("a,b\n1,2\n", "row,col or x,y"),
         ("row,col\n", "no entries"),
         ("", "empty file"),
+        # both pairs: which one was meant? (cells were taken, silently)
+        ("x,y,row,col\n1,1,2,0\n", "line 1: the header names both row,col .cells. and x,y"),
+        ("row,col,row\n1,2,3\n", "line 1: the header names column 'row' twice"),
     ],
 )
 def test_errors_name_the_file_and_line(tmp_path, text, words):

@@ -10,6 +10,7 @@ The format::
 
 - The header is required and names the columns, in any order (``col,row`` is read as
   meant); further columns (``yaw``, ``stamp``, ...) are ignored. Names are case-insensitive.
+  A header naming both pairs (``x,y,row,col``) or one column twice is refused.
 - The separator is a comma. A file with another (``;``, tab) is refused, naming the line.
 - Every line has as many values as the header; a short line is refused, naming it. Blank
   lines are skipped. The file is UTF-8, with or without a byte-order mark (Excel's "CSV
@@ -68,6 +69,15 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
 
 def _columns(path: Path, line: int, header: list[str]) -> tuple[str, list[int]]:
     names = [h.strip().lower() for h in header]
+    named = [pair for pair in UNITS if all(n in names for n in pair)]
+    if len(named) > 1:  # which one was meant? they may disagree
+        raise ValueError(
+            f"{path}: line {line}: the header names both row,col (cells) and x,y (metres): "
+            f"keep only the pair the track is in, got {','.join(header)!r}"
+        )
+    for n in sorted({n for pair in named for n in pair}):
+        if names.count(n) > 1:
+            raise ValueError(f"{path}: line {line}: the header names column '{n}' twice")
     for pair, units in UNITS.items():
         if all(n in names for n in pair):
             return units, [names.index(n) for n in pair]
