@@ -374,3 +374,10 @@ def test_resolution_origin_and_passable_mistakes(tmp_path):
     with pytest.warns(UserWarning, match=r"tri.png: a map_server trinary map .* its 1 unknown"):
         got = load_scenario(write(tmp_path, passable="tri.png"))
     np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)
+
+
+def test_save_into_a_file_is_refused(tmp_path):
+    (tmp_path / "f").write_text("x")
+    for target in (tmp_path / "f", tmp_path / "f" / "sub"):
+        with pytest.raises(ValueError, match="f exists and is not a folder"):
+            save_scenario(make_scenario(), target)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from rabrl_jax.engine.validation import check_betas
+
 __all__ = [
     "DEFAULT_STEP_COST_MARGIN",
     "RewardSpace",
@@ -97,5 +99,7 @@ def default_step_cost(mdp, space, beta, margin: float = DEFAULT_STEP_COST_MARGIN
     largest is used, so every weight vector and every ``beta`` share one ``c``.
     """
     values = space.values if isinstance(space, RewardSpace) else space
-    b = float(np.max(np.asarray(beta, dtype=np.float64)))
+    b = float(np.max(check_betas(beta)[0]))  # a negative beta gave a step cost, silently
+    if not (math.isfinite(float(margin)) and float(margin) > 0):
+        raise ValueError(f"margin must be a finite number > 0, got {margin!r}")
     return b * max(max_reward(mdp, values), 0.0) + math.log(mdp.num_actions) + float(margin)

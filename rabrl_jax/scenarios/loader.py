@@ -494,8 +494,16 @@ def save_scenario(scenario: Scenario, directory) -> Path:
 
     Returns:
       The path of ``scenario.yaml``.
+
+    Raises:
+      ValueError: when ``directory`` or a folder above it exists as a file (before writing).
     """
     d = Path(directory)
+    for folder in (d, *d.parents):
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(
+                f"cannot save the scenario in {d}: {folder} exists and is not a folder"
+            )
     d.mkdir(parents=True, exist_ok=True)
     mdp = scenario.mdp
     arrays = {t: mdp.features_np[..., i] for i, t in enumerate(scenario.terrains)}
