@@ -189,6 +189,30 @@ def test_show_lists_the_test_cells(capsys):
     assert cli.main(["show", str(YARD)]) == 0
     out = capsys.readouterr().out
     assert "across  --start 9,19 --goal 9,0" in out and "corner  --start 2,0 --goal 15,19" in out
+    assert "no terrain" not in out and "on no cell" not in out
+
+
+def test_cells_and_terrains_without_evidence_are_named(tmp_path, capsys):
+    """A terrain image left black (mud on no cell) made its cells featureless: the costmap
+    wrote them unknown (255) and nothing said so; 'show' names the terrain and counts the
+    cells, 'fit' counts them."""
+    import shutil
+
+    from PIL import Image
+
+    shutil.copytree(YARD, tmp_path / "yard")
+    Image.fromarray(np.zeros((16, 24), np.uint8)).save(tmp_path / "yard" / "mud.png")
+    assert cli.main(["show", str(tmp_path / "yard")]) == 0
+    out = capsys.readouterr().out
+    n = int(round(0.09 * (16 * 24 - 11)))  # mud's share of the passable cells, as shown
+    assert "terrains on no cell (every value 0; check their images): mud" in out
+    bare = int(out.split("passable cells with no terrain (every feature 0): ")[1].split(";")[0])
+    assert abs(bare - n) <= 2
+    argv = ["fit", str(tmp_path / "yard"), "--out", str(tmp_path / "f"), "--no-progress"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"{bare} passable cell(s) have no terrain" in out
+    assert yaml.safe_load((tmp_path / "f" / "weights.yaml").read_text())["unknown_cells"] == bare
 
 
 def test_fit_float64(scen_dir, tmp_path, capsys):

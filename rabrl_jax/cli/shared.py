@@ -338,6 +338,11 @@ def write_fit_outputs(
     }
     (Path(out) / "weights.yaml").write_text(yaml.safe_dump(table, sort_keys=False))
     print(f"wrote {ypath}, {ypath.with_suffix('.pgm')} and {Path(out) / 'weights.yaml'}")
+    if n_unknown:
+        print(
+            f"{n_unknown} passable cell(s) have no terrain (every feature 0): written as "
+            "unknown (255), costed at min(W) by the planners"
+        )
     print(
         f"wrote the risk layers {y_cvar} (CVaR_{args.alpha:g} of each cell's cost) and "
         f"{y_unc} (entropy of each cell's cost, 0 sure .. 99 maximal), with their images"

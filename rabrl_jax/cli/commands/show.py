@@ -3,8 +3,9 @@
     rabrl show SCENARIO
 
 Prints the map (size, resolution, origin, obstacles), the terrains and their share of the
-passable cells, the demonstrations (cells, start and goal) and the test start/goal cells that
-``rabrl plan SCENARIO --start R,C --goal R,C`` takes.
+passable cells (naming terrains on no cell, and counting passable cells with no terrain, which
+the costmaps mark unknown), the demonstrations (cells, start and goal) and the test
+start/goal cells that ``rabrl plan SCENARIO --start R,C --goal R,C`` takes.
 """
 
 from __future__ import annotations
@@ -50,6 +51,15 @@ def run(args) -> int:
         f"{t} {float(np.mean(phi[:, i] > 0)):.0%}" for i, t in enumerate(scen.terrains)
     )
     print(f"terrains (share of passable cells where non-zero): {shares}")
+    absent = [t for i, t in enumerate(scen.terrains) if not np.any(phi[:, i] != 0)]
+    if absent:
+        print(f"terrains on no cell (every value 0; check their images): {', '.join(absent)}")
+    bare = int(np.sum(~np.any(phi != 0, axis=-1)))
+    if bare:
+        print(
+            f"passable cells with no terrain (every feature 0): {bare}; costmaps mark them "
+            "unknown (255) and planners cost them at min(W)"
+        )
     if scen.dangerous is not None:
         print(f"dangerous terrain (risk): {scen.dangerous}")
     print(f"demonstrations: {len(scen.demos)}")
