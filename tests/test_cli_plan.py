@@ -132,3 +132,31 @@ def test_plan_refuses_foreign_costmaps_and_cvar_options(scen_dir, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rabrl plan: warning: ")
     assert "'negate' is ignored in raw mode" in err[0]
+
+
+def test_outputs_never_replace_the_scenarios_files(scen_dir, tmp_path, capsys):
+    """'rabrl plan yard --out yard/drive_west.csv' replaced a demonstration of the scenario it
+    planned on, silently; outputs onto a scenario's own files are refused before any work."""
+    import shutil
+
+    import yaml
+
+    d = tmp_path / "s"
+    shutil.copytree(scen_dir, d)
+    demo = d / "demo_0.csv"
+    before = demo.read_bytes()
+    base = ["plan", str(d), "--start", "3,0", "--goal", "3,9", "--risk", "cvar"]
+    assert cli.main([*base, "--out", str(demo)]) == 2
+    assert f"--out: {demo} is a file of the scenario tiny" in one_error_line(capsys, "plan")
+    assert demo.read_bytes() == before
+    assert cli.main([*base, "--out", str(d / "path.csv")]) == 0  # a new file in its folder
+    capsys.readouterr()
+    # a scenario whose passable image has the name of a fit output, fitted into its folder
+    m = yaml.safe_load((d / "scenario.yaml").read_text())
+    Image.fromarray(np.full((7, 10), 255, np.uint8)).save(d / "costmap.pgm")
+    m["passable"] = "costmap.pgm"
+    (d / "scenario.yaml").write_text(yaml.safe_dump(m))
+    assert rj.load_scenario(d).files[0] == (d / "scenario.yaml").resolve()
+    assert (d / "costmap.pgm").resolve() in rj.load_scenario(d).files
+    assert cli.main(["fit", str(d), "--out", str(d), "--no-progress"]) == 2
+    assert "costmap.pgm is a file of the scenario tiny" in one_error_line(capsys, "fit")

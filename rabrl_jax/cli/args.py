@@ -20,6 +20,7 @@ __all__ = [
     "Parser",
     "allow_number_lists",
     "check_count",
+    "check_not_input",
     "check_out_dir",
     "check_out_file",
     "figure_path",
@@ -134,6 +135,22 @@ def parse_numbers(
     # np.round(x, 12) multiplies by 1e12 (inf above ~1.8e296); values that large are kept
     big = np.abs(out) >= 1e15
     return np.where(big, out, np.round(np.where(big, 0.0, out), 12))
+
+
+def check_not_input(paths, scenario, name: str) -> None:
+    """Refuse to write ``paths`` (outputs of option ``name``) over a file the scenario was read
+    from (``rabrl plan yard --out yard/drive_west.csv`` replaced a demonstration).
+
+    Raises:
+      ValueError: naming the option and the file.
+    """
+    inputs = set(getattr(scenario, "files", ()))
+    for path in paths:
+        if Path(path).resolve() in inputs:
+            raise ValueError(
+                f"{name}: {path} is a file of the scenario {scenario.name} (its YAML, a map or "
+                "a demonstration); writing it would replace the input: give another name"
+            )
 
 
 def _existing_above(path: Path) -> Path:

@@ -302,6 +302,26 @@ def write_costmap_files(out, mdp, post, weights, values, *, alpha: float, bins=N
     return ypath, y_cvar, y_unc, int(unknown.sum())
 
 
+FIT_FILES = (
+    "costmap.yaml",
+    "costmap.pgm",
+    "costmap_cvar.yaml",
+    "costmap_cvar.pgm",
+    "costmap_uncertainty.yaml",
+    "costmap_uncertainty.pgm",
+    "weights.yaml",
+)
+"""The files :func:`write_fit_outputs` writes into its folder."""
+
+
+def check_fit_outputs(out, scen, name: str = "--out") -> None:
+    """Refuse an output folder where :func:`write_fit_outputs` would replace one of the
+    scenario's own files (:func:`rabrl_jax.cli.args.check_not_input`)."""
+    from rabrl_jax.cli.args import check_not_input
+
+    check_not_input([Path(out) / f for f in FIT_FILES], scen, name)
+
+
 def write_fit_outputs(
     out, scen, post, weights, ent, values, *, args, step_cost: float, meta: dict, bins=None
 ) -> None:

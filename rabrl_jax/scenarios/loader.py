@@ -481,7 +481,24 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
     dangerous = meta.get("dangerous")
     if dangerous is not None and dangerous not in terrains:
         raise ValueError(f"{p}: field 'dangerous': '{dangerous}' is not one of {terrains}")
-    return Scenario(name, tuple(terrains), mdp, demos, tuple(tests), dangerous)
+    files = _input_files(meta, base, p)
+    return Scenario(name, tuple(terrains), mdp, demos, tuple(tests), dangerous, files)
+
+
+def _input_files(meta: dict, base: Path, p: Path) -> tuple[Path, ...]:
+    """The resolved paths of every file a loaded scenario was read from (its fields were
+    checked by then)."""
+    names = []
+    feats = meta["features"]
+    names += [feats] if isinstance(feats, str) else list(feats.values())
+    passable = meta.get("passable")
+    if isinstance(passable, dict):
+        names.append(passable["file"])
+    elif passable is not None:
+        names.append(passable)
+    dem = meta["demonstrations"]
+    names += [dem] if isinstance(dem, str) else list(dem)
+    return (p.resolve(), *((base / n).resolve() for n in names))
 
 
 # ----------------------------------------------------------------------------------------------

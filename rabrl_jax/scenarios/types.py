@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 from rabrl_jax.engine.demonstrations import Demonstration
 from rabrl_jax.engine.mdp import GridMDP
@@ -39,6 +40,9 @@ class Scenario:
       demos: the demonstrations, validated on ``mdp``.
       tests: the test start/goal pairs.
       dangerous: the name of the dangerous terrain, or ``None``.
+      files: the files it was read from (the YAML, feature and passable images or arrays,
+        demonstrations), resolved; empty for a built-in or one made in Python. Commands
+        refuse to write an output over one of them.
     """
 
     name: str
@@ -47,6 +51,7 @@ class Scenario:
     demos: tuple[Demonstration, ...]
     tests: tuple[TestCase, ...]
     dangerous: str | None
+    files: tuple[Path, ...] = ()
 
     @property
     def dangerous_index(self) -> int | None:

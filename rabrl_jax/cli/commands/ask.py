@@ -25,6 +25,7 @@ from rabrl_jax.cli.shared import (
     add_model_options,
     add_progress_option,
     check_costmap_options,
+    check_fit_outputs,
     fit_posterior,
     note,
     write_fit_outputs,
@@ -154,6 +155,8 @@ def run(args) -> int:
     names = tuple(scen.terrains)
     answers, feats = _parse(args, names, model.values)
     out = check_out_dir(args.out or f"ask-{scen.name}") if answers else None
+    if out is not None:
+        check_fit_outputs(out, scen)
     space = rj.RewardSpace(model.values, scen.mdp.num_features)
     c = (
         rj.default_step_cost(scen.mdp, space, args.beta)

@@ -21,6 +21,7 @@ from rabrl_jax.cli.shared import (
     add_model_options,
     add_progress_option,
     check_costmap_options,
+    check_fit_outputs,
     fit_posterior,
     write_fit_outputs,
 )
@@ -156,6 +157,7 @@ def run(args) -> int:
     dtype = np.float64 if args.float64 else np.float32
     scen = load_scenario(args.scenario, dtype=dtype)
     out = check_out_dir(args.out or f"fit-{scen.name}")
+    check_fit_outputs(out, scen)
     mdp = scen.mdp
     space = rj.RewardSpace(values, mdp.num_features)
     c = rj.default_step_cost(mdp, space, args.beta) if args.step_cost is None else args.step_cost

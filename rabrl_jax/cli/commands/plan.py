@@ -19,7 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, check_out_file, figure_path
+from rabrl_jax.cli.args import (
+    allow_number_lists,
+    check_not_input,
+    check_out_file,
+    figure_path,
+)
 from rabrl_jax.cli.shared import (
     DEFAULT_BETA,
     DEFAULT_VALUES,
@@ -191,6 +196,10 @@ def run(args) -> int:
     goal = parse_cell(args.goal, "goal")
     figure = _check_options(args)
     scen = load_scenario(args.scenario)
+    if args.out:
+        check_not_input([args.out], scen, "--out")
+    if figure:
+        check_not_input([figure], scen, "--figure")
     mdp = scen.mdp
     start = check_cell(mdp, start, "--start")
     goal = check_cell(mdp, goal, "--goal")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, figure_path
+from rabrl_jax.cli.args import allow_number_lists, check_not_input, figure_path
 from rabrl_jax.cli.shared import (
     add_model_options,
     add_progress_option,
@@ -168,6 +168,7 @@ def run(args) -> int:
         figure_path(args.figure, "query.png")  # checked before the scenario is loaded
     scen = load_scenario(args.scenario)
     figure = figure_path(args.figure or f"query-{scen.name}.png", f"query-{scen.name}.png")
+    check_not_input([figure], scen, "--figure")
     mdp = scen.mdp
     cands = candidate_grid(mdp, points=args.points)
     if not cands:
