@@ -160,3 +160,16 @@ def test_outputs_never_replace_the_scenarios_files(scen_dir, tmp_path, capsys):
     assert (d / "costmap.pgm").resolve() in rj.load_scenario(d).files
     assert cli.main(["fit", str(d), "--out", str(d), "--no-progress"]) == 2
     assert "costmap.pgm is a file of the scenario tiny" in one_error_line(capsys, "fit")
+
+
+def test_a_layer_of_values_is_not_planned_on(scen_dir, tmp_path, capsys):
+    """The uncertainty layer (0 sure .. 1) given as --costmap: 'costmap costs must be
+    positive' did not say which file or why; now it names both."""
+    out = tmp_path / "fit"
+    assert cli.main(["fit", str(scen_dir), "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    layer = out / "costmap_uncertainty.yaml"
+    argv = ["plan", str(scen_dir), "--start", "3,0", "--goal", "3,9", "--costmap", str(layer)]
+    assert cli.main(argv) == 2
+    line = one_error_line(capsys, "plan")
+    assert f"the costmap {layer} has costs down to 0" in line and "not a traversal" in line

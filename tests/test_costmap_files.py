@@ -354,6 +354,13 @@ def test_misspelt_field_is_refused_but_other_keys_pass(tmp_path):
         load_costmap(ypath)
     ypath.write_text(text + "elevation_image: e.pgm\nmin_height: -1.0\nbinary: false\n")
     assert load_costmap(ypath).mode == "raw"
+    # another YAML (a scenario's, weights.yaml) is not a map: named so, not as a typo of 'mode'
+    (tmp_path / "w.yaml").write_text("scenario: yard\nmethod: discrete\nweights: [1, 2]\n")
+    with pytest.raises(ValueError, match=r"w.yaml: no field 'image': not a map_server map YAML"):
+        load_costmap(tmp_path / "w.yaml")
+    ypath.write_text(text.replace("image:", "imgae:"))
+    with pytest.raises(ValueError, match="unknown field 'imgae': did you mean 'image'"):
+        load_costmap(ypath)
 
 
 def test_yaml_that_is_a_folder_or_an_image_is_named(tmp_path):

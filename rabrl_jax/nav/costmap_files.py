@@ -257,6 +257,11 @@ def _refuse_misspelt_fields(meta: dict, path: Path) -> None:
     """A key that is not a map_server field but close to one the file lacks (``mdoe: raw``)
     is a typo: map_server would ignore it and use the default (``mode: trinary``), reading the
     image by another rule. Other extra keys (this module's cost fields, other tools') pass."""
+    if "image" not in meta and not difflib.get_close_matches("image", map(str, meta), cutoff=0.6):
+        raise ValueError(
+            f"{path}: no field 'image': not a map_server map YAML (it has "
+            f"{', '.join(map(str, list(meta)[:4]))}{', ...' if len(meta) > 4 else ''})"
+        )
     absent = [k for k in MAP_FIELDS if k not in meta]
     for key in meta:
         if key in MAP_FIELDS or key in RAW_FIELDS:

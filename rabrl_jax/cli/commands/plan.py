@@ -309,6 +309,16 @@ def _check_costmap(ypath: Path, cm, mdp, start, goal) -> None:
             f"the costmap {ypath} has origin ({o1}) but the scenario map ({o2}): "
             "a costmap of another map?"
         )
+    from rabrl_jax.nav.costmap_files import read_yaml_mapping
+
+    lowest = float(cm.cost[np.isfinite(cm.cost)].min(initial=np.inf))
+    if cm.mode == "raw":  # the cost of pixel 0, whether or not a cell has it
+        lowest = min(lowest, float(read_yaml_mapping(ypath, "").get("cost_min", 1.0)))
+    if lowest <= 0:
+        raise ValueError(
+            f"the costmap {ypath} has costs down to {lowest:g} (a planner needs positive "
+            "costs): a layer of values, such as costmap_uncertainty, not a traversal costmap?"
+        )
     for name, cell in (("--start", start), ("--goal", goal)):
         if np.isfinite(cm.cost[cell]):
             continue
