@@ -47,7 +47,13 @@ def poses_to_cells(poses: np.ndarray, grid: MapGrid, dedupe: bool = True) -> np.
     row, col, inside = grid.world_to_cell(p[:, :2])
     if not np.all(inside):
         bad = int(np.flatnonzero(~inside)[0])
-        raise ValueError(f"pose {bad} at {tuple(p[bad, :2])} is off the map")
+        x, y = (float(v) for v in p[bad, :2])
+        x1 = grid.origin_x + grid.cols * grid.resolution
+        y1 = grid.origin_y + grid.rows * grid.resolution
+        raise ValueError(
+            f"pose {bad} at ({x:.2f}, {y:.2f}) m is off the map (x {grid.origin_x:g}..{x1:g} m, "
+            f"y {grid.origin_y:g}..{y1:g} m)"
+        )
     cells = np.stack([row, col], axis=-1)
     if dedupe and len(cells) > 1:
         keep = np.ones(len(cells), dtype=bool)

@@ -237,7 +237,8 @@ def test_poses_to_cells():
     )
     np.testing.assert_array_equal(cells, [[0, 0], [0, 1], [2, 1]])
     assert len(poses_to_cells(np.array([[0.1, 0.1], [0.2, 0.2]]), g, dedupe=False)) == 2
-    with pytest.raises(ValueError, match="off the map"):
+    # metres and the map's extent, not "(np.float64(5.0), np.float64(0.0))"
+    with pytest.raises(ValueError, match=r"pose 1 at \(5.00, 0.00\) m is off the map \(x 0..4 m"):
         poses_to_cells(np.array([[0.1, 0.1], [5.0, 0.0]]), g)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -364,3 +365,24 @@ def test_bag_plan_refuses_misspelt_fields_and_bad_max_range(tmp_path):
     for bad in ("far", "-1", ".nan", ".inf"):
         with pytest.raises(ValueError, match="max_range must be a positive number of metres"):
             plan(f"max_range: {bad}\n")
+
+
+def test_bag_plan_refuses_overlapping_terrains_and_poses_off_its_map(tmp_path):
+    """Overlapping intervals of two terrains labelled their frames twice, silently; poses off
+    the YAML's map failed deep in the projection ('pose 0 at (np.float64(5.0), ...)')."""
+    from perception.camera import MapGrid
+    from rabrl_jax.experiments.pipeline.plan_file import check_poses_on_map, load_bag_plan
+
+    path = tmp_path / "terrains.yaml"
+    path.write_text("terrains: {road: [[0.0, 4.5], [9, 10]], grass: [[4.5, 8.0]], mud: [[8, 9]]}\n")
+    plan = load_bag_plan(path)  # intervals that touch are fine
+    path.write_text("terrains: {road: [[0.0, 4.5]], grass: [[4.0, 8.0]], mud: [[8.5, 9]]}\n")
+    with pytest.raises(ValueError, match=r"terrains.road \[0, 4.5\] and terrains.grass \[4, 8\]"):
+        load_bag_plan(path)
+    path.write_text("terrains: {road: [[0.0, 4.5], [1.0, 2.0]]}\n")  # one terrain: fine
+    load_bag_plan(path)
+    check_poses_on_map(plan, np.array([[1.0, 1.0, 0.0]]), path)  # no map: nothing to check
+    plan = dataclasses.replace(plan, grid=MapGrid(4, 6, 0.5, 10.0, 20.0))
+    check_poses_on_map(plan, np.array([[10.1, 20.1, 0.0], [12.9, 21.9, 0.0]]), path)
+    with pytest.raises(ValueError, match=r"1 of the 2 frames' poses are off its map \(x 10..13 m"):
+        check_poses_on_map(plan, np.array([[10.1, 20.1, 0.0], [13.1, 21.0, 0.0]]), path)

@@ -32,7 +32,7 @@ from rabrl_jax.experiments.pipeline.config import (
 )
 from rabrl_jax.experiments.pipeline.costmaps import save_costmaps, unknown_cells
 from rabrl_jax.experiments.pipeline.figures import figure_segmentation, figure_terrain_map
-from rabrl_jax.experiments.pipeline.plan_file import BagPlan, load_bag_plan
+from rabrl_jax.experiments.pipeline.plan_file import BagPlan, check_poses_on_map, load_bag_plan
 from rabrl_jax.experiments.pipeline.report import (
     ranking,
     weight_rows,
@@ -349,6 +349,7 @@ def run_bag(
     plan = load_bag_plan(terrains_yaml)
     src, camera, fp = read_stream(bag, camera_yaml, opts, cfg, say, plan.max_range)
     iv_rows = interval_rows(plan, fp.times)
+    check_poses_on_map(plan, fp.poses, terrains_yaml)
     grid = plan.grid or bag_grid(fp.poses, cfg.map_resolution, plan.max_range)
     n = len(fp.times)
     picks = sorted({n // 6, n // 2, (5 * n) // 6})

@@ -10,7 +10,7 @@ from typing import Any
 from perception.camera import MapGrid
 from rabrl_jax.experiments.pipeline.config import MAX_RANGE
 
-__all__ = ["BagPlan", "load_bag_plan"]
+__all__ = ["BagPlan", "check_poses_on_map", "load_bag_plan"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,7 @@ def load_bag_plan(path: str | Path) -> BagPlan:
     if not meta["terrains"]:
         raise ValueError(f"{p}: 'terrains' is empty")
     terrains = {str(k): _intervals(v, f"{p}: terrains.{k}") for k, v in meta["terrains"].items()}
+    _refuse_overlaps(terrains, p)
     demos = [_intervals([d], f"{p}: reward_demos")[0] for d in meta.get("reward_demos", []) or []]
     grid = None
     if meta.get("map") is not None:
@@ -118,3 +119,44 @@ def load_bag_plan(path: str | Path) -> BagPlan:
             f"{p}: max_range must be a positive number of metres, got {meta.get('max_range')!r}"
         )
     return BagPlan(terrains, demos, grid, max_range)
+
+
+def _refuse_overlaps(terrains: dict[str, list[tuple[float, float]]], p: Path) -> None:
+    """Two terrains' intervals that overlap put the frames between on both terrains: their
+    evidence then contradicts itself (intervals that only touch are fine)."""
+    flat = sorted((a, b, name) for name, ivs in terrains.items() for a, b in ivs)
+    for i, (a1, b1, n1) in enumerate(flat):
+        for a2, b2, n2 in flat[i + 1 :]:
+            if a2 >= b1:
+                break
+            if n1 != n2:
+                raise ValueError(
+                    f"{p}: terrains.{n1} [{a1:g}, {b1:g}] and terrains.{n2} [{a2:g}, {b2:g}] "
+                    "overlap: the frames of both would be labelled two terrains"
+                )
+
+
+def check_poses_on_map(plan: BagPlan, poses, path) -> None:
+    """With a ``map`` in the terrains YAML, every frame's pose must lie on it.
+
+    Raises:
+        ValueError: naming the YAML, the map's extent and the poses' (the projection would
+            otherwise fail deep inside, naming a pose index only).
+    """
+    import numpy as np
+
+    if plan.grid is None:
+        return
+    g = plan.grid
+    xy = np.asarray(poses, dtype=float)[:, :2]
+    _, _, inside = g.world_to_cell(xy)
+    if np.all(inside):
+        return
+    x1, y1 = g.origin_x + g.cols * g.resolution, g.origin_y + g.rows * g.resolution
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    raise ValueError(
+        f"{path}: {int(np.sum(~inside))} of the {len(xy)} frames' poses are off its map "
+        f"(x {g.origin_x:g}..{x1:g} m, y {g.origin_y:g}..{y1:g} m); the poses span x "
+        f"{lo[0]:.2f}..{hi[0]:.2f} m, y {lo[1]:.2f}..{hi[1]:.2f} m: fix map.origin / map.size, "
+        "or drop 'map' to fit the poses"
+    )
