@@ -203,6 +203,16 @@ def _plain_bag(path, n=40):
     return path
 
 
+def test_tf_given_for_a_bag_without_tf_names_its_pose_topics(tmp_path):
+    """'--tf map:base_link' on a bag with /odom and no /tf said 'no pose: no PoseStamped ...
+    topic, and no /tf', as if the bag had no pose topic; a malformed --tf is named first."""
+    bag = _plain_bag(tmp_path / "plain.bag", n=3)
+    with pytest.raises(ValueError, match=r"--tf map:base_link: the bag has no /tf .its pose "):
+        open_bag(bag, tf="map:base_link")
+    with pytest.raises(ValueError, match="--tf must be WORLD:ROBOT"):
+        open_bag(bag, tf="map")
+
+
 def test_killed_recording_bag_active(tmp_path, capsys):
     full = _plain_bag(tmp_path / "run.bag")
     active = make_active(full, tmp_path / "run.bag.active")

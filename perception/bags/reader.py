@@ -409,6 +409,8 @@ def _camera_topics(p, conns, topics, image_topic, camera_info_topic):
 def _pose_source(p, reader, conns, topics, pose_topic, tf, t0: int, max_gap: float):
     """The pose track (a pose topic, else the TF tree) and its description."""
     pose_t = None
+    if tf is not None:
+        _tf_frames(tf, None)  # a malformed --tf is named before the bag is read
     if tf is None:
         pose_t = _choose(
             conns, POSE_TYPES, pose_topic, "pose", "--pose-topic (or --tf WORLD:ROBOT)"
@@ -423,6 +425,10 @@ def _pose_source(p, reader, conns, topics, pose_topic, tf, t0: int, max_gap: flo
             raise ValueError(f"{p}: the pose topic {pose_t} has no messages")
         return PoseTrack.from_samples(times, poses, max_gap), f"topic {pose_t} ({topics[pose_t]})"
     tf_conns = [c for c in conns if norm_type(c.msgtype) in TF_TYPES]
+    if not tf_conns and tf is not None:
+        pose_topics = _topics(conns, POSE_TYPES)
+        hint = f" (its pose topics: {', '.join(pose_topics)}: drop --tf to use one)"
+        raise ValueError(f"{p}: --tf {tf}: the bag has no /tf{hint if pose_topics else ''}")
     if not tf_conns:
         raise ValueError(
             f"{p}: no pose: no geometry_msgs/PoseStamped, PoseWithCovarianceStamped or "
