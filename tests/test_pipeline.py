@@ -386,3 +386,23 @@ def test_bag_plan_refuses_overlapping_terrains_and_poses_off_its_map(tmp_path):
     check_poses_on_map(plan, np.array([[10.1, 20.1, 0.0], [12.9, 21.9, 0.0]]), path)
     with pytest.raises(ValueError, match=r"1 of the 2 frames' poses are off its map \(x 10..13 m"):
         check_poses_on_map(plan, np.array([[10.1, 20.1, 0.0], [13.1, 21.0, 0.0]]), path)
+
+
+def test_no_progress_option(tmp_path, monkeypatch):
+    """'rabrl pipeline' had no --no-progress, which every other long command has (README)."""
+    exp = experiments.pipeline
+    seen = []
+
+    class Res:
+        seconds = 0.0
+
+    def run(out, cfg, seed=0, figures=True, verbose=True):
+        seen.append(verbose)
+        return Res()
+
+    monkeypatch.setattr(exp, "run", run)
+    monkeypatch.setattr(exp, "print_summary", lambda res: None)
+    for flag, verbose in (([], True), (["--no-progress"], False)):
+        args = _parser().parse_args(["pipeline", "rendered", "--out", str(tmp_path), *flag])
+        assert cmd.run(args) == 0
+        assert seen[-1] is verbose

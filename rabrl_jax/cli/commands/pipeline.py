@@ -25,6 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from rabrl_jax import experiments
+from rabrl_jax.cli.shared import add_progress_option
 
 RENDERED = "rendered"
 
@@ -77,6 +78,7 @@ def add_parser(subparsers) -> None:
         help="CVaR level in (0, 1] of the costmap_cvar risk layer written beside the costmaps "
         "(0.1)",
     )
+    add_progress_option(p)
     p.set_defaults(run=run)
 
 
@@ -141,7 +143,9 @@ def run(args) -> int:
     if args.source == RENDERED:
         if args.frames is not None:
             cfg = replace(cfg, frames=args.frames)
-        res = exp.run(args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=True)
+        res = exp.run(
+            args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=not args.no_progress
+        )
     else:
         bag = Path(args.source)
         if not bag.exists():
@@ -160,7 +164,7 @@ def run(args) -> int:
             config=cfg,
             options=_bag_options(args),
             figures=not args.no_figures,
-            verbose=True,
+            verbose=not args.no_progress,
         )
     exp.print_summary(res)
     print(f"wrote {args.out} in {res.seconds:.1f} s")
