@@ -381,3 +381,25 @@ def test_save_into_a_file_is_refused(tmp_path):
     for target in (tmp_path / "f", tmp_path / "f" / "sub"):
         with pytest.raises(ValueError, match="f exists and is not a folder"):
             save_scenario(make_scenario(), target)
+
+
+def test_sixteen_bit_images(tmp_path):
+    """A 16-bit terrain PNG holding 8-bit values (0..255, as cv2.imwrite of a uint16 copy
+    writes) read as v/65535 <= 0.004: the terrain all but vanished from the map and its
+    posterior went flat, silently. Refused; a true 16-bit image reads as v/65535."""
+    scen = make_scenario()
+    path = save_scenario(scen, tmp_path)
+    meta = yaml.safe_load(path.read_text())
+    for i, t in enumerate(TERRAINS):
+        img = (scen.mdp.features_np[..., i] * 255).astype(np.uint8)[::-1]
+        Image.fromarray(img).save(tmp_path / f"{t}.png")
+    meta["features"] = {t: f"{t}.png" for t in TERRAINS}
+    path.write_text(yaml.safe_dump(meta))
+    ref = load_scenario(tmp_path).mdp.features_np
+    grass = (scen.mdp.features_np[..., 0] * 255).astype(np.uint16)[::-1]
+    Image.fromarray(grass).save(tmp_path / "grass.png")  # 8-bit values, 16-bit file
+    assert Image.open(tmp_path / "grass.png").mode.startswith("I")
+    with pytest.raises(ValueError, match=r"grass.png: a 16-bit image .* at most 255: 8-bit"):
+        load_scenario(tmp_path)
+    Image.fromarray((grass.astype(np.uint32) * 257).astype(np.uint16)).save(tmp_path / "grass.png")
+    np.testing.assert_allclose(load_scenario(tmp_path).mdp.features_np, ref, atol=1e-12)

@@ -24,7 +24,8 @@ relative to the YAML's folder::
 Conventions. Grid rows grow with ``y`` and columns with ``x`` (§1). NPZ arrays are in grid
 order (row 0 at the origin). PNG images are in the ROS map convention: image row 0 is the top
 of the map, so image rows are flipped relative to the grid. A terrain PNG's grey value ``v``
-is the feature ``v / 255`` (``v / 65535`` for 16-bit); in a passable PNG, grey ``>= 128``
+is the feature ``v / 255`` (``v / 65535`` for 16-bit; a 16-bit image whose values are at
+most 255, 8-bit values in a 16-bit file, is refused); in a passable PNG, grey ``>= 128``
 (white) is passable and darker is an obstacle (a map_server trinary map given as the passable
 image is read so, with a warning that its unknown cells, 205, are passable). Feature values,
 NPZ and PNG alike, are finite and in ``[0, 1]`` (an NPZ of 8-bit values 0..255 is refused,
@@ -165,7 +166,15 @@ def _load_png(path: Path) -> np.ndarray:
     except OSError as e:
         raise ValueError(f"{path}: cannot read image ({e})") from None
     if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-        a = np.asarray(im, dtype=np.float64) / 65535.0
+        raw = np.asarray(im, dtype=np.float64)
+        top = float(raw.max(initial=0.0))
+        if 1.0 < top <= 255.0:  # 8-bit values in a 16-bit file: every value would read ~0
+            raise ValueError(
+                f"{path}: a 16-bit image (mode {im.mode}) whose values are at most {top:g}: "
+                "8-bit values saved as 16-bit, which read as v/65535 <= 0.004; save it as an "
+                "8-bit greyscale PNG (mode L) or scale its values to 0..65535"
+            )
+        a = raw / 65535.0
     elif im.mode in ("L", "1"):
         a = np.asarray(im.convert("L"), dtype=np.float64) / 255.0
     else:
@@ -262,7 +271,7 @@ def _features(meta, terrains, base: Path, where: Path):
         chans = []
         for t in terrains:
             path = _file(base, spec[t], f"features.{t}", where)
-            a = _check_array(_load_png(path), f"{path}", shape)
+            a = _check_range(_check_array(_load_png(path), f"{path}", shape), f"{path}")
             shape = a.shape
             chans.append(a)
     else:
