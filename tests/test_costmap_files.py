@@ -420,3 +420,25 @@ def test_save_refuses_bad_origins_and_a_file_for_a_folder(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(ValueError, match="f exists and is not a folder"):
         save_costmap(tmp_path / "f" / "sub" / "c", cost)
+
+
+def test_sixteen_bit_images_read_by_their_shade(tmp_path):
+    """A 16-bit map image read as Pillow converts it, clipped at 255: every cell above 255
+    (v = 5000 of 65535, a free cell) became 255; nav2 reads its shade v / 65535."""
+    th = "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    pix16 = np.array([[65535, 0, 52685]], np.uint16)  # free, occupied, unknown (205 * 257)
+    Image.fromarray(pix16).save(tmp_path / "m16.png")
+    assert Image.open(tmp_path / "m16.png").mode.startswith("I")
+    (tmp_path / "m16.yaml").write_text("image: m16.png\nmode: trinary\n" + TRI + th)
+    cm = load_costmap(tmp_path / "m16.yaml")
+    assert cm.cost[0, 0] == 1.0 and np.isinf(cm.cost[0, 1])
+    assert cm.unknown.tolist() == [[False, False, True]]
+    raw16 = np.array([[0, 99 * 257, 100 * 257, 255 * 257]], np.uint16)  # raw 0, 99, 100, 255
+    Image.fromarray(raw16).save(tmp_path / "r16.png")
+    (tmp_path / "r16.yaml").write_text(
+        "image: r16.png\nmode: raw\n" + TRI + th + "cost_min: 1.0\ncost_max: 2.0\n"
+        "traversal_max: 99\nunknown_cost: 2.0\n"
+    )
+    cm = load_costmap(tmp_path / "r16.yaml")
+    assert cm.cost[0, :2].tolist() == [1.0, 2.0] and np.isinf(cm.cost[0, 2])
+    assert cm.unknown.tolist() == [[False, False, False, True]]

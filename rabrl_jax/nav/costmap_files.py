@@ -352,6 +352,8 @@ def _read_grey(image: Path) -> tuple[np.ndarray, np.ndarray | None]:
         with Image.open(image) as im:
             mode = im.mode
             has_alpha = "A" in im.getbands() or "transparency" in im.info
+            if mode in ("I;16", "I;16B", "I;16L", "I"):  # converting would clip at 255
+                return _grey_of_16_bit(np.asarray(im, dtype=np.float64), image, mode), None
             if mode in ("L", "1"):
                 arr = np.asarray(im.convert("L"))
             else:
@@ -367,6 +369,14 @@ def _read_grey(image: Path) -> tuple[np.ndarray, np.ndarray | None]:
         )
     alpha = arr[..., 3].astype(np.uint8) if has_alpha else None
     return arr[..., 0].astype(np.uint8), alpha
+
+
+def _grey_of_16_bit(raw: np.ndarray, image: Path, mode: str) -> np.ndarray:
+    """The 8-bit values nav2 reads from a 16-bit image: its shade ``v / 65535`` times 255,
+    rounded (Pillow's conversion to 8 bits clips instead, so ``v = 5000`` read as 255)."""
+    if raw.size and (raw.min() < 0 or raw.max() > 65535):
+        raise ValueError(f"{image}: values outside 0..65535 in a mode {mode} image")
+    return np.rint(raw * (255.0 / 65535.0)).astype(np.uint8)
 
 
 LEGACY_TRAVERSAL_MAX = 252
