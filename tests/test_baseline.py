@@ -65,6 +65,14 @@ def test_zero_steps_and_errors(road):
         maxent_irl(mdp, demos, beta=0.3, step_cost=c, bounds=(1.0, -1.0))
     with pytest.raises(ValueError, match="demonstration 0"):
         maxent_irl(mdp, [rj.Demonstration([(3, 0), (3, 12)])], beta=0.3, step_cost=c)
+    # a step cost below the convergence bound walked the weights to the edge of convergence
+    # ([-6.93, -6.92, 0] for step_cost 0.1, no warning): refused before the ascent
+    log_a = np.log(mdp.num_actions)
+    with pytest.raises(ValueError, match="at the initial weights"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=0.1)
+    with pytest.raises(ValueError, match="at or below the convergence bound"):
+        maxent_irl(mdp, demos, beta=0.3, step_cost=log_a + 0.1, init=[1.0, 1.0, 1.0])
+    maxent_irl(mdp, demos, beta=0.3, step_cost=log_a + 0.1, bounds=(-2.0, 0.0), num_steps=1)
 
 
 def test_default_ascent_stops_at_its_fixed_point_with_the_same_weights(road, monkeypatch):

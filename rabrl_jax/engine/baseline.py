@@ -71,8 +71,9 @@ def maxent_irl(
       ``[D]`` float64 weights.
 
     Raises:
-      ValueError: on bad arguments, or a non-finite log-likelihood during the ascent (the soft
-        values diverged: raise ``step_cost`` or set ``bounds``).
+      ValueError: on bad arguments, a ``step_cost`` at or below the convergence bound at
+        ``init``, or a non-finite log-likelihood during the ascent (the soft values diverged:
+        raise ``step_cost`` or set ``bounds``).
     """
     demos = as_demo_list(demos)
     for i, d in enumerate(demos):
@@ -95,6 +96,7 @@ def maxent_irl(
         if not (lo < hi):
             raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
         w0 = np.clip(w0, lo, hi)
+    _check_convergent(mdp, float(beta), float(step_cost), w0)
     opt = _default_optimizer() if optimizer is None else optimizer
     step = _ascent_step(mdp, demos, opt, float(beta), float(step_cost), box)
     w = jnp.asarray(w0, mdp.dtype)
@@ -121,6 +123,22 @@ def maxent_irl(
     warn_unconverged(checks.converged, checks.error, mdp.static().tol, what, stacklevel=2)
     warn_precision(checks.rounding, checks.log_likelihood, mdp.dtype, what, stacklevel=2)
     return np.asarray(w, dtype=np.float64)
+
+
+def _check_convergent(mdp, beta: float, step_cost: float, w0: np.ndarray) -> None:
+    """Refuse a step cost at or below the convergence bound ``beta max_s w . phi(s) + log|A|``
+    (§2) at the initial weights: the ascent then only walks to the edge of convergence, and its
+    weights say nothing about the demonstrations (step_cost 0.1 on a one-hot map gave
+    [-6.93, -6.92, 0], no warning)."""
+    phi = np.asarray(mdp.features_np[mdp.passable_np], np.float64)
+    bound = beta * float(np.max(phi @ w0)) + math.log(mdp.num_actions)
+    if step_cost <= bound:
+        raise ValueError(
+            f"maxent_irl: step_cost {step_cost:g} is at or below the convergence bound "
+            f"beta * max_s w.phi(s) + log|A| = {bound:.4g} at the initial weights "
+            f"{np.round(w0, 3).tolist()} (§2): the soft values diverge there; use "
+            "rabrl_jax.default_step_cost(mdp, values, beta) with bounds (min, max) of values"
+        )
 
 
 @functools.cache
