@@ -19,6 +19,9 @@ def test_parse_numbers_ranges_and_lists():
     for bad in ("1:2", "a:b:3", "1:2:0", "", "nan", "1,,x", "inf"):
         with pytest.raises(ValueError, match="bad --betas"):
             parse_numbers(bad, "--betas")
+    with pytest.raises(ValueError, match="COUNT 1 gives START alone and STOP 1 is unused"):
+        parse_numbers("0:1:1", "--betas")  # read as start:stop:step it gave [0], silently
+    assert parse_numbers("0.3:0.3:1", "--betas").tolist() == [0.3]
     with pytest.raises(ValueError, match="at least 2"):
         parse_numbers("1", "--values", min_count=2)
     with pytest.raises(ValueError, match="comma list"):

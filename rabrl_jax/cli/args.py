@@ -121,12 +121,19 @@ def parse_numbers(
             a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
             if n < 1:
                 raise ValueError
+            if n == 1 and a != b:  # '0:1:1' read as Python's start:stop:step gave [0] only
+                raise ValueError(
+                    f"bad {name} {text!r}: COUNT 1 gives START alone and STOP {b:g} is unused "
+                    f"(the form is START:STOP:COUNT, not a step); write {a:g} for one value"
+                )
             out = np.linspace(a, b, n)
         else:
             out = np.array([float(v) for v in s.split(",") if v.strip()], np.float64)
             if out.size == 0:
                 raise ValueError
-    except ValueError:
+    except ValueError as e:
+        if str(e).startswith("bad "):
+            raise
         raise ValueError(f"bad {name} {text!r}: use {usage}") from None
     if not np.all(np.isfinite(out)):
         raise ValueError(f"bad {name} {text!r}: values must be finite")
