@@ -374,6 +374,11 @@ def test_resolution_origin_and_passable_mistakes(tmp_path):
     with pytest.warns(UserWarning, match=r"tri.png: a map_server trinary map .* its 1 unknown"):
         got = load_scenario(write(tmp_path, passable="tri.png"))
     np.testing.assert_array_equal(got.mdp.passable_np, scen.mdp.passable_np)
+    Image.fromarray(np.where(grey == 254, 255, grey).astype(np.uint8)[::-1]).save(
+        tmp_path / "tri.png"
+    )  # free cells painted white: still a map with unknown space
+    with pytest.warns(UserWarning, match="its 1 unknown"):
+        load_scenario(write(tmp_path, passable="tri.png"))
 
 
 def test_save_into_a_file_is_refused(tmp_path):

@@ -318,10 +318,11 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
 
 def _warn_trinary_passable(grey: np.ndarray, path: Path) -> None:
     """A passable image holding only a map_server trinary map's values (0 occupied, 205
-    unknown, 254 free) with some 205: its unknown cells read as passable (grey >= 128)."""
+    unknown, 254 free; 255 free once edited) with some 205: its unknown cells read as
+    passable (grey >= 128)."""
     pix = np.rint(grey * 255)
     seen = {int(v) for v in np.unique(pix)}
-    if 205 in seen and seen <= {0, 205, 254}:
+    if 205 in seen and seen <= {0, 205, 254, 255}:
         n = int(np.sum(pix == 205))
         warnings.warn(
             f"{path}: a map_server trinary map (0 occupied, 205 unknown, 254 free): its {n} "
