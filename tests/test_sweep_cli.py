@@ -86,6 +86,7 @@ def test_cli_writes_table_and_heatmaps(scenario_dir, tmp_path, capsys, monkeypat
         (["--betas", "1:2", "--epsilons", "0:0.5:3"], "bad --betas"),
         (["--betas", "0.5", "--epsilons", "0:2:3"], "--epsilons must be in [0, 1], got 2"),
         (["--betas", "0.5", "--epsilons", "0.1", "--values", "1"], "at least 2 values"),
+        (["--betas", "0.5", "--epsilons", "0.1", "--devices", "0"], "--devices must be >= 1"),
     ],
 )
 def test_cli_errors_are_one_line(scenario_dir, capsys, extra, message):

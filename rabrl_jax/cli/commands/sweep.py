@@ -154,6 +154,8 @@ def _check(args):
         raise ValueError(f"--step-cost must be finite, got {args.step_cost}")
     if args.max_minutes is not None and not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
+    if args.devices is not None and args.devices < 1:  # was "devices=0, but 1 local ..."
+        raise ValueError(f"--devices must be >= 1, got {args.devices}")
     if args.out is not None:
         check_out_dir(args.out)
     if args.store is not None:
