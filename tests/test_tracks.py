@@ -52,6 +52,7 @@ def test_poses_and_their_lines(tmp_path):
         # both pairs: which one was meant? (cells were taken, silently)
         ("x,y,row,col\n1,1,2,0\n", "line 1: the header names both row,col .cells. and x,y"),
         ("row,col,row\n1,2,3\n", "line 1: the header names column 'row' twice"),
+        ("row,col\n1,2\n1,2.0\n", r"line 3: cell \(1, 2\) repeats line 2: a track of cells"),
     ],
 )
 def test_errors_name_the_file_and_line(tmp_path, text, words):

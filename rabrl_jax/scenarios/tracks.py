@@ -15,7 +15,8 @@ The format::
 - Every line has as many values as the header; a short line is refused, naming it. Blank
   lines are skipped. The file is UTF-8, with or without a byte-order mark (Excel's "CSV
   UTF-8").
-- Values are finite numbers (NaN and inf are refused, naming the line).
+- Values are finite numbers (NaN and inf are refused, naming the line). A cell repeating the
+  one before it is refused (a track of cells moves every line; poses may repeat a cell).
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def read_track(path) -> Track:
     Raises:
       FileNotFoundError: when the file does not exist.
       ValueError: naming the file and line: no or a bad header, another separator, a short
-        line, a non-numeric or non-finite value, a cell that is not an integer, no entries.
+        line, a non-numeric or non-finite value, a cell that is not an integer or repeats the
+        cell before it, no entries.
     """
     p = Path(path)
     if p.is_dir():
@@ -125,6 +127,11 @@ def read_track(path) -> Track:
             raise ValueError(f"{p}: line {i}: NaN or inf in {','.join(r)!r}")
         if units == "cells" and any(x != int(x) for x in v):
             raise ValueError(f"{p}: line {i}: cells must be integers, got {','.join(r)!r}")
+        if units == "cells" and values and v == values[-1]:  # was "not a move to a neighbour"
+            raise ValueError(
+                f"{p}: line {i}: cell ({int(v[0])}, {int(v[1])}) repeats line {lines[-1]}: a "
+                "track of cells moves one cell a line (a stop has no move); drop the repeat"
+            )
         values.append(v)
         lines.append(i)
     if not values:
