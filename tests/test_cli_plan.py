@@ -125,7 +125,10 @@ def test_plan_refuses_foreign_costmaps_and_cvar_options(scen_dir, tmp_path, caps
     assert cli.main(good + ["--beta", "9", "--alpha", "0.5"]) == 2
     assert "--alpha, --beta only apply with --risk cvar" in one_error_line(capsys, "plan")
     assert cli.main(good + ["--values", "-1,0"]) == 2
-    assert "--values only apply" in one_error_line(capsys, "plan")
+    assert "--values only applies" in one_error_line(capsys, "plan")
+    # the reverse: a costmap with the CVaR plan, which never read it
+    assert cli.main(good + ["--risk", "cvar"]) == 2
+    assert "--costmap only applies with --risk entropy" in one_error_line(capsys, "plan")
     negated = fit / "negated.yaml"
     negated.write_text(yaml.safe_dump(dict(meta, negate=1)))
     assert cli.main(argv + [str(negated)]) == 0

@@ -238,9 +238,15 @@ def _check_options(args) -> Path | None:
     the outputs; returns the figure's file."""
     cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
     if args.risk != "cvar" and cvar_options:
+        verb = "applies" if len(cvar_options) == 1 else "apply"
         raise ValueError(
-            f"{', '.join(cvar_options)} only apply with --risk cvar (the default plan uses the "
+            f"{', '.join(cvar_options)} only {verb} with --risk cvar (the default plan uses the "
             "costmap of 'rabrl fit'; set beta and the values there)"
+        )
+    if args.risk == "cvar" and args.costmap is not None:  # it was ignored, silently
+        raise ValueError(
+            "--costmap only applies with --risk entropy: the CVaR plan fits the posterior of "
+            "the scenario itself (set --beta, --values, --prior)"
         )
     for k, v in CVAR_DEFAULTS.items():
         if getattr(args, k) is None:
