@@ -100,6 +100,9 @@ def _one_error(capsys, command):
         (["sweep", "examples/yard", "--betas", "-1,1", "--epsilons", "0"], "--betas must be >= 0"),
         (["fit", "examples/yard", "--mcmc", "--num-samples", "0"], "--num-samples must be an"),
         (["fit", "examples/yard", "--mcmc", "--num-warmup", "-1"], "--num-warmup must be an"),
+        # MCMC options without --mcmc were ignored, silently
+        (["fit", "examples/yard", "--num-samples", "10"], "--num-samples only applies with --mcmc"),
+        (["fit", "examples/yard", "--seed", "1", "--num-warmup", "5"], "--num-warmup, --seed only"),
     ],
 )
 def test_user_errors_come_first_and_name_the_option(argv, words, tmp_path, monkeypatch, capsys):

@@ -98,6 +98,7 @@ def no_work(monkeypatch):
         (["--noise", "0.5"], r"--noise must be in \(0, 0.5\)"),
         (["--features", "sand"], "--features: unknown terrain"),
         (["--top", "0"], "--top"),
+        (["--out", "somewhere"], "--out only applies with --answer"),  # was ignored, silently
         # a threshold the value set decides: the answer would change nothing, silently
         (["--answer", "mud>=5:yes"], r"every value of W = \{-2, -1, 0, 1\} answers no"),
         (["--answer", "mud>=-2:no"], "answers yes to 'mud>=-2'"),

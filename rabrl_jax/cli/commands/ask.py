@@ -75,6 +75,8 @@ def _check(args):
         check_noise(args.noise)
     except ValueError:
         raise ValueError(f"--noise must be in (0, 0.5), got {args.noise}") from None
+    if args.out is not None and not args.answer:  # nothing is written without answers
+        raise ValueError("--out only applies with --answer: without answers nothing is written")
     if args.out is not None:
         check_out_dir(args.out)
     return model

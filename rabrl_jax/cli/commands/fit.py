@@ -39,9 +39,9 @@ def add_parser(subparsers) -> None:
     add_costmap_options(p, add_model_options(p))
     p.add_argument("--out", default=None, help="output folder (default fit-<scenario>)")
     p.add_argument("--mcmc", action="store_true", help="sample the continuous posterior")
-    p.add_argument("--num-samples", type=int, default=500, help="MCMC samples per chain")
-    p.add_argument("--num-warmup", type=int, default=300, help="MCMC warm-up steps")
-    p.add_argument("--seed", type=int, default=0, help="MCMC seed")
+    p.add_argument("--num-samples", type=int, default=None, help="MCMC samples per chain (500)")
+    p.add_argument("--num-warmup", type=int, default=None, help="MCMC warm-up steps (300)")
+    p.add_argument("--seed", type=int, default=None, help="MCMC seed (0)")
     p.add_argument(
         "--max-minutes",
         type=float,
@@ -58,11 +58,22 @@ def add_parser(subparsers) -> None:
     p.set_defaults(run=run)
 
 
+MCMC_DEFAULTS = {"num_samples": 500, "num_warmup": 300, "seed": 0}
+"""The defaults of the options that only apply with ``--mcmc``."""
+
+
 def _check(args):
     """Check every option before any work; returns the :class:`~rabrl_jax.cli.shared.Model`."""
     model = check_costmap_options(args)
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
+    given = [f"--{k.replace('_', '-')}" for k in MCMC_DEFAULTS if getattr(args, k) is not None]
+    if given and not args.mcmc:  # they were ignored, silently
+        verb = "applies" if len(given) == 1 else "apply"
+        raise ValueError(f"{', '.join(given)} only {verb} with --mcmc")
+    for k, v in MCMC_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
     if args.mcmc:
         check_count(args.num_samples, "--num-samples", 1)
         check_count(args.num_warmup, "--num-warmup", 0)
