@@ -202,6 +202,9 @@ def _config(args):
     for name in ("adopt_z", "fine_span", "max_above", "min_colocated"):
         if getattr(args, name) is not None:
             cfg = replace(cfg, **{name: opt(getattr(args, name))})
+    if args.ussl_ranges is not None:
+        r = opt(args.ussl_ranges)
+        cfg = replace(cfg, ussl_ranges=None if r is None else tuple(float(x) for x in r))
     return cfg
 
 
@@ -222,6 +225,10 @@ def main(argv=None) -> int:
     p.add_argument("--fine-span", default=None, help="fine_span in metres, or 'none'")
     p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
     p.add_argument("--min-colocated", default=None, help="min_colocated in [0, 1], or 'none'")
+    p.add_argument(
+        "--ussl-ranges", default=None,
+        help="ussl_ranges: USSL's range bin edges in metres as [2,4,8], or 'none'",
+    )  # fmt: skip
     args = p.parse_args(argv)
     sets = dict(
         GROUPS,
@@ -236,7 +243,8 @@ def main(argv=None) -> int:
         f"# perception drives: {platform.node()} {platform.processor()} ussl={cfg.ussl} "
         f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
         f"adopt_mapped={cfg.adopt_mapped} adopt_z={cfg.adopt_z} fine_span={cfg.fine_span} "
-        f"max_above={cfg.max_above} min_colocated={cfg.min_colocated}"
+        f"max_above={cfg.max_above} min_colocated={cfg.min_colocated} "
+        f"ussl_ranges={cfg.ussl_ranges}"
     )
     rows = []
     for spec in drives:

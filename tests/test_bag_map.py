@@ -112,3 +112,28 @@ def test_map_stage_compares_by_range_with_adopt_ranges(small_run):
     assert st.by_range is None  # without adopt_ranges nothing is kept
     with pytest.raises(ValueError, match="adopt_ranges"):
         replace(cfg, adopt_ranges=(4.0, 2.0))
+
+
+def test_first_pass_gives_ussl_the_range_bins_with_ussl_ranges(small_run):
+    from dataclasses import replace
+
+    from perception.camera import ground_rays
+    from rabrl_jax.experiments.pipeline.bag import BagOptions, first_pass, ussl_bins
+
+    res, cfg = small_run
+    st = res.stages
+    camera = st.rays.camera
+    ranged = replace(cfg, ussl_ranges=(2.0, 5.0))
+    bins = ussl_bins(camera, ranged)
+    sky = ~ground_rays(camera).valid
+    assert bins.shape == sky.shape and set(np.unique(bins[sky])) == {3}
+    assert bins[~sky].max() <= 2 and ussl_bins(camera, cfg) is None
+    fp = first_pass(st.source, BagOptions(), ranged, lambda s: None, camera)
+    m = fp.model
+    np.testing.assert_array_equal(m.bins, bins)
+    np.testing.assert_allclose(m.range_counts.sum(axis=1), m.sizes)
+    assert st.first.model.bins is None and st.first.model.range_counts is None
+    with pytest.raises(ValueError, match="camera"):
+        ussl_bins(None, ranged)
+    with pytest.raises(ValueError, match="ussl_ranges"):
+        replace(cfg, ussl_ranges=(0.0, 2.0))

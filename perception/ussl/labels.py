@@ -13,6 +13,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from perception.ussl.ranges import group_ranges, range_matched
+
 
 def prune_edges(
     edges: np.ndarray,
@@ -330,6 +332,40 @@ def history_cut(heights: np.ndarray, history: np.ndarray, z: float) -> int:
     return int(bad[0]) if bad.size else int(h.size)
 
 
+def _scaled_pairs(sc: np.ndarray):
+    """``(a, b) -> [n, k]`` Euclidean distances with column weights ``sc``."""
+    from scipy.spatial.distance import cdist
+
+    r = np.sqrt(sc)[None]
+    return lambda a, b: cdist(a * r, b * r)
+
+
+def _linkage_groups(dm: np.ndarray, z: float) -> np.ndarray:
+    """Average linkage of a ``[n, n]`` dissimilarity matrix (``inf``: not comparable, such
+    pairs keep their groups apart), cut by :func:`history_cut`; ``[n]`` group ids (the
+    dendrogram node at the root of each item's group)."""
+    from scipy.spatial.distance import squareform
+
+    n = dm.shape[0]
+    fin = np.isfinite(dm)
+    big = (float(dm[fin].max()) if fin.any() else 1.0) * 1e12 + 1.0
+    d = np.where(fin, dm, big)
+    np.fill_diagonal(d, 0.0)
+    off = np.where(np.eye(n, dtype=bool), np.inf, np.where(fin, dm, np.inf))
+    nn = off.min(axis=1)
+    nn = nn[np.isfinite(nn)]
+    tree = linkage(squareform(d, checks=False), "average")
+    keep = history_cut(tree[:, 2], nn, z) if nn.size else 0
+    keep = min(keep, int(np.searchsorted(tree[:, 2], big / (n * n), side="left")))
+    parent = np.arange(2 * n - 1)
+    for i in range(keep):
+        parent[int(tree[i, 0])] = parent[int(tree[i, 1])] = n + i
+    root = np.arange(2 * n - 1)
+    for i in range(2 * n - 2, -1, -1):  # parents come after children
+        root[i] = root[parent[i]] if parent[i] != i else i
+    return root[:n]
+
+
 def cluster_components(
     features: np.ndarray,
     sizes: np.ndarray,
@@ -337,6 +373,8 @@ def cluster_components(
     z: float = 3.0,
     scale: np.ndarray | None = None,
     max_items: int = 4000,
+    by_range: tuple[np.ndarray, np.ndarray] | None = None,
+    range_gate: bool = True,
 ) -> np.ndarray:
     """Group components by average linkage of their prototypes, cut by the history test.
 
@@ -352,6 +390,13 @@ def cluster_components(
     largest components are clustered (the linkage needs their pairwise distances); each
     other one joins the group of the nearest clustered prototype.
 
+    With ``by_range`` the components are compared only at the ranges both were seen at
+    (:func:`range_matched`, in the same metric): a component seen only near the robot and
+    one seen only far away are never joined, and two that share ranges are compared there,
+    not on means that mix near and far looks. A group joins another only when every pair
+    of their components is comparable; a component beyond ``max_items`` joins the nearest
+    comparable clustered one (the nearest by prototype when none is).
+
     Args:
         features: ``[Q, F]`` local-model features.
         sizes: ``[Q]`` positive pixel counts.
@@ -359,6 +404,11 @@ def cluster_components(
         z: Standard deviations of the history test.
         scale: ``[F]`` non-negative column weights (default: all 1).
         max_items: Most components clustered by linkage (>= 2).
+        by_range: Optional ``(sums [Q, B, F], counts [Q, B])``: each local model's
+            feature sums and pixels per range bin (:class:`perception.ussl.StreamFitter`
+            with ``bins``).
+        range_gate: With ``by_range``, whether two components never seen at one range
+            are kept apart (True) or compared on their prototypes (False).
 
     Returns:
         ``[Q]`` int64 group of each local model, consecutive from 0.
@@ -376,6 +426,8 @@ def cluster_components(
     size, proto = weighted_means(comp, w, f, n)
     x = proto * np.sqrt(sc)[None]
     top = np.sort(np.argsort(-size, kind="stable")[: int(max_items)])
+    if by_range is not None:
+        return _cluster_by_range(by_range, comp, n, top, x, sc, z, range_gate)
     group = np.arange(n)
     xt = x[top]
     near = cKDTree(xt)
@@ -393,6 +445,26 @@ def cluster_components(
     rest = np.setdiff1d(np.arange(n), top)
     if rest.size:
         group[rest] = group[top[near.query(x[rest])[1]]]
+    _, group = np.unique(group, return_inverse=True)
+    return group[comp].astype(np.int64)
+
+
+def _cluster_by_range(by_range, comp, n, top, x, sc, z, gate: bool) -> np.ndarray:
+    """:func:`cluster_components` with ``by_range``: ``[Q]`` group of each local model."""
+    means, counts = group_ranges(by_range, comp, n)
+    pairs, flat = _scaled_pairs(sc), _scaled_pairs(np.ones_like(sc))
+    group = np.arange(n)
+    if top.size >= 3:
+        dm = range_matched(means[top], counts[top], pairs)
+        if not gate:  # pairs never seen at one range: on their prototypes
+            dm = np.where(np.isfinite(dm), dm, flat(x[top], x[top]))
+        group[top] = n + _linkage_groups(dm, z)
+    rest = np.setdiff1d(np.arange(n), top)
+    if rest.size:
+        d = range_matched(means[rest], counts[rest], pairs, others=(means[top], counts[top]))
+        plain = np.argmin(flat(x[rest], x[top]), axis=1)
+        seen = np.isfinite(d).any(axis=1)
+        group[rest] = group[top[np.where(seen, np.argmin(d, axis=1), plain)]]
     _, group = np.unique(group, return_inverse=True)
     return group[comp].astype(np.int64)
 

@@ -221,6 +221,10 @@ class LocalModels(NamedTuple):
         starts: ``[K]`` first frame of each window.
         node_model: per window, ``[n_k]`` model id (global numbering) of each of its nodes
             (the window's superpixels, frame by frame).
+        range_sums: ``[Q, B, F]`` sums of each model's pixels' features per range bin
+            (each pixel carries its superpixel's feature), when the fitter was given range
+            bins; else None.
+        range_counts: ``[Q, B]`` pixels of each model per range bin, or None.
     """
 
     features: np.ndarray
@@ -228,3 +232,5 @@ class LocalModels(NamedTuple):
     window: np.ndarray
     starts: np.ndarray
     node_model: tuple[np.ndarray, ...]
+    range_sums: np.ndarray | None = None
+    range_counts: np.ndarray | None = None

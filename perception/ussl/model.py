@@ -11,13 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perception.ussl.classify import label_band, nearest
 from perception.ussl.features import (
     BlockFeatures,
     BlockScaled,
     ColourTextureFeatures,
     FeatureExtractor,
     InvariantFeatures,
-    feature_distance,
 )
 from perception.ussl.labels import (
     GlobalGraph,
@@ -29,12 +29,20 @@ from perception.ussl.labels import (
     weighted_means,
 )
 from perception.ussl.local import LocalModels, agglomerate
+from perception.ussl.ranges import (
+    allowed_at_range,
+    fold_targets,
+    range_sums,
+    superpixel_bins,
+)
 from perception.ussl.superpixels import (
     FrameSuperpixels,
     frame_superpixel_pair,
     frame_superpixels,
     temporal_edges,
 )
+
+RANGE_STEPS = ("cluster", "fold", "classify")
 
 
 @dataclass(frozen=True)
@@ -81,6 +89,12 @@ class USSLConfig:
         fine_flat: How many times more a vertical pixel step counts than a horizontal one
             in the band's SLIC (its ``spacing``): > 1 gives flat superpixels, which
             cover less range for the same number of pixels.
+        range_steps: Which steps compare at each range when :class:`StreamFitter` is given
+            range bins: ``"cluster"`` (the component clustering), ``"fold"`` (small labels
+            fold into the nearest comparable label), ``"classify"`` (a superpixel takes
+            only a label seen at its range); see :mod:`perception.ussl.ranges`.
+        range_gate: Whether groups never seen at one range are kept apart by the
+            ``"cluster"`` and ``"fold"`` steps (False: compared on their mean features).
     """
 
     n_segments: int = 150
@@ -100,6 +114,8 @@ class USSLConfig:
     fine_rows: tuple[int, int] | None = None
     fine_factor: float = 4.0
     fine_flat: float = 1.0
+    range_steps: tuple[str, ...] = RANGE_STEPS
+    range_gate: bool = True
 
     def extractor(self) -> FeatureExtractor:
         """The default extractor of :attr:`features`."""
@@ -118,6 +134,9 @@ class USSLConfig:
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be None or finite and >= 0, got {v}")
+        object.__setattr__(self, "range_steps", tuple(self.range_steps))
+        if not set(self.range_steps) <= set(RANGE_STEPS):
+            raise ValueError(f"range_steps must be among {RANGE_STEPS}, got {self.range_steps}")
         if self.fine_rows is not None and (
             len(self.fine_rows) != 2 or int(self.fine_rows[0]) < 0
             or int(self.fine_rows[1]) < int(self.fine_rows[0])
@@ -148,12 +167,19 @@ class USSLModel:
         sizes: ``[L]`` pixels of each label's local models.
         config: The settings it was learned with.
         extractor: The feature extractor.
+        bins: ``[h, w]`` range bin of every pixel when it was learned with range bins
+            (:class:`StreamFitter`'s ``bins``), else None.
+        range_counts: ``[L, B]`` pixels of each label per range bin, or None. With both,
+            a superpixel is labelled only by a label seen at its range
+            (:func:`perception.ussl.ranges.allowed_at_range`).
     """
 
     features: np.ndarray
     sizes: np.ndarray
     config: USSLConfig
     extractor: FeatureExtractor = field(default_factory=ColourTextureFeatures)
+    bins: np.ndarray | None = None
+    range_counts: np.ndarray | None = None
 
     @property
     def n_labels(self) -> int:
@@ -170,7 +196,25 @@ class USSLModel:
 
     def classify_superpixels(self, sp: FrameSuperpixels) -> np.ndarray:
         """Label image ``[h, w]`` of a frame's superpixels."""
-        return self.classify_features(sp.features)[sp.segments]
+        return self._classify(sp)[sp.segments]
+
+    def _classify(self, sp: FrameSuperpixels) -> np.ndarray:
+        """Nearest label ``[S]`` of each superpixel (among those seen at its range)."""
+        allowed = self.allowed(sp)
+        if allowed is None:
+            return self.classify_features(sp.features)
+        return nearest(self.extractor, sp.features, self.features, allowed=allowed)
+
+    def allowed(self, sp: FrameSuperpixels) -> np.ndarray | None:
+        """``[S, L]`` labels seen at each superpixel's range, or None without range bins."""
+        if self.bins is None or self.range_counts is None:
+            return None
+        if "classify" not in self.config.range_steps:
+            return None
+        nb = self.range_counts.shape[1]
+        return allowed_at_range(
+            superpixel_bins(sp.segments, self.bins, sp.n, nb), self.range_counts
+        )
 
     def classify(self, image: np.ndarray) -> np.ndarray:
         """Label image ``[h, w]`` int64 of a new RGB frame (nearest global label).
@@ -196,7 +240,7 @@ class USSLModel:
             return self.classify_superpixels(plain), plain.segments, plain.features
         r0, r1 = cfg.fine_rows
         band = (max(int(r0), 0), min(int(r1), image.shape[0]))
-        return _label_band(self, plain, fine, band), fine.segments, fine.features
+        return label_band(self, plain, fine, band), fine.segments, fine.features
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,71 +268,6 @@ class USSLResult:
     def n_labels(self) -> int:
         """Number of global labels learned."""
         return self.model.n_labels
-
-
-def nearest(
-    extractor, x: np.ndarray, centres: np.ndarray, budget: int = 1 << 17, allowed=None
-) -> np.ndarray:
-    """Index ``[n]`` of the nearest of ``centres [L, F]`` to each of ``x [n, F]``.
-
-    With ``allowed`` (``[n, L]`` bool, at least one True per row) row ``i`` chooses only
-    among the centres ``allowed[i]``.
-
-    Under the extractor's ``distance`` when it has one (:func:`feature_distance`, ``[rows,
-    L, F]`` at a time), else the squared Euclidean distance ``||x||^2 - 2 x . c + ||c||^2``
-    (``[rows, L]`` at a time). ``rows`` keeps each temporary array near ``budget`` floats
-    whatever ``n`` and ``L``, so the memory does not grow with the number of labels a long
-    stream finds. Ties go to the lower index.
-    """
-    x = np.asarray(x, dtype=float)
-    c = np.asarray(centres, dtype=float)
-    out = np.empty(x.shape[0], dtype=np.int64)
-    if c.shape[0] == 0:
-        raise ValueError("no centres to choose from")
-    custom = getattr(extractor, "distance", None) is not None
-    per_row = c.shape[0] * (c.shape[1] if custom else 1)
-    rows = max(1, int(budget) // max(per_row, 1))
-    cc = (c * c).sum(axis=1)
-    for i in range(0, x.shape[0], rows):
-        xb = x[i : i + rows]
-        if custom:
-            d = feature_distance(extractor, xb[:, None, :], c[None])
-        else:
-            d = (xb * xb).sum(axis=1)[:, None] - 2.0 * xb @ c.T + cc[None, :]
-        if allowed is not None:
-            d = np.where(allowed[i : i + rows], d, np.inf)
-        out[i : i + rows] = np.argmin(d, axis=1)
-    return out
-
-
-def _label_band(model, plain: FrameSuperpixels, fine: FrameSuperpixels, band) -> np.ndarray:
-    """Label image ``[h, w]``: ``plain``'s superpixels take their nearest label, and the
-    pieces of ``fine`` in the band rows ``band = (r0, r1)`` the nearest among the labels of
-    the ``plain`` superpixels they overlap and of those superpixels' RAG neighbours."""
-    from scipy import sparse
-
-    coarse = model.classify_features(plain.features)
-    lab = coarse[plain.segments]
-    r0, r1 = band
-    nf, nc = fine.n, plain.n
-    fs, cs = fine.segments[r0:r1].ravel(), plain.segments[r0:r1].ravel()
-    ids = np.unique(fs)
-    one = np.ones(fs.size, dtype=np.int32)
-    overlap = sparse.csr_matrix((one, (fs, cs)), shape=(nf, nc))
-    e = plain.edges
-    near = sparse.csr_matrix(
-        (np.ones(2 * len(e) + nc, dtype=np.int32),
-         (np.r_[e[:, 0], e[:, 1], np.arange(nc)], np.r_[e[:, 1], e[:, 0], np.arange(nc)])),
-        shape=(nc, nc),
-    )  # fmt: skip
-    of_label = sparse.csr_matrix(
-        (np.ones(nc, dtype=np.int32), (np.arange(nc), coarse)), shape=(nc, model.n_labels)
-    )
-    allowed = ((overlap[ids] @ near) @ of_label).toarray() > 0
-    lut = np.zeros(nf, dtype=np.int64)
-    lut[ids] = nearest(model.extractor, fine.features[ids], model.features, allowed=allowed)
-    lab[r0:r1] = lut[fine.segments[r0:r1]]
-    return lab
 
 
 def _window_graph(frames: Sequence[FrameSuperpixels], temporal: bool):
@@ -319,10 +298,27 @@ class StreamFitter:
         extractor: The :class:`FeatureExtractor`.
         keep_nodes: Keep every window's node-to-model map (``LocalModels.node_model``);
             off for long streams.
+        bins: Optional ``[h, w]`` int range bin of every pixel (``>= 0``; e.g. the ground
+            range bins of :func:`perception.range_features.range_bins`, with the pixels off
+            the ground in a bin of their own): each local model keeps its features per bin,
+            and the component clustering (``config.cluster_z``) and the folding of small
+            labels compare groups only at the ranges both were seen at
+            (:func:`perception.ussl.labels.range_matched`).
     """
 
-    def __init__(self, config: USSLConfig, extractor: FeatureExtractor, keep_nodes: bool = False):
+    def __init__(
+        self,
+        config: USSLConfig,
+        extractor: FeatureExtractor,
+        keep_nodes: bool = False,
+        bins: np.ndarray | None = None,
+    ):
         self.config, self.extractor, self.keep_nodes = config, extractor, keep_nodes
+        self.bins = None if bins is None else np.asarray(bins, dtype=np.int64)
+        if self.bins is not None and (self.bins.ndim != 2 or self.bins.min() < 0):
+            raise ValueError(f"bins must be [h, w] ints >= 0, got shape {self.bins.shape}")
+        self._rs: list[np.ndarray] = []
+        self._rc: list[np.ndarray] = []
         self.p = int(config.window)
         self.buffer: list[tuple[int, FrameSuperpixels]] = []
         self.n_frames = 0
@@ -381,6 +377,11 @@ class StreamFitter:
         self._win.append(np.full(m, k))
         if self.keep_nodes:
             self._nodes.append(lab + self._q)
+        if self.bins is not None:
+            nb = int(self.bins.max()) + 1
+            rs, rc = range_sums(frames, lab, offs, self.bins, m, nb)
+            self._rs.append(rs)
+            self._rc.append(rc)
         images = {
             s + i: (lab + self._q)[offs[i] : offs[i + 1]][fr.segments]
             for i, fr in enumerate(frames)
@@ -410,6 +411,8 @@ class StreamFitter:
             np.concatenate(self._win).astype(np.int64),
             np.asarray(self._starts, dtype=np.int64),
             tuple(self._nodes),
+            np.concatenate(self._rs) if self._rs else None,
+            np.concatenate(self._rc) if self._rc else None,
         )
         if self._edges:
             edges = np.concatenate(self._edges).astype(np.int64)
@@ -420,7 +423,12 @@ class StreamFitter:
         n_l = int(graph.label_of_model.max()) + 1
         size, feat = weighted_means(graph.label_of_model, local.sizes, local.features, n_l)
         self.buffer, self._prev_images = [], {}
-        return USSLModel(feat, size, self.config, self.extractor), local, graph
+        rc = None
+        if local.range_counts is not None:
+            rc = np.zeros((n_l, local.range_counts.shape[1]))
+            np.add.at(rc, graph.label_of_model, local.range_counts)
+        model = USSLModel(feat, size, self.config, self.extractor, self.bins, rc)
+        return model, local, graph
 
 
 def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
@@ -430,16 +438,32 @@ def _global_graph(local: LocalModels, edges, weights, config: USSLConfig, ext):
         within = _label_metric(ext, local, comp)
         dist = getattr(within, "distance", None)
         comp = seed_components(local.features, local.sizes, comp, config.seed_z, dist)
+    by_range = None if local.range_counts is None else (local.range_sums, local.range_counts)
+    steps = config.range_steps
     if config.cluster_z is not None:
         scale = _column_scale(ext, local, comp)
-        comp = cluster_components(local.features, local.sizes, comp, config.cluster_z, scale)
+        comp = cluster_components(
+            local.features,
+            local.sizes,
+            comp,
+            config.cluster_z,
+            scale,
+            by_range=by_range if "cluster" in steps else None,
+            range_gate=config.range_gate,
+        )
     n_c = int(comp.max()) + 1
     size, feat = weighted_means(comp, local.sizes, local.features, n_c)
     big = size >= config.min_label_fraction * size.sum()
     if not big.any():
         big[np.argmax(size)] = True
-    # fold small components into the nearest big one (by feature)
-    target = np.flatnonzero(big)[nearest(ext, feat, feat[big])]
+    # fold small components into the nearest big one (by feature; with range bins, the
+    # nearest comparable at the ranges both were seen at)
+    plain = nearest(ext, feat, feat[big])
+    target = np.flatnonzero(big)[
+        fold_targets(
+            ext, feat, big, comp, by_range if "fold" in steps else None, plain, config.range_gate
+        )
+    ]
     target[big] = np.flatnonzero(big)
     _, final = np.unique(target, return_inverse=True)
     label_of_model = final[comp].astype(np.int64)

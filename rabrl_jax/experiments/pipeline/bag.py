@@ -199,13 +199,14 @@ def bag_camera(camera_yaml: str | Path | None, source) -> PinholeCamera:
     return load_camera_yaml(camera_yaml, intrinsics=source.camera)
 
 
-def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
-    """Pass 1: the USSL model from the stream, and every frame's time and pose."""
+def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say, camera=None) -> FirstPass:
+    """Pass 1: the USSL model from the stream, and every frame's time and pose (with
+    ``cfg.ussl_ranges``, USSL compares at each range of the ``camera``'s ground)."""
     from perception.bags import FrameCounts
     from perception.ussl import StreamFitter
 
     t0 = time.perf_counter()
-    fitter = StreamFitter(cfg.ussl, cfg.ussl.extractor())
+    fitter = StreamFitter(cfg.ussl, cfg.ussl.extractor(), bins=ussl_bins(camera, cfg))
     counts = FrameCounts()
     times, poses, size = [], [], None
     for fr in source.frames(counts=counts, **opts.frame_args()):
@@ -227,6 +228,21 @@ def first_pass(source, opts: BagOptions, cfg: PipelineConfig, say) -> FirstPass:
     return FirstPass(
         model, np.asarray(times), np.stack(poses), size, counts, time.perf_counter() - t0
     )
+
+
+def ussl_bins(camera, cfg: PipelineConfig):
+    """``[h, w]`` range bin of every pixel for USSL (:func:`perception.range_features.range_bins`
+    at ``cfg.ussl_ranges``; pixels off the ground the last bin), or None without
+    ``ussl_ranges``."""
+    if cfg.ussl_ranges is None:
+        return None
+    if camera is None:
+        raise ValueError("ussl_ranges needs the camera")
+    from perception.camera import ground_rays
+    from perception.range_features import range_bins
+
+    b = range_bins(ground_rays(camera), cfg.ussl_ranges)
+    return np.where(b < 0, len(cfg.ussl_ranges) + 1, b)
 
 
 def interval_rows(plan: BagPlan, times: np.ndarray) -> list[dict]:
@@ -422,7 +438,7 @@ def read_stream(
         f"{src.camera_info_topic or '(none; intrinsics from the YAML)'}, poses from "
         f"{src.pose_source}" + (" [salvaged from a damaged recording]" if src.salvaged else "")
     )
-    fp = first_pass(src, opts, cfg, say)
+    fp = first_pass(src, opts, cfg, say, camera)
     if cfg.fine_span is not None:
         band = far_band(camera, max_range, cfg.ussl.n_segments, cfg.fine_span)
         fp = replace(fp, model=replace(fp.model, config=replace(fp.model.config, fine_rows=band)))

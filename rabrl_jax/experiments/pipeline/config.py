@@ -84,6 +84,12 @@ class PipelineConfig:
             (:func:`perception.range_features.prototype_distance`: its mean features at a
             range against the prototype's at the same range) instead of on the labels'
             features alone; None: on the features.
+        ussl_ranges: When set (increasing metres: bin edges), pass 1 gives USSL every
+            pixel's ground range bin (those off the ground a bin of their own), and USSL's
+            component clustering and the folding of small labels compare groups only at
+            the ranges both were seen at (:class:`perception.ussl.StreamFitter`'s
+            ``bins``): a label seen only near the robot cannot absorb ground seen only far
+            away; None: on the groups' mean features.
     """
 
     frames: int = 80
@@ -107,6 +113,7 @@ class PipelineConfig:
     max_above: float | None = None
     min_colocated: float | None = None
     adopt_ranges: tuple[float, ...] | None = None
+    ussl_ranges: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -129,11 +136,13 @@ class PipelineConfig:
             raise ValueError(f"max_above must be None or in [0, 1], got {self.max_above}")
         if self.min_colocated is not None and not (0.0 <= self.min_colocated <= 1.0):
             raise ValueError(f"min_colocated must be None or in [0, 1], got {self.min_colocated}")
-        r = self.adopt_ranges
-        if r is not None and (
-            len(r) == 0 or not np.all(np.isfinite(r)) or min(r) <= 0 or np.any(np.diff(r) <= 0)
-        ):
-            raise ValueError(f"adopt_ranges must be None or increasing positive metres, got {r}")
+        for name in ("adopt_ranges", "ussl_ranges"):
+            r = getattr(self, name)
+            if r is not None and (
+                len(r) == 0 or not np.all(np.isfinite(r)) or min(r) <= 0
+                or np.any(np.diff(r) <= 0)
+            ):  # fmt: skip
+                raise ValueError(f"{name} must be None or increasing positive metres, got {r}")
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
