@@ -89,7 +89,10 @@ class PipelineConfig:
             component clustering and the folding of small labels compare groups only at
             the ranges both were seen at (:class:`perception.ussl.StreamFitter`'s
             ``bins``): a label seen only near the robot cannot absorb ground seen only far
-            away; None: on the groups' mean features.
+            away; None: on the groups' mean features. Tried on drives 0-50 of
+            ``benchmarks/bench_perception_drives.py`` (2/4/8 and 4/8 m, with and without
+            each step) and not kept: mean right 84.12-84.96 % against 85.12 %
+            (``docs/rosbags.md``).
     """
 
     frames: int = 80
