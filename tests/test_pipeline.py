@@ -406,3 +406,14 @@ def test_no_progress_option(tmp_path, monkeypatch):
         args = _parser().parse_args(["pipeline", "rendered", "--out", str(tmp_path), *flag])
         assert cmd.run(args) == 0
         assert seen[-1] is verbose
+
+
+def test_seed_is_refused_for_a_bag(tmp_path, capsys):
+    """'--seed' was taken and ignored for a bag (run_bag takes none)."""
+    from rabrl_jax import cli
+
+    assert cli.main(["pipeline", str(tmp_path), "--seed", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err == "rabrl pipeline: error: --seed is for the rendered drive's planning runs, not a bag"
+    )

@@ -44,7 +44,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("source", help=f"'{RENDERED}' (the built-in rendered drive) or a ROS bag path")
     p.add_argument("--out", default="results/pipeline", help="output folder")
     p.add_argument("--small", action="store_true", help="reduced settings (seconds, for tests)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the planning runs (0)")
+    p.add_argument("--seed", type=int, default=None, help="rendered: seed of the planning runs (0)")
     p.add_argument("--frames", type=int, default=None, help="rendered: frames along the drive")
     p.add_argument("--beta", type=float, default=None, help="demonstrator confidence")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -144,7 +144,11 @@ def run(args) -> int:
         if args.frames is not None:
             cfg = replace(cfg, frames=args.frames)
         res = exp.run(
-            args.out, cfg, seed=args.seed, figures=not args.no_figures, verbose=not args.no_progress
+            args.out,
+            cfg,
+            seed=args.seed or 0,
+            figures=not args.no_figures,
+            verbose=not args.no_progress,
         )
     else:
         bag = Path(args.source)
@@ -154,6 +158,8 @@ def run(args) -> int:
             )
         if args.frames is not None:
             raise ValueError("--frames is for the rendered drive; for a bag use --max-frames")
+        if args.seed is not None:  # run_bag takes no seed: it was ignored, silently
+            raise ValueError("--seed is for the rendered drive's planning runs, not a bag")
         if args.camera is None or args.terrains is None:
             raise ValueError("a bag needs --camera CAMERA.yaml and --terrains TERRAINS.yaml")
         res = exp.run_bag(
