@@ -53,6 +53,8 @@ def test_poses_and_their_lines(tmp_path):
         ("x,y,row,col\n1,1,2,0\n", "line 1: the header names both row,col .cells. and x,y"),
         ("row,col,row\n1,2,3\n", "line 1: the header names column 'row' twice"),
         ("row,col\n1,2\n1,2.0\n", r"line 3: cell \(1, 2\) repeats line 2: a track of cells"),
+        # 1e20 was cast to int64 and named as cell (-9223372036854775808, 0)
+        ("row,col\n1e20,0\n1,0\n", "line 2: '1e20,0' is no cell of any map"),
     ],
 )
 def test_errors_name_the_file_and_line(tmp_path, text, words):

@@ -127,6 +127,8 @@ def read_track(path) -> Track:
             raise ValueError(f"{p}: line {i}: NaN or inf in {','.join(r)!r}")
         if units == "cells" and any(x != int(x) for x in v):
             raise ValueError(f"{p}: line {i}: cells must be integers, got {','.join(r)!r}")
+        if units == "cells" and any(abs(x) >= 2**53 for x in v):  # int64 would wrap (1e20)
+            raise ValueError(f"{p}: line {i}: {','.join(r)!r} is no cell of any map")
         if units == "cells" and values and v == values[-1]:  # was "not a move to a neighbour"
             raise ValueError(
                 f"{p}: line {i}: cell ({int(v[0])}, {int(v[1])}) repeats line {lines[-1]}: a "
