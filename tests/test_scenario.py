@@ -408,3 +408,12 @@ def test_sixteen_bit_images(tmp_path):
         load_scenario(tmp_path)
     Image.fromarray((grass.astype(np.uint32) * 257).astype(np.uint16)).save(tmp_path / "grass.png")
     np.testing.assert_allclose(load_scenario(tmp_path).mdp.features_np, ref, atol=1e-12)
+
+
+def test_test_names_are_distinct(tmp_path):
+    """Two tests of one name gave two indistinguishable rows in sweep's tests.csv."""
+    tests = [{"name": "T", "start": [2, 1], "goal": [2, 5]}, {"start": [2, 1], "goal": [2, 6]}]
+    load_scenario(write(tmp_path, tests=tests))  # the second is T2
+    tests[1]["name"] = "T"
+    with pytest.raises(ValueError, match=r"tests\[1\]: the name 'T' is already tests\[0\]'s"):
+        load_scenario(write(tmp_path, tests=tests))

@@ -400,6 +400,9 @@ def _tests(meta: dict, p: Path, mdp: GridMDP) -> list[TestCase]:
             raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
         _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
         tname = str(t.get("name", f"T{i + 1}"))
+        same = [j for j, u in enumerate(tests) if u.name == tname]
+        if same:  # the tables (sweep's tests.csv, the demo's) would hold two rows of one name
+            raise ValueError(f"{p}: tests[{i}]: the name {tname!r} is already tests[{same[0]}]'s")
         start = _cell(_req(t, "start", p), f"{p}: tests[{i}] ({tname}) start", mdp)
         goal = _cell(_req(t, "goal", p), f"{p}: tests[{i}] ({tname}) goal", mdp)
         tests.append(TestCase(tname, start, goal))
