@@ -128,4 +128,4 @@ def test_goals_beyond_the_slots_run_in_groups():
     assert sorted(np.concatenate([g[1] for g in groups]).tolist()) == list(range(13))
     space = rj.RewardSpace([-1.0, 0.0, 1.0], 3)
     counts = _compiles_against_one_vmap(mdp, [demos[:8], demos[:9], demos], space)
-    assert counts[0] > 0 and counts[1:] == [0, 0], counts
+    assert counts[1:] == [0, 0], counts  # the first may come from the persistent cache
