@@ -368,7 +368,7 @@ def test_demonstration_errors():
     mdp4 = rj.GridMDP(np.zeros((5, 5, 1)), connectivity=4)
     with pytest.raises(ValueError, match="4-connectivity"):
         rj.log_likelihood(mdp4, [[(0, 0), (1, 1)]], [0.0], **kw)
-    with pytest.raises(ValueError, match="step 0 .* not a move"):
+    with pytest.raises(ValueError, match=r"cell 1 \(0, 0\) repeats cell 0: .*drop the repeat"):
         rj.log_likelihood(mdp, [[(0, 0), (0, 0), (0, 1)]], [0.0], **kw)
 
 

@@ -325,9 +325,15 @@ class GridMDP:
         if blocked.any():
             t = int(np.argmax(blocked))
             raise ValueError(f"{name}: cell {t} {_cell(cells, t)} is impassable (an obstacle)")
-        bad = self.step_actions(cells) < 0
+        steps = self.step_actions(cells)
+        bad = steps < 0
         if bad.any():
             t = int(np.argmax(bad))
+            if np.array_equal(cells[t], cells[t + 1]):
+                raise ValueError(
+                    f"{name}: cell {t + 1} {_cell(cells, t + 1)} repeats cell {t}: a "
+                    "demonstration moves at every step (drop the repeat, e.g. a stop)"
+                )
             raise ValueError(
                 f"{name}: step {t} from {_cell(cells, t)} to {_cell(cells, t + 1)} is not a "
                 f"move to a neighbour under {self.connectivity}-connectivity"
