@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
+import io
+import re
 
 import numpy as np
 import pytest
@@ -30,8 +33,21 @@ def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("pipeline")
     args = _parser().parse_args(["pipeline", "rendered", "--small", "--out", str(out)])
     assert args.run is cmd.run
-    assert args.run(args) == 0
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        assert args.run(args) == 0
+    (out / "captured_stdout.txt").write_text(so.getvalue())
+    (out / "captured_stderr.txt").write_text(se.getvalue())
     return out
+
+
+def test_progress_notes_go_to_stderr(small_run):
+    """The ``[ t s] ...`` notes are progress (stderr), the summary is the result (stdout)."""
+    out = (small_run / "captured_stdout.txt").read_text()
+    err = (small_run / "captured_stderr.txt").read_text()
+    assert re.search(r"^\[ *[0-9.]+ s\] rendered \d+ frames", err, re.M), err[:500]
+    assert not re.search(r"^\[ *[0-9.]+ s\] ", out, re.M), out[:500]
+    assert out.strip()
 
 
 def test_small_pipeline_writes_everything(small_run, capsys):

@@ -9,6 +9,7 @@ count from the bag's start time (§9.6).
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -360,7 +361,7 @@ def run_bag(
 
     def say(msg: str) -> None:
         if verbose:
-            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
+            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     plan = load_bag_plan(terrains_yaml)
     src, camera, fp = read_stream(bag, camera_yaml, opts, cfg, say, plan.max_range)

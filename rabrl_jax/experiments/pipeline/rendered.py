@@ -9,6 +9,7 @@ projection -> refinement (:func:`perceive`) -> segmentation metrics
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,7 +270,7 @@ def run(
         small: The reduced settings (ignored when ``config`` is given).
         seed: Seed of the planning runs' start and goal cells.
         figures: Write the PNG figures.
-        verbose: Print progress.
+        verbose: Print progress notes on stderr.
 
     Returns:
         The :class:`PipelineResult`.
@@ -283,7 +284,7 @@ def run(
 
     def say(msg: str) -> None:
         if verbose:
-            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
+            print(f"[{time.perf_counter() - t_start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     stream = render_stream(cfg)
     say(f"rendered {len(stream.rgb)} frames at {cfg.size[0]}x{cfg.size[1]}")
