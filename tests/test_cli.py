@@ -194,3 +194,26 @@ def test_a_closed_pipe_is_not_an_error(monkeypatch, capsys):
     monkeypatch.setattr("sys.stdout", Closed())
     assert cli.main(["show", "village"]) == cli.BROKEN_PIPE
     assert capsys.readouterr().err == ""
+
+
+def test_example_size_too_large_for_memory_names_the_largest_that_fits():
+    """``rabrl example --size`` beyond the default memory budget is refused in the command's
+    terms (its own ``--size``, not the library's ``memory_budget`` in bytes), and the size it
+    suggests fits."""
+    from types import SimpleNamespace
+
+    from rabrl_jax.cli.commands.example import check_example_memory
+
+    def fake(size):
+        mdp = SimpleNamespace(shape=(size, size), dtype=np.dtype(np.float32))
+        demos = [SimpleNamespace(goal=(0, k % 3)) for k in range(4)]
+        return mdp, demos
+
+    check_example_memory(*fake(32), 32)
+    with pytest.raises(ValueError, match=r"--size 5000: .* MiB, .*use --size (\d+) or less") as e:
+        check_example_memory(*fake(5000), 5000)
+    side = int(str(e.value).rsplit("--size ", 1)[1].split()[0])
+    assert 1000 < side < 5000
+    check_example_memory(*fake(side), side)
+    with pytest.raises(ValueError):
+        check_example_memory(*fake(side + 2), side + 2)

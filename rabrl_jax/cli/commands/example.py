@@ -6,6 +6,7 @@ learns the exact posterior, and prints marginals, normalised entropies and risk-
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -80,6 +81,7 @@ def run(args) -> int:
     if args.size < 12:
         raise ValueError(f"--size must be at least 12, got {args.size}")
     mdp, demos, names = make_example(args.seed, args.size)
+    check_example_memory(mdp, demos, args.size)
     space = rj.RewardSpace(model.values, mdp.num_features)
     note(args, f"the exact posterior over {space.size} weight vectors (compiling first) ...")
     t0 = time.perf_counter()
@@ -99,3 +101,24 @@ def run(args) -> int:
         )
         print(f"{name:<10} {probs}  {post.entropy()[i]:7.3f}  {post.mean()[i]:6.3f}  {sel[i]:6.3f}")
     return 0
+
+
+def check_example_memory(mdp, demos, size: int) -> None:
+    """Refuse, in this command's own terms, a ``--size`` whose one weight vector needs more
+    memory than the exact posterior's default budget per device (the library's message names
+    ``memory_budget``, which this command has no option for).
+
+    Raises:
+      ValueError: naming the memory one vector needs and the largest ``--size`` that fits.
+    """
+    from rabrl_jax.engine import budget
+
+    need = budget.bytes_per_vector(mdp, len({d.goal for d in demos}))
+    cap = budget.DEFAULT_MEMORY_BUDGET
+    if need > cap:
+        side = int((size + 2) * math.sqrt(cap / need)) - 2
+        raise ValueError(
+            f"--size {size}: one weight vector needs about {need / 2**20:.0f} MiB, more than "
+            f"the {cap / 2**20:.0f} MiB per device the exact posterior may use; use --size "
+            f"{side} or less"
+        )
