@@ -109,6 +109,21 @@ def test_cli_store_of_other_inputs_is_refused(scenario_dir, tmp_path, capsys, mo
     assert "other inputs (different: reward space" in err and len(err.strip().splitlines()) == 1
 
 
+def test_cli_folder_that_is_not_a_store_is_refused_before_the_estimate(
+    scenario_dir, tmp_path, capsys
+):
+    """A non-empty ``--store`` folder without a manifest is refused before the work estimate
+    (nothing printed on stdout), naming what it found."""
+    store = tmp_path / "notes"
+    store.mkdir()
+    (store / "todo.txt").write_text("x")
+    argv = ["sweep", str(scenario_dir), "--epsilons", "0.1", "--betas", "0.5"]
+    assert cli.main(argv + ["--store", str(store), "--out", str(tmp_path / "o")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "not empty and has no manifest.json (found 'todo.txt')" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_missing_scenario(tmp_path, capsys):
     argv = ["sweep", str(tmp_path / "nope"), "--betas", "0.5", "--epsilons", "0.1"]
     assert cli.main(argv) == 2

@@ -160,6 +160,9 @@ def _check(args):
         check_out_dir(args.out)
     if args.store is not None:
         check_out_dir(args.store, "--store")
+        from rabrl_jax.engine.sweep.store import check_folder
+
+        check_folder(args.store)  # a folder that is not a store: before the estimate
     return betas, epsilons, model, processes
 
 

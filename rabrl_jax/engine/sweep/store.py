@@ -92,6 +92,26 @@ def atomic_write(path: str, write) -> None:
     _fsync_dir(directory)
 
 
+def check_folder(path) -> None:
+    """Check that ``path`` can hold a store: missing, empty (but for temporary files), or a
+    store (it has a manifest), so that a command can refuse a wrong folder before any work.
+
+    Raises:
+      ValueError: when ``path`` is a file, or a non-empty directory with no manifest.
+    """
+    path = os.fspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"sweep store {path!r} is a file, not a directory")
+    if not os.path.isdir(path) or os.path.exists(os.path.join(path, MANIFEST)):
+        return
+    stray = sorted(n for n in os.listdir(path) if not n.endswith(".tmp") and n != MANIFEST)
+    if stray:
+        raise ValueError(
+            f"sweep store {path!r} is not empty and has no {MANIFEST} "
+            f"(found {stray[0]!r}): use an empty or new directory"
+        )
+
+
 class StoreMismatch(ValueError):
     """A store made with other inputs.
 
@@ -148,20 +168,13 @@ class ChunkStore:
         self.path = os.fspath(path)
         self.key = dict(sorted(key.items()))
         self.hash = digest(json.dumps(self.key, sort_keys=True))
-        if os.path.exists(self.path) and not os.path.isdir(self.path):
-            raise ValueError(f"sweep store {self.path!r} is a file, not a directory")
+        check_folder(self.path)
         os.makedirs(self.path, exist_ok=True)
         manifest = os.path.join(self.path, MANIFEST)
         if os.path.exists(manifest):
             self._check(manifest)
         else:  # a new store (another process may be creating the same one: same content)
-            names = os.listdir(self.path)
-            stray = [n for n in names if not n.endswith(".tmp") and n != MANIFEST]
-            if stray:
-                raise ValueError(
-                    f"sweep store {self.path!r} is not empty and has no {MANIFEST} "
-                    f"(found {stray[0]!r}): use an empty or new directory"
-                )
+            check_folder(self.path)  # nothing came since the first check
             body = {"format": FORMAT, "version": VERSION, "hash": self.hash, "inputs": self.key}
             body["info"] = info or {}
             data = json.dumps(body, indent=2, sort_keys=True).encode()
