@@ -3,6 +3,8 @@ several pose topics, killed and truncated recordings. Each case checks what the 
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -47,6 +49,11 @@ def _cli(capsys, *argv):
     code = cli_main(["pipeline", *map(str, argv)])
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def _errors(err: str) -> list[str]:
+    """The lines of stderr that are not the ``[ t s] ...`` progress notes."""
+    return [line for line in err.splitlines() if not re.match(r"\[ *[0-9.]+ s\] ", line)]
 
 
 def test_several_cameras_pick_the_image_namespace(tmp_path):
@@ -177,13 +184,13 @@ def test_late_odometry_intervals_count_from_the_bag_start(tmp_path, capsys):
         "--out",
         tmp_path / "out",
     )
-    assert code == 2 and err.count("\n") == 1
+    assert code == 2 and len(_errors(err)) == 1 and out == ""
     assert (
         "error: terrain 'road': interval [0, 0.5] s holds no frame (the frames with a pose cover "
         "0.8-1.4 s from the bag's start)" in err
     )
-    assert "camera info /cam/camera_info" in out and "poses from topic /odom" in out
-    assert "pass 1: 4 frames (4 without a pose, 0 skipped by --every)" in out
+    assert "camera info /cam/camera_info" in err and "poses from topic /odom" in err
+    assert "pass 1: 4 frames (4 without a pose, 0 skipped by --every)" in err
 
 
 def test_frame_window_options(tmp_path):
@@ -294,9 +301,9 @@ def test_grey_images_that_cannot_separate_terrains_stop_early(tmp_path, capsys):
         capsys, path, "--camera", tmp_path / "cam.yaml", "--terrains", tmp_path / "t.yaml",
         "--small", "--out", tmp_path / "out",
     )  # fmt: skip
-    assert code == 2 and err.count("\n") == 1, err
+    assert code == 2 and len(_errors(err)) == 1, err
     assert "the labels USSL learned do not separate the terrains" in err
-    assert "The images are grey (mono)" in err and "pass 1: 8 frames" in out
+    assert "The images are grey (mono)" in err and "pass 1: 8 frames" in err
 
 
 def test_second_drive_bag_and_accuracy_score(tmp_path):
