@@ -1,5 +1,7 @@
 """Pose tracks to cells (§1)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,24 @@ def test_pose_track_with_passable_names_the_pose_in_metres():
     assert d == e and d.cells.tolist() == [[0, 0], [0, 1], [0, 2], [1, 2], [2, 2]]
     with pytest.raises(ValueError, match="differs from passable"):
         rj.Demonstration.from_poses(around, resolution=1.0, shape=(4, 3), passable=pas)
+
+
+@pytest.mark.parametrize("connectivity", [8, 4])
+def test_from_poses_warns_about_a_long_gap_it_fills(connectivity):
+    """A dropout in the pose track (consecutive poses more than ``GAP_WARN_MOVES`` moves
+    apart) is filled along a straight line with a warning naming the poses; a dense track and
+    ``warn_gap=0`` do not warn; the path is the same either way."""
+    from rabrl_jax.engine.demonstrations import GAP_WARN_MOVES
+
+    dense = [(0.25 + 0.5 * k, 0.25) for k in range(8)]
+    jump = dense + [(0.25 + 0.5 * (7 + GAP_WARN_MOVES + 1), 0.25)]
+    kw = dict(resolution=0.5, connectivity=connectivity)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rj.Demonstration.from_poses(dense, **kw)
+        quiet = rj.Demonstration.from_poses(jump, warn_gap=0, **kw)
+        rj.Demonstration.from_poses(jump, warn_gap=GAP_WARN_MOVES + 1, **kw)
+    msg = rf"1 gap\(s\) of more than {GAP_WARN_MOVES} moves .* {GAP_WARN_MOVES + 1} moves"
+    with pytest.warns(RuntimeWarning, match=msg + r" \(~5\.5 m\), from pose 7 at .* to pose 8"):
+        loud = rj.Demonstration.from_poses(jump, **kw)
+    assert loud == quiet and len(loud) == 8 + GAP_WARN_MOVES + 1

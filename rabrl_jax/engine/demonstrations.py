@@ -10,6 +10,7 @@ and columns with ``x``: cell ``(r, c)`` covers ``x in [x0 + c res, x0 + (c + 1) 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -76,6 +77,7 @@ class Demonstration:
         shape=None,
         connectivity: int = 8,
         passable=None,
+        warn_gap: int | None = None,
     ) -> Demonstration:
         """Convert a pose track in metres to a demonstration (§1).
 
@@ -95,6 +97,9 @@ class Demonstration:
           connectivity: 8 or 4.
           passable: optional ``[H, W]`` bool map (implies ``shape``), to reject a pose on an
             obstacle, or a straight fill between two poses through one, naming the pose(s).
+          warn_gap: warn (``RuntimeWarning``) when two consecutive poses are more than this
+            many moves apart, so that a dropout filled with a straight line is not silent
+            (``None``: :data:`GAP_WARN_MOVES`; ``0``: never).
 
         Raises:
           ValueError: on bad shapes, NaN poses, a pose off the map or on an obstacle (with its
@@ -142,6 +147,9 @@ class Demonstration:
         pose = np.flatnonzero(np.r_[True, np.any(cells[1:] != cells[:-1], axis=1)])
         if len(pose) < 2:
             raise ValueError("the pose track stays in one cell: no demonstration")
+        _warn_gaps(
+            cells, pose, connectivity, GAP_WARN_MOVES if warn_gap is None else warn_gap, res, where
+        )
         path = [tuple(int(v) for v in cells[0])]
         for i, j in zip(pose[:-1], pose[1:], strict=True):
             seg = line_cells(tuple(cells[i].tolist()), tuple(cells[j].tolist()), connectivity)
@@ -154,6 +162,33 @@ class Demonstration:
                     )
             path.extend(seg[1:])
         return cls(np.array(path, dtype=np.int64))
+
+
+GAP_WARN_MOVES = 10
+"""Consecutive poses more than this many moves apart make :meth:`Demonstration.from_poses`
+warn: at 0.5 m cells, 5 m of track made up along a straight line (a pose dropout, a GPS
+jump), where a robot's pose stream at walking speed moves a cell or two between poses."""
+
+
+def _warn_gaps(cells, pose, connectivity: int, limit: int, res: float, where) -> None:
+    """Warn about the longest gap between consecutive distinct pose cells above ``limit``
+    moves (Chebyshev distance for 8-connectivity, Manhattan for 4)."""
+    if limit <= 0 or len(pose) < 2:
+        return
+    d = np.abs(np.diff(cells[pose], axis=0))
+    moves = d.max(axis=1) if connectivity == 8 else d.sum(axis=1)
+    over = moves > limit
+    if over.any():
+        k = int(np.argmax(moves))
+        i, j = int(pose[k]), int(pose[k + 1])
+        warnings.warn(
+            f"{int(over.sum())} gap(s) of more than {limit} moves between consecutive poses "
+            f"were filled along straight lines; the longest, {int(moves[k])} moves "
+            f"(~{moves[k] * res:.1f} m), from {where(i)[:-1]} to {where(j)[:-1]}: a dropout "
+            "in the pose track?",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def line_cells(a, b, connectivity: int = 8) -> list[tuple[int, int]]:
