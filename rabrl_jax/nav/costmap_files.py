@@ -217,16 +217,25 @@ def save_costmap(
 def _save_origin(origin) -> tuple[float, float]:
     """``(x, y)`` of ``origin``: two finite numbers, or three with yaw 0 (the grid is
     axis-aligned; :func:`load_costmap` refuses any other yaw)."""
+    return _origin_xy(
+        origin,
+        f"origin must be (x, y) in metres, got {origin!r}",
+        f"origin must be (x, y), two finite numbers in metres, got {origin!r}",
+        lambda y: f"origin yaw {y:g} is not supported: the grid is axis-aligned (give (x, y))",
+    )
+
+
+def _origin_xy(origin, not_numbers: str, bad: str, yaw) -> tuple[float, float]:
+    """``(x, y)`` of ``origin`` (two or three finite numbers, the third a yaw of 0), raising
+    ``ValueError(not_numbers)``, ``ValueError(bad)`` or ``ValueError(yaw(the yaw))``."""
     try:
         vals = [float(v) for v in origin]
     except (TypeError, ValueError):
-        raise ValueError(f"origin must be (x, y) in metres, got {origin!r}") from None
+        raise ValueError(not_numbers) from None
     if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"origin must be (x, y), two finite numbers in metres, got {origin!r}")
+        raise ValueError(bad)
     if len(vals) == 3 and vals[2] != 0.0:
-        raise ValueError(
-            f"origin yaw {vals[2]:g} is not supported: the grid is axis-aligned (give (x, y))"
-        )
+        raise ValueError(yaw(vals[2]))
     return vals[0], vals[1]
 
 
@@ -328,18 +337,15 @@ def _negate(meta: dict, path: Path) -> bool:
 
 def _origin(meta: dict, path: Path) -> tuple[float, float]:
     field = _field(meta, "origin", path)
-    try:
-        origin = [float(v) for v in field]
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw], got {field!r}") from None
-    if len(origin) not in (2, 3) or not all(math.isfinite(v) for v in origin):
-        raise ValueError(f"{path}: field 'origin' must be [x, y, yaw] (finite), got {field}")
-    if len(origin) == 3 and origin[2] != 0.0:
-        raise ValueError(
-            f"{path}: origin yaw {origin[2]:g} is not supported: the grid is axis-aligned; "
+    return _origin_xy(
+        field,
+        f"{path}: field 'origin' must be [x, y, yaw], got {field!r}",
+        f"{path}: field 'origin' must be [x, y, yaw] (finite), got {field}",
+        lambda y: (
+            f"{path}: origin yaw {y:g} is not supported: the grid is axis-aligned; "
             "rotate the map image instead and write yaw 0"
-        )
-    return origin[0], origin[1]
+        ),
+    )
 
 
 def _read_grey(image: Path) -> tuple[np.ndarray, np.ndarray | None]:
