@@ -308,6 +308,88 @@ def test_two_processes_share_a_store(problem, reference, tmp_path):
         _run(problem, processes=(0, 2))
 
 
+def test_two_sweeps_without_processes_meet_in_the_middle(problem, reference, tmp_path, monkeypatch):
+    """The same sweep started twice on one store (no ``processes``): one takes the chunks in
+    order, the other in reverse, each skipping those the other saved, so together they solve
+    each chunk about once (two solved the same chunk at most where they met); the token is
+    gone afterwards and both results are exact."""
+    from rabrl_jax.engine.sweep import run as sweep_run
+
+    monkeypatch.setattr(sweep_run, "REFRESH_SECONDS", 0.0)
+    store = tmp_path / "twice"
+    out = {}
+    t = threading.Thread(target=lambda: out.update(r=_run(problem, store=store)))
+    t.start()
+    mine = _run(problem, store=store)
+    t.join(120)
+    n = reference.stats.num_chunks
+    both = mine.stats.computed_chunks + out["r"].stats.computed_chunks
+    assert n <= both <= n + 2, (mine.stats.computed_chunks, out["r"].stats.computed_chunks)
+    assert not (store / "forward.token").exists()
+    _same(mine, reference)
+    _same(out["r"], reference)
+
+
+def _solve_order(problem, store, monkeypatch) -> list[float]:
+    """The first scaled weight vector of every chunk a sweep solves, in order."""
+    real, order = exact.solve_batch, []
+
+    def recording(mdp, arrays, thetas, *a, **kw):
+        order.append(tuple(np.asarray(thetas[0]).tolist()))
+        return real(mdp, arrays, thetas, *a, **kw)
+
+    monkeypatch.setattr(exact, "solve_batch", recording)
+    _run(problem, store=store)
+    monkeypatch.setattr(exact, "solve_batch", real)
+    return order
+
+
+def test_forward_token_of_a_live_sweep_reverses_and_a_dead_ones_is_taken(
+    problem, tmp_path, monkeypatch
+):
+    import socket
+
+    store = tmp_path / "s"
+    plain = _solve_order(problem, store, monkeypatch)
+    assert len(plain) > 2 and not (store / "forward.token").exists()
+
+    def emptied(token_pid: int):  # the store without its chunks, the token of another sweep
+        for f in store.glob("chunk-*.npz"):
+            f.unlink()
+        (store / "forward.token").write_text(f"{socket.gethostname()} {token_pid}")
+
+    emptied(os.getppid())  # alive
+    assert _solve_order(problem, store, monkeypatch) == plain[::-1]
+    assert (store / "forward.token").read_text().endswith(f" {os.getppid()}")  # left alone
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    emptied(gone.pid)
+    assert _solve_order(problem, store, monkeypatch) == plain
+    assert not (store / "forward.token").exists()
+
+
+def test_chunks_another_sweep_saves_meanwhile_are_not_solved(
+    problem, reference, tmp_path, monkeypatch
+):
+    from rabrl_jax.engine.sweep import run as sweep_run
+
+    full = tmp_path / "full"
+    _run(problem, store=full)
+    monkeypatch.setattr(sweep_run, "REFRESH_SECONDS", 0.0)
+    store, real = tmp_path / "late", exact.solve_batch
+
+    def and_the_other_sweep_saves_the_rest(*a, **kw):
+        for f in full.glob("chunk-*.npz"):  # as if another sweep had saved them meanwhile
+            (store / f.name).write_bytes(f.read_bytes())
+        return real(*a, **kw)
+
+    monkeypatch.setattr(exact, "solve_batch", and_the_other_sweep_saves_the_rest)
+    res = _run(problem, store=store)
+    assert res.stats.computed_chunks == 1
+    assert res.stats.loaded_rows == res.stats.estimate.num_rows - CHUNK
+    _same(res, reference)
+
+
 def test_guard_rails(problem):
     mdp, demos, space = problem
     big = rabrl_jax.RewardSpace(np.arange(16.0), 9)  # 6.9e10 vectors: refused before building

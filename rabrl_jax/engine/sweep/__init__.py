@@ -63,6 +63,11 @@ command line: ``rabrl sweep ... --store /shared/run1 --process i/n``). Chunk
 sizes come from each host's memory budget and device count, so use the same on every host. A
 host that dies loses only its unfinished chunks: start it again (or any process with
 ``processes=(0, 1)``) to finish them.
+
+The same sweep started twice on one store without ``processes`` (two terminals, two jobs)
+does not solve every chunk twice: the first takes the chunks in order, the second in reverse,
+and each skips what the other has saved, so they meet in the middle (village-small, 82 chunks:
+51 + 33 solved, against 82 + 82 before; the same ``sweep.csv``).
 """
 
 from rabrl_jax.engine.budget import DEFAULT_THROUGHPUT, ExecutionSettings, SweepEstimate

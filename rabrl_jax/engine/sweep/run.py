@@ -187,30 +187,63 @@ def open_store(path, p: Problem, rows: Rows, step_cost_given: bool) -> ChunkStor
 
 
 class Work(NamedTuple):
-    """What :func:`solve_rows` did: chunks solved, seconds in value iteration, and useful and
-    executed cell-action updates (see :class:`SweepStats`)."""
+    """What :func:`solve_rows` did: chunks solved, seconds in value iteration, useful and
+    executed cell-action updates (see :class:`SweepStats`), and rows another sweep sharing
+    the store saved meanwhile."""
 
     chunks: int
     seconds: float
     updates: float
     executed: float
+    filled: int = 0
+
+
+REFRESH_SECONDS = 0.5
+"""A sweep sharing its store without ``processes`` looks for the chunks the others have saved
+at most this often (before a chunk; listing a large store takes time)."""
 
 
 def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     """Solve this process's chunks (``k % count == index``) that are not yet done, saving each
-    to ``store``; every chunk is padded to one shape so that JAX compiles once."""
+    to ``store``; every chunk is padded to one shape so that JAX compiles once.
+
+    Without ``processes`` a store may still be shared (the same sweep started twice): this
+    sweep then takes the chunks in reverse unless it holds the store's forward token, and
+    skips those the others saved meanwhile (:mod:`~rabrl_jax.engine.sweep.store`)."""
+    index, count = p.processes
+    total = rows.done.size
+    grid = [(s, min(s + p.estimate.chunk, total)) for s in range(0, total, p.estimate.chunk)]
+    todo = [(s, e) for k, (s, e) in enumerate(grid) if k % count == index]
+    todo = [(s, e) for s, e in todo if not rows.done[s:e].all()]
+    if store is None or count > 1 or not todo:
+        return _solve_chunks(p, rows, store, bar, todo, None)
+    forward = store.take_forward()
+    try:
+        return _solve_chunks(p, rows, store, bar, todo if forward else todo[::-1], store)
+    finally:
+        if forward:
+            store.release_forward()
+
+
+def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, shared) -> Work:
+    """:func:`solve_rows` on the chunks ``todo`` in that order; ``shared``: the store to look
+    in for chunks other sweeps saved meanwhile (at most every :data:`REFRESH_SECONDS`)."""
     N = p.reduced.space.size
     chunk, ndev = p.estimate.chunk, len(p.devices)
     G = int(p.arrays.goals.shape[0])
-    total = rows.done.size
-    grid = [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
-    index, count = p.processes
-    todo = [(s, e) for k, (s, e) in enumerate(grid) if k % count == index]
-    todo = [(s, e) for s, e in todo if not rows.done[s:e].all()]
     H, W = p.mdp.shape
     cell_actions = H * W * p.mdp.num_actions
     seconds = updates = executed = 0.0
+    solved = filled = 0
+    looked = time.monotonic()
     for s, e in todo:
+        if shared is not None and time.monotonic() - looked >= REFRESH_SECONDS:
+            n = fill_from_store(shared, rows, p.betas)
+            looked, filled = time.monotonic(), filled + n
+            if bar is not None and n:
+                bar.update(n)
+        if rows.done[s:e].all():  # saved by another sweep sharing the store
+            continue
         idx = np.arange(s, e)
         block = np.empty((chunk, p.space.num_features), np.float64)  # one shape for all chunks:
         block[: e - s] = p.thetas(s, e)
@@ -229,9 +262,10 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
         updates += float(i.sum()) * cell_actions
         if store is not None:
             rows.seen.add(store.save(Chunk(p.betas[idx // N], idx % N, a, b, i)))
+        solved += 1
         if bar is not None:
             bar.update(e - s)
-    return Work(len(todo), seconds, updates, executed)
+    return Work(solved, seconds, updates, executed, filled)
 
 
 def wait_for_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar, timeout: float) -> None:
@@ -384,7 +418,7 @@ def sweep(
         num_chunks=p.estimate.num_chunks,
         chunk=p.estimate.chunk,
         computed_chunks=work.chunks,
-        loaded_rows=loaded,
+        loaded_rows=loaded + work.filled,
         num_devices=len(p.devices),
         seconds=time.perf_counter() - t_start,
         solve_seconds=work.seconds,

@@ -14,6 +14,13 @@ ignored and removed later). A store whose manifest hash differs from the current
 refused with the names of the inputs that differ, so results of different problems are never
 mixed.
 
+Sweeps that share a store without dividing the chunks between them (no ``processes``; e.g.
+the same command started twice) take the chunks from both ends: the first to create
+``forward.token`` takes them in order, the others in reverse, and each skips the chunks the
+others have saved meanwhile, so two of them meet in the middle instead of both solving every
+chunk. A token whose process is gone (on this host) is taken over; a stale one from another
+host only makes a later sweep take the chunks in reverse, which gives the same result.
+
 Each chunk records, for every row, its ``beta`` and the index of its weight vector in the
 reward space, so a sweep resumed with another chunk size (another memory budget or device
 count), or with other betas (more betas, a finer grid), reuses every finished row. The betas
@@ -28,6 +35,7 @@ import hashlib
 import json
 import os
 import re
+import socket
 import time
 import uuid
 import warnings
@@ -39,6 +47,8 @@ VERSION = 2
 MANIFEST = "manifest.json"
 STALE_SECONDS = 600.0
 """Age after which a temporary file in a store is taken as left by a killed writer."""
+FORWARD_TOKEN = "forward.token"
+"""Held by the sweep that takes a shared store's chunks in order (module docstring)."""
 _CHUNK_RE = re.compile(r"^chunk-[0-9a-f]{16}-\d{9,}-[0-9a-f]{16}\.npz$")
 
 
@@ -228,6 +238,39 @@ class ChunkStore:
         rows = digest(b, v)[:16]
         return f"chunk-{int(b[0]):016x}-{int(v[0]):09d}-{rows}.npz"
 
+    def take_forward(self) -> bool:
+        """Whether this sweep takes the chunks in order: it created the store's
+        :data:`FORWARD_TOKEN` (or took over one left by a process of this host that is gone).
+        ``False``: another sweep holds it, and this one takes the chunks in reverse."""
+        path = os.path.join(self.path, FORWARD_TOKEN)
+        me = f"{socket.gethostname()} {os.getpid()}"
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if not _gone(path):
+                    return False
+                try:
+                    os.remove(path)
+                except FileNotFoundError:
+                    pass
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(me)
+            return True
+        return False
+
+    def release_forward(self) -> None:
+        """Remove :data:`FORWARD_TOKEN` if this process holds it."""
+        path = os.path.join(self.path, FORWARD_TOKEN)
+        try:
+            with open(path) as f:
+                mine = f.read().strip() == f"{socket.gethostname()} {os.getpid()}"
+            if mine:
+                os.remove(path)
+        except OSError:
+            pass
+
     def names(self) -> list[str]:
         """File names of every finished chunk on disk, sorted."""
         return sorted(n for n in os.listdir(self.path) if _CHUNK_RE.match(n))
@@ -273,3 +316,29 @@ class ChunkStore:
             warnings.warn(f"sweep store: ignoring malformed {path}", stacklevel=2)
             return None
         return Chunk(betas, vectors.astype(np.int64), ll, conv.astype(bool), it)
+
+
+def _gone(token: str) -> bool:
+    """Whether the process that wrote ``token`` (``"host pid"``) is known to be gone: a
+    process of this host that no longer runs, or a token that has not been readable as one
+    for a minute (one just created is being written; one of another host may be alive)."""
+    try:
+        with open(token) as f:
+            host, pid = f.read().split()
+        pid = int(pid)
+    except FileNotFoundError:
+        return True
+    except (OSError, ValueError):
+        try:
+            return time.time() - os.path.getmtime(token) > 60.0
+        except OSError:
+            return True
+    if host != socket.gethostname():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
