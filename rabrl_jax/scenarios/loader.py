@@ -65,7 +65,7 @@ from rabrl_jax.scenarios import builtins
 from rabrl_jax.scenarios.tracks import read_track
 from rabrl_jax.scenarios.types import Scenario, TestCase
 
-__all__ = ["load_scenario", "save_scenario"]
+__all__ = ["check_keys", "load_scenario", "save_scenario"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,8 +90,13 @@ TEST_FIELDS = ("name", "start", "goal")
 """The fields of one entry of ``tests``."""
 
 
-def _check_keys(mapping: dict, allowed, where: str) -> None:
-    """Refuse keys not in ``allowed``, suggesting the closest one."""
+def check_keys(mapping: dict, allowed, where: str) -> None:
+    """Refuse keys of a YAML mapping not in ``allowed``, suggesting the closest one (shared
+    with the other YAML readers, e.g. the bag pipeline's terrains file).
+
+    Raises:
+      ValueError: naming ``where``, the unknown key, the closest allowed one and all of them.
+    """
     for key in mapping:
         if key in allowed:
             continue
@@ -289,7 +294,7 @@ def _passable(meta, base: Path, where: Path, shape, extra) -> np.ndarray:
         a, label = extra["passable"]
         return _check_array(a, label, shape) > 0.5
     if isinstance(spec, dict):
-        _check_keys(spec, ("file", "key"), f"{where}: passable")
+        check_keys(spec, ("file", "key"), f"{where}: passable")
         path = _file(base, spec.get("file"), "passable.file", where)
         key = spec.get("key", "passable")
         arrays = _load_npz(path)
@@ -398,7 +403,7 @@ def _tests(meta: dict, p: Path, mdp: GridMDP) -> list[TestCase]:
     for i, t in enumerate(spec):
         if not isinstance(t, dict):
             raise ValueError(f"{p}: tests[{i}] must be a mapping with name, start, goal")
-        _check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
+        check_keys(t, TEST_FIELDS, f"{p}: tests[{i}]")
         tname = str(t.get("name", f"T{i + 1}"))
         same = [j for j, u in enumerate(tests) if u.name == tname]
         if same:  # the tables (sweep's tests.csv, the demo's) would hold two rows of one name
@@ -436,7 +441,7 @@ def load_scenario(path_or_name, *, dtype=jnp.float32) -> Scenario:
             f"one of {', '.join(builtins.BUILTIN_SCENARIOS)})"
         )
     meta = read_yaml_mapping(p, "a mapping of scenario fields")
-    _check_keys(meta, FIELDS, str(p))
+    check_keys(meta, FIELDS, str(p))
     base = p.parent
     name = str(meta.get("name", base.name))
     terrains = _req(meta, "terrains", p)

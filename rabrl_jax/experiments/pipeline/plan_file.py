@@ -9,6 +9,7 @@ from typing import Any
 
 from perception.camera import MapGrid
 from rabrl_jax.experiments.pipeline.config import MAX_RANGE
+from rabrl_jax.scenarios.loader import check_keys
 
 __all__ = ["BagPlan", "check_poses_on_map", "load_bag_plan"]
 
@@ -48,19 +49,6 @@ MAP_FIELDS = ("resolution", "origin", "size")
 """The fields of its ``map`` entry."""
 
 
-def _check_keys(mapping: dict, allowed: tuple[str, ...], where: str) -> None:
-    """Refuse keys not in ``allowed``, naming the closest one."""
-    import difflib
-
-    for key in mapping:
-        if key not in allowed:
-            close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
-            hint = f"did you mean '{close[0]}'? " if close else ""
-            raise ValueError(
-                f"{where}: unknown field '{key}' ({hint}the fields are {', '.join(allowed)})"
-            )
-
-
 def load_bag_plan(path: str | Path) -> BagPlan:
     """Read the YAML that tells the bag pipeline what the bag's drive did.
 
@@ -89,7 +77,7 @@ def load_bag_plan(path: str | Path) -> BagPlan:
     if not p.is_file():
         raise FileNotFoundError(f"terrains YAML not found: {p}")
     meta = read_yaml_mapping(p, "a mapping with a 'terrains' entry")
-    _check_keys(meta, FIELDS, str(p))
+    check_keys(meta, FIELDS, str(p))
     if not isinstance(meta.get("terrains"), dict):
         raise ValueError(f"{p}: needs a 'terrains' mapping of terrain name -> intervals")
     if not meta["terrains"]:
@@ -101,7 +89,7 @@ def load_bag_plan(path: str | Path) -> BagPlan:
     if meta.get("map") is not None:
         m = meta["map"]
         if isinstance(m, dict):
-            _check_keys(m, MAP_FIELDS, f"{p}: map")
+            check_keys(m, MAP_FIELDS, f"{p}: map")
         try:
             rows, cols = (int(v) for v in m["size"])
             x0, y0 = (float(v) for v in m["origin"])
