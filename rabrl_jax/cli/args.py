@@ -23,6 +23,7 @@ __all__ = [
     "check_not_input",
     "check_out_dir",
     "check_out_file",
+    "options_only_with",
     "figure_path",
     "parse_numbers",
 ]
@@ -142,6 +143,23 @@ def parse_numbers(
     # np.round(x, 12) multiplies by 1e12 (inf above ~1.8e296); values that large are kept
     big = np.abs(out) >= 1e15
     return np.where(big, out, np.round(np.where(big, 0.0, out), 12))
+
+
+def options_only_with(args, defaults: dict, active: bool, condition: str, hint: str = "") -> None:
+    """Refuse the options of ``defaults`` (parsed with default ``None``) given while
+    ``active`` is false, as ``--a, --b only apply with CONDITION`` (they would be ignored,
+    silently); then give the others their defaults.
+
+    Raises:
+      ValueError: naming the options given, ``condition`` and the ``hint`` after it.
+    """
+    given = [f"--{k.replace('_', '-')}" for k in defaults if getattr(args, k) is not None]
+    if given and not active:
+        verb = "applies" if len(given) == 1 else "apply"
+        raise ValueError(f"{', '.join(given)} only {verb} with {condition}{hint}")
+    for k, v in defaults.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
 
 
 def check_not_input(paths, scenario, name: str) -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir
+from rabrl_jax.cli.args import allow_number_lists, check_count, check_out_dir, options_only_with
 from rabrl_jax.cli.shared import (
     add_costmap_options,
     add_model_options,
@@ -67,13 +67,7 @@ def _check(args):
     model = check_costmap_options(args)
     if not (args.max_minutes > 0):
         raise ValueError(f"--max-minutes must be > 0, got {args.max_minutes}")
-    given = [f"--{k.replace('_', '-')}" for k in MCMC_DEFAULTS if getattr(args, k) is not None]
-    if given and not args.mcmc:  # they were ignored, silently
-        verb = "applies" if len(given) == 1 else "apply"
-        raise ValueError(f"{', '.join(given)} only {verb} with --mcmc")
-    for k, v in MCMC_DEFAULTS.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
+    options_only_with(args, MCMC_DEFAULTS, args.mcmc, "--mcmc")
     if args.mcmc:
         check_count(args.num_samples, "--num-samples", 1)
         check_count(args.num_warmup, "--num-warmup", 0)

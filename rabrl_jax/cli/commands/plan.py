@@ -24,6 +24,7 @@ from rabrl_jax.cli.args import (
     check_not_input,
     check_out_file,
     figure_path,
+    options_only_with,
 )
 from rabrl_jax.cli.shared import (
     DEFAULT_BETA,
@@ -236,21 +237,15 @@ def run(args) -> int:
 def _check_options(args) -> Path | None:
     """Refuses CVaR options without ``--risk cvar``, fills and checks their defaults, checks
     the outputs; returns the figure's file."""
-    cvar_options = [f"--{k}" for k in CVAR_DEFAULTS if getattr(args, k) is not None]
-    if args.risk != "cvar" and cvar_options:
-        verb = "applies" if len(cvar_options) == 1 else "apply"
-        raise ValueError(
-            f"{', '.join(cvar_options)} only {verb} with --risk cvar (the default plan uses the "
-            "costmap of 'rabrl fit'; set beta and the values there)"
-        )
+    options_only_with(
+        args, CVAR_DEFAULTS, args.risk == "cvar", "--risk cvar",
+        " (the default plan uses the costmap of 'rabrl fit'; set beta and the values there)",
+    )  # fmt: skip
     if args.risk == "cvar" and args.costmap is not None:  # it was ignored, silently
         raise ValueError(
             "--costmap only applies with --risk entropy: the CVaR plan fits the posterior of "
             "the scenario itself (set --beta, --values, --prior)"
         )
-    for k, v in CVAR_DEFAULTS.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
     if args.risk == "cvar":
         args.model = model_from_args(args)
         check_alpha(args.alpha)
