@@ -216,18 +216,18 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     todo = [(s, e) for k, (s, e) in enumerate(grid) if k % count == index]
     todo = [(s, e) for s, e in todo if not rows.done[s:e].all()]
     if store is None or count > 1 or not todo:
-        return _solve_chunks(p, rows, store, bar, todo, None)
+        return _solve_chunks(p, rows, store, bar, todo, refresh=False)
     forward = store.take_forward()
     try:
-        return _solve_chunks(p, rows, store, bar, todo if forward else todo[::-1], store)
+        return _solve_chunks(p, rows, store, bar, todo if forward else todo[::-1], refresh=True)
     finally:
         if forward:
             store.release_forward()
 
 
-def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, shared) -> Work:
-    """:func:`solve_rows` on the chunks ``todo`` in that order; ``shared``: the store to look
-    in for chunks other sweeps saved meanwhile (at most every :data:`REFRESH_SECONDS`)."""
+def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, *, refresh: bool) -> Work:
+    """:func:`solve_rows` on the chunks ``todo`` in that order; ``refresh``: look in ``store``
+    for chunks other sweeps saved meanwhile (at most every :data:`REFRESH_SECONDS`)."""
     N = p.reduced.space.size
     chunk, ndev = p.estimate.chunk, len(p.devices)
     G = int(p.arrays.goals.shape[0])
@@ -237,8 +237,8 @@ def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, shared) -> Work:
     solved = filled = 0
     looked = time.monotonic()
     for s, e in todo:
-        if shared is not None and time.monotonic() - looked >= REFRESH_SECONDS:
-            n = fill_from_store(shared, rows, p.betas)
+        if refresh and time.monotonic() - looked >= REFRESH_SECONDS:
+            n = fill_from_store(store, rows, p.betas)
             looked, filled = time.monotonic(), filled + n
             if bar is not None and n:
                 bar.update(n)

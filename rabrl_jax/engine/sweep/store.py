@@ -184,7 +184,6 @@ class ChunkStore:
         if os.path.exists(manifest):
             self._check(manifest)
         else:  # a new store (another process may be creating the same one: same content)
-            check_folder(self.path)  # nothing came since the first check
             body = {"format": FORMAT, "version": VERSION, "hash": self.hash, "inputs": self.key}
             body["info"] = info or {}
             data = json.dumps(body, indent=2, sort_keys=True).encode()
@@ -243,7 +242,6 @@ class ChunkStore:
         :data:`FORWARD_TOKEN` (or took over one left by a process of this host that is gone).
         ``False``: another sweep holds it, and this one takes the chunks in reverse."""
         path = os.path.join(self.path, FORWARD_TOKEN)
-        me = f"{socket.gethostname()} {os.getpid()}"
         for _ in range(2):
             try:
                 fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -256,7 +254,7 @@ class ChunkStore:
                     pass
                 continue
             with os.fdopen(fd, "w") as f:
-                f.write(me)
+                f.write(_this_process())
             return True
         return False
 
@@ -265,7 +263,7 @@ class ChunkStore:
         path = os.path.join(self.path, FORWARD_TOKEN)
         try:
             with open(path) as f:
-                mine = f.read().strip() == f"{socket.gethostname()} {os.getpid()}"
+                mine = f.read().strip() == _this_process()
             if mine:
                 os.remove(path)
         except OSError:
@@ -316,6 +314,11 @@ class ChunkStore:
             warnings.warn(f"sweep store: ignoring malformed {path}", stacklevel=2)
             return None
         return Chunk(betas, vectors.astype(np.int64), ll, conv.astype(bool), it)
+
+
+def _this_process() -> str:
+    """``"host pid"``: what :data:`FORWARD_TOKEN` holds."""
+    return f"{socket.gethostname()} {os.getpid()}"
 
 
 def _gone(token: str) -> bool:
