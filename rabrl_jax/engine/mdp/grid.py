@@ -325,8 +325,7 @@ class GridMDP:
         if blocked.any():
             t = int(np.argmax(blocked))
             raise ValueError(f"{name}: cell {t} {_cell(cells, t)} is impassable (an obstacle)")
-        steps = self.step_actions(cells)
-        bad = steps < 0
+        bad = self.step_actions(cells) < 0
         if bad.any():
             t = int(np.argmax(bad))
             if np.array_equal(cells[t], cells[t + 1]):
