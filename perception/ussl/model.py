@@ -303,7 +303,7 @@ class StreamFitter:
             the ground in a bin of their own): each local model keeps its features per bin,
             and the component clustering (``config.cluster_z``) and the folding of small
             labels compare groups only at the ranges both were seen at
-            (:func:`perception.ussl.labels.range_matched`).
+            (:func:`perception.ussl.ranges.range_matched`).
     """
 
     def __init__(

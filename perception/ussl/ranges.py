@@ -104,10 +104,7 @@ def range_sums(
     dim = frames[0].features.shape[1]
     sums, cnt = np.zeros((n_models, nb, dim)), np.zeros((n_models, nb))
     for i, fr in enumerate(frames):
-        if fr.segments.shape != bins.shape:
-            raise ValueError(f"range bins are {bins.shape}, the frame {fr.segments.shape}")
-        key = fr.segments.ravel() * nb + bins.ravel()
-        h = np.bincount(key, minlength=fr.n * nb).reshape(fr.n, nb).astype(float)
+        h = _pixels_per_bin(fr.segments, bins, fr.n, nb).astype(float)
         own = node_model[offsets[i] : offsets[i + 1]]
         np.add.at(cnt, own, h)
         np.add.at(sums, own, h[:, :, None] * fr.features[:, None, :])
@@ -117,11 +114,15 @@ def range_sums(
 def superpixel_bins(segments: np.ndarray, bins: np.ndarray, n: int, n_bins: int) -> np.ndarray:
     """``[n]`` range bin holding most of each superpixel's pixels (``segments`` and ``bins``
     ``[h, w]``; ties to the lower bin)."""
+    return np.argmax(_pixels_per_bin(segments, bins, n, n_bins), axis=1)
+
+
+def _pixels_per_bin(segments: np.ndarray, bins: np.ndarray, n: int, n_bins: int) -> np.ndarray:
+    """``[n, n_bins]`` pixels of each of a frame's ``n`` superpixels in each range bin."""
     if segments.shape != bins.shape:
         raise ValueError(f"range bins are {bins.shape}, the frame {segments.shape}")
     key = segments.ravel().astype(np.int64) * int(n_bins) + bins.ravel()
-    h = np.bincount(key, minlength=int(n) * int(n_bins)).reshape(int(n), int(n_bins))
-    return np.argmax(h, axis=1)
+    return np.bincount(key, minlength=int(n) * int(n_bins)).reshape(int(n), int(n_bins))
 
 
 def allowed_at_range(
