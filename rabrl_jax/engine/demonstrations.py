@@ -173,7 +173,7 @@ jump), where a robot's pose stream at walking speed moves a cell or two between 
 def _warn_gaps(cells, pose, connectivity: int, limit: int, res: float, where) -> None:
     """Warn about the longest gap between consecutive distinct pose cells above ``limit``
     moves (Chebyshev distance for 8-connectivity, Manhattan for 4)."""
-    if limit <= 0 or len(pose) < 2:
+    if limit <= 0:
         return
     d = np.abs(np.diff(cells[pose], axis=0))
     moves = d.max(axis=1) if connectivity == 8 else d.sum(axis=1)
