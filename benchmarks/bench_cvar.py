@@ -18,21 +18,10 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
-import platform
 import time
 
 import numpy as np
-
-
-def machine() -> str:
-    import scipy
-
-    return (
-        f"machine: {platform.platform()}, python {platform.python_version()}, "
-        f"{platform.processor() or platform.machine()}, cpu_count={os.cpu_count()}, "
-        f"scipy {scipy.__version__} (HiGHS)"
-    )
+from _machine import machine  # the script's own folder
 
 
 def make_case(size: int, K: int, seed: int = 0):
@@ -89,7 +78,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="64:64,64:4096,128:64,128:4096", help="SIZE:K,...")
     ap.add_argument("--flows-max", type=int, default=64, help="largest side for the flow LP")
     a = ap.parse_args(argv)
-    print(machine())
+    import scipy
+
+    print("machine:", machine(f"scipy {scipy.__version__} (HiGHS)"))
     head = (
         f"{'case':<18}{'flow LP rows x cols, nnz':>28}{'columns s':>11}{'master':>16}"
         f"{'flows s':>9}{'bound diff':>11}{'obj - LP':>10}{'share':>7}{'MCP mean s':>12}"

@@ -24,11 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
+
+from _machine import machine  # the script's own folder
 
 _FIRST_CALL = r"""
 import json, logging, sys, time, warnings
@@ -124,7 +125,7 @@ def main() -> None:
     ap.add_argument("--reduced", action="store_true", help="only the second part")
     args = ap.parse_args()
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {sys.version.split()[0]}")
+    print("machine:", machine())
     print(f"load average at start: {os.getloadavg()[0]:.1f}")
     trees = [("this tree", here)] + ([("baseline", args.tree)] if args.tree else [])
     for name, tree in [] if args.reduced else trees:

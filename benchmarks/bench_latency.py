@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -69,6 +68,7 @@ from _latency_sections import (  # the script's own folder
     child_sub_batches,
     posterior_call,
 )
+from _machine import machine  # the script's own folder
 
 STEPS = [
     ("first call: 30x30, 2 demos (30, 20 cells), 2 goals, 64 vectors", 30, (30, 20), 2, 4),
@@ -193,14 +193,6 @@ def section_cli(trees: dict, repeat: int) -> list[dict]:
             shutil.rmtree(folder, ignore_errors=True)
             shutil.rmtree(out, ignore_errors=True)
     return rows
-
-
-def machine() -> str:
-    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
-    return (
-        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
-        f"{os.cpu_count()} cpus | python {platform.python_version()} | load {load}"
-    )
 
 
 def table(rows: list[dict], cols: list[str]) -> str:

@@ -27,8 +27,6 @@ the full run several hours there.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import time
 import warnings
@@ -36,6 +34,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _machine import machine  # the script's own folder
 
 import rabrl_jax as rj
 from rabrl_jax.engine import mcmc
@@ -44,15 +43,6 @@ from rabrl_jax.engine.mdp import demo_arrays, demo_log_likelihood, reward_map
 W_VALUES = (-2.0, -1.0, 0.0, 1.0)
 BETA = 1.0
 STEP_COST = 5.0  # keeps w_i up to ~2.9 inside the convergent region for one-hot features
-
-
-def machine() -> str:
-    devs = ", ".join(f"{d.platform}:{d.device_kind}" for d in jax.devices())
-    return (
-        f"machine: {platform.platform()}, python {platform.python_version()}, "
-        f"cpu count {os.cpu_count()}, jax {jax.__version__}, devices [{devs}], "
-        f"load average {os.getloadavg()[0]:.1f}"
-    )
 
 
 def terrain_map(H: int, D: int, seed: int = 0) -> np.ndarray:
@@ -224,7 +214,7 @@ def main(argv=None) -> None:
     p.add_argument("--grad-only", action="store_true", help="only the gradient comparison")
     p.add_argument("--sampler", choices=mcmc.SAMPLERS, action="append", help="samplers")
     args = p.parse_args(argv)
-    print(machine())
+    print("machine:", machine())
     if not args.grad_only:
         bench_mcmc(args.quick, tuple(args.sampler or ("nuts", "mala")))
         bench_discrete()

@@ -25,13 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
 import time
 
 import numpy as np
+from _machine import machine  # the script's own folder
 
 CASES = {"a": (64, 3), "b": (64, 6), "c": (128, 3), "maze": (41, 3)}
 
@@ -327,16 +327,6 @@ def run_case(name: str, numpy_subset: int) -> dict:
         max_abs_ll_diff=err,
         peak_mib=round(peak),
         devices=len(jax.devices()),
-    )
-
-
-def machine() -> str:
-    import jax
-
-    return (
-        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
-        f"{os.cpu_count()} cpus | python {platform.python_version()} | jax {jax.__version__} "
-        f"| devices {jax.devices()}"
     )
 
 

@@ -24,6 +24,8 @@ import subprocess
 import sys
 import time
 
+from _machine import cpu_model, usable_cpus  # the script's own folder
+
 
 def machine_info() -> dict:
     info = {
@@ -31,18 +33,8 @@ def machine_info() -> dict:
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
     }
-    try:
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        pass
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    info["cpu"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    info["cpus_usable"] = usable_cpus()
+    info["cpu"] = cpu_model()
     try:
         import jax
         import jaxlib

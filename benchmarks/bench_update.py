@@ -18,21 +18,10 @@ vectors, 4 training demonstrations, beta 0.3) and ``random`` (a 64 x 64 random m
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import numpy as np
-
-
-def machine() -> str:
-    import jax
-
-    return (
-        f"machine: {platform.platform()}, python {platform.python_version()}, "
-        f"{platform.processor() or platform.machine()}, cpu_count={os.cpu_count()}, "
-        f"jax {jax.__version__} on {jax.devices()[0].platform} x {jax.device_count()}"
-    )
+from _machine import machine  # the script's own folder
 
 
 def village_case():
@@ -130,7 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--cases", default="village,random")
     a = ap.parse_args(argv)
-    print(machine())
+
+    print("machine:", machine())
     makers = {"village": village_case, "random": random_case}
     for name in a.cases.split(","):
         run_case(name, makers[name](), a.repeats)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -34,19 +33,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine  # noqa: E402
 
 OFFSETS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 SIZE, LENGTHS, GOALS, VALUES, BETA = 32, (25, 17, 22), 3, (-2, -1, 0, 1), 0.3
-
-
-def machine() -> str:
-    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return (
-        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
-        f"{os.cpu_count()} cpus ({cpus} usable) | python {platform.python_version()} | "
-        f"load {load}"
-    )
 
 
 def time_call(call, calls: int) -> dict:
