@@ -75,6 +75,31 @@ def test_every_option_has_help():
     assert not missing, f"options without help: {missing}"
 
 
+def test_every_default_is_in_the_help():
+    """An option with a default names it in its help, and the pipeline's config-dependent
+    defaults (--frames, --beta: None in argparse) name the config's values."""
+    import argparse
+
+    from rabrl_jax.experiments.pipeline.config import BETA, PipelineConfig, default_config
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")  # noqa: SLF001 - test only
+    silent = []
+    for name, p in sub.choices.items():
+        for a in p._actions:  # noqa: SLF001 - test only
+            d = a.default
+            if d in (None, False, [], argparse.SUPPRESS):
+                continue
+            text = [str(d)] + ([f"{d:g}"] if isinstance(d, float) else [])
+            shown = {form.format(t) for t in text for form in ("({})", "(default {})")}
+            if not any(t in a.help for t in shown) and "(default)" not in a.help:
+                silent.append(f"{name} {'/'.join(a.option_strings)}={d!r}")
+    assert not silent, f"defaults not in the help: {silent}"
+    helps = {a.dest: a.help for a in sub.choices["pipeline"]._actions}  # noqa: SLF001
+    assert f"({PipelineConfig().frames}; --small {default_config(True).frames})" in helps["frames"]
+    assert f"({BETA:g})" in helps["beta"]
+
+
 def _one_error(capsys, command):
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()

@@ -42,11 +42,13 @@ def add_parser(subparsers) -> None:
         ),
     )
     p.add_argument("source", help=f"'{RENDERED}' (the built-in rendered drive) or a ROS bag path")
-    p.add_argument("--out", default="results/pipeline", help="output folder")
+    p.add_argument("--out", default="results/pipeline", help="output folder (results/pipeline)")
     p.add_argument("--small", action="store_true", help="reduced settings (seconds, for tests)")
     p.add_argument("--seed", type=int, default=None, help="rendered: seed of the planning runs (0)")
-    p.add_argument("--frames", type=int, default=None, help="rendered: frames along the drive")
-    p.add_argument("--beta", type=float, default=None, help="demonstrator confidence")
+    p.add_argument(
+        "--frames", type=int, default=None, help="rendered: frames along the drive (80; --small 24)"
+    )
+    p.add_argument("--beta", type=float, default=None, help="demonstrator confidence (1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     b = p.add_argument_group("ROS bags (see docs/rosbags.md)")
     b.add_argument("--camera", default=None, help="camera YAML: mounting (+ intrinsics)")
@@ -64,7 +66,7 @@ def add_parser(subparsers) -> None:
         metavar="WORLD:ROBOT",
         help="poses from the TF tree (default without a pose topic: map or odom : base_link)",
     )
-    b.add_argument("--every", type=int, default=1, metavar="N", help="use every N-th image")
+    b.add_argument("--every", type=int, default=1, metavar="N", help="use every N-th image (1)")
     b.add_argument("--max-frames", type=int, default=None, metavar="N", help="stop after N")
     b.add_argument("--start", type=float, default=None, metavar="SEC", help="from the bag start")
     b.add_argument("--end", type=float, default=None, metavar="SEC", help="from the bag start")
