@@ -98,6 +98,14 @@ def test_every_default_is_in_the_help():
     helps = {a.dest: a.help for a in sub.choices["pipeline"]._actions}  # noqa: SLF001
     assert f"({PipelineConfig().frames}; --small {default_config(True).frames})" in helps["frames"]
     assert f"({BETA:g})" in helps["beta"]
+    quiet = {
+        name: a.help
+        for name, p in sub.choices.items()
+        for a in p._actions  # noqa: SLF001 - test only
+        if a.dest == "no_progress"
+    }
+    # demo and beyond said 'no progress bar(s)', but turn their stderr notes off too
+    assert set(quiet.values()) == {"no progress notes or bars"}, quiet
 
 
 def _one_error(capsys, command):

@@ -51,7 +51,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--seeds", type=int, default=None, help="active-learning seeds (5)")
     p.add_argument("--rounds", type=int, default=None, help="active-learning rounds (5)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--no-progress", action="store_true", help="no progress notes or bars")
     p.set_defaults(run=run)
 
 

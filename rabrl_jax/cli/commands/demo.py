@@ -25,7 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default="results/village", help="output folder (results/village)")
     p.add_argument("--small", action="store_true", help="the reduced village with 1 run")
     p.add_argument("--seed", type=int, default=0, help="village and map-noise seed (0)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress notes or bars")
     p.set_defaults(run=run)
 
 
