@@ -21,3 +21,11 @@ def test_small_run(tmp_path):
     assert np.isclose(ques[-1]["minutes"], 2 * operator_loop.QUESTION_MINUTES)
     assert demo[-1]["minutes"] > 2 * operator_loop.DRIVE_SETUP_MINUTES
     assert "| round |" in res["markdown"] and "per minute" in res["markdown"]
+
+
+def test_main_help_says_what_each_option_does(capsys):
+    with pytest.raises(SystemExit):
+        operator_loop.main(["--help"])
+    out = capsys.readouterr().out
+    assert "output folder (results/operator_loop)" in out
+    assert f"rounds of each strategy ({operator_loop.NUM_ROUNDS})" in out

@@ -33,3 +33,11 @@ def test_small_report(tmp_path):
             assert all(best <= by[p]["cvar"] + 1e-6 * best for p in planners)
     assert "| posterior | scenario | planner |" in res["markdown"]
     assert np.isfinite(res["seconds"])
+
+
+def test_main_help_says_what_each_option_does(capsys):
+    with pytest.raises(SystemExit):
+        risk_layers_report.main(["--help"])
+    out = capsys.readouterr().out
+    assert "output folder (results/risk_layers)" in out
+    assert f"CVaR level in (0, 1] ({risk_layers_report.ALPHA})" in out

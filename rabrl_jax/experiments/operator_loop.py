@@ -343,9 +343,11 @@ def run(
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Update vs refit; questions vs demonstrations.")
-    p.add_argument("--out", default="results/operator_loop")
-    p.add_argument("--small", action="store_true")
-    p.add_argument("--rounds", type=int, default=None)
+    p.add_argument("--out", default="results/operator_loop", help="output folder (%(default)s)")
+    p.add_argument("--small", action="store_true", help="the reduced village, 2 rounds, 8 draws")
+    p.add_argument(
+        "--rounds", type=int, default=None, help=f"rounds of each strategy ({NUM_ROUNDS})"
+    )
     a = p.parse_args(argv)
     res = run(a.out, small=a.small, rounds=a.rounds, progress=True)
     print(res["markdown"])

@@ -338,9 +338,9 @@ def markdown(records, alpha, small, seconds) -> str:
 def main(argv=None) -> int:
     """``python -m rabrl_jax.experiments.risk_layers_report [--out DIR] [--small]``."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="results/risk_layers")
-    p.add_argument("--small", action="store_true")
-    p.add_argument("--alpha", type=float, default=ALPHA)
+    p.add_argument("--out", default="results/risk_layers", help="output folder (%(default)s)")
+    p.add_argument("--small", action="store_true", help="the reduced village")
+    p.add_argument("--alpha", type=float, default=ALPHA, help="CVaR level in (0, 1] (%(default)s)")
     a = p.parse_args(argv)
     res = run(a.out, small=a.small, progress=True, alpha=a.alpha)
     print(res["markdown"])
