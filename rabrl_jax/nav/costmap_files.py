@@ -492,8 +492,9 @@ def load_costmap(yaml_path) -> Costmap:
     As nav2 does, ``mode`` is read in any case (``Raw``) and an alpha channel is ignored in
     ``raw`` mode; in ``scale`` mode a pixel that is not opaque is unknown, and a ``trinary``
     file whose alpha channel changes a cell's class under nav2's rule (which averages the
-    opacity into the shade) is refused. The thresholds must be numbers in ``[0, 1]`` with
-    ``free_thresh < occupied_thresh`` (swapped values are refused). A key that is not a
+    opacity into the shade) is refused. In ``trinary`` and ``scale`` mode the thresholds must be
+    numbers in ``[0, 1]`` with ``free_thresh < occupied_thresh`` (swapped values are refused);
+    ``raw`` mode does not use them and does not check them. A key that is not a
     map_server field but close to one the file lacks (``mdoe: raw``) is refused as a typo;
     other extra keys are ignored, as map_server ignores them.
 
