@@ -64,10 +64,11 @@ sizes come from each host's memory budget and device count, so use the same on e
 host that dies loses only its unfinished chunks: start it again (or any process with
 ``processes=(0, 1)``) to finish them.
 
-The same sweep started twice on one store without ``processes`` (two terminals, two jobs)
-does not solve every chunk twice: the first takes the chunks in order, the second in reverse,
-and each skips what the other has saved, so they meet in the middle (village-small, 82 chunks:
-51 + 33 solved, against 82 + 82 before; the same ``sweep.csv``).
+The same sweep started twice or more on one store without ``processes`` (two terminals, two
+jobs) does not solve any chunk twice: the first takes the chunks in order, the others in
+reverse; each skips what the others have saved and claims a chunk before solving it, leaving
+the chunks another has claimed to it (yard, 51 chunks, three at once: 26 + 5 + 20 solved and
+the same ``sweep.csv``; two on village-small before the claims: 51 + 33 of 82).
 """
 
 from rabrl_jax.engine.budget import DEFAULT_THROUGHPUT, ExecutionSettings, SweepEstimate

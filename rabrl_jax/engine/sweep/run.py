@@ -24,7 +24,14 @@ from rabrl_jax.engine.mdp import GridMDP, SolverOptions, SolveSpec
 from rabrl_jax.engine.posterior import Posterior
 from rabrl_jax.engine.reward_space import RewardSpace
 from rabrl_jax.engine.sweep.result import SweepResult, SweepStats
-from rabrl_jax.engine.sweep.store import Chunk, ChunkStore, StoreMismatch, beta_bits, digest
+from rabrl_jax.engine.sweep.store import (
+    STALE_SECONDS,
+    Chunk,
+    ChunkStore,
+    StoreMismatch,
+    beta_bits,
+    digest,
+)
 from rabrl_jax.engine.validation import check_epsilon
 
 __all__ = [
@@ -207,9 +214,10 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     """Solve this process's chunks (``k % count == index``) that are not yet done, saving each
     to ``store``; every chunk is padded to one shape so that JAX compiles once.
 
-    Without ``processes`` a store may still be shared (the same sweep started twice): this
-    sweep then takes the chunks in reverse unless it holds the store's forward token, and
-    skips those the others saved meanwhile (:mod:`~rabrl_jax.engine.sweep.store`)."""
+    Without ``processes`` a store may still be shared (the same sweep started twice or more):
+    this sweep then takes the chunks in reverse unless it holds the store's forward token,
+    skips those the others saved meanwhile and leaves those they are solving to them
+    (:mod:`~rabrl_jax.engine.sweep.store`)."""
     index, count = p.processes
     total = rows.done.size
     grid = [(s, min(s + p.estimate.chunk, total)) for s in range(0, total, p.estimate.chunk)]
@@ -226,46 +234,94 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
 
 
 def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, *, refresh: bool) -> Work:
-    """:func:`solve_rows` on the chunks ``todo`` in that order; ``refresh``: look in ``store``
-    for chunks other sweeps saved meanwhile (at most every :data:`REFRESH_SECONDS`)."""
+    """:func:`solve_rows` on the chunks ``todo`` in that order; ``refresh``: the store is
+    shared, so look in it for chunks other sweeps saved meanwhile (at most every
+    :data:`REFRESH_SECONDS`), claim each chunk before solving it, and leave those another
+    sweep has claimed for the end, then wait for them (:mod:`~rabrl_jax.engine.sweep.store`)."""
+    work = [0.0, 0.0, 0.0]  # seconds, updates, executed
+    solved = filled = 0
+    looked = time.monotonic()
+
+    def look() -> None:  # the chunks other sweeps saved meanwhile
+        nonlocal looked, filled
+        n = fill_from_store(store, rows, p.betas)
+        looked, filled = time.monotonic(), filled + n
+        if bar is not None and n:
+            bar.update(n)
+
+    left = list(todo)
+    while left:
+        later = []
+        for s, e in left:
+            if refresh and time.monotonic() - looked >= REFRESH_SECONDS:
+                look()
+            if rows.done[s:e].all():  # saved by another sweep sharing the store
+                continue
+            name = store.chunk_name(_chunk_rows(p, s, e)) if refresh else None
+            if name is not None and not store.claim(name, _stale_claim(work[0], solved)):
+                later.append((s, e))  # another sweep is solving it
+                continue
+            if name is not None and name not in rows.seen and store.saved(name):
+                # saved and released by another sweep since this one looked
+                store.release(name)
+                look()
+                continue
+            try:
+                for k, x in enumerate(_solve_one(p, rows, store, s, e)):
+                    work[k] += x
+            finally:
+                if name is not None:
+                    store.release(name)
+            solved += 1
+            if bar is not None:
+                bar.update(e - s)
+        if later:
+            time.sleep(0.2)
+            looked = 0.0  # look again before the next chunk
+        left = later
+    return Work(solved, *work, filled)
+
+
+def _chunk_rows(p: Problem, s: int, e: int) -> Chunk:
+    """The rows ``s:e`` as a :class:`Chunk` without results (enough for its name)."""
+    idx = np.arange(s, e)
+    N = p.reduced.space.size
+    return Chunk(p.betas[idx // N], idx % N, None, None, None)
+
+
+def _stale_claim(seconds: float, solved: int) -> float:
+    """Age after which another host's claim is taken as left by a killed sweep: ten times
+    this sweep's mean seconds per chunk, at least :data:`~.store.STALE_SECONDS`."""
+    return max(STALE_SECONDS, 10.0 * seconds / max(solved, 1))
+
+
+def _solve_one(p: Problem, rows: Rows, store, s: int, e: int) -> tuple[float, float, float]:
+    """Solve the rows ``s:e`` as one chunk padded to the sweep's chunk shape (so that JAX
+    compiles once), fill them in ``rows`` and save them to ``store``; returns ``(seconds,
+    useful updates, executed updates)``."""
     N = p.reduced.space.size
     chunk, ndev = p.estimate.chunk, len(p.devices)
     G = int(p.arrays.goals.shape[0])
     H, W = p.mdp.shape
     cell_actions = H * W * p.mdp.num_actions
-    seconds = updates = executed = 0.0
-    solved = filled = 0
-    looked = time.monotonic()
-    for s, e in todo:
-        if refresh and time.monotonic() - looked >= REFRESH_SECONDS:
-            n = fill_from_store(store, rows, p.betas)
-            looked, filled = time.monotonic(), filled + n
-            if bar is not None and n:
-                bar.update(n)
-        if rows.done[s:e].all():  # saved by another sweep sharing the store
-            continue
-        idx = np.arange(s, e)
-        block = np.empty((chunk, p.space.num_features), np.float64)  # one shape for all chunks:
-        block[: e - s] = p.thetas(s, e)
-        block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
-        t0 = time.perf_counter()
-        batch = exact.solve_batch(
-            p.mdp, p.arrays, block, p.step_cost, p.st, chunk=chunk, devices=p.devices
-        )
-        a, b, i = batch.ll, batch.conv, batch.iters
-        seconds += time.perf_counter() - t0
-        slowest = i.reshape(ndev, chunk // ndev, G).max(axis=1)  # [devices, G]
-        executed += float(slowest.sum()) * (chunk // ndev) * cell_actions
-        a, b, i = a[: e - s], b[: e - s], i[: e - s]
-        rows.ll[s:e], rows.conv[s:e], rows.iters[s:e] = a, b, i
-        rows.done[s:e] = True
-        updates += float(i.sum()) * cell_actions
-        if store is not None:
-            rows.seen.add(store.save(Chunk(p.betas[idx // N], idx % N, a, b, i)))
-        solved += 1
-        if bar is not None:
-            bar.update(e - s)
-    return Work(solved, seconds, updates, executed, filled)
+    idx = np.arange(s, e)
+    block = np.empty((chunk, p.space.num_features), np.float64)  # one shape for all chunks:
+    block[: e - s] = p.thetas(s, e)
+    block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
+    t0 = time.perf_counter()
+    batch = exact.solve_batch(
+        p.mdp, p.arrays, block, p.step_cost, p.st, chunk=chunk, devices=p.devices
+    )
+    a, b, i = batch.ll, batch.conv, batch.iters
+    seconds = time.perf_counter() - t0
+    slowest = i.reshape(ndev, chunk // ndev, G).max(axis=1)  # [devices, G]
+    executed = float(slowest.sum()) * (chunk // ndev) * cell_actions
+    a, b, i = a[: e - s], b[: e - s], i[: e - s]
+    rows.ll[s:e], rows.conv[s:e], rows.iters[s:e] = a, b, i
+    rows.done[s:e] = True
+    if store is not None:
+        rows.seen.add(store.save(Chunk(p.betas[idx // N], idx % N, a, b, i)))
+    return seconds, float(i.sum()) * cell_actions, executed
 
 
 def wait_for_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar, timeout: float) -> None:

@@ -6,6 +6,8 @@ A store is a directory::
     chunk-3fd3333333333333-000000000-5be0c2a1f3d49e77.npz
     ...                one finished chunk: its first row's beta and weight vector, and a
                        digest of all its rows
+    forward.token, claim-3fd3333333333333-000000064-...
+                       only while sweeps that share the store run (below)
 
 Every file is written to a temporary name in the same directory, flushed to disk and then
 renamed over its final name (``os.replace``, atomic on POSIX and Windows), so a sweep that is
@@ -15,11 +17,15 @@ refused with the names of the inputs that differ, so results of different proble
 mixed.
 
 Sweeps that share a store without dividing the chunks between them (no ``processes``; e.g.
-the same command started twice) take the chunks from both ends: the first to create
-``forward.token`` takes them in order, the others in reverse, and each skips the chunks the
-others have saved meanwhile, so two of them meet in the middle instead of both solving every
-chunk. A token whose process is gone (on this host) is taken over; a stale one from another
-host only makes a later sweep take the chunks in reverse, which gives the same result.
+the same command started twice, or three times) take the chunks from both ends: the first to
+create ``forward.token`` takes them in order, the others in reverse. Each skips the chunks the
+others have saved meanwhile, and claims a chunk before solving it (``claim-<...>`` for
+``chunk-<...>.npz``, created exclusively, removed once the chunk is saved), so that no two of
+them solve the same chunk: a sweep leaves a chunk another one has claimed for the end, and then
+waits for it.
+A token or claim whose process is gone (on this host) is taken over; one from another host,
+where that cannot be known, is taken over once it is older than the sweep's stale age. A stale
+forward token only makes a later sweep take the chunks in reverse, which gives the same result.
 
 Each chunk records, for every row, its ``beta`` and the index of its weight vector in the
 reward space, so a sweep resumed with another chunk size (another memory budget or device
@@ -49,6 +55,14 @@ STALE_SECONDS = 600.0
 """Age after which a temporary file in a store is taken as left by a killed writer."""
 FORWARD_TOKEN = "forward.token"
 """Held by the sweep that takes a shared store's chunks in order (module docstring)."""
+
+
+def claim_name(name: str) -> str:
+    """The file name of the chunk ``name``'s claim: ``claim-<...>`` for ``chunk-<...>.npz``
+    (module docstring)."""
+    return "claim-" + name[len("chunk-") : -len(".npz")]
+
+
 _CHUNK_RE = re.compile(r"^chunk-[0-9a-f]{16}-\d{9,}-[0-9a-f]{16}\.npz$")
 
 
@@ -176,6 +190,7 @@ class ChunkStore:
 
     def __init__(self, path, key: dict[str, str], info: dict | None = None):
         self.path = os.fspath(path)
+        self.owner = _owner()
         self.key = dict(sorted(key.items()))
         self.hash = digest(json.dumps(self.key, sort_keys=True))
         check_folder(self.path)
@@ -241,33 +256,26 @@ class ChunkStore:
         """Whether this sweep takes the chunks in order: it created the store's
         :data:`FORWARD_TOKEN` (or took over one left by a process of this host that is gone).
         ``False``: another sweep holds it, and this one takes the chunks in reverse."""
-        path = os.path.join(self.path, FORWARD_TOKEN)
-        for _ in range(2):
-            try:
-                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                if not _gone(path):
-                    return False
-                try:
-                    os.remove(path)
-                except FileNotFoundError:
-                    pass
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(_this_process())
-            return True
-        return False
+        return _take(os.path.join(self.path, FORWARD_TOKEN), self.owner)
 
     def release_forward(self) -> None:
         """Remove :data:`FORWARD_TOKEN` if this process holds it."""
-        path = os.path.join(self.path, FORWARD_TOKEN)
-        try:
-            with open(path) as f:
-                mine = f.read().strip() == _this_process()
-            if mine:
-                os.remove(path)
-        except OSError:
-            pass
+        _release(os.path.join(self.path, FORWARD_TOKEN), self.owner)
+
+    def claim(self, name: str, stale_after: float = STALE_SECONDS) -> bool:
+        """Claim the chunk ``name`` (:meth:`chunk_name`) before solving it: ``True`` when this
+        process now holds its claim, ``False`` while another live process does. A claim of a
+        process of this host that is gone, or one from another host older than
+        ``stale_after`` seconds, is taken over."""
+        return _take(os.path.join(self.path, claim_name(name)), self.owner, stale_after)
+
+    def release(self, name: str) -> None:
+        """Remove this process's claim of the chunk ``name`` (after saving it, or on failure)."""
+        _release(os.path.join(self.path, claim_name(name)), self.owner)
+
+    def saved(self, name: str) -> bool:
+        """Whether the chunk ``name`` is on disk (finished)."""
+        return os.path.exists(os.path.join(self.path, name))
 
     def names(self) -> list[str]:
         """File names of every finished chunk on disk, sorted."""
@@ -316,28 +324,66 @@ class ChunkStore:
         return Chunk(betas, vectors.astype(np.int64), ll, conv.astype(bool), it)
 
 
-def _this_process() -> str:
-    """``"host pid"``: what :data:`FORWARD_TOKEN` holds."""
-    return f"{socket.gethostname()} {os.getpid()}"
+def _owner() -> str:
+    """``"host pid id"``: what :data:`FORWARD_TOKEN` and a claim hold (the ``id`` tells apart
+    two sweeps of one process, e.g. in two threads)."""
+    return f"{socket.gethostname()} {os.getpid()} {uuid.uuid4().hex[:12]}"
 
 
-def _gone(token: str) -> bool:
-    """Whether the process that wrote ``token`` (``"host pid"``) is known to be gone: a
-    process of this host that no longer runs, or a token that has not been readable as one
-    for a minute (one just created is being written; one of another host may be alive)."""
+def _take(path: str, owner: str, stale_after: float | None = None) -> bool:
+    """Create the token ``path`` exclusively with ``owner`` in it: ``True`` when ``owner``
+    now holds it (made, or taken over from a process that is gone, see :func:`_gone`),
+    ``False`` while another holds it."""
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            if not _gone(path, stale_after):
+                return False
+            try:
+                os.remove(path)
+            except FileNotFoundError:
+                pass
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(owner)
+        return True
+    return False
+
+
+def _release(path: str, owner: str) -> None:
+    """Remove the token ``path`` if ``owner`` holds it."""
+    try:
+        if _holder(path) == owner:
+            os.remove(path)
+    except OSError:
+        pass
+
+
+def _holder(path: str) -> str | None:
+    """What the token ``path`` holds, ``None`` if it cannot be read."""
+    try:
+        with open(path) as f:
+            return f.read().strip()
+    except OSError:
+        return None
+
+
+def _gone(token: str, stale_after: float | None = None) -> bool:
+    """Whether the process that wrote ``token`` (``"host pid [id]"``) is known to be gone: a
+    process of this host that no longer runs, a token of another host older than
+    ``stale_after`` seconds (never, without it), or a token that has not been readable as one
+    for a minute (one just created is being written)."""
     try:
         with open(token) as f:
-            host, pid = f.read().split()
+            host, pid = f.read().split()[:2]
         pid = int(pid)
     except FileNotFoundError:
         return True
     except (OSError, ValueError):
-        try:
-            return time.time() - os.path.getmtime(token) > 60.0
-        except OSError:
-            return True
+        return _older(token, 60.0)
     if host != socket.gethostname():
-        return False
+        return stale_after is not None and _older(token, stale_after)
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -345,3 +391,11 @@ def _gone(token: str) -> bool:
     except PermissionError:  # alive, another user's
         return False
     return False
+
+
+def _older(path: str, seconds: float) -> bool:
+    """Whether ``path`` was last written more than ``seconds`` ago (or is gone)."""
+    try:
+        return time.time() - os.path.getmtime(path) > seconds
+    except OSError:
+        return True
