@@ -66,9 +66,13 @@ def plan(costmap, start, goal) -> np.ndarray:
 def path_cost(costmap, cells) -> float:
     """The planner's cost of a path: ``sum_t d_t (cost(s_t) + cost(s_{t+1})) / 2``.
 
+    ``d_t`` is the step's length: 1 straight, ``sqrt(2)`` diagonal, 0 for a cell that repeats
+    the one before it (a stop in a recorded track moves nowhere and costs nothing, as
+    :func:`rabrl_jax.path_length` counts it).
+
     Args:
       costmap: ``[H, W]`` costs.
-      cells: ``[T, 2]`` cells, each step to a neighbour.
+      cells: ``[T, 2]`` cells, each step to a neighbour (or a repeat of the cell).
 
     Returns:
       The total cost (``inf`` if the path enters a lethal cell).
@@ -88,5 +92,5 @@ def path_cost(costmap, cells) -> float:
     steps = np.abs(np.diff(p, axis=0))
     if np.any(steps.max(axis=1, initial=0) > 1):
         raise ValueError("path steps must go to one of the 8 neighbours")
-    d = np.where(steps.sum(axis=1) == 2, math.sqrt(2.0), 1.0)
+    d = np.array([0.0, 1.0, math.sqrt(2.0)])[steps.sum(axis=1)]
     return float(np.sum(d * (c[:-1] + c[1:]) / 2.0))
