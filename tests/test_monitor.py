@@ -145,3 +145,16 @@ def test_flags_as_the_entropy_rule_does_at_epsilon_zero():
     np.testing.assert_array_equal(rep.uncertain_features, [2])
     np.testing.assert_array_equal(rep.flagged, [4, 5, 6, 7])
     assert rj.engine.selection.is_uncertain(h, 0.0).tolist() == [False, False, True]
+
+
+def test_a_threshold_that_puts_no_pose_or_every_pose_on_a_feature_is_refused(posterior):
+    # threshold=nan read every pose as on no terrain: the path across the mud flagged nothing
+    mdp, _ = village_like()
+    through = np.array([(6, c) for c in range(12)])
+    for bad in (float("nan"), 0.0, -0.5, float("inf")):
+        with pytest.raises(ValueError, match="threshold must be a number > 0"):
+            monitor_plan(mdp, posterior, through, threshold=bad)
+    with pytest.raises(ValueError, match="threshold 1.5 is above every feature value"):
+        monitor_plan(mdp, posterior, through, threshold=1.5)
+    rep = monitor_plan(mdp, posterior, through, threshold=1.0)
+    np.testing.assert_array_equal(rep.flagged, [4, 5, 6, 7])

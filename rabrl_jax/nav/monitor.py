@@ -11,6 +11,7 @@ that enters flagged terrain is reported before it is executed.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -117,7 +118,7 @@ def monitor_plan(
         :func:`rabrl_jax.costmap`: the poses on them are reported, and their cost uses
         ``unknown_reward`` (default ``min(w_k)`` per support vector; §7).
       units: ``"cells"`` or ``"metres"``.
-      threshold: a pose is on feature ``i`` when ``phi_i >= threshold``.
+      threshold: a pose is on feature ``i`` when ``phi_i >= threshold``; in ``(0, max phi]``.
       interval: credible mass of ``cost_interval``, in ``(0, 1)``.
       c_min, reference: the costmaps of §7 (``reference=None``: the largest reward any
         support vector gives a passable cell).
@@ -133,6 +134,7 @@ def monitor_plan(
         ``unknown`` mask of the wrong shape or dtype.
     """
     eps, a, ci, names = _check_report_args(mdp, epsilon, alpha, interval, feature_names)
+    threshold = _check_threshold(mdp, threshold)
     D = mdp.num_features
     cells = _path_cells(mdp, path, units)
     sup = as_support(posterior, mass_tol=mass_tol)
@@ -211,6 +213,25 @@ def _check_report_args(mdp, epsilon, alpha, interval, feature_names):
     if len(names) != D:
         raise ValueError(f"feature_names must have {D} names, got {len(names)}")
     return eps, a, ci, names
+
+
+def _check_threshold(mdp, threshold) -> float:
+    """The ``threshold`` of "a pose is on feature ``i``" (``phi_i >= threshold``), checked: a
+    NaN, one at or below 0 (every pose on every feature, zeros included) or one above every
+    feature value of the map (no pose on any) would make the flags meaningless, silently."""
+    t = float(threshold)
+    top = float(mdp.features_np[mdp.passable_np].max())
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(
+            f"threshold must be a number > 0 (a pose is on feature i when phi_i >= threshold), "
+            f"got {threshold!r}"
+        )
+    if t > top:
+        raise ValueError(
+            f"threshold {t:g} is above every feature value of the map (at most {top:g}): no "
+            "pose would be on any feature, and none flagged"
+        )
+    return t
 
 
 def _path_cells(mdp, path, units):
