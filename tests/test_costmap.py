@@ -59,3 +59,17 @@ def test_costmaps_is_costmap_of_each_vector(reference, with_unknown):
     np.testing.assert_array_equal(at, maps.reshape(4, -1)[:, ids])
     with pytest.raises(ValueError, match=r"\[K, D\]"):
         rj.costmaps(mdp, w[0])
+
+
+def test_costmaps_cells_must_be_flat_indices_of_the_map():
+    # cells=[-1] read the last cell, [1.5] cell 1, [12] raised a bare IndexError
+    mdp = small_mdp()
+    w = np.array([[0.0, 1.0, -1.0]])
+    full = rj.costmaps(mdp, w)[0].ravel()
+    np.testing.assert_array_equal(rj.costmaps(mdp, w, cells=[0, 11, 5])[0], full[[0, 11, 5]])
+    np.testing.assert_array_equal(rj.costmaps(mdp, w, cells=np.array([2.0]))[0], full[[2]])
+    for bad in ([-1], [12], [0, 40]):
+        with pytest.raises(ValueError, match=r"flat indices row \* W \+ col in 0..11"):
+            rj.costmaps(mdp, w, cells=bad)
+    with pytest.raises(ValueError, match="must be integer"):
+        rj.costmaps(mdp, w, cells=[1.5])

@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from rabrl_jax.engine.validation import integral_cells
+
 __all__ = [
     "Costmap",
     "check_mask",
@@ -130,7 +132,8 @@ def costmaps(
       ``[K, H, W]`` float64 costs (``[K, N]`` with ``cells``), ``inf`` on obstacles.
 
     Raises:
-      ValueError: as :func:`costmap`, for weights of shape other than ``[K, D]``.
+      ValueError: as :func:`costmap`, for weights of shape other than ``[K, D]``, or ``cells``
+        that are not integral flat indices of the map.
     """
     w = np.asarray(weights, dtype=np.float64)
     D = mdp.num_features
@@ -159,9 +162,23 @@ def costmaps(
 
     if reference is None:
         ref = rewards(np.nonzero(pas)[0]).max(axis=1, keepdims=True)  # [K, 1]
-    ids = np.arange(pas.size) if cells is None else np.asarray(cells, np.int64).ravel()
+    ids = np.arange(pas.size) if cells is None else _flat_cells(cells, pas.size)
     cost = np.where(pas[ids], np.maximum(ref - rewards(ids), 0.0) + float(c_min), np.inf)
     return cost.reshape(w.shape[0], *mdp.shape) if cells is None else cost
+
+
+def _flat_cells(cells, size: int) -> np.ndarray:
+    """``cells`` of :func:`costmaps` as int64 flat indices, checked: integral (a ``1.5`` was
+    truncated) and in ``0 .. size - 1`` (a ``-1`` read the last cell, a ``size`` raised an
+    IndexError)."""
+    ids = integral_cells(np.ravel(cells), "cells (flat indices row * W + col)")
+    bad = (ids < 0) | (ids >= size)
+    if bad.any():
+        raise ValueError(
+            f"cells must be flat indices row * W + col in 0..{size - 1}, got "
+            f"{int(ids[np.argmax(bad)])}"
+        )
+    return ids
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
