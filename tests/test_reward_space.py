@@ -21,3 +21,14 @@ def test_default_step_cost_checks_beta_and_margin():
     for margin in (0.0, -1.0, math.inf):
         with pytest.raises(ValueError, match="margin must be a finite number > 0"):
             rj.default_step_cost(mdp, space, 0.3, margin=margin)
+
+
+def test_a_value_set_per_feature_is_refused_not_flattened():
+    # [[-2, -1, 0, 1], [-1, 0, 1, 2]] meant as one set per feature was read as the 8 values
+    # -2..2 with repeats refused, and [[-2, -1], [0, 1]] as W = {-2, -1, 0, 1}, silently
+    for values in ([[-2, -1], [0, 1]], np.zeros((1, 3))):
+        with pytest.raises(ValueError, match="one list of numbers shared by every feature"):
+            rj.RewardSpace(values, num_features=2)
+    with pytest.raises(ValueError, match="must be numbers, got"):
+        rj.RewardSpace(["low", "high"], num_features=2)
+    assert rj.RewardSpace(np.array([1.0, -1.0]), num_features=2).values.tolist() == [1.0, -1.0]

@@ -36,7 +36,16 @@ class RewardSpace:
     """
 
     def __init__(self, values, num_features: int):
-        v = np.asarray(values, dtype=np.float64).ravel()
+        try:
+            v = np.asarray(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"the value set W must be numbers, got {values!r}") from None
+        if v.ndim > 1:
+            raise ValueError(
+                f"the value set W must be one list of numbers shared by every feature, got an "
+                f"array of shape {list(v.shape)} (one value set per feature is not supported)"
+            )
+        v = v.ravel()
         if v.size == 0:
             raise ValueError("the value set W is empty")
         if not np.all(np.isfinite(v)):
