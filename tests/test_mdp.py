@@ -454,3 +454,21 @@ def test_demo_step_terms_against_the_reference(connectivity, slip):
     np.testing.assert_allclose(float(ll), want, rtol=1e-12)
     big = np.max(np.abs(V[cells[:, 0], cells[:, 1]]))
     np.testing.assert_allclose(float(rounding), np.finfo(float).eps * (len(cells) - 1) * big)
+
+
+def test_soft_values_goal_is_checked_as_a_cell():
+    # (2.7, 1) was truncated to (2, 1) and "21" read as (2, 1), silently; (2, 1, 0) raised a
+    # bare IndexError ("too many indices for array") from the passable mask
+    pas = np.ones((3, 4), bool)
+    pas[0, 3] = False
+    mdp = rj.GridMDP(np.ones((3, 4, 1)), pas)
+    kw = dict(beta=0.5, step_cost=3.0)
+    v = rj.soft_values(mdp, (2, 1), [0.0], **kw).values
+    assert float(v[2, 1]) == 0.0
+    for bad in [(2.7, 1), "21", (2, 1, 0), (True, 1)]:
+        with pytest.raises(ValueError, match=r"goal must be a \(row, col\) pair of integers"):
+            rj.soft_values(mdp, bad, [0.0], **kw)
+    with pytest.raises(ValueError, match=r"goal \(3, 0\) is off the 3x4 map"):
+        rj.soft_values(mdp, (3, 0), [0.0], **kw)
+    with pytest.raises(ValueError, match=r"goal \(0, 3\) is impassable"):
+        rj.soft_values(mdp, (0, 3), [0.0], **kw)

@@ -25,7 +25,7 @@ from rabrl_jax.engine.mdp.likelihood import (
 )
 from rabrl_jax.engine.mdp.solver import SolverOptions, soft_value_iteration
 from rabrl_jax.engine.mdp.spec import REACH, ValueResult, static_spec, tol_argument
-from rabrl_jax.engine.validation import check_beta, check_step_cost, check_weights
+from rabrl_jax.engine.validation import check_beta, check_cell, check_step_cost, check_weights
 
 PRECISION_RTOL = 1e-4
 """Relative rounding error of a log-likelihood (or visitation) above which a precision warning
@@ -291,9 +291,7 @@ def soft_values(
     beta = check_beta(beta)
     c = check_step_cost(step_cost)
     H, W = mdp.shape
-    g = tuple(int(v) for v in goal)
-    if not (0 <= g[0] < H and 0 <= g[1] < W) or not mdp.passable_np[g]:
-        raise ValueError(f"goal {g} is off the map or impassable")
+    g = check_cell(mdp, goal, "goal")
     w = device_array(check_weights(mdp, weights), mdp.dtype)
     st = mdp.solve_spec(mdp.static(options))
     b = jnp.asarray(beta, mdp.dtype)
