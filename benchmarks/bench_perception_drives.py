@@ -199,7 +199,7 @@ def _config(args):
         cfg = replace(cfg, adopt_within=args.adopt_within)
     if args.adopt_mapped is not None:
         cfg = replace(cfg, adopt_mapped=args.adopt_mapped == "yes")
-    for name in ("adopt_z", "fine_span", "max_above", "min_colocated"):
+    for name in ("adopt_z", "fine_span", "max_above", "min_colocated", "max_match"):
         if getattr(args, name) is not None:
             cfg = replace(cfg, **{name: opt(getattr(args, name))})
     if args.ussl_ranges is not None:
@@ -225,6 +225,7 @@ def main(argv=None) -> int:
     p.add_argument("--fine-span", default=None, help="fine_span in metres, or 'none'")
     p.add_argument("--max-above", default=None, help="max_above in [0, 1], or 'none'")
     p.add_argument("--min-colocated", default=None, help="min_colocated in [0, 1], or 'none'")
+    p.add_argument("--max-match", default=None, help="max_match (> 0), or 'none'")
     p.add_argument(
         "--ussl-ranges", default=None,
         help="ussl_ranges: USSL's range bin edges in metres as [2,4,8], or 'none'",
@@ -244,7 +245,7 @@ def main(argv=None) -> int:
         f"min_purity={cfg.min_purity} adopt_within={cfg.adopt_within} "
         f"adopt_mapped={cfg.adopt_mapped} adopt_z={cfg.adopt_z} fine_span={cfg.fine_span} "
         f"max_above={cfg.max_above} min_colocated={cfg.min_colocated} "
-        f"ussl_ranges={cfg.ussl_ranges}"
+        f"ussl_ranges={cfg.ussl_ranges} max_match={cfg.max_match}"
     )
     rows = []
     for spec in drives:

@@ -9,6 +9,8 @@ superpixel that labelled it); :func:`prototype_distance` compares a label with a
 prototype bin by bin (the label's mean features at a range against the prototype's at the
 same range, or the nearest range the prototype's labels were seen at), weighted by the
 label's pixels per bin. :func:`perception.refine.refine_labels` uses it for step 7.
+:func:`prototype_match` measures that distance against the prototype's own labels' spread
+at the same range (step 7's range-matched test).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MIN_PIXELS", "RangeFeatures", "prototype_distance", "range_bins"]
+__all__ = ["MIN_PIXELS", "RangeFeatures", "prototype_distance", "prototype_match", "range_bins"]
 
 MIN_PIXELS = 50
 """Pixels a label needs in a range bin to count in a prototype there."""
@@ -99,3 +101,50 @@ def prototype_distance(rf: RangeFeatures, distance, features, min_pixels: int = 
         return out
 
     return dist
+
+
+def prototype_match(rf: RangeFeatures, distance, min_pixels: int = MIN_PIXELS, min_labels: int = 2):
+    """``r(weights [J, M]) -> [M, J]``: how far every label lies from each prototype,
+    compared at the ranges both were seen at, in units of the prototype's own labels'
+    spread there.
+
+    The members of prototype ``j`` are the labels with ``weights[j] > 0``. In range bin
+    ``b``, its members with at least ``min_pixels`` pixels there give its features
+    ``p_jb`` (their weighted mean features, as in :func:`prototype_distance`) and its
+    spread ``s_jb``, the largest ``distance`` of one of them to ``p_jb``; a bin with
+    fewer than ``min_labels`` (>= 2) such members, or no spread, says nothing. Label ``m``'s
+    ratio is the mean of ``distance(mean_mb, p_jb) / s_jb`` over the bins where it has
+    ``min_pixels`` pixels and ``j`` says something, weighted by its pixels there; NaN
+    where there is no such bin (never seen at a range the prototype's labels were).
+    A ratio above 1 puts the label farther from the terrain than any of its own labels
+    at the same range."""
+    if int(min_labels) < 2 or int(min_pixels) < 1:
+        raise ValueError(
+            f"min_labels must be >= 2 (one label has no spread) and min_pixels >= 1, got "
+            f"{min_labels}, {min_pixels}"
+        )
+    mean, cnt = rf.means(), rf.counts
+    ok = cnt >= min_pixels
+
+    def ratio(weights: np.ndarray) -> np.ndarray:
+        w = np.asarray(weights, dtype=float)
+        if w.ndim != 2 or w.shape[1] != cnt.shape[0] or np.any(w < 0):
+            raise ValueError(f"weights must be non-negative [J, M={cnt.shape[0]}], got {w.shape}")
+        num, den = np.zeros((cnt.shape[0], w.shape[0])), np.zeros((cnt.shape[0], w.shape[0]))
+        for j in range(w.shape[0]):
+            for b in range(cnt.shape[1]):
+                mem = np.flatnonzero((w[j] > 0) & ok[:, b])
+                if mem.size < int(min_labels):
+                    continue
+                p = (w[j, mem, None] * mean[mem, b]).sum(axis=0) / w[j, mem].sum()
+                d = np.asarray(distance(mean[:, b], p[None]), dtype=float)  # [M]
+                spread = float(d[mem].max())
+                if not spread > 0:
+                    continue
+                px = np.where(ok[:, b], cnt[:, b], 0.0)
+                num[:, j] += px * d / spread
+                den[:, j] += px
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+    return ratio

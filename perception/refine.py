@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from perception.refine_counts import ClassCounts, class_counts
+
 __all__ = [
     "ClassCounts",
     "Refinement",
@@ -24,40 +26,6 @@ __all__ = [
     "refined_one_hot",
     "terrain_feature_map",
 ]
-
-
-@dataclass(frozen=True, eq=False)
-class ClassCounts:
-    """Label counts per ground-truth class (§9.2 step 6).
-
-    Attributes:
-        names: ``C'`` row names (the classes, then ``"noise"`` for labels of no class).
-        initial: ``[C']`` labels of the class before refinement.
-        discarded: ``[C']`` labels discarded as noisy (``H(m) > epsilon``).
-        mapped: ``[C']`` labels assigned to a terrain.
-        unmapped: ``[C']`` labels without evidence, kept as they are.
-        final: ``[C']`` labels of the class after refinement (distinct terrains its mapped
-            labels merged into, plus its unmapped labels).
-    """
-
-    names: tuple[str, ...]
-    initial: np.ndarray
-    discarded: np.ndarray
-    mapped: np.ndarray
-    unmapped: np.ndarray
-    final: np.ndarray
-
-    COLUMNS = ("initial", "discarded", "mapped", "unmapped", "final")
-
-    def rows(self) -> list[dict[str, object]]:
-        """The table as a list of ``{"class": name, "initial": n, ...}`` rows."""
-        out = []
-        for i, name in enumerate(self.names):
-            row: dict[str, object] = {"class": name}
-            for col in self.COLUMNS:
-                row[col] = int(getattr(self, col)[i])
-            out.append(row)
-        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,6 +172,8 @@ def refine_labels(
     colocation: np.ndarray | None = None,
     min_colocated: float | None = None,
     prototype_distance=None,
+    prototype_match=None,
+    max_match: float | None = None,
 ) -> Refinement:
     """Refine abstract labels with per-terrain traversal evidence (§9.2).
 
@@ -243,6 +213,12 @@ def refine_labels(
        ``min(adopt_within, m + adopt_z * s)``. A label farther from every demonstrated
        terrain than their own labels are (a terrain seen beside the route but never
        driven) stays unknown instead of being painted as the nearest known terrain.
+       With ``prototype_match`` and ``max_match``, a weak label is adopted only when it
+       also lies within ``max_match`` times the spread of the prototype's own labels at
+       the ranges both were seen at (:func:`perception.range_features.prototype_match`):
+       a label seen at the same range as a terrain's labels and farther from them than
+       they lie from each other is another terrain (unknown); one never seen at their
+       range is not tested.
     8. Beyond the source, with ``colocation`` ``C [M, M]`` (how much map ground two labels
        share, :func:`perception.evidence.label_colocation`) and ``min_colocated``: the
        ground itself is a second witness for a weak label mapped to terrain ``j`` (on its
@@ -278,6 +254,11 @@ def refine_labels(
             to the prototypes of step 7 given as weights over the labels, in place of
             ``distance`` of ``features`` (e.g. compared at each range,
             :func:`perception.range_features.prototype_distance`).
+        prototype_match: Optional ``r(weights [J, M]) -> [M, J]``, the labels' distances to
+            the prototypes of step 7 in units of their own labels' spread at the same
+            range (NaN: not comparable), :func:`perception.range_features.prototype_match`.
+        max_match: The largest ``prototype_match`` ratio at which a weak label is adopted
+            (> 0); None: no such test.
 
     Returns:
         The :class:`Refinement`.
@@ -308,9 +289,10 @@ def refine_labels(
         if na.shape != (m,) or na.dtype != bool:
             raise ValueError(f"no_adopt must be [M={m}] bool, got {na.shape} {na.dtype}")
         cand = (weak if adopt_mapped else weak & ~keep) & ~na
+        match = None if max_match is None else (prototype_match, max_match)
         adopted, target, reach = _adopt(
             e, features, strong, assignment, cand, adopt_within, distance, adopt_z,
-            prototype_distance,
+            prototype_distance, match,
         )  # fmt: skip
         remote = cand & ~adopted
         assignment = np.where(adopted, target, assignment)
@@ -403,17 +385,22 @@ def _merged_features(e, features, assignment, terrain_channels, unmapped_labels)
     return merged
 
 
-def _adopt(e, features, strong, assignment, weak, within: float, distance, z=None, pd=None):
+def _adopt(
+    e, features, strong, assignment, weak, within: float, distance, z=None, pd=None, match=None
+):
     """Step 7 of :func:`refine_labels`: ``(adopted [M] bool, terrain [M] int, reach)`` of the
     weak labels whose nearest terrain prototype (evidence-weighted mean (4.5) of the
     ``strong`` labels mapped to it) lies within the reach: ``within``, or with ``z`` the
-    strong labels' own spread ``m + z s`` when smaller."""
+    strong labels' own spread ``m + z s`` when smaller; with ``match`` ``(prototype_match,
+    max_match)``, only those within ``max_match`` of it (NaN: not tested)."""
     if features is None:
         raise ValueError("adopt_within needs the labels' features")
     if np.isnan(within) or within < 0:
         raise ValueError(f"adopt_within must be >= 0 (inf: the nearest prototype), got {within}")
     if z is not None and not (np.isfinite(z) and z >= 0):
         raise ValueError(f"adopt_z must be None or finite and >= 0, got {z}")
+    if match is not None and (match[0] is None or not (np.isfinite(match[1]) and match[1] > 0)):
+        raise ValueError(f"max_match needs prototype_match and must be > 0, got {match[1]}")
     f = np.asarray(features, dtype=float)
     if f.ndim != 2 or f.shape[0] != e.shape[0] or not np.all(np.isfinite(f)):
         raise ValueError(f"features must be finite [M={e.shape[0]}, F], got shape {f.shape}")
@@ -423,10 +410,10 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance, z=Non
     if terrains.size == 0 or not weak.any():
         return adopted, target, float(within)
     sels = [np.flatnonzero(strong & (assignment == j)) for j in terrains]
+    weights = np.zeros((terrains.size, m))
+    for i, (j, sel) in enumerate(zip(terrains, sels, strict=True)):
+        weights[i, sel] = e[sel, j] / e[sel, j].sum()
     if pd is not None:
-        weights = np.zeros((terrains.size, m))
-        for i, (j, sel) in enumerate(zip(terrains, sels, strict=True)):
-            weights[i, sel] = e[sel, j] / e[sel, j].sum()
         d = np.asarray(pd(weights), dtype=float)
     else:
         protos = np.stack(
@@ -445,62 +432,11 @@ def _adopt(e, features, strong, assignment, weak, within: float, distance, z=Non
         own = d[strong, np.searchsorted(terrains, assignment[strong])]
         reach = min(reach, float(own.mean() + float(z) * own.std()))
     adopted = weak & (near <= reach)
+    if match is not None:
+        r = np.asarray(match[0](weights), dtype=float)[np.arange(m), best]
+        adopted &= ~(r > float(match[1]))  # NaN: never seen at the prototype's range
     target[adopted] = terrains[best[adopted]]
     return adopted, target, reach
-
-
-def class_counts(
-    assignment: np.ndarray,
-    discarded: np.ndarray,
-    has_evidence: np.ndarray,
-    label_classes: Sequence[int] | np.ndarray,
-    class_names: Sequence[str] | None = None,
-) -> ClassCounts:
-    """Per-class label counts: initial, discarded, mapped, unmapped, final (§9.2 step 6).
-
-    Args:
-        assignment: ``[M]`` terrain index per label, -1 if not mapped.
-        discarded: ``[M]`` bool.
-        has_evidence: ``[M]`` bool.
-        label_classes: ``[M]`` ground-truth class per label, -1 for labels of no class
-            (reported in a final ``"noise"`` row).
-        class_names: Names of classes ``0..C-1``.
-
-    Returns:
-        The :class:`ClassCounts`.
-    """
-    assignment = np.asarray(assignment)
-    lc = np.asarray(label_classes)
-    if lc.shape != assignment.shape:
-        raise ValueError(f"label_classes shape {lc.shape} != {assignment.shape}")
-    if lc.size and not np.issubdtype(lc.dtype, np.integer):
-        raise ValueError("label_classes must be integers")
-    if lc.size and lc.min() < -1:
-        raise ValueError("label_classes must be >= -1")
-    n_cls = int(lc.max()) + 1 if lc.size else 0
-    if class_names is not None:
-        if len(class_names) < n_cls:
-            raise ValueError(f"{len(class_names)} class names for classes up to {n_cls - 1}")
-        n_cls = len(class_names)
-        names = list(class_names)
-    else:
-        names = [f"class {i}" for i in range(n_cls)]
-    row_ids = list(range(n_cls))
-    if np.any(lc == -1):
-        row_ids.append(-1)
-        names.append("noise")
-    discarded = np.asarray(discarded, dtype=bool)
-    has_evidence = np.asarray(has_evidence, dtype=bool)
-    cols = {c: np.zeros(len(row_ids), dtype=np.int64) for c in ClassCounts.COLUMNS}
-    for r, cid in enumerate(row_ids):
-        sel = lc == cid
-        cols["initial"][r] = sel.sum()
-        cols["discarded"][r] = (sel & discarded).sum()
-        cols["mapped"][r] = (sel & (assignment >= 0)).sum()
-        cols["unmapped"][r] = (sel & ~has_evidence).sum()
-        cols["final"][r] = len(np.unique(assignment[sel & (assignment >= 0)]))
-        cols["final"][r] += cols["unmapped"][r]
-    return ClassCounts(names=tuple(names), **cols)
 
 
 def refined_channel_names(

@@ -112,6 +112,16 @@ def test_map_stage_compares_by_range_with_adopt_ranges(small_run):
     assert st.by_range is None  # without adopt_ranges nothing is kept
     with pytest.raises(ValueError, match="adopt_ranges"):
         replace(cfg, adopt_ranges=(4.0, 2.0))
+    assert "prototype_match" not in opts  # max_match is off by default
+    matched = replace(ranged, max_match=3.0)
+    mo = bm.refine_options(matched, st.first.model, got.above, got.shares, got.by_range)
+    assert callable(mo["prototype_match"]) and mo["max_match"] == 3.0
+    r = mo["prototype_match"](np.ones((1, st.first.model.n_labels)))
+    assert r.shape == (st.first.model.n_labels, 1)
+    with pytest.raises(ValueError, match="max_match"):
+        replace(cfg, max_match=3.0)  # needs adopt_ranges
+    with pytest.raises(ValueError, match="max_match"):
+        replace(ranged, max_match=0.0)
 
 
 def test_first_pass_gives_ussl_the_range_bins_with_ussl_ranges(small_run):

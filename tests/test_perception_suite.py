@@ -42,3 +42,13 @@ def test_tenth_set_terrains_are_new_and_some_never_driven():
     assert {"scree", "peat", "rushes", "quarry tiles", "fern", "cinder", "boards"} <= new
     never = [_terrains([s]) - {g.under for g in s.segments} for s in ps.TENTH]
     assert sum(bool(n) for n in never) >= 3
+
+
+def test_bench_max_match_option():
+    from types import SimpleNamespace
+
+    names = ("ussl", "purity", "adopt_within", "adopt_mapped", "adopt_z", "fine_span")
+    args = SimpleNamespace(**dict.fromkeys(names + ("max_above", "min_colocated", "ussl_ranges")))
+    assert bpd._config(SimpleNamespace(**vars(args), max_match=None)).max_match is None
+    assert bpd._config(SimpleNamespace(**vars(args), max_match="2.5")).max_match == 2.5
+    assert bpd._config(SimpleNamespace(**vars(args), max_match="none")).max_match is None

@@ -7,7 +7,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from perception.range_features import RangeFeatures, prototype_distance, range_bins
+from perception.range_features import (
+    RangeFeatures,
+    prototype_distance,
+    prototype_match,
+    range_bins,
+)
 from perception.refine import refine_labels
 
 
@@ -95,3 +100,86 @@ def test_refine_adopts_by_range_matched_prototypes():
     assert ranged.assignment[3] == 1
     # without prototype_distance nothing changes
     np.testing.assert_array_equal(refine_labels(ev, 0.8, **kw).assignment, plain_ref.assignment)
+
+
+def _match_by_loops(rf, distance, weights, min_pixels, min_labels):
+    """prototype_match as plain loops over labels, prototypes and bins."""
+    m_l, nb = rf.counts.shape
+    out = np.full((m_l, len(weights)), np.nan)
+    for j, w in enumerate(weights):
+        num = [0.0] * m_l
+        den = [0.0] * m_l
+        for b in range(nb):
+            mem = [i for i in range(m_l) if w[i] > 0 and rf.counts[i, b] >= min_pixels]
+            if len(mem) < min_labels:
+                continue
+            mean = {i: rf.sums[i, b] / rf.counts[i, b] for i in range(m_l) if rf.counts[i, b]}
+            p = sum(w[i] * mean[i] for i in mem) / sum(w[i] for i in mem)
+            spread = max(float(distance(mean[i], p)) for i in mem)
+            if spread <= 0:
+                continue
+            for m in range(m_l):
+                if rf.counts[m, b] >= min_pixels:
+                    num[m] += rf.counts[m, b] * float(distance(mean[m], p)) / spread
+                    den[m] += rf.counts[m, b]
+        for m in range(m_l):
+            if den[m] > 0:
+                out[m, j] = num[m] / den[m]
+    return out
+
+
+def test_prototype_match_against_loops():
+    rng = np.random.default_rng(3)
+    m_l, nb, f = 7, 3, 4
+    rf = RangeFeatures.empty(m_l, f, (4.0, 8.0))
+    rf.counts[:] = rng.choice([0, 20, 60, 300], size=(m_l, nb))
+    rf.sums[:] = rng.normal(size=(m_l, nb, f)) * rf.counts[..., None]
+    weights = np.zeros((2, m_l))
+    weights[0, [0, 1, 2]] = [0.5, 0.3, 0.2]
+    weights[1, [3, 4]] = [0.6, 0.4]
+    for min_labels in (2, 3):
+        got = prototype_match(rf, _euclid, min_pixels=50, min_labels=min_labels)(weights)
+        want = _match_by_loops(rf, _euclid, weights, 50, min_labels)
+        np.testing.assert_allclose(got, want, rtol=1e-12, equal_nan=True)
+        if min_labels == 2:  # the case has both: bins that compare, labels never compared
+            assert np.isfinite(got).any() and np.isnan(got).any()
+
+
+def test_prototype_match_by_hand():
+    rf = RangeFeatures.empty(4, 1, (4.0,))
+    rf.counts[:] = [[100, 0], [100, 0], [100, 0], [0, 100]]
+    rf.sums[:, 0, 0] = [0.0, 200.0, 500.0, 0.0]  # near: members at 0 and 2, a label at 5
+    w = np.array([[0.5, 0.5, 0.0, 0.0]])  # prototype 1.0, spread 1.0
+    r = prototype_match(rf, _euclid, min_pixels=50, min_labels=2)(w)
+    np.testing.assert_allclose(r[:3, 0], [1.0, 1.0, 4.0])
+    assert np.isnan(r[3, 0])  # seen only far, where the prototype was never seen
+    assert np.isnan(prototype_match(rf, _euclid, min_labels=3)(w)).all()
+    with pytest.raises(ValueError, match="min_labels"):
+        prototype_match(rf, _euclid, min_labels=1)
+    with pytest.raises(ValueError, match="weights"):
+        prototype_match(rf, _euclid)(np.ones((1, 3)))
+
+
+def test_refine_max_match_leaves_a_label_unlike_its_terrain_unknown():
+    rf = RangeFeatures.empty(4, 1, (4.0,))
+    rf.counts[:] = [[100, 0], [100, 0], [100, 0], [0, 100]]
+    rf.sums[:, 0, 0] = [0.0, 200.0, 500.0, 0.0]
+    rf.sums[3, 1, 0] = 100.0 * 9.0
+    plain = np.array([[0.0], [2.0], [5.0], [9.0]])
+    ev = np.array([[5.0], [5.0], [0.0], [0.0]])  # labels 2 and 3 without evidence
+    kw = dict(features=plain, min_evidence=1.0, adopt_within=np.inf, distance=_euclid)
+    loose = refine_labels(ev, 0.8, **kw)
+    assert loose.adopted[2] and loose.adopted[3]
+    match = prototype_match(rf, _euclid, min_pixels=50)
+    strict = refine_labels(ev, 0.8, prototype_match=match, max_match=2.0, **kw)
+    # label 2: 4 spreads from the terrain at its own range: unknown; label 3 was never
+    # seen at the terrain's range: not tested, adopted as before
+    assert not strict.adopted[2] and strict.remote[2] and strict.assignment[2] == -1
+    assert strict.adopted[3] and strict.assignment[3] == 0
+    assert 2 in strict.unmapped_labels
+    same = refine_labels(ev, 0.8, prototype_match=match, max_match=4.0, **kw)
+    np.testing.assert_array_equal(same.assignment, loose.assignment)
+    with pytest.raises(ValueError, match="max_match"):
+        refine_labels(ev, 0.8, max_match=2.0, **kw)
+    with pytest.raises(ValueError, match="max_match"):
+        refine_labels(ev, 0.8, prototype_match=match, max_match=0.0, **kw)

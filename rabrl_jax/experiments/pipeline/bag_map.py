@@ -22,7 +22,12 @@ from perception.evidence import (
     poses_to_cells,
     traversal_evidence,
 )
-from perception.range_features import RangeFeatures, prototype_distance, range_bins
+from perception.range_features import (
+    RangeFeatures,
+    prototype_distance,
+    prototype_match,
+    range_bins,
+)
 from rabrl_jax.experiments.pipeline.config import PipelineConfig
 from rabrl_jax.experiments.pipeline.plan_file import BagPlan
 from rabrl_jax.experiments.pipeline.stages import refine_all
@@ -127,7 +132,8 @@ def refine_options(
     and ``cfg.max_above``, labels mostly above the horizon are never adopted; with
     ``shares`` (``[M, rows, cols]``) and ``cfg.min_colocated``, the labels' co-location on
     the map tests the weak ones (step 8); with ``by_range`` (:func:`second_pass`'s range
-    features) and ``cfg.adopt_ranges``, step 7 compares at each range."""
+    features) and ``cfg.adopt_ranges``, step 7 compares at each range (and with
+    ``cfg.max_match`` tests the label against the terrain's own labels' spread there)."""
     opts: dict = {"min_purity": cfg.min_purity}
     if cfg.min_colocated is not None and shares is not None:
         opts.update(
@@ -149,6 +155,10 @@ def refine_options(
         if by_range is not None and cfg.adopt_ranges is not None:
             dist = opts["distance"] or (lambda a, b: np.sqrt(((a - b) ** 2).sum(axis=-1)))
             opts["prototype_distance"] = prototype_distance(by_range, dist, model.features)
+            if cfg.max_match is not None:
+                opts.update(
+                    prototype_match=prototype_match(by_range, dist), max_match=cfg.max_match
+                )
     return opts
 
 

@@ -93,6 +93,10 @@ class PipelineConfig:
             ``benchmarks/bench_perception_drives.py`` (2/4/8 and 4/8 m, with and without
             each step) and not kept: mean right 84.12-84.96 % against 85.12 %
             (``docs/rosbags.md``).
+        max_match: When set (with ``adopt_ranges``), step 7 adopts a weak label only when
+            it also lies within this many times the spread of the terrain's own labels at
+            the ranges both were seen at (:func:`perception.range_features.prototype_match`;
+            a label never seen at their range is not tested); None: no such test.
     """
 
     frames: int = 80
@@ -117,6 +121,7 @@ class PipelineConfig:
     min_colocated: float | None = None
     adopt_ranges: tuple[float, ...] | None = None
     ussl_ranges: tuple[float, ...] | None = None
+    max_match: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.frames) < 2:
@@ -146,6 +151,12 @@ class PipelineConfig:
                 or np.any(np.diff(r) <= 0)
             ):  # fmt: skip
                 raise ValueError(f"{name} must be None or increasing positive metres, got {r}")
+        if self.max_match is not None and not (
+            np.isfinite(self.max_match) and self.max_match > 0 and self.adopt_ranges is not None
+        ):
+            raise ValueError(
+                f"max_match must be None or > 0 with adopt_ranges, got {self.max_match}"
+            )
         if int(self.max_unmapped) < 0 or int(self.runs) < 1:
             raise ValueError("max_unmapped must be >= 0 and runs >= 1")
 
