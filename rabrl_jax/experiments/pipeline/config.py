@@ -96,7 +96,10 @@ class PipelineConfig:
         max_match: When set (with ``adopt_ranges``), step 7 adopts a weak label only when
             it also lies within this many times the spread of the terrain's own labels at
             the ranges both were seen at (:func:`perception.range_features.prototype_match`;
-            a label never seen at their range is not tested); None: no such test.
+            a label never seen at their range is not tested); None: no such test. Tried on
+            drives 0-50 of ``benchmarks/bench_perception_drives.py`` (3-8) and not kept:
+            mean right 84.84-85.38 % against 85.12 %, the gain from one drive, the worst
+            terrain 0.0 % throughout (``docs/rosbags.md``).
     """
 
     frames: int = 80
