@@ -47,3 +47,24 @@ def test_integral_cells():
     for bad in ([[1.5, 2.0]], [[np.nan, 0.0]], [[True, False]], [["1", "2"]]):
         with pytest.raises(ValueError, match="path cells must be integer"):
             integral_cells(bad, "path cells")
+
+
+def test_beta_and_epsilon_that_are_no_numbers_are_named():
+    # None read as NaN ('beta must be finite and >= 0, got [nan]'), True as 1.0 (silently), a
+    # list or a complex raised float()'s TypeError
+    from rabrl_jax.engine.validation import check_beta, check_betas, check_epsilon
+
+    assert check_beta(0.3) == 0.3 and check_beta(np.float32(0.5)) == 0.5
+    for bad in (None, True, [0.1, 0.3], 1j, "x"):
+        with pytest.raises(ValueError, match=r"beta must be one finite number >= 0, got"):
+            check_beta(bad)
+    for bad in (None, True, [True, False], 1j):
+        with pytest.raises(ValueError, match=r"beta must be a number >= 0 or a 1-D array"):
+            check_betas(bad)
+        with pytest.raises(ValueError, match=r"epsilon must be a number in \[0, 1\] or a 1-D"):
+            check_epsilon(bad)
+    np.testing.assert_array_equal(check_betas([0.1, 0.3])[0], [0.1, 0.3])
+    space = rj.RewardSpace([-1, 0, 1], 2)
+    mdp = rj.GridMDP(np.eye(2)[[[0, 1, 0]]])
+    with pytest.raises(ValueError, match="got None"):
+        rj.discrete_posterior(mdp, [rj.Demonstration([(0, 0), (0, 1)])], space, beta=None)

@@ -23,15 +23,27 @@ __all__ = [
 ]
 
 
+def _numbers(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float64 array, or a ``ValueError`` naming ``name`` and ``value`` for what
+    is no number (``None`` became NaN, a bool 1.0, a complex or a list to ``float()`` a
+    TypeError)."""
+    if value is None or np.asarray(value).dtype == np.bool_:
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {what}, got {value!r}") from None
+
+
 def check_beta(beta) -> float:
-    b = float(beta)
-    if not math.isfinite(b) or b < 0:
-        raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
-    return b
+    b = _numbers(beta, "beta", "one finite number >= 0")
+    if b.ndim != 0 or not math.isfinite(float(b)) or float(b) < 0:
+        raise ValueError(f"beta must be one finite number >= 0, got {beta!r}")
+    return float(b)
 
 
 def check_betas(beta) -> tuple[np.ndarray, bool]:
-    b = np.asarray(beta, dtype=np.float64)
+    b = _numbers(beta, "beta", "a number >= 0 or a 1-D array of them")
     if b.ndim > 1:
         raise ValueError(f"beta must be a scalar or a 1-D array, got shape {b.shape}")
     if b.size == 0:
@@ -65,7 +77,7 @@ def check_weights(mdp, weights) -> np.ndarray:
 
 
 def check_epsilon(epsilon) -> tuple[np.ndarray, bool]:
-    eps = np.asarray(epsilon, dtype=np.float64)
+    eps = _numbers(epsilon, "epsilon", "a number in [0, 1] or a 1-D array of them")
     if eps.ndim > 1:
         raise ValueError(f"epsilon must be a scalar or a 1-D array, got shape {eps.shape}")
     if eps.size == 0:
