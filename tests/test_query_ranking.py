@@ -250,3 +250,23 @@ def test_policies_in_slices_are_the_policies_in_one_call():
         sliced = S.goal_policies_on_buckets(mdp, thetas, 1.0, (8, 10), mdp.static(), size)
         for a, b in zip(sliced, whole, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def test_fractional_features_and_max_steps_are_refused_not_truncated():
+    # features=[1.7] was read as [1], features=['mud'] raised int()'s error, max_steps=2.5 was
+    # read as 2
+    mdp, _ = rooms()
+    space = rj.RewardSpace([-1.0, 1.0], 3)
+    kw = dict(key=jax.random.key(0), num_samples=4)
+    cand = [((0, 0), (0, 3))]
+    prior = rj.Posterior.from_prior(
+        space, beta=0.5, step_cost=rj.default_step_cost(mdp, space, 0.5), prior=rj.priors.uniform()
+    )
+    for features in ([1.7], ["mud"], [True]):
+        with pytest.raises(ValueError, match=r"features must be indices in 0..2, got"):
+            suggest_demonstrations(mdp, prior, cand, features=features, **kw)
+    for steps in (2.5, 0, -3):
+        with pytest.raises(ValueError, match="max_steps must be a positive integer"):
+            suggest_demonstrations(mdp, prior, cand, max_steps=steps, **kw)
+    (q,) = suggest_demonstrations(mdp, prior, cand, features=np.array([1]), max_steps=9.0, **kw)
+    assert np.isfinite(q.score)

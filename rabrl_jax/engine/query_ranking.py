@@ -282,8 +282,8 @@ def _check_query_args(mdp, posterior, num_samples, max_steps, key, epsilon):
         raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
     H, W = mdp.shape
     T = 4 * (H + W) if max_steps is None else int(max_steps)
-    if T < 1:
-        raise ValueError(f"max_steps must be positive, got {max_steps!r}")
+    if (max_steps is not None and T != max_steps) or T < 1:
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
     try:
         key = jnp.asarray(key)
         jax.random.fold_in(key, 0)
@@ -329,10 +329,14 @@ def _scored_features(features, epsilon, h_now, D):
     if features is None:
         flagged = np.nonzero(h_now >= 1.0 - float(epsilon) - 1e-12)[0]
         return flagged if flagged.size else np.arange(D)
-    feats = np.atleast_1d(np.asarray(features, np.int64))
-    if feats.size == 0 or np.any((feats < 0) | (feats >= D)):
+    feats = np.atleast_1d(np.asarray(features))
+    if (
+        feats.size == 0
+        or not np.issubdtype(feats.dtype, np.integer)  # 1.7 was truncated, 'mud' int()'s error
+        or np.any((feats < 0) | (feats >= D))
+    ):
         raise ValueError(f"features must be indices in 0..{D - 1}, got {features!r}")
-    return feats
+    return feats.astype(np.int64)
 
 
 def _candidate_query(
