@@ -161,3 +161,11 @@ def test_floor_and_means_bound_the_flagged_weight():
     np.testing.assert_allclose(batched, [[[-2.3, -2.5]], [[-3.0, -3.0]]])
     with pytest.raises(ValueError, match="floor"):
         select_weights(m, W, 0.01, floor=np.inf)
+
+
+def test_risk_averse_weights_of_marginals_points_at_select_weights():
+    # was AttributeError: 'numpy.ndarray' object has no attribute 'marginals'
+    marg = np.array([[0.5, 0.5], [0.9, 0.1]])
+    with pytest.raises(TypeError, match=r"use select_weights\(marginals, values, epsilon\)"):
+        rj.risk_averse_weights(marg, 0.01)
+    np.testing.assert_allclose(select_weights(marg, [-1.0, 1.0], 0.01), [-1.0, -0.8])

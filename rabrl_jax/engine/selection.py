@@ -165,6 +165,12 @@ def risk_averse_weights(posterior, epsilon) -> np.ndarray:
     Returns:
       ``[D]``, ``[E, D]``, ``[B, D]`` or ``[B, E, D]``.
     """
+    if not all(hasattr(posterior, a) for a in ("marginals", "mean", "values")):
+        raise TypeError(
+            "posterior must be a rabrl_jax.Posterior or an MCMC result (marginals(), mean(), "
+            f"values), got {type(posterior).__name__}; for marginals [D, K] use "
+            "select_weights(marginals, values, epsilon)"
+        )
     floor_fn = getattr(posterior, "risk_floor", None)
     floor = floor_fn() if callable(floor_fn) else None
     return select_weights(
