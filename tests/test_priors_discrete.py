@@ -17,3 +17,22 @@ def test_a_prior_name_is_told_to_use_the_object(name):
 def test_objects_and_arrays_still_resolve():
     assert isinstance(priors.resolve(priors.uniform()), priors.Prior)
     assert isinstance(priors.resolve(np.zeros(4)), priors.Prior)
+
+
+def test_a_prior_function_not_called_is_told_to_call_it():
+    # prior=rabrl_jax.priors.uniform raised float()'s "not 'function'"
+    with pytest.raises(ValueError, match=r"made by calling its function.*priors\.uniform\(\)"):
+        priors.resolve(priors.uniform)
+
+
+def test_probabilities_given_as_a_log_prior_are_refused():
+    # [0.9, 0.1, 0, 0] read as logs is the prior [0.44, 0.20, 0.18, 0.18], silently
+    from rabrl_jax import RewardSpace
+
+    space = RewardSpace([0.0, 1.0], 2)
+    with pytest.raises(ValueError, match=r"looks like probabilities.*np\.log\(p\)"):
+        priors.resolve(np.array([0.9, 0.1, 0.0, 0.0])).log_prob(space)
+    p = np.array([0.4, 0.3, 0.2, 0.1])
+    np.testing.assert_allclose(np.exp(priors.resolve(np.log(p)).log_prob(space)), p)
+    flat = priors.resolve(np.full(4, 0.25)).log_prob(space)  # constant: uniform either way
+    np.testing.assert_allclose(np.exp(flat), 0.25)

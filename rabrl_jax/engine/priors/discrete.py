@@ -129,6 +129,13 @@ class LogProb(Prior):
             )
         if np.any(np.isnan(v)) or np.any(v == np.inf):
             raise ValueError("the log-prior contains NaN or +inf")
+        if v.size > 1 and np.all(v >= 0) and abs(v.sum() - 1.0) < 1e-6 and np.ptp(v) > 0:
+            # read as logs, probabilities p give exp(p): a prior of 0.9 against 0.1 becomes
+            # 2.46 : 1.11, silently
+            raise ValueError(
+                "the log-prior looks like probabilities (every entry >= 0, summing to 1): "
+                "pass their logarithms, np.log(p)"
+            )
         return _normalise(v, self.name)
 
 
@@ -161,6 +168,12 @@ def resolve(prior) -> Prior:
         return prior
     if prior is None:
         raise ValueError("a prior is required (e.g. rabrl_jax.engine.priors.modified_uniform())")
+    if callable(prior):
+        name = getattr(prior, "__name__", "the prior")
+        raise ValueError(
+            f"prior={name}: a prior is an object made by calling its function, e.g. "
+            f"rabrl_jax.priors.{name}()"
+        )
     if isinstance(prior, str):
         raise ValueError(
             f"prior={prior!r}: a prior is an object, not its name: use "
