@@ -18,6 +18,7 @@ import math
 import os
 
 import jax
+import numpy as np
 
 from rabrl_jax.engine.mdp import solver_for
 
@@ -84,6 +85,17 @@ class ExecutionSettings:
     processes: tuple[int, int] | None = None
     wait_timeout: float = 24 * 3600.0
     progress: object = False
+
+    def __post_init__(self):
+        p = self.progress
+        if not (
+            p is None or isinstance(p, bool | np.bool_) or callable(getattr(p, "update", None))
+        ):
+            # progress="yes" reached the solve and failed there: 'str' object has no
+            # attribute 'update'
+            raise ValueError(
+                f"progress must be True, False or a tqdm-like object with update(n), got {p!r}"
+            )
 
     @classmethod
     def make(
