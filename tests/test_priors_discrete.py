@@ -35,4 +35,10 @@ def test_probabilities_given_as_a_log_prior_are_refused():
     p = np.array([0.4, 0.3, 0.2, 0.1])
     np.testing.assert_allclose(np.exp(priors.resolve(np.log(p)).log_prob(space)), p)
     flat = priors.resolve(np.full(4, 0.25)).log_prob(space)  # constant: uniform either way
+    logs = np.array([1.0, 0.0, 0.0, 0.0])  # meant as logs: the message's shift passes them
+    with pytest.raises(ValueError, match="shifted by a constant"):
+        priors.resolve(logs).log_prob(space)
+    np.testing.assert_allclose(
+        priors.resolve(logs - 1.0).log_prob(space), logs - np.log(np.exp(logs).sum())
+    )
     np.testing.assert_allclose(np.exp(flat), 0.25)

@@ -134,7 +134,8 @@ class LogProb(Prior):
             # 2.46 : 1.11, silently
             raise ValueError(
                 "the log-prior looks like probabilities (every entry >= 0, summing to 1): "
-                "pass their logarithms, np.log(p)"
+                "pass their logarithms, np.log(p) (log-priors that happen to look so can be "
+                "shifted by a constant, which does not change the prior)"
             )
         return _normalise(v, self.name)
 
