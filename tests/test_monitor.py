@@ -158,3 +158,10 @@ def test_a_threshold_that_puts_no_pose_or_every_pose_on_a_feature_is_refused(pos
         monitor_plan(mdp, posterior, through, threshold=1.5)
     rep = monitor_plan(mdp, posterior, through, threshold=1.0)
     np.testing.assert_array_equal(rep.flagged, [4, 5, 6, 7])
+
+
+def test_feature_names_given_as_one_string_are_refused(posterior):
+    # feature_names="gam" named the features g, a and m in the summary
+    mdp, _ = village_like()
+    with pytest.raises(ValueError, match="a list of 3 names, got the string 'gam'"):
+        monitor_plan(mdp, posterior, [(8, 0), (8, 1)], feature_names="gam")

@@ -224,3 +224,15 @@ def test_village_top_question_is_about_mud(village_posterior):
     assert np.argmin(w) == mud and w[mud] < np.delete(w, mud).min()
     tie = post.answer("grass>=mud", True, names=names)
     assert tie.entropy()[mud] < h0 - 0.2
+
+
+def test_feature_names_given_as_one_string_are_refused():
+    # names="abc" was read as the three names a, b, c (names="grass" as five letters)
+    mdp = rj.GridMDP(np.eye(3)[np.array([[0, 1, 2], [2, 1, 0]])])
+    space = rj.RewardSpace([-1.0, 0.0, 1.0], 3)
+    post = rj.discrete_posterior(mdp, [rj.Demonstration([(0, 0), (0, 1), (0, 2)])], space, beta=0.5)
+    with pytest.raises(ValueError, match="a list of 3 names, got the string 'abc'"):
+        rj.suggest_questions(post, names="abc")
+    with pytest.raises(ValueError, match="a list of 3 names, got the string 'abc'"):
+        post.answer("a<b", True, names="abc")
+    assert rj.suggest_questions(post, names=["a", "b", "c"], questions=["a<b"])[0].short == "a<b"

@@ -67,6 +67,8 @@ def feature_names(num_features: int, names=None) -> tuple[str, ...]:
     D = int(num_features)
     if names is None:
         return tuple(f"w{i}" for i in range(D))
+    if isinstance(names, str):  # "abc" was read as the names a, b, c
+        raise ValueError(f"feature names must be a list of {D} names, got the string {names!r}")
     out = tuple(str(n) for n in names)
     if len(out) != D:
         raise ValueError(f"{len(out)} feature names given for {D} features")

@@ -209,6 +209,10 @@ def _check_report_args(mdp, epsilon, alpha, interval, feature_names):
     if not (0.0 < ci < 1.0):
         raise ValueError(f"interval must be in (0, 1), got {interval!r}")
     D = mdp.num_features
+    if isinstance(feature_names, str):  # "abc" was read as the names a, b, c
+        raise ValueError(
+            f"feature_names must be a list of {D} names, got the string {feature_names!r}"
+        )
     names = [f"feature {i}" for i in range(D)] if feature_names is None else list(feature_names)
     if len(names) != D:
         raise ValueError(f"feature_names must have {D} names, got {len(names)}")
