@@ -42,3 +42,12 @@ def test_probabilities_given_as_a_log_prior_are_refused():
         priors.resolve(logs - 1.0).log_prob(space), logs - np.log(np.exp(logs).sum())
     )
     np.testing.assert_allclose(np.exp(flat), 0.25)
+
+
+def test_the_modified_uniform_prior_of_one_feature_names_the_uniform_prior():
+    # was "the modified uniform prior gives probability 0 to every weight vector", no way out
+    from rabrl_jax import RewardSpace
+
+    with pytest.raises(ValueError, match=r"of one feature.*priors\.uniform\(\) for D = 1"):
+        priors.modified_uniform().log_prob(RewardSpace([-1.0, 0.0], 1))
+    assert np.isfinite(priors.modified_uniform().log_prob(RewardSpace([-1.0, 0.0], 2))).sum() == 2

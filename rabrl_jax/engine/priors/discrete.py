@@ -69,6 +69,12 @@ class ModifiedUniform(Prior):
     name = "modified uniform"
 
     def log_prob(self, space) -> np.ndarray:
+        if space.num_features == 1:
+            raise ValueError(
+                "the modified uniform prior gives probability 0 to every weight vector of one "
+                "feature (each has all its weights equal): use rabrl_jax.priors.uniform() "
+                "for D = 1 (--prior uniform on the command line)"
+            )
         logp = np.where(_all_equal(space.weights), -np.inf, 0.0)
         return _normalise(logp, self.name)
 
