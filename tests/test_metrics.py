@@ -69,3 +69,24 @@ def test_modified_hausdorff():
     assert modified_hausdorff(a, c, resolution=0.5) == pytest.approx(0.5 * (0 + 1 + 2) / 3)
     with pytest.raises(ValueError, match="expert"):
         modified_hausdorff(np.zeros((0, 2)), a)
+
+
+def test_risk_feature_threshold_and_resolutions_are_checked():
+    # risk(..., 2.7) was feature 2, True feature 1, 'mud' int()'s error, threshold=nan a risk
+    # of 0; a GridMDP as the features raised float()'s TypeError; modified_hausdorff with
+    # resolution -1 gave -1.0 m and NaN a NaN
+    import rabrl_jax as rj
+
+    feat = np.eye(3)[np.array([[0, 1, 2], [2, 1, 0]])]
+    path = [(0, 0), (0, 1), (0, 2)]
+    assert risk(path, rj.GridMDP(feat), 2) == risk(path, feat, np.int64(2)) == pytest.approx(1 / 3)
+    for bad in (2.7, True, "mud"):
+        with pytest.raises(ValueError, match="feature must be an integer index in 0..2"):
+            risk(path, feat, bad)
+    with pytest.raises(ValueError, match="threshold must be a finite number"):
+        risk(path, feat, 2, threshold=float("nan"))
+    for bad in (-1.0, float("nan"), float("inf"), 0.0):
+        with pytest.raises(ValueError, match="resolution must be a positive number of metres"):
+            modified_hausdorff([(0, 0)], [(1, 0)], resolution=bad)
+        with pytest.raises(ValueError, match="resolution must be a positive number of metres"):
+            path_length(path, resolution=bad)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import warnings
 
 import numpy as np
@@ -22,12 +23,20 @@ def _cells(cells, name: str = "path") -> np.ndarray:
     return p.astype(np.int64)
 
 
+def _resolution(resolution) -> float:
+    r = float(resolution)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"resolution must be a positive number of metres, got {resolution!r}")
+    return r
+
+
 def risk(cells, features, feature: int, *, threshold: float | None = None) -> float:
     """Risk (3.15): the fraction of a trajectory's states on the dangerous feature.
 
     Args:
       cells: ``[T, 2]`` path cells (row, col).
-      features: ``[H, W, D]`` features of the map the risk is judged on (the true map).
+      features: ``[H, W, D]`` features of the map the risk is judged on (the true map), or
+        a :class:`rabrl_jax.GridMDP` (its features).
       feature: index of the dangerous feature.
       threshold: ``None`` averages the feature value over the states (for one-hot features
         this is the fraction of states on it); a number counts the states whose feature value
@@ -40,11 +49,18 @@ def risk(cells, features, feature: int, *, threshold: float | None = None) -> fl
       ValueError: on bad shapes, a feature index out of range, or a cell off the map.
     """
     p = _cells(cells)
-    f = np.asarray(features, dtype=np.float64)
+    f = np.asarray(getattr(features, "features_np", features), dtype=np.float64)
     if f.ndim != 3:
         raise ValueError(f"features must have shape [H, W, D], got {f.shape}")
+    if isinstance(feature, bool | np.bool_) or not isinstance(feature, numbers.Integral):
+        # 2.7 was read as feature 2, True as 1, 'mud' raised int()'s error
+        raise ValueError(
+            f"feature must be an integer index in 0..{f.shape[-1] - 1}, got {feature!r}"
+        )
     if not (0 <= int(feature) < f.shape[-1]):
         raise ValueError(f"feature index {feature} out of range for D = {f.shape[-1]}")
+    if threshold is not None and not math.isfinite(float(threshold)):
+        raise ValueError(f"threshold must be a finite number or None, got {threshold!r}")
     H, W = f.shape[:2]
     if np.any((p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)):
         raise ValueError(f"path leaves the {H}x{W} map")
@@ -63,10 +79,9 @@ def path_length(cells, resolution: float = 1.0) -> float:
       resolution: metres per cell.
     """
     p = _cells(cells)
-    if not (float(resolution) > 0):
-        raise ValueError(f"resolution must be positive, got {resolution!r}")
+    res = _resolution(resolution)
     d = np.sqrt(np.sum(np.diff(p, axis=0).astype(np.float64) ** 2, axis=1))
-    return float(d.sum() * float(resolution))
+    return float(d.sum() * res)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,7 +156,8 @@ def modified_hausdorff(expert, autonomous, resolution: float = 1.0) -> float:
             raise ValueError(f"{name} trajectory must have shape [T, 2], got {s.shape}")
         if not np.all(np.isfinite(s)):
             raise ValueError(f"{name} trajectory contains NaN or inf")
+    res = _resolution(resolution)  # -1 gave a negative distance, NaN a NaN
     from scipy.spatial import cKDTree
 
     d, _ = cKDTree(b).query(a)
-    return float(np.mean(d) * float(resolution))
+    return float(np.mean(d) * res)
