@@ -269,3 +269,49 @@ def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
     assert signals > 5, "the command ended before it could be signalled"
     assert "interrupted" not in err and "Traceback" not in err, err
     assert out.strip(), "no output"
+
+
+def _terminate(proc) -> str:
+    """Send SIGTERM to ``proc`` and wait for it to end (killed after 60 s); its stderr."""
+    try:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return err
+
+
+def test_sigterm_ends_a_command_as_ctrl_c_does_with_status_143(tmp_path):
+    # SIGTERM (kill PID) killed rabrl by the signal: status -15, no word, and a sweep with
+    # --store did not say where its finished chunks were; now it unwinds as Ctrl-C does
+    argv = [*LONG_COMMANDS["sweep"], "--store", "st"]
+    done = False
+    for delay in (1.0, 0.3, 0.05, 0.0):
+        proc = _start(argv, tmp_path)
+        try:
+            first = proc.stderr.readline()  # rabrl's code runs, JAX is loaded
+            time.sleep(delay)
+        except BaseException:
+            proc.kill()
+            raise
+        if proc.poll() is not None:  # finished before the signal
+            proc.communicate()
+            continue
+        err = first + _terminate(proc)
+        assert proc.returncode == 143, f"after {delay} s: status {proc.returncode}\n{err}"
+        assert err.rstrip().endswith("rabrl: terminated"), err
+        assert "Traceback" not in err and "Fatal Python error" not in err, err
+        if "the finished chunks are in st" not in err:  # only when stopped while solving
+            assert "100%" in err, err
+        done = True
+        break
+    assert done, "the sweep ended before SIGTERM in every run"
+    # during `import jax`, before the command's first line: at once, 143 and one line
+    proc = _start(LONG_COMMANDS["fit"], tmp_path)
+    ready, _, _ = select.select([proc.stderr], [], [], 0.2)
+    err = _terminate(proc)
+    if not ready:
+        assert proc.returncode == 143, f"status {proc.returncode}\n{err}"
+        assert err.strip() == "rabrl: terminated", err

@@ -13,6 +13,10 @@ finalisation; and a watchdog thread ends it the same way when the command has no
 :data:`INTERRUPT_GRACE_S` seconds after the signal (a long XLA call in the main thread) or at a
 second Ctrl-C.
 
+SIGTERM (``kill PID``, a job scheduler's stop) is handled as Ctrl-C is, with ``rabrl: terminated``
+and status 143 (128 + SIGTERM): the command unwinds (a sweep with ``--store`` says where its
+finished chunks are) instead of dying by the signal with no word.
+
 A ``rabrl`` that starts with SIGINT ignored (``rabrl ... &`` in a shell script: a
 non-interactive shell starts its background jobs so) keeps ignoring it, as Python itself and
 Unix tools do: the Ctrl-C meant for the script's foreground job does not end it.
@@ -75,6 +79,12 @@ BROKEN_PIPE = 141
 """Exit status when the reader of the output went away (128 + SIGPIPE, as ``head`` leaves a
 pipe's writer), without a message."""
 
+TERMINATED = 143
+"""Exit status after SIGTERM (128 + SIGTERM), as shells report it."""
+
+_STOP = {"status": INTERRUPTED, "message": "rabrl: interrupted\n"}
+"""What :func:`_exit_interrupted` says and returns: Ctrl-C's, or SIGTERM's once one came."""
+
 INTERRUPT_GRACE_S = 5.0
 """Seconds the command has, after Ctrl-C, to unwind before the watchdog ends the process."""
 
@@ -85,14 +95,30 @@ def _exit_interrupted() -> None:
     """Print ``rabrl: interrupted``, flush, and end the process with status 130 at once
     (``os._exit``: no interpreter finalisation, which can crash with JAX threads running)."""
     with _interrupt_lock:  # one message, from whichever thread gets here first
-        for stream, text in ((sys.stdout, None), (sys.stderr, "rabrl: interrupted\n")):
+        for stream, text in ((sys.stdout, None), (sys.stderr, _STOP["message"])):
             try:
                 if text:
                     stream.write(text)
                 stream.flush()
             except (OSError, ValueError):  # a closed pipe: nothing more to say
                 pass
-        os._exit(INTERRUPTED)
+        os._exit(_STOP["status"])
+
+
+def _terminated(signum, frame) -> None:
+    """SIGTERM's handler once JAX is loaded: unwind as Ctrl-C does, then end with 143."""
+    _STOP.update(status=TERMINATED, message="rabrl: terminated\n")
+    raise KeyboardInterrupt
+
+
+def _terminated_now(signum, frame) -> None:
+    """SIGTERM's handler until JAX is loaded (as SIGINT's then: nothing is finished yet)."""
+    _STOP.update(status=TERMINATED, message="rabrl: terminated\n")
+    _exit_interrupted()
+
+
+def _is_stop(data: bytes) -> bool:
+    return signal.SIGINT in data or signal.SIGTERM in data
 
 
 def _watch_interrupts() -> None:
@@ -109,11 +135,11 @@ def _watch_interrupts() -> None:
         return
 
     def watch() -> None:
-        while signal.SIGINT not in os.read(read_end, 64):
+        while not _is_stop(os.read(read_end, 64)):
             pass
         while True:
             ready, _, _ = select.select([read_end], [], [], INTERRUPT_GRACE_S)
-            if not ready or signal.SIGINT in os.read(read_end, 64):
+            if not ready or _is_stop(os.read(read_end, 64)):
                 _exit_interrupted()
 
     threading.Thread(target=watch, name="rabrl-interrupt-watchdog", daemon=True).start()
@@ -142,11 +168,15 @@ def main(argv=None) -> int:
     # inside jaxlib's extension modules while they load aborts the process (SIGABRT, SIGSEGV)
     # instead of unwinding, and nothing is finished yet that could be lost
     signal.signal(signal.SIGINT, lambda signum, frame: _exit_interrupted())
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
+        signal.signal(signal.SIGTERM, _terminated_now)
     try:
         status = _run(sys.argv[1:], process=True)
         # finished: a Ctrl-C from here on is ignored, so that it cannot interrupt the flush
         # and exit below (where a KeyboardInterrupt would be a traceback and a death by signal)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if signal.getsignal(signal.SIGTERM) is _terminated:
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
     except KeyboardInterrupt:  # in the command, or while its modules are imported
         _exit_interrupted()
     _exit_now(status)
@@ -188,6 +218,8 @@ def _run(argv: list[str], process: bool = False) -> int:
     enable_compilation_cache()  # on by default for commands; RABRL_JAX_CACHE=off turns it off
     if process:  # JAX is loaded (compile_cache imports it): the command can unwind from here
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        if signal.getsignal(signal.SIGTERM) is _terminated_now:
+            signal.signal(signal.SIGTERM, _terminated)
 
     def one_line(message, category, filename, lineno, file=None, line=None):
         # a warning for the user is one line naming the command, not a source location
