@@ -90,3 +90,16 @@ def test_risk_feature_threshold_and_resolutions_are_checked():
             modified_hausdorff([(0, 0)], [(1, 0)], resolution=bad)
         with pytest.raises(ValueError, match="resolution must be a positive number of metres"):
             path_length(path, resolution=bad)
+
+
+def test_a_demonstration_is_a_path():
+    # a Demonstration (a demo, simulate_demonstration's draw) was "path must have shape
+    # [T, 2] with T >= 1, got ()"
+    import rabrl_jax as rj
+
+    cells = [(0, 0), (0, 1), (1, 2)]
+    demo = rj.Demonstration(cells)
+    feat = np.eye(3)[np.array([[0, 1, 2], [2, 1, 0]])]
+    assert path_length(demo, 0.5) == path_length(cells, 0.5)
+    assert risk(demo, feat, 2) == risk(cells, feat, 2)
+    assert modified_hausdorff(demo, demo) == 0.0

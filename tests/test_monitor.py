@@ -165,3 +165,10 @@ def test_feature_names_given_as_one_string_are_refused(posterior):
     mdp, _ = village_like()
     with pytest.raises(ValueError, match="a list of 3 names, got the string 'gam'"):
         monitor_plan(mdp, posterior, [(8, 0), (8, 1)], feature_names="gam")
+
+
+def test_a_demonstration_is_a_path(posterior):
+    mdp, _ = village_like()
+    cells = [(8, c) for c in range(6)]
+    rep = monitor_plan(mdp, posterior, rj.Demonstration(cells))
+    assert rep.cost_mean == monitor_plan(mdp, posterior, cells).cost_mean

@@ -111,3 +111,11 @@ def test_path_cost_of_a_repeated_cell_is_that_of_the_move_alone():
     assert once == pytest.approx((2 + 3) / 2 + math.sqrt(2) * (3 + 1) / 2)
     assert path_cost(cost, [(0, 0), (0, 0), (0, 1), (0, 1), (1, 2)]) == once
     assert path_cost(cost, [(1, 1), (1, 1)]) == 0.0
+
+
+def test_path_cost_of_a_demonstration():
+    import rabrl_jax as rj
+
+    cost = np.array([[2.0, 3.0, 5.0], [1.0, 1.0, 1.0]])
+    cells = [(0, 0), (0, 1), (1, 2)]
+    assert path_cost(cost, rj.Demonstration(cells)) == path_cost(cost, cells)

@@ -14,7 +14,7 @@ __all__ = ["risk", "path_length", "welch_test", "WelchResult", "modified_hausdor
 
 
 def _cells(cells, name: str = "path") -> np.ndarray:
-    p = np.asarray(cells)
+    p = np.asarray(getattr(cells, "cells", cells))  # a Demonstration: its cells
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
         raise ValueError(f"{name} must have shape [T, 2] with T >= 1, got {p.shape}")
     if not np.issubdtype(p.dtype, np.integer):
@@ -149,8 +149,8 @@ def modified_hausdorff(expert, autonomous, resolution: float = 1.0) -> float:
       autonomous: ``[T_B, 2]`` cells (or positions).
       resolution: metres per cell (1 for positions already in metres).
     """
-    a = np.asarray(expert, dtype=np.float64)
-    b = np.asarray(autonomous, dtype=np.float64)
+    a = np.asarray(getattr(expert, "cells", expert), dtype=np.float64)  # a Demonstration
+    b = np.asarray(getattr(autonomous, "cells", autonomous), dtype=np.float64)
     for name, s in (("expert", a), ("autonomous", b)):
         if s.ndim != 2 or s.shape[1] != 2 or s.shape[0] < 1:
             raise ValueError(f"{name} trajectory must have shape [T, 2], got {s.shape}")

@@ -106,9 +106,9 @@ def monitor_plan(
       mdp: the grid (features ``[H, W, D]``, passable, resolution, origin).
       posterior: a :class:`rabrl_jax.Posterior` (one beta) or an MCMC result (anything with
         ``entropy() [D]`` and ``support()``, :class:`rabrl_jax.Support`).
-      path: ``[T, 2]`` cells ``(row, col)``, or with ``units="metres"`` poses ``[T, 2+]``
-        ``(x, y[, yaw])`` converted with the map's resolution and origin (repeats dropped,
-        gaps filled along a straight line, §1).
+      path: ``[T, 2]`` cells ``(row, col)`` (or a :class:`rabrl_jax.Demonstration`), or with
+        ``units="metres"`` poses ``[T, 2+]`` ``(x, y[, yaw])`` converted with the map's
+        resolution and origin (repeats dropped, gaps filled along a straight line, §1).
       epsilon: the entropy rule's acceptable risk (§5): feature ``i`` is uncertain when
         ``H(w_i) >= 1 - epsilon`` (:func:`rabrl_jax.engine.selection.is_uncertain`); default
         :data:`rabrl_jax.engine.selection.DEFAULT_EPSILON` (0.01).
@@ -252,7 +252,7 @@ def _path_cells(mdp, path, units):
             connectivity=mdp.connectivity,
         ).cells
     if units == "cells":
-        return np.asarray(path)
+        return np.asarray(getattr(path, "cells", path))  # a Demonstration: its cells
     raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
 
 

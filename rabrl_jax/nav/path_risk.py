@@ -316,7 +316,7 @@ def check_path(mdp, path) -> np.ndarray:
     Raises:
       ValueError: naming the first bad cell or step.
     """
-    p = np.asarray(path)
+    p = np.asarray(getattr(path, "cells", path))  # a Demonstration: its cells
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
         raise ValueError(f"path must have shape [T, 2], got {p.shape}")
     p = integral_cells(p, "path cells")

@@ -82,7 +82,7 @@ def path_cost(costmap, cells) -> float:
         that is not to a neighbour.
     """
     cost = _as_cost(costmap)
-    p = integral_cells(cells, "path cells").reshape(-1, 2)
+    p = integral_cells(getattr(cells, "cells", cells), "path cells").reshape(-1, 2)
     H, W = cost.shape
     off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
     if off.any():
