@@ -198,3 +198,27 @@ def test_chunks_another_sweep_saves_meanwhile_are_not_solved(
     assert res.stats.computed_chunks == 1
     assert res.stats.loaded_rows == res.stats.estimate.num_rows - CHUNK
     _same(res, reference)
+
+
+def test_a_store_made_while_its_folder_is_checked_is_a_store(tmp_path, monkeypatch):
+    """Three sweeps opening one new store at once: the manifest and a claim may appear between
+    a sweep's test for the manifest and its listing of the folder; that folder is a store."""
+    from rabrl_jax.engine.sweep import store as store_mod
+
+    folder = tmp_path / "new"
+    folder.mkdir()
+    real_exists = os.path.exists
+
+    def made_meanwhile(path):  # the manifest is missing when tested, then written at once
+        if os.fspath(path).endswith(store_mod.MANIFEST) and not real_exists(path):
+            (folder / "claim-3fd3333333333333-000000000-5421d951f6dc23e0").write_text("h 1 x")
+            (folder / store_mod.MANIFEST).write_text("{}")
+            return False
+        return real_exists(path)
+
+    monkeypatch.setattr(store_mod.os.path, "exists", made_meanwhile)
+    store_mod.check_folder(folder)  # no "not empty and has no manifest.json"
+    monkeypatch.setattr(store_mod.os.path, "exists", real_exists)
+    (folder / store_mod.MANIFEST).unlink()
+    with pytest.raises(ValueError, match="not empty and has no manifest.json"):
+        store_mod.check_folder(folder)  # a claim without a store: not a store

@@ -128,7 +128,10 @@ def check_folder(path) -> None:
         raise ValueError(f"sweep store {path!r} is a file, not a directory")
     if not os.path.isdir(path) or os.path.exists(os.path.join(path, MANIFEST)):
         return
-    stray = sorted(n for n in os.listdir(path) if not n.endswith(".tmp") and n != MANIFEST)
+    names = os.listdir(path)
+    if MANIFEST in names:  # another sweep made the store since the test above
+        return
+    stray = sorted(n for n in names if not n.endswith(".tmp"))
     if stray:
         raise ValueError(
             f"sweep store {path!r} is not empty and has no {MANIFEST} "
