@@ -71,5 +71,5 @@ def test_costmaps_cells_must_be_flat_indices_of_the_map():
     for bad in ([-1], [12], [0, 40]):
         with pytest.raises(ValueError, match=r"flat indices row \* W \+ col in 0..11"):
             rj.costmaps(mdp, w, cells=bad)
-    with pytest.raises(ValueError, match="must be integer"):
+    with pytest.raises(ValueError, match=r"must be integer flat indices row \* W \+ col, got"):
         rj.costmaps(mdp, w, cells=[1.5])

@@ -171,7 +171,12 @@ def _flat_cells(cells, size: int) -> np.ndarray:
     """``cells`` of :func:`costmaps` as int64 flat indices, checked: integral (a ``1.5`` was
     truncated) and in ``0 .. size - 1`` (a ``-1`` read the last cell, a ``size`` raised an
     IndexError)."""
-    ids = integral_cells(np.ravel(cells), "cells (flat indices row * W + col)")
+    try:
+        ids = integral_cells(np.ravel(cells), "cells")
+    except ValueError:
+        raise ValueError(
+            f"cells must be integer flat indices row * W + col, got {cells!r}"
+        ) from None
     bad = (ids < 0) | (ids >= size)
     if bad.any():
         raise ValueError(
