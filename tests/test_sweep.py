@@ -438,3 +438,23 @@ def test_store_hash_is_stable(problem):
     assert digest(json.dumps(dict(sorted(key.items())), sort_keys=True)) == (
         "d328793099a544df5a70ec4ee09eb2728bf7ff154ef9b046ee3f9b9ba590d77d"
     )
+
+
+def test_an_evaluate_that_is_no_evaluator_is_refused(problem):
+    # a plain function (no names) was called after the whole solve: AttributeError 'function'
+    # object has no attribute 'names'; a scalar pair was broadcast over every test, silently
+    with pytest.raises(ValueError, match=r"evaluate must be callable .* and have names"):
+        _run(problem, evaluate=lambda w: (0.5, 10.0))
+    mdp = problem[0]
+    tests = [_Test("a", (0, 0), (5, 6)), _Test("b", (5, 0), (0, 6))]
+
+    class Scalars:
+        names = ("a", "b")
+
+        def __call__(self, w):
+            return 0.5, 10.0
+
+    with pytest.raises(ValueError, match=r"return \(risk \[T\], path length \[T\]\) with T = 2"):
+        _run(problem, evaluate=Scalars(), betas=[0.3], epsilons=[0.0])
+    res = _run(problem, evaluate=PathEvaluator(mdp, tests, 2), betas=[0.3], epsilons=[0.0])
+    assert res.risk.shape == (1, 1, 2)

@@ -346,6 +346,33 @@ def wait_for_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar, timeout
         time.sleep(0.2)
 
 
+def check_evaluate(evaluate) -> None:
+    """Refuse, before any solve, an ``evaluate`` that is not an :class:`Evaluator` (a plain
+    function has no ``names``: the sweep solved everything, then failed with an
+    AttributeError)."""
+    if evaluate is None:
+        return
+    names = getattr(evaluate, "names", None)
+    if not callable(evaluate) or names is None or isinstance(names, str):
+        raise ValueError(
+            "evaluate must be callable with weights [D] -> (risk [T], path length [T]) and have "
+            "names (T test names), e.g. rabrl_jax.PathEvaluator(mdp, scenario.tests, "
+            f"dangerous); got {type(evaluate).__name__}"
+        )
+
+
+def _check_evaluated(got, T: int) -> None:
+    """``evaluate``'s answer is ``(risk [T], length [T])`` (a scalar pair was broadcast over
+    every test, silently)."""
+    pair = isinstance(got, tuple | list) and len(got) == 2
+    if not pair or any(np.shape(x) != (T,) for x in got):
+        shapes = [np.shape(x) for x in got] if isinstance(got, tuple | list) else type(got).__name__
+        raise ValueError(
+            f"evaluate must return (risk [T], path length [T]) with T = {T} (its names), got "
+            f"{shapes}"
+        )
+
+
 def evaluate_cells(weights: np.ndarray, evaluate: Evaluator):
     """Risk and path length ``[B, E, T]`` of the planned paths for every cell's weights
     ``[B, E, D]``; each distinct weight vector is planned once."""
@@ -359,7 +386,9 @@ def evaluate_cells(weights: np.ndarray, evaluate: Evaluator):
             w = weights[b, e]
             key = w.tobytes()
             if key not in cache:
-                cache[key] = evaluate(w)
+                got = evaluate(w)
+                _check_evaluated(got, T)
+                cache[key] = got
             risk[b, e], length[b, e] = cache[key]
     return risk, length
 
@@ -452,6 +481,7 @@ def sweep(
     t_start = time.perf_counter()
     cfg = ExecutionSettings.make(settings, what="sweep", **overrides)
     eps, _ = check_epsilon(epsilons)
+    check_evaluate(evaluate)
     if check_processes(cfg.processes)[1] > 1 and store is None:
         raise ValueError("a sweep shared by several processes needs a store on a shared disk")
     p = exact.prepare(
