@@ -442,3 +442,16 @@ def test_sixteen_bit_images_read_by_their_shade(tmp_path):
     cm = load_costmap(tmp_path / "r16.yaml")
     assert cm.cost[0, :2].tolist() == [1.0, 2.0] and np.isinf(cm.cost[0, 2])
     assert cm.unknown.tolist() == [[False, False, False, True]]
+
+
+def test_save_refuses_a_passable_mask_that_is_not_boolean(tmp_path):
+    # passable=np.full(shape, 0.5) (a probability map in the mask's place) was read as all
+    # passable, silently; GridMDP refuses the same mask
+    cost = np.ones((2, 3))
+    for bad in (np.full((2, 3), 0.5), np.full((2, 3), 2)):
+        with pytest.raises(ValueError, match=r"passable must be boolean \(or 0/1\)"):
+            save_costmap(tmp_path / "c", cost, bad)
+    assert not (tmp_path / "c.yaml").exists()
+    mask = np.array([[1, 0, 1], [1, 1, 1]])
+    read = load_costmap(save_costmap(tmp_path / "ok", cost, mask))
+    np.testing.assert_array_equal(read.passable, mask.astype(bool))

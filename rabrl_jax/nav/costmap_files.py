@@ -163,7 +163,10 @@ def save_costmap(
     c = np.asarray(cost, dtype=np.float64)
     if c.ndim != 2:
         raise ValueError(f"cost must have shape [H, W], got {list(c.shape)}")
-    pas = np.ones(c.shape, bool) if passable is None else np.asarray(passable, bool)
+    pas = np.ones(c.shape, bool) if passable is None else np.asarray(passable)
+    if pas.dtype != np.bool_ and not np.all(np.isin(pas, (0, 1))):  # 0.5 was read as passable
+        raise ValueError(f"passable must be boolean (or 0/1), got values {np.unique(pas)[:5]}")
+    pas = pas.astype(bool)
     if pas.shape != c.shape:
         raise ValueError(
             f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"
