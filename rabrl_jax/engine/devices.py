@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 
 import jax
 import numpy as np
@@ -24,7 +25,8 @@ def use_host_devices(n: int | None = None) -> int:
     """Ask JAX for ``n`` CPU devices (default: the number of cores), before backend start.
 
     Returns the number requested. Has no effect (and does not fail) when the backend has
-    already started; then the devices JAX already has are used.
+    already started; then the devices JAX already has are used, with a ``RuntimeWarning``
+    saying so (it was silent: the caller went on believing it had ``n`` devices).
     """
     n = int(n or os.cpu_count() or 1)
     if n < 1:
@@ -32,7 +34,14 @@ def use_host_devices(n: int | None = None) -> int:
     try:
         jax.config.update("jax_num_cpu_devices", n)
     except Exception:  # noqa: BLE001 - backend already initialised: keep what is there
-        pass
+        have = len(jax.local_devices())
+        if have != n:
+            warnings.warn(
+                f"use_host_devices({n}): the JAX backend has already started, with {have} "
+                "device(s), and keeps them: call it before the first JAX computation",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     return n
 
 

@@ -22,6 +22,7 @@ import csv
 import os
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 
@@ -97,7 +98,9 @@ def _host_devices(n: int | None) -> None:
         raise ValueError(f"--host-devices must be >= 1, got {n}")
     from rabrl_jax.engine.devices import use_host_devices
 
-    use_host_devices(n)  # a no-op once the backend has started
+    with warnings.catch_warnings():  # its warning is said below, in the command's terms
+        warnings.simplefilter("ignore", RuntimeWarning)
+        use_host_devices(n)  # a no-op once the backend has started
     import jax
 
     got = len(jax.devices("cpu"))
