@@ -153,16 +153,21 @@ def interrupt_at_random_moments(name: str, runs: int, span: float, tmp_path) -> 
 
 
 def test_query_interrupted_at_random_moments(tmp_path):
-    interrupt_at_random_moments("query", 2, 4.0, tmp_path)
+    """One random moment in the default run (each run starts a process that imports JAX:
+    2-3 s); every long command, query included, three times with ``-m slow`` (below)."""
+    interrupt_at_random_moments("query", 1, 4.0, tmp_path)
 
 
-def test_interrupt_after_the_last_result_line_is_not_a_signal_death(tmp_path):
+@pytest.mark.parametrize("runs", [1, pytest.param(3, marks=pytest.mark.slow)])
+def test_interrupt_after_the_last_result_line_is_not_a_signal_death(runs, tmp_path):
+    """Once in the default run (a process that imports JAX: about 2 s), three times (a race:
+    more chances to hit the window) with ``-m slow``."""
     # Once the results are printed, the process used to finalise the interpreter, which first
     # restores SIGINT's default action: a Ctrl-C in that window killed it by the signal
     # (status -2, no message). Now it ends with os._exit after flushing: 0, or 130 if the
     # signal wins the race.
     statuses = []
-    for _ in range(2):  # the smallest example map: the window after the last line is the same
+    for _ in range(runs):  # the smallest example map: the window after the last line is the same
         proc = _start(["example", "--size", "12"], tmp_path)
         try:
             for line in proc.stdout:

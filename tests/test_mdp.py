@@ -54,13 +54,13 @@ def test_values_and_likelihood_match_reference(dtype, rtol, connectivity, seed):
     np.testing.assert_allclose(ll, ll_ref, rtol=rtol, atol=rtol)
 
 
-@pytest.mark.parametrize(
-    "dtype,rtol",
-    [pytest.param(jnp.float32, 1e-4, marks=SLOW), (jnp.float64, 1e-9)],
-)
+@SLOW  # slip and discount each against the reference in the default run: the case below
+@pytest.mark.parametrize("dtype,rtol", DTYPES)
 @pytest.mark.parametrize("kw", [dict(slip=0.2), dict(gamma=0.9)], ids=str)
 def test_slip_or_discount_matches_reference(dtype, rtol, kw):
-    """float32 of the log-space solver: the slip-and-discount case below."""
+    """Slip alone and discount alone; the default run checks them together (slip 0.1,
+    discount 0.95, each dtype: :func:`test_slip_and_discount_match_reference`), each alone
+    programs of their own (1.2-1.9 CPU-s each)."""
     _check_slip_and_discount(dtype, rtol, kw)
 
 

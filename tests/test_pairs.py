@@ -34,8 +34,20 @@ def _problem(goals: int):
     return rj.GridMDP(phi, pas, dtype=jnp.float64), demos
 
 
-@pytest.mark.parametrize("goals", [1, 3])
-@pytest.mark.parametrize("width", [1, 4, 7])
+SLOW = pytest.mark.slow
+
+WIDTHS = [
+    (1, 7),  # one goal in lanes wider than it: 9 pairs in 2 lanes, 5 padding pairs
+    (3, 4),  # several goals in lanes that do not divide the pairs: 27 in 7 lanes
+    pytest.param(1, 1, marks=SLOW),  # each width and goal count compiles a program of its
+    pytest.param(1, 4, marks=SLOW),  # own (1.4 CPU-s each): the two cases above, one of
+    pytest.param(3, 1, marks=SLOW),  # each goal count and each kind of lane (padded,
+    pytest.param(3, 7, marks=SLOW),  # undivided), run by default; the rest with -m slow
+]
+"""(goals, width) cases of :func:`test_pairs_equal_one_vmap_to_the_last_bit`."""
+
+
+@pytest.mark.parametrize(("goals", "width"), WIDTHS)
 def test_pairs_equal_one_vmap_to_the_last_bit(goals, width):
     """Every field against :func:`batch_log_likelihood` (every (vector, goal) in one vmap, on
     the goal bucket's slots) for the solved vectors; slots past the goal count are not solved
