@@ -34,26 +34,35 @@ def _solve_jit(dyn, theta, goal, st, init):
     return M.soft_value_iteration(r, gm, dyn, st, init)
 
 
-def test_warm_start_reaches_the_cold_fixed_point_in_fewer_sweeps():
+@pytest.mark.parametrize(
+    ("method", "slip"),
+    [
+        ("jacobi", 0.0),
+        ("line", 0.0),
+        # the log-space solver in the default run: "auto" with slip runs it (solver.entry_for)
+        pytest.param("log", 0.0, marks=pytest.mark.slow),
+        ("auto", 0.2),
+    ],
+)
+def test_warm_start_reaches_the_cold_fixed_point_in_fewer_sweeps(method, slip):
     phi, pas, cells = _problem()
     goal = tuple(cells[-1])
-    for method, slip in (("jacobi", 0.0), ("line", 0.0), ("log", 0.0), ("auto", 0.2)):
-        mdp = rj.GridMDP(phi, pas, slip=slip, dtype=jnp.float64)
-        st = mdp.static(rj.SolverOptions(method=method))
-        theta0, theta1 = np.array([-0.5, 0.2, 0.0]), np.array([-0.5, 0.2, 0.001])
-        prev = _solve(mdp, theta0, goal, st)
-        cold = _solve(mdp, theta1, goal, st)
-        warm = _solve(mdp, theta1, goal, st, prev.values)
-        assert bool(cold.converged) and bool(warm.converged)
-        fin = np.asarray(cold.values) > M.REACH
-        np.testing.assert_array_equal(fin, np.asarray(warm.values) > M.REACH)
-        np.testing.assert_allclose(
-            np.asarray(warm.values)[fin], np.asarray(cold.values)[fin], rtol=1e-10
-        )
-        assert int(warm.num_iters) < int(cold.num_iters), (method, slip)
-        # a warm start from the exact fixed point converges at once
-        again = _solve(mdp, theta1, goal, st, cold.values)
-        assert int(again.num_iters) <= max(M.SCALED_BLOCK, M.LOG_BLOCK) * 2
+    mdp = rj.GridMDP(phi, pas, slip=slip, dtype=jnp.float64)
+    st = mdp.static(rj.SolverOptions(method=method))
+    theta0, theta1 = np.array([-0.5, 0.2, 0.0]), np.array([-0.5, 0.2, 0.001])
+    prev = _solve(mdp, theta0, goal, st)
+    cold = _solve(mdp, theta1, goal, st)
+    warm = _solve(mdp, theta1, goal, st, prev.values)
+    assert bool(cold.converged) and bool(warm.converged)
+    fin = np.asarray(cold.values) > M.REACH
+    np.testing.assert_array_equal(fin, np.asarray(warm.values) > M.REACH)
+    np.testing.assert_allclose(
+        np.asarray(warm.values)[fin], np.asarray(cold.values)[fin], rtol=1e-10
+    )
+    assert int(warm.num_iters) < int(cold.num_iters), (method, slip)
+    # a warm start from the exact fixed point converges at once
+    again = _solve(mdp, theta1, goal, st, cold.values)
+    assert int(again.num_iters) <= max(M.SCALED_BLOCK, M.LOG_BLOCK) * 2
 
 
 def test_warm_likelihood_and_gradient_equal_cold():
