@@ -455,3 +455,22 @@ def test_save_refuses_a_passable_mask_that_is_not_boolean(tmp_path):
     mask = np.array([[1, 0, 1], [1, 1, 1]])
     read = load_costmap(save_costmap(tmp_path / "ok", cost, mask))
     np.testing.assert_array_equal(read.passable, mask.astype(bool))
+
+
+def test_an_error_while_writing_leaves_the_previous_costmap_as_it_was(tmp_path, monkeypatch):
+    # the image was written in place, then the YAML: an error (or Ctrl-C) between them left
+    # the new image beside the old YAML, and one during the image a truncated file
+    import rabrl_jax.nav.costmap_files as cf
+
+    old = save_costmap(tmp_path / "c", np.ones((2, 3)))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cf.yaml, "safe_dump", broken)
+    with pytest.raises(KeyboardInterrupt):
+        save_costmap(tmp_path / "c", np.full((2, 3), 3.0), np.array([[1, 0, 1], [1, 1, 1]]))
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # no .tmp left
+    monkeypatch.undo()
+    assert load_costmap(old).passable.all()

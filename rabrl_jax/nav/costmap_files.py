@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import warnings
 from pathlib import Path
 
@@ -198,7 +199,6 @@ def save_costmap(
     stem.parent.mkdir(parents=True, exist_ok=True)
     img, lo, hi, unknown_cost = _encode(c, pas, unk, vr)
     image_path = stem.with_name(stem.name + "." + fmt)
-    Image.fromarray(img[::-1].copy(), mode="L").save(image_path)
     meta = {
         "image": image_path.name,
         "mode": "raw",
@@ -213,8 +213,27 @@ def save_costmap(
         "unknown_cost": unknown_cost,
     }
     yaml_path = stem.with_name(stem.name + ".yaml")
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    _write_pair(image_path, Image.fromarray(img[::-1].copy(), mode="L"), yaml_path, meta)
     return yaml_path
+
+
+def _write_pair(image_path: Path, image, yaml_path: Path, meta: dict) -> None:
+    """Write the image and its YAML under temporary names, then rename both over the final
+    names (image first): an error or Ctrl-C while writing leaves the previous pair as it was
+    and no half-written file (it left a truncated image, or a new image beside an old YAML)."""
+    suffix = f".{os.getpid()}.tmp"
+    tmps = (
+        image_path.with_name(image_path.name + suffix),
+        yaml_path.with_name(yaml_path.name + suffix),
+    )
+    try:
+        image.save(tmps[0], format="PNG" if image_path.suffix == ".png" else "PPM")
+        tmps[1].write_text(yaml.safe_dump(meta, sort_keys=False))
+        os.replace(tmps[0], image_path)
+        os.replace(tmps[1], yaml_path)
+    finally:
+        for t in tmps:
+            t.unlink(missing_ok=True)
 
 
 def _save_origin(origin) -> tuple[float, float]:
