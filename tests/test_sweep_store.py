@@ -177,6 +177,22 @@ def test_forward_token_of_a_live_sweep_reverses_and_a_dead_ones_is_taken(
     assert _solve_order(problem, store, monkeypatch) == plain
     assert not (store / "forward.token").exists()
 
+    # the sweep that held it is killed while this one runs in reverse: its token is removed
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    emptied(live.pid)
+    real = exact.solve_batch
+
+    def killing(*a, **kw):
+        if live.poll() is None:
+            live.kill()
+            live.wait()
+        return real(*a, **kw)
+
+    monkeypatch.setattr(exact, "solve_batch", killing)
+    _run(problem, store=store)
+    monkeypatch.setattr(exact, "solve_batch", real)
+    assert not (store / "forward.token").exists()
+
 
 def test_chunks_another_sweep_saves_meanwhile_are_not_solved(
     problem, reference, tmp_path, monkeypatch

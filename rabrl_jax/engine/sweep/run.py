@@ -229,8 +229,7 @@ def solve_rows(p: Problem, rows: Rows, store: ChunkStore | None, bar) -> Work:
     try:
         return _solve_chunks(p, rows, store, bar, todo if forward else todo[::-1], refresh=True)
     finally:
-        if forward:
-            store.release_forward()
+        store.release_forward()  # or the token of a sweep of this host that is gone
 
 
 def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, *, refresh: bool) -> Work:

@@ -262,8 +262,16 @@ class ChunkStore:
         return _take(os.path.join(self.path, FORWARD_TOKEN), self.owner)
 
     def release_forward(self) -> None:
-        """Remove :data:`FORWARD_TOKEN` if this process holds it."""
-        _release(os.path.join(self.path, FORWARD_TOKEN), self.owner)
+        """Remove :data:`FORWARD_TOKEN` if this sweep holds it, or a process of this host
+        that is gone does (a sweep killed while it held it: no debris is left)."""
+        path = os.path.join(self.path, FORWARD_TOKEN)
+        if _holder(path) != self.owner and os.path.exists(path) and _gone(path):
+            try:
+                os.remove(path)
+            except FileNotFoundError:
+                pass
+            return
+        _release(path, self.owner)
 
     def claim(self, name: str, stale_after: float = STALE_SECONDS) -> bool:
         """Claim the chunk ``name`` (:meth:`chunk_name`) before solving it: ``True`` when this
