@@ -102,3 +102,21 @@ def test_from_poses_warns_about_a_long_gap_it_fills(connectivity):
     with pytest.warns(RuntimeWarning, match=msg + r" \(~5\.5 m\), from pose 7 at .* to pose 8"):
         loud = rj.Demonstration.from_poses(jump, **kw)
     assert loud == quiet and len(loud) == 8 + GAP_WARN_MOVES + 1
+
+
+def test_one_demonstrations_cells_given_alone_are_that_demonstration():
+    """``[(2, 0), (2, 1), ...]`` not wrapped in a list is one demonstration (as a ``[T, 2]``
+    array is), not a list of demonstrations of shape (2,); lists of demonstrations stay so."""
+    from rabrl_jax.engine.mdp import as_demo_list
+
+    cells = [(2, 0), (2, 1), (2, 2)]
+    for given in (cells, tuple(cells), [list(c) for c in cells], [np.array(c) for c in cells]):
+        (d,) = as_demo_list(given)
+        np.testing.assert_array_equal(d.cells, np.array(cells))
+    two = as_demo_list([[(0, 0), (0, 1)], [(1, 0), (1, 1)]])  # two demonstrations of 2 cells
+    assert [len(d) for d in two] == [2, 2]
+    assert len(as_demo_list([rj.Demonstration(cells), cells])) == 2
+    with pytest.raises(ValueError, match="no demonstrations given"):
+        as_demo_list([])
+    with pytest.raises(ValueError, match=r"shape \[T, 2\]"):
+        as_demo_list([(2, 0, 1), (2, 1, 1)])

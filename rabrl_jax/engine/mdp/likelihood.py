@@ -42,15 +42,31 @@ class DemoArrays(NamedTuple):
 
 
 def as_demo_list(demos) -> list[Demonstration]:
-    """Accept one :class:`Demonstration`, a sequence of them, or ``[T, 2]`` cell arrays."""
+    """Accept one :class:`Demonstration`, a sequence of them, or ``[T, 2]`` cell arrays; one
+    demonstration's cells given alone (a ``[T, 2]`` array or a list of ``(row, col)`` pairs:
+    no demonstration is a pair of numbers) are that one demonstration."""
     if isinstance(demos, Demonstration):
         return [demos]
     if isinstance(demos, np.ndarray) and demos.ndim == 2:
+        return [Demonstration(demos)]
+    if _cell_pairs(demos):
         return [Demonstration(demos)]
     out = [d if isinstance(d, Demonstration) else Demonstration(d) for d in demos]
     if not out:
         raise ValueError("no demonstrations given")
     return out
+
+
+def _cell_pairs(demos) -> bool:
+    """Whether ``demos`` is a non-empty list or tuple of ``(row, col)`` number pairs."""
+    if not isinstance(demos, list | tuple) or not demos:
+        return False
+    return all(
+        isinstance(c, list | tuple | np.ndarray)
+        and len(c) == 2
+        and all(isinstance(v, int | float | np.integer | np.floating) for v in c)
+        for c in demos
+    )
 
 
 def demo_arrays(mdp: GridMDP, demos, *, on_device: bool = True) -> DemoArrays:
