@@ -37,12 +37,12 @@ def _problem(goals: int):
 SLOW = pytest.mark.slow
 
 WIDTHS = [
-    (1, 7),  # one goal in lanes wider than it: 9 pairs in 2 lanes, 5 padding pairs
-    (3, 4),  # several goals in lanes that do not divide the pairs: 27 in 7 lanes
-    pytest.param(1, 1, marks=SLOW),  # each width and goal count compiles a program of its
-    pytest.param(1, 4, marks=SLOW),  # own (1.4 CPU-s each): the two cases above, one of
-    pytest.param(3, 1, marks=SLOW),  # each goal count and each kind of lane (padded,
-    pytest.param(3, 7, marks=SLOW),  # undivided), run by default; the rest with -m slow
+    (1, 7),  # one goal in lanes wider than its pairs: 9 pairs in 2 lanes, 5 padding pairs
+    (3, 4),  # several goals in lanes that do not divide the pairs: 27 in 7 lanes, 1 padding
+    pytest.param(1, 1, marks=SLOW),  # each width compiles a program of its own (1.3-1.7
+    pytest.param(1, 4, marks=SLOW),  # CPU-s), another goal count on it 0.6-0.8 CPU-s: the
+    pytest.param(3, 1, marks=SLOW),  # default run checks two widths and both goal counts,
+    pytest.param(3, 7, marks=SLOW),  # the rest (width 1: one pair a lane) with -m slow
 ]
 """(goals, width) cases of :func:`test_pairs_equal_one_vmap_to_the_last_bit`."""
 

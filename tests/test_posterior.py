@@ -203,7 +203,10 @@ def test_chunking_and_devices_do_not_change_the_result():
     np.testing.assert_allclose(chunked.log_prob, whole.log_prob, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("sub_batch", [0, 1, 3])
+@pytest.mark.parametrize(  # each sub-batch size compiles a program of its own (0.8 CPU-s)
+    "sub_batch",
+    [0, pytest.param(1, marks=pytest.mark.slow), 3],  # 1, 3: the same lax.map path
+)
 def test_sub_batches_do_not_change_the_likelihoods(sub_batch):
     """A chunk solved in sub-batches (lax.map of vmaps) gives the likelihoods of the
     single vmap (0) and of the float64 reference, and converges everywhere."""
