@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from rabrl_jax import cli
+
 INTERRUPTED_STATUS = 130
 ROOT = Path(__file__).resolve().parents[1]
 YARD = str(ROOT / "examples" / "yard")
@@ -240,8 +242,9 @@ def test_interrupt_while_the_command_imports_jax(tmp_path):
     # The signal goes before the command's first line (its first progress note comes after
     # `import jax`): with a warm compilation cache the whole fit can end within a second, so a
     # fixed delay may miss the import; a shorter one is tried when the line came first.
-    for delay in (0.6, 0.35, 0.2):
+    for delay in (0.3, 0.1, 0.0):  # after rabrl's handlers are set (SIGTERM's is the second)
         proc = _start(LONG_COMMANDS["fit"], tmp_path)
+        _wait_until_caught(proc, signal.SIGTERM)
         first, _, _ = select.select([proc.stderr], [], [], delay)
         if first:  # the import was over before the signal: not the moment under test
             proc.kill()
@@ -250,7 +253,7 @@ def test_interrupt_while_the_command_imports_jax(tmp_path):
         err = _sigint(proc)
         _assert_interrupted(proc.returncode, err, f"fit {delay} s after the start")
         return
-    pytest.fail("fit printed its first line within 0.2 s of its start, before any signal")
+    pytest.fail("fit printed its first line as soon as its handlers were set, before any signal")
 
 
 def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
@@ -274,6 +277,23 @@ def test_a_command_started_with_sigint_ignored_keeps_ignoring_it(tmp_path):
     assert signals > 5, "the command ended before it could be signalled"
     assert "interrupted" not in err and "Traceback" not in err, err
     assert out.strip(), "no output"
+
+
+def _wait_until_caught(proc, sig, timeout: float = 30.0) -> None:
+    """Wait until ``proc`` has a handler for ``sig`` (Linux: its ``SigCgt`` mask in
+    ``/proc``), so that a signal sent then meets the command's handler, not the default
+    action of a process still starting (under load that takes more than a fixed 0.2 s);
+    elsewhere wait 0.5 s."""
+    status = Path(f"/proc/{proc.pid}/status")
+    if not status.exists():
+        time.sleep(0.5)
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        for line in status.read_text().splitlines():
+            if line.startswith("SigCgt:") and int(line.split()[1], 16) >> (sig - 1) & 1:
+                return
+        time.sleep(0.005)
 
 
 def _terminate(proc) -> str:
@@ -304,18 +324,23 @@ def test_sigterm_ends_a_command_as_ctrl_c_does_with_status_143(tmp_path):
         if proc.poll() is not None:  # finished before the signal
             proc.communicate()
             continue
+        t0 = time.monotonic()
         err = first + _terminate(proc)
+        took = time.monotonic() - t0
         assert proc.returncode == 143, f"after {delay} s: status {proc.returncode}\n{err}"
         assert err.rstrip().endswith("rabrl: terminated"), err
         assert "Traceback" not in err and "Fatal Python error" not in err, err
-        if "the finished chunks are in st" not in err:  # only when stopped while solving
-            assert "100%" in err, err
+        if "the finished chunks are in st" not in err:  # only when stopped while solving,
+            # unless the signal came after the solving, or in a long XLA call (a compile on a
+            # loaded machine), which the watchdog ends after its grace, with no word more
+            assert "100%" in err or took >= 0.9 * cli.INTERRUPT_GRACE_S, f"{took:.1f} s\n{err}"
         done = True
         break
     assert done, "the sweep ended before SIGTERM in every run"
     # during `import jax`, before the command's first line: at once, 143 and one line
     proc = _start(LONG_COMMANDS["fit"], tmp_path)
-    ready, _, _ = select.select([proc.stderr], [], [], 0.2)
+    _wait_until_caught(proc, signal.SIGTERM)  # rabrl's handler is set: main()'s first act
+    ready, _, _ = select.select([proc.stderr], [], [], 0.0)
     err = _terminate(proc)
     if not ready:
         assert proc.returncode == 143, f"status {proc.returncode}\n{err}"
