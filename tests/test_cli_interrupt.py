@@ -81,10 +81,11 @@ def interrupt(argv, delay: float, cwd) -> tuple[int | None, str]:
     return proc.returncode, first + err
 
 
-def _sigint(proc) -> str:
-    """Send SIGINT to ``proc`` and wait for it to end (killed after 60 s); returns its stderr."""
+def _sigint(proc, sig=signal.SIGINT) -> str:
+    """Send ``sig`` (SIGINT) to ``proc`` and wait for it to end (killed after 60 s); returns
+    its stderr."""
     try:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -298,14 +299,7 @@ def _wait_until_caught(proc, sig, timeout: float = 30.0) -> None:
 
 def _terminate(proc) -> str:
     """Send SIGTERM to ``proc`` and wait for it to end (killed after 60 s); its stderr."""
-    try:
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return err
+    return _sigint(proc, signal.SIGTERM)
 
 
 def test_sigterm_ends_a_command_as_ctrl_c_does_with_status_143(tmp_path):
