@@ -339,3 +339,20 @@ def test_sigterm_ends_a_command_as_ctrl_c_does_with_status_143(tmp_path):
     if not ready:
         assert proc.returncode == 143, f"status {proc.returncode}\n{err}"
         assert err.strip() == "rabrl: terminated", err
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_while_it_is_being_ignored_ends_as_interrupted(monkeypatch, sig, status):
+    """A Ctrl-C (or SIGTERM) that comes while main() sets it to be ignored after the command
+    (CPython: "OSError: Signal 2 ignored due to race condition", seen once in CI as a
+    traceback after the example's last line) ends the command as the signal would have."""
+    ended = []
+
+    def racing(signum, handler):
+        raise OSError(f"Signal {int(signum)} ignored due to race condition")
+
+    monkeypatch.setattr(cli.signal, "signal", racing)
+    monkeypatch.setattr(cli, "_exit_interrupted", lambda: ended.append(dict(cli._STOP)))
+    monkeypatch.setattr(cli, "_STOP", dict(cli._STOP))
+    cli._ignore(sig)
+    assert [e["status"] for e in ended] == [status]

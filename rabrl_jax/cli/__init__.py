@@ -105,16 +105,33 @@ def _exit_interrupted() -> None:
         os._exit(_STOP["status"])
 
 
+def _mark_terminated() -> None:
+    """From now on :func:`_exit_interrupted` says SIGTERM's message and status."""
+    _STOP.update(status=TERMINATED, message="rabrl: terminated\n")
+
+
 def _terminated(signum, frame) -> None:
     """SIGTERM's handler once JAX is loaded: unwind as Ctrl-C does, then end with 143."""
-    _STOP.update(status=TERMINATED, message="rabrl: terminated\n")
+    _mark_terminated()
     raise KeyboardInterrupt
 
 
 def _terminated_now(signum, frame) -> None:
     """SIGTERM's handler until JAX is loaded (as SIGINT's then: nothing is finished yet)."""
-    _STOP.update(status=TERMINATED, message="rabrl: terminated\n")
+    _mark_terminated()
     _exit_interrupted()
+
+
+def _ignore(sig) -> None:
+    """Ignore ``sig`` from now on. A ``sig`` that comes while its handler is being changed is
+    pending, and CPython then refuses the change ("OSError: Signal 2 ignored due to race
+    condition"): the signal won the race, and the command ends as it would have."""
+    try:
+        signal.signal(sig, signal.SIG_IGN)
+    except OSError:
+        if sig == signal.SIGTERM:
+            _mark_terminated()
+        _exit_interrupted()
 
 
 def _is_stop(data: bytes) -> bool:
@@ -174,9 +191,9 @@ def main(argv=None) -> int:
         status = _run(sys.argv[1:], process=True)
         # finished: a Ctrl-C from here on is ignored, so that it cannot interrupt the flush
         # and exit below (where a KeyboardInterrupt would be a traceback and a death by signal)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _ignore(signal.SIGINT)
         if signal.getsignal(signal.SIGTERM) is _terminated:
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            _ignore(signal.SIGTERM)
     except KeyboardInterrupt:  # in the command, or while its modules are imported
         _exit_interrupted()
     _exit_now(status)
