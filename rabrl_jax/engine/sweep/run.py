@@ -256,15 +256,17 @@ def _solve_chunks(p: Problem, rows: Rows, store, bar, todo, *, refresh: bool) ->
                 look()
             if rows.done[s:e].all():  # saved by another sweep sharing the store
                 continue
-            name = store.chunk_name(_chunk_rows(p, s, e)) if refresh else None
-            if name is not None and not store.claim(name, _stale_claim(work[0], solved)):
-                later.append((s, e))  # another sweep is solving it
-                continue
-            if name is not None and name not in rows.seen and store.saved(name):
-                # saved and released by another sweep since this one looked
-                store.release(name)
-                look()
-                continue
+            name = None
+            if refresh:  # the store is shared: claim the chunk first
+                name = store.chunk_name(_chunk_rows(p, s, e))
+                if not store.claim(name, _stale_claim(work[0], solved)):
+                    later.append((s, e))  # another sweep is solving it
+                    continue
+                if name not in rows.seen and store.saved(name):
+                    # saved and released by another sweep since this one looked
+                    store.release(name)
+                    look()
+                    continue
             try:
                 for k, x in enumerate(_solve_one(p, rows, store, s, e)):
                     work[k] += x
@@ -298,12 +300,10 @@ def _solve_one(p: Problem, rows: Rows, store, s: int, e: int) -> tuple[float, fl
     """Solve the rows ``s:e`` as one chunk padded to the sweep's chunk shape (so that JAX
     compiles once), fill them in ``rows`` and save them to ``store``; returns ``(seconds,
     useful updates, executed updates)``."""
-    N = p.reduced.space.size
     chunk, ndev = p.estimate.chunk, len(p.devices)
     G = int(p.arrays.goals.shape[0])
     H, W = p.mdp.shape
     cell_actions = H * W * p.mdp.num_actions
-    idx = np.arange(s, e)
     block = np.empty((chunk, p.space.num_features), np.float64)  # one shape for all chunks:
     block[: e - s] = p.thetas(s, e)
     block[e - s :] = block[e - s - 1]  # pad with a real row (converges like it)
@@ -319,7 +319,8 @@ def _solve_one(p: Problem, rows: Rows, store, s: int, e: int) -> tuple[float, fl
     rows.ll[s:e], rows.conv[s:e], rows.iters[s:e] = a, b, i
     rows.done[s:e] = True
     if store is not None:
-        rows.seen.add(store.save(Chunk(p.betas[idx // N], idx % N, a, b, i)))
+        done = dataclasses.replace(_chunk_rows(p, s, e), log_likelihood=a, converged=b, iters=i)
+        rows.seen.add(store.save(done))
     return seconds, float(i.sum()) * cell_actions, executed
 
 

@@ -264,14 +264,7 @@ class ChunkStore:
     def release_forward(self) -> None:
         """Remove :data:`FORWARD_TOKEN` if this sweep holds it, or a process of this host
         that is gone does (a sweep killed while it held it: no debris is left)."""
-        path = os.path.join(self.path, FORWARD_TOKEN)
-        if _holder(path) != self.owner and os.path.exists(path) and _gone(path):
-            try:
-                os.remove(path)
-            except FileNotFoundError:
-                pass
-            return
-        _release(path, self.owner)
+        _release(os.path.join(self.path, FORWARD_TOKEN), self.owner, or_gone=True)
 
     def claim(self, name: str, stale_after: float = STALE_SECONDS) -> bool:
         """Claim the chunk ``name`` (:meth:`chunk_name`) before solving it: ``True`` when this
@@ -362,10 +355,11 @@ def _take(path: str, owner: str, stale_after: float | None = None) -> bool:
     return False
 
 
-def _release(path: str, owner: str) -> None:
-    """Remove the token ``path`` if ``owner`` holds it."""
+def _release(path: str, owner: str, *, or_gone: bool = False) -> None:
+    """Remove the token ``path`` if ``owner`` holds it (or, with ``or_gone``, a process known
+    to be gone does, :func:`_gone`)."""
     try:
-        if _holder(path) == owner:
+        if _holder(path) == owner or (or_gone and os.path.exists(path) and _gone(path)):
             os.remove(path)
     except OSError:
         pass
