@@ -9,12 +9,11 @@ and columns with ``x``: cell ``(r, c)`` covers ``x in [x0 + c res, x0 + (c + 1) 
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
 
-from rabrl_jax.engine.validation import integral_cells
+from rabrl_jax.engine.validation import check_resolution, integral_cells
 
 
 class Demonstration:
@@ -110,9 +109,7 @@ class Demonstration:
             raise ValueError(f"poses must have shape [T, 2] (x, y) or [T, 3], got {p.shape}")
         if not np.all(np.isfinite(p[:, :2])):
             raise ValueError("poses contain NaN or inf")
-        res = float(resolution)
-        if not (res > 0 and math.isfinite(res)):
-            raise ValueError(f"resolution must be positive, got {resolution!r}")
+        res = check_resolution(resolution)
         if connectivity not in (4, 8):
             raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
         x0, y0 = (float(v) for v in origin)

@@ -13,13 +13,16 @@ import numbers
 import numpy as np
 
 __all__ = [
+    "bool_mask",
     "check_beta",
     "check_betas",
     "check_cell",
     "check_epsilon",
+    "check_resolution",
     "check_step_cost",
     "check_weights",
     "integral_cells",
+    "path_array",
 ]
 
 
@@ -130,6 +133,32 @@ def check_cell(grid, cell, name: str = "cell") -> tuple[int, int]:
     if not passable[r, c]:
         raise ValueError(f"{name} {(r, c)} is impassable (an obstacle)")
     return r, c
+
+
+def check_resolution(resolution) -> float:
+    """A map's resolution in metres per cell: a finite number > 0 (-1 gave negative lengths,
+    NaN NaN ones)."""
+    r = float(resolution)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"resolution must be a positive number of metres, got {resolution!r}")
+    return r
+
+
+def bool_mask(mask, name: str) -> np.ndarray:
+    """``mask`` as a bool array: booleans, or numbers that are all 0 or 1 (a probability map
+    such as 0.5 given in its place is refused, not read as True)."""
+    m = np.asarray(mask)
+    if m.dtype != np.bool_:
+        if not np.all(np.isin(m, (0, 1))):
+            raise ValueError(f"{name} must be boolean (or 0/1), got values {np.unique(m)[:5]}")
+        m = m.astype(bool)
+    return m
+
+
+def path_array(path) -> np.ndarray:
+    """A path's cells as given: a :class:`~rabrl_jax.Demonstration`'s (anything with
+    ``cells``), or ``path`` itself, as an array (not yet checked)."""
+    return np.asarray(getattr(path, "cells", path))
 
 
 def integral_cells(cells, name: str = "cells") -> np.ndarray:

@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rabrl_jax.engine.validation import bool_mask
 from rabrl_jax.nav.costmap import Costmap, check_mask
 
 __all__ = [
@@ -164,10 +165,7 @@ def save_costmap(
     c = np.asarray(cost, dtype=np.float64)
     if c.ndim != 2:
         raise ValueError(f"cost must have shape [H, W], got {list(c.shape)}")
-    pas = np.ones(c.shape, bool) if passable is None else np.asarray(passable)
-    if pas.dtype != np.bool_ and not np.all(np.isin(pas, (0, 1))):  # 0.5 was read as passable
-        raise ValueError(f"passable must be boolean (or 0/1), got values {np.unique(pas)[:5]}")
-    pas = pas.astype(bool)
+    pas = np.ones(c.shape, bool) if passable is None else bool_mask(passable, "passable")
     if pas.shape != c.shape:
         raise ValueError(
             f"passable must have shape {list(c.shape)} like cost, got {list(pas.shape)}"

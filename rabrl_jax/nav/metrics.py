@@ -10,24 +10,19 @@ import warnings
 
 import numpy as np
 
+from rabrl_jax.engine.validation import check_resolution, path_array
+
 __all__ = ["risk", "path_length", "welch_test", "WelchResult", "modified_hausdorff"]
 
 
 def _cells(cells, name: str = "path") -> np.ndarray:
-    p = np.asarray(getattr(cells, "cells", cells))  # a Demonstration: its cells
+    p = path_array(cells)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
         raise ValueError(f"{name} must have shape [T, 2] with T >= 1, got {p.shape}")
     if not np.issubdtype(p.dtype, np.integer):
         if not np.all(np.isfinite(p)) or not np.all(p == np.round(p)):
             raise ValueError(f"{name} cells must be integer (row, col) indices")
     return p.astype(np.int64)
-
-
-def _resolution(resolution) -> float:
-    r = float(resolution)
-    if not (math.isfinite(r) and r > 0):
-        raise ValueError(f"resolution must be a positive number of metres, got {resolution!r}")
-    return r
 
 
 def risk(cells, features, feature: int, *, threshold: float | None = None) -> float:
@@ -79,7 +74,7 @@ def path_length(cells, resolution: float = 1.0) -> float:
       resolution: metres per cell.
     """
     p = _cells(cells)
-    res = _resolution(resolution)
+    res = check_resolution(resolution)
     d = np.sqrt(np.sum(np.diff(p, axis=0).astype(np.float64) ** 2, axis=1))
     return float(d.sum() * res)
 
@@ -149,14 +144,14 @@ def modified_hausdorff(expert, autonomous, resolution: float = 1.0) -> float:
       autonomous: ``[T_B, 2]`` cells (or positions).
       resolution: metres per cell (1 for positions already in metres).
     """
-    a = np.asarray(getattr(expert, "cells", expert), dtype=np.float64)  # a Demonstration
-    b = np.asarray(getattr(autonomous, "cells", autonomous), dtype=np.float64)
+    a = path_array(expert).astype(np.float64)
+    b = path_array(autonomous).astype(np.float64)
     for name, s in (("expert", a), ("autonomous", b)):
         if s.ndim != 2 or s.shape[1] != 2 or s.shape[0] < 1:
             raise ValueError(f"{name} trajectory must have shape [T, 2], got {s.shape}")
         if not np.all(np.isfinite(s)):
             raise ValueError(f"{name} trajectory contains NaN or inf")
-    res = _resolution(resolution)  # -1 gave a negative distance, NaN a NaN
+    res = check_resolution(resolution)  # -1 gave a negative distance, NaN a NaN
     from scipy.spatial import cKDTree
 
     d, _ = cKDTree(b).query(a)

@@ -17,6 +17,7 @@ import numpy as np
 
 from rabrl_jax.engine.selection import DEFAULT_EPSILON, is_uncertain
 from rabrl_jax.engine.support import DEFAULT_MASS_TOL, as_support
+from rabrl_jax.engine.validation import path_array
 from rabrl_jax.nav.costmap import check_mask
 from rabrl_jax.nav.path_risk import cvar, discrete_quantile, path_costs, support_reference
 
@@ -252,7 +253,7 @@ def _path_cells(mdp, path, units):
             connectivity=mdp.connectivity,
         ).cells
     if units == "cells":
-        return np.asarray(getattr(path, "cells", path))  # a Demonstration: its cells
+        return path_array(path)
     raise ValueError(f"units must be 'cells' or 'metres', got {units!r}")
 
 

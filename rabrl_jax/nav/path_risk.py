@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from rabrl_jax.engine.validation import integral_cells
+from rabrl_jax.engine.validation import integral_cells, path_array
 from rabrl_jax.nav.costmap import check_mask, costmaps
 
 __all__ = [
@@ -316,7 +316,7 @@ def check_path(mdp, path) -> np.ndarray:
     Raises:
       ValueError: naming the first bad cell or step.
     """
-    p = np.asarray(getattr(path, "cells", path))  # a Demonstration: its cells
+    p = path_array(path)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
         raise ValueError(f"path must have shape [T, 2], got {p.shape}")
     p = integral_cells(p, "path cells")

@@ -17,7 +17,7 @@ import math
 import numpy as np
 from skimage.graph import MCP_Geometric
 
-from rabrl_jax.engine.validation import check_cell, integral_cells
+from rabrl_jax.engine.validation import check_cell, integral_cells, path_array
 
 __all__ = ["plan", "path_cost"]
 
@@ -82,7 +82,7 @@ def path_cost(costmap, cells) -> float:
         that is not to a neighbour.
     """
     cost = _as_cost(costmap)
-    p = integral_cells(getattr(cells, "cells", cells), "path cells").reshape(-1, 2)
+    p = integral_cells(path_array(cells), "path cells").reshape(-1, 2)
     H, W = cost.shape
     off = (p[:, 0] < 0) | (p[:, 0] >= H) | (p[:, 1] < 0) | (p[:, 1] >= W)
     if off.any():

@@ -37,6 +37,7 @@ from rabrl_jax.engine.mdp.solver import (
     reach_graph,
 )
 from rabrl_jax.engine.mdp.spec import Dynamics, SolveSpec
+from rabrl_jax.engine.validation import bool_mask, check_resolution
 
 LINE_TORTUOSITY = 4.0
 LINE_MIN_PATH = 100
@@ -115,10 +116,7 @@ class GridMDP:
                 raise ValueError(
                     f"passable must have shape [H, W] = {(H, W)} like features, got {pas.shape}"
                 )
-            if pas.dtype != np.bool_:
-                if not np.all(np.isin(pas, (0, 1))):
-                    raise ValueError("passable must be boolean (or 0/1)")
-                pas = pas.astype(bool)
+            pas = bool_mask(pas, "passable")
         if not pas.any():
             raise ValueError("passable has no passable cell")
         self._offsets = moves(connectivity)
@@ -132,8 +130,7 @@ class GridMDP:
                 "dtype float64 needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) "
                 "before building the GridMDP"
             )
-        if not (float(resolution) > 0 and math.isfinite(float(resolution))):
-            raise ValueError(f"resolution must be a positive number of metres, got {resolution!r}")
+        check_resolution(resolution)
         origin = tuple(float(v) for v in origin)
         if len(origin) != 2 or not all(math.isfinite(v) for v in origin):
             raise ValueError(f"origin must be a finite (x, y) pair, got {origin!r}")
