@@ -25,6 +25,22 @@ __all__ = [
 ]
 
 
+def check_label_grids(label_grids, name: str = "label_grids") -> np.ndarray:
+    """``[M, rows, cols]`` per-label occupancy or shares as float, checked: rank 3, finite,
+    non-negative (shared by the functions that read label grids).
+
+    Raises:
+        ValueError: naming ``name``.
+    """
+    g = np.asarray(label_grids)
+    if g.ndim != 3:
+        raise ValueError(f"{name} must be [M, rows, cols], got shape {g.shape}")
+    g = g.astype(float)
+    if not np.all(np.isfinite(g)) or np.any(g < 0):
+        raise ValueError(f"{name} must be finite and non-negative")
+    return g
+
+
 def poses_to_cells(poses: np.ndarray, grid: MapGrid, dedupe: bool = True) -> np.ndarray:
     """Convert a pose track in metres to grid cells.
 
@@ -93,12 +109,7 @@ def traversal_evidence(
         ``[M, K]`` float evidence: for label ``m`` and terrain ``j``, the sum over all
         states of terrain ``j``'s demonstrations of ``label_grids[m, row, col]``.
     """
-    grids = np.asarray(label_grids)
-    if grids.ndim != 3:
-        raise ValueError(f"label_grids must be [M, rows, cols], got shape {grids.shape}")
-    grids = grids.astype(float)
-    if not np.all(np.isfinite(grids)) or np.any(grids < 0):
-        raise ValueError("label_grids must be finite and non-negative")
+    grids = check_label_grids(label_grids)
     terrains = np.asarray(terrains)
     if len(demonstrations) != len(terrains):
         raise ValueError(f"{len(demonstrations)} demonstrations but {len(terrains)} terrains")
@@ -171,10 +182,6 @@ def label_colocation(label_grids: np.ndarray) -> np.ndarray:
     Returns:
         ``[M, M]`` symmetric float co-location matrix.
     """
-    g = np.asarray(label_grids, dtype=float)
-    if g.ndim != 3:
-        raise ValueError(f"label_grids must be [M, rows, cols], got shape {g.shape}")
-    if np.any(g < 0) or not np.all(np.isfinite(g)):
-        raise ValueError("label_grids must be finite and non-negative")
+    g = check_label_grids(label_grids)
     flat = g.reshape(g.shape[0], -1)
     return flat @ flat.T

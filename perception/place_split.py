@@ -15,6 +15,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import ndimage
 
+from perception.evidence import check_label_grids
+
 
 def route_mask(demonstrations: Sequence[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     """``[rows, cols]`` bool: the cells any demonstration visits (``(row, col)`` int rows);
@@ -36,12 +38,7 @@ def route_mask(demonstrations: Sequence[np.ndarray], shape: tuple[int, int]) -> 
 
 
 def _check(shares, route, max_route_share, radius, min_share) -> tuple[np.ndarray, np.ndarray]:
-    s = np.asarray(shares)
-    if s.ndim != 3:
-        raise ValueError(f"shares must be [M, rows, cols], got shape {s.shape}")
-    s = s.astype(float)
-    if not np.all(np.isfinite(s)) or np.any(s < 0):
-        raise ValueError("shares must be finite and non-negative")
+    s = check_label_grids(shares, "shares")
     r = np.asarray(route)
     if r.shape != s.shape[1:] or r.dtype != bool:
         raise ValueError(
